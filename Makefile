@@ -1,0 +1,35 @@
+# complex-yolo: the commands a person needs. `make help` lists them.
+SHELL := /bin/bash
+ORT_LIB := third_party/onnxruntime/libonnxruntime.so
+MODEL ?= models/complex-yolo-v1.onnx
+HTTP_ADDR ?= 0.0.0.0:8080
+CARGO ?= cargo
+
+.PHONY: help setup build serve test lint unit bench synth train-smoke
+
+help: ## list the targets
+	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*##/\t/'
+
+setup: $(ORT_LIB) ## fetch ONNX Runtime 1.31.1 from its PyPI wheel into third_party/ (idempotent)
+
+$(ORT_LIB): scripts/setup-ort.sh
+	scripts/setup-ort.sh cpu
+
+build: setup ## release build of the server (no Burn)
+	$(CARGO) build --release
+
+serve: build ## set up, build and serve the shipped model over HTTP
+	./target/release/cyolo serve --model $(MODEL) --http-addr $(HTTP_ADDR)
+
+lint: setup ## rustfmt check and clippy -D warnings, with and without the trainer
+	$(CARGO) fmt --check
+	$(CARGO) clippy --all-targets -- -D warnings
+	$(CARGO) clippy --features train --all-targets -- -D warnings
+
+unit: setup ## every test, trainer included (ONNX parity, HTTP integration, ...)
+	$(CARGO) test --features train
+
+test: lint unit ## set up, then lint and run all tests (what CI runs)
+
+bench: setup ## benchmarks (criterion) and figures
+	$(CARGO) bench

@@ -1,0 +1,50 @@
+//! # complex-yolo
+//!
+//! Real-time 3D object detection on LiDAR point clouds after *Complex YOLOv1*:
+//! raw Velodyne frame → bird's-eye-view map → CSP/DCA/BNCA network (ONNX Runtime) →
+//! Euler Region Proposal decode → rotated NMS → oriented 3D boxes.
+//!
+//! ## Module map
+//!
+//! Bottom to top; a module imports only from rows above it.
+//!
+//! | row | module | concept |
+//! |-----|--------|---------|
+//! | 1 | [`geometry`] | rotated BEV boxes, polygon IoU, 3D IoU |
+//! | 1 | [`pointcloud`] | raw frame bytes → validated points |
+//! | 1 | [`model`] | the model-file metadata contract |
+//! | 1 | [`onnx`] | ONNX protobuf messages: read any model file, write ours |
+//! | 2 | [`kitti`] | KITTI labels, calibration and dataset layout |
+//! | 2 | [`bev`] | points → `[3, rows, cols]` tensor (scalar and SIMD) |
+//! | 2 | [`erpn`] | head tensors → boxes → NMS → 3D |
+//! | 3 | [`engine`] | ONNX Runtime sessions and inference workers |
+//! | 4 | [`pipeline`] | one frame end to end, with stage timings |
+//! | 5 | [`metrics`] | Prometheus registry |
+//! | 5 | [`http`] | axum REST API |
+//! | 5 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the thesis's tables, PR curves |
+//! | 5 | [`render`] | BEV and camera pictures with boxes |
+//! | 5 | [`synth`] | simulated 64-beam LiDAR scenes in KITTI format |
+//! | 5 | `train` | Burn network, loss, trainer and exporter (feature `train`) |
+//!
+//! The `cyolo` binary (`src/main.rs`, `src/cli/`) is a thin layer of commands over these.
+
+pub mod geometry;
+pub mod model;
+pub mod onnx;
+pub mod pointcloud;
+
+pub mod bev;
+pub mod erpn;
+pub mod kitti;
+
+pub mod engine;
+
+pub mod pipeline;
+
+pub mod eval;
+pub mod http;
+pub mod metrics;
+pub mod render;
+pub mod synth;
+#[cfg(feature = "train")]
+pub mod train;

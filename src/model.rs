@@ -1,0 +1,456 @@
+//! The model-file contract: the `complex_yolo` JSON stored in an ONNX file's
+//! `metadata_props`, as typed config, with validation.
+//!
+//! Everything the server needs to turn points into a tensor (BEV region and grid)
+//! and a tensor into boxes (heads, anchors, classes, thresholds) lives here, so a new
+//! model is served with no code change.
+//!
+//! Conventions (see `README.md`, "Conventions"):
+//! - BEV cell of a LiDAR point: `row = floor((x_max - x) / res_x)`,
+//!   `col = floor((y_max - y) / res_y)`; row 0 is farthest ahead, column 0 far left.
+//! - Head output `[batch, A * (7 + C), rows / stride, cols / stride]`; for anchor `a`
+//!   the channels `a * (7 + C) + k` are, by `k`: 0 `t_x` (along columns), 1 `t_y`
+//!   (along rows), 2 `t_w`, 3 `t_l`, 4 `t_im`, 5 `t_re`, 6 objectness, 7.. class logits.
+//! - Anchors are `w × l` in metres; `l` lies along the heading, `w` across it.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The `metadata_props` key that holds the JSON.
+pub const METADATA_KEY: &str = "complex_yolo";
+/// The schema version this build reads and writes.
+pub const SCHEMA_VERSION: u32 = 1;
+/// The name of the network's one input.
+pub const INPUT_NAME: &str = "bev";
+/// The BEV channel order every model of this schema uses.
+pub const CHANNELS: [&str; 3] = ["height", "intensity", "density"];
+/// Largest BEV grid (rows × cols) a model may declare: 16 Mi cells (e.g. 4096 × 4096).
+pub const MAX_CELLS: usize = 1 << 24;
+/// Values per anchor before the class logits: t_x, t_y, t_w, t_l, t_im, t_re, conf.
+pub const BOX_FIELDS: usize = 7;
+
+/// What is wrong with a model's metadata, or between it and the model's tensors.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum MetaError {
+    #[error("model has no `{METADATA_KEY}` entry in its ONNX metadata_props")]
+    Missing,
+    #[error("`{METADATA_KEY}` metadata is not valid JSON for schema {SCHEMA_VERSION}: {0}")]
+    Json(String),
+    #[error("`{METADATA_KEY}` metadata is inconsistent: {0}")]
+    Invalid(String),
+    #[error("model tensors do not match its metadata: {0}")]
+    Mismatch(String),
+}
+
+/// The whole `complex_yolo` metadata document.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelMeta {
+    /// Schema version, [`SCHEMA_VERSION`].
+    pub schema: u32,
+    /// Model name, e.g. `complex-yolo-v1-cpu`.
+    pub name: String,
+    /// Model version string.
+    pub version: String,
+    /// BEV region, grid and channel order.
+    pub bev: BevSpec,
+    /// Classes in logit order.
+    pub classes: Vec<ClassSpec>,
+    /// Output heads, one ONNX output each.
+    pub heads: Vec<HeadSpec>,
+    /// Default post-processing thresholds.
+    pub defaults: Thresholds,
+    /// Where the weights came from.
+    pub provenance: Provenance,
+}
+
+/// The BEV region Ω (LiDAR frame, metres) and grid.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Region {
+    pub x_min: f32,
+    pub x_max: f32,
+    pub y_min: f32,
+    pub y_max: f32,
+    pub z_min: f32,
+    pub z_max: f32,
+}
+
+/// BEV encoding parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BevSpec {
+    pub region: Region,
+    /// Grid rows (along x, forward).
+    pub rows: usize,
+    /// Grid columns (along y, left to right).
+    pub cols: usize,
+    /// Channel order, [`CHANNELS`].
+    pub channels: Vec<String>,
+}
+
+impl BevSpec {
+    /// Metres per row (along x), computed in f32 as DESIGN.md specifies.
+    pub fn res_x(&self) -> f32 {
+        (self.region.x_max - self.region.x_min) / self.rows as f32
+    }
+    /// Metres per column (along y).
+    pub fn res_y(&self) -> f32 {
+        (self.region.y_max - self.region.y_min) / self.cols as f32
+    }
+    /// Continuous BEV pixel coordinates `(u, v)` of a LiDAR point: `u` along columns
+    /// (`(y_max - y) / res_y`), `v` along rows (`(x_max - x) / res_x`). The cell of a
+    /// point is `(floor(v), floor(u))`.
+    pub fn to_pixel(&self, x: f32, y: f32) -> (f32, f32) {
+        (
+            (self.region.y_max - y) / self.res_y(),
+            (self.region.x_max - x) / self.res_x(),
+        )
+    }
+    /// The LiDAR `(x, y)` of continuous pixel coordinates `(u, v)`; inverse of [`Self::to_pixel`].
+    pub fn from_pixel(&self, u: f32, v: f32) -> (f32, f32) {
+        (
+            self.region.x_max - v * self.res_x(),
+            self.region.y_max - u * self.res_y(),
+        )
+    }
+    /// Elements of one `[3, rows, cols]` frame tensor.
+    pub fn frame_len(&self) -> usize {
+        3 * self.rows * self.cols
+    }
+}
+
+/// One class: its name and the fixed height and box-centre z used to lift BEV boxes to 3D.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ClassSpec {
+    pub name: String,
+    /// Box height, metres.
+    pub height: f32,
+    /// Box centre z in the LiDAR frame, metres.
+    pub z_center: f32,
+}
+
+/// An anchor: width (across the heading) and length (along it), metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Anchor {
+    pub w: f32,
+    pub l: f32,
+}
+
+/// One detection head.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HeadSpec {
+    /// ONNX output name.
+    pub output: String,
+    /// BEV pixels per head cell.
+    pub stride: usize,
+    pub anchors: Vec<Anchor>,
+}
+
+impl HeadSpec {
+    /// Output channels for `classes` classes.
+    pub fn channels(&self, classes: usize) -> usize {
+        self.anchors.len() * (BOX_FIELDS + classes)
+    }
+}
+
+/// Post-processing defaults.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Thresholds {
+    /// Minimum score σ(conf)·p(class).
+    pub score: f32,
+    /// Rotated-IoU above which NMS suppresses a box of the same class.
+    pub nms_iou: f32,
+    /// At most this many detections a frame.
+    pub max_detections: usize,
+}
+
+/// Where the weights came from and how well they do.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Provenance {
+    /// False for randomly initialised weights.
+    pub trained: bool,
+    /// Training data description (e.g. `synth seed=7 frames=4000`).
+    pub data: String,
+    pub epochs: u32,
+    pub seed: Option<u64>,
+    pub git_revision: String,
+    /// Architecture description (width, parameter count).
+    #[serde(default)]
+    pub architecture: String,
+    /// Measured AP by metric name, e.g. `bev_ap50/Car`.
+    #[serde(default)]
+    pub ap: BTreeMap<String, f32>,
+    /// ISO-8601 creation time.
+    #[serde(default)]
+    pub created: String,
+}
+
+/// Shape of one tensor as ONNX reports it: `None` for a dynamic axis.
+pub type Shape = Vec<Option<i64>>;
+
+impl ModelMeta {
+    /// Parses and validates the JSON of the `complex_yolo` entry.
+    pub fn from_json(json: &str) -> Result<Self, MetaError> {
+        let meta: ModelMeta =
+            serde_json::from_str(json).map_err(|e| MetaError::Json(e.to_string()))?;
+        meta.validate()?;
+        Ok(meta)
+    }
+
+    /// Serialises to the JSON stored in the model file.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("metadata serialises")
+    }
+
+    /// Checks the document on its own.
+    pub fn validate(&self) -> Result<(), MetaError> {
+        let bad = |m: String| Err(MetaError::Invalid(m));
+        if self.schema != SCHEMA_VERSION {
+            return bad(format!(
+                "schema is {}, this build reads {SCHEMA_VERSION}",
+                self.schema
+            ));
+        }
+        let r = &self.bev.region;
+        let finite = [r.x_min, r.x_max, r.y_min, r.y_max, r.z_min, r.z_max]
+            .iter()
+            .all(|v| v.is_finite());
+        if !finite || r.x_min >= r.x_max || r.y_min >= r.y_max || r.z_min >= r.z_max {
+            return bad(format!("bev.region is empty or not finite: {r:?}"));
+        }
+        if self.bev.rows == 0 || self.bev.cols == 0 {
+            return bad("bev.rows and bev.cols must be positive".into());
+        }
+        if self.bev.rows.saturating_mul(self.bev.cols) > MAX_CELLS {
+            return bad(format!(
+                "bev grid {}x{} exceeds {MAX_CELLS} cells",
+                self.bev.rows, self.bev.cols
+            ));
+        }
+        if self.bev.channels != CHANNELS {
+            return bad(format!(
+                "bev.channels is {:?}, expected {:?}",
+                self.bev.channels, CHANNELS
+            ));
+        }
+        if self.classes.is_empty() {
+            return bad("classes is empty".into());
+        }
+        for c in &self.classes {
+            if c.name.is_empty() || !(c.height.is_finite() && c.height > 0.0) {
+                return bad(format!(
+                    "class {:?} needs a name and a positive height",
+                    c.name
+                ));
+            }
+            if !c.z_center.is_finite() {
+                return bad(format!("class {:?} has a non-finite z_center", c.name));
+            }
+        }
+        if self.heads.is_empty() {
+            return bad("heads is empty".into());
+        }
+        for h in &self.heads {
+            if h.output.is_empty() {
+                return bad("a head has an empty output name".into());
+            }
+            if h.stride == 0
+                || !self.bev.rows.is_multiple_of(h.stride)
+                || !self.bev.cols.is_multiple_of(h.stride)
+            {
+                return bad(format!(
+                    "head {:?}: stride {} does not divide the {}x{} grid",
+                    h.output, h.stride, self.bev.rows, self.bev.cols
+                ));
+            }
+            if h.anchors.is_empty() {
+                return bad(format!("head {:?} has no anchors", h.output));
+            }
+            if h.anchors
+                .iter()
+                .any(|a| !(a.w.is_finite() && a.l.is_finite() && a.w > 0.0 && a.l > 0.0))
+            {
+                return bad(format!("head {:?} has a non-positive anchor", h.output));
+            }
+        }
+        let t = &self.defaults;
+        if !(0.0..=1.0).contains(&t.score) || !(0.0..=1.0).contains(&t.nms_iou) {
+            return bad("defaults.score and defaults.nms_iou must lie in [0, 1]".into());
+        }
+        if t.max_detections == 0 {
+            return bad("defaults.max_detections must be positive".into());
+        }
+        Ok(())
+    }
+
+    /// Checks the document against the model's tensors: one input `bev`
+    /// `[batch, 3, rows, cols]` and, for every head, an output
+    /// `[batch, A·(7+C), rows/stride, cols/stride]`. Dynamic axes match anything.
+    pub fn check_io(
+        &self,
+        inputs: &[(String, Shape)],
+        outputs: &[(String, Shape)],
+    ) -> Result<(), MetaError> {
+        let mismatch = |m: String| Err(MetaError::Mismatch(m));
+        let [(name, shape)] = inputs else {
+            return mismatch(format!(
+                "expected exactly one input `{INPUT_NAME}`, found {:?}",
+                inputs.iter().map(|(n, _)| n).collect::<Vec<_>>()
+            ));
+        };
+        if name != INPUT_NAME {
+            return mismatch(format!("input is named `{name}`, expected `{INPUT_NAME}`"));
+        }
+        let want = [None, Some(3), Some(self.bev.rows), Some(self.bev.cols)];
+        check_shape(&format!("input `{name}`"), shape, &want)?;
+        for head in &self.heads {
+            let Some((_, shape)) = outputs.iter().find(|(n, _)| *n == head.output) else {
+                return mismatch(format!(
+                    "head output `{}` is not among the model outputs {:?}",
+                    head.output,
+                    outputs.iter().map(|(n, _)| n).collect::<Vec<_>>()
+                ));
+            };
+            let want = [
+                None,
+                Some(head.channels(self.classes.len())),
+                Some(self.bev.rows / head.stride),
+                Some(self.bev.cols / head.stride),
+            ];
+            check_shape(&format!("output `{}`", head.output), shape, &want)?;
+        }
+        Ok(())
+    }
+
+    /// Class names in logit order.
+    pub fn class_names(&self) -> Vec<&str> {
+        self.classes.iter().map(|c| c.name.as_str()).collect()
+    }
+}
+
+fn check_shape(what: &str, shape: &Shape, want: &[Option<usize>]) -> Result<(), MetaError> {
+    if shape.len() != want.len() {
+        return Err(MetaError::Mismatch(format!(
+            "{what} has rank {}, expected {}",
+            shape.len(),
+            want.len()
+        )));
+    }
+    for (axis, (got, want)) in shape.iter().zip(want).enumerate() {
+        if let (Some(got), Some(want)) = (got, want)
+            && *got >= 0
+            && *got as usize != *want
+        {
+            return Err(MetaError::Mismatch(format!(
+                "{what} axis {axis} is {got}, metadata implies {want}"
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// KITTI-average class sizes: `(name, height, width, length)` in metres. Box centres sit
+/// on a road 1.73 m below the sensor (the HDL-64E's mounting height in KITTI).
+pub const KITTI_CLASSES: [(&str, f32, f32, f32); 3] = [
+    ("Car", 1.53, 1.63, 3.88),
+    ("Pedestrian", 1.76, 0.66, 0.84),
+    ("Cyclist", 1.74, 0.60, 1.76),
+];
+
+/// Sensor height above the road in KITTI, metres.
+pub const SENSOR_HEIGHT: f32 = 1.73;
+
+impl ClassSpec {
+    /// The three KITTI classes with their average heights, resting on the road.
+    pub fn kitti() -> Vec<ClassSpec> {
+        KITTI_CLASSES
+            .iter()
+            .map(|&(name, h, _, _)| ClassSpec {
+                name: name.into(),
+                height: h,
+                z_center: -SENSOR_HEIGHT + h / 2.0,
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) fn sample() -> ModelMeta {
+        ModelMeta {
+            schema: SCHEMA_VERSION,
+            name: "test".into(),
+            version: "0".into(),
+            bev: BevSpec {
+                region: Region {
+                    x_min: 0.0,
+                    x_max: 40.0,
+                    y_min: -40.0,
+                    y_max: 40.0,
+                    z_min: -2.0,
+                    z_max: 1.25,
+                },
+                rows: 256,
+                cols: 512,
+                channels: CHANNELS.iter().map(|s| s.to_string()).collect(),
+            },
+            classes: ClassSpec::kitti(),
+            heads: vec![HeadSpec {
+                output: "head16".into(),
+                stride: 16,
+                anchors: vec![Anchor { w: 1.6, l: 3.9 }, Anchor { w: 0.6, l: 0.8 }],
+            }],
+            defaults: Thresholds {
+                score: 0.5,
+                nms_iou: 0.3,
+                max_detections: 100,
+            },
+            provenance: Provenance::default(),
+        }
+    }
+
+    #[test]
+    fn json_round_trip() {
+        let m = sample();
+        assert_eq!(ModelMeta::from_json(&m.to_json()).unwrap(), m);
+    }
+
+    #[test]
+    fn rejects_bad_documents() {
+        let mut m = sample();
+        m.heads[0].stride = 7;
+        assert!(matches!(m.validate(), Err(MetaError::Invalid(s)) if s.contains("stride 7")));
+        let mut m = sample();
+        m.schema = 99;
+        assert!(m.validate().is_err());
+        let mut m = sample();
+        m.bev.region.x_max = f32::NAN;
+        assert!(m.validate().is_err());
+        assert!(matches!(
+            ModelMeta::from_json("{\"schema\":1}"),
+            Err(MetaError::Json(_))
+        ));
+    }
+
+    #[test]
+    fn checks_tensors() {
+        let m = sample();
+        let input = vec![("bev".to_string(), vec![None, Some(3), Some(256), Some(512)])];
+        let ok = vec![(
+            "head16".to_string(),
+            vec![None, Some(20), Some(16), Some(32)],
+        )];
+        m.check_io(&input, &ok).unwrap();
+        let wrong = vec![(
+            "head16".to_string(),
+            vec![None, Some(21), Some(16), Some(32)],
+        )];
+        let err = m.check_io(&input, &wrong).unwrap_err();
+        assert!(err.to_string().contains("axis 1 is 21"), "{err}");
+        let missing = vec![(
+            "other".to_string(),
+            vec![None, Some(20), Some(16), Some(32)],
+        )];
+        assert!(m.check_io(&input, &missing).is_err());
+    }
+}
