@@ -1,0 +1,232 @@
+//! `cyolo eval`: the official KITTI object metric (2D / BEV / 3D, AP|R11 and AP|R40,
+//! easy / moderate / hard, official and 0.5 IoU) over a KITTI-format directory, with
+//! the detections read from a directory of KITTI label files (`--pred`) or produced by
+//! running a model on every velodyne frame (`--model`, timed for the FPS column).
+//! Writes `eval.md`, `eval.json` and PR-curve PNGs into `--out` (and, with `--model`,
+//! the detections as KITTI labels under `--out/pred/`), and prints the Markdown.
+
+use anyhow::Context;
+use complex_yolo::bev::BevEncoder;
+use complex_yolo::engine::{Device, EngineConfig, OnnxModel};
+use complex_yolo::erpn::{self, DecodeParams, Detection3d, HeadView};
+use complex_yolo::eval::{self, DontCarePolicy, EvalConfig, RunInfo};
+use complex_yolo::kitti::Dataset;
+use complex_yolo::pointcloud::Point;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `cyolo eval`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// KITTI-format directory with velodyne/, label_2/, calib/ (image_2/ and
+    /// ImageSets/ optional), e.g. data/kitti/training.
+    #[arg(long, env = "CYOLO_EVAL_DATA")]
+    pub data: PathBuf,
+    /// Split: frame ids from ImageSets/<SPLIT>.txt; every velodyne frame when absent.
+    #[arg(long, env = "CYOLO_EVAL_SPLIT")]
+    pub split: Option<String>,
+    /// Directory of KITTI label files with a 16th score field, one `<id>.txt` per frame
+    /// (a missing file counts as no detections).
+    #[arg(
+        long,
+        env = "CYOLO_EVAL_PRED",
+        conflicts_with = "model",
+        required_unless_present = "model"
+    )]
+    pub pred: Option<PathBuf>,
+    /// ONNX model (with complex_yolo metadata) to run on every velodyne frame.
+    #[arg(long, env = "CYOLO_EVAL_MODEL")]
+    pub model: Option<PathBuf>,
+    /// Output directory for eval.md, eval.json and pr_<class>.png.
+    #[arg(long, env = "CYOLO_EVAL_OUT", default_value = "eval-out")]
+    pub out: PathBuf,
+    /// Decode score threshold when running a model: low, so the PR curves are complete.
+    #[arg(long, env = "CYOLO_EVAL_MIN_SCORE", default_value_t = 0.01)]
+    pub min_score: f32,
+    /// Score threshold of the precision / recall / F1 table (Table 4.1); default: the
+    /// model's default score threshold, or 0.5 with --pred.
+    #[arg(long, env = "CYOLO_EVAL_SCORE_THRESHOLD")]
+    pub score_threshold: Option<f32>,
+    /// Apply the DontCare rule (2D image overlap) in the BEV and 3D metrics too; the
+    /// devkit applies it in the 2D metric only.
+    #[arg(long, env = "CYOLO_EVAL_DONTCARE_ALL_METRICS")]
+    pub dontcare_all_metrics: bool,
+    /// Classes to evaluate, comma separated.
+    #[arg(
+        long,
+        env = "CYOLO_EVAL_CLASSES",
+        value_delimiter = ',',
+        default_value = "Car,Pedestrian,Cyclist"
+    )]
+    pub classes: Vec<String>,
+    /// Earlier eval.json files whose rows join the comparison table (Table 4.2), comma
+    /// separated or repeated.
+    #[arg(long, env = "CYOLO_EVAL_COMPARE", value_delimiter = ',')]
+    pub compare: Vec<PathBuf>,
+    /// Name of this run in the comparison table (default: the model or prediction path).
+    #[arg(long, env = "CYOLO_EVAL_NAME")]
+    pub name: Option<String>,
+    /// Evaluate only the first N frames of the split (0: all).
+    #[arg(long, env = "CYOLO_EVAL_LIMIT", default_value_t = 0)]
+    pub limit: usize,
+    /// Inference device with --model: cpu, cuda or auto.
+    #[arg(long, env = "CYOLO_EVAL_DEVICE", default_value = "auto")]
+    pub device: Device,
+    /// ONNX Runtime intra-op threads with --model (0: the runtime's default).
+    #[arg(long, env = "CYOLO_EVAL_THREADS", default_value_t = 0)]
+    pub threads: usize,
+}
+
+/// A loaded model with its BEV encoder and a reusable input buffer: one frame in,
+/// 3D boxes out (BEV encode → ONNX Runtime → decode → rotated NMS → 3D lift).
+pub struct Detector {
+    model: OnnxModel,
+    encoder: BevEncoder,
+    input: Vec<f32>,
+    params: DecodeParams,
+}
+
+impl Detector {
+    /// Loads `path`; detections scoring below `min_score` are dropped at decode.
+    pub fn load(
+        path: &Path,
+        config: &EngineConfig,
+        min_score: Option<f32>,
+    ) -> anyhow::Result<Self> {
+        let model = OnnxModel::load(path, config)
+            .with_context(|| format!("loading model {}", path.display()))?;
+        let meta = model.meta();
+        let encoder = BevEncoder::new(&meta.bev);
+        let input = vec![0.0; meta.bev.frame_len()];
+        let params = DecodeParams {
+            score: min_score.unwrap_or(meta.defaults.score),
+            nms_iou: meta.defaults.nms_iou,
+            max_detections: meta.defaults.max_detections,
+        };
+        Ok(Detector {
+            model,
+            encoder,
+            input,
+            params,
+        })
+    }
+
+    /// The model.
+    pub fn model(&self) -> &OnnxModel {
+        &self.model
+    }
+
+    /// Detects the objects of one frame.
+    pub fn detect(&mut self, points: &[Point]) -> anyhow::Result<Vec<Detection3d>> {
+        self.encoder.encode(points, &mut self.input);
+        let heads = self.model.run(&self.input, 1)?;
+        let views = heads
+            .iter()
+            .map(|h| {
+                let data = h.item(0).context("model returned an empty batch")?;
+                Ok(HeadView {
+                    data,
+                    channels: h.shape[1],
+                    h: h.shape[2],
+                    w: h.shape[3],
+                })
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        Ok(erpn::postprocess(self.model.meta(), &views, &self.params))
+    }
+}
+
+/// Runs `cyolo eval`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut ds = Dataset::open(&args.data, args.split.as_deref())
+        .with_context(|| format!("opening dataset {}", args.data.display()))?;
+    if args.limit > 0 {
+        ds.ids.truncate(args.limit);
+    }
+    anyhow::ensure!(!ds.ids.is_empty(), "{} has no frames", args.data.display());
+    let mut config = EvalConfig {
+        classes: args.classes.clone(),
+        dontcare: if args.dontcare_all_metrics {
+            DontCarePolicy::AllMetrics
+        } else {
+            DontCarePolicy::Devkit
+        },
+        score_threshold: args.score_threshold.unwrap_or(0.5),
+    };
+    let (frames, run) = if let Some(model) = &args.model {
+        let engine = EngineConfig {
+            device: args.device,
+            intra_threads: args.threads,
+            ..EngineConfig::default()
+        };
+        let mut det = Detector::load(model, &engine, Some(args.min_score))?;
+        if args.score_threshold.is_none() {
+            config.score_threshold = det.model().meta().defaults.score;
+        }
+        eprintln!(
+            "running {} on {} frames ({})",
+            model.display(),
+            ds.ids.len(),
+            det.model().device()
+        );
+        let eval::data::DetectorRun {
+            frames,
+            mut run,
+            labels,
+        } = eval::data::run_detector(&ds, |p| det.detect(p))?;
+        let pred_dir = args.out.join("pred");
+        std::fs::create_dir_all(&pred_dir)
+            .with_context(|| format!("creating {}", pred_dir.display()))?;
+        for (id, labels) in ds.ids.iter().zip(&labels) {
+            let text: String = labels.iter().map(|l| l.to_line() + "\n").collect();
+            let path = pred_dir.join(format!("{id}.txt"));
+            std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+        }
+        run.model = args
+            .name
+            .clone()
+            .unwrap_or_else(|| det.model().meta().name.clone());
+        (frames, run)
+    } else {
+        let pred = args
+            .pred
+            .as_ref()
+            .context("give --pred DIR or --model FILE")?;
+        let p = eval::data::load_prediction_dir(&ds, pred)?;
+        if !p.missing.is_empty() {
+            eprintln!(
+                "warning: {} of {} frames have no prediction file (counted as no detections), e.g. {}",
+                p.missing.len(),
+                ds.ids.len(),
+                p.missing[0]
+            );
+        }
+        if p.projected > 0 {
+            eprintln!(
+                "note: {} detections had no 2D box; used the projection of their 3D box",
+                p.projected
+            );
+        }
+        let run = RunInfo {
+            model: args
+                .name
+                .clone()
+                .unwrap_or_else(|| pred.display().to_string()),
+            ..RunInfo::default()
+        };
+        (p.frames, run)
+    };
+    let report = eval::evaluate(frames, &config, run);
+    let compare = args
+        .compare
+        .iter()
+        .map(|path| {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            eval::tables::from_json(&text).with_context(|| format!("parsing {}", path.display()))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let written = eval::write_outputs(&report, &compare, &args.out)?;
+    print!("{}", eval::tables::markdown(&report, &compare));
+    eprintln!("wrote {} files to {}", written.len(), args.out.display());
+    Ok(())
+}

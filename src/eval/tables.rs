@@ -1,0 +1,188 @@
+//! The evaluation report as Markdown tables and JSON.
+//!
+//! - AP tables, one per IoU set: a row per metric and class, `AP|R40 (AP|R11)` for
+//!   easy / moderate / hard, and the ground-truth count per difficulty.
+//! - Table 4.1 (the thesis's): precision, recall, F1 and AP at BEV IoU 0.5 per class and
+//!   difficulty, at the model's default score threshold.
+//! - Table 4.2 (the thesis's comparison): model, FPS over the evaluation run and BEV
+//!   AP|R11 at the official IoU per class and difficulty, one row per report (this one
+//!   first, then any earlier `eval.json` given for comparison). R11 is what the
+//!   Complex-YOLO papers report.
+
+use super::{Difficulty, EvalReport, IouSet, Metric, kitti_ap};
+use std::fmt::Write;
+
+fn pct(v: Option<f64>) -> String {
+    v.map_or_else(|| "—".to_string(), |v| format!("{v:.2}"))
+}
+
+fn metric_label(m: Metric) -> &'static str {
+    match m {
+        Metric::Image => "2D",
+        Metric::Bev => "BEV",
+        Metric::Box3d => "3D",
+    }
+}
+
+fn iou_caption(report: &EvalReport, set: IouSet) -> String {
+    let parts: Vec<String> = report
+        .config
+        .classes
+        .iter()
+        .map(|c| format!("{c} {}", set.min_overlap(c)))
+        .collect();
+    format!("{} IoU ({})", set.name(), parts.join(", "))
+}
+
+/// The whole report as Markdown; `compare` adds rows to the comparison table.
+pub fn markdown(report: &EvalReport, compare: &[EvalReport]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# KITTI object evaluation\n");
+    let _ = writeln!(
+        s,
+        "{} frames · detections: `{}` · DontCare: {} · AP as R40 (R11), percent\n",
+        report.frames,
+        report.run.model,
+        match report.config.dontcare {
+            super::DontCarePolicy::Devkit => "devkit (2D metric only)",
+            super::DontCarePolicy::AllMetrics => "all metrics (2D image rule)",
+        }
+    );
+    let few = report
+        .entries
+        .iter()
+        .any(|e| e.curve.n_gt > 0 && e.curve.n_gt < kitti_ap::N_SAMPLE_PTS);
+    if few {
+        let _ = writeln!(
+            s,
+            "> Some classes have fewer than {} ground-truth objects: the devkit's recall \
+             thresholds (one per true positive at most) cannot reach all 41 steps, so AP \
+             is understated even for perfect detections.\n",
+            kitti_ap::N_SAMPLE_PTS
+        );
+    }
+    for set in IouSet::ALL {
+        let _ = writeln!(s, "## AP, {}\n", iou_caption(report, set));
+        let _ = writeln!(
+            s,
+            "| Metric | Class | Easy | Moderate | Hard | GT (E/M/H) |"
+        );
+        let _ = writeln!(s, "|---|---|---|---|---|---|");
+        let metrics = Metric::ALL
+            .into_iter()
+            .filter(|m| report.has_2d || *m != Metric::Image);
+        for metric in metrics {
+            for class in &report.config.classes {
+                let mut cells = Vec::new();
+                let mut gts = Vec::new();
+                let mut aos = Vec::new();
+                for d in Difficulty::ALL {
+                    match report.entry(class, metric, set, d) {
+                        Some(e) => {
+                            cells.push(format!(
+                                "{} ({})",
+                                pct(e.curve.ap_r40),
+                                pct(e.curve.ap_r11)
+                            ));
+                            gts.push(e.curve.n_gt.to_string());
+                            if e.curve.aos.is_some() {
+                                aos.push(format!(
+                                    "{} ({})",
+                                    pct(e.curve.aos_r40),
+                                    pct(e.curve.aos_r11)
+                                ));
+                            }
+                        }
+                        None => {
+                            cells.push("—".into());
+                            gts.push("—".into());
+                        }
+                    }
+                }
+                let _ = writeln!(
+                    s,
+                    "| {} | {class} | {} | {} |",
+                    metric_label(metric),
+                    cells.join(" | "),
+                    gts.join("/")
+                );
+                if aos.len() == 3 {
+                    let _ = writeln!(
+                        s,
+                        "| AOS | {class} | {} | {} |",
+                        aos.join(" | "),
+                        gts.join("/")
+                    );
+                }
+            }
+        }
+        s.push('\n');
+    }
+    table41(&mut s, report);
+    table42(&mut s, report, compare);
+    s
+}
+
+fn table41(s: &mut String, report: &EvalReport) {
+    let threshold = report.table41.first().map_or(0.0, |r| r.score_threshold);
+    let _ = writeln!(
+        s,
+        "## Table 4.1: BEV IoU 0.5, score ≥ {threshold}\n\n\
+         | Class | Difficulty | TP | FP | FN | Precision | Recall | F1 | AP R40 | AP R11 |\n\
+         |---|---|---|---|---|---|---|---|---|---|"
+    );
+    for r in &report.table41 {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {:.4} | {:.4} | {:.4} | {} | {} |",
+            r.class,
+            r.difficulty.name(),
+            r.tp,
+            r.fp,
+            r.fn_,
+            r.precision,
+            r.recall,
+            r.f1,
+            pct(r.ap_r40),
+            pct(r.ap_r11)
+        );
+    }
+    s.push('\n');
+}
+
+fn table42(s: &mut String, report: &EvalReport, compare: &[EvalReport]) {
+    let classes = &report.config.classes;
+    let _ = writeln!(
+        s,
+        "## Table 4.2: comparison, BEV AP|R11 at the official IoU (easy / moderate / hard)\n"
+    );
+    let mut head = "| Model | FPS |".to_string();
+    let mut rule = "|---|---|".to_string();
+    for c in classes {
+        let _ = write!(head, " {c} |");
+        rule.push_str("---|");
+    }
+    let _ = writeln!(s, "{head}\n{rule}");
+    for r in std::iter::once(report).chain(compare) {
+        let fps = r.run.fps.map_or_else(|| "—".into(), |f| format!("{f:.1}"));
+        let mut row = format!("| {} | {fps} |", r.run.model);
+        for c in classes {
+            let v: Vec<String> = Difficulty::ALL
+                .iter()
+                .map(|&d| pct(r.ap_r11(c, Metric::Bev, IouSet::Official, d)))
+                .collect();
+            let _ = write!(row, " {} |", v.join(" / "));
+        }
+        let _ = writeln!(s, "{row}");
+    }
+}
+
+/// The report as pretty-printed JSON (every curve included).
+pub fn json(report: &EvalReport) -> String {
+    serde_json::to_string_pretty(report).unwrap_or_else(|e| format!("{{\"error\":\"{e}\"}}"))
+}
+
+/// Reads a report written by [`json`].
+pub fn from_json(text: &str) -> Result<EvalReport, serde_json::Error> {
+    serde_json::from_str(text)
+}
