@@ -1,0 +1,93 @@
+//! `cyolo synth`: simulated 64-beam LiDAR scenes (HDL-64E-like, 1.73 m above the
+//! road) written as a KITTI-format data set: `velodyne/`, `label_2/`, `calib/`,
+//! `ImageSets/{train,val}.txt` and `synth.json`. Frames are deterministic in
+//! (seed, frame index) and do not depend on the thread count.
+
+use anyhow::Context;
+use complex_yolo::synth::{self, SynthConfig};
+use std::path::PathBuf;
+
+/// Arguments of `cyolo synth`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Output directory (created); the KITTI layout is written under it.
+    #[arg(long, env = "CYOLO_SYNTH_OUT")]
+    pub out: PathBuf,
+    /// Number of frames to simulate.
+    #[arg(long, env = "CYOLO_SYNTH_FRAMES", default_value_t = 100)]
+    pub frames: usize,
+    /// Random seed: frame i depends only on (seed, i).
+    #[arg(long, env = "CYOLO_SYNTH_SEED", default_value_t = 0)]
+    pub seed: u64,
+    /// Worker threads (frames are simulated in parallel); 0 = one per core.
+    #[arg(long, env = "CYOLO_SYNTH_THREADS", default_value_t = 0)]
+    pub threads: usize,
+    /// Fraction of the frames listed in ImageSets/val.txt (deterministic shuffle by
+    /// seed); the rest go to train.txt.
+    #[arg(long, env = "CYOLO_SYNTH_VAL_FRACTION", default_value_t = 0.2)]
+    pub val_fraction: f32,
+    /// Horizontal angle between two firings of one laser, degrees. The default is the
+    /// HDL-64E's step at KITTI's 10 Hz (~120k points a frame); 0.08 is its 5 Hz step.
+    #[arg(long, env = "CYOLO_SYNTH_AZIMUTH_STEP", default_value_t = synth::DEFAULT_AZIMUTH_STEP_DEG)]
+    pub azimuth_step: f32,
+    /// Maximum range of a return, metres.
+    #[arg(long, env = "CYOLO_SYNTH_MAX_RANGE", default_value_t = 120.0)]
+    pub max_range: f32,
+    /// Sensor height above the road, metres.
+    #[arg(long, env = "CYOLO_SYNTH_SENSOR_HEIGHT", default_value_t = complex_yolo::model::SENSOR_HEIGHT)]
+    pub sensor_height: f32,
+    /// Standard deviation of the range noise, metres.
+    #[arg(long, env = "CYOLO_SYNTH_RANGE_NOISE", default_value_t = 0.02)]
+    pub range_noise: f32,
+    /// Probability that a return is lost at random (on top of weak far echoes).
+    #[arg(long, env = "CYOLO_SYNTH_DROPOUT", default_value_t = 0.07)]
+    pub dropout: f32,
+    /// Objects with fewer LiDAR points get no label (DontCare inside the image).
+    #[arg(long, env = "CYOLO_SYNTH_MIN_POINTS", default_value_t = 10)]
+    pub min_points: usize,
+}
+
+impl Args {
+    /// The library config these arguments describe.
+    pub fn config(&self) -> SynthConfig {
+        SynthConfig {
+            out: self.out.clone(),
+            frames: self.frames,
+            seed: self.seed,
+            threads: self.threads,
+            val_fraction: self.val_fraction,
+            azimuth_step_deg: self.azimuth_step,
+            max_range: self.max_range,
+            sensor_height: self.sensor_height,
+            range_noise: self.range_noise,
+            dropout: self.dropout,
+            min_points: self.min_points,
+        }
+    }
+}
+
+/// Runs `cyolo synth`: generates the data set and prints a summary with frames per
+/// second and mean points per frame.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let cfg = args.config();
+    let report = synth::generate(&cfg)
+        .with_context(|| format!("generating synthetic frames into {}", cfg.out.display()))?;
+    let labels: Vec<String> = report
+        .labels
+        .iter()
+        .map(|(c, n)| format!("{c} {n}"))
+        .collect();
+    println!(
+        "wrote {} frames to {} (train {}, val {}) in {:.2} s: {:.1} frames/s, {:.0} points/frame; labels: {}, DontCare {}",
+        report.frames,
+        cfg.out.display(),
+        report.train,
+        report.val,
+        report.seconds,
+        report.frames_per_second,
+        report.mean_points(),
+        labels.join(", "),
+        report.dont_care
+    );
+    Ok(())
+}

@@ -1,0 +1,380 @@
+//! Simulated 64-beam LiDAR scenes written in KITTI format, for tests, training and
+//! load tests.
+//!
+//! A frame is a sampled street scene (module `scene`: road, pavements, buildings, vegetation,
+//! poles, cars, vans, pedestrians, cyclists with KITTI's size statistics) scanned by a
+//! simulated Velodyne HDL-64E (module `lidar`: 64 beams from +2° to −24.9°, sensor 1.73 m
+//! above the road, 120 m range, analytic ray casting with range noise, dropouts and
+//! per-material reflectance). Frames are deterministic: frame `i` of seed `s` draws from
+//! a ChaCha8 stream seeded by `s` on stream `i`, so frames can be made in any order, on
+//! any number of threads, with identical bytes.
+//!
+//! [`generate`] writes a KITTI layout (`velodyne/`, `label_2/`, `calib/`, `ImageSets/`,
+//! `synth.json`); [`simulate_frame`] makes one frame in memory.
+
+mod lidar;
+mod scene;
+mod shapes;
+mod world;
+mod writer;
+
+use crate::geometry::Box3d;
+use crate::kitti::Calib;
+use crate::pointcloud::Point;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+pub use lidar::LidarSpec;
+pub use writer::{IMAGE_SIZE, frame_id, split};
+
+/// A simulated road-user class (KITTI label names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+pub enum SimClass {
+    /// A passenger car.
+    Car,
+    /// A van (KITTI `Van`, counted as `Car` in the usual 3-class setup).
+    Van,
+    /// A pedestrian.
+    Pedestrian,
+    /// A person riding a bicycle.
+    Cyclist,
+}
+
+impl SimClass {
+    /// Every class.
+    pub const ALL: [SimClass; 4] = [
+        SimClass::Car,
+        SimClass::Van,
+        SimClass::Pedestrian,
+        SimClass::Cyclist,
+    ];
+
+    /// The KITTI label name (`Car`, `Van`, `Pedestrian`, `Cyclist`).
+    pub fn name(self) -> &'static str {
+        match self {
+            SimClass::Car => "Car",
+            SimClass::Van => "Van",
+            SimClass::Pedestrian => "Pedestrian",
+            SimClass::Cyclist => "Cyclist",
+        }
+    }
+}
+
+impl std::fmt::Display for SimClass {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Settings of a synthetic data set.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SynthConfig {
+    /// Output folder (KITTI layout is written under it).
+    #[serde(skip)]
+    pub out: PathBuf,
+    /// Number of frames.
+    pub frames: usize,
+    /// Random seed; frame `i` depends only on (seed, i).
+    pub seed: u64,
+    /// Worker threads (0: one per available core).
+    #[serde(skip)]
+    pub threads: usize,
+    /// Fraction of frames listed in `ImageSets/val.txt` (the rest in `train.txt`).
+    pub val_fraction: f32,
+    /// Horizontal angle between firings of one laser, degrees.
+    pub azimuth_step_deg: f32,
+    /// Maximum range, metres.
+    pub max_range: f32,
+    /// Sensor height above the road, metres.
+    pub sensor_height: f32,
+    /// Standard deviation of the range noise, metres.
+    pub range_noise: f32,
+    /// Probability that a return is lost at random.
+    pub dropout: f32,
+    /// Objects with fewer LiDAR points are not labelled (written as `DontCare` when
+    /// inside the camera image).
+    pub min_points: usize,
+}
+
+impl Default for SynthConfig {
+    fn default() -> Self {
+        SynthConfig {
+            out: PathBuf::from("synth"),
+            frames: 100,
+            seed: 0,
+            threads: 0,
+            val_fraction: 0.2,
+            azimuth_step_deg: DEFAULT_AZIMUTH_STEP_DEG,
+            max_range: 120.0,
+            sensor_height: crate::model::SENSOR_HEIGHT,
+            range_noise: 0.02,
+            dropout: 0.07,
+            min_points: 10,
+        }
+    }
+}
+
+/// Default azimuth step, degrees: the HDL-64E's horizontal resolution at KITTI's 10 Hz
+/// spin rate (real KITTI frames hold about 1,800–2,300 points per laser and ~120k in
+/// all; the 0.08° data-sheet value is for 5 Hz and gives about twice that).
+pub const DEFAULT_AZIMUTH_STEP_DEG: f32 = 0.16;
+
+impl SynthConfig {
+    /// The simulated sensor.
+    pub fn lidar(&self) -> LidarSpec {
+        LidarSpec::hdl64e(
+            self.azimuth_step_deg,
+            self.max_range,
+            self.range_noise,
+            self.dropout,
+        )
+    }
+
+    /// Checks that every setting is usable.
+    ///
+    /// # Errors
+    ///
+    /// [`SynthError::Config`] naming the first bad setting.
+    pub fn validate(&self) -> Result<(), SynthError> {
+        let bad = |what: &str| Err(SynthError::Config(what.to_string()));
+        if self.frames == 0 {
+            return bad("frames must be at least 1");
+        }
+        if !(0.0..=1.0).contains(&self.val_fraction) {
+            return bad("val fraction must lie in [0, 1]");
+        }
+        if !(self.azimuth_step_deg >= 0.01 && self.azimuth_step_deg <= 10.0) {
+            return bad("azimuth step must lie in [0.01, 10] degrees");
+        }
+        if !(self.max_range >= 5.0 && self.max_range <= 1000.0) {
+            return bad("max range must lie in [5, 1000] m");
+        }
+        if !(self.sensor_height > 0.2 && self.sensor_height < 10.0) {
+            return bad("sensor height must lie in (0.2, 10) m");
+        }
+        if !(self.range_noise >= 0.0 && self.range_noise < 1.0) {
+            return bad("range noise must lie in [0, 1) m");
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return bad("dropout must lie in [0, 1)");
+        }
+        Ok(())
+    }
+}
+
+/// A labelled road user of a simulated frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SimObject {
+    /// Its class.
+    pub class: SimClass,
+    /// Its box in the LiDAR frame (centre, size, yaw).
+    pub box3d: Box3d,
+    /// KITTI occlusion level from the fraction of its rays blocked by something nearer:
+    /// 0 (< 15 %), 1 (< 50 %), 2 (more).
+    pub occlusion: u8,
+    /// Fraction of the rays through the object stopped by something nearer.
+    pub blocked_fraction: f32,
+    /// LiDAR points returned from the object.
+    pub points_on: usize,
+}
+
+/// One simulated revolution: the points and every road user in the scene (also the
+/// ones outside the camera's view or hidden; see [`SimObject::points_on`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimFrame {
+    /// Frame index.
+    pub index: usize,
+    /// The returned points (LiDAR frame, reflectance in [0, 1]).
+    pub points: Vec<Point>,
+    /// The road users.
+    pub objects: Vec<SimObject>,
+}
+
+/// What [`generate`] made.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SynthReport {
+    /// Frames written.
+    pub frames: usize,
+    /// Points over all frames.
+    pub points: usize,
+    /// Labelled objects (not `DontCare`) per class name, in [`SimClass::ALL`] order.
+    pub labels: Vec<(String, usize)>,
+    /// `DontCare` lines written.
+    pub dont_care: usize,
+    /// Frames in `train.txt` / `val.txt`.
+    pub train: usize,
+    /// Frames in `val.txt`.
+    pub val: usize,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+    /// Frames per second over the whole run (simulation and writing).
+    pub frames_per_second: f64,
+}
+
+impl SynthReport {
+    /// Mean points per frame.
+    pub fn mean_points(&self) -> f64 {
+        self.points as f64 / self.frames.max(1) as f64
+    }
+}
+
+/// Why [`generate`] failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    /// A setting is out of range.
+    #[error("invalid synth config: {0}")]
+    Config(String),
+    /// A file or folder could not be written.
+    #[error("cannot write {}: {source}", path.display())]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// `synth.json` could not be serialised.
+    #[error("cannot serialise synth.json: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+/// The random stream of frame `index`.
+fn frame_rng(seed: u64, index: usize) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(index as u64);
+    rng
+}
+
+/// Occlusion level from the blocked fraction of an object's rays.
+fn occlusion_level(blocked: f32) -> u8 {
+    if blocked < 0.15 {
+        0
+    } else if blocked < 0.5 {
+        1
+    } else {
+        2
+    }
+}
+
+/// Simulates frame `index` of `cfg` (settings are used as given; see
+/// [`SynthConfig::validate`]). Deterministic in (`cfg`, `index`).
+pub fn simulate_frame(cfg: &SynthConfig, index: usize) -> SimFrame {
+    let mut rng = frame_rng(cfg.seed, index);
+    let scene = scene::sample(&mut rng, cfg.sensor_height);
+    let scan = lidar::scan(&cfg.lidar(), &scene.world, &mut rng);
+    let objects = scene
+        .objects
+        .iter()
+        .zip(&scan.objects)
+        .map(|(o, r)| SimObject {
+            class: o.class,
+            box3d: o.box3d,
+            occlusion: occlusion_level(r.blocked_fraction()),
+            blocked_fraction: r.blocked_fraction(),
+            points_on: r.points as usize,
+        })
+        .collect();
+    SimFrame {
+        index,
+        points: scan.points,
+        objects,
+    }
+}
+
+/// Number of worker threads for `cfg`: its setting, or one per available core, and
+/// never more than there are frames.
+fn worker_threads(cfg: &SynthConfig) -> usize {
+    let t = if cfg.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        cfg.threads
+    };
+    t.clamp(1, cfg.frames.max(1))
+}
+
+/// Simulates every frame of `cfg` on `cfg.threads` threads and writes the KITTI layout
+/// under `cfg.out`: `velodyne/%06d.bin`, `label_2/%06d.txt`, `calib/%06d.txt`
+/// ([`Calib::typical`]), `ImageSets/{train,val}.txt` ([`split`]) and `synth.json`.
+/// The files depend only on the config, not on the thread count.
+///
+/// # Errors
+///
+/// [`SynthError::Config`] for bad settings, [`SynthError::Io`] when a file cannot be
+/// written.
+pub fn generate(cfg: &SynthConfig) -> Result<SynthReport, SynthError> {
+    cfg.validate()?;
+    let start = Instant::now();
+    writer::create_layout(&cfg.out)?;
+    let calib = Calib::typical();
+    let calib_text = calib.to_kitti_string();
+    let next = AtomicUsize::new(0);
+    let failed = Mutex::new(None::<SynthError>);
+    let totals = Mutex::new(writer::FrameCounts::default());
+    std::thread::scope(|s| {
+        for _ in 0..worker_threads(cfg) {
+            s.spawn(|| {
+                let mut local = writer::FrameCounts::default();
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= cfg.frames {
+                        break;
+                    }
+                    let frame = simulate_frame(cfg, i);
+                    match writer::write_frame(&cfg.out, &frame, &calib, &calib_text, cfg.min_points)
+                    {
+                        Ok(c) => {
+                            local.points += c.points;
+                            local.dont_care += c.dont_care;
+                            for k in 0..4 {
+                                local.labels[k] += c.labels[k];
+                            }
+                        }
+                        Err(e) => {
+                            // Stop every worker; keep the first error.
+                            next.store(cfg.frames, Ordering::Relaxed);
+                            let mut f = failed.lock().unwrap_or_else(|p| p.into_inner());
+                            f.get_or_insert(e);
+                            break;
+                        }
+                    }
+                }
+                let mut t = totals.lock().unwrap_or_else(|p| p.into_inner());
+                t.points += local.points;
+                t.dont_care += local.dont_care;
+                for k in 0..4 {
+                    t.labels[k] += local.labels[k];
+                }
+            });
+        }
+    });
+    if let Some(e) = failed.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(e);
+    }
+    let totals = totals.into_inner().unwrap_or_else(|p| p.into_inner());
+    let (train, val) = split(cfg.frames, cfg.seed, cfg.val_fraction);
+    writer::write_split(&cfg.out, &train, &val)?;
+    writer::write_manifest(&cfg.out, cfg, train.len(), val.len())?;
+    let seconds = start.elapsed().as_secs_f64();
+    Ok(SynthReport {
+        frames: cfg.frames,
+        points: totals.points,
+        labels: SimClass::ALL
+            .iter()
+            .zip(totals.labels)
+            .map(|(c, n)| (c.name().to_string(), n))
+            .collect(),
+        dont_care: totals.dont_care,
+        train: train.len(),
+        val: val.len(),
+        seconds,
+        frames_per_second: cfg.frames as f64 / seconds.max(1e-9),
+    })
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,229 @@
+//! KITTI output: `velodyne/%06d.bin`, `label_2/%06d.txt`, `calib/%06d.txt`,
+//! `ImageSets/{train,val}.txt` and `synth.json`.
+//!
+//! Labels are in the rectified camera frame of [`Calib::typical`] with KITTI's image
+//! size (1242 × 375): an object gets a label line when it lies inside the camera image
+//! and has at least `min_points` LiDAR points; one inside the image with fewer points is
+//! written as `DontCare` (its 2D box only), one outside the image is left out.
+
+use super::{SimFrame, SynthConfig, SynthError};
+use crate::kitti::{self, Calib, Label};
+use crate::pointcloud;
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use std::path::{Path, PathBuf};
+
+/// KITTI's image size (width, height), pixels.
+pub const IMAGE_SIZE: (u32, u32) = (1242, 375);
+
+/// Sub-folders of the layout.
+pub const FOLDERS: [&str; 4] = ["velodyne", "label_2", "calib", "ImageSets"];
+
+/// What one written frame holds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FrameCounts {
+    /// Points in the `.bin`.
+    pub points: usize,
+    /// Labelled objects per class, in [`super::SimClass::ALL`] order.
+    pub labels: [usize; 4],
+    /// `DontCare` lines.
+    pub dont_care: usize,
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SynthError + '_ {
+    move |source| SynthError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Writes `bytes` to `path`.
+pub fn write(path: &Path, bytes: &[u8]) -> Result<(), SynthError> {
+    std::fs::write(path, bytes).map_err(io(path))
+}
+
+/// Creates the layout's folders under `out`.
+pub fn create_layout(out: &Path) -> Result<(), SynthError> {
+    for f in FOLDERS {
+        let p = out.join(f);
+        std::fs::create_dir_all(&p).map_err(io(&p))?;
+    }
+    Ok(())
+}
+
+/// KITTI's file stem of frame `index` (`000042`).
+pub fn frame_id(index: usize) -> String {
+    format!("{index:06}")
+}
+
+/// True when a projected 2D box has some area inside the image.
+fn in_image(bbox: &[f32; 4]) -> bool {
+    let (w, h) = (IMAGE_SIZE.0 as f32, IMAGE_SIZE.1 as f32);
+    let [l, t, r, b] = *bbox;
+    r - l >= 1.0 && b - t >= 1.0 && r > 0.0 && l < w && b > 0.0 && t < h
+}
+
+/// The label lines of a frame (see the module docs for which objects get one).
+pub fn frame_labels(
+    frame: &SimFrame,
+    calib: &Calib,
+    min_points: usize,
+) -> (Vec<Label>, FrameCounts) {
+    let mut counts = FrameCounts {
+        points: frame.points.len(),
+        ..FrameCounts::default()
+    };
+    let mut labels = Vec::new();
+    let mut dont_care = Vec::new();
+    for o in &frame.objects {
+        // Only boxes ahead of the camera can be seen in the image.
+        let cam = calib.velo_to_rect([o.box3d.x as f64, o.box3d.y as f64, o.box3d.z as f64]);
+        if cam[2] < 1.0 {
+            continue;
+        }
+        let mut label = kitti::box_to_label(&o.box3d, o.class.name(), None, calib, IMAGE_SIZE);
+        if !in_image(&label.bbox) || label.truncated >= 0.95 {
+            continue;
+        }
+        if o.points_on >= min_points {
+            label.occluded = o.occlusion;
+            let k = super::SimClass::ALL
+                .iter()
+                .position(|c| *c == o.class)
+                .unwrap_or(0);
+            counts.labels[k] += 1;
+            labels.push(label);
+        } else {
+            dont_care.push(Label {
+                kind: "DontCare".to_string(),
+                truncated: -1.0,
+                occluded: 3,
+                alpha: -10.0,
+                bbox: label.bbox,
+                h: -1.0,
+                w: -1.0,
+                l: -1.0,
+                location: [-1000.0, -1000.0, -1000.0],
+                rotation_y: -10.0,
+                score: None,
+            });
+        }
+    }
+    counts.dont_care = dont_care.len();
+    labels.extend(dont_care);
+    (labels, counts)
+}
+
+/// Writes one frame's `.bin`, label and calib files.
+pub fn write_frame(
+    out: &Path,
+    frame: &SimFrame,
+    calib: &Calib,
+    calib_text: &str,
+    min_points: usize,
+) -> Result<FrameCounts, SynthError> {
+    let id = frame_id(frame.index);
+    write(
+        &out.join("velodyne").join(format!("{id}.bin")),
+        &pointcloud::to_bytes(&frame.points),
+    )?;
+    let (labels, counts) = frame_labels(frame, calib, min_points);
+    let mut text = String::new();
+    for l in &labels {
+        text.push_str(&l.to_line());
+        text.push('\n');
+    }
+    write(
+        &out.join("label_2").join(format!("{id}.txt")),
+        text.as_bytes(),
+    )?;
+    write(
+        &out.join("calib").join(format!("{id}.txt")),
+        calib_text.as_bytes(),
+    )?;
+    Ok(counts)
+}
+
+/// The deterministic train / val split: a seeded shuffle, the first
+/// `round(frames · val_fraction)` frames go to val; both lists sorted.
+pub fn split(frames: usize, seed: u64, val_fraction: f32) -> (Vec<usize>, Vec<usize>) {
+    let mut ids: Vec<usize> = (0..frames).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(u64::MAX);
+    ids.shuffle(&mut rng);
+    let n_val = ((frames as f64 * val_fraction as f64).round() as usize).min(frames);
+    let mut val = ids[..n_val].to_vec();
+    let mut train = ids[n_val..].to_vec();
+    val.sort_unstable();
+    train.sort_unstable();
+    (train, val)
+}
+
+/// Writes `ImageSets/train.txt` and `val.txt`.
+pub fn write_split(out: &Path, train: &[usize], val: &[usize]) -> Result<(), SynthError> {
+    for (name, ids) in [("train", train), ("val", val)] {
+        let text: String = ids.iter().map(|&i| frame_id(i) + "\n").collect();
+        write(
+            &out.join("ImageSets").join(format!("{name}.txt")),
+            text.as_bytes(),
+        )?;
+    }
+    Ok(())
+}
+
+/// The sensor part of `synth.json`.
+#[derive(serde::Serialize)]
+struct LidarManifest<'a> {
+    model: &'a str,
+    beams: usize,
+    elevations_deg: &'a [f32],
+    columns: usize,
+    min_range: f32,
+}
+
+/// `synth.json` (serialised from typed fields so `f32`s print as written).
+#[derive(serde::Serialize)]
+struct Manifest<'a> {
+    generator: &'a str,
+    version: &'a str,
+    config: &'a SynthConfig,
+    lidar: LidarManifest<'a>,
+    image_size: [u32; 2],
+    calib: &'a str,
+    split: SplitSizes,
+}
+
+#[derive(serde::Serialize)]
+struct SplitSizes {
+    train: usize,
+    val: usize,
+}
+
+/// Writes `synth.json`: the generator, the config, the sensor and the split sizes.
+pub fn write_manifest(
+    out: &Path,
+    cfg: &SynthConfig,
+    train: usize,
+    val: usize,
+) -> Result<PathBuf, SynthError> {
+    let lidar = cfg.lidar();
+    let manifest = Manifest {
+        generator: "complex-yolo synth",
+        version: env!("CARGO_PKG_VERSION"),
+        config: cfg,
+        lidar: LidarManifest {
+            model: "simulated Velodyne HDL-64E",
+            beams: lidar.elevations_deg.len(),
+            elevations_deg: &lidar.elevations_deg,
+            columns: lidar.columns(),
+            min_range: lidar.min_range,
+        },
+        image_size: [IMAGE_SIZE.0, IMAGE_SIZE.1],
+        calib: "typical KITTI values (Calib::typical)",
+        split: SplitSizes { train, val },
+    };
+    let path = out.join("synth.json");
+    write(&path, serde_json::to_string_pretty(&manifest)?.as_bytes())?;
+    Ok(path)
+}
