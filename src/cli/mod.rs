@@ -1,0 +1,196 @@
+//! The `cyolo` command line: `serve`, `detect`, `bev`, `info`, `synth`, `eval`,
+//! `render`, and with the `train` feature `export` and `train`.
+//!
+//! Every flag has an environment variable (`CYOLO_...`), shown in `--help`.
+
+mod bev;
+mod detect;
+mod eval;
+#[cfg(feature = "train")]
+mod export;
+mod info;
+mod render;
+mod serve;
+mod synth;
+mod train;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand, ValueEnum};
+use complex_yolo::engine::{Device, EngineConfig};
+use complex_yolo::model::ModelMeta;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// The model file used when `--model` is not given.
+pub const DEFAULT_MODEL: &str = "models/complex-yolo-v1.onnx";
+
+/// Real-time 3D object detection on LiDAR point clouds (Complex YOLOv1).
+#[derive(Parser, Debug)]
+#[command(name = "cyolo", version, about, propagate_version = true)]
+struct Cli {
+    /// Log output: `pretty` for people, `json` for log collectors (filter with RUST_LOG).
+    #[arg(long, env = "CYOLO_LOG_FORMAT", value_enum, default_value_t = LogFormat::Pretty, global = true)]
+    log_format: LogFormat,
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// Log output format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum LogFormat {
+    /// Human-readable lines.
+    Pretty,
+    /// One JSON object a line.
+    Json,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Serve the detection API over HTTP (graceful shutdown on SIGTERM / Ctrl-C).
+    Serve(serve::Args),
+    /// Detect objects in one KITTI .bin frame and print them (JSON or KITTI labels).
+    Detect(detect::Args),
+    /// Encode frames to BEV tensors (raw little-endian f32 NCHW) and time the encoders.
+    Bev(bev::Args),
+    /// Describe a model file: metadata, inputs and outputs, parameters, nodes.
+    Info(info::Args),
+    /// Write simulated 64-beam LiDAR scenes in KITTI format.
+    Synth(synth::Args),
+    /// Evaluate detections with the KITTI metric (AP BEV / 3D, R11 / R40).
+    Eval(eval::Args),
+    /// Render frames and boxes to PNG.
+    Render(render::Args),
+    /// Export a checkpoint or a random network to an ONNX model with metadata.
+    #[cfg(feature = "train")]
+    Export(export::Args),
+    /// Train Complex-YOLOv1 (needs the `train` feature).
+    Train(train::Args),
+}
+
+/// Inference flags shared by `serve` and `detect`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct EngineArgs {
+    /// Execution device: cpu, cuda (needs the `cuda` build) or auto (CUDA when available).
+    #[arg(long, env = "CYOLO_DEVICE", default_value = "auto")]
+    pub device: Device,
+    /// ONNX Runtime threads inside one operator, per worker (0: ONNX Runtime's default).
+    #[arg(long, env = "CYOLO_INTRA_THREADS", default_value_t = 0)]
+    pub intra_threads: usize,
+    /// Inference worker threads, each with its own session.
+    #[arg(long, env = "CYOLO_WORKERS", default_value_t = 1)]
+    pub workers: usize,
+    /// Frames that may wait for inference; beyond this requests get 503 at once.
+    #[arg(long, env = "CYOLO_QUEUE_SIZE", default_value_t = 16)]
+    pub queue_size: usize,
+    /// Largest micro-batch of frames run together.
+    #[arg(long, env = "CYOLO_MAX_BATCH", default_value_t = 1)]
+    pub max_batch: usize,
+    /// How long a worker waits for a micro-batch to fill, milliseconds.
+    #[arg(long, env = "CYOLO_BATCH_WAIT_MS", default_value_t = 2)]
+    pub batch_wait_ms: u64,
+    /// ONNX Runtime 1.31 library (default: CYOLO_ORT_LIB, ORT_DYLIB_PATH,
+    /// third_party/onnxruntime/libonnxruntime.so here or next to the executable).
+    #[arg(long, env = "CYOLO_ORT_LIB")]
+    pub ort_lib: Option<PathBuf>,
+}
+
+impl EngineArgs {
+    /// The engine configuration.
+    pub fn config(&self) -> EngineConfig {
+        EngineConfig {
+            device: self.device,
+            intra_threads: self.intra_threads,
+            workers: self.workers,
+            queue_size: self.queue_size,
+            max_batch: self.max_batch,
+            batch_wait: Duration::from_millis(self.batch_wait_ms),
+        }
+    }
+
+    /// Loads ONNX Runtime (from `--ort-lib` or the default places).
+    pub fn init_runtime(&self) -> anyhow::Result<PathBuf> {
+        Ok(complex_yolo::engine::init_runtime(self.ort_lib.as_deref())?)
+    }
+}
+
+/// Reads a model's `complex_yolo` metadata without ONNX Runtime.
+pub fn read_meta(path: &Path) -> anyhow::Result<ModelMeta> {
+    let info = complex_yolo::onnx::ModelInfo::read(path)
+        .with_context(|| format!("cannot read model {}", path.display()))?;
+    let json = info
+        .metadata
+        .get(complex_yolo::model::METADATA_KEY)
+        .ok_or(complex_yolo::model::MetaError::Missing)
+        .with_context(|| format!("model {}", path.display()))?;
+    ModelMeta::from_json(json).with_context(|| format!("model {}", path.display()))
+}
+
+fn init_logging(format: LogFormat) {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    let _ = match format {
+        LogFormat::Pretty => builder.try_init(),
+        LogFormat::Json => builder.json().flatten_event(true).try_init(),
+    };
+}
+
+/// Parses the command line and runs the command.
+pub fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    init_logging(cli.log_format);
+    match cli.command {
+        Command::Serve(a) => serve::run(a),
+        Command::Detect(a) => detect::run(a),
+        Command::Bev(a) => bev::run(a),
+        Command::Info(a) => info::run(a),
+        Command::Synth(a) => synth::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Render(a) => render::run(a),
+        #[cfg(feature = "train")]
+        Command::Export(a) => export::run(a),
+        Command::Train(a) => train::run(a),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn command_line_is_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn every_flag_has_an_env_var() {
+        fn walk(cmd: &clap::Command, path: &str) {
+            for arg in cmd.get_arguments() {
+                let id = arg.get_id().as_str();
+                if arg.is_positional() || ["help", "version"].contains(&id) {
+                    continue;
+                }
+                assert!(arg.get_env().is_some(), "{path} --{id} has no env var");
+                assert!(arg.get_help().is_some(), "{path} --{id} has no help");
+            }
+            for sub in cmd.get_subcommands() {
+                walk(sub, &format!("{path} {}", sub.get_name()));
+            }
+        }
+        walk(&Cli::command(), "cyolo");
+    }
+
+    #[test]
+    fn serve_defaults() {
+        let cli = Cli::try_parse_from(["cyolo", "serve"]).unwrap();
+        let Command::Serve(a) = cli.command else {
+            panic!()
+        };
+        assert_eq!(a.http_addr.to_string(), "0.0.0.0:8080");
+        assert_eq!(a.model, PathBuf::from(DEFAULT_MODEL));
+        assert_eq!(a.engine.device, Device::Auto);
+    }
+}

@@ -1,0 +1,130 @@
+//! `cyolo serve`: the detection service (HTTP now; the gRPC address is reserved).
+
+use super::{DEFAULT_MODEL, EngineArgs};
+use anyhow::Context;
+use complex_yolo::engine::{BatchObserver, Engine};
+use complex_yolo::http::{self, AppState, HttpConfig};
+use complex_yolo::kitti::Calib;
+use complex_yolo::metrics::Metrics;
+use complex_yolo::pipeline::{Pipeline, PipelineConfig};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Arguments of `cyolo serve`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// ONNX model file with `complex_yolo` metadata.
+    #[arg(long, env = "CYOLO_MODEL", default_value = DEFAULT_MODEL)]
+    pub model: PathBuf,
+    /// HTTP listen address.
+    #[arg(long, env = "CYOLO_HTTP_ADDR", default_value = "0.0.0.0:8080")]
+    pub http_addr: SocketAddr,
+    /// gRPC listen address. Reserved: this build does not serve gRPC yet; the value is
+    /// accepted and ignored (a warning is logged).
+    #[arg(long, env = "CYOLO_GRPC_ADDR")]
+    pub grpc_addr: Option<SocketAddr>,
+    #[command(flatten)]
+    pub engine: EngineArgs,
+    /// Frames with more points are refused with 413.
+    #[arg(long, env = "CYOLO_MAX_POINTS", default_value_t = 400_000)]
+    pub max_points: usize,
+    /// Largest request body, bytes; larger bodies get 413.
+    #[arg(long, env = "CYOLO_BODY_LIMIT", default_value_t = http::DEFAULT_BODY_LIMIT)]
+    pub body_limit: usize,
+    /// A frame not answered within this many milliseconds gets 504.
+    #[arg(long, env = "CYOLO_REQUEST_TIMEOUT_MS", default_value_t = 10_000)]
+    pub request_timeout_ms: u64,
+    /// KITTI calib file for `?format=kitti` answers (default: the typical KITTI calibration).
+    #[arg(long, env = "CYOLO_CALIB")]
+    pub calib: Option<PathBuf>,
+    /// Wait at most this many seconds for the warm-up before serving (0: serve at once;
+    /// /readyz answers 503 until warm).
+    #[arg(long, env = "CYOLO_WARMUP_WAIT_S", default_value_t = 0)]
+    pub warmup_wait_s: u64,
+}
+
+/// Installs the SIGINT / SIGTERM handlers at once (so a signal during model loading is
+/// not lost) and returns the future that resolves on the first of them. Needs a tokio
+/// runtime context.
+#[cfg(unix)]
+fn shutdown_signal() -> anyhow::Result<impl std::future::Future<Output = ()> + Send + 'static> {
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut int = signal(SignalKind::interrupt()).context("cannot install the SIGINT handler")?;
+    let mut term = signal(SignalKind::terminate()).context("cannot install the SIGTERM handler")?;
+    Ok(async move {
+        tokio::select! {
+            _ = int.recv() => tracing::info!("SIGINT: shutting down"),
+            _ = term.recv() => tracing::info!("SIGTERM: shutting down"),
+        }
+    })
+}
+
+/// Resolves on Ctrl-C.
+#[cfg(not(unix))]
+fn shutdown_signal() -> anyhow::Result<impl std::future::Future<Output = ()> + Send + 'static> {
+    Ok(async {
+        let _ = tokio::signal::ctrl_c().await;
+        tracing::info!("Ctrl-C: shutting down");
+    })
+}
+
+/// Runs `cyolo serve`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .thread_name("cyolo-http")
+        .build()?;
+    let shutdown = {
+        let _guard = rt.enter();
+        shutdown_signal()?
+    };
+    if let Some(addr) = args.grpc_addr {
+        tracing::warn!(%addr, "--grpc-addr is reserved: gRPC is not served by this build");
+    }
+    let lib = args.engine.init_runtime()?;
+    tracing::info!(lib = %lib.display(), "ONNX Runtime");
+    let calib = match &args.calib {
+        Some(p) => Some(Calib::load(p).with_context(|| format!("calib {}", p.display()))?),
+        None => None,
+    };
+    let metrics = Arc::new(Metrics::new()?);
+    let m = metrics.clone();
+    let observer: BatchObserver = Arc::new(move |b| m.observe_batch(b.size));
+    let engine = Arc::new(Engine::start(
+        &args.model,
+        args.engine.config(),
+        Some(observer),
+    )?);
+    if args.warmup_wait_s > 0 && !engine.wait_ready(Duration::from_secs(args.warmup_wait_s)) {
+        tracing::warn!("warm-up not finished; serving anyway (/readyz is 503 until it is)");
+    }
+    let pipeline = Arc::new(Pipeline::new(
+        engine.clone(),
+        PipelineConfig {
+            max_points: args.max_points,
+            timeout: Duration::from_millis(args.request_timeout_ms),
+        },
+    ));
+    let state = AppState::new(
+        pipeline,
+        metrics,
+        HttpConfig {
+            body_limit: args.body_limit,
+            calib,
+            ..HttpConfig::default()
+        },
+    );
+    rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind(args.http_addr)
+            .await
+            .with_context(|| format!("cannot listen on {}", args.http_addr))?;
+        http::serve(listener, state, shutdown).await?;
+        anyhow::Ok(())
+    })?;
+    // Every accepted request has been answered; let the workers finish and exit.
+    engine.shutdown();
+    tracing::info!("stopped");
+    Ok(())
+}

@@ -1,0 +1,473 @@
+//! ONNX Runtime inference: finding and loading the runtime library, one session per
+//! model file ([`OnnxModel`]), and the worker pool that serves frames ([`Engine`]).
+//!
+//! The model file is self-describing: [`OnnxModel::load`] reads the `complex_yolo`
+//! entry of its `metadata_props` ([`crate::model::ModelMeta`]) and checks it against
+//! the session's real inputs and outputs, so a model whose metadata is missing or
+//! inconsistent is refused with an error naming what is wrong.
+//!
+//! The [`Engine`] owns dedicated std threads, each with its own session, fed by a
+//! bounded queue: a full queue is reported at once ([`EngineError::QueueFull`]), jobs
+//! are micro-batched (up to `max_batch` frames, waiting at most `batch_wait` for the
+//! batch to fill), and every accepted job is answered through its oneshot channel.
+
+mod pool;
+#[cfg(test)]
+pub(crate) mod testmodel;
+
+pub use pool::{BatchObserver, BatchStats, Engine, JobOutput, Refused};
+
+use crate::model::{INPUT_NAME, METADATA_KEY, MetaError, ModelMeta, Shape};
+use ort::session::Session;
+use ort::value::{TensorRef, ValueType};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, OnceLock};
+use std::time::Duration;
+
+/// The ONNX Runtime version this build targets (`ort` 2.0.0-rc.15, C API 31).
+pub const ORT_VERSION: &str = "1.31";
+/// Environment variables consulted, in order, for the runtime library path.
+pub const ORT_LIB_ENV: [&str; 2] = ["CYOLO_ORT_LIB", "ORT_DYLIB_PATH"];
+
+/// What can go wrong loading the runtime, a model, or running inference.
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError {
+    /// No candidate path for the runtime library exists.
+    #[error(
+        "ONNX Runtime {ORT_VERSION} library not found (tried {tried}); set CYOLO_ORT_LIB or pass --ort-lib"
+    )]
+    RuntimeNotFound {
+        /// The candidate paths, comma separated.
+        tried: String,
+    },
+    /// The runtime library exists but could not be loaded.
+    #[error("cannot load ONNX Runtime from `{path}` (expected version {ORT_VERSION}): {message}")]
+    Runtime {
+        /// The library path.
+        path: PathBuf,
+        /// Why loading failed.
+        message: String,
+    },
+    /// ONNX Runtime could not open or parse the model file.
+    #[error("cannot load model `{path}`: {message}")]
+    Model {
+        /// The model path.
+        path: PathBuf,
+        /// ONNX Runtime's reason.
+        message: String,
+    },
+    /// The model's `complex_yolo` metadata is missing, invalid or inconsistent with its tensors.
+    #[error("model `{path}` refused: {source}")]
+    Meta {
+        /// The model path.
+        path: PathBuf,
+        /// What is wrong.
+        #[source]
+        source: MetaError,
+    },
+    /// The requested device is not available.
+    #[error("device: {0}")]
+    Device(String),
+    /// The input handed to [`OnnxModel::run`] does not fit the model.
+    #[error("bad input: {0}")]
+    Input(String),
+    /// ONNX Runtime failed while running the graph.
+    #[error("inference failed: {0}")]
+    Inference(String),
+    /// The job queue is full; retry later.
+    #[error("inference queue is full")]
+    QueueFull,
+    /// The worker pool has stopped.
+    #[error("inference workers have stopped")]
+    Stopped,
+}
+
+/// Where inference runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Device {
+    /// ONNX Runtime's CPU provider.
+    Cpu,
+    /// The CUDA provider (needs the `cuda` cargo feature and a GPU build of the runtime).
+    Cuda,
+    /// CUDA when it can be registered, otherwise CPU.
+    #[default]
+    Auto,
+}
+
+impl std::fmt::Display for Device {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Device::Cpu => "cpu",
+            Device::Cuda => "cuda",
+            Device::Auto => "auto",
+        })
+    }
+}
+
+impl std::str::FromStr for Device {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.to_ascii_lowercase().as_str() {
+            "cpu" => Ok(Device::Cpu),
+            "cuda" | "gpu" => Ok(Device::Cuda),
+            "auto" => Ok(Device::Auto),
+            other => Err(format!(
+                "unknown device `{other}` (expected cpu, cuda or auto)"
+            )),
+        }
+    }
+}
+
+/// Inference settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EngineConfig {
+    /// Requested device; [`OnnxModel::device`] tells which one is used.
+    pub device: Device,
+    /// Threads ONNX Runtime uses inside one operator, per session (0: its default).
+    pub intra_threads: usize,
+    /// Worker threads, each owning one session.
+    pub workers: usize,
+    /// Jobs that may wait in the queue before submissions are refused.
+    pub queue_size: usize,
+    /// Largest micro-batch.
+    pub max_batch: usize,
+    /// How long a worker waits for a batch to fill after its first job.
+    pub batch_wait: Duration,
+}
+
+impl Default for EngineConfig {
+    fn default() -> Self {
+        EngineConfig {
+            device: Device::Auto,
+            intra_threads: 0,
+            workers: 1,
+            queue_size: 16,
+            max_batch: 1,
+            batch_wait: Duration::from_millis(2),
+        }
+    }
+}
+
+/// Name and shape of one model tensor (`None` for a dynamic axis).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TensorInfo {
+    /// Tensor name.
+    pub name: String,
+    /// Dimensions; `None` where dynamic.
+    pub shape: Shape,
+}
+
+/// One head's raw output for the whole batch: `[batch, channels, h, w]`, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeadOutput {
+    /// The values.
+    pub data: Vec<f32>,
+    /// `[batch, channels, h, w]`.
+    pub shape: [usize; 4],
+}
+
+impl HeadOutput {
+    /// The values of batch item `b` (`channels · h · w` of them), if it exists.
+    pub fn item(&self, b: usize) -> Option<&[f32]> {
+        let n = self.shape[1] * self.shape[2] * self.shape[3];
+        self.data.get(b * n..(b + 1) * n)
+    }
+}
+
+static RUNTIME: OnceLock<(PathBuf, ort::environment::Environment)> = OnceLock::new();
+static RUNTIME_INIT: Mutex<()> = Mutex::new(());
+
+/// The runtime library candidates, in the order [`init_runtime`] tries them.
+pub fn runtime_candidates(explicit: Option<&Path>) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    if let Some(p) = explicit {
+        out.push(p.to_path_buf());
+        return out;
+    }
+    for var in ORT_LIB_ENV {
+        if let Some(v) = std::env::var_os(var).filter(|v| !v.is_empty()) {
+            out.push(PathBuf::from(v));
+        }
+    }
+    let lib = "libonnxruntime.so";
+    out.push(Path::new("third_party/onnxruntime").join(lib));
+    if let Ok(exe) = std::env::current_exe()
+        && let Some(dir) = exe.parent()
+    {
+        out.push(dir.join("../lib").join(lib));
+        out.push(dir.join("../../third_party/onnxruntime").join(lib));
+    }
+    out
+}
+
+/// The first existing [`runtime_candidates`] entry, canonicalised, without loading it.
+pub fn locate_runtime(explicit: Option<&Path>) -> Result<PathBuf, EngineError> {
+    let candidates = runtime_candidates(explicit);
+    let Some(path) = candidates.iter().find(|p| p.is_file()) else {
+        return Err(EngineError::RuntimeNotFound {
+            tried: candidates
+                .iter()
+                .map(|p| format!("`{}`", p.display()))
+                .collect::<Vec<_>>()
+                .join(", "),
+        });
+    };
+    Ok(std::fs::canonicalize(path).unwrap_or_else(|_| path.clone()))
+}
+
+/// Finds and loads the ONNX Runtime shared library once per process and returns its path.
+///
+/// Order: `explicit` (the `--ort-lib` flag), `CYOLO_ORT_LIB`, `ORT_DYLIB_PATH`,
+/// `third_party/onnxruntime/libonnxruntime.so` under the current directory, then next to
+/// the executable (`<exe>/../lib/`, `<exe>/../../third_party/onnxruntime/`). The first
+/// candidate that exists is loaded; a missing or wrong library is an error naming the
+/// path and the expected version, never a panic. Later calls return the loaded path.
+pub fn init_runtime(explicit: Option<&Path>) -> Result<PathBuf, EngineError> {
+    if let Some((path, _)) = RUNTIME.get() {
+        return Ok(path.clone());
+    }
+    let _guard = RUNTIME_INIT.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((path, _)) = RUNTIME.get() {
+        return Ok(path.clone());
+    }
+    let path = locate_runtime(explicit)?;
+    let runtime_err = |message: String| EngineError::Runtime {
+        path: path.clone(),
+        message,
+    };
+    let builder = ort::init_from(&path).map_err(|e| runtime_err(e.to_string()))?;
+    let env = builder
+        .with_name("cyolo")
+        .build()
+        .map_err(|e| runtime_err(e.to_string()))?;
+    tracing::info!(path = %path.display(), "loaded ONNX Runtime");
+    let _ = RUNTIME.set((path.clone(), env));
+    Ok(path)
+}
+
+fn environment() -> Result<&'static ort::environment::Environment, EngineError> {
+    if RUNTIME.get().is_none() {
+        init_runtime(None)?;
+    }
+    RUNTIME
+        .get()
+        .map(|(_, env)| env)
+        .ok_or(EngineError::Stopped)
+}
+
+/// One ONNX Runtime session of a Complex-YOLO model, with its validated metadata.
+pub struct OnnxModel {
+    session: Mutex<Session>,
+    meta: ModelMeta,
+    device: Device,
+    path: PathBuf,
+    inputs: Vec<TensorInfo>,
+    outputs: Vec<TensorInfo>,
+}
+
+impl std::fmt::Debug for OnnxModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OnnxModel")
+            .field("path", &self.path)
+            .field("name", &self.meta.name)
+            .field("device", &self.device)
+            .finish_non_exhaustive()
+    }
+}
+
+fn outlet_info(outlets: &[ort::value::Outlet]) -> Vec<TensorInfo> {
+    outlets
+        .iter()
+        .map(|o| TensorInfo {
+            name: o.name().to_string(),
+            shape: match o.dtype() {
+                ValueType::Tensor { shape, .. } => shape
+                    .iter()
+                    .map(|&d| if d >= 0 { Some(d) } else { None })
+                    .collect(),
+                _ => Vec::new(),
+            },
+        })
+        .collect()
+}
+
+impl OnnxModel {
+    /// Loads `path` into a session on the configured device (loading the runtime first
+    /// if [`init_runtime`] has not run), reads and validates its `complex_yolo` metadata
+    /// and checks it against the session's inputs and outputs.
+    pub fn load(path: &Path, config: &EngineConfig) -> Result<OnnxModel, EngineError> {
+        let env = environment()?;
+        let model_err = |message: String| EngineError::Model {
+            path: path.to_path_buf(),
+            message,
+        };
+        if !path.is_file() {
+            return Err(model_err("no such file".into()));
+        }
+        let session_on = |device: Device| -> Result<(Session, Device), EngineError> {
+            let mut builder = Session::builder(env).map_err(|e| model_err(e.to_string()))?;
+            if config.intra_threads > 0 {
+                builder = builder
+                    .with_intra_threads(config.intra_threads)
+                    .map_err(|e| model_err(e.to_string()))?;
+            }
+            let (mut builder, used) = register_device(builder, device)?;
+            let session = builder
+                .commit_from_file(path)
+                .map_err(|e| model_err(e.to_string()))?;
+            Ok((session, used))
+        };
+        let (session, device) = match session_on(config.device) {
+            Ok(s) => s,
+            // Auto tried CUDA first (cuda builds): whatever failed there is retried on the CPU.
+            Err(cuda_err) if config.device == Device::Auto && cfg!(feature = "cuda") => {
+                let s = session_on(Device::Cpu)?;
+                tracing::warn!(error = %cuda_err, "CUDA session failed, using the CPU");
+                s
+            }
+            Err(e) => return Err(e),
+        };
+        let inputs = outlet_info(session.inputs());
+        let outputs = outlet_info(session.outputs());
+        let meta_err = |source: MetaError| EngineError::Meta {
+            path: path.to_path_buf(),
+            source,
+        };
+        let json = session
+            .metadata()
+            .map_err(|e| model_err(e.to_string()))?
+            .custom(METADATA_KEY)
+            .ok_or_else(|| meta_err(MetaError::Missing))?;
+        let meta = ModelMeta::from_json(&json).map_err(meta_err)?;
+        let pairs = |t: &[TensorInfo]| {
+            t.iter()
+                .map(|t| (t.name.clone(), t.shape.clone()))
+                .collect::<Vec<_>>()
+        };
+        meta.check_io(&pairs(&inputs), &pairs(&outputs))
+            .map_err(meta_err)?;
+        tracing::info!(
+            model = %path.display(), name = %meta.name, version = %meta.version,
+            device = %device, requested = %config.device, "model loaded"
+        );
+        Ok(OnnxModel {
+            session: Mutex::new(session),
+            meta,
+            device,
+            path: path.to_path_buf(),
+            inputs,
+            outputs,
+        })
+    }
+
+    /// The validated metadata.
+    pub fn meta(&self) -> &ModelMeta {
+        &self.meta
+    }
+
+    /// The device actually used (`Cpu` or `Cuda`, never `Auto`).
+    pub fn device(&self) -> Device {
+        self.device
+    }
+
+    /// The model file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The session's inputs.
+    pub fn inputs(&self) -> &[TensorInfo] {
+        &self.inputs
+    }
+
+    /// The session's outputs.
+    pub fn outputs(&self) -> &[TensorInfo] {
+        &self.outputs
+    }
+
+    /// Runs `batch` frames: `input` is float32 NCHW `[batch, 3, rows, cols]`. Returns one
+    /// [`HeadOutput`] per head, in `meta().heads` order.
+    pub fn run(&self, input: &[f32], batch: usize) -> Result<Vec<HeadOutput>, EngineError> {
+        let bev = &self.meta.bev;
+        let frame = bev.frame_len();
+        if batch == 0 || input.len() != batch * frame {
+            return Err(EngineError::Input(format!(
+                "got {} values for batch {batch}, expected {batch} x 3 x {} x {}",
+                input.len(),
+                bev.rows,
+                bev.cols
+            )));
+        }
+        let tensor = TensorRef::from_array_view(([batch, 3, bev.rows, bev.cols], input))
+            .map_err(|e| EngineError::Input(e.to_string()))?;
+        let mut session = self.session.lock().unwrap_or_else(|e| e.into_inner());
+        let outputs = session
+            .run(ort::inputs![INPUT_NAME => tensor])
+            .map_err(|e| EngineError::Inference(e.to_string()))?;
+        let mut heads = Vec::with_capacity(self.meta.heads.len());
+        for head in &self.meta.heads {
+            let value = outputs.get(&head.output).ok_or_else(|| {
+                EngineError::Inference(format!("output `{}` missing", head.output))
+            })?;
+            let (shape, data) = value
+                .try_extract_tensor::<f32>()
+                .map_err(|e| EngineError::Inference(format!("output `{}`: {e}", head.output)))?;
+            let dims: Vec<usize> = shape.iter().map(|&d| d.max(0) as usize).collect();
+            let [b, c, h, w] = dims[..] else {
+                return Err(EngineError::Inference(format!(
+                    "output `{}` has shape {dims:?}, expected rank 4",
+                    head.output
+                )));
+            };
+            if b != batch || b * c * h * w != data.len() {
+                return Err(EngineError::Inference(format!(
+                    "output `{}` has shape {dims:?} for batch {batch}",
+                    head.output
+                )));
+            }
+            heads.push(HeadOutput {
+                data: data.to_vec(),
+                shape: [b, c, h, w],
+            });
+        }
+        Ok(heads)
+    }
+}
+
+/// Registers the execution provider for `device`; returns the builder and the device used.
+fn register_device(
+    builder: ort::session::builder::SessionBuilder,
+    device: Device,
+) -> Result<(ort::session::builder::SessionBuilder, Device), EngineError> {
+    match device {
+        Device::Cpu => Ok((builder, Device::Cpu)),
+        #[cfg(feature = "cuda")]
+        Device::Cuda | Device::Auto => {
+            let cuda = ort::ep::CUDA::default().build().error_on_failure();
+            match builder.with_execution_providers([cuda]) {
+                Ok(b) => Ok((b, Device::Cuda)),
+                Err(e) if device == Device::Auto => {
+                    tracing::warn!(error = %e, "CUDA provider unavailable, falling back to CPU");
+                    Ok((e.recover(), Device::Cpu))
+                }
+                Err(e) => Err(EngineError::Device(format!(
+                    "CUDA provider could not be registered: {e}"
+                ))),
+            }
+        }
+        #[cfg(not(feature = "cuda"))]
+        Device::Cuda => Err(EngineError::Device(
+            "this build has no CUDA support (rebuild with `--features cuda`)".into(),
+        )),
+        #[cfg(not(feature = "cuda"))]
+        Device::Auto => {
+            tracing::info!("built without the `cuda` feature: using the CPU provider");
+            Ok((builder, Device::Cpu))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

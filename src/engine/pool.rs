@@ -1,0 +1,372 @@
+//! The inference worker pool: dedicated std threads, each owning one [`OnnxModel`]
+//! session, fed by one bounded queue, with micro-batching and a warm-up run.
+
+use super::{Device, EngineConfig, EngineError, HeadOutput, OnnxModel, TensorInfo};
+use crate::model::ModelMeta;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+use tokio::sync::oneshot;
+
+/// What one micro-batch looked like, reported to a [`BatchObserver`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BatchStats {
+    /// Frames in the batch.
+    pub size: usize,
+    /// Time the batch spent in ONNX Runtime.
+    pub inference: Duration,
+}
+
+/// Called by a worker after every batch (e.g. to feed a batch-size histogram).
+pub type BatchObserver = Arc<dyn Fn(&BatchStats) + Send + Sync>;
+
+/// The answer to one job.
+#[derive(Debug)]
+pub struct JobOutput {
+    /// This frame's heads (`[1, channels, h, w]` each, in metadata order), or why not.
+    pub result: Result<Vec<HeadOutput>, EngineError>,
+    /// The job's input buffer, handed back for reuse.
+    pub input: Vec<f32>,
+    /// Time from submission until its batch started.
+    pub queue: Duration,
+    /// Time its batch spent in ONNX Runtime.
+    pub inference: Duration,
+    /// Frames in its batch.
+    pub batch_size: usize,
+}
+
+/// A refused submission, with the input buffer handed back.
+#[derive(Debug)]
+pub struct Refused {
+    /// Why: [`EngineError::QueueFull`] or [`EngineError::Stopped`].
+    pub error: EngineError,
+    /// The input buffer.
+    pub input: Vec<f32>,
+}
+
+struct Job {
+    input: Vec<f32>,
+    submitted: Instant,
+    reply: oneshot::Sender<JobOutput>,
+}
+
+struct Shared {
+    meta: ModelMeta,
+    device: Device,
+    path: PathBuf,
+    inputs: Vec<TensorInfo>,
+    outputs: Vec<TensorInfo>,
+    config: EngineConfig,
+    depth: AtomicUsize,
+    warmed: AtomicUsize,
+    ready: AtomicBool,
+}
+
+/// The inference worker pool. Cheap to share behind an `Arc`; dropping it (or
+/// [`Engine::shutdown`]) lets the workers finish the queued jobs and exit.
+pub struct Engine {
+    shared: Arc<Shared>,
+    sender: Mutex<Option<SyncSender<Job>>>,
+    workers: Mutex<Vec<JoinHandle<()>>>,
+}
+
+impl std::fmt::Debug for Engine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Engine")
+            .field("model", &self.shared.path)
+            .field("device", &self.shared.device)
+            .field("config", &self.shared.config)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Engine {
+    /// Loads `config.workers` sessions of the model at `path` and starts the workers.
+    /// Returns once the sessions exist; warm-up runs in the background (see [`Engine::is_ready`]).
+    pub fn start(
+        path: &Path,
+        config: EngineConfig,
+        observer: Option<BatchObserver>,
+    ) -> Result<Engine, EngineError> {
+        let n = config.workers.max(1);
+        let models = (0..n)
+            .map(|_| OnnxModel::load(path, &config))
+            .collect::<Result<Vec<_>, _>>()?;
+        Engine::from_models(models, config, observer)
+    }
+
+    /// Starts one worker per model (all sessions of the same model file).
+    pub fn from_models(
+        models: Vec<OnnxModel>,
+        config: EngineConfig,
+        observer: Option<BatchObserver>,
+    ) -> Result<Engine, EngineError> {
+        let first = models
+            .first()
+            .ok_or_else(|| EngineError::Device("no worker sessions".into()))?;
+        let shared = Arc::new(Shared {
+            meta: first.meta().clone(),
+            device: first.device(),
+            path: first.path().to_path_buf(),
+            inputs: first.inputs().to_vec(),
+            outputs: first.outputs().to_vec(),
+            config: EngineConfig {
+                workers: models.len(),
+                queue_size: config.queue_size.max(1),
+                max_batch: config.max_batch.max(1),
+                ..config
+            },
+            depth: AtomicUsize::new(0),
+            warmed: AtomicUsize::new(0),
+            ready: AtomicBool::new(false),
+        });
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Job>(shared.config.queue_size);
+        let rx = Arc::new(Mutex::new(rx));
+        let mut workers = Vec::new();
+        for (i, model) in models.into_iter().enumerate() {
+            let (shared, rx, observer) = (shared.clone(), rx.clone(), observer.clone());
+            let handle = std::thread::Builder::new()
+                .name(format!("cyolo-infer-{i}"))
+                .spawn(move || worker(i, model, shared, rx, observer))
+                .map_err(|e| EngineError::Device(format!("cannot spawn worker: {e}")))?;
+            workers.push(handle);
+        }
+        Ok(Engine {
+            shared,
+            sender: Mutex::new(Some(tx)),
+            workers: Mutex::new(workers),
+        })
+    }
+
+    /// Queues one frame (`3 · rows · cols` floats). Never blocks: a full queue is refused at
+    /// once with [`EngineError::QueueFull`]. An accepted job is always answered.
+    pub fn submit(&self, input: Vec<f32>) -> Result<oneshot::Receiver<JobOutput>, Refused> {
+        let want = self.shared.meta.bev.frame_len();
+        if input.len() != want {
+            let error = EngineError::Input(format!("got {} values, expected {want}", input.len()));
+            return Err(Refused { error, input });
+        }
+        let guard = self.sender.lock().unwrap_or_else(|e| e.into_inner());
+        let Some(tx) = guard.as_ref() else {
+            return Err(Refused {
+                error: EngineError::Stopped,
+                input,
+            });
+        };
+        let (reply, rx) = oneshot::channel();
+        self.shared.depth.fetch_add(1, Ordering::SeqCst);
+        let job = Job {
+            input,
+            submitted: Instant::now(),
+            reply,
+        };
+        match tx.try_send(job) {
+            Ok(()) => Ok(rx),
+            Err(e) => {
+                self.shared.depth.fetch_sub(1, Ordering::SeqCst);
+                let (error, job) = match e {
+                    TrySendError::Full(job) => (EngineError::QueueFull, job),
+                    TrySendError::Disconnected(job) => (EngineError::Stopped, job),
+                };
+                Err(Refused {
+                    error,
+                    input: job.input,
+                })
+            }
+        }
+    }
+
+    /// Jobs waiting in the queue (not yet taken by a worker).
+    pub fn queue_depth(&self) -> usize {
+        self.shared.depth.load(Ordering::SeqCst)
+    }
+
+    /// True once every worker has finished its warm-up run.
+    pub fn is_ready(&self) -> bool {
+        self.shared.ready.load(Ordering::SeqCst)
+    }
+
+    /// Waits up to `timeout` for [`Engine::is_ready`]; returns whether it became ready.
+    pub fn wait_ready(&self, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        while !self.is_ready() {
+            if Instant::now() >= deadline || self.sender_closed() {
+                return self.is_ready();
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        true
+    }
+
+    fn sender_closed(&self) -> bool {
+        self.sender
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .is_none()
+    }
+
+    /// The model's metadata.
+    pub fn meta(&self) -> &ModelMeta {
+        &self.shared.meta
+    }
+
+    /// The device actually used.
+    pub fn device(&self) -> Device {
+        self.shared.device
+    }
+
+    /// The model file.
+    pub fn path(&self) -> &Path {
+        &self.shared.path
+    }
+
+    /// The model's inputs.
+    pub fn inputs(&self) -> &[TensorInfo] {
+        &self.shared.inputs
+    }
+
+    /// The model's outputs.
+    pub fn outputs(&self) -> &[TensorInfo] {
+        &self.shared.outputs
+    }
+
+    /// The effective configuration (workers, queue size and batch clamped to at least 1).
+    pub fn config(&self) -> &EngineConfig {
+        &self.shared.config
+    }
+
+    /// Stops accepting jobs, lets the workers answer everything queued, and joins them.
+    pub fn shutdown(&self) {
+        self.sender.lock().unwrap_or_else(|e| e.into_inner()).take();
+        let workers = std::mem::take(&mut *self.workers.lock().unwrap_or_else(|e| e.into_inner()));
+        for w in workers {
+            let _ = w.join();
+        }
+    }
+}
+
+impl Drop for Engine {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+fn worker(
+    index: usize,
+    model: OnnxModel,
+    shared: Arc<Shared>,
+    rx: Arc<Mutex<Receiver<Job>>>,
+    observer: Option<BatchObserver>,
+) {
+    let frame = shared.meta.bev.frame_len();
+    let max_batch = shared.config.max_batch;
+    // Warm-up: the first run allocates and plans; do it before serving.
+    let started = Instant::now();
+    let mut warm_ok = true;
+    for b in [1, max_batch] {
+        let zeros = vec![0.0f32; frame * b];
+        if let Err(e) = model.run(&zeros, b) {
+            tracing::error!(worker = index, batch = b, error = %e, "warm-up run failed");
+            warm_ok = false;
+            break;
+        }
+        if max_batch == 1 {
+            break;
+        }
+    }
+    if warm_ok {
+        tracing::info!(
+            worker = index,
+            ms = started.elapsed().as_secs_f64() * 1e3,
+            "worker warmed up"
+        );
+        if shared.warmed.fetch_add(1, Ordering::SeqCst) + 1 == shared.config.workers {
+            shared.ready.store(true, Ordering::SeqCst);
+        }
+    }
+    let mut batch_buf: Vec<f32> = Vec::new();
+    loop {
+        let jobs = {
+            let rx = rx.lock().unwrap_or_else(|e| e.into_inner());
+            let Ok(first) = rx.recv() else { break };
+            let mut jobs = vec![first];
+            let deadline = Instant::now() + shared.config.batch_wait;
+            while jobs.len() < max_batch {
+                // Take what is already queued, then wait for the rest until the deadline.
+                match rx.try_recv() {
+                    Ok(j) => {
+                        jobs.push(j);
+                        continue;
+                    }
+                    Err(_) => {
+                        let left = deadline.saturating_duration_since(Instant::now());
+                        if left.is_zero() {
+                            break;
+                        }
+                        match rx.recv_timeout(left) {
+                            Ok(j) => jobs.push(j),
+                            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => {
+                                break;
+                            }
+                        }
+                    }
+                }
+            }
+            jobs
+        };
+        shared.depth.fetch_sub(jobs.len(), Ordering::SeqCst);
+        run_batch(&model, jobs, &mut batch_buf, frame, observer.as_ref());
+    }
+    tracing::debug!(worker = index, "worker stopped");
+}
+
+fn run_batch(
+    model: &OnnxModel,
+    jobs: Vec<Job>,
+    batch_buf: &mut Vec<f32>,
+    frame: usize,
+    observer: Option<&BatchObserver>,
+) {
+    let n = jobs.len();
+    let start = Instant::now();
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        if n == 1 {
+            model.run(&jobs[0].input, 1)
+        } else {
+            batch_buf.clear();
+            for j in &jobs {
+                batch_buf.extend_from_slice(&j.input[..frame]);
+            }
+            model.run(batch_buf, n)
+        }
+    }))
+    .unwrap_or_else(|_| Err(EngineError::Inference("inference panicked".into())));
+    let inference = start.elapsed();
+    if let Some(obs) = observer {
+        obs(&BatchStats { size: n, inference });
+    }
+    for (b, job) in jobs.into_iter().enumerate() {
+        let result = match &result {
+            Ok(heads) => Ok(heads
+                .iter()
+                .map(|h| HeadOutput {
+                    data: h.item(b).map(<[f32]>::to_vec).unwrap_or_default(),
+                    shape: [1, h.shape[1], h.shape[2], h.shape[3]],
+                })
+                .collect()),
+            Err(e) => Err(EngineError::Inference(e.to_string())),
+        };
+        let queue = start.saturating_duration_since(job.submitted);
+        // A receiver that went away (client disconnected) is not an error here.
+        let _ = job.reply.send(JobOutput {
+            result,
+            input: job.input,
+            queue,
+            inference,
+            batch_size: n,
+        });
+    }
+}

@@ -1,0 +1,236 @@
+//! Engine tests against tiny generated ONNX models.
+use super::testmodel::{meta, model_bytes};
+use super::*;
+use std::sync::Arc;
+
+fn write_model(dir: &tempfile::TempDir, name: &str, bytes: &[u8]) -> PathBuf {
+    let p = dir.path().join(name);
+    std::fs::write(&p, bytes).unwrap();
+    p
+}
+
+fn cpu() -> EngineConfig {
+    EngineConfig {
+        device: Device::Cpu,
+        intra_threads: 1,
+        ..EngineConfig::default()
+    }
+}
+
+#[test]
+fn finds_the_runtime_and_names_missing_paths() {
+    let path = init_runtime(None).unwrap();
+    assert!(path.is_file(), "{}", path.display());
+    let err = locate_runtime(Some(Path::new("/nonexistent/libonnxruntime.so"))).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("/nonexistent/libonnxruntime.so") && msg.contains("1.31"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn loads_and_runs_a_model_with_metadata() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = meta(32, 64, &[8, 16]);
+    let path = write_model(&dir, "ok.onnx", &model_bytes(&m, Some(&m.to_json())));
+    let model = OnnxModel::load(&path, &cpu()).unwrap();
+    assert_eq!(model.meta(), &m);
+    assert_eq!(model.device(), Device::Cpu);
+    assert_eq!(
+        model.inputs()[0].shape,
+        vec![None, Some(3), Some(32), Some(64)]
+    );
+    let frame: Vec<f32> = (0..m.bev.frame_len())
+        .map(|i| (i % 13) as f32 / 13.0)
+        .collect();
+    let one = model.run(&frame, 1).unwrap();
+    assert_eq!(one.len(), 2);
+    assert_eq!(one[0].shape, [1, 20, 4, 8]);
+    assert_eq!(one[1].shape, [1, 20, 2, 4]);
+    assert!(one[0].data.iter().any(|v| *v != 0.0));
+    let two = model.run(&[frame.clone(), frame].concat(), 2).unwrap();
+    assert_eq!(two[0].shape, [2, 20, 4, 8]);
+    for (a, b) in one[0].data.iter().zip(two[0].item(1).unwrap()) {
+        assert!((a - b).abs() < 1e-5);
+    }
+    let err = model.run(&[0.0; 10], 1).unwrap_err();
+    assert!(matches!(err, EngineError::Input(_)), "{err}");
+}
+
+#[test]
+fn refuses_models_without_or_with_wrong_metadata() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = meta(32, 64, &[8]);
+    let none = write_model(&dir, "none.onnx", &model_bytes(&m, None));
+    let err = OnnxModel::load(&none, &cpu()).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        matches!(
+            err,
+            EngineError::Meta {
+                source: MetaError::Missing,
+                ..
+            }
+        ),
+        "{msg}"
+    );
+    assert!(
+        msg.contains("complex_yolo") && msg.contains("none.onnx"),
+        "{msg}"
+    );
+
+    let mut wrong = m.clone();
+    wrong.classes.pop();
+    let path = write_model(&dir, "wrong.onnx", &model_bytes(&m, Some(&wrong.to_json())));
+    let msg = OnnxModel::load(&path, &cpu()).unwrap_err().to_string();
+    assert!(msg.contains("axis 1") && msg.contains("head8"), "{msg}");
+
+    let path = write_model(&dir, "json.onnx", &model_bytes(&m, Some("{not json")));
+    let msg = OnnxModel::load(&path, &cpu()).unwrap_err().to_string();
+    assert!(msg.contains("not valid JSON"), "{msg}");
+
+    let garbage = write_model(&dir, "garbage.onnx", b"this is not an onnx model at all");
+    let err = OnnxModel::load(&garbage, &cpu()).unwrap_err();
+    assert!(matches!(err, EngineError::Model { .. }), "{err}");
+    assert!(err.to_string().contains("garbage.onnx"), "{err}");
+
+    let err = OnnxModel::load(&dir.path().join("missing.onnx"), &cpu()).unwrap_err();
+    assert!(err.to_string().contains("no such file"), "{err}");
+}
+
+#[cfg(not(feature = "cuda"))]
+#[test]
+fn cuda_without_the_feature_is_a_clear_error_and_auto_is_cpu() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = meta(16, 32, &[8]);
+    let path = write_model(&dir, "m.onnx", &model_bytes(&m, Some(&m.to_json())));
+    let cfg = EngineConfig {
+        device: Device::Cuda,
+        ..cpu()
+    };
+    let err = OnnxModel::load(&path, &cfg).unwrap_err();
+    assert!(err.to_string().contains("cuda"), "{err}");
+    let cfg = EngineConfig {
+        device: Device::Auto,
+        ..cpu()
+    };
+    assert_eq!(OnnxModel::load(&path, &cfg).unwrap().device(), Device::Cpu);
+    assert_eq!("GPU".parse::<Device>().unwrap(), Device::Cuda);
+    assert!("tpu".parse::<Device>().is_err());
+}
+
+#[cfg(feature = "cuda")]
+#[test]
+fn auto_falls_back_to_cpu_when_cuda_cannot_register() {
+    use ort::ep::ExecutionProvider;
+    let dir = tempfile::tempdir().unwrap();
+    let m = meta(16, 32, &[8]);
+    let path = write_model(&dir, "m.onnx", &model_bytes(&m, Some(&m.to_json())));
+    init_runtime(None).unwrap();
+    let cfg = EngineConfig {
+        device: Device::Auto,
+        ..cpu()
+    };
+    let model = OnnxModel::load(&path, &cfg).unwrap();
+    if !ort::ep::CUDA::is_available().unwrap_or(false) {
+        assert_eq!(model.device(), Device::Cpu);
+        let cfg = EngineConfig {
+            device: Device::Cuda,
+            ..cpu()
+        };
+        let err = OnnxModel::load(&path, &cfg).unwrap_err();
+        assert!(err.to_string().contains("CUDA"), "{err}");
+    }
+    // Whatever the device, the model runs.
+    model.run(&vec![0.0; m.bev.frame_len()], 1).unwrap();
+}
+
+fn engine(rows: usize, cols: usize, cfg: EngineConfig) -> (tempfile::TempDir, Engine) {
+    let dir = tempfile::tempdir().unwrap();
+    let m = meta(rows, cols, &[8]);
+    let path = write_model(&dir, "m.onnx", &model_bytes(&m, Some(&m.to_json())));
+    let e = Engine::start(&path, cfg, None).unwrap();
+    (dir, e)
+}
+
+#[test]
+fn engine_answers_every_accepted_job_and_refuses_when_full() {
+    let cfg = EngineConfig {
+        queue_size: 2,
+        ..cpu()
+    };
+    let (_dir, e) = engine(256, 512, cfg);
+    assert!(e.wait_ready(Duration::from_secs(30)));
+    let frame = e.meta().bev.frame_len();
+    let mut accepted = Vec::new();
+    let mut refused = 0;
+    // Buffers first, so the submissions come faster than the worker can drain them.
+    let buffers: Vec<Vec<f32>> = (0..40).map(|_| vec![0.5; frame]).collect();
+    for buf in buffers {
+        match e.submit(buf) {
+            Ok(rx) => accepted.push(rx),
+            Err(r) => {
+                assert!(matches!(r.error, EngineError::QueueFull));
+                assert_eq!(r.input.len(), frame);
+                refused += 1;
+            }
+        }
+    }
+    assert!(refused > 0, "a queue of 2 should overflow");
+    for rx in accepted {
+        let out = rx.blocking_recv().unwrap();
+        let heads = out.result.unwrap();
+        assert_eq!(heads[0].shape, [1, 20, 32, 64]);
+        assert_eq!(out.input.len(), frame);
+    }
+    assert_eq!(e.queue_depth(), 0);
+    let err = e.submit(vec![0.0; 3]).unwrap_err();
+    assert!(matches!(err.error, EngineError::Input(_)));
+    e.shutdown();
+    assert!(matches!(
+        e.submit(vec![0.0; frame]).unwrap_err().error,
+        EngineError::Stopped
+    ));
+}
+
+#[test]
+fn engine_micro_batches() {
+    let batches = Arc::new(Mutex::new(Vec::new()));
+    let seen = batches.clone();
+    let observer: BatchObserver = Arc::new(move |s: &BatchStats| seen.lock().unwrap().push(s.size));
+    let dir = tempfile::tempdir().unwrap();
+    let m = meta(32, 64, &[8]);
+    let path = write_model(&dir, "m.onnx", &model_bytes(&m, Some(&m.to_json())));
+    let cfg = EngineConfig {
+        max_batch: 4,
+        batch_wait: Duration::from_millis(200),
+        queue_size: 8,
+        ..cpu()
+    };
+    let e = Engine::start(&path, cfg, Some(observer)).unwrap();
+    assert!(e.wait_ready(Duration::from_secs(30)));
+    let frame = m.bev.frame_len();
+    let rxs: Vec<_> = (0..4)
+        .map(|i| e.submit(vec![i as f32 * 0.1; frame]).unwrap())
+        .collect();
+    let outs: Vec<_> = rxs
+        .into_iter()
+        .map(|r| r.blocking_recv().unwrap())
+        .collect();
+    assert!(
+        outs.iter().any(|o| o.batch_size > 1),
+        "{:?}",
+        batches.lock().unwrap()
+    );
+    // Each frame gets its own output, the same as running it alone.
+    let model = OnnxModel::load(&path, &cpu()).unwrap();
+    for (i, o) in outs.iter().enumerate() {
+        let alone = model.run(&vec![i as f32 * 0.1; frame], 1).unwrap();
+        let got = &o.result.as_ref().unwrap()[0].data;
+        for (a, b) in alone[0].data.iter().zip(got) {
+            assert!((a - b).abs() < 1e-4);
+        }
+    }
+    assert_eq!(batches.lock().unwrap().iter().sum::<usize>(), 4);
+}

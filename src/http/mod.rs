@@ -1,0 +1,120 @@
+//! The REST API (axum): `POST /v1/detect` (alias `/detect`), `GET /healthz`,
+//! `GET /readyz`, `GET /v1/model`, `GET /metrics` and `GET /openapi.json`.
+//!
+//! `POST /v1/detect` takes a raw KITTI/Velodyne frame (`application/octet-stream`,
+//! little-endian f32 `x, y, z, reflectance` records) and answers JSON detections in the
+//! LiDAR frame, or KITTI label lines with `?format=kitti` (camera frame of the
+//! configured calibration, [`crate::kitti::Calib::typical`] when none is configured).
+//! Frame identity headers (`x-frame-id`, `x-sensor-id`, `x-timestamp`) come back in the
+//! JSON and as response headers. Errors are JSON `{"error": "...", "kind": "..."}` with
+//! the status of [`crate::pipeline::ERROR_TABLE`]; `queue_full` carries `Retry-After`.
+//! The hand-written OpenAPI 3.1 document in [`openapi`] describes all of it.
+
+mod error;
+pub mod openapi;
+mod routes;
+
+pub use error::ApiError;
+
+use crate::kitti::Calib;
+use crate::metrics::Metrics;
+use crate::pipeline::Pipeline;
+use axum::Router;
+use axum::extract::DefaultBodyLimit;
+use axum::routing::{get, post};
+use std::future::Future;
+use std::sync::Arc;
+use tower_http::trace::TraceLayer;
+
+/// Default request body limit: 8 MiB (a 120k-point KITTI frame is ~1.9 MB).
+pub const DEFAULT_BODY_LIMIT: usize = 8 << 20;
+/// KITTI `image_2` size used for the 2D boxes of `format=kitti`.
+pub const KITTI_IMAGE_SIZE: (u32, u32) = (1242, 375);
+
+/// HTTP-specific settings.
+#[derive(Debug, Clone)]
+pub struct HttpConfig {
+    /// Largest accepted request body, bytes (413 above).
+    pub body_limit: usize,
+    /// Calibration for `format=kitti`; [`Calib::typical`] when `None`.
+    pub calib: Option<Calib>,
+    /// `(width, height)` of the camera image for `format=kitti` 2D boxes.
+    pub image_size: (u32, u32),
+}
+
+impl Default for HttpConfig {
+    fn default() -> Self {
+        HttpConfig {
+            body_limit: DEFAULT_BODY_LIMIT,
+            calib: None,
+            image_size: KITTI_IMAGE_SIZE,
+        }
+    }
+}
+
+/// Everything the handlers share.
+#[derive(Clone, Debug)]
+pub struct AppState {
+    /// The frame pipeline (and through it the engine).
+    pub pipeline: Arc<Pipeline>,
+    /// The metrics registry.
+    pub metrics: Arc<Metrics>,
+    /// HTTP settings.
+    pub config: Arc<HttpConfig>,
+    calib: Arc<Calib>,
+}
+
+impl AppState {
+    /// Builds the state and sets `cyolo_model_info` from the engine's model.
+    pub fn new(pipeline: Arc<Pipeline>, metrics: Arc<Metrics>, config: HttpConfig) -> Self {
+        let meta = pipeline.meta();
+        metrics.set_model_info(
+            &meta.name,
+            &meta.version,
+            &pipeline.engine().device().to_string(),
+            meta.provenance.trained,
+        );
+        let calib = Arc::new(config.calib.clone().unwrap_or_else(Calib::typical));
+        AppState {
+            pipeline,
+            metrics,
+            config: Arc::new(config),
+            calib,
+        }
+    }
+}
+
+/// The router with every route, the body limit and request tracing.
+pub fn router(state: AppState) -> Router {
+    let limit = state.config.body_limit;
+    let detect = post(routes::detect).layer(DefaultBodyLimit::max(limit));
+    Router::new()
+        .route("/v1/detect", detect.clone())
+        .route("/detect", detect)
+        .route("/healthz", get(routes::healthz))
+        .route("/readyz", get(routes::readyz))
+        .route("/v1/model", get(routes::model))
+        .route("/metrics", get(routes::metrics))
+        .route("/openapi.json", get(routes::openapi))
+        .fallback(routes::not_found)
+        .method_not_allowed_fallback(routes::method_not_allowed)
+        .layer(TraceLayer::new_for_http())
+        .with_state(state)
+}
+
+/// Serves until `shutdown` resolves, then stops accepting connections and waits for
+/// the requests already accepted to finish.
+pub async fn serve(
+    listener: tokio::net::TcpListener,
+    state: AppState,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    if let Ok(addr) = listener.local_addr() {
+        tracing::info!(%addr, "HTTP listening");
+    }
+    axum::serve(listener, router(state))
+        .with_graceful_shutdown(shutdown)
+        .await?;
+    tracing::info!("HTTP server stopped");
+    Ok(())
+}

@@ -1,0 +1,167 @@
+//! The hand-written OpenAPI 3.1 description of the REST API, served at `/openapi.json`.
+
+use serde_json::{Value, json};
+
+/// The OpenAPI 3.1 document.
+pub fn document() -> Value {
+    let error = json!({ "$ref": "#/components/responses/Error" });
+    let ident = |name: &str, desc: &str| {
+        json!({ "name": name, "in": "header", "required": false, "description": desc,
+                "schema": { "type": "string" } })
+    };
+    let echoed = |desc: &str| json!({ "description": desc, "schema": { "type": "string" } });
+    json!({
+      "openapi": "3.1.0",
+      "info": {
+        "title": "complex-yolo detection service",
+        "version": env!("CARGO_PKG_VERSION"),
+        "description": "Real-time 3D object detection on LiDAR point clouds (Complex YOLOv1). \
+    POST a raw KITTI/Velodyne frame, get oriented 3D boxes in the LiDAR frame \
+    (x forward, y left, z up, metres; yaw counter-clockwise from +x, radians)."
+      },
+      "paths": {
+        "/v1/detect": {
+          "post": {
+            "operationId": "detect",
+            "summary": "Detect objects in one raw LiDAR frame (alias: POST /detect)",
+            "parameters": [
+              { "name": "score", "in": "query", "required": false,
+                "description": "Minimum score σ(conf)·p(class); the model default when absent.",
+                "schema": { "type": "number", "minimum": 0, "maximum": 1 } },
+              { "name": "nms", "in": "query", "required": false,
+                "description": "Rotated BEV IoU above which NMS suppresses a box of the same class.",
+                "schema": { "type": "number", "minimum": 0, "maximum": 1 } },
+              { "name": "format", "in": "query", "required": false,
+                "description": "json (default) or kitti: KITTI label lines with scores, in the camera \
+    frame of the server's calibration (the typical KITTI calibration unless one is configured).",
+                "schema": { "type": "string", "enum": ["json", "kitti"], "default": "json" } },
+              ident("x-frame-id", "Frame identifier, echoed back."),
+              ident("x-sensor-id", "Sensor identifier, echoed back."),
+              ident("x-timestamp", "Capture timestamp (any string), echoed back.")
+            ],
+            "requestBody": {
+              "required": true,
+              "description": "Little-endian float32 records x, y, z, reflectance (16 bytes a point). \
+    Non-finite points are dropped and counted.",
+              "content": { "application/octet-stream": { "schema": { "type": "string", "format": "binary" } } }
+            },
+            "responses": {
+              "200": {
+                "description": "Detections.",
+                "headers": {
+                  "x-frame-id": echoed("Echo of the request header."),
+                  "x-sensor-id": echoed("Echo of the request header."),
+                  "x-timestamp": echoed("Echo of the request header."),
+                  "x-inference-time-ms": echoed("Inference time of the frame's batch, ms."),
+                  "x-total-time-ms": echoed("Arrival to answer, ms.")
+                },
+                "content": {
+                  "application/json": { "schema": { "$ref": "#/components/schemas/DetectResponse" } },
+                  "text/plain": { "schema": { "type": "string",
+                    "description": "KITTI label lines (format=kitti), one detection a line." } }
+                }
+              },
+              "400": error, "413": error, "415": error,
+              "500": error,
+              "503": { "$ref": "#/components/responses/Busy" },
+              "504": error
+            }
+          }
+        },
+        "/healthz": { "get": { "operationId": "healthz", "summary": "Liveness",
+          "responses": { "200": { "description": "Alive.", "content": { "application/json": {
+            "schema": { "$ref": "#/components/schemas/Status" } } } } } } },
+        "/readyz": { "get": { "operationId": "readyz", "summary": "Readiness: model loaded and warmed up",
+          "responses": {
+            "200": { "description": "Ready.", "content": { "application/json": {
+              "schema": { "$ref": "#/components/schemas/Status" } } } },
+            "503": { "description": "Still warming up.", "content": { "application/json": {
+              "schema": { "$ref": "#/components/schemas/Status" } } } } } } },
+        "/v1/model": { "get": { "operationId": "model",
+          "summary": "The served model: metadata, device actually used, inputs and outputs",
+          "responses": { "200": { "description": "Model description.", "content": { "application/json": {
+            "schema": { "$ref": "#/components/schemas/Model" } } } } } } },
+        "/metrics": { "get": { "operationId": "metrics", "summary": "Prometheus metrics (text exposition 0.0.4)",
+          "responses": { "200": { "description": "Metrics.",
+            "content": { "text/plain": { "schema": { "type": "string" } } } } } } },
+        "/openapi.json": { "get": { "operationId": "openapi", "summary": "This document",
+          "responses": { "200": { "description": "OpenAPI 3.1.", "content": {
+            "application/json": { "schema": { "type": "object" } } } } } } }
+      },
+      "components": {
+        "responses": {
+          "Error": { "description": "Error.", "content": { "application/json": {
+            "schema": { "$ref": "#/components/schemas/Error" } } } },
+          "Busy": { "description": "Queue full (kind queue_full) or shutting down; retry after Retry-After seconds.",
+            "headers": { "Retry-After": { "schema": { "type": "integer" } } },
+            "content": { "application/json": { "schema": { "$ref": "#/components/schemas/Error" } } } }
+        },
+        "schemas": {
+          "Error": { "type": "object", "required": ["error", "kind"], "properties": {
+            "error": { "type": "string", "description": "Human-readable message." },
+            "kind": { "type": "string", "enum": ["bad_frame", "bad_request", "too_large",
+              "unsupported_media_type", "queue_full", "timeout", "unavailable", "internal",
+              "not_found", "method_not_allowed"] } } },
+          "Status": { "type": "object", "properties": { "status": { "type": "string" } } },
+          "Detection": { "type": "object",
+            "required": ["class", "score", "x", "y", "z", "l", "w", "h", "yaw"],
+            "properties": {
+              "class": { "type": "string" }, "score": { "type": "number" },
+              "x": { "type": "number", "description": "Centre, metres (LiDAR frame)." },
+              "y": { "type": "number" }, "z": { "type": "number" },
+              "l": { "type": "number", "description": "Length along the heading, metres." },
+              "w": { "type": "number", "description": "Width across the heading, metres." },
+              "h": { "type": "number", "description": "Height, metres." },
+              "yaw": { "type": "number", "description": "Heading, radians, (-π, π]." } } },
+          "DetectResponse": { "type": "object",
+            "required": ["model", "counts", "timings_ms", "detections"],
+            "properties": {
+              "frame_id": { "type": ["string", "null"] },
+              "sensor_id": { "type": ["string", "null"] },
+              "timestamp": { "type": ["string", "null"] },
+              "model": { "type": "object", "properties": {
+                "name": { "type": "string" }, "version": { "type": "string" } } },
+              "counts": { "type": "object", "properties": {
+                "points_in": { "type": "integer" }, "points_dropped": { "type": "integer" },
+                "points_in_region": { "type": "integer" } } },
+              "timings_ms": { "type": "object", "properties": {
+                "parse": { "type": "number" }, "bev": { "type": "number" },
+                "queue": { "type": "number" }, "inference": { "type": "number" },
+                "decode": { "type": "number" }, "total": { "type": "number" } } },
+              "batch_size": { "type": "integer" },
+              "detections": { "type": "array", "items": { "$ref": "#/components/schemas/Detection" } } } },
+          "Model": { "type": "object", "properties": {
+            "name": { "type": "string" }, "version": { "type": "string" }, "path": { "type": "string" },
+            "device": { "type": "string", "enum": ["cpu", "cuda"] },
+            "requested_device": { "type": "string", "enum": ["cpu", "cuda", "auto"] },
+            "ready": { "type": "boolean" },
+            "inputs": { "type": "array", "items": { "$ref": "#/components/schemas/Tensor" } },
+            "outputs": { "type": "array", "items": { "$ref": "#/components/schemas/Tensor" } },
+            "engine": { "type": "object" }, "limits": { "type": "object" },
+            "metadata": { "type": "object", "description": "The model file's complex_yolo metadata." } } },
+          "Tensor": { "type": "object", "properties": {
+            "name": { "type": "string" },
+            "shape": { "type": "array", "items": { "type": ["integer", "null"] } } } }
+        }
+      }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn document_lists_every_route() {
+        let d = super::document();
+        assert_eq!(d["openapi"], "3.1.0");
+        for p in [
+            "/v1/detect",
+            "/healthz",
+            "/readyz",
+            "/v1/model",
+            "/metrics",
+            "/openapi.json",
+        ] {
+            assert!(d["paths"][p].is_object(), "{p}");
+        }
+    }
+}

@@ -1,0 +1,323 @@
+//! The route handlers.
+
+use super::AppState;
+use super::error::{ApiError, json_error};
+use crate::erpn::{self, Detection3d};
+use crate::metrics::CONTENT_TYPE as METRICS_CONTENT_TYPE;
+use crate::pipeline::{Counts, DetectOptions, PipelineError, TimingsMs};
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::extract::{Query, State};
+use axum::http::{HeaderMap, HeaderName, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::Serialize;
+use std::time::Instant;
+
+/// Identity headers echoed from request to response.
+pub const IDENTITY_HEADERS: [&str; 3] = ["x-frame-id", "x-sensor-id", "x-timestamp"];
+/// The only accepted request media type.
+pub const FRAME_MEDIA_TYPE: &str = "application/octet-stream";
+const TRANSPORT: &str = "http";
+
+#[derive(Serialize)]
+struct ModelRef<'a> {
+    name: &'a str,
+    version: &'a str,
+}
+
+#[derive(Serialize)]
+struct DetectResponse<'a> {
+    frame_id: Option<String>,
+    sensor_id: Option<String>,
+    timestamp: Option<String>,
+    model: ModelRef<'a>,
+    counts: Counts,
+    timings_ms: TimingsMs,
+    batch_size: usize,
+    detections: &'a [Detection3d],
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Format {
+    Json,
+    Kitti,
+}
+
+fn parse_query(pairs: &[(String, String)]) -> Result<(DetectOptions, Format), PipelineError> {
+    let mut opts = DetectOptions::default();
+    let mut format = Format::Json;
+    let unit = |name: &str, v: &str| -> Result<f32, PipelineError> {
+        match v.trim().parse::<f32>() {
+            Ok(x) if (0.0..=1.0).contains(&x) => Ok(x),
+            _ => Err(PipelineError::BadRequest(format!(
+                "query `{name}` must be a number in [0, 1], got {v:?}"
+            ))),
+        }
+    };
+    for (k, v) in pairs {
+        match k.as_str() {
+            "score" => opts.score = Some(unit("score", v)?),
+            "nms" => opts.nms_iou = Some(unit("nms", v)?),
+            "format" => {
+                format = match v.as_str() {
+                    "json" => Format::Json,
+                    "kitti" => Format::Kitti,
+                    other => {
+                        return Err(PipelineError::BadRequest(format!(
+                            "query `format` must be `json` or `kitti`, got {other:?}"
+                        )));
+                    }
+                }
+            }
+            other => {
+                return Err(PipelineError::BadRequest(format!(
+                    "unknown query parameter `{other}` (expected score, nms, format)"
+                )));
+            }
+        }
+    }
+    Ok((opts, format))
+}
+
+fn check_media_type(headers: &HeaderMap) -> Result<(), PipelineError> {
+    let got = headers
+        .get(header::CONTENT_TYPE)
+        .map(|v| String::from_utf8_lossy(v.as_bytes()).into_owned());
+    let essence = got
+        .as_deref()
+        .and_then(|v| v.split(';').next())
+        .map(str::trim);
+    match essence {
+        Some(m) if m.eq_ignore_ascii_case(FRAME_MEDIA_TYPE) => Ok(()),
+        _ => Err(PipelineError::UnsupportedMediaType(format!(
+            "Content-Type must be {FRAME_MEDIA_TYPE} (raw KITTI frame), got {}",
+            got.as_deref()
+                .map_or("none".to_string(), |g| format!("{g:?}"))
+        ))),
+    }
+}
+
+fn ms_header(v: f64) -> HeaderValue {
+    HeaderValue::from_str(&format!("{v:.3}")).unwrap_or(HeaderValue::from_static("0"))
+}
+
+/// `POST /v1/detect`: one raw frame in, detections out.
+pub(super) async fn detect(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    query: Result<Query<Vec<(String, String)>>, QueryRejection>,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    let start = Instant::now();
+    let mut echo = HeaderMap::new();
+    for name in IDENTITY_HEADERS {
+        if let Some(v) = headers.get(name) {
+            echo.insert(HeaderName::from_static(name), v.clone());
+        }
+    }
+    let ident = |name: &str| {
+        headers
+            .get(name)
+            .map(|v| String::from_utf8_lossy(v.as_bytes()).into_owned())
+    };
+    let result = async {
+        check_media_type(&headers)?;
+        let Query(pairs) =
+            query.map_err(|e| PipelineError::BadRequest(format!("malformed query string: {e}")))?;
+        let (opts, format) = parse_query(&pairs)?;
+        let body = body.map_err(|e| {
+            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                PipelineError::TooLarge(format!(
+                    "request body exceeds the limit of {} bytes",
+                    state.config.body_limit
+                ))
+            } else {
+                PipelineError::BadFrame(format!("cannot read the request body: {e}"))
+            }
+        })?;
+        let out = state.pipeline.detect(body, opts).await?;
+        Ok::<_, PipelineError>((out, format))
+    }
+    .await;
+    let (out, format) = match result {
+        Ok(v) => v,
+        Err(error) => {
+            state
+                .metrics
+                .record_error(TRANSPORT, error.kind(), start.elapsed());
+            if !matches!(error, PipelineError::Internal(_)) {
+                tracing::debug!(kind = error.kind(), %error, "frame refused");
+            }
+            return ApiError {
+                error,
+                headers: echo,
+            }
+            .into_response();
+        }
+    };
+    let meta = state.pipeline.meta();
+    let ms = out.timings.ms();
+    let mut resp = match format {
+        Format::Json => Json(DetectResponse {
+            frame_id: ident("x-frame-id"),
+            sensor_id: ident("x-sensor-id"),
+            timestamp: ident("x-timestamp"),
+            model: ModelRef {
+                name: &meta.name,
+                version: &meta.version,
+            },
+            counts: out.counts,
+            timings_ms: ms,
+            batch_size: out.batch_size,
+            detections: &out.detections,
+        })
+        .into_response(),
+        Format::Kitti => (
+            [(header::CONTENT_TYPE, "text/plain; charset=utf-8")],
+            erpn::kitti_lines(&out.detections, &state.calib, state.config.image_size),
+        )
+            .into_response(),
+    };
+    let h = resp.headers_mut();
+    h.extend(echo);
+    h.insert("x-inference-time-ms", ms_header(ms.inference));
+    h.insert("x-total-time-ms", ms_header(ms.total));
+    state.metrics.record_frame(TRANSPORT, &out, start.elapsed());
+    resp
+}
+
+/// `GET /healthz`: the process is alive.
+pub(super) async fn healthz() -> Response {
+    Json(serde_json::json!({ "status": "ok" })).into_response()
+}
+
+/// `GET /readyz`: 200 once the model is loaded and warmed up, 503 before.
+pub(super) async fn readyz(State(state): State<AppState>) -> Response {
+    if state.pipeline.engine().is_ready() {
+        Json(serde_json::json!({ "status": "ready" })).into_response()
+    } else {
+        let body = serde_json::json!({ "status": "warming_up" });
+        (
+            StatusCode::SERVICE_UNAVAILABLE,
+            [(header::RETRY_AFTER, "1")],
+            Json(body),
+        )
+            .into_response()
+    }
+}
+
+/// `GET /v1/model`: the metadata, the device used, inputs and outputs, engine settings.
+pub(super) async fn model(State(state): State<AppState>) -> Response {
+    let engine = state.pipeline.engine();
+    let c = engine.config();
+    Json(serde_json::json!({
+        "name": engine.meta().name,
+        "version": engine.meta().version,
+        "path": engine.path().display().to_string(),
+        "device": engine.device(),
+        "requested_device": c.device,
+        "ready": engine.is_ready(),
+        "inputs": engine.inputs(),
+        "outputs": engine.outputs(),
+        "engine": {
+            "workers": c.workers,
+            "intra_threads": c.intra_threads,
+            "queue_size": c.queue_size,
+            "max_batch": c.max_batch,
+            "batch_wait_ms": c.batch_wait.as_secs_f64() * 1e3,
+        },
+        "limits": {
+            "max_points": state.pipeline.config().max_points,
+            "body_limit": state.config.body_limit,
+            "request_timeout_ms": state.pipeline.config().timeout.as_millis() as u64,
+        },
+        "metadata": engine.meta(),
+    }))
+    .into_response()
+}
+
+/// `GET /metrics`: Prometheus text exposition.
+pub(super) async fn metrics(State(state): State<AppState>) -> Response {
+    state
+        .metrics
+        .set_queue_depth(state.pipeline.engine().queue_depth());
+    match state.metrics.render() {
+        Ok(text) => ([(header::CONTENT_TYPE, METRICS_CONTENT_TYPE)], text).into_response(),
+        Err(e) => ApiError::from(PipelineError::Internal(e.to_string())).into_response(),
+    }
+}
+
+/// `GET /openapi.json`.
+pub(super) async fn openapi() -> Response {
+    Json(super::openapi::document()).into_response()
+}
+
+pub(super) async fn not_found() -> Response {
+    json_error(
+        StatusCode::NOT_FOUND,
+        "not_found",
+        "no such route (see /openapi.json)",
+    )
+}
+
+pub(super) async fn method_not_allowed() -> Response {
+    json_error(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "method_not_allowed",
+        "method not allowed on this route (see /openapi.json)",
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn q(pairs: &[(&str, &str)]) -> Vec<(String, String)> {
+        pairs
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect()
+    }
+
+    #[test]
+    fn query_validation() {
+        let (o, f) =
+            parse_query(&q(&[("score", "0.3"), ("nms", "1"), ("format", "kitti")])).unwrap();
+        assert_eq!(
+            (o.score, o.nms_iou, f),
+            (Some(0.3), Some(1.0), Format::Kitti)
+        );
+        for bad in [
+            ("score", "1.5"),
+            ("score", "-0.1"),
+            ("nms", "abc"),
+            ("score", "NaN"),
+            ("format", "xml"),
+            ("thresh", "1"),
+        ] {
+            let e = parse_query(&q(&[bad])).unwrap_err();
+            assert_eq!(e.kind(), "bad_request", "{bad:?}");
+            assert!(e.to_string().contains(bad.0), "{e}");
+        }
+    }
+
+    #[test]
+    fn media_type() {
+        let mut h = HeaderMap::new();
+        assert_eq!(
+            check_media_type(&h).unwrap_err().kind(),
+            "unsupported_media_type"
+        );
+        h.insert(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/json"),
+        );
+        assert!(check_media_type(&h).is_err());
+        h.insert(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("Application/Octet-Stream; x=1"),
+        );
+        check_media_type(&h).unwrap();
+    }
+}

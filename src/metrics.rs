@@ -1,0 +1,334 @@
+//! Prometheus metrics of the detection service, in their own [`Registry`].
+//!
+//! Names follow the Prometheus naming guide: one prefix (`cyolo_`), base units
+//! (seconds), `_total` counters, explicit histogram buckets.
+//!
+//! | metric | type | labels |
+//! |---|---|---|
+//! | `cyolo_stage_duration_seconds` | histogram | `stage` (parse, bev, queue, inference, decode, total) |
+//! | `cyolo_request_duration_seconds` | histogram | `transport` |
+//! | `cyolo_frames_total` | counter | `transport`, `outcome` (`ok` or an error kind) |
+//! | `cyolo_points_total` | counter | |
+//! | `cyolo_points_dropped_total` | counter | |
+//! | `cyolo_detections_total` | counter | `class` |
+//! | `cyolo_errors_total` | counter | `kind` |
+//! | `cyolo_queue_depth` | gauge | |
+//! | `cyolo_frames_per_second` | gauge | answered frames over the last [`FPS_WINDOW`] |
+//! | `cyolo_batch_size` | histogram | |
+//! | `cyolo_model_info` | gauge (= 1) | `name`, `version`, `device`, `trained` |
+
+use crate::pipeline::{FrameOutput, STAGES};
+use prometheus::{
+    Encoder, Gauge, Histogram, HistogramOpts, HistogramVec, IntCounter, IntCounterVec, IntGauge,
+    IntGaugeVec, Opts, Registry, TextEncoder,
+};
+use std::collections::VecDeque;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// The metric name prefix.
+pub const PREFIX: &str = "cyolo";
+/// The window `cyolo_frames_per_second` averages over.
+pub const FPS_WINDOW: Duration = Duration::from_secs(10);
+/// Buckets of the duration histograms, seconds (0.1 ms … 2 s).
+pub const DURATION_BUCKETS: [f64; 16] = [
+    0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 0.75, 1.0,
+    1.5, 2.0,
+];
+/// Buckets of `cyolo_batch_size`.
+pub const BATCH_BUCKETS: [f64; 8] = [1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 16.0, 32.0];
+/// The `Content-Type` of [`Metrics::render`].
+pub const CONTENT_TYPE: &str = "text/plain; version=0.0.4; charset=utf-8";
+
+/// A metric could not be created or encoded.
+#[derive(Debug, thiserror::Error)]
+#[error("metrics: {0}")]
+pub struct MetricsError(#[from] prometheus::Error);
+
+/// The service's metrics.
+pub struct Metrics {
+    registry: Registry,
+    stage: HistogramVec,
+    request: HistogramVec,
+    frames: IntCounterVec,
+    points: IntCounter,
+    dropped: IntCounter,
+    detections: IntCounterVec,
+    errors: IntCounterVec,
+    queue_depth: IntGauge,
+    fps: Gauge,
+    batch: Histogram,
+    model_info: IntGaugeVec,
+    answered: Mutex<VecDeque<Instant>>,
+    started: Instant,
+}
+
+impl std::fmt::Debug for Metrics {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Metrics").finish_non_exhaustive()
+    }
+}
+
+fn name(n: &str) -> String {
+    format!("{PREFIX}_{n}")
+}
+
+impl Metrics {
+    /// Creates and registers every metric in a fresh registry.
+    pub fn new() -> Result<Metrics, MetricsError> {
+        let registry = Registry::new();
+        let hist = |n: &str, help: &str, buckets: &[f64], labels: &[&str]| {
+            HistogramVec::new(
+                HistogramOpts::new(name(n), help).buckets(buckets.to_vec()),
+                labels,
+            )
+        };
+        let stage = hist(
+            "stage_duration_seconds",
+            "Time spent in each pipeline stage per frame.",
+            &DURATION_BUCKETS,
+            &["stage"],
+        )?;
+        let request = hist(
+            "request_duration_seconds",
+            "Time from request arrival to response, by transport.",
+            &DURATION_BUCKETS,
+            &["transport"],
+        )?;
+        let frames = IntCounterVec::new(
+            Opts::new(
+                name("frames_total"),
+                "Frames received, by transport and outcome.",
+            ),
+            &["transport", "outcome"],
+        )?;
+        let points = IntCounter::new(name("points_total"), "Points received in answered frames.")?;
+        let dropped = IntCounter::new(
+            name("points_dropped_total"),
+            "Non-finite points dropped from answered frames.",
+        )?;
+        let detections = IntCounterVec::new(
+            Opts::new(name("detections_total"), "Detections returned, by class."),
+            &["class"],
+        )?;
+        let errors = IntCounterVec::new(
+            Opts::new(name("errors_total"), "Requests that failed, by error kind."),
+            &["kind"],
+        )?;
+        let queue_depth = IntGauge::new(name("queue_depth"), "Frames waiting for inference.")?;
+        let fps = Gauge::new(
+            name("frames_per_second"),
+            "Frames answered per second over the last 10 seconds.",
+        )?;
+        let batch = Histogram::with_opts(
+            HistogramOpts::new(name("batch_size"), "Frames per inference batch.")
+                .buckets(BATCH_BUCKETS.to_vec()),
+        )?;
+        let model_info = IntGaugeVec::new(
+            Opts::new(name("model_info"), "The served model (value is always 1)."),
+            &["name", "version", "device", "trained"],
+        )?;
+        registry.register(Box::new(stage.clone()))?;
+        registry.register(Box::new(request.clone()))?;
+        registry.register(Box::new(frames.clone()))?;
+        registry.register(Box::new(points.clone()))?;
+        registry.register(Box::new(dropped.clone()))?;
+        registry.register(Box::new(detections.clone()))?;
+        registry.register(Box::new(errors.clone()))?;
+        registry.register(Box::new(queue_depth.clone()))?;
+        registry.register(Box::new(fps.clone()))?;
+        registry.register(Box::new(batch.clone()))?;
+        registry.register(Box::new(model_info.clone()))?;
+        // Make the stage series exist from the start, so dashboards have them at zero.
+        for s in STAGES {
+            stage.with_label_values(&[s]);
+        }
+        Ok(Metrics {
+            registry,
+            stage,
+            request,
+            frames,
+            points,
+            dropped,
+            detections,
+            errors,
+            queue_depth,
+            fps,
+            batch,
+            model_info,
+            answered: Mutex::new(VecDeque::new()),
+            started: Instant::now(),
+        })
+    }
+
+    /// The registry (to add more collectors).
+    pub fn registry(&self) -> &Registry {
+        &self.registry
+    }
+
+    /// Sets `cyolo_model_info{name,version,device,trained} = 1`.
+    pub fn set_model_info(&self, name: &str, version: &str, device: &str, trained: bool) {
+        self.model_info.reset();
+        self.model_info
+            .with_label_values(&[
+                name,
+                version,
+                device,
+                if trained { "true" } else { "false" },
+            ])
+            .set(1);
+    }
+
+    /// Records an answered frame: stage timings, points, detections, outcome `ok`.
+    pub fn record_frame(&self, transport: &str, out: &FrameOutput, elapsed: Duration) {
+        for (stage, d) in out.timings.stages() {
+            self.stage
+                .with_label_values(&[stage])
+                .observe(d.as_secs_f64());
+        }
+        self.request
+            .with_label_values(&[transport])
+            .observe(elapsed.as_secs_f64());
+        self.frames.with_label_values(&[transport, "ok"]).inc();
+        self.points.inc_by(out.counts.points_in as u64);
+        self.dropped.inc_by(out.counts.points_dropped as u64);
+        for d in &out.detections {
+            self.detections.with_label_values(&[d.class.as_str()]).inc();
+        }
+        let now = Instant::now();
+        let mut q = self.answered.lock().unwrap_or_else(|e| e.into_inner());
+        q.push_back(now);
+        self.update_fps(&mut q, now);
+    }
+
+    /// Records a failed request of error kind `kind`.
+    pub fn record_error(&self, transport: &str, kind: &str, elapsed: Duration) {
+        self.request
+            .with_label_values(&[transport])
+            .observe(elapsed.as_secs_f64());
+        self.frames.with_label_values(&[transport, kind]).inc();
+        self.errors.with_label_values(&[kind]).inc();
+    }
+
+    /// Observes one inference batch's size.
+    pub fn observe_batch(&self, size: usize) {
+        self.batch.observe(size as f64);
+    }
+
+    /// Sets the queue depth gauge.
+    pub fn set_queue_depth(&self, depth: usize) {
+        self.queue_depth.set(depth as i64);
+    }
+
+    fn update_fps(&self, q: &mut VecDeque<Instant>, now: Instant) {
+        while q
+            .front()
+            .is_some_and(|t| now.duration_since(*t) > FPS_WINDOW)
+        {
+            q.pop_front();
+        }
+        // Until the service has run a whole window, average over its lifetime.
+        let span = now
+            .duration_since(self.started)
+            .min(FPS_WINDOW)
+            .as_secs_f64();
+        self.fps.set(if span > 0.0 {
+            q.len() as f64 / span
+        } else {
+            0.0
+        });
+    }
+
+    /// Frames per second over the window, as of now.
+    pub fn frames_per_second(&self) -> f64 {
+        let mut q = self.answered.lock().unwrap_or_else(|e| e.into_inner());
+        self.update_fps(&mut q, Instant::now());
+        self.fps.get()
+    }
+
+    /// The Prometheus text exposition of every metric ([`CONTENT_TYPE`]).
+    pub fn render(&self) -> Result<String, MetricsError> {
+        self.frames_per_second();
+        let mut buf = Vec::new();
+        TextEncoder::new().encode(&self.registry.gather(), &mut buf)?;
+        Ok(String::from_utf8_lossy(&buf).into_owned())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::erpn::Detection3d;
+    use crate::pipeline::{Counts, Timings};
+
+    fn frame() -> FrameOutput {
+        FrameOutput {
+            detections: vec![Detection3d {
+                class: "Car".into(),
+                score: 0.9,
+                x: 10.0,
+                y: 1.0,
+                z: -1.0,
+                l: 3.9,
+                w: 1.6,
+                h: 1.5,
+                yaw: 0.1,
+            }],
+            counts: Counts {
+                points_in: 1000,
+                points_dropped: 3,
+                points_in_region: 500,
+            },
+            timings: Timings {
+                parse: Duration::from_micros(50),
+                bev: Duration::from_millis(1),
+                queue: Duration::from_millis(2),
+                inference: Duration::from_millis(30),
+                decode: Duration::from_micros(300),
+                total: Duration::from_millis(34),
+            },
+            batch_size: 1,
+        }
+    }
+
+    #[test]
+    fn renders_the_named_series() {
+        let m = Metrics::new().unwrap();
+        m.set_model_info("m", "1", "cpu", false);
+        m.record_frame("http", &frame(), Duration::from_millis(35));
+        m.record_frame("http", &frame(), Duration::from_millis(35));
+        m.record_error("http", "bad_frame", Duration::from_millis(1));
+        m.observe_batch(2);
+        m.set_queue_depth(3);
+        let text = m.render().unwrap();
+        for want in [
+            "cyolo_stage_duration_seconds_bucket{stage=\"inference\",le=\"0.05\"} 2",
+            "cyolo_stage_duration_seconds_count{stage=\"parse\"} 2",
+            "cyolo_request_duration_seconds_count{transport=\"http\"} 3",
+            "cyolo_frames_total{outcome=\"ok\",transport=\"http\"} 2",
+            "cyolo_frames_total{outcome=\"bad_frame\",transport=\"http\"} 1",
+            "cyolo_points_total 2000",
+            "cyolo_points_dropped_total 6",
+            "cyolo_detections_total{class=\"Car\"} 2",
+            "cyolo_errors_total{kind=\"bad_frame\"} 1",
+            "cyolo_queue_depth 3",
+            "cyolo_batch_size_count 1",
+            "cyolo_model_info{device=\"cpu\",name=\"m\",trained=\"false\",version=\"1\"} 1",
+            "cyolo_frames_per_second ",
+            "le=\"0.0001\"",
+            "le=\"2\"",
+        ] {
+            assert!(text.contains(want), "missing {want:?} in\n{text}");
+        }
+        assert!(m.frames_per_second() > 0.0);
+    }
+
+    #[test]
+    fn fps_forgets_old_frames() {
+        let m = Metrics::new().unwrap();
+        let mut q = VecDeque::from([Instant::now() - Duration::from_secs(30)]);
+        m.update_fps(&mut q, Instant::now());
+        assert!(q.is_empty());
+        assert_eq!(m.fps.get(), 0.0);
+    }
+}

@@ -1,0 +1,427 @@
+//! One frame end to end: parse → BEV → engine queue → decode, with per-stage timings
+//! and point counts, and the one error type every transport maps to its status codes.
+//!
+//! The BEV map is encoded on the caller's blocking thread with a pooled
+//! [`BevEncoder`] and buffer *before* the job is queued, so the next frame's encoding
+//! overlaps this frame's inference on the engine's workers. The buffer travels with the
+//! job and comes back with the answer; it is returned to the pool together with the
+//! encoder that last wrote it (the fast encoder clears only the cells it touched).
+
+use crate::bev::BevEncoder;
+use crate::engine::{Engine, HeadOutput, JobOutput, Refused};
+use crate::erpn::{self, DecodeParams, Detection3d, HeadView};
+use crate::model::ModelMeta;
+use crate::pointcloud;
+use serde::Serialize;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+mod error;
+pub use error::{ERROR_TABLE, ErrorMapping, PipelineError, RETRY_AFTER_SECS};
+
+/// The pipeline stages, in order, as they appear in timings and metric labels.
+pub const STAGES: [&str; 6] = ["parse", "bev", "queue", "inference", "decode", "total"];
+
+/// Frame-handling limits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PipelineConfig {
+    /// Frames with more points are refused (`too_large`).
+    pub max_points: usize,
+    /// Longest a frame may take from arrival to answer before `timeout`.
+    pub timeout: Duration,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        PipelineConfig {
+            max_points: 400_000,
+            timeout: Duration::from_secs(10),
+        }
+    }
+}
+
+/// Per-request post-processing overrides (the model's defaults where `None`).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DetectOptions {
+    /// Minimum score, in [0, 1].
+    pub score: Option<f32>,
+    /// NMS rotated-IoU threshold, in [0, 1].
+    pub nms_iou: Option<f32>,
+}
+
+impl DetectOptions {
+    /// Checks both thresholds lie in [0, 1].
+    pub fn validate(&self) -> Result<(), PipelineError> {
+        for (name, v) in [("score", self.score), ("nms", self.nms_iou)] {
+            if let Some(v) = v
+                && !(0.0..=1.0).contains(&v)
+            {
+                return Err(PipelineError::BadRequest(format!(
+                    "`{name}` must be a number in [0, 1], got {v}"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// The decode parameters for `meta`.
+    pub fn params(&self, meta: &ModelMeta) -> DecodeParams {
+        DecodeParams {
+            score: self.score.unwrap_or(meta.defaults.score),
+            nms_iou: self.nms_iou.unwrap_or(meta.defaults.nms_iou),
+            max_detections: meta.defaults.max_detections,
+        }
+    }
+}
+
+/// Point counts of one frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct Counts {
+    /// Points in the frame (all records, non-finite ones included).
+    pub points_in: usize,
+    /// Non-finite points dropped.
+    pub points_dropped: usize,
+    /// Points inside the BEV region (the ones encoded).
+    pub points_in_region: usize,
+}
+
+/// Time spent in each stage of one frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Timings {
+    /// Parsing and validating the bytes.
+    pub parse: Duration,
+    /// BEV encoding.
+    pub bev: Duration,
+    /// Waiting in the engine queue (and for the batch to fill).
+    pub queue: Duration,
+    /// The ONNX Runtime run of the frame's batch.
+    pub inference: Duration,
+    /// Decoding, NMS and 3D lift.
+    pub decode: Duration,
+    /// Arrival to answer.
+    pub total: Duration,
+}
+
+/// [`Timings`] in milliseconds, as transports report them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TimingsMs {
+    /// Parse, ms.
+    pub parse: f64,
+    /// BEV encoding, ms.
+    pub bev: f64,
+    /// Queue wait, ms.
+    pub queue: f64,
+    /// Inference, ms.
+    pub inference: f64,
+    /// Decode, ms.
+    pub decode: f64,
+    /// Total, ms.
+    pub total: f64,
+}
+
+impl Timings {
+    /// `(stage, duration)` in [`STAGES`] order.
+    pub fn stages(&self) -> [(&'static str, Duration); 6] {
+        [
+            ("parse", self.parse),
+            ("bev", self.bev),
+            ("queue", self.queue),
+            ("inference", self.inference),
+            ("decode", self.decode),
+            ("total", self.total),
+        ]
+    }
+
+    /// In milliseconds.
+    pub fn ms(&self) -> TimingsMs {
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
+        TimingsMs {
+            parse: ms(self.parse),
+            bev: ms(self.bev),
+            queue: ms(self.queue),
+            inference: ms(self.inference),
+            decode: ms(self.decode),
+            total: ms(self.total),
+        }
+    }
+}
+
+/// The answer for one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameOutput {
+    /// Detections in the LiDAR frame, best first per class.
+    pub detections: Vec<Detection3d>,
+    /// Point counts.
+    pub counts: Counts,
+    /// Stage timings.
+    pub timings: Timings,
+    /// Frames in the micro-batch this frame ran in.
+    pub batch_size: usize,
+}
+
+struct BevSlot {
+    encoder: BevEncoder,
+    buf: Vec<f32>,
+}
+
+/// A frame after parse and BEV, ready to queue.
+struct Encoded {
+    encoder: BevEncoder,
+    buf: Vec<f32>,
+    counts: Counts,
+    parse: Duration,
+    bev: Duration,
+}
+
+/// Runs frames through parse → BEV → engine → decode. Share it behind an `Arc`.
+pub struct Pipeline {
+    engine: Arc<Engine>,
+    config: PipelineConfig,
+    pool: Mutex<Vec<BevSlot>>,
+    pool_cap: usize,
+}
+
+impl std::fmt::Debug for Pipeline {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Pipeline")
+            .field("engine", &self.engine)
+            .field("config", &self.config)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Pipeline {
+    /// A pipeline over a started engine.
+    pub fn new(engine: Arc<Engine>, config: PipelineConfig) -> Self {
+        let c = engine.config();
+        let pool_cap = (c.queue_size + c.workers * c.max_batch + 2).max(4);
+        Pipeline {
+            engine,
+            config,
+            pool: Mutex::new(Vec::new()),
+            pool_cap,
+        }
+    }
+
+    /// The engine.
+    pub fn engine(&self) -> &Arc<Engine> {
+        &self.engine
+    }
+
+    /// The model metadata.
+    pub fn meta(&self) -> &ModelMeta {
+        self.engine.meta()
+    }
+
+    /// The limits.
+    pub fn config(&self) -> &PipelineConfig {
+        &self.config
+    }
+
+    fn take_slot(&self) -> BevSlot {
+        let slot = self.pool.lock().unwrap_or_else(|e| e.into_inner()).pop();
+        slot.unwrap_or_else(|| {
+            let spec = &self.meta().bev;
+            BevSlot {
+                encoder: BevEncoder::new(spec),
+                buf: vec![0.0; spec.frame_len()],
+            }
+        })
+    }
+
+    fn put_slot(&self, encoder: BevEncoder, buf: Vec<f32>) {
+        if buf.len() != self.meta().bev.frame_len() {
+            return;
+        }
+        let mut pool = self.pool.lock().unwrap_or_else(|e| e.into_inner());
+        if pool.len() < self.pool_cap {
+            pool.push(BevSlot { encoder, buf });
+        }
+    }
+
+    /// Parse and BEV-encode (CPU work, for a blocking thread).
+    fn encode(&self, bytes: &[u8]) -> Result<Encoded, PipelineError> {
+        let t = Instant::now();
+        let frame = pointcloud::parse(bytes, self.config.max_points)?;
+        let parse = t.elapsed();
+        let t = Instant::now();
+        let BevSlot {
+            mut encoder,
+            mut buf,
+        } = self.take_slot();
+        let stats = encoder.encode(&frame.points, &mut buf);
+        let bev = t.elapsed();
+        Ok(Encoded {
+            encoder,
+            buf,
+            counts: Counts {
+                points_in: frame.points.len() + frame.dropped,
+                points_dropped: frame.dropped,
+                points_in_region: stats.in_region,
+            },
+            parse,
+            bev,
+        })
+    }
+
+    fn submit(
+        &self,
+        enc: Encoded,
+    ) -> Result<
+        (
+            tokio::sync::oneshot::Receiver<JobOutput>,
+            BevEncoder,
+            Counts,
+            Duration,
+            Duration,
+        ),
+        PipelineError,
+    > {
+        let Encoded {
+            encoder,
+            buf,
+            counts,
+            parse,
+            bev,
+        } = enc;
+        match self.engine.submit(buf) {
+            Ok(rx) => Ok((rx, encoder, counts, parse, bev)),
+            Err(Refused { error, input }) => {
+                self.put_slot(encoder, input);
+                Err(error.into())
+            }
+        }
+    }
+
+    /// Decode, NMS and lift of one frame's heads.
+    pub fn decode(&self, heads: &[HeadOutput], opts: &DetectOptions) -> Vec<Detection3d> {
+        let meta = self.meta();
+        let views: Vec<HeadView<'_>> = heads
+            .iter()
+            .map(|h| HeadView {
+                data: &h.data,
+                channels: h.shape[1],
+                h: h.shape[2],
+                w: h.shape[3],
+            })
+            .collect();
+        erpn::postprocess(meta, &views, &opts.params(meta))
+    }
+
+    fn finish(
+        &self,
+        out: JobOutput,
+        encoder: BevEncoder,
+    ) -> Result<(Vec<HeadOutput>, Duration, Duration, usize), PipelineError> {
+        let JobOutput {
+            result,
+            input,
+            queue,
+            inference,
+            batch_size,
+        } = out;
+        self.put_slot(encoder, input);
+        let heads = result.map_err(|e| {
+            tracing::error!(error = %e, "inference failed");
+            PipelineError::from(e)
+        })?;
+        Ok((heads, queue, inference, batch_size))
+    }
+
+    /// Runs one frame. Parse, BEV and decode run on tokio's blocking pool; a full queue
+    /// is refused at once; the answer is awaited at most [`PipelineConfig::timeout`]
+    /// from the call. Never panics on input.
+    pub async fn detect(
+        self: &Arc<Self>,
+        body: bytes::Bytes,
+        opts: DetectOptions,
+    ) -> Result<FrameOutput, PipelineError> {
+        let start = Instant::now();
+        opts.validate()?;
+        // Refuse at once, before spending CPU on the BEV, when the queue is already full.
+        if self.engine.queue_depth() >= self.engine.config().queue_size {
+            return Err(PipelineError::QueueFull);
+        }
+        let this = self.clone();
+        let enc = tokio::task::spawn_blocking(move || this.encode(&body))
+            .await
+            .map_err(|e| PipelineError::Internal(format!("encode task failed: {e}")))??;
+        let (rx, encoder, counts, parse, bev) = self.submit(enc)?;
+        let left = self.config.timeout.saturating_sub(start.elapsed());
+        let mut rx = rx;
+        let out = match tokio::time::timeout(left, &mut rx).await {
+            Ok(Ok(out)) => out,
+            Ok(Err(_)) => {
+                return Err(PipelineError::Internal(
+                    "inference worker dropped a job".into(),
+                ));
+            }
+            Err(_) => {
+                // Still answered by the worker later: recycle its buffer then.
+                let this = self.clone();
+                tokio::spawn(async move {
+                    if let Ok(out) = rx.await {
+                        this.put_slot(encoder, out.input);
+                    }
+                });
+                return Err(PipelineError::Timeout(self.config.timeout));
+            }
+        };
+        let (heads, queue, inference, batch_size) = self.finish(out, encoder)?;
+        let this = self.clone();
+        let t = Instant::now();
+        let detections = tokio::task::spawn_blocking(move || this.decode(&heads, &opts))
+            .await
+            .map_err(|e| PipelineError::Internal(format!("decode task failed: {e}")))?;
+        let decode = t.elapsed();
+        Ok(FrameOutput {
+            detections,
+            counts,
+            timings: Timings {
+                parse,
+                bev,
+                queue,
+                inference,
+                decode,
+                total: start.elapsed(),
+            },
+            batch_size,
+        })
+    }
+
+    /// [`Pipeline::detect`] for synchronous callers (the CLI): same stages on the
+    /// calling thread, no timeout. Must not be called from inside a tokio runtime.
+    pub fn detect_blocking(
+        &self,
+        bytes: &[u8],
+        opts: DetectOptions,
+    ) -> Result<FrameOutput, PipelineError> {
+        let start = Instant::now();
+        opts.validate()?;
+        let enc = self.encode(bytes)?;
+        let (rx, encoder, counts, parse, bev) = self.submit(enc)?;
+        let out = rx
+            .blocking_recv()
+            .map_err(|_| PipelineError::Internal("inference worker dropped a job".into()))?;
+        let (heads, queue, inference, batch_size) = self.finish(out, encoder)?;
+        let t = Instant::now();
+        let detections = self.decode(&heads, &opts);
+        let decode = t.elapsed();
+        Ok(FrameOutput {
+            detections,
+            counts,
+            timings: Timings {
+                parse,
+                bev,
+                queue,
+                inference,
+                decode,
+                total: start.elapsed(),
+            },
+            batch_size,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,495 @@
+//! The detection service end to end: a real server on port 0, the repository's ONNX
+//! model (random weights) through ONNX Runtime, and real KITTI frames over HTTP.
+
+mod common;
+
+use common::{Server, Setup, client, frame, post_frame};
+use complex_yolo::engine::{EngineConfig, EngineError, OnnxModel};
+use complex_yolo::http::HttpConfig;
+use complex_yolo::model::MetaError;
+use complex_yolo::pipeline::PipelineConfig;
+use serde_json::Value;
+use std::time::Duration;
+
+async fn json(r: reqwest::Response) -> Value {
+    let text = r.text().await.unwrap();
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
+}
+
+async fn expect_error(r: reqwest::Response, status: u16, kind: &str) -> Value {
+    assert_eq!(r.status().as_u16(), status, "status");
+    let ct = r.headers()["content-type"].to_str().unwrap().to_string();
+    assert!(ct.starts_with("application/json"), "{ct}");
+    let v = json(r).await;
+    assert_eq!(v["kind"], kind, "{v}");
+    assert!(v["error"].as_str().is_some_and(|e| !e.is_empty()), "{v}");
+    v
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn detect_answers_a_real_frame() {
+    let s = Server::start(Setup::default()).await;
+    let c = client();
+    let bytes = frame(0);
+    let n = bytes.len() / 16;
+    let r = c
+        .post(s.url("/v1/detect?score=0.3&nms=0.4"))
+        .header("content-type", "application/octet-stream")
+        .header("x-frame-id", "frame-42")
+        .header("x-sensor-id", "hdl64-front")
+        .header("x-timestamp", "2011-09-26T13:02:25.964Z")
+        .body(bytes.clone())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let h = r.headers().clone();
+    assert_eq!(h["x-frame-id"], "frame-42");
+    assert_eq!(h["x-sensor-id"], "hdl64-front");
+    assert_eq!(h["x-timestamp"], "2011-09-26T13:02:25.964Z");
+    let inference: f64 = h["x-inference-time-ms"].to_str().unwrap().parse().unwrap();
+    let total: f64 = h["x-total-time-ms"].to_str().unwrap().parse().unwrap();
+    assert!(inference > 0.0 && total >= inference, "{inference} {total}");
+    let v = json(r).await;
+    assert_eq!(v["frame_id"], "frame-42");
+    assert_eq!(v["sensor_id"], "hdl64-front");
+    assert_eq!(v["timestamp"], "2011-09-26T13:02:25.964Z");
+    assert_eq!(v["model"]["name"], s.engine.meta().name.as_str());
+    assert_eq!(v["model"]["version"], s.engine.meta().version.as_str());
+    assert_eq!(v["counts"]["points_in"], n);
+    assert_eq!(v["counts"]["points_dropped"], 0);
+    let in_region = v["counts"]["points_in_region"].as_u64().unwrap() as usize;
+    assert!(in_region > 1000 && in_region < n, "{in_region}");
+    for stage in ["parse", "bev", "queue", "inference", "decode", "total"] {
+        let t = v["timings_ms"][stage].as_f64().unwrap_or(-1.0);
+        assert!(t >= 0.0, "{stage}: {v}");
+    }
+    assert!(v["timings_ms"]["inference"].as_f64().unwrap() > 0.0);
+    let dets = v["detections"].as_array().unwrap();
+    let classes: Vec<&str> = s.engine.meta().class_names();
+    for d in dets {
+        assert!(classes.contains(&d["class"].as_str().unwrap()), "{d}");
+        let score = d["score"].as_f64().unwrap();
+        assert!((0.3..=1.0).contains(&score), "{d}");
+        for k in ["x", "y", "z", "l", "w", "h", "yaw"] {
+            assert!(d[k].is_number(), "{k} in {d}");
+        }
+    }
+    assert!(dets.len() <= s.engine.meta().defaults.max_detections);
+
+    // The alias, without identity headers: nulls, and no echoed headers.
+    let r = c
+        .post(s.url("/detect"))
+        .header("content-type", "application/octet-stream")
+        .body(frame(1))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    assert!(r.headers().get("x-frame-id").is_none());
+    let v = json(r).await;
+    assert!(v["frame_id"].is_null());
+    assert_eq!(v["counts"]["points_in"], frame(1).len() / 16);
+
+    // KITTI label lines: 15 fields plus the score.
+    let r = post_frame(&c, &s, "?format=kitti&score=0.5", frame(0)).await;
+    assert_eq!(r.status(), 200);
+    assert!(
+        r.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/plain")
+    );
+    let text = r.text().await.unwrap();
+    for line in text.lines() {
+        let fields: Vec<&str> = line.split_whitespace().collect();
+        assert_eq!(fields.len(), 16, "{line}");
+        assert!(classes.contains(&fields[0]), "{line}");
+        let score: f32 = fields[15].parse().unwrap();
+        assert!(score >= 0.5, "{line}");
+    }
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_error_has_its_status_and_kind() {
+    let setup = Setup {
+        pipeline: PipelineConfig {
+            max_points: 100_000,
+            ..PipelineConfig::default()
+        },
+        http: HttpConfig {
+            body_limit: 1 << 20,
+            ..HttpConfig::default()
+        },
+        ..Setup::default()
+    };
+    let s = Server::start(setup).await;
+    let c = client();
+    expect_error(post_frame(&c, &s, "", Vec::new()).await, 400, "bad_frame").await;
+    let v = expect_error(
+        post_frame(&c, &s, "", vec![0u8; 33]).await,
+        400,
+        "bad_frame",
+    )
+    .await;
+    assert!(v["error"].as_str().unwrap().contains("33"), "{v}");
+    // Over the 1 MiB body limit: a real 1.8 MB frame.
+    let r = post_frame(&c, &s, "", frame(0)).await;
+    let v = expect_error(r, 413, "too_large").await;
+    assert!(v["error"].as_str().unwrap().contains("limit"), "{v}");
+    let r = c
+        .post(s.url("/v1/detect"))
+        .header("content-type", "application/json")
+        .body("{}")
+        .send()
+        .await
+        .unwrap();
+    expect_error(r, 415, "unsupported_media_type").await;
+    let r = c
+        .post(s.url("/v1/detect"))
+        .body(vec![0u8; 16])
+        .send()
+        .await
+        .unwrap();
+    expect_error(r, 415, "unsupported_media_type").await;
+    for q in [
+        "?score=1.5",
+        "?score=-1",
+        "?nms=abc",
+        "?nms=2",
+        "?format=xml",
+        "?threshold=0.5",
+    ] {
+        let r = post_frame(&c, &s, q, vec![0u8; 16]).await;
+        let v = expect_error(r, 400, "bad_request").await;
+        let name = q[1..].split('=').next().unwrap();
+        assert!(v["error"].as_str().unwrap().contains(name), "{q}: {v}");
+    }
+    // Boundary values are accepted.
+    let r = post_frame(&c, &s, "?score=1&nms=0", vec![0u8; 16]).await;
+    assert_eq!(r.status(), 200);
+    expect_error(
+        c.get(s.url("/nope")).send().await.unwrap(),
+        404,
+        "not_found",
+    )
+    .await;
+    expect_error(
+        c.get(s.url("/v1/detect")).send().await.unwrap(),
+        405,
+        "method_not_allowed",
+    )
+    .await;
+    // Errors keep the identity headers.
+    let r = c
+        .post(s.url("/v1/detect"))
+        .header("content-type", "application/octet-stream")
+        .header("x-frame-id", "bad-one")
+        .body(vec![1u8; 5])
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.headers()["x-frame-id"], "bad-one");
+    expect_error(r, 400, "bad_frame").await;
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn too_many_points_is_413() {
+    let setup = Setup {
+        pipeline: PipelineConfig {
+            max_points: 50_000,
+            ..PipelineConfig::default()
+        },
+        ..Setup::default()
+    };
+    let s = Server::start(setup).await;
+    let c = client();
+    let v = expect_error(post_frame(&c, &s, "", frame(2)).await, 413, "too_large").await;
+    assert!(v["error"].as_str().unwrap().contains("50000"), "{v}");
+    let ok = frame(2)[..16 * 50_000].to_vec();
+    assert_eq!(post_frame(&c, &s, "", ok).await.status(), 200);
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn slow_answers_are_504() {
+    let setup = Setup {
+        pipeline: PipelineConfig {
+            timeout: Duration::from_millis(1),
+            ..PipelineConfig::default()
+        },
+        ..Setup::default()
+    };
+    let s = Server::start(setup).await;
+    let c = client();
+    expect_error(post_frame(&c, &s, "", frame(0)).await, 504, "timeout").await;
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_full_queue_is_503_with_retry_after_and_the_rest_is_answered() {
+    let setup = Setup {
+        engine: EngineConfig {
+            queue_size: 1,
+            ..Setup::default().engine
+        },
+        ..Setup::default()
+    };
+    let s = Server::start(setup).await;
+    let c = client();
+    let body = frame(3);
+    let reqs = (0..16).map(|_| {
+        let (c, url, body) = (c.clone(), s.url("/v1/detect"), body.clone());
+        tokio::spawn(async move {
+            c.post(url)
+                .header("content-type", "application/octet-stream")
+                .body(body)
+                .send()
+                .await
+                .unwrap()
+        })
+    });
+    let mut ok = 0;
+    let mut full = 0;
+    for r in futures_join(reqs.collect()).await {
+        match r.status().as_u16() {
+            200 => {
+                ok += 1;
+                let v = json(r).await;
+                assert_eq!(v["counts"]["points_in"], body.len() / 16);
+            }
+            503 => {
+                full += 1;
+                assert_eq!(r.headers()["retry-after"], "1");
+                expect_error(r, 503, "queue_full").await;
+            }
+            other => panic!("unexpected status {other}: {}", r.text().await.unwrap()),
+        }
+    }
+    assert!(
+        full >= 1,
+        "a queue of 1 under 16 concurrent frames must refuse some"
+    );
+    assert!(ok >= 1, "some frames must be answered");
+    assert_eq!(ok + full, 16);
+    let m = c
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        m.contains(&format!("cyolo_errors_total{{kind=\"queue_full\"}} {full}")),
+        "{m}"
+    );
+    assert!(
+        m.contains(&format!(
+            "cyolo_frames_total{{outcome=\"ok\",transport=\"http\"}} {ok}"
+        )),
+        "{m}"
+    );
+    s.stop().await;
+}
+
+async fn futures_join<T: Send + 'static>(handles: Vec<tokio::task::JoinHandle<T>>) -> Vec<T> {
+    let mut out = Vec::with_capacity(handles.len());
+    for h in handles {
+        out.push(h.await.unwrap());
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn info_routes_describe_the_service() {
+    let s = Server::start(Setup::default()).await;
+    let c = client();
+    let r = c.get(s.url("/healthz")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let r = c.get(s.url("/readyz")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(json(r).await["status"], "ready");
+
+    let v = json(c.get(s.url("/v1/model")).send().await.unwrap()).await;
+    let meta = s.engine.meta();
+    assert_eq!(v["name"], meta.name.as_str());
+    assert_eq!(v["device"], "cpu");
+    assert_eq!(v["requested_device"], "cpu");
+    assert_eq!(v["inputs"][0]["name"], "bev");
+    assert_eq!(v["inputs"][0]["shape"][1], 3);
+    assert_eq!(v["inputs"][0]["shape"][2], meta.bev.rows);
+    assert_eq!(v["outputs"].as_array().unwrap().len(), meta.heads.len());
+    assert_eq!(v["metadata"]["bev"]["cols"], meta.bev.cols);
+    assert_eq!(
+        v["metadata"]["classes"].as_array().unwrap().len(),
+        meta.classes.len()
+    );
+
+    let doc = json(c.get(s.url("/openapi.json")).send().await.unwrap()).await;
+    assert_eq!(doc["openapi"], "3.1.0");
+    for p in ["/v1/detect", "/healthz", "/readyz", "/v1/model", "/metrics"] {
+        assert!(doc["paths"][p].is_object(), "{p}");
+    }
+
+    let before = c.get(s.url("/metrics")).send().await.unwrap();
+    assert!(
+        before.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/plain")
+    );
+    let before = before.text().await.unwrap();
+    assert!(!before.contains("cyolo_points_total 1"), "{before}");
+    assert!(
+        before.contains("cyolo_model_info{device=\"cpu\""),
+        "{before}"
+    );
+    let mut points = 0;
+    for i in [0, 1] {
+        let b = frame(i);
+        points += b.len() / 16;
+        assert_eq!(post_frame(&c, &s, "", b).await.status(), 200);
+    }
+    assert_eq!(post_frame(&c, &s, "", vec![0; 3]).await.status(), 400);
+    let m = c
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    for want in [
+        "cyolo_frames_total{outcome=\"ok\",transport=\"http\"} 2".to_string(),
+        "cyolo_frames_total{outcome=\"bad_frame\",transport=\"http\"} 1".to_string(),
+        "cyolo_errors_total{kind=\"bad_frame\"} 1".to_string(),
+        format!("cyolo_points_total {points}"),
+        "cyolo_points_dropped_total 0".to_string(),
+        "cyolo_stage_duration_seconds_count{stage=\"inference\"} 2".to_string(),
+        "cyolo_request_duration_seconds_count{transport=\"http\"} 3".to_string(),
+        "cyolo_batch_size_count".to_string(),
+        "cyolo_queue_depth 0".to_string(),
+        "cyolo_frames_per_second".to_string(),
+    ] {
+        assert!(m.contains(&want), "missing {want:?} in\n{m}");
+    }
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn readyz_is_503_until_warmed_up() {
+    // A 16-frame warm-up batch takes a while on a CPU.
+    let setup = Setup {
+        engine: EngineConfig {
+            max_batch: 16,
+            ..Setup::default().engine
+        },
+        wait_ready: false,
+        ..Setup::default()
+    };
+    let s = Server::start(setup).await;
+    let c = client();
+    let r = c.get(s.url("/readyz")).send().await.unwrap();
+    if !s.engine.is_ready() {
+        assert_eq!(r.status(), 503);
+        assert_eq!(json(r).await["status"], "warming_up");
+    }
+    let e = s.engine.clone();
+    assert!(
+        tokio::task::spawn_blocking(move || e.wait_ready(Duration::from_secs(120)))
+            .await
+            .unwrap()
+    );
+    assert_eq!(c.get(s.url("/readyz")).send().await.unwrap().status(), 200);
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn graceful_shutdown_answers_what_was_accepted() {
+    let mut s = Server::start(Setup::default()).await;
+    let c = client();
+    let reqs: Vec<_> = (0..4)
+        .map(|i| {
+            let (c, url, body) = (c.clone(), s.url("/v1/detect"), frame(i));
+            tokio::spawn(async move {
+                c.post(url)
+                    .header("content-type", "application/octet-stream")
+                    .body(body)
+                    .send()
+                    .await
+                    .map(|r| r.status().as_u16())
+            })
+        })
+        .collect();
+    // Let the requests arrive (4 frames at ~100 ms of inference each are still in flight).
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while s.engine.queue_depth() < 2 && std::time::Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    s.trigger_shutdown();
+    let handle = s.handle.take().unwrap();
+    for r in futures_join(reqs).await {
+        assert_eq!(r.expect("in-flight request completes"), 200);
+    }
+    handle.await.unwrap().unwrap();
+    // Stopped: no new connections.
+    assert!(c.get(s.url("/healthz")).send().await.is_err());
+}
+
+#[test]
+fn broken_models_are_refused_naming_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = EngineConfig::default();
+
+    let garbage = dir.path().join("garbage.onnx");
+    std::fs::write(&garbage, b"\x00\x01 definitely not protobuf \xff\xfe").unwrap();
+    let err = OnnxModel::load(&garbage, &cfg).unwrap_err();
+    assert!(matches!(err, EngineError::Model { .. }), "{err}");
+    assert!(err.to_string().contains("garbage.onnx"), "{err}");
+
+    let mut model = complex_yolo::onnx::read_model(common::MODEL).unwrap();
+    model.metadata_props.clear();
+    let bare = dir.path().join("bare.onnx");
+    complex_yolo::onnx::write_model(&model, &bare).unwrap();
+    let err = OnnxModel::load(&bare, &cfg).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            EngineError::Meta {
+                source: MetaError::Missing,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    let msg = err.to_string();
+    assert!(
+        msg.contains("complex_yolo") && msg.contains("bare.onnx"),
+        "{msg}"
+    );
+
+    // Metadata that disagrees with the tensors: one class fewer than the heads hold.
+    let mut model = complex_yolo::onnx::read_model(common::MODEL).unwrap();
+    let entry = model
+        .metadata_props
+        .iter_mut()
+        .find(|e| e.key == "complex_yolo")
+        .unwrap();
+    let mut meta = complex_yolo::model::ModelMeta::from_json(&entry.value).unwrap();
+    meta.classes.pop();
+    entry.value = meta.to_json();
+    let wrong = dir.path().join("wrong.onnx");
+    complex_yolo::onnx::write_model(&model, &wrong).unwrap();
+    let msg = OnnxModel::load(&wrong, &cfg).unwrap_err().to_string();
+    assert!(
+        msg.contains("do not match") && msg.contains("axis 1"),
+        "{msg}"
+    );
+
+    // The real one loads.
+    let ok = OnnxModel::load(std::path::Path::new(common::MODEL), &cfg).unwrap();
+    assert_eq!(ok.outputs().len(), ok.meta().heads.len());
+}
