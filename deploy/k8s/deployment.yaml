@@ -1,0 +1,38 @@
+apiVersion: apps/v1
+kind: Deployment
+metadata:
+  name: cyolo
+  labels: {app: cyolo}
+spec:
+  replicas: 2
+  selector:
+    matchLabels: {app: cyolo}
+  template:
+    metadata:
+      labels: {app: cyolo}
+    spec:
+      terminationGracePeriodSeconds: 30
+      securityContext: {runAsNonRoot: true, runAsUser: 10001}
+      containers:
+        - name: cyolo
+          image: complex-yolo:latest
+          args: ["serve"]
+          ports:
+            - {name: http, containerPort: 8080}
+            - {name: grpc, containerPort: 50051}
+          env:
+            - {name: CYOLO_INTRA_THREADS, value: "2"}
+            - {name: CYOLO_QUEUE_SIZE, value: "32"}
+          resources:
+            requests: {cpu: "2", memory: 1Gi}
+            limits: {cpu: "2", memory: 2Gi}
+          livenessProbe:
+            httpGet: {path: /healthz, port: http}
+            periodSeconds: 10
+          readinessProbe:
+            httpGet: {path: /readyz, port: http}
+            periodSeconds: 5
+          startupProbe:
+            httpGet: {path: /readyz, port: http}
+            failureThreshold: 30
+            periodSeconds: 2
