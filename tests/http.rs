@@ -112,6 +112,84 @@ async fn detect_answers_a_real_frame() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn render_answers_a_png_of_the_bev_grid() {
+    let s = Server::start(Setup::default()).await;
+    let c = client();
+    let r = c
+        .post(s.url("/v1/render?score=0.3&nms=0.4"))
+        .header("content-type", "application/octet-stream")
+        .header("x-frame-id", "frame-7")
+        .body(frame(0))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.headers()["content-type"], "image/png");
+    assert_eq!(r.headers()["x-frame-id"], "frame-7");
+    let inference: f64 = r.headers()["x-inference-time-ms"]
+        .to_str()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(inference > 0.0, "{inference}");
+    let png = r.bytes().await.unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "PNG signature");
+    let img = complex_yolo::render::decode_png(&png).expect("a valid PNG");
+    // One pixel a BEV cell: forward is up, so rows are the height.
+    let bev = &s.engine.meta().bev;
+    assert_eq!(
+        (img.width as usize, img.height as usize),
+        (bev.cols, bev.rows)
+    );
+    let lit = img.data.chunks(3).filter(|p| p != &[0, 0, 0]).count();
+    assert!(lit > 1000, "{lit} lit pixels: the points are drawn");
+
+    // Errors are the JSON errors of /v1/detect, identity echoed.
+    let r = c
+        .post(s.url("/v1/render"))
+        .header("content-type", "application/octet-stream")
+        .header("x-frame-id", "bad-one")
+        .body(vec![1u8; 5])
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.headers()["x-frame-id"], "bad-one");
+    expect_error(r, 400, "bad_frame").await;
+    let r = c
+        .post(s.url("/v1/render"))
+        .header("content-type", "application/octet-stream")
+        .send()
+        .await
+        .unwrap();
+    expect_error(r, 400, "bad_frame").await;
+    for q in ["?score=2", "?format=json"] {
+        let r = c
+            .post(s.url(&format!("/v1/render{q}")))
+            .header("content-type", "application/octet-stream")
+            .body(vec![0u8; 16])
+            .send()
+            .await
+            .unwrap();
+        expect_error(r, 400, "bad_request").await;
+    }
+    let r = c
+        .post(s.url("/v1/render"))
+        .header("content-type", "text/plain")
+        .body(frame(1))
+        .send()
+        .await
+        .unwrap();
+    expect_error(r, 415, "unsupported_media_type").await;
+    expect_error(
+        c.get(s.url("/v1/render")).send().await.unwrap(),
+        405,
+        "method_not_allowed",
+    )
+    .await;
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_error_has_its_status_and_kind() {
     let setup = Setup {
         pipeline: PipelineConfig {
@@ -330,7 +408,14 @@ async fn info_routes_describe_the_service() {
 
     let doc = json(c.get(s.url("/openapi.json")).send().await.unwrap()).await;
     assert_eq!(doc["openapi"], "3.1.0");
-    for p in ["/v1/detect", "/healthz", "/readyz", "/v1/model", "/metrics"] {
+    for p in [
+        "/v1/detect",
+        "/v1/render",
+        "/healthz",
+        "/readyz",
+        "/v1/model",
+        "/metrics",
+    ] {
         assert!(doc["paths"][p].is_object(), "{p}");
     }
 

@@ -1,8 +1,9 @@
-//! The `cyolo` command line: `serve`, `detect`, `bev`, `info`, `synth`, `eval`,
+//! The `cyolo` command line: `serve`, `detect`, `bev`, `bench`, `info`, `synth`, `eval`,
 //! `render`, and with the `train` feature `export` and `train`.
 //!
 //! Every flag has an environment variable (`CYOLO_...`), shown in `--help`.
 
+mod bench;
 mod bev;
 mod detect;
 mod eval;
@@ -52,6 +53,9 @@ enum Command {
     Detect(detect::Args),
     /// Encode frames to BEV tensors (raw little-endian f32 NCHW) and time the encoders.
     Bev(bev::Args),
+    /// Time every stage (BEV, inference, decode, HTTP end to end) on real frames in one
+    /// run, each next to the bare ONNX Runtime inference time, as a Markdown table.
+    Bench(bench::Args),
     /// Describe a model file: metadata, inputs and outputs, parameters, nodes.
     Info(info::Args),
     /// Write simulated 64-beam LiDAR scenes in KITTI format.
@@ -67,7 +71,7 @@ enum Command {
     Train(train::Args),
 }
 
-/// Inference flags shared by `serve` and `detect`.
+/// Inference flags shared by `serve`, `detect` and `bench`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct EngineArgs {
     /// Execution device: cpu, cuda (needs the `cuda` build) or auto (CUDA when available).
@@ -145,6 +149,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::Serve(a) => serve::run(a),
         Command::Detect(a) => detect::run(a),
         Command::Bev(a) => bev::run(a),
+        Command::Bench(a) => bench::run(a),
         Command::Info(a) => info::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Eval(a) => eval::run(a),
@@ -192,5 +197,18 @@ mod tests {
         assert_eq!(a.http_addr.to_string(), "0.0.0.0:8080");
         assert_eq!(a.model, PathBuf::from(DEFAULT_MODEL));
         assert_eq!(a.engine.device, Device::Auto);
+    }
+
+    #[test]
+    fn bench_defaults() {
+        let cli = Cli::try_parse_from(["cyolo", "bench", "--workers", "2"]).unwrap();
+        let Command::Bench(a) = cli.command else {
+            panic!()
+        };
+        assert_eq!(a.model, PathBuf::from(DEFAULT_MODEL));
+        assert_eq!(a.frames, PathBuf::from(bench::DEFAULT_FRAMES));
+        assert_eq!((a.requests, a.clients), (200, 4));
+        assert_eq!(a.engine.workers, 2);
+        assert!(a.json.is_none());
     }
 }

@@ -8,7 +8,7 @@ use complex_yolo::kitti::Calib;
 use complex_yolo::metrics::Metrics;
 use complex_yolo::pipeline::{Pipeline, PipelineConfig};
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -70,6 +70,39 @@ fn shutdown_signal() -> anyhow::Result<impl std::future::Future<Output = ()> + S
     })
 }
 
+/// The serving stack `cyolo serve` runs: the engine and the HTTP state over it.
+pub struct Service {
+    /// The inference engine (shut it down after the server stops).
+    pub engine: Arc<Engine>,
+    /// The router's state: pipeline, metrics and HTTP settings.
+    pub state: AppState,
+}
+
+/// Builds what `cyolo serve` serves: loads ONNX Runtime, starts the engine on `model`
+/// with `engine`'s settings (batch sizes reported to the metrics), waits at most
+/// `warmup_wait` for its warm-up (`Duration::ZERO`: not at all) and puts the pipeline
+/// and the metrics registry behind an [`AppState`]. `cyolo bench` serves the same.
+pub fn build_service(
+    model: &Path,
+    engine: &EngineArgs,
+    pipeline: PipelineConfig,
+    http: HttpConfig,
+    warmup_wait: Duration,
+) -> anyhow::Result<Service> {
+    let lib = engine.init_runtime()?;
+    tracing::info!(lib = %lib.display(), "ONNX Runtime");
+    let metrics = Arc::new(Metrics::new()?);
+    let m = metrics.clone();
+    let observer: BatchObserver = Arc::new(move |b| m.observe_batch(b.size));
+    let engine = Arc::new(Engine::start(model, engine.config(), Some(observer))?);
+    if !warmup_wait.is_zero() && !engine.wait_ready(warmup_wait) {
+        tracing::warn!("warm-up not finished; serving anyway (/readyz is 503 until it is)");
+    }
+    let pipeline = Arc::new(Pipeline::new(engine.clone(), pipeline));
+    let state = AppState::new(pipeline, metrics, http);
+    Ok(Service { engine, state })
+}
+
 /// Runs `cyolo serve`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -83,39 +116,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(addr) = args.grpc_addr {
         tracing::warn!(%addr, "--grpc-addr is reserved: gRPC is not served by this build");
     }
-    let lib = args.engine.init_runtime()?;
-    tracing::info!(lib = %lib.display(), "ONNX Runtime");
     let calib = match &args.calib {
         Some(p) => Some(Calib::load(p).with_context(|| format!("calib {}", p.display()))?),
         None => None,
     };
-    let metrics = Arc::new(Metrics::new()?);
-    let m = metrics.clone();
-    let observer: BatchObserver = Arc::new(move |b| m.observe_batch(b.size));
-    let engine = Arc::new(Engine::start(
+    let Service { engine, state } = build_service(
         &args.model,
-        args.engine.config(),
-        Some(observer),
-    )?);
-    if args.warmup_wait_s > 0 && !engine.wait_ready(Duration::from_secs(args.warmup_wait_s)) {
-        tracing::warn!("warm-up not finished; serving anyway (/readyz is 503 until it is)");
-    }
-    let pipeline = Arc::new(Pipeline::new(
-        engine.clone(),
+        &args.engine,
         PipelineConfig {
             max_points: args.max_points,
             timeout: Duration::from_millis(args.request_timeout_ms),
         },
-    ));
-    let state = AppState::new(
-        pipeline,
-        metrics,
         HttpConfig {
             body_limit: args.body_limit,
             calib,
             ..HttpConfig::default()
         },
-    );
+        Duration::from_secs(args.warmup_wait_s),
+    )?;
     rt.block_on(async {
         let listener = tokio::net::TcpListener::bind(args.http_addr)
             .await

@@ -1,12 +1,14 @@
-//! The REST API (axum): `POST /v1/detect` (alias `/detect`), `GET /healthz`,
-//! `GET /readyz`, `GET /v1/model`, `GET /metrics` and `GET /openapi.json`.
+//! The REST API (axum): `POST /v1/detect` (alias `/detect`), `POST /v1/render`,
+//! `GET /healthz`, `GET /readyz`, `GET /v1/model`, `GET /metrics` and `GET /openapi.json`.
 //!
 //! `POST /v1/detect` takes a raw KITTI/Velodyne frame (`application/octet-stream`,
 //! little-endian f32 `x, y, z, reflectance` records) and answers JSON detections in the
 //! LiDAR frame, or KITTI label lines with `?format=kitti` (camera frame of the
 //! configured calibration, [`crate::kitti::Calib::typical`] when none is configured).
 //! Frame identity headers (`x-frame-id`, `x-sensor-id`, `x-timestamp`) come back in the
-//! JSON and as response headers. Errors are JSON `{"error": "...", "kind": "..."}` with
+//! JSON and as response headers. `POST /v1/render` takes the same body, headers and
+//! `score` / `nms` query and answers `image/png`: the BEV map the network saw with the
+//! detections drawn ([`crate::render::render_detections_png`]). Errors are JSON `{"error": "...", "kind": "..."}` with
 //! the status of [`crate::pipeline::ERROR_TABLE`]; `queue_full` carries `Retry-After`.
 //! The hand-written OpenAPI 3.1 document in [`openapi`] describes all of it.
 
@@ -88,9 +90,11 @@ impl AppState {
 pub fn router(state: AppState) -> Router {
     let limit = state.config.body_limit;
     let detect = post(routes::detect).layer(DefaultBodyLimit::max(limit));
+    let render = post(routes::render).layer(DefaultBodyLimit::max(limit));
     Router::new()
         .route("/v1/detect", detect.clone())
         .route("/detect", detect)
+        .route("/v1/render", render)
         .route("/healthz", get(routes::healthz))
         .route("/readyz", get(routes::readyz))
         .route("/v1/model", get(routes::model))

@@ -68,6 +68,48 @@ pub fn document() -> Value {
             }
           }
         },
+        "/v1/render": {
+          "post": {
+            "operationId": "render",
+            "summary": "Detect objects in one raw LiDAR frame and answer a PNG of its BEV map with the boxes drawn",
+            "description": "The BEV map the network saw (height red, intensity green, density blue; forward up, \
+    one pixel a cell: width = the model's grid columns, height = its rows) with each detection's rotated \
+    box, heading mark and score in its class colour. Same body, headers and errors as POST /v1/detect.",
+            "parameters": [
+              { "name": "score", "in": "query", "required": false,
+                "description": "Minimum score σ(conf)·p(class); the model default when absent.",
+                "schema": { "type": "number", "minimum": 0, "maximum": 1 } },
+              { "name": "nms", "in": "query", "required": false,
+                "description": "Rotated BEV IoU above which NMS suppresses a box of the same class.",
+                "schema": { "type": "number", "minimum": 0, "maximum": 1 } },
+              ident("x-frame-id", "Frame identifier, echoed back."),
+              ident("x-sensor-id", "Sensor identifier, echoed back."),
+              ident("x-timestamp", "Capture timestamp (any string), echoed back.")
+            ],
+            "requestBody": {
+              "required": true,
+              "description": "Little-endian float32 records x, y, z, reflectance (16 bytes a point).",
+              "content": { "application/octet-stream": { "schema": { "type": "string", "format": "binary" } } }
+            },
+            "responses": {
+              "200": {
+                "description": "PNG (8-bit RGB) of the BEV map with the detections.",
+                "headers": {
+                  "x-frame-id": echoed("Echo of the request header."),
+                  "x-sensor-id": echoed("Echo of the request header."),
+                  "x-timestamp": echoed("Echo of the request header."),
+                  "x-inference-time-ms": echoed("Inference time of the frame's batch, ms."),
+                  "x-total-time-ms": echoed("Arrival to detections (before drawing), ms.")
+                },
+                "content": { "image/png": { "schema": { "type": "string", "format": "binary" } } }
+              },
+              "400": error, "413": error, "415": error,
+              "500": error,
+              "503": { "$ref": "#/components/responses/Busy" },
+              "504": error
+            }
+          }
+        },
         "/healthz": { "get": { "operationId": "healthz", "summary": "Liveness",
           "responses": { "200": { "description": "Alive.", "content": { "application/json": {
             "schema": { "$ref": "#/components/schemas/Status" } } } } } } },
@@ -155,6 +197,7 @@ mod tests {
         assert_eq!(d["openapi"], "3.1.0");
         for p in [
             "/v1/detect",
+            "/v1/render",
             "/healthz",
             "/readyz",
             "/v1/model",

@@ -4,7 +4,8 @@ use super::AppState;
 use super::error::{ApiError, json_error};
 use crate::erpn::{self, Detection3d};
 use crate::metrics::CONTENT_TYPE as METRICS_CONTENT_TYPE;
-use crate::pipeline::{Counts, DetectOptions, PipelineError, TimingsMs};
+use crate::pipeline::{Counts, DetectOptions, FrameOutput, PipelineError, TimingsMs};
+use crate::{pointcloud, render};
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
@@ -18,6 +19,8 @@ use std::time::Instant;
 pub const IDENTITY_HEADERS: [&str; 3] = ["x-frame-id", "x-sensor-id", "x-timestamp"];
 /// The only accepted request media type.
 pub const FRAME_MEDIA_TYPE: &str = "application/octet-stream";
+/// The media type of `/v1/render` answers.
+pub const PNG_MEDIA_TYPE: &str = "image/png";
 const TRANSPORT: &str = "http";
 
 #[derive(Serialize)]
@@ -44,7 +47,11 @@ enum Format {
     Kitti,
 }
 
-fn parse_query(pairs: &[(String, String)]) -> Result<(DetectOptions, Format), PipelineError> {
+/// The query of `/v1/detect` (`allow_format`) or `/v1/render` (score and nms only).
+fn parse_query(
+    pairs: &[(String, String)],
+    allow_format: bool,
+) -> Result<(DetectOptions, Format), PipelineError> {
     let mut opts = DetectOptions::default();
     let mut format = Format::Json;
     let unit = |name: &str, v: &str| -> Result<f32, PipelineError> {
@@ -59,7 +66,7 @@ fn parse_query(pairs: &[(String, String)]) -> Result<(DetectOptions, Format), Pi
         match k.as_str() {
             "score" => opts.score = Some(unit("score", v)?),
             "nms" => opts.nms_iou = Some(unit("nms", v)?),
-            "format" => {
+            "format" if allow_format => {
                 format = match v.as_str() {
                     "json" => Format::Json,
                     "kitti" => Format::Kitti,
@@ -71,8 +78,13 @@ fn parse_query(pairs: &[(String, String)]) -> Result<(DetectOptions, Format), Pi
                 }
             }
             other => {
+                let expected = if allow_format {
+                    "score, nms, format"
+                } else {
+                    "score, nms"
+                };
                 return Err(PipelineError::BadRequest(format!(
-                    "unknown query parameter `{other}` (expected score, nms, format)"
+                    "unknown query parameter `{other}` (expected {expected})"
                 )));
             }
         }
@@ -102,6 +114,85 @@ fn ms_header(v: f64) -> HeaderValue {
     HeaderValue::from_str(&format!("{v:.3}")).unwrap_or(HeaderValue::from_static("0"))
 }
 
+/// Which answer a frame route gives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Answer {
+    /// `/v1/detect`: JSON or KITTI label lines.
+    Detect,
+    /// `/v1/render`: PNG of the BEV map with the detections.
+    Render,
+}
+
+/// The echoed identity headers of a request.
+fn identity(headers: &HeaderMap) -> HeaderMap {
+    let mut echo = HeaderMap::new();
+    for name in IDENTITY_HEADERS {
+        if let Some(v) = headers.get(name) {
+            echo.insert(HeaderName::from_static(name), v.clone());
+        }
+    }
+    echo
+}
+
+/// Checks the request and runs its frame through the pipeline; returns the answer,
+/// the requested format and the body (for drawing).
+async fn run_frame(
+    state: &AppState,
+    headers: &HeaderMap,
+    query: Result<Query<Vec<(String, String)>>, QueryRejection>,
+    body: Result<Bytes, BytesRejection>,
+    answer: Answer,
+) -> Result<(FrameOutput, Format, Bytes), PipelineError> {
+    check_media_type(headers)?;
+    let Query(pairs) =
+        query.map_err(|e| PipelineError::BadRequest(format!("malformed query string: {e}")))?;
+    let (opts, format) = parse_query(&pairs, answer == Answer::Detect)?;
+    let body = body.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            PipelineError::TooLarge(format!(
+                "request body exceeds the limit of {} bytes",
+                state.config.body_limit
+            ))
+        } else {
+            PipelineError::BadFrame(format!("cannot read the request body: {e}"))
+        }
+    })?;
+    let out = state.pipeline.detect(body.clone(), opts).await?;
+    Ok((out, format, body))
+}
+
+/// The JSON error answer of a frame route (recorded in the metrics).
+fn refuse(state: &AppState, error: PipelineError, echo: HeaderMap, start: Instant) -> Response {
+    state
+        .metrics
+        .record_error(TRANSPORT, error.kind(), start.elapsed());
+    if !matches!(error, PipelineError::Internal(_)) {
+        tracing::debug!(kind = error.kind(), %error, "frame refused");
+    }
+    ApiError {
+        error,
+        headers: echo,
+    }
+    .into_response()
+}
+
+/// Adds the echoed identity and the timing headers to a frame route's answer.
+fn finish(
+    state: &AppState,
+    mut resp: Response,
+    echo: HeaderMap,
+    out: &FrameOutput,
+    start: Instant,
+) -> Response {
+    let ms = out.timings.ms();
+    let h = resp.headers_mut();
+    h.extend(echo);
+    h.insert("x-inference-time-ms", ms_header(ms.inference));
+    h.insert("x-total-time-ms", ms_header(ms.total));
+    state.metrics.record_frame(TRANSPORT, out, start.elapsed());
+    resp
+}
+
 /// `POST /v1/detect`: one raw frame in, detections out.
 pub(super) async fn detect(
     State(state): State<AppState>,
@@ -110,55 +201,18 @@ pub(super) async fn detect(
     body: Result<Bytes, BytesRejection>,
 ) -> Response {
     let start = Instant::now();
-    let mut echo = HeaderMap::new();
-    for name in IDENTITY_HEADERS {
-        if let Some(v) = headers.get(name) {
-            echo.insert(HeaderName::from_static(name), v.clone());
-        }
-    }
+    let echo = identity(&headers);
+    let (out, format) = match run_frame(&state, &headers, query, body, Answer::Detect).await {
+        Ok((out, format, _)) => (out, format),
+        Err(error) => return refuse(&state, error, echo, start),
+    };
     let ident = |name: &str| {
         headers
             .get(name)
             .map(|v| String::from_utf8_lossy(v.as_bytes()).into_owned())
     };
-    let result = async {
-        check_media_type(&headers)?;
-        let Query(pairs) =
-            query.map_err(|e| PipelineError::BadRequest(format!("malformed query string: {e}")))?;
-        let (opts, format) = parse_query(&pairs)?;
-        let body = body.map_err(|e| {
-            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                PipelineError::TooLarge(format!(
-                    "request body exceeds the limit of {} bytes",
-                    state.config.body_limit
-                ))
-            } else {
-                PipelineError::BadFrame(format!("cannot read the request body: {e}"))
-            }
-        })?;
-        let out = state.pipeline.detect(body, opts).await?;
-        Ok::<_, PipelineError>((out, format))
-    }
-    .await;
-    let (out, format) = match result {
-        Ok(v) => v,
-        Err(error) => {
-            state
-                .metrics
-                .record_error(TRANSPORT, error.kind(), start.elapsed());
-            if !matches!(error, PipelineError::Internal(_)) {
-                tracing::debug!(kind = error.kind(), %error, "frame refused");
-            }
-            return ApiError {
-                error,
-                headers: echo,
-            }
-            .into_response();
-        }
-    };
     let meta = state.pipeline.meta();
-    let ms = out.timings.ms();
-    let mut resp = match format {
+    let resp = match format {
         Format::Json => Json(DetectResponse {
             frame_id: ident("x-frame-id"),
             sensor_id: ident("x-sensor-id"),
@@ -168,7 +222,7 @@ pub(super) async fn detect(
                 version: &meta.version,
             },
             counts: out.counts,
-            timings_ms: ms,
+            timings_ms: out.timings.ms(),
             batch_size: out.batch_size,
             detections: &out.detections,
         })
@@ -179,12 +233,46 @@ pub(super) async fn detect(
         )
             .into_response(),
     };
-    let h = resp.headers_mut();
-    h.extend(echo);
-    h.insert("x-inference-time-ms", ms_header(ms.inference));
-    h.insert("x-total-time-ms", ms_header(ms.total));
-    state.metrics.record_frame(TRANSPORT, &out, start.elapsed());
-    resp
+    finish(&state, resp, echo, &out, start)
+}
+
+/// `POST /v1/render`: one raw frame in, a PNG of its BEV map with the detections out.
+/// Same checks, query (`score`, `nms`) and errors as [`detect`]; the frame is parsed a
+/// second time for drawing (cheap next to inference).
+pub(super) async fn render(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    query: Result<Query<Vec<(String, String)>>, QueryRejection>,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    let start = Instant::now();
+    let echo = identity(&headers);
+    let result = async {
+        let (out, _, body) = run_frame(&state, &headers, query, body, Answer::Render).await?;
+        let pipeline = state.pipeline.clone();
+        let dets = out.detections.clone();
+        let png = tokio::task::spawn_blocking(move || {
+            let frame = pointcloud::parse(&body, pipeline.config().max_points)?;
+            Ok::<_, PipelineError>(render::render_detections_png(
+                &frame.points,
+                &pipeline.meta().bev,
+                &dets,
+            ))
+        })
+        .await
+        .map_err(|e| PipelineError::Internal(format!("render task failed: {e}")))??;
+        if png.is_empty() {
+            return Err(PipelineError::Internal("PNG encoding failed".into()));
+        }
+        Ok((out, png))
+    }
+    .await;
+    let (out, png) = match result {
+        Ok(v) => v,
+        Err(error) => return refuse(&state, error, echo, start),
+    };
+    let resp = ([(header::CONTENT_TYPE, PNG_MEDIA_TYPE)], png).into_response();
+    finish(&state, resp, echo, &out, start)
 }
 
 /// `GET /healthz`: the process is alive.
@@ -282,8 +370,11 @@ mod tests {
 
     #[test]
     fn query_validation() {
-        let (o, f) =
-            parse_query(&q(&[("score", "0.3"), ("nms", "1"), ("format", "kitti")])).unwrap();
+        let (o, f) = parse_query(
+            &q(&[("score", "0.3"), ("nms", "1"), ("format", "kitti")]),
+            true,
+        )
+        .unwrap();
         assert_eq!(
             (o.score, o.nms_iou, f),
             (Some(0.3), Some(1.0), Format::Kitti)
@@ -296,10 +387,16 @@ mod tests {
             ("format", "xml"),
             ("thresh", "1"),
         ] {
-            let e = parse_query(&q(&[bad])).unwrap_err();
+            let e = parse_query(&q(&[bad]), true).unwrap_err();
             assert_eq!(e.kind(), "bad_request", "{bad:?}");
             assert!(e.to_string().contains(bad.0), "{e}");
         }
+        // `/v1/render` takes score and nms only.
+        let (o, _) = parse_query(&q(&[("score", "0.2"), ("nms", "0.5")]), false).unwrap();
+        assert_eq!((o.score, o.nms_iou), (Some(0.2), Some(0.5)));
+        let e = parse_query(&q(&[("format", "json")]), false).unwrap_err();
+        assert_eq!(e.kind(), "bad_request");
+        assert!(e.to_string().contains("`format`"), "{e}");
     }
 
     #[test]
