@@ -1,0 +1,182 @@
+//! `cyolo train`: train Complex-YOLOv1 on a KITTI-format directory (KITTI, `cyolo synth`
+//! output, your own recordings), resume a run, or measure training throughput (`--bench`).
+//! Needs the cargo feature `train`.
+
+use std::path::PathBuf;
+
+/// Arguments of `cyolo train`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// KITTI-format dataset root (holding `training/{velodyne,label_2,calib}` and `ImageSets/`).
+    #[arg(long, env = "CYOLO_TRAIN_DATA")]
+    pub data: Option<PathBuf>,
+    /// Run directory: config, log.csv, loss.png, checkpoints/, model.onnx.
+    #[arg(long, env = "CYOLO_TRAIN_RUN_DIR", default_value = "runs/train")]
+    pub run_dir: PathBuf,
+    /// Continue the run in this directory from its last checkpoint (its saved config is used;
+    /// `--epochs` may raise the total).
+    #[arg(long, env = "CYOLO_TRAIN_RESUME", value_name = "RUN_DIR")]
+    pub resume: Option<PathBuf>,
+    /// Where to write the best epoch's ONNX model (default `RUN_DIR/model.onnx`).
+    #[arg(long, env = "CYOLO_TRAIN_OUT", value_name = "FILE.onnx")]
+    pub out: Option<PathBuf>,
+    /// Epochs.
+    #[arg(long, env = "CYOLO_TRAIN_EPOCHS")]
+    pub epochs: Option<usize>,
+    /// Frames per batch.
+    #[arg(long, env = "CYOLO_TRAIN_BATCH_SIZE", default_value_t = 4)]
+    pub batch_size: usize,
+    /// Peak learning rate (after the linear warm-up, before the cosine decay).
+    #[arg(long, env = "CYOLO_TRAIN_LR", default_value_t = 1e-3)]
+    pub lr: f64,
+    /// Warm-up length in epochs (fractions allowed).
+    #[arg(long, env = "CYOLO_TRAIN_WARMUP_EPOCHS", default_value_t = 1.0)]
+    pub warmup_epochs: f64,
+    /// Adam L2 weight decay.
+    #[arg(long, env = "CYOLO_TRAIN_WEIGHT_DECAY", default_value_t = 5e-4)]
+    pub weight_decay: f32,
+    /// Seed of initialisation, shuffling and augmentation.
+    #[arg(long, env = "CYOLO_TRAIN_SEED", default_value_t = 7)]
+    pub seed: u64,
+    /// BEV grid rows (multiple of 16).
+    #[arg(long, env = "CYOLO_TRAIN_ROWS", default_value_t = 256)]
+    pub rows: usize,
+    /// BEV grid columns (multiple of 16).
+    #[arg(long, env = "CYOLO_TRAIN_COLS", default_value_t = 512)]
+    pub cols: usize,
+    /// Channel width multiplier of the network.
+    #[arg(long, env = "CYOLO_TRAIN_WIDTH", default_value_t = 1.0)]
+    pub width: f32,
+    /// Training split name (`ImageSets/<name>.txt`); empty for every velodyne frame.
+    #[arg(long, env = "CYOLO_TRAIN_TRAIN_SPLIT", default_value = "train")]
+    pub train_split: String,
+    /// Validation split name; empty (or a split the dataset lacks) for no validation.
+    #[arg(long, env = "CYOLO_TRAIN_VAL_SPLIT", default_value = "val")]
+    pub val_split: String,
+    /// Validate every N epochs (the last epoch always validates).
+    #[arg(long, env = "CYOLO_TRAIN_VAL_EVERY", default_value_t = 1)]
+    pub val_every: usize,
+    /// Validate on at most N frames (0: the whole split).
+    #[arg(long, env = "CYOLO_TRAIN_VAL_MAX_FRAMES", default_value_t = 0)]
+    pub val_max_frames: usize,
+    /// Stop every epoch after N steps (0: the whole split).
+    #[arg(long, env = "CYOLO_TRAIN_MAX_STEPS_PER_EPOCH", default_value_t = 0)]
+    pub max_steps_per_epoch: usize,
+    /// Data-loading threads.
+    #[arg(long, env = "CYOLO_TRAIN_WORKERS", default_value_t = 2)]
+    pub workers: usize,
+    /// Turn augmentation off.
+    #[arg(long, env = "CYOLO_TRAIN_NO_AUGMENT")]
+    pub no_augment: bool,
+    /// Global rotation about z, ± radians.
+    #[arg(long, env = "CYOLO_TRAIN_ROTATION", default_value_t = std::f32::consts::FRAC_PI_4)]
+    pub rotation: f32,
+    /// Per-object translation jitter, ± metres (0: off).
+    #[arg(long, env = "CYOLO_TRAIN_JITTER", default_value_t = 0.0)]
+    pub jitter: f32,
+    /// Loss weight of the box and angle terms.
+    #[arg(long, env = "CYOLO_TRAIN_LAMBDA_COORD", default_value_t = 5.0)]
+    pub lambda_coord: f32,
+    /// Loss weight of the no-object confidence term.
+    #[arg(long, env = "CYOLO_TRAIN_LAMBDA_NOOBJ", default_value_t = 0.5)]
+    pub lambda_noobj: f32,
+    /// Description of the data for the model's provenance (e.g. `synth seed=7 frames=2000`).
+    #[arg(long, env = "CYOLO_TRAIN_DATA_DESCRIPTION", default_value = "")]
+    pub data_description: String,
+    /// No progress line on stderr.
+    #[arg(long, env = "CYOLO_TRAIN_QUIET")]
+    pub quiet: bool,
+    /// Measure training throughput (frames/s) on synthetic input at --rows/--cols/--width/
+    /// --batch-size instead of training.
+    #[arg(long, env = "CYOLO_TRAIN_BENCH")]
+    pub bench: bool,
+    /// Timed steps of `--bench`.
+    #[arg(long, env = "CYOLO_TRAIN_BENCH_STEPS", default_value_t = 5)]
+    pub bench_steps: usize,
+}
+
+/// Runs `cyolo train`.
+#[cfg(not(feature = "train"))]
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("cyolo was built without the `train` feature; rebuild with `--features train`")
+}
+
+/// Runs `cyolo train`.
+#[cfg(feature = "train")]
+pub fn run(args: Args) -> anyhow::Result<()> {
+    use anyhow::Context;
+    use complex_yolo::train::data::AugmentConfig;
+    use complex_yolo::train::loss::LossConfig;
+    use complex_yolo::train::net::NetConfig;
+    use complex_yolo::train::trainer::{self, RunOptions, TrainConfig, bench};
+
+    let net = NetConfig::new(args.rows, args.cols).with_width(args.width);
+    if args.bench {
+        net.validate()?;
+        let r = bench::bench(&net, args.batch_size, args.bench_steps.max(1), 1)?;
+        println!(
+            "train bench {}x{} width {} batch {} ({} params): {}: {:.3} s/step, {:.2} frames/s",
+            args.rows,
+            args.cols,
+            args.width,
+            r.batch,
+            r.params,
+            r.backend,
+            r.step_s,
+            r.frames_per_s
+        );
+        println!("ndarray: not compiled in (the burn `ndarray` feature is off)");
+        return Ok(());
+    }
+    let opts = RunOptions {
+        out: args.out.clone(),
+        progress: !args.quiet,
+    };
+    let report = if let Some(dir) = &args.resume {
+        trainer::resume(dir, args.epochs, &opts)
+            .with_context(|| format!("resuming the run in {}", dir.display()))?
+    } else {
+        let data = args
+            .data
+            .clone()
+            .context("--data DIR is required (or --resume RUN_DIR, or --bench)")?;
+        let augment = AugmentConfig::new()
+            .with_enabled(!args.no_augment)
+            .with_rotation(args.rotation)
+            .with_jitter_translation(args.jitter);
+        let loss = LossConfig::new()
+            .with_lambda_coord(args.lambda_coord)
+            .with_lambda_noobj(args.lambda_noobj);
+        let mut cfg = TrainConfig::new(net, data.to_string_lossy().into_owned())
+            .with_batch_size(args.batch_size)
+            .with_lr(args.lr)
+            .with_warmup_epochs(args.warmup_epochs)
+            .with_weight_decay(args.weight_decay)
+            .with_seed(args.seed)
+            .with_train_split(args.train_split.clone())
+            .with_val_split(args.val_split.clone())
+            .with_val_every(args.val_every)
+            .with_val_max_frames(args.val_max_frames)
+            .with_max_steps_per_epoch(args.max_steps_per_epoch)
+            .with_workers(args.workers)
+            .with_augment(augment)
+            .with_loss(loss)
+            .with_data_description(args.data_description.clone());
+        if let Some(e) = args.epochs {
+            cfg = cfg.with_epochs(e);
+        }
+        trainer::train(cfg, &args.run_dir, &opts)
+            .with_context(|| format!("training into {}", args.run_dir.display()))?
+    };
+    let best = report.state.best_epoch.unwrap_or(report.state.epochs_done);
+    println!(
+        "trained {} epochs ({} steps); best epoch {best}; wrote {}",
+        report.state.epochs_done,
+        report.state.step,
+        report.onnx.display()
+    );
+    for (k, v) in &report.meta.provenance.ap {
+        println!("  {k}: {v:.4}");
+    }
+    Ok(())
+}

@@ -1,0 +1,240 @@
+//! Seeded training-time augmentation of a frame and its boxes, applied in the LiDAR frame
+//! before BEV encoding: global rotation about z, global scaling, mirror in y, and optional
+//! per-object jitter (the points inside a box move and turn with it).
+
+use burn::config::Config;
+use rand::Rng;
+
+use super::targets::GtBox;
+use crate::geometry::{RotRect, normalize_angle};
+use crate::pointcloud::Point;
+
+/// Which augmentations run, and how strongly.
+#[derive(Config, Debug, PartialEq)]
+pub struct AugmentConfig {
+    /// Master switch (augmentation only ever applies to the training split).
+    #[config(default = true)]
+    pub enabled: bool,
+    /// Global rotation about z, uniform in ±this, radians.
+    #[config(default = "std::f32::consts::FRAC_PI_4")]
+    pub rotation: f32,
+    /// Global scale, lower bound.
+    #[config(default = 0.95)]
+    pub scale_min: f32,
+    /// Global scale, upper bound.
+    #[config(default = 1.05)]
+    pub scale_max: f32,
+    /// Mirror in y (y → −y, yaw → −yaw) with probability 1/2.
+    #[config(default = true)]
+    pub flip_y: bool,
+    /// Per-object translation, uniform in ±this metres (0 = off).
+    #[config(default = 0.0)]
+    pub jitter_translation: f32,
+    /// Per-object rotation about its centre, uniform in ±this radians (0 = off).
+    #[config(default = 0.0)]
+    pub jitter_rotation: f32,
+}
+
+/// Applies `cfg` to `points` and `boxes` in place, drawing from `rng`.
+pub fn augment(points: &mut [Point], boxes: &mut [GtBox], cfg: &AugmentConfig, rng: &mut impl Rng) {
+    if !cfg.enabled {
+        return;
+    }
+    if cfg.jitter_translation > 0.0 || cfg.jitter_rotation > 0.0 {
+        jitter_objects(points, boxes, cfg, rng);
+    }
+    if cfg.rotation > 0.0 {
+        let theta = rng.random_range(-cfg.rotation..=cfg.rotation);
+        rotate(points, boxes, theta);
+    }
+    if cfg.scale_max > cfg.scale_min && cfg.scale_min > 0.0 {
+        let s = rng.random_range(cfg.scale_min..=cfg.scale_max);
+        scale(points, boxes, s);
+    }
+    if cfg.flip_y && rng.random_bool(0.5) {
+        flip_y(points, boxes);
+    }
+}
+
+/// Rotates everything about the sensor's z axis by `theta` (counter-clockwise).
+pub fn rotate(points: &mut [Point], boxes: &mut [GtBox], theta: f32) {
+    let (s, c) = theta.sin_cos();
+    for p in points.iter_mut() {
+        let (x, y) = (p.x, p.y);
+        p.x = c * x - s * y;
+        p.y = s * x + c * y;
+    }
+    for b in boxes.iter_mut() {
+        let r = &mut b.rect;
+        let (x, y) = (r.x, r.y);
+        r.x = c * x - s * y;
+        r.y = s * x + c * y;
+        r.yaw = normalize_angle(r.yaw + theta);
+    }
+}
+
+/// Scales everything about the sensor by `s`.
+pub fn scale(points: &mut [Point], boxes: &mut [GtBox], s: f32) {
+    for p in points.iter_mut() {
+        p.x *= s;
+        p.y *= s;
+        p.z *= s;
+    }
+    for b in boxes.iter_mut() {
+        let r = &mut b.rect;
+        r.x *= s;
+        r.y *= s;
+        r.l *= s;
+        r.w *= s;
+    }
+}
+
+/// Mirrors in y: `y → −y`, `yaw → −yaw`.
+pub fn flip_y(points: &mut [Point], boxes: &mut [GtBox]) {
+    for p in points.iter_mut() {
+        p.y = -p.y;
+    }
+    for b in boxes.iter_mut() {
+        b.rect.y = -b.rect.y;
+        b.rect.yaw = normalize_angle(-b.rect.yaw);
+    }
+}
+
+/// Whether `(x, y)` lies in `r` grown by `margin` metres on every side.
+pub fn inside(r: &RotRect, x: f32, y: f32, margin: f32) -> bool {
+    let (s, c) = r.yaw.sin_cos();
+    let (dx, dy) = (x - r.x, y - r.y);
+    let along = c * dx + s * dy;
+    let across = -s * dx + c * dy;
+    along.abs() <= r.l / 2.0 + margin && across.abs() <= r.w / 2.0 + margin
+}
+
+fn jitter_objects(
+    points: &mut [Point],
+    boxes: &mut [GtBox],
+    cfg: &AugmentConfig,
+    rng: &mut impl Rng,
+) {
+    let range = |rng: &mut dyn rand::RngCore, m: f32| {
+        if m > 0.0 {
+            rng.random_range(-m..=m)
+        } else {
+            0.0
+        }
+    };
+    for k in 0..boxes.len() {
+        let old = boxes[k].rect;
+        let dx = range(rng, cfg.jitter_translation);
+        let dy = range(rng, cfg.jitter_translation);
+        let dt = range(rng, cfg.jitter_rotation);
+        let mut new = old;
+        new.x += dx;
+        new.y += dy;
+        new.yaw = normalize_angle(old.yaw + dt);
+        // Skip a move that would make the box overlap another one.
+        let clash = boxes
+            .iter()
+            .enumerate()
+            .any(|(m, other)| m != k && crate::geometry::iou_bev(&new, &other.rect) > 0.0);
+        if clash {
+            continue;
+        }
+        let (s, c) = dt.sin_cos();
+        for p in points.iter_mut() {
+            if inside(&old, p.x, p.y, 0.1) {
+                let (lx, ly) = (p.x - old.x, p.y - old.y);
+                p.x = new.x + c * lx - s * ly;
+                p.y = new.y + s * lx + c * ly;
+            }
+        }
+        boxes[k].rect = new;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn pt(x: f32, y: f32) -> Point {
+        Point {
+            x,
+            y,
+            z: -1.0,
+            r: 0.5,
+        }
+    }
+
+    fn car(x: f32, y: f32, yaw: f32) -> GtBox {
+        GtBox {
+            class: 0,
+            rect: RotRect {
+                x,
+                y,
+                l: 4.0,
+                w: 1.6,
+                yaw,
+            },
+        }
+    }
+
+    #[test]
+    fn points_inside_a_box_stay_inside_under_every_transform() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let cfg = AugmentConfig::new()
+            .with_jitter_translation(0.5)
+            .with_jitter_rotation(0.3);
+        for _ in 0..50 {
+            let mut boxes = vec![car(20.0, 5.0, 0.4), car(10.0, -8.0, -2.0)];
+            let mut points: Vec<Point> = boxes
+                .iter()
+                .flat_map(|b| {
+                    let r = b.rect;
+                    let (s, c) = r.yaw.sin_cos();
+                    [(-1.5f32, -0.6f32), (1.8, 0.7), (0.0, 0.0)]
+                        .map(|(a, b)| pt(r.x + c * a - s * b, r.y + s * a + c * b))
+                })
+                .collect();
+            augment(&mut points, &mut boxes, &cfg, &mut rng);
+            for (k, b) in boxes.iter().enumerate() {
+                for p in &points[k * 3..k * 3 + 3] {
+                    assert!(inside(&b.rect, p.x, p.y, 1e-3), "{p:?} left {b:?}");
+                }
+                assert!(b.rect.yaw > -std::f32::consts::PI && b.rect.yaw <= std::f32::consts::PI);
+            }
+        }
+    }
+
+    #[test]
+    fn flip_and_rotate_are_exact() {
+        let mut boxes = vec![car(10.0, 2.0, 0.5)];
+        let mut points = vec![pt(10.0, 2.0)];
+        flip_y(&mut points, &mut boxes);
+        assert_eq!(
+            (points[0].y, boxes[0].rect.y, boxes[0].rect.yaw),
+            (-2.0, -2.0, -0.5)
+        );
+        rotate(&mut points, &mut boxes, std::f32::consts::FRAC_PI_2);
+        assert!((points[0].x - 2.0).abs() < 1e-5 && (points[0].y - 10.0).abs() < 1e-5);
+        assert!((boxes[0].rect.yaw - (std::f32::consts::FRAC_PI_2 - 0.5)).abs() < 1e-6);
+        scale(&mut points, &mut boxes, 2.0);
+        assert!((boxes[0].rect.l - 8.0).abs() < 1e-6 && (points[0].z + 2.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn disabled_does_nothing_and_same_seed_same_result() {
+        let cfg = AugmentConfig::new();
+        let run = |seed: u64, cfg: &AugmentConfig| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let mut boxes = vec![car(10.0, 2.0, 0.5)];
+            let mut points = vec![pt(10.0, 2.0), pt(30.0, -10.0)];
+            augment(&mut points, &mut boxes, cfg, &mut rng);
+            let xyz: Vec<[f32; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
+            (xyz, boxes)
+        };
+        assert_eq!(run(1, &cfg), run(1, &cfg));
+        assert_ne!(run(1, &cfg), run(2, &cfg));
+        let (p, b) = run(1, &AugmentConfig::new().with_enabled(false));
+        assert_eq!((p[0][0], b[0].rect.yaw), (10.0, 0.5));
+    }
+}

@@ -1,0 +1,283 @@
+//! Training data: any KITTI-format directory (KITTI itself, `cyolo synth` output, a user's
+//! own recordings) → BEV inputs from the server's own [`crate::bev::BevEncoder`] and dense
+//! targets on every head grid, with seeded augmentation and a prefetching multi-threaded
+//! loader.
+//!
+//! - [`FrameSource`] opens a split (`ImageSets/<split>.txt`) with [`kitti::Dataset`], maps
+//!   label kinds to the model's classes ([`kitti::class_map`]; `DontCare` and unknown kinds
+//!   are dropped) and turns labels into LiDAR-frame boxes with the frame's calibration.
+//! - [`targets`] assigns each box to its best anchor over both heads and encodes it with
+//!   [`crate::erpn::encode_box`], the decoder's own inverse.
+//! - [`augment`] rotates, scales, mirrors and jitters points and boxes together.
+//! - [`Loader`] builds [`Batch`]es on worker threads into a bounded channel while the model
+//!   trains, in a deterministic order for a given seed and epoch.
+
+pub mod augment;
+pub mod loader;
+pub mod targets;
+
+use std::path::{Path, PathBuf};
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+pub use augment::AugmentConfig;
+pub use loader::{Loader, LoaderConfig};
+pub use targets::{GtBox, HeadBatch};
+
+use crate::bev::BevEncoder;
+use crate::kitti;
+use crate::model::ModelMeta;
+use crate::pointcloud::{self, Point};
+
+/// Why a dataset or a frame could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum DataError {
+    /// The directory is not a readable KITTI-format dataset.
+    #[error("cannot open dataset {root} (split {split:?}): {msg}")]
+    Open {
+        /// Dataset root.
+        root: PathBuf,
+        /// Split asked for.
+        split: Option<String>,
+        /// What went wrong.
+        msg: String,
+    },
+    /// The split has no frames.
+    #[error("dataset {root} split {split:?} has no frames")]
+    Empty {
+        /// Dataset root.
+        root: PathBuf,
+        /// Split asked for.
+        split: Option<String>,
+    },
+    /// One file of one frame could not be read or parsed.
+    #[error("frame {id}: cannot read {path}: {msg}")]
+    Frame {
+        /// Frame id.
+        id: String,
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        msg: String,
+    },
+    /// A loader worker went away (panicked) before delivering its batch.
+    #[error("data loader worker stopped unexpectedly")]
+    WorkerLost,
+}
+
+/// One frame: its points and ground-truth boxes (LiDAR frame, model class indices).
+#[derive(Debug, Clone)]
+pub struct Sample {
+    /// Frame id (file stem).
+    pub id: String,
+    /// The raw points.
+    pub points: Vec<Point>,
+    /// Boxes of the model's classes (before any region filtering).
+    pub boxes: Vec<GtBox>,
+}
+
+/// The model class index of a KITTI label kind: the kind itself if the model has a class of
+/// that name, else its KITTI mapping ([`kitti::class_map`]); `None` for `DontCare` and kinds
+/// the model does not know.
+pub fn class_index(meta: &ModelMeta, kind: &str) -> Option<usize> {
+    if kind == "DontCare" {
+        return None;
+    }
+    let find = |name: &str| meta.classes.iter().position(|c| c.name == name);
+    find(kind).or_else(|| kitti::class_map(kind).and_then(find))
+}
+
+/// A KITTI-format split, read frame by frame for one model's BEV spec and classes.
+#[derive(Debug)]
+pub struct FrameSource {
+    dataset: kitti::Dataset,
+    meta: ModelMeta,
+    split: Option<String>,
+}
+
+impl FrameSource {
+    /// Opens split `split` (`ImageSets/<split>.txt`; `None` = every velodyne frame) of the
+    /// KITTI-format directory `root` (the one holding `training/`, or `training/` itself).
+    pub fn open(root: &Path, split: Option<&str>, meta: &ModelMeta) -> Result<Self, DataError> {
+        let open_err = |msg: String| DataError::Open {
+            root: root.to_path_buf(),
+            split: split.map(str::to_string),
+            msg,
+        };
+        let dataset = kitti::Dataset::open(root, split).map_err(|e| open_err(e.to_string()))?;
+        if dataset.ids.is_empty() {
+            return Err(DataError::Empty {
+                root: root.to_path_buf(),
+                split: split.map(str::to_string),
+            });
+        }
+        Ok(Self {
+            dataset,
+            meta: meta.clone(),
+            split: split.map(str::to_string),
+        })
+    }
+
+    /// Frames in the split.
+    pub fn len(&self) -> usize {
+        self.dataset.ids.len()
+    }
+
+    /// Whether the split is empty (never, once opened).
+    pub fn is_empty(&self) -> bool {
+        self.dataset.ids.is_empty()
+    }
+
+    /// The model metadata the targets are built for.
+    pub fn meta(&self) -> &ModelMeta {
+        &self.meta
+    }
+
+    /// The dataset root.
+    pub fn root(&self) -> &Path {
+        &self.dataset.root
+    }
+
+    /// The split name.
+    pub fn split(&self) -> Option<&str> {
+        self.split.as_deref()
+    }
+
+    /// Frame ids in split order.
+    pub fn ids(&self) -> &[String] {
+        &self.dataset.ids
+    }
+
+    /// Reads frame `index`: points, labels and calibration → [`Sample`].
+    pub fn load(&self, index: usize) -> Result<Sample, DataError> {
+        let id = self.dataset.ids[index % self.len()].clone();
+        let frame_err = |path: PathBuf, msg: String| DataError::Frame {
+            id: id.clone(),
+            path,
+            msg,
+        };
+        let velo = self.dataset.velodyne_path(&id);
+        let points =
+            pointcloud::read_bin(&velo).map_err(|e| frame_err(velo.clone(), e.to_string()))?;
+        let label_path = self.dataset.label_path(&id);
+        let labels = kitti::load_labels(&label_path)
+            .map_err(|e| frame_err(label_path.clone(), e.to_string()))?;
+        let mut boxes = Vec::new();
+        if labels
+            .iter()
+            .any(|l| class_index(&self.meta, &l.kind).is_some())
+        {
+            let calib_path = self.dataset.calib_path(&id);
+            let calib = kitti::Calib::load(&calib_path)
+                .map_err(|e| frame_err(calib_path.clone(), e.to_string()))?;
+            for label in &labels {
+                if let Some(class) = class_index(&self.meta, &label.kind) {
+                    let rect = kitti::label_to_box(label, &calib).bev();
+                    if rect.is_valid() {
+                        boxes.push(GtBox { class, rect });
+                    }
+                }
+            }
+        }
+        Ok(Sample { id, points, boxes })
+    }
+}
+
+/// Whether a box centre lies inside the BEV region (the boxes a model can be asked to find).
+pub fn in_region(meta: &ModelMeta, b: &GtBox) -> bool {
+    let r = &meta.bev.region;
+    b.rect.x >= r.x_min && b.rect.x < r.x_max && b.rect.y > r.y_min && b.rect.y <= r.y_max
+}
+
+/// One batch: BEV inputs, dense targets per head and the ground truth for evaluation.
+#[derive(Debug, Clone)]
+pub struct Batch {
+    /// Frame ids, in batch order.
+    pub ids: Vec<String>,
+    /// `[B, 3, rows, cols]` row-major.
+    pub input: Vec<f32>,
+    /// Targets per head, in `meta.heads` order.
+    pub heads: Vec<HeadBatch>,
+    /// Ground-truth boxes inside the BEV region, per item (after augmentation).
+    pub gt: Vec<Vec<GtBox>>,
+    /// Points that fell inside the BEV region, summed over the batch.
+    pub points_in_region: usize,
+}
+
+impl Batch {
+    /// Items in the batch.
+    pub fn len(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// Whether the batch has no items.
+    pub fn is_empty(&self) -> bool {
+        self.ids.is_empty()
+    }
+}
+
+/// Per-worker state that turns samples into batches: the BEV encoder and its scratch frame.
+pub struct BatchBuilder {
+    meta: ModelMeta,
+    encoder: BevEncoder,
+    scratch: Vec<f32>,
+    ignore_iou: Option<f32>,
+}
+
+impl BatchBuilder {
+    /// A builder for `meta`'s BEV grid and heads; `ignore_iou` as in [`targets::write_targets`].
+    pub fn new(meta: &ModelMeta, ignore_iou: Option<f32>) -> Self {
+        Self {
+            meta: meta.clone(),
+            encoder: BevEncoder::new(&meta.bev),
+            scratch: vec![0.0; meta.bev.frame_len()],
+            ignore_iou,
+        }
+    }
+
+    /// Encodes `samples` (already augmented) into one batch.
+    pub fn build(&mut self, samples: &[Sample]) -> Batch {
+        let n = samples.len();
+        let frame = self.meta.bev.frame_len();
+        let mut input = vec![0.0f32; n * frame];
+        let mut heads: Vec<HeadBatch> = (0..self.meta.heads.len())
+            .map(|h| HeadBatch::for_head(&self.meta, h, n))
+            .collect();
+        let mut gt = Vec::with_capacity(n);
+        let mut points_in_region = 0;
+        for (item, s) in samples.iter().enumerate() {
+            let stats = self.encoder.encode(&s.points, &mut self.scratch);
+            points_in_region += stats.in_region;
+            input[item * frame..(item + 1) * frame].copy_from_slice(&self.scratch);
+            let boxes: Vec<GtBox> = s
+                .boxes
+                .iter()
+                .copied()
+                .filter(|b| in_region(&self.meta, b))
+                .collect();
+            targets::write_targets(&self.meta, &boxes, self.ignore_iou, &mut heads, item);
+            gt.push(boxes);
+        }
+        Batch {
+            ids: samples.iter().map(|s| s.id.clone()).collect(),
+            input,
+            heads,
+            gt,
+            points_in_region,
+        }
+    }
+}
+
+/// The RNG for sample `index` of epoch `epoch` under `seed`: augmentation does not depend
+/// on which worker thread builds the sample.
+pub fn sample_rng(seed: u64, epoch: u64, index: usize) -> ChaCha8Rng {
+    let mix = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(epoch.wrapping_mul(0xD1B5_4A32_D192_ED03))
+        .wrapping_add(index as u64);
+    ChaCha8Rng::seed_from_u64(mix)
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,215 @@
+//! Data tests on the real KITTI frames in `../shared/data/kitti`.
+
+use std::sync::Arc;
+
+use super::*;
+use crate::erpn::{self, HeadView};
+use crate::geometry::iou_bev;
+use crate::model::BOX_FIELDS;
+use crate::train::net::NetConfig;
+
+const KITTI: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/kitti");
+
+fn meta() -> ModelMeta {
+    NetConfig::new(256, 512).meta(Default::default())
+}
+
+#[test]
+fn class_mapping_follows_kitti_and_model_names() {
+    let m = meta();
+    assert_eq!(class_index(&m, "Car"), Some(0));
+    assert_eq!(class_index(&m, "Van"), Some(0));
+    assert_eq!(class_index(&m, "Person_sitting"), Some(1));
+    assert_eq!(class_index(&m, "Cyclist"), Some(2));
+    assert_eq!(class_index(&m, "DontCare"), None);
+    assert_eq!(class_index(&m, "Tram"), None);
+}
+
+#[test]
+fn reads_real_frames_with_boxes_in_the_lidar_frame() {
+    let m = meta();
+    let src = FrameSource::open(Path::new(KITTI), None, &m).unwrap();
+    assert_eq!(src.len(), 6);
+    let s = src.load(0).unwrap();
+    assert_eq!(s.id, "000000");
+    assert!(s.points.len() > 50_000);
+    // 000000 has one pedestrian, 8.4 m ahead of the camera, ~0.3 m ahead of the LiDAR extra.
+    assert_eq!(s.boxes.len(), 1);
+    let b = s.boxes[0];
+    assert_eq!(b.class, 1);
+    assert!(
+        (b.rect.x - 8.7).abs() < 0.5 && b.rect.y.abs() < 2.5,
+        "{b:?}"
+    );
+    assert!(matches!(
+        FrameSource::open(Path::new(KITTI), Some("nope"), &m),
+        Err(DataError::Open { .. })
+    ));
+}
+
+/// Head outputs that predict exactly the targets of `t`, item `item`.
+fn perfect_head(t: &HeadBatch, item: usize) -> Vec<f32> {
+    let f = BOX_FIELDS + t.classes;
+    let mut out = vec![0.0f32; t.anchors * f * t.h * t.w];
+    let logit = |p: f32| {
+        let p = p.clamp(1e-6, 1.0 - 1e-6);
+        (p / (1.0 - p)).ln()
+    };
+    for a in 0..t.anchors {
+        for i in 0..t.h {
+            for j in 0..t.w {
+                let at = |k: usize| ((a * f + k) * t.h + i) * t.w + j;
+                let cell = t.cell(item, a, i, j);
+                if t.obj[cell] == 0.0 {
+                    out[at(6)] = -20.0;
+                    continue;
+                }
+                for k in 0..6 {
+                    let v = t.boxes[t.field(item, a, k, i, j, 6)];
+                    out[at(k)] = if k < 2 { logit(v) } else { v };
+                }
+                out[at(6)] = 20.0;
+                for k in 0..t.classes {
+                    let on = t.class_onehot[t.field(item, a, k, i, j, t.classes)] > 0.0;
+                    out[at(BOX_FIELDS + k)] = if on { 20.0 } else { -20.0 };
+                }
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn targets_decode_back_to_the_ground_truth_with_the_server_decoder() {
+    let m = meta();
+    let src = FrameSource::open(Path::new(KITTI), None, &m).unwrap();
+    let samples: Vec<Sample> = (0..src.len()).map(|i| src.load(i).unwrap()).collect();
+    let mut builder = BatchBuilder::new(&m, Some(0.5));
+    let batch = builder.build(&samples);
+    assert_eq!(batch.input.len(), 6 * m.bev.frame_len());
+    assert!(batch.points_in_region > 100_000);
+    assert!(batch.input.iter().all(|v| (0.0..=1.0).contains(v)));
+    let total_gt: usize = batch.gt.iter().map(Vec::len).sum();
+    assert!(total_gt >= 4, "{total_gt}");
+    let objects: usize = batch.heads.iter().map(HeadBatch::objects).sum();
+    assert_eq!(objects, total_gt);
+    for item in 0..batch.len() {
+        let outs: Vec<Vec<f32>> = batch.heads.iter().map(|t| perfect_head(t, item)).collect();
+        let views: Vec<HeadView> = batch
+            .heads
+            .iter()
+            .zip(&outs)
+            .map(|(t, o)| HeadView {
+                data: o,
+                channels: t.anchors * (BOX_FIELDS + t.classes),
+                h: t.h,
+                w: t.w,
+            })
+            .collect();
+        let dets = erpn::decode(&m, &views, 0.5);
+        assert_eq!(
+            dets.len(),
+            batch.gt[item].len(),
+            "frame {}",
+            batch.ids[item]
+        );
+        for g in &batch.gt[item] {
+            let best = dets
+                .iter()
+                .filter(|d| d.class == g.class)
+                .map(|d| iou_bev(&d.rect, &g.rect))
+                .fold(0.0, f32::max);
+            assert!(
+                best > 0.99,
+                "frame {}: {g:?} best IoU {best}",
+                batch.ids[item]
+            );
+        }
+    }
+}
+
+#[test]
+fn best_anchor_spans_both_heads_and_ignore_masks_others() {
+    let m = meta();
+    // A car-sized box: the stride-8 head's car anchor (index 2) and the stride-16 one (index 0)
+    // are identical; the first wins, the other is ignored.
+    let (h, a, iou) = targets::best_anchor(&m, 1.63, 3.88).unwrap();
+    assert_eq!((h, a), (0, 2));
+    assert!((iou - 1.0).abs() < 1e-6);
+    let (h, a, _) = targets::best_anchor(&m, 1.9, 4.9).unwrap();
+    assert_eq!((h, a), (1, 1));
+    let mut heads: Vec<HeadBatch> = (0..2).map(|h| HeadBatch::for_head(&m, h, 1)).collect();
+    let gt = GtBox {
+        class: 0,
+        rect: crate::geometry::RotRect {
+            x: 20.0,
+            y: 3.0,
+            l: 3.88,
+            w: 1.63,
+            yaw: 0.3,
+        },
+    };
+    assert_eq!(
+        targets::write_targets(&m, &[gt], Some(0.5), &mut heads, 0),
+        1
+    );
+    assert_eq!(heads[0].objects(), 1);
+    assert_eq!(heads[1].objects(), 0);
+    let ignored = heads[1].noobj.iter().filter(|&&v| v == 0.0).count();
+    assert_eq!(
+        ignored, 2,
+        "car anchor and the big-car anchor (IoU > 0.5) at one cell"
+    );
+    // Outside the grid: no target.
+    let far = GtBox {
+        rect: crate::geometry::RotRect { x: 60.0, ..gt.rect },
+        ..gt
+    };
+    assert_eq!(targets::write_targets(&m, &[far], None, &mut heads, 0), 0);
+}
+
+#[test]
+fn loader_is_deterministic_and_complete() {
+    let m = NetConfig::new(128, 256).meta(Default::default());
+    let src = Arc::new(FrameSource::open(Path::new(KITTI), None, &m).unwrap());
+    let cfg = LoaderConfig {
+        batch_size: 4,
+        workers: 3,
+        prefetch: 1,
+        shuffle: true,
+        drop_last: false,
+        augment: Some(AugmentConfig::new()),
+        seed: 11,
+        ignore_iou: Some(0.5),
+    };
+    let run = || {
+        Loader::new(src.clone(), &cfg, 2)
+            .map(|b| b.unwrap())
+            .collect::<Vec<Batch>>()
+    };
+    let a = run();
+    let b = run();
+    assert_eq!(a.len(), 2);
+    assert_eq!(a[0].len() + a[1].len(), 6);
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.ids, y.ids);
+        assert_eq!(x.input, y.input);
+        assert_eq!(x.heads, y.heads);
+    }
+    let mut ids: Vec<String> = a.iter().flat_map(|b| b.ids.clone()).collect();
+    ids.sort();
+    assert_eq!(ids, src.ids());
+    // Augmented differs from plain.
+    let plain: Vec<Batch> = Loader::new(src.clone(), &LoaderConfig::eval(6, 1), 0)
+        .map(|b| b.unwrap())
+        .collect();
+    assert_eq!(plain.len(), 1);
+    assert_ne!(
+        plain[0].input,
+        a.iter().flat_map(|b| b.input.clone()).collect::<Vec<_>>()
+    );
+    // Dropping a loader mid-epoch stops its workers.
+    let mut l = Loader::new(src.clone(), &LoaderConfig::eval(1, 2), 0);
+    assert!(l.next().is_some());
+    drop(l);
+}
