@@ -155,7 +155,12 @@ fn trains_checkpoints_exports_and_resumes() {
 #[test]
 #[ignore = "slow: a benchmark"]
 fn bench_training_throughput() {
-    let env = |k: &str, d: f32| std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d);
+    let env = |k: &str, d: f32| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d)
+    };
     let net = NetConfig::new(
         env("CYOLO_BENCH_ROWS", 256.0) as usize,
         env("CYOLO_BENCH_COLS", 512.0) as usize,
