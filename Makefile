@@ -26,8 +26,8 @@ lint: setup ## rustfmt check and clippy -D warnings, with and without the traine
 	$(CARGO) clippy --all-targets -- -D warnings
 	$(CARGO) clippy --features train --all-targets -- -D warnings
 
-unit: setup ## every test, trainer included (ONNX parity, HTTP integration, ...)
-	$(CARGO) test --features train
+unit: setup ## every unit and integration test, trainer included (ONNX parity, HTTP, eval, train)
+	$(CARGO) test --features train --lib --bins --tests
 
 test: lint unit ## set up, then lint and run all tests (what CI runs)
 
