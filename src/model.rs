@@ -74,6 +74,27 @@ pub struct Region {
     pub z_max: f32,
 }
 
+impl Region {
+    /// The thesis's region: x ∈ [0, 40], y ∈ [−40, 40], z ∈ [−2, 1.25] m.
+    pub const THESIS: Region = Region {
+        x_min: 0.0,
+        x_max: 40.0,
+        y_min: -40.0,
+        y_max: 40.0,
+        z_min: -2.0,
+        z_max: 1.25,
+    };
+    /// The Complex-YOLOv4-style region: x ∈ [0, 50], y ∈ [−25, 25], z ∈ [−2.73, 1.27] m.
+    pub const V4: Region = Region {
+        x_min: 0.0,
+        x_max: 50.0,
+        y_min: -25.0,
+        y_max: 25.0,
+        z_min: -2.73,
+        z_max: 1.27,
+    };
+}
+
 /// BEV encoding parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BevSpec {
@@ -87,6 +108,15 @@ pub struct BevSpec {
 }
 
 impl BevSpec {
+    /// A spec over `region` with a `rows × cols` grid and the standard channel order.
+    pub fn new(region: Region, rows: usize, cols: usize) -> Self {
+        BevSpec {
+            region,
+            rows,
+            cols,
+            channels: CHANNELS.iter().map(|s| s.to_string()).collect(),
+        }
+    }
     /// Metres per row (along x), computed in f32 as DESIGN.md specifies.
     pub fn res_x(&self) -> f32 {
         (self.region.x_max - self.region.x_min) / self.rows as f32
@@ -381,19 +411,7 @@ mod tests {
             schema: SCHEMA_VERSION,
             name: "test".into(),
             version: "0".into(),
-            bev: BevSpec {
-                region: Region {
-                    x_min: 0.0,
-                    x_max: 40.0,
-                    y_min: -40.0,
-                    y_max: 40.0,
-                    z_min: -2.0,
-                    z_max: 1.25,
-                },
-                rows: 256,
-                cols: 512,
-                channels: CHANNELS.iter().map(|s| s.to_string()).collect(),
-            },
+            bev: BevSpec::new(Region::THESIS, 256, 512),
             classes: ClassSpec::kitti(),
             heads: vec![HeadSpec {
                 output: "head16".into(),

@@ -49,7 +49,7 @@ mod index;
 #[cfg(test)]
 mod tests;
 
-use crate::model::{BevSpec, CHANNELS, Region};
+use crate::model::{BevSpec, Region};
 use crate::pointcloud::Point;
 
 /// log2 of the cells per band of the fast path's counting sort.
@@ -71,44 +71,13 @@ pub fn density(n: u32) -> f32 {
 
 /// The thesis's grid: 512 × 1024 over x ∈ [0, 40], y ∈ [−40, 40], z ∈ [−2, 1.25] m.
 pub fn thesis_spec() -> BevSpec {
-    spec(
-        Region {
-            x_min: 0.0,
-            x_max: 40.0,
-            y_min: -40.0,
-            y_max: 40.0,
-            z_min: -2.0,
-            z_max: 1.25,
-        },
-        512,
-        1024,
-    )
+    BevSpec::new(Region::THESIS, 512, 1024)
 }
 
 /// The Complex-YOLOv4-style grid: 608 × 608 over x ∈ [0, 50], y ∈ [−25, 25],
 /// z ∈ [−2.73, 1.27] m.
 pub fn v4_spec() -> BevSpec {
-    spec(
-        Region {
-            x_min: 0.0,
-            x_max: 50.0,
-            y_min: -25.0,
-            y_max: 25.0,
-            z_min: -2.73,
-            z_max: 1.27,
-        },
-        608,
-        608,
-    )
-}
-
-fn spec(region: Region, rows: usize, cols: usize) -> BevSpec {
-    BevSpec {
-        region,
-        rows,
-        cols,
-        channels: CHANNELS.iter().map(|s| s.to_string()).collect(),
-    }
+    BevSpec::new(Region::V4, 608, 608)
 }
 
 /// What one encoded frame contained.

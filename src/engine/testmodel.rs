@@ -2,8 +2,7 @@
 //! tested without the real network (a few hand-encoded protobuf messages).
 
 use crate::model::{
-    Anchor, BevSpec, CHANNELS, ClassSpec, HeadSpec, ModelMeta, Provenance, Region, SCHEMA_VERSION,
-    Thresholds,
+    Anchor, BevSpec, ClassSpec, HeadSpec, ModelMeta, Provenance, Region, SCHEMA_VERSION, Thresholds,
 };
 
 fn varint(out: &mut Vec<u8>, mut v: u64) {
@@ -78,19 +77,7 @@ pub(crate) fn meta(rows: usize, cols: usize, strides: &[usize]) -> ModelMeta {
         schema: SCHEMA_VERSION,
         name: "test-conv".into(),
         version: "0.0.1".into(),
-        bev: BevSpec {
-            region: Region {
-                x_min: 0.0,
-                x_max: 40.0,
-                y_min: -40.0,
-                y_max: 40.0,
-                z_min: -2.0,
-                z_max: 1.25,
-            },
-            rows,
-            cols,
-            channels: CHANNELS.iter().map(|s| s.to_string()).collect(),
-        },
+        bev: BevSpec::new(Region::THESIS, rows, cols),
         classes: ClassSpec::kitti(),
         heads: strides
             .iter()

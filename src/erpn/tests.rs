@@ -2,7 +2,7 @@
 
 use super::*;
 use crate::model::{
-    Anchor, BevSpec, CHANNELS, ClassSpec, HeadSpec, Provenance, Region, SCHEMA_VERSION, Thresholds,
+    Anchor, BevSpec, ClassSpec, HeadSpec, Provenance, Region, SCHEMA_VERSION, Thresholds,
 };
 use std::f32::consts::{FRAC_PI_2, PI};
 
@@ -13,19 +13,7 @@ fn meta() -> ModelMeta {
         schema: SCHEMA_VERSION,
         name: "test".into(),
         version: "0".into(),
-        bev: BevSpec {
-            region: Region {
-                x_min: 0.0,
-                x_max: 40.0,
-                y_min: -40.0,
-                y_max: 40.0,
-                z_min: -2.0,
-                z_max: 1.25,
-            },
-            rows: 64,
-            cols: 128,
-            channels: CHANNELS.iter().map(|s| s.to_string()).collect(),
-        },
+        bev: BevSpec::new(Region::THESIS, 64, 128),
         classes: ClassSpec::kitti(),
         heads: vec![
             HeadSpec {

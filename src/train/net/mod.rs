@@ -20,7 +20,7 @@ pub use attention::{Bnca, Dca, global_avg_pool};
 pub use blocks::{ConvBnMish, Csp, conv, mish};
 
 use crate::model::{
-    Anchor, BOX_FIELDS, BevSpec, CHANNELS, ClassSpec, HeadSpec, ModelMeta, Provenance, Region,
+    Anchor, BOX_FIELDS, BevSpec, ClassSpec, HeadSpec, ModelMeta, Provenance, Region,
     SCHEMA_VERSION, Thresholds,
 };
 use blocks::conv_macs;
@@ -38,14 +38,7 @@ pub const HEAD_STRIDES: [usize; 2] = [8, 16];
 
 /// The thesis BEV region: x ∈ [0, 40], y ∈ [−40, 40], z ∈ [−2, 1.25] metres.
 pub fn thesis_region() -> Region {
-    Region {
-        x_min: 0.0,
-        x_max: 40.0,
-        y_min: -40.0,
-        y_max: 40.0,
-        z_min: -2.0,
-        z_max: 1.25,
-    }
+    Region::THESIS
 }
 
 /// The shipped anchors (w, l metres): stride-8 head first, then stride 16.
@@ -192,12 +185,7 @@ impl NetConfig {
             schema: SCHEMA_VERSION,
             name: self.name.clone(),
             version: env!("CARGO_PKG_VERSION").to_string(),
-            bev: BevSpec {
-                region: self.region,
-                rows: self.rows,
-                cols: self.cols,
-                channels: CHANNELS.iter().map(|s| s.to_string()).collect(),
-            },
+            bev: BevSpec::new(self.region, self.rows, self.cols),
             classes: self.classes(),
             heads: HEAD_OUTPUTS
                 .iter()
