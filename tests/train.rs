@@ -97,6 +97,18 @@ fn trains_checkpoints_exports_and_resumes() {
             .iter()
             .all(|h| h.train_loss.is_finite())
     );
+    // Every epoch validated with KITTI BEV AP@0.5, Moderate, R40, as fractions in 0..1.
+    for h in &report.state.history {
+        assert_eq!(h.val_ap.len(), 3, "{h:?}");
+        assert!(
+            h.val_map.is_some(),
+            "no Moderate ground truth in val: {h:?}"
+        );
+        assert!(
+            h.val_ap.iter().flatten().all(|a| (0.0..=1.0).contains(a)),
+            "{h:?}"
+        );
+    }
     for f in ["train_config.json", "state.json", "log.csv", "loss.png"] {
         assert!(run_dir.join(f).is_file(), "{f} missing");
     }
@@ -131,6 +143,15 @@ fn trains_checkpoints_exports_and_resumes() {
     );
     assert_eq!(meta.provenance.seed, Some(7));
     assert!(!meta.provenance.git_revision.is_empty());
+    assert!(!meta.provenance.ap.is_empty());
+    assert!(
+        meta.provenance
+            .ap
+            .iter()
+            .all(|(k, v)| k.starts_with("bev_ap50/") && (0.0..=1.0).contains(v)),
+        "{:?}",
+        meta.provenance.ap
+    );
     assert_eq!((meta.bev.rows, meta.bev.cols), (64, 128));
 
     // A second `train` into the same run dir is refused; resume continues it.

@@ -7,7 +7,8 @@
 //!   difficulty's minimum 2D height.
 //! - [`run_detector`]: a detector closure on every velodyne frame, timed, its boxes
 //!   turned into KITTI labels with the frame's calibration
-//!   ([`crate::kitti::box_to_label`]).
+//!   ([`crate::kitti::box_to_label`]) by [`detector_frame`], which the trainer's
+//!   validation shares.
 
 use super::{EvalError, Frame, RunInfo};
 use crate::erpn::Detection3d;
@@ -39,6 +40,22 @@ pub fn detections_to_labels(
     dets.iter()
         .map(|d| kitti::box_to_label(&d.to_box3d(), &d.class, Some(d.score), calib, image_size))
         .collect()
+}
+
+/// One frame of a detector run: frame `id`'s ground truth paired with `dets` (LiDAR
+/// frame), turned into KITTI label lines with the frame's calibration and image size
+/// ([`detections_to_labels`]). Returns the frame for the metric and the detection labels
+/// (to write as a prediction file). [`run_detector`] builds every frame with it; the
+/// trainer's validation does too, so both score the same conversion.
+pub fn detector_frame(
+    ds: &Dataset,
+    id: &str,
+    dets: &[Detection3d],
+) -> Result<(Frame, Vec<Label>), EvalError> {
+    let gt = ground_truth(ds, id)?;
+    let calib = ds.calib(id)?;
+    let det = detections_to_labels(dets, &calib, image_size(ds, id));
+    Ok((Frame::from_labels(&gt, &det), det))
 }
 
 /// Predictions read from a directory.
@@ -123,8 +140,6 @@ where
     let mut timed = 0usize;
     let mut seconds = 0.0f64;
     for (k, id) in ds.ids.iter().enumerate() {
-        let gt = ground_truth(ds, id)?;
-        let calib = ds.calib(id)?;
         let vpath = ds.velodyne_path(id);
         let points = pointcloud::read_bin(&vpath).map_err(|e| EvalError::Points {
             path: vpath.clone(),
@@ -140,8 +155,8 @@ where
             timed += 1;
             seconds += dt;
         }
-        let det = detections_to_labels(&dets, &calib, image_size(ds, id));
-        frames.push(Frame::from_labels(&gt, &det));
+        let (frame, det) = detector_frame(ds, id, &dets)?;
+        frames.push(frame);
         labels.push(det);
     }
     let run = RunInfo {

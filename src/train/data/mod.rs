@@ -144,6 +144,11 @@ impl FrameSource {
         self.split.as_deref()
     }
 
+    /// The underlying KITTI-format dataset (labels and calibration by frame id).
+    pub fn dataset(&self) -> &kitti::Dataset {
+        &self.dataset
+    }
+
     /// Frame ids in split order.
     pub fn ids(&self) -> &[String] {
         &self.dataset.ids

@@ -1,7 +1,8 @@
 //! The training loop: Adam with warm-up + cosine learning rate on the autodiff Flex backend,
 //! a prefetching data loader, per-step CSV log and loss-curve PNG, a checkpoint every
-//! epoch (resumable), BEV AP@0.5 validation after each epoch, and export of the best
-//! epoch to ONNX with provenance.
+//! epoch (resumable), validation after each epoch with the official KITTI metric
+//! ([`validate::METRIC`]: BEV AP at IoU 0.5 for every class, Moderate, AP|R40, as
+//! fractions in 0..1), and export of the best epoch to ONNX with provenance.
 //!
 //! Run directory layout:
 //!
@@ -9,12 +10,11 @@
 //! |------|---------|
 //! | `train_config.json` | the [`TrainConfig`] |
 //! | `state.json` | [`RunState`]: epochs done, best epoch, per-epoch history |
-//! | `log.csv` | one row per step (`kind=train`) and per validation (`kind=val`) |
+//! | `log.csv` | one row per step (`kind=train`) and per validation (`kind=val`: `val_map` and `ap_<class>`, [`validate::METRIC`] in 0..1) |
 //! | `loss.png` | loss curve (grey/blue) and validation mAP (red) |
 //! | `checkpoints/epoch-NNN/` | `model.bpk`, `config.json`, `provenance.json`, `optim.bpk` |
 //! | `model.onnx` | the exported best epoch (unless `--out` says elsewhere) |
 
-pub mod ap;
 pub mod bench;
 pub mod log;
 mod run;
@@ -105,7 +105,7 @@ pub struct TrainConfig {
     /// Stop each epoch after this many steps (0: the whole split); for smoke tests.
     #[config(default = 0)]
     pub max_steps_per_epoch: usize,
-    /// Score threshold of the detections that enter the AP computation.
+    /// Score threshold of the detections that enter the validation AP ([`validate::METRIC`]).
     #[config(default = 0.05)]
     pub val_score: f32,
     /// Initial objectness probability: the heads' confidence biases start at its logit, so
@@ -125,9 +125,10 @@ pub struct EpochSummary {
     pub train_loss: f32,
     /// Training throughput.
     pub frames_per_s: f64,
-    /// Validation mean AP (None: not validated or no ground truth).
+    /// Validation mean AP, [`validate::METRIC`] in 0..1 (None: not validated or no
+    /// ground truth that counts).
     pub val_map: Option<f32>,
-    /// Validation AP per class (class order of the model).
+    /// Validation AP per class (class order of the model), [`validate::METRIC`] in 0..1.
     pub val_ap: Vec<Option<f32>>,
 }
 
@@ -163,6 +164,9 @@ pub enum TrainError {
     /// The network config is invalid.
     #[error(transparent)]
     Net(#[from] NetError),
+    /// Validation could not read a frame's labels or calibration for the KITTI metric.
+    #[error("validation: {0}")]
+    Eval(#[from] crate::eval::EvalError),
     /// A run-directory file could not be read or written.
     #[error("{path}: {msg}")]
     File {
@@ -418,7 +422,8 @@ fn best_epoch(history: &[EpochSummary]) -> Option<usize> {
     validated.map(|v| v.0).or(history.last().map(|h| h.epoch))
 }
 
-/// Provenance AP entries `bev_ap50/<class>` (classes without ground truth are left out).
+/// Provenance AP entries `bev_ap50/<class>`: [`validate::METRIC`] in 0..1 (classes
+/// without ground truth are left out).
 pub fn ap_map(classes: &[&str], ap: &[Option<f32>]) -> BTreeMap<String, f32> {
     classes
         .iter()

@@ -197,7 +197,6 @@ pub(super) fn run_epochs(
                         workers: cfg.workers.max(1),
                         max_frames: cfg.val_max_frames,
                         score: cfg.val_score,
-                        iou: 0.5,
                     },
                 )?;
                 (r.map, r.ap)
@@ -257,7 +256,11 @@ pub(super) fn run_epochs(
             }
         })?;
         let ap_text = match val_map {
-            Some(m) => format!(" val mAP {m:.3} ({})", ap_summary(&classes, &val_ap)),
+            Some(m) => format!(
+                " val mAP {m:.3} ({}; {})",
+                ap_summary(&classes, &val_ap),
+                validate::METRIC
+            ),
             None => String::new(),
         };
         progress.line(

@@ -1,16 +1,38 @@
 //! Validation: the model (in eval mode, no autodiff) on a split, decoded with the server's
-//! own [`erpn::postprocess`], scored with plain BEV AP per class ([`super::ap`]).
+//! own [`erpn::postprocess`], its detections turned into KITTI label lines exactly as
+//! `cyolo eval --model` turns them ([`eval::data::detector_frame`]), and scored with the
+//! official KITTI metric of [`crate::eval`] ([`kitti_ap::eval_class`]): [`METRIC`], i.e.
+//! BEV AP at IoU 0.5 for every class ([`IouSet::Iou50`]), Moderate difficulty, AP|R40, with
+//! AP|R11 alongside. The ground truth is the split's label files (all of them, as
+//! `cyolo eval` reads them, not only the boxes inside the BEV region).
+//!
+//! Units: the eval module reports percent (0..100); every AP here is a fraction in 0..1.
+//! The devkit's threshold rule applies: a class with fewer than about 40 ground-truth
+//! objects that count at Moderate cannot reach 1 even with perfect detections (see
+//! [`kitti_ap`]).
 
 use std::sync::Arc;
 
 use burn::tensor::{Device, Tensor, TensorData};
 
-use super::ap::{ApAccumulator, Interpolation, mean_ap};
+use super::TrainError;
 use crate::erpn::{self, DecodeParams, HeadView};
-use crate::geometry::RotRect;
+use crate::eval::{
+    self, Difficulty, DontCarePolicy, Frame, IouSet, Metric, PreparedFrame, Query, kitti_ap,
+};
 use crate::model::ModelMeta;
-use crate::train::data::{DataError, FrameSource, Loader, LoaderConfig};
+use crate::train::data::{FrameSource, Loader, LoaderConfig};
 use crate::train::net::ComplexYolo;
+
+/// The validation metric, for logs and docs.
+pub const METRIC: &str = "KITTI BEV AP@0.5, Moderate, R40";
+
+/// Overlap kind of [`METRIC`].
+pub const METRIC_KIND: Metric = Metric::Bev;
+/// IoU set of [`METRIC`]: 0.5 for every class.
+pub const IOU_SET: IouSet = IouSet::Iou50;
+/// Difficulty of [`METRIC`].
+pub const DIFFICULTY: Difficulty = Difficulty::Moderate;
 
 /// How to validate.
 #[derive(Debug, Clone, PartialEq)]
@@ -21,32 +43,36 @@ pub struct EvalOptions {
     pub workers: usize,
     /// At most this many frames (0: all).
     pub max_frames: usize,
-    /// Score threshold of the detections that enter the AP.
+    /// Decode score threshold: detections below it do not enter the AP.
     pub score: f32,
-    /// BEV IoU a detection needs to match a ground-truth box.
-    pub iou: f32,
 }
 
-/// Validation results.
+/// Validation results; every AP is a fraction in 0..1.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvalReport {
-    /// AP per class (class order of the model); `None` where the split has no such box.
+    /// [`METRIC`] (AP|R40) per class, class order of the model; `None` where the frames
+    /// hold no ground truth of the class that counts at Moderate.
     pub ap: Vec<Option<f32>>,
-    /// Mean over classes with ground truth.
+    /// Mean of `ap` over the classes that have a value.
     pub map: Option<f32>,
+    /// The same with AP|R11 (the devkit's 11 recall points).
+    pub ap_r11: Vec<Option<f32>>,
+    /// Mean of `ap_r11` over the classes that have a value.
+    pub map_r11: Option<f32>,
     /// Frames evaluated.
     pub frames: usize,
     /// Detections that entered the AP.
     pub detections: usize,
 }
 
-/// Runs `model` over `source` and computes BEV AP@`opts.iou` (all-points interpolation).
+/// Runs `model` over `source` (at most `opts.max_frames` frames) and scores its detections
+/// with [`METRIC`] ([`score`]).
 pub fn evaluate(
     model: &ComplexYolo,
     meta: &ModelMeta,
     source: Arc<FrameSource>,
     opts: &EvalOptions,
-) -> Result<EvalReport, DataError> {
+) -> Result<EvalReport, TrainError> {
     let device = Device::flex();
     let mut cfg = LoaderConfig::eval(opts.batch_size.max(1), opts.workers.max(1));
     cfg.ignore_iou = None;
@@ -55,15 +81,14 @@ pub fn evaluate(
     } else {
         opts.max_frames
     };
-    let mut acc = ApAccumulator::new(meta.classes.len());
     let params = DecodeParams {
         score: opts.score,
         nms_iou: meta.defaults.nms_iou,
         max_detections: meta.defaults.max_detections,
     };
-    let mut detections = 0;
-    for batch in Loader::new(source, &cfg, 0) {
-        if acc.frames() >= limit {
+    let mut frames: Vec<Frame> = Vec::new();
+    for batch in Loader::new(source.clone(), &cfg, 0) {
+        if frames.len() >= limit {
             break;
         }
         let batch = batch?;
@@ -83,8 +108,8 @@ pub fn evaluate(
                 (v, dims)
             })
             .collect();
-        for item in 0..n {
-            if acc.frames() >= limit {
+        for (item, id) in batch.ids.iter().enumerate() {
+            if frames.len() >= limit {
                 break;
             }
             let views: Vec<HeadView> = outputs
@@ -100,29 +125,141 @@ pub fn evaluate(
                 })
                 .collect();
             let dets = erpn::postprocess(meta, &views, &params);
-            let dets: Vec<(usize, f32, RotRect)> = dets
-                .iter()
-                .filter_map(|d| {
-                    let class = meta.classes.iter().position(|c| c.name == d.class)?;
-                    let rect = RotRect {
-                        x: d.x,
-                        y: d.y,
-                        l: d.l,
-                        w: d.w,
-                        yaw: d.yaw,
-                    };
-                    Some((class, d.score, rect))
-                })
-                .collect();
-            detections += dets.len();
-            acc.add_frame(batch.gt[item].iter().map(|g| (g.class, g.rect)), dets);
+            let (frame, _) = eval::data::detector_frame(source.dataset(), id, &dets)?;
+            frames.push(frame);
         }
     }
-    let ap = acc.ap(opts.iou, Interpolation::AllPoints);
-    Ok(EvalReport {
-        map: mean_ap(&ap),
+    Ok(score(&meta.class_names(), frames))
+}
+
+/// Scores `frames` (ground truth and detections as KITTI labels, see
+/// [`eval::data::detector_frame`]) with [`METRIC`] for each of `classes`, plus AP|R11.
+pub fn score(classes: &[&str], frames: Vec<Frame>) -> EvalReport {
+    let n = frames.len();
+    let detections = frames.iter().map(|f| f.det.len()).sum();
+    let prepared: Vec<PreparedFrame> = frames.into_iter().map(PreparedFrame::new).collect();
+    let (mut ap, mut ap_r11) = (Vec::new(), Vec::new());
+    for class in classes {
+        let q = Query {
+            class,
+            metric: METRIC_KIND,
+            difficulty: DIFFICULTY,
+            min_overlap: IOU_SET.min_overlap(class),
+            dontcare: DontCarePolicy::Devkit,
+        };
+        let curve = kitti_ap::eval_class(&prepared, &q, false);
+        let fraction = |percent: Option<f64>| percent.map(|p| (p / 100.0) as f32);
+        ap.push(fraction(curve.ap_r40));
+        ap_r11.push(fraction(curve.ap_r11));
+    }
+    EvalReport {
+        map: mean(&ap),
+        map_r11: mean(&ap_r11),
         ap,
-        frames: acc.frames(),
+        ap_r11,
+        frames: n,
         detections,
-    })
+    }
+}
+
+/// Mean over the classes that have a value.
+fn mean(ap: &[Option<f32>]) -> Option<f32> {
+    let v: Vec<f32> = ap.iter().flatten().copied().collect();
+    (!v.is_empty()).then(|| v.iter().sum::<f32>() / v.len() as f32)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+    use crate::erpn::Detection3d;
+    use crate::kitti;
+    use crate::train::data::class_index;
+    use crate::train::net::NetConfig;
+
+    const KITTI: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/kitti");
+
+    /// The real KITTI frames' ground truth of the model's classes as LiDAR-frame
+    /// detections (what the decoder emits), scores falling from 1 in label order; `keep`
+    /// picks the classes fed back.
+    fn gt_as_detections(
+        src: &FrameSource,
+        meta: &ModelMeta,
+        keep: impl Fn(usize) -> bool,
+    ) -> Vec<Frame> {
+        let ds = src.dataset();
+        let mut k = 0;
+        ds.ids
+            .iter()
+            .map(|id| {
+                let calib = ds.calib(id).unwrap();
+                let dets: Vec<Detection3d> = ds
+                    .labels(id)
+                    .unwrap()
+                    .iter()
+                    .filter_map(|l| {
+                        let class = class_index(meta, &l.kind).filter(|&c| keep(c))?;
+                        let b = kitti::label_to_box(l, &calib);
+                        k += 1;
+                        Some(Detection3d {
+                            class: meta.classes[class].name.clone(),
+                            score: 1.0 - k as f32 * 1e-3,
+                            x: b.x,
+                            y: b.y,
+                            z: b.z,
+                            l: b.l,
+                            w: b.w,
+                            h: b.h,
+                            yaw: b.yaw,
+                        })
+                    })
+                    .collect();
+                eval::data::detector_frame(ds, id, &dets).unwrap().0
+            })
+            .collect()
+    }
+
+    #[test]
+    fn ground_truth_fed_back_scores_one_with_the_kitti_metric() {
+        let meta = NetConfig::new(256, 512).meta(Default::default());
+        let classes = meta.class_names();
+        let src = FrameSource::open(Path::new(KITTI), None, &meta).unwrap();
+        let frames = gt_as_detections(&src, &meta, |_| true);
+        assert_eq!(frames.len(), 6);
+
+        // Moderate ground truth of the 6 frames: 3 cars (two more are under 25 px and
+        // ignored), 2 pedestrians, no cyclist (the one there is occluded: ignored). 41
+        // copies of the frames give each class at least 41 objects, so the devkit's 41
+        // thresholds exist and perfect detections score exactly 1 (the eval module's
+        // 100 %) at R40 and R11; a class without Moderate ground truth has no AP.
+        let copies: Vec<Frame> = (0..41).flat_map(|_| frames.clone()).collect();
+        let r = score(&classes, copies);
+        assert_eq!(r.frames, 246);
+        assert!(r.detections >= 41 * 8, "{r:?}");
+        assert_eq!(r.ap, vec![Some(1.0), Some(1.0), None], "{r:?}");
+        assert_eq!(r.ap_r11, vec![Some(1.0), Some(1.0), None], "{r:?}");
+        assert_eq!((r.map, r.map_r11), (Some(1.0), Some(1.0)));
+
+        // The frames once: 3 cars give 3 thresholds, precision [1, 1, 1, 0, …], so the
+        // devkit's rule keeps perfect detections at R40 2/40 and R11 1/11.
+        let once = score(&classes, frames);
+        let close = |a: Option<f32>, b: f32| a.is_some_and(|a| (a - b).abs() < 1e-6);
+        assert!(close(once.ap[0], 2.0 / 40.0), "{once:?}");
+        assert!(close(once.ap_r11[0], 1.0 / 11.0), "{once:?}");
+        assert!(close(once.ap[1], 1.0 / 40.0), "{once:?}");
+
+        // No car fed back: every car is missed, AP 0 (not undefined); the rest stays 1.
+        let no_cars = gt_as_detections(&src, &meta, |c| c != 0);
+        let r = score(&classes, (0..41).flat_map(|_| no_cars.clone()).collect());
+        assert_eq!(r.ap, vec![Some(0.0), Some(1.0), None], "{r:?}");
+        assert_eq!(r.map, Some(0.5));
+    }
+
+    #[test]
+    fn a_class_without_ground_truth_has_no_ap() {
+        let r = score(&["Car", "Tram"], vec![Frame::default(); 3]);
+        assert_eq!(r.ap, vec![None, None]);
+        assert_eq!((r.map, r.frames, r.detections), (None, 3, 0));
+    }
 }
