@@ -93,6 +93,13 @@ impl Region {
         z_min: -2.73,
         z_max: 1.27,
     };
+
+    /// Whether the ground-plane point `(x, y)` (LiDAR frame) lies inside the region's x/y
+    /// bounds: `x_min ≤ x < x_max` and `y_min < y ≤ y_max`, the half-open intervals of the
+    /// BEV grid's cells (the rule the trainer's targets use).
+    pub fn contains_xy(&self, x: f32, y: f32) -> bool {
+        x >= self.x_min && x < self.x_max && y > self.y_min && y <= self.y_max
+    }
 }
 
 /// BEV encoding parameters.

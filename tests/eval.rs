@@ -13,7 +13,8 @@ use complex_yolo::eval::{
     RunInfo,
 };
 use complex_yolo::geometry::{iou_3d, iou_bev};
-use complex_yolo::kitti::Label;
+use complex_yolo::kitti::{Calib, Label};
+use complex_yolo::model::Region;
 
 const E: Difficulty = Difficulty::Easy;
 const M: Difficulty = Difficulty::Moderate;
@@ -536,4 +537,98 @@ fn detector_run_on_real_frames() {
     }
     // The detector's labels carry the projected 2D boxes: the image metric runs too.
     assert!(r.has_2d);
+}
+
+/// An object 50 m ahead: outside the thesis region (x < 40 m), 2D box 45 px high away
+/// from the near car's.
+fn far(score: Option<f32>) -> Label {
+    let mut l = label("Car", 50.0, score);
+    l.bbox = [700.0, 150.0, 760.0, 195.0];
+    l
+}
+
+fn run_region(frames: Vec<Frame>, region: Option<Region>) -> EvalReport {
+    let cfg = EvalConfig {
+        region,
+        ..EvalConfig::default()
+    };
+    eval::evaluate(frames, &cfg, RunInfo::default())
+}
+
+#[test]
+fn ground_truth_outside_the_region_is_ignored_with_the_filter() {
+    // 41 frames: a car 20 m ahead found, a car 50 m ahead (outside x ∈ [0, 40)) missed.
+    let calib = Calib::typical();
+    let frames: Vec<Frame> = (0..41)
+        .map(|i| {
+            Frame::from_labels_calib(
+                &[gt("Car"), far(None)],
+                &[det("Car", 1.0 - i as f32 * 0.01)],
+                &calib,
+            )
+        })
+        .collect();
+    let near = frames[0].gt[0].lidar_xy.unwrap();
+    assert!(Region::THESIS.contains_xy(near[0], near[1]), "{near:?}");
+    assert!(frames[0].gt[1].lidar_xy.unwrap()[0] > 40.0);
+
+    // Inside the region every car that counts is found: 100 everywhere, 41 GT.
+    let r = run_region(frames.clone(), Some(Region::THESIS));
+    for m in Metric::ALL {
+        for d in Difficulty::ALL {
+            close(car(&r, m, d), PERFECT);
+        }
+    }
+    let e = r.entry("Car", Metric::Bev, IouSet::Official, M).unwrap();
+    assert_eq!(e.curve.n_gt, 41);
+    assert_eq!(r.config.region, Some(Region::THESIS));
+
+    // Without it (the official metric) the far cars are misses: 41 of 82 found, as in
+    // `one_missed_car_of_two`.
+    let r = run_region(frames, None);
+    let e = r.entry("Car", Metric::Bev, IouSet::Official, M).unwrap();
+    assert_eq!(e.curve.n_gt, 82);
+    close(car(&r, Metric::Bev, M), (100.0 * 6.0 / 11.0, 50.0));
+}
+
+#[test]
+fn a_detection_outside_the_region_is_not_a_false_positive_with_the_filter() {
+    // The base case, every object with its LiDAR centre, plus one confident detection
+    // 50 m ahead where there is no ground truth.
+    let calib = Calib::typical();
+    let mut frames: Vec<Frame> = (0..41)
+        .map(|i| {
+            Frame::from_labels_calib(&[gt("Car")], &[det("Car", 1.0 - i as f32 * 0.01)], &calib)
+        })
+        .collect();
+    frames[7]
+        .det
+        .push(Object::from_label_calib(&far(Some(1.5)), &calib));
+    // Official: a false positive above every threshold.
+    close(
+        car(&run_region(frames.clone(), None), Metric::Bev, M),
+        ONE_FP,
+    );
+    // Inside the region: ignored, the detections are perfect again.
+    let r = run_region(frames, Some(Region::THESIS));
+    for m in Metric::ALL {
+        close(car(&r, m, M), PERFECT);
+    }
+    let t = r
+        .table41
+        .iter()
+        .find(|row| row.class == "Car" && row.difficulty == M)
+        .unwrap();
+    assert_eq!((t.tp, t.fp, t.fn_), (41, 0, 0));
+}
+
+#[test]
+fn the_markdown_header_states_the_region() {
+    let md = eval::tables::markdown(&run_region(base(), None), &[]);
+    assert!(md.contains("region: all labelled objects"), "{md}");
+    let md = eval::tables::markdown(&run_region(base(), Some(Region::THESIS)), &[]);
+    assert!(
+        md.contains("region: inside x ∈ [0, 40), y ∈ (-40, 40] m"),
+        "{md}"
+    );
 }

@@ -4,6 +4,8 @@
 //! running a model on every velodyne frame (`--model`, timed for the FPS column).
 //! Writes `eval.md`, `eval.json` and PR-curve PNGs into `--out` (and, with `--model`,
 //! the detections as KITTI labels under `--out/pred/`), and prints the Markdown.
+//! `--region` picks the objects that count: every labelled one (the official metric) or
+//! only those inside the model's BEV region.
 
 use anyhow::Context;
 use complex_yolo::bev::BevEncoder;
@@ -50,6 +52,13 @@ pub struct Args {
     /// devkit applies it in the 2D metric only.
     #[arg(long, env = "CYOLO_EVAL_DONTCARE_ALL_METRICS")]
     pub dontcare_all_metrics: bool,
+    /// Which objects count: `all` (every labelled object, the official devkit metric) or
+    /// `model` (only ground truth and detections whose LiDAR-frame centre lies inside the
+    /// model's BEV region from its metadata; the rest are ignored, as the devkit ignores
+    /// objects that fail the difficulty filter). Default: `model` with --model, `all` with
+    /// --pred; `model` needs --model. eval.md's header line states the region used.
+    #[arg(long, env = "CYOLO_EVAL_REGION", value_enum)]
+    pub region: Option<RegionChoice>,
     /// Classes to evaluate, comma separated.
     #[arg(
         long,
@@ -74,6 +83,15 @@ pub struct Args {
     /// ONNX Runtime intra-op threads with --model (0: the runtime's default).
     #[arg(long, env = "CYOLO_EVAL_THREADS", default_value_t = 0)]
     pub threads: usize,
+}
+
+/// Which objects `cyolo eval` counts.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RegionChoice {
+    /// Only objects inside the model's BEV region.
+    Model,
+    /// Every labelled object (the official metric).
+    All,
 }
 
 /// A loaded model with its BEV encoder and a reusable input buffer: one frame in,
@@ -151,6 +169,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             DontCarePolicy::Devkit
         },
         score_threshold: args.score_threshold.unwrap_or(0.5),
+        region: None,
     };
     let (frames, run) = if let Some(model) = &args.model {
         let engine = EngineConfig {
@@ -161,6 +180,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut det = Detector::load(model, &engine, Some(args.min_score))?;
         if args.score_threshold.is_none() {
             config.score_threshold = det.model().meta().defaults.score;
+        }
+        if args.region.unwrap_or(RegionChoice::Model) == RegionChoice::Model {
+            config.region = Some(det.model().meta().bev.region);
         }
         eprintln!(
             "running {} on {} frames ({})",
@@ -191,6 +213,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .pred
             .as_ref()
             .context("give --pred DIR or --model FILE")?;
+        anyhow::ensure!(
+            args.region != Some(RegionChoice::Model),
+            "--region model takes the BEV region from the model's metadata and needs \
+             --model; with --pred use --region all"
+        );
         let p = eval::data::load_prediction_dir(&ds, pred)?;
         if !p.missing.is_empty() {
             eprintln!(

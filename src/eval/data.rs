@@ -9,6 +9,10 @@
 //!   turned into KITTI labels with the frame's calibration
 //!   ([`crate::kitti::box_to_label`]) by [`detector_frame`], which the trainer's
 //!   validation shares.
+//!
+//! Both attach each object's LiDAR-frame centre (from the frame's calibration) for the
+//! region filter ([`super::EvalConfig::region`]); [`load_prediction_dir`] leaves it out
+//! for a frame without a calibration file.
 
 use super::{EvalError, Frame, RunInfo};
 use crate::erpn::Detection3d;
@@ -55,7 +59,7 @@ pub fn detector_frame(
     let gt = ground_truth(ds, id)?;
     let calib = ds.calib(id)?;
     let det = detections_to_labels(dets, &calib, image_size(ds, id));
-    Ok((Frame::from_labels(&gt, &det), det))
+    Ok((Frame::from_labels_calib(&gt, &det, &calib), det))
 }
 
 /// Predictions read from a directory.
@@ -99,16 +103,24 @@ pub fn load_prediction_dir(ds: &Dataset, dir: &Path) -> Result<Predictions, Eval
                 line: line + 1,
             });
         }
-        if det.iter().any(|d| !has_bbox(d)) {
-            let calib = ds.calib(id)?;
+        let needs_calib = det.iter().any(|d| !has_bbox(d));
+        let calib = if needs_calib || ds.calib_path(id).exists() {
+            Some(ds.calib(id)?)
+        } else {
+            None
+        };
+        if let Some(calib) = calib.as_ref().filter(|_| needs_calib) {
             let size = image_size(ds, id);
             for d in det.iter_mut().filter(|d| !has_bbox(d)) {
-                let b = kitti::label_to_box(d, &calib);
-                d.bbox = kitti::box_to_label(&b, &d.kind, d.score, &calib, size).bbox;
+                let b = kitti::label_to_box(d, calib);
+                d.bbox = kitti::box_to_label(&b, &d.kind, d.score, calib, size).bbox;
                 out.projected += 1;
             }
         }
-        out.frames.push(Frame::from_labels(&gt, &det));
+        out.frames.push(match &calib {
+            Some(calib) => Frame::from_labels_calib(&gt, &det, calib),
+            None => Frame::from_labels(&gt, &det),
+        });
     }
     Ok(out)
 }

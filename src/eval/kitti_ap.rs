@@ -19,6 +19,15 @@
 //! 4. `precision[i] = max(precision[i..])`; AP|R11 is the mean over indices
 //!    `0, 4, …, 40` and AP|R40 over `1..=40` (index `i` stands for recall `i/40`).
 //!
+//! Optional region filter (not in the devkit; Complex-YOLO-style "AP inside the
+//! detection range"): with [`PreparedFrame::with_region`], ground truth whose LiDAR-frame
+//! centre ([`Object::lidar_xy`]) lies outside the region's x/y bounds is ignored in step 1
+//! exactly like ground truth that fails the difficulty filter, and detections of the class
+//! whose centre lies outside are ignored like detections below the minimum height (neither
+//! true nor false positives). The devkit's rules then apply unchanged; in particular a
+//! ground truth inside whose only match is an ignored detection is neither a true positive
+//! nor a miss. [`PreparedFrame::new`] filters nothing: the official metric.
+//!
 //! Three overlaps: image boxes (with the average orientation similarity, AOS, when the
 //! detections carry an observation angle), rotated BEV boxes and 3D boxes. Labels are in
 //! the rectified camera frame; [`camera_box`] turns one into a [`Box3d`] in a z-up frame
@@ -32,7 +41,8 @@
 //! not reach 100 even when every detection is perfect.
 
 use crate::geometry::{Box3d, iou_3d, iou_bev};
-use crate::kitti::Label;
+use crate::kitti::{self, Calib, Label};
+use crate::model::Region;
 use serde::{Deserialize, Serialize};
 
 /// Recall sample points of the devkit (`N_SAMPLE_PTS`).
@@ -148,6 +158,10 @@ pub struct Object {
     pub box3d: Box3d,
     /// Detection score (ground truth: 0).
     pub score: f32,
+    /// Box centre `(x, y)` in the LiDAR frame, when the frame's calibration was known
+    /// ([`Object::from_label_calib`]); the region filter tests it, and an object without
+    /// it is never filtered out.
+    pub lidar_xy: Option<[f32; 2]>,
 }
 
 impl Object {
@@ -161,6 +175,17 @@ impl Object {
             bbox: l.bbox,
             box3d: camera_box(l),
             score: l.score.unwrap_or(0.0),
+            lidar_xy: None,
+        }
+    }
+
+    /// From a KITTI label line and its frame's calibration, with the LiDAR-frame centre
+    /// ([`kitti::label_to_box`]) for the region filter.
+    pub fn from_label_calib(l: &Label, calib: &Calib) -> Self {
+        let b = kitti::label_to_box(l, calib);
+        Object {
+            lidar_xy: Some([b.x, b.y]),
+            ..Object::from_label(l)
         }
     }
 
@@ -202,19 +227,49 @@ impl Frame {
             det: det.iter().map(Object::from_label).collect(),
         }
     }
+
+    /// From label lines and the frame's calibration: every object carries its LiDAR-frame
+    /// centre, so the region filter applies ([`PreparedFrame::with_region`]).
+    pub fn from_labels_calib(gt: &[Label], det: &[Label], calib: &Calib) -> Self {
+        let with = |l: &Label| Object::from_label_calib(l, calib);
+        Frame {
+            gt: gt.iter().map(with).collect(),
+            det: det.iter().map(with).collect(),
+        }
+    }
 }
 
-/// A frame with its detection × ground-truth overlaps computed once for every metric.
+/// A frame with its detection × ground-truth overlaps computed once for every metric,
+/// and which of its objects lie outside the evaluation region (none without one).
 #[derive(Debug, Clone)]
 pub struct PreparedFrame {
     frame: Frame,
     /// `overlaps[metric][j * gt.len() + i]` for detection `j`, ground truth `i`.
     overlaps: [Vec<f64>; 3],
+    /// Per ground-truth object: centre outside the region (ignored).
+    gt_outside: Vec<bool>,
+    /// Per detection: centre outside the region (ignored).
+    det_outside: Vec<bool>,
+}
+
+/// Whether `o`'s LiDAR-frame centre is known and outside `region`.
+fn outside(o: &Object, region: Option<&Region>) -> bool {
+    match (region, o.lidar_xy) {
+        (Some(r), Some([x, y])) => !r.contains_xy(x, y),
+        _ => false,
+    }
 }
 
 impl PreparedFrame {
-    /// Computes the overlap matrices.
+    /// Computes the overlap matrices; every object counts (the official metric).
     pub fn new(frame: Frame) -> Self {
+        Self::with_region(frame, None)
+    }
+
+    /// As [`Self::new`], and with `region` the objects whose LiDAR-frame centre lies
+    /// outside its x/y bounds ([`Region::contains_xy`]) are ignored (see the module
+    /// docs). Objects without [`Object::lidar_xy`] are never filtered.
+    pub fn with_region(frame: Frame, region: Option<&Region>) -> Self {
         let (nd, ng) = (frame.det.len(), frame.gt.len());
         let mut overlaps = [
             Vec::with_capacity(nd * ng),
@@ -234,7 +289,14 @@ impl PreparedFrame {
                 }
             }
         }
-        PreparedFrame { frame, overlaps }
+        let gt_outside = frame.gt.iter().map(|o| outside(o, region)).collect();
+        let det_outside = frame.det.iter().map(|o| outside(o, region)).collect();
+        PreparedFrame {
+            frame,
+            overlaps,
+            gt_outside,
+            det_outside,
+        }
     }
 
     /// The frame.
@@ -304,13 +366,16 @@ pub struct Query<'a> {
 /// `1`: ignored, `0`: counts, `-1`: not of this class (ground truth: not even ignored).
 type Ignore = i8;
 
-fn clean_gt(gt: &[Object], q: &Query) -> (Vec<Ignore>, usize) {
+fn clean_gt(f: &PreparedFrame, q: &Query) -> (Vec<Ignore>, usize) {
     let neighbour = neighbour_class(q.class);
     let d = q.difficulty;
     let mut n_gt = 0;
-    let ignored = gt
+    let ignored = f
+        .frame
+        .gt
         .iter()
-        .map(|g| {
+        .zip(&f.gt_outside)
+        .map(|(g, &outside)| {
             let valid = if g.kind.eq_ignore_ascii_case(q.class) {
                 1
             } else if neighbour.is_some_and(|n| g.kind.eq_ignore_ascii_case(n)) {
@@ -320,7 +385,8 @@ fn clean_gt(gt: &[Object], q: &Query) -> (Vec<Ignore>, usize) {
             };
             let ignore = g.occluded > d.max_occlusion()
                 || g.truncated > d.max_truncation()
-                || g.height() < d.min_height();
+                || g.height() < d.min_height()
+                || outside;
             match (valid, ignore) {
                 (1, false) => {
                     n_gt += 1;
@@ -334,13 +400,16 @@ fn clean_gt(gt: &[Object], q: &Query) -> (Vec<Ignore>, usize) {
     (ignored, n_gt)
 }
 
-fn clean_det(det: &[Object], q: &Query) -> Vec<Ignore> {
-    det.iter()
-        .map(|d| {
+fn clean_det(f: &PreparedFrame, q: &Query) -> Vec<Ignore> {
+    f.frame
+        .det
+        .iter()
+        .zip(&f.det_outside)
+        .map(|(d, &outside)| {
             if d.height() < q.difficulty.min_height() {
                 1
             } else if d.kind.eq_ignore_ascii_case(q.class) {
-                0
+                if outside { 1 } else { 0 }
             } else {
                 -1
             }
@@ -535,8 +604,8 @@ pub fn eval_class(frames: &[PreparedFrame], q: &Query, compute_aos: bool) -> Cur
     let cleaned: Vec<_> = frames
         .iter()
         .map(|f| {
-            let (ig, n) = clean_gt(&f.frame.gt, q);
-            (ig, clean_det(&f.frame.det, q), n)
+            let (ig, n) = clean_gt(f, q);
+            (ig, clean_det(f, q), n)
         })
         .collect();
     let n_gt: usize = cleaned.iter().map(|c| c.2).sum();
@@ -599,8 +668,8 @@ pub fn eval_class(frames: &[PreparedFrame], q: &Query, compute_aos: bool) -> Cur
 pub fn counts_at(frames: &[PreparedFrame], q: &Query, score: f64) -> Stat {
     let mut total = Stat::default();
     for f in frames {
-        let (ig, _) = clean_gt(&f.frame.gt, q);
-        let id = clean_det(&f.frame.det, q);
+        let (ig, _) = clean_gt(f, q);
+        let id = clean_det(f, q);
         let s = statistics(f, q, &ig, &id, true, score);
         total.tp += s.tp;
         total.fp += s.fp;

@@ -10,6 +10,13 @@
 //! - [`tables`]: the report as Markdown (and the Table 4.2-style comparison) and JSON.
 //! - [`plot`]: precision–recall curves as PNG, one curve per difficulty.
 //!
+//! Region: by default every labelled object counts, as in the devkit. With
+//! [`EvalConfig::region`] (e.g. the model's BEV region) ground truth and detections whose
+//! LiDAR-frame centre lies outside it are ignored, the devkit's way of ignoring objects
+//! that fail the difficulty filter (see [`kitti_ap`]): AP inside the detection range, as
+//! Complex-YOLO-style evaluations report it. It needs the frames' calibration
+//! ([`Frame::from_labels_calib`], which [`data`]'s loaders use).
+//!
 //! IoU sets: `official` (Car 0.7, Pedestrian 0.5, Cyclist 0.5, in every metric) and
 //! `iou50` (0.5 for every class).
 
@@ -22,6 +29,7 @@ pub use kitti_ap::{
     Curve, Difficulty, DontCarePolicy, Frame, Metric, Object, PreparedFrame, Query,
 };
 
+use crate::model::Region;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -107,6 +115,11 @@ pub struct EvalConfig {
     pub dontcare: DontCarePolicy,
     /// Score threshold of the precision / recall / F1 table (the model's default).
     pub score_threshold: f32,
+    /// Evaluate only inside this region (LiDAR frame, x/y bounds): objects whose centre
+    /// lies outside are ignored. `None` (the default): every labelled object counts, the
+    /// official metric.
+    #[serde(default)]
+    pub region: Option<Region>,
 }
 
 impl Default for EvalConfig {
@@ -115,6 +128,7 @@ impl Default for EvalConfig {
             classes: ["Car", "Pedestrian", "Cyclist"].map(String::from).to_vec(),
             dontcare: DontCarePolicy::Devkit,
             score_threshold: 0.5,
+            region: None,
         }
     }
 }
@@ -245,7 +259,11 @@ pub fn evaluate(frames: Vec<Frame>, config: &EvalConfig, run: RunInfo) -> EvalRe
             .flat_map(|f| &f.det)
             .all(|d| d.alpha.is_finite() && d.alpha != -10.0);
     let n = frames.len();
-    let prepared: Vec<PreparedFrame> = frames.into_iter().map(PreparedFrame::new).collect();
+    let region = config.region.as_ref();
+    let prepared: Vec<PreparedFrame> = frames
+        .into_iter()
+        .map(|f| PreparedFrame::with_region(f, region))
+        .collect();
     let metrics: Vec<Metric> = Metric::ALL
         .into_iter()
         .filter(|m| has_2d || *m != Metric::Image)

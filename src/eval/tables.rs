@@ -34,19 +34,31 @@ fn iou_caption(report: &EvalReport, set: IouSet) -> String {
     format!("{} IoU ({})", set.name(), parts.join(", "))
 }
 
+/// The evaluation region for the header line.
+fn region_caption(region: Option<&crate::model::Region>) -> String {
+    match region {
+        None => "all labelled objects (official)".to_string(),
+        Some(r) => format!(
+            "inside x ∈ [{}, {}), y ∈ ({}, {}] m (LiDAR frame; objects outside ignored)",
+            r.x_min, r.x_max, r.y_min, r.y_max
+        ),
+    }
+}
+
 /// The whole report as Markdown; `compare` adds rows to the comparison table.
 pub fn markdown(report: &EvalReport, compare: &[EvalReport]) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# KITTI object evaluation\n");
     let _ = writeln!(
         s,
-        "{} frames · detections: `{}` · DontCare: {} · AP as R40 (R11), percent\n",
+        "{} frames · detections: `{}` · DontCare: {} · region: {} · AP as R40 (R11), percent\n",
         report.frames,
         report.run.model,
         match report.config.dontcare {
             super::DontCarePolicy::Devkit => "devkit (2D metric only)",
             super::DontCarePolicy::AllMetrics => "all metrics (2D image rule)",
-        }
+        },
+        region_caption(report.config.region.as_ref())
     );
     let few = report
         .entries

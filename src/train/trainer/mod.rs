@@ -1,8 +1,8 @@
 //! The training loop: Adam with warm-up + cosine learning rate on the autodiff Flex backend,
 //! a prefetching data loader, per-step CSV log and loss-curve PNG, a checkpoint every
 //! epoch (resumable), validation after each epoch with the official KITTI metric
-//! ([`validate::METRIC`]: BEV AP at IoU 0.5 for every class, Moderate, AP|R40, as
-//! fractions in 0..1), and export of the best epoch to ONNX with provenance.
+//! ([`validate::METRIC`]: BEV AP at IoU 0.5 for every class, Moderate, AP|R40, inside
+//! the model's BEV region, as fractions in 0..1), and export of the best epoch to ONNX with provenance.
 //!
 //! Run directory layout:
 //!

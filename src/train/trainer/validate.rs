@@ -3,8 +3,12 @@
 //! `cyolo eval --model` turns them ([`eval::data::detector_frame`]), and scored with the
 //! official KITTI metric of [`crate::eval`] ([`kitti_ap::eval_class`]): [`METRIC`], i.e.
 //! BEV AP at IoU 0.5 for every class ([`IouSet::Iou50`]), Moderate difficulty, AP|R40, with
-//! AP|R11 alongside. The ground truth is the split's label files (all of them, as
-//! `cyolo eval` reads them, not only the boxes inside the BEV region).
+//! AP|R11 alongside, inside the model's BEV region: the ground truth is the split's label
+//! files (as `cyolo eval` reads them), and ground truth and detections whose LiDAR-frame
+//! centre lies outside `meta.bev.region` are ignored ([`EvalConfig::region`], as
+//! `cyolo eval --region model`), so objects the model cannot see do not cap the AP.
+//!
+//! [`EvalConfig::region`]: crate::eval::EvalConfig::region
 //!
 //! Units: the eval module reports percent (0..100); every AP here is a fraction in 0..1.
 //! The devkit's threshold rule applies: a class with fewer than about 40 ground-truth
@@ -20,12 +24,12 @@ use crate::erpn::{self, DecodeParams, HeadView};
 use crate::eval::{
     self, Difficulty, DontCarePolicy, Frame, IouSet, Metric, PreparedFrame, Query, kitti_ap,
 };
-use crate::model::ModelMeta;
+use crate::model::{ModelMeta, Region};
 use crate::train::data::{FrameSource, Loader, LoaderConfig};
 use crate::train::net::ComplexYolo;
 
 /// The validation metric, for logs and docs.
-pub const METRIC: &str = "KITTI BEV AP@0.5, Moderate, R40";
+pub const METRIC: &str = "KITTI BEV AP@0.5, Moderate, R40, inside the BEV region";
 
 /// Overlap kind of [`METRIC`].
 pub const METRIC_KIND: Metric = Metric::Bev;
@@ -129,15 +133,20 @@ pub fn evaluate(
             frames.push(frame);
         }
     }
-    Ok(score(&meta.class_names(), frames))
+    Ok(score(&meta.class_names(), frames, Some(&meta.bev.region)))
 }
 
 /// Scores `frames` (ground truth and detections as KITTI labels, see
-/// [`eval::data::detector_frame`]) with [`METRIC`] for each of `classes`, plus AP|R11.
-pub fn score(classes: &[&str], frames: Vec<Frame>) -> EvalReport {
+/// [`eval::data::detector_frame`]) with [`METRIC`] for each of `classes`, plus AP|R11;
+/// objects whose LiDAR-frame centre lies outside `region` are ignored (`None`: every
+/// object counts, the official metric).
+pub fn score(classes: &[&str], frames: Vec<Frame>, region: Option<&Region>) -> EvalReport {
     let n = frames.len();
     let detections = frames.iter().map(|f| f.det.len()).sum();
-    let prepared: Vec<PreparedFrame> = frames.into_iter().map(PreparedFrame::new).collect();
+    let prepared: Vec<PreparedFrame> = frames
+        .into_iter()
+        .map(|f| PreparedFrame::with_region(f, region))
+        .collect();
     let (mut ap, mut ap_r11) = (Vec::new(), Vec::new());
     for class in classes {
         let q = Query {
@@ -224,6 +233,7 @@ mod tests {
     fn ground_truth_fed_back_scores_one_with_the_kitti_metric() {
         let meta = NetConfig::new(256, 512).meta(Default::default());
         let classes = meta.class_names();
+        let region = Some(&meta.bev.region);
         let src = FrameSource::open(Path::new(KITTI), None, &meta).unwrap();
         let frames = gt_as_detections(&src, &meta, |_| true);
         assert_eq!(frames.len(), 6);
@@ -234,7 +244,7 @@ mod tests {
         // thresholds exist and perfect detections score exactly 1 (the eval module's
         // 100 %) at R40 and R11; a class without Moderate ground truth has no AP.
         let copies: Vec<Frame> = (0..41).flat_map(|_| frames.clone()).collect();
-        let r = score(&classes, copies);
+        let r = score(&classes, copies, region);
         assert_eq!(r.frames, 246);
         assert!(r.detections >= 41 * 8, "{r:?}");
         assert_eq!(r.ap, vec![Some(1.0), Some(1.0), None], "{r:?}");
@@ -243,7 +253,7 @@ mod tests {
 
         // The frames once: 3 cars give 3 thresholds, precision [1, 1, 1, 0, …], so the
         // devkit's rule keeps perfect detections at R40 2/40 and R11 1/11.
-        let once = score(&classes, frames);
+        let once = score(&classes, frames, region);
         let close = |a: Option<f32>, b: f32| a.is_some_and(|a| (a - b).abs() < 1e-6);
         assert!(close(once.ap[0], 2.0 / 40.0), "{once:?}");
         assert!(close(once.ap_r11[0], 1.0 / 11.0), "{once:?}");
@@ -251,14 +261,18 @@ mod tests {
 
         // No car fed back: every car is missed, AP 0 (not undefined); the rest stays 1.
         let no_cars = gt_as_detections(&src, &meta, |c| c != 0);
-        let r = score(&classes, (0..41).flat_map(|_| no_cars.clone()).collect());
+        let r = score(
+            &classes,
+            (0..41).flat_map(|_| no_cars.clone()).collect(),
+            region,
+        );
         assert_eq!(r.ap, vec![Some(0.0), Some(1.0), None], "{r:?}");
         assert_eq!(r.map, Some(0.5));
     }
 
     #[test]
     fn a_class_without_ground_truth_has_no_ap() {
-        let r = score(&["Car", "Tram"], vec![Frame::default(); 3]);
+        let r = score(&["Car", "Tram"], vec![Frame::default(); 3], None);
         assert_eq!(r.ap, vec![None, None]);
         assert_eq!((r.map, r.frames, r.detections), (None, 3, 0));
     }
