@@ -19,12 +19,12 @@
 //! | 2 | [`erpn`] | head tensors → boxes → NMS → 3D |
 //! | 3 | [`engine`] | ONNX Runtime sessions and inference workers |
 //! | 4 | [`pipeline`] | one frame end to end, with stage timings |
+//! | 4 | [`render`] | BEV and camera pictures with boxes |
+//! | 4 | [`synth`] | simulated 64-beam LiDAR scenes in KITTI format |
 //! | 5 | [`metrics`] | Prometheus registry |
-//! | 5 | [`http`] | axum REST API |
 //! | 5 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the thesis's tables, PR curves |
-//! | 5 | [`render`] | BEV and camera pictures with boxes |
-//! | 5 | [`synth`] | simulated 64-beam LiDAR scenes in KITTI format |
-//! | 5 | `train` | Burn network, loss, trainer and exporter (feature `train`) |
+//! | 6 | [`http`] | axum REST API |
+//! | 6 | `train` | Burn network, loss, trainer and exporter (feature `train`) |
 //!
 //! The `cyolo` binary (`src/main.rs`, `src/cli/`) is a thin layer of commands over these.
 
@@ -40,11 +40,12 @@ pub mod kitti;
 pub mod engine;
 
 pub mod pipeline;
-
-pub mod eval;
-pub mod http;
-pub mod metrics;
 pub mod render;
 pub mod synth;
+
+pub mod eval;
+pub mod metrics;
+
+pub mod http;
 #[cfg(feature = "train")]
 pub mod train;
