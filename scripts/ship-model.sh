@@ -32,6 +32,22 @@ echo "== evaluate"
 "$bin" eval --data "$synth" --split val --model models/complex-yolo-v1.onnx --out docs/eval/synth-val
 "$bin" eval --data ../shared/data/kitti/training --model models/complex-yolo-v1.onnx --out docs/eval/kitti-real
 
+echo "== record the measured AP in the model's provenance (same weights, metadata only)"
+mapfile -t ap_flags < <(python3 - docs/eval/synth-val/eval.json <<'PY'
+import json, sys
+report = json.load(open(sys.argv[1]))
+for e in report["entries"]:
+    if e["metric"] == "bev" and e["difficulty"] == "moderate" and e["iou_set"] in ("iou50", "official"):
+        name = "bev_ap50" if e["iou_set"] == "iou50" else "bev_ap_official"
+        print("--ap"); print(f"{name}_moderate_r40/{e['class']}={e['ap_r40'] / 100:.4f}")
+PY
+)
+"$train_bin" export --checkpoint "$ckpt" --out models/complex-yolo-v1.onnx \
+  --git-revision "$(git rev-parse HEAD)" \
+  --data "$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['data'])" "$ckpt/provenance.json") · AP: cyolo eval --data $synth --split val --region model" \
+  "${ap_flags[@]}"
+rm -rf docs/eval/*/pred
+
 echo "== render"
 first_val="$(head -n1 "$synth/ImageSets/val.txt")"
 "$bin" render "$synth/velodyne/$first_val.bin" --model models/complex-yolo-v1.onnx \

@@ -83,11 +83,15 @@ fn random_network_with_batch_norm_stats_matches() {
 #[test]
 fn shipped_model_matches_its_checkpoint() {
     let onnx = models_dir().join("complex-yolo-v1.onnx");
-    let (model, cfg, _) =
+    let (model, cfg, provenance) =
         load_checkpoint(models_dir().join("complex-yolo-v1.ckpt"), &Device::flex()).unwrap();
     let info = ModelInfo::read(&onnx).unwrap();
     let meta = ModelMeta::from_json(&info.metadata[METADATA_KEY]).unwrap();
-    assert!(!meta.provenance.trained);
+    // The file and the checkpoint describe the same weights.
+    let provenance = provenance.expect("the shipped checkpoint records its provenance");
+    assert_eq!(meta.provenance.trained, provenance.trained);
+    assert_eq!(meta.provenance.epochs, provenance.epochs);
+    assert_eq!(meta.provenance.seed, provenance.seed);
     // Folded graph: conv weights + biases, BNCA scale/shift, split sizes, resize scales.
     assert_eq!(info.parameters, 590_519);
     assert_eq!(info.node_count(), 61);
