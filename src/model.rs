@@ -212,7 +212,7 @@ pub struct Provenance {
     /// Architecture description (width, parameter count).
     #[serde(default)]
     pub architecture: String,
-    /// Measured AP by metric name, e.g. `bev_ap50/Car`.
+    /// Measured AP by metric name, e.g. `bev_ap50_moderate_r40/Car`.
     #[serde(default)]
     pub ap: BTreeMap<String, f32>,
     /// ISO-8601 creation time.

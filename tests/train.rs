@@ -148,7 +148,7 @@ fn trains_checkpoints_exports_and_resumes() {
         meta.provenance
             .ap
             .iter()
-            .all(|(k, v)| k.starts_with("bev_ap50/") && (0.0..=1.0).contains(v)),
+            .all(|(k, v)| k.starts_with("bev_ap50_moderate_r40/") && (0.0..=1.0).contains(v)),
         "{:?}",
         meta.provenance.ap
     );

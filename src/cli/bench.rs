@@ -20,8 +20,8 @@
 use super::{DEFAULT_MODEL, EngineArgs, serve};
 use anyhow::{Context, bail};
 use complex_yolo::bev::{self, BevEncoder};
-use complex_yolo::engine::{HeadOutput, OnnxModel};
-use complex_yolo::erpn::{self, DecodeParams, HeadView};
+use complex_yolo::engine::{self, HeadOutput, OnnxModel};
+use complex_yolo::erpn::{self, DecodeParams};
 use complex_yolo::http::{self, HttpConfig};
 use complex_yolo::model::{BevSpec, ModelMeta};
 use complex_yolo::pipeline::PipelineConfig;
@@ -294,15 +294,9 @@ fn bench_decode(meta: &ModelMeta, heads: &[Vec<HeadOutput>], repeat: usize) -> (
     let mut boxes = Vec::new();
     for _ in 0..repeat {
         for frame in heads {
-            let views: Vec<HeadView<'_>> = frame
-                .iter()
-                .map(|h| HeadView {
-                    data: &h.data,
-                    channels: h.shape[1],
-                    h: h.shape[2],
-                    w: h.shape[3],
-                })
-                .collect();
+            let Some(views) = engine::views(frame, 0) else {
+                continue;
+            };
             let t = Instant::now();
             let dets = black_box(erpn::postprocess(meta, &views, &params));
             times.push(ms(t.elapsed()));

@@ -9,8 +9,8 @@
 
 use anyhow::Context;
 use complex_yolo::bev::BevEncoder;
-use complex_yolo::engine::{Device, EngineConfig, OnnxModel};
-use complex_yolo::erpn::{self, DecodeParams, Detection3d, HeadView};
+use complex_yolo::engine::{self, Device, EngineConfig, OnnxModel};
+use complex_yolo::erpn::{self, DecodeParams, Detection3d};
 use complex_yolo::eval::{self, DontCarePolicy, EvalConfig, RunInfo};
 use complex_yolo::kitti::Dataset;
 use complex_yolo::pointcloud::Point;
@@ -137,18 +137,7 @@ impl Detector {
     pub fn detect(&mut self, points: &[Point]) -> anyhow::Result<Vec<Detection3d>> {
         self.encoder.encode(points, &mut self.input);
         let heads = self.model.run(&self.input, 1)?;
-        let views = heads
-            .iter()
-            .map(|h| {
-                let data = h.item(0).context("model returned an empty batch")?;
-                Ok(HeadView {
-                    data,
-                    channels: h.shape[1],
-                    h: h.shape[2],
-                    w: h.shape[3],
-                })
-            })
-            .collect::<anyhow::Result<Vec<_>>>()?;
+        let views = engine::views(&heads, 0).context("model returned an empty batch")?;
         Ok(erpn::postprocess(self.model.meta(), &views, &self.params))
     }
 }

@@ -59,7 +59,7 @@ pub struct Args {
     /// Mark the checkpoint's weights as trained (true) or not (false) in the provenance.
     #[arg(long, env = "CYOLO_EXPORT_TRAINED")]
     pub trained: Option<bool>,
-    /// Measured AP to record, `METRIC=VALUE` (e.g. `bev_ap50/Car=0.71`); repeatable.
+    /// Measured AP to record, `METRIC=VALUE` (e.g. `bev_ap50_moderate_r40/Car=0.71`); repeatable.
     #[arg(long = "ap", env = "CYOLO_EXPORT_AP", value_delimiter = ',')]
     pub ap: Vec<String>,
 }

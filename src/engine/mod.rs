@@ -17,6 +17,7 @@ pub(crate) mod testmodel;
 
 pub use pool::{BatchObserver, BatchStats, Engine, JobOutput, Refused};
 
+use crate::erpn::HeadView;
 use crate::model::{INPUT_NAME, METADATA_KEY, MetaError, ModelMeta, Shape};
 use ort::session::Session;
 use ort::value::{TensorRef, ValueType};
@@ -171,9 +172,18 @@ pub struct HeadOutput {
 impl HeadOutput {
     /// The values of batch item `b` (`channels · h · w` of them), if it exists.
     pub fn item(&self, b: usize) -> Option<&[f32]> {
-        let n = self.shape[1] * self.shape[2] * self.shape[3];
-        self.data.get(b * n..(b + 1) * n)
+        self.view(b).map(|v| v.data)
     }
+
+    /// The decoder's view of batch item `b`, if it exists.
+    pub fn view(&self, b: usize) -> Option<HeadView<'_>> {
+        HeadView::of_batch(&self.data, self.shape, b)
+    }
+}
+
+/// The decoder's views of batch item `b` of every head, if each head holds it.
+pub fn views(heads: &[HeadOutput], b: usize) -> Option<Vec<HeadView<'_>>> {
+    heads.iter().map(|h| h.view(b)).collect()
 }
 
 static RUNTIME: OnceLock<(PathBuf, ort::environment::Environment)> = OnceLock::new();

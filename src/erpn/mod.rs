@@ -38,6 +38,22 @@ pub struct HeadView<'a> {
     pub w: usize,
 }
 
+impl<'a> HeadView<'a> {
+    /// Batch item `item` of a head output laid out `[batch, channels, h, w]` in `data`,
+    /// if `data` holds it.
+    pub fn of_batch(data: &'a [f32], shape: [usize; 4], item: usize) -> Option<Self> {
+        let [_, channels, h, w] = shape;
+        let n = channels * h * w;
+        let data = data.get(item * n..(item + 1) * n)?;
+        Some(HeadView {
+            data,
+            channels,
+            h,
+            w,
+        })
+    }
+}
+
 /// Post-processing parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct DecodeParams {

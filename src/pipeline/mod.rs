@@ -8,8 +8,8 @@
 //! encoder that last wrote it (the fast encoder clears only the cells it touched).
 
 use crate::bev::BevEncoder;
-use crate::engine::{Engine, HeadOutput, JobOutput, Refused};
-use crate::erpn::{self, DecodeParams, Detection3d, HeadView};
+use crate::engine::{self, Engine, HeadOutput, JobOutput, Refused};
+use crate::erpn::{self, DecodeParams, Detection3d};
 use crate::model::ModelMeta;
 use crate::pointcloud;
 use serde::Serialize;
@@ -168,9 +168,47 @@ struct BevSlot {
 struct Encoded {
     encoder: BevEncoder,
     buf: Vec<f32>,
+    front: Front,
+}
+
+/// What parse and BEV tell of a frame.
+struct Front {
     counts: Counts,
     parse: Duration,
     bev: Duration,
+}
+
+/// A frame's answer from the engine.
+struct Inferred {
+    heads: Vec<HeadOutput>,
+    queue: Duration,
+    inference: Duration,
+    batch_size: usize,
+}
+
+impl Front {
+    /// The frame's answer, its total time measured from `start`.
+    fn output(
+        self,
+        start: Instant,
+        inferred: Inferred,
+        detections: Vec<Detection3d>,
+        decode: Duration,
+    ) -> FrameOutput {
+        FrameOutput {
+            detections,
+            counts: self.counts,
+            timings: Timings {
+                parse: self.parse,
+                bev: self.bev,
+                queue: inferred.queue,
+                inference: inferred.inference,
+                decode,
+                total: start.elapsed(),
+            },
+            batch_size: inferred.batch_size,
+        }
+    }
 }
 
 /// Runs frames through parse → BEV → engine → decode. Share it behind an `Arc`.
@@ -254,38 +292,29 @@ impl Pipeline {
         Ok(Encoded {
             encoder,
             buf,
-            counts: Counts {
-                points_in: frame.points.len() + frame.dropped,
-                points_dropped: frame.dropped,
-                points_in_region: stats.in_region,
+            front: Front {
+                counts: Counts {
+                    points_in: frame.points.len() + frame.dropped,
+                    points_dropped: frame.dropped,
+                    points_in_region: stats.in_region,
+                },
+                parse,
+                bev,
             },
-            parse,
-            bev,
         })
     }
 
     fn submit(
         &self,
         enc: Encoded,
-    ) -> Result<
-        (
-            tokio::sync::oneshot::Receiver<JobOutput>,
-            BevEncoder,
-            Counts,
-            Duration,
-            Duration,
-        ),
-        PipelineError,
-    > {
+    ) -> Result<(tokio::sync::oneshot::Receiver<JobOutput>, BevEncoder, Front), PipelineError> {
         let Encoded {
             encoder,
             buf,
-            counts,
-            parse,
-            bev,
+            front,
         } = enc;
         match self.engine.submit(buf) {
-            Ok(rx) => Ok((rx, encoder, counts, parse, bev)),
+            Ok(rx) => Ok((rx, encoder, front)),
             Err(Refused { error, input }) => {
                 self.put_slot(encoder, input);
                 Err(error.into())
@@ -293,26 +322,19 @@ impl Pipeline {
         }
     }
 
-    /// Decode, NMS and lift of one frame's heads.
-    pub fn decode(&self, heads: &[HeadOutput], opts: &DetectOptions) -> Vec<Detection3d> {
+    /// Decode, NMS and lift of one frame's heads (batch item 0 of each).
+    pub fn decode(
+        &self,
+        heads: &[HeadOutput],
+        opts: &DetectOptions,
+    ) -> Result<Vec<Detection3d>, PipelineError> {
         let meta = self.meta();
-        let views: Vec<HeadView<'_>> = heads
-            .iter()
-            .map(|h| HeadView {
-                data: &h.data,
-                channels: h.shape[1],
-                h: h.shape[2],
-                w: h.shape[3],
-            })
-            .collect();
-        erpn::postprocess(meta, &views, &opts.params(meta))
+        let views = engine::views(heads, 0)
+            .ok_or_else(|| PipelineError::Internal("the engine answered an empty batch".into()))?;
+        Ok(erpn::postprocess(meta, &views, &opts.params(meta)))
     }
 
-    fn finish(
-        &self,
-        out: JobOutput,
-        encoder: BevEncoder,
-    ) -> Result<(Vec<HeadOutput>, Duration, Duration, usize), PipelineError> {
+    fn finish(&self, out: JobOutput, encoder: BevEncoder) -> Result<Inferred, PipelineError> {
         let JobOutput {
             result,
             input,
@@ -325,7 +347,12 @@ impl Pipeline {
             tracing::error!(error = %e, "inference failed");
             PipelineError::from(e)
         })?;
-        Ok((heads, queue, inference, batch_size))
+        Ok(Inferred {
+            heads,
+            queue,
+            inference,
+            batch_size,
+        })
     }
 
     /// Runs one frame. Parse, BEV and decode run on tokio's blocking pool; a full queue
@@ -346,7 +373,7 @@ impl Pipeline {
         let enc = tokio::task::spawn_blocking(move || this.encode(&body))
             .await
             .map_err(|e| PipelineError::Internal(format!("encode task failed: {e}")))??;
-        let (rx, encoder, counts, parse, bev) = self.submit(enc)?;
+        let (rx, encoder, front) = self.submit(enc)?;
         let left = self.config.timeout.saturating_sub(start.elapsed());
         let mut rx = rx;
         let out = match tokio::time::timeout(left, &mut rx).await {
@@ -367,26 +394,17 @@ impl Pipeline {
                 return Err(PipelineError::Timeout(self.config.timeout));
             }
         };
-        let (heads, queue, inference, batch_size) = self.finish(out, encoder)?;
+        let inferred = self.finish(out, encoder)?;
         let this = self.clone();
         let t = Instant::now();
-        let detections = tokio::task::spawn_blocking(move || this.decode(&heads, &opts))
-            .await
-            .map_err(|e| PipelineError::Internal(format!("decode task failed: {e}")))?;
-        let decode = t.elapsed();
-        Ok(FrameOutput {
-            detections,
-            counts,
-            timings: Timings {
-                parse,
-                bev,
-                queue,
-                inference,
-                decode,
-                total: start.elapsed(),
-            },
-            batch_size,
+        let (detections, inferred) = tokio::task::spawn_blocking(move || {
+            let d = this.decode(&inferred.heads, &opts);
+            (d, inferred)
         })
+        .await
+        .map_err(|e| PipelineError::Internal(format!("decode task failed: {e}")))?;
+        let decode = t.elapsed();
+        Ok(front.output(start, inferred, detections?, decode))
     }
 
     /// [`Pipeline::detect`] for synchronous callers (the CLI): same stages on the
@@ -399,27 +417,15 @@ impl Pipeline {
         let start = Instant::now();
         opts.validate()?;
         let enc = self.encode(bytes)?;
-        let (rx, encoder, counts, parse, bev) = self.submit(enc)?;
+        let (rx, encoder, front) = self.submit(enc)?;
         let out = rx
             .blocking_recv()
             .map_err(|_| PipelineError::Internal("inference worker dropped a job".into()))?;
-        let (heads, queue, inference, batch_size) = self.finish(out, encoder)?;
+        let inferred = self.finish(out, encoder)?;
         let t = Instant::now();
-        let detections = self.decode(&heads, &opts);
+        let detections = self.decode(&inferred.heads, &opts)?;
         let decode = t.elapsed();
-        Ok(FrameOutput {
-            detections,
-            counts,
-            timings: Timings {
-                parse,
-                bev,
-                queue,
-                inference,
-                decode,
-                total: start.elapsed(),
-            },
-            batch_size,
-        })
+        Ok(front.output(start, inferred, detections, decode))
     }
 }
 

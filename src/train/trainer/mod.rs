@@ -105,8 +105,9 @@ pub struct TrainConfig {
     /// Stop each epoch after this many steps (0: the whole split); for smoke tests.
     #[config(default = 0)]
     pub max_steps_per_epoch: usize,
-    /// Score threshold of the detections that enter the validation AP ([`validate::METRIC`]).
-    #[config(default = 0.05)]
+    /// Score threshold of the detections that enter the validation AP ([`validate::METRIC`]);
+    /// the default is `cyolo eval --min-score`'s, so both report the same AP.
+    #[config(default = 0.01)]
     pub val_score: f32,
     /// Initial objectness probability: the heads' confidence biases start at its logit, so
     /// the thousands of empty cells do not dominate the first steps (0: keep the random init).
@@ -422,13 +423,13 @@ fn best_epoch(history: &[EpochSummary]) -> Option<usize> {
     validated.map(|v| v.0).or(history.last().map(|h| h.epoch))
 }
 
-/// Provenance AP entries `bev_ap50/<class>`: [`validate::METRIC`] in 0..1 (classes
+/// Provenance AP entries `bev_ap50_moderate_r40/<class>`: [`validate::METRIC`] in 0..1 (classes
 /// without ground truth are left out).
 pub fn ap_map(classes: &[&str], ap: &[Option<f32>]) -> BTreeMap<String, f32> {
     classes
         .iter()
         .zip(ap)
-        .filter_map(|(c, a)| a.map(|a| (format!("bev_ap50/{c}"), a)))
+        .filter_map(|(c, a)| a.map(|a| (format!("bev_ap50_moderate_r40/{c}"), a)))
         .collect()
 }
 
@@ -501,7 +502,7 @@ mod tests {
         let m = ap_map(&["Car", "Pedestrian"], &[Some(0.5), None]);
         assert_eq!(
             m.into_iter().collect::<Vec<_>>(),
-            vec![("bev_ap50/Car".to_string(), 0.5)]
+            vec![("bev_ap50_moderate_r40/Car".to_string(), 0.5)]
         );
     }
 

@@ -118,15 +118,8 @@ pub fn evaluate(
             }
             let views: Vec<HeadView> = outputs
                 .iter()
-                .map(|(v, [_, c, h, w])| {
-                    let len = c * h * w;
-                    HeadView {
-                        data: &v[item * len..(item + 1) * len],
-                        channels: *c,
-                        h: *h,
-                        w: *w,
-                    }
-                })
+                // The network answers every item of its batch.
+                .filter_map(|(v, dims)| HeadView::of_batch(v, *dims, item))
                 .collect();
             let dets = erpn::postprocess(meta, &views, &params);
             let (frame, _) = eval::data::detector_frame(source.dataset(), id, &dets)?;
