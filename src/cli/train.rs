@@ -83,7 +83,7 @@ pub struct Args {
     /// Description of the data for the model's provenance (e.g. `synth seed=7 frames=2000`).
     #[arg(long, env = "CYOLO_TRAIN_DATA_DESCRIPTION", default_value = "")]
     pub data_description: String,
-    /// No progress line on stderr.
+    /// No progress bar (loss, speed, ETA) on stderr.
     #[arg(long, env = "CYOLO_TRAIN_QUIET")]
     pub quiet: bool,
     /// Measure training throughput (frames/s) on synthetic input at --rows/--cols/--width/

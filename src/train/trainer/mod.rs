@@ -196,7 +196,8 @@ fn file_err(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
 pub struct RunOptions {
     /// Where the best epoch's ONNX goes (default `RUN_DIR/model.onnx`).
     pub out: Option<PathBuf>,
-    /// Print a progress line to stderr.
+    /// Print a progress bar with loss, speed and ETA to stderr (redrawn in place on a
+    /// terminal, a line every 10 s otherwise).
     pub progress: bool,
 }
 

@@ -16,7 +16,7 @@ impl Progress {
         }
         let mut err = std::io::stderr().lock();
         if self.tty {
-            let _ = write!(err, "\r{text:<110}");
+            let _ = write!(err, "\r{text:<132}");
             if force {
                 let _ = writeln!(err);
             }
@@ -26,6 +26,15 @@ impl Progress {
         }
         let _ = err.flush();
     }
+}
+
+/// A 20-cell text bar for `done` of `total`, e.g. `[#####---------------]`.
+fn bar(done: usize, total: usize) -> String {
+    const CELLS: usize = 20;
+    let filled = (done.min(total) * CELLS)
+        .checked_div(total)
+        .unwrap_or(CELLS);
+    format!("[{}{}]", "#".repeat(filled), "-".repeat(CELLS - filled))
 }
 
 fn data_description(cfg: &TrainConfig, frames: usize) -> String {
@@ -163,8 +172,9 @@ pub(super) fn run_epochs(
                 (steps_per_epoch - k - 1) as f64 * cfg.batch_size as f64 / fps.max(1e-9);
             progress.line(
                 &format!(
-                    "epoch {epoch}/{} step {}/{steps_per_epoch} loss {:.3} (box {:.2} obj {:.2} noobj {:.2} cls {:.2} ang {:.2}) lr {lr:.2e} {fps:.1} frames/s eta {:.0}s",
+                    "epoch {epoch}/{} {} step {}/{steps_per_epoch} loss {:.3} (box {:.2} obj {:.2} noobj {:.2} cls {:.2} ang {:.2}) lr {lr:.2e} {fps:.1} frames/s eta {:.0}s",
                     cfg.epochs,
+                    bar(k + 1, steps_per_epoch),
                     k + 1,
                     parts.total,
                     parts.coord,
@@ -292,4 +302,21 @@ pub(super) fn run_epochs(
     }
     let meta = export::export_checkpoint(checkpoint_dir(run_dir, best), &onnx, &overrides)?;
     Ok(TrainReport { state, onnx, meta })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::bar;
+
+    #[test]
+    fn bar_fills_in_proportion_and_never_overflows() {
+        assert_eq!(bar(0, 400), format!("[{}]", "-".repeat(20)));
+        assert_eq!(
+            bar(200, 400),
+            format!("[{}{}]", "#".repeat(10), "-".repeat(10))
+        );
+        assert_eq!(bar(400, 400), format!("[{}]", "#".repeat(20)));
+        assert_eq!(bar(500, 400), bar(400, 400));
+        assert_eq!(bar(0, 0), bar(1, 1));
+    }
 }
