@@ -27,6 +27,7 @@ USER cyolo
 WORKDIR /opt/cyolo
 ENV CYOLO_MODEL=/opt/cyolo/models/complex-yolo-v1.onnx \
     CYOLO_HTTP_ADDR=0.0.0.0:8080 \
+    CYOLO_GRPC_ADDR=0.0.0.0:50051 \
     CYOLO_ORT_LIB=/opt/cyolo/lib/libonnxruntime.so \
     CYOLO_LOG_FORMAT=json
 EXPOSE 8080 50051

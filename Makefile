@@ -3,6 +3,7 @@ SHELL := /bin/bash
 ORT_LIB := third_party/onnxruntime/libonnxruntime.so
 MODEL ?= models/complex-yolo-v1.onnx
 HTTP_ADDR ?= 0.0.0.0:8080
+GRPC_ADDR ?= 0.0.0.0:50051
 CARGO ?= cargo
 
 .PHONY: help setup build serve test lint unit bench synth train-smoke
@@ -18,8 +19,8 @@ $(ORT_LIB): scripts/setup-ort.sh
 build: setup ## release build of the server (no Burn)
 	$(CARGO) build --release
 
-serve: build ## set up, build and serve the shipped model over HTTP
-	./target/release/cyolo serve --model $(MODEL) --http-addr $(HTTP_ADDR)
+serve: build ## set up, build and serve the shipped model over HTTP (:8080) and gRPC (:50051)
+	./target/release/cyolo serve --model $(MODEL) --http-addr $(HTTP_ADDR) --grpc-addr $(GRPC_ADDR)
 
 lint: setup ## rustfmt check and clippy -D warnings, with and without the trainer
 	$(CARGO) fmt --check

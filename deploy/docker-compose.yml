@@ -1,11 +1,11 @@
 # One box: the detector, Prometheus scraping it, Grafana with a provisioned dashboard.
 #   docker compose -f deploy/docker-compose.yml up --build
-# Detector http://localhost:8080, Prometheus http://localhost:9090, Grafana http://localhost:3000
+# Detector http://localhost:8080 and gRPC localhost:50051, Prometheus http://localhost:9090, Grafana http://localhost:3000
 services:
   cyolo:
     build: ..
     image: complex-yolo:latest
-    ports: ["8080:8080"]
+    ports: ["8080:8080", "50051:50051"]
     environment:
       CYOLO_INTRA_THREADS: "2"
       CYOLO_QUEUE_SIZE: "32"

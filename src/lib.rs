@@ -24,6 +24,7 @@
 //! | 5 | [`metrics`] | Prometheus registry |
 //! | 5 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the thesis's tables, PR curves |
 //! | 6 | [`http`] | axum REST API |
+//! | 6 | [`grpc`] | tonic gRPC API: unary, bidirectional stream, health, reflection |
 //! | 6 | `train` | Burn network, loss, trainer and exporter (feature `train`) |
 //!
 //! The `cyolo` binary (`src/main.rs`, `src/cli/`) is a thin layer of commands over these.
@@ -46,6 +47,7 @@ pub mod synth;
 pub mod eval;
 pub mod metrics;
 
+pub mod grpc;
 pub mod http;
 #[cfg(feature = "train")]
 pub mod train;

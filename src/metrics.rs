@@ -13,6 +13,7 @@
 //! | `cyolo_detections_total` | counter | `class` |
 //! | `cyolo_errors_total` | counter | `kind` |
 //! | `cyolo_queue_depth` | gauge | |
+//! | `cyolo_grpc_streams` | gauge | open gRPC `DetectStream` calls |
 //! | `cyolo_frames_per_second` | gauge | answered frames over the last [`FPS_WINDOW`] |
 //! | `cyolo_batch_size` | histogram | |
 //! | `cyolo_model_info` | gauge (= 1) | `name`, `version`, `device`, `trained` |
@@ -56,6 +57,7 @@ pub struct Metrics {
     detections: IntCounterVec,
     errors: IntCounterVec,
     queue_depth: IntGauge,
+    streams: IntGauge,
     fps: Gauge,
     batch: Histogram,
     model_info: IntGaugeVec,
@@ -116,6 +118,7 @@ impl Metrics {
             &["kind"],
         )?;
         let queue_depth = IntGauge::new(name("queue_depth"), "Frames waiting for inference.")?;
+        let streams = IntGauge::new(name("grpc_streams"), "Open gRPC DetectStream calls.")?;
         let fps = Gauge::new(
             name("frames_per_second"),
             "Frames answered per second over the last 10 seconds.",
@@ -136,6 +139,7 @@ impl Metrics {
         registry.register(Box::new(detections.clone()))?;
         registry.register(Box::new(errors.clone()))?;
         registry.register(Box::new(queue_depth.clone()))?;
+        registry.register(Box::new(streams.clone()))?;
         registry.register(Box::new(fps.clone()))?;
         registry.register(Box::new(batch.clone()))?;
         registry.register(Box::new(model_info.clone()))?;
@@ -153,6 +157,7 @@ impl Metrics {
             detections,
             errors,
             queue_depth,
+            streams,
             fps,
             batch,
             model_info,
@@ -218,6 +223,16 @@ impl Metrics {
     /// Sets the queue depth gauge.
     pub fn set_queue_depth(&self, depth: usize) {
         self.queue_depth.set(depth as i64);
+    }
+
+    /// Adds `delta` (+1 opened, −1 closed) to the open-stream gauge.
+    pub fn add_streams(&self, delta: i64) {
+        self.streams.add(delta);
+    }
+
+    /// Open gRPC streams, as of now.
+    pub fn streams(&self) -> i64 {
+        self.streams.get()
     }
 
     fn update_fps(&self, q: &mut VecDeque<Instant>, now: Instant) {

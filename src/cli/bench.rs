@@ -13,9 +13,13 @@
 //!    another (p50 / p99), then `--clients` concurrent clients sharing `--requests`
 //!    frames (frames/s, p50 / p99); the frames/s are compared with the 30 frames/s
 //!    real-time target.
+//! 5. gRPC: one `DetectStream` of `--requests` frames with `--stream-window` in flight
+//!    ([`grpc::bench_stream`]), frames/s and p50 / p99 from hand-over to answer.
 //!
 //! Everything is bounded by the counts; the server stops when the run ends. Figures go
 //! to stdout as a Markdown table, and with `--json` to a file.
+
+mod grpc;
 
 use super::{DEFAULT_MODEL, EngineArgs, serve};
 use anyhow::{Context, bail};
@@ -59,12 +63,16 @@ pub struct Args {
     /// Bare inference runs at batch 1 (batch 4 runs a quarter as many, at least 3).
     #[arg(long, env = "CYOLO_BENCH_ITERATIONS", default_value_t = 50)]
     pub iterations: usize,
-    /// HTTP requests of the sequential phase, and in all of the concurrent phase.
+    /// HTTP requests of the sequential phase, in all of the concurrent phase, and frames
+    /// of the gRPC stream.
     #[arg(long, env = "CYOLO_BENCH_REQUESTS", default_value_t = 200)]
     pub requests: usize,
     /// Concurrent HTTP clients of the second phase.
     #[arg(long, env = "CYOLO_BENCH_CLIENTS", default_value_t = 4)]
     pub clients: usize,
+    /// Frames in flight on the gRPC stream.
+    #[arg(long, env = "CYOLO_BENCH_STREAM_WINDOW", default_value_t = complex_yolo::grpc::DEFAULT_STREAM_WINDOW)]
+    pub stream_window: usize,
     /// Also write the figures here as JSON.
     #[arg(long, env = "CYOLO_BENCH_JSON")]
     pub json: Option<PathBuf>,
@@ -134,6 +142,8 @@ struct Figures {
     mean_detections: f64,
     http_sequential: HttpPhase,
     http_concurrent: HttpPhase,
+    grpc_stream: HttpPhase,
+    stream_window: usize,
     target_fps: f64,
     pipeline_fps: f64,
 }
@@ -411,8 +421,15 @@ async fn bench_http(
 
 /// Runs `cyolo bench`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    if args.repeat == 0 || args.iterations == 0 || args.requests == 0 || args.clients == 0 {
-        bail!("--repeat, --iterations, --requests and --clients must be at least 1");
+    if args.repeat == 0
+        || args.iterations == 0
+        || args.requests == 0
+        || args.clients == 0
+        || args.stream_window == 0
+    {
+        bail!(
+            "--repeat, --iterations, --requests, --clients and --stream-window must be at least 1"
+        );
     }
     let frames = load_frames(&args.frames)?;
     let mean_points = mean(
@@ -454,19 +471,28 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("the served engine did not warm up within {WARMUP_WAIT:?}");
     }
     let engine = service.engine.clone();
+    let (pipeline, metrics) = (
+        service.state.pipeline.clone(),
+        service.state.metrics.clone(),
+    );
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .thread_name("cyolo-bench")
         .build()?;
-    let bodies = frames.iter().map(|f| f.bytes.clone()).collect();
-    let result = rt.block_on(bench_http(
-        service.state,
-        bodies,
-        args.requests,
-        args.clients,
-    ));
+    let bodies: Vec<bytes::Bytes> = frames.iter().map(|f| f.bytes.clone()).collect();
+    let result = rt.block_on(async {
+        let http = bench_http(service.state, bodies.clone(), args.requests, args.clients).await?;
+        eprintln!(
+            "gRPC: one stream of {} frames, window {} ...",
+            args.requests, args.stream_window
+        );
+        let stream =
+            grpc::bench_stream(pipeline, metrics, bodies, args.requests, args.stream_window)
+                .await?;
+        anyhow::Ok((http, stream))
+    });
     engine.shutdown();
-    let (http_sequential, http_concurrent) = result?;
+    let ((http_sequential, http_concurrent), grpc_stream) = result?;
 
     let c = engine.config();
     let figures = Figures {
@@ -486,6 +512,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         pipeline_fps: http_concurrent.frames_per_s,
         http_sequential,
         http_concurrent,
+        grpc_stream,
+        stream_window: args.stream_window,
         target_fps: TARGET_FPS,
     };
     print!("{}", table(&figures));
@@ -599,6 +627,28 @@ fn table(f: &Figures) -> String {
             format!("{:.2} frames/s", p.frames_per_s),
         );
     }
+    let g = &f.grpc_stream;
+    let failed = if g.failed > 0 {
+        format!(", {} FAILED", g.failed)
+    } else {
+        String::new()
+    };
+    let what = format!("gRPC DetectStream, 1 stream, window {}", f.stream_window);
+    row(
+        format!("{what}, p50"),
+        g.p50_ms,
+        format!("{} frames{failed}", g.requests),
+    );
+    row(
+        format!("{what}, p99"),
+        g.p99_ms,
+        format!("{} frames{failed}", g.requests),
+    );
+    row(
+        format!("{what}, throughput"),
+        1e3 / g.frames_per_s,
+        format!("{:.2} frames/s", g.frames_per_s),
+    );
     let verdict = if f.pipeline_fps >= f.target_fps {
         "meets"
     } else {

@@ -1,8 +1,9 @@
-//! `cyolo serve`: the detection service (HTTP now; the gRPC address is reserved).
+//! `cyolo serve`: the detection service over HTTP and, with `--grpc-addr`, gRPC.
 
 use super::{DEFAULT_MODEL, EngineArgs};
 use anyhow::Context;
 use complex_yolo::engine::{BatchObserver, Engine};
+use complex_yolo::grpc::{self, GrpcConfig};
 use complex_yolo::http::{self, AppState, HttpConfig};
 use complex_yolo::kitti::Calib;
 use complex_yolo::metrics::Metrics;
@@ -21,10 +22,15 @@ pub struct Args {
     /// HTTP listen address.
     #[arg(long, env = "CYOLO_HTTP_ADDR", default_value = "0.0.0.0:8080")]
     pub http_addr: SocketAddr,
-    /// gRPC listen address. Reserved: this build does not serve gRPC yet; the value is
-    /// accepted and ignored (a warning is logged).
+    /// gRPC listen address (`complex_yolo.v1.Detector`, health, reflection); none: no gRPC.
     #[arg(long, env = "CYOLO_GRPC_ADDR")]
     pub grpc_addr: Option<SocketAddr>,
+    /// Largest gRPC request message, bytes (the transport answers OUT_OF_RANGE above).
+    #[arg(long, env = "CYOLO_GRPC_MAX_MESSAGE_BYTES", default_value_t = grpc::DEFAULT_MAX_MESSAGE_BYTES)]
+    pub grpc_max_message_bytes: usize,
+    /// Frames of one gRPC DetectStream in flight at once (answered in order).
+    #[arg(long, env = "CYOLO_GRPC_STREAM_WINDOW", default_value_t = grpc::DEFAULT_STREAM_WINDOW)]
+    pub grpc_stream_window: usize,
     #[command(flatten)]
     pub engine: EngineArgs,
     /// Frames with more points are refused with 413.
@@ -113,8 +119,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let _guard = rt.enter();
         shutdown_signal()?
     };
-    if let Some(addr) = args.grpc_addr {
-        tracing::warn!(%addr, "--grpc-addr is reserved: gRPC is not served by this build");
+    if args.grpc_stream_window == 0 {
+        anyhow::bail!("--grpc-stream-window must be at least 1");
     }
     let calib = match &args.calib {
         Some(p) => Some(Calib::load(p).with_context(|| format!("calib {}", p.display()))?),
@@ -138,7 +144,42 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let listener = tokio::net::TcpListener::bind(args.http_addr)
             .await
             .with_context(|| format!("cannot listen on {}", args.http_addr))?;
-        http::serve(listener, state, shutdown).await?;
+        // One signal stops both servers.
+        let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+        let stopped = move || {
+            let mut rx = stop_rx.clone();
+            async move {
+                let _ = rx.wait_for(|s| *s).await;
+            }
+        };
+        let grpc = match args.grpc_addr {
+            Some(addr) => {
+                let listener = tokio::net::TcpListener::bind(addr)
+                    .await
+                    .with_context(|| format!("cannot listen on {addr}"))?;
+                let config = GrpcConfig {
+                    max_message_bytes: args.grpc_max_message_bytes,
+                    stream_window: args.grpc_stream_window,
+                };
+                let (pipeline, metrics) = (state.pipeline.clone(), state.metrics.clone());
+                Some(tokio::spawn(grpc::serve(
+                    listener,
+                    pipeline,
+                    metrics,
+                    config,
+                    stopped(),
+                )))
+            }
+            None => None,
+        };
+        tokio::spawn(async move {
+            shutdown.await;
+            let _ = stop_tx.send(true);
+        });
+        http::serve(listener, state, stopped()).await?;
+        if let Some(grpc) = grpc {
+            grpc.await.context("gRPC server task")??;
+        }
         anyhow::Ok(())
     })?;
     // Every accepted request has been answered; let the workers finish and exit.

@@ -1,4 +1,5 @@
-//! Helpers for the HTTP integration tests: a real server on port 0 with the real model.
+//! Helpers for the HTTP and gRPC integration tests: the real engine on the real model,
+//! a real server on port 0.
 
 #![allow(dead_code)]
 
@@ -50,6 +51,29 @@ impl Default for Setup {
     }
 }
 
+/// Starts the engine on the repository model with `setup` (waiting for its warm-up if
+/// `setup.wait_ready`) and a fresh metrics registry observing its batches.
+pub async fn start_engine(setup: &Setup) -> (Arc<Engine>, Arc<Metrics>) {
+    let metrics = Arc::new(Metrics::new().unwrap());
+    let m = metrics.clone();
+    let observer: BatchObserver = Arc::new(move |b| m.observe_batch(b.size));
+    let path = PathBuf::from(MODEL);
+    let cfg = setup.engine.clone();
+    let engine = tokio::task::spawn_blocking(move || Engine::start(&path, cfg, Some(observer)))
+        .await
+        .unwrap()
+        .expect("the repository model loads");
+    let engine = Arc::new(engine);
+    if setup.wait_ready {
+        let e = engine.clone();
+        let ready = tokio::task::spawn_blocking(move || e.wait_ready(Duration::from_secs(120)))
+            .await
+            .unwrap();
+        assert!(ready, "warm-up did not finish");
+    }
+    (engine, metrics)
+}
+
 /// A running server.
 pub struct Server {
     pub addr: SocketAddr,
@@ -62,23 +86,7 @@ pub struct Server {
 impl Server {
     /// Starts a server with `setup` (must be called inside a tokio runtime).
     pub async fn start(setup: Setup) -> Server {
-        let metrics = Arc::new(Metrics::new().unwrap());
-        let m = metrics.clone();
-        let observer: BatchObserver = Arc::new(move |b| m.observe_batch(b.size));
-        let path = PathBuf::from(MODEL);
-        let cfg = setup.engine.clone();
-        let engine = tokio::task::spawn_blocking(move || Engine::start(&path, cfg, Some(observer)))
-            .await
-            .unwrap()
-            .expect("the repository model loads");
-        let engine = Arc::new(engine);
-        if setup.wait_ready {
-            let e = engine.clone();
-            let ready = tokio::task::spawn_blocking(move || e.wait_ready(Duration::from_secs(120)))
-                .await
-                .unwrap();
-            assert!(ready, "warm-up did not finish");
-        }
+        let (engine, metrics) = start_engine(&setup).await;
         let pipeline = Arc::new(Pipeline::new(engine.clone(), setup.pipeline));
         let state = AppState::new(pipeline, metrics.clone(), setup.http);
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();

@@ -1,0 +1,154 @@
+//! The gRPC API (tonic): the `complex_yolo.v1.Detector` service of
+//! `proto/complex_yolo/v1/detector.proto` — unary `Detect`, the bidirectional
+//! `DetectStream` for a sensor's continuous stream, `GetModel` — beside
+//! `grpc.health.v1.Health` and gRPC server reflection.
+//!
+//! Frames go through the same [`Pipeline`] as HTTP and are counted in the same
+//! [`Metrics`] (`transport="grpc"`). A refused unary frame answers the status of
+//! [`crate::pipeline::ERROR_TABLE`] (`queue_full` / `unavailable` carry
+//! `grpc-retry-pushback-ms`); a refused frame of a stream is answered in-band
+//! ([`pb::FrameError`]) so the stream goes on. A stream keeps at most
+//! [`GrpcConfig::stream_window`] frames in flight and answers them in request order; when
+//! the window is full it stops reading, and HTTP/2 flow control holds the sender back.
+//! Dropping the call (the client goes) drops the frames in flight with it. On shutdown
+//! the health status turns `NOT_SERVING`, streams stop reading new frames, answer the
+//! ones in flight and end, and the server waits for the calls it accepted.
+//!
+//! Messages above [`GrpcConfig::max_message_bytes`] are refused by the transport itself
+//! (`OUT_OF_RANGE`); frames within it but over the pipeline's point limit get
+//! `RESOURCE_EXHAUSTED` (`too_large`).
+
+mod service;
+
+pub use service::DetectorService;
+
+use crate::metrics::Metrics;
+use crate::pipeline::Pipeline;
+use std::future::Future;
+use std::sync::Arc;
+use std::time::Duration;
+use tonic::server::NamedService;
+
+/// The messages and service code generated from `proto/` (by `build.rs`).
+#[allow(missing_docs, clippy::all, clippy::pedantic)]
+pub mod pb {
+    tonic::include_proto!("complex_yolo.v1");
+
+    /// The encoded file descriptor set of `proto/` (served by reflection).
+    pub const FILE_DESCRIPTOR_SET: &[u8] =
+        include_bytes!(concat!(env!("OUT_DIR"), "/complex_yolo_descriptor.bin"));
+}
+
+/// The service's full name, `complex_yolo.v1.Detector`.
+pub const SERVICE_NAME: &str =
+    <pb::detector_server::DetectorServer<DetectorService> as NamedService>::NAME;
+
+/// Default largest accepted message: 8 MiB (a 120k-point KITTI frame is ~1.9 MB).
+pub const DEFAULT_MAX_MESSAGE_BYTES: usize = 8 << 20;
+/// Default frames in flight per stream.
+pub const DEFAULT_STREAM_WINDOW: usize = 4;
+
+/// gRPC-specific settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GrpcConfig {
+    /// Largest accepted request message, bytes (`OUT_OF_RANGE` above, from the transport).
+    pub max_message_bytes: usize,
+    /// Frames of one `DetectStream` in flight at once (at least 1).
+    pub stream_window: usize,
+}
+
+impl Default for GrpcConfig {
+    fn default() -> Self {
+        GrpcConfig {
+            max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
+            stream_window: DEFAULT_STREAM_WINDOW,
+        }
+    }
+}
+
+/// The gRPC server could not start or failed.
+#[derive(Debug, thiserror::Error)]
+pub enum GrpcError {
+    /// The transport (listening socket, HTTP/2) failed.
+    #[error("gRPC transport: {0}")]
+    Transport(#[from] tonic::transport::Error),
+    /// The reflection service could not read the built-in descriptors (a build bug).
+    #[error("gRPC reflection: {0}")]
+    Reflection(#[from] tonic_reflection::server::Error),
+}
+
+/// Serves the detector, health and reflection services on `listener` until `shutdown`
+/// resolves; then health turns `NOT_SERVING`, streams stop reading, and the server
+/// waits for the calls it accepted to finish. The health status of [`SERVICE_NAME`] is
+/// `NOT_SERVING` until the engine has warmed up.
+pub async fn serve(
+    listener: tokio::net::TcpListener,
+    pipeline: Arc<Pipeline>,
+    metrics: Arc<Metrics>,
+    config: GrpcConfig,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), GrpcError> {
+    if let Ok(addr) = listener.local_addr() {
+        tracing::info!(%addr, "gRPC listening");
+    }
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let (health, health_service) = tonic_health::server::health_reporter();
+    health
+        .set_service_status(SERVICE_NAME, tonic_health::ServingStatus::NotServing)
+        .await;
+    let ready_watch = {
+        let health = health.clone();
+        let engine = pipeline.engine().clone();
+        let mut stop = stop_rx.clone();
+        tokio::spawn(async move {
+            loop {
+                if engine.is_ready() {
+                    health
+                        .set_service_status(SERVICE_NAME, tonic_health::ServingStatus::Serving)
+                        .await;
+                    return;
+                }
+                tokio::select! {
+                    _ = tokio::time::sleep(Duration::from_millis(50)) => {}
+                    _ = stop.wait_for(|s| *s) => return,
+                }
+            }
+        })
+    };
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()?;
+    let limit = config.max_message_bytes;
+    let detector = pb::detector_server::DetectorServer::new(DetectorService::new(
+        pipeline, metrics, config, stop_rx,
+    ))
+    .max_decoding_message_size(limit)
+    .max_encoding_message_size(DEFAULT_MAX_MESSAGE_BYTES.max(limit));
+    let signal = {
+        let health = health.clone();
+        async move {
+            shutdown.await;
+            ready_watch.abort();
+            health
+                .set_service_status("", tonic_health::ServingStatus::NotServing)
+                .await;
+            health
+                .set_service_status(SERVICE_NAME, tonic_health::ServingStatus::NotServing)
+                .await;
+            let _ = stop_tx.send(true);
+            tracing::info!("gRPC: draining");
+        }
+    };
+    tonic::transport::Server::builder()
+        .add_service(health_service)
+        .add_service(reflection)
+        .add_service(detector)
+        .serve_with_incoming_shutdown(
+            tokio_stream::wrappers::TcpListenerStream::new(listener),
+            signal,
+        )
+        .await?;
+    tracing::info!("gRPC server stopped");
+    Ok(())
+}

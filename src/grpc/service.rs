@@ -1,0 +1,243 @@
+//! The `Detector` service: requests → [`Pipeline::detect`] → responses, errors → status.
+
+use super::GrpcConfig;
+use super::pb;
+use crate::erpn::Detection3d;
+use crate::metrics::Metrics;
+use crate::pipeline::{DetectOptions, FrameOutput, Pipeline, PipelineError};
+use futures_util::{Stream, StreamExt};
+use std::pin::Pin;
+use std::sync::Arc;
+use std::time::Instant;
+use tokio::sync::watch;
+use tonic::{Code, Request, Response, Status, Streaming};
+
+const TRANSPORT: &str = "grpc";
+
+/// The `complex_yolo.v1.Detector` implementation over a shared [`Pipeline`].
+#[derive(Clone, Debug)]
+pub struct DetectorService {
+    pipeline: Arc<Pipeline>,
+    metrics: Arc<Metrics>,
+    config: Arc<GrpcConfig>,
+    stop: watch::Receiver<bool>,
+}
+
+impl DetectorService {
+    /// A service over `pipeline`; streams stop reading new frames once `stop` turns true.
+    pub fn new(
+        pipeline: Arc<Pipeline>,
+        metrics: Arc<Metrics>,
+        config: GrpcConfig,
+        stop: watch::Receiver<bool>,
+    ) -> Self {
+        DetectorService {
+            pipeline,
+            metrics,
+            config: Arc::new(config),
+            stop,
+        }
+    }
+
+    /// Runs one request's frame; records the outcome in the metrics.
+    async fn run(&self, req: pb::DetectRequest) -> Result<FrameOutput, PipelineError> {
+        let start = Instant::now();
+        let opts = DetectOptions {
+            score: req.score,
+            nms_iou: req.nms,
+        };
+        match self.pipeline.detect(req.points, opts).await {
+            Ok(out) => {
+                self.metrics.record_frame(TRANSPORT, &out, start.elapsed());
+                Ok(out)
+            }
+            Err(e) => {
+                self.metrics
+                    .record_error(TRANSPORT, e.kind(), start.elapsed());
+                if let PipelineError::Internal(detail) = &e {
+                    tracing::error!(detail = %detail, "internal error");
+                } else {
+                    tracing::debug!(kind = e.kind(), error = %e, "frame refused");
+                }
+                Err(e)
+            }
+        }
+    }
+
+    /// The response to `ident`'s frame (identity fields copied, `sequence` set).
+    fn response(&self, ident: Identity, sequence: u64, out: FrameOutput) -> pb::DetectResponse {
+        let meta = self.pipeline.meta();
+        let ms = out.timings.ms();
+        pb::DetectResponse {
+            frame_id: ident.frame_id,
+            sensor_id: ident.sensor_id,
+            timestamp: ident.timestamp,
+            sequence,
+            model_name: meta.name.clone(),
+            model_version: meta.version.clone(),
+            detections: out.detections.iter().map(detection).collect(),
+            counts: Some(pb::Counts {
+                points_in: out.counts.points_in as u64,
+                points_dropped: out.counts.points_dropped as u64,
+                points_in_region: out.counts.points_in_region as u64,
+            }),
+            timings_ms: Some(pb::TimingsMs {
+                parse: ms.parse,
+                bev: ms.bev,
+                queue: ms.queue,
+                inference: ms.inference,
+                decode: ms.decode,
+                total: ms.total,
+            }),
+            batch_size: out.batch_size as u32,
+            error: None,
+        }
+    }
+
+    /// A stream frame's answer: detections, or the error in-band.
+    async fn answer(&self, req: pb::DetectRequest, sequence: u64) -> pb::DetectResponse {
+        let ident = Identity::of(&req);
+        match self.run(req).await {
+            Ok(out) => self.response(ident, sequence, out),
+            Err(e) => pb::DetectResponse {
+                frame_id: ident.frame_id,
+                sensor_id: ident.sensor_id,
+                timestamp: ident.timestamp,
+                sequence,
+                model_name: self.pipeline.meta().name.clone(),
+                model_version: self.pipeline.meta().version.clone(),
+                error: Some(pb::FrameError {
+                    kind: e.kind().to_string(),
+                    message: e.public_message(),
+                    code: e.mapping().grpc_code,
+                }),
+                ..Default::default()
+            },
+        }
+    }
+}
+
+/// The identity fields a response echoes.
+struct Identity {
+    frame_id: String,
+    sensor_id: String,
+    timestamp: String,
+}
+
+impl Identity {
+    fn of(req: &pb::DetectRequest) -> Self {
+        Identity {
+            frame_id: req.frame_id.clone(),
+            sensor_id: req.sensor_id.clone(),
+            timestamp: req.timestamp.clone(),
+        }
+    }
+}
+
+fn detection(d: &Detection3d) -> pb::Detection {
+    pb::Detection {
+        class_name: d.class.clone(),
+        score: d.score,
+        x: d.x,
+        y: d.y,
+        z: d.z,
+        l: d.l,
+        w: d.w,
+        h: d.h,
+        yaw: d.yaw,
+    }
+}
+
+/// The status of a refused unary frame: the error table's code and the public message;
+/// `queue_full` and `unavailable` carry `grpc-retry-pushback-ms`.
+pub fn status(e: &PipelineError) -> Status {
+    let mut status = Status::new(Code::from_i32(e.mapping().grpc_code), e.public_message());
+    if let Some(secs) = e.retry_after()
+        && let Ok(v) = (secs * 1000).to_string().parse()
+    {
+        status.metadata_mut().insert("grpc-retry-pushback-ms", v);
+    }
+    status
+}
+
+/// Decrements the open-stream gauge when the stream it lives in is dropped.
+struct StreamGauge(Arc<Metrics>);
+
+impl StreamGauge {
+    fn open(metrics: Arc<Metrics>) -> Self {
+        metrics.add_streams(1);
+        StreamGauge(metrics)
+    }
+}
+
+impl Drop for StreamGauge {
+    fn drop(&mut self) {
+        self.0.add_streams(-1);
+    }
+}
+
+type ResponseStream = Pin<Box<dyn Stream<Item = Result<pb::DetectResponse, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl pb::detector_server::Detector for DetectorService {
+    async fn detect(
+        &self,
+        request: Request<pb::DetectRequest>,
+    ) -> Result<Response<pb::DetectResponse>, Status> {
+        let req = request.into_inner();
+        let ident = Identity::of(&req);
+        match self.run(req).await {
+            Ok(out) => Ok(Response::new(self.response(ident, 0, out))),
+            Err(e) => Err(status(&e)),
+        }
+    }
+
+    type DetectStreamStream = ResponseStream;
+
+    async fn detect_stream(
+        &self,
+        request: Request<Streaming<pb::DetectRequest>>,
+    ) -> Result<Response<Self::DetectStreamStream>, Status> {
+        let inbound = request.into_inner();
+        let gauge = StreamGauge::open(self.metrics.clone());
+        let mut stop = self.stop.clone();
+        let stopped = async move {
+            let _ = stop.wait_for(|s| *s).await;
+        };
+        let this = self.clone();
+        let answers = inbound
+            .take_until(stopped)
+            .enumerate()
+            .map(move |(sequence, msg)| {
+                let this = this.clone();
+                async move {
+                    match msg {
+                        Ok(req) => Ok(this.answer(req, sequence as u64).await),
+                        Err(status) => Err(status),
+                    }
+                }
+            })
+            .buffered(self.config.stream_window.max(1))
+            .map(move |item| {
+                let _open = &gauge;
+                item
+            });
+        Ok(Response::new(Box::pin(answers)))
+    }
+
+    async fn get_model(
+        &self,
+        _request: Request<pb::GetModelRequest>,
+    ) -> Result<Response<pb::GetModelResponse>, Status> {
+        let engine = self.pipeline.engine();
+        let meta = engine.meta();
+        let metadata_json = serde_json::to_string(meta)
+            .map_err(|e| status(&PipelineError::Internal(format!("model metadata: {e}"))))?;
+        Ok(Response::new(pb::GetModelResponse {
+            name: meta.name.clone(),
+            version: meta.version.clone(),
+            device: engine.device().to_string(),
+            metadata_json,
+        }))
+    }
+}
