@@ -634,16 +634,12 @@ fn table(f: &Figures) -> String {
         String::new()
     };
     let what = format!("gRPC DetectStream, 1 stream, window {}", f.stream_window);
-    row(
-        format!("{what}, p50"),
-        g.p50_ms,
-        format!("{} frames{failed}", g.requests),
+    let note = format!(
+        "{} frames fed back to back (latency counts the frames queued ahead){failed}",
+        g.requests
     );
-    row(
-        format!("{what}, p99"),
-        g.p99_ms,
-        format!("{} frames{failed}", g.requests),
-    );
+    row(format!("{what}, p50"), g.p50_ms, note.clone());
+    row(format!("{what}, p99"), g.p99_ms, note);
     row(
         format!("{what}, throughput"),
         1e3 / g.frames_per_s,
