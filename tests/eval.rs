@@ -509,17 +509,7 @@ fn detector_run_on_real_frames() {
             .filter_map(|l| {
                 let class = class_map(&l.kind)?;
                 let b = label_to_box(l, &calib);
-                Some(Detection3d {
-                    class: class.into(),
-                    score: 0.8,
-                    x: b.x,
-                    y: b.y,
-                    z: b.z,
-                    l: b.l,
-                    w: b.w,
-                    h: b.h,
-                    yaw: b.yaw,
-                })
+                Some(Detection3d::from_box3d(class.into(), 0.8, &b))
             })
             .collect::<Vec<_>>();
         Ok::<_, complex_yolo::kitti::KittiError>(dets)

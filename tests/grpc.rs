@@ -91,6 +91,22 @@ impl GrpcServer {
     }
 }
 
+/// Opens a `DetectStream` fed from the returned sender.
+async fn open_stream(
+    c: &mut DetectorClient<Channel>,
+) -> (
+    mpsc::Sender<pb::DetectRequest>,
+    tonic::Streaming<pb::DetectResponse>,
+) {
+    let (tx, rx) = mpsc::channel(8);
+    let answers = c
+        .detect_stream(ReceiverStream::new(rx))
+        .await
+        .expect("stream opens")
+        .into_inner();
+    (tx, answers)
+}
+
 fn request(points: Vec<u8>, id: &str) -> pb::DetectRequest {
     pb::DetectRequest {
         points: points.into(),
@@ -289,12 +305,7 @@ async fn stream_answers_in_order_with_refusals_in_band() {
 async fn a_client_that_goes_away_cancels_its_stream() {
     let s = GrpcServer::start(Setup::default(), GrpcConfig::default()).await;
     let mut c = s.client().await;
-    let (tx, rx) = mpsc::channel(8);
-    let mut answers = c
-        .detect_stream(ReceiverStream::new(rx))
-        .await
-        .expect("stream opens")
-        .into_inner();
+    let (tx, mut answers) = open_stream(&mut c).await;
     for i in 0..3 {
         tx.send(request(frame(i), &format!("f{i}"))).await.unwrap();
     }
@@ -319,12 +330,7 @@ async fn a_client_that_goes_away_cancels_its_stream() {
 async fn shutdown_answers_the_frames_in_flight_then_ends_streams() {
     let s = GrpcServer::start(Setup::default(), GrpcConfig::default()).await;
     let mut c = s.client().await;
-    let (tx, rx) = mpsc::channel(8);
-    let mut answers = c
-        .detect_stream(ReceiverStream::new(rx))
-        .await
-        .expect("stream opens")
-        .into_inner();
+    let (tx, mut answers) = open_stream(&mut c).await;
     tx.send(request(frame(0), "f0")).await.unwrap();
     let first = answers.next().await.unwrap().unwrap();
     assert_eq!(first.frame_id, "f0");

@@ -112,6 +112,21 @@ pub struct Detection3d {
 }
 
 impl Detection3d {
+    /// A detection of `class` with `score` at box `b`.
+    pub fn from_box3d(class: String, score: f32, b: &Box3d) -> Self {
+        Detection3d {
+            class,
+            score,
+            x: b.x,
+            y: b.y,
+            z: b.z,
+            l: b.l,
+            w: b.w,
+            h: b.h,
+            yaw: b.yaw,
+        }
+    }
+
     /// The detection as a [`Box3d`].
     pub fn to_box3d(&self) -> Box3d {
         Box3d {

@@ -64,10 +64,9 @@ impl DetectorService {
         }
     }
 
-    /// The response to `ident`'s frame (identity fields copied, `sequence` set).
-    fn response(&self, ident: Identity, sequence: u64, out: FrameOutput) -> pb::DetectResponse {
+    /// A response to `ident`'s frame with only the identity, `sequence` and model set.
+    fn header(&self, ident: Identity, sequence: u64) -> pb::DetectResponse {
         let meta = self.pipeline.meta();
-        let ms = out.timings.ms();
         pb::DetectResponse {
             frame_id: ident.frame_id,
             sensor_id: ident.sensor_id,
@@ -75,6 +74,14 @@ impl DetectorService {
             sequence,
             model_name: meta.name.clone(),
             model_version: meta.version.clone(),
+            ..Default::default()
+        }
+    }
+
+    /// The response to `ident`'s answered frame.
+    fn response(&self, ident: Identity, sequence: u64, out: FrameOutput) -> pb::DetectResponse {
+        let ms = out.timings.ms();
+        pb::DetectResponse {
             detections: out.detections.iter().map(detection).collect(),
             counts: Some(pb::Counts {
                 points_in: out.counts.points_in as u64,
@@ -90,28 +97,22 @@ impl DetectorService {
                 total: ms.total,
             }),
             batch_size: out.batch_size as u32,
-            error: None,
+            ..self.header(ident, sequence)
         }
     }
 
     /// A stream frame's answer: detections, or the error in-band.
-    async fn answer(&self, req: pb::DetectRequest, sequence: u64) -> pb::DetectResponse {
-        let ident = Identity::of(&req);
+    async fn answer(&self, mut req: pb::DetectRequest, sequence: u64) -> pb::DetectResponse {
+        let ident = Identity::take(&mut req);
         match self.run(req).await {
             Ok(out) => self.response(ident, sequence, out),
             Err(e) => pb::DetectResponse {
-                frame_id: ident.frame_id,
-                sensor_id: ident.sensor_id,
-                timestamp: ident.timestamp,
-                sequence,
-                model_name: self.pipeline.meta().name.clone(),
-                model_version: self.pipeline.meta().version.clone(),
                 error: Some(pb::FrameError {
                     kind: e.kind().to_string(),
                     message: e.public_message(),
                     code: e.mapping().grpc_code,
                 }),
-                ..Default::default()
+                ..self.header(ident, sequence)
             },
         }
     }
@@ -125,11 +126,12 @@ struct Identity {
 }
 
 impl Identity {
-    fn of(req: &pb::DetectRequest) -> Self {
+    /// Moves the identity fields out of `req` (the frame needs only the rest).
+    fn take(req: &mut pb::DetectRequest) -> Self {
         Identity {
-            frame_id: req.frame_id.clone(),
-            sensor_id: req.sensor_id.clone(),
-            timestamp: req.timestamp.clone(),
+            frame_id: std::mem::take(&mut req.frame_id),
+            sensor_id: std::mem::take(&mut req.sensor_id),
+            timestamp: std::mem::take(&mut req.timestamp),
         }
     }
 }
@@ -152,10 +154,10 @@ fn detection(d: &Detection3d) -> pb::Detection {
 /// `queue_full` and `unavailable` carry `grpc-retry-pushback-ms`.
 pub fn status(e: &PipelineError) -> Status {
     let mut status = Status::new(Code::from_i32(e.mapping().grpc_code), e.public_message());
-    if let Some(secs) = e.retry_after()
-        && let Ok(v) = (secs * 1000).to_string().parse()
-    {
-        status.metadata_mut().insert("grpc-retry-pushback-ms", v);
+    if let Some(secs) = e.retry_after() {
+        status
+            .metadata_mut()
+            .insert("grpc-retry-pushback-ms", (secs * 1000).into());
     }
     status
 }
@@ -184,8 +186,8 @@ impl pb::detector_server::Detector for DetectorService {
         &self,
         request: Request<pb::DetectRequest>,
     ) -> Result<Response<pb::DetectResponse>, Status> {
-        let req = request.into_inner();
-        let ident = Identity::of(&req);
+        let mut req = request.into_inner();
+        let ident = Identity::take(&mut req);
         match self.run(req).await {
             Ok(out) => Ok(Response::new(self.response(ident, 0, out))),
             Err(e) => Err(status(&e)),

@@ -394,15 +394,13 @@ impl Pipeline {
                 return Err(PipelineError::Timeout(self.config.timeout));
             }
         };
-        let inferred = self.finish(out, encoder)?;
+        let mut inferred = self.finish(out, encoder)?;
+        let heads = std::mem::take(&mut inferred.heads);
         let this = self.clone();
         let t = Instant::now();
-        let (detections, inferred) = tokio::task::spawn_blocking(move || {
-            let d = this.decode(&inferred.heads, &opts);
-            (d, inferred)
-        })
-        .await
-        .map_err(|e| PipelineError::Internal(format!("decode task failed: {e}")))?;
+        let detections = tokio::task::spawn_blocking(move || this.decode(&heads, &opts))
+            .await
+            .map_err(|e| PipelineError::Internal(format!("decode task failed: {e}")))?;
         let decode = t.elapsed();
         Ok(front.output(start, inferred, detections?, decode))
     }

@@ -204,17 +204,11 @@ mod tests {
                         let class = class_index(meta, &l.kind).filter(|&c| keep(c))?;
                         let b = kitti::label_to_box(l, &calib);
                         k += 1;
-                        Some(Detection3d {
-                            class: meta.classes[class].name.clone(),
-                            score: 1.0 - k as f32 * 1e-3,
-                            x: b.x,
-                            y: b.y,
-                            z: b.z,
-                            l: b.l,
-                            w: b.w,
-                            h: b.h,
-                            yaw: b.yaw,
-                        })
+                        Some(Detection3d::from_box3d(
+                            meta.classes[class].name.clone(),
+                            1.0 - k as f32 * 1e-3,
+                            &b,
+                        ))
                     })
                     .collect();
                 eval::data::detector_frame(ds, id, &dets).unwrap().0
