@@ -30,7 +30,8 @@ cp -r "$last" models/complex-yolo-v1.run/checkpoints/
 
 echo "== evaluate"
 "$bin" eval --data "$synth" --split val --model models/complex-yolo-v1.onnx --out docs/eval/synth-val
-"$bin" eval --data ../shared/data/kitti/training --model models/complex-yolo-v1.onnx --out docs/eval/kitti-real
+"$bin" eval --data ../shared/data/kitti/training --split configs/splits/kitti-real-val.txt \
+  --fov camera --model models/complex-yolo-v1.onnx --out docs/eval/kitti-real-val
 
 echo "== record the measured AP in the model's provenance (same weights, metadata only)"
 mapfile -t ap_flags < <(python3 - docs/eval/synth-val/eval.json <<'PY'

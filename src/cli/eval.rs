@@ -5,13 +5,15 @@
 //! Writes `eval.md`, `eval.json` and PR-curve PNGs into `--out` (and, with `--model`,
 //! the detections as KITTI labels under `--out/pred/`), and prints the Markdown.
 //! `--region` picks the objects that count: every labelled one (the official metric) or
-//! only those inside the model's BEV region.
+//! only those inside the model's BEV region; `--fov` also limits them to the camera's
+//! field of view (by default on real data, off on simulator output). Besides AP the report
+//! gives false positives per frame at the model's default score.
 
 use anyhow::Context;
 use complex_yolo::bev::BevEncoder;
 use complex_yolo::engine::{self, Device, EngineConfig, OnnxModel};
 use complex_yolo::erpn::{self, DecodeParams, Detection3d};
-use complex_yolo::eval::{self, DontCarePolicy, EvalConfig, RunInfo};
+use complex_yolo::eval::{self, DontCarePolicy, EvalConfig, Fov, RunInfo};
 use complex_yolo::kitti::Dataset;
 use complex_yolo::pointcloud::Point;
 use std::path::{Path, PathBuf};
@@ -59,6 +61,14 @@ pub struct Args {
     /// --pred; `model` needs --model. eval.md's header line states the region used.
     #[arg(long, env = "CYOLO_EVAL_REGION", value_enum)]
     pub region: Option<RegionChoice>,
+    /// Camera field of view: `camera` counts only ground truth and detections whose
+    /// centre lies inside the horizontal extent of the left camera's image (about ±40°
+    /// around ahead; KITTI labels nothing outside it, so there a detection is neither hit
+    /// nor miss), `all` every direction, `auto` (default) `camera` unless the dataset root
+    /// holds a `synth.json` (simulator output, labelled all round). Needs the frames'
+    /// calib/ files; eval.md's header line states the choice.
+    #[arg(long, env = "CYOLO_EVAL_FOV", value_enum, default_value_t = FovChoice::Auto)]
+    pub fov: FovChoice,
     /// Classes to evaluate, comma separated.
     #[arg(
         long,
@@ -92,6 +102,33 @@ pub enum RegionChoice {
     Model,
     /// Every labelled object (the official metric).
     All,
+}
+
+/// Whether `cyolo eval` limits the objects to the camera's field of view.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FovChoice {
+    /// `camera` for real data, `all` for simulator output (a `synth.json` at the root).
+    Auto,
+    /// Only objects inside the camera image's horizontal extent.
+    Camera,
+    /// Every direction.
+    All,
+}
+
+impl FovChoice {
+    /// The filter for the dataset at `root` (as given) opened as `ds`.
+    pub fn resolve(self, root: &Path, ds: &Dataset) -> Fov {
+        match self {
+            FovChoice::Camera => Fov::Camera,
+            FovChoice::All => Fov::All,
+            FovChoice::Auto => {
+                let synth = [root, ds.root.as_path()]
+                    .iter()
+                    .any(|r| r.join("synth.json").is_file());
+                if synth { Fov::All } else { Fov::Camera }
+            }
+        }
+    }
 }
 
 /// A loaded model with its BEV encoder and a reusable input buffer: one frame in,
@@ -159,6 +196,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         score_threshold: args.score_threshold.unwrap_or(0.5),
         region: None,
+        fov: args.fov.resolve(&args.data, &ds),
     };
     let (frames, run) = if let Some(model) = &args.model {
         let engine = EngineConfig {
@@ -231,6 +269,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         };
         (p.frames, run)
     };
+    if config.fov == Fov::Camera {
+        let blind = frames
+            .iter()
+            .filter(|f| f.has_unfilterable(Fov::Camera))
+            .count();
+        if blind > 0 {
+            eprintln!(
+                "warning: {blind} of {} frames have no calib file: the camera field of view \
+                 cannot be applied to their objects, which all count",
+                frames.len()
+            );
+        }
+    }
     let report = eval::evaluate(frames, &config, run);
     let compare = args
         .compare
@@ -243,6 +294,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .collect::<anyhow::Result<Vec<_>>>()?;
     let written = eval::write_outputs(&report, &compare, &args.out)?;
     print!("{}", eval::tables::markdown(&report, &compare));
+    println!("\n{}", eval::tables::summary(&report));
     eprintln!("wrote {} files to {}", written.len(), args.out.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn auto_fov_is_camera_unless_the_root_is_simulator_output() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("velodyne")).unwrap();
+        let ds = Dataset::open(dir.path(), None).unwrap();
+        assert_eq!(FovChoice::Auto.resolve(dir.path(), &ds), Fov::Camera);
+        assert_eq!(FovChoice::All.resolve(dir.path(), &ds), Fov::All);
+        std::fs::write(dir.path().join("synth.json"), "{}").unwrap();
+        assert_eq!(FovChoice::Auto.resolve(dir.path(), &ds), Fov::All);
+        assert_eq!(FovChoice::Camera.resolve(dir.path(), &ds), Fov::Camera);
+    }
 }

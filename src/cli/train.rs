@@ -10,6 +10,43 @@ pub struct Args {
     /// KITTI-format dataset root (holding `training/{velodyne,label_2,calib}` and `ImageSets/`).
     #[arg(long, env = "CYOLO_TRAIN_DATA")]
     pub data: Option<PathBuf>,
+    /// A data source, repeatable: `PATH[,split=S][,val=S][,weight=W][,fov=auto|camera|all]`
+    /// (splits are `ImageSets/<S>.txt` or a path to an ids file; `val=-`: not validated;
+    /// `fov=camera`: labelled only in the camera's view, the default for anything that
+    /// is not `cyolo synth` output). Replaces `--data`. In the env var, separate sources
+    /// with `;`.
+    #[arg(
+        long = "source",
+        env = "CYOLO_TRAIN_SOURCES",
+        value_delimiter = ';',
+        value_name = "SPEC"
+    )]
+    pub sources: Vec<String>,
+    /// Frames an epoch, drawn from the sources by weight (0: each training frame once).
+    #[arg(long, env = "CYOLO_TRAIN_EPOCH_FRAMES", default_value_t = 0)]
+    pub epoch_frames: usize,
+    /// Start from this checkpoint directory's weights (e.g. `models/complex-yolo-v1.ckpt`)
+    /// with a fresh optimiser and schedule.
+    #[arg(long, env = "CYOLO_TRAIN_INIT_FROM", value_name = "CKPT_DIR")]
+    pub init_from: Option<PathBuf>,
+    /// Paste database objects (ground-truth sampling) into training frames.
+    #[arg(long, env = "CYOLO_TRAIN_PASTE")]
+    pub paste: bool,
+    /// Most objects pasted per frame, per class in the model's order (Car, Pedestrian,
+    /// Cyclist), comma-separated.
+    #[arg(
+        long,
+        env = "CYOLO_TRAIN_PASTE_MAX",
+        value_delimiter = ',',
+        default_value = "8,5,5"
+    )]
+    pub paste_max: Vec<usize>,
+    /// Probability that a pasted object is a real one, when the class has both.
+    #[arg(long, env = "CYOLO_TRAIN_PASTE_REAL_FRACTION", default_value_t = 0.5)]
+    pub paste_real_fraction: f32,
+    /// At most this many frames per source feed the paste database.
+    #[arg(long, env = "CYOLO_TRAIN_PASTE_DB_FRAMES", default_value_t = 400)]
+    pub paste_db_frames: usize,
     /// Run directory: config, log.csv, loss.png, checkpoints/, model.onnx.
     #[arg(long, env = "CYOLO_TRAIN_RUN_DIR", default_value = "runs/train")]
     pub run_dir: PathBuf,
@@ -105,7 +142,8 @@ pub fn run(_args: Args) -> anyhow::Result<()> {
 #[cfg(feature = "train")]
 pub fn run(args: Args) -> anyhow::Result<()> {
     use anyhow::Context;
-    use complex_yolo::train::data::AugmentConfig;
+    use complex_yolo::train::data::mix::SourceConfig;
+    use complex_yolo::train::data::{AugmentConfig, PasteConfig};
     use complex_yolo::train::loss::LossConfig;
     use complex_yolo::train::net::NetConfig;
     use complex_yolo::train::trainer::{self, RunOptions, TrainConfig, bench};
@@ -136,10 +174,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         trainer::resume(dir, args.epochs, &opts)
             .with_context(|| format!("resuming the run in {}", dir.display()))?
     } else {
-        let data = args
-            .data
-            .clone()
-            .context("--data DIR is required (or --resume RUN_DIR, or --bench)")?;
+        let sources = args
+            .sources
+            .iter()
+            .map(|spec| SourceConfig::parse(spec).map_err(anyhow::Error::msg))
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let data = match (&args.data, sources.first()) {
+            (Some(d), _) => d.clone(),
+            (None, Some(first)) => PathBuf::from(&first.path),
+            (None, None) => anyhow::bail!(
+                "--data DIR or --source SPEC is required (or --resume RUN_DIR, or --bench)"
+            ),
+        };
+        if args.data.is_some() && !sources.is_empty() {
+            anyhow::bail!("give either --data or --source, not both");
+        }
+        let paste = PasteConfig::new()
+            .with_enabled(args.paste)
+            .with_max_per_class(args.paste_max.clone())
+            .with_real_fraction(args.paste_real_fraction)
+            .with_db_frames_per_source(args.paste_db_frames);
         let augment = AugmentConfig::new()
             .with_enabled(!args.no_augment)
             .with_rotation(args.rotation)
@@ -161,7 +215,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .with_workers(args.workers)
             .with_augment(augment)
             .with_loss(loss)
-            .with_data_description(args.data_description.clone());
+            .with_data_description(args.data_description.clone())
+            .with_sources(sources)
+            .with_epoch_frames(args.epoch_frames)
+            .with_paste(paste)
+            .with_init_from(
+                args.init_from
+                    .as_ref()
+                    .map(|p| p.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
+            );
         if let Some(e) = args.epochs {
             cfg = cfg.with_epochs(e);
         }

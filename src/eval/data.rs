@@ -11,12 +11,14 @@
 //!   validation shares.
 //!
 //! Both attach each object's LiDAR-frame centre (from the frame's calibration) for the
-//! region filter ([`super::EvalConfig::region`]); [`load_prediction_dir`] leaves it out
-//! for a frame without a calibration file.
+//! region filter ([`super::EvalConfig::region`]) and whether it lies inside the camera's
+//! field of view (from the calibration and [`image_size`]) for the FOV filter
+//! ([`super::EvalConfig::fov`]); [`load_prediction_dir`] leaves both out for a frame
+//! without a calibration file.
 
 use super::{EvalError, Frame, RunInfo};
 use crate::erpn::Detection3d;
-use crate::kitti::{self, Calib, Dataset, Label};
+use crate::kitti::{self, Calib, CameraFov, Dataset, Label};
 use crate::pointcloud::{self, Point};
 use std::path::Path;
 use std::time::Instant;
@@ -48,7 +50,8 @@ pub fn detections_to_labels(
 
 /// One frame of a detector run: frame `id`'s ground truth paired with `dets` (LiDAR
 /// frame), turned into KITTI label lines with the frame's calibration and image size
-/// ([`detections_to_labels`]). Returns the frame for the metric and the detection labels
+/// ([`detections_to_labels`]), every object with its LiDAR-frame centre and camera-FOV
+/// flag ([`frame_with_calib`]). Returns the frame for the metric and the detection labels
 /// (to write as a prediction file). [`run_detector`] builds every frame with it; the
 /// trainer's validation does too, so both score the same conversion.
 pub fn detector_frame(
@@ -58,8 +61,22 @@ pub fn detector_frame(
 ) -> Result<(Frame, Vec<Label>), EvalError> {
     let gt = ground_truth(ds, id)?;
     let calib = ds.calib(id)?;
-    let det = detections_to_labels(dets, &calib, image_size(ds, id));
-    Ok((Frame::from_labels_calib(&gt, &det, &calib), det))
+    let size = image_size(ds, id);
+    let det = detections_to_labels(dets, &calib, size);
+    Ok((frame_with_calib(&gt, &det, &calib, size), det))
+}
+
+/// Ground truth and detections of one frame with everything the filters test: each
+/// object's LiDAR-frame centre ([`Frame::from_labels_calib`]) and whether it lies inside
+/// the field of view of the camera of `calib` for an image of `image_size`
+/// ([`Frame::with_camera_fov`]).
+pub fn frame_with_calib(
+    gt: &[Label],
+    det: &[Label],
+    calib: &Calib,
+    image_size: (u32, u32),
+) -> Frame {
+    Frame::from_labels_calib(gt, det, calib).with_camera_fov(&CameraFov::new(calib, image_size))
 }
 
 /// Predictions read from a directory.
@@ -109,8 +126,8 @@ pub fn load_prediction_dir(ds: &Dataset, dir: &Path) -> Result<Predictions, Eval
         } else {
             None
         };
+        let size = image_size(ds, id);
         if let Some(calib) = calib.as_ref().filter(|_| needs_calib) {
-            let size = image_size(ds, id);
             for d in det.iter_mut().filter(|d| !has_bbox(d)) {
                 let b = kitti::label_to_box(d, calib);
                 d.bbox = kitti::box_to_label(&b, &d.kind, d.score, calib, size).bbox;
@@ -118,7 +135,7 @@ pub fn load_prediction_dir(ds: &Dataset, dir: &Path) -> Result<Predictions, Eval
             }
         }
         out.frames.push(match &calib {
-            Some(calib) => Frame::from_labels_calib(&gt, &det, calib),
+            Some(calib) => frame_with_calib(&gt, &det, calib, size),
             None => Frame::from_labels(&gt, &det),
         });
     }

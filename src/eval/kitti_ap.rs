@@ -19,14 +19,14 @@
 //! 4. `precision[i] = max(precision[i..])`; AP|R11 is the mean over indices
 //!    `0, 4, …, 40` and AP|R40 over `1..=40` (index `i` stands for recall `i/40`).
 //!
-//! Optional region filter (not in the devkit; Complex-YOLO-style "AP inside the
-//! detection range"): with [`PreparedFrame::with_region`], ground truth whose LiDAR-frame
-//! centre ([`Object::lidar_xy`]) lies outside the region's x/y bounds is ignored in step 1
-//! exactly like ground truth that fails the difficulty filter, and detections of the class
-//! whose centre lies outside are ignored like detections below the minimum height (neither
-//! true nor false positives). The devkit's rules then apply unchanged; in particular a
-//! ground truth inside whose only match is an ignored detection is neither a true positive
-//! nor a miss. [`PreparedFrame::new`] filters nothing: the official metric.
+//! Optional filters (not in the devkit; see [`super::filter`]: the BEV region and the
+//! camera's field of view): with [`PreparedFrame::with_ignored`], ground truth the filter
+//! rejects is ignored in step 1 exactly like ground truth that fails the difficulty
+//! filter, and rejected detections of the class are ignored like detections below the
+//! minimum height (neither true nor false positives). The devkit's rules then apply
+//! unchanged; in particular a ground truth inside whose only match is an ignored detection
+//! is neither a true positive nor a miss. [`PreparedFrame::new`] filters nothing: the
+//! official metric.
 //!
 //! Three overlaps: image boxes (with the average orientation similarity, AOS, when the
 //! detections carry an observation angle), rotated BEV boxes and 3D boxes. Labels are in
@@ -42,7 +42,6 @@
 
 use crate::geometry::{Box3d, iou_3d, iou_bev};
 use crate::kitti::{self, Calib, Label};
-use crate::model::Region;
 use serde::{Deserialize, Serialize};
 
 /// Recall sample points of the devkit (`N_SAMPLE_PTS`).
@@ -162,6 +161,10 @@ pub struct Object {
     /// ([`Object::from_label_calib`]); the region filter tests it, and an object without
     /// it is never filtered out.
     pub lidar_xy: Option<[f32; 2]>,
+    /// Whether that centre lies inside the camera's field of view, when the frame's
+    /// calibration and image size were known ([`Object::with_camera_fov`]); the FOV filter
+    /// tests it, and an object without it is never filtered out.
+    pub in_fov: Option<bool>,
 }
 
 impl Object {
@@ -176,6 +179,7 @@ impl Object {
             box3d: camera_box(l),
             score: l.score.unwrap_or(0.0),
             lidar_xy: None,
+            in_fov: None,
         }
     }
 
@@ -229,7 +233,8 @@ impl Frame {
     }
 
     /// From label lines and the frame's calibration: every object carries its LiDAR-frame
-    /// centre, so the region filter applies ([`PreparedFrame::with_region`]).
+    /// centre, so the region filter applies ([`PreparedFrame::with_filters`]; add the
+    /// camera FOV with [`Frame::with_camera_fov`]).
     pub fn from_labels_calib(gt: &[Label], det: &[Label], calib: &Calib) -> Self {
         let with = |l: &Label| Object::from_label_calib(l, calib);
         Frame {
@@ -240,36 +245,28 @@ impl Frame {
 }
 
 /// A frame with its detection × ground-truth overlaps computed once for every metric,
-/// and which of its objects lie outside the evaluation region (none without one).
+/// and which of its objects are ignored by the evaluation's filters (none without one).
 #[derive(Debug, Clone)]
 pub struct PreparedFrame {
     frame: Frame,
     /// `overlaps[metric][j * gt.len() + i]` for detection `j`, ground truth `i`.
     overlaps: [Vec<f64>; 3],
-    /// Per ground-truth object: centre outside the region (ignored).
+    /// Per ground-truth object: rejected by a filter (ignored).
     gt_outside: Vec<bool>,
-    /// Per detection: centre outside the region (ignored).
+    /// Per detection: rejected by a filter (ignored).
     det_outside: Vec<bool>,
-}
-
-/// Whether `o`'s LiDAR-frame centre is known and outside `region`.
-fn outside(o: &Object, region: Option<&Region>) -> bool {
-    match (region, o.lidar_xy) {
-        (Some(r), Some([x, y])) => !r.contains_xy(x, y),
-        _ => false,
-    }
 }
 
 impl PreparedFrame {
     /// Computes the overlap matrices; every object counts (the official metric).
     pub fn new(frame: Frame) -> Self {
-        Self::with_region(frame, None)
+        Self::with_ignored(frame, |_| false)
     }
 
-    /// As [`Self::new`], and with `region` the objects whose LiDAR-frame centre lies
-    /// outside its x/y bounds ([`Region::contains_xy`]) are ignored (see the module
-    /// docs). Objects without [`Object::lidar_xy`] are never filtered.
-    pub fn with_region(frame: Frame, region: Option<&Region>) -> Self {
+    /// As [`Self::new`], and the objects (ground truth and detections) for which
+    /// `outside` is true are ignored (see the module docs). The evaluation's filters
+    /// ([`Self::with_filters`]) are built on it.
+    pub fn with_ignored(frame: Frame, outside: impl Fn(&Object) -> bool) -> Self {
         let (nd, ng) = (frame.det.len(), frame.gt.len());
         let mut overlaps = [
             Vec::with_capacity(nd * ng),
@@ -289,8 +286,8 @@ impl PreparedFrame {
                 }
             }
         }
-        let gt_outside = frame.gt.iter().map(|o| outside(o, region)).collect();
-        let det_outside = frame.det.iter().map(|o| outside(o, region)).collect();
+        let gt_outside = frame.gt.iter().map(&outside).collect();
+        let det_outside = frame.det.iter().map(&outside).collect();
         PreparedFrame {
             frame,
             overlaps,

@@ -5,25 +5,34 @@
 //! - [`data`]: ground truth and predictions from a KITTI-format directory, or from a
 //!   detector run on every velodyne frame (timed, for the FPS column).
 //! - [`evaluate`]: every class × metric × difficulty × IoU set, plus precision, recall
-//!   and F1 at the model's default score threshold (the thesis's Table 4.1), in one
-//!   serialisable [`EvalReport`].
+//!   and F1 at the model's default score threshold (the thesis's Table 4.1) and false
+//!   positives per frame at that threshold ([`fp`]), in one serialisable [`EvalReport`].
+//! - [`filter`]: which objects count (BEV region, camera field of view).
 //! - [`tables`]: the report as Markdown (and the Table 4.2-style comparison) and JSON.
 //! - [`plot`]: precision–recall curves as PNG, one curve per difficulty.
 //!
-//! Region: by default every labelled object counts, as in the devkit. With
+//! Filters: by default every labelled object counts, as in the devkit. With
 //! [`EvalConfig::region`] (e.g. the model's BEV region) ground truth and detections whose
 //! LiDAR-frame centre lies outside it are ignored, the devkit's way of ignoring objects
 //! that fail the difficulty filter (see [`kitti_ap`]): AP inside the detection range, as
-//! Complex-YOLO-style evaluations report it. It needs the frames' calibration
-//! ([`Frame::from_labels_calib`], which [`data`]'s loaders use).
+//! Complex-YOLO-style evaluations report it. With [`EvalConfig::fov`] [`Fov::Camera`]
+//! those outside the camera image's field of view are ignored too: real KITTI is labelled
+//! only there. Both need the frames' calibration ([`Frame::from_labels_calib`],
+//! [`Frame::with_camera_fov`], which [`data`]'s loaders use); see [`filter`].
 //!
 //! IoU sets: `official` (Car 0.7, Pedestrian 0.5, Cyclist 0.5, in every metric) and
 //! `iou50` (0.5 for every class).
 
 pub mod data;
+pub mod filter;
+pub mod fp;
 pub mod kitti_ap;
 pub mod plot;
+pub mod sampled;
 pub mod tables;
+
+pub use filter::Fov;
+pub use fp::FpRow;
 
 pub use kitti_ap::{
     Curve, Difficulty, DontCarePolicy, Frame, Metric, Object, PreparedFrame, Query,
@@ -120,6 +129,10 @@ pub struct EvalConfig {
     /// official metric.
     #[serde(default)]
     pub region: Option<Region>,
+    /// [`Fov::Camera`]: evaluate only inside the camera's field of view as well (objects
+    /// whose centre lies outside it are ignored, see [`filter`]). Default [`Fov::All`].
+    #[serde(default)]
+    pub fov: Fov,
 }
 
 impl Default for EvalConfig {
@@ -129,6 +142,7 @@ impl Default for EvalConfig {
             dontcare: DontCarePolicy::Devkit,
             score_threshold: 0.5,
             region: None,
+            fov: Fov::All,
         }
     }
 }
@@ -208,6 +222,10 @@ pub struct EvalReport {
     pub entries: Vec<ApEntry>,
     /// Table 4.1: BEV, IoU 0.5, at the score threshold, per class and difficulty.
     pub table41: Vec<PrfRow>,
+    /// False positives per frame at the score threshold, per class and in total
+    /// ([`fp::fp_per_frame`]); empty in reports written before it existed.
+    #[serde(default)]
+    pub fp_per_frame: Vec<FpRow>,
     /// Where the detections came from.
     pub run: RunInfo,
 }
@@ -233,6 +251,13 @@ impl EvalReport {
     pub fn ap_r40(&self, class: &str, metric: Metric, iou: IouSet, d: Difficulty) -> Option<f64> {
         self.entry(class, metric, iou, d)
             .and_then(|e| e.curve.ap_r40)
+    }
+
+    /// False positives per frame of `class` (or [`fp::ALL_CLASSES`]), if reported.
+    pub fn fp_per_frame(&self, class: &str) -> Option<&FpRow> {
+        self.fp_per_frame
+            .iter()
+            .find(|r| r.class.eq_ignore_ascii_case(class))
     }
 
     /// AP|R11 (percent) of one entry, if present and defined.
@@ -262,7 +287,7 @@ pub fn evaluate(frames: Vec<Frame>, config: &EvalConfig, run: RunInfo) -> EvalRe
     let region = config.region.as_ref();
     let prepared: Vec<PreparedFrame> = frames
         .into_iter()
-        .map(|f| PreparedFrame::with_region(f, region))
+        .map(|f| PreparedFrame::with_filters(f, region, config.fov))
         .collect();
     let metrics: Vec<Metric> = Metric::ALL
         .into_iter()
@@ -299,6 +324,7 @@ pub fn evaluate(frames: Vec<Frame>, config: &EvalConfig, run: RunInfo) -> EvalRe
         has_2d,
         entries,
         table41: Vec::new(),
+        fp_per_frame: fp::fp_per_frame(&prepared, &config.classes, config.score_threshold),
         run,
     };
     for class in &config.classes {

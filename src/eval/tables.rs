@@ -2,6 +2,8 @@
 //!
 //! - AP tables, one per IoU set: a row per metric and class, `AP|R40 (AP|R11)` for
 //!   easy / moderate / hard, and the ground-truth count per difficulty.
+//! - False positives per frame at the model's default score threshold, per class and in
+//!   total, beside BEV AP at IoU 0.5, Moderate (see [`super::fp`]).
 //! - Table 4.1 (the thesis's): precision, recall, F1 and AP at BEV IoU 0.5 per class and
 //!   difficulty, at the model's default score threshold.
 //! - Table 4.2 (the thesis's comparison): model, FPS over the evaluation run and BEV
@@ -9,7 +11,7 @@
 //!   first, then any earlier `eval.json` given for comparison). R11 is what the
 //!   Complex-YOLO papers report.
 
-use super::{Difficulty, EvalReport, IouSet, Metric, kitti_ap};
+use super::{Difficulty, EvalReport, Fov, IouSet, Metric, fp, kitti_ap};
 use std::fmt::Write;
 
 fn pct(v: Option<f64>) -> String {
@@ -45,20 +47,30 @@ fn region_caption(region: Option<&crate::model::Region>) -> String {
     }
 }
 
+/// The camera field-of-view filter for the header line.
+fn fov_caption(fov: Fov) -> &'static str {
+    match fov {
+        Fov::All => "all directions",
+        Fov::Camera => "camera image only (objects outside ignored)",
+    }
+}
+
 /// The whole report as Markdown; `compare` adds rows to the comparison table.
 pub fn markdown(report: &EvalReport, compare: &[EvalReport]) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# KITTI object evaluation\n");
     let _ = writeln!(
         s,
-        "{} frames · detections: `{}` · DontCare: {} · region: {} · AP as R40 (R11), percent\n",
+        "{} frames · detections: `{}` · DontCare: {} · region: {} · field of view: {} · \
+         AP as R40 (R11), percent\n",
         report.frames,
         report.run.model,
         match report.config.dontcare {
             super::DontCarePolicy::Devkit => "devkit (2D metric only)",
             super::DontCarePolicy::AllMetrics => "all metrics (2D image rule)",
         },
-        region_caption(report.config.region.as_ref())
+        region_caption(report.config.region.as_ref()),
+        fov_caption(report.config.fov)
     );
     let few = report
         .entries
@@ -130,9 +142,78 @@ pub fn markdown(report: &EvalReport, compare: &[EvalReport]) -> String {
         }
         s.push('\n');
     }
+    fp_table(&mut s, report);
     table41(&mut s, report);
     table42(&mut s, report, compare);
     s
+}
+
+/// False positives per frame beside BEV AP at IoU 0.5 (Moderate, R40 (R11)).
+fn fp_table(s: &mut String, report: &EvalReport) {
+    let Some(first) = report.fp_per_frame.first() else {
+        return;
+    };
+    let _ = writeln!(
+        s,
+        "## False positives per frame, score ≥ {}\n\n\
+         Detections at or above the model's default score that match no ground truth \
+         (BEV IoU {}, {}; not counted: detections on ignored or neighbouring-class ground \
+         truth, on DontCare regions, or lower than {} px in the image), over all {} frames.\n\n\
+         | Class | FP | FP / frame | BEV AP IoU 0.5, {} |\n|---|---|---|---|",
+        first.score_threshold,
+        first.min_overlap,
+        first.difficulty.name(),
+        first.difficulty.min_height(),
+        first.frames,
+        first.difficulty.name()
+    );
+    for r in &report.fp_per_frame {
+        let ap = if r.class == fp::ALL_CLASSES {
+            "".to_string()
+        } else {
+            report
+                .entry(&r.class, Metric::Bev, IouSet::Iou50, r.difficulty)
+                .map_or_else(
+                    || "—".to_string(),
+                    |e| format!("{} ({})", pct(e.curve.ap_r40), pct(e.curve.ap_r11)),
+                )
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.2} | {ap} |",
+            r.class, r.fp, r.fp_per_frame
+        );
+    }
+    s.push('\n');
+}
+
+/// One line for a terminal: BEV AP@0.5 Moderate R40 and FP / frame per class, and the
+/// filters used.
+pub fn summary(report: &EvalReport) -> String {
+    let mut parts = Vec::new();
+    for class in &report.config.classes {
+        let ap = pct(report.ap_r40(class, Metric::Bev, IouSet::Iou50, Difficulty::Moderate));
+        let fpf = report
+            .fp_per_frame(class)
+            .map_or_else(|| "—".to_string(), |r| format!("{:.2}", r.fp_per_frame));
+        parts.push(format!("{class} AP {ap}, FP/frame {fpf}"));
+    }
+    if let Some(all) = report.fp_per_frame(fp::ALL_CLASSES) {
+        parts.push(format!("all FP/frame {:.2}", all.fp_per_frame));
+    }
+    let threshold = report.config.score_threshold;
+    format!(
+        "{} frames, BEV IoU 0.5 moderate (AP R40; FP at score ≥ {threshold}), region: {}, \
+         field of view: {}: {}",
+        report.frames,
+        if report.config.region.is_some() {
+            "model"
+        } else {
+            "all"
+        },
+        report.config.fov.name(),
+        parts.join("; ")
+    )
 }
 
 fn table41(s: &mut String, report: &EvalReport) {

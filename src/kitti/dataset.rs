@@ -14,9 +14,11 @@ pub struct Dataset {
 }
 
 impl Dataset {
-    /// Opens a dataset folder. With a split, the ids come from
-    /// `ImageSets/<split>.txt` (looked up in `root`, then in `root/..` as in the
-    /// official layout where ImageSets sits beside `training/`); without one, from
+    /// Opens a dataset folder. With a split, the ids come from the file the split
+    /// names when it is a path to one (e.g. `splits/kitti-real/val.txt`, for a
+    /// read-only dataset folder), else from `ImageSets/<split>.txt` (looked up in
+    /// `root`, then in `root/..` as in the official layout where ImageSets sits beside
+    /// `training/`); without one, from
     /// every `velodyne/*.bin`. A root that holds only `training/velodyne` opens
     /// `root/training`.
     pub fn open(root: impl AsRef<Path>, split: Option<&str>) -> Result<Dataset, KittiError> {
@@ -35,13 +37,14 @@ impl Dataset {
             Some(split) => {
                 let name = format!("{split}.txt");
                 let candidates = [
+                    PathBuf::from(split),
                     root.join("ImageSets").join(&name),
                     root.join("../ImageSets").join(&name),
                 ];
                 let Some(file) = candidates.iter().find(|p| p.is_file()) else {
                     return Err(KittiError::MissingSplit {
                         split: split.to_string(),
-                        path: candidates[0].clone(),
+                        path: candidates[1].clone(),
                     });
                 };
                 super::read_text(file)?
@@ -126,9 +129,10 @@ mod tests {
     #[test]
     fn opens_the_real_training_folder() {
         let d = Dataset::open(TRAINING, None).unwrap();
-        assert_eq!(
-            d.ids,
-            ["000000", "000001", "000002", "000003", "000004", "000005"]
+        assert_eq!(d.ids, crate::kitti::tests::frame_ids());
+        assert!(
+            d.ids
+                .starts_with(&["000000".to_string(), "000001".to_string()])
         );
         assert!(d.velodyne_path("000003").is_file());
         assert!(d.label_path("000003").is_file());
@@ -144,7 +148,27 @@ mod tests {
         assert_eq!(parent.ids, d.ids);
         assert!(parent.root.ends_with("training"));
         let test = Dataset::open(format!("{KITTI}/testing"), None).unwrap();
-        assert_eq!(test.ids.len(), 6);
+        let bins = std::fs::read_dir(format!("{KITTI}/testing/velodyne"))
+            .unwrap()
+            .filter(|e| {
+                e.as_ref()
+                    .unwrap()
+                    .path()
+                    .extension()
+                    .is_some_and(|x| x == "bin")
+            })
+            .count();
+        assert_eq!(test.ids.len(), bins);
+        // A split may be a path to an ids file.
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("two.txt");
+        std::fs::write(&file, "000003\n000001\n\n").unwrap();
+        let two = Dataset::open(TRAINING, file.to_str()).unwrap();
+        assert_eq!(two.ids, ["000001", "000003"]);
+        assert!(matches!(
+            Dataset::open(TRAINING, Some("no-such-split")),
+            Err(KittiError::MissingSplit { .. })
+        ));
         assert!(!test.has_labels());
     }
 

@@ -318,11 +318,13 @@ mod tests {
 
     #[test]
     fn parses_all_real_label_files() {
-        let mut total = 0;
+        let (mut total, mut lines) = (0, 0);
         for id in frame_ids() {
             let ls = labels(&id);
             assert!(!ls.is_empty(), "{id}");
             total += ls.len();
+            let text = std::fs::read_to_string(format!("{TRAINING}/label_2/{id}.txt")).unwrap();
+            lines += text.lines().filter(|l| !l.trim().is_empty()).count();
             for l in &ls {
                 assert!(l.score.is_none());
                 if l.kind == "DontCare" {
@@ -333,7 +335,10 @@ mod tests {
                 }
             }
         }
-        assert_eq!(total, 25);
+        // One object a line, in every frame there.
+        assert_eq!(total, lines);
+        let first6: usize = frame_ids()[..6].iter().map(|id| labels(id).len()).sum();
+        assert_eq!(first6, 25, "frames 000000-000005");
         let first = &labels("000000")[0];
         assert_eq!(first.kind, "Pedestrian");
         assert_eq!(first.bbox, [712.40, 143.00, 810.73, 307.92]);
@@ -441,9 +446,12 @@ mod tests {
                 let dy = normalize_angle(back.rotation_y - l.rotation_y).abs();
                 assert!(dy < 1e-3, "{} vs {}", back.rotation_y, l.rotation_y);
                 // (projected corners match the stored 2D box to < 1 px for the real cars)
-                // The stored alpha follows the same formula (to the labels' 2 decimals).
+                // The stored alpha follows the same formula (to the labels' 2 decimals);
+                // for truncated objects near the image edge it is up to 0.03 off
+                // (000011's car, truncation 0.98, 6.6 m away to the left).
                 let da = normalize_angle(back.alpha - l.alpha).abs();
-                assert!(da < 0.02, "alpha {} vs {}", back.alpha, l.alpha);
+                let tol = if l.truncated > 0.0 { 0.04 } else { 0.02 };
+                assert!(da < tol, "{id}: alpha {} vs {}", back.alpha, l.alpha);
                 if l.kind == "Car" && l.truncated == 0.0 {
                     cars += 1;
                     for k in 0..4 {

@@ -10,10 +10,12 @@
 
 mod calib;
 mod dataset;
+mod fov;
 mod label;
 
 pub use calib::{Calib, Mat33, Mat34};
 pub use dataset::Dataset;
+pub use fov::{BEV_PROBE_Z, CameraFov};
 pub use label::{
     Label, OCCLUSION_UNSET, box_to_label, class_map, label_to_box, load_labels, parse_labels,
 };
@@ -120,9 +122,20 @@ pub(crate) mod tests {
     pub(crate) const TRAINING: &str =
         concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/kitti/training");
 
-    /// The six training frame ids.
+    /// The training frame ids: every `velodyne/*.bin` there, sorted.
     pub(crate) fn frame_ids() -> Vec<String> {
-        (0..6).map(|i| format!("{i:06}")).collect()
+        let dir = format!("{TRAINING}/velodyne");
+        let mut ids: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap_or_else(|e| panic!("{dir}: {e}"))
+            .filter_map(|e| {
+                let path = e.ok()?.path();
+                (path.extension()? == "bin").then_some(())?;
+                Some(path.file_stem()?.to_str()?.to_string())
+            })
+            .collect();
+        ids.sort();
+        assert!(ids.len() >= 6, "{dir} holds {} frames", ids.len());
+        ids
     }
 
     #[test]

@@ -1,6 +1,8 @@
 //! Seeded training-time augmentation of a frame and its boxes, applied in the LiDAR frame
 //! before BEV encoding: global rotation about z, global scaling, mirror in y, and optional
-//! per-object jitter (the points inside a box move and turn with it).
+//! per-object jitter (the points inside a box move and turn with it). The global part is
+//! returned as a [`View`], so masks of the recorded frame (the camera's field of view)
+//! can be looked up from the augmented one.
 
 use burn::config::Config;
 use rand::Rng;
@@ -35,10 +37,72 @@ pub struct AugmentConfig {
     pub jitter_rotation: f32,
 }
 
-/// Applies `cfg` to `points` and `boxes` in place, drawing from `rng`.
-pub fn augment(points: &mut [Point], boxes: &mut [GtBox], cfg: &AugmentConfig, rng: &mut impl Rng) {
+/// The global part of an augmentation as a map of the LiDAR plane: a point `p` of the
+/// frame as recorded lands at `flip(scale · R(theta) · p)` (per-object jitter aside).
+/// Masks defined in the recorded frame (the camera's field of view) are looked up through
+/// [`View::invert`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct View {
+    /// Rotation about z, radians (applied first).
+    pub theta: f32,
+    /// Scale about the sensor (second).
+    pub scale: f32,
+    /// Mirror in y (last).
+    pub flip_y: bool,
+}
+
+impl View {
+    /// No transform.
+    pub const IDENTITY: View = View {
+        theta: 0.0,
+        scale: 1.0,
+        flip_y: false,
+    };
+
+    /// Recorded frame → augmented frame.
+    pub fn apply(&self, x: f32, y: f32) -> (f32, f32) {
+        let (s, c) = self.theta.sin_cos();
+        let (x, y) = (self.scale * (c * x - s * y), self.scale * (s * x + c * y));
+        if self.flip_y { (x, -y) } else { (x, y) }
+    }
+
+    /// Augmented frame → recorded frame (the inverse of [`Self::apply`]).
+    pub fn invert(&self, x: f32, y: f32) -> (f32, f32) {
+        let y = if self.flip_y { -y } else { y };
+        let (x, y) = (x / self.scale, y / self.scale);
+        let (s, c) = self.theta.sin_cos();
+        (c * x + s * y, -s * x + c * y)
+    }
+
+    /// A footprint moved by [`Self::apply`].
+    pub fn apply_rect(&self, r: &RotRect) -> RotRect {
+        let (x, y) = self.apply(r.x, r.y);
+        let yaw = if self.flip_y {
+            -(r.yaw + self.theta)
+        } else {
+            r.yaw + self.theta
+        };
+        RotRect {
+            x,
+            y,
+            l: r.l * self.scale,
+            w: r.w * self.scale,
+            yaw: normalize_angle(yaw),
+        }
+    }
+}
+
+/// Applies `cfg` to `points` and `boxes` in place, drawing from `rng`; returns the
+/// global transform it applied.
+pub fn augment(
+    points: &mut [Point],
+    boxes: &mut [GtBox],
+    cfg: &AugmentConfig,
+    rng: &mut impl Rng,
+) -> View {
+    let mut view = View::IDENTITY;
     if !cfg.enabled {
-        return;
+        return view;
     }
     if cfg.jitter_translation > 0.0 || cfg.jitter_rotation > 0.0 {
         jitter_objects(points, boxes, cfg, rng);
@@ -46,14 +110,28 @@ pub fn augment(points: &mut [Point], boxes: &mut [GtBox], cfg: &AugmentConfig, r
     if cfg.rotation > 0.0 {
         let theta = rng.random_range(-cfg.rotation..=cfg.rotation);
         rotate(points, boxes, theta);
+        view.theta = theta;
     }
     if cfg.scale_max > cfg.scale_min && cfg.scale_min > 0.0 {
         let s = rng.random_range(cfg.scale_min..=cfg.scale_max);
         scale(points, boxes, s);
+        view.scale = s;
     }
     if cfg.flip_y && rng.random_bool(0.5) {
         flip_y(points, boxes);
+        view.flip_y = true;
     }
+    view
+}
+
+/// [`augment`] on a whole sample: its points and boxes, and its ignore regions and view
+/// moved by the same global transform.
+pub fn augment_sample(s: &mut super::Sample, cfg: &AugmentConfig, rng: &mut impl Rng) {
+    let view = augment(&mut s.points, &mut s.boxes, cfg, rng);
+    for r in &mut s.ignore {
+        *r = view.apply_rect(r);
+    }
+    s.view = view;
 }
 
 /// Rotates everything about the sensor's z axis by `theta` (counter-clockwise).
@@ -195,13 +273,37 @@ mod tests {
                         .map(|(a, b)| pt(r.x + c * a - s * b, r.y + s * a + c * b))
                 })
                 .collect();
-            augment(&mut points, &mut boxes, &cfg, &mut rng);
+            let view = augment(&mut points, &mut boxes, &cfg, &mut rng);
+            let (x, y) = view.invert(view.apply(12.0, -3.0).0, view.apply(12.0, -3.0).1);
+            assert!(
+                (x - 12.0).abs() < 1e-4 && (y + 3.0).abs() < 1e-4,
+                "{view:?}"
+            );
             for (k, b) in boxes.iter().enumerate() {
                 for p in &points[k * 3..k * 3 + 3] {
                     assert!(inside(&b.rect, p.x, p.y, 1e-3), "{p:?} left {b:?}");
                 }
                 assert!(b.rect.yaw > -std::f32::consts::PI && b.rect.yaw <= std::f32::consts::PI);
             }
+        }
+    }
+
+    #[test]
+    fn view_moves_a_footprint_as_the_boxes_move() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let cfg = AugmentConfig::new();
+        for _ in 0..20 {
+            let rect = car(15.0, 4.0, 0.7).rect;
+            let mut boxes = vec![GtBox { class: 0, rect }];
+            let view = augment(&mut [], &mut boxes, &cfg, &mut rng);
+            let moved = view.apply_rect(&rect);
+            let b = boxes[0].rect;
+            assert!((moved.x - b.x).abs() < 1e-4 && (moved.y - b.y).abs() < 1e-4);
+            assert!((moved.l - b.l).abs() < 1e-5 && (moved.w - b.w).abs() < 1e-5);
+            assert!(
+                normalize_angle(moved.yaw - b.yaw).abs() < 1e-5,
+                "{moved:?} {b:?}"
+            );
         }
     }
 
@@ -228,7 +330,7 @@ mod tests {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             let mut boxes = vec![car(10.0, 2.0, 0.5)];
             let mut points = vec![pt(10.0, 2.0), pt(30.0, -10.0)];
-            augment(&mut points, &mut boxes, cfg, &mut rng);
+            let _ = augment(&mut points, &mut boxes, cfg, &mut rng);
             let xyz: Vec<[f32; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
             (xyz, boxes)
         };

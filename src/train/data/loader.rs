@@ -12,8 +12,9 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
-use super::augment::{AugmentConfig, augment};
-use super::{Batch, BatchBuilder, DataError, FrameSource, sample_rng};
+use super::augment::{AugmentConfig, augment_sample};
+use super::mix::Mix;
+use super::{Batch, BatchBuilder, DataError, sample_rng};
 
 /// How a [`Loader`] walks a split.
 #[derive(Debug, Clone, PartialEq)]
@@ -28,7 +29,8 @@ pub struct LoaderConfig {
     pub shuffle: bool,
     /// Drop a last, incomplete batch.
     pub drop_last: bool,
-    /// Augmentation (`None` = none: validation).
+    /// Augmentation, and ground-truth pasting when the [`Mix`] has it (`None` = neither:
+    /// validation).
     pub augment: Option<AugmentConfig>,
     /// Seed of the shuffle and of the augmentation.
     pub seed: u64,
@@ -87,9 +89,14 @@ pub struct Loader {
 }
 
 impl Loader {
-    /// Starts the workers for epoch `epoch` of `source`.
-    pub fn new(source: Arc<FrameSource>, cfg: &LoaderConfig, epoch: u64) -> Self {
-        let jobs = Arc::new(epoch_batches(source.len(), cfg, epoch));
+    /// Starts the workers for epoch `epoch` of `mix` (e.g. [`Mix::single`]).
+    pub fn new(mix: Arc<Mix>, cfg: &LoaderConfig, epoch: u64) -> Self {
+        let plan = mix.plan(cfg.seed, epoch);
+        let jobs: Vec<Vec<(usize, usize, usize)>> = epoch_batches(plan.len(), cfg, epoch)
+            .into_iter()
+            .map(|b| b.into_iter().map(|k| (k, plan[k].0, plan[k].1)).collect())
+            .collect();
+        let jobs = Arc::new(jobs);
         let total = jobs.len();
         let workers_n = cfg.workers.max(1);
         let window = cfg.prefetch.max(1) + workers_n;
@@ -102,10 +109,10 @@ impl Loader {
         });
         let workers = (0..workers_n)
             .map(|_| {
-                let (source, jobs, shared, tx) =
-                    (source.clone(), jobs.clone(), shared.clone(), tx.clone());
+                let (mix, jobs, shared, tx) =
+                    (mix.clone(), jobs.clone(), shared.clone(), tx.clone());
                 let cfg = cfg.clone();
-                std::thread::spawn(move || worker(&source, &jobs, &shared, tx, &cfg, epoch, window))
+                std::thread::spawn(move || worker(&mix, &jobs, &shared, tx, &cfg, epoch, window))
             })
             .collect();
         Self {
@@ -124,16 +131,19 @@ impl Loader {
     }
 }
 
+/// One batch job: `(epoch position, source, frame index)` per item.
+type Job = Vec<(usize, usize, usize)>;
+
 fn worker(
-    source: &FrameSource,
-    jobs: &[Vec<usize>],
+    mix: &Mix,
+    jobs: &[Job],
     shared: &Shared,
     tx: SyncSender<(usize, Result<Batch, DataError>)>,
     cfg: &LoaderConfig,
     epoch: u64,
     window: usize,
 ) {
-    let mut builder = BatchBuilder::new(source.meta(), cfg.ignore_iou);
+    let mut builder = BatchBuilder::new(mix.meta(), cfg.ignore_iou);
     loop {
         let k = shared.next_job.fetch_add(1, Ordering::SeqCst);
         if k >= jobs.len() || shared.stop.load(Ordering::SeqCst) {
@@ -153,11 +163,13 @@ fn worker(
         }
         let result = jobs[k]
             .iter()
-            .map(|&i| {
-                let mut s = source.load(i)?;
+            .map(|&(k, source, i)| {
+                let mut s = mix.load((source, i))?;
                 if let Some(aug) = &cfg.augment {
-                    let mut rng = sample_rng(cfg.seed, epoch, i);
-                    augment(&mut s.points, &mut s.boxes, aug, &mut rng);
+                    // Position k of the epoch (the frame index for a single source).
+                    let mut rng = sample_rng(cfg.seed, epoch, k);
+                    mix.paste(&mut s, &mut rng);
+                    augment_sample(&mut s, aug, &mut rng);
                 }
                 Ok(s)
             })

@@ -9,11 +9,17 @@
 //! - [`targets`] assigns each box to its best anchor over both heads and encodes it with
 //!   [`crate::erpn::encode_box`], the decoder's own inverse.
 //! - [`augment`] rotates, scales, mirrors and jitters points and boxes together.
+//! - [`mix`] draws an epoch from several sources (real folders, simulator output) by
+//!   weight; [`paste`] pastes database objects into frames (ground-truth sampling).
 //! - [`Loader`] builds [`Batch`]es on worker threads into a bounded channel while the model
 //!   trains, in a deterministic order for a given seed and epoch.
+//! - Real frames are labelled only inside the camera's view and outside `DontCare`
+//!   boxes: [`targets::mask_unlabelled`] leaves the rest out of the loss.
 
 pub mod augment;
 pub mod loader;
+pub mod mix;
+pub mod paste;
 pub mod targets;
 
 use std::path::{Path, PathBuf};
@@ -21,12 +27,15 @@ use std::path::{Path, PathBuf};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-pub use augment::AugmentConfig;
+pub use augment::{AugmentConfig, View};
 pub use loader::{Loader, LoaderConfig};
+pub use mix::Mix;
+pub use paste::{GtDatabase, PasteConfig};
 pub use targets::{GtBox, HeadBatch};
 
 use crate::bev::BevEncoder;
-use crate::kitti;
+use crate::geometry::RotRect;
+use crate::kitti::{self, CameraFov};
 use crate::model::ModelMeta;
 use crate::pointcloud::{self, Point};
 
@@ -66,7 +75,8 @@ pub enum DataError {
     WorkerLost,
 }
 
-/// One frame: its points and ground-truth boxes (LiDAR frame, model class indices).
+/// One frame: its points and ground-truth boxes (LiDAR frame, model class indices), and
+/// where its labels say nothing.
 #[derive(Debug, Clone)]
 pub struct Sample {
     /// Frame id (file stem).
@@ -75,6 +85,68 @@ pub struct Sample {
     pub points: Vec<Point>,
     /// Boxes of the model's classes (before any region filtering).
     pub boxes: Vec<GtBox>,
+    /// `DontCare` footprints (current frame): no target, no penalty inside.
+    pub ignore: Vec<RotRect>,
+    /// Where the labels are valid, in the frame as recorded: `Some` for real KITTI frames
+    /// (labels exist only inside the camera's view), `None` for simulator output
+    /// (labelled everywhere).
+    pub fov: Option<CameraFov>,
+    /// The augmentation applied since loading (recorded frame → current frame).
+    pub view: View,
+}
+
+impl Sample {
+    /// Whether the place `(x, y)` of the current (augmented) frame is labelled: inside
+    /// the camera's view where the frame has one.
+    pub fn labelled_at(&self, x: f32, y: f32) -> bool {
+        match &self.fov {
+            None => true,
+            Some(fov) => {
+                let (x0, y0) = self.view.invert(x, y);
+                fov.contains_bev(x0, y0)
+            }
+        }
+    }
+}
+
+/// Where a source's labels are valid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FovMode {
+    /// `camera` for real data, `all` for simulator output (a `synth.json` at the root).
+    Auto,
+    /// Only inside the left camera's field of view (KITTI's labelling rule).
+    Camera,
+    /// Everywhere (simulator output, fully labelled recordings).
+    All,
+}
+
+impl FovMode {
+    /// Parses `auto`, `camera` or `all`.
+    pub fn parse(text: &str) -> Option<FovMode> {
+        match text {
+            "auto" => Some(FovMode::Auto),
+            "camera" => Some(FovMode::Camera),
+            "all" => Some(FovMode::All),
+            _ => None,
+        }
+    }
+
+    /// `Auto` resolved for the dataset at `root`: simulator output (a `synth.json` in
+    /// `root` or its parent) is labelled everywhere, anything else only in the camera's view.
+    pub fn resolve(self, root: &Path) -> FovMode {
+        match self {
+            FovMode::Auto => {
+                let synth = [root.join("synth.json"), root.join("../synth.json")];
+                if synth.iter().any(|p| p.is_file()) {
+                    FovMode::All
+                } else {
+                    FovMode::Camera
+                }
+            }
+            other => other,
+        }
+    }
 }
 
 /// The model class index of a KITTI label kind: the kind itself if the model has a class of
@@ -94,12 +166,24 @@ pub struct FrameSource {
     dataset: kitti::Dataset,
     meta: ModelMeta,
     split: Option<String>,
+    fov: FovMode,
 }
 
 impl FrameSource {
-    /// Opens split `split` (`ImageSets/<split>.txt`; `None` = every velodyne frame) of the
-    /// KITTI-format directory `root` (the one holding `training/`, or `training/` itself).
+    /// Opens split `split` (`ImageSets/<split>.txt` or a path to an ids file; `None` =
+    /// every velodyne frame) of the KITTI-format directory `root` (the one holding
+    /// `training/`, or `training/` itself), with [`FovMode::Auto`].
     pub fn open(root: &Path, split: Option<&str>, meta: &ModelMeta) -> Result<Self, DataError> {
+        Self::open_with(root, split, meta, FovMode::Auto)
+    }
+
+    /// As [`Self::open`], with the labels valid where `fov` says.
+    pub fn open_with(
+        root: &Path,
+        split: Option<&str>,
+        meta: &ModelMeta,
+        fov: FovMode,
+    ) -> Result<Self, DataError> {
         let open_err = |msg: String| DataError::Open {
             root: root.to_path_buf(),
             split: split.map(str::to_string),
@@ -112,11 +196,18 @@ impl FrameSource {
                 split: split.map(str::to_string),
             });
         }
+        let fov = fov.resolve(root);
         Ok(Self {
             dataset,
             meta: meta.clone(),
             split: split.map(str::to_string),
+            fov,
         })
+    }
+
+    /// Where this source's labels are valid ([`FovMode::Camera`] or [`FovMode::All`]).
+    pub fn fov(&self) -> FovMode {
+        self.fov
     }
 
     /// Frames in the split.
@@ -169,23 +260,44 @@ impl FrameSource {
         let labels = kitti::load_labels(&label_path)
             .map_err(|e| frame_err(label_path.clone(), e.to_string()))?;
         let mut boxes = Vec::new();
-        if labels
-            .iter()
-            .any(|l| class_index(&self.meta, &l.kind).is_some())
+        let mut ignore = Vec::new();
+        let camera = self.fov == FovMode::Camera;
+        let mut fov = None;
+        if camera
+            || labels
+                .iter()
+                .any(|l| l.kind == "DontCare" || class_index(&self.meta, &l.kind).is_some())
         {
             let calib_path = self.dataset.calib_path(&id);
             let calib = kitti::Calib::load(&calib_path)
                 .map_err(|e| frame_err(calib_path.clone(), e.to_string()))?;
             for label in &labels {
-                if let Some(class) = class_index(&self.meta, &label.kind) {
-                    let rect = kitti::label_to_box(label, &calib).bev();
-                    if rect.is_valid() {
-                        boxes.push(GtBox { class, rect });
-                    }
+                let rect = kitti::label_to_box(label, &calib).bev();
+                if !rect.is_valid() {
+                    continue;
+                }
+                if label.kind == "DontCare" {
+                    ignore.push(rect);
+                } else if let Some(class) = class_index(&self.meta, &label.kind) {
+                    boxes.push(GtBox { class, rect });
                 }
             }
+            if camera {
+                let size = self
+                    .dataset
+                    .image_size(&id)
+                    .unwrap_or(crate::eval::data::DEFAULT_IMAGE_SIZE);
+                fov = Some(kitti::CameraFov::new(&calib, size));
+            }
         }
-        Ok(Sample { id, points, boxes })
+        Ok(Sample {
+            id,
+            points,
+            boxes,
+            ignore,
+            fov,
+            view: View::IDENTITY,
+        })
     }
 }
 
@@ -262,6 +374,7 @@ impl BatchBuilder {
                 .filter(|b| in_region(&self.meta, b))
                 .collect();
             targets::write_targets(&self.meta, &boxes, self.ignore_iou, &mut heads, item);
+            targets::mask_unlabelled(&self.meta, s, &mut heads, item);
             gt.push(boxes);
         }
         Batch {

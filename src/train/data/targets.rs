@@ -163,3 +163,50 @@ pub fn write_targets(
     }
     written
 }
+
+/// Clears the no-object term of batch item `item` where the sample's labels say nothing:
+/// head cells whose centre lies outside the labelled area ([`Sample::labelled_at`], the
+/// camera's view on real frames) or inside a `DontCare` footprint (grown by half a
+/// cell). Object cells keep their targets. Returns the cells cleared, over all heads.
+///
+/// [`Sample::labelled_at`]: super::Sample::labelled_at
+pub fn mask_unlabelled(
+    meta: &ModelMeta,
+    sample: &super::Sample,
+    heads: &mut [HeadBatch],
+    item: usize,
+) -> usize {
+    if sample.fov.is_none() && sample.ignore.is_empty() {
+        return 0;
+    }
+    let r = &meta.bev.region;
+    let (res_x, res_y) = (meta.bev.res_x(), meta.bev.res_y());
+    let mut cleared = 0;
+    for (h, spec) in meta.heads.iter().enumerate() {
+        let t = &mut heads[h];
+        let (sx, sy) = (res_x * spec.stride as f32, res_y * spec.stride as f32);
+        let margin = 0.5 * sx.max(sy);
+        for i in 0..t.h {
+            let x = r.x_max - (i as f32 + 0.5) * sx;
+            for j in 0..t.w {
+                let y = r.y_max - (j as f32 + 0.5) * sy;
+                let unlabelled = !sample.labelled_at(x, y)
+                    || sample
+                        .ignore
+                        .iter()
+                        .any(|d| super::augment::inside(d, x, y, margin));
+                if !unlabelled {
+                    continue;
+                }
+                for a in 0..t.anchors {
+                    let idx = t.cell(item, a, i, j);
+                    if t.obj[idx] == 0.0 && t.noobj[idx] != 0.0 {
+                        t.noobj[idx] = 0.0;
+                        cleared += 1;
+                    }
+                }
+            }
+        }
+    }
+    cleared
+}

@@ -2,6 +2,8 @@
 
 use std::sync::Arc;
 
+use rand::SeedableRng;
+
 use super::*;
 use crate::erpn::{self, HeadView};
 use crate::geometry::iou_bev;
@@ -9,6 +11,20 @@ use crate::model::BOX_FIELDS;
 use crate::train::net::NetConfig;
 
 const KITTI: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/kitti");
+
+/// Velodyne frames in the real training folder (whatever it holds).
+fn real_frames() -> usize {
+    std::fs::read_dir(format!("{KITTI}/training/velodyne"))
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .path()
+                .extension()
+                .is_some_and(|x| x == "bin")
+        })
+        .count()
+}
 
 fn meta() -> ModelMeta {
     NetConfig::new(256, 512).meta(Default::default())
@@ -29,7 +45,12 @@ fn class_mapping_follows_kitti_and_model_names() {
 fn reads_real_frames_with_boxes_in_the_lidar_frame() {
     let m = meta();
     let src = FrameSource::open(Path::new(KITTI), None, &m).unwrap();
-    assert_eq!(src.len(), 6);
+    assert_eq!(src.len(), real_frames());
+    assert_eq!(
+        src.fov(),
+        FovMode::Camera,
+        "real data is labelled in the camera's view"
+    );
     let s = src.load(0).unwrap();
     assert_eq!(s.id, "000000");
     assert!(s.points.len() > 50_000);
@@ -86,7 +107,7 @@ fn targets_decode_back_to_the_ground_truth_with_the_server_decoder() {
     let samples: Vec<Sample> = (0..src.len()).map(|i| src.load(i).unwrap()).collect();
     let mut builder = BatchBuilder::new(&m, Some(0.5));
     let batch = builder.build(&samples);
-    assert_eq!(batch.input.len(), 6 * m.bev.frame_len());
+    assert_eq!(batch.input.len(), src.len() * m.bev.frame_len());
     assert!(batch.points_in_region > 100_000);
     assert!(batch.input.iter().all(|v| (0.0..=1.0).contains(v)));
     let total_gt: usize = batch.gt.iter().map(Vec::len).sum();
@@ -182,15 +203,16 @@ fn loader_is_deterministic_and_complete() {
         seed: 11,
         ignore_iou: Some(0.5),
     };
+    let mix = Arc::new(Mix::single(src.clone()));
     let run = || {
-        Loader::new(src.clone(), &cfg, 2)
+        Loader::new(mix.clone(), &cfg, 2)
             .map(|b| b.unwrap())
             .collect::<Vec<Batch>>()
     };
     let a = run();
     let b = run();
-    assert_eq!(a.len(), 2);
-    assert_eq!(a[0].len() + a[1].len(), 6);
+    assert_eq!(a.len(), src.len().div_ceil(4));
+    assert_eq!(a.iter().map(Batch::len).sum::<usize>(), src.len());
     for (x, y) in a.iter().zip(&b) {
         assert_eq!(x.ids, y.ids);
         assert_eq!(x.input, y.input);
@@ -200,7 +222,7 @@ fn loader_is_deterministic_and_complete() {
     ids.sort();
     assert_eq!(ids, src.ids());
     // Augmented differs from plain.
-    let plain: Vec<Batch> = Loader::new(src.clone(), &LoaderConfig::eval(6, 1), 0)
+    let plain: Vec<Batch> = Loader::new(mix.clone(), &LoaderConfig::eval(src.len(), 1), 0)
         .map(|b| b.unwrap())
         .collect();
     assert_eq!(plain.len(), 1);
@@ -209,7 +231,129 @@ fn loader_is_deterministic_and_complete() {
         a.iter().flat_map(|b| b.input.clone()).collect::<Vec<_>>()
     );
     // Dropping a loader mid-epoch stops its workers.
-    let mut l = Loader::new(src.clone(), &LoaderConfig::eval(1, 2), 0);
+    let mut l = Loader::new(mix.clone(), &LoaderConfig::eval(1, 2), 0);
     assert!(l.next().is_some());
     drop(l);
+}
+
+#[test]
+fn real_frames_leave_the_unlabelled_area_out_of_the_loss() {
+    let m = meta();
+    let src = FrameSource::open(Path::new(KITTI), None, &m).unwrap();
+    // 000016 has 16 DontCare boxes and cars in the camera's view.
+    let k = src.ids().iter().position(|id| id == "000016").unwrap();
+    let s = src.load(k).unwrap();
+    assert!(
+        s.fov.is_some() && s.ignore.len() >= 10,
+        "{:?}",
+        s.ignore.len()
+    );
+    let mut builder = BatchBuilder::new(&m, Some(0.5));
+    let batch = builder.build(std::slice::from_ref(&s));
+    let t = &batch.heads[1];
+    let (res_x, res_y) = (m.bev.res_x() * 16.0, m.bev.res_y() * 16.0);
+    let r = &m.bev.region;
+    let mut seen = [0usize; 2];
+    for i in 0..t.h {
+        for j in 0..t.w {
+            let x = r.x_max - (i as f32 + 0.5) * res_x;
+            let y = r.y_max - (j as f32 + 0.5) * res_y;
+            let inside = s.labelled_at(x, y);
+            let noobj = t.noobj[t.cell(0, 0, i, j)];
+            if !inside {
+                assert_eq!(noobj, 0.0, "cell {i},{j} outside the view is penalised");
+                seen[0] += 1;
+            } else if !s.ignore.iter().any(|d| augment::inside(d, x, y, res_x)) {
+                seen[1] += 1;
+            }
+        }
+    }
+    // Both kinds of cell exist, and every object keeps its target.
+    assert!(seen[0] > 100 && seen[1] > 50, "{seen:?}");
+    let objects: usize = batch.heads.iter().map(HeadBatch::objects).sum();
+    assert_eq!(objects, batch.gt[0].len());
+    // Simulator-style frames (no view) are penalised everywhere outside objects.
+    let mut plain = s.clone();
+    plain.fov = None;
+    plain.ignore.clear();
+    let b = builder.build(&[plain]);
+    let zeros = b.heads[1].noobj.iter().filter(|&&v| v == 0.0).count();
+    assert!(zeros < 20, "{zeros}");
+}
+
+#[test]
+fn the_view_mask_turns_with_the_augmentation() {
+    let m = meta();
+    let src = FrameSource::open(Path::new(KITTI), None, &m).unwrap();
+    let mut s = src.load(0).unwrap();
+    assert!(s.labelled_at(20.0, 0.0) && !s.labelled_at(5.0, 20.0));
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let cfg = AugmentConfig::new()
+        .with_flip_y(false)
+        .with_scale_min(1.0)
+        .with_scale_max(1.0);
+    augment::augment_sample(&mut s, &cfg, &mut rng);
+    let t = s.view.theta;
+    // The place straight ahead in the recording is now at angle theta.
+    assert!(s.labelled_at(20.0 * t.cos(), 20.0 * t.sin()), "{t}");
+}
+
+#[test]
+fn a_mix_draws_sources_by_weight_and_covers_small_ones_evenly() {
+    let m = meta();
+    let a = Arc::new(FrameSource::open(Path::new(KITTI), None, &m).unwrap());
+    let n = a.len();
+    let mix = Mix::new(vec![(a.clone(), 3.0), (a.clone(), 1.0)], 4000).unwrap();
+    let plan = mix.plan(7, 1);
+    assert_eq!(plan.len(), 4000);
+    assert_eq!(plan, mix.plan(7, 1));
+    assert_ne!(plan, mix.plan(7, 2));
+    let first = plan.iter().filter(|p| p.0 == 0).count();
+    assert!((2800..3200).contains(&first), "{first}");
+    // Each frame of source 0 comes up within one of its share's mean.
+    let mut per = vec![0usize; n];
+    for p in plan.iter().filter(|p| p.0 == 0) {
+        per[p.1] += 1;
+    }
+    let mean = first / n;
+    assert!(per.iter().all(|&c| c.abs_diff(mean) <= 1), "{per:?}");
+    // One source without a length: its frames once, in order (the loader shuffles).
+    assert_eq!(
+        Mix::single(a.clone()).plan(7, 1),
+        (0..n).map(|i| (0, i)).collect::<Vec<_>>()
+    );
+    assert!(Mix::new(vec![(a.clone(), 0.0)], 0).is_err());
+    assert!(Mix::new(vec![], 0).is_err());
+    assert_eq!(
+        Mix::new(vec![(a.clone(), 1.0), (a, 1.0)], 0).unwrap().len(),
+        2 * n
+    );
+}
+
+#[test]
+fn source_specs_parse_and_refuse_nonsense() {
+    let s = mix::SourceConfig::parse(
+        "../shared/data/kitti/training,split=configs/splits/kitti-real-train.txt,val=-,weight=2,fov=camera",
+    )
+    .unwrap();
+    assert_eq!(s.path, "../shared/data/kitti/training");
+    assert_eq!(s.train(), Some(Some("configs/splits/kitti-real-train.txt")));
+    assert_eq!(s.val(), None);
+    assert_eq!((s.weight, s.fov), (2.0, FovMode::Camera));
+    let d = mix::SourceConfig::parse("data/synth").unwrap();
+    assert_eq!(
+        (d.train(), d.val(), d.fov),
+        (Some(Some("train")), Some("val"), FovMode::Auto)
+    );
+    for bad in [
+        "",
+        ",weight=1",
+        "x,weight=-1",
+        "x,weight=abc",
+        "x,fov=left",
+        "x,colour=red",
+        "x,split",
+    ] {
+        assert!(mix::SourceConfig::parse(bad).is_err(), "{bad}");
+    }
 }

@@ -34,7 +34,11 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, decay::WeightDec
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use super::data::{AugmentConfig, Batch, DataError, FrameSource, Loader, LoaderConfig};
+use super::data::mix::SourceConfig;
+use super::data::{
+    AugmentConfig, Batch, DataError, FrameSource, GtDatabase, Loader, LoaderConfig, Mix,
+    PasteConfig,
+};
 use super::export::{self, ExportError, ProvenanceOverrides};
 use super::loss::{HeadTargets, LossConfig, LossError, LossParts, yolo_euler_loss};
 use super::net::{ComplexYolo, NetConfig, NetError};
@@ -46,8 +50,22 @@ use log::{CsvLog, LogRow};
 pub struct TrainConfig {
     /// The network.
     pub net: NetConfig,
-    /// KITTI-format dataset root (holding `training/` and `ImageSets/`).
+    /// KITTI-format dataset root (holding `training/` and `ImageSets/`), the one source
+    /// when `sources` is empty.
     pub data: String,
+    /// Data sources with sampling weights (empty: `data` with `train_split` and
+    /// `val_split`).
+    #[config(default = "Vec::new()")]
+    pub sources: Vec<SourceConfig>,
+    /// Frames an epoch (0: every training frame of every source once).
+    #[config(default = 0)]
+    pub epoch_frames: usize,
+    /// Ground-truth pasting.
+    #[config(default = "PasteConfig::new()")]
+    pub paste: PasteConfig,
+    /// A checkpoint directory whose weights start the run (empty: a fresh network).
+    #[config(default = "String::new()")]
+    pub init_from: String,
     /// Training split (`ImageSets/<name>.txt`; empty: every velodyne frame).
     #[config(default = "String::from(\"train\")")]
     pub train_split: String,
@@ -115,6 +133,38 @@ pub struct TrainConfig {
     pub conf_prior: f32,
 }
 
+impl TrainConfig {
+    /// The run's data sources: `sources`, or `data` with the two splits.
+    pub fn data_sources(&self) -> Vec<SourceConfig> {
+        if !self.sources.is_empty() {
+            return self.sources.clone();
+        }
+        vec![
+            SourceConfig::new(self.data.clone())
+                .with_train_split(self.train_split.clone())
+                .with_val_split(if self.val_split.is_empty() {
+                    "-".into()
+                } else {
+                    self.val_split.clone()
+                }),
+        ]
+    }
+}
+
+/// Validation of one source in one epoch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SourceVal {
+    /// The source's path and split.
+    pub source: String,
+    /// Mean AP over its classes with ground truth ([`validate::METRIC`], 0..1).
+    pub map: Option<f32>,
+    /// AP per class.
+    pub ap: Vec<Option<f32>>,
+    /// False positives per frame at the model's default score.
+    #[serde(default)]
+    pub fp_per_frame: Option<f32>,
+}
+
 /// What happened in one epoch.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpochSummary {
@@ -129,8 +179,12 @@ pub struct EpochSummary {
     /// Validation mean AP, [`validate::METRIC`] in 0..1 (None: not validated or no
     /// ground truth that counts).
     pub val_map: Option<f32>,
-    /// Validation AP per class (class order of the model), [`validate::METRIC`] in 0..1.
+    /// Validation AP per class (class order of the model), [`validate::METRIC`] in 0..1;
+    /// with several validated sources, the mean over the sources that have the class.
     pub val_ap: Vec<Option<f32>>,
+    /// Per validated source (`val_map` is the mean of their `map`s).
+    #[serde(default)]
+    pub val_sources: Vec<SourceVal>,
 }
 
 /// Progress of a run (`state.json`), enough to resume it.
@@ -493,6 +547,7 @@ mod tests {
             frames_per_s: 1.0,
             val_map: m,
             val_ap: vec![],
+            val_sources: vec![],
         };
         assert_eq!(
             best_epoch(&[e(1, Some(0.2)), e(2, Some(0.5)), e(3, Some(0.4))]),

@@ -37,26 +37,116 @@ fn bar(done: usize, total: usize) -> String {
     format!("[{}{}]", "#".repeat(filled), "-".repeat(CELLS - filled))
 }
 
-fn data_description(cfg: &TrainConfig, frames: usize) -> String {
+/// `path` and split of a source, for logs.
+fn source_name(src: &FrameSource) -> String {
+    match src.split() {
+        Some(split) => format!("{}:{}", src.root().display(), split),
+        None => src.root().display().to_string(),
+    }
+}
+
+/// Mean mAP over the sources and, per class, the mean over the sources that have it.
+fn combine(vals: &[SourceVal], classes: usize) -> (Option<f32>, Vec<Option<f32>>) {
+    let mean = |v: Vec<f32>| (!v.is_empty()).then(|| v.iter().sum::<f32>() / v.len() as f32);
+    let map = mean(vals.iter().filter_map(|v| v.map).collect());
+    let ap = (0..classes)
+        .map(|c| {
+            mean(
+                vals.iter()
+                    .filter_map(|v| v.ap.get(c).copied().flatten())
+                    .collect(),
+            )
+        })
+        .collect();
+    (map, ap)
+}
+
+/// The training mix and the validation sources of `cfg`.
+fn open_sources(
+    cfg: &TrainConfig,
+    meta: &ModelMeta,
+    progress: bool,
+) -> Result<(Mix, Vec<Arc<FrameSource>>), TrainError> {
+    let mut train = Vec::new();
+    let mut val = Vec::new();
+    for sc in cfg.data_sources() {
+        let root = PathBuf::from(&sc.path);
+        if let Some(split) = sc.train() {
+            let src = FrameSource::open_with(&root, split, meta, sc.fov)?;
+            train.push((Arc::new(src), sc.weight));
+        }
+        if let Some(name) = sc.val() {
+            match FrameSource::open_with(&root, Some(name), meta, sc.fov) {
+                Ok(src) => val.push(Arc::new(src)),
+                // A dataset without that split (or an empty one) is not validated.
+                Err(e @ (DataError::Open { .. } | DataError::Empty { .. })) => {
+                    if progress {
+                        eprintln!("warning: {e}; not validating {}", sc.path);
+                    }
+                }
+                Err(e) => return Err(e.into()),
+            }
+        }
+    }
+    let paste = cfg.paste.enabled.then(|| {
+        let srcs: Vec<Arc<FrameSource>> = train.iter().map(|(s, _)| s.clone()).collect();
+        GtDatabase::build(&srcs, &cfg.paste)
+    });
+    let mut mix = Mix::new(train, cfg.epoch_frames)?;
+    if let Some(db) = paste {
+        let db = db?;
+        if progress {
+            let counts: Vec<String> = meta
+                .class_names()
+                .iter()
+                .enumerate()
+                .map(|(c, name)| {
+                    let (r, s) = db.counts(c);
+                    format!("{name} {r} real + {s} simulated")
+                })
+                .collect();
+            eprintln!("paste database: {}", counts.join(", "));
+        }
+        mix = mix.with_paste(Arc::new(db), cfg.paste.clone());
+    }
+    Ok((mix, val))
+}
+
+fn data_description(cfg: &TrainConfig, mix: &Mix) -> String {
     if !cfg.data_description.is_empty() {
         return cfg.data_description.clone();
     }
-    let synth = std::fs::read_to_string(Path::new(&cfg.data).join("synth.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .map(|v| {
-            let c = &v["config"];
+    let parts: Vec<String> = mix
+        .sources()
+        .iter()
+        .map(|(src, w)| {
+            let root = src.root();
+            let synth = [root.join("synth.json"), root.join("../synth.json")]
+                .iter()
+                .find_map(|p| std::fs::read_to_string(p).ok())
+                .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+                .map(|v| {
+                    let c = &v["config"];
+                    format!(
+                        "synth seed={} frames={} ",
+                        c["seed"].as_u64().map_or("?".into(), |s| s.to_string()),
+                        c["frames"].as_u64().map_or("?".into(), |s| s.to_string())
+                    )
+                })
+                .unwrap_or_default();
             format!(
-                "synth seed={} frames={} ",
-                c["seed"].as_u64().map_or("?".into(), |s| s.to_string()),
-                c["frames"].as_u64().map_or("?".into(), |s| s.to_string())
+                "{synth}KITTI-format {} ({} frames, weight {w})",
+                source_name(src),
+                src.len()
             )
         })
-        .unwrap_or_default();
-    format!(
-        "{synth}KITTI-format {} split {} ({frames} frames)",
-        cfg.data, cfg.train_split
-    )
+        .collect();
+    let paste = if cfg.paste.enabled {
+        "; object pasting"
+    } else {
+        ""
+    };
+    format!("{}{paste}", parts.join(" + "))
 }
 
 pub(super) fn run_epochs(
@@ -67,24 +157,8 @@ pub(super) fn run_epochs(
 ) -> Result<TrainReport, TrainError> {
     let device = Device::flex().autodiff();
     let meta = cfg.net.meta(Provenance::default());
-    let root = PathBuf::from(&cfg.data);
-    let split = |name: &str| (!name.is_empty()).then(|| name.to_string());
-    let train_split = split(&cfg.train_split);
-    let train_src = Arc::new(FrameSource::open(&root, train_split.as_deref(), &meta)?);
-    let val_src = match split(&cfg.val_split) {
-        None => None,
-        Some(name) => match FrameSource::open(&root, Some(&name), &meta) {
-            Ok(src) => Some(Arc::new(src)),
-            // A dataset without that split (or an empty one) trains without validation.
-            Err(e @ (DataError::Open { .. } | DataError::Empty { .. })) => {
-                if opts.progress {
-                    eprintln!("warning: {e}; training without validation");
-                }
-                None
-            }
-            Err(e) => return Err(e.into()),
-        },
-    };
+    let (mix, val_srcs) = open_sources(&cfg, &meta, opts.progress)?;
+    let mix = Arc::new(mix);
     let loader_cfg = LoaderConfig {
         batch_size: cfg.batch_size,
         workers: cfg.workers.max(1),
@@ -96,7 +170,7 @@ pub(super) fn run_epochs(
         ignore_iou: (cfg.ignore_iou > 0.0).then_some(cfg.ignore_iou),
     };
     let mut steps_per_epoch =
-        crate::train::data::loader::epoch_batches(train_src.len(), &loader_cfg, 0).len();
+        crate::train::data::loader::epoch_batches(mix.len(), &loader_cfg, 0).len();
     if cfg.max_steps_per_epoch > 0 {
         steps_per_epoch = steps_per_epoch.min(cfg.max_steps_per_epoch);
     }
@@ -112,6 +186,22 @@ pub(super) fn run_epochs(
             msg: e.to_string(),
         })?;
         (model.train(), optim)
+    } else if !cfg.init_from.is_empty() {
+        let (model, net, _) = export::load_checkpoint(&cfg.init_from, &device)?;
+        let same = serde_json::to_value(&net).ok() == serde_json::to_value(&cfg.net).ok();
+        if !same {
+            return Err(TrainError::Config(format!(
+                "--init-from {}: its network ({}x{}, width {}) is not this run's ({}x{}, width {})",
+                cfg.init_from,
+                net.rows,
+                net.cols,
+                net.width,
+                cfg.net.rows,
+                cfg.net.cols,
+                cfg.net.width
+            )));
+        }
+        (model.train(), adam(&cfg))
     } else {
         device.seed(cfg.seed);
         let model = with_objectness_prior(cfg.net.init(&device), &cfg.net, cfg.conf_prior);
@@ -125,7 +215,7 @@ pub(super) fn run_epochs(
         tty: std::io::stderr().is_terminal(),
         last: Instant::now(),
     };
-    let description = data_description(&cfg, train_src.len());
+    let description = data_description(&cfg, &mix);
     let mut bad_run = 0usize;
 
     for epoch in state.epochs_done + 1..=cfg.epochs {
@@ -133,7 +223,7 @@ pub(super) fn run_epochs(
         let mut frames = 0usize;
         let mut loss_sum = 0.0f64;
         let mut loss_n = 0usize;
-        let loader = Loader::new(train_src.clone(), &loader_cfg, epoch as u64);
+        let loader = Loader::new(mix.clone(), &loader_cfg, epoch as u64);
         for (k, batch) in loader.take(steps_per_epoch).enumerate() {
             let batch = batch?;
             let t_step = Instant::now();
@@ -194,12 +284,14 @@ pub(super) fn run_epochs(
             f32::NAN
         };
 
-        let validate_now = val_src.is_some()
+        let validate_now = !val_srcs.is_empty()
             && (epoch == cfg.epochs || (cfg.val_every > 0 && epoch % cfg.val_every == 0));
-        let (val_map, val_ap) = match (&val_src, validate_now) {
-            (Some(src), true) => {
+        let mut val_sources = Vec::new();
+        if validate_now {
+            let eval_model = model.valid();
+            for src in &val_srcs {
                 let r = validate::evaluate(
-                    &model.valid(),
+                    &eval_model,
                     &meta,
                     src.clone(),
                     &validate::EvalOptions {
@@ -209,10 +301,15 @@ pub(super) fn run_epochs(
                         score: cfg.val_score,
                     },
                 )?;
-                (r.map, r.ap)
+                val_sources.push(SourceVal {
+                    source: source_name(src),
+                    map: r.map,
+                    ap: r.ap,
+                    fp_per_frame: r.fp_per_frame,
+                });
             }
-            _ => (None, vec![None; meta.classes.len()]),
-        };
+        }
+        let (val_map, val_ap) = combine(&val_sources, meta.classes.len());
         csv.write(&LogRow {
             epoch,
             step: state.step,
@@ -240,6 +337,7 @@ pub(super) fn run_epochs(
             frames_per_s: fps,
             val_map,
             val_ap: val_ap.clone(),
+            val_sources: val_sources.clone(),
         });
         state.epochs_done = epoch;
         state.best_epoch = best_epoch(&state.history);
@@ -266,11 +364,22 @@ pub(super) fn run_epochs(
             }
         })?;
         let ap_text = match val_map {
-            Some(m) => format!(
-                " val mAP {m:.3} ({}; {})",
-                ap_summary(&classes, &val_ap),
-                validate::METRIC
-            ),
+            Some(m) => {
+                let per: Vec<String> = val_sources
+                    .iter()
+                    .map(|v| {
+                        let fp = v
+                            .fp_per_frame
+                            .map_or(String::new(), |f| format!(", {f:.2} FP/frame"));
+                        format!("{}: {}{fp}", v.source, ap_summary(&classes, &v.ap))
+                    })
+                    .collect();
+                format!(
+                    " val mAP {m:.3} [{}] ({})",
+                    per.join("; "),
+                    validate::METRIC
+                )
+            }
             None => String::new(),
         };
         progress.line(

@@ -24,8 +24,9 @@ use crate::erpn::{self, DecodeParams, HeadView};
 use crate::eval::{
     self, Difficulty, DontCarePolicy, Frame, IouSet, Metric, PreparedFrame, Query, kitti_ap,
 };
+use crate::kitti::CameraFov;
 use crate::model::{ModelMeta, Region};
-use crate::train::data::{FrameSource, Loader, LoaderConfig};
+use crate::train::data::{FovMode, FrameSource, Loader, LoaderConfig, Mix};
 use crate::train::net::ComplexYolo;
 
 /// The validation metric, for logs and docs.
@@ -67,6 +68,9 @@ pub struct EvalReport {
     pub frames: usize,
     /// Detections that entered the AP.
     pub detections: usize,
+    /// False positives per frame at the model's default score ([`fp_per_frame`]), when
+    /// computed.
+    pub fp_per_frame: Option<f32>,
 }
 
 /// Runs `model` over `source` (at most `opts.max_frames` frames) and scores its detections
@@ -91,7 +95,8 @@ pub fn evaluate(
         max_detections: meta.defaults.max_detections,
     };
     let mut frames: Vec<Frame> = Vec::new();
-    for batch in Loader::new(source.clone(), &cfg, 0) {
+    let mix = Arc::new(Mix::single(source.clone()));
+    for batch in Loader::new(mix, &cfg, 0) {
         if frames.len() >= limit {
             break;
         }
@@ -122,11 +127,65 @@ pub fn evaluate(
                 .filter_map(|(v, dims)| HeadView::of_batch(v, *dims, item))
                 .collect();
             let dets = erpn::postprocess(meta, &views, &params);
-            let (frame, _) = eval::data::detector_frame(source.dataset(), id, &dets)?;
+            let (mut frame, _) = eval::data::detector_frame(source.dataset(), id, &dets)?;
+            if source.fov() == FovMode::Camera {
+                let ds = source.dataset();
+                let calib = ds.calib(id).map_err(eval::EvalError::from)?;
+                let fov = CameraFov::new(&calib, eval::data::image_size(ds, id));
+                keep_in_view(&mut frame, &fov);
+            }
             frames.push(frame);
         }
     }
-    Ok(score(&meta.class_names(), frames, Some(&meta.bev.region)))
+    let mut report = score(&meta.class_names(), frames.clone(), Some(&meta.bev.region));
+    report.fp_per_frame = Some(fp_per_frame(
+        &meta.class_names(),
+        frames,
+        Some(&meta.bev.region),
+        meta.defaults.score,
+    ));
+    Ok(report)
+}
+
+/// Drops the detections (and any ground truth but `DontCare`) whose LiDAR-frame centre
+/// lies outside the camera's view: outside it a real frame is not labelled, so a
+/// detection there is neither right nor wrong.
+pub fn keep_in_view(frame: &mut Frame, fov: &CameraFov) {
+    let seen = |o: &eval::Object| o.lidar_xy.is_none_or(|[x, y]| fov.contains_bev(x, y));
+    frame.det.retain(seen);
+    frame
+        .gt
+        .retain(|o| o.kind.eq_ignore_ascii_case("DontCare") || seen(o));
+}
+
+/// False positives per frame over `classes` at `score`: detections at or above it that
+/// match no ground truth of their class at BEV IoU 0.5 (Moderate; detections on ignored
+/// ground truth, neighbouring classes and `DontCare` do not count), divided by the frames.
+pub fn fp_per_frame(
+    classes: &[&str],
+    frames: Vec<Frame>,
+    region: Option<&Region>,
+    score: f32,
+) -> f32 {
+    let n = frames.len().max(1);
+    let prepared: Vec<PreparedFrame> = frames
+        .into_iter()
+        .map(|f| PreparedFrame::with_region(f, region))
+        .collect();
+    let fp: usize = classes
+        .iter()
+        .map(|class| {
+            let q = Query {
+                class,
+                metric: Metric::Bev,
+                difficulty: Difficulty::Moderate,
+                min_overlap: 0.5,
+                dontcare: DontCarePolicy::Devkit,
+            };
+            kitti_ap::counts_at(&prepared, &q, f64::from(score)).fp
+        })
+        .sum();
+    fp as f32 / n as f32
 }
 
 /// Scores `frames` (ground truth and detections as KITTI labels, see
@@ -161,6 +220,7 @@ pub fn score(classes: &[&str], frames: Vec<Frame>, region: Option<&Region>) -> E
         ap_r11,
         frames: n,
         detections,
+        fp_per_frame: None,
     }
 }
 
@@ -221,7 +281,11 @@ mod tests {
         let meta = NetConfig::new(256, 512).meta(Default::default());
         let classes = meta.class_names();
         let region = Some(&meta.bev.region);
-        let src = FrameSource::open(Path::new(KITTI), None, &meta).unwrap();
+        // The first six real frames (the counts below are theirs).
+        let dir = tempfile::tempdir().unwrap();
+        let split = dir.path().join("six.txt");
+        std::fs::write(&split, "000000\n000001\n000002\n000003\n000004\n000005\n").unwrap();
+        let src = FrameSource::open(Path::new(KITTI), split.to_str(), &meta).unwrap();
         let frames = gt_as_detections(&src, &meta, |_| true);
         assert_eq!(frames.len(), 6);
 
@@ -255,6 +319,41 @@ mod tests {
         );
         assert_eq!(r.ap, vec![Some(0.0), Some(1.0), None], "{r:?}");
         assert_eq!(r.map, Some(0.5));
+    }
+
+    #[test]
+    fn detections_outside_the_camera_view_are_neither_right_nor_wrong() {
+        let meta = NetConfig::new(256, 512).meta(Default::default());
+        let src = FrameSource::open(Path::new(KITTI), None, &meta).unwrap();
+        let ds = src.dataset();
+        let id = "000003";
+        let calib = ds.calib(id).unwrap();
+        let car = |x: f32, y: f32| {
+            Detection3d::from_box3d(
+                "Car".into(),
+                0.9,
+                &crate::geometry::Box3d {
+                    x,
+                    y,
+                    z: -0.9,
+                    l: 4.0,
+                    w: 1.7,
+                    h: 1.5,
+                    yaw: 0.0,
+                },
+            )
+        };
+        // Beside the car (90° left) and 30° right, both inside the BEV region.
+        let dets = vec![car(2.0, 20.0), car(20.0, -11.5)];
+        let (mut frame, _) = eval::data::detector_frame(ds, id, &dets).unwrap();
+        let fov = CameraFov::new(&calib, eval::data::image_size(ds, id));
+        keep_in_view(&mut frame, &fov);
+        assert_eq!(frame.det.len(), 1, "only the one in view stays");
+        // The labelled car and the DontCare boxes stay.
+        assert!(frame.gt.iter().any(|o| o.kind == "Car"));
+        let classes = meta.class_names();
+        let fp = fp_per_frame(&classes, vec![frame], Some(&meta.bev.region), 0.5);
+        assert_eq!(fp, 1.0);
     }
 
     #[test]

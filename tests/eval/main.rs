@@ -6,6 +6,9 @@
 //! `i`-th threshold. With 41 ground-truth cars all found there are 41 thresholds, so
 //! perfect detections give 100; most cases below therefore use 41 frames of one easy
 //! car each ([`base`]) and add one twist.
+//!
+//! - [`filters`]: the region and camera field-of-view filters, false positives per frame.
+//! - [`real`]: the real KITTI frames (prediction dirs, a detector run, `cyolo eval`).
 
 use complex_yolo::eval::kitti_ap::{self, camera_box};
 use complex_yolo::eval::{
@@ -13,8 +16,10 @@ use complex_yolo::eval::{
     RunInfo,
 };
 use complex_yolo::geometry::{iou_3d, iou_bev};
-use complex_yolo::kitti::{Calib, Label};
-use complex_yolo::model::Region;
+use complex_yolo::kitti::Label;
+
+mod filters;
+mod real;
 
 const E: Difficulty = Difficulty::Easy;
 const M: Difficulty = Difficulty::Moderate;
@@ -426,8 +431,7 @@ fn outputs_are_written_and_read_back() {
     );
 }
 
-const TRAINING: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/kitti/training");
-
+/// Table 4.1's `(TP, FP, FN)` of `class` at difficulty `d`.
 fn prf(r: &EvalReport, class: &str, d: Difficulty) -> (usize, usize, usize) {
     let row = r
         .table41
@@ -435,190 +439,4 @@ fn prf(r: &EvalReport, class: &str, d: Difficulty) -> (usize, usize, usize) {
         .find(|t| t.class == class && t.difficulty == d)
         .unwrap();
     (row.tp, row.fp, row.fn_)
-}
-
-/// The real frames' ground truth written back as predictions (score 0.9): every car
-/// that counts is found. Cars per difficulty in frames 000000-000005: 000003's (103 px)
-/// is easy; 000002's (33 px) and 000004's first (30 px) are moderate; 000001's and
-/// 000004's second car are under 25 px and ignored everywhere.
-#[test]
-fn prediction_dir_of_the_real_ground_truth() {
-    let ds = complex_yolo::kitti::Dataset::open(TRAINING, None).unwrap();
-    assert_eq!(ds.ids.len(), 6);
-    let dir = tempfile::tempdir().unwrap();
-    for id in &ds.ids[1..] {
-        let mut text = String::new();
-        for mut l in ds.labels(id).unwrap() {
-            if l.kind == "DontCare" {
-                continue;
-            }
-            l.score = Some(0.9);
-            if id == "000003" {
-                l.bbox = [0.0; 4]; // filled in from the 3D box
-            }
-            text += &(l.to_line() + "\n");
-        }
-        std::fs::write(dir.path().join(format!("{id}.txt")), text).unwrap();
-    }
-    let p = eval::data::load_prediction_dir(&ds, dir.path()).unwrap();
-    assert_eq!(p.missing, vec!["000000".to_string()]);
-    assert_eq!(p.projected, 1);
-    let r = eval::evaluate(p.frames, &EvalConfig::default(), RunInfo::default());
-    let n = |d| {
-        r.entry("Car", Metric::Bev, IouSet::Official, d)
-            .unwrap()
-            .curve
-            .n_gt
-    };
-    assert_eq!((n(E), n(M), n(H)), (1, 3, 3));
-    assert_eq!(prf(&r, "Car", M), (3, 0, 0));
-    // 000000's pedestrian has no prediction file: missed.
-    assert_eq!(prf(&r, "Pedestrian", M), (1, 0, 1));
-    // 000001's cyclist is occlusion 3: ignored, and so is its detection.
-    assert_eq!(prf(&r, "Cyclist", H), (0, 0, 0));
-
-    // A prediction without a score is refused, naming the file and line.
-    std::fs::write(dir.path().join("000000.txt"), gt_line_without_score()).unwrap();
-    let err = eval::data::load_prediction_dir(&ds, dir.path()).unwrap_err();
-    assert!(
-        err.to_string().contains("000000.txt") && err.to_string().contains("line 1"),
-        "{err}"
-    );
-}
-
-fn gt_line_without_score() -> String {
-    gt("Car").to_line() + "\n"
-}
-
-/// A "detector" that returns each frame's ground truth as LiDAR boxes: after the
-/// round trip through `box_to_label` every car that counts is a true positive.
-#[test]
-fn detector_run_on_real_frames() {
-    use complex_yolo::erpn::Detection3d;
-    use complex_yolo::kitti::{class_map, label_to_box};
-    let ds = complex_yolo::kitti::Dataset::open(TRAINING, None).unwrap();
-    let mut next = 0;
-    let out = eval::data::run_detector(&ds, |points| {
-        assert!(points.len() > 10_000);
-        let id = &ds.ids[next];
-        next += 1;
-        let calib = ds.calib(id)?;
-        let dets = ds
-            .labels(id)?
-            .iter()
-            .filter_map(|l| {
-                let class = class_map(&l.kind)?;
-                let b = label_to_box(l, &calib);
-                Some(Detection3d::from_box3d(class.into(), 0.8, &b))
-            })
-            .collect::<Vec<_>>();
-        Ok::<_, complex_yolo::kitti::KittiError>(dets)
-    })
-    .unwrap();
-    assert_eq!(out.frames.len(), 6);
-    assert_eq!(out.run.frames, 5, "the first frame is a warm-up");
-    assert!(out.run.fps.unwrap() > 0.0);
-    let r = eval::evaluate(out.frames, &EvalConfig::default(), out.run);
-    assert_eq!(prf(&r, "Car", M), (3, 0, 0));
-    assert_eq!(prf(&r, "Pedestrian", H), (2, 0, 0));
-    for m in [Metric::Bev, Metric::Box3d] {
-        let e = r.entry("Car", m, IouSet::Official, M).unwrap();
-        assert_eq!(e.curve.thresholds.len(), 3, "{m:?}");
-    }
-    // The detector's labels carry the projected 2D boxes: the image metric runs too.
-    assert!(r.has_2d);
-}
-
-/// An object 50 m ahead: outside the thesis region (x < 40 m), 2D box 45 px high away
-/// from the near car's.
-fn far(score: Option<f32>) -> Label {
-    let mut l = label("Car", 50.0, score);
-    l.bbox = [700.0, 150.0, 760.0, 195.0];
-    l
-}
-
-fn run_region(frames: Vec<Frame>, region: Option<Region>) -> EvalReport {
-    let cfg = EvalConfig {
-        region,
-        ..EvalConfig::default()
-    };
-    eval::evaluate(frames, &cfg, RunInfo::default())
-}
-
-#[test]
-fn ground_truth_outside_the_region_is_ignored_with_the_filter() {
-    // 41 frames: a car 20 m ahead found, a car 50 m ahead (outside x ∈ [0, 40)) missed.
-    let calib = Calib::typical();
-    let frames: Vec<Frame> = (0..41)
-        .map(|i| {
-            Frame::from_labels_calib(
-                &[gt("Car"), far(None)],
-                &[det("Car", 1.0 - i as f32 * 0.01)],
-                &calib,
-            )
-        })
-        .collect();
-    let near = frames[0].gt[0].lidar_xy.unwrap();
-    assert!(Region::THESIS.contains_xy(near[0], near[1]), "{near:?}");
-    assert!(frames[0].gt[1].lidar_xy.unwrap()[0] > 40.0);
-
-    // Inside the region every car that counts is found: 100 everywhere, 41 GT.
-    let r = run_region(frames.clone(), Some(Region::THESIS));
-    for m in Metric::ALL {
-        for d in Difficulty::ALL {
-            close(car(&r, m, d), PERFECT);
-        }
-    }
-    let e = r.entry("Car", Metric::Bev, IouSet::Official, M).unwrap();
-    assert_eq!(e.curve.n_gt, 41);
-    assert_eq!(r.config.region, Some(Region::THESIS));
-
-    // Without it (the official metric) the far cars are misses: 41 of 82 found, as in
-    // `one_missed_car_of_two`.
-    let r = run_region(frames, None);
-    let e = r.entry("Car", Metric::Bev, IouSet::Official, M).unwrap();
-    assert_eq!(e.curve.n_gt, 82);
-    close(car(&r, Metric::Bev, M), (100.0 * 6.0 / 11.0, 50.0));
-}
-
-#[test]
-fn a_detection_outside_the_region_is_not_a_false_positive_with_the_filter() {
-    // The base case, every object with its LiDAR centre, plus one confident detection
-    // 50 m ahead where there is no ground truth.
-    let calib = Calib::typical();
-    let mut frames: Vec<Frame> = (0..41)
-        .map(|i| {
-            Frame::from_labels_calib(&[gt("Car")], &[det("Car", 1.0 - i as f32 * 0.01)], &calib)
-        })
-        .collect();
-    frames[7]
-        .det
-        .push(Object::from_label_calib(&far(Some(1.5)), &calib));
-    // Official: a false positive above every threshold.
-    close(
-        car(&run_region(frames.clone(), None), Metric::Bev, M),
-        ONE_FP,
-    );
-    // Inside the region: ignored, the detections are perfect again.
-    let r = run_region(frames, Some(Region::THESIS));
-    for m in Metric::ALL {
-        close(car(&r, m, M), PERFECT);
-    }
-    let t = r
-        .table41
-        .iter()
-        .find(|row| row.class == "Car" && row.difficulty == M)
-        .unwrap();
-    assert_eq!((t.tp, t.fp, t.fn_), (41, 0, 0));
-}
-
-#[test]
-fn the_markdown_header_states_the_region() {
-    let md = eval::tables::markdown(&run_region(base(), None), &[]);
-    assert!(md.contains("region: all labelled objects"), "{md}");
-    let md = eval::tables::markdown(&run_region(base(), Some(Region::THESIS)), &[]);
-    assert!(
-        md.contains("region: inside x ∈ [0, 40), y ∈ (-40, 40] m"),
-        "{md}"
-    );
 }

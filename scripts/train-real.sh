@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Fine-tune the shipped model on real KITTI frames + simulator output with object
+# pasting (issue 9), resumably: run it again after an interruption and it continues
+# from the run's last checkpoint.
+#
+# Usage: scripts/train-real.sh [RUN_DIR] [EPOCHS]   (defaults runs/real-mix, 8)
+#   CYOLO_TRAIN_BIN  a `cyolo` built with --features train (default target/release/cyolo)
+#   SYNTH_DIR        simulator output (default data/synth; made with the model's seed if absent)
+#   REAL_DIR         real KITTI-layout frames (default ../shared/data/kitti/training)
+#   EXTRA            more `cyolo train` flags for a new run (e.g. "--epoch-frames 400")
+set -euo pipefail
+run="${1:-runs/real-mix}"
+epochs="${2:-8}"
+bin="${CYOLO_TRAIN_BIN:-target/release/cyolo}"
+synth="${SYNTH_DIR:-data/synth}"
+real="${REAL_DIR:-../shared/data/kitti/training}"
+
+if [ ! -f "$synth/synth.json" ]; then
+  "$bin" synth --out "$synth" --frames 2000 --seed 7
+fi
+if [ -f "$run/state.json" ]; then
+  exec "$bin" train --resume "$run" --epochs "$epochs"
+fi
+# shellcheck disable=SC2086
+exec "$bin" train --run-dir "$run" --epochs "$epochs" \
+  --source "$synth,split=train,val=val,weight=1" \
+  --source "$real,split=configs/splits/kitti-real-train.txt,val=configs/splits/kitti-real-val.txt,weight=1,fov=camera" \
+  --init-from models/complex-yolo-v1.ckpt --paste \
+  --epoch-frames 400 --batch-size 4 --lr 3e-4 --warmup-epochs 0.5 \
+  --rows 256 --cols 512 --width 1.0 --seed 7 --workers 2 --val-max-frames 100 \
+  ${EXTRA:-}
