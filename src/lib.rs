@@ -20,7 +20,7 @@
 //! | 3 | [`engine`] | ONNX Runtime sessions and inference workers |
 //! | 4 | [`pipeline`] | one frame end to end, with stage timings |
 //! | 4 | [`render`] | BEV and camera pictures with boxes |
-//! | 4 | [`synth`] | simulated 64-beam LiDAR scenes in KITTI format |
+//! | 4 | [`synth`] | simulated LiDAR street scenes (HDL-64E, HDL-32E, VLP-32C, VLP-16) in KITTI format |
 //! | 5 | [`metrics`] | Prometheus registry |
 //! | 5 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the thesis's tables, PR curves |
 //! | 6 | [`http`] | axum REST API |

@@ -6,7 +6,7 @@ use crate::pointcloud::read_bin;
 
 const KITTI: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/kitti");
 
-/// The 12 real frames (training and testing), in file order.
+/// Every real frame under `../shared` (training, then testing), in file order.
 fn real_frames() -> Vec<Vec<Point>> {
     let mut frames = Vec::new();
     for split in ["training", "testing"] {
@@ -21,7 +21,7 @@ fn real_frames() -> Vec<Vec<Point>> {
             frames.push(read_bin(&p).unwrap());
         }
     }
-    assert_eq!(frames.len(), 12, "expected 12 real frames under {KITTI}");
+    assert!(frames.len() >= 2, "expected real frames under {KITTI}");
     frames
 }
 

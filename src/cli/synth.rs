@@ -1,10 +1,11 @@
-//! `cyolo synth`: simulated 64-beam LiDAR scenes (HDL-64E-like, 1.73 m above the
-//! road) written as a KITTI-format data set: `velodyne/`, `label_2/`, `calib/`,
-//! `ImageSets/{train,val}.txt` and `synth.json`. Frames are deterministic in
-//! (seed, frame index) and do not depend on the thread count.
+//! `cyolo synth`: simulated LiDAR street scenes (a Velodyne HDL-64E like KITTI's by
+//! default, or an HDL-32E, VLP-32C or VLP-16, 1.73 m above the road) written as a
+//! KITTI-format data set: `velodyne/`, `label_2/`, `calib/`, `ImageSets/{train,val}.txt`
+//! and `synth.json`. Frames are deterministic in (seed, frame index) and do not depend
+//! on the thread count.
 
 use anyhow::Context;
-use complex_yolo::synth::{self, SynthConfig};
+use complex_yolo::synth::{self, Sensor, SynthConfig};
 use std::path::PathBuf;
 
 /// Arguments of `cyolo synth`.
@@ -26,13 +27,20 @@ pub struct Args {
     /// seed); the rest go to train.txt.
     #[arg(long, env = "CYOLO_SYNTH_VAL_FRACTION", default_value_t = 0.2)]
     pub val_fraction: f32,
-    /// Horizontal angle between two firings of one laser, degrees. The default is the
-    /// HDL-64E's step at KITTI's 10 Hz (~120k points a frame); 0.08 is its 5 Hz step.
-    #[arg(long, env = "CYOLO_SYNTH_AZIMUTH_STEP", default_value_t = synth::DEFAULT_AZIMUTH_STEP_DEG)]
-    pub azimuth_step: f32,
-    /// Maximum range of a return, metres.
-    #[arg(long, env = "CYOLO_SYNTH_MAX_RANGE", default_value_t = 120.0)]
-    pub max_range: f32,
+    /// Simulated sensor: hdl-64e (KITTI's, 64 lasers +2° to −24.9°), hdl-32e (32 lasers
+    /// +10.67° to −30.67°), vlp-32c (32 lasers +15° to −25°, non-uniform) or vlp-16
+    /// (16 lasers ±15° at 2°). Written to synth.json.
+    #[arg(long, env = "CYOLO_SYNTH_SENSOR", default_value_t = Sensor::Hdl64e)]
+    pub sensor: Sensor,
+    /// Horizontal angle between two firings of one laser, degrees. Default: the sensor's
+    /// step at 10 Hz (HDL-64E 0.17, HDL-32E 0.16, VLP-32C and VLP-16 0.2); 0.08 is the
+    /// HDL-64E's 5 Hz step.
+    #[arg(long, env = "CYOLO_SYNTH_AZIMUTH_STEP")]
+    pub azimuth_step: Option<f32>,
+    /// Maximum range of a return, metres. Default: the sensor's (HDL-64E 120, HDL-32E
+    /// and VLP-16 100, VLP-32C 200).
+    #[arg(long, env = "CYOLO_SYNTH_MAX_RANGE")]
+    pub max_range: Option<f32>,
     /// Sensor height above the road, metres.
     #[arg(long, env = "CYOLO_SYNTH_SENSOR_HEIGHT", default_value_t = complex_yolo::model::SENSOR_HEIGHT)]
     pub sensor_height: f32,
@@ -56,6 +64,7 @@ impl Args {
             seed: self.seed,
             threads: self.threads,
             val_fraction: self.val_fraction,
+            sensor: self.sensor,
             azimuth_step_deg: self.azimuth_step,
             max_range: self.max_range,
             sensor_height: self.sensor_height,
@@ -78,8 +87,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(|(c, n)| format!("{c} {n}"))
         .collect();
     println!(
-        "wrote {} frames to {} (train {}, val {}) in {:.2} s: {:.1} frames/s, {:.0} points/frame; labels: {}, DontCare {}",
+        "wrote {} {} frames to {} (train {}, val {}) in {:.2} s: {:.1} frames/s, {:.0} points/frame; labels: {}, DontCare {}",
         report.frames,
+        cfg.sensor,
         cfg.out.display(),
         report.train,
         report.val,

@@ -1,7 +1,8 @@
-//! Ray casting for a simulated rotating 64-beam LiDAR (after the Velodyne HDL-64E that
-//! recorded KITTI).
+//! Ray casting for a simulated rotating multi-beam LiDAR (by default the Velodyne
+//! HDL-64E that recorded KITTI; the beam layouts are in module `sensors`, the
+//! reflectance and return model in module `optics`).
 //!
-//! The world is a road surface (a slightly sloped, slightly bumpy plane) plus vertical
+//! The world is a road surface (a sloped, cambered, slightly bumpy plane) plus vertical
 //! prisms: oriented boxes and vertical cylinders with a bottom and a top height. Because
 //! every prism is vertical, a ray's horizontal path is the same for all 64 beams of one
 //! azimuth column: the 2D footprint intersection (slab test for a box, quadratic for a
@@ -9,9 +10,11 @@
 //! interval against the height range (`z = s·tan(elevation)` along the horizontal
 //! distance `s`). Prisms are bucketed into 1° azimuth sectors by their angular extent,
 //! so a column only looks at the few prisms it can see. Nearest hit wins, so occlusion
-//! falls out of the ray casting; porous prisms (foliage) let a fraction of rays through
-//! to the next hit.
+//! falls out of the ray casting; porous prisms (foliage, mesh fences, glass) let a
+//! fraction of rays through to the next hit.
 
+use super::optics;
+use super::sensors::Sensor;
 use super::world::{Footprint, Material, Owner, Prim, World};
 use crate::pointcloud::Point;
 use rand::Rng;
@@ -21,6 +24,8 @@ use rand_distr::{Distribution, StandardNormal};
 /// The beam layout and noise model of the simulated sensor.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LidarSpec {
+    /// The sensor whose beam layout this is.
+    pub sensor: Sensor,
     /// Beam elevations in degrees (positive up), one per laser.
     pub elevations_deg: Vec<f32>,
     /// Horizontal angle between two firings of one laser, degrees.
@@ -36,18 +41,36 @@ pub struct LidarSpec {
 }
 
 impl LidarSpec {
-    /// The HDL-64E layout: an upper block of 32 lasers from +2.0° to −8.33° and a lower
-    /// block of 32 from −8.83° to −24.9° (denser above, as on the real sensor).
-    pub fn hdl64e(azimuth_step_deg: f32, max_range: f32, range_noise: f32, dropout: f32) -> Self {
-        let block = |a: f32, b: f32| (0..32).map(move |i| a + (b - a) * i as f32 / 31.0);
+    /// The beam layout of `sensor` (see [`Sensor::elevations_deg`]) with the given
+    /// azimuth step (degrees), maximum range (metres), range noise (metres, σ) and
+    /// random dropout probability.
+    pub fn new(
+        sensor: Sensor,
+        azimuth_step_deg: f32,
+        max_range: f32,
+        range_noise: f32,
+        dropout: f32,
+    ) -> Self {
         LidarSpec {
-            elevations_deg: block(2.0, -8.33).chain(block(-8.83, -24.9)).collect(),
+            sensor,
+            elevations_deg: sensor.elevations_deg(),
             azimuth_step_deg,
             max_range,
             min_range: 1.0,
             range_noise,
             dropout,
         }
+    }
+
+    /// The HDL-64E layout (KITTI's sensor; see [`Sensor::Hdl64e`]).
+    pub fn hdl64e(azimuth_step_deg: f32, max_range: f32, range_noise: f32, dropout: f32) -> Self {
+        Self::new(
+            Sensor::Hdl64e,
+            azimuth_step_deg,
+            max_range,
+            range_noise,
+            dropout,
+        )
     }
 
     /// Number of firings per laser in one revolution.
@@ -200,38 +223,6 @@ fn span_2d(foot: &Footprint, c: f32, s: f32) -> Option<(f32, f32, Face)> {
     }
 }
 
-/// Reflectance of a prism's surface at a hit: base value before range fall-off.
-/// `local` is the hit in the prism's frame (along, across, height above its bottom).
-fn surface_reflectance(prim: &Prim, face: Face, local: [f32; 3]) -> f32 {
-    match prim.material {
-        Material::Paint(base) => {
-            if let (Footprint::Rect { hw, .. }, Face::Side { axis: 0, .. }) = (prim.foot, face) {
-                let [_, across, up] = local;
-                if across.abs() < 0.27 && (0.12..0.3).contains(&up) {
-                    return 0.95; // number plate
-                }
-                if across.abs() > hw - 0.35 && (0.3..0.5).contains(&up) {
-                    return 0.8; // lamps
-                }
-            }
-            base
-        }
-        Material::Glass => 0.06,
-        Material::Rubber => 0.04,
-        Material::Cloth(b) | Material::Facade(b) | Material::Foliage(b) => b,
-        Material::Metal(b) | Material::Concrete(b) => b,
-        Material::Bike => {
-            if local[2] > 0.3 && local[2] < 0.5 {
-                0.7
-            } else {
-                0.4
-            }
-        }
-        Material::Bark => 0.25,
-        Material::Ego => 0.0,
-    }
-}
-
 fn local_coords(prim: &Prim, x: f32, y: f32, z: f32) -> [f32; 3] {
     match prim.foot {
         Footprint::Rect { cx, cy, yaw, .. } => {
@@ -272,7 +263,37 @@ fn sectors(world: &World, max_range: f32) -> Vec<Vec<u32>> {
     out
 }
 
+/// Where a beam with slope `k` (`tan` of its elevation) enters the prism of `sp`, and
+/// through which face; `None` when it passes above or below. `inv_k` is `1 / k` (the caller computes it once a beam).
+fn clip(sp: &Span, p: &Prim, k: f32, inv_k: f32) -> Option<(f32, Face)> {
+    let (zs0, zs1) = if k > 1e-6 {
+        (p.zmin * inv_k, p.zmax * inv_k)
+    } else if k < -1e-6 {
+        (p.zmax * inv_k, p.zmin * inv_k)
+    } else if p.zmin <= 0.0 && p.zmax >= 0.0 {
+        (f32::NEG_INFINITY, f32::INFINITY)
+    } else {
+        return None;
+    };
+    let e = sp.s0.max(zs0).max(0.0);
+    let x = sp.s1.min(zs1);
+    (e < x).then(|| {
+        let face = if e == sp.s0 {
+            sp.face
+        } else if k < 0.0 {
+            Face::Top
+        } else {
+            Face::Bottom
+        };
+        (e, face)
+    })
+}
+
 /// Casts one revolution of the sensor through `world`, drawing noise from `rng`.
+///
+/// Per azimuth column the background prisms it crosses are sorted by entry distance, so
+/// a beam stops looking once the nearest solid hit so far (or the road) is closer than
+/// the next prism; labelled objects are always tested, for their occlusion statistics.
 pub fn scan(spec: &LidarSpec, world: &World, rng: &mut ChaCha8Rng) -> Scan {
     let beams: Vec<(f32, f32, f32)> = spec
         .elevations_deg
@@ -288,10 +309,12 @@ pub fn scan(spec: &LidarSpec, world: &World, rng: &mut ChaCha8Rng) -> Scan {
     let n_sect = sect.len();
     let mut objects = vec![ObjectRays::default(); world.objects];
     let mut mark = vec![u32::MAX; world.objects];
-    let mut points = Vec::with_capacity(cols * beams.len() / 2);
-    let mut spans: Vec<Span> = Vec::with_capacity(64);
+    let mut points = Vec::with_capacity(cols * beams.len() * 3 / 4);
+    let mut statics: Vec<Span> = Vec::with_capacity(128);
+    let mut objs: Vec<Span> = Vec::with_capacity(16);
     let mut hits: Vec<Hit> = Vec::with_capacity(16);
     let g = &world.ground;
+    let heading = g.heading.sin_cos();
     let mut ray_id = 0u32;
 
     for j in 0..cols {
@@ -299,46 +322,80 @@ pub fn scan(spec: &LidarSpec, world: &World, rng: &mut ChaCha8Rng) -> Scan {
         let az = -180.0 + (j as f32 + 0.5) * step;
         let (s, c) = az.to_radians().sin_cos();
         let sector = sector_of(az, n_sect);
-        spans.clear();
+        statics.clear();
+        objs.clear();
         for &pi in &sect[sector] {
             let p = &world.prims[pi as usize];
             if let Some((s0, s1, face)) = span_2d(&p.foot, c, s)
                 && s0 < spec.max_range
             {
-                spans.push(Span {
+                let span = Span {
                     prim: pi,
                     s0,
                     s1,
                     face,
-                });
+                };
+                match p.owner {
+                    Owner::Object(_) => objs.push(span),
+                    Owner::Static => statics.push(span),
+                }
             }
         }
+        statics.sort_unstable_by(|a, b| a.s0.total_cmp(&b.s0));
         // Denominator of the plane intersection without the elevation term.
         let plane_dir = g.gx * c + g.gy * s;
         for &(k, cos_el, sin_el) in &beams {
             ray_id = ray_id.wrapping_add(1);
             hits.clear();
-            for sp in &spans {
+            // The road first: the plane, then two fixed-point steps for camber and bumps.
+            let mut best = f32::INFINITY;
+            let mut best_hit = None;
+            let denom = k - plane_dir;
+            let inv_k = 1.0 / k;
+            if denom < -1e-6 {
+                let inv = 1.0 / denom;
+                let mut sg = g.z0 * inv;
+                if sg > 0.0 && sg < 1.5 * spec.max_range {
+                    sg = (g.z0 + g.relief_with(sg * c, sg * s, heading)) * inv;
+                    sg = (g.z0 + g.offset_with(sg * c, sg * s, heading)) * inv;
+                    if sg > 0.0 && sg <= spec.max_range * cos_el {
+                        best = sg;
+                        best_hit = Some(Hit {
+                            prim: GROUND,
+                            s: sg,
+                            face: Face::Top,
+                            skipped: false,
+                        });
+                    }
+                }
+            }
+            for sp in &statics {
+                if sp.s0 >= best {
+                    break;
+                }
                 let p = &world.prims[sp.prim as usize];
-                let (zs0, zs1) = if k > 1e-6 {
-                    (p.zmin / k, p.zmax / k)
-                } else if k < -1e-6 {
-                    (p.zmax / k, p.zmin / k)
-                } else if p.zmin <= 0.0 && p.zmax >= 0.0 {
-                    (f32::NEG_INFINITY, f32::INFINITY)
-                } else {
+                let Some((e, face)) = clip(sp, p, k, inv_k) else {
                     continue;
                 };
-                let e = sp.s0.max(zs0).max(0.0);
-                let x = sp.s1.min(zs1);
-                if e < x {
-                    let face = if e == sp.s0 {
-                        sp.face
-                    } else if k < 0.0 {
-                        Face::Top
-                    } else {
-                        Face::Bottom
-                    };
+                if e >= best {
+                    continue;
+                }
+                let hit = Hit {
+                    prim: sp.prim,
+                    s: e,
+                    face,
+                    skipped: false,
+                };
+                if p.porosity > 0.0 {
+                    hits.push(hit);
+                } else {
+                    best = e;
+                    best_hit = Some(hit);
+                }
+            }
+            hits.extend(best_hit);
+            for sp in &objs {
+                if let Some((e, face)) = clip(sp, &world.prims[sp.prim as usize], k, inv_k) {
                     hits.push(Hit {
                         prim: sp.prim,
                         s: e,
@@ -347,19 +404,7 @@ pub fn scan(spec: &LidarSpec, world: &World, rng: &mut ChaCha8Rng) -> Scan {
                     });
                 }
             }
-            let denom = k - plane_dir;
-            if denom < -1e-6 {
-                let sg = g.z0 / denom;
-                if sg > 0.0 && sg <= spec.max_range * cos_el {
-                    hits.push(Hit {
-                        prim: GROUND,
-                        s: sg,
-                        face: Face::Top,
-                        skipped: false,
-                    });
-                }
-            }
-            // Nearest hit, letting porous prisms pass some rays.
+            // Nearest hit, letting porous prisms (foliage, mesh, glass) pass some rays.
             let chosen = loop {
                 let mut best: Option<usize> = None;
                 for (i, h) in hits.iter().enumerate() {
@@ -407,12 +452,10 @@ pub fn scan(spec: &LidarSpec, world: &World, rng: &mut ChaCha8Rng) -> Scan {
                 continue;
             }
             let (mut x, mut y, mut z) = (hit.s * c, hit.s * s, hit.s * k);
-            let (base, cos_inc, owner) = if hit.prim == GROUND {
-                let b = g.bump_at(x, y);
-                z += b;
+            let (surface, cos_inc, owner) = if hit.prim == GROUND {
                 // Normal of the plane is about (−gx, −gy, 1): the incidence is sin(−el).
                 (
-                    g.reflectance(x, y),
+                    optics::Surface::Matte(g.reflectance_with(x, y, heading)),
                     (-sin_el + plane_dir * cos_el).abs(),
                     None,
                 )
@@ -421,33 +464,25 @@ pub fn scan(spec: &LidarSpec, world: &World, rng: &mut ChaCha8Rng) -> Scan {
                 if p.material == Material::Ego {
                     continue;
                 }
-                let cos_inc = match hit.face {
-                    Face::Side { nx, ny, .. } => (cos_el * (nx * c + ny * s)).abs(),
-                    Face::Top | Face::Bottom => sin_el.abs(),
+                let (cos_inc, axis0) = match hit.face {
+                    Face::Side { nx, ny, axis } => ((cos_el * (nx * c + ny * s)).abs(), axis == 0),
+                    Face::Top | Face::Bottom => (sin_el.abs(), false),
                 };
                 let local = local_coords(p, x, y, z);
-                (
-                    surface_reflectance(p, hit.face, local),
-                    cos_inc,
-                    Some(p.owner),
-                )
+                (optics::surface(p, axis0, local), cos_inc, Some(p.owner))
             };
-            // Returns: a fixed dropout rate plus weak echoes lost at range / grazing angles.
-            let signal = base * (0.3 + 0.7 * cos_inc) / (1.0 + (range / 40.0).powi(2));
-            let u: f32 = rng.random();
-            let threshold: f32 = rng.random::<f32>() * 0.012;
-            if u < spec.dropout || signal < threshold {
+            let Some(bright) = optics::reflect(surface, cos_inc, rng) else {
                 continue;
-            }
+            };
+            let Some(refl) = optics::echo(bright, range, spec.max_range, spec.dropout, rng) else {
+                continue;
+            };
             let noise: f32 = StandardNormal.sample(rng);
             let scale = (range + noise * spec.range_noise) / range;
             x *= scale;
             y *= scale;
             z *= scale;
-            let rn: f32 = StandardNormal.sample(rng);
-            let refl =
-                base * (0.85 + 0.15 * cos_inc) * (1.0 - 0.2 * range / spec.max_range) + 0.025 * rn;
-            points.push(Point::new(x, y, z, refl.clamp(0.0, 1.0)));
+            points.push(Point::new(x, y, z, refl));
             if let Some(Owner::Object(o)) = owner {
                 objects[o as usize].points += 1;
             }
@@ -464,16 +499,9 @@ mod tests {
 
     fn flat() -> Ground {
         Ground {
-            z0: -1.73,
-            gx: 0.0,
-            gy: 0.0,
-            bump: 0.0,
-            phase: [0.0, 0.0],
-            heading: 0.0,
             lines: vec![(1.75, true)],
-            road: (-7.0, 7.0),
             asphalt: 0.2,
-            terrain: 0.25,
+            ..Ground::flat((-7.0, 7.0))
         }
     }
 

@@ -1,20 +1,48 @@
-//! Simulated 64-beam LiDAR scenes written in KITTI format, for tests, training and
-//! load tests.
+//! Simulated LiDAR street scenes written in KITTI format, for tests, training and load
+//! tests.
 //!
-//! A frame is a sampled street scene (module `scene`: road, pavements, buildings, vegetation,
-//! poles, cars, vans, pedestrians, cyclists with KITTI's size statistics) scanned by a
-//! simulated Velodyne HDL-64E (module `lidar`: 64 beams from +2° to −24.9°, sensor 1.73 m
-//! above the road, 120 m range, analytic ray casting with range noise, dropouts and
-//! per-material reflectance). Frames are deterministic: frame `i` of seed `s` draws from
-//! a ChaCha8 stream seeded by `s` on stream `i`, so frames can be made in any order, on
-//! any number of threads, with identical bytes.
+//! A frame is a sampled street scene scanned by a simulated rotating Velodyne:
+//!
+//! - `scene`: the road (lanes, camber, slope, a vertical curve, bumps) and the labelled
+//!   road users (cars, vans, pedestrians, cyclists with KITTI's size statistics), placed
+//!   first; `shapes` builds a road user's prisms inside its box.
+//! - `district`: the street around them, per scene a city block, a residential street,
+//!   an industrial estate or open country, with a clutter level from open to crowded;
+//!   nothing overlaps a labelled box, so labels keep their statistics.
+//! - `street`: pavements, kerb stones and dropped kerbs, façades with window recesses
+//!   and glass, doorway recesses, entrance steps, arcades on pillars, balconies, shop
+//!   fronts and awnings, loading docks; walls, fences (posts, rails, see-through mesh),
+//!   ragged hedges.
+//! - `furniture`: trees with ragged crowns of many porous blobs, bushes, lamp posts,
+//!   signs with retro-reflective faces, bollards, parked bicycles and bike stands, bins,
+//!   skips, dumpsters, shipping containers, kiosks, portable toilets, cabinets, benches,
+//!   planters, bus shelters. None of it is labelled: a detector trained on these frames
+//!   learns that a wall, a doorway, a hedge or a skip is not a car.
+//! - `sensors`: the HDL-64E (KITTI's: 64 lasers, +2° to −24.9°, the upper block at 1/3°,
+//!   the lower at ≈ 0.52°), HDL-32E, VLP-32C and VLP-16 elevation tables, azimuth steps
+//!   at 10 Hz and ranges, from their manuals ([`Sensor`], `cyolo synth --sensor`).
+//! - `lidar`: analytic ray casting of vertical prisms, sensor 1.73 m above the road,
+//!   nearest hit wins, porous prisms (foliage, mesh, glass) let some rays through.
+//! - `optics`: reflectance by material and incidence angle (Lambertian-like matte
+//!   surfaces, bright retro-reflective signs and plates, glass that mostly transmits or
+//!   mirrors the pulse away, dark paint lost at grazing incidence), range fall-off,
+//!   detection threshold, random dropouts; `lidar` adds 2 cm (σ) range noise.
+//!
+//! Frames are deterministic: frame `i` of seed `s` draws from a ChaCha8 stream seeded by
+//! `s` on stream `i`, so frames can be made in any order, on any number of threads, with
+//! identical bytes.
 //!
 //! [`generate`] writes a KITTI layout (`velodyne/`, `label_2/`, `calib/`, `ImageSets/`,
 //! `synth.json`); [`simulate_frame`] makes one frame in memory.
 
+mod district;
+mod furniture;
 mod lidar;
+mod optics;
 mod scene;
+mod sensors;
 mod shapes;
+mod street;
 mod world;
 mod writer;
 
@@ -30,6 +58,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 pub use lidar::LidarSpec;
+pub use sensors::{Sensor, UnknownSensor};
 pub use writer::{IMAGE_SIZE, frame_id, split};
 
 /// A simulated road-user class (KITTI label names).
@@ -86,10 +115,13 @@ pub struct SynthConfig {
     pub threads: usize,
     /// Fraction of frames listed in `ImageSets/val.txt` (the rest in `train.txt`).
     pub val_fraction: f32,
-    /// Horizontal angle between firings of one laser, degrees.
-    pub azimuth_step_deg: f32,
-    /// Maximum range, metres.
-    pub max_range: f32,
+    /// The simulated sensor (beam layout, default azimuth step and range).
+    pub sensor: Sensor,
+    /// Horizontal angle between firings of one laser, degrees (`None`: the sensor's at
+    /// 10 Hz, see [`Sensor::azimuth_step_deg`]).
+    pub azimuth_step_deg: Option<f32>,
+    /// Maximum range, metres (`None`: the sensor's, see [`Sensor::max_range`]).
+    pub max_range: Option<f32>,
     /// Sensor height above the road, metres.
     pub sensor_height: f32,
     /// Standard deviation of the range noise, metres.
@@ -109,8 +141,9 @@ impl Default for SynthConfig {
             seed: 0,
             threads: 0,
             val_fraction: 0.2,
-            azimuth_step_deg: DEFAULT_AZIMUTH_STEP_DEG,
-            max_range: 120.0,
+            sensor: Sensor::Hdl64e,
+            azimuth_step_deg: None,
+            max_range: None,
             sensor_height: crate::model::SENSOR_HEIGHT,
             range_noise: 0.02,
             dropout: 0.07,
@@ -119,17 +152,28 @@ impl Default for SynthConfig {
     }
 }
 
-/// Default azimuth step, degrees: the HDL-64E's horizontal resolution at KITTI's 10 Hz
-/// spin rate (real KITTI frames hold about 1,800–2,300 points per laser and ~120k in
-/// all; the 0.08° data-sheet value is for 5 Hz and gives about twice that).
-pub const DEFAULT_AZIMUTH_STEP_DEG: f32 = 0.16;
+/// Azimuth step of the default sensor, degrees: the HDL-64E's horizontal resolution at
+/// KITTI's 10 Hz spin rate (≈ 0.17°; the data sheet's 0.08° is for 5 Hz).
+pub const DEFAULT_AZIMUTH_STEP_DEG: f32 = 0.17;
 
 impl SynthConfig {
+    /// The azimuth step in use, degrees (the setting or the sensor's).
+    pub fn azimuth_step(&self) -> f32 {
+        self.azimuth_step_deg
+            .unwrap_or_else(|| self.sensor.azimuth_step_deg())
+    }
+
+    /// The maximum range in use, metres (the setting or the sensor's).
+    pub fn range(&self) -> f32 {
+        self.max_range.unwrap_or_else(|| self.sensor.max_range())
+    }
+
     /// The simulated sensor.
     pub fn lidar(&self) -> LidarSpec {
-        LidarSpec::hdl64e(
-            self.azimuth_step_deg,
-            self.max_range,
+        LidarSpec::new(
+            self.sensor,
+            self.azimuth_step(),
+            self.range(),
             self.range_noise,
             self.dropout,
         )
@@ -148,10 +192,12 @@ impl SynthConfig {
         if !(0.0..=1.0).contains(&self.val_fraction) {
             return bad("val fraction must lie in [0, 1]");
         }
-        if !(self.azimuth_step_deg >= 0.01 && self.azimuth_step_deg <= 10.0) {
+        let step = self.azimuth_step();
+        if !(0.01..=10.0).contains(&step) {
             return bad("azimuth step must lie in [0.01, 10] degrees");
         }
-        if !(self.max_range >= 5.0 && self.max_range <= 1000.0) {
+        let range = self.range();
+        if !(5.0..=1000.0).contains(&range) {
             return bad("max range must lie in [5, 1000] m");
         }
         if !(self.sensor_height > 0.2 && self.sensor_height < 10.0) {
@@ -376,5 +422,7 @@ pub fn generate(cfg: &SynthConfig) -> Result<SynthReport, SynthError> {
     })
 }
 
+#[cfg(test)]
+mod street_tests;
 #[cfg(test)]
 mod tests;

@@ -1,11 +1,14 @@
-//! Scene sampling: a straight road with lanes, kerbs and pavements, background
-//! (buildings, walls, hedges, trees, poles) and the labelled road users (cars, vans,
-//! pedestrians, cyclists) with KITTI's size statistics, none overlapping.
+//! Scene sampling: a straight road with lanes, camber and a vertical curve, the labelled
+//! road users (cars, vans, pedestrians, cyclists) with KITTI's size statistics, none
+//! overlapping, and then the street around them (module `district`: pavements, kerbs,
+//! façades, fences, walls, hedges, trees, poles, signs, parked bicycles, bins and
+//! containers), none of it overlapping a labelled box.
 //!
 //! Everything is built from vertical prisms ([`Prim`]) for the ray caster. Objects stand
 //! on the road surface; vehicles follow the lanes (yaw near the road heading or its
 //! opposite, with jitter), some parked at the roadside; most objects are ahead of the
-//! sensor, inside the front camera's view.
+//! sensor, inside the front camera's view. The road users are placed first, so the
+//! label statistics do not depend on how cluttered the street around them is.
 
 use super::SimClass;
 use super::shapes::shape;
@@ -25,6 +28,64 @@ pub struct SceneObject {
     pub box3d: Box3d,
 }
 
+/// What a prism of a scene is part of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Kind {
+    /// The recording car.
+    Ego,
+    /// A labelled road user.
+    Object,
+    /// Pavement slabs (the surface people stand on).
+    Pavement,
+    /// Kerb stones along the road edge.
+    Kerb,
+    /// Dropped kerbs, entrance steps and ramps.
+    Ramp,
+    /// Solid façade wall, building mass, floors and end walls.
+    Facade,
+    /// Window glass (and blinds behind it).
+    Window,
+    /// Door recesses and door panels.
+    Door,
+    /// Arcade pillars.
+    Pillar,
+    /// Balcony slabs and railings.
+    Balcony,
+    /// Shop awnings.
+    Awning,
+    /// Fence posts, rails and mesh.
+    Fence,
+    /// Garden and boundary walls.
+    Wall,
+    /// Hedges and bushes.
+    Hedge,
+    /// Tree trunks and foliage blobs.
+    Tree,
+    /// Lamp posts, sign posts and bollards.
+    Pole,
+    /// Sign plates.
+    Sign,
+    /// Parked bicycles and bike stands (no rider: not labelled).
+    Bicycle,
+    /// Wheelie and litter bins.
+    Bin,
+    /// Car-sized boxes that are not cars: skips, dumpsters, shipping containers,
+    /// kiosks, portable toilets, street cabinets.
+    Container,
+    /// Bus shelters.
+    Shelter,
+}
+
+impl Kind {
+    /// True for the surfaces road users stand on (exempt from the overlap check).
+    pub fn is_surface(self) -> bool {
+        matches!(self, Kind::Ego | Kind::Object | Kind::Pavement | Kind::Kerb)
+    }
+}
+
+/// A background prism with what it is part of.
+pub type Part = (Kind, Prim);
+
 /// A sampled scene: the world to scan and its labelled objects (object `i` owns the
 /// prims with `Owner::Object(i)`).
 #[derive(Debug, Clone, PartialEq)]
@@ -33,6 +94,8 @@ pub struct Scene {
     pub world: World,
     /// The labelled objects.
     pub objects: Vec<SceneObject>,
+    /// What each prism of `world.prims` is part of (same length and order).
+    pub kinds: Vec<Kind>,
 }
 
 /// Size statistics (mean, standard deviation) of a class: height, width, length.
@@ -65,7 +128,42 @@ pub fn sample_size(rng: &mut ChaCha8Rng, class: SimClass) -> (f32, f32, f32) {
 pub struct SceneBuilder {
     world: World,
     objects: Vec<SceneObject>,
+    kinds: Vec<Kind>,
+    /// Footprints of the ego car and the labelled objects (objects may not overlap).
     occupied: Vec<RotRect>,
+    /// The same with their height ranges, for the background's overlap check.
+    solids: Vec<(RotRect, f32, f32)>,
+    /// Circles (x, y, r) of placed street furniture, kept apart from each other.
+    furniture: Vec<(f32, f32, f32)>,
+}
+
+/// Clearance kept between background structure and a labelled box, metres.
+const CLEARANCE: f32 = 0.1;
+
+/// The footprint of a prism as a rotated rectangle (a circle's bounding square).
+pub fn foot_rect(foot: &Footprint) -> RotRect {
+    match *foot {
+        Footprint::Rect {
+            cx,
+            cy,
+            hl,
+            hw,
+            yaw,
+        } => RotRect {
+            x: cx,
+            y: cy,
+            l: 2.0 * hl,
+            w: 2.0 * hw,
+            yaw,
+        },
+        Footprint::Circle { cx, cy, r } => RotRect {
+            x: cx,
+            y: cy,
+            l: 2.0 * r,
+            w: 2.0 * r,
+            yaw: 0.0,
+        },
+    }
 }
 
 impl SceneBuilder {
@@ -86,6 +184,13 @@ impl SceneBuilder {
             owner: Owner::Static,
             porosity: 0.0,
         };
+        let ego_rect = RotRect {
+            x: -0.4,
+            y: 0.0,
+            l: 6.0,
+            w: 2.6,
+            yaw: 0.0,
+        };
         SceneBuilder {
             world: World {
                 ground,
@@ -93,13 +198,10 @@ impl SceneBuilder {
                 objects: 0,
             },
             objects: Vec::new(),
-            occupied: vec![RotRect {
-                x: -0.4,
-                y: 0.0,
-                l: 6.0,
-                w: 2.6,
-                yaw: 0.0,
-            }],
+            kinds: vec![Kind::Ego; 2],
+            occupied: vec![ego_rect],
+            solids: vec![(ego_rect, z - 0.5, 0.0)],
+            furniture: Vec::new(),
         }
     }
 
@@ -119,14 +221,52 @@ impl SceneBuilder {
             .all(|o| intersection_area(&grown, o) <= 0.0)
     }
 
-    /// Adds a background prism (not checked for overlaps with other background).
-    pub fn add_static(&mut self, prim: Prim) {
-        self.world.prims.push(prim);
+    /// True when no part (surfaces aside) comes within [`CLEARANCE`] of the ego car
+    /// or a labelled object's box.
+    pub fn clear_of_objects(&self, parts: &[Part]) -> bool {
+        parts.iter().filter(|(k, _)| !k.is_surface()).all(|(_, p)| {
+            let r = foot_rect(&p.foot);
+            let grown = RotRect {
+                l: r.l + 2.0 * CLEARANCE,
+                w: r.w + 2.0 * CLEARANCE,
+                ..r
+            };
+            self.solids.iter().all(|(o, z0, z1)| {
+                p.zmax <= *z0 || p.zmin >= *z1 || intersection_area(&grown, o) <= 0.0
+            })
+        })
     }
 
-    /// Marks a footprint as taken (poles and trunks, so nobody stands inside them).
-    fn occupy(&mut self, r: RotRect) {
-        self.occupied.push(r);
+    /// Adds background parts unchecked (pavements and kerbs).
+    pub fn add_surface(&mut self, parts: Vec<Part>) {
+        for (k, p) in parts {
+            self.kinds.push(k);
+            self.world.prims.push(p);
+        }
+    }
+
+    /// Adds a background structure unless a part overlaps a labelled object (see
+    /// [`Self::clear_of_objects`]). Returns whether it was added.
+    pub fn add_structure(&mut self, parts: Vec<Part>) -> bool {
+        if !self.clear_of_objects(&parts) {
+            return false;
+        }
+        self.add_surface(parts);
+        true
+    }
+
+    /// Adds a piece of street furniture occupying the circle (x, y, r) unless it comes
+    /// near other furniture or overlaps a labelled object. Returns whether it was added.
+    pub fn add_furniture(&mut self, (x, y, r): (f32, f32, f32), parts: Vec<Part>) -> bool {
+        let apart = self
+            .furniture
+            .iter()
+            .all(|&(fx, fy, fr)| (fx - x).hypot(fy - y) > fr + r);
+        if !apart || !self.add_structure(parts) {
+            return false;
+        }
+        self.furniture.push((x, y, r));
+        true
     }
 
     /// Adds a labelled object at BEV position (x, y) with yaw, standing on the ground,
@@ -158,9 +298,11 @@ impl SceneBuilder {
         };
         let owner = Owner::Object(self.objects.len() as u16);
         self.occupied.push(rect);
+        self.solids.push((rect, bottom, bottom + h));
         self.objects.push(SceneObject { class, box3d });
         self.world.objects = self.objects.len();
         for p in shape(rng, class, &box3d, owner) {
+            self.kinds.push(Kind::Object);
             self.world.prims.push(p);
         }
         true
@@ -171,26 +313,29 @@ impl SceneBuilder {
         Scene {
             world: self.world,
             objects: self.objects,
+            kinds: self.kinds,
         }
     }
 }
 
 /// Road layout in road coordinates (along u, lateral v, left positive).
-struct Layout {
-    lane_w: f32,
+pub struct Layout {
+    /// Lane width.
+    pub lane_w: f32,
     /// Lane centres with their driving direction (true = same as ego).
-    lanes: Vec<(f32, bool)>,
+    pub lanes: Vec<(f32, bool)>,
     /// Parking strip centres (lateral), one per side that has one.
-    parking: Vec<f32>,
+    pub parking: Vec<f32>,
     /// Road edges (right, left).
-    edges: (f32, f32),
+    pub edges: (f32, f32),
     /// Pavement width each side (right, left).
-    pavement: (f32, f32),
+    pub pavement: (f32, f32),
     /// Kerb height (pavement surface above the road).
-    kerb: f32,
+    pub kerb: f32,
 }
 
-fn sample_ground(rng: &mut ChaCha8Rng, sensor_height: f32) -> (Ground, Layout) {
+/// Samples the road surface and its layout.
+pub fn sample_ground(rng: &mut ChaCha8Rng, sensor_height: f32) -> (Ground, Layout) {
     let lane_w = rng.random_range(3.1..3.8);
     let left = rng.random_range(0..3usize);
     let right = rng.random_range(0..2usize);
@@ -237,8 +382,11 @@ fn sample_ground(rng: &mut ChaCha8Rng, sensor_height: f32) -> (Ground, Layout) {
         heading: gauss(rng, 0.0, 0.03, -1.0),
         lines,
         road: (edge_r, edge_l),
-        asphalt: rng.random_range(0.14..0.3),
+        asphalt: rng.random_range(0.2..0.42),
         terrain: rng.random_range(0.18..0.32),
+        camber: rng.random_range(0.0..0.025),
+        crown: (edge_r + edge_l) / 2.0,
+        grade_curve: rng.random_range(-2e-4..2e-4),
     };
     let pavement = (rng.random_range(1.8..4.0), rng.random_range(1.8..4.0));
     (
@@ -255,192 +403,117 @@ fn sample_ground(rng: &mut ChaCha8Rng, sensor_height: f32) -> (Ground, Layout) {
 }
 
 /// Road coordinates (u along, v lateral) → LiDAR (x, y).
-fn to_xy(g: &Ground, u: f32, v: f32) -> (f32, f32) {
+pub fn to_xy(g: &Ground, u: f32, v: f32) -> (f32, f32) {
     let (s, c) = g.heading.sin_cos();
     (c * u - s * v, s * u + c * v)
 }
 
-/// A box prism aligned with the road, standing on the ground at its centre.
-fn road_box(
-    g: &Ground,
-    (u, v): (f32, f32),
-    (len, depth): (f32, f32),
-    (z0, z1): (f32, f32),
-    material: Material,
-    porosity: f32,
-) -> Prim {
-    let (cx, cy) = to_xy(g, u, v);
-    let base = g.plane_z(cx, cy);
-    Prim {
-        foot: Footprint::Rect {
+/// A local frame standing on the ground, for building background structure: its origin
+/// at road coordinates (u, v), its x axis at `yaw` from the road's direction, heights
+/// above the smooth surface at the origin (so every part of a structure shares one
+/// base, and a façade's windows line up).
+#[derive(Debug, Clone, Copy)]
+pub struct Frame {
+    u: f32,
+    v: f32,
+    /// Road heading's (sin, cos).
+    road: (f32, f32),
+    /// The frame's yaw relative to the road, (sin, cos).
+    rot: (f32, f32),
+    /// Absolute yaw of the frame's x axis (LiDAR frame).
+    yaw: f32,
+    /// Surface height at the origin.
+    base: f32,
+}
+
+impl Frame {
+    /// A frame at road coordinates (u, v), turned by `yaw` from the road's direction.
+    pub fn new(g: &Ground, (u, v): (f32, f32), yaw: f32) -> Frame {
+        let road = g.heading.sin_cos();
+        let (x, y) = to_xy(g, u, v);
+        Frame {
+            u,
+            v,
+            road,
+            rot: yaw.sin_cos(),
+            yaw: g.heading + yaw,
+            base: g.base_z(x, y),
+        }
+    }
+
+    /// LiDAR (x, y) of the frame point (a, c).
+    pub fn xy(&self, (a, c): (f32, f32)) -> (f32, f32) {
+        let (sr, cr) = self.rot;
+        let (u, v) = (self.u + cr * a - sr * c, self.v + sr * a + cr * c);
+        let (s, co) = self.road;
+        (co * u - s * v, s * u + co * v)
+    }
+
+    /// A box part centred at frame point (a, c), size (l along x, w across), heights
+    /// (z0, z1) above the base.
+    pub fn rect(
+        &self,
+        kind: Kind,
+        at: (f32, f32),
+        (l, w): (f32, f32),
+        (z0, z1): (f32, f32),
+        material: Material,
+        porosity: f32,
+    ) -> Part {
+        let (cx, cy) = self.xy(at);
+        let foot = Footprint::Rect {
             cx,
             cy,
-            hl: len / 2.0,
-            hw: depth / 2.0,
-            yaw: g.heading,
-        },
-        zmin: base + z0,
-        zmax: base + z1,
-        material,
-        owner: Owner::Static,
-        porosity,
+            hl: l.abs() / 2.0,
+            hw: w.abs() / 2.0,
+            yaw: self.yaw,
+        };
+        (kind, self.prim(foot, (z0, z1), material, porosity))
     }
-}
 
-fn cylinder(
-    g: &Ground,
-    (u, v): (f32, f32),
-    r: f32,
-    (z0, z1): (f32, f32),
-    material: Material,
-    porosity: f32,
-) -> Prim {
-    let (cx, cy) = to_xy(g, u, v);
-    let base = g.plane_z(cx, cy);
-    Prim {
-        foot: Footprint::Circle { cx, cy, r },
-        zmin: base + z0,
-        zmax: base + z1,
-        material,
-        owner: Owner::Static,
-        porosity,
+    /// A box part spanning x ∈ [a0, a1], y ∈ [c0, c1] of the frame.
+    pub fn span(
+        &self,
+        kind: Kind,
+        (a0, a1): (f32, f32),
+        (c0, c1): (f32, f32),
+        z: (f32, f32),
+        material: Material,
+        porosity: f32,
+    ) -> Part {
+        let at = ((a0 + a1) / 2.0, (c0 + c1) / 2.0);
+        self.rect(kind, at, (a1 - a0, c1 - c0), z, material, porosity)
     }
-}
 
-/// Pavements, then the background beyond them on one side (`side` −1 right, +1 left).
-fn background(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, lay: &Layout, side: f32) {
-    let g = b.ground().clone();
-    let (edge, pave) = if side < 0.0 {
-        (lay.edges.0, lay.pavement.0)
-    } else {
-        (lay.edges.1, lay.pavement.1)
-    };
-    let kerb = lay.kerb;
-    let concrete = rng.random_range(0.2..0.35);
-    let mut u = -60.0;
-    while u < 130.0 {
-        let seg = 10.0;
-        b.add_static(road_box(
-            &g,
-            (u + seg / 2.0, edge + side * pave / 2.0),
-            (seg, pave),
-            (-0.1, kerb),
-            Material::Concrete(concrete),
-            0.0,
-        ));
-        u += seg;
+    /// A vertical cylinder part of radius `r` at frame point (a, c).
+    pub fn round(
+        &self,
+        kind: Kind,
+        at: (f32, f32),
+        r: f32,
+        (z0, z1): (f32, f32),
+        material: Material,
+        porosity: f32,
+    ) -> Part {
+        let (cx, cy) = self.xy(at);
+        let foot = Footprint::Circle { cx, cy, r };
+        (kind, self.prim(foot, (z0, z1), material, porosity))
     }
-    let outer = edge + side * pave;
-    // Street furniture on the pavement: trees and poles.
-    let tree_gap = rng.random_range(7.0..25.0);
-    let has_trees = rng.random_bool(0.6);
-    let mut u = -50.0 + rng.random_range(0.0..tree_gap);
-    while u < 110.0 {
-        let v = edge + side * (pave - 0.8).max(0.5);
-        if has_trees && rng.random_bool(0.8) {
-            let trunk_r = rng.random_range(0.12..0.3);
-            let trunk_h = rng.random_range(2.0..3.5);
-            b.add_static(cylinder(
-                &g,
-                (u, v),
-                trunk_r,
-                (-0.1, trunk_h),
-                Material::Bark,
-                0.0,
-            ));
-            let crown_r = rng.random_range(1.2..3.0);
-            let top = trunk_h + rng.random_range(2.0..5.0);
-            let leaf = rng.random_range(0.12..0.3);
-            b.add_static(cylinder(
-                &g,
-                (u, v),
-                crown_r,
-                (trunk_h - 0.5, top),
-                Material::Foliage(leaf),
-                0.35,
-            ));
-            let (x, y) = to_xy(&g, u, v);
-            b.occupy(RotRect {
-                x,
-                y,
-                l: 2.0 * trunk_r,
-                w: 2.0 * trunk_r,
-                yaw: 0.0,
-            });
-        } else if rng.random_bool(0.5) {
-            let r = rng.random_range(0.06..0.15);
-            b.add_static(cylinder(
-                &g,
-                (u, v),
-                r,
-                (-0.1, rng.random_range(3.0..9.0)),
-                Material::Metal(rng.random_range(0.3..0.6)),
-                0.0,
-            ));
-            let (x, y) = to_xy(&g, u, v);
-            b.occupy(RotRect {
-                x,
-                y,
-                l: 2.0 * r,
-                w: 2.0 * r,
-                yaw: 0.0,
-            });
-        }
-        u += tree_gap * rng.random_range(0.7..1.3);
-    }
-    // Beyond the pavement: buildings, walls, hedges or open land.
-    let kind = rng.random_range(0..3u8);
-    let mut u = -60.0;
-    while u < 125.0 {
-        let set_back = rng.random_range(0.0..3.0);
-        match (kind, rng.random_range(0..10u8)) {
-            // Buildings.
-            (0, 0..=7) | (1, 0..=3) => {
-                let len = rng.random_range(8.0..28.0);
-                let depth = rng.random_range(8.0..16.0);
-                let height = rng.random_range(4.0..18.0);
-                let facade = rng.random_range(0.12..0.5);
-                b.add_static(road_box(
-                    &g,
-                    (u + len / 2.0, outer + side * (set_back + depth / 2.0)),
-                    (len, depth),
-                    (-0.2, height),
-                    Material::Facade(facade),
-                    0.0,
-                ));
-                u += len + rng.random_range(0.0..8.0);
-            }
-            // Walls and fences.
-            (_, 8) | (1, 4..=5) => {
-                let len = rng.random_range(5.0..30.0);
-                let height = rng.random_range(0.8..2.5);
-                b.add_static(road_box(
-                    &g,
-                    (u + len / 2.0, outer + side * (set_back + 0.2)),
-                    (len, 0.3),
-                    (-0.1, height),
-                    Material::Facade(rng.random_range(0.15..0.45)),
-                    0.0,
-                ));
-                u += len + rng.random_range(0.0..4.0);
-            }
-            // Hedges and bushes.
-            (_, 0..=8) => {
-                let len = rng.random_range(3.0..20.0);
-                let depth = rng.random_range(0.8..3.0);
-                let height = rng.random_range(0.5..2.2);
-                b.add_static(road_box(
-                    &g,
-                    (u + len / 2.0, outer + side * (set_back + depth / 2.0)),
-                    (len, depth),
-                    (-0.1, height),
-                    Material::Foliage(rng.random_range(0.12..0.3)),
-                    0.25,
-                ));
-                u += len + rng.random_range(0.0..6.0);
-            }
-            // Open land.
-            _ => u += rng.random_range(5.0..20.0),
+
+    fn prim(
+        &self,
+        foot: Footprint,
+        (z0, z1): (f32, f32),
+        material: Material,
+        porosity: f32,
+    ) -> Prim {
+        Prim {
+            foot,
+            zmin: self.base + z0.min(z1),
+            zmax: self.base + z0.max(z1),
+            material,
+            owner: Owner::Static,
+            porosity,
         }
     }
 }
@@ -514,7 +587,8 @@ fn road_users(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, lay: &Layout) {
         let (u, v) = if rng.random_bool(0.85) {
             (
                 rng.random_range(-15.0..55.0),
-                edge + side * rng.random_range(0.4..pave.max(0.5)),
+                // Inside the pavement, clear of the frontage beyond it.
+                edge + side * rng.random_range(0.4..(pave - 0.7).max(0.5)),
             )
         } else {
             (
@@ -535,12 +609,11 @@ fn road_users(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, lay: &Layout) {
     }
 }
 
-/// Samples one scene.
+/// Samples one scene: the road, its users, then the street around them.
 pub fn sample(rng: &mut ChaCha8Rng, sensor_height: f32) -> Scene {
     let (ground, layout) = sample_ground(rng, sensor_height);
     let mut b = SceneBuilder::new(ground);
-    background(&mut b, rng, &layout, -1.0);
-    background(&mut b, rng, &layout, 1.0);
     road_users(&mut b, rng, &layout);
+    super::district::street(&mut b, rng, &layout);
     b.finish()
 }

@@ -1,5 +1,5 @@
 //! The prisms of a road user, inside its label box: a car is four wheels, a painted
-//! body, a glass cabin and a roof panel; a van a tall body with a windscreen; a
+//! body, a glass cabin with seats seen through it and a roof panel; a van a tall body with a windscreen; a
 //! pedestrian two legs, a torso and a head; a cyclist a (porous) bicycle and a rider.
 
 use super::SimClass;
@@ -67,8 +67,12 @@ pub fn shape(rng: &mut ChaCha8Rng, class: SimClass, b: &Box3d, owner: Owner) -> 
                 let belt = 0.58 * h;
                 parts.push(part(0.0, 0.0, l, w, 0.25, belt, Material::Paint(body)));
                 let mut cabin = part(-0.06 * l, 0.0, 0.5 * l, w - 0.14, belt, h, Material::Glass);
-                cabin.porosity = 0.25;
+                cabin.porosity = 0.4;
                 parts.push(cabin);
+                // Seat backs and headrests, seen through the windows.
+                let seats = Material::Cloth(rng.random_range(0.08..0.3));
+                let top = belt + 0.55 * (h - belt);
+                parts.push(part(-0.08 * l, 0.0, 0.36 * l, w - 0.5, belt, top, seats));
                 // The roof panel: paint over the middle of the cabin.
                 parts.push(part(
                     -0.08 * l,

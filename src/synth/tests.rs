@@ -111,12 +111,22 @@ fn frames_are_plausible_like_kitti() {
         for p in &f.points {
             assert!(p.is_finite() && (0.0..=1.0).contains(&p.r), "{p:?}");
             let r = (p.x * p.x + p.y * p.y + p.z * p.z).sqrt();
-            assert!(r <= cfg.max_range + 0.1, "{p:?} at {r} m");
+            assert!(r <= cfg.range() + 0.1, "{p:?} at {r} m");
         }
         // The road: the most common height near the car is the road's (as in KITTI,
         // where 33–75 % of the points within 15 m are road), and nearly every low point
-        // lies on it.
-        let near: Vec<&Point> = f.points.iter().filter(|p| p.x.hypot(p.y) < 15.0).collect();
+        // lies on it. Counted over the background (a van alongside can fill half the
+        // frame's near points by itself).
+        let on_object = |p: &Point| {
+            f.objects
+                .iter()
+                .any(|o| points_in(&o.box3d, std::slice::from_ref(p), 0.05) > 0)
+        };
+        let near: Vec<&Point> = f
+            .points
+            .iter()
+            .filter(|p| p.x.hypot(p.y) < 15.0 && !on_object(p))
+            .collect();
         let mut bins = [0usize; 64];
         for p in &near {
             bins[((p.z + 4.0) * 10.0).clamp(0.0, 63.0) as usize] += 1;
@@ -182,16 +192,8 @@ fn sizes_follow_kitti_statistics() {
 
 fn flat_ground() -> Ground {
     Ground {
-        z0: -1.73,
-        gx: 0.0,
-        gy: 0.0,
-        bump: 0.0,
-        phase: [0.0; 2],
-        heading: 0.0,
-        lines: vec![],
-        road: (-5.0, 5.0),
         asphalt: 0.2,
-        terrain: 0.25,
+        ..Ground::flat((-5.0, 5.0))
     }
 }
 
@@ -311,11 +313,11 @@ fn bad_settings_are_rejected() {
             ..ok.clone()
         },
         SynthConfig {
-            azimuth_step_deg: 0.0,
+            azimuth_step_deg: Some(0.0),
             ..ok.clone()
         },
         SynthConfig {
-            azimuth_step_deg: f32::NAN,
+            azimuth_step_deg: Some(f32::NAN),
             ..ok.clone()
         },
         SynthConfig {
@@ -323,7 +325,7 @@ fn bad_settings_are_rejected() {
             ..ok.clone()
         },
         SynthConfig {
-            max_range: -1.0,
+            max_range: Some(-1.0),
             ..ok.clone()
         },
     ] {

@@ -59,8 +59,13 @@ pub enum Material {
     Foliage(f32),
     /// Metal poles and signs.
     Metal(f32),
-    /// Tree bark.
+    /// Tree bark and wooden posts.
     Bark,
+    /// Plastic and painted boxes: bins, kiosks, portable toilets.
+    Plastic(f32),
+    /// Retro-reflective sheeting (sign faces, plates, reflectors): bright at any
+    /// incidence.
+    Retro,
     /// Concrete kerbs and pavements.
     Concrete(f32),
     /// The recording vehicle itself: blocks rays, never returns a point.
@@ -93,7 +98,9 @@ pub struct Prim {
     pub porosity: f32,
 }
 
-/// The road surface: `z = z0 + gx·x + gy·y` plus gentle bumps, with painted lane lines.
+/// The road surface: a sloped plane `z = z0 + gx·x + gy·y`, a cambered cross-section
+/// (falling away from the crown towards the road edges), a vertical curve along the road,
+/// and gentle bumps; with painted lane lines.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Ground {
     /// Height at the sensor's foot (about −1.73 m).
@@ -116,6 +123,12 @@ pub struct Ground {
     pub asphalt: f32,
     /// Off-road terrain base reflectance.
     pub terrain: f32,
+    /// Cross-fall of the road from its crown towards each edge (m per m, about 0.02).
+    pub camber: f32,
+    /// Lateral offset of the crown (road coordinates).
+    pub crown: f32,
+    /// Vertical curvature along the road (1/m): `z += grade_curve · u² / 2`.
+    pub grade_curve: f32,
 }
 
 impl Ground {
@@ -124,25 +137,69 @@ impl Ground {
         self.z0 + self.gx * x + self.gy * y
     }
 
+    /// Height of the smooth surface at (x, y): the plane, the camber and the vertical
+    /// curve (no bumps). Zero offset at the sensor's foot.
+    pub fn base_z(&self, x: f32, y: f32) -> f32 {
+        self.plane_z(x, y) + self.relief(x, y)
+    }
+
+    /// Height of the camber and the vertical curve above the plane at (x, y).
+    pub fn relief(&self, x: f32, y: f32) -> f32 {
+        self.relief_with(x, y, self.heading.sin_cos())
+    }
+
+    /// [`Self::relief`] given the heading's `(sin, cos)`.
+    pub fn relief_with(&self, x: f32, y: f32, (s, c): (f32, f32)) -> f32 {
+        let (u, v) = (c * x + s * y, -s * x + c * y);
+        let v = v.clamp(self.road.0, self.road.1);
+        -self.camber * ((v - self.crown).abs() - self.crown.abs()) + 0.5 * self.grade_curve * u * u
+    }
+
+    /// Height of the surface above the plane at (x, y) (relief and bumps), given the
+    /// heading's `(sin, cos)` (the ray caster computes it once a scan).
+    pub fn offset_with(&self, x: f32, y: f32, heading: (f32, f32)) -> f32 {
+        let relief = self.relief_with(x, y, heading);
+        if self.bump == 0.0 {
+            relief
+        } else {
+            relief + self.bump_at(x, y)
+        }
+    }
+
     /// Height of the surface including bumps.
     pub fn height(&self, x: f32, y: f32) -> f32 {
-        self.plane_z(x, y) + self.bump_at(x, y)
+        self.base_z(x, y) + self.bump_at(x, y)
+    }
+
+    /// A flat, level road 1.73 m below the sensor (for tests).
+    #[cfg(test)]
+    pub fn flat(road: (f32, f32)) -> Ground {
+        Ground {
+            z0: -1.73,
+            gx: 0.0,
+            gy: 0.0,
+            bump: 0.0,
+            phase: [0.0; 2],
+            heading: 0.0,
+            lines: vec![],
+            road,
+            asphalt: 0.3,
+            terrain: 0.25,
+            camber: 0.0,
+            crown: 0.0,
+            grade_curve: 0.0,
+        }
     }
 
     /// Height of the bumps above the plane at (x, y).
     pub fn bump_at(&self, x: f32, y: f32) -> f32 {
-        self.bump * (0.21 * x + self.phase[0]).sin() * (0.17 * y + self.phase[1]).sin()
+        self.bump * fast_sin(0.21 * x + self.phase[0]) * fast_sin(0.17 * y + self.phase[1])
     }
 
-    /// Road-aligned coordinates (along, lateral) of a point.
-    pub fn road_coords(&self, x: f32, y: f32) -> (f32, f32) {
-        let (s, c) = self.heading.sin_cos();
-        (c * x + s * y, -s * x + c * y)
-    }
-
-    /// Base reflectance of the surface at (x, y): asphalt, painted lines or terrain.
-    pub fn reflectance(&self, x: f32, y: f32) -> f32 {
-        let (u, v) = self.road_coords(x, y);
+    /// Base reflectance of the surface at (x, y): asphalt, painted lines or terrain,
+    /// given the heading's `(sin, cos)` (the ray caster computes it once a scan).
+    pub fn reflectance_with(&self, x: f32, y: f32, (s, c): (f32, f32)) -> f32 {
+        let (u, v) = (c * x + s * y, -s * x + c * y);
         if v < self.road.0 || v > self.road.1 {
             return self.terrain;
         }
@@ -153,6 +210,17 @@ impl Ground {
         }
         self.asphalt
     }
+}
+
+/// A sine good to about 0.001 (parabolic approximation with one refinement), for the
+/// road's bumps, which the ray caster evaluates for every ray that meets the road.
+fn fast_sin(x: f32) -> f32 {
+    use std::f32::consts::{PI, TAU};
+    let k = x * (1.0 / TAU);
+    // Round to the nearest turn by truncation (a plain conversion, no libm call).
+    let x = x - TAU * ((k + 0.5f32.copysign(k)) as i32 as f32);
+    let y = 4.0 / PI * x - 4.0 / (PI * PI) * x * x.abs();
+    0.225 * (y * y.abs() - y) + y
 }
 
 /// Everything a scan sees.

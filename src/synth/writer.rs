@@ -176,9 +176,12 @@ pub fn write_split(out: &Path, train: &[usize], val: &[usize]) -> Result<(), Syn
 #[derive(serde::Serialize)]
 struct LidarManifest<'a> {
     model: &'a str,
+    sensor: &'a str,
     beams: usize,
     elevations_deg: &'a [f32],
+    azimuth_step_deg: f32,
     columns: usize,
+    max_range: f32,
     min_range: f32,
 }
 
@@ -213,10 +216,13 @@ pub fn write_manifest(
         version: env!("CARGO_PKG_VERSION"),
         config: cfg,
         lidar: LidarManifest {
-            model: "simulated Velodyne HDL-64E",
+            model: &format!("simulated {}", cfg.sensor.model()),
+            sensor: cfg.sensor.name(),
             beams: lidar.elevations_deg.len(),
             elevations_deg: &lidar.elevations_deg,
+            azimuth_step_deg: lidar.azimuth_step_deg,
             columns: lidar.columns(),
+            max_range: lidar.max_range,
             min_range: lidar.min_range,
         },
         image_size: [IMAGE_SIZE.0, IMAGE_SIZE.1],

@@ -87,6 +87,10 @@ pub struct Sample {
     pub boxes: Vec<GtBox>,
     /// `DontCare` footprints (current frame): no target, no penalty inside.
     pub ignore: Vec<RotRect>,
+    /// `DontCare` regions that exist only in the camera image (real KITTI: a 2D box,
+    /// no 3D extent), `[left, top, right, bottom]` pixels: a place whose centre at
+    /// [`kitti::BEV_PROBE_Z`] projects inside one is not labelled ([`Sample::labelled_at`]).
+    pub dontcare_px: Vec<[f32; 4]>,
     /// Where the labels are valid, in the frame as recorded: `Some` for real KITTI frames
     /// (labels exist only inside the camera's view), `None` for simulator output
     /// (labelled everywhere).
@@ -97,13 +101,23 @@ pub struct Sample {
 
 impl Sample {
     /// Whether the place `(x, y)` of the current (augmented) frame is labelled: inside
-    /// the camera's view where the frame has one.
+    /// the camera's view where the frame has one, and not seen through one of its
+    /// image-only `DontCare` boxes ([`Sample::dontcare_px`]).
     pub fn labelled_at(&self, x: f32, y: f32) -> bool {
         match &self.fov {
             None => true,
             Some(fov) => {
                 let (x0, y0) = self.view.invert(x, y);
-                fov.contains_bev(x0, y0)
+                if !fov.contains_bev(x0, y0) {
+                    return false;
+                }
+                let probe = [f64::from(x0), f64::from(y0), kitti::BEV_PROBE_Z];
+                !fov.project(probe).is_some_and(|[u, v]| {
+                    let (u, v) = (u as f32, v as f32);
+                    self.dontcare_px
+                        .iter()
+                        .any(|&[l, t, r, b]| (l..=r).contains(&u) && (t..=b).contains(&v))
+                })
             }
         }
     }
@@ -261,6 +275,7 @@ impl FrameSource {
             .map_err(|e| frame_err(label_path.clone(), e.to_string()))?;
         let mut boxes = Vec::new();
         let mut ignore = Vec::new();
+        let mut dontcare_px = Vec::new();
         let camera = self.fov == FovMode::Camera;
         let mut fov = None;
         if camera
@@ -274,6 +289,11 @@ impl FrameSource {
             for label in &labels {
                 let rect = kitti::label_to_box(label, &calib).bev();
                 if !rect.is_valid() {
+                    // KITTI's DontCare: an image box only (dimensions -1).
+                    let [l, t, r, b] = label.bbox;
+                    if label.kind == "DontCare" && r > l && b > t {
+                        dontcare_px.push(label.bbox);
+                    }
                     continue;
                 }
                 if label.kind == "DontCare" {
@@ -295,6 +315,7 @@ impl FrameSource {
             points,
             boxes,
             ignore,
+            dontcare_px,
             fov,
             view: View::IDENTITY,
         })

@@ -107,11 +107,31 @@ pub fn best_anchor(meta: &ModelMeta, w: f32, l: f32) -> Option<(usize, usize, f3
     best
 }
 
+/// Every `(head, anchor, iou)` for a `w × l` box, best fitting first (ties keep the
+/// heads' order).
+pub fn ranked_anchors(meta: &ModelMeta, w: f32, l: f32) -> Vec<(usize, usize, f32)> {
+    let mut all: Vec<(usize, usize, f32)> = meta
+        .heads
+        .iter()
+        .enumerate()
+        .flat_map(|(h, head)| {
+            head.anchors
+                .iter()
+                .enumerate()
+                .map(move |(a, anchor)| (h, a, size_iou(anchor, w, l)))
+        })
+        .collect();
+    all.sort_by(|x, y| y.2.total_cmp(&x.2));
+    all
+}
+
 /// Writes the targets of batch item `item` for `boxes` into `heads` (one per `meta.heads`,
-/// from [`HeadBatch::for_head`]). Each box goes to its best anchor over all heads; other
-/// anchors whose size IoU exceeds `ignore_iou` (when `Some`) are excluded from the no-object
-/// term at the box's cell. Returns how many boxes got a target (the rest fall outside the
-/// grid).
+/// from [`HeadBatch::for_head`]). Each box goes to its best anchor over all heads; when
+/// an earlier box of the same frame already holds that anchor at that cell (two
+/// pedestrians side by side), it takes the next best free one, so no box overwrites
+/// another. Other anchors whose size IoU exceeds `ignore_iou` (when `Some`) are excluded
+/// from the no-object term at the box's cell. Returns how many boxes got a target (the
+/// rest fall outside the grid or find no free anchor).
 pub fn write_targets(
     meta: &ModelMeta,
     boxes: &[GtBox],
@@ -124,26 +144,26 @@ pub fn write_targets(
         if gt.class >= meta.classes.len() {
             continue;
         }
-        let Some((bh, ba, _)) = best_anchor(meta, gt.rect.w, gt.rect.l) else {
+        let ranked = ranked_anchors(meta, gt.rect.w, gt.rect.l);
+        let Some((bh, ba, c)) = ranked.iter().find_map(|&(h, a, _)| {
+            let c = erpn::encode_box(meta, h, a, &gt.rect)?;
+            let t = &heads[h];
+            (t.obj[t.cell(item, a, c.i, c.j)] == 0.0).then_some((h, a, c))
+        }) else {
             continue;
         };
         if let Some(thr) = ignore_iou {
-            for (h, head) in meta.heads.iter().enumerate() {
-                for (a, anchor) in head.anchors.iter().enumerate() {
-                    if (h, a) == (bh, ba) || size_iou(anchor, gt.rect.w, gt.rect.l) <= thr {
-                        continue;
-                    }
-                    if let Some(c) = erpn::encode_box(meta, h, a, &gt.rect) {
-                        let t = &mut heads[h];
-                        let idx = t.cell(item, a, c.i, c.j);
-                        t.noobj[idx] = 0.0;
-                    }
+            for &(h, a, iou) in &ranked {
+                if (h, a) == (bh, ba) || iou <= thr {
+                    continue;
+                }
+                if let Some(c) = erpn::encode_box(meta, h, a, &gt.rect) {
+                    let t = &mut heads[h];
+                    let idx = t.cell(item, a, c.i, c.j);
+                    t.noobj[idx] = 0.0;
                 }
             }
         }
-        let Some(c) = erpn::encode_box(meta, bh, ba, &gt.rect) else {
-            continue;
-        };
         let t = &mut heads[bh];
         let idx = t.cell(item, ba, c.i, c.j);
         t.obj[idx] = 1.0;

@@ -187,6 +187,13 @@ fn best_anchor_spans_both_heads_and_ignore_masks_others() {
         ..gt
     };
     assert_eq!(targets::write_targets(&m, &[far], None, &mut heads, 0), 0);
+    // Two cars at one cell: the second takes the next best free anchor, none is lost.
+    let mut heads: Vec<HeadBatch> = (0..2).map(|h| HeadBatch::for_head(&m, h, 1)).collect();
+    assert_eq!(
+        targets::write_targets(&m, &[gt, gt], Some(0.5), &mut heads, 0),
+        2
+    );
+    assert_eq!((heads[0].objects(), heads[1].objects()), (1, 1));
 }
 
 #[test]
@@ -240,20 +247,23 @@ fn loader_is_deterministic_and_complete() {
 fn real_frames_leave_the_unlabelled_area_out_of_the_loss() {
     let m = meta();
     let src = FrameSource::open(Path::new(KITTI), None, &m).unwrap();
-    // 000016 has 16 DontCare boxes and cars in the camera's view.
+    // 000016 has 16 DontCare boxes (image boxes only, as KITTI's are) and cars in the
+    // camera's view.
     let k = src.ids().iter().position(|id| id == "000016").unwrap();
     let s = src.load(k).unwrap();
     assert!(
-        s.fov.is_some() && s.ignore.len() >= 10,
+        s.fov.is_some() && s.dontcare_px.len() >= 10,
         "{:?}",
-        s.ignore.len()
+        s.dontcare_px.len()
     );
     let mut builder = BatchBuilder::new(&m, Some(0.5));
     let batch = builder.build(std::slice::from_ref(&s));
     let t = &batch.heads[1];
     let (res_x, res_y) = (m.bev.res_x() * 16.0, m.bev.res_y() * 16.0);
     let r = &m.bev.region;
-    let mut seen = [0usize; 2];
+    let fov = s.fov.as_ref().unwrap();
+    // Cells outside the view; inside it but behind a DontCare box; labelled.
+    let mut seen = [0usize; 3];
     for i in 0..t.h {
         for j in 0..t.w {
             let x = r.x_max - (i as f32 + 0.5) * res_x;
@@ -261,21 +271,22 @@ fn real_frames_leave_the_unlabelled_area_out_of_the_loss() {
             let inside = s.labelled_at(x, y);
             let noobj = t.noobj[t.cell(0, 0, i, j)];
             if !inside {
-                assert_eq!(noobj, 0.0, "cell {i},{j} outside the view is penalised");
-                seen[0] += 1;
+                assert_eq!(noobj, 0.0, "cell {i},{j} outside the labels is penalised");
+                seen[usize::from(fov.contains_bev(x, y))] += 1;
             } else if !s.ignore.iter().any(|d| augment::inside(d, x, y, res_x)) {
-                seen[1] += 1;
+                seen[2] += 1;
             }
         }
     }
-    // Both kinds of cell exist, and every object keeps its target.
-    assert!(seen[0] > 100 && seen[1] > 50, "{seen:?}");
+    // Every kind of cell exists, and every object keeps its target.
+    assert!(seen[0] > 100 && seen[1] > 0 && seen[2] > 50, "{seen:?}");
     let objects: usize = batch.heads.iter().map(HeadBatch::objects).sum();
     assert_eq!(objects, batch.gt[0].len());
     // Simulator-style frames (no view) are penalised everywhere outside objects.
     let mut plain = s.clone();
     plain.fov = None;
     plain.ignore.clear();
+    plain.dontcare_px.clear();
     let b = builder.build(&[plain]);
     let zeros = b.heads[1].noobj.iter().filter(|&&v| v == 0.0).count();
     assert!(zeros < 20, "{zeros}");

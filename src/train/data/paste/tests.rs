@@ -71,6 +71,7 @@ fn sample(points: Vec<Point>) -> Sample {
         points,
         boxes: Vec::new(),
         ignore: Vec::new(),
+        dontcare_px: Vec::new(),
         fov: None,
         view: View::IDENTITY,
     }

@@ -1,0 +1,187 @@
+//! How a surface answers a laser pulse: its reflectance by material and incidence
+//! angle, and whether an echo comes back at all.
+//!
+//! - Matte surfaces (walls, road, foliage, cloth) are Lambertian-like: the reported
+//!   reflectance is the albedo times `0.4 + 0.6·cos θ` (θ the angle of incidence).
+//! - Retro-reflective sheeting (sign faces, number plates, reflectors) sends the pulse
+//!   back towards the sensor whatever the angle, so it reads bright (≈ 0.9) until very
+//!   grazing incidence.
+//! - Glossy car paint behaves like matte paint, except that dark paint at grazing
+//!   incidence mirrors the pulse away: the darker and the more grazing, the likelier
+//!   the return is lost.
+//! - Glass (windows, windscreens) mostly transmits (the prim's porosity) or mirrors the
+//!   pulse away; only a few rays give a weak echo, and a pane seen head-on gives a
+//!   bright specular one.
+//!
+//! On top, every echo is weakened by range (`1 / (1 + (r / 40 m)²)`) and lost when it
+//! falls below a random detection threshold, and a fixed fraction of returns is lost at
+//! random (the sensor's dropouts).
+
+use super::world::{Footprint, Material, Prim};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+/// How a surface reflects.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Surface {
+    /// Lambertian-like with the given albedo.
+    Matte(f32),
+    /// Glossy car paint with the given albedo.
+    Paint(f32),
+    /// Retro-reflective sheeting.
+    Retro,
+    /// Glass.
+    Glass,
+    /// Never returns (the recording car itself).
+    Dark,
+}
+
+/// Below this albedo, paint mirrors grazing pulses away.
+const DARK_PAINT: f32 = 0.2;
+/// Below this cos θ, incidence on paint counts as grazing.
+const GRAZING: f32 = 0.4;
+/// Above this cos θ, glass seen head-on returns a specular echo.
+const HEAD_ON: f32 = 0.9995;
+/// Fraction of the non-transmitted pulses on glass that still give a (weak) echo.
+const GLASS_ECHO: f32 = 0.2;
+/// Range at which the echo strength has halved, metres.
+const HALF_RANGE: f32 = 40.0;
+/// Largest random detection threshold on the range-weakened echo.
+const THRESHOLD: f32 = 0.012;
+
+/// The surface a ray hits on `prim`: `axis0` when it entered through one of the faces
+/// across the prism's heading (front or back of a rectangle), `local` the hit in the
+/// prism's frame (along, across, height above its bottom).
+pub fn surface(prim: &Prim, axis0: bool, local: [f32; 3]) -> Surface {
+    match prim.material {
+        Material::Paint(base) => {
+            if let (Footprint::Rect { hw, .. }, true) = (prim.foot, axis0) {
+                let [_, across, up] = local;
+                if across.abs() < 0.27 && (0.12..0.3).contains(&up) {
+                    return Surface::Retro; // number plate
+                }
+                if across.abs() > hw - 0.35 && (0.3..0.5).contains(&up) {
+                    return Surface::Matte(0.8); // lamps
+                }
+            }
+            Surface::Paint(base)
+        }
+        Material::Glass => Surface::Glass,
+        Material::Rubber => Surface::Matte(0.04),
+        Material::Cloth(b) | Material::Facade(b) | Material::Foliage(b) => Surface::Matte(b),
+        Material::Metal(b) | Material::Concrete(b) | Material::Plastic(b) => Surface::Matte(b),
+        Material::Bike => {
+            if (0.35..0.45).contains(&local[2]) {
+                Surface::Retro
+            } else {
+                Surface::Matte(0.35)
+            }
+        }
+        Material::Bark => Surface::Matte(0.25),
+        Material::Retro => {
+            if axis0 {
+                Surface::Retro
+            } else {
+                Surface::Matte(0.4)
+            }
+        }
+        Material::Ego => Surface::Dark,
+    }
+}
+
+/// Reported reflectance of `surface` at incidence `cos_inc` before range effects, or
+/// `None` when the pulse is mirrored away (draws from `rng` for glass and paint).
+pub fn reflect(surface: Surface, cos_inc: f32, rng: &mut ChaCha8Rng) -> Option<f32> {
+    let cos_inc = cos_inc.clamp(0.0, 1.0);
+    let lambert = |albedo: f32| albedo * (0.4 + 0.6 * cos_inc);
+    match surface {
+        Surface::Matte(a) => Some(lambert(a)),
+        Surface::Paint(a) => {
+            if a < DARK_PAINT && cos_inc < GRAZING {
+                let lost = (1.0 - cos_inc / GRAZING) * (1.0 - a / DARK_PAINT);
+                if rng.random::<f32>() < lost {
+                    return None;
+                }
+            }
+            Some(lambert(a))
+        }
+        Surface::Retro => Some(if cos_inc > 0.15 {
+            0.9 + 0.08 * cos_inc
+        } else {
+            lambert(0.5)
+        }),
+        Surface::Glass => {
+            if cos_inc > HEAD_ON {
+                Some(0.45)
+            } else if rng.random::<f32>() < GLASS_ECHO {
+                Some(0.04 + 0.04 * cos_inc)
+            } else {
+                None
+            }
+        }
+        Surface::Dark => None,
+    }
+}
+
+/// The echo of a hit: the reflectance written to the frame, or `None` when it is lost
+/// (random dropout, or too weak at this range). Draws from `rng`.
+pub fn echo(
+    reflectance: f32,
+    range: f32,
+    max_range: f32,
+    dropout: f32,
+    rng: &mut ChaCha8Rng,
+) -> Option<f32> {
+    let signal = reflectance / (1.0 + (range / HALF_RANGE).powi(2));
+    let u: f32 = rng.random();
+    let threshold = rng.random::<f32>() * THRESHOLD;
+    if u < dropout || signal < threshold {
+        return None;
+    }
+    let rn: f32 = StandardNormal.sample(rng);
+    Some((reflectance * (1.0 - 0.2 * range / max_range) + 0.025 * rn).clamp(0.0, 1.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn matte_falls_off_with_incidence_and_retro_does_not() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let head_on = reflect(Surface::Matte(0.4), 1.0, &mut rng).unwrap();
+        let grazing = reflect(Surface::Matte(0.4), 0.1, &mut rng).unwrap();
+        assert!(
+            (head_on - 0.4).abs() < 1e-6 && grazing < 0.2,
+            "{head_on} {grazing}"
+        );
+        let r1 = reflect(Surface::Retro, 1.0, &mut rng).unwrap();
+        let r2 = reflect(Surface::Retro, 0.3, &mut rng).unwrap();
+        assert!(r1 > 0.9 && r2 > 0.9);
+    }
+
+    #[test]
+    fn dark_paint_at_grazing_incidence_loses_returns() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let kept = |a: f32, c: f32, rng: &mut ChaCha8Rng| {
+            (0..1000)
+                .filter(|_| reflect(Surface::Paint(a), c, rng).is_some())
+                .count()
+        };
+        assert_eq!(kept(0.05, 0.9, &mut rng), 1000);
+        assert_eq!(kept(0.7, 0.1, &mut rng), 1000);
+        assert!(kept(0.05, 0.1, &mut rng) < 500);
+    }
+
+    #[test]
+    fn glass_mostly_gives_nothing() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let echoes = (0..1000)
+            .filter(|_| reflect(Surface::Glass, 0.6, &mut rng).is_some())
+            .count();
+        assert!((100..300).contains(&echoes), "{echoes}");
+        assert!(reflect(Surface::Glass, 0.9999, &mut rng).is_some());
+    }
+}
