@@ -17,17 +17,21 @@
 //! | 2 | [`kitti`] | KITTI labels, calibration and dataset layout |
 //! | 2 | [`bev`] | points → `[3, rows, cols]` tensor (scalar and SIMD) |
 //! | 2 | [`erpn`] | head tensors → boxes → NMS → 3D |
-//! | 3 | [`engine`] | ONNX Runtime sessions and inference workers |
-//! | 4 | [`pipeline`] | one frame end to end, with stage timings |
+//! | 3 | [`engine`] | the inference seam ([`engine::Backend`]), ONNX Runtime sessions, a deterministic fake, inference workers |
+//! | 4 | [`detector`] | the one way from points to detections: BEV → backend → decode |
 //! | 4 | [`render`] | BEV and camera pictures with boxes |
 //! | 4 | [`synth`] | simulated LiDAR street scenes (HDL-64E, HDL-32E, VLP-32C, VLP-16) in KITTI format |
-//! | 5 | [`metrics`] | Prometheus registry |
-//! | 5 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the thesis's tables, PR curves |
-//! | 6 | [`http`] | axum REST API |
-//! | 6 | [`grpc`] | tonic gRPC API: unary, bidirectional stream, health, reflection |
-//! | 6 | `train` | Burn network, loss, trainer and exporter (feature `train`) |
+//! | 5 | [`pipeline`] | one served frame end to end, with stage timings; records every outcome |
+//! | 6 | [`metrics`] | Prometheus registry |
+//! | 6 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the thesis's tables, PR curves |
+//! | 7 | [`http`] | axum REST API |
+//! | 7 | [`grpc`] | tonic gRPC API: unary, bidirectional stream, health, reflection |
+//! | 7 | `train` | Burn network, loss, trainer and exporter (feature `train`) |
+//! | 8 | [`service`] | the served stack from one config: engine, metrics, pipeline, HTTP and gRPC |
 //!
 //! The `cyolo` binary (`src/main.rs`, `src/cli/`) is a thin layer of commands over these.
+
+#![warn(missing_docs)]
 
 pub mod geometry;
 pub mod model;
@@ -40,9 +44,11 @@ pub mod kitti;
 
 pub mod engine;
 
-pub mod pipeline;
+pub mod detector;
 pub mod render;
 pub mod synth;
+
+pub mod pipeline;
 
 pub mod eval;
 pub mod metrics;
@@ -51,3 +57,5 @@ pub mod grpc;
 pub mod http;
 #[cfg(feature = "train")]
 pub mod train;
+
+pub mod service;

@@ -18,7 +18,7 @@
 //! | `cyolo_batch_size` | histogram | |
 //! | `cyolo_model_info` | gauge (= 1) | `name`, `version`, `device`, `trained` |
 
-use crate::pipeline::{FrameOutput, STAGES};
+use crate::pipeline::{ErrorKind, FrameOutput, OutcomeSink, PipelineError, STAGES, Transport};
 use prometheus::{
     Encoder, Gauge, Histogram, HistogramOpts, HistogramVec, IntCounter, IntCounterVec, IntGauge,
     IntGaugeVec, Opts, Registry, TextEncoder,
@@ -185,7 +185,8 @@ impl Metrics {
     }
 
     /// Records an answered frame: stage timings, points, detections, outcome `ok`.
-    pub fn record_frame(&self, transport: &str, out: &FrameOutput, elapsed: Duration) {
+    pub fn record_frame(&self, transport: Transport, out: &FrameOutput, elapsed: Duration) {
+        let transport = transport.as_str();
         for (stage, d) in out.timings.stages() {
             self.stage
                 .with_label_values(&[stage])
@@ -207,7 +208,8 @@ impl Metrics {
     }
 
     /// Records a failed request of error kind `kind`.
-    pub fn record_error(&self, transport: &str, kind: &str, elapsed: Duration) {
+    pub fn record_error(&self, transport: Transport, kind: ErrorKind, elapsed: Duration) {
+        let (transport, kind) = (transport.as_str(), kind.as_str());
         self.request
             .with_label_values(&[transport])
             .observe(elapsed.as_secs_f64());
@@ -270,6 +272,20 @@ impl Metrics {
     }
 }
 
+impl OutcomeSink for Metrics {
+    fn record(
+        &self,
+        transport: Transport,
+        outcome: Result<&FrameOutput, &PipelineError>,
+        elapsed: Duration,
+    ) {
+        match outcome {
+            Ok(out) => self.record_frame(transport, out, elapsed),
+            Err(e) => self.record_error(transport, e.kind(), elapsed),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -310,9 +326,13 @@ mod tests {
     fn renders_the_named_series() {
         let m = Metrics::new().unwrap();
         m.set_model_info("m", "1", "cpu", false);
-        m.record_frame("http", &frame(), Duration::from_millis(35));
-        m.record_frame("http", &frame(), Duration::from_millis(35));
-        m.record_error("http", "bad_frame", Duration::from_millis(1));
+        m.record_frame(Transport::Http, &frame(), Duration::from_millis(35));
+        m.record_frame(Transport::Http, &frame(), Duration::from_millis(35));
+        m.record_error(
+            Transport::Http,
+            ErrorKind::BadFrame,
+            Duration::from_millis(1),
+        );
         m.observe_batch(2);
         m.set_queue_depth(3);
         let text = m.render().unwrap();

@@ -32,12 +32,16 @@ pub const BOX_FIELDS: usize = 7;
 /// What is wrong with a model's metadata, or between it and the model's tensors.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum MetaError {
+    /// The model file has no `complex_yolo` metadata entry.
     #[error("model has no `{METADATA_KEY}` entry in its ONNX metadata_props")]
     Missing,
+    /// The entry is not valid JSON of this schema.
     #[error("`{METADATA_KEY}` metadata is not valid JSON for schema {SCHEMA_VERSION}: {0}")]
     Json(String),
+    /// The entry parses but contradicts itself (e.g. an empty grid).
     #[error("`{METADATA_KEY}` metadata is inconsistent: {0}")]
     Invalid(String),
+    /// The model's tensors do not have the names or shapes the entry declares.
     #[error("model tensors do not match its metadata: {0}")]
     Mismatch(String),
 }
@@ -66,11 +70,17 @@ pub struct ModelMeta {
 /// The BEV region Ω (LiDAR frame, metres) and grid.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Region {
+    /// Nearest x (forward), metres.
     pub x_min: f32,
+    /// Farthest x, metres.
     pub x_max: f32,
+    /// Rightmost y (y points left), metres.
     pub y_min: f32,
+    /// Leftmost y, metres.
     pub y_max: f32,
+    /// Lowest z kept (height channel 0 here), metres.
     pub z_min: f32,
+    /// Highest z kept (height channel 1 here), metres.
     pub z_max: f32,
 }
 
@@ -105,6 +115,7 @@ impl Region {
 /// BEV encoding parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BevSpec {
+    /// The region the grid covers.
     pub region: Region,
     /// Grid rows (along x, forward).
     pub rows: usize,
@@ -157,6 +168,7 @@ impl BevSpec {
 /// One class: its name and the fixed height and box-centre z used to lift BEV boxes to 3D.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ClassSpec {
+    /// Class name, as in KITTI labels (`Car`, `Pedestrian`, `Cyclist`).
     pub name: String,
     /// Box height, metres.
     pub height: f32,
@@ -167,7 +179,9 @@ pub struct ClassSpec {
 /// An anchor: width (across the heading) and length (along it), metres.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Anchor {
+    /// Width, metres.
     pub w: f32,
+    /// Length, metres.
     pub l: f32,
 }
 
@@ -178,6 +192,7 @@ pub struct HeadSpec {
     pub output: String,
     /// BEV pixels per head cell.
     pub stride: usize,
+    /// The head's anchors, in channel order.
     pub anchors: Vec<Anchor>,
 }
 
@@ -206,8 +221,11 @@ pub struct Provenance {
     pub trained: bool,
     /// Training data description (e.g. `synth seed=7 frames=4000`).
     pub data: String,
+    /// Epochs trained.
     pub epochs: u32,
+    /// Training seed, when known.
     pub seed: Option<u64>,
+    /// Git revision the weights were exported at.
     pub git_revision: String,
     /// Architecture description (width, parameter count).
     #[serde(default)]

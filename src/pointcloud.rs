@@ -9,7 +9,7 @@
 //! - empty input, a length that is not a multiple of 16, or more points than the
 //!   caller's limit are rejected with a [`FrameError`] that says what is wrong;
 //! - points with any non-finite field (NaN, ±∞) are dropped and counted in
-//!   [`Frame::dropped`].
+//!   [`ParsedFrame::dropped`].
 //!
 //! When the bytes are 4-byte aligned and every point is finite, the returned frame
 //! borrows them (zero-copy, [`Cow::Borrowed`]); otherwise it owns a copy of the finite
@@ -68,14 +68,14 @@ impl Point {
 
 /// A parsed frame: its finite points and how many non-finite ones were dropped.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Frame<'a> {
+pub struct ParsedFrame<'a> {
     /// The finite points, borrowed from the input bytes when possible.
     pub points: Cow<'a, [Point]>,
     /// Points dropped because a field was NaN or infinite.
     pub dropped: usize,
 }
 
-impl Frame<'_> {
+impl ParsedFrame<'_> {
     /// Number of (kept) points.
     pub fn len(&self) -> usize {
         self.points.len()
@@ -92,8 +92,8 @@ impl Frame<'_> {
     }
 
     /// Detaches the frame from the input bytes (copies only when borrowed).
-    pub fn into_owned(self) -> Frame<'static> {
-        Frame {
+    pub fn into_owned(self) -> ParsedFrame<'static> {
+        ParsedFrame {
             points: Cow::Owned(self.points.into_owned()),
             dropped: self.dropped,
         }
@@ -139,14 +139,14 @@ pub enum FrameError {
 ///
 /// Returns a borrowed frame when `bytes` is 4-byte aligned (on a little-endian
 /// target) and every point is finite; otherwise an owned copy of the finite points,
-/// with the non-finite ones counted in [`Frame::dropped`].
+/// with the non-finite ones counted in [`ParsedFrame::dropped`].
 ///
 /// # Errors
 ///
 /// [`FrameError::Empty`] for no bytes, [`FrameError::BadLength`] when the length is
 /// not a multiple of 16, [`FrameError::TooManyPoints`] when it holds more than
 /// `max_points` points (non-finite ones included).
-pub fn parse(bytes: &[u8], max_points: usize) -> Result<Frame<'_>, FrameError> {
+pub fn parse(bytes: &[u8], max_points: usize) -> Result<ParsedFrame<'_>, FrameError> {
     if bytes.is_empty() {
         return Err(FrameError::Empty);
     }
@@ -164,13 +164,13 @@ pub fn parse(bytes: &[u8], max_points: usize) -> Result<Frame<'_>, FrameError> {
     if let Ok(points) = bytemuck::try_cast_slice::<u8, Point>(bytes) {
         let bad = points.iter().filter(|p| !p.is_finite()).count();
         if bad == 0 {
-            return Ok(Frame {
+            return Ok(ParsedFrame {
                 points: Cow::Borrowed(points),
                 dropped: 0,
             });
         }
         let kept: Vec<Point> = points.iter().copied().filter(Point::is_finite).collect();
-        return Ok(Frame {
+        return Ok(ParsedFrame {
             points: Cow::Owned(kept),
             dropped: bad,
         });
@@ -185,7 +185,7 @@ pub fn parse(bytes: &[u8], max_points: usize) -> Result<Frame<'_>, FrameError> {
         }
     }
     let dropped = n - kept.len();
-    Ok(Frame {
+    Ok(ParsedFrame {
         points: Cow::Owned(kept),
         dropped,
     })

@@ -3,59 +3,41 @@
 
 mod common;
 
-use common::{Setup, frame, start_engine};
-use complex_yolo::engine::Engine;
-use complex_yolo::grpc::{self, GrpcConfig, SERVICE_NAME, pb};
+use common::{Server, Setup, frame};
+use complex_yolo::grpc::{GrpcConfig, SERVICE_NAME, pb};
 use complex_yolo::metrics::Metrics;
-use complex_yolo::pipeline::{DetectOptions, Pipeline, PipelineConfig};
+use complex_yolo::pipeline::{DetectOptions, PipelineConfig, Transport};
 use pb::detector_client::DetectorClient;
-use std::net::SocketAddr;
-use std::sync::Arc;
-use std::time::Duration;
-use tokio::sync::{mpsc, oneshot};
-use tokio::task::JoinHandle;
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
 use tokio_stream::StreamExt;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::Code;
 use tonic::transport::Channel;
 
-struct GrpcServer {
-    addr: SocketAddr,
-    engine: Arc<Engine>,
-    pipeline: Arc<Pipeline>,
-    metrics: Arc<Metrics>,
-    shutdown: Option<oneshot::Sender<()>>,
-    handle: Option<JoinHandle<Result<(), grpc::GrpcError>>>,
+/// The served stack (`common::Server`), reached over gRPC.
+struct GrpcServer(Server);
+
+impl std::ops::Deref for GrpcServer {
+    type Target = Server;
+    fn deref(&self) -> &Server {
+        &self.0
+    }
 }
 
 impl GrpcServer {
     async fn start(setup: Setup, config: GrpcConfig) -> GrpcServer {
-        let (engine, metrics) = start_engine(&setup).await;
-        let pipeline = Arc::new(Pipeline::new(engine.clone(), setup.pipeline));
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let addr = listener.local_addr().unwrap();
-        let (tx, rx) = oneshot::channel::<()>();
-        let handle = tokio::spawn(grpc::serve(
-            listener,
-            pipeline.clone(),
-            metrics.clone(),
-            config,
-            async {
-                let _ = rx.await;
-            },
-        ));
-        GrpcServer {
-            addr,
-            engine,
-            pipeline,
-            metrics,
-            shutdown: Some(tx),
-            handle: Some(handle),
-        }
+        GrpcServer(
+            Server::start(Setup {
+                grpc: config,
+                ..setup
+            })
+            .await,
+        )
     }
 
     async fn channel(&self) -> Channel {
-        Channel::from_shared(format!("http://{}", self.addr))
+        Channel::from_shared(format!("http://{}", self.grpc_addr))
             .unwrap()
             .connect()
             .await
@@ -67,16 +49,8 @@ impl GrpcServer {
     }
 
     /// Triggers graceful shutdown and waits for the server to stop.
-    async fn stop(mut self) {
-        if let Some(tx) = self.shutdown.take() {
-            let _ = tx.send(());
-        }
-        let h = self.handle.take().unwrap();
-        tokio::time::timeout(Duration::from_secs(60), h)
-            .await
-            .expect("server stops")
-            .unwrap()
-            .unwrap();
+    async fn stop(self) {
+        self.0.stop().await;
     }
 
     /// Waits up to 10 s for the open-stream gauge to reach `n`.
@@ -158,7 +132,12 @@ async fn unary_detect_answers_a_real_frame_as_the_pipeline_does() {
         score: Some(0.3),
         nms_iou: Some(0.4),
     };
-    let direct = s.pipeline.detect(bytes.into(), opts).await.unwrap();
+    // (Run as an HTTP frame so the gRPC counts below stay the client's.)
+    let direct = s
+        .pipeline
+        .detect(bytes.into(), opts, Transport::Http, Instant::now())
+        .await
+        .unwrap();
     assert_eq!(r.detections.len(), direct.detections.len());
     for (g, d) in r.detections.iter().zip(&direct.detections) {
         assert_eq!(g.class_name, d.class);

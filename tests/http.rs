@@ -1,5 +1,5 @@
-//! The detection service end to end: a real server on port 0, the repository's ONNX
-//! model (random weights) through ONNX Runtime, and real KITTI frames over HTTP.
+//! The detection service end to end: the served stack of `cyolo serve` on port 0, the
+//! shipped ONNX model through ONNX Runtime, and real KITTI frames over HTTP.
 
 mod common;
 

@@ -20,22 +20,23 @@
 //! to stdout as a Markdown table, and with `--json` to a file.
 
 mod grpc;
+mod http;
+mod report;
+mod stages;
+
+use http::{HttpPhase, bench_http};
+use stages::{BevFigures, InferenceFigures, bench_bev, bench_decode, bench_inference};
 
 use super::{DEFAULT_MODEL, EngineArgs, serve};
 use anyhow::{Context, bail};
-use complex_yolo::bev::{self, BevEncoder};
-use complex_yolo::engine::{self, HeadOutput, OnnxModel};
-use complex_yolo::erpn::{self, DecodeParams};
-use complex_yolo::http::{self, HttpConfig};
-use complex_yolo::model::{BevSpec, ModelMeta};
-use complex_yolo::pipeline::PipelineConfig;
+use complex_yolo::bev;
+use complex_yolo::engine::OnnxModel;
+use complex_yolo::grpc::GrpcConfig;
 use complex_yolo::pointcloud::{self, Point};
+use complex_yolo::service::ServiceConfig;
 use serde::Serialize;
-use std::hint::black_box;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The real-time target, frames per second.
 pub const TARGET_FPS: f64 = 30.0;
@@ -81,47 +82,9 @@ pub struct Args {
 }
 
 /// One benchmark frame.
-struct Frame {
+struct BenchFrame {
     bytes: bytes::Bytes,
     points: Vec<Point>,
-}
-
-/// BEV timings at one grid, ms per frame.
-#[derive(Debug, Clone, Serialize)]
-struct BevFigures {
-    grid: &'static str,
-    rows: usize,
-    cols: usize,
-    scalar_ms: f64,
-    fast_ms: f64,
-    memset_ms: f64,
-    /// The fast encoder's tensors equal the scalar reference's, bit for bit.
-    identical: bool,
-    avx2: bool,
-}
-
-/// Bare ONNX Runtime figures, ms.
-#[derive(Debug, Clone, Serialize)]
-struct InferenceFigures {
-    batch1_median_ms: f64,
-    batch1_p99_ms: f64,
-    batch1_runs: usize,
-    batch4_median_ms: f64,
-    batch4_per_frame_ms: f64,
-    batch4_runs: usize,
-}
-
-/// Latencies of one HTTP phase.
-#[derive(Debug, Clone, Serialize)]
-struct HttpPhase {
-    clients: usize,
-    requests: usize,
-    /// Requests not answered 200 (left out of the latencies).
-    failed: usize,
-    p50_ms: f64,
-    p99_ms: f64,
-    mean_ms: f64,
-    frames_per_s: f64,
 }
 
 /// Everything one run measured.
@@ -176,7 +139,7 @@ fn mean(v: &[f64]) -> f64 {
 }
 
 /// Every `*.bin` of `dir`, sorted by name.
-fn load_frames(dir: &Path) -> anyhow::Result<Vec<Frame>> {
+fn load_frames(dir: &Path) -> anyhow::Result<Vec<BenchFrame>> {
     let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("cannot read the frame directory {}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -194,229 +157,12 @@ fn load_frames(dir: &Path) -> anyhow::Result<Vec<Frame>> {
                 .with_context(|| format!("frame {}", p.display()))?
                 .points
                 .into_owned();
-            Ok(Frame {
+            Ok(BenchFrame {
                 bytes: bytes.into(),
                 points,
             })
         })
         .collect()
-}
-
-/// Times the scalar reference, the fast encoder and the memset floor at `spec`.
-fn bench_bev(grid: &'static str, spec: &BevSpec, frames: &[Frame], repeat: usize) -> BevFigures {
-    let mut scalar = BevEncoder::new(spec);
-    let mut fast = BevEncoder::new(spec);
-    let mut reference = vec![0f32; spec.frame_len()];
-    let mut buf = vec![0f32; spec.frame_len()];
-    let mut identical = true;
-    for f in frames {
-        scalar.encode_scalar(&f.points, &mut reference);
-        fast.encode(&f.points, &mut buf);
-        identical &= reference
-            .iter()
-            .zip(&buf)
-            .all(|(a, b)| a.to_bits() == b.to_bits());
-    }
-    let (mut t_scalar, mut t_fast, mut t_memset) = (Vec::new(), Vec::new(), Vec::new());
-    for _ in 0..repeat {
-        for f in frames {
-            let t = Instant::now();
-            black_box(scalar.encode_scalar(black_box(&f.points), &mut reference));
-            t_scalar.push(ms(t.elapsed()));
-            let t = Instant::now();
-            black_box(fast.encode(black_box(&f.points), &mut buf));
-            t_fast.push(ms(t.elapsed()));
-            let t = Instant::now();
-            reference.fill(0.0);
-            black_box(&mut reference);
-            t_memset.push(ms(t.elapsed()));
-        }
-    }
-    BevFigures {
-        grid,
-        rows: spec.rows,
-        cols: spec.cols,
-        scalar_ms: median(&t_scalar),
-        fast_ms: median(&t_fast),
-        memset_ms: median(&t_memset),
-        identical,
-        avx2: fast.uses_avx2(),
-    }
-}
-
-/// Bare inference at batch 1 and 4; returns the figures and each frame's heads.
-fn bench_inference(
-    model: &OnnxModel,
-    frames: &[Frame],
-    iterations: usize,
-) -> anyhow::Result<(InferenceFigures, Vec<Vec<HeadOutput>>)> {
-    let spec = &model.meta().bev;
-    let mut enc = BevEncoder::new(spec);
-    let inputs: Vec<Vec<f32>> = frames
-        .iter()
-        .map(|f| {
-            let mut buf = vec![0f32; spec.frame_len()];
-            enc.encode(&f.points, &mut buf);
-            buf
-        })
-        .collect();
-    let mut batch = Vec::with_capacity(BATCH * spec.frame_len());
-    for i in 0..BATCH {
-        batch.extend_from_slice(&inputs[i % inputs.len()]);
-    }
-    // Warm-up (first runs allocate and pick kernels); keeps every frame's heads.
-    let heads = inputs
-        .iter()
-        .map(|x| model.run(x, 1))
-        .collect::<Result<Vec<_>, _>>()?;
-    model.run(&batch, BATCH)?;
-    let mut t1 = Vec::with_capacity(iterations);
-    for i in 0..iterations {
-        let t = Instant::now();
-        black_box(model.run(&inputs[i % inputs.len()], 1)?);
-        t1.push(ms(t.elapsed()));
-    }
-    let runs4 = (iterations / BATCH).max(3);
-    let mut t4 = Vec::with_capacity(runs4);
-    for _ in 0..runs4 {
-        let t = Instant::now();
-        black_box(model.run(&batch, BATCH)?);
-        t4.push(ms(t.elapsed()));
-    }
-    let b4 = median(&t4);
-    Ok((
-        InferenceFigures {
-            batch1_median_ms: median(&t1),
-            batch1_p99_ms: quantile(&t1, 0.99),
-            batch1_runs: iterations,
-            batch4_median_ms: b4,
-            batch4_per_frame_ms: b4 / BATCH as f64,
-            batch4_runs: runs4,
-        },
-        heads,
-    ))
-}
-
-/// Decode + NMS + lift with the model's default thresholds; (median ms, mean boxes).
-fn bench_decode(meta: &ModelMeta, heads: &[Vec<HeadOutput>], repeat: usize) -> (f64, f64) {
-    let params = DecodeParams::from(meta.defaults);
-    let mut times = Vec::new();
-    let mut boxes = Vec::new();
-    for _ in 0..repeat {
-        for frame in heads {
-            let Some(views) = engine::views(frame, 0) else {
-                continue;
-            };
-            let t = Instant::now();
-            let dets = black_box(erpn::postprocess(meta, &views, &params));
-            times.push(ms(t.elapsed()));
-            boxes.push(dets.len() as f64);
-        }
-    }
-    (median(&times), mean(&boxes))
-}
-
-/// Posts one frame; the latency in ms, or `None` when not answered 200.
-async fn post(client: &reqwest::Client, url: &str, body: bytes::Bytes) -> Option<f64> {
-    let t = Instant::now();
-    let r = client
-        .post(url)
-        .header("content-type", "application/octet-stream")
-        .body(body)
-        .send()
-        .await;
-    match r {
-        Ok(r) if r.status() == 200 => {
-            // Read the whole answer: the latency is until the last byte.
-            r.bytes().await.ok()?;
-            Some(ms(t.elapsed()))
-        }
-        Ok(r) => {
-            let status = r.status();
-            let text = r.text().await.unwrap_or_default();
-            tracing::warn!(%status, body = %text, "request refused");
-            None
-        }
-        Err(e) => {
-            tracing::warn!(error = %e, "request failed");
-            None
-        }
-    }
-}
-
-fn phase(clients: usize, requests: usize, lat: &[f64], wall: Duration) -> HttpPhase {
-    HttpPhase {
-        clients,
-        requests,
-        failed: requests - lat.len(),
-        p50_ms: median(lat),
-        p99_ms: quantile(lat, 0.99),
-        mean_ms: mean(lat),
-        frames_per_s: lat.len() as f64 / wall.as_secs_f64(),
-    }
-}
-
-/// The sequential and the concurrent HTTP phases against a server on 127.0.0.1:0.
-async fn bench_http(
-    state: http::AppState,
-    bodies: Vec<bytes::Bytes>,
-    requests: usize,
-    clients: usize,
-) -> anyhow::Result<(HttpPhase, HttpPhase)> {
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
-        .await
-        .context("cannot listen on 127.0.0.1:0")?;
-    let addr = listener.local_addr()?;
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(http::serve(listener, state, async {
-        let _ = stopped.await;
-    }));
-    let client = reqwest::Client::builder()
-        .timeout(REQUEST_TIMEOUT)
-        .build()
-        .context("HTTP client")?;
-    let url = format!("http://{addr}/v1/detect");
-    for b in &bodies {
-        if post(&client, &url, b.clone()).await.is_none() {
-            bail!("the in-process server does not answer frames (see the log)");
-        }
-    }
-
-    let mut lat = Vec::with_capacity(requests);
-    let t = Instant::now();
-    for i in 0..requests {
-        lat.extend(post(&client, &url, bodies[i % bodies.len()].clone()).await);
-    }
-    let sequential = phase(1, requests, &lat, t.elapsed());
-
-    let next = Arc::new(AtomicUsize::new(0));
-    let bodies = Arc::new(bodies);
-    let t = Instant::now();
-    let tasks: Vec<_> = (0..clients)
-        .map(|_| {
-            let (client, url, next, bodies) =
-                (client.clone(), url.clone(), next.clone(), bodies.clone());
-            tokio::spawn(async move {
-                let mut lat = Vec::new();
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    if i >= requests {
-                        break lat;
-                    }
-                    lat.extend(post(&client, &url, bodies[i % bodies.len()].clone()).await);
-                }
-            })
-        })
-        .collect();
-    let mut lat = Vec::with_capacity(requests);
-    for task in tasks {
-        lat.extend(task.await.context("client task")?);
-    }
-    let concurrent = phase(clients, requests, &lat, t.elapsed());
-
-    let _ = stop.send(());
-    server.await.context("server task")??;
-    Ok((sequential, concurrent))
 }
 
 /// Runs `cyolo bench`.
@@ -460,38 +206,43 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "HTTP: {} sequential requests, then {} clients ...",
         args.requests, args.clients
     );
-    let service = serve::build_service(
-        &args.model,
-        &args.engine,
-        PipelineConfig::default(),
-        HttpConfig::default(),
-        WARMUP_WAIT,
-    )?;
-    if !service.engine.is_ready() {
+    let config = ServiceConfig {
+        grpc: GrpcConfig {
+            stream_window: args.stream_window,
+            ..GrpcConfig::default()
+        },
+        ..ServiceConfig::default()
+    };
+    let service = serve::build_service(&args.model, &args.engine, config, WARMUP_WAIT)?;
+    if !service.engine().is_ready() {
         bail!("the served engine did not warm up within {WARMUP_WAIT:?}");
     }
-    let engine = service.engine.clone();
-    let (pipeline, metrics) = (
-        service.state.pipeline.clone(),
-        service.state.metrics.clone(),
-    );
+    let engine = service.engine().clone();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .thread_name("cyolo-bench")
         .build()?;
     let bodies: Vec<bytes::Bytes> = frames.iter().map(|f| f.bytes.clone()).collect();
     let result = rt.block_on(async {
-        let http = bench_http(service.state, bodies.clone(), args.requests, args.clients).await?;
+        // What `cyolo serve` runs, on loopback ports.
+        let bind = || tokio::net::TcpListener::bind("127.0.0.1:0");
+        let (http_l, grpc_l) = (bind().await?, bind().await?);
+        let (http_addr, grpc_addr) = (http_l.local_addr()?, grpc_l.local_addr()?);
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(service.serve(http_l, Some(grpc_l), async {
+            let _ = stopped.await;
+        }));
+        let http = bench_http(http_addr, bodies.clone(), args.requests, args.clients).await?;
         eprintln!(
             "gRPC: one stream of {} frames, window {} ...",
             args.requests, args.stream_window
         );
         let stream =
-            grpc::bench_stream(pipeline, metrics, bodies, args.requests, args.stream_window)
-                .await?;
+            grpc::bench_stream(grpc_addr, bodies, args.requests, args.stream_window).await?;
+        let _ = stop.send(());
+        server.await.context("server task")??;
         anyhow::Ok((http, stream))
     });
-    engine.shutdown();
     let ((http_sequential, http_concurrent), grpc_stream) = result?;
 
     let c = engine.config();
@@ -516,152 +267,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         stream_window: args.stream_window,
         target_fps: TARGET_FPS,
     };
-    print!("{}", table(&figures));
+    print!("{}", report::table(&figures));
     if let Some(p) = &args.json {
         let text = serde_json::to_string_pretty(&figures)?;
         std::fs::write(p, text + "\n").with_context(|| format!("cannot write {}", p.display()))?;
         println!("\nwrote {}", p.display());
     }
     Ok(())
-}
-
-/// The Markdown report.
-fn table(f: &Figures) -> String {
-    let inf = f.inference.batch1_median_ms;
-    let mut out = String::new();
-    let mut line = |s: String| {
-        out += &s;
-        out.push('\n');
-    };
-    line(format!(
-        "model {} ({}), device {}, {} CPUs, intra-threads {}, served with {} worker(s), max batch {}",
-        f.model, f.model_name, f.device, f.cpus, f.intra_threads, f.workers, f.max_batch
-    ));
-    line(format!(
-        "{} real frames, {:.0} points on average\n",
-        f.frames, f.mean_points
-    ));
-    line("| stage | ms/frame | × inference | notes |".into());
-    line("|---|---:|---:|---|".into());
-    let mut row = |name: String, v: f64, note: String| {
-        line(format!("| {name} | {v:.3} | {:.3} | {note} |", v / inf));
-    };
-    for b in &f.bev {
-        let grid = format!("{}×{} ({} grid)", b.rows, b.cols, b.grid);
-        let same = if b.identical {
-            "identical to the scalar tensors"
-        } else {
-            "DIFFERS from the scalar tensors"
-        };
-        row(
-            format!("BEV scalar reference, {grid}"),
-            b.scalar_ms,
-            "median".into(),
-        );
-        row(
-            format!("BEV fast encoder, {grid}"),
-            b.fast_ms,
-            format!(
-                "median, {same}, avx2 {}, {:.1}× faster than scalar",
-                b.avx2,
-                b.scalar_ms / b.fast_ms
-            ),
-        );
-        row(
-            format!("BEV memset floor (`fill(0.0)`), {grid}"),
-            b.memset_ms,
-            format!("{:.1} MB tensor", (b.rows * b.cols * 3 * 4) as f64 / 1e6),
-        );
-    }
-    let i = &f.inference;
-    row(
-        "ONNX Runtime inference, batch 1, median".into(),
-        i.batch1_median_ms,
-        format!("{} runs", i.batch1_runs),
-    );
-    row(
-        "ONNX Runtime inference, batch 1, p99".into(),
-        i.batch1_p99_ms,
-        format!("{} runs", i.batch1_runs),
-    );
-    row(
-        format!("ONNX Runtime inference, batch {BATCH}, per frame"),
-        i.batch4_per_frame_ms,
-        format!(
-            "median run {:.3} ms over {} runs",
-            i.batch4_median_ms, i.batch4_runs
-        ),
-    );
-    row(
-        "decode + NMS + 3D lift".into(),
-        f.decode_ms,
-        format!(
-            "median, model thresholds, {:.1} boxes/frame",
-            f.mean_detections
-        ),
-    );
-    for (p, what) in [(&f.http_sequential, "1 client"), (&f.http_concurrent, "")] {
-        let who = if what.is_empty() {
-            format!("{} clients", p.clients)
-        } else {
-            what.to_string()
-        };
-        let failed = if p.failed > 0 {
-            format!(", {} FAILED", p.failed)
-        } else {
-            String::new()
-        };
-        row(
-            format!("HTTP /v1/detect end to end, {who}, p50"),
-            p.p50_ms,
-            format!("{} requests{failed}", p.requests),
-        );
-        row(
-            format!("HTTP /v1/detect end to end, {who}, p99"),
-            p.p99_ms,
-            format!("{} requests{failed}", p.requests),
-        );
-        row(
-            format!("HTTP /v1/detect end to end, {who}, throughput"),
-            1e3 / p.frames_per_s,
-            format!("{:.2} frames/s", p.frames_per_s),
-        );
-    }
-    let g = &f.grpc_stream;
-    let failed = if g.failed > 0 {
-        format!(", {} FAILED", g.failed)
-    } else {
-        String::new()
-    };
-    let what = format!("gRPC DetectStream, 1 stream, window {}", f.stream_window);
-    let note = format!(
-        "{} frames fed back to back (latency counts the frames queued ahead){failed}",
-        g.requests
-    );
-    row(format!("{what}, p50"), g.p50_ms, note.clone());
-    row(format!("{what}, p99"), g.p99_ms, note);
-    row(
-        format!("{what}, throughput"),
-        1e3 / g.frames_per_s,
-        format!("{:.2} frames/s", g.frames_per_s),
-    );
-    let verdict = if f.pipeline_fps >= f.target_fps {
-        "meets"
-    } else {
-        "misses"
-    };
-    line(format!(
-        "\nend to end (HTTP, {} clients): {:.2} frames/s against the {:.0} frames/s target: \
-         {verdict} it ({:.2}× the target; bare inference alone allows {:.2} frames/s at batch 1, \
-         {:.2} at batch {BATCH})",
-        f.http_concurrent.clients,
-        f.pipeline_fps,
-        f.target_fps,
-        f.pipeline_fps / f.target_fps,
-        1e3 / inf,
-        1e3 / f.inference.batch4_per_frame_ms,
-    ));
-    out
 }
 
 #[cfg(test)]

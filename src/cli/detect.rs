@@ -1,16 +1,18 @@
-//! `cyolo detect`: one frame through the same pipeline the server runs, printed as JSON
-//! (with counts and per-stage timings) or as KITTI label lines.
+//! `cyolo detect`: one frame through the library's [`Detector`] (the encoder, decoder and
+//! limits the server runs), printed as JSON (with counts and per-stage timings) or as
+//! KITTI label lines.
 
 use super::{DEFAULT_MODEL, EngineArgs};
 use anyhow::Context;
-use complex_yolo::engine::{Engine, EngineConfig};
+use complex_yolo::detector::Detector;
+use complex_yolo::engine::EngineConfig;
 use complex_yolo::erpn;
 use complex_yolo::http::KITTI_IMAGE_SIZE;
 use complex_yolo::kitti::Calib;
-use complex_yolo::pipeline::{DetectOptions, Pipeline, PipelineConfig};
+use complex_yolo::pipeline::{Counts, DetectOptions, FrameOutput, PipelineError, Timings};
+use complex_yolo::pointcloud;
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Output format of `cyolo detect`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -57,37 +59,55 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let bytes = std::fs::read(&args.frame)
         .with_context(|| format!("cannot read frame {}", args.frame.display()))?;
-    let config = EngineConfig {
-        workers: 1,
-        ..args.engine.config()
-    };
-    let engine = Arc::new(Engine::start(&args.model, config, None)?);
-    if !engine.wait_ready(Duration::from_secs(120)) {
-        anyhow::bail!("the model did not finish its warm-up run (see the log)");
-    }
-    let pipeline = Pipeline::new(
-        engine.clone(),
-        PipelineConfig {
-            max_points: args.max_points,
-            ..PipelineConfig::default()
-        },
-    );
     let opts = DetectOptions {
         score: args.score,
         nms_iou: args.nms,
     };
-    let out = pipeline
-        .detect_blocking(&bytes, opts)
-        .map_err(|e| anyhow::anyhow!("{} ({})", e, e.kind()))
+    let refused = |e: PipelineError| anyhow::anyhow!("{e} ({})", e.kind());
+    opts.validate().map_err(refused)?;
+    let start = Instant::now();
+    let frame = pointcloud::parse(&bytes, args.max_points)
+        .map_err(|e| refused(e.into()))
         .with_context(|| format!("frame {}", args.frame.display()))?;
-    let meta = pipeline.meta();
+    let parse = start.elapsed();
+    let config = EngineConfig {
+        workers: 1,
+        ..args.engine.config()
+    };
+    let mut det = Detector::load(&args.model, &config)
+        .with_context(|| format!("loading model {}", args.model.display()))?;
+    let params = opts.params(det.meta());
+    det = det.with_params(params);
+    let start = Instant::now();
+    let d = det
+        .detect(&frame.points)
+        .with_context(|| format!("frame {}", args.frame.display()))?;
+    let out = FrameOutput {
+        detections: d.detections,
+        counts: Counts {
+            points_in: frame.points.len() + frame.dropped,
+            points_dropped: frame.dropped,
+            points_in_region: d.points_in_region,
+        },
+        timings: Timings {
+            parse,
+            bev: d.bev,
+            queue: Duration::ZERO,
+            inference: d.inference,
+            decode: d.decode,
+            total: parse + start.elapsed(),
+        },
+        batch_size: 1,
+    };
+    let device = det.backend().device();
+    let meta = det.meta();
     let ms = out.timings.ms();
     match args.format {
         Format::Json => {
             let doc = serde_json::json!({
                 "frame": args.frame.display().to_string(),
                 "model": { "name": meta.name, "version": meta.version },
-                "device": engine.device(),
+                "device": device,
                 "counts": out.counts,
                 "timings_ms": ms,
                 "detections": out.detections,
@@ -111,6 +131,5 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
         }
     }
-    engine.shutdown();
     Ok(())
 }

@@ -10,12 +10,10 @@
 //! gives false positives per frame at the model's default score.
 
 use anyhow::Context;
-use complex_yolo::bev::BevEncoder;
-use complex_yolo::engine::{self, Device, EngineConfig, OnnxModel};
-use complex_yolo::erpn::{self, DecodeParams, Detection3d};
+use complex_yolo::detector::Detector;
+use complex_yolo::engine::{Device, EngineConfig};
 use complex_yolo::eval::{self, DontCarePolicy, EvalConfig, Fov, RunInfo};
 use complex_yolo::kitti::Dataset;
-use complex_yolo::pointcloud::Point;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `cyolo eval`.
@@ -130,55 +128,6 @@ impl FovChoice {
         }
     }
 }
-
-/// A loaded model with its BEV encoder and a reusable input buffer: one frame in,
-/// 3D boxes out (BEV encode → ONNX Runtime → decode → rotated NMS → 3D lift).
-pub struct Detector {
-    model: OnnxModel,
-    encoder: BevEncoder,
-    input: Vec<f32>,
-    params: DecodeParams,
-}
-
-impl Detector {
-    /// Loads `path`; detections scoring below `min_score` are dropped at decode.
-    pub fn load(
-        path: &Path,
-        config: &EngineConfig,
-        min_score: Option<f32>,
-    ) -> anyhow::Result<Self> {
-        let model = OnnxModel::load(path, config)
-            .with_context(|| format!("loading model {}", path.display()))?;
-        let meta = model.meta();
-        let encoder = BevEncoder::new(&meta.bev);
-        let input = vec![0.0; meta.bev.frame_len()];
-        let params = DecodeParams {
-            score: min_score.unwrap_or(meta.defaults.score),
-            nms_iou: meta.defaults.nms_iou,
-            max_detections: meta.defaults.max_detections,
-        };
-        Ok(Detector {
-            model,
-            encoder,
-            input,
-            params,
-        })
-    }
-
-    /// The model.
-    pub fn model(&self) -> &OnnxModel {
-        &self.model
-    }
-
-    /// Detects the objects of one frame.
-    pub fn detect(&mut self, points: &[Point]) -> anyhow::Result<Vec<Detection3d>> {
-        self.encoder.encode(points, &mut self.input);
-        let heads = self.model.run(&self.input, 1)?;
-        let views = engine::views(&heads, 0).context("model returned an empty batch")?;
-        Ok(erpn::postprocess(self.model.meta(), &views, &self.params))
-    }
-}
-
 /// Runs `cyolo eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut ds = Dataset::open(&args.data, args.split.as_deref())
@@ -204,24 +153,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             intra_threads: args.threads,
             ..EngineConfig::default()
         };
-        let mut det = Detector::load(model, &engine, Some(args.min_score))?;
+        let mut det = Detector::load(model, &engine)
+            .with_context(|| format!("loading model {}", model.display()))?
+            .with_min_score(Some(args.min_score));
         if args.score_threshold.is_none() {
-            config.score_threshold = det.model().meta().defaults.score;
+            config.score_threshold = det.meta().defaults.score;
         }
         if args.region.unwrap_or(RegionChoice::Model) == RegionChoice::Model {
-            config.region = Some(det.model().meta().bev.region);
+            config.region = Some(det.meta().bev.region);
         }
         eprintln!(
             "running {} on {} frames ({})",
             model.display(),
             ds.ids.len(),
-            det.model().device()
+            det.backend().device()
         );
         let eval::data::DetectorRun {
             frames,
             mut run,
             labels,
-        } = eval::data::run_detector(&ds, |p| det.detect(p))?;
+        } = eval::data::run_detector(&ds, |p| det.detect(p).map(|d| d.detections))?;
         let pred_dir = args.out.join("pred");
         std::fs::create_dir_all(&pred_dir)
             .with_context(|| format!("creating {}", pred_dir.display()))?;
@@ -230,10 +181,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let path = pred_dir.join(format!("{id}.txt"));
             std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
         }
-        run.model = args
-            .name
-            .clone()
-            .unwrap_or_else(|| det.model().meta().name.clone());
+        run.model = args.name.clone().unwrap_or_else(|| det.meta().name.clone());
         (frames, run)
     } else {
         let pred = args

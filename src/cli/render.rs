@@ -3,8 +3,8 @@
 //! `--calib`, dashed); with `--image` and `--calib` the camera view with the projected
 //! 3D boxes goes above it.
 
-use super::eval::Detector;
 use anyhow::Context;
+use complex_yolo::detector::Detector;
 use complex_yolo::engine::{Device, EngineConfig};
 use complex_yolo::kitti::{self, Calib};
 use complex_yolo::render::{self, RenderOptions};
@@ -69,9 +69,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 device: args.device,
                 ..EngineConfig::default()
             };
-            let mut det = Detector::load(path, &config, args.score)?;
-            let dets = det.detect(&points)?;
-            (det.model().meta().bev.clone(), dets)
+            let mut det = Detector::load(path, &config)
+                .with_context(|| format!("loading model {}", path.display()))?
+                .with_min_score(args.score);
+            let dets = det.detect(&points)?.detections;
+            (det.meta().bev.clone(), dets)
         }
         None => (
             match args.grid {

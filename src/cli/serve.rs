@@ -2,15 +2,13 @@
 
 use super::{DEFAULT_MODEL, EngineArgs};
 use anyhow::Context;
-use complex_yolo::engine::{BatchObserver, Engine};
 use complex_yolo::grpc::{self, GrpcConfig};
-use complex_yolo::http::{self, AppState, HttpConfig};
+use complex_yolo::http::{self, HttpConfig};
 use complex_yolo::kitti::Calib;
-use complex_yolo::metrics::Metrics;
-use complex_yolo::pipeline::{Pipeline, PipelineConfig};
+use complex_yolo::pipeline::PipelineConfig;
+use complex_yolo::service::{Service, ServiceConfig};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Duration;
 
 /// Arguments of `cyolo serve`.
@@ -76,37 +74,23 @@ fn shutdown_signal() -> anyhow::Result<impl std::future::Future<Output = ()> + S
     })
 }
 
-/// The serving stack `cyolo serve` runs: the engine and the HTTP state over it.
-pub struct Service {
-    /// The inference engine (shut it down after the server stops).
-    pub engine: Arc<Engine>,
-    /// The router's state: pipeline, metrics and HTTP settings.
-    pub state: AppState,
-}
-
-/// Builds what `cyolo serve` serves: loads ONNX Runtime, starts the engine on `model`
-/// with `engine`'s settings (batch sizes reported to the metrics), waits at most
-/// `warmup_wait` for its warm-up (`Duration::ZERO`: not at all) and puts the pipeline
-/// and the metrics registry behind an [`AppState`]. `cyolo bench` serves the same.
+/// Builds what `cyolo serve` serves: loads ONNX Runtime, assembles the
+/// [`Service`] on `model` with `config`, and waits at most `warmup_wait` for the
+/// warm-up (`Duration::ZERO`: not at all). `cyolo bench` serves the same.
 pub fn build_service(
     model: &Path,
     engine: &EngineArgs,
-    pipeline: PipelineConfig,
-    http: HttpConfig,
+    mut config: ServiceConfig,
     warmup_wait: Duration,
 ) -> anyhow::Result<Service> {
     let lib = engine.init_runtime()?;
     tracing::info!(lib = %lib.display(), "ONNX Runtime");
-    let metrics = Arc::new(Metrics::new()?);
-    let m = metrics.clone();
-    let observer: BatchObserver = Arc::new(move |b| m.observe_batch(b.size));
-    let engine = Arc::new(Engine::start(model, engine.config(), Some(observer))?);
-    if !warmup_wait.is_zero() && !engine.wait_ready(warmup_wait) {
+    config.engine = engine.config();
+    let service = Service::start(model, config)?;
+    if !warmup_wait.is_zero() && !service.wait_ready(warmup_wait) {
         tracing::warn!("warm-up not finished; serving anyway (/readyz is 503 until it is)");
     }
-    let pipeline = Arc::new(Pipeline::new(engine.clone(), pipeline));
-    let state = AppState::new(pipeline, metrics, http);
-    Ok(Service { engine, state })
+    Ok(service)
 }
 
 /// Runs `cyolo serve`.
@@ -126,64 +110,43 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(p) => Some(Calib::load(p).with_context(|| format!("calib {}", p.display()))?),
         None => None,
     };
-    let Service { engine, state } = build_service(
-        &args.model,
-        &args.engine,
-        PipelineConfig {
+    let config = ServiceConfig {
+        pipeline: PipelineConfig {
             max_points: args.max_points,
             timeout: Duration::from_millis(args.request_timeout_ms),
         },
-        HttpConfig {
+        http: HttpConfig {
             body_limit: args.body_limit,
             calib,
             ..HttpConfig::default()
         },
+        grpc: GrpcConfig {
+            max_message_bytes: args.grpc_max_message_bytes,
+            stream_window: args.grpc_stream_window,
+        },
+        ..ServiceConfig::default()
+    };
+    let service = build_service(
+        &args.model,
+        &args.engine,
+        config,
         Duration::from_secs(args.warmup_wait_s),
     )?;
     rt.block_on(async {
-        let listener = tokio::net::TcpListener::bind(args.http_addr)
+        let http = tokio::net::TcpListener::bind(args.http_addr)
             .await
             .with_context(|| format!("cannot listen on {}", args.http_addr))?;
-        // One signal stops both servers.
-        let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-        let stopped = move || {
-            let mut rx = stop_rx.clone();
-            async move {
-                let _ = rx.wait_for(|s| *s).await;
-            }
-        };
         let grpc = match args.grpc_addr {
-            Some(addr) => {
-                let listener = tokio::net::TcpListener::bind(addr)
+            Some(addr) => Some(
+                tokio::net::TcpListener::bind(addr)
                     .await
-                    .with_context(|| format!("cannot listen on {addr}"))?;
-                let config = GrpcConfig {
-                    max_message_bytes: args.grpc_max_message_bytes,
-                    stream_window: args.grpc_stream_window,
-                };
-                let (pipeline, metrics) = (state.pipeline.clone(), state.metrics.clone());
-                Some(tokio::spawn(grpc::serve(
-                    listener,
-                    pipeline,
-                    metrics,
-                    config,
-                    stopped(),
-                )))
-            }
+                    .with_context(|| format!("cannot listen on {addr}"))?,
+            ),
             None => None,
         };
-        tokio::spawn(async move {
-            shutdown.await;
-            let _ = stop_tx.send(true);
-        });
-        http::serve(listener, state, stopped()).await?;
-        if let Some(grpc) = grpc {
-            grpc.await.context("gRPC server task")??;
-        }
+        service.serve(http, grpc, shutdown).await?;
         anyhow::Ok(())
     })?;
-    // Every accepted request has been answered; let the workers finish and exit.
-    engine.shutdown();
     tracing::info!("stopped");
     Ok(())
 }

@@ -11,11 +11,14 @@
 //! are micro-batched (up to `max_batch` frames, waiting at most `batch_wait` for the
 //! batch to fill), and every accepted job is answered through its oneshot channel.
 
+pub mod backend;
+pub mod fake;
 mod pool;
 #[cfg(test)]
 pub(crate) mod testmodel;
 
-pub use pool::{BatchObserver, BatchStats, Engine, JobOutput, Refused};
+pub use backend::{Backend, BackendInfo};
+pub use pool::{BatchObserver, BatchStats, Engine, JobOutput, Refused, WorkerBackend};
 
 use crate::erpn::HeadView;
 use crate::model::{INPUT_NAME, METADATA_KEY, MetaError, ModelMeta, Shape};
@@ -270,19 +273,15 @@ fn environment() -> Result<&'static ort::environment::Environment, EngineError> 
 /// One ONNX Runtime session of a Complex-YOLO model, with its validated metadata.
 pub struct OnnxModel {
     session: Mutex<Session>,
-    meta: ModelMeta,
-    device: Device,
-    path: PathBuf,
-    inputs: Vec<TensorInfo>,
-    outputs: Vec<TensorInfo>,
+    info: BackendInfo,
 }
 
 impl std::fmt::Debug for OnnxModel {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("OnnxModel")
-            .field("path", &self.path)
-            .field("name", &self.meta.name)
-            .field("device", &self.device)
+            .field("path", &self.info.path)
+            .field("name", &self.info.meta.name)
+            .field("device", &self.info.device)
             .finish_non_exhaustive()
     }
 }
@@ -364,60 +363,54 @@ impl OnnxModel {
         );
         Ok(OnnxModel {
             session: Mutex::new(session),
-            meta,
-            device,
-            path: path.to_path_buf(),
-            inputs,
-            outputs,
+            info: BackendInfo {
+                meta,
+                device,
+                path: path.to_path_buf(),
+                inputs,
+                outputs,
+            },
         })
     }
 
     /// The validated metadata.
     pub fn meta(&self) -> &ModelMeta {
-        &self.meta
+        &self.info.meta
     }
 
     /// The device actually used (`Cpu` or `Cuda`, never `Auto`).
     pub fn device(&self) -> Device {
-        self.device
+        self.info.device
     }
 
     /// The model file.
     pub fn path(&self) -> &Path {
-        &self.path
+        &self.info.path
     }
 
     /// The session's inputs.
     pub fn inputs(&self) -> &[TensorInfo] {
-        &self.inputs
+        &self.info.inputs
     }
 
     /// The session's outputs.
     pub fn outputs(&self) -> &[TensorInfo] {
-        &self.outputs
+        &self.info.outputs
     }
 
     /// Runs `batch` frames: `input` is float32 NCHW `[batch, 3, rows, cols]`. Returns one
     /// [`HeadOutput`] per head, in `meta().heads` order.
     pub fn run(&self, input: &[f32], batch: usize) -> Result<Vec<HeadOutput>, EngineError> {
-        let bev = &self.meta.bev;
-        let frame = bev.frame_len();
-        if batch == 0 || input.len() != batch * frame {
-            return Err(EngineError::Input(format!(
-                "got {} values for batch {batch}, expected {batch} x 3 x {} x {}",
-                input.len(),
-                bev.rows,
-                bev.cols
-            )));
-        }
+        let bev = &self.info.meta.bev;
+        backend::check_input(&self.info.meta, input, batch)?;
         let tensor = TensorRef::from_array_view(([batch, 3, bev.rows, bev.cols], input))
             .map_err(|e| EngineError::Input(e.to_string()))?;
         let mut session = self.session.lock().unwrap_or_else(|e| e.into_inner());
         let outputs = session
             .run(ort::inputs![INPUT_NAME => tensor])
             .map_err(|e| EngineError::Inference(e.to_string()))?;
-        let mut heads = Vec::with_capacity(self.meta.heads.len());
-        for head in &self.meta.heads {
+        let mut heads = Vec::with_capacity(self.info.meta.heads.len());
+        for head in &self.info.meta.heads {
             let value = outputs.get(&head.output).ok_or_else(|| {
                 EngineError::Inference(format!("output `{}` missing", head.output))
             })?;
@@ -443,6 +436,16 @@ impl OnnxModel {
             });
         }
         Ok(heads)
+    }
+}
+
+impl Backend for OnnxModel {
+    fn info(&self) -> &BackendInfo {
+        &self.info
+    }
+
+    fn run(&mut self, input: &[f32], batch: usize) -> Result<Vec<HeadOutput>, EngineError> {
+        OnnxModel::run(self, input, batch)
     }
 }
 

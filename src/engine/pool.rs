@@ -1,11 +1,13 @@
-//! The inference worker pool: dedicated std threads, each owning one [`OnnxModel`]
-//! session, fed by one bounded queue, with micro-batching and a warm-up run.
+//! The inference worker pool: dedicated std threads, each owning one [`Backend`] (an
+//! ONNX Runtime session in the product), fed by one bounded multi-consumer queue, with
+//! micro-batching and a warm-up run. No lock is held while a worker waits for jobs.
 
+use super::backend::{Backend, BackendInfo};
 use super::{Device, EngineConfig, EngineError, HeadOutput, OnnxModel, TensorInfo};
 use crate::model::ModelMeta;
-use std::path::{Path, PathBuf};
+use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -53,12 +55,11 @@ struct Job {
     reply: oneshot::Sender<JobOutput>,
 }
 
+/// A backend a worker thread can own.
+pub type WorkerBackend = Box<dyn Backend + Send>;
+
 struct Shared {
-    meta: ModelMeta,
-    device: Device,
-    path: PathBuf,
-    inputs: Vec<TensorInfo>,
-    outputs: Vec<TensorInfo>,
+    info: BackendInfo,
     config: EngineConfig,
     depth: AtomicUsize,
     warmed: AtomicUsize,
@@ -69,15 +70,15 @@ struct Shared {
 /// [`Engine::shutdown`]) lets the workers finish the queued jobs and exit.
 pub struct Engine {
     shared: Arc<Shared>,
-    sender: Mutex<Option<SyncSender<Job>>>,
+    sender: Mutex<Option<Sender<Job>>>,
     workers: Mutex<Vec<JoinHandle<()>>>,
 }
 
 impl std::fmt::Debug for Engine {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Engine")
-            .field("model", &self.shared.path)
-            .field("device", &self.shared.device)
+            .field("model", &self.shared.info.path)
+            .field("device", &self.shared.info.device)
             .field("config", &self.shared.config)
             .finish_non_exhaustive()
     }
@@ -104,17 +105,27 @@ impl Engine {
         config: EngineConfig,
         observer: Option<BatchObserver>,
     ) -> Result<Engine, EngineError> {
-        let first = models
+        let backends = models
+            .into_iter()
+            .map(|m| Box::new(m) as WorkerBackend)
+            .collect();
+        Engine::from_backends(backends, config, observer)
+    }
+
+    /// Starts one worker per backend (all serving the same model: the first one's
+    /// [`BackendInfo`] is the engine's).
+    pub fn from_backends(
+        backends: Vec<WorkerBackend>,
+        config: EngineConfig,
+        observer: Option<BatchObserver>,
+    ) -> Result<Engine, EngineError> {
+        let first = backends
             .first()
             .ok_or_else(|| EngineError::Device("no worker sessions".into()))?;
         let shared = Arc::new(Shared {
-            meta: first.meta().clone(),
-            device: first.device(),
-            path: first.path().to_path_buf(),
-            inputs: first.inputs().to_vec(),
-            outputs: first.outputs().to_vec(),
+            info: first.info().clone(),
             config: EngineConfig {
-                workers: models.len(),
+                workers: backends.len(),
                 queue_size: config.queue_size.max(1),
                 max_batch: config.max_batch.max(1),
                 ..config
@@ -123,14 +134,13 @@ impl Engine {
             warmed: AtomicUsize::new(0),
             ready: AtomicBool::new(false),
         });
-        let (tx, rx) = std::sync::mpsc::sync_channel::<Job>(shared.config.queue_size);
-        let rx = Arc::new(Mutex::new(rx));
+        let (tx, rx) = crossbeam_channel::bounded::<Job>(shared.config.queue_size);
         let mut workers = Vec::new();
-        for (i, model) in models.into_iter().enumerate() {
+        for (i, backend) in backends.into_iter().enumerate() {
             let (shared, rx, observer) = (shared.clone(), rx.clone(), observer.clone());
             let handle = std::thread::Builder::new()
                 .name(format!("cyolo-infer-{i}"))
-                .spawn(move || worker(i, model, shared, rx, observer))
+                .spawn(move || worker(i, backend, shared, rx, observer))
                 .map_err(|e| EngineError::Device(format!("cannot spawn worker: {e}")))?;
             workers.push(handle);
         }
@@ -144,7 +154,7 @@ impl Engine {
     /// Queues one frame (`3 · rows · cols` floats). Never blocks: a full queue is refused at
     /// once with [`EngineError::QueueFull`]. An accepted job is always answered.
     pub fn submit(&self, input: Vec<f32>) -> Result<oneshot::Receiver<JobOutput>, Refused> {
-        let want = self.shared.meta.bev.frame_len();
+        let want = self.shared.info.meta.bev.frame_len();
         if input.len() != want {
             let error = EngineError::Input(format!("got {} values, expected {want}", input.len()));
             return Err(Refused { error, input });
@@ -210,27 +220,27 @@ impl Engine {
 
     /// The model's metadata.
     pub fn meta(&self) -> &ModelMeta {
-        &self.shared.meta
+        &self.shared.info.meta
     }
 
     /// The device actually used.
     pub fn device(&self) -> Device {
-        self.shared.device
+        self.shared.info.device
     }
 
     /// The model file.
     pub fn path(&self) -> &Path {
-        &self.shared.path
+        &self.shared.info.path
     }
 
     /// The model's inputs.
     pub fn inputs(&self) -> &[TensorInfo] {
-        &self.shared.inputs
+        &self.shared.info.inputs
     }
 
     /// The model's outputs.
     pub fn outputs(&self) -> &[TensorInfo] {
-        &self.shared.outputs
+        &self.shared.info.outputs
     }
 
     /// The effective configuration (workers, queue size and batch clamped to at least 1).
@@ -256,19 +266,20 @@ impl Drop for Engine {
 
 fn worker(
     index: usize,
-    model: OnnxModel,
+    mut backend: WorkerBackend,
     shared: Arc<Shared>,
-    rx: Arc<Mutex<Receiver<Job>>>,
+    rx: Receiver<Job>,
     observer: Option<BatchObserver>,
 ) {
-    let frame = shared.meta.bev.frame_len();
+    let frame = shared.info.meta.bev.frame_len();
     let max_batch = shared.config.max_batch;
     // Warm-up: the first run allocates and plans; do it before serving.
     let started = Instant::now();
     let mut warm_ok = true;
     for b in [1, max_batch] {
         let zeros = vec![0.0f32; frame * b];
-        if let Err(e) = model.run(&zeros, b) {
+        let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| backend.run(&zeros, b)));
+        if let Err(e) = run.unwrap_or_else(|_| Err(EngineError::Inference("panicked".into()))) {
             tracing::error!(worker = index, batch = b, error = %e, "warm-up run failed");
             warm_ok = false;
             break;
@@ -288,43 +299,33 @@ fn worker(
         }
     }
     let mut batch_buf: Vec<f32> = Vec::new();
-    loop {
-        let jobs = {
-            let rx = rx.lock().unwrap_or_else(|e| e.into_inner());
-            let Ok(first) = rx.recv() else { break };
-            let mut jobs = vec![first];
-            let deadline = Instant::now() + shared.config.batch_wait;
-            while jobs.len() < max_batch {
-                // Take what is already queued, then wait for the rest until the deadline.
-                match rx.try_recv() {
-                    Ok(j) => {
-                        jobs.push(j);
-                        continue;
-                    }
-                    Err(_) => {
-                        let left = deadline.saturating_duration_since(Instant::now());
-                        if left.is_zero() {
-                            break;
-                        }
-                        match rx.recv_timeout(left) {
-                            Ok(j) => jobs.push(j),
-                            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => {
-                                break;
-                            }
-                        }
-                    }
-                }
+    // Each worker waits on the shared receiver on its own: no lock while waiting.
+    while let Ok(first) = rx.recv() {
+        let mut jobs = vec![first];
+        let deadline = Instant::now() + shared.config.batch_wait;
+        while jobs.len() < max_batch {
+            // Take what is already queued, then wait for the rest until the deadline.
+            if let Ok(j) = rx.try_recv() {
+                jobs.push(j);
+                continue;
             }
-            jobs
-        };
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                break;
+            }
+            match rx.recv_timeout(left) {
+                Ok(j) => jobs.push(j),
+                Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => break,
+            }
+        }
         shared.depth.fetch_sub(jobs.len(), Ordering::SeqCst);
-        run_batch(&model, jobs, &mut batch_buf, frame, observer.as_ref());
+        run_batch(&mut backend, jobs, &mut batch_buf, frame, observer.as_ref());
     }
     tracing::debug!(worker = index, "worker stopped");
 }
 
 fn run_batch(
-    model: &OnnxModel,
+    backend: &mut WorkerBackend,
     jobs: Vec<Job>,
     batch_buf: &mut Vec<f32>,
     frame: usize,
@@ -334,16 +335,16 @@ fn run_batch(
     let start = Instant::now();
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         if n == 1 {
-            model.run(&jobs[0].input, 1)
+            backend.run(&jobs[0].input, 1)
         } else {
             batch_buf.clear();
             for j in &jobs {
                 batch_buf.extend_from_slice(&j.input[..frame]);
             }
-            model.run(batch_buf, n)
+            backend.run(batch_buf, n)
         }
     }))
-    .unwrap_or_else(|_| Err(EngineError::Inference("inference panicked".into())));
+    .unwrap_or_else(|_| Err(EngineError::Inference("the backend panicked".into())));
     let inference = start.elapsed();
     if let Some(obs) = observer {
         obs(&BatchStats { size: n, inference });
@@ -357,6 +358,8 @@ fn run_batch(
                     shape: [1, h.shape[1], h.shape[2], h.shape[3]],
                 })
                 .collect()),
+            // One error for the whole batch, handed to each of its frames.
+            Err(EngineError::Inference(m)) => Err(EngineError::Inference(m.clone())),
             Err(e) => Err(EngineError::Inference(e.to_string())),
         };
         let queue = start.saturating_duration_since(job.submitted);

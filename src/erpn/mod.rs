@@ -19,7 +19,7 @@
 
 use crate::geometry::{Box3d, RotRect, iou_bev, normalize_angle};
 use crate::kitti::{Calib, box_to_label};
-use crate::model::{BOX_FIELDS, ModelMeta};
+use crate::model::{BOX_FIELDS, ModelMeta, Thresholds};
 use serde::{Deserialize, Serialize};
 
 #[cfg(test)]
@@ -51,27 +51,6 @@ impl<'a> HeadView<'a> {
             h,
             w,
         })
-    }
-}
-
-/// Post-processing parameters.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct DecodeParams {
-    /// Minimum score `σ(conf)·p(class)`.
-    pub score: f32,
-    /// NMS suppresses a box whose BEV IoU with a better box of its class exceeds this.
-    pub nms_iou: f32,
-    /// At most this many detections.
-    pub max_detections: usize,
-}
-
-impl From<crate::model::Thresholds> for DecodeParams {
-    fn from(t: crate::model::Thresholds) -> Self {
-        DecodeParams {
-            score: t.score,
-            nms_iou: t.nms_iou,
-            max_detections: t.max_detections,
-        }
     }
 }
 
@@ -344,11 +323,7 @@ pub fn lift(meta: &ModelMeta, det: &Detection) -> Detection3d {
 }
 
 /// decode → nms → lift.
-pub fn postprocess(
-    meta: &ModelMeta,
-    heads: &[HeadView],
-    params: &DecodeParams,
-) -> Vec<Detection3d> {
+pub fn postprocess(meta: &ModelMeta, heads: &[HeadView], params: &Thresholds) -> Vec<Detection3d> {
     let dets = decode(meta, heads, params.score);
     nms(dets, params.nms_iou, params.max_detections)
         .iter()

@@ -395,7 +395,7 @@ fn threshold_first_skips_garbage_below_threshold() {
     let dets = decode(&m, &heads.views(), 0.5);
     assert_eq!(dets.len(), 1, "{dets:?}");
     assert_eq!(dets[0].class, 1);
-    let out = postprocess(&m, &heads.views(), &m.defaults.into());
+    let out = postprocess(&m, &heads.views(), &m.defaults);
     assert_eq!(out.len(), 1);
     assert!(out[0].score.is_finite() && out[0].x.is_finite());
 }
@@ -414,7 +414,7 @@ fn postprocess_lifts_with_class_height() {
     let t = encode_box(&m, 1, 0, &dup).unwrap();
     heads.set((1, 0, t.i, t.j), 6, 0.5); // lower objectness: σ(0.5) ≈ 0.62
     let heads_ = heads.views();
-    let out = postprocess(&m, &heads_, &m.defaults.into());
+    let out = postprocess(&m, &heads_, &m.defaults);
     assert_eq!(out.len(), 2, "{out:?}");
     let c = out.iter().find(|d| d.class == "Car").unwrap();
     let p = out.iter().find(|d| d.class == "Pedestrian").unwrap();
@@ -434,7 +434,7 @@ fn postprocess_lifts_with_class_height() {
     let one = postprocess(
         &m,
         &heads_,
-        &DecodeParams {
+        &Thresholds {
             score: 0.5,
             nms_iou: 0.3,
             max_detections: 1,

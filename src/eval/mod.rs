@@ -165,6 +165,19 @@ pub struct ApEntry {
     pub curve: Curve,
 }
 
+/// Recall-sampled BEV AP at IoU 0.5 for one class and difficulty, percent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampledAp {
+    /// Class name.
+    pub class: String,
+    /// Difficulty.
+    pub difficulty: Difficulty,
+    /// AP over recall `i/40`, `i = 1..=40`; `None` without ground truth that counts.
+    pub ap_r40: Option<f64>,
+    /// AP over recall `0, 0.1, …, 1`.
+    pub ap_r11: Option<f64>,
+}
+
 /// One row of the precision / recall / F1 table (Table 4.1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PrfRow {
@@ -226,11 +239,23 @@ pub struct EvalReport {
     /// ([`fp::fp_per_frame`]); empty in reports written before it existed.
     #[serde(default)]
     pub fp_per_frame: Vec<FpRow>,
+    /// BEV AP at IoU 0.5 with the recall points sampled from the curve itself
+    /// ([`sampled::sampled_ap`]), per class and difficulty: the AP to read on small sets,
+    /// where the devkit's threshold sampling caps it. Empty in older reports.
+    #[serde(default)]
+    pub sampled: Vec<SampledAp>,
     /// Where the detections came from.
     pub run: RunInfo,
 }
 
 impl EvalReport {
+    /// The recall-sampled BEV AP@0.5 of one class and difficulty.
+    pub fn sampled(&self, class: &str, difficulty: Difficulty) -> Option<&SampledAp> {
+        self.sampled
+            .iter()
+            .find(|r| r.class.eq_ignore_ascii_case(class) && r.difficulty == difficulty)
+    }
+
     /// The entry for one class, metric, IoU set and difficulty.
     pub fn entry(
         &self,
@@ -325,6 +350,7 @@ pub fn evaluate(frames: Vec<Frame>, config: &EvalConfig, run: RunInfo) -> EvalRe
         entries,
         table41: Vec::new(),
         fp_per_frame: fp::fp_per_frame(&prepared, &config.classes, config.score_threshold),
+        sampled: Vec::new(),
         run,
     };
     for class in &config.classes {
@@ -344,6 +370,13 @@ pub fn evaluate(frames: Vec<Frame>, config: &EvalConfig, run: RunInfo) -> EvalRe
             } else {
                 0.0
             };
+            let (sampled_r40, sampled_r11) = sampled::sampled_ap(&prepared, &q);
+            report.sampled.push(SampledAp {
+                class: class.clone(),
+                difficulty,
+                ap_r40: sampled_r40,
+                ap_r11: sampled_r11,
+            });
             let e = report.entry(class, Metric::Bev, IouSet::Iou50, difficulty);
             let (ap_r11, ap_r40) = e.map_or((None, None), |e| (e.curve.ap_r11, e.curve.ap_r40));
             report.table41.push(PrfRow {

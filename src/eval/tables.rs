@@ -159,7 +159,7 @@ fn fp_table(s: &mut String, report: &EvalReport) {
          Detections at or above the model's default score that match no ground truth \
          (BEV IoU {}, {}; not counted: detections on ignored or neighbouring-class ground \
          truth, on DontCare regions, or lower than {} px in the image), over all {} frames.\n\n\
-         | Class | FP | FP / frame | BEV AP IoU 0.5, {} |\n|---|---|---|---|",
+         | Class | FP | FP / frame | BEV AP IoU 0.5, {} | recall-sampled AP |\n|---|---|---|---|---|",
         first.score_threshold,
         first.min_overlap,
         first.difficulty.name(),
@@ -168,23 +168,39 @@ fn fp_table(s: &mut String, report: &EvalReport) {
         first.difficulty.name()
     );
     for r in &report.fp_per_frame {
-        let ap = if r.class == fp::ALL_CLASSES {
-            "".to_string()
+        let (ap, sampled) = if r.class == fp::ALL_CLASSES {
+            (String::new(), String::new())
         } else {
-            report
-                .entry(&r.class, Metric::Bev, IouSet::Iou50, r.difficulty)
-                .map_or_else(
+            (
+                report
+                    .entry(&r.class, Metric::Bev, IouSet::Iou50, r.difficulty)
+                    .map_or_else(
+                        || "—".to_string(),
+                        |e| format!("{} ({})", pct(e.curve.ap_r40), pct(e.curve.ap_r11)),
+                    ),
+                report.sampled(&r.class, r.difficulty).map_or_else(
                     || "—".to_string(),
-                    |e| format!("{} ({})", pct(e.curve.ap_r40), pct(e.curve.ap_r11)),
-                )
+                    |e| format!("{} ({})", pct(e.ap_r40), pct(e.ap_r11)),
+                ),
+            )
         };
         let _ = writeln!(
             s,
-            "| {} | {} | {:.2} | {ap} |",
+            "| {} | {} | {:.2} | {ap} | {sampled} |",
             r.class, r.fp, r.fp_per_frame
         );
     }
     s.push('\n');
+    if !report.sampled.is_empty() {
+        let _ = writeln!(
+            s,
+            "Recall-sampled AP takes precision at every detection score and averages the \
+             interpolated precision over recall i/40 (i/10): the devkit's AP samples one \
+             score threshold per true positive, which caps it on sets with fewer than {} \
+             objects. On large sets the two agree.\n",
+            kitti_ap::N_SAMPLE_PTS
+        );
+    }
 }
 
 /// One line for a terminal: BEV AP@0.5 Moderate R40 and FP / frame per class, and the
@@ -196,7 +212,12 @@ pub fn summary(report: &EvalReport) -> String {
         let fpf = report
             .fp_per_frame(class)
             .map_or_else(|| "—".to_string(), |r| format!("{:.2}", r.fp_per_frame));
-        parts.push(format!("{class} AP {ap}, FP/frame {fpf}"));
+        let sampled = pct(report
+            .sampled(class, Difficulty::Moderate)
+            .and_then(|r| r.ap_r40));
+        parts.push(format!(
+            "{class} AP {ap} (recall-sampled {sampled}), FP/frame {fpf}"
+        ));
     }
     if let Some(all) = report.fp_per_frame(fp::ALL_CLASSES) {
         parts.push(format!("all FP/frame {:.2}", all.fp_per_frame));

@@ -3,9 +3,9 @@
 //! `DetectStream` for a sensor's continuous stream, `GetModel` — beside
 //! `grpc.health.v1.Health` and gRPC server reflection.
 //!
-//! Frames go through the same [`Pipeline`] as HTTP and are counted in the same
+//! Frames go through the same [`Pipeline`] as HTTP, which counts them in the same
 //! [`Metrics`] (`transport="grpc"`). A refused unary frame answers the status of
-//! [`crate::pipeline::ERROR_TABLE`] (`queue_full` / `unavailable` carry
+//! [`crate::pipeline::ErrorKind::grpc_code`] (`queue_full` / `unavailable` carry
 //! `grpc-retry-pushback-ms`); a refused frame of a stream is answered in-band
 //! ([`pb::FrameError`]) so the stream goes on. A stream keeps at most
 //! [`GrpcConfig::stream_window`] frames in flight and answers them in request order; when

@@ -4,15 +4,15 @@ use super::GrpcConfig;
 use super::pb;
 use crate::erpn::Detection3d;
 use crate::metrics::Metrics;
-use crate::pipeline::{DetectOptions, FrameOutput, Pipeline, PipelineError};
+use crate::pipeline::{DetectOptions, FrameOutput, Pipeline, PipelineError, Transport};
 use futures_util::{Stream, StreamExt};
 use std::pin::Pin;
 use std::sync::Arc;
 use std::time::Instant;
 use tokio::sync::watch;
-use tonic::{Code, Request, Response, Status, Streaming};
+use tonic::{Request, Response, Status, Streaming};
 
-const TRANSPORT: &str = "grpc";
+const TRANSPORT: Transport = Transport::Grpc;
 
 /// The `complex_yolo.v1.Detector` implementation over a shared [`Pipeline`].
 #[derive(Clone, Debug)]
@@ -39,29 +39,15 @@ impl DetectorService {
         }
     }
 
-    /// Runs one request's frame; records the outcome in the metrics.
+    /// Runs one request's frame (the pipeline records the outcome).
     async fn run(&self, req: pb::DetectRequest) -> Result<FrameOutput, PipelineError> {
-        let start = Instant::now();
         let opts = DetectOptions {
             score: req.score,
             nms_iou: req.nms,
         };
-        match self.pipeline.detect(req.points, opts).await {
-            Ok(out) => {
-                self.metrics.record_frame(TRANSPORT, &out, start.elapsed());
-                Ok(out)
-            }
-            Err(e) => {
-                self.metrics
-                    .record_error(TRANSPORT, e.kind(), start.elapsed());
-                if let PipelineError::Internal(detail) = &e {
-                    tracing::error!(detail = %detail, "internal error");
-                } else {
-                    tracing::debug!(kind = e.kind(), error = %e, "frame refused");
-                }
-                Err(e)
-            }
-        }
+        self.pipeline
+            .detect(req.points, opts, TRANSPORT, Instant::now())
+            .await
     }
 
     /// A response to `ident`'s frame with only the identity, `sequence` and model set.
@@ -110,7 +96,7 @@ impl DetectorService {
                 error: Some(pb::FrameError {
                     kind: e.kind().to_string(),
                     message: e.public_message(),
-                    code: e.mapping().grpc_code,
+                    code: e.kind().grpc_code() as i32,
                 }),
                 ..self.header(ident, sequence)
             },
@@ -153,7 +139,7 @@ fn detection(d: &Detection3d) -> pb::Detection {
 /// The status of a refused unary frame: the error table's code and the public message;
 /// `queue_full` and `unavailable` carry `grpc-retry-pushback-ms`.
 pub fn status(e: &PipelineError) -> Status {
-    let mut status = Status::new(Code::from_i32(e.mapping().grpc_code), e.public_message());
+    let mut status = Status::new(e.kind().grpc_code(), e.public_message());
     if let Some(secs) = e.retry_after() {
         status
             .metadata_mut()

@@ -9,7 +9,7 @@
 //! JSON and as response headers. `POST /v1/render` takes the same body, headers and
 //! `score` / `nms` query and answers `image/png`: the BEV map the network saw with the
 //! detections drawn ([`crate::render::render_detections_png`]). Errors are JSON `{"error": "...", "kind": "..."}` with
-//! the status of [`crate::pipeline::ERROR_TABLE`]; `queue_full` carries `Retry-After`.
+//! the status of [`crate::pipeline::ErrorKind::http_status`]; `queue_full` carries `Retry-After`.
 //! The hand-written OpenAPI 3.1 document in [`openapi`] describes all of it.
 
 mod error;

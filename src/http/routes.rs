@@ -1,10 +1,10 @@
 //! The route handlers.
 
 use super::AppState;
-use super::error::{ApiError, json_error};
+use super::error::ApiError;
 use crate::erpn::{self, Detection3d};
 use crate::metrics::CONTENT_TYPE as METRICS_CONTENT_TYPE;
-use crate::pipeline::{Counts, DetectOptions, FrameOutput, PipelineError, TimingsMs};
+use crate::pipeline::{Counts, DetectOptions, FrameOutput, PipelineError, TimingsMs, Transport};
 use crate::{pointcloud, render};
 use axum::Json;
 use axum::body::Bytes;
@@ -21,7 +21,7 @@ pub const IDENTITY_HEADERS: [&str; 3] = ["x-frame-id", "x-sensor-id", "x-timesta
 pub const FRAME_MEDIA_TYPE: &str = "application/octet-stream";
 /// The media type of `/v1/render` answers.
 pub const PNG_MEDIA_TYPE: &str = "image/png";
-const TRANSPORT: &str = "http";
+const TRANSPORT: Transport = Transport::Http;
 
 #[derive(Serialize)]
 struct ModelRef<'a> {
@@ -134,15 +134,34 @@ fn identity(headers: &HeaderMap) -> HeaderMap {
     echo
 }
 
-/// Checks the request and runs its frame through the pipeline; returns the answer,
-/// the requested format and the body (for drawing).
+/// Checks the request and runs its frame through the pipeline (which records the
+/// outcome, refusals here included); returns the answer, the requested format and the
+/// body (for drawing).
 async fn run_frame(
     state: &AppState,
     headers: &HeaderMap,
     query: Result<Query<Vec<(String, String)>>, QueryRejection>,
     body: Result<Bytes, BytesRejection>,
     answer: Answer,
+    start: Instant,
 ) -> Result<(FrameOutput, Format, Bytes), PipelineError> {
+    let checked = check_request(state, headers, query, body, answer);
+    let (opts, format, body) = checked.map_err(|e| state.pipeline.refuse(TRANSPORT, start, e))?;
+    let out = state
+        .pipeline
+        .detect(body.clone(), opts, TRANSPORT, start)
+        .await?;
+    Ok((out, format, body))
+}
+
+/// The request's options, format and body, or why it is refused.
+fn check_request(
+    state: &AppState,
+    headers: &HeaderMap,
+    query: Result<Query<Vec<(String, String)>>, QueryRejection>,
+    body: Result<Bytes, BytesRejection>,
+    answer: Answer,
+) -> Result<(DetectOptions, Format, Bytes), PipelineError> {
     check_media_type(headers)?;
     let Query(pairs) =
         query.map_err(|e| PipelineError::BadRequest(format!("malformed query string: {e}")))?;
@@ -157,18 +176,11 @@ async fn run_frame(
             PipelineError::BadFrame(format!("cannot read the request body: {e}"))
         }
     })?;
-    let out = state.pipeline.detect(body.clone(), opts).await?;
-    Ok((out, format, body))
+    Ok((opts, format, body))
 }
 
-/// The JSON error answer of a frame route (recorded in the metrics).
-fn refuse(state: &AppState, error: PipelineError, echo: HeaderMap, start: Instant) -> Response {
-    state
-        .metrics
-        .record_error(TRANSPORT, error.kind(), start.elapsed());
-    if !matches!(error, PipelineError::Internal(_)) {
-        tracing::debug!(kind = error.kind(), %error, "frame refused");
-    }
+/// The JSON error answer of a frame route (already logged and recorded).
+fn refuse(error: PipelineError, echo: HeaderMap) -> Response {
     ApiError {
         error,
         headers: echo,
@@ -177,19 +189,12 @@ fn refuse(state: &AppState, error: PipelineError, echo: HeaderMap, start: Instan
 }
 
 /// Adds the echoed identity and the timing headers to a frame route's answer.
-fn finish(
-    state: &AppState,
-    mut resp: Response,
-    echo: HeaderMap,
-    out: &FrameOutput,
-    start: Instant,
-) -> Response {
+fn finish(mut resp: Response, echo: HeaderMap, out: &FrameOutput) -> Response {
     let ms = out.timings.ms();
     let h = resp.headers_mut();
     h.extend(echo);
     h.insert("x-inference-time-ms", ms_header(ms.inference));
     h.insert("x-total-time-ms", ms_header(ms.total));
-    state.metrics.record_frame(TRANSPORT, out, start.elapsed());
     resp
 }
 
@@ -202,9 +207,10 @@ pub(super) async fn detect(
 ) -> Response {
     let start = Instant::now();
     let echo = identity(&headers);
-    let (out, format) = match run_frame(&state, &headers, query, body, Answer::Detect).await {
+    let (out, format) = match run_frame(&state, &headers, query, body, Answer::Detect, start).await
+    {
         Ok((out, format, _)) => (out, format),
-        Err(error) => return refuse(&state, error, echo, start),
+        Err(error) => return refuse(error, echo),
     };
     let ident = |name: &str| {
         headers
@@ -233,7 +239,7 @@ pub(super) async fn detect(
         )
             .into_response(),
     };
-    finish(&state, resp, echo, &out, start)
+    finish(resp, echo, &out)
 }
 
 /// `POST /v1/render`: one raw frame in, a PNG of its BEV map with the detections out.
@@ -248,7 +254,8 @@ pub(super) async fn render(
     let start = Instant::now();
     let echo = identity(&headers);
     let result = async {
-        let (out, _, body) = run_frame(&state, &headers, query, body, Answer::Render).await?;
+        let (out, _, body) =
+            run_frame(&state, &headers, query, body, Answer::Render, start).await?;
         let pipeline = state.pipeline.clone();
         let dets = out.detections.clone();
         let png = tokio::task::spawn_blocking(move || {
@@ -262,6 +269,8 @@ pub(super) async fn render(
         .await
         .map_err(|e| PipelineError::Internal(format!("render task failed: {e}")))??;
         if png.is_empty() {
+            // After the frame's outcome was recorded: logged here, not recorded twice.
+            tracing::error!("PNG encoding failed");
             return Err(PipelineError::Internal("PNG encoding failed".into()));
         }
         Ok((out, png))
@@ -269,10 +278,10 @@ pub(super) async fn render(
     .await;
     let (out, png) = match result {
         Ok(v) => v,
-        Err(error) => return refuse(&state, error, echo, start),
+        Err(error) => return refuse(error, echo),
     };
     let resp = ([(header::CONTENT_TYPE, PNG_MEDIA_TYPE)], png).into_response();
-    finish(&state, resp, echo, &out, start)
+    finish(resp, echo, &out)
 }
 
 /// `GET /healthz`: the process is alive.
@@ -341,25 +350,19 @@ pub(super) async fn openapi() -> Response {
     Json(super::openapi::document()).into_response()
 }
 
-pub(super) async fn not_found() -> Response {
-    json_error(
-        StatusCode::NOT_FOUND,
-        "not_found",
-        "no such route (see /openapi.json)",
-    )
+pub(super) async fn not_found() -> ApiError {
+    PipelineError::NotFound("no such route (see /openapi.json)".into()).into()
 }
 
-pub(super) async fn method_not_allowed() -> Response {
-    json_error(
-        StatusCode::METHOD_NOT_ALLOWED,
-        "method_not_allowed",
-        "method not allowed on this route (see /openapi.json)",
-    )
+pub(super) async fn method_not_allowed() -> ApiError {
+    PipelineError::MethodNotAllowed("method not allowed on this route (see /openapi.json)".into())
+        .into()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pipeline::ErrorKind;
 
     fn q(pairs: &[(&str, &str)]) -> Vec<(String, String)> {
         pairs
@@ -388,14 +391,14 @@ mod tests {
             ("thresh", "1"),
         ] {
             let e = parse_query(&q(&[bad]), true).unwrap_err();
-            assert_eq!(e.kind(), "bad_request", "{bad:?}");
+            assert_eq!(e.kind(), ErrorKind::BadRequest, "{bad:?}");
             assert!(e.to_string().contains(bad.0), "{e}");
         }
         // `/v1/render` takes score and nms only.
         let (o, _) = parse_query(&q(&[("score", "0.2"), ("nms", "0.5")]), false).unwrap();
         assert_eq!((o.score, o.nms_iou), (Some(0.2), Some(0.5)));
         let e = parse_query(&q(&[("format", "json")]), false).unwrap_err();
-        assert_eq!(e.kind(), "bad_request");
+        assert_eq!(e.kind(), ErrorKind::BadRequest);
         assert!(e.to_string().contains("`format`"), "{e}");
     }
 
@@ -404,7 +407,7 @@ mod tests {
         let mut h = HeaderMap::new();
         assert_eq!(
             check_media_type(&h).unwrap_err().kind(),
-            "unsupported_media_type"
+            ErrorKind::UnsupportedMediaType
         );
         h.insert(
             header::CONTENT_TYPE,

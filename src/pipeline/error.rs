@@ -1,11 +1,101 @@
-//! The one error type of the frame pipeline and its mapping onto HTTP and gRPC.
+//! The one error type of the frame pipeline, its kinds, and the table that maps each
+//! kind onto HTTP and gRPC.
+//!
+//! [`ErrorKind`] is the table: [`ErrorKind::http_status`] and [`ErrorKind::grpc_code`]
+//! are exhaustive `match`es, so a new kind does not compile until it has a row, and
+//! [`ErrorKind::iter`] (derived) lets tests and docs walk every row.
 
 use crate::engine::EngineError;
 use crate::pointcloud::FrameError;
+use axum::http::StatusCode;
+use serde::Serialize;
 use std::time::Duration;
+use strum::{EnumIter, IntoStaticStr};
 
-/// Why a frame was not answered with detections. Every transport maps
-/// [`PipelineError::kind`] through [`ERROR_TABLE`].
+pub use strum::IntoEnumIterator;
+
+/// A stable, machine-readable error kind: the `kind` of an error answer and the
+/// `outcome` label of the metrics.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, EnumIter, IntoStaticStr,
+)]
+#[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
+pub enum ErrorKind {
+    /// The bytes are not a valid frame.
+    BadFrame,
+    /// A request parameter is invalid.
+    BadRequest,
+    /// No such route.
+    NotFound,
+    /// The route exists, the method does not.
+    MethodNotAllowed,
+    /// More points, or more bytes, than allowed.
+    TooLarge,
+    /// A body media type other than `application/octet-stream`.
+    UnsupportedMediaType,
+    /// The inference queue is full.
+    QueueFull,
+    /// Not answered in time.
+    Timeout,
+    /// The engine is not running (starting or shutting down).
+    Unavailable,
+    /// A bug or a runtime failure.
+    Internal,
+}
+
+impl ErrorKind {
+    /// The snake-case name, e.g. `queue_full`.
+    pub fn as_str(self) -> &'static str {
+        self.into()
+    }
+
+    /// The HTTP status of this kind.
+    pub fn http_status(self) -> StatusCode {
+        match self {
+            ErrorKind::BadFrame | ErrorKind::BadRequest => StatusCode::BAD_REQUEST,
+            ErrorKind::NotFound => StatusCode::NOT_FOUND,
+            ErrorKind::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
+            ErrorKind::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
+            ErrorKind::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            ErrorKind::QueueFull | ErrorKind::Unavailable => StatusCode::SERVICE_UNAVAILABLE,
+            ErrorKind::Timeout => StatusCode::GATEWAY_TIMEOUT,
+            ErrorKind::Internal => StatusCode::INTERNAL_SERVER_ERROR,
+        }
+    }
+
+    /// The gRPC status code of this kind.
+    pub fn grpc_code(self) -> tonic::Code {
+        match self {
+            ErrorKind::BadFrame | ErrorKind::BadRequest | ErrorKind::UnsupportedMediaType => {
+                tonic::Code::InvalidArgument
+            }
+            ErrorKind::NotFound => tonic::Code::NotFound,
+            ErrorKind::MethodNotAllowed => tonic::Code::Unimplemented,
+            ErrorKind::TooLarge | ErrorKind::QueueFull => tonic::Code::ResourceExhausted,
+            ErrorKind::Timeout => tonic::Code::DeadlineExceeded,
+            ErrorKind::Unavailable => tonic::Code::Unavailable,
+            ErrorKind::Internal => tonic::Code::Internal,
+        }
+    }
+
+    /// Seconds to suggest in `Retry-After` / `grpc-retry-pushback-ms`, for the kinds
+    /// worth retrying.
+    pub fn retry_after(self) -> Option<u64> {
+        match self {
+            ErrorKind::QueueFull | ErrorKind::Unavailable => Some(RETRY_AFTER_SECS),
+            _ => None,
+        }
+    }
+}
+
+impl std::fmt::Display for ErrorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Why a frame was not answered with detections.
 #[derive(Debug, thiserror::Error)]
 pub enum PipelineError {
     /// The bytes are not a valid frame (empty, length not a multiple of 16).
@@ -14,6 +104,12 @@ pub enum PipelineError {
     /// A request parameter is invalid.
     #[error("{0}")]
     BadRequest(String),
+    /// No such route (HTTP routing).
+    #[error("{0}")]
+    NotFound(String),
+    /// The route does not take this method (HTTP routing).
+    #[error("{0}")]
+    MethodNotAllowed(String),
     /// The frame has more points, or the body more bytes, than allowed.
     #[error("{0}")]
     TooLarge(String),
@@ -29,7 +125,8 @@ pub enum PipelineError {
     /// The service is shutting down.
     #[error("the inference engine is not running")]
     Unavailable,
-    /// A bug or runtime failure; details are logged, not sent to clients.
+    /// A bug or runtime failure; details are logged (once, by the pipeline), not sent
+    /// to clients.
     #[error("internal error: {0}")]
     Internal(String),
 }
@@ -37,99 +134,26 @@ pub enum PipelineError {
 /// Seconds a client is asked to wait after `queue_full` / `unavailable`.
 pub const RETRY_AFTER_SECS: u64 = 1;
 
-/// How one error kind maps onto each transport.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ErrorMapping {
-    /// [`PipelineError::kind`].
-    pub kind: &'static str,
-    /// HTTP status code.
-    pub http: u16,
-    /// gRPC status code name.
-    pub grpc: &'static str,
-    /// gRPC status code number.
-    pub grpc_code: i32,
-}
-
-/// Error kind → HTTP status and gRPC code.
-pub const ERROR_TABLE: [ErrorMapping; 8] = [
-    ErrorMapping {
-        kind: "bad_frame",
-        http: 400,
-        grpc: "INVALID_ARGUMENT",
-        grpc_code: 3,
-    },
-    ErrorMapping {
-        kind: "bad_request",
-        http: 400,
-        grpc: "INVALID_ARGUMENT",
-        grpc_code: 3,
-    },
-    ErrorMapping {
-        kind: "too_large",
-        http: 413,
-        grpc: "RESOURCE_EXHAUSTED",
-        grpc_code: 8,
-    },
-    ErrorMapping {
-        kind: "unsupported_media_type",
-        http: 415,
-        grpc: "INVALID_ARGUMENT",
-        grpc_code: 3,
-    },
-    ErrorMapping {
-        kind: "queue_full",
-        http: 503,
-        grpc: "RESOURCE_EXHAUSTED",
-        grpc_code: 8,
-    },
-    ErrorMapping {
-        kind: "timeout",
-        http: 504,
-        grpc: "DEADLINE_EXCEEDED",
-        grpc_code: 4,
-    },
-    ErrorMapping {
-        kind: "unavailable",
-        http: 503,
-        grpc: "UNAVAILABLE",
-        grpc_code: 14,
-    },
-    ErrorMapping {
-        kind: "internal",
-        http: 500,
-        grpc: "INTERNAL",
-        grpc_code: 13,
-    },
-];
-
 impl PipelineError {
-    /// A stable machine-readable kind, e.g. `bad_frame`.
-    pub fn kind(&self) -> &'static str {
+    /// This error's kind.
+    pub fn kind(&self) -> ErrorKind {
         match self {
-            PipelineError::BadFrame(_) => "bad_frame",
-            PipelineError::BadRequest(_) => "bad_request",
-            PipelineError::TooLarge(_) => "too_large",
-            PipelineError::UnsupportedMediaType(_) => "unsupported_media_type",
-            PipelineError::QueueFull => "queue_full",
-            PipelineError::Timeout(_) => "timeout",
-            PipelineError::Unavailable => "unavailable",
-            PipelineError::Internal(_) => "internal",
+            PipelineError::BadFrame(_) => ErrorKind::BadFrame,
+            PipelineError::BadRequest(_) => ErrorKind::BadRequest,
+            PipelineError::NotFound(_) => ErrorKind::NotFound,
+            PipelineError::MethodNotAllowed(_) => ErrorKind::MethodNotAllowed,
+            PipelineError::TooLarge(_) => ErrorKind::TooLarge,
+            PipelineError::UnsupportedMediaType(_) => ErrorKind::UnsupportedMediaType,
+            PipelineError::QueueFull => ErrorKind::QueueFull,
+            PipelineError::Timeout(_) => ErrorKind::Timeout,
+            PipelineError::Unavailable => ErrorKind::Unavailable,
+            PipelineError::Internal(_) => ErrorKind::Internal,
         }
     }
 
-    /// This kind's row of [`ERROR_TABLE`].
-    pub fn mapping(&self) -> ErrorMapping {
-        let kind = self.kind();
-        ERROR_TABLE
-            .iter()
-            .copied()
-            .find(|m| m.kind == kind)
-            .unwrap_or(ERROR_TABLE[ERROR_TABLE.len() - 1])
-    }
-
     /// The HTTP status code.
-    pub fn http_status(&self) -> u16 {
-        self.mapping().http
+    pub fn http_status(&self) -> StatusCode {
+        self.kind().http_status()
     }
 
     /// The message safe to show a client: internal details are replaced.
@@ -142,16 +166,31 @@ impl PipelineError {
 
     /// Seconds to suggest in `Retry-After`, for the kinds worth retrying.
     pub fn retry_after(&self) -> Option<u64> {
-        matches!(self, PipelineError::QueueFull | PipelineError::Unavailable)
-            .then_some(RETRY_AFTER_SECS)
+        self.kind().retry_after()
     }
+}
+
+/// `e` and its sources, `: `-separated, each once (a source whose text the outer
+/// message already ends with is not repeated).
+pub fn cause_chain(e: &dyn std::error::Error) -> String {
+    let mut out = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        let text = s.to_string();
+        if !out.ends_with(&text) {
+            out.push_str(": ");
+            out.push_str(&text);
+        }
+        source = s.source();
+    }
+    out
 }
 
 impl From<FrameError> for PipelineError {
     fn from(e: FrameError) -> Self {
         match e {
             FrameError::TooManyPoints { .. } => PipelineError::TooLarge(e.to_string()),
-            FrameError::Io { .. } => PipelineError::Internal(e.to_string()),
+            FrameError::Io { .. } => PipelineError::Internal(cause_chain(&e)),
             FrameError::Empty | FrameError::BadLength { .. } => {
                 PipelineError::BadFrame(e.to_string())
             }
@@ -164,7 +203,7 @@ impl From<EngineError> for PipelineError {
         match e {
             EngineError::QueueFull => PipelineError::QueueFull,
             EngineError::Stopped => PipelineError::Unavailable,
-            other => PipelineError::Internal(other.to_string()),
+            other => PipelineError::Internal(cause_chain(&other)),
         }
     }
 }

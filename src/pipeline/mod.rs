@@ -8,16 +8,57 @@
 //! encoder that last wrote it (the fast encoder clears only the cells it touched).
 
 use crate::bev::BevEncoder;
-use crate::engine::{self, Engine, HeadOutput, JobOutput, Refused};
-use crate::erpn::{self, DecodeParams, Detection3d};
-use crate::model::ModelMeta;
+use crate::detector;
+use crate::engine::{Engine, HeadOutput, JobOutput, Refused};
+use crate::erpn::Detection3d;
+use crate::model::{ModelMeta, Thresholds};
 use crate::pointcloud;
 use serde::Serialize;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 mod error;
-pub use error::{ERROR_TABLE, ErrorMapping, PipelineError, RETRY_AFTER_SECS};
+pub use error::{ErrorKind, IntoEnumIterator, PipelineError, RETRY_AFTER_SECS, cause_chain};
+
+/// How a frame reached the pipeline: the `transport` label of the metrics and logs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Transport {
+    /// `POST /v1/detect` and `/v1/render`.
+    Http,
+    /// `Detect` and `DetectStream`.
+    Grpc,
+}
+
+impl Transport {
+    /// Every transport, in label order.
+    pub const ALL: [Transport; 2] = [Transport::Http, Transport::Grpc];
+
+    /// The label, e.g. `grpc`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Transport::Http => "http",
+            Transport::Grpc => "grpc",
+        }
+    }
+}
+
+impl std::fmt::Display for Transport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Where the pipeline reports the outcome of every frame, answered or refused, once
+/// ([`crate::metrics::Metrics`] implements it). Transports do not record outcomes.
+pub trait OutcomeSink: Send + Sync {
+    /// One frame's outcome, `elapsed` from its arrival.
+    fn record(
+        &self,
+        transport: Transport,
+        outcome: Result<&FrameOutput, &PipelineError>,
+        elapsed: Duration,
+    );
+}
 
 /// The pipeline stages, in order, as they appear in timings and metric labels.
 pub const STAGES: [&str; 6] = ["parse", "bev", "queue", "inference", "decode", "total"];
@@ -65,8 +106,8 @@ impl DetectOptions {
     }
 
     /// The decode parameters for `meta`.
-    pub fn params(&self, meta: &ModelMeta) -> DecodeParams {
-        DecodeParams {
+    pub fn params(&self, meta: &ModelMeta) -> Thresholds {
+        Thresholds {
             score: self.score.unwrap_or(meta.defaults.score),
             nms_iou: self.nms_iou.unwrap_or(meta.defaults.nms_iou),
             max_detections: meta.defaults.max_detections,
@@ -217,6 +258,7 @@ pub struct Pipeline {
     config: PipelineConfig,
     pool: Mutex<Vec<BevSlot>>,
     pool_cap: usize,
+    outcomes: Option<Arc<dyn OutcomeSink>>,
 }
 
 impl std::fmt::Debug for Pipeline {
@@ -238,7 +280,46 @@ impl Pipeline {
             config,
             pool: Mutex::new(Vec::new()),
             pool_cap,
+            outcomes: None,
         }
+    }
+
+    /// Reports every frame's outcome to `sink` (the metrics).
+    pub fn with_outcomes(mut self, sink: Arc<dyn OutcomeSink>) -> Self {
+        self.outcomes = Some(sink);
+        self
+    }
+
+    /// Logs and records one frame's outcome (the only place that does), and hands it
+    /// back. An internal error is logged at `error` with its detail; a refusal at `debug`.
+    fn report(
+        &self,
+        transport: Transport,
+        start: Instant,
+        outcome: Result<&FrameOutput, &PipelineError>,
+    ) {
+        match outcome {
+            Err(PipelineError::Internal(detail)) => {
+                tracing::error!(%transport, error = %detail, "frame failed")
+            }
+            Err(e) => tracing::debug!(%transport, kind = %e.kind(), error = %e, "frame refused"),
+            Ok(_) => {}
+        }
+        if let Some(sink) = &self.outcomes {
+            sink.record(transport, outcome, start.elapsed());
+        }
+    }
+
+    /// Records a frame that its transport refused before it reached the pipeline (bad
+    /// media type, a body over the limit, a malformed query) and hands back the error.
+    pub fn refuse(
+        &self,
+        transport: Transport,
+        start: Instant,
+        error: PipelineError,
+    ) -> PipelineError {
+        self.report(transport, start, Err(&error));
+        error
     }
 
     /// The engine.
@@ -287,7 +368,7 @@ impl Pipeline {
             mut encoder,
             mut buf,
         } = self.take_slot();
-        let stats = encoder.encode(&frame.points, &mut buf);
+        let stats = detector::encode(&mut encoder, &frame.points, &mut buf);
         let bev = t.elapsed();
         Ok(Encoded {
             encoder,
@@ -329,9 +410,7 @@ impl Pipeline {
         opts: &DetectOptions,
     ) -> Result<Vec<Detection3d>, PipelineError> {
         let meta = self.meta();
-        let views = engine::views(heads, 0)
-            .ok_or_else(|| PipelineError::Internal("the engine answered an empty batch".into()))?;
-        Ok(erpn::postprocess(meta, &views, &opts.params(meta)))
+        Ok(detector::decode(meta, heads, 0, &opts.params(meta))?)
     }
 
     fn finish(&self, out: JobOutput, encoder: BevEncoder) -> Result<Inferred, PipelineError> {
@@ -343,10 +422,7 @@ impl Pipeline {
             batch_size,
         } = out;
         self.put_slot(encoder, input);
-        let heads = result.map_err(|e| {
-            tracing::error!(error = %e, "inference failed");
-            PipelineError::from(e)
-        })?;
+        let heads = result?;
         Ok(Inferred {
             heads,
             queue,
@@ -355,15 +431,28 @@ impl Pipeline {
         })
     }
 
-    /// Runs one frame. Parse, BEV and decode run on tokio's blocking pool; a full queue
-    /// is refused at once; the answer is awaited at most [`PipelineConfig::timeout`]
-    /// from the call. Never panics on input.
+    /// Runs one frame that arrived by `transport` at `start`, and records its outcome.
+    /// Parse, BEV and decode run on tokio's blocking pool; a full queue is refused at
+    /// once; the answer is awaited at most [`PipelineConfig::timeout`] from `start`.
+    /// Never panics on input.
     pub async fn detect(
         self: &Arc<Self>,
         body: bytes::Bytes,
         opts: DetectOptions,
+        transport: Transport,
+        start: Instant,
     ) -> Result<FrameOutput, PipelineError> {
-        let start = Instant::now();
+        let result = self.run_frame(body, opts, start).await;
+        self.report(transport, start, result.as_ref());
+        result
+    }
+
+    async fn run_frame(
+        self: &Arc<Self>,
+        body: bytes::Bytes,
+        opts: DetectOptions,
+        start: Instant,
+    ) -> Result<FrameOutput, PipelineError> {
         opts.validate()?;
         // Refuse at once, before spending CPU on the BEV, when the queue is already full.
         if self.engine.queue_depth() >= self.engine.config().queue_size {

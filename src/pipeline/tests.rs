@@ -62,9 +62,15 @@ fn pooled_encoders_give_the_same_answer_every_time() {
     let a = bytes::Bytes::from(frame(0));
     let b = bytes::Bytes::from(frame(1));
     let opts = DetectOptions::default();
-    let first = rt.block_on(p.detect(a.clone(), opts)).unwrap();
-    let other = rt.block_on(p.detect(b, opts)).unwrap();
-    let again = rt.block_on(p.detect(a.clone(), opts)).unwrap();
+    let first = rt
+        .block_on(p.detect(a.clone(), opts, Transport::Http, Instant::now()))
+        .unwrap();
+    let other = rt
+        .block_on(p.detect(b, opts, Transport::Http, Instant::now()))
+        .unwrap();
+    let again = rt
+        .block_on(p.detect(a.clone(), opts, Transport::Http, Instant::now()))
+        .unwrap();
     assert_eq!(first.detections, again.detections);
     assert_eq!(first.counts, again.counts);
     assert_ne!(first.counts, other.counts);
@@ -80,19 +86,19 @@ fn bad_input_is_an_error_with_a_kind_never_a_panic() {
     });
     let o = DetectOptions::default();
     let kind = |bytes: &[u8], o: DetectOptions| p.detect_blocking(bytes, o).unwrap_err().kind();
-    assert_eq!(kind(&[], o), "bad_frame");
-    assert_eq!(kind(&[0u8; 17], o), "bad_frame");
-    assert_eq!(kind(&frame(0), o), "too_large");
+    assert_eq!(kind(&[], o), ErrorKind::BadFrame);
+    assert_eq!(kind(&[0u8; 17], o), ErrorKind::BadFrame);
+    assert_eq!(kind(&frame(0), o), ErrorKind::TooLarge);
     let bad = DetectOptions {
         score: Some(1.5),
         nms_iou: None,
     };
-    assert_eq!(kind(&[0u8; 16], bad), "bad_request");
+    assert_eq!(kind(&[0u8; 16], bad), ErrorKind::BadRequest);
     let nan = DetectOptions {
         score: None,
         nms_iou: Some(f32::NAN),
     };
-    assert_eq!(kind(&[0u8; 16], nan), "bad_request");
+    assert_eq!(kind(&[0u8; 16], nan), ErrorKind::BadRequest);
     // Non-finite points are dropped and counted; the rest still runs.
     let mut bytes = Vec::new();
     for p in [
@@ -118,6 +124,8 @@ fn error_table_covers_every_kind() {
     let all = [
         PipelineError::BadFrame(String::new()),
         PipelineError::BadRequest(String::new()),
+        PipelineError::NotFound(String::new()),
+        PipelineError::MethodNotAllowed(String::new()),
         PipelineError::TooLarge(String::new()),
         PipelineError::UnsupportedMediaType(String::new()),
         PipelineError::QueueFull,
@@ -125,18 +133,49 @@ fn error_table_covers_every_kind() {
         PipelineError::Unavailable,
         PipelineError::Internal("secret detail".into()),
     ];
-    let statuses: Vec<u16> = all.iter().map(|e| e.http_status()).collect();
-    assert_eq!(statuses, [400, 400, 413, 415, 503, 504, 503, 500]);
-    for e in &all {
-        assert_eq!(e.mapping().kind, e.kind());
+    // Every kind (derived list, so a new variant is in it) has exactly one error here.
+    let kinds: Vec<ErrorKind> = all.iter().map(PipelineError::kind).collect();
+    assert_eq!(kinds, ErrorKind::iter().collect::<Vec<_>>());
+    let statuses: Vec<u16> = all.iter().map(|e| e.http_status().as_u16()).collect();
+    assert_eq!(statuses, [400, 400, 404, 405, 413, 415, 503, 504, 503, 500]);
+    let mut names = std::collections::HashSet::new();
+    for k in ErrorKind::iter() {
+        assert!(names.insert(k.as_str()), "{k} named twice");
+        assert_ne!(k.grpc_code(), tonic::Code::Ok, "{k}");
+        assert!(k.http_status().is_client_error() || k.http_status().is_server_error());
+        // The README's error table has a row for every kind.
+        let readme = include_str!("../../README.md");
+        assert!(
+            readme.contains(&format!("| `{k}` |")),
+            "README misses `{k}`"
+        );
     }
     assert_eq!(
-        PipelineError::QueueFull.mapping().grpc,
-        "RESOURCE_EXHAUSTED"
+        PipelineError::QueueFull.kind().grpc_code(),
+        tonic::Code::ResourceExhausted
     );
     assert_eq!(
         PipelineError::QueueFull.retry_after(),
         Some(RETRY_AFTER_SECS)
     );
-    assert!(!all[7].public_message().contains("secret"));
+    assert!(!all[9].public_message().contains("secret"));
+}
+
+#[test]
+fn cause_chains_name_each_cause_once() {
+    #[derive(Debug, thiserror::Error)]
+    #[error("inference failed: {0}")]
+    struct Outer(#[source] Inner);
+    #[derive(Debug, thiserror::Error)]
+    #[error("output missing")]
+    struct Inner;
+    // The outer message already ends with the source's: not repeated.
+    assert_eq!(
+        cause_chain(&Outer(Inner)),
+        "inference failed: output missing"
+    );
+    #[derive(Debug, thiserror::Error)]
+    #[error("run failed")]
+    struct Plain(#[source] Inner);
+    assert_eq!(cause_chain(&Plain(Inner)), "run failed: output missing");
 }

@@ -1,20 +1,22 @@
-//! Helpers for the HTTP and gRPC integration tests: the real engine on the real model,
-//! a real server on port 0.
+//! Helpers for the HTTP and gRPC integration tests: the served stack of `cyolo serve`
+//! ([`Service`]) on the real engine and the real model, real servers on port 0.
 
 #![allow(dead_code)]
 
-use complex_yolo::engine::{BatchObserver, Device, Engine, EngineConfig};
-use complex_yolo::http::{self, AppState, HttpConfig};
+use complex_yolo::engine::{Device, Engine, EngineConfig};
+use complex_yolo::grpc::GrpcConfig;
+use complex_yolo::http::HttpConfig;
 use complex_yolo::metrics::Metrics;
 use complex_yolo::pipeline::{Pipeline, PipelineConfig};
+use complex_yolo::service::{Service, ServiceConfig, ServiceError};
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
 
-/// The repository's model (random weights, real architecture and metadata).
+/// The repository's model (the shipped, trained one).
 pub const MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/models/complex-yolo-v1.onnx");
 /// Real KITTI frames.
 pub const KITTI: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/kitti/training");
@@ -30,6 +32,7 @@ pub struct Setup {
     pub engine: EngineConfig,
     pub pipeline: PipelineConfig,
     pub http: HttpConfig,
+    pub grpc: GrpcConfig,
     pub wait_ready: bool,
 }
 
@@ -46,58 +49,67 @@ impl Default for Setup {
             },
             pipeline: PipelineConfig::default(),
             http: HttpConfig::default(),
+            grpc: GrpcConfig::default(),
             wait_ready: true,
         }
     }
 }
 
-/// Starts the engine on the repository model with `setup` (waiting for its warm-up if
-/// `setup.wait_ready`) and a fresh metrics registry observing its batches.
-pub async fn start_engine(setup: &Setup) -> (Arc<Engine>, Arc<Metrics>) {
-    let metrics = Arc::new(Metrics::new().unwrap());
-    let m = metrics.clone();
-    let observer: BatchObserver = Arc::new(move |b| m.observe_batch(b.size));
-    let path = PathBuf::from(MODEL);
-    let cfg = setup.engine.clone();
-    let engine = tokio::task::spawn_blocking(move || Engine::start(&path, cfg, Some(observer)))
+/// Assembles the served stack on the repository model with `setup`, waiting for its
+/// warm-up if `setup.wait_ready`.
+pub async fn start_service(setup: &Setup) -> Service {
+    let config = ServiceConfig {
+        engine: setup.engine.clone(),
+        pipeline: setup.pipeline.clone(),
+        http: setup.http.clone(),
+        grpc: setup.grpc.clone(),
+    };
+    let service = tokio::task::spawn_blocking(move || Service::start(Path::new(MODEL), config))
         .await
         .unwrap()
         .expect("the repository model loads");
-    let engine = Arc::new(engine);
     if setup.wait_ready {
-        let e = engine.clone();
-        let ready = tokio::task::spawn_blocking(move || e.wait_ready(Duration::from_secs(120)))
+        let s = service.clone();
+        let ready = tokio::task::spawn_blocking(move || s.wait_ready(Duration::from_secs(120)))
             .await
             .unwrap();
         assert!(ready, "warm-up did not finish");
     }
-    (engine, metrics)
+    service
 }
 
-/// A running server.
+/// A running server: HTTP on `addr`, gRPC on `grpc_addr`, one shutdown for both.
 pub struct Server {
     pub addr: SocketAddr,
+    pub grpc_addr: SocketAddr,
     pub engine: Arc<Engine>,
+    pub pipeline: Arc<Pipeline>,
     pub metrics: Arc<Metrics>,
     shutdown: Option<oneshot::Sender<()>>,
-    pub handle: Option<JoinHandle<std::io::Result<()>>>,
+    pub handle: Option<JoinHandle<Result<(), ServiceError>>>,
 }
 
 impl Server {
-    /// Starts a server with `setup` (must be called inside a tokio runtime).
+    /// Starts the served stack with `setup` (must be called inside a tokio runtime).
     pub async fn start(setup: Setup) -> Server {
-        let (engine, metrics) = start_engine(&setup).await;
-        let pipeline = Arc::new(Pipeline::new(engine.clone(), setup.pipeline));
-        let state = AppState::new(pipeline, metrics.clone(), setup.http);
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let addr = listener.local_addr().unwrap();
+        let service = start_service(&setup).await;
+        let http = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let grpc = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let (addr, grpc_addr) = (http.local_addr().unwrap(), grpc.local_addr().unwrap());
+        let (engine, pipeline, metrics) = (
+            service.engine().clone(),
+            service.pipeline().clone(),
+            service.metrics().clone(),
+        );
         let (tx, rx) = oneshot::channel::<()>();
-        let handle = tokio::spawn(http::serve(listener, state, async {
+        let handle = tokio::spawn(service.serve(http, Some(grpc), async {
             let _ = rx.await;
         }));
         Server {
             addr,
+            grpc_addr,
             engine,
+            pipeline,
             metrics,
             shutdown: Some(tx),
             handle: Some(handle),

@@ -135,7 +135,13 @@ fn few_ground_truth_objects_hit_the_devkit_threshold_quirk() {
             det: vec![obj(&det("Car", 0.8))],
         },
     ];
-    close(car(&run(frames), Metric::Bev, M), (100.0 / 11.0, 2.5));
+    let r = run(frames);
+    close(car(&r, Metric::Bev, M), (100.0 / 11.0, 2.5));
+    // The recall-sampled AP of the report is not capped: both cars found, no FP.
+    let s = r.sampled("Car", M).unwrap();
+    close((s.ap_r11.unwrap(), s.ap_r40.unwrap()), (100.0, 100.0));
+    let md = complex_yolo::eval::tables::markdown(&r, &[]);
+    assert!(md.contains("recall-sampled AP"), "{md}");
 }
 
 #[test]

@@ -1,36 +1,21 @@
 //! Step 5 of `cyolo bench`: one gRPC `DetectStream` (the way a sensor sends) against the
-//! in-process gRPC server over the same pipeline, `--requests` frames pushed as fast as
+//! in-process gRPC server of the served stack, `--requests` frames pushed as fast as
 //! the stream window lets them; per-frame latency from hand-over to answer.
 
-use super::{HttpPhase, phase};
+use super::http::{HttpPhase, phase};
 use anyhow::{Context, bail};
-use complex_yolo::grpc::{self, GrpcConfig, pb};
-use complex_yolo::metrics::Metrics;
-use complex_yolo::pipeline::Pipeline;
+use complex_yolo::grpc::{self, pb};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use tokio_stream::StreamExt;
 
 /// One stream of `requests` frames (cycling through `bodies`) with `window` in flight.
 pub(super) async fn bench_stream(
-    pipeline: Arc<Pipeline>,
-    metrics: Arc<Metrics>,
+    addr: std::net::SocketAddr,
     bodies: Vec<bytes::Bytes>,
     requests: usize,
     window: usize,
 ) -> anyhow::Result<HttpPhase> {
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
-        .await
-        .context("cannot listen on 127.0.0.1:0")?;
-    let addr = listener.local_addr()?;
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let config = GrpcConfig {
-        stream_window: window,
-        ..GrpcConfig::default()
-    };
-    let server = tokio::spawn(grpc::serve(listener, pipeline, metrics, config, async {
-        let _ = stopped.await;
-    }));
     let mut client = pb::detector_client::DetectorClient::connect(format!("http://{addr}"))
         .await
         .context("gRPC client")?
@@ -77,7 +62,5 @@ pub(super) async fn bench_stream(
     }
     let wall = t.elapsed();
     feeder.await.context("feeder task")?;
-    let _ = stop.send(());
-    server.await.context("gRPC server task")??;
     Ok(phase(1, requests, &lat, wall))
 }

@@ -1,9 +1,11 @@
-//! Run logs: the CSV of every step and epoch, and a loss-curve PNG drawn into a plain RGB
-//! buffer (no plotting dependency).
+//! Run logs: the CSV of every step and epoch, and a loss-curve PNG drawn with the
+//! render module's canvas (no plotting dependency).
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::Path;
+
+use crate::render::{self, Rgb, RgbImage, Stroke};
 
 use crate::train::loss::LossParts;
 
@@ -71,20 +73,21 @@ impl CsvLog {
 
 /// Draws the loss curve (per-step loss in grey, its moving average in blue, both on a log
 /// scale with dotted lines at powers of ten) and the validation mAP per epoch (red, 0 at the
-/// bottom axis to 1 at the top) into an 800 × 400 PNG.
+/// bottom axis to 1 at the top) into an 800 × 400 PNG, with [`crate::render`]'s canvas.
 pub fn plot_loss(
     path: &Path,
     steps: &[(usize, f32)],
     val: &[(usize, f32)],
-) -> Result<(), png::EncodingError> {
-    let mut img = vec![255u8; W * H * 3];
-    // Axes.
-    for x in M..W - M {
-        set(&mut img, x as i64, (H - M) as i64, [0, 0, 0]);
-    }
-    for y in M..H - M {
-        set(&mut img, M as i64, y as i64, [0, 0, 0]);
-    }
+) -> Result<(), PlotError> {
+    const GREY: Rgb = [170, 170, 170];
+    const GRID: Rgb = [200, 200, 200];
+    const BLUE: Rgb = [20, 60, 200];
+    const RED: Rgb = [210, 30, 30];
+    let (w, h, m) = (W as f32, H as f32, M as f32);
+    let mut img = RgbImage::new(W, H, [255; 3]);
+    let axes = Stroke::solid([0; 3], 1);
+    img.line([m, h - m], [w - m, h - m], axes);
+    img.line([m, m], [m, h - m], axes);
     let finite: Vec<(usize, f32)> = steps
         .iter()
         .copied()
@@ -97,86 +100,64 @@ pub fn plot_loss(
         .max()
         .unwrap_or(1)
         .max(1);
-    let px = |step: usize| M as f64 + (W - 2 * M) as f64 * step as f64 / max_step as f64;
+    let px = |step: usize| m + (w - 2.0 * m) * step as f32 / max_step as f32;
     if !finite.is_empty() {
         let lo = finite
             .iter()
             .map(|s| s.1)
             .fold(f32::INFINITY, f32::min)
-            .ln() as f64;
-        let hi = finite.iter().map(|s| s.1).fold(0.0, f32::max).ln() as f64;
+            .ln();
+        let hi = finite.iter().map(|s| s.1).fold(0.0, f32::max).ln();
         let span = (hi - lo).max(1e-6);
-        let py = |l: f32| (H - M) as f64 - (H - 2 * M) as f64 * ((l.ln() as f64 - lo) / span);
+        let py = |l: f32| (h - m) - (h - 2.0 * m) * ((l.ln() - lo) / span);
         // Dotted grid lines at the powers of ten inside the range.
-        let (d_lo, d_hi) = (
-            (lo / std::f64::consts::LN_10).ceil(),
-            (hi / std::f64::consts::LN_10).floor(),
-        );
-        let mut d = d_lo;
-        while d <= d_hi {
-            let y = py(10f64.powf(d) as f32) as i64;
-            for x in (M..W - M).step_by(4) {
-                set(&mut img, x as i64, y, [200, 200, 200]);
-            }
-            d += 1.0;
+        let decades = (lo / std::f32::consts::LN_10).ceil() as i32
+            ..=(hi / std::f32::consts::LN_10).floor() as i32;
+        for d in decades {
+            let y = py(10f32.powi(d));
+            img.line([m, y], [w - m, y], Stroke::dashed(GRID, 1, 1, 3));
         }
-        let ema_alpha = 2.0 / (1.0 + (finite.len() as f64 / 20.0).max(1.0));
-        let mut ema = finite[0].1 as f64;
-        let mut prev: Option<(f64, f64)> = None;
+        let ema_alpha = 2.0 / (1.0 + (finite.len() as f32 / 20.0).max(1.0));
+        let mut ema = finite[0].1;
+        let mut prev: Option<[f32; 2]> = None;
         for &(s, l) in &finite {
-            set(&mut img, px(s) as i64, py(l) as i64, [170, 170, 170]);
-            ema = ema_alpha * l as f64 + (1.0 - ema_alpha) * ema;
-            let p = (px(s), py(ema as f32));
+            img.put(px(s) as i64, py(l) as i64, GREY);
+            ema = ema_alpha * l + (1.0 - ema_alpha) * ema;
+            let p = [px(s), py(ema)];
             if let Some(q) = prev {
-                line(&mut img, q, p, [20, 60, 200]);
+                img.line(q, p, Stroke::solid(BLUE, 1));
             }
             prev = Some(p);
         }
     }
-    let mut prev: Option<(f64, f64)> = None;
+    let mut prev: Option<[f32; 2]> = None;
     for &(s, ap) in val {
-        let p = (
-            px(s),
-            (H - M) as f64 - (H - 2 * M) as f64 * ap.clamp(0.0, 1.0) as f64,
-        );
-        for dx in -2..=2 {
-            for dy in -2..=2 {
-                set(&mut img, p.0 as i64 + dx, p.1 as i64 + dy, [210, 30, 30]);
-            }
-        }
+        let p = [px(s), (h - m) - (h - 2.0 * m) * ap.clamp(0.0, 1.0)];
+        let (x, y) = (p[0] as i64, p[1] as i64);
+        img.fill_rect(x - 2, y - 2, x + 3, y + 3, RED);
         if let Some(q) = prev {
-            line(&mut img, q, p, [210, 30, 30]);
+            img.line(q, p, Stroke::solid(RED, 1));
         }
         prev = Some(p);
     }
-    let file = File::create(path).map_err(png::EncodingError::IoError)?;
-    let mut enc = png::Encoder::new(BufWriter::new(file), W as u32, H as u32);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let mut writer = enc.write_header()?;
-    writer.write_image_data(&img)?;
-    writer.finish()
+    let png = render::canvas::try_encode_png(&img)?;
+    std::fs::write(path, png).map_err(|e| PlotError::Io(e.to_string()))
 }
 
-const W: usize = 800;
-const H: usize = 400;
-const M: usize = 30;
-
-fn set(img: &mut [u8], x: i64, y: i64, c: [u8; 3]) {
-    if (0..W as i64).contains(&x) && (0..H as i64).contains(&y) {
-        let i = (y as usize * W + x as usize) * 3;
-        img[i..i + 3].copy_from_slice(&c);
-    }
+/// Why the loss plot was not written.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// The picture could not be encoded.
+    #[error(transparent)]
+    Image(#[from] render::ImageError),
+    /// The file could not be written.
+    #[error("{0}")]
+    Io(String),
 }
 
-fn line(img: &mut [u8], a: (f64, f64), b: (f64, f64), c: [u8; 3]) {
-    let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
-    for k in 0..=n {
-        let t = k as f64 / n as f64;
-        let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
-        set(img, x.round() as i64, y.round() as i64, c);
-    }
-}
+const W: u32 = 800;
+const H: u32 = 400;
+const M: u32 = 30;
 
 #[cfg(test)]
 mod tests {
@@ -227,8 +208,11 @@ mod tests {
         let path = dir.path().join("loss.png");
         let steps: Vec<(usize, f32)> = (1..200).map(|s| (s, 100.0 / s as f32)).collect();
         plot_loss(&path, &steps, &[(100, 0.2), (199, 0.4)]).unwrap();
-        let bytes = std::fs::read(&path).unwrap();
-        assert_eq!(&bytes[1..4], b"PNG");
+        let img = render::decode_png(&std::fs::read(&path).unwrap()).unwrap();
+        assert_eq!((img.width, img.height), (W, H));
+        // The moving average (blue) and both validation markers (red) are drawn.
+        assert!(img.count_color([20, 60, 200], 0, 0, W, H) > 100);
+        assert!(img.count_color([210, 30, 30], 0, 0, W, H) >= 50);
         plot_loss(&path, &[], &[]).unwrap();
     }
 }

@@ -163,6 +163,10 @@ pub struct SourceVal {
     /// False positives per frame at the model's default score.
     #[serde(default)]
     pub fp_per_frame: Option<f32>,
+    /// AP per class with the recall points sampled from the curve (not capped on small
+    /// sets, see [`crate::eval::sampled`]).
+    #[serde(default)]
+    pub sampled_ap: Vec<Option<f32>>,
 }
 
 /// What happened in one epoch.

@@ -306,6 +306,7 @@ pub(super) fn run_epochs(
                     map: r.map,
                     ap: r.ap,
                     fp_per_frame: r.fp_per_frame,
+                    sampled_ap: r.sampled_ap,
                 });
             }
         }
@@ -371,7 +372,12 @@ pub(super) fn run_epochs(
                         let fp = v
                             .fp_per_frame
                             .map_or(String::new(), |f| format!(", {f:.2} FP/frame"));
-                        format!("{}: {}{fp}", v.source, ap_summary(&classes, &v.ap))
+                        format!(
+                            "{}: {}{fp}, recall-sampled {}",
+                            v.source,
+                            ap_summary(&classes, &v.ap),
+                            ap_summary(&classes, &v.sampled_ap)
+                        )
                     })
                     .collect();
                 format!(

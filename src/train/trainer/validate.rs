@@ -20,12 +20,11 @@ use std::sync::Arc;
 use burn::tensor::{Device, Tensor, TensorData};
 
 use super::TrainError;
-use crate::erpn::{self, DecodeParams, HeadView};
+use crate::erpn::{self, HeadView};
 use crate::eval::{
-    self, Difficulty, DontCarePolicy, Frame, IouSet, Metric, PreparedFrame, Query, kitti_ap,
+    self, Difficulty, DontCarePolicy, Fov, Frame, IouSet, Metric, PreparedFrame, Query, kitti_ap,
 };
-use crate::kitti::CameraFov;
-use crate::model::{ModelMeta, Region};
+use crate::model::{ModelMeta, Region, Thresholds};
 use crate::train::data::{FovMode, FrameSource, Loader, LoaderConfig, Mix};
 use crate::train::net::ComplexYolo;
 
@@ -54,7 +53,7 @@ pub struct EvalOptions {
 
 /// Validation results; every AP is a fraction in 0..1.
 #[derive(Debug, Clone, PartialEq)]
-pub struct EvalReport {
+pub struct ValReport {
     /// [`METRIC`] (AP|R40) per class, class order of the model; `None` where the frames
     /// hold no ground truth of the class that counts at Moderate.
     pub ap: Vec<Option<f32>>,
@@ -68,9 +67,12 @@ pub struct EvalReport {
     pub frames: usize,
     /// Detections that entered the AP.
     pub detections: usize,
-    /// False positives per frame at the model's default score ([`fp_per_frame`]), when
-    /// computed.
+    /// False positives per frame at the model's default score (all classes,
+    /// [`eval::fp::fp_per_frame`]), when computed.
     pub fp_per_frame: Option<f32>,
+    /// [`METRIC`]'s AP with the recall points sampled from the curve
+    /// ([`eval::sampled::sampled_ap`], R40), per class: not capped on small sets.
+    pub sampled_ap: Vec<Option<f32>>,
 }
 
 /// Runs `model` over `source` (at most `opts.max_frames` frames) and scores its detections
@@ -80,7 +82,7 @@ pub fn evaluate(
     meta: &ModelMeta,
     source: Arc<FrameSource>,
     opts: &EvalOptions,
-) -> Result<EvalReport, TrainError> {
+) -> Result<ValReport, TrainError> {
     let device = Device::flex();
     let mut cfg = LoaderConfig::eval(opts.batch_size.max(1), opts.workers.max(1));
     cfg.ignore_iou = None;
@@ -89,7 +91,7 @@ pub fn evaluate(
     } else {
         opts.max_frames
     };
-    let params = DecodeParams {
+    let params = Thresholds {
         score: opts.score,
         nms_iou: meta.defaults.nms_iou,
         max_detections: meta.defaults.max_detections,
@@ -127,79 +129,43 @@ pub fn evaluate(
                 .filter_map(|(v, dims)| HeadView::of_batch(v, *dims, item))
                 .collect();
             let dets = erpn::postprocess(meta, &views, &params);
-            let (mut frame, _) = eval::data::detector_frame(source.dataset(), id, &dets)?;
-            if source.fov() == FovMode::Camera {
-                let ds = source.dataset();
-                let calib = ds.calib(id).map_err(eval::EvalError::from)?;
-                let fov = CameraFov::new(&calib, eval::data::image_size(ds, id));
-                keep_in_view(&mut frame, &fov);
-            }
+            // The frame's objects carry their camera-view flag; whether it filters is
+            // the source's view mode (below), as in `cyolo eval`.
+            let (frame, _) = eval::data::detector_frame(source.dataset(), id, &dets)?;
             frames.push(frame);
         }
     }
-    let mut report = score(&meta.class_names(), frames.clone(), Some(&meta.bev.region));
-    report.fp_per_frame = Some(fp_per_frame(
-        &meta.class_names(),
-        frames,
-        Some(&meta.bev.region),
-        meta.defaults.score,
-    ));
+    let fov = match source.fov() {
+        FovMode::Camera => Fov::Camera,
+        _ => Fov::All,
+    };
+    let region = Some(&meta.bev.region);
+    let mut report = score(&meta.class_names(), frames.clone(), region, fov);
+    let prepared: Vec<PreparedFrame> = frames
+        .into_iter()
+        .map(|f| PreparedFrame::with_filters(f, region, fov))
+        .collect();
+    let classes: Vec<String> = meta.class_names().iter().map(|c| c.to_string()).collect();
+    report.fp_per_frame = eval::fp::fp_per_frame(&prepared, &classes, meta.defaults.score)
+        .iter()
+        .find(|r| r.class == eval::fp::ALL_CLASSES)
+        .map(|r| r.fp_per_frame as f32);
     Ok(report)
 }
 
-/// Drops the detections (and any ground truth but `DontCare`) whose LiDAR-frame centre
-/// lies outside the camera's view: outside it a real frame is not labelled, so a
-/// detection there is neither right nor wrong.
-pub fn keep_in_view(frame: &mut Frame, fov: &CameraFov) {
-    let seen = |o: &eval::Object| o.lidar_xy.is_none_or(|[x, y]| fov.contains_bev(x, y));
-    frame.det.retain(seen);
-    frame
-        .gt
-        .retain(|o| o.kind.eq_ignore_ascii_case("DontCare") || seen(o));
-}
-
-/// False positives per frame over `classes` at `score`: detections at or above it that
-/// match no ground truth of their class at BEV IoU 0.5 (Moderate; detections on ignored
-/// ground truth, neighbouring classes and `DontCare` do not count), divided by the frames.
-pub fn fp_per_frame(
-    classes: &[&str],
-    frames: Vec<Frame>,
-    region: Option<&Region>,
-    score: f32,
-) -> f32 {
-    let n = frames.len().max(1);
-    let prepared: Vec<PreparedFrame> = frames
-        .into_iter()
-        .map(|f| PreparedFrame::with_region(f, region))
-        .collect();
-    let fp: usize = classes
-        .iter()
-        .map(|class| {
-            let q = Query {
-                class,
-                metric: Metric::Bev,
-                difficulty: Difficulty::Moderate,
-                min_overlap: 0.5,
-                dontcare: DontCarePolicy::Devkit,
-            };
-            kitti_ap::counts_at(&prepared, &q, f64::from(score)).fp
-        })
-        .sum();
-    fp as f32 / n as f32
-}
-
 /// Scores `frames` (ground truth and detections as KITTI labels, see
-/// [`eval::data::detector_frame`]) with [`METRIC`] for each of `classes`, plus AP|R11;
-/// objects whose LiDAR-frame centre lies outside `region` are ignored (`None`: every
-/// object counts, the official metric).
-pub fn score(classes: &[&str], frames: Vec<Frame>, region: Option<&Region>) -> EvalReport {
+/// [`eval::data::detector_frame`]) with [`METRIC`] for each of `classes`, plus AP|R11 and
+/// the recall-sampled AP; objects whose LiDAR-frame centre lies outside `region` (`None`:
+/// every object counts, the official metric) or, with [`Fov::Camera`], outside the
+/// camera's view are ignored — [`PreparedFrame::with_filters`], `cyolo eval`'s rule.
+pub fn score(classes: &[&str], frames: Vec<Frame>, region: Option<&Region>, fov: Fov) -> ValReport {
     let n = frames.len();
     let detections = frames.iter().map(|f| f.det.len()).sum();
     let prepared: Vec<PreparedFrame> = frames
         .into_iter()
-        .map(|f| PreparedFrame::with_region(f, region))
+        .map(|f| PreparedFrame::with_filters(f, region, fov))
         .collect();
-    let (mut ap, mut ap_r11) = (Vec::new(), Vec::new());
+    let (mut ap, mut ap_r11, mut sampled_ap) = (Vec::new(), Vec::new(), Vec::new());
     for class in classes {
         let q = Query {
             class,
@@ -212,8 +178,9 @@ pub fn score(classes: &[&str], frames: Vec<Frame>, region: Option<&Region>) -> E
         let fraction = |percent: Option<f64>| percent.map(|p| (p / 100.0) as f32);
         ap.push(fraction(curve.ap_r40));
         ap_r11.push(fraction(curve.ap_r11));
+        sampled_ap.push(fraction(eval::sampled::sampled_ap(&prepared, &q).0));
     }
-    EvalReport {
+    ValReport {
         map: mean(&ap),
         map_r11: mean(&ap_r11),
         ap,
@@ -221,6 +188,7 @@ pub fn score(classes: &[&str], frames: Vec<Frame>, region: Option<&Region>) -> E
         frames: n,
         detections,
         fp_per_frame: None,
+        sampled_ap,
     }
 }
 
@@ -236,7 +204,7 @@ mod tests {
 
     use super::*;
     use crate::erpn::Detection3d;
-    use crate::kitti;
+    use crate::kitti::{self, CameraFov};
     use crate::train::data::class_index;
     use crate::train::net::NetConfig;
 
@@ -295,7 +263,7 @@ mod tests {
         // thresholds exist and perfect detections score exactly 1 (the eval module's
         // 100 %) at R40 and R11; a class without Moderate ground truth has no AP.
         let copies: Vec<Frame> = (0..41).flat_map(|_| frames.clone()).collect();
-        let r = score(&classes, copies, region);
+        let r = score(&classes, copies, region, Fov::All);
         assert_eq!(r.frames, 246);
         assert!(r.detections >= 41 * 8, "{r:?}");
         assert_eq!(r.ap, vec![Some(1.0), Some(1.0), None], "{r:?}");
@@ -304,9 +272,11 @@ mod tests {
 
         // The frames once: 3 cars give 3 thresholds, precision [1, 1, 1, 0, …], so the
         // devkit's rule keeps perfect detections at R40 2/40 and R11 1/11.
-        let once = score(&classes, frames, region);
+        let once = score(&classes, frames, region, Fov::All);
         let close = |a: Option<f32>, b: f32| a.is_some_and(|a| (a - b).abs() < 1e-6);
         assert!(close(once.ap[0], 2.0 / 40.0), "{once:?}");
+        // The recall-sampled AP is not capped: perfect detections score 1.
+        assert!(close(once.sampled_ap[0], 1.0), "{once:?}");
         assert!(close(once.ap_r11[0], 1.0 / 11.0), "{once:?}");
         assert!(close(once.ap[1], 1.0 / 40.0), "{once:?}");
 
@@ -316,6 +286,7 @@ mod tests {
             &classes,
             (0..41).flat_map(|_| no_cars.clone()).collect(),
             region,
+            Fov::All,
         );
         assert_eq!(r.ap, vec![Some(0.0), Some(1.0), None], "{r:?}");
         assert_eq!(r.map, Some(0.5));
@@ -345,20 +316,25 @@ mod tests {
         };
         // Beside the car (90° left) and 30° right, both inside the BEV region.
         let dets = vec![car(2.0, 20.0), car(20.0, -11.5)];
-        let (mut frame, _) = eval::data::detector_frame(ds, id, &dets).unwrap();
+        let (frame, _) = eval::data::detector_frame(ds, id, &dets).unwrap();
         let fov = CameraFov::new(&calib, eval::data::image_size(ds, id));
-        keep_in_view(&mut frame, &fov);
-        assert_eq!(frame.det.len(), 1, "only the one in view stays");
-        // The labelled car and the DontCare boxes stay.
-        assert!(frame.gt.iter().any(|o| o.kind == "Car"));
-        let classes = meta.class_names();
-        let fp = fp_per_frame(&classes, vec![frame], Some(&meta.bev.region), 0.5);
-        assert_eq!(fp, 1.0);
+        let in_view: Vec<bool> = frame.det.iter().map(|d| d.in_fov == Some(true)).collect();
+        assert_eq!(in_view, [false, true], "only the second is in view");
+        assert!(fov.contains_bev(20.0, -11.5) && !fov.contains_bev(2.0, 20.0));
+        // Scored as `cyolo eval --fov camera` scores it: the car out of view is ignored,
+        // the one in view is a false positive (the labelled car is elsewhere).
+        let region = Some(&meta.bev.region);
+        let classes: Vec<String> = meta.class_names().iter().map(|c| c.to_string()).collect();
+        let fp = |fov: Fov| {
+            let p = [PreparedFrame::with_filters(frame.clone(), region, fov)];
+            eval::fp::fp_per_frame(&p, &classes, 0.5)[0].fp
+        };
+        assert_eq!((fp(Fov::Camera), fp(Fov::All)), (1, 2));
     }
 
     #[test]
     fn a_class_without_ground_truth_has_no_ap() {
-        let r = score(&["Car", "Tram"], vec![Frame::default(); 3], None);
+        let r = score(&["Car", "Tram"], vec![Frame::default(); 3], None, Fov::All);
         assert_eq!(r.ap, vec![None, None]);
         assert_eq!((r.map, r.frames, r.detections), (None, 3, 0));
     }

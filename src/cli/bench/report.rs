@@ -1,0 +1,143 @@
+//! The Markdown report of `cyolo bench`: every figure beside the bare inference time of
+//! the same run.
+
+use super::{BATCH, Figures};
+
+/// The Markdown report.
+pub(super) fn table(f: &Figures) -> String {
+    let inf = f.inference.batch1_median_ms;
+    let mut out = String::new();
+    let mut line = |s: String| {
+        out += &s;
+        out.push('\n');
+    };
+    line(format!(
+        "model {} ({}), device {}, {} CPUs, intra-threads {}, served with {} worker(s), max batch {}",
+        f.model, f.model_name, f.device, f.cpus, f.intra_threads, f.workers, f.max_batch
+    ));
+    line(format!(
+        "{} real frames, {:.0} points on average\n",
+        f.frames, f.mean_points
+    ));
+    line("| stage | ms/frame | × inference | notes |".into());
+    line("|---|---:|---:|---|".into());
+    let mut row = |name: String, v: f64, note: String| {
+        line(format!("| {name} | {v:.3} | {:.3} | {note} |", v / inf));
+    };
+    for b in &f.bev {
+        let grid = format!("{}×{} ({} grid)", b.rows, b.cols, b.grid);
+        let same = if b.identical {
+            "identical to the scalar tensors"
+        } else {
+            "DIFFERS from the scalar tensors"
+        };
+        row(
+            format!("BEV scalar reference, {grid}"),
+            b.scalar_ms,
+            "median".into(),
+        );
+        row(
+            format!("BEV fast encoder, {grid}"),
+            b.fast_ms,
+            format!(
+                "median, {same}, avx2 {}, {:.1}× faster than scalar",
+                b.avx2,
+                b.scalar_ms / b.fast_ms
+            ),
+        );
+        row(
+            format!("BEV memset floor (`fill(0.0)`), {grid}"),
+            b.memset_ms,
+            format!("{:.1} MB tensor", (b.rows * b.cols * 3 * 4) as f64 / 1e6),
+        );
+    }
+    let i = &f.inference;
+    row(
+        "ONNX Runtime inference, batch 1, median".into(),
+        i.batch1_median_ms,
+        format!("{} runs", i.batch1_runs),
+    );
+    row(
+        "ONNX Runtime inference, batch 1, p99".into(),
+        i.batch1_p99_ms,
+        format!("{} runs", i.batch1_runs),
+    );
+    row(
+        format!("ONNX Runtime inference, batch {BATCH}, per frame"),
+        i.batch4_per_frame_ms,
+        format!(
+            "median run {:.3} ms over {} runs",
+            i.batch4_median_ms, i.batch4_runs
+        ),
+    );
+    row(
+        "decode + NMS + 3D lift".into(),
+        f.decode_ms,
+        format!(
+            "median, model thresholds, {:.1} boxes/frame",
+            f.mean_detections
+        ),
+    );
+    for (p, what) in [(&f.http_sequential, "1 client"), (&f.http_concurrent, "")] {
+        let who = if what.is_empty() {
+            format!("{} clients", p.clients)
+        } else {
+            what.to_string()
+        };
+        let failed = if p.failed > 0 {
+            format!(", {} FAILED", p.failed)
+        } else {
+            String::new()
+        };
+        row(
+            format!("HTTP /v1/detect end to end, {who}, p50"),
+            p.p50_ms,
+            format!("{} requests{failed}", p.requests),
+        );
+        row(
+            format!("HTTP /v1/detect end to end, {who}, p99"),
+            p.p99_ms,
+            format!("{} requests{failed}", p.requests),
+        );
+        row(
+            format!("HTTP /v1/detect end to end, {who}, throughput"),
+            1e3 / p.frames_per_s,
+            format!("{:.2} frames/s", p.frames_per_s),
+        );
+    }
+    let g = &f.grpc_stream;
+    let failed = if g.failed > 0 {
+        format!(", {} FAILED", g.failed)
+    } else {
+        String::new()
+    };
+    let what = format!("gRPC DetectStream, 1 stream, window {}", f.stream_window);
+    let note = format!(
+        "{} frames fed back to back (latency counts the frames queued ahead){failed}",
+        g.requests
+    );
+    row(format!("{what}, p50"), g.p50_ms, note.clone());
+    row(format!("{what}, p99"), g.p99_ms, note);
+    row(
+        format!("{what}, throughput"),
+        1e3 / g.frames_per_s,
+        format!("{:.2} frames/s", g.frames_per_s),
+    );
+    let verdict = if f.pipeline_fps >= f.target_fps {
+        "meets"
+    } else {
+        "misses"
+    };
+    line(format!(
+        "\nend to end (HTTP, {} clients): {:.2} frames/s against the {:.0} frames/s target: \
+         {verdict} it ({:.2}× the target; bare inference alone allows {:.2} frames/s at batch 1, \
+         {:.2} at batch {BATCH})",
+        f.http_concurrent.clients,
+        f.pipeline_fps,
+        f.target_fps,
+        f.pipeline_fps / f.target_fps,
+        1e3 / inf,
+        1e3 / f.inference.batch4_per_frame_ms,
+    ));
+    out
+}

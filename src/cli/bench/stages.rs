@@ -1,0 +1,159 @@
+//! Steps 1–3 of `cyolo bench`: BEV encoding (scalar reference, fast encoder, memset floor),
+//! bare ONNX Runtime inference at batch 1 and 4, and decode + NMS on its real outputs.
+
+use super::{BATCH, BenchFrame, mean, median, ms, quantile};
+use complex_yolo::bev::BevEncoder;
+use complex_yolo::engine::{self, HeadOutput, OnnxModel};
+use complex_yolo::erpn;
+use complex_yolo::model::{BevSpec, ModelMeta};
+use serde::Serialize;
+use std::hint::black_box;
+use std::time::Instant;
+
+/// BEV timings at one grid, ms per frame.
+#[derive(Debug, Clone, Serialize)]
+pub(super) struct BevFigures {
+    pub(super) grid: &'static str,
+    pub(super) rows: usize,
+    pub(super) cols: usize,
+    pub(super) scalar_ms: f64,
+    pub(super) fast_ms: f64,
+    pub(super) memset_ms: f64,
+    /// The fast encoder's tensors equal the scalar reference's, bit for bit.
+    pub(super) identical: bool,
+    pub(super) avx2: bool,
+}
+
+/// Bare ONNX Runtime figures, ms.
+#[derive(Debug, Clone, Serialize)]
+pub(super) struct InferenceFigures {
+    pub(super) batch1_median_ms: f64,
+    pub(super) batch1_p99_ms: f64,
+    pub(super) batch1_runs: usize,
+    pub(super) batch4_median_ms: f64,
+    pub(super) batch4_per_frame_ms: f64,
+    pub(super) batch4_runs: usize,
+}
+
+/// Times the scalar reference, the fast encoder and the memset floor at `spec`.
+pub(super) fn bench_bev(
+    grid: &'static str,
+    spec: &BevSpec,
+    frames: &[BenchFrame],
+    repeat: usize,
+) -> BevFigures {
+    let mut scalar = BevEncoder::new(spec);
+    let mut fast = BevEncoder::new(spec);
+    let mut reference = vec![0f32; spec.frame_len()];
+    let mut buf = vec![0f32; spec.frame_len()];
+    let mut identical = true;
+    for f in frames {
+        scalar.encode_scalar(&f.points, &mut reference);
+        fast.encode(&f.points, &mut buf);
+        identical &= reference
+            .iter()
+            .zip(&buf)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+    }
+    let (mut t_scalar, mut t_fast, mut t_memset) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..repeat {
+        for f in frames {
+            let t = Instant::now();
+            black_box(scalar.encode_scalar(black_box(&f.points), &mut reference));
+            t_scalar.push(ms(t.elapsed()));
+            let t = Instant::now();
+            black_box(fast.encode(black_box(&f.points), &mut buf));
+            t_fast.push(ms(t.elapsed()));
+            let t = Instant::now();
+            reference.fill(0.0);
+            black_box(&mut reference);
+            t_memset.push(ms(t.elapsed()));
+        }
+    }
+    BevFigures {
+        grid,
+        rows: spec.rows,
+        cols: spec.cols,
+        scalar_ms: median(&t_scalar),
+        fast_ms: median(&t_fast),
+        memset_ms: median(&t_memset),
+        identical,
+        avx2: fast.uses_avx2(),
+    }
+}
+
+/// Bare inference at batch 1 and 4; returns the figures and each frame's heads.
+pub(super) fn bench_inference(
+    model: &OnnxModel,
+    frames: &[BenchFrame],
+    iterations: usize,
+) -> anyhow::Result<(InferenceFigures, Vec<Vec<HeadOutput>>)> {
+    let spec = &model.meta().bev;
+    let mut enc = BevEncoder::new(spec);
+    let inputs: Vec<Vec<f32>> = frames
+        .iter()
+        .map(|f| {
+            let mut buf = vec![0f32; spec.frame_len()];
+            enc.encode(&f.points, &mut buf);
+            buf
+        })
+        .collect();
+    let mut batch = Vec::with_capacity(BATCH * spec.frame_len());
+    for i in 0..BATCH {
+        batch.extend_from_slice(&inputs[i % inputs.len()]);
+    }
+    // Warm-up (first runs allocate and pick kernels); keeps every frame's heads.
+    let heads = inputs
+        .iter()
+        .map(|x| model.run(x, 1))
+        .collect::<Result<Vec<_>, _>>()?;
+    model.run(&batch, BATCH)?;
+    let mut t1 = Vec::with_capacity(iterations);
+    for i in 0..iterations {
+        let t = Instant::now();
+        black_box(model.run(&inputs[i % inputs.len()], 1)?);
+        t1.push(ms(t.elapsed()));
+    }
+    let runs4 = (iterations / BATCH).max(3);
+    let mut t4 = Vec::with_capacity(runs4);
+    for _ in 0..runs4 {
+        let t = Instant::now();
+        black_box(model.run(&batch, BATCH)?);
+        t4.push(ms(t.elapsed()));
+    }
+    let b4 = median(&t4);
+    Ok((
+        InferenceFigures {
+            batch1_median_ms: median(&t1),
+            batch1_p99_ms: quantile(&t1, 0.99),
+            batch1_runs: iterations,
+            batch4_median_ms: b4,
+            batch4_per_frame_ms: b4 / BATCH as f64,
+            batch4_runs: runs4,
+        },
+        heads,
+    ))
+}
+
+/// Decode + NMS + lift with the model's default thresholds; (median ms, mean boxes).
+pub(super) fn bench_decode(
+    meta: &ModelMeta,
+    heads: &[Vec<HeadOutput>],
+    repeat: usize,
+) -> (f64, f64) {
+    let params = meta.defaults;
+    let mut times = Vec::new();
+    let mut boxes = Vec::new();
+    for _ in 0..repeat {
+        for frame in heads {
+            let Some(views) = engine::views(frame, 0) else {
+                continue;
+            };
+            let t = Instant::now();
+            let dets = black_box(erpn::postprocess(meta, &views, &params));
+            times.push(ms(t.elapsed()));
+            boxes.push(dets.len() as f64);
+        }
+    }
+    (median(&times), mean(&boxes))
+}

@@ -1,0 +1,163 @@
+//! One way from points to detections: BEV encoding → a [`Backend`] → E-RPN decode,
+//! rotated NMS and 3D lift.
+//!
+//! [`Detector`] is the synchronous entry point (`cyolo detect`, `eval`, `render`,
+//! `bench` and the trainer's validation); the server's [`crate::pipeline::Pipeline`]
+//! runs the same two halves, [`encode`] before its queue and [`decode`] after it, so
+//! every caller turns points into boxes the same way.
+
+use crate::bev::{BevEncoder, BevStats};
+use crate::engine::{Backend, EngineConfig, EngineError, HeadOutput, OnnxModel};
+use crate::erpn::{self, Detection3d};
+use crate::model::ModelMeta;
+use crate::model::Thresholds;
+use crate::pointcloud::Point;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// BEV-encodes `points` into `buf` (one `[3, rows, cols]` frame) with `encoder`.
+pub fn encode(encoder: &mut BevEncoder, points: &[Point], buf: &mut [f32]) -> BevStats {
+    encoder.encode(points, buf)
+}
+
+/// Decodes batch item `item` of `heads` with `params`: threshold, rotated NMS per
+/// class, 3D lift. An item the heads do not hold is an [`EngineError::Inference`].
+pub fn decode(
+    meta: &ModelMeta,
+    heads: &[HeadOutput],
+    item: usize,
+    params: &Thresholds,
+) -> Result<Vec<Detection3d>, EngineError> {
+    let views = crate::engine::views(heads, item).ok_or_else(|| {
+        EngineError::Inference(format!("the backend answered no batch item {item}"))
+    })?;
+    Ok(erpn::postprocess(meta, &views, params))
+}
+
+/// One frame's detections and what it took.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detected {
+    /// Detections in the LiDAR frame, best first per class.
+    pub detections: Vec<Detection3d>,
+    /// Points inside the BEV region.
+    pub points_in_region: usize,
+    /// BEV encoding time.
+    pub bev: Duration,
+    /// Backend time.
+    pub inference: Duration,
+    /// Decode, NMS and lift time.
+    pub decode: Duration,
+}
+
+/// Points in, detections out, on the calling thread.
+pub struct Detector<B: Backend> {
+    backend: B,
+    encoder: BevEncoder,
+    input: Vec<f32>,
+    params: Thresholds,
+}
+
+impl<B: Backend> std::fmt::Debug for Detector<B> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Detector")
+            .field("model", &self.backend.info().path)
+            .field("params", &self.params)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Detector<OnnxModel> {
+    /// Loads the model at `path` into one ONNX Runtime session.
+    pub fn load(path: &Path, config: &EngineConfig) -> Result<Self, EngineError> {
+        Ok(Detector::new(OnnxModel::load(path, config)?))
+    }
+}
+
+impl<B: Backend> Detector<B> {
+    /// A detector over `backend` with the model's default thresholds.
+    pub fn new(backend: B) -> Self {
+        let meta = &backend.info().meta;
+        Detector {
+            encoder: BevEncoder::new(&meta.bev),
+            input: vec![0.0; meta.bev.frame_len()],
+            params: meta.defaults,
+            backend,
+        }
+    }
+
+    /// Uses `params` instead of the model's defaults.
+    pub fn with_params(mut self, params: Thresholds) -> Self {
+        self.params = params;
+        self
+    }
+
+    /// Drops detections scoring below `score` (the model's default where `None`).
+    pub fn with_min_score(mut self, score: Option<f32>) -> Self {
+        if let Some(s) = score {
+            self.params.score = s;
+        }
+        self
+    }
+
+    /// The decode parameters in use.
+    pub fn params(&self) -> &Thresholds {
+        &self.params
+    }
+
+    /// The model's metadata.
+    pub fn meta(&self) -> &ModelMeta {
+        &self.backend.info().meta
+    }
+
+    /// The backend.
+    pub fn backend(&self) -> &B {
+        &self.backend
+    }
+
+    /// Detects the objects of one frame.
+    pub fn detect(&mut self, points: &[Point]) -> Result<Detected, EngineError> {
+        let t = Instant::now();
+        let stats = encode(&mut self.encoder, points, &mut self.input);
+        let bev = t.elapsed();
+        let t = Instant::now();
+        let heads = self.backend.run(&self.input, 1)?;
+        let inference = t.elapsed();
+        let t = Instant::now();
+        let detections = decode(&self.backend.info().meta, &heads, 0, &self.params)?;
+        Ok(Detected {
+            detections,
+            points_in_region: stats.in_region,
+            bev,
+            inference,
+            decode: t.elapsed(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::fake::{self, FakeBackend};
+
+    #[test]
+    fn points_in_detections_out_through_the_backend() {
+        let m = fake::meta(64, 128, &[8, 16]);
+        let mut det = Detector::new(FakeBackend::new(m.clone()));
+        let car: Vec<Point> = (0..40)
+            .map(|i| Point {
+                x: 15.0 + (i % 4) as f32 * 0.2,
+                y: -4.0 + (i / 4) as f32 * 0.1,
+                z: -1.2,
+                r: 0.3,
+            })
+            .collect();
+        let out = det.detect(&car).unwrap();
+        assert_eq!(out.points_in_region, 40);
+        assert_eq!(out.detections.len(), 1, "{:?}", out.detections);
+        assert!((out.detections[0].x - 15.3).abs() < 0.5);
+        assert!(det.detect(&[]).unwrap().detections.is_empty());
+        // A score above the fake's confidence drops its car.
+        let mut strict = Detector::new(FakeBackend::new(m)).with_min_score(Some(0.9999));
+        assert!(strict.detect(&car).unwrap().detections.is_empty());
+    }
+}

@@ -1,0 +1,84 @@
+//! The inference seam: what the engine's workers (and [`crate::detector::Detector`])
+//! need from a network, with no ONNX Runtime type in it.
+//!
+//! [`super::OnnxModel`] is the product's implementation; [`super::fake::FakeBackend`]
+//! is a deterministic one for fast tests of everything above the engine; the trainer
+//! wraps its Burn network in one for validation.
+
+use super::{Device, EngineError, HeadOutput, TensorInfo};
+use crate::model::ModelMeta;
+use std::path::PathBuf;
+
+/// What a backend runs: the validated metadata and the tensors it was checked against.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BackendInfo {
+    /// The model's `complex_yolo` metadata.
+    pub meta: ModelMeta,
+    /// The device actually used (`Cpu` or `Cuda`, never `Auto`).
+    pub device: Device,
+    /// Where the model came from (a file, or a name such as `fake:`).
+    pub path: PathBuf,
+    /// The model's inputs.
+    pub inputs: Vec<TensorInfo>,
+    /// The model's outputs.
+    pub outputs: Vec<TensorInfo>,
+}
+
+/// Runs a batch of BEV tensors through a network and hands back its head outputs.
+pub trait Backend {
+    /// What this backend runs.
+    fn info(&self) -> &BackendInfo;
+
+    /// Runs `batch` frames: `input` is float32 NCHW `[batch, 3, rows, cols]` of
+    /// `info().meta.bev`. Returns one [`HeadOutput`] per head, in `meta.heads` order,
+    /// each `[batch, channels, h, w]`.
+    fn run(&mut self, input: &[f32], batch: usize) -> Result<Vec<HeadOutput>, EngineError>;
+}
+
+impl<B: Backend + ?Sized> Backend for Box<B> {
+    fn info(&self) -> &BackendInfo {
+        (**self).info()
+    }
+
+    fn run(&mut self, input: &[f32], batch: usize) -> Result<Vec<HeadOutput>, EngineError> {
+        (**self).run(input, batch)
+    }
+}
+
+/// Checks `input` holds `batch` frames of `meta`'s BEV (the contract of [`Backend::run`]).
+pub fn check_input(meta: &ModelMeta, input: &[f32], batch: usize) -> Result<(), EngineError> {
+    let bev = &meta.bev;
+    if batch == 0 || input.len() != batch * bev.frame_len() {
+        return Err(EngineError::Input(format!(
+            "got {} values for batch {batch}, expected {batch} x 3 x {} x {}",
+            input.len(),
+            bev.rows,
+            bev.cols
+        )));
+    }
+    Ok(())
+}
+
+/// The input and output tensors `meta` declares (what a backend without a model file
+/// reports).
+pub fn declared_io(meta: &ModelMeta) -> (Vec<TensorInfo>, Vec<TensorInfo>) {
+    let bev = &meta.bev;
+    let input = TensorInfo {
+        name: crate::model::INPUT_NAME.to_string(),
+        shape: vec![None, Some(3), Some(bev.rows as i64), Some(bev.cols as i64)],
+    };
+    let outputs = meta
+        .heads
+        .iter()
+        .map(|h| TensorInfo {
+            name: h.output.clone(),
+            shape: vec![
+                None,
+                Some((h.anchors.len() * (crate::model::BOX_FIELDS + meta.classes.len())) as i64),
+                Some((bev.rows / h.stride) as i64),
+                Some((bev.cols / h.stride) as i64),
+            ],
+        })
+        .collect();
+    (vec![input], outputs)
+}

@@ -1,0 +1,164 @@
+//! The served stack, assembled from one config: engine workers, the metrics registry,
+//! the pipeline that records every frame's outcome into it, and the HTTP and gRPC
+//! servers over that pipeline. `cyolo serve`, `cyolo bench` and the integration tests
+//! all run this, so the tests run what `serve` runs.
+
+use crate::engine::{BatchObserver, Engine, EngineConfig, EngineError, OnnxModel, WorkerBackend};
+use crate::grpc::{self, GrpcConfig, GrpcError};
+use crate::http::{self, AppState, HttpConfig};
+use crate::metrics::{Metrics, MetricsError};
+use crate::pipeline::{Pipeline, PipelineConfig};
+use std::future::Future;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::net::TcpListener;
+
+/// Everything that configures the service.
+#[derive(Debug, Clone, Default)]
+pub struct ServiceConfig {
+    /// Device, workers, queue and batching.
+    pub engine: EngineConfig,
+    /// Point limit and per-frame timeout.
+    pub pipeline: PipelineConfig,
+    /// Body limit and KITTI answers.
+    pub http: HttpConfig,
+    /// Message limit and stream window.
+    pub grpc: GrpcConfig,
+}
+
+/// Why the service could not start or stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    /// The model or the runtime could not be loaded.
+    #[error(transparent)]
+    Engine(#[from] EngineError),
+    /// The metrics registry could not be built.
+    #[error(transparent)]
+    Metrics(#[from] MetricsError),
+    /// The HTTP server failed.
+    #[error("HTTP server: {0}")]
+    Http(#[from] std::io::Error),
+    /// The gRPC server failed.
+    #[error(transparent)]
+    Grpc(#[from] GrpcError),
+    /// A server task panicked or was cancelled.
+    #[error("server task: {0}")]
+    Task(#[from] tokio::task::JoinError),
+}
+
+/// The running stack (engine started, servers not yet listening).
+#[derive(Debug, Clone)]
+pub struct Service {
+    engine: Arc<Engine>,
+    pipeline: Arc<Pipeline>,
+    metrics: Arc<Metrics>,
+    state: AppState,
+    grpc: GrpcConfig,
+}
+
+impl Service {
+    /// Loads `config.engine.workers` ONNX Runtime sessions of `model` (the runtime must
+    /// be initialised, [`crate::engine::init_runtime`]) and assembles the stack. The
+    /// engine warms up in the background ([`Engine::is_ready`]).
+    pub fn start(model: &Path, config: ServiceConfig) -> Result<Service, ServiceError> {
+        let n = config.engine.workers.max(1);
+        let backends = (0..n)
+            .map(|_| OnnxModel::load(model, &config.engine).map(|m| Box::new(m) as WorkerBackend))
+            .collect::<Result<Vec<_>, _>>()?;
+        Service::from_backends(backends, config)
+    }
+
+    /// Assembles the stack over `backends`, one worker each (the deterministic fake in
+    /// fast tests).
+    pub fn from_backends(
+        backends: Vec<WorkerBackend>,
+        config: ServiceConfig,
+    ) -> Result<Service, ServiceError> {
+        let metrics = Arc::new(Metrics::new()?);
+        let m = metrics.clone();
+        let observer: BatchObserver = Arc::new(move |b| m.observe_batch(b.size));
+        let engine = Arc::new(Engine::from_backends(
+            backends,
+            config.engine,
+            Some(observer),
+        )?);
+        let pipeline =
+            Arc::new(Pipeline::new(engine.clone(), config.pipeline).with_outcomes(metrics.clone()));
+        let state = AppState::new(pipeline.clone(), metrics.clone(), config.http);
+        Ok(Service {
+            engine,
+            pipeline,
+            metrics,
+            state,
+            grpc: config.grpc,
+        })
+    }
+
+    /// Waits up to `timeout` for every worker's warm-up run (blocking); whether they
+    /// finished.
+    pub fn wait_ready(&self, timeout: Duration) -> bool {
+        self.engine.wait_ready(timeout)
+    }
+
+    /// The engine.
+    pub fn engine(&self) -> &Arc<Engine> {
+        &self.engine
+    }
+
+    /// The pipeline every transport runs frames through.
+    pub fn pipeline(&self) -> &Arc<Pipeline> {
+        &self.pipeline
+    }
+
+    /// The metrics registry.
+    pub fn metrics(&self) -> &Arc<Metrics> {
+        &self.metrics
+    }
+
+    /// The HTTP router (for `tower::ServiceExt::oneshot` tests).
+    pub fn router(&self) -> axum::Router {
+        http::router(self.state.clone())
+    }
+
+    /// Serves HTTP on `http` and, when given, gRPC on `grpc` until `shutdown`
+    /// resolves: one signal stops both, each answers what it accepted, then the engine
+    /// finishes its queue and its workers exit.
+    pub async fn serve(
+        self,
+        http: TcpListener,
+        grpc: Option<TcpListener>,
+        shutdown: impl Future<Output = ()> + Send + 'static,
+    ) -> Result<(), ServiceError> {
+        let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+        let stopped = move || {
+            let mut rx = stop_rx.clone();
+            async move {
+                let _ = rx.wait_for(|s| *s).await;
+            }
+        };
+        let grpc = grpc.map(|listener| {
+            tokio::spawn(grpc::serve(
+                listener,
+                self.pipeline.clone(),
+                self.metrics.clone(),
+                self.grpc.clone(),
+                stopped(),
+            ))
+        });
+        tokio::spawn(async move {
+            shutdown.await;
+            let _ = stop_tx.send(true);
+        });
+        let served = http::serve(http, self.state.clone(), stopped()).await;
+        let grpc_served = match grpc {
+            Some(task) => task.await.map_err(ServiceError::from).and_then(|r| Ok(r?)),
+            None => Ok(()),
+        };
+        // Every accepted request has been answered; let the workers finish and exit.
+        let engine = self.engine.clone();
+        tokio::task::spawn_blocking(move || engine.shutdown()).await?;
+        served?;
+        grpc_served
+    }
+}
