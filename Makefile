@@ -6,7 +6,9 @@ HTTP_ADDR ?= 0.0.0.0:8080
 GRPC_ADDR ?= 0.0.0.0:50051
 CARGO ?= cargo
 
-.PHONY: help setup build serve test lint unit bench synth train-smoke
+VELODYNE_REF := third_party/velodyne-reference/.done
+
+.PHONY: help setup build serve test lint unit bench synth train-smoke velodyne-ref
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*##/\t/'
@@ -27,8 +29,13 @@ lint: setup ## rustfmt check and clippy -D warnings, with and without the traine
 	$(CARGO) clippy --all-targets -- -D warnings
 	$(CARGO) clippy --features train --all-targets -- -D warnings
 
-unit: setup ## every unit and integration test, trainer included (ONNX parity, HTTP, eval, train)
-	$(CARGO) test --features train --lib --bins --tests
+velodyne-ref: $(VELODYNE_REF) ## decode the shared Velodyne captures with the PyPI reference decoder (for the oracle test)
+
+$(VELODYNE_REF): scripts/velodyne-reference.sh scripts/velodyne_reference.py
+	scripts/velodyne-reference.sh
+
+unit: setup velodyne-ref ## every unit and integration test, trainer included (ONNX parity, HTTP, eval, train, Velodyne oracle)
+	VELODYNE_REFERENCE_DIR=$(CURDIR)/third_party/velodyne-reference $(CARGO) test --features train --lib --bins --tests
 
 test: lint unit ## set up, then lint and run all tests (what CI runs)
 

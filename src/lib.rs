@@ -14,6 +14,7 @@
 //! | 1 | [`pointcloud`] | raw frame bytes → validated points |
 //! | 1 | [`model`] | the model-file metadata contract |
 //! | 1 | [`onnx`] | ONNX protobuf messages: read any model file, write ours |
+//! | 1 | [`velodyne`] | Velodyne UDP packets, pcap captures, rotations (HDL-32E, VLP-16, VLP-32C, HDL-64E) |
 //! | 2 | [`kitti`] | KITTI labels, calibration and dataset layout |
 //! | 2 | [`bev`] | points → `[3, rows, cols]` tensor (scalar and SIMD) |
 //! | 2 | [`erpn`] | head tensors → boxes → NMS → 3D |
@@ -23,11 +24,12 @@
 //! | 4 | [`synth`] | simulated LiDAR street scenes (HDL-64E, HDL-32E, VLP-32C, VLP-16) in KITTI format |
 //! | 5 | [`pipeline`] | one served frame end to end, with stage timings; records every outcome |
 //! | 6 | [`metrics`] | Prometheus registry |
+//! | 6 | [`sensor`] | live sensors: UDP packets → rotations → pose → the pipeline, newest first; pcap replay |
 //! | 6 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the thesis's tables, PR curves |
 //! | 7 | [`http`] | axum REST API |
 //! | 7 | [`grpc`] | tonic gRPC API: unary, bidirectional stream, health, reflection |
 //! | 7 | `train` | Burn network, loss, trainer and exporter (feature `train`) |
-//! | 8 | [`service`] | the served stack from one config: engine, metrics, pipeline, HTTP and gRPC |
+//! | 8 | [`service`] | the served stack from one config: engine, metrics, pipeline, HTTP, gRPC and sensors |
 //!
 //! The `cyolo` binary (`src/main.rs`, `src/cli/`) is a thin layer of commands over these.
 
@@ -37,6 +39,7 @@ pub mod geometry;
 pub mod model;
 pub mod onnx;
 pub mod pointcloud;
+pub mod velodyne;
 
 pub mod bev;
 pub mod erpn;
@@ -52,6 +55,7 @@ pub mod pipeline;
 
 pub mod eval;
 pub mod metrics;
+pub mod sensor;
 
 pub mod grpc;
 pub mod http;

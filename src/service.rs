@@ -1,6 +1,6 @@
 //! The served stack, assembled from one config: engine workers, the metrics registry,
 //! the pipeline that records every frame's outcome into it, and the HTTP and gRPC
-//! servers over that pipeline. `cyolo serve`, `cyolo bench` and the integration tests
+//! servers and live sensors over that pipeline. `cyolo serve`, `cyolo bench` and the integration tests
 //! all run this, so the tests run what `serve` runs.
 
 use crate::engine::{BatchObserver, Engine, EngineConfig, EngineError, OnnxModel, WorkerBackend};
@@ -8,6 +8,7 @@ use crate::grpc::{self, GrpcConfig, GrpcError};
 use crate::http::{self, AppState, HttpConfig};
 use crate::metrics::{Metrics, MetricsError};
 use crate::pipeline::{Pipeline, PipelineConfig};
+use crate::sensor::{IngestError, RunningSensors, SensorCollector, SensorHub, SensorSpec};
 use std::future::Future;
 use std::path::Path;
 use std::sync::Arc;
@@ -25,6 +26,8 @@ pub struct ServiceConfig {
     pub http: HttpConfig,
     /// Message limit and stream window.
     pub grpc: GrpcConfig,
+    /// Live sensors whose UDP packets feed the pipeline (`cyolo serve --sensor`).
+    pub sensors: Vec<SensorSpec>,
 }
 
 /// Why the service could not start or stopped with an error.
@@ -42,6 +45,12 @@ pub enum ServiceError {
     /// The gRPC server failed.
     #[error(transparent)]
     Grpc(#[from] GrpcError),
+    /// A sensor could not start (its UDP address, its calibration).
+    #[error(transparent)]
+    Sensor(#[from] IngestError),
+    /// The sensor series could not be registered.
+    #[error("sensor metrics: {0}")]
+    SensorMetrics(#[from] prometheus::Error),
     /// A server task panicked or was cancelled.
     #[error("server task: {0}")]
     Task(#[from] tokio::task::JoinError),
@@ -55,6 +64,7 @@ pub struct Service {
     metrics: Arc<Metrics>,
     state: AppState,
     grpc: GrpcConfig,
+    sensors: SensorHub,
 }
 
 impl Service {
@@ -85,13 +95,21 @@ impl Service {
         )?);
         let pipeline =
             Arc::new(Pipeline::new(engine.clone(), config.pipeline).with_outcomes(metrics.clone()));
-        let state = AppState::new(pipeline.clone(), metrics.clone(), config.http);
+        let sensors = SensorHub::new(config.sensors);
+        if !sensors.is_empty() {
+            metrics
+                .registry()
+                .register(Box::new(SensorCollector::new(sensors.clone())?))?;
+        }
+        let state = AppState::new(pipeline.clone(), metrics.clone(), config.http)
+            .with_sensors(sensors.clone());
         Ok(Service {
             engine,
             pipeline,
             metrics,
             state,
             grpc: config.grpc,
+            sensors,
         })
     }
 
@@ -116,20 +134,26 @@ impl Service {
         &self.metrics
     }
 
+    /// The live sensors (their state once [`Service::serve`] started them).
+    pub fn sensors(&self) -> &SensorHub {
+        &self.sensors
+    }
+
     /// The HTTP router (for `tower::ServiceExt::oneshot` tests).
     pub fn router(&self) -> axum::Router {
         http::router(self.state.clone())
     }
 
-    /// Serves HTTP on `http` and, when given, gRPC on `grpc` until `shutdown`
-    /// resolves: one signal stops both, each answers what it accepted, then the engine
-    /// finishes its queue and its workers exit.
+    /// Serves HTTP on `http`, gRPC on `grpc` when given, and every configured sensor's
+    /// UDP address until `shutdown` resolves: one signal stops them all, each answers
+    /// what it accepted, then the engine finishes its queue and its workers exit.
     pub async fn serve(
         self,
         http: TcpListener,
         grpc: Option<TcpListener>,
         shutdown: impl Future<Output = ()> + Send + 'static,
     ) -> Result<(), ServiceError> {
+        let sensors = RunningSensors::start(&self.sensors, &self.pipeline)?;
         let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
         let stopped = move || {
             let mut rx = stop_rx.clone();
@@ -151,6 +175,7 @@ impl Service {
             let _ = stop_tx.send(true);
         });
         let served = http::serve(http, self.state.clone(), stopped()).await;
+        sensors.stop().await;
         let grpc_served = match grpc {
             Some(task) => task.await.map_err(ServiceError::from).and_then(|r| Ok(r?)),
             None => Ok(()),

@@ -135,7 +135,12 @@ async fn unary_detect_answers_a_real_frame_as_the_pipeline_does() {
     // (Run as an HTTP frame so the gRPC counts below stay the client's.)
     let direct = s
         .pipeline
-        .detect(bytes.into(), opts, Transport::Http, Instant::now())
+        .detect(
+            bytes::Bytes::from(bytes),
+            opts,
+            Transport::Http,
+            Instant::now(),
+        )
         .await
         .unwrap();
     assert_eq!(r.detections.len(), direct.detections.len());

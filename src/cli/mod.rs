@@ -1,16 +1,19 @@
-//! The `cyolo` command line: `serve`, `detect`, `bev`, `bench`, `info`, `synth`, `eval`,
-//! `render`, and with the `train` feature `export` and `train`.
+//! The `cyolo` command line: `serve`, `detect`, `bev`, `bench`, `info`, `synth`, `decode`,
+//! `replay`, `ground`, `eval`, `render`, and with the `train` feature `export` and `train`.
 //!
 //! Every flag has an environment variable (`CYOLO_...`), shown in `--help`.
 
 mod bench;
 mod bev;
+mod decode;
 mod detect;
 mod eval;
 #[cfg(feature = "train")]
 mod export;
+mod ground;
 mod info;
 mod render;
+mod replay;
 mod serve;
 mod synth;
 mod train;
@@ -58,8 +61,14 @@ enum Command {
     Bench(bench::Args),
     /// Describe a model file: metadata, inputs and outputs, parameters, nodes.
     Info(info::Args),
-    /// Write simulated 64-beam LiDAR scenes in KITTI format.
+    /// Write simulated LiDAR street scenes (HDL-64E, HDL-32E, VLP-32C, VLP-16) in KITTI format.
     Synth(synth::Args),
+    /// Decode a Velodyne pcap capture into one KITTI .bin frame per rotation.
+    Decode(decode::Args),
+    /// Send a pcap capture's UDP packets to a socket at their recorded pace (or faster).
+    Replay(replay::Args),
+    /// Estimate the ground plane a sensor sees (pcap or KITTI .bin) and propose its pose.
+    Ground(ground::Args),
     /// Evaluate detections with the KITTI metric (AP BEV / 3D, R11 / R40).
     Eval(eval::Args),
     /// Render frames and boxes to PNG.
@@ -152,6 +161,9 @@ pub fn main() -> anyhow::Result<()> {
         Command::Bench(a) => bench::run(a),
         Command::Info(a) => info::run(a),
         Command::Synth(a) => synth::run(a),
+        Command::Decode(a) => decode::run(a),
+        Command::Replay(a) => replay::run(a),
+        Command::Ground(a) => ground::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Render(a) => render::run(a),
         #[cfg(feature = "train")]

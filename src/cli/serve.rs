@@ -6,6 +6,7 @@ use complex_yolo::grpc::{self, GrpcConfig};
 use complex_yolo::http::{self, HttpConfig};
 use complex_yolo::kitti::Calib;
 use complex_yolo::pipeline::PipelineConfig;
+use complex_yolo::sensor::{self, SensorSpec};
 use complex_yolo::service::{Service, ServiceConfig};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -47,6 +48,16 @@ pub struct Args {
     /// /readyz answers 503 until warm).
     #[arg(long, env = "CYOLO_WARMUP_WAIT_S", default_value_t = 0)]
     pub warmup_wait_s: u64,
+    /// A live Velodyne feeding the pipeline over UDP, repeatable:
+    /// `NAME=udp://HOST:PORT,type=hdl-32e|vlp-16|vlp-32c|hdl-64e[,pose=x,y,z,roll,pitch,yaw]`
+    /// `[,cut=DEG][,calibration=YAML]` (pose in metres and degrees, sensor → detector frame;
+    /// `cyolo ground` proposes one). In the env var, separate sensors with `;`.
+    #[arg(long = "sensor", env = "CYOLO_SENSORS", value_delimiter = ';')]
+    pub sensors: Vec<SensorSpec>,
+    /// YAML file of sensors (`sensors:` then a list of `name`, `url`, `type`, `pose`,
+    /// `cut_azimuth`, `calibration`), added to those of `--sensor`.
+    #[arg(long, env = "CYOLO_SENSOR_CONFIG")]
+    pub sensor_config: Option<PathBuf>,
 }
 
 /// Installs the SIGINT / SIGTERM handlers at once (so a signal during model loading is
@@ -110,7 +121,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(p) => Some(Calib::load(p).with_context(|| format!("calib {}", p.display()))?),
         None => None,
     };
+    let mut sensors = args.sensors.clone();
+    if let Some(path) = &args.sensor_config {
+        sensors.extend(sensor::spec::read_config(path)?);
+    }
+    sensor::spec::check_unique(&sensors)?;
     let config = ServiceConfig {
+        sensors,
         pipeline: PipelineConfig {
             max_points: args.max_points,
             timeout: Duration::from_millis(args.request_timeout_ms),

@@ -1,5 +1,6 @@
 //! The REST API (axum): `POST /v1/detect` (alias `/detect`), `POST /v1/render`,
-//! `GET /healthz`, `GET /readyz`, `GET /v1/model`, `GET /metrics` and `GET /openapi.json`.
+//! `GET /healthz`, `GET /readyz`, `GET /v1/model`, `GET /v1/sensors`,
+//! `GET /v1/sensors/{name}/detections`, `GET /metrics` and `GET /openapi.json`.
 //!
 //! `POST /v1/detect` takes a raw KITTI/Velodyne frame (`application/octet-stream`,
 //! little-endian f32 `x, y, z, reflectance` records) and answers JSON detections in the
@@ -15,12 +16,14 @@
 mod error;
 pub mod openapi;
 mod routes;
+mod sensors;
 
 pub use error::ApiError;
 
 use crate::kitti::Calib;
 use crate::metrics::Metrics;
 use crate::pipeline::Pipeline;
+use crate::sensor::SensorHub;
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
 use axum::routing::{get, post};
@@ -63,6 +66,8 @@ pub struct AppState {
     pub metrics: Arc<Metrics>,
     /// HTTP settings.
     pub config: Arc<HttpConfig>,
+    /// The live sensors (none unless `--sensor` was given).
+    pub sensors: SensorHub,
     calib: Arc<Calib>,
 }
 
@@ -81,8 +86,15 @@ impl AppState {
             pipeline,
             metrics,
             config: Arc::new(config),
+            sensors: SensorHub::default(),
             calib,
         }
+    }
+
+    /// The same state with `sensors` behind `/v1/sensors`.
+    pub fn with_sensors(mut self, sensors: SensorHub) -> Self {
+        self.sensors = sensors;
+        self
     }
 }
 
@@ -98,6 +110,8 @@ pub fn router(state: AppState) -> Router {
         .route("/healthz", get(routes::healthz))
         .route("/readyz", get(routes::readyz))
         .route("/v1/model", get(routes::model))
+        .route("/v1/sensors", get(sensors::list))
+        .route("/v1/sensors/{name}/detections", get(sensors::latest))
         .route("/metrics", get(routes::metrics))
         .route("/openapi.json", get(routes::openapi))
         .fallback(routes::not_found)

@@ -123,6 +123,18 @@ pub fn document() -> Value {
           "summary": "The served model: metadata, device actually used, inputs and outputs",
           "responses": { "200": { "description": "Model description.", "content": { "application/json": {
             "schema": { "$ref": "#/components/schemas/Model" } } } } } } },
+        "/v1/sensors": { "get": { "operationId": "sensors",
+          "summary": "Live sensors (cyolo serve --sensor): configuration, packet and frame counters, FPS",
+          "responses": { "200": { "description": "Every configured sensor.", "content": { "application/json": {
+            "schema": { "type": "object", "properties": { "sensors": { "type": "array",
+              "items": { "$ref": "#/components/schemas/SensorStatus" } } } } } } } } } },
+        "/v1/sensors/{name}/detections": { "get": { "operationId": "sensorDetections",
+          "summary": "The latest answered rotation of one sensor",
+          "parameters": [ { "name": "name", "in": "path", "required": true, "schema": { "type": "string" } } ],
+          "responses": {
+            "200": { "description": "Detections of the sensor's latest answered rotation.", "content": {
+              "application/json": { "schema": { "$ref": "#/components/schemas/SensorFrame" } } } },
+            "404": error.clone() } } },
         "/metrics": { "get": { "operationId": "metrics", "summary": "Prometheus metrics (text exposition 0.0.4)",
           "responses": { "200": { "description": "Metrics.",
             "content": { "text/plain": { "schema": { "type": "string" } } } } } } },
@@ -181,6 +193,29 @@ pub fn document() -> Value {
             "outputs": { "type": "array", "items": { "$ref": "#/components/schemas/Tensor" } },
             "engine": { "type": "object" }, "limits": { "type": "object" },
             "metadata": { "type": "object", "description": "The model file's complex_yolo metadata." } } },
+          "SensorStatus": { "type": "object", "properties": {
+            "name": { "type": "string" }, "url": { "type": "string", "description": "udp://IP:PORT" },
+            "type": { "type": "string", "enum": ["hdl-32e", "vlp-16", "vlp-32c", "hdl-64e"] },
+            "pose": { "type": "string", "description": "x,y,z,roll,pitch,yaw (m, degrees): sensor → detector frame." },
+            "cut_azimuth": { "type": "number" },
+            "packets": { "type": "integer" }, "bad_packets": { "type": "integer" },
+            "lost_packets": { "type": "integer", "description": "Estimated from azimuth gaps." },
+            "frames": { "type": "integer", "description": "Rotations assembled." },
+            "detected": { "type": "integer", "description": "Rotations answered." },
+            "superseded": { "type": "integer", "description": "Rotations dropped for a newer one." },
+            "refused": { "type": "integer", "description": "Rotations the pipeline refused." },
+            "frames_per_second": { "type": "number" },
+            "last_sequence": { "type": ["integer", "null"] },
+            "last_received_unix_ms": { "type": ["integer", "null"] },
+            "last_detections": { "type": ["integer", "null"] } } },
+          "SensorFrame": { "type": "object", "properties": {
+            "sensor": { "type": "string" },
+            "sequence": { "type": "integer", "description": "Rotation number; a skipped one was dropped." },
+            "received_unix_ms": { "type": "integer" },
+            "points": { "type": "integer" }, "points_in_region": { "type": "integer" },
+            "packets": { "type": "integer" }, "gaps": { "type": "integer" },
+            "detections": { "type": "array", "items": { "$ref": "#/components/schemas/Detection" } },
+            "timings_ms": { "type": "object", "description": "Per stage, as in DetectResponse; total from the last packet." } } },
           "Tensor": { "type": "object", "properties": {
             "name": { "type": "string" },
             "shape": { "type": "array", "items": { "type": ["integer", "null"] } } } }
@@ -201,6 +236,8 @@ mod tests {
             "/healthz",
             "/readyz",
             "/v1/model",
+            "/v1/sensors",
+            "/v1/sensors/{name}/detections",
             "/metrics",
             "/openapi.json",
         ] {

@@ -12,7 +12,7 @@ use crate::detector;
 use crate::engine::{Engine, HeadOutput, JobOutput, Refused};
 use crate::erpn::Detection3d;
 use crate::model::{ModelMeta, Thresholds};
-use crate::pointcloud;
+use crate::pointcloud::{self, FrameError, Point};
 use serde::Serialize;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -27,17 +27,20 @@ pub enum Transport {
     Http,
     /// `Detect` and `DetectStream`.
     Grpc,
+    /// A live sensor's UDP packets (`cyolo serve --sensor`).
+    Udp,
 }
 
 impl Transport {
     /// Every transport, in label order.
-    pub const ALL: [Transport; 2] = [Transport::Http, Transport::Grpc];
+    pub const ALL: [Transport; 3] = [Transport::Http, Transport::Grpc, Transport::Udp];
 
     /// The label, e.g. `grpc`.
     pub fn as_str(self) -> &'static str {
         match self {
             Transport::Http => "http",
             Transport::Grpc => "grpc",
+            Transport::Udp => "udp",
         }
     }
 }
@@ -45,6 +48,28 @@ impl Transport {
 impl std::fmt::Display for Transport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.as_str())
+    }
+}
+
+/// A frame as it reaches the pipeline: KITTI `.bin` bytes (HTTP, gRPC) or the points a
+/// sensor's rotation decoded to (UDP), already in the detector's frame.
+#[derive(Debug, Clone)]
+pub enum FrameInput {
+    /// Little-endian `x, y, z, reflectance` f32 records, parsed and validated here.
+    Bytes(bytes::Bytes),
+    /// Decoded points; non-finite ones are dropped and counted, the point limit applies.
+    Points(Vec<Point>),
+}
+
+impl From<bytes::Bytes> for FrameInput {
+    fn from(b: bytes::Bytes) -> Self {
+        FrameInput::Bytes(b)
+    }
+}
+
+impl From<Vec<Point>> for FrameInput {
+    fn from(p: Vec<Point>) -> Self {
+        FrameInput::Points(p)
     }
 }
 
@@ -359,9 +384,23 @@ impl Pipeline {
     }
 
     /// Parse and BEV-encode (CPU work, for a blocking thread).
-    fn encode(&self, bytes: &[u8]) -> Result<Encoded, PipelineError> {
+    fn encode(&self, input: &FrameInput) -> Result<Encoded, PipelineError> {
+        match input {
+            FrameInput::Bytes(bytes) => self.encode_bytes(bytes),
+            FrameInput::Points(points) => self.encode_with(|| self.check_points(points)),
+        }
+    }
+
+    fn encode_bytes(&self, bytes: &[u8]) -> Result<Encoded, PipelineError> {
+        self.encode_with(|| Ok(pointcloud::parse(bytes, self.config.max_points)?))
+    }
+
+    fn encode_with<'a>(
+        &self,
+        parse: impl FnOnce() -> Result<pointcloud::ParsedFrame<'a>, PipelineError>,
+    ) -> Result<Encoded, PipelineError> {
         let t = Instant::now();
-        let frame = pointcloud::parse(bytes, self.config.max_points)?;
+        let frame = parse()?;
         let parse = t.elapsed();
         let t = Instant::now();
         let BevSlot {
@@ -382,6 +421,33 @@ impl Pipeline {
                 parse,
                 bev,
             },
+        })
+    }
+
+    /// The limits [`pointcloud::parse`] applies to bytes, for decoded points.
+    fn check_points<'a>(
+        &self,
+        points: &'a [Point],
+    ) -> Result<pointcloud::ParsedFrame<'a>, PipelineError> {
+        if points.is_empty() {
+            return Err(FrameError::Empty.into());
+        }
+        if points.len() > self.config.max_points {
+            return Err(FrameError::TooManyPoints {
+                points: points.len(),
+                max: self.config.max_points,
+            }
+            .into());
+        }
+        let bad = points.iter().filter(|p| !p.is_finite()).count();
+        let points = if bad == 0 {
+            std::borrow::Cow::Borrowed(points)
+        } else {
+            std::borrow::Cow::Owned(points.iter().copied().filter(Point::is_finite).collect())
+        };
+        Ok(pointcloud::ParsedFrame {
+            points,
+            dropped: bad,
         })
     }
 
@@ -437,19 +503,19 @@ impl Pipeline {
     /// Never panics on input.
     pub async fn detect(
         self: &Arc<Self>,
-        body: bytes::Bytes,
+        body: impl Into<FrameInput>,
         opts: DetectOptions,
         transport: Transport,
         start: Instant,
     ) -> Result<FrameOutput, PipelineError> {
-        let result = self.run_frame(body, opts, start).await;
+        let result = self.run_frame(body.into(), opts, start).await;
         self.report(transport, start, result.as_ref());
         result
     }
 
     async fn run_frame(
         self: &Arc<Self>,
-        body: bytes::Bytes,
+        body: FrameInput,
         opts: DetectOptions,
         start: Instant,
     ) -> Result<FrameOutput, PipelineError> {
@@ -503,7 +569,7 @@ impl Pipeline {
     ) -> Result<FrameOutput, PipelineError> {
         let start = Instant::now();
         opts.validate()?;
-        let enc = self.encode(bytes)?;
+        let enc = self.encode_bytes(bytes)?;
         let (rx, encoder, front) = self.submit(enc)?;
         let out = rx
             .blocking_recv()

@@ -8,6 +8,7 @@ use complex_yolo::grpc::GrpcConfig;
 use complex_yolo::http::HttpConfig;
 use complex_yolo::metrics::Metrics;
 use complex_yolo::pipeline::{Pipeline, PipelineConfig};
+use complex_yolo::sensor::{SensorHub, SensorSpec};
 use complex_yolo::service::{Service, ServiceConfig, ServiceError};
 use std::net::SocketAddr;
 use std::path::Path;
@@ -33,6 +34,7 @@ pub struct Setup {
     pub pipeline: PipelineConfig,
     pub http: HttpConfig,
     pub grpc: GrpcConfig,
+    pub sensors: Vec<SensorSpec>,
     pub wait_ready: bool,
 }
 
@@ -50,6 +52,7 @@ impl Default for Setup {
             pipeline: PipelineConfig::default(),
             http: HttpConfig::default(),
             grpc: GrpcConfig::default(),
+            sensors: Vec::new(),
             wait_ready: true,
         }
     }
@@ -63,6 +66,7 @@ pub async fn start_service(setup: &Setup) -> Service {
         pipeline: setup.pipeline.clone(),
         http: setup.http.clone(),
         grpc: setup.grpc.clone(),
+        sensors: setup.sensors.clone(),
     };
     let service = tokio::task::spawn_blocking(move || Service::start(Path::new(MODEL), config))
         .await
@@ -78,13 +82,15 @@ pub async fn start_service(setup: &Setup) -> Service {
     service
 }
 
-/// A running server: HTTP on `addr`, gRPC on `grpc_addr`, one shutdown for both.
+/// A running server: HTTP on `addr`, gRPC on `grpc_addr`, the configured sensors, one
+/// shutdown for all.
 pub struct Server {
     pub addr: SocketAddr,
     pub grpc_addr: SocketAddr,
     pub engine: Arc<Engine>,
     pub pipeline: Arc<Pipeline>,
     pub metrics: Arc<Metrics>,
+    pub sensors: SensorHub,
     shutdown: Option<oneshot::Sender<()>>,
     pub handle: Option<JoinHandle<Result<(), ServiceError>>>,
 }
@@ -101,6 +107,7 @@ impl Server {
             service.pipeline().clone(),
             service.metrics().clone(),
         );
+        let sensors = service.sensors().clone();
         let (tx, rx) = oneshot::channel::<()>();
         let handle = tokio::spawn(service.serve(http, Some(grpc), async {
             let _ = rx.await;
@@ -111,6 +118,7 @@ impl Server {
             engine,
             pipeline,
             metrics,
+            sensors,
             shutdown: Some(tx),
             handle: Some(handle),
         }

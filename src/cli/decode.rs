@@ -1,0 +1,127 @@
+//! `cyolo decode`: a Velodyne pcap capture → one KITTI `.bin` per rotation (x, y, z in
+//! the LiDAR frame, reflectance 0–1), the same decoder and rotation cut the sensor
+//! ingest uses.
+
+use anyhow::Context;
+use complex_yolo::velodyne::{
+    Calibration, Decoder, DecoderConfig, Packet, PcapReader, RotationAssembler, RotationConfig,
+    SensorType,
+};
+use std::io::Write;
+use std::path::PathBuf;
+
+/// Arguments of `cyolo decode`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Classic libpcap capture (Ethernet) of a Velodyne's UDP data packets.
+    pub capture: PathBuf,
+    /// Sensor model: hdl-32e, vlp-16, vlp-32c or hdl-64e. Checked against the packets'
+    /// product byte (a mismatch is reported once); the configured model wins.
+    #[arg(long, env = "CYOLO_SENSOR_TYPE")]
+    pub sensor_type: SensorType,
+    /// Per-laser calibration YAML (the ROS velodyne driver's format); needed for hdl-64e,
+    /// optional for the others (their fixed tables are built in).
+    #[arg(long, env = "CYOLO_SENSOR_CALIBRATION")]
+    pub calibration: Option<PathBuf>,
+    /// Output directory for 000000.bin, 000001.bin, … (created).
+    #[arg(long, env = "CYOLO_DECODE_OUT")]
+    pub out: PathBuf,
+    /// UDP destination port of the data packets in the capture.
+    #[arg(long, env = "CYOLO_SENSOR_PORT", default_value_t = 2368)]
+    pub port: u16,
+    /// Azimuth, degrees clockwise from forward, where one rotation ends and the next
+    /// begins (180: behind the sensor, as KITTI cuts).
+    #[arg(long, env = "CYOLO_CUT_AZIMUTH", default_value_t = 180.0)]
+    pub cut_azimuth: f32,
+    /// Also write the partial rotations at the start and end of the capture.
+    #[arg(long, env = "CYOLO_DECODE_KEEP_PARTIAL")]
+    pub keep_partial: bool,
+}
+
+/// Runs `cyolo decode`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let config = DecoderConfig::default();
+    let decoder = match &args.calibration {
+        Some(path) => {
+            let calib = Calibration::from_yaml_file(path)
+                .with_context(|| format!("calibration {}", path.display()))?;
+            Decoder::with_calibration(args.sensor_type, calib, config)?
+        }
+        None => Decoder::new(args.sensor_type, config)?,
+    };
+    let reader = PcapReader::open(&args.capture)
+        .with_context(|| format!("opening {}", args.capture.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let mut assembler = RotationAssembler::new(RotationConfig {
+        cut_azimuth_deg: args.cut_azimuth,
+        ..RotationConfig::default()
+    });
+    let (mut written, mut skipped, mut bad, mut mismatch_told) = (0usize, 0usize, 0usize, false);
+    let mut write = |rotation: complex_yolo::velodyne::Rotation| -> anyhow::Result<()> {
+        if !rotation.complete && !args.keep_partial {
+            skipped += 1;
+            return Ok(());
+        }
+        let path = args.out.join(format!("{written:06}.bin"));
+        let mut out = std::io::BufWriter::new(
+            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?,
+        );
+        for p in &rotation.points {
+            for v in [p.x, p.y, p.z, p.intensity] {
+                out.write_all(&v.to_le_bytes())?;
+            }
+        }
+        out.flush()?;
+        println!(
+            "{} {} points, {} packets, {} gaps{}",
+            path.display(),
+            rotation.points.len(),
+            rotation.packets,
+            rotation.gaps,
+            if rotation.complete { "" } else { " (partial)" }
+        );
+        written += 1;
+        Ok(())
+    };
+    for udp in reader {
+        let udp = udp.with_context(|| format!("reading {}", args.capture.display()))?;
+        if udp.dst_port != args.port {
+            continue;
+        }
+        let packet = match Packet::parse(&udp.payload) {
+            Ok(p) => p,
+            Err(e) => {
+                bad += 1;
+                tracing::debug!(error = %e, "packet skipped");
+                continue;
+            }
+        };
+        if !mismatch_told
+            && let Some(product) = packet.product()
+            && product != args.sensor_type
+        {
+            eprintln!(
+                "warning: the packets say {product}, decoding as the configured {}",
+                args.sensor_type
+            );
+            mismatch_told = true;
+        }
+        let decoded = decoder.decode(&packet)?;
+        if let Some(rotation) = assembler.push(decoded) {
+            write(rotation)?;
+        }
+    }
+    if let Some(rotation) = assembler.finish() {
+        write(rotation)?;
+    }
+    let stats = assembler.stats();
+    println!(
+        "{written} rotations written to {} ({skipped} partial skipped); {} packets, {} points, {} gaps, {bad} unreadable packets",
+        args.out.display(),
+        stats.packets,
+        stats.points,
+        stats.gaps
+    );
+    Ok(())
+}

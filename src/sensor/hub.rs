@@ -1,0 +1,363 @@
+//! The live state of every configured sensor: counters, the newest pending frame (one
+//! slot: a newer rotation replaces an older one that has not started, the drop is
+//! counted), and the latest detections with a broadcast to subscribers.
+
+use super::spec::SensorSpec;
+use crate::erpn::Detection3d;
+use crate::pipeline::TimingsMs;
+use crate::pointcloud::Point;
+use serde::Serialize;
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::{Instant, SystemTime};
+use tokio::sync::{Notify, broadcast};
+
+/// One rotation waiting for the detector.
+#[derive(Debug)]
+pub struct PendingFrame {
+    /// Sequence number of the rotation (from 0, per sensor).
+    pub sequence: u64,
+    /// When its last packet arrived.
+    pub arrived: Instant,
+    /// Wall-clock time of the same moment.
+    pub arrived_wall: SystemTime,
+    /// Its points in the detector's frame (the sensor's pose applied).
+    pub points: Vec<Point>,
+    /// Packets in the rotation.
+    pub packets: usize,
+    /// Gaps (lost packets) inside it.
+    pub gaps: usize,
+}
+
+/// A sensor frame's answer, as `/v1/sensors/{name}/detections` and subscribers see it.
+#[derive(Debug, Clone, Serialize)]
+pub struct SensorFrame {
+    /// The sensor.
+    pub sensor: String,
+    /// Sequence number of the rotation (from 0; a skipped number was dropped).
+    pub sequence: u64,
+    /// When the rotation's last packet arrived, ms since the Unix epoch.
+    pub received_unix_ms: u64,
+    /// Points in the rotation.
+    pub points: usize,
+    /// Points inside the model's BEV region.
+    pub points_in_region: usize,
+    /// Packets in the rotation.
+    pub packets: usize,
+    /// Gaps (lost packets) inside the rotation.
+    pub gaps: usize,
+    /// Detections in the detector's frame.
+    pub detections: Vec<Detection3d>,
+    /// Per-stage timings, ms (total: last packet to answer).
+    pub timings_ms: TimingsMs,
+}
+
+/// Counters of one sensor (also exported as Prometheus series).
+#[derive(Debug, Default)]
+pub struct SensorCounters {
+    /// UDP datagrams received.
+    pub packets: AtomicU64,
+    /// Datagrams that were not a data packet of the configured model.
+    pub bad_packets: AtomicU64,
+    /// Packets missing in azimuth gaps (estimated).
+    pub lost_packets: AtomicU64,
+    /// Rotations assembled.
+    pub frames: AtomicU64,
+    /// Rotations answered by the detector.
+    pub detected: AtomicU64,
+    /// Rotations replaced in the slot by a newer one before the detector took them.
+    pub superseded: AtomicU64,
+    /// Rotations the pipeline refused (queue full, too many points, ...).
+    pub refused: AtomicU64,
+}
+
+/// One sensor's shared state.
+#[derive(Debug)]
+pub struct SensorState {
+    spec: SensorSpec,
+    /// Its counters.
+    pub counters: SensorCounters,
+    pending: Mutex<Option<PendingFrame>>,
+    wake: Notify,
+    closed: AtomicBool,
+    latest: Mutex<Option<Arc<SensorFrame>>>,
+    updates: broadcast::Sender<Arc<SensorFrame>>,
+    fps: Mutex<FpsWindow>,
+    bound: OnceLock<SocketAddr>,
+}
+
+/// Rotations assembled in the last few seconds, for a frames-per-second figure.
+#[derive(Debug, Default)]
+struct FpsWindow {
+    times: std::collections::VecDeque<Instant>,
+}
+
+const FPS_WINDOW_SECS: f64 = 5.0;
+
+impl FpsWindow {
+    fn push(&mut self, t: Instant) {
+        self.times.push_back(t);
+        self.trim(t);
+    }
+
+    fn trim(&mut self, now: Instant) {
+        while let Some(&front) = self.times.front() {
+            if now.duration_since(front).as_secs_f64() > FPS_WINDOW_SECS {
+                self.times.pop_front();
+            } else {
+                break;
+            }
+        }
+    }
+
+    fn rate(&mut self, now: Instant) -> f64 {
+        self.trim(now);
+        self.times.len() as f64 / FPS_WINDOW_SECS
+    }
+}
+
+impl SensorState {
+    /// Fresh state for `spec`.
+    pub fn new(spec: SensorSpec) -> Self {
+        SensorState {
+            spec,
+            counters: SensorCounters::default(),
+            pending: Mutex::new(None),
+            wake: Notify::new(),
+            closed: AtomicBool::new(false),
+            latest: Mutex::new(None),
+            updates: broadcast::channel(16).0,
+            fps: Mutex::new(FpsWindow::default()),
+            bound: OnceLock::new(),
+        }
+    }
+
+    /// The sensor's configuration.
+    pub fn spec(&self) -> &SensorSpec {
+        &self.spec
+    }
+
+    /// Records the address its socket was bound to (port 0 resolved).
+    pub fn set_bound(&self, addr: SocketAddr) {
+        let _ = self.bound.set(addr);
+    }
+
+    /// The address its socket is bound to, once it is.
+    pub fn bound(&self) -> Option<SocketAddr> {
+        self.bound.get().copied()
+    }
+
+    /// The sensor's name.
+    pub fn name(&self) -> &str {
+        &self.spec.name
+    }
+
+    /// Puts a rotation in the slot; whether it replaced one the detector had not taken.
+    pub fn offer(&self, frame: PendingFrame) -> bool {
+        self.counters.frames.fetch_add(1, Ordering::Relaxed);
+        lock(&self.fps).push(frame.arrived);
+        let replaced = lock(&self.pending).replace(frame).is_some();
+        if replaced {
+            self.counters.superseded.fetch_add(1, Ordering::Relaxed);
+        }
+        self.wake.notify_one();
+        replaced
+    }
+
+    /// Waits for the newest pending rotation and takes it; `None` once the sensor is
+    /// closed and nothing is pending.
+    pub async fn next_frame(&self) -> Option<PendingFrame> {
+        loop {
+            let notified = self.wake.notified();
+            if let Some(f) = lock(&self.pending).take() {
+                return Some(f);
+            }
+            if self.closed.load(Ordering::Acquire) {
+                return None;
+            }
+            notified.await;
+        }
+    }
+
+    /// No more rotations will come (the receive side stopped): wakes the detect side.
+    pub fn close(&self) {
+        self.closed.store(true, Ordering::Release);
+        self.wake.notify_one();
+    }
+
+    /// Takes the pending rotation, if any, without waiting.
+    pub fn try_take(&self) -> Option<PendingFrame> {
+        lock(&self.pending).take()
+    }
+
+    /// Stores a frame's answer as the latest and sends it to subscribers.
+    pub fn publish(&self, frame: SensorFrame) {
+        self.counters.detected.fetch_add(1, Ordering::Relaxed);
+        let frame = Arc::new(frame);
+        *lock(&self.latest) = Some(frame.clone());
+        // No subscriber is not an error.
+        let _ = self.updates.send(frame);
+    }
+
+    /// The latest answered frame.
+    pub fn latest(&self) -> Option<Arc<SensorFrame>> {
+        lock(&self.latest).clone()
+    }
+
+    /// A receiver of every answered frame from now on (a slow one skips frames).
+    pub fn subscribe(&self) -> broadcast::Receiver<Arc<SensorFrame>> {
+        self.updates.subscribe()
+    }
+
+    /// Rotations assembled per second over the last few seconds.
+    pub fn frames_per_second(&self) -> f64 {
+        lock(&self.fps).rate(Instant::now())
+    }
+
+    /// The sensor's status for `GET /v1/sensors`.
+    pub fn status(&self) -> SensorStatus {
+        let c = &self.counters;
+        let get = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        let latest = self.latest();
+        SensorStatus {
+            name: self.spec.name.clone(),
+            url: format!("udp://{}", self.bound().unwrap_or(self.spec.url)),
+            sensor_type: self.spec.sensor_type.name(),
+            pose: self.spec.pose.to_string(),
+            cut_azimuth: self.spec.cut_azimuth,
+            packets: get(&c.packets),
+            bad_packets: get(&c.bad_packets),
+            lost_packets: get(&c.lost_packets),
+            frames: get(&c.frames),
+            detected: get(&c.detected),
+            superseded: get(&c.superseded),
+            refused: get(&c.refused),
+            frames_per_second: self.frames_per_second(),
+            last_sequence: latest.as_ref().map(|f| f.sequence),
+            last_received_unix_ms: latest.as_ref().map(|f| f.received_unix_ms),
+            last_detections: latest.as_ref().map(|f| f.detections.len()),
+        }
+    }
+}
+
+/// What `GET /v1/sensors` says of one sensor.
+#[derive(Debug, Clone, Serialize)]
+pub struct SensorStatus {
+    /// Name.
+    pub name: String,
+    /// The UDP address it listens on.
+    pub url: String,
+    /// Model, e.g. `hdl-32e`.
+    #[serde(rename = "type")]
+    pub sensor_type: &'static str,
+    /// Pose, `x,y,z,roll,pitch,yaw` (m, degrees).
+    pub pose: String,
+    /// Cut azimuth, degrees.
+    pub cut_azimuth: f32,
+    /// Datagrams received.
+    pub packets: u64,
+    /// Datagrams that were not data packets of this model.
+    pub bad_packets: u64,
+    /// Packets lost in gaps (estimated).
+    pub lost_packets: u64,
+    /// Rotations assembled.
+    pub frames: u64,
+    /// Rotations answered.
+    pub detected: u64,
+    /// Rotations dropped for a newer one.
+    pub superseded: u64,
+    /// Rotations the pipeline refused.
+    pub refused: u64,
+    /// Rotations per second, last 5 s.
+    pub frames_per_second: f64,
+    /// Sequence number of the latest answered rotation.
+    pub last_sequence: Option<u64>,
+    /// When it arrived, ms since the Unix epoch.
+    pub last_received_unix_ms: Option<u64>,
+    /// Its number of detections.
+    pub last_detections: Option<usize>,
+}
+
+/// Every configured sensor, by name.
+#[derive(Debug, Default, Clone)]
+pub struct SensorHub {
+    sensors: Vec<Arc<SensorState>>,
+}
+
+impl SensorHub {
+    /// A hub of `specs` (names checked unique by the caller).
+    pub fn new(specs: Vec<SensorSpec>) -> Self {
+        SensorHub {
+            sensors: specs
+                .into_iter()
+                .map(|s| Arc::new(SensorState::new(s)))
+                .collect(),
+        }
+    }
+
+    /// The sensors, in configuration order.
+    pub fn sensors(&self) -> &[Arc<SensorState>] {
+        &self.sensors
+    }
+
+    /// The sensor called `name`.
+    pub fn get(&self, name: &str) -> Option<&Arc<SensorState>> {
+        self.sensors.iter().find(|s| s.name() == name)
+    }
+
+    /// Whether no sensor is configured.
+    pub fn is_empty(&self) -> bool {
+        self.sensors.is_empty()
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> SensorSpec {
+        "s=udp://127.0.0.1:1,type=vlp-16".parse().unwrap()
+    }
+
+    fn frame(sequence: u64) -> PendingFrame {
+        PendingFrame {
+            sequence,
+            arrived: Instant::now(),
+            arrived_wall: SystemTime::now(),
+            points: Vec::new(),
+            packets: 1,
+            gaps: 0,
+        }
+    }
+
+    #[tokio::test]
+    async fn the_newest_rotation_wins_and_the_drop_is_counted() {
+        let s = SensorState::new(spec());
+        assert!(!s.offer(frame(0)));
+        assert!(s.offer(frame(1)));
+        assert!(s.offer(frame(2)));
+        assert_eq!(s.next_frame().await.unwrap().sequence, 2);
+        assert!(s.try_take().is_none());
+        assert_eq!(s.counters.superseded.load(Ordering::Relaxed), 2);
+        assert_eq!(s.counters.frames.load(Ordering::Relaxed), 3);
+        // A waiter wakes for a frame offered after it started waiting.
+        let s = Arc::new(s);
+        let waiter = {
+            let s = s.clone();
+            tokio::spawn(async move { s.next_frame().await.map(|f| f.sequence) })
+        };
+        tokio::task::yield_now().await;
+        s.offer(frame(7));
+        assert_eq!(waiter.await.unwrap(), Some(7));
+        // Closing answers what is pending, then ends.
+        s.offer(frame(8));
+        s.close();
+        assert_eq!(s.next_frame().await.map(|f| f.sequence), Some(8));
+        assert!(s.next_frame().await.is_none());
+    }
+}

@@ -1,0 +1,300 @@
+//! A sensor's two halves: a receive thread (UDP datagrams → packets → rotations → the
+//! detector's frame → the sensor's one-frame slot) and a detect task (the newest rotation
+//! → the pipeline, `transport="udp"` → latest detections and subscribers).
+//!
+//! The receive side never waits for the detector: a rotation that arrives while the
+//! previous one still waits is put in its place (a stale LiDAR frame is worthless) and
+//! the drop is counted. A lost packet gives a rotation with a gap, never a stall.
+
+use super::hub::{PendingFrame, SensorFrame, SensorState};
+use super::spec::SensorSpec;
+use crate::pipeline::{DetectOptions, Pipeline, Transport};
+use crate::pointcloud::Point;
+use crate::velodyne::{
+    CalibError, Calibration, DecodeError, Decoder, DecoderConfig, PACKET_SIZE, Packet,
+    RotationAssembler,
+};
+use std::net::UdpSocket;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant, SystemTime};
+
+/// Why a sensor could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum IngestError {
+    /// Its UDP address could not be bound.
+    #[error("sensor {name}: cannot listen on udp://{addr}: {source}")]
+    Bind {
+        /// The sensor.
+        name: String,
+        /// The address.
+        addr: std::net::SocketAddr,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Its calibration file could not be read.
+    #[error("sensor {name}: calibration: {source}")]
+    Calibration {
+        /// The sensor.
+        name: String,
+        /// The underlying error.
+        #[source]
+        source: CalibError,
+    },
+    /// Its decoder could not be built (calibration and model disagree).
+    #[error("sensor {name}: {source}")]
+    Decoder {
+        /// The sensor.
+        name: String,
+        /// The underlying error.
+        #[source]
+        source: DecodeError,
+    },
+}
+
+/// Socket receive buffer asked for: a few rotations of an HDL-32E (~1.8k packets/s).
+const RECV_BUFFER_BYTES: usize = 8 << 20;
+
+/// How often the receive thread looks at the stop flag when no packet comes.
+const POLL: Duration = Duration::from_millis(100);
+
+/// A bound, ready sensor (its socket open, its decoder built), not yet running.
+pub struct BoundSensor {
+    state: Arc<SensorState>,
+    socket: UdpSocket,
+    decoder: Decoder,
+}
+
+impl std::fmt::Debug for BoundSensor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("BoundSensor")
+            .field("sensor", &self.state.name())
+            .field("socket", &self.socket)
+            .finish_non_exhaustive()
+    }
+}
+
+impl BoundSensor {
+    /// Builds the decoder and binds the sensor's UDP address.
+    pub fn bind(state: Arc<SensorState>) -> Result<BoundSensor, IngestError> {
+        let spec = state.spec();
+        let decoder = decoder_for(spec)?;
+        let socket = bind_udp(spec.url).map_err(|source| IngestError::Bind {
+            name: spec.name.clone(),
+            addr: spec.url,
+            source,
+        })?;
+        Ok(BoundSensor {
+            state,
+            socket,
+            decoder,
+        })
+    }
+
+    /// The sensor's name.
+    pub fn name(&self) -> &str {
+        self.state.name()
+    }
+
+    /// Its shared state.
+    pub fn state(&self) -> &Arc<SensorState> {
+        &self.state
+    }
+
+    /// The address actually bound (port 0 resolved).
+    pub fn local_addr(&self) -> std::io::Result<std::net::SocketAddr> {
+        self.socket.local_addr()
+    }
+
+    /// Starts the receive thread and the detect task (on the current tokio runtime);
+    /// both stop when `stop` is set. The returned handle joins them.
+    pub fn run(self, pipeline: Arc<Pipeline>, stop: Arc<AtomicBool>) -> SensorTasks {
+        let BoundSensor {
+            state,
+            socket,
+            decoder,
+        } = self;
+        let recv = {
+            let state = state.clone();
+            let stop = stop.clone();
+            std::thread::Builder::new()
+                .name(format!("sensor-{}", state.name()))
+                .spawn(move || receive(&state, &socket, &decoder, &stop))
+                .expect("spawning a sensor thread")
+        };
+        let detect = tokio::spawn(detect_loop(state, pipeline));
+        SensorTasks { recv, detect }
+    }
+}
+
+/// The running halves of one sensor.
+#[derive(Debug)]
+pub struct SensorTasks {
+    recv: std::thread::JoinHandle<()>,
+    detect: tokio::task::JoinHandle<()>,
+}
+
+impl SensorTasks {
+    /// Waits for both halves to end (after the stop flag was set): the receive thread
+    /// within its poll interval, the detect task after answering what was pending.
+    pub async fn join(self) {
+        let _ = tokio::task::spawn_blocking(move || self.recv.join()).await;
+        let _ = self.detect.await;
+    }
+}
+
+fn decoder_for(spec: &SensorSpec) -> Result<Decoder, IngestError> {
+    let config = DecoderConfig::default();
+    let built = match &spec.calibration {
+        Some(path) => {
+            let calib =
+                Calibration::from_yaml_file(path).map_err(|source| IngestError::Calibration {
+                    name: spec.name.clone(),
+                    source,
+                })?;
+            Decoder::with_calibration(spec.sensor_type, calib, config)
+        }
+        None => Decoder::new(spec.sensor_type, config),
+    };
+    built.map_err(|source| IngestError::Decoder {
+        name: spec.name.clone(),
+        source,
+    })
+}
+
+fn bind_udp(addr: std::net::SocketAddr) -> std::io::Result<UdpSocket> {
+    let domain = socket2::Domain::for_address(addr);
+    let socket = socket2::Socket::new(domain, socket2::Type::DGRAM, Some(socket2::Protocol::UDP))?;
+    // The kernel may grant less (net.core.rmem_max); a small buffer only costs packets.
+    let _ = socket.set_recv_buffer_size(RECV_BUFFER_BYTES);
+    socket.bind(&addr.into())?;
+    let socket: UdpSocket = socket.into();
+    socket.set_read_timeout(Some(POLL))?;
+    Ok(socket)
+}
+
+/// The receive thread: runs until `stop`, then wakes the detect task.
+fn receive(state: &SensorState, socket: &UdpSocket, decoder: &Decoder, stop: &AtomicBool) {
+    let spec = state.spec();
+    let mut assembler = RotationAssembler::new(spec.rotation());
+    let mut buf = vec![0u8; 2048];
+    let mut sequence = 0u64;
+    let mut told_mismatch = false;
+    let mut lost_seen = 0u64;
+    let c = &state.counters;
+    while !stop.load(Ordering::Relaxed) {
+        let n = match socket.recv_from(&mut buf) {
+            Ok((n, _)) => n,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                continue;
+            }
+            Err(e) => {
+                tracing::warn!(sensor = spec.name, error = %e, "UDP receive failed");
+                std::thread::sleep(POLL);
+                continue;
+            }
+        };
+        c.packets.fetch_add(1, Ordering::Relaxed);
+        let packet = match (n == PACKET_SIZE)
+            .then(|| Packet::parse(&buf[..n]))
+            .and_then(Result::ok)
+        {
+            Some(p) => p,
+            None => {
+                c.bad_packets.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
+        };
+        if !told_mismatch
+            && let Some(product) = packet.product()
+            && product != spec.sensor_type
+        {
+            tracing::warn!(
+                sensor = spec.name,
+                configured = %spec.sensor_type,
+                packets_say = %product,
+                "the packets' product byte names another model; decoding as configured"
+            );
+            told_mismatch = true;
+        }
+        let decoded = match decoder.decode(&packet) {
+            Ok(d) => d,
+            Err(_) => {
+                c.bad_packets.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
+        };
+        let rotation = assembler.push(decoded);
+        let lost = assembler.stats().lost_packets;
+        c.lost_packets
+            .fetch_add(lost - lost_seen, Ordering::Relaxed);
+        lost_seen = lost;
+        let Some(rotation) = rotation else { continue };
+        let mut points: Vec<Point> = rotation
+            .points
+            .iter()
+            .map(|p| Point {
+                x: p.x,
+                y: p.y,
+                z: p.z,
+                r: p.intensity,
+            })
+            .collect();
+        spec.pose.transform_points(&mut points);
+        state.offer(PendingFrame {
+            sequence,
+            arrived: Instant::now(),
+            arrived_wall: SystemTime::now(),
+            points,
+            packets: rotation.packets,
+            gaps: rotation.gaps,
+        });
+        sequence += 1;
+    }
+    // The detect task answers what is pending, then ends.
+    state.close();
+}
+
+/// The detect task: the newest rotation, one at a time, through the pipeline.
+async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
+    while let Some(frame) = state.next_frame().await {
+        let PendingFrame {
+            sequence,
+            arrived,
+            arrived_wall,
+            points,
+            packets,
+            gaps,
+        } = frame;
+        let n = points.len();
+        match pipeline
+            .detect(points, DetectOptions::default(), Transport::Udp, arrived)
+            .await
+        {
+            Ok(out) => state.publish(SensorFrame {
+                sensor: state.name().to_string(),
+                sequence,
+                received_unix_ms: arrived_wall
+                    .duration_since(SystemTime::UNIX_EPOCH)
+                    .map(|d| d.as_millis() as u64)
+                    .unwrap_or(0),
+                points: n,
+                points_in_region: out.counts.points_in_region,
+                packets,
+                gaps,
+                detections: out.detections,
+                timings_ms: out.timings.ms(),
+            }),
+            Err(_) => {
+                // The pipeline logged and counted it under transport="udp".
+                state.counters.refused.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+}

@@ -1,0 +1,72 @@
+//! Live sensors: each configured Velodyne's UDP packets decoded into rotations, moved into
+//! the detector's frame by its pose, and run through the same pipeline and queue as HTTP
+//! and gRPC frames (`transport="udp"`), newest rotation first.
+//!
+//! * [`spec`]: one sensor's configuration ([`SensorSpec`]: `--sensor NAME=udp://…,type=…`
+//!   or a YAML file);
+//! * [`pose`]: a sensor's extrinsic (translation + roll / pitch / yaw, or a 4×4 matrix);
+//! * [`ground`]: RANSAC ground-plane estimate that proposes a pose;
+//! * [`hub`]: every sensor's live state: counters, its one-rotation slot (newest wins),
+//!   latest detections and a broadcast to subscribers;
+//! * [`ingest`]: a sensor's receive thread and detect task;
+//! * [`metrics`]: the sensors' Prometheus series;
+//! * [`replay`]: a pcap capture's packets sent over UDP at their recorded pace.
+
+pub mod ground;
+pub mod hub;
+pub mod ingest;
+pub mod metrics;
+pub mod pose;
+pub mod replay;
+pub mod spec;
+
+pub use ground::{GroundConfig, GroundError, GroundPlane};
+pub use hub::{SensorFrame, SensorHub, SensorState, SensorStatus};
+pub use ingest::{BoundSensor, IngestError, SensorTasks};
+pub use metrics::SensorCollector;
+pub use pose::{Pose, PoseError};
+pub use replay::{Replay, ReplayError, ReplayStats};
+pub use spec::{SensorSpec, SpecError};
+
+use crate::pipeline::Pipeline;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Every sensor of a hub, bound and running.
+#[derive(Debug)]
+pub struct RunningSensors {
+    stop: Arc<AtomicBool>,
+    tasks: Vec<SensorTasks>,
+}
+
+impl RunningSensors {
+    /// Binds every sensor of `hub` (all or none: the first failure is returned) and starts
+    /// them on the current tokio runtime, feeding `pipeline`.
+    pub fn start(hub: &SensorHub, pipeline: &Arc<Pipeline>) -> Result<Self, IngestError> {
+        let bound = hub
+            .sensors()
+            .iter()
+            .map(|s| BoundSensor::bind(s.clone()))
+            .collect::<Result<Vec<_>, _>>()?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let tasks = bound
+            .into_iter()
+            .map(|b| {
+                if let Ok(addr) = b.local_addr() {
+                    tracing::info!(sensor = b.name(), %addr, "sensor listening");
+                    b.state().set_bound(addr);
+                }
+                b.run(pipeline.clone(), stop.clone())
+            })
+            .collect();
+        Ok(RunningSensors { stop, tasks })
+    }
+
+    /// Stops receiving, answers the rotations already taken or pending, and waits.
+    pub async fn stop(self) {
+        self.stop.store(true, Ordering::Relaxed);
+        for t in self.tasks {
+            t.join().await;
+        }
+    }
+}

@@ -1,0 +1,323 @@
+//! What configures one live sensor: its name, the UDP address it sends to, its model, its
+//! pose and where its rotations are cut. Given on the command line
+//! (`NAME=udp://HOST:PORT,type=hdl-32e,pose=x,y,z,roll,pitch,yaw`) or in a YAML file.
+
+use super::pose::Pose;
+use crate::velodyne::{RotationConfig, SensorType};
+use serde::{Deserialize, Serialize};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+/// Why a sensor's configuration was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum SpecError {
+    /// The command-line form did not parse.
+    #[error("sensor {spec:?}: {reason}")]
+    Syntax {
+        /// The text given.
+        spec: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The config file could not be read.
+    #[error("sensor config {}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The config file is not valid YAML of the expected shape.
+    #[error("sensor config {}: {reason}", path.display())]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// Two sensors share a name or a UDP address.
+    #[error("sensors {first:?} and {second:?} share the {what}")]
+    Duplicate {
+        /// The first sensor.
+        first: String,
+        /// The second sensor.
+        second: String,
+        /// `name` or `UDP address`.
+        what: &'static str,
+    },
+}
+
+/// One sensor's configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorSpec {
+    /// Name in metrics, logs and `/v1/sensors` (letters, digits, `-`, `_`, `.`).
+    pub name: String,
+    /// UDP address to listen on for the sensor's data packets (e.g. `0.0.0.0:2368`).
+    #[serde(with = "udp_url")]
+    pub url: SocketAddr,
+    /// The sensor model; the packets' product byte is checked against it.
+    #[serde(rename = "type")]
+    pub sensor_type: SensorType,
+    /// Sensor frame → detector frame (identity: mounted as KITTI's, 1.73 m above the road).
+    #[serde(default)]
+    pub pose: Pose,
+    /// Azimuth, degrees clockwise from forward, where one rotation ends (180: behind).
+    #[serde(default = "default_cut")]
+    pub cut_azimuth: f32,
+    /// Per-laser calibration YAML (the ROS velodyne driver's; required for hdl-64e).
+    #[serde(default)]
+    pub calibration: Option<PathBuf>,
+}
+
+fn default_cut() -> f32 {
+    180.0
+}
+
+impl SensorSpec {
+    /// The rotation assembler's settings for this sensor.
+    pub fn rotation(&self) -> RotationConfig {
+        RotationConfig {
+            cut_azimuth_deg: self.cut_azimuth,
+            ..RotationConfig::default()
+        }
+    }
+
+    fn check(self, text: &str) -> Result<Self, SpecError> {
+        let bad = |reason: String| SpecError::Syntax {
+            spec: text.to_string(),
+            reason,
+        };
+        let name_ok = !self.name.is_empty()
+            && self.name.len() <= 64
+            && self
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+        if !name_ok {
+            return Err(bad(format!(
+                "name {:?} must be 1-64 letters, digits, '-', '_' or '.'",
+                self.name
+            )));
+        }
+        if !self.cut_azimuth.is_finite() {
+            return Err(bad("cut azimuth must be a finite number of degrees".into()));
+        }
+        if self.sensor_type == SensorType::Hdl64e && self.calibration.is_none() {
+            return Err(bad(
+                "hdl-64e needs calibration=PATH (the ROS velodyne driver's YAML)".into(),
+            ));
+        }
+        Ok(self)
+    }
+}
+
+impl FromStr for SensorSpec {
+    type Err = SpecError;
+
+    /// `NAME=udp://HOST:PORT,type=T[,pose=x,y,z,roll,pitch,yaw][,cut=DEG][,calibration=PATH]`.
+    /// A pose's own commas are allowed: a piece without `=` continues the previous value.
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        let bad = |reason: String| SpecError::Syntax {
+            spec: text.to_string(),
+            reason,
+        };
+        let (name, rest) = text
+            .split_once('=')
+            .ok_or_else(|| bad("expected NAME=udp://HOST:PORT,type=...".into()))?;
+        let mut pieces = rest.split(',');
+        let url = pieces.next().unwrap_or_default();
+        let url = udp_url::parse(url).map_err(bad)?;
+        let mut keys: Vec<(String, String)> = Vec::new();
+        for piece in pieces {
+            match piece.split_once('=') {
+                Some((k, v)) => keys.push((k.trim().to_ascii_lowercase(), v.trim().to_string())),
+                None => match keys.last_mut() {
+                    Some((_, v)) => {
+                        v.push(',');
+                        v.push_str(piece.trim());
+                    }
+                    None => return Err(bad(format!("{piece:?} is not key=value"))),
+                },
+            }
+        }
+        let (mut sensor_type, mut pose, mut cut, mut calibration) =
+            (None, Pose::identity(), default_cut(), None);
+        for (k, v) in keys {
+            match k.as_str() {
+                "type" => {
+                    sensor_type = Some(v.parse::<SensorType>().map_err(|e| bad(e.to_string()))?)
+                }
+                "pose" => pose = v.parse::<Pose>().map_err(|e| bad(format!("pose: {e}")))?,
+                "cut" | "cut_azimuth" => {
+                    cut = v
+                        .parse::<f32>()
+                        .map_err(|_| bad(format!("cut {v:?} is not a number of degrees")))?
+                }
+                "calibration" => calibration = Some(PathBuf::from(v)),
+                other => {
+                    return Err(bad(format!(
+                        "unknown key {other:?} (expected type, pose, cut, calibration)"
+                    )));
+                }
+            }
+        }
+        let sensor_type = sensor_type
+            .ok_or_else(|| bad("type=hdl-32e|vlp-16|vlp-32c|hdl-64e is required".into()))?;
+        SensorSpec {
+            name: name.trim().to_string(),
+            url,
+            sensor_type,
+            pose,
+            cut_azimuth: cut,
+            calibration,
+        }
+        .check(text)
+    }
+}
+
+/// The YAML file of `--sensor-config`: `sensors:` followed by a list of sensors with the
+/// fields of [`SensorSpec`] (`name`, `url`, `type`, `pose`, `cut_azimuth`, `calibration`).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SensorFile {
+    sensors: Vec<SensorSpec>,
+}
+
+/// Reads the sensors of a YAML config file.
+pub fn read_config(path: &Path) -> Result<Vec<SensorSpec>, SpecError> {
+    let text = std::fs::read_to_string(path).map_err(|source| SpecError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let file: SensorFile = serde_norway::from_str(&text).map_err(|e| SpecError::File {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    file.sensors
+        .into_iter()
+        .map(|s| {
+            let label = format!("{} in {}", s.name, path.display());
+            s.check(&label)
+        })
+        .collect()
+}
+
+/// Refuses two sensors with one name or one UDP address.
+pub fn check_unique(specs: &[SensorSpec]) -> Result<(), SpecError> {
+    for (i, a) in specs.iter().enumerate() {
+        for b in &specs[i + 1..] {
+            let what = if a.name == b.name {
+                "name"
+            } else if a.url == b.url {
+                "UDP address"
+            } else {
+                continue;
+            };
+            return Err(SpecError::Duplicate {
+                first: a.name.clone(),
+                second: b.name.clone(),
+                what,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// `udp://HOST:PORT` (the scheme may be left out) as a socket address.
+mod udp_url {
+    use serde::{Deserialize, Deserializer, Serializer};
+    use std::net::SocketAddr;
+
+    pub fn parse(text: &str) -> Result<SocketAddr, String> {
+        let t = text.trim();
+        let addr = t.strip_prefix("udp://").unwrap_or(t);
+        if addr.contains("://") {
+            return Err(format!("{text:?}: only udp:// is supported"));
+        }
+        addr.parse()
+            .map_err(|_| format!("{text:?} is not udp://IP:PORT (e.g. udp://0.0.0.0:2368)"))
+    }
+
+    pub fn serialize<S: Serializer>(a: &SocketAddr, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&format!("udp://{a}"))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<SocketAddr, D::Error> {
+        let text = String::deserialize(d)?;
+        parse(&text).map_err(serde::de::Error::custom)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn command_line_form_with_a_pose() {
+        let s: SensorSpec = "pole-1=udp://0.0.0.0:2368,type=hdl-32e,pose=0,0,5,0,10,0,cut=90"
+            .parse()
+            .unwrap();
+        assert_eq!(s.name, "pole-1");
+        assert_eq!(s.url, "0.0.0.0:2368".parse().unwrap());
+        assert_eq!(s.sensor_type, SensorType::Hdl32e);
+        assert_eq!(s.cut_azimuth, 90.0);
+        assert_eq!(s.pose, "0,0,5,0,10,0".parse::<Pose>().unwrap());
+        let plain: SensorSpec = "a=127.0.0.1:2368,type=vlp-16".parse().unwrap();
+        assert!(plain.pose.is_identity());
+        assert_eq!(plain.cut_azimuth, 180.0);
+    }
+
+    #[test]
+    fn bad_forms_say_what_is_wrong() {
+        let err = |t: &str| t.parse::<SensorSpec>().unwrap_err().to_string();
+        assert!(err("udp://0.0.0.0:2368").contains("NAME=udp"));
+        assert!(err("a=udp://0.0.0.0:2368").contains("type="));
+        assert!(err("a=tcp://0.0.0.0:2368,type=vlp-16").contains("only udp"));
+        assert!(err("a=udp://nowhere,type=vlp-16").contains("udp://IP:PORT"));
+        assert!(err("a=udp://0.0.0.0:1,type=vlp-99").contains("unknown Velodyne"));
+        assert!(err("a=udp://0.0.0.0:1,type=vlp-16,speed=3").contains("unknown key"));
+        assert!(err("a b=udp://0.0.0.0:1,type=vlp-16").contains("letters, digits"));
+        assert!(err("a=udp://0.0.0.0:1,type=hdl-64e").contains("calibration"));
+        assert!(err("a=udp://0.0.0.0:1,type=vlp-16,pose=1,2").contains("pose"));
+    }
+
+    #[test]
+    fn yaml_file_and_uniqueness() {
+        let dir = std::env::temp_dir().join(format!("cyolo-spec-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("sensors.yaml");
+        std::fs::write(
+            &path,
+            "sensors:\n  - name: north\n    url: udp://0.0.0.0:2368\n    type: hdl-32e\n    pose: \"0,0,5,0,10,0\"\n  - name: south\n    url: udp://0.0.0.0:2369\n    type: vlp-16\n",
+        )
+        .unwrap();
+        let specs = read_config(&path).unwrap();
+        assert_eq!(specs.len(), 2);
+        assert_eq!(specs[1].sensor_type, SensorType::Vlp16);
+        assert_eq!(specs[0].pose, "0,0,5,0,10,0".parse::<Pose>().unwrap());
+        check_unique(&specs).unwrap();
+        let mut twice = specs.clone();
+        twice[1].url = twice[0].url;
+        assert!(
+            check_unique(&twice)
+                .unwrap_err()
+                .to_string()
+                .contains("UDP address")
+        );
+        std::fs::write(
+            &path,
+            "sensors:\n  - name: x\n    url: udp://0.0.0.0:1\n    type: vlp-16\n    colour: red\n",
+        )
+        .unwrap();
+        assert!(
+            read_config(&path)
+                .unwrap_err()
+                .to_string()
+                .contains("colour")
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

@@ -1,0 +1,220 @@
+//! Live sensors end to end: a real capture replayed over loopback UDP into the served stack
+//! of `cyolo serve --sensor` (real engine, shipped model), its rotations checked against
+//! decoding the same capture offline (itself checked against the reference decoder in
+//! `tests/velodyne`), the detections, `/v1/sensors`, the metrics, and lost packets.
+
+mod common;
+
+use common::{Server, Setup, client};
+use complex_yolo::sensor::SensorState;
+use complex_yolo::sensor::replay::Replay;
+use complex_yolo::velodyne::{
+    Decoder, DecoderConfig, Packet, RotationAssembler, RotationConfig, SensorType,
+};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+const CAPTURE: &str = "hdl32_example.pcap";
+
+fn capture() -> Option<PathBuf> {
+    let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let dir = std::env::var_os("VELODYNE_DATA_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| manifest.join("../shared/data/velodyne"));
+    let path = dir.join(CAPTURE);
+    if !path.is_file() {
+        eprintln!("skipping: {} is not there", path.display());
+        return None;
+    }
+    Some(path)
+}
+
+/// Point counts of the rotations the live assembler emits for these packets (no
+/// `finish`: a live stream's last rotation stays open).
+fn offline_rotations(replay: &Replay, skip: impl Fn(usize) -> bool) -> Vec<usize> {
+    let decoder = Decoder::new(SensorType::Hdl32e, DecoderConfig::default()).unwrap();
+    let mut assembler = RotationAssembler::new(RotationConfig::default());
+    let mut counts = Vec::new();
+    for (i, (_, payload)) in replay.packets().iter().enumerate() {
+        if skip(i) {
+            continue;
+        }
+        let packet = Packet::parse(payload).unwrap();
+        if let Some(r) = assembler.push(decoder.decode(&packet).unwrap()) {
+            counts.push(r.points.len());
+        }
+    }
+    counts
+}
+
+async fn server_with_sensor() -> (Server, Arc<SensorState>, SocketAddr) {
+    let setup = Setup {
+        sensors: vec!["pole=udp://127.0.0.1:0,type=hdl-32e".parse().unwrap()],
+        ..Setup::default()
+    };
+    let server = Server::start(setup).await;
+    let sensor = server.sensors.get("pole").expect("configured").clone();
+    let mut addr = None;
+    for _ in 0..200 {
+        if let Some(a) = sensor.bound() {
+            addr = Some(a);
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let addr = addr.expect("the sensor socket is bound");
+    (server, sensor, addr)
+}
+
+/// Waits until every assembled rotation is accounted for (answered, superseded, refused).
+async fn settle(sensor: &SensorState) {
+    let c = &sensor.counters;
+    for _ in 0..500 {
+        let frames = c.frames.load(Ordering::Relaxed);
+        let done = c.detected.load(Ordering::Relaxed)
+            + c.superseded.load(Ordering::Relaxed)
+            + c.refused.load(Ordering::Relaxed);
+        if frames > 0 && done == frames {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    panic!("rotations still in flight: {:?}", sensor.status());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_replayed_capture_is_detected_rotation_by_rotation() {
+    let Some(path) = capture() else { return };
+    let replay = Replay::from_pcap(&path, 2368).unwrap();
+    let expected = offline_rotations(&replay, |_| false);
+    assert!(expected.len() >= 4, "{expected:?}");
+
+    let (server, sensor, addr) = server_with_sensor().await;
+    let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    // The recorded pace (10 rotations a second): every rotation is answered before the
+    // next one is complete, so none is superseded on an idle machine.
+    let stats = replay.send(&socket, addr, 1.0, |_| false).await.unwrap();
+    assert_eq!(stats.sent as usize, replay.len());
+    // A datagram that is not a data packet is counted and changes nothing.
+    socket
+        .send_to(b"not a velodyne packet", addr)
+        .await
+        .unwrap();
+    settle(&sensor).await;
+
+    let status = sensor.status();
+    assert_eq!(status.frames as usize, expected.len(), "{status:?}");
+    assert_eq!(status.packets as usize, replay.len() + 1);
+    assert_eq!(status.bad_packets, 1);
+    assert_eq!(status.lost_packets, 0);
+    assert_eq!(status.refused, 0);
+    assert!(status.detected >= 1);
+    let latest = sensor.latest().expect("an answered rotation");
+    assert_eq!(latest.points, expected[latest.sequence as usize]);
+    assert!(latest.points_in_region > 1000);
+    for d in &latest.detections {
+        assert!(d.score.is_finite() && d.x.is_finite() && d.l > 0.0);
+    }
+
+    let c = client();
+    let list: serde_json::Value = c
+        .get(server.url("/v1/sensors"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(list["sensors"][0]["name"], "pole");
+    assert_eq!(list["sensors"][0]["type"], "hdl-32e");
+    assert_eq!(list["sensors"][0]["url"], format!("udp://{addr}"));
+    assert_eq!(list["sensors"][0]["frames"], expected.len());
+    let resp = c
+        .get(server.url("/v1/sensors/pole/detections"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 200);
+    let frame: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(frame["sequence"], latest.sequence);
+    assert_eq!(
+        frame["detections"].as_array().unwrap().len(),
+        latest.detections.len()
+    );
+    let missing = c
+        .get(server.url("/v1/sensors/nowhere/detections"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(missing.status(), 404);
+
+    let metrics = c
+        .get(server.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let line = format!(
+        "cyolo_frames_total{{outcome=\"ok\",transport=\"udp\"}} {}",
+        status.detected
+    );
+    assert!(metrics.contains(&line), "{line} not in\n{metrics}");
+    let line = format!(
+        "cyolo_sensor_frames_total{{sensor=\"pole\"}} {}",
+        expected.len()
+    );
+    assert!(metrics.contains(&line), "{line} not in\n{metrics}");
+    assert!(metrics.contains("cyolo_sensor_bad_packets_total{sensor=\"pole\"} 1"));
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn lost_packets_leave_a_gap_and_frames_keep_coming() {
+    let Some(path) = capture() else { return };
+    let replay = Replay::from_pcap(&path, 2368).unwrap();
+    // Ten packets lost in the second rotation.
+    let lost = |i: usize| (250..260).contains(&i);
+    let expected = offline_rotations(&replay, lost);
+    let (server, sensor, addr) = server_with_sensor().await;
+    let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    replay.send(&socket, addr, 1.0, lost).await.unwrap();
+    settle(&sensor).await;
+    let status = sensor.status();
+    assert_eq!(status.frames as usize, expected.len());
+    assert_eq!(status.lost_packets, 10, "{status:?}");
+    assert!(status.detected >= 1);
+    let metrics = server.metrics.render().unwrap();
+    assert!(metrics.contains("cyolo_sensor_packets_lost_total{sensor=\"pole\"} 10"));
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_burst_faster_than_the_detector_keeps_the_newest_rotation() {
+    let Some(path) = capture() else { return };
+    let replay = Replay::from_pcap(&path, 2368).unwrap();
+    let (server, sensor, addr) = server_with_sensor().await;
+    let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    // As fast as loopback goes, three times over: rotations come far faster than inference.
+    for _ in 0..3 {
+        replay.send(&socket, addr, 0.0, |_| false).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(30)).await;
+    }
+    settle(&sensor).await;
+    let status = sensor.status();
+    // The kernel may drop datagrams of such a burst: count what arrived.
+    assert!(status.frames >= 3, "{status:?}");
+    assert_eq!(
+        status.detected + status.superseded + status.refused,
+        status.frames
+    );
+    assert_eq!(status.refused, 0);
+    // The last rotation assembled is the one answered last: the newest won.
+    let latest = sensor.latest().unwrap();
+    assert_eq!(latest.sequence + 1, status.frames);
+    server.stop().await;
+}
