@@ -103,7 +103,7 @@ pub fn intersection_area(a: &RotRect, b: &RotRect) -> f32 {
     let (ox, oy) = (a.x as f64, a.y as f64);
     let pa = a.corners_f64(ox, oy);
     let pb = b.corners_f64(ox, oy);
-    let area = polygon_area(&clip_convex(&pa, &pb));
+    let area = polygon_area(clip_convex(&pa, &pb).as_slice());
     let max = (a.l as f64 * a.w as f64).min(b.l as f64 * b.w as f64);
     area.clamp(0.0, max) as f32
 }
@@ -123,13 +123,40 @@ fn ratio(num: f64, den: f64) -> f32 {
     (num / den).clamp(0.0, 1.0) as f32
 }
 
-/// Sutherland–Hodgman: the part of convex polygon `subject` inside convex,
-/// counter-clockwise polygon `clip`.
-fn clip_convex(subject: &[[f64; 2]], clip: &[[f64; 2]; 4]) -> Vec<[f64; 2]> {
-    let mut out: Vec<[f64; 2]> = subject.to_vec();
-    let mut input = Vec::with_capacity(8);
+/// A convex polygon of at most 8 vertices on the stack: what clipping a rectangle by the
+/// four half-planes of another can give (each half-plane adds at most one vertex).
+#[derive(Clone, Copy)]
+struct Poly8 {
+    pts: [[f64; 2]; 8],
+    n: usize,
+}
+
+impl Poly8 {
+    fn from_quad(q: &[[f64; 2]; 4]) -> Self {
+        let mut pts = [[0.0; 2]; 8];
+        pts[..4].copy_from_slice(q);
+        Poly8 { pts, n: 4 }
+    }
+
+    fn push(&mut self, p: [f64; 2]) {
+        // Never more than 8 for convex inputs; a ninth (numerically degenerate) is dropped.
+        if self.n < self.pts.len() {
+            self.pts[self.n] = p;
+            self.n += 1;
+        }
+    }
+
+    fn as_slice(&self) -> &[[f64; 2]] {
+        &self.pts[..self.n]
+    }
+}
+
+/// Sutherland–Hodgman: the part of convex rectangle `subject` inside convex,
+/// counter-clockwise polygon `clip`. No allocation: NMS calls this for every pair.
+fn clip_convex(subject: &[[f64; 2]; 4], clip: &[[f64; 2]; 4]) -> Poly8 {
+    let mut out = Poly8::from_quad(subject);
     for k in 0..clip.len() {
-        if out.is_empty() {
+        if out.n == 0 {
             break;
         }
         let e0 = clip[k];
@@ -137,11 +164,12 @@ fn clip_convex(subject: &[[f64; 2]], clip: &[[f64; 2]; 4]) -> Vec<[f64; 2]> {
         // Signed distance (scaled) of p to the left of the edge e0→e1: ≥ 0 is inside.
         let side =
             |p: [f64; 2]| (e1[0] - e0[0]) * (p[1] - e0[1]) - (e1[1] - e0[1]) * (p[0] - e0[0]);
-        std::mem::swap(&mut input, &mut out);
-        out.clear();
-        for idx in 0..input.len() {
-            let cur = input[idx];
-            let prev = input[(idx + input.len() - 1) % input.len()];
+        let input = out;
+        out.n = 0;
+        let pts = input.as_slice();
+        for idx in 0..pts.len() {
+            let cur = pts[idx];
+            let prev = pts[(idx + pts.len() - 1) % pts.len()];
             let (dc, dp) = (side(cur), side(prev));
             if dc >= 0.0 {
                 if dp < 0.0 {

@@ -18,7 +18,9 @@
 //! | `cyolo_batch_size` | histogram | |
 //! | `cyolo_model_info` | gauge (= 1) | `name`, `version`, `device`, `trained` |
 
-use crate::pipeline::{ErrorKind, FrameOutput, OutcomeSink, PipelineError, STAGES, Transport};
+use crate::pipeline::{
+    ErrorKind, FrameOutput, IntoEnumIterator, OutcomeSink, PipelineError, STAGES, Transport,
+};
 use prometheus::{
     Encoder, Gauge, Histogram, HistogramOpts, HistogramVec, IntCounter, IntCounterVec, IntGauge,
     IntGaugeVec, Opts, Registry, TextEncoder,
@@ -143,9 +145,20 @@ impl Metrics {
         registry.register(Box::new(fps.clone()))?;
         registry.register(Box::new(batch.clone()))?;
         registry.register(Box::new(model_info.clone()))?;
-        // Make the stage series exist from the start, so dashboards have them at zero.
+        // Every series with a known label value exists from the start at zero, so
+        // dashboards and alerts read 0 rather than "no data" before the first frame or error.
         for s in STAGES {
             stage.with_label_values(&[s]);
+        }
+        for t in Transport::ALL {
+            request.with_label_values(&[t.as_str()]);
+            frames.with_label_values(&[t.as_str(), "ok"]);
+            for kind in ErrorKind::iter() {
+                frames.with_label_values(&[t.as_str(), kind.as_str()]);
+            }
+        }
+        for kind in ErrorKind::iter() {
+            errors.with_label_values(&[kind.as_str()]);
         }
         Ok(Metrics {
             registry,
@@ -169,6 +182,13 @@ impl Metrics {
     /// The registry (to add more collectors).
     pub fn registry(&self) -> &Registry {
         &self.registry
+    }
+
+    /// Makes `cyolo_detections_total{class}` exist at zero for each of the model's classes.
+    pub fn declare_classes<'a>(&self, classes: impl IntoIterator<Item = &'a str>) {
+        for c in classes {
+            self.detections.with_label_values(&[c]);
+        }
     }
 
     /// Sets `cyolo_model_info{name,version,device,trained} = 1`.
@@ -356,6 +376,28 @@ mod tests {
             assert!(text.contains(want), "missing {want:?} in\n{text}");
         }
         assert!(m.frames_per_second() > 0.0);
+    }
+
+    #[test]
+    fn every_known_series_starts_at_zero() {
+        let m = Metrics::new().unwrap();
+        m.declare_classes(["Car", "Pedestrian"]);
+        let text = m.render().unwrap();
+        for t in Transport::ALL {
+            let t = t.as_str();
+            let ok = format!("cyolo_frames_total{{outcome=\"ok\",transport=\"{t}\"}} 0");
+            assert!(text.contains(&ok), "missing {ok}");
+            for kind in ErrorKind::iter() {
+                let k = kind.as_str();
+                let want = format!("cyolo_frames_total{{outcome=\"{k}\",transport=\"{t}\"}} 0");
+                assert!(text.contains(&want), "missing {want}");
+            }
+        }
+        for kind in ErrorKind::iter() {
+            let want = format!("cyolo_errors_total{{kind=\"{}\"}} 0", kind.as_str());
+            assert!(text.contains(&want), "missing {want}");
+        }
+        assert!(text.contains("cyolo_detections_total{class=\"Pedestrian\"} 0"));
     }
 
     #[test]

@@ -212,6 +212,18 @@ pub struct Thresholds {
     pub nms_iou: f32,
     /// At most this many detections a frame.
     pub max_detections: usize,
+    /// At most this many candidates, the best-scoring, enter NMS (bounds its quadratic
+    /// work whatever `score` a request asks for). Absent in older model files: 500.
+    #[serde(default = "default_pre_nms_top_k")]
+    pub pre_nms_top_k: usize,
+}
+
+/// The candidates NMS looks at by default: ten times the most detections a KITTI frame
+/// has, about 0.1 ms of NMS here where 7,680 candidates cost over 1 ms.
+pub const DEFAULT_PRE_NMS_TOP_K: usize = 500;
+
+fn default_pre_nms_top_k() -> usize {
+    DEFAULT_PRE_NMS_TOP_K
 }
 
 /// Where the weights came from and how well they do.
@@ -330,6 +342,9 @@ impl ModelMeta {
         if !(0.0..=1.0).contains(&t.score) || !(0.0..=1.0).contains(&t.nms_iou) {
             return bad("defaults.score and defaults.nms_iou must lie in [0, 1]".into());
         }
+        if t.pre_nms_top_k < t.max_detections {
+            return bad("defaults.pre_nms_top_k must be at least max_detections".into());
+        }
         if t.max_detections == 0 {
             return bad("defaults.max_detections must be positive".into());
         }
@@ -447,6 +462,7 @@ mod tests {
                 score: 0.5,
                 nms_iou: 0.3,
                 max_detections: 100,
+                pre_nms_top_k: DEFAULT_PRE_NMS_TOP_K,
             },
             provenance: Provenance::default(),
         }

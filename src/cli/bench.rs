@@ -25,7 +25,9 @@ mod report;
 mod stages;
 
 use http::{HttpPhase, bench_http};
-use stages::{BevFigures, InferenceFigures, bench_bev, bench_decode, bench_inference};
+use stages::{
+    BevFigures, DecodeFigures, InferenceFigures, bench_bev, bench_decode, bench_inference,
+};
 
 use super::{DEFAULT_MODEL, EngineArgs, serve};
 use anyhow::{Context, bail};
@@ -101,8 +103,7 @@ struct Figures {
     mean_points: f64,
     bev: Vec<BevFigures>,
     inference: InferenceFigures,
-    decode_ms: f64,
-    mean_detections: f64,
+    decode: DecodeFigures,
     http_sequential: HttpPhase,
     http_concurrent: HttpPhase,
     grpc_stream: HttpPhase,
@@ -200,7 +201,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let device = model.device().to_string();
     drop(model);
     eprintln!("decode + NMS ...");
-    let (decode_ms, mean_detections) = bench_decode(&meta, &heads, args.repeat);
+    let decode = bench_decode(&meta, &heads, args.repeat);
 
     eprintln!(
         "HTTP: {} sequential requests, then {} clients ...",
@@ -258,8 +259,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         mean_points,
         bev,
         inference,
-        decode_ms,
-        mean_detections,
+        decode,
         pipeline_fps: http_concurrent.frames_per_s,
         http_sequential,
         http_concurrent,

@@ -282,9 +282,19 @@ pub fn decode(meta: &ModelMeta, heads: &[HeadView], score: f32) -> Vec<Detection
 
 /// Rotated NMS per class: best score first, a box is dropped when its BEV IoU with
 /// an already kept box of the same class exceeds `iou`; at most `max` boxes, sorted
-/// by descending score. Boxes of different classes never suppress each other.
-pub fn nms(mut dets: Vec<Detection>, iou: f32, max: usize) -> Vec<Detection> {
-    dets.sort_by(|a, b| b.score.total_cmp(&a.score));
+/// by descending score. Boxes of different classes never suppress each other. Only the
+/// `top_k` best-scoring candidates are looked at (selected in linear time), so the work
+/// is at most `top_k · max` IoUs whatever the score threshold let through.
+pub fn nms(mut dets: Vec<Detection>, iou: f32, max: usize, top_k: usize) -> Vec<Detection> {
+    let best_first = |a: &Detection, b: &Detection| b.score.total_cmp(&a.score);
+    if dets.len() > top_k {
+        if top_k == 0 {
+            return Vec::new();
+        }
+        dets.select_nth_unstable_by(top_k - 1, best_first);
+        dets.truncate(top_k);
+    }
+    dets.sort_by(best_first);
     let mut kept: Vec<Detection> = Vec::with_capacity(max.min(dets.len()));
     for d in dets {
         if kept.len() >= max {
@@ -325,10 +335,15 @@ pub fn lift(meta: &ModelMeta, det: &Detection) -> Detection3d {
 /// decode → nms → lift.
 pub fn postprocess(meta: &ModelMeta, heads: &[HeadView], params: &Thresholds) -> Vec<Detection3d> {
     let dets = decode(meta, heads, params.score);
-    nms(dets, params.nms_iou, params.max_detections)
-        .iter()
-        .map(|d| lift(meta, d))
-        .collect()
+    nms(
+        dets,
+        params.nms_iou,
+        params.max_detections,
+        params.pre_nms_top_k,
+    )
+    .iter()
+    .map(|d| lift(meta, d))
+    .collect()
 }
 
 /// The trainer's target for a box on head `head` with anchor `anchor` (the inverse

@@ -2,7 +2,8 @@
 
 use super::*;
 use crate::model::{
-    Anchor, BevSpec, ClassSpec, HeadSpec, Provenance, Region, SCHEMA_VERSION, Thresholds,
+    Anchor, BevSpec, ClassSpec, DEFAULT_PRE_NMS_TOP_K, HeadSpec, Provenance, Region,
+    SCHEMA_VERSION, Thresholds,
 };
 use std::f32::consts::{FRAC_PI_2, PI};
 
@@ -31,6 +32,7 @@ fn meta() -> ModelMeta {
             score: 0.5,
             nms_iou: 0.3,
             max_detections: 50,
+            pre_nms_top_k: DEFAULT_PRE_NMS_TOP_K,
         },
         provenance: Provenance::default(),
     }
@@ -245,7 +247,7 @@ fn boxes_crossing_cell_borders() {
         );
     }
     // They are the same box: NMS keeps the more confident one.
-    let kept = nms(dets, 0.3, 10);
+    let kept = nms(dets, 0.3, 10, 500);
     assert_eq!(kept.len(), 1);
     assert!((kept[0].score - sigmoid(5.0) * (1.0 / (1.0 + 2.0 * (-5f32).exp()))).abs() < 1e-5);
 }
@@ -314,17 +316,18 @@ fn nms_per_class() {
         vec![det(0, 0.7, b), det(0, 0.9, a), det(0, 0.6, far)],
         0.3,
         10,
+        500,
     );
     assert_eq!(kept.len(), 2);
     assert_eq!(kept[0], det(0, 0.9, a));
     assert_eq!(kept[1], det(0, 0.6, far));
     // Different classes never suppress each other.
-    let kept = nms(vec![det(0, 0.9, a), det(1, 0.7, b)], 0.3, 10);
+    let kept = nms(vec![det(0, 0.9, a), det(1, 0.7, b)], 0.3, 10, 500);
     assert_eq!(kept.len(), 2);
     // A lax threshold keeps both of the same class, in score order.
-    let kept = nms(vec![det(0, 0.7, b), det(0, 0.9, a)], 0.95, 10);
+    let kept = nms(vec![det(0, 0.7, b), det(0, 0.9, a)], 0.95, 10, 500);
     assert_eq!(kept.iter().map(|d| d.score).collect::<Vec<_>>(), [0.9, 0.7]);
-    assert!(nms(Vec::new(), 0.3, 10).is_empty());
+    assert!(nms(Vec::new(), 0.3, 10, 500).is_empty());
 }
 
 #[test]
@@ -338,11 +341,42 @@ fn max_detections() {
             )
         })
         .collect();
-    let kept = nms(dets, 0.3, 5);
+    let kept = nms(dets, 0.3, 5, 500);
     assert_eq!(kept.len(), 5);
     let scores: Vec<f32> = kept.iter().map(|d| d.score).collect();
     assert_eq!(scores, [0.95, 0.9, 0.85, 0.8, 0.75]);
-    assert!(nms(kept, 0.3, 0).is_empty());
+    assert!(nms(kept, 0.3, 0, 500).is_empty());
+}
+
+#[test]
+fn only_the_top_k_candidates_enter_nms() {
+    // 2,000 disjoint boxes in random score order: the cap keeps the best `k`, exactly
+    // what the uncapped NMS keeps first.
+    let mut scores: Vec<f32> = (0..2000).map(|k| k as f32 / 2000.0).collect();
+    let mut state = 12345u64;
+    for i in (1..scores.len()).rev() {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        scores.swap(i, (state >> 33) as usize % (i + 1));
+    }
+    let dets: Vec<Detection> = scores
+        .iter()
+        .enumerate()
+        .map(|(k, &s)| {
+            det(
+                0,
+                s,
+                rect((k % 50) as f32 * 3.0, (k / 50) as f32 * 3.0, 1.0, 1.0, 0.0),
+            )
+        })
+        .collect();
+    let capped = nms(dets.clone(), 0.3, 2000, 100);
+    let full = nms(dets.clone(), 0.3, 2000, usize::MAX);
+    assert_eq!(capped.len(), 100);
+    assert_eq!(full.len(), 2000);
+    assert_eq!(capped[..], full[..100]);
+    assert!(nms(dets, 0.3, 10, 0).is_empty());
 }
 
 #[test]
@@ -438,6 +472,7 @@ fn postprocess_lifts_with_class_height() {
             score: 0.5,
             nms_iou: 0.3,
             max_detections: 1,
+            pre_nms_top_k: DEFAULT_PRE_NMS_TOP_K,
         },
     );
     assert_eq!(one.len(), 1);

@@ -81,6 +81,7 @@ impl AppState {
             &pipeline.engine().device().to_string(),
             meta.provenance.trained,
         );
+        metrics.declare_classes(meta.classes.iter().map(|c| c.name.as_str()));
         let calib = Arc::new(config.calib.clone().unwrap_or_else(Calib::typical));
         AppState {
             pipeline,

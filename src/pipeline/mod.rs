@@ -136,6 +136,7 @@ impl DetectOptions {
             score: self.score.unwrap_or(meta.defaults.score),
             nms_iou: self.nms_iou.unwrap_or(meta.defaults.nms_iou),
             max_detections: meta.defaults.max_detections,
+            pre_nms_top_k: meta.defaults.pre_nms_top_k,
         }
     }
 }

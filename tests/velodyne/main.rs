@@ -6,4 +6,5 @@
 mod captures;
 mod common;
 mod oracle;
+mod pose;
 mod replay;

@@ -70,12 +70,30 @@ pub(super) fn table(f: &Figures) -> String {
             i.batch4_median_ms, i.batch4_runs
         ),
     );
+    let d = &f.decode;
     row(
         "decode + NMS + 3D lift".into(),
-        f.decode_ms,
+        d.default_ms,
         format!(
             "median, model thresholds, {:.1} boxes/frame",
-            f.mean_detections
+            d.mean_detections
+        ),
+    );
+    row(
+        "decode + NMS, worst request (`score=0`)".into(),
+        d.worst_ms,
+        format!(
+            "every candidate passes the score; the {} best enter NMS ({:.1}× the default)",
+            d.top_k,
+            d.worst_ms / d.default_ms.max(1e-9)
+        ),
+    );
+    row(
+        "the same without the pre-NMS cap".into(),
+        d.uncapped_ms,
+        format!(
+            "all candidates into NMS ({:.1}× the default)",
+            d.uncapped_ms / d.default_ms.max(1e-9)
         ),
     );
     for (p, what) in [(&f.http_sequential, "1 client"), (&f.http_concurrent, "")] {

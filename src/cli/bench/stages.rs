@@ -5,7 +5,7 @@ use super::{BATCH, BenchFrame, mean, median, ms, quantile};
 use complex_yolo::bev::BevEncoder;
 use complex_yolo::engine::{self, HeadOutput, OnnxModel};
 use complex_yolo::erpn;
-use complex_yolo::model::{BevSpec, ModelMeta};
+use complex_yolo::model::{BevSpec, ModelMeta, Thresholds};
 use serde::Serialize;
 use std::hint::black_box;
 use std::time::Instant;
@@ -135,25 +135,62 @@ pub(super) fn bench_inference(
     ))
 }
 
-/// Decode + NMS + lift with the model's default thresholds; (median ms, mean boxes).
+/// Decode + NMS + lift timings.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub(super) struct DecodeFigures {
+    /// Median ms with the model's default thresholds.
+    pub(super) default_ms: f64,
+    /// Mean boxes a frame with them.
+    pub(super) mean_detections: f64,
+    /// Median ms of the worst request, `score=0` (every candidate passes), with the
+    /// model's pre-NMS top-k cap.
+    pub(super) worst_ms: f64,
+    /// The same without the cap (every candidate into NMS): what the cap saves.
+    pub(super) uncapped_ms: f64,
+    /// The cap.
+    pub(super) top_k: usize,
+}
+
+/// Decode + NMS + lift at the model's thresholds and at the worst-case `score=0`, with
+/// and without the pre-NMS cap.
 pub(super) fn bench_decode(
     meta: &ModelMeta,
     heads: &[Vec<HeadOutput>],
     repeat: usize,
-) -> (f64, f64) {
-    let params = meta.defaults;
-    let mut times = Vec::new();
-    let mut boxes = Vec::new();
-    for _ in 0..repeat {
-        for frame in heads {
-            let Some(views) = engine::views(frame, 0) else {
-                continue;
-            };
-            let t = Instant::now();
-            let dets = black_box(erpn::postprocess(meta, &views, &params));
-            times.push(ms(t.elapsed()));
-            boxes.push(dets.len() as f64);
+) -> DecodeFigures {
+    let time = |params: &Thresholds, repeat: usize| {
+        let mut times = Vec::new();
+        let mut boxes = Vec::new();
+        for _ in 0..repeat {
+            for frame in heads {
+                let Some(views) = engine::views(frame, 0) else {
+                    continue;
+                };
+                let t = Instant::now();
+                let dets = black_box(erpn::postprocess(meta, &views, params));
+                times.push(ms(t.elapsed()));
+                boxes.push(dets.len() as f64);
+            }
         }
+        (median(&times), mean(&boxes))
+    };
+    let params = meta.defaults;
+    let (default_ms, mean_detections) = time(&params, repeat);
+    let worst = Thresholds {
+        score: 0.0,
+        ..params
+    };
+    let (worst_ms, _) = time(&worst, repeat.div_ceil(4).max(1));
+    let uncapped = Thresholds {
+        pre_nms_top_k: usize::MAX,
+        ..worst
+    };
+    let (uncapped_ms, _) = time(&uncapped, repeat.div_ceil(4).max(1));
+    DecodeFigures {
+        default_ms,
+        mean_detections,
+        worst_ms,
+        uncapped_ms,
+        top_k: params.pre_nms_top_k,
     }
-    (median(&times), mean(&boxes))
 }

@@ -201,6 +201,7 @@ impl NetConfig {
                 score: 0.5,
                 nms_iou: 0.3,
                 max_detections: 100,
+                pre_nms_top_k: crate::model::DEFAULT_PRE_NMS_TOP_K,
             },
             provenance,
         }

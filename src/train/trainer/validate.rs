@@ -95,6 +95,7 @@ pub fn evaluate(
         score: opts.score,
         nms_iou: meta.defaults.nms_iou,
         max_detections: meta.defaults.max_detections,
+        pre_nms_top_k: meta.defaults.pre_nms_top_k,
     };
     let mut frames: Vec<Frame> = Vec::new();
     let mix = Arc::new(Mix::single(source.clone()));
