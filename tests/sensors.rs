@@ -182,7 +182,13 @@ async fn lost_packets_leave_a_gap_and_frames_keep_coming() {
     let expected = offline_rotations(&replay, lost);
     let (server, sensor, addr) = server_with_sensor().await;
     let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
-    replay.send(&socket, addr, 1.0, lost).await.unwrap();
+    let sent = replay.send(&socket, addr, 1.0, lost).await.unwrap().sent;
+    for _ in 0..500 {
+        if sensor.counters.packets.load(Ordering::Relaxed) >= sent {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
     settle(&sensor).await;
     let status = sensor.status();
     assert_eq!(status.frames as usize, expected.len());

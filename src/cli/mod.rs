@@ -1,5 +1,6 @@
-//! The `cyolo` command line: `serve`, `detect`, `bev`, `bench`, `info`, `synth`, `decode`,
-//! `replay`, `ground`, `eval`, `render`, and with the `train` feature `export` and `train`.
+//! The `cyolo` command line: `serve`, `detect`, `bev`, `bench`, `loadtest`, `info`, `synth`,
+//! `decode`, `replay`, `ground`, `eval`, `render`, and with the `train` feature `export` and
+//! `train`.
 //!
 //! Every flag has an environment variable (`CYOLO_...`), shown in `--help`.
 
@@ -12,6 +13,7 @@ mod eval;
 mod export;
 mod ground;
 mod info;
+mod loadtest;
 mod render;
 mod replay;
 mod serve;
@@ -59,6 +61,10 @@ enum Command {
     /// Time every stage (BEV, inference, decode, HTTP end to end) on real frames in one
     /// run, each next to the bare ONNX Runtime inference time, as a Markdown table.
     Bench(bench::Args),
+    /// Drive the served stack in process on loopback with N simulated sensors (HTTP, gRPC
+    /// or UDP; open or closed loop) and report latency percentiles, drops by cause and
+    /// server stage timings next to bare inference; `--find-capacity` finds how many hold.
+    Loadtest(loadtest::Args),
     /// Describe a model file: metadata, inputs and outputs, parameters, nodes.
     Info(info::Args),
     /// Write simulated LiDAR street scenes (HDL-64E, HDL-32E, VLP-32C, VLP-16) in KITTI format.
@@ -159,6 +165,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::Detect(a) => detect::run(a),
         Command::Bev(a) => bev::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Loadtest(a) => loadtest::run(a),
         Command::Info(a) => info::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Decode(a) => decode::run(a),
