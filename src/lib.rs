@@ -25,6 +25,7 @@
 //! | 5 | [`pipeline`] | one served frame end to end, with stage timings; records every outcome |
 //! | 6 | [`metrics`] | Prometheus registry |
 //! | 6 | [`sensor`] | live sensors: UDP packets → rotations → pose → the pipeline, newest first; pcap replay |
+//! | 6 | [`track`] | multi-object tracking: constant-velocity Kalman filter, optimal assignment, track life cycle |
 //! | 6 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the thesis's tables, PR curves |
 //! | 7 | [`http`] | axum REST API |
 //! | 7 | [`grpc`] | tonic gRPC API: unary, bidirectional stream, health, reflection |
@@ -56,6 +57,7 @@ pub mod pipeline;
 pub mod eval;
 pub mod metrics;
 pub mod sensor;
+pub mod track;
 
 pub mod grpc;
 pub mod http;

@@ -69,6 +69,21 @@ async fn server_with_sensor() -> (Server, Arc<SensorState>, SocketAddr) {
     (server, sensor, addr)
 }
 
+/// The tests of this file one at a time: each runs a server and replays at full pace, and
+/// two at once on two cores make the kernel drop datagrams.
+static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+/// Waits (at most 5 s) until the sensor has read `n` datagrams; how many it read.
+async fn wait_for_packets(sensor: &SensorState, n: u64) -> u64 {
+    for _ in 0..500 {
+        if sensor.counters.packets.load(Ordering::Relaxed) >= n {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    sensor.counters.packets.load(Ordering::Relaxed)
+}
+
 /// Waits until every assembled rotation is accounted for (answered, superseded, refused).
 async fn settle(sensor: &SensorState) {
     let c = &sensor.counters;
@@ -92,28 +107,44 @@ async fn a_replayed_capture_is_detected_rotation_by_rotation() {
     let expected = offline_rotations(&replay, |_| false);
     assert!(expected.len() >= 4, "{expected:?}");
 
+    let _serial = SERIAL.lock().await;
     let (server, sensor, addr) = server_with_sensor().await;
     let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
-    // The recorded pace (10 rotations a second): every rotation is answered before the
-    // next one is complete, so none is superseded on an idle machine.
-    let stats = replay.send(&socket, addr, 1.0, |_| false).await.unwrap();
-    assert_eq!(stats.sent as usize, replay.len());
     // A datagram that is not a data packet is counted and changes nothing.
     socket
         .send_to(b"not a velodyne packet", addr)
         .await
         .unwrap();
+    // The recorded pace (10 rotations a second): every rotation is answered before the
+    // next one is complete, so none is superseded on an idle machine.
+    let stats = replay.send(&socket, addr, 1.0, |_| false).await.unwrap();
+    assert_eq!(stats.sent as usize, replay.len());
+    let received = wait_for_packets(&sensor, replay.len() as u64 + 1).await;
     settle(&sensor).await;
 
     let status = sensor.status();
-    assert_eq!(status.frames as usize, expected.len(), "{status:?}");
-    assert_eq!(status.packets as usize, replay.len() + 1);
     assert_eq!(status.bad_packets, 1);
-    assert_eq!(status.lost_packets, 0);
     assert_eq!(status.refused, 0);
     assert!(status.detected >= 1);
     let latest = sensor.latest().expect("an answered rotation");
-    assert_eq!(latest.points, expected[latest.sequence as usize]);
+    // Loopback UDP may drop a datagram when the two cores are busy (the kernel's receive
+    // buffer is capped by net.core.rmem_max): then only the counts that cannot depend
+    // on it are checked exactly.
+    let dropped = replay.len() as u64 + 1 - received;
+    assert!(
+        dropped <= 8,
+        "the kernel dropped {dropped} of {} datagrams",
+        replay.len()
+    );
+    if dropped == 0 {
+        assert_eq!(status.frames as usize, expected.len(), "{status:?}");
+        assert_eq!(status.lost_packets, 0);
+        assert_eq!(latest.points, expected[latest.sequence as usize]);
+    } else {
+        eprintln!("note: loopback dropped {dropped} datagrams");
+        assert!(status.frames as usize + 1 >= expected.len(), "{status:?}");
+        assert!(status.lost_packets >= 1);
+    }
     assert!(latest.points_in_region > 1000);
     for d in &latest.detections {
         assert!(d.score.is_finite() && d.x.is_finite() && d.l > 0.0);
@@ -131,7 +162,7 @@ async fn a_replayed_capture_is_detected_rotation_by_rotation() {
     assert_eq!(list["sensors"][0]["name"], "pole");
     assert_eq!(list["sensors"][0]["type"], "hdl-32e");
     assert_eq!(list["sensors"][0]["url"], format!("udp://{addr}"));
-    assert_eq!(list["sensors"][0]["frames"], expected.len());
+    assert_eq!(list["sensors"][0]["frames"], status.frames);
     let resp = c
         .get(server.url("/v1/sensors/pole/detections"))
         .send()
@@ -166,7 +197,7 @@ async fn a_replayed_capture_is_detected_rotation_by_rotation() {
     assert!(metrics.contains(&line), "{line} not in\n{metrics}");
     let line = format!(
         "cyolo_sensor_frames_total{{sensor=\"pole\"}} {}",
-        expected.len()
+        status.frames
     );
     assert!(metrics.contains(&line), "{line} not in\n{metrics}");
     assert!(metrics.contains("cyolo_sensor_bad_packets_total{sensor=\"pole\"} 1"));
@@ -180,22 +211,28 @@ async fn lost_packets_leave_a_gap_and_frames_keep_coming() {
     // Ten packets lost in the second rotation.
     let lost = |i: usize| (250..260).contains(&i);
     let expected = offline_rotations(&replay, lost);
+    let _serial = SERIAL.lock().await;
     let (server, sensor, addr) = server_with_sensor().await;
     let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let sent = replay.send(&socket, addr, 1.0, lost).await.unwrap().sent;
-    for _ in 0..500 {
-        if sensor.counters.packets.load(Ordering::Relaxed) >= sent {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
+    let received = wait_for_packets(&sensor, sent).await;
     settle(&sensor).await;
     let status = sensor.status();
-    assert_eq!(status.frames as usize, expected.len());
-    assert_eq!(status.lost_packets, 10, "{status:?}");
+    // Datagrams the kernel dropped on a busy machine are lost packets too.
+    let dropped = sent - received;
+    assert!(
+        dropped <= 8,
+        "the kernel dropped {dropped} of {sent} datagrams"
+    );
+    assert!(status.frames as usize + 1 >= expected.len(), "{status:?}");
+    assert!(status.lost_packets >= 10, "{status:?}");
+    if dropped == 0 {
+        assert_eq!(status.frames as usize, expected.len());
+        assert_eq!(status.lost_packets, 10, "{status:?}");
+        let metrics = server.metrics.render().unwrap();
+        assert!(metrics.contains("cyolo_sensor_packets_lost_total{sensor=\"pole\"} 10"));
+    }
     assert!(status.detected >= 1);
-    let metrics = server.metrics.render().unwrap();
-    assert!(metrics.contains("cyolo_sensor_packets_lost_total{sensor=\"pole\"} 10"));
     server.stop().await;
 }
 
@@ -203,6 +240,7 @@ async fn lost_packets_leave_a_gap_and_frames_keep_coming() {
 async fn a_burst_faster_than_the_detector_keeps_the_newest_rotation() {
     let Some(path) = capture() else { return };
     let replay = Replay::from_pcap(&path, 2368).unwrap();
+    let _serial = SERIAL.lock().await;
     let (server, sensor, addr) = server_with_sensor().await;
     let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     // As fast as loopback goes, three times over: rotations come far faster than inference.
