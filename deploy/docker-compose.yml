@@ -15,6 +15,7 @@ services:
     image: prom/prometheus:v3.1.0
     volumes:
       - ./prometheus/prometheus.yml:/etc/prometheus/prometheus.yml:ro
+      - ./prometheus/alerts.yml:/etc/prometheus/alerts.yml:ro
     ports: ["9090:9090"]
     depends_on: [cyolo]
   grafana:

@@ -1,0 +1,146 @@
+//! The shipped Prometheus alert rules (`deploy/prometheus/alerts.yml`): each rule is
+//! complete, and every `cyolo_*` series an expression reads is one the server exports
+//! (so a renamed metric cannot leave an alert that never fires). With `promtool` on the
+//! PATH the file is also checked by Prometheus itself.
+
+use complex_yolo::metrics::Metrics;
+use complex_yolo::sensor::{SensorCollector, SensorHub};
+use std::collections::BTreeSet;
+use std::path::Path;
+
+const RULES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/prometheus/alerts.yml");
+
+#[derive(serde::Deserialize)]
+struct RuleFile {
+    groups: Vec<Group>,
+}
+
+#[derive(serde::Deserialize)]
+struct Group {
+    name: String,
+    rules: Vec<Rule>,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Rule {
+    alert: String,
+    expr: String,
+    #[serde(rename = "for")]
+    for_: String,
+    labels: std::collections::BTreeMap<String, String>,
+    annotations: std::collections::BTreeMap<String, String>,
+}
+
+/// Every series name the server exports, histograms with their `_bucket` / `_sum` /
+/// `_count` names, sensor series included.
+fn exported() -> BTreeSet<String> {
+    let m = Metrics::new().unwrap();
+    let hub = SensorHub::new(vec!["s=udp://127.0.0.1:1,type=vlp-16".parse().unwrap()]);
+    m.registry()
+        .register(Box::new(SensorCollector::new(hub).unwrap()))
+        .unwrap();
+    m.set_model_info("m", "1", "cpu", true);
+    m.render()
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.is_empty())
+        .map(|l| l.split(['{', ' ']).next().unwrap().to_string())
+        .collect()
+}
+
+fn metric_names(expr: &str) -> Vec<String> {
+    let mut names = Vec::new();
+    let bytes = expr.as_bytes();
+    let mut i = 0;
+    while let Some(at) = expr[i..].find("cyolo_") {
+        let start = i + at;
+        let mut end = start;
+        while end < bytes.len() && (bytes[end].is_ascii_alphanumeric() || bytes[end] == b'_') {
+            end += 1;
+        }
+        names.push(expr[start..end].to_string());
+        i = end;
+    }
+    names
+}
+
+#[test]
+fn alert_rules_are_complete_and_read_exported_series() {
+    let text = std::fs::read_to_string(RULES).unwrap();
+    let file: RuleFile = serde_norway::from_str(&text).unwrap();
+    let exported = exported();
+    let mut alerts = BTreeSet::new();
+    for g in &file.groups {
+        assert!(!g.name.is_empty());
+        for r in &g.rules {
+            assert!(
+                alerts.insert(r.alert.clone()),
+                "duplicate alert {}",
+                r.alert
+            );
+            assert!(
+                matches!(
+                    r.labels.get("severity").map(String::as_str),
+                    Some("critical" | "warning")
+                ),
+                "{}: severity",
+                r.alert
+            );
+            assert!(
+                r.annotations.contains_key("summary"),
+                "{}: summary",
+                r.alert
+            );
+            assert!(
+                r.for_.ends_with('m') || r.for_.ends_with('s'),
+                "{}: for {}",
+                r.alert,
+                r.for_
+            );
+            for name in metric_names(&r.expr) {
+                assert!(
+                    exported.contains(&name),
+                    "{}: {name} is not a series the server exports",
+                    r.alert
+                );
+            }
+        }
+    }
+    for want in [
+        "CyoloServerErrors",
+        "CyoloQueueSaturated",
+        "CyoloLatencyOverBudget",
+        "CyoloSensorSilent",
+    ] {
+        assert!(alerts.contains(want), "missing {want}");
+    }
+    // Prometheus loads the file.
+    let prom = std::fs::read_to_string(Path::new(RULES).with_file_name("prometheus.yml")).unwrap();
+    assert!(prom.contains("alerts.yml"));
+}
+
+#[test]
+fn promtool_accepts_the_rules_when_installed() {
+    let Ok(out) = std::process::Command::new("promtool")
+        .args(["check", "rules", RULES])
+        .output()
+    else {
+        eprintln!("skipping: promtool is not installed");
+        return;
+    };
+    assert!(
+        out.status.success(),
+        "promtool check rules:\n{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn the_name_scanner_finds_every_series() {
+    assert_eq!(
+        metric_names("rate(cyolo_a_total[5m]) / cyolo_b{x=\"y\"}"),
+        ["cyolo_a_total", "cyolo_b"]
+    );
+}
