@@ -107,6 +107,10 @@ pub struct EngineArgs {
     /// How long a worker waits for a micro-batch to fill, milliseconds.
     #[arg(long, env = "CYOLO_BATCH_WAIT_MS", default_value_t = 2)]
     pub batch_wait_ms: u64,
+    /// Let ONNX Runtime's intra-op threads spin while idle (`true`, its default: lowest
+    /// back-to-back latency) or sleep (`false`: no CPU burnt between paced sensor frames).
+    #[arg(long, env = "CYOLO_INTRA_SPINNING", default_value_t = true, action = clap::ArgAction::Set)]
+    pub intra_spinning: bool,
     /// ONNX Runtime 1.31 library (default: CYOLO_ORT_LIB, ORT_DYLIB_PATH,
     /// third_party/onnxruntime/libonnxruntime.so here or next to the executable).
     #[arg(long, env = "CYOLO_ORT_LIB")]
@@ -123,6 +127,7 @@ impl EngineArgs {
             queue_size: self.queue_size,
             max_batch: self.max_batch,
             batch_wait: Duration::from_millis(self.batch_wait_ms),
+            intra_spinning: self.intra_spinning,
         }
     }
 

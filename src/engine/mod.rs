@@ -139,6 +139,9 @@ pub struct EngineConfig {
     pub max_batch: usize,
     /// How long a worker waits for a batch to fill after its first job.
     pub batch_wait: Duration,
+    /// Whether ONNX Runtime's intra-op threads spin between operators and runs (its
+    /// default) instead of sleeping: faster back to back, CPU burnt between paced frames.
+    pub intra_spinning: bool,
 }
 
 impl Default for EngineConfig {
@@ -150,6 +153,7 @@ impl Default for EngineConfig {
             queue_size: 16,
             max_batch: 1,
             batch_wait: Duration::from_millis(2),
+            intra_spinning: true,
         }
     }
 }
@@ -320,6 +324,11 @@ impl OnnxModel {
             if config.intra_threads > 0 {
                 builder = builder
                     .with_intra_threads(config.intra_threads)
+                    .map_err(|e| model_err(e.to_string()))?;
+            }
+            if !config.intra_spinning {
+                builder = builder
+                    .with_intra_op_spinning(false)
                     .map_err(|e| model_err(e.to_string()))?;
             }
             let (mut builder, used) = register_device(builder, device)?;

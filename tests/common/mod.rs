@@ -48,6 +48,7 @@ impl Default for Setup {
                 queue_size: 8,
                 max_batch: 1,
                 batch_wait: Duration::from_millis(1),
+                intra_spinning: true,
             },
             pipeline: PipelineConfig::default(),
             http: HttpConfig::default(),
