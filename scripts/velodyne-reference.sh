@@ -7,6 +7,10 @@ root="$(cd "$(dirname "$0")/.." && pwd)"
 out="$root/third_party/velodyne-reference"
 data="${VELODYNE_DATA_DIR:-$root/../shared/data/velodyne}"
 [ -f "$out/.done" ] && exit 0
+if [ ! -f "$data/hdl32_example.pcap" ] || [ ! -f "$data/velodyne_example.pcap" ]; then
+  echo "no Velodyne captures in $data: skipping the reference decode (the oracle test skips too)"
+  exit 0
+fi
 site="$root/third_party/velodyne-decoder-site"
 python3 -m pip install --quiet --disable-pip-version-check --target "$site" "velodyne-decoder==3.1.0"
 run() { PYTHONPATH="$site" python3 "$root/scripts/velodyne_reference.py" "$@"; }
