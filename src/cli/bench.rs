@@ -139,8 +139,8 @@ fn mean(v: &[f64]) -> f64 {
     }
 }
 
-/// Every `*.bin` of `dir`, sorted by name.
-fn load_frames(dir: &Path) -> anyhow::Result<Vec<BenchFrame>> {
+/// The paths of every `*.bin` of `dir`, sorted by name (at least one).
+pub(super) fn bin_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("cannot read the frame directory {}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -150,7 +150,12 @@ fn load_frames(dir: &Path) -> anyhow::Result<Vec<BenchFrame>> {
     if paths.is_empty() {
         bail!("no .bin frames in {}", dir.display());
     }
-    paths
+    Ok(paths)
+}
+
+/// Every `*.bin` of `dir`, sorted by name.
+fn load_frames(dir: &Path) -> anyhow::Result<Vec<BenchFrame>> {
+    bin_files(dir)?
         .iter()
         .map(|p| {
             let bytes = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;

@@ -252,16 +252,7 @@ impl Args {
 
 /// Every `*.bin` of `dir`, sorted by name.
 fn load_frames(dir: &Path) -> anyhow::Result<Vec<Bytes>> {
-    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("cannot read the frame directory {}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "bin"))
-        .collect();
-    paths.sort();
-    if paths.is_empty() {
-        bail!("no .bin frames in {}", dir.display());
-    }
-    paths
+    super::bench::bin_files(dir)?
         .iter()
         .map(|p| {
             std::fs::read(p)
@@ -319,24 +310,40 @@ async fn drive_http(load: &Load<'_>, n: usize, addr: SocketAddr) -> anyhow::Resu
             sensor: format!("s{i}").into(),
         };
         let send = move |body: Bytes| http::post(client.clone(), target.clone(), body);
-        let frames = load.frames.clone();
-        let (mode, rate, max, warmup, duration) =
-            (a.mode, a.rate, a.max_in_flight, a.warmup(), a.duration());
-        tasks.push(tokio::spawn(async move {
-            match mode {
-                Mode::Open => {
-                    let sched = Schedule::new(rate, warmup, duration, i, n);
-                    drive::open_loop(start, sched, max, frames, i, send).await
-                }
-                Mode::Closed => drive::closed_loop(start, warmup, duration, frames, i, send).await,
-            }
-        }));
+        tasks.push(spawn_sensor(load, i, n, start, send));
     }
     let mut record = Recorder::new();
     for t in tasks {
         record.merge(&t.await.context("sensor task")?);
     }
     Ok(record)
+}
+
+/// Sensor `i` of `n`, sending through `send` from `start`, open or closed loop as asked.
+fn spawn_sensor<F, Fut>(
+    load: &Load<'_>,
+    i: usize,
+    n: usize,
+    start: Instant,
+    send: F,
+) -> tokio::task::JoinHandle<Recorder>
+where
+    F: Fn(Bytes) -> Fut + Send + 'static,
+    Fut: std::future::Future<Output = stats::Outcome> + Send + 'static,
+{
+    let a = load.args;
+    let frames = load.frames.clone();
+    let (mode, rate, max, warmup, duration) =
+        (a.mode, a.rate, a.max_in_flight, a.warmup(), a.duration());
+    tokio::spawn(async move {
+        match mode {
+            Mode::Open => {
+                let sched = Schedule::new(rate, warmup, duration, i, n);
+                drive::open_loop(start, sched, max, frames, i, send).await
+            }
+            Mode::Closed => drive::closed_loop(start, warmup, duration, frames, i, send).await,
+        }
+    })
 }
 
 /// gRPC sensors, one stream each, open or closed loop.
@@ -354,18 +361,7 @@ async fn drive_grpc(load: &Load<'_>, n: usize, addr: SocketAddr) -> anyhow::Resu
     for (i, (sensor, _)) in streams.iter().enumerate() {
         let s = sensor.clone();
         let send = move |body: Bytes| s.send(body);
-        let frames = load.frames.clone();
-        let (mode, rate, max, warmup, duration) =
-            (a.mode, a.rate, a.max_in_flight, a.warmup(), a.duration());
-        tasks.push(tokio::spawn(async move {
-            match mode {
-                Mode::Open => {
-                    let sched = Schedule::new(rate, warmup, duration, i, n);
-                    drive::open_loop(start, sched, max, frames, i, send).await
-                }
-                Mode::Closed => drive::closed_loop(start, warmup, duration, frames, i, send).await,
-            }
-        }));
+        tasks.push(spawn_sensor(load, i, n, start, send));
     }
     let mut record = Recorder::new();
     for t in tasks {
