@@ -7,6 +7,9 @@
 #   CYOLO_TRAIN_BIN  a `cyolo` built with --features train (default target/release/cyolo)
 #   SYNTH_DIR        simulator output (default data/synth; made with the model's seed if absent)
 #   REAL_DIR         real KITTI-layout frames (default ../shared/data/kitti/training)
+#   INIT_FROM        checkpoint to start from (default models/complex-yolo-v1.ckpt)
+#   PASTE            1 (default) pastes database objects, 0 does not
+#   LR               peak learning rate (default 3e-4)
 #   EXTRA            more `cyolo train` flags for a new run (e.g. "--epoch-frames 400")
 set -euo pipefail
 run="${1:-runs/real-mix}"
@@ -14,6 +17,9 @@ epochs="${2:-8}"
 bin="${CYOLO_TRAIN_BIN:-target/release/cyolo}"
 synth="${SYNTH_DIR:-data/synth}"
 real="${REAL_DIR:-../shared/data/kitti/training}"
+init="${INIT_FROM:-models/complex-yolo-v1.ckpt}"
+paste=()
+[ "${PASTE:-1}" = 1 ] && paste=(--paste)
 
 if [ ! -f "$synth/synth.json" ]; then
   "$bin" synth --out "$synth" --frames 2000 --seed 7
@@ -25,7 +31,7 @@ fi
 exec "$bin" train --run-dir "$run" --epochs "$epochs" \
   --source "$synth,split=train,val=val,weight=1" \
   --source "$real,split=configs/splits/kitti-real-train.txt,val=configs/splits/kitti-real-val.txt,weight=1,fov=camera" \
-  --init-from models/complex-yolo-v1.ckpt --paste \
-  --epoch-frames 400 --batch-size 4 --lr 3e-4 --warmup-epochs 0.5 \
+  --init-from "$init" "${paste[@]}" \
+  --epoch-frames 400 --batch-size 4 --lr "${LR:-3e-4}" --warmup-epochs 0.5 \
   --rows 256 --cols 512 --width 1.0 --seed 7 --workers 2 --val-max-frames 100 \
   ${EXTRA:-}
