@@ -14,6 +14,7 @@
 //! | 1 | [`pointcloud`] | raw frame bytes → validated points |
 //! | 1 | [`model`] | the model-file metadata contract |
 //! | 1 | [`onnx`] | ONNX protobuf messages: read any model file, write ours |
+//! | 1 | [`auth`] | optional API keys: the hashed key file, constant-time check, roles |
 //! | 1 | [`velodyne`] | Velodyne UDP packets, pcap captures, rotations (HDL-32E, VLP-16, VLP-32C, HDL-64E) |
 //! | 2 | [`kitti`] | KITTI labels, calibration and dataset layout |
 //! | 2 | [`bev`] | points → `[3, rows, cols]` tensor (scalar and SIMD) |
@@ -23,9 +24,10 @@
 //! | 4 | [`render`] | BEV and camera pictures with boxes |
 //! | 4 | [`synth`] | simulated LiDAR street scenes (HDL-64E, HDL-32E, VLP-32C, VLP-16) in KITTI format |
 //! | 5 | [`pipeline`] | one served frame end to end, with stage timings; records every outcome |
+//! | 5 | [`track`] | multi-object tracking: constant-velocity Kalman filter, optimal assignment, track life cycle, MOT metrics |
+//! | 5 | [`zone`] | counting zones over tracks: polygons and lines, events, counts, hot-reloaded file |
 //! | 6 | [`metrics`] | Prometheus registry |
 //! | 6 | [`sensor`] | live sensors: UDP packets → rotations → pose → the pipeline, newest first; pcap replay |
-//! | 6 | [`track`] | multi-object tracking: constant-velocity Kalman filter, optimal assignment, track life cycle |
 //! | 6 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the thesis's tables, PR curves |
 //! | 7 | [`http`] | axum REST API |
 //! | 7 | [`grpc`] | tonic gRPC API: unary, bidirectional stream, health, reflection |
@@ -36,6 +38,7 @@
 
 #![warn(missing_docs)]
 
+pub mod auth;
 pub mod geometry;
 pub mod model;
 pub mod onnx;
@@ -53,11 +56,12 @@ pub mod render;
 pub mod synth;
 
 pub mod pipeline;
+pub mod track;
+pub mod zone;
 
 pub mod eval;
 pub mod metrics;
 pub mod sensor;
-pub mod track;
 
 pub mod grpc;
 pub mod http;

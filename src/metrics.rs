@@ -17,7 +17,9 @@
 //! | `cyolo_frames_per_second` | gauge | answered frames over the last [`FPS_WINDOW`] |
 //! | `cyolo_batch_size` | histogram | |
 //! | `cyolo_model_info` | gauge (= 1) | `name`, `version`, `device`, `trained` |
+//! | `cyolo_auth_requests_total` | counter | `client` (`-`: no or unknown key), `transport`, `outcome` (`ok`, `unauthorized`, `forbidden`); only with API keys |
 
+use crate::auth::{Client, Denial, KeySet, UNKNOWN_CLIENT};
 use crate::pipeline::{
     ErrorKind, FrameOutput, IntoEnumIterator, OutcomeSink, PipelineError, STAGES, Transport,
 };
@@ -63,6 +65,7 @@ pub struct Metrics {
     fps: Gauge,
     batch: Histogram,
     model_info: IntGaugeVec,
+    auth: IntCounterVec,
     answered: Mutex<VecDeque<Instant>>,
     started: Instant,
 }
@@ -133,6 +136,14 @@ impl Metrics {
             Opts::new(name("model_info"), "The served model (value is always 1)."),
             &["name", "version", "device", "trained"],
         )?;
+        let auth = IntCounterVec::new(
+            Opts::new(
+                name("auth_requests_total"),
+                "Requests checked against the API keys, by client, transport and outcome.",
+            ),
+            &["client", "transport", "outcome"],
+        )?;
+        registry.register(Box::new(auth.clone()))?;
         registry.register(Box::new(stage.clone()))?;
         registry.register(Box::new(request.clone()))?;
         registry.register(Box::new(frames.clone()))?;
@@ -174,6 +185,7 @@ impl Metrics {
             fps,
             batch,
             model_info,
+            auth,
             answered: Mutex::new(VecDeque::new()),
             started: Instant::now(),
         })
@@ -189,6 +201,34 @@ impl Metrics {
         for c in classes {
             self.detections.with_label_values(&[c]);
         }
+    }
+
+    /// Makes `cyolo_auth_requests_total` exist at zero for every client of `keys` (outcomes
+    /// `ok` and `forbidden`) and for unknown callers (`client="-"`, `unauthorized`), on the
+    /// HTTP and gRPC transports.
+    pub fn declare_auth_clients(&self, keys: &KeySet) {
+        let forbidden = ErrorKind::Forbidden.as_str();
+        let unauthorized = ErrorKind::Unauthorized.as_str();
+        for t in [Transport::Http, Transport::Grpc] {
+            let t = t.as_str();
+            for c in keys.clients() {
+                self.auth.with_label_values(&[c.name(), t, "ok"]);
+                self.auth.with_label_values(&[c.name(), t, forbidden]);
+            }
+            self.auth
+                .with_label_values(&[UNKNOWN_CLIENT, t, unauthorized]);
+        }
+    }
+
+    /// Counts one request checked against the API keys: let in (`ok`) or refused.
+    pub fn record_auth(&self, transport: Transport, checked: &Result<&Client, Denial>) {
+        let (client, outcome) = match checked {
+            Ok(c) => (c.name(), "ok"),
+            Err(d) => (d.client(), PipelineError::from(d.clone()).kind().as_str()),
+        };
+        self.auth
+            .with_label_values(&[client, transport.as_str(), outcome])
+            .inc();
     }
 
     /// Sets `cyolo_model_info{name,version,device,trained} = 1`.
@@ -398,6 +438,41 @@ mod tests {
             assert!(text.contains(&want), "missing {want}");
         }
         assert!(text.contains("cyolo_detections_total{class=\"Pedestrian\"} 0"));
+    }
+
+    #[test]
+    fn auth_requests_are_counted_per_client() {
+        use crate::auth::{Role, hash_key};
+        let m = Metrics::new().unwrap();
+        assert!(!m.render().unwrap().contains("cyolo_auth_requests_total"));
+        let text = format!("ingest detect {}\n", hash_key("k1"));
+        let keys = KeySet::parse(std::path::Path::new("k.txt"), &text).unwrap();
+        m.declare_auth_clients(&keys);
+        let text = m.render().unwrap();
+        for t in ["http", "grpc"] {
+            for (client, outcome) in [
+                ("ingest", "ok"),
+                ("ingest", "forbidden"),
+                ("-", "unauthorized"),
+            ] {
+                let want = format!(
+                    "cyolo_auth_requests_total{{client=\"{client}\",outcome=\"{outcome}\",transport=\"{t}\"}} 0"
+                );
+                assert!(text.contains(&want), "missing {want} in\n{text}");
+            }
+        }
+        m.record_auth(Transport::Http, &keys.authorize(Some("k1"), Role::Detect));
+        m.record_auth(Transport::Grpc, &keys.authorize(Some("k1"), Role::Admin));
+        m.record_auth(Transport::Grpc, &keys.authorize(None, Role::Detect));
+        m.record_auth(Transport::Grpc, &keys.authorize(Some("k2"), Role::Detect));
+        let text = m.render().unwrap();
+        for want in [
+            "cyolo_auth_requests_total{client=\"ingest\",outcome=\"ok\",transport=\"http\"} 1",
+            "cyolo_auth_requests_total{client=\"ingest\",outcome=\"forbidden\",transport=\"grpc\"} 1",
+            "cyolo_auth_requests_total{client=\"-\",outcome=\"unauthorized\",transport=\"grpc\"} 2",
+        ] {
+            assert!(text.contains(want), "missing {want} in\n{text}");
+        }
     }
 
     #[test]

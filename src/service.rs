@@ -3,14 +3,17 @@
 //! servers and live sensors over that pipeline. `cyolo serve`, `cyolo bench` and the integration tests
 //! all run this, so the tests run what `serve` runs.
 
+use crate::auth::KeySet;
 use crate::engine::{BatchObserver, Engine, EngineConfig, EngineError, OnnxModel, WorkerBackend};
 use crate::grpc::{self, GrpcConfig, GrpcError};
 use crate::http::{self, AppState, HttpConfig};
 use crate::metrics::{Metrics, MetricsError};
 use crate::pipeline::{Pipeline, PipelineConfig};
 use crate::sensor::{IngestError, RunningSensors, SensorCollector, SensorHub, SensorSpec};
+use crate::track::TrackerConfig;
+use crate::zone::{ZoneConfig, ZoneError};
 use std::future::Future;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::net::TcpListener;
@@ -28,6 +31,13 @@ pub struct ServiceConfig {
     pub grpc: GrpcConfig,
     /// Live sensors whose UDP packets feed the pipeline (`cyolo serve --sensor`).
     pub sensors: Vec<SensorSpec>,
+    /// The tracker of every sensor and gRPC stream.
+    pub tracker: TrackerConfig,
+    /// The sensors' counting zones (`cyolo serve --zones`), reloaded when the file changes.
+    pub zones: Option<PathBuf>,
+    /// API keys every HTTP and gRPC request needs (`cyolo serve --api-key-file`); `None`:
+    /// no keys, everything open.
+    pub auth: Option<Arc<KeySet>>,
 }
 
 /// Why the service could not start or stopped with an error.
@@ -48,6 +58,9 @@ pub enum ServiceError {
     /// A sensor could not start (its UDP address, its calibration).
     #[error(transparent)]
     Sensor(#[from] IngestError),
+    /// The zone file could not be read or checked.
+    #[error(transparent)]
+    Zones(#[from] ZoneError),
     /// The sensor series could not be registered.
     #[error("sensor metrics: {0}")]
     SensorMetrics(#[from] prometheus::Error),
@@ -65,6 +78,9 @@ pub struct Service {
     state: AppState,
     grpc: GrpcConfig,
     sensors: SensorHub,
+    tracker: TrackerConfig,
+    zones: Arc<ZoneConfig>,
+    auth: Option<Arc<KeySet>>,
 }
 
 impl Service {
@@ -95,14 +111,22 @@ impl Service {
         )?);
         let pipeline =
             Arc::new(Pipeline::new(engine.clone(), config.pipeline).with_outcomes(metrics.clone()));
-        let sensors = SensorHub::new(config.sensors);
+        let zones = Arc::new(match &config.zones {
+            Some(path) => ZoneConfig::load(path)?,
+            None => ZoneConfig::default(),
+        });
+        let sensors = SensorHub::new(config.sensors, &config.tracker, zones.clone());
         if !sensors.is_empty() {
             metrics
                 .registry()
                 .register(Box::new(SensorCollector::new(sensors.clone())?))?;
         }
+        if let Some(keys) = &config.auth {
+            metrics.declare_auth_clients(keys);
+        }
         let state = AppState::new(pipeline.clone(), metrics.clone(), config.http)
-            .with_sensors(sensors.clone());
+            .with_sensors(sensors.clone())
+            .with_auth(config.auth.clone());
         Ok(Service {
             engine,
             pipeline,
@@ -110,6 +134,9 @@ impl Service {
             state,
             grpc: config.grpc,
             sensors,
+            tracker: config.tracker,
+            zones,
+            auth: config.auth,
         })
     }
 
@@ -155,10 +182,13 @@ impl Service {
     ) -> Result<(), ServiceError> {
         let sensors = RunningSensors::start(&self.sensors, &self.pipeline)?;
         let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-        let stopped = move || {
-            let mut rx = stop_rx.clone();
-            async move {
-                let _ = rx.wait_for(|s| *s).await;
+        let stopped = {
+            let stop_rx = stop_rx.clone();
+            move || {
+                let mut rx = stop_rx.clone();
+                async move {
+                    let _ = rx.wait_for(|s| *s).await;
+                }
             }
         };
         let grpc = grpc.map(|listener| {
@@ -167,14 +197,23 @@ impl Service {
                 self.pipeline.clone(),
                 self.metrics.clone(),
                 self.grpc.clone(),
+                (self.sensors.clone(), self.tracker.clone()),
+                self.auth.clone(),
                 stopped(),
             ))
         });
+        tokio::spawn(
+            self.zones
+                .clone()
+                .watch(crate::zone::reload::RELOAD_INTERVAL, stop_rx.clone()),
+        );
         tokio::spawn(async move {
             shutdown.await;
             let _ = stop_tx.send(true);
         });
-        let served = http::serve(http, self.state.clone(), stopped()).await;
+        // WebSocket subscribers end on the same signal (the HTTP server waits for them).
+        let state = self.state.clone().with_shutdown(stop_rx.clone());
+        let served = http::serve(http, state, stopped()).await;
         sensors.stop().await;
         let grpc_served = match grpc {
             Some(task) => task.await.map_err(ServiceError::from).and_then(|r| Ok(r?)),

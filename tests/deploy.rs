@@ -36,7 +36,11 @@ struct Rule {
 /// `_count` names, sensor series included.
 fn exported() -> BTreeSet<String> {
     let m = Metrics::new().unwrap();
-    let hub = SensorHub::new(vec!["s=udp://127.0.0.1:1,type=vlp-16".parse().unwrap()]);
+    let hub = SensorHub::new(
+        vec!["s=udp://127.0.0.1:1,type=vlp-16".parse().unwrap()],
+        &Default::default(),
+        Default::default(),
+    );
     m.registry()
         .register(Box::new(SensorCollector::new(hub).unwrap()))
         .unwrap();

@@ -395,3 +395,73 @@ async fn health_and_reflection_describe_the_service() {
     assert_eq!(SERVICE_NAME, "complex_yolo.v1.Detector");
     s.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stream_tracks_its_objects_with_stable_ids() {
+    let s = GrpcServer::start(Setup::default(), GrpcConfig::default()).await;
+    let mut c = s.client().await;
+    // The real frame with the most detections, sent as a static scene 10 times at 10 Hz.
+    let mut best = (Vec::new(), 0);
+    for i in 0..6 {
+        let f = frame(i);
+        let out = s
+            .pipeline
+            .detect(
+                bytes::Bytes::from(f.clone()),
+                DetectOptions::default(),
+                Transport::Grpc,
+                Instant::now(),
+            )
+            .await
+            .unwrap();
+        if out.detections.len() > best.1 {
+            best = (f, out.detections.len());
+        }
+    }
+    let (points, n) = best;
+    assert!(n >= 1, "no real frame has a detection");
+    let requests: Vec<pb::DetectRequest> = (0..10)
+        .map(|k| pb::DetectRequest {
+            time_s: Some(100.0 + 0.1 * k as f64),
+            ..request(points.clone(), &format!("f{k}"))
+        })
+        .collect();
+    let mut answers = c
+        .detect_stream(tokio_stream::iter(requests))
+        .await
+        .expect("stream opens")
+        .into_inner();
+    let mut got = Vec::new();
+    while let Some(r) = answers.next().await {
+        got.push(r.expect("answered"));
+    }
+    assert_eq!(got.len(), 10);
+    // Not confirmed before the third hit (min_hits 3), then every detection is a track.
+    assert!(got[0].tracks.is_empty() && got[1].tracks.is_empty());
+    let ids: Vec<u64> = got[2].tracks.iter().map(|t| t.track_id).collect();
+    assert!(!ids.is_empty(), "{:?}", got[2]);
+    for r in &got[2..] {
+        let now: Vec<u64> = r.tracks.iter().map(|t| t.track_id).collect();
+        assert_eq!(now, ids, "IDs stay put on a static scene");
+        for t in &r.tracks {
+            let b = t.r#box.as_ref().unwrap();
+            assert!(b.score >= 0.2 && b.l > 0.0);
+            assert!(t.vx.hypot(t.vy) < 0.5, "a parked object moves: {t:?}");
+            assert_eq!(t.hits, t.age + 1);
+        }
+        assert!(r.ended.is_empty());
+    }
+    // A second stream has its own tracker: IDs start again from 1.
+    let mut again = c
+        .detect_stream(tokio_stream::iter(vec![request(points.clone(), "x"); 3]))
+        .await
+        .unwrap()
+        .into_inner();
+    let mut last = None;
+    while let Some(r) = again.next().await {
+        last = Some(r.unwrap());
+    }
+    let min_id = last.unwrap().tracks.iter().map(|t| t.track_id).min();
+    assert_eq!(min_id, Some(1));
+    s.stop().await;
+}

@@ -5,32 +5,15 @@
 
 mod common;
 
-use common::{Server, Setup, client};
+use common::client;
+use common::live::{capture, server_with_sensor, settle};
 use complex_yolo::sensor::SensorState;
 use complex_yolo::sensor::replay::Replay;
 use complex_yolo::velodyne::{
     Decoder, DecoderConfig, Packet, RotationAssembler, RotationConfig, SensorType,
 };
-use std::net::SocketAddr;
-use std::path::PathBuf;
-use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
-
-const CAPTURE: &str = "hdl32_example.pcap";
-
-fn capture() -> Option<PathBuf> {
-    let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let dir = std::env::var_os("VELODYNE_DATA_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| manifest.join("../shared/data/velodyne"));
-    let path = dir.join(CAPTURE);
-    if !path.is_file() {
-        eprintln!("skipping: {} is not there", path.display());
-        return None;
-    }
-    Some(path)
-}
 
 /// Point counts of the rotations the live assembler emits for these packets (no
 /// `finish`: a live stream's last rotation stays open).
@@ -50,25 +33,6 @@ fn offline_rotations(replay: &Replay, skip: impl Fn(usize) -> bool) -> Vec<usize
     counts
 }
 
-async fn server_with_sensor() -> (Server, Arc<SensorState>, SocketAddr) {
-    let setup = Setup {
-        sensors: vec!["pole=udp://127.0.0.1:0,type=hdl-32e".parse().unwrap()],
-        ..Setup::default()
-    };
-    let server = Server::start(setup).await;
-    let sensor = server.sensors.get("pole").expect("configured").clone();
-    let mut addr = None;
-    for _ in 0..200 {
-        if let Some(a) = sensor.bound() {
-            addr = Some(a);
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-    let addr = addr.expect("the sensor socket is bound");
-    (server, sensor, addr)
-}
-
 /// The tests of this file one at a time: each runs a server and replays at full pace, and
 /// two at once on two cores make the kernel drop datagrams.
 static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
@@ -84,22 +48,6 @@ async fn wait_for_packets(sensor: &SensorState, n: u64) -> u64 {
     sensor.counters.packets.load(Ordering::Relaxed)
 }
 
-/// Waits until every assembled rotation is accounted for (answered, superseded, refused).
-async fn settle(sensor: &SensorState) {
-    let c = &sensor.counters;
-    for _ in 0..500 {
-        let frames = c.frames.load(Ordering::Relaxed);
-        let done = c.detected.load(Ordering::Relaxed)
-            + c.superseded.load(Ordering::Relaxed)
-            + c.refused.load(Ordering::Relaxed);
-        if frames > 0 && done == frames {
-            return;
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    panic!("rotations still in flight: {:?}", sensor.status());
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_replayed_capture_is_detected_rotation_by_rotation() {
     let Some(path) = capture() else { return };
@@ -108,7 +56,7 @@ async fn a_replayed_capture_is_detected_rotation_by_rotation() {
     assert!(expected.len() >= 4, "{expected:?}");
 
     let _serial = SERIAL.lock().await;
-    let (server, sensor, addr) = server_with_sensor().await;
+    let (server, sensor, addr) = server_with_sensor(None).await;
     let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     // A datagram that is not a data packet is counted and changes nothing.
     socket
@@ -212,7 +160,7 @@ async fn lost_packets_leave_a_gap_and_frames_keep_coming() {
     let lost = |i: usize| (250..260).contains(&i);
     let expected = offline_rotations(&replay, lost);
     let _serial = SERIAL.lock().await;
-    let (server, sensor, addr) = server_with_sensor().await;
+    let (server, sensor, addr) = server_with_sensor(None).await;
     let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let sent = replay.send(&socket, addr, 1.0, lost).await.unwrap().sent;
     let received = wait_for_packets(&sensor, sent).await;
@@ -241,7 +189,7 @@ async fn a_burst_faster_than_the_detector_keeps_the_newest_rotation() {
     let Some(path) = capture() else { return };
     let replay = Replay::from_pcap(&path, 2368).unwrap();
     let _serial = SERIAL.lock().await;
-    let (server, sensor, addr) = server_with_sensor().await;
+    let (server, sensor, addr) = server_with_sensor(None).await;
     let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     // As fast as loopback goes, three times over: rotations come far faster than inference.
     for _ in 0..3 {

@@ -65,3 +65,17 @@ groups:
         labels: { severity: critical }
         annotations:
           summary: "cyolo serves a randomly initialised model"
+      - alert: CyoloZoneFileRefused
+        # A changed zone file did not parse or check: the old zones are still counting.
+        expr: increase(cyolo_zone_reloads_total{outcome="refused"}[10m]) > 0
+        for: 0m
+        labels: { severity: warning }
+        annotations:
+          summary: "the zone file was refused; the zones in force are the previous ones"
+      - alert: CyoloSubscribersSkipping
+        # WebSocket / gRPC subscribers read slower than the sensor answers.
+        expr: rate(cyolo_sensor_subscriber_skipped_total[5m]) > 0.5
+        for: 5m
+        labels: { severity: warning }
+        annotations:
+          summary: "subscribers of sensor {{ $labels.sensor }} skip answers (too slow readers)"

@@ -1,6 +1,6 @@
 //! The `cyolo` command line: `serve`, `detect`, `bev`, `bench`, `loadtest`, `info`, `synth`,
-//! `decode`, `replay`, `ground`, `eval`, `render`, and with the `train` feature `export` and
-//! `train`.
+//! `decode`, `replay`, `ground`, `eval`, `track-eval`, `render`, `hash-key`, and with the
+//! `train` feature `export` and `train`.
 //!
 //! Every flag has an environment variable (`CYOLO_...`), shown in `--help`.
 
@@ -12,12 +12,14 @@ mod eval;
 #[cfg(feature = "train")]
 mod export;
 mod ground;
+mod hash_key;
 mod info;
 mod loadtest;
 mod render;
 mod replay;
 mod serve;
 mod synth;
+mod track_eval;
 mod train;
 
 use anyhow::Context;
@@ -77,8 +79,14 @@ enum Command {
     Ground(ground::Args),
     /// Evaluate detections with the KITTI metric (AP BEV / 3D, R11 / R40).
     Eval(eval::Args),
+    /// Track KITTI tracking-layout sequences with the model and the tracker and score
+    /// them (MOTA, MOTP, IDF1, ID switches, FP, FN, mostly tracked / lost).
+    TrackEval(track_eval::Args),
     /// Render frames and boxes to PNG.
     Render(render::Args),
+    /// Read an API key from stdin and print its SHA-256 hex digest, the `sha256` of
+    /// `cyolo serve --api-key-file` (keys are never stored in clear).
+    HashKey(hash_key::Args),
     /// Export a checkpoint or a random network to an ONNX model with metadata.
     #[cfg(feature = "train")]
     Export(export::Args),
@@ -177,7 +185,9 @@ pub fn main() -> anyhow::Result<()> {
         Command::Replay(a) => replay::run(a),
         Command::Ground(a) => ground::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::TrackEval(a) => track_eval::run(a),
         Command::Render(a) => render::run(a),
+        Command::HashKey(a) => hash_key::run(a),
         #[cfg(feature = "train")]
         Command::Export(a) => export::run(a),
         Command::Train(a) => train::run(a),

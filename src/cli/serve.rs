@@ -2,14 +2,17 @@
 
 use super::{DEFAULT_MODEL, EngineArgs};
 use anyhow::Context;
+use complex_yolo::auth::KeySet;
 use complex_yolo::grpc::{self, GrpcConfig};
 use complex_yolo::http::{self, HttpConfig};
 use complex_yolo::kitti::Calib;
 use complex_yolo::pipeline::PipelineConfig;
 use complex_yolo::sensor::{self, SensorSpec};
 use complex_yolo::service::{Service, ServiceConfig};
+use complex_yolo::track::TrackerConfig;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Duration;
 
 /// Arguments of `cyolo serve`.
@@ -58,6 +61,55 @@ pub struct Args {
     /// `cut_azimuth`, `calibration`), added to those of `--sensor`.
     #[arg(long, env = "CYOLO_SENSOR_CONFIG")]
     pub sensor_config: Option<PathBuf>,
+    /// YAML file of counting zones (polygons and lines per sensor, see the README), checked
+    /// every 2 s and reloaded when it changes; a broken new version is refused and the
+    /// zones in force stay.
+    #[arg(long, env = "CYOLO_ZONES")]
+    pub zones: Option<PathBuf>,
+    /// Tracker (every sensor and gRPC stream): matched frames before a track is reported.
+    #[arg(long, env = "CYOLO_TRACK_MIN_HITS", default_value_t = TrackerConfig::default().min_hits)]
+    pub track_min_hits: u32,
+    /// Tracker: frames without a match that end a track.
+    #[arg(long, env = "CYOLO_TRACK_MAX_MISSES", default_value_t = TrackerConfig::default().max_misses)]
+    pub track_max_misses: u32,
+    /// Tracker: score from which a detection may start a track.
+    #[arg(long, env = "CYOLO_TRACK_HIGH_SCORE", default_value_t = TrackerConfig::default().high_score)]
+    pub track_high_score: f32,
+    /// Tracker: score from which a detection may extend a track (never start one); the
+    /// server asks the model for detections down to this score on tracked frames.
+    #[arg(long, env = "CYOLO_TRACK_LOW_SCORE", default_value_t = TrackerConfig::default().low_score)]
+    pub track_low_score: f32,
+    /// API keys (YAML, or plain text `NAME ROLE SHA256` a line; digests from `cyolo
+    /// hash-key`): HTTP and gRPC requests then need `Authorization: Bearer KEY` or
+    /// `x-api-key`. Health, readiness, the viewer's files and /metrics stay open.
+    #[arg(long, env = "CYOLO_API_KEY_FILE")]
+    pub api_key_file: Option<PathBuf>,
+    /// With --api-key-file: /metrics needs a key too.
+    #[arg(long, env = "CYOLO_PROTECT_METRICS")]
+    pub protect_metrics: bool,
+}
+
+impl Args {
+    /// The tracker settings of these arguments.
+    fn tracker(&self) -> anyhow::Result<TrackerConfig> {
+        let ok = |v: f32| v.is_finite() && (0.0..=1.0).contains(&v);
+        if !ok(self.track_high_score) || !ok(self.track_low_score) {
+            anyhow::bail!("--track-high-score and --track-low-score must be in [0, 1]");
+        }
+        if self.track_low_score > self.track_high_score {
+            anyhow::bail!("--track-low-score must not exceed --track-high-score");
+        }
+        if self.track_min_hits == 0 || self.track_max_misses == 0 {
+            anyhow::bail!("--track-min-hits and --track-max-misses must be at least 1");
+        }
+        Ok(TrackerConfig {
+            min_hits: self.track_min_hits,
+            max_misses: self.track_max_misses,
+            high_score: self.track_high_score,
+            low_score: self.track_low_score,
+            ..TrackerConfig::default()
+        })
+    }
 }
 
 /// Installs the SIGINT / SIGTERM handlers at once (so a signal during model loading is
@@ -126,8 +178,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         sensors.extend(sensor::spec::read_config(path)?);
     }
     sensor::spec::check_unique(&sensors)?;
+    if args.protect_metrics && args.api_key_file.is_none() {
+        anyhow::bail!("--protect-metrics needs --api-key-file");
+    }
+    let auth = match &args.api_key_file {
+        Some(path) => {
+            let keys = KeySet::load(path)?;
+            tracing::info!(clients = keys.clients().len(), file = %path.display(), "API keys");
+            Some(Arc::new(keys))
+        }
+        None => None,
+    };
     let config = ServiceConfig {
+        auth,
         sensors,
+        tracker: args.tracker()?,
+        zones: args.zones.clone(),
         pipeline: PipelineConfig {
             max_points: args.max_points,
             timeout: Duration::from_millis(args.request_timeout_ms),
@@ -135,6 +201,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         http: HttpConfig {
             body_limit: args.body_limit,
             calib,
+            protect_metrics: args.protect_metrics,
             ..HttpConfig::default()
         },
         grpc: GrpcConfig {

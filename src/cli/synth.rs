@@ -3,9 +3,15 @@
 //! KITTI-format data set: `velodyne/`, `label_2/`, `calib/`, `ImageSets/{train,val}.txt`
 //! and `synth.json`. Frames are deterministic in (seed, frame index) and do not depend
 //! on the thread count.
+//!
+//! With `--sequence` it writes tracking sequences instead: `--sequences` streets, each
+//! seen from a roadside pole for `--frames` frames `--dt` apart while its road users
+//! move, in the KITTI tracking layout (`training/velodyne/SSSS/FFFFFF.bin`,
+//! `training/label_02/SSSS.txt` with track ids, `training/calib/SSSS.txt`, `synth.json`),
+//! deterministic in (seed, sequence, frame).
 
 use anyhow::Context;
-use complex_yolo::synth::{self, Sensor, SynthConfig};
+use complex_yolo::synth::{self, Sensor, SequenceConfig, SynthConfig};
 use std::path::PathBuf;
 
 /// Arguments of `cyolo synth`.
@@ -14,9 +20,21 @@ pub struct Args {
     /// Output directory (created); the KITTI layout is written under it.
     #[arg(long, env = "CYOLO_SYNTH_OUT")]
     pub out: PathBuf,
-    /// Number of frames to simulate.
+    /// Number of frames to simulate (with --sequence: frames per sequence).
     #[arg(long, env = "CYOLO_SYNTH_FRAMES", default_value_t = 100)]
     pub frames: usize,
+    /// Write tracking sequences in the KITTI tracking layout instead of single frames:
+    /// a static sensor on a roadside pole, road users moving between frames (cars in the
+    /// lanes at 30-60 km/h, pedestrians and cyclists on the pavements), track ids in
+    /// label_02/; objects with fewer than --min-points points are DontCare (id -1).
+    #[arg(long, env = "CYOLO_SYNTH_SEQUENCE")]
+    pub sequence: bool,
+    /// Number of sequences with --sequence (each a different street).
+    #[arg(long, env = "CYOLO_SYNTH_SEQUENCES", default_value_t = 4)]
+    pub sequences: usize,
+    /// Seconds between two frames of a sequence with --sequence (0.1: 10 Hz).
+    #[arg(long, env = "CYOLO_SYNTH_DT", default_value_t = 0.1)]
+    pub dt: f64,
     /// Random seed: frame i depends only on (seed, i).
     #[arg(long, env = "CYOLO_SYNTH_SEED", default_value_t = 0)]
     pub seed: u64,
@@ -24,7 +42,7 @@ pub struct Args {
     #[arg(long, env = "CYOLO_SYNTH_THREADS", default_value_t = 0)]
     pub threads: usize,
     /// Fraction of the frames listed in ImageSets/val.txt (deterministic shuffle by
-    /// seed); the rest go to train.txt.
+    /// seed); the rest go to train.txt. Not used with --sequence.
     #[arg(long, env = "CYOLO_SYNTH_VAL_FRACTION", default_value_t = 0.2)]
     pub val_fraction: f32,
     /// Simulated sensor: hdl-64e (KITTI's, 64 lasers +2° to −24.9°), hdl-32e (32 lasers
@@ -78,6 +96,9 @@ impl Args {
 /// Runs `cyolo synth`: generates the data set and prints a summary with frames per
 /// second and mean points per frame.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.sequence {
+        return run_sequences(&args);
+    }
     let cfg = args.config();
     let report = synth::generate(&cfg)
         .with_context(|| format!("generating synthetic frames into {}", cfg.out.display()))?;
@@ -98,6 +119,53 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         report.mean_points(),
         labels.join(", "),
         report.dont_care
+    );
+    Ok(())
+}
+
+/// `cyolo synth --sequence`: writes the tracking sequences and prints a summary.
+fn run_sequences(args: &Args) -> anyhow::Result<()> {
+    let cfg = SequenceConfig {
+        synth: args.config(),
+        sequences: args.sequences,
+        dt_s: args.dt,
+    };
+    let report = synth::generate_sequences(&cfg).with_context(|| {
+        format!(
+            "generating synthetic sequences into {}",
+            cfg.synth.out.display()
+        )
+    })?;
+    // Per-class totals over the sequences of one column of their summaries.
+    let column = |pick: fn(&synth::SequenceSummary) -> &[(String, usize)]| -> String {
+        synth::SimClass::ALL
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                let n: usize = report
+                    .sequences
+                    .iter()
+                    .map(|s| pick(s).get(k).map_or(0, |p| p.1))
+                    .sum();
+                format!("{c} {n}")
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let dont_care: usize = report.sequences.iter().map(|s| s.dont_care).sum();
+    println!(
+        "wrote {} {} sequences of {} frames ({} s apart) to {} in {:.2} s: {:.1} frames/s, {:.0} points/frame; tracks: {}; labels: {}, DontCare {}",
+        cfg.sequences,
+        cfg.synth.sensor,
+        cfg.synth.frames,
+        cfg.dt_s,
+        cfg.synth.out.display(),
+        report.seconds,
+        report.frames_per_second,
+        report.points as f64 / report.frames.max(1) as f64,
+        column(|s| &s.tracks),
+        column(|s| &s.labels),
+        dont_care
     );
     Ok(())
 }

@@ -1,7 +1,8 @@
 //! The gRPC API (tonic): the `complex_yolo.v1.Detector` service of
 //! `proto/complex_yolo/v1/detector.proto` — unary `Detect`, the bidirectional
-//! `DetectStream` for a sensor's continuous stream, `GetModel` — beside
-//! `grpc.health.v1.Health` and gRPC server reflection.
+//! `DetectStream` for a sensor's continuous stream (with a tracker per stream),
+//! `Subscribe` to a live sensor's answers, `GetModel` — beside `grpc.health.v1.Health`
+//! and gRPC server reflection.
 //!
 //! Frames go through the same [`Pipeline`] as HTTP, which counts them in the same
 //! [`Metrics`] (`transport="grpc"`). A refused unary frame answers the status of
@@ -17,13 +18,22 @@
 //! Messages above [`GrpcConfig::max_message_bytes`] are refused by the transport itself
 //! (`OUT_OF_RANGE`); frames within it but over the pipeline's point limit get
 //! `RESOURCE_EXHAUSTED` (`too_large`).
+//!
+//! With API keys every Detector call needs one ([`AuthInterceptor`]); health and
+//! reflection stay open.
 
+mod auth;
 mod service;
+mod subscribe;
 
+pub use auth::AuthInterceptor;
 pub use service::DetectorService;
 
+use crate::auth::KeySet;
 use crate::metrics::Metrics;
 use crate::pipeline::Pipeline;
+use crate::sensor::SensorHub;
+use crate::track::TrackerConfig;
 use std::future::Future;
 use std::sync::Arc;
 use std::time::Duration;
@@ -77,15 +87,18 @@ pub enum GrpcError {
     Reflection(#[from] tonic_reflection::server::Error),
 }
 
-/// Serves the detector, health and reflection services on `listener` until `shutdown`
+/// Serves the detector (its streams tracked with `tracking.1`, `Subscribe` over the
+/// sensors of `tracking.0`), health and reflection services on `listener` until `shutdown`
 /// resolves; then health turns `NOT_SERVING`, streams stop reading, and the server
 /// waits for the calls it accepted to finish. The health status of [`SERVICE_NAME`] is
-/// `NOT_SERVING` until the engine has warmed up.
+/// `NOT_SERVING` until the engine has warmed up. With `auth`, detector calls need a key.
 pub async fn serve(
     listener: tokio::net::TcpListener,
     pipeline: Arc<Pipeline>,
     metrics: Arc<Metrics>,
     config: GrpcConfig,
+    tracking: (SensorHub, TrackerConfig),
+    auth: Option<Arc<KeySet>>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), GrpcError> {
     if let Ok(addr) = listener.local_addr() {
@@ -120,11 +133,14 @@ pub async fn serve(
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1()?;
     let limit = config.max_message_bytes;
-    let detector = pb::detector_server::DetectorServer::new(DetectorService::new(
-        pipeline, metrics, config, stop_rx,
-    ))
+    let (sensors, tracker) = tracking;
+    let interceptor = AuthInterceptor::new(auth, metrics.clone());
+    let detector = pb::detector_server::DetectorServer::new(
+        DetectorService::new(pipeline, metrics, config, stop_rx).with_tracking(sensors, tracker),
+    )
     .max_decoding_message_size(limit)
     .max_encoding_message_size(DEFAULT_MAX_MESSAGE_BYTES.max(limit));
+    let detector = tonic::service::interceptor::InterceptedService::new(detector, interceptor);
     let signal = {
         let health = health.clone();
         async move {

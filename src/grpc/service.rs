@@ -1,10 +1,14 @@
-//! The `Detector` service: requests → [`Pipeline::detect`] → responses, errors → status.
+//! The `Detector` service: requests → [`Pipeline::detect`] → responses, errors → status;
+//! a tracker per `DetectStream`; `Subscribe` relays a live sensor's answers.
 
 use super::GrpcConfig;
 use super::pb;
+use super::subscribe;
 use crate::erpn::Detection3d;
 use crate::metrics::Metrics;
-use crate::pipeline::{DetectOptions, FrameOutput, Pipeline, PipelineError, Transport};
+use crate::pipeline::{DetectOptions, FrameOutput, Pipeline, PipelineError, TimingsMs, Transport};
+use crate::sensor::SensorHub;
+use crate::track::{TrackEvent, TrackFrame, TrackedObject, Tracker, TrackerConfig};
 use futures_util::{Stream, StreamExt};
 use std::pin::Pin;
 use std::sync::Arc;
@@ -21,6 +25,8 @@ pub struct DetectorService {
     metrics: Arc<Metrics>,
     config: Arc<GrpcConfig>,
     stop: watch::Receiver<bool>,
+    sensors: SensorHub,
+    tracker: Arc<TrackerConfig>,
 }
 
 impl DetectorService {
@@ -36,7 +42,17 @@ impl DetectorService {
             metrics,
             config: Arc::new(config),
             stop,
+            sensors: SensorHub::default(),
+            tracker: Arc::new(TrackerConfig::default()),
         }
+    }
+
+    /// The same service with `sensors` behind `Subscribe` and `tracker` the settings of
+    /// every stream's tracker.
+    pub fn with_tracking(mut self, sensors: SensorHub, tracker: TrackerConfig) -> Self {
+        self.sensors = sensors;
+        self.tracker = Arc::new(tracker);
+        self
     }
 
     /// Runs one request's frame (the pipeline records the outcome).
@@ -74,32 +90,43 @@ impl DetectorService {
                 points_dropped: out.counts.points_dropped as u64,
                 points_in_region: out.counts.points_in_region as u64,
             }),
-            timings_ms: Some(pb::TimingsMs {
-                parse: ms.parse,
-                bev: ms.bev,
-                queue: ms.queue,
-                inference: ms.inference,
-                decode: ms.decode,
-                total: ms.total,
-            }),
+            timings_ms: Some(timings(&ms)),
             batch_size: out.batch_size as u32,
             ..self.header(ident, sequence)
         }
     }
 
-    /// A stream frame's answer: detections, or the error in-band.
-    async fn answer(&self, mut req: pb::DetectRequest, sequence: u64) -> pb::DetectResponse {
+    /// A stream frame's answer (detections, or the error in-band) and, when it was
+    /// answered, the detections its tracker takes: down to the tracker's low score.
+    async fn answer(
+        &self,
+        mut req: pb::DetectRequest,
+        sequence: u64,
+    ) -> (pb::DetectResponse, Option<Vec<Detection3d>>) {
         let ident = Identity::take(&mut req);
+        let report = req.score.unwrap_or(self.pipeline.meta().defaults.score);
+        if report.is_finite() && (0.0..=1.0).contains(&report) {
+            req.score = Some(report.min(self.tracker.low_score));
+        }
         match self.run(req).await {
-            Ok(out) => self.response(ident, sequence, out),
-            Err(e) => pb::DetectResponse {
-                error: Some(pb::FrameError {
-                    kind: e.kind().to_string(),
-                    message: e.public_message(),
-                    code: e.kind().grpc_code() as i32,
-                }),
-                ..self.header(ident, sequence)
-            },
+            Ok(mut out) => {
+                let all = out.detections.clone();
+                out.detections.retain(|d| d.score >= report);
+                (self.response(ident, sequence, out), Some(all))
+            }
+            Err(e) => (self.refused(ident, sequence, &e), None),
+        }
+    }
+
+    /// A refused stream frame's in-band answer.
+    fn refused(&self, ident: Identity, sequence: u64, e: &PipelineError) -> pb::DetectResponse {
+        pb::DetectResponse {
+            error: Some(pb::FrameError {
+                kind: e.kind().to_string(),
+                message: e.public_message(),
+                code: e.kind().grpc_code() as i32,
+            }),
+            ..self.header(ident, sequence)
         }
     }
 }
@@ -122,7 +149,76 @@ impl Identity {
     }
 }
 
-fn detection(d: &Detection3d) -> pb::Detection {
+/// A stream's tracker and its clock.
+struct StreamTracker {
+    tracker: Tracker,
+    opened: Instant,
+}
+
+impl StreamTracker {
+    /// Runs the tracker on a frame's detections at `time_s` (the request's capture time)
+    /// or, without one, at `received` on the stream's clock, and fills the answer's tracks.
+    fn apply(
+        &mut self,
+        mut resp: pb::DetectResponse,
+        detections: Option<Vec<Detection3d>>,
+        time_s: Option<f64>,
+        received: Instant,
+    ) -> pb::DetectResponse {
+        let Some(detections) = detections else {
+            return resp;
+        };
+        let t = time_s.filter(|t| t.is_finite()).unwrap_or_else(|| {
+            received
+                .saturating_duration_since(self.opened)
+                .as_secs_f64()
+        });
+        let TrackFrame { tracks, ended, .. } = self.tracker.update(&detections, t);
+        resp.tracks = tracks.iter().map(tracked).collect();
+        resp.ended = ended.iter().map(track_end).collect();
+        resp
+    }
+}
+
+/// A track as its protobuf message.
+pub(super) fn tracked(t: &TrackedObject) -> pb::TrackedObject {
+    pb::TrackedObject {
+        track_id: t.track_id,
+        r#box: Some(detection(&t.object)),
+        vx: t.velocity[0],
+        vy: t.velocity[1],
+        age: t.age,
+        hits: t.hits,
+    }
+}
+
+/// An ended track as its protobuf message.
+pub(super) fn track_end(e: &TrackEvent) -> pb::TrackEnd {
+    pb::TrackEnd {
+        track_id: e.track_id,
+        class_name: e.class.clone(),
+        age: e.age,
+        reason: serde_json::to_value(e.reason)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default(),
+    }
+}
+
+/// Stage timings as their protobuf message.
+pub(super) fn timings(ms: &TimingsMs) -> pb::TimingsMs {
+    pb::TimingsMs {
+        parse: ms.parse,
+        bev: ms.bev,
+        queue: ms.queue,
+        inference: ms.inference,
+        decode: ms.decode,
+        total: ms.total,
+    }
+}
+
+/// A detection as its protobuf message.
+pub(super) fn detection(d: &Detection3d) -> pb::Detection {
     pb::Detection {
         class_name: d.class.clone(),
         score: d.score,
@@ -193,24 +289,51 @@ impl pb::detector_server::Detector for DetectorService {
             let _ = stop.wait_for(|s| *s).await;
         };
         let this = self.clone();
+        let mut tracker = StreamTracker {
+            tracker: Tracker::new(self.tracker.as_ref().clone()),
+            opened: Instant::now(),
+        };
         let answers = inbound
             .take_until(stopped)
             .enumerate()
             .map(move |(sequence, msg)| {
                 let this = this.clone();
+                let received = Instant::now();
                 async move {
                     match msg {
-                        Ok(req) => Ok(this.answer(req, sequence as u64).await),
+                        Ok(req) => {
+                            let time_s = req.time_s;
+                            let (resp, dets) = this.answer(req, sequence as u64).await;
+                            Ok((resp, dets, time_s, received))
+                        }
                         Err(status) => Err(status),
                     }
                 }
             })
             .buffered(self.config.stream_window.max(1))
+            // In request order: the tracker sees the frames as the sensor sent them.
             .map(move |item| {
                 let _open = &gauge;
-                item
+                item.map(|(resp, dets, time_s, received)| {
+                    tracker.apply(resp, dets, time_s, received)
+                })
             });
         Ok(Response::new(Box::pin(answers)))
+    }
+
+    type SubscribeStream = subscribe::FrameStream;
+
+    async fn subscribe(
+        &self,
+        request: Request<pb::SubscribeRequest>,
+    ) -> Result<Response<Self::SubscribeStream>, Status> {
+        let name = request.into_inner().sensor;
+        let sensor = self
+            .sensors
+            .get(&name)
+            .ok_or_else(|| Status::not_found(format!("no sensor named {name:?}")))?
+            .clone();
+        Ok(Response::new(subscribe::frames(sensor, self.stop.clone())))
     }
 
     async fn get_model(

@@ -1,9 +1,13 @@
 //! The JSON error response: `{"error": "...", "kind": "..."}` with the status of the
-//! kind (see [`crate::pipeline::ErrorKind::http_status`]).
+//! kind (see [`crate::pipeline::ErrorKind::http_status`]); `unauthorized` answers carry
+//! `WWW-Authenticate: Bearer`.
 
 use crate::pipeline::{ErrorKind, PipelineError};
 use axum::http::{HeaderMap, HeaderValue, header};
 use axum::response::{IntoResponse, Response};
+
+/// The `WWW-Authenticate` challenge of a 401.
+const WWW_AUTHENTICATE: &str = "Bearer realm=\"cyolo\"";
 
 /// An error answer: a pipeline error plus the identity headers to echo.
 #[derive(Debug)]
@@ -37,6 +41,12 @@ impl IntoResponse for ApiError {
         if let Some(secs) = e.retry_after() {
             resp.headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from(secs));
+        }
+        if e.kind() == ErrorKind::Unauthorized {
+            resp.headers_mut().insert(
+                header::WWW_AUTHENTICATE,
+                HeaderValue::from_static(WWW_AUTHENTICATE),
+            );
         }
         resp
     }

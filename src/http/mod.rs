@@ -1,6 +1,7 @@
 //! The REST API (axum): `POST /v1/detect` (alias `/detect`), `POST /v1/render`,
 //! `GET /healthz`, `GET /readyz`, `GET /v1/model`, `GET /v1/sensors`,
-//! `GET /v1/sensors/{name}/detections`, `GET /metrics` and `GET /openapi.json`.
+//! `GET /v1/sensors/{name}/detections`, `GET /v1/sensors/{name}/stream` (WebSocket),
+//! `GET /metrics`, `GET /openapi.json` and `GET /v1/admin/keys`.
 //!
 //! `POST /v1/detect` takes a raw KITTI/Velodyne frame (`application/octet-stream`,
 //! little-endian f32 `x, y, z, reflectance` records) and answers JSON detections in the
@@ -12,14 +13,21 @@
 //! detections drawn ([`crate::render::render_detections_png`]). Errors are JSON `{"error": "...", "kind": "..."}` with
 //! the status of [`crate::pipeline::ErrorKind::http_status`]; `queue_full` carries `Retry-After`.
 //! The hand-written OpenAPI 3.1 document in [`openapi`] describes all of it.
+//!
+//! With API keys ([`AppState::with_auth`]) every route but health, readiness, the viewer's
+//! files and (unless [`HttpConfig::protect_metrics`]) `/metrics` needs a key: see `auth`.
 
+mod auth;
 mod error;
 pub mod openapi;
 mod routes;
 mod sensors;
+mod stream;
+mod viewer;
 
 pub use error::ApiError;
 
+use crate::auth::KeySet;
 use crate::kitti::Calib;
 use crate::metrics::Metrics;
 use crate::pipeline::Pipeline;
@@ -29,6 +37,7 @@ use axum::extract::DefaultBodyLimit;
 use axum::routing::{get, post};
 use std::future::Future;
 use std::sync::Arc;
+use tokio::sync::watch;
 use tower_http::trace::TraceLayer;
 
 /// Default request body limit: 8 MiB (a 120k-point KITTI frame is ~1.9 MB).
@@ -45,6 +54,8 @@ pub struct HttpConfig {
     pub calib: Option<Calib>,
     /// `(width, height)` of the camera image for `format=kitti` 2D boxes.
     pub image_size: (u32, u32),
+    /// With API keys: `/metrics` needs a key too (`cyolo serve --protect-metrics`).
+    pub protect_metrics: bool,
 }
 
 impl Default for HttpConfig {
@@ -53,6 +64,7 @@ impl Default for HttpConfig {
             body_limit: DEFAULT_BODY_LIMIT,
             calib: None,
             image_size: KITTI_IMAGE_SIZE,
+            protect_metrics: false,
         }
     }
 }
@@ -68,6 +80,10 @@ pub struct AppState {
     pub config: Arc<HttpConfig>,
     /// The live sensors (none unless `--sensor` was given).
     pub sensors: SensorHub,
+    /// Turns true when the server shuts down: open WebSocket streams end.
+    pub shutdown: watch::Receiver<bool>,
+    /// The API keys every request but the open ones needs (`None`: no keys, all open).
+    pub auth: Option<Arc<KeySet>>,
     calib: Arc<Calib>,
 }
 
@@ -88,8 +104,22 @@ impl AppState {
             metrics,
             config: Arc::new(config),
             sensors: SensorHub::default(),
+            shutdown: never(),
+            auth: None,
             calib,
         }
+    }
+
+    /// The same state with `shutdown` ending its WebSocket streams.
+    pub fn with_shutdown(mut self, shutdown: watch::Receiver<bool>) -> Self {
+        self.shutdown = shutdown;
+        self
+    }
+
+    /// The same state with requests checked against `keys`.
+    pub fn with_auth(mut self, keys: Option<Arc<KeySet>>) -> Self {
+        self.auth = keys;
+        self
     }
 
     /// The same state with `sensors` behind `/v1/sensors`.
@@ -99,12 +129,19 @@ impl AppState {
     }
 }
 
-/// The router with every route, the body limit and request tracing.
+/// A shutdown signal that never fires (its sender lives for the program).
+fn never() -> watch::Receiver<bool> {
+    static NEVER: std::sync::OnceLock<watch::Sender<bool>> = std::sync::OnceLock::new();
+    NEVER.get_or_init(|| watch::channel(false).0).subscribe()
+}
+
+/// The router with every route, the body limit, the API key check (when keys are
+/// configured) and request tracing.
 pub fn router(state: AppState) -> Router {
     let limit = state.config.body_limit;
     let detect = post(routes::detect).layer(DefaultBodyLimit::max(limit));
     let render = post(routes::render).layer(DefaultBodyLimit::max(limit));
-    Router::new()
+    let router = Router::new()
         .route("/v1/detect", detect.clone())
         .route("/detect", detect)
         .route("/v1/render", render)
@@ -113,12 +150,25 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/model", get(routes::model))
         .route("/v1/sensors", get(sensors::list))
         .route("/v1/sensors/{name}/detections", get(sensors::latest))
+        .route("/v1/sensors/{name}/stream", get(stream::subscribe))
         .route("/metrics", get(routes::metrics))
         .route("/openapi.json", get(routes::openapi))
+        .route("/v1/admin/keys", get(auth::keys))
+        .merge(viewer::routes())
         .fallback(routes::not_found)
-        .method_not_allowed_fallback(routes::method_not_allowed)
-        .layer(TraceLayer::new_for_http())
-        .with_state(state)
+        .method_not_allowed_fallback(routes::method_not_allowed);
+    let router = match &state.auth {
+        Some(keys) => {
+            let guard = auth::Guard::new(
+                keys.clone(),
+                state.metrics.clone(),
+                state.config.protect_metrics,
+            );
+            router.layer(axum::middleware::from_fn_with_state(guard, auth::require))
+        }
+        None => router,
+    };
+    router.layer(TraceLayer::new_for_http()).with_state(state)
 }
 
 /// Serves until `shutdown` resolves, then stops accepting connections and waits for

@@ -19,6 +19,7 @@ pub fn document() -> Value {
     POST a raw KITTI/Velodyne frame, get oriented 3D boxes in the LiDAR frame \
     (x forward, y left, z up, metres; yaw counter-clockwise from +x, radians)."
       },
+      "security": [ {}, { "bearer": [] }, { "apiKeyHeader": [] } ],
       "paths": {
         "/v1/detect": {
           "post": {
@@ -135,14 +136,41 @@ pub fn document() -> Value {
             "200": { "description": "Detections of the sensor's latest answered rotation.", "content": {
               "application/json": { "schema": { "$ref": "#/components/schemas/SensorFrame" } } } },
             "404": error.clone() } } },
+        "/v1/sensors/{name}/stream": { "get": { "operationId": "sensorStream",
+          "summary": "WebSocket: every answered rotation of one sensor, the latest first, as one JSON text message (SensorFrame plus `skipped`, and `cloud` when asked)",
+          "description": "A subscriber that reads too slowly skips the oldest answers (`skipped` counts them) and never slows the sensor; one blocked for 5 s is closed. The stream ends with a close frame (1001) when the sensor stops or the server shuts down.",
+          "parameters": [
+            { "name": "name", "in": "path", "required": true, "schema": { "type": "string" } },
+            { "name": "points", "in": "query", "required": false,
+              "description": "Add `cloud`: at most this many of the rotation's points, flat [x, y, z, ...] in metres (0: none; at most 30000).",
+              "schema": { "type": "integer", "minimum": 0, "maximum": 30000, "default": 0 } } ],
+          "responses": {
+            "101": { "description": "Switching to the WebSocket protocol; then messages of schema SensorFrame.", "content": {
+              "application/json": { "schema": { "$ref": "#/components/schemas/SensorFrame" } } } },
+            "400": error.clone(),
+            "404": error.clone() } } },
         "/metrics": { "get": { "operationId": "metrics", "summary": "Prometheus metrics (text exposition 0.0.4)",
           "responses": { "200": { "description": "Metrics.",
             "content": { "text/plain": { "schema": { "type": "string" } } } } } } },
+        "/v1/admin/keys": { "get": { "operationId": "adminKeys",
+          "summary": "With API keys (admin role): the configured clients' names and roles, never their digests",
+          "responses": { "200": { "description": "The clients.", "content": { "application/json": {
+            "schema": { "type": "object", "properties": { "enabled": { "type": "boolean" },
+              "clients": { "type": "array", "items": { "type": "object", "properties": {
+                "name": { "type": "string" }, "role": { "type": "string", "enum": ["detect", "admin"] } } } } } } } } },
+            "401": error.clone(), "403": error.clone() } } },
         "/openapi.json": { "get": { "operationId": "openapi", "summary": "This document",
           "responses": { "200": { "description": "OpenAPI 3.1.", "content": {
             "application/json": { "schema": { "type": "object" } } } } } } }
       },
       "components": {
+        "securitySchemes": {
+          "bearer": { "type": "http", "scheme": "bearer",
+            "description": "Only with `cyolo serve --api-key-file`: every route but /healthz, /readyz, the viewer's files and (unless --protect-metrics) /metrics; 401 (kind unauthorized) without a known key, 403 (kind forbidden) when its role is too low." },
+          "apiKeyHeader": { "type": "apiKey", "in": "header", "name": "x-api-key" },
+          "apiKeyQuery": { "type": "apiKey", "in": "query", "name": "key",
+            "description": "GET /v1/sensors* only (browsers cannot give a WebSocket headers)." }
+        },
         "responses": {
           "Error": { "description": "Error.", "content": { "application/json": {
             "schema": { "$ref": "#/components/schemas/Error" } } } },
@@ -155,7 +183,7 @@ pub fn document() -> Value {
             "error": { "type": "string", "description": "Human-readable message." },
             "kind": { "type": "string", "enum": ["bad_frame", "bad_request", "too_large",
               "unsupported_media_type", "queue_full", "timeout", "unavailable", "internal",
-              "not_found", "method_not_allowed"] } } },
+              "not_found", "method_not_allowed", "unauthorized", "forbidden"] } } },
           "Status": { "type": "object", "properties": { "status": { "type": "string" } } },
           "Detection": { "type": "object",
             "required": ["class", "score", "x", "y", "z", "l", "w", "h", "yaw"],
@@ -207,15 +235,35 @@ pub fn document() -> Value {
             "frames_per_second": { "type": "number" },
             "last_sequence": { "type": ["integer", "null"] },
             "last_received_unix_ms": { "type": ["integer", "null"] },
-            "last_detections": { "type": ["integer", "null"] } } },
+            "last_detections": { "type": ["integer", "null"] },
+            "last_tracks": { "type": ["integer", "null"] },
+            "subscribers": { "type": "integer", "description": "Open WebSocket and gRPC subscriptions." } } },
           "SensorFrame": { "type": "object", "properties": {
+            "version": { "type": "integer", "const": 1, "description": "Schema version: raised when a field changes meaning or goes away; new fields may appear within a version." },
             "sensor": { "type": "string" },
             "sequence": { "type": "integer", "description": "Rotation number; a skipped one was dropped." },
             "received_unix_ms": { "type": "integer" },
             "points": { "type": "integer" }, "points_in_region": { "type": "integer" },
             "packets": { "type": "integer" }, "gaps": { "type": "integer" },
             "detections": { "type": "array", "items": { "$ref": "#/components/schemas/Detection" } },
-            "timings_ms": { "type": "object", "description": "Per stage, as in DetectResponse; total from the last packet." } } },
+            "tracks": { "type": "array", "description": "The sensor's confirmed tracks after this rotation, by ID.",
+              "items": { "$ref": "#/components/schemas/TrackedObject" } },
+            "ended": { "type": "array", "description": "Tracks that ended with this rotation.",
+              "items": { "$ref": "#/components/schemas/TrackEnd" } },
+            "timings_ms": { "type": "object", "description": "Per stage, as in DetectResponse; total from the last packet." },
+            "skipped": { "type": "integer", "description": "WebSocket only: answers this subscriber skipped before this one." },
+            "cloud": { "type": "array", "items": { "type": "number" }, "description": "WebSocket with ?points=N only: flat [x, y, z, ...], metres." } } },
+          "TrackedObject": { "type": "object", "description": "A Detection (the filtered box) plus the track's identity and motion.",
+            "allOf": [ { "$ref": "#/components/schemas/Detection" } ],
+            "properties": {
+              "track_id": { "type": "integer", "minimum": 1, "description": "Never reused within its sensor." },
+              "velocity": { "type": "array", "items": { "type": "number" }, "minItems": 2, "maxItems": 2, "description": "[vx, vy], m/s, LiDAR frame." },
+              "age": { "type": "integer", "description": "Frames since birth." },
+              "hits": { "type": "integer", "description": "Frames with a matched detection." } } },
+          "TrackEnd": { "type": "object", "properties": {
+            "track_id": { "type": "integer" }, "class": { "type": "string" },
+            "age": { "type": "integer" },
+            "reason": { "type": "string", "enum": ["missed", "unconfirmed"] } } },
           "Tensor": { "type": "object", "properties": {
             "name": { "type": "string" },
             "shape": { "type": "array", "items": { "type": ["integer", "null"] } } } }
@@ -238,8 +286,10 @@ mod tests {
             "/v1/model",
             "/v1/sensors",
             "/v1/sensors/{name}/detections",
+            "/v1/sensors/{name}/stream",
             "/metrics",
             "/openapi.json",
+            "/v1/admin/keys",
         ] {
             assert!(d["paths"][p].is_object(), "{p}");
         }

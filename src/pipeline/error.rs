@@ -5,6 +5,7 @@
 //! are exhaustive `match`es, so a new kind does not compile until it has a row, and
 //! [`ErrorKind::iter`] (derived) lets tests and docs walk every row.
 
+use crate::auth::Denial;
 use crate::engine::EngineError;
 use crate::pointcloud::FrameError;
 use axum::http::StatusCode;
@@ -26,6 +27,10 @@ pub enum ErrorKind {
     BadFrame,
     /// A request parameter is invalid.
     BadRequest,
+    /// No API key, or an unknown one (`cyolo serve --api-key-file`).
+    Unauthorized,
+    /// The API key's role may not call this.
+    Forbidden,
     /// No such route.
     NotFound,
     /// The route exists, the method does not.
@@ -54,6 +59,8 @@ impl ErrorKind {
     pub fn http_status(self) -> StatusCode {
         match self {
             ErrorKind::BadFrame | ErrorKind::BadRequest => StatusCode::BAD_REQUEST,
+            ErrorKind::Unauthorized => StatusCode::UNAUTHORIZED,
+            ErrorKind::Forbidden => StatusCode::FORBIDDEN,
             ErrorKind::NotFound => StatusCode::NOT_FOUND,
             ErrorKind::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             ErrorKind::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
@@ -70,6 +77,8 @@ impl ErrorKind {
             ErrorKind::BadFrame | ErrorKind::BadRequest | ErrorKind::UnsupportedMediaType => {
                 tonic::Code::InvalidArgument
             }
+            ErrorKind::Unauthorized => tonic::Code::Unauthenticated,
+            ErrorKind::Forbidden => tonic::Code::PermissionDenied,
             ErrorKind::NotFound => tonic::Code::NotFound,
             ErrorKind::MethodNotAllowed => tonic::Code::Unimplemented,
             ErrorKind::TooLarge | ErrorKind::QueueFull => tonic::Code::ResourceExhausted,
@@ -104,6 +113,12 @@ pub enum PipelineError {
     /// A request parameter is invalid.
     #[error("{0}")]
     BadRequest(String),
+    /// No API key, or an unknown one.
+    #[error("{0}")]
+    Unauthorized(String),
+    /// The API key's role may not call this.
+    #[error("{0}")]
+    Forbidden(String),
     /// No such route (HTTP routing).
     #[error("{0}")]
     NotFound(String),
@@ -140,6 +155,8 @@ impl PipelineError {
         match self {
             PipelineError::BadFrame(_) => ErrorKind::BadFrame,
             PipelineError::BadRequest(_) => ErrorKind::BadRequest,
+            PipelineError::Unauthorized(_) => ErrorKind::Unauthorized,
+            PipelineError::Forbidden(_) => ErrorKind::Forbidden,
             PipelineError::NotFound(_) => ErrorKind::NotFound,
             PipelineError::MethodNotAllowed(_) => ErrorKind::MethodNotAllowed,
             PipelineError::TooLarge(_) => ErrorKind::TooLarge,
@@ -204,6 +221,15 @@ impl From<EngineError> for PipelineError {
             EngineError::QueueFull => PipelineError::QueueFull,
             EngineError::Stopped => PipelineError::Unavailable,
             other => PipelineError::Internal(cause_chain(&other)),
+        }
+    }
+}
+
+impl From<Denial> for PipelineError {
+    fn from(d: Denial) -> Self {
+        match d {
+            Denial::Missing | Denial::Unknown => PipelineError::Unauthorized(d.to_string()),
+            Denial::Forbidden { .. } => PipelineError::Forbidden(d.to_string()),
         }
     }
 }

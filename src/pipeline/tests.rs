@@ -124,6 +124,8 @@ fn error_table_covers_every_kind() {
     let all = [
         PipelineError::BadFrame(String::new()),
         PipelineError::BadRequest(String::new()),
+        PipelineError::Unauthorized(String::new()),
+        PipelineError::Forbidden(String::new()),
         PipelineError::NotFound(String::new()),
         PipelineError::MethodNotAllowed(String::new()),
         PipelineError::TooLarge(String::new()),
@@ -137,7 +139,10 @@ fn error_table_covers_every_kind() {
     let kinds: Vec<ErrorKind> = all.iter().map(PipelineError::kind).collect();
     assert_eq!(kinds, ErrorKind::iter().collect::<Vec<_>>());
     let statuses: Vec<u16> = all.iter().map(|e| e.http_status().as_u16()).collect();
-    assert_eq!(statuses, [400, 400, 404, 405, 413, 415, 503, 504, 503, 500]);
+    assert_eq!(
+        statuses,
+        [400, 400, 401, 403, 404, 405, 413, 415, 503, 504, 503, 500]
+    );
     let mut names = std::collections::HashSet::new();
     for k in ErrorKind::iter() {
         assert!(names.insert(k.as_str()), "{k} named twice");
@@ -158,7 +163,45 @@ fn error_table_covers_every_kind() {
         PipelineError::QueueFull.retry_after(),
         Some(RETRY_AFTER_SECS)
     );
-    assert!(!all[9].public_message().contains("secret"));
+    assert!(!all[11].public_message().contains("secret"));
+}
+
+#[test]
+fn api_key_refusals_are_401_and_403() {
+    use crate::auth::{Denial, Role};
+    for (denial, kind, http, grpc) in [
+        (
+            Denial::Missing,
+            ErrorKind::Unauthorized,
+            401,
+            tonic::Code::Unauthenticated,
+        ),
+        (
+            Denial::Unknown,
+            ErrorKind::Unauthorized,
+            401,
+            tonic::Code::Unauthenticated,
+        ),
+        (
+            Denial::Forbidden {
+                client: "ingest".into(),
+                role: Role::Detect,
+                needed: Role::Admin,
+            },
+            ErrorKind::Forbidden,
+            403,
+            tonic::Code::PermissionDenied,
+        ),
+    ] {
+        let e = PipelineError::from(denial.clone());
+        assert_eq!(e.kind(), kind, "{denial:?}");
+        assert_eq!(e.http_status().as_u16(), http);
+        assert_eq!(kind.grpc_code(), grpc);
+        assert_eq!(e.public_message(), denial.to_string());
+        assert_eq!(e.retry_after(), None);
+    }
+    assert_eq!(ErrorKind::Unauthorized.as_str(), "unauthorized");
+    assert_eq!(ErrorKind::Forbidden.as_str(), "forbidden");
 }
 
 #[test]

@@ -1,17 +1,19 @@
 //! The live state of every configured sensor: counters, the newest pending frame (one
 //! slot: a newer rotation replaces an older one that has not started, the drop is
-//! counted), and the latest detections with a broadcast to subscribers.
+//! counted), its tracker, and the latest answer with a broadcast to subscribers.
 
 use super::spec::SensorSpec;
 use crate::erpn::Detection3d;
 use crate::pipeline::TimingsMs;
 use crate::pointcloud::Point;
+use crate::track::{TrackEvent, TrackFrame, TrackedObject, Tracker, TrackerConfig};
+use crate::zone::{ZoneConfig, ZoneCounter, ZoneEvent, ZoneStatus};
 use serde::Serialize;
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Instant, SystemTime};
-use tokio::sync::{Notify, broadcast};
+use tokio::sync::{Notify, broadcast, watch};
 
 /// One rotation waiting for the detector.
 #[derive(Debug)]
@@ -30,9 +32,18 @@ pub struct PendingFrame {
     pub gaps: usize,
 }
 
+/// The version of [`SensorFrame`]'s JSON (its `version` field): raised when a field
+/// changes meaning or goes away; new fields may appear within a version.
+pub const SENSOR_FRAME_VERSION: u32 = 1;
+
+/// Most points a frame keeps for viewers ([`SensorFrame::cloud`]).
+pub const CLOUD_MAX_POINTS: usize = 30_000;
+
 /// A sensor frame's answer, as `/v1/sensors/{name}/detections` and subscribers see it.
 #[derive(Debug, Clone, Serialize)]
 pub struct SensorFrame {
+    /// Schema version, [`SENSOR_FRAME_VERSION`].
+    pub version: u32,
     /// The sensor.
     pub sensor: String,
     /// Sequence number of the rotation (from 0; a skipped number was dropped).
@@ -49,8 +60,46 @@ pub struct SensorFrame {
     pub gaps: usize,
     /// Detections in the detector's frame.
     pub detections: Vec<Detection3d>,
+    /// Confirmed tracks after this frame (the sensor's tracker), by ID.
+    pub tracks: Vec<TrackedObject>,
+    /// Tracks that ended with this frame.
+    pub ended: Vec<TrackEvent>,
+    /// The sensor's zones after this frame: counts by class, occupancy.
+    pub zones: Vec<ZoneStatus>,
+    /// Zone events of this frame (enter, exit, cross).
+    pub zone_events: Vec<ZoneEvent>,
     /// Per-stage timings, ms (total: last packet to answer).
     pub timings_ms: TimingsMs,
+    /// An evenly strided subset of the rotation's points (at most [`CLOUD_MAX_POINTS`]),
+    /// `[x, y, z]` after the pose, for viewers; sent only to subscribers that ask.
+    #[serde(skip)]
+    pub cloud: Arc<[[f32; 3]]>,
+}
+
+/// What the tracker and the zones made of one frame.
+#[derive(Debug, Clone)]
+pub struct Tracked {
+    /// Confirmed tracks.
+    pub tracks: Vec<TrackedObject>,
+    /// Tracks that ended.
+    pub ended: Vec<TrackEvent>,
+    /// Zone statuses.
+    pub zones: Vec<ZoneStatus>,
+    /// Zone events.
+    pub zone_events: Vec<ZoneEvent>,
+}
+
+/// Every `stride`-th point of `points` so that at most `max` remain, as `[x, y, z]`.
+pub fn cloud_subset(points: &[Point], max: usize) -> Arc<[[f32; 3]]> {
+    if max == 0 {
+        return Arc::from(Vec::new());
+    }
+    let stride = points.len().div_ceil(max).max(1);
+    points
+        .iter()
+        .step_by(stride)
+        .map(|p| [p.x, p.y, p.z])
+        .collect()
 }
 
 /// Counters of one sensor (also exported as Prometheus series).
@@ -70,6 +119,8 @@ pub struct SensorCounters {
     pub superseded: AtomicU64,
     /// Rotations the pipeline refused (queue full, too many points, ...).
     pub refused: AtomicU64,
+    /// Answers subscribers skipped because they read too slowly (summed over them).
+    pub subscriber_skips: AtomicU64,
 }
 
 /// One sensor's shared state.
@@ -83,6 +134,11 @@ pub struct SensorState {
     closed: AtomicBool,
     latest: Mutex<Option<Arc<SensorFrame>>>,
     updates: broadcast::Sender<Arc<SensorFrame>>,
+    finished: watch::Sender<bool>,
+    tracker: Mutex<Tracker>,
+    zones: Mutex<ZoneCounter>,
+    zone_config: Arc<ZoneConfig>,
+    epoch: Instant,
     fps: Mutex<FpsWindow>,
     bound: OnceLock<SocketAddr>,
 }
@@ -94,6 +150,9 @@ struct FpsWindow {
 }
 
 const FPS_WINDOW_SECS: f64 = 5.0;
+
+/// Answers a subscriber may fall behind before it skips the oldest.
+const SUBSCRIBER_BACKLOG: usize = 16;
 
 impl FpsWindow {
     fn push(&mut self, t: Instant) {
@@ -118,16 +177,26 @@ impl FpsWindow {
 }
 
 impl SensorState {
-    /// Fresh state for `spec`.
+    /// Fresh state for `spec`, tracking with the default [`TrackerConfig`], no zones.
     pub fn new(spec: SensorSpec) -> Self {
+        Self::with_tracking(spec, TrackerConfig::default(), Arc::default())
+    }
+
+    /// Fresh state for `spec`, tracking with `tracker`, counting the zones of `zones`.
+    pub fn with_tracking(spec: SensorSpec, tracker: TrackerConfig, zones: Arc<ZoneConfig>) -> Self {
         SensorState {
+            zones: Mutex::new(ZoneCounter::new(&spec.name)),
+            zone_config: zones,
             spec,
             counters: SensorCounters::default(),
             pending: Mutex::new(None),
             wake: Notify::new(),
             closed: AtomicBool::new(false),
             latest: Mutex::new(None),
-            updates: broadcast::channel(16).0,
+            updates: broadcast::channel(SUBSCRIBER_BACKLOG).0,
+            finished: watch::channel(false).0,
+            tracker: Mutex::new(Tracker::new(tracker)),
+            epoch: Instant::now(),
             fps: Mutex::new(FpsWindow::default()),
             bound: OnceLock::new(),
         }
@@ -191,6 +260,48 @@ impl SensorState {
         lock(&self.pending).take()
     }
 
+    /// Runs the sensor's tracker on a rotation's detections, then its zones on the
+    /// tracks; `arrived` (when its last packet came) is the frame's time.
+    pub fn track(&self, detections: &[Detection3d], arrived: Instant) -> Tracked {
+        let t = arrived.saturating_duration_since(self.epoch).as_secs_f64();
+        let TrackFrame { tracks, ended, .. } = lock(&self.tracker).update(detections, t);
+        let (generation, zones) = self.zone_config.current();
+        let mut counter = lock(&self.zones);
+        counter.configure(generation, &zones);
+        let (zone_events, zones) = counter.update(&tracks, &ended, t);
+        Tracked {
+            tracks,
+            ended,
+            zones,
+            zone_events,
+        }
+    }
+
+    /// The zones in force (shared by every sensor).
+    pub fn zone_config(&self) -> &Arc<ZoneConfig> {
+        &self.zone_config
+    }
+
+    /// Every zone's status now (for scrapes).
+    pub fn zone_statuses(&self) -> Vec<ZoneStatus> {
+        lock(&self.zones).statuses()
+    }
+
+    /// The settings of the sensor's tracker.
+    pub fn tracker_config(&self) -> TrackerConfig {
+        lock(&self.tracker).config().clone()
+    }
+
+    /// The detect side answered its last rotation: subscribers end their streams.
+    pub fn finish(&self) {
+        self.finished.send_replace(true);
+    }
+
+    /// Turns true once the sensor answered its last rotation (see [`finish`](Self::finish)).
+    pub fn finished(&self) -> watch::Receiver<bool> {
+        self.finished.subscribe()
+    }
+
     /// Stores a frame's answer as the latest and sends it to subscribers.
     pub fn publish(&self, frame: SensorFrame) {
         self.counters.detected.fetch_add(1, Ordering::Relaxed);
@@ -237,6 +348,8 @@ impl SensorState {
             last_sequence: latest.as_ref().map(|f| f.sequence),
             last_received_unix_ms: latest.as_ref().map(|f| f.received_unix_ms),
             last_detections: latest.as_ref().map(|f| f.detections.len()),
+            last_tracks: latest.as_ref().map(|f| f.tracks.len()),
+            subscribers: self.updates.receiver_count(),
         }
     }
 }
@@ -277,6 +390,10 @@ pub struct SensorStatus {
     pub last_received_unix_ms: Option<u64>,
     /// Its number of detections.
     pub last_detections: Option<usize>,
+    /// Its number of confirmed tracks.
+    pub last_tracks: Option<usize>,
+    /// Live subscribers (WebSocket and gRPC streams).
+    pub subscribers: usize,
 }
 
 /// Every configured sensor, by name.
@@ -286,12 +403,19 @@ pub struct SensorHub {
 }
 
 impl SensorHub {
-    /// A hub of `specs` (names checked unique by the caller).
-    pub fn new(specs: Vec<SensorSpec>) -> Self {
+    /// A hub of `specs` (names checked unique by the caller), each with a tracker and
+    /// counting the zones of `zones`.
+    pub fn new(specs: Vec<SensorSpec>, tracker: &TrackerConfig, zones: Arc<ZoneConfig>) -> Self {
         SensorHub {
             sensors: specs
                 .into_iter()
-                .map(|s| Arc::new(SensorState::new(s)))
+                .map(|s| {
+                    Arc::new(SensorState::with_tracking(
+                        s,
+                        tracker.clone(),
+                        zones.clone(),
+                    ))
+                })
                 .collect(),
         }
     }

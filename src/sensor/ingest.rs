@@ -6,13 +6,15 @@
 //! previous one still waits is put in its place (a stale LiDAR frame is worthless) and
 //! the drop is counted. A lost packet gives a rotation with a gap, never a stall.
 
-use super::hub::{PendingFrame, SensorFrame, SensorState};
+use super::hub::{
+    CLOUD_MAX_POINTS, PendingFrame, SENSOR_FRAME_VERSION, SensorFrame, SensorState, cloud_subset,
+};
 use super::spec::SensorSpec;
 use crate::pipeline::{DetectOptions, Pipeline, Transport};
 use crate::pointcloud::Point;
 use crate::velodyne::{
     CalibError, Calibration, DecodeError, Decoder, DecoderConfig, PACKET_SIZE, Packet,
-    RotationAssembler,
+    RotationAssembler, SensorPoint,
 };
 use std::net::UdpSocket;
 use std::sync::Arc;
@@ -174,6 +176,16 @@ fn bind_udp(addr: std::net::SocketAddr) -> std::io::Result<UdpSocket> {
     Ok(socket)
 }
 
+/// A decoded return as a detector point (the sensor's frame; reflectance in `[0, 1]`).
+pub fn to_point(p: &SensorPoint) -> Point {
+    Point {
+        x: p.x,
+        y: p.y,
+        z: p.z,
+        r: p.intensity,
+    }
+}
+
 /// The receive thread: runs until `stop`, then wakes the detect task.
 fn receive(state: &SensorState, socket: &UdpSocket, decoder: &Decoder, stop: &AtomicBool) {
     let spec = state.spec();
@@ -236,16 +248,7 @@ fn receive(state: &SensorState, socket: &UdpSocket, decoder: &Decoder, stop: &At
             .fetch_add(lost - lost_seen, Ordering::Relaxed);
         lost_seen = lost;
         let Some(rotation) = rotation else { continue };
-        let mut points: Vec<Point> = rotation
-            .points
-            .iter()
-            .map(|p| Point {
-                x: p.x,
-                y: p.y,
-                z: p.z,
-                r: p.intensity,
-            })
-            .collect();
+        let mut points: Vec<Point> = rotation.points.iter().map(to_point).collect();
         spec.pose.transform_points(&mut points);
         state.offer(PendingFrame {
             sequence,
@@ -261,7 +264,8 @@ fn receive(state: &SensorState, socket: &UdpSocket, decoder: &Decoder, stop: &At
     state.close();
 }
 
-/// The detect task: the newest rotation, one at a time, through the pipeline.
+/// The detect task: the newest rotation, one at a time, through the pipeline and the
+/// sensor's tracker; subscribers are told when it ends.
 async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
     while let Some(frame) = state.next_frame().await {
         let PendingFrame {
@@ -273,28 +277,44 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
             gaps,
         } = frame;
         let n = points.len();
-        match pipeline
-            .detect(points, DetectOptions::default(), Transport::Udp, arrived)
-            .await
-        {
-            Ok(out) => state.publish(SensorFrame {
-                sensor: state.name().to_string(),
-                sequence,
-                received_unix_ms: arrived_wall
-                    .duration_since(SystemTime::UNIX_EPOCH)
-                    .map(|d| d.as_millis() as u64)
-                    .unwrap_or(0),
-                points: n,
-                points_in_region: out.counts.points_in_region,
-                packets,
-                gaps,
-                detections: out.detections,
-                timings_ms: out.timings.ms(),
-            }),
+        let cloud = cloud_subset(&points, CLOUD_MAX_POINTS);
+        // Down to the tracker's low score: those may extend a track; the answer's
+        // detections are the ones at the model's default score.
+        let report = pipeline.meta().defaults.score;
+        let opts = DetectOptions {
+            score: Some(state.tracker_config().low_score.min(report)),
+            nms_iou: None,
+        };
+        match pipeline.detect(points, opts, Transport::Udp, arrived).await {
+            Ok(mut out) => {
+                let tracked = state.track(&out.detections, arrived);
+                out.detections.retain(|d| d.score >= report);
+                state.publish(SensorFrame {
+                    version: SENSOR_FRAME_VERSION,
+                    sensor: state.name().to_string(),
+                    sequence,
+                    received_unix_ms: arrived_wall
+                        .duration_since(SystemTime::UNIX_EPOCH)
+                        .map(|d| d.as_millis() as u64)
+                        .unwrap_or(0),
+                    points: n,
+                    points_in_region: out.counts.points_in_region,
+                    packets,
+                    gaps,
+                    detections: out.detections,
+                    tracks: tracked.tracks,
+                    ended: tracked.ended,
+                    zones: tracked.zones,
+                    zone_events: tracked.zone_events,
+                    timings_ms: out.timings.ms(),
+                    cloud,
+                })
+            }
             Err(_) => {
                 // The pipeline logged and counted it under transport="udp".
                 state.counters.refused.fetch_add(1, Ordering::Relaxed);
             }
         }
     }
+    state.finish();
 }

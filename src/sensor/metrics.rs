@@ -17,7 +17,11 @@ pub struct SensorCollector {
     lost_packets: IntCounterVec,
     frames: IntCounterVec,
     dropped: IntCounterVec,
+    skipped: IntCounterVec,
     fps: GaugeVec,
+    subscribers: GaugeVec,
+    tracks: GaugeVec,
+    zone_descs: Vec<Desc>,
     /// Serialises scrapes, which bring the counters up to date.
     sync: Mutex<()>,
 }
@@ -33,6 +37,9 @@ impl SensorCollector {
     pub fn new(hub: SensorHub) -> prometheus::Result<Self> {
         let counter = |n: &str, help: &str, labels: &[&str]| {
             IntCounterVec::new(Opts::new(format!("cyolo_sensor_{n}"), help), labels)
+        };
+        let gauge = |n: &str, help: &str| {
+            GaugeVec::new(Opts::new(format!("cyolo_sensor_{n}"), help), &["sensor"])
         };
         let c = SensorCollector {
             packets: counter("packets_total", "UDP datagrams received.", &["sensor"])?,
@@ -57,16 +64,37 @@ impl SensorCollector {
                  took them, or refused by the pipeline.",
                 &["sensor", "reason"],
             )?,
-            fps: GaugeVec::new(
-                Opts::new(
-                    "cyolo_sensor_frames_per_second",
-                    "Rotations assembled per second over the last 5 seconds.",
-                ),
+            skipped: counter(
+                "subscriber_skipped_total",
+                "Answers WebSocket / gRPC subscribers skipped because they read too slowly \
+                 (summed over subscribers).",
                 &["sensor"],
             )?,
+            fps: gauge(
+                "frames_per_second",
+                "Rotations assembled per second over the last 5 seconds.",
+            )?,
+            subscribers: gauge(
+                "subscribers",
+                "Open subscriptions (WebSocket streams and gRPC Subscribe calls).",
+            )?,
+            tracks: gauge(
+                "tracks",
+                "Confirmed tracks in the latest answered rotation.",
+            )?,
             hub,
+            zone_descs: Vec::new(),
             sync: Mutex::new(()),
         };
+        let mut c = c;
+        c.zone_descs = c
+            .zone_crossings()?
+            .desc()
+            .into_iter()
+            .chain(c.zone_occupancy()?.desc())
+            .chain(c.zone_reloads()?.desc())
+            .cloned()
+            .collect();
         c.update();
         Ok(c)
     }
@@ -102,31 +130,116 @@ impl SensorCollector {
                 &[name, "refused"],
                 n.refused.load(Ordering::Relaxed),
             );
+            set(
+                &self.skipped,
+                &[name],
+                n.subscriber_skips.load(Ordering::Relaxed),
+            );
             self.fps
                 .with_label_values(&[name])
                 .set(s.frames_per_second());
+            let status = s.status();
+            self.subscribers
+                .with_label_values(&[name])
+                .set(status.subscribers as f64);
+            self.tracks
+                .with_label_values(&[name])
+                .set(status.last_tracks.unwrap_or(0) as f64);
         }
     }
 
-    fn parts(&self) -> [&dyn Collector; 6] {
+    /// The zone series, rebuilt at each scrape from the counters (a zone that was
+    /// redefined or removed by a reload starts again or disappears).
+    fn zone_families(&self) -> Vec<MetricFamily> {
+        let (Ok(crossings), Ok(occupancy)) = (self.zone_crossings(), self.zone_occupancy()) else {
+            return Vec::new();
+        };
+        for s in self.hub.sensors() {
+            for z in s.zone_statuses() {
+                for (class, c) in &z.counts {
+                    for (dir, v) in [("in", c.inward), ("out", c.outward)] {
+                        crossings
+                            .with_label_values(&[s.name(), &z.name, class, dir])
+                            .inc_by(v);
+                    }
+                }
+                for (class, n) in &z.occupancy {
+                    occupancy
+                        .with_label_values(&[s.name(), &z.name, class])
+                        .set(*n as f64);
+                }
+            }
+        }
+        let mut out = crossings.collect();
+        out.extend(occupancy.collect());
+        if let (Some(s), Ok(reloads)) = (self.hub.sensors().first(), self.zone_reloads()) {
+            let z = s.zone_config();
+            reloads.with_label_values(&["ok"]).inc_by(z.reloads());
+            reloads.with_label_values(&["refused"]).inc_by(z.failures());
+            out.extend(reloads.collect());
+        }
+        out
+    }
+
+    fn zone_reloads(&self) -> prometheus::Result<IntCounterVec> {
+        IntCounterVec::new(
+            Opts::new(
+                "cyolo_zone_reloads_total",
+                "Zone file reloads since start: ok (new zones in force) or refused (the \
+                 file did not read or check; the zones in force stayed).",
+            ),
+            &["outcome"],
+        )
+    }
+
+    fn zone_crossings(&self) -> prometheus::Result<IntCounterVec> {
+        IntCounterVec::new(
+            Opts::new(
+                "cyolo_zone_crossings_total",
+                "Zone events by direction: a counting line crossed (in: right to left of \
+                 its A -> B), a polygon entered (in) or left (out).",
+            ),
+            &["sensor", "zone", "class", "direction"],
+        )
+    }
+
+    fn zone_occupancy(&self) -> prometheus::Result<GaugeVec> {
+        GaugeVec::new(
+            Opts::new(
+                "cyolo_zone_occupancy",
+                "Confirmed tracks inside a polygon zone now.",
+            ),
+            &["sensor", "zone", "class"],
+        )
+    }
+
+    fn parts(&self) -> [&dyn Collector; 9] {
         [
             &self.packets,
             &self.bad_packets,
             &self.lost_packets,
             &self.frames,
             &self.dropped,
+            &self.skipped,
             &self.fps,
+            &self.subscribers,
+            &self.tracks,
         ]
     }
 }
 
 impl Collector for SensorCollector {
     fn desc(&self) -> Vec<&Desc> {
-        self.parts().into_iter().flat_map(|c| c.desc()).collect()
+        let mut d: Vec<&Desc> = self.parts().into_iter().flat_map(|c| c.desc()).collect();
+        d.extend(self.zone_descs.iter());
+        d
     }
 
     fn collect(&self) -> Vec<MetricFamily> {
         self.update();
-        self.parts().into_iter().flat_map(|c| c.collect()).collect()
+        let mut families: Vec<MetricFamily> =
+            self.parts().into_iter().flat_map(|c| c.collect()).collect();
+        families.extend(self.zone_families());
+        families
     }
 }

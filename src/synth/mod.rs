@@ -34,13 +34,19 @@
 //!
 //! [`generate`] writes a KITTI layout (`velodyne/`, `label_2/`, `calib/`, `ImageSets/`,
 //! `synth.json`); [`simulate_frame`] makes one frame in memory.
+//!
+//! `sequence` and `motion`: tracking sequences, one street seen from a roadside pole for
+//! many frames while its road users move ([`SimSequence`], [`Actor`]);
+//! [`generate_sequences`] writes the KITTI tracking layout (`cyolo synth --sequence`).
 
 mod district;
 mod furniture;
 mod lidar;
+mod motion;
 mod optics;
 mod scene;
 mod sensors;
+mod sequence;
 mod shapes;
 mod street;
 mod world;
@@ -58,7 +64,13 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 pub use lidar::LidarSpec;
+pub use motion::{Actor, ActorState, Waypoint};
 pub use sensors::{Sensor, UnknownSensor};
+pub use sequence::{
+    POLE_FROM_KERB, SCRIPTED_ROAD, SeqFrame, SeqObject, SequenceConfig, SequenceReport,
+    SequenceSummary, SimSequence, TrackingLabel, generate_sequences, parse_tracking_labels,
+    sequence_id, tracking_labels,
+};
 pub use writer::{IMAGE_SIZE, frame_id, split};
 
 /// A simulated road-user class (KITTI label names).

@@ -205,6 +205,31 @@ impl SceneBuilder {
         }
     }
 
+    /// An empty scene over `ground` with nothing at all in it (no recording car): for a
+    /// sensor on a pole, whose surroundings the caller keeps clear with [`Self::reserve`].
+    pub fn bare(ground: Ground) -> Self {
+        SceneBuilder {
+            world: World {
+                ground,
+                prims: Vec::new(),
+                objects: 0,
+            },
+            objects: Vec::new(),
+            kinds: Vec::new(),
+            occupied: Vec::new(),
+            solids: Vec::new(),
+            furniture: Vec::new(),
+        }
+    }
+
+    /// Keeps the footprint `rect` between heights `zmin` and `zmax` free of background
+    /// structure and labelled objects, as if a labelled box stood there (for the paths
+    /// of moving road users and the space around a sensor).
+    pub fn reserve(&mut self, rect: RotRect, zmin: f32, zmax: f32) {
+        self.occupied.push(rect);
+        self.solids.push((rect, zmin, zmax));
+    }
+
     /// The ground of the scene.
     pub fn ground(&self) -> &Ground {
         &self.world.ground

@@ -6,11 +6,15 @@
 //! - [`tracker`]: the track life cycle: two-stage per-class association (high-score
 //!   detections first, then low-score ones to extend remaining tracks), confirmation after
 //!   `min_hits`, ending after `max_misses`, IDs from 1 never reused.
+//! - [`mot`]: tracking metrics against ground truth in the bird's-eye view: CLEAR MOT
+//!   (MOTA, MOTP, ID switches, fragmentations), IDF1, mostly tracked / lost.
 
 pub mod assign;
 pub mod kalman;
+pub mod mot;
 pub mod tracker;
 
+use crate::erpn::Detection3d;
 use serde::Serialize;
 
 pub use assign::assign;
@@ -72,35 +76,29 @@ impl TrackerConfig {
     }
 }
 
-/// A confirmed track as reported by [`Tracker::update`], LiDAR frame.
+/// A confirmed track as reported by [`Tracker::update`], LiDAR frame: its filtered box
+/// (serialised flat, the fields of a detection) plus the track's identity and motion.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TrackedObject {
-    /// Track ID, from 1, never reused.
+    /// Track ID, from 1, never reused (per tracker: per sensor or per stream).
     pub track_id: u64,
-    /// Class name.
-    pub class: String,
-    /// Score of the last matched detection.
-    pub score: f32,
-    /// Filtered centre x, metres.
-    pub x: f32,
-    /// Filtered centre y, metres.
-    pub y: f32,
-    /// Smoothed centre z, metres.
-    pub z: f32,
-    /// Smoothed length, metres.
-    pub l: f32,
-    /// Smoothed width, metres.
-    pub w: f32,
-    /// Smoothed height, metres.
-    pub h: f32,
-    /// Smoothed heading, counter-clockwise from +x, `(-π, π]`.
-    pub yaw: f32,
-    /// Estimated velocity `[vx, vy]`, m/s.
+    /// The filtered box: centre x, y filtered, z and size smoothed, yaw continuous; the
+    /// score of the last matched detection.
+    #[serde(flatten)]
+    pub object: Detection3d,
+    /// Estimated velocity `[vx, vy]`, m/s, in the detector's frame.
     pub velocity: [f32; 2],
     /// Updates since birth (0 in the frame of birth).
     pub age: u32,
     /// Frames with a matched detection, birth included.
     pub hits: u32,
+}
+
+impl TrackedObject {
+    /// Speed, m/s.
+    pub fn speed(&self) -> f32 {
+        self.velocity[0].hypot(self.velocity[1])
+    }
 }
 
 /// Why a track ended.

@@ -44,15 +44,17 @@ impl Track {
         let [vx, vy] = self.kf.velocity();
         TrackedObject {
             track_id: self.id,
-            class: self.class.clone(),
-            score: self.score,
-            x: x as f32,
-            y: y as f32,
-            z: self.z as f32,
-            l: self.l as f32,
-            w: self.w as f32,
-            h: self.h as f32,
-            yaw: self.yaw as f32,
+            object: Detection3d {
+                class: self.class.clone(),
+                score: self.score,
+                x: x as f32,
+                y: y as f32,
+                z: self.z as f32,
+                l: self.l as f32,
+                w: self.w as f32,
+                h: self.h as f32,
+                yaw: self.yaw as f32,
+            },
             velocity: [vx as f32, vy as f32],
             age: self.age,
             hits: self.hits,
@@ -288,7 +290,7 @@ mod tests {
             assert_eq!(f.tracks.len(), 1, "frame {k}");
             let o = &f.tracks[0];
             assert_eq!(
-                (o.track_id, o.class.as_str(), o.age, o.hits),
+                (o.track_id, o.object.class.as_str(), o.age, o.hits),
                 (1, "Car", k, k + 1)
             );
             if k >= 10 {
@@ -324,7 +326,7 @@ mod tests {
             }
             assert_eq!(f.tracks.len(), 2, "frame {k}");
             let nearest = |x: f32, y: f32| {
-                let d = |o: &TrackedObject| (o.x - x).hypot(o.y - y);
+                let d = |o: &TrackedObject| (o.object.x - x).hypot(o.object.y - y);
                 let best = f.tracks.iter().min_by(|p, q| d(p).total_cmp(&d(q)));
                 best.unwrap().track_id
             };
@@ -395,7 +397,7 @@ mod tests {
             frame += 1;
             assert_eq!(f.tracks.len(), 1);
             assert_eq!(f.tracks[0].track_id, 1);
-            assert_eq!(f.tracks[0].score, 0.3);
+            assert_eq!(f.tracks[0].object.score, 0.3);
         }
         // Below the low threshold: ignored, so the track runs out of frames.
         let mut ended = Vec::new();
@@ -424,9 +426,13 @@ mod tests {
                     k as f64 * DT,
                 );
                 for o in &f.tracks {
-                    let d = wrap(o.yaw - heading).abs();
-                    assert!(d < 0.01, "heading {heading}, frame {k}: yaw {}", o.yaw);
-                    assert!(o.yaw > -PI && o.yaw <= PI);
+                    let d = wrap(o.object.yaw - heading).abs();
+                    assert!(
+                        d < 0.01,
+                        "heading {heading}, frame {k}: yaw {}",
+                        o.object.yaw
+                    );
+                    assert!(o.object.yaw > -PI && o.object.yaw <= PI);
                 }
                 if k >= 2 {
                     assert_eq!(f.tracks.len(), 1);
@@ -450,9 +456,9 @@ mod tests {
             if k >= 2 {
                 assert_eq!(f.tracks.len(), 2);
                 for o in &f.tracks {
-                    match o.class.as_str() {
-                        "Car" => assert!(o.y.abs() < 0.1),
-                        "Pedestrian" => assert!((o.y - 1.2).abs() < 0.1),
+                    match o.object.class.as_str() {
+                        "Car" => assert!(o.object.y.abs() < 0.1),
+                        "Pedestrian" => assert!((o.object.y - 1.2).abs() < 0.1),
                         c => panic!("class {c}"),
                     }
                 }
@@ -475,11 +481,11 @@ mod tests {
                 by_id(&f, car).is_none(),
                 "car extended by a pedestrian at {k}"
             );
-            assert_eq!(by_id(&f, ped).unwrap().class, "Pedestrian");
+            assert_eq!(by_id(&f, ped).unwrap().object.class, "Pedestrian");
             ended.extend(f.ended);
             if k >= 10 {
                 let o = f.tracks.iter().find(|o| o.track_id != ped).unwrap();
-                assert_eq!(o.class, "Pedestrian");
+                assert_eq!(o.object.class, "Pedestrian");
                 assert!(o.track_id > car.max(ped));
                 newcomer = o.track_id;
             }
@@ -491,6 +497,10 @@ mod tests {
     }
 
     fn by_class(f: &TrackFrame, class: &str) -> u64 {
-        f.tracks.iter().find(|o| o.class == class).unwrap().track_id
+        f.tracks
+            .iter()
+            .find(|o| o.object.class == class)
+            .unwrap()
+            .track_id
     }
 }

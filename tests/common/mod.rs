@@ -3,6 +3,10 @@
 
 #![allow(dead_code)]
 
+pub mod cdp;
+pub mod live;
+
+use complex_yolo::auth::KeySet;
 use complex_yolo::engine::{Device, Engine, EngineConfig};
 use complex_yolo::grpc::GrpcConfig;
 use complex_yolo::http::HttpConfig;
@@ -35,6 +39,9 @@ pub struct Setup {
     pub http: HttpConfig,
     pub grpc: GrpcConfig,
     pub sensors: Vec<SensorSpec>,
+    pub zones: Option<std::path::PathBuf>,
+    /// API keys (`cyolo serve --api-key-file`); `None`: everything open.
+    pub auth: Option<Arc<KeySet>>,
     pub wait_ready: bool,
 }
 
@@ -54,6 +61,8 @@ impl Default for Setup {
             http: HttpConfig::default(),
             grpc: GrpcConfig::default(),
             sensors: Vec::new(),
+            zones: None,
+            auth: None,
             wait_ready: true,
         }
     }
@@ -68,6 +77,9 @@ pub async fn start_service(setup: &Setup) -> Service {
         http: setup.http.clone(),
         grpc: setup.grpc.clone(),
         sensors: setup.sensors.clone(),
+        zones: setup.zones.clone(),
+        auth: setup.auth.clone(),
+        ..ServiceConfig::default()
     };
     let service = tokio::task::spawn_blocking(move || Service::start(Path::new(MODEL), config))
         .await

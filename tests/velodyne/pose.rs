@@ -5,6 +5,7 @@ use super::common::{data_packets, frames_of};
 use complex_yolo::pointcloud::Point;
 use complex_yolo::sensor::Pose;
 use complex_yolo::sensor::ground::{GroundConfig, estimate};
+use complex_yolo::sensor::ingest::to_point;
 use complex_yolo::velodyne::SensorType;
 
 fn first_rotations(n: usize) -> Option<Vec<Point>> {
@@ -16,12 +17,7 @@ fn first_rotations(n: usize) -> Option<Vec<Point>> {
         .take(n)
         .flat_map(|f| f.points.iter())
         .filter(|p| (p.x * p.x + p.y * p.y).sqrt() < 40.0)
-        .map(|p| Point {
-            x: p.x,
-            y: p.y,
-            z: p.z,
-            r: p.intensity,
-        })
+        .map(to_point)
         .collect();
     Some(points)
 }

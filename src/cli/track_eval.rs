@@ -1,0 +1,443 @@
+//! `cyolo track-eval`: tracking accuracy on a KITTI tracking-layout directory
+//! (`training/velodyne/SSSS/FFFFFF.bin`, `training/label_02/SSSS.txt`,
+//! `training/calib/SSSS.txt`; e.g. the output of `cyolo synth --sequence`). Every frame
+//! of a sequence goes through the model ([`Detector`]) and one [`Tracker`] per sequence
+//! (timestamps `frame × dt`, dt from the dataset's `synth.json`, else 0.1 s); the tracks
+//! are scored against the labelled trajectories with the bird's-eye MOT metrics of
+//! [`complex_yolo::track::mot`]: MOTA, MOTP, IDF1 (IDP, IDR), ID switches,
+//! fragmentations, FP, FN, mostly tracked / lost, per class and overall, printed as a
+//! Markdown table; `--out` also writes `track_eval.json` and `track_eval.md`.
+//!
+//! Ground truth counts inside the model's BEV region and the camera's field of view
+//! (labels exist only there); `DontCare` boxes, ground truth outside, and classes not
+//! evaluated are places where an unmatched track is not a false positive. `Van` counts
+//! as `Car` and `Person_sitting` as `Pedestrian` (the usual 3-class mapping).
+
+use super::{DEFAULT_MODEL, EngineArgs};
+use anyhow::Context;
+use complex_yolo::detector::Detector;
+use complex_yolo::engine::EngineConfig;
+use complex_yolo::geometry::Box3d;
+use complex_yolo::kitti::{self, Calib, CameraFov};
+use complex_yolo::model::Region;
+use complex_yolo::pointcloud;
+use complex_yolo::synth::{IMAGE_SIZE, TrackingLabel, parse_tracking_labels};
+use complex_yolo::track::mot::{
+    MotConfig, MotCounts, MotEvaluator, MotFrame, MotObject, markdown_table,
+};
+use complex_yolo::track::{Tracker, TrackerConfig};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Arguments of `cyolo track-eval`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// KITTI tracking-layout directory: it or its training/ holds velodyne/SSSS/*.bin,
+    /// label_02/SSSS.txt and calib/SSSS.txt (e.g. the --out of `cyolo synth --sequence`).
+    #[arg(long, env = "CYOLO_TRACK_EVAL_DATA")]
+    pub data: PathBuf,
+    /// ONNX model file with `complex_yolo` metadata.
+    #[arg(long, env = "CYOLO_MODEL", default_value = DEFAULT_MODEL)]
+    pub model: PathBuf,
+    /// Sequences to evaluate, comma separated (e.g. 0000,0003); default: every one.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_SEQUENCES", value_delimiter = ',')]
+    pub sequences: Vec<String>,
+    /// Evaluate only the first N frames of each sequence (0: all).
+    #[arg(long, env = "CYOLO_TRACK_EVAL_LIMIT", default_value_t = 0)]
+    pub limit: usize,
+    /// Seconds between frames (default: `dt_s` from synth.json in the directory or its
+    /// parent, else 0.1, KITTI's 10 Hz).
+    #[arg(long, env = "CYOLO_TRACK_EVAL_DT")]
+    pub dt: Option<f64>,
+    /// Classes to evaluate, comma separated.
+    #[arg(
+        long,
+        env = "CYOLO_TRACK_EVAL_CLASSES",
+        value_delimiter = ',',
+        default_value = "Car,Pedestrian,Cyclist"
+    )]
+    pub classes: Vec<String>,
+    /// Largest BEV centre distance of a match for Car, metres.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_CAR_M", default_value_t = 2.0)]
+    pub car_m: f32,
+    /// Largest BEV centre distance of a match for Pedestrian and Cyclist, metres.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_VRU_M", default_value_t = 1.0)]
+    pub vru_m: f32,
+    /// Where ground truth counts: `model` (inside the model's BEV region) or `all`.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_REGION", value_enum, default_value_t = Area::Model)]
+    pub region: Area,
+    /// Also limit ground truth to the camera's field of view (labels exist only there):
+    /// `true` (default) or `false`.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_FOV", default_value_t = true, action = clap::ArgAction::Set)]
+    pub fov: bool,
+    /// Detector score threshold: lower-scoring detections never reach the tracker
+    /// (default: the tracker's --low-score).
+    #[arg(long, env = "CYOLO_TRACK_EVAL_SCORE")]
+    pub score: Option<f32>,
+    /// Tracker: matched frames before a track is confirmed and reported.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_MIN_HITS", default_value_t = TrackerConfig::default().min_hits)]
+    pub min_hits: u32,
+    /// Tracker: consecutive frames without a match that end a track.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_MAX_MISSES", default_value_t = TrackerConfig::default().max_misses)]
+    pub max_misses: u32,
+    /// Tracker: score from which a detection may start a track.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_HIGH_SCORE", default_value_t = TrackerConfig::default().high_score)]
+    pub high_score: f32,
+    /// Tracker: score from which a detection may extend a track.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_LOW_SCORE", default_value_t = TrackerConfig::default().low_score)]
+    pub low_score: f32,
+    /// Output directory for track_eval.json and track_eval.md (nothing written when
+    /// absent).
+    #[arg(long, env = "CYOLO_TRACK_EVAL_OUT")]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub engine: EngineArgs,
+}
+
+/// Where `cyolo track-eval` counts ground truth.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Area {
+    /// Inside the model's BEV region.
+    Model,
+    /// Everywhere.
+    All,
+}
+
+/// The folder holding velodyne/, label_02/ and calib/.
+fn tracking_root(data: &Path) -> anyhow::Result<PathBuf> {
+    [data.join("training"), data.to_path_buf()]
+        .into_iter()
+        .find(|r| r.join("velodyne").is_dir() && r.join("label_02").is_dir())
+        .with_context(|| {
+            format!(
+                "{} holds no velodyne/ and label_02/ (nor training/ with them)",
+                data.display()
+            )
+        })
+}
+
+/// `dt_s` from a synth.json in `data` or its parent.
+fn manifest_dt(data: &Path, root: &Path) -> Option<f64> {
+    [data, root, root.parent().unwrap_or(root)]
+        .iter()
+        .map(|d| d.join("synth.json"))
+        .find(|p| p.is_file())
+        .and_then(|p| std::fs::read(p).ok())
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .and_then(|v| v.get("dt_s").and_then(|d| d.as_f64()))
+        .filter(|d| d.is_finite() && *d > 0.0)
+}
+
+/// The sorted sequence folders under velodyne/.
+fn sequence_ids(root: &Path) -> anyhow::Result<Vec<String>> {
+    let dir = root.join("velodyne");
+    let mut ids = Vec::new();
+    for e in std::fs::read_dir(&dir).with_context(|| format!("reading {}", dir.display()))? {
+        let e = e.with_context(|| format!("reading {}", dir.display()))?;
+        if e.path().is_dir()
+            && let Some(name) = e.file_name().to_str()
+        {
+            ids.push(name.to_string());
+        }
+    }
+    ids.sort();
+    Ok(ids)
+}
+
+/// The frames of a sequence as (frame number, file), by number.
+fn frame_files(dir: &Path) -> anyhow::Result<Vec<(usize, PathBuf)>> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
+        let path = e
+            .with_context(|| format!("reading {}", dir.display()))?
+            .path();
+        if path.extension().is_some_and(|x| x == "bin")
+            && let Some(n) = path
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .and_then(|s| s.parse::<usize>().ok())
+        {
+            out.push((n, path));
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The evaluated class of a label type, if any (`Van` → `Car`, …).
+fn eval_class(kind: &str, classes: &[String]) -> Option<String> {
+    kitti::class_map(kind)
+        .filter(|c| classes.iter().any(|k| k == c))
+        .map(str::to_string)
+}
+
+/// Ground truth and ignored places of one frame from its tracking labels.
+fn ground_truth(labels: &[&TrackingLabel], calib: &Calib, classes: &[String]) -> MotFrame {
+    let mut frame = MotFrame::default();
+    for l in labels {
+        let b: Box3d = kitti::label_to_box(&l.label, calib);
+        if !(b.x.is_finite() && b.y.is_finite()) || l.label.location[0] <= -999.0 {
+            continue;
+        }
+        match eval_class(&l.label.kind, classes) {
+            Some(class) if l.track_id >= 0 => frame.gt.push(MotObject {
+                id: l.track_id as u64,
+                class,
+                x: b.x,
+                y: b.y,
+            }),
+            _ => frame.ignore.push([b.x, b.y]),
+        }
+    }
+    frame
+}
+
+/// Runs `cyolo track-eval`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let root = tracking_root(&args.data)?;
+    let dt = args
+        .dt
+        .or_else(|| manifest_dt(&args.data, &root))
+        .unwrap_or(0.1);
+    anyhow::ensure!(dt.is_finite() && dt > 0.0, "--dt must be positive");
+    let mut seqs = sequence_ids(&root)?;
+    if !args.sequences.is_empty() {
+        for s in &args.sequences {
+            anyhow::ensure!(seqs.contains(s), "no sequence {s} under {}", root.display());
+        }
+        seqs.retain(|s| args.sequences.contains(s));
+    }
+    anyhow::ensure!(!seqs.is_empty(), "{} has no sequences", root.display());
+    let mot = MotConfig {
+        vehicle_m: args.car_m,
+        vru_m: args.vru_m,
+        ..MotConfig::default()
+    };
+    let mut evaluator = MotEvaluator::new(mot.clone())?;
+    let tracker_cfg = TrackerConfig {
+        min_hits: args.min_hits,
+        max_misses: args.max_misses,
+        high_score: args.high_score,
+        low_score: args.low_score,
+        ..TrackerConfig::default()
+    };
+
+    args.engine.init_runtime()?;
+    let engine = EngineConfig {
+        workers: 1,
+        ..args.engine.config()
+    };
+    let score = args.score.unwrap_or(args.low_score);
+    let mut det = Detector::load(&args.model, &engine)
+        .with_context(|| format!("loading model {}", args.model.display()))?
+        .with_min_score(Some(score));
+    let region: Option<Region> = (args.region == Area::Model).then(|| det.meta().bev.region);
+    let model_name = det.meta().name.clone();
+    eprintln!(
+        "tracking {} sequences of {} with {} ({}), dt {dt} s",
+        seqs.len(),
+        root.display(),
+        args.model.display(),
+        det.backend().device()
+    );
+
+    let mut per_sequence = Vec::new();
+    let (mut frames_run, mut seconds) = (0usize, 0.0f64);
+    for seq in &seqs {
+        let calib_path = root.join("calib").join(format!("{seq}.txt"));
+        let calib = if calib_path.is_file() {
+            Calib::load(&calib_path).with_context(|| format!("calib {}", calib_path.display()))?
+        } else {
+            eprintln!(
+                "warning: no {}; using the typical KITTI calibration",
+                calib_path.display()
+            );
+            Calib::typical()
+        };
+        let fov = CameraFov::new(&calib, IMAGE_SIZE);
+        let label_path = root.join("label_02").join(format!("{seq}.txt"));
+        let text = std::fs::read_to_string(&label_path)
+            .with_context(|| format!("reading {}", label_path.display()))?;
+        let labels = parse_tracking_labels(&text)
+            .with_context(|| format!("parsing {}", label_path.display()))?;
+        let mut by_frame: BTreeMap<usize, Vec<&TrackingLabel>> = BTreeMap::new();
+        for l in &labels {
+            by_frame.entry(l.frame).or_default().push(l);
+        }
+        let mut files = frame_files(&root.join("velodyne").join(seq))?;
+        if args.limit > 0 {
+            files.truncate(args.limit);
+        }
+        let mut tracker = Tracker::new(tracker_cfg.clone());
+        let mut frames = Vec::with_capacity(files.len());
+        for (n, path) in &files {
+            let points = pointcloud::read_bin(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            let start = Instant::now();
+            let detections = det
+                .detect(&points)
+                .with_context(|| format!("detecting in {}", path.display()))?
+                .detections;
+            let out = tracker.update(&detections, *n as f64 * dt);
+            seconds += start.elapsed().as_secs_f64();
+            frames_run += 1;
+            let mut frame = ground_truth(
+                by_frame.get(n).map_or(&[][..], |v| v.as_slice()),
+                &calib,
+                &args.classes,
+            );
+            frame.hyp = out
+                .tracks
+                .iter()
+                .filter(|t| args.classes.contains(&t.object.class))
+                .map(|t| MotObject {
+                    id: t.track_id,
+                    class: t.object.class.clone(),
+                    x: t.object.x,
+                    y: t.object.y,
+                })
+                .collect();
+            frames.push(frame);
+        }
+        let area = |x: f32, y: f32| {
+            region.is_none_or(|r| r.contains_xy(x, y)) && (!args.fov || fov.contains_bev(x, y))
+        };
+        let counts = evaluator.add_sequence(&frames, &area)?;
+        per_sequence.push((seq.clone(), files.len(), counts));
+    }
+
+    let mut rows: Vec<(String, MotCounts)> = args
+        .classes
+        .iter()
+        .map(|c| {
+            let counts = evaluator.per_class().get(c).copied().unwrap_or_default();
+            (c.clone(), counts)
+        })
+        .collect();
+    rows.push(("overall".to_string(), evaluator.overall()));
+    let header = format!(
+        "Tracking {} frames in {} sequences of `{}` with `{}` and the tracker (min hits {}, \
+         max misses {}, scores {} / {}, detector threshold {score}), dt {dt} s. Ground truth \
+         counts {}{}; a match is a BEV centre within {} m (Car) / {} m (Pedestrian, Cyclist).\n\n",
+        frames_run,
+        seqs.len(),
+        root.display(),
+        model_name,
+        tracker_cfg.min_hits,
+        tracker_cfg.max_misses,
+        tracker_cfg.high_score,
+        tracker_cfg.low_score,
+        if region.is_some() {
+            "inside the model's BEV region"
+        } else {
+            "everywhere"
+        },
+        if args.fov {
+            " and the camera's view"
+        } else {
+            ""
+        },
+        mot.vehicle_m,
+        mot.vru_m,
+    );
+    let markdown = format!("{header}{}", markdown_table(&rows));
+    print!("{markdown}");
+    let fps = (seconds > 0.0).then(|| frames_run as f64 / seconds);
+    if let Some(fps) = fps {
+        println!("\n{fps:.1} frames/s (detector and tracker)");
+    }
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let summary = |c: &MotCounts| serde_json::to_value(c.summary()).unwrap_or_default();
+        let json = serde_json::json!({
+            "data": root.display().to_string(),
+            "model": model_name,
+            "model_path": args.model.display().to_string(),
+            "dt_s": dt,
+            "frames": frames_run,
+            "frames_per_second": fps,
+            "region": if region.is_some() { "model" } else { "all" },
+            "camera_fov": args.fov,
+            "match_m": { "Car": mot.vehicle_m, "Pedestrian": mot.vru_m, "Cyclist": mot.vru_m },
+            "tracker": {
+                "min_hits": tracker_cfg.min_hits,
+                "max_misses": tracker_cfg.max_misses,
+                "high_score": tracker_cfg.high_score,
+                "low_score": tracker_cfg.low_score,
+                "detector_score": score,
+            },
+            "classes": rows[..rows.len() - 1]
+                .iter()
+                .map(|(c, n)| (c.clone(), summary(n)))
+                .collect::<serde_json::Map<_, _>>(),
+            "overall": summary(&evaluator.overall()),
+            "sequences": per_sequence
+                .iter()
+                .map(|(s, n, counts)| serde_json::json!({
+                    "sequence": s,
+                    "frames": n,
+                    "classes": counts
+                        .iter()
+                        .map(|(c, v)| (c.clone(), summary(v)))
+                        .collect::<serde_json::Map<_, _>>(),
+                }))
+                .collect::<Vec<_>>(),
+        });
+        let path = dir.join("track_eval.json");
+        std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
+        let path = dir.join("track_eval.md");
+        std::fs::write(&path, &markdown).with_context(|| format!("writing {}", path.display()))?;
+        eprintln!(
+            "wrote track_eval.json and track_eval.md to {}",
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn labels_become_ground_truth_and_ignored_places() {
+        let text = "\
+0 3 Van 0 0 -1.5 500 150 600 250 2.2 1.9 5.1 1.0 1.6 20.0 -1.57
+0 4 Pedestrian 0 0 0 600 150 620 250 1.7 0.6 0.8 -2.0 1.6 10.0 0
+0 -1 DontCare -1 -1 -10 10 10 20 20 1.5 1.6 3.9 3.0 1.6 30.0 0
+0 -1 DontCare -1 -1 -10 10 10 20 20 -1 -1 -1 -1000 -1000 -1000 -10
+0 5 Tram 0 0 0 10 10 20 20 3 2.5 15 5.0 1.6 40.0 0
+";
+        let labels = parse_tracking_labels(text).unwrap();
+        let refs: Vec<&TrackingLabel> = labels.iter().collect();
+        let classes = vec!["Car".to_string(), "Cyclist".to_string()];
+        let f = ground_truth(&refs, &Calib::typical(), &classes);
+        // The van counts as a car; the pedestrian (not evaluated), the 3D DontCare and
+        // the tram are ignored places; the DontCare without a 3D box is dropped.
+        assert_eq!(f.gt.len(), 1);
+        assert_eq!((f.gt[0].id, f.gt[0].class.as_str()), (3, "Car"));
+        assert!((f.gt[0].x - 20.0).abs() < 1.0, "{:?}", f.gt[0]);
+        assert_eq!(f.ignore.len(), 3);
+    }
+
+    #[test]
+    fn finds_the_layout_and_the_manifest_dt() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(tracking_root(dir.path()).is_err());
+        let t = dir.path().join("training");
+        std::fs::create_dir_all(t.join("velodyne/0001")).unwrap();
+        std::fs::create_dir_all(t.join("velodyne/0000")).unwrap();
+        std::fs::create_dir_all(t.join("label_02")).unwrap();
+        std::fs::write(t.join("velodyne/0000/000010.bin"), b"").unwrap();
+        std::fs::write(t.join("velodyne/0000/000002.bin"), b"").unwrap();
+        assert_eq!(tracking_root(dir.path()).unwrap(), t);
+        assert_eq!(sequence_ids(&t).unwrap(), ["0000", "0001"]);
+        let files = frame_files(&t.join("velodyne/0000")).unwrap();
+        assert_eq!(files.iter().map(|f| f.0).collect::<Vec<_>>(), [2, 10]);
+        assert_eq!(manifest_dt(dir.path(), &t), None);
+        std::fs::write(dir.path().join("synth.json"), r#"{"dt_s": 0.05}"#).unwrap();
+        assert_eq!(manifest_dt(&t, &t), Some(0.05));
+    }
+}

@@ -1,0 +1,148 @@
+//! `GET /v1/sensors/{name}/stream`: a WebSocket that pushes the sensor's every answered
+//! rotation as one JSON text message ([`SensorFrame`](crate::sensor::SensorFrame):
+//! `version`, detections, tracks, ended tracks), the latest one first.
+//!
+//! `?points=N` adds `cloud`, a flat `[x, y, z, ...]` array of at most `N` of the
+//! rotation's points (evenly strided, centimetres), for viewers. Each subscriber reads the
+//! sensor's broadcast on its own: one that reads too slowly skips the oldest answers
+//! (`skipped` in the next message says how many) and never slows the sensor; one whose
+//! socket stays blocked for [`SEND_TIMEOUT`] is closed. The stream ends with a close frame
+//! when the sensor stops or the server shuts down; pings are answered, anything else the
+//! client sends is ignored.
+
+use super::AppState;
+use super::error::ApiError;
+use crate::pipeline::PipelineError;
+use crate::sensor::{SensorFrame, SensorState};
+use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade, close_code};
+use axum::extract::{Path, Query, State};
+use axum::response::Response;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+use tokio::sync::{broadcast, watch};
+
+/// Longest a single message may wait for a blocked client before the socket is closed.
+pub const SEND_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Most points `?points=` may ask for.
+pub const MAX_CLOUD_POINTS: usize = crate::sensor::hub::CLOUD_MAX_POINTS;
+
+/// The query of `GET /v1/sensors/{name}/stream`.
+#[derive(Debug, Deserialize)]
+pub(super) struct StreamQuery {
+    /// Points of the rotation to add, at most (0: none).
+    #[serde(default)]
+    points: usize,
+}
+
+pub(super) async fn subscribe(
+    State(state): State<AppState>,
+    Path(name): Path<String>,
+    Query(query): Query<StreamQuery>,
+    upgrade: WebSocketUpgrade,
+) -> Result<Response, ApiError> {
+    let sensor = state.sensors.get(&name).cloned().ok_or_else(|| {
+        ApiError::from(PipelineError::NotFound(format!("no sensor named {name:?}")))
+    })?;
+    if query.points > MAX_CLOUD_POINTS {
+        return Err(PipelineError::BadRequest(format!(
+            "points={} is more than {MAX_CLOUD_POINTS}",
+            query.points
+        ))
+        .into());
+    }
+    let shutdown = state.shutdown.clone();
+    Ok(upgrade.on_upgrade(move |socket| relay(socket, sensor, query.points, shutdown)))
+}
+
+/// One message: the frame's fields, how many answers this subscriber skipped before
+/// it, and the cloud when asked for.
+#[derive(Serialize)]
+struct Push<'a> {
+    #[serde(flatten)]
+    frame: &'a SensorFrame,
+    skipped: u64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    cloud: Option<Vec<f32>>,
+}
+
+fn encode(frame: &SensorFrame, skipped: u64, points: usize) -> Utf8Bytes {
+    let cloud = (points > 0).then(|| {
+        let stride = frame.cloud.len().div_ceil(points).max(1);
+        frame
+            .cloud
+            .iter()
+            .step_by(stride)
+            .flat_map(|p| p.map(|v| (v * 100.0).round() / 100.0))
+            .collect()
+    });
+    let push = Push {
+        frame,
+        skipped,
+        cloud,
+    };
+    // A frame of plain numbers and strings always serialises.
+    serde_json::to_string(&push).unwrap_or_default().into()
+}
+
+/// Why the relay stopped.
+enum End {
+    /// The sensor answered its last rotation.
+    SensorStopped,
+    /// The server is shutting down.
+    Shutdown,
+    /// The client went, or its socket failed or stayed blocked.
+    Client,
+}
+
+async fn relay(
+    mut socket: WebSocket,
+    sensor: Arc<SensorState>,
+    points: usize,
+    mut shutdown: watch::Receiver<bool>,
+) {
+    let mut rx = sensor.subscribe();
+    let mut finished = sensor.finished();
+    let mut skipped = 0u64;
+    let mut next = sensor.latest();
+    let end = loop {
+        if let Some(frame) = next.take() {
+            let msg = Message::Text(encode(&frame, skipped, points));
+            skipped = 0;
+            match tokio::time::timeout(SEND_TIMEOUT, socket.send(msg)).await {
+                Ok(Ok(())) => {}
+                _ => break End::Client,
+            }
+        }
+        tokio::select! {
+            biased;
+            r = rx.recv() => match r {
+                Ok(frame) => next = Some(frame),
+                Err(broadcast::error::RecvError::Lagged(n)) => {
+                    skipped += n;
+                    sensor.counters.subscriber_skips.fetch_add(n, Ordering::Relaxed);
+                }
+                Err(broadcast::error::RecvError::Closed) => break End::SensorStopped,
+            },
+            msg = socket.recv() => match msg {
+                // Pings are answered by axum; text, binary and pongs are ignored.
+                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break End::Client,
+                Some(Ok(_)) => {}
+            },
+            _ = shutdown.wait_for(|s| *s) => break End::Shutdown,
+            _ = finished.wait_for(|s| *s) => break End::SensorStopped,
+        }
+    };
+    let reason = match end {
+        End::Client => return,
+        End::SensorStopped => "sensor stopped",
+        End::Shutdown => "server shutting down",
+    };
+    let close = CloseFrame {
+        code: close_code::AWAY,
+        reason: reason.into(),
+    };
+    let _ = tokio::time::timeout(SEND_TIMEOUT, socket.send(Message::Close(Some(close)))).await;
+}
