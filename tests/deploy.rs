@@ -5,6 +5,7 @@
 
 use complex_yolo::metrics::Metrics;
 use complex_yolo::sensor::{SensorCollector, SensorHub};
+use complex_yolo::zone::ZoneConfig;
 use std::collections::BTreeSet;
 use std::path::Path;
 
@@ -36,15 +37,25 @@ struct Rule {
 /// `_count` names, sensor series included.
 fn exported() -> BTreeSet<String> {
     let m = Metrics::new().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let zones = dir.path().join("zones.yaml");
+    std::fs::write(
+        &zones,
+        "zones:\n  - name: z\n    polygon: [[0, 0], [1, 0], [1, 1]]\n    classes: [Car]\n",
+    )
+    .unwrap();
     let hub = SensorHub::new(
         vec!["s=udp://127.0.0.1:1,type=vlp-16".parse().unwrap()],
         &Default::default(),
-        Default::default(),
+        std::sync::Arc::new(ZoneConfig::load(&zones).unwrap()),
     );
+    // One (empty) frame puts the zones in force.
+    hub.sensors()[0].track(&[], std::time::Instant::now());
     m.registry()
         .register(Box::new(SensorCollector::new(hub).unwrap()))
         .unwrap();
     m.set_model_info("m", "1", "cpu", true);
+    m.declare_classes(["Car", "Pedestrian", "Cyclist"]);
     m.render()
         .unwrap()
         .lines()
@@ -147,4 +158,34 @@ fn the_name_scanner_finds_every_series() {
         metric_names("rate(cyolo_a_total[5m]) / cyolo_b{x=\"y\"}"),
         ["cyolo_a_total", "cyolo_b"]
     );
+}
+
+#[test]
+fn dashboard_panels_read_exported_series() {
+    let path = Path::new(RULES)
+        .parent()
+        .and_then(Path::parent)
+        .unwrap()
+        .join("grafana/dashboards/cyolo.json");
+    let dashboard: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let exported = exported();
+    let panels = dashboard["panels"].as_array().unwrap();
+    assert!(panels.len() >= 10);
+    for p in panels {
+        let targets = p["targets"].as_array().unwrap();
+        assert!(!targets.is_empty(), "{}: no query", p["title"]);
+        for t in targets {
+            let expr = t["expr"].as_str().unwrap();
+            let names = metric_names(expr);
+            assert!(!names.is_empty(), "{}: {expr}", p["title"]);
+            for name in names {
+                assert!(
+                    exported.contains(&name),
+                    "panel {}: {name} is not a series the server exports",
+                    p["title"]
+                );
+            }
+        }
+    }
 }

@@ -15,7 +15,9 @@
 //! coordinate never count. For the `N > 0` points of a cell:
 //!
 //! - channel 0, height: `(max z − z_min) / (z_max − z_min)`;
-//! - channel 1, intensity: the maximum reflectance;
+//! - channel 1, intensity: the maximum reflectance, capped at [`MAX_INTENSITY`] (KITTI
+//!   and the sensors give 0..1; a huge reflectance would overflow the network and blank
+//!   the whole frame);
 //! - channel 2, density: `min(1, ln(N + 1) / ln 64)` ([`density`]).
 //!
 //! Empty cells are 0. The maxima start from the empty cell's values (z_min, and
@@ -58,6 +60,8 @@ const BAND_SHIFT: u32 = 11;
 const BAND: usize = 1 << BAND_SHIFT;
 /// Mask of a cell's index within its band.
 const BAND_MASK: u32 = (BAND - 1) as u32;
+/// Largest value of the intensity channel: reflectance above it reads as it.
+pub const MAX_INTENSITY: f32 = 1.0;
 /// Point counts below this have a density below 1 (`ln 64 / ln 64 = 1` at N = 63).
 const DENSITY_TABLE: usize = 64;
 
@@ -453,7 +457,7 @@ impl BevEncoder {
                     let a = std::mem::replace(&mut acc[l], empty);
                     let c = base + l;
                     height[c] = g.height(a.z);
-                    intensity[c] = a.r;
+                    intensity[c] = a.r.min(MAX_INTENSITY);
                     dens[c] = self.density.get(a.n as usize).copied().unwrap_or(1.0);
                 }
             }
@@ -496,7 +500,7 @@ impl BevEncoder {
                 dens[c] = 0.0;
             } else {
                 height[c] = g.height(a.z);
-                intensity[c] = a.r;
+                intensity[c] = a.r.min(MAX_INTENSITY);
                 dens[c] = density(a.n);
             }
         }

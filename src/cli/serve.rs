@@ -41,6 +41,10 @@ pub struct Args {
     /// Largest request body, bytes; larger bodies get 413.
     #[arg(long, env = "CYOLO_BODY_LIMIT", default_value_t = http::DEFAULT_BODY_LIMIT)]
     pub body_limit: usize,
+    /// A frame body that sends no bytes for this many milliseconds is refused (400
+    /// `bad_frame`) and its connection closed (bounds slow or stalled uploads).
+    #[arg(long, env = "CYOLO_BODY_TIMEOUT_MS", default_value_t = http::DEFAULT_BODY_TIMEOUT.as_millis() as u64)]
+    pub body_timeout_ms: u64,
     /// A frame not answered within this many milliseconds gets 504.
     #[arg(long, env = "CYOLO_REQUEST_TIMEOUT_MS", default_value_t = 10_000)]
     pub request_timeout_ms: u64,
@@ -169,6 +173,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.grpc_stream_window == 0 {
         anyhow::bail!("--grpc-stream-window must be at least 1");
     }
+    if args.body_timeout_ms == 0 {
+        anyhow::bail!("--body-timeout-ms must be at least 1");
+    }
     let calib = match &args.calib {
         Some(p) => Some(Calib::load(p).with_context(|| format!("calib {}", p.display()))?),
         None => None,
@@ -200,6 +207,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         http: HttpConfig {
             body_limit: args.body_limit,
+            body_timeout: Duration::from_millis(args.body_timeout_ms),
             calib,
             protect_metrics: args.protect_metrics,
             ..HttpConfig::default()
@@ -233,4 +241,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     tracing::info!("stopped");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        serve: Args,
+    }
+
+    #[test]
+    fn body_timeout_flag() {
+        let a = Cli::try_parse_from(["serve"]).unwrap().serve;
+        assert_eq!(
+            Duration::from_millis(a.body_timeout_ms),
+            http::DEFAULT_BODY_TIMEOUT
+        );
+        let a = Cli::try_parse_from(["serve", "--body-timeout-ms", "250"])
+            .unwrap()
+            .serve;
+        assert_eq!(a.body_timeout_ms, 250);
+    }
 }

@@ -33,15 +33,21 @@ use crate::metrics::Metrics;
 use crate::pipeline::Pipeline;
 use crate::sensor::SensorHub;
 use axum::Router;
+use axum::body::Body;
 use axum::extract::DefaultBodyLimit;
+use axum::http::Request;
 use axum::routing::{get, post};
 use std::future::Future;
 use std::sync::Arc;
+use std::time::Duration;
 use tokio::sync::watch;
+use tower_http::timeout::{RequestBodyTimeoutLayer, TimeoutBody};
 use tower_http::trace::TraceLayer;
 
 /// Default request body limit: 8 MiB (a 120k-point KITTI frame is ~1.9 MB).
 pub const DEFAULT_BODY_LIMIT: usize = 8 << 20;
+/// Default request body read timeout: 10 s without a byte of a frame body.
+pub const DEFAULT_BODY_TIMEOUT: Duration = Duration::from_secs(10);
 /// KITTI `image_2` size used for the 2D boxes of `format=kitti`.
 pub const KITTI_IMAGE_SIZE: (u32, u32) = (1242, 375);
 
@@ -50,6 +56,10 @@ pub const KITTI_IMAGE_SIZE: (u32, u32) = (1242, 375);
 pub struct HttpConfig {
     /// Largest accepted request body, bytes (413 above).
     pub body_limit: usize,
+    /// Longest wait for the next bytes of a frame body (`/v1/detect`, `/v1/render`);
+    /// a body stalled longer is refused (`bad_frame`) and its connection closed. An idle
+    /// timeout: it restarts with every chunk received.
+    pub body_timeout: Duration,
     /// Calibration for `format=kitti`; [`Calib::typical`] when `None`.
     pub calib: Option<Calib>,
     /// `(width, height)` of the camera image for `format=kitti` 2D boxes.
@@ -62,6 +72,7 @@ impl Default for HttpConfig {
     fn default() -> Self {
         HttpConfig {
             body_limit: DEFAULT_BODY_LIMIT,
+            body_timeout: DEFAULT_BODY_TIMEOUT,
             calib: None,
             image_size: KITTI_IMAGE_SIZE,
             protect_metrics: false,
@@ -135,12 +146,17 @@ fn never() -> watch::Receiver<bool> {
     NEVER.get_or_init(|| watch::channel(false).0).subscribe()
 }
 
-/// The router with every route, the body limit, the API key check (when keys are
-/// configured) and request tracing.
+/// The router with every route, the body limit and read timeout, the API key check
+/// (when keys are configured) and request tracing.
 pub fn router(state: AppState) -> Router {
     let limit = state.config.body_limit;
-    let detect = post(routes::detect).layer(DefaultBodyLimit::max(limit));
-    let render = post(routes::render).layer(DefaultBodyLimit::max(limit));
+    // The frame routes read a body: bound both its size and the wait for its bytes.
+    let frame_body = tower::ServiceBuilder::new()
+        .layer(DefaultBodyLimit::max(limit))
+        .layer(RequestBodyTimeoutLayer::new(state.config.body_timeout))
+        .map_request(|r: Request<TimeoutBody<Body>>| r.map(Body::new));
+    let detect = post(routes::detect).layer(frame_body.clone());
+    let render = post(routes::render).layer(frame_body);
     let router = Router::new()
         .route("/v1/detect", detect.clone())
         .route("/detect", detect)

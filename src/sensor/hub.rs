@@ -484,4 +484,79 @@ mod tests {
         assert_eq!(s.next_frame().await.map(|f| f.sequence), Some(8));
         assert!(s.next_frame().await.is_none());
     }
+
+    fn answer(sequence: u64) -> SensorFrame {
+        SensorFrame {
+            version: SENSOR_FRAME_VERSION,
+            sensor: "s".into(),
+            sequence,
+            received_unix_ms: 0,
+            points: 0,
+            points_in_region: 0,
+            packets: 1,
+            gaps: 0,
+            detections: Vec::new(),
+            tracks: Vec::new(),
+            ended: Vec::new(),
+            zones: Vec::new(),
+            zone_events: Vec::new(),
+            timings_ms: crate::pipeline::Timings::default().ms(),
+            cloud: cloud_subset(&[], 0),
+        }
+    }
+
+    #[tokio::test]
+    async fn a_subscriber_that_does_not_read_skips_and_never_blocks_publishing() {
+        let s = SensorState::new(spec());
+        let mut slow = s.subscribe();
+        let mut fast = s.subscribe();
+        for k in 0..40 {
+            s.publish(answer(k));
+            assert_eq!(fast.recv().await.unwrap().sequence, k);
+        }
+        assert_eq!(s.status().subscribers, 2);
+        // The slow one lost the oldest answers and then reads the newest backlog in order.
+        match slow.recv().await {
+            Err(broadcast::error::RecvError::Lagged(n)) => {
+                assert_eq!(n, 40 - SUBSCRIBER_BACKLOG as u64)
+            }
+            other => panic!("expected a lag, got {other:?}"),
+        }
+        let rest: Vec<u64> =
+            std::iter::from_fn(|| slow.try_recv().ok().map(|f| f.sequence)).collect();
+        assert_eq!(
+            rest,
+            (40 - SUBSCRIBER_BACKLOG as u64..40).collect::<Vec<_>>()
+        );
+        assert_eq!(s.latest().unwrap().sequence, 39);
+        // The stream's end is announced once the detect side finishes.
+        let mut finished = s.finished();
+        assert!(!*finished.borrow());
+        s.finish();
+        finished.changed().await.unwrap();
+        assert!(*finished.borrow());
+    }
+
+    #[test]
+    fn the_cloud_keeps_at_most_its_limit_evenly() {
+        let points: Vec<Point> = (0..1000)
+            .map(|i| Point {
+                x: i as f32,
+                y: 0.0,
+                z: 0.0,
+                r: 0.0,
+            })
+            .collect();
+        let c = cloud_subset(&points, 300);
+        assert!(c.len() <= 300 && c.len() >= 250, "{}", c.len());
+        assert_eq!(c[1][0] - c[0][0], 4.0);
+        assert_eq!(cloud_subset(&points, 5000).len(), 1000);
+        assert!(cloud_subset(&points, 0).is_empty());
+        let json = serde_json::to_value(answer(3)).unwrap();
+        assert_eq!(json["version"], 1);
+        assert!(
+            json.get("cloud").is_none(),
+            "only subscribers that ask get points"
+        );
+    }
 }

@@ -82,11 +82,19 @@ struct ZoneState {
 }
 
 impl ZoneState {
+    /// A zone that has seen nothing; the classes it names start at 0 (so their series
+    /// exist before the first event).
     fn new(zone: Zone) -> Self {
+        let counts = zone
+            .classes
+            .iter()
+            .flatten()
+            .map(|c| (c.clone(), ZoneCounts::default()))
+            .collect();
         ZoneState {
             zone,
             inside: HashMap::new(),
-            counts: BTreeMap::new(),
+            counts,
         }
     }
 

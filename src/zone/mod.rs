@@ -353,4 +353,33 @@ mod tests {
         assert_eq!(crossing(line, [8.0, 0.0], [9.0, 0.0]), None);
         assert_eq!(crossing(line, [9.0, -1.0], [9.0, 1.0]), None);
     }
+
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn any_text_is_parsed_or_refused_never_a_panic(text in "\\PC{0,200}") {
+            let _ = parse(&text);
+            let _ = parse(&format!("zones:\n  - name: a\n    polygon: {text}\n"));
+        }
+
+        #[test]
+        fn geometry_takes_any_floats(
+            v in proptest::collection::vec(any::<f32>(), 10),
+        ) {
+            let p = [[v[0], v[1]], [v[2], v[3]], [v[4], v[5]]];
+            let _ = contains(&p, [v[6], v[7]]);
+            let _ = crossing([p[0], p[1]], [v[6], v[7]], [v[8], v[9]]);
+        }
+
+        #[test]
+        fn a_crossing_is_undone_by_going_back(
+            (x0, y0, x1, y1) in (-50f32..50.0, -50f32..50.0, -50f32..50.0, -50f32..50.0),
+        ) {
+            let line = [[10.0, -20.0], [10.0, 20.0]];
+            let there = crossing(line, [x0, y0], [x1, y1]);
+            let back = crossing(line, [x1, y1], [x0, y0]);
+            prop_assert_eq!(there.map(|d| !d), back);
+        }
+    }
 }
