@@ -6,7 +6,7 @@
 mod common;
 
 use axum::body::Body;
-use common::{Server, Setup, client, frame};
+use common::{Server, Setup, client, expect_error, frame, json, metrics_text};
 use complex_yolo::auth::{KeySet, hash_key};
 use complex_yolo::engine::WorkerBackend;
 use complex_yolo::engine::fake::{self, FakeBackend};
@@ -50,11 +50,6 @@ fn setup(keys: Arc<KeySet>, protect_metrics: bool) -> Setup {
     }
 }
 
-async fn json(r: reqwest::Response) -> Value {
-    let text = r.text().await.unwrap();
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
-}
-
 /// Checks a refusal: status, the JSON error body of `kind`, and the challenge on 401.
 async fn refused(r: reqwest::Response, status: u16, kind: &str) {
     assert_eq!(r.status().as_u16(), status, "{}", r.url());
@@ -72,9 +67,7 @@ async fn refused(r: reqwest::Response, status: u16, kind: &str) {
     } else {
         assert_eq!(challenge, None);
     }
-    let v = json(r).await;
-    assert_eq!(v["kind"], kind, "{v}");
-    assert!(v["error"].as_str().is_some_and(|e| !e.is_empty()), "{v}");
+    expect_error(r, status, kind).await;
 }
 
 /// The value of the series `cyolo_auth_requests_total{client, outcome, transport}`.
@@ -119,14 +112,7 @@ async fn http_requests_need_a_key_of_the_right_role() {
         let r = c.get(s.url(path)).send().await.unwrap();
         assert_eq!(r.status(), 200, "{path}");
     }
-    let m = c
-        .get(s.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = metrics_text(&c, &s).await;
     // Every configured client's series exist at zero from the start.
     for t in ["http", "grpc"] {
         for client in ["ingest", "ops"] {
@@ -279,14 +265,7 @@ async fn http_requests_need_a_key_of_the_right_role() {
     assert_eq!(r.status(), 200);
 
     // Every checked request was counted once, under its client.
-    let m = c
-        .get(s.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = metrics_text(&c, &s).await;
     // detect ×2, render, model, sensors, openapi, /nope, ?key= sensors, WebSocket.
     assert_eq!(auth_count(&m, "ingest", "http", "ok"), Some(9), "{m}");
     assert_eq!(auth_count(&m, "ingest", "http", "forbidden"), Some(1));

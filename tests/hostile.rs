@@ -14,7 +14,7 @@
 
 mod common;
 
-use common::{Server, Setup, client, frame, post_frame};
+use common::{Server, Setup, client, frame, json, post_frame};
 use complex_yolo::grpc::{GrpcConfig, pb};
 use complex_yolo::http::HttpConfig;
 use complex_yolo::metrics::Metrics;
@@ -55,19 +55,10 @@ fn cycled(n: usize) -> Vec<u8> {
     frame(1).into_iter().cycle().take(n * 16).collect()
 }
 
-async fn json(r: reqwest::Response) -> Value {
-    let text = r.text().await.unwrap();
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
-}
-
 /// Asserts a JSON error answer of `status` and `kind`; returns its message.
 async fn expect_error(r: reqwest::Response, status: u16, kind: &str) -> String {
-    assert_eq!(r.status().as_u16(), status, "status");
-    let v = json(r).await;
-    assert_eq!(v["kind"], kind, "{v}");
-    let msg = v["error"].as_str().unwrap_or_default().to_string();
-    assert!(!msg.is_empty(), "{v}");
-    msg
+    let v = common::expect_error(r, status, kind).await;
+    v["error"].as_str().unwrap_or_default().to_string()
 }
 
 /// A 200 detection answer as JSON, checked for sane numbers.

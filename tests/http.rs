@@ -3,28 +3,12 @@
 
 mod common;
 
-use common::{Server, Setup, client, frame, post_frame};
+use common::{Server, Setup, client, expect_error, frame, json, metrics_text, post_frame};
 use complex_yolo::engine::{EngineConfig, EngineError, OnnxModel};
 use complex_yolo::http::HttpConfig;
 use complex_yolo::model::MetaError;
 use complex_yolo::pipeline::PipelineConfig;
-use serde_json::Value;
 use std::time::Duration;
-
-async fn json(r: reqwest::Response) -> Value {
-    let text = r.text().await.unwrap();
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
-}
-
-async fn expect_error(r: reqwest::Response, status: u16, kind: &str) -> Value {
-    assert_eq!(r.status().as_u16(), status, "status");
-    let ct = r.headers()["content-type"].to_str().unwrap().to_string();
-    assert!(ct.starts_with("application/json"), "{ct}");
-    let v = json(r).await;
-    assert_eq!(v["kind"], kind, "{v}");
-    assert!(v["error"].as_str().is_some_and(|e| !e.is_empty()), "{v}");
-    v
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn detect_answers_a_real_frame() {
@@ -352,14 +336,7 @@ async fn a_full_queue_is_503_with_retry_after_and_the_rest_is_answered() {
     );
     assert!(ok >= 1, "some frames must be answered");
     assert_eq!(ok + full, 16);
-    let m = c
-        .get(s.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = metrics_text(&c, &s).await;
     assert!(
         m.contains(&format!("cyolo_errors_total{{kind=\"queue_full\"}} {full}")),
         "{m}"
@@ -439,14 +416,7 @@ async fn info_routes_describe_the_service() {
         assert_eq!(post_frame(&c, &s, "", b).await.status(), 200);
     }
     assert_eq!(post_frame(&c, &s, "", vec![0; 3]).await.status(), 400);
-    let m = c
-        .get(s.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = metrics_text(&c, &s).await;
     for want in [
         "cyolo_frames_total{outcome=\"ok\",transport=\"http\"} 2".to_string(),
         "cyolo_frames_total{outcome=\"bad_frame\",transport=\"http\"} 1".to_string(),

@@ -5,8 +5,8 @@
 
 mod common;
 
-use common::client;
 use common::live::{capture, server_with_sensor, settle};
+use common::{client, metrics_text};
 use complex_yolo::sensor::SensorState;
 use complex_yolo::sensor::replay::Replay;
 use complex_yolo::velodyne::{
@@ -130,14 +130,7 @@ async fn a_replayed_capture_is_detected_rotation_by_rotation() {
         .unwrap();
     assert_eq!(missing.status(), 404);
 
-    let metrics = c
-        .get(server.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = metrics_text(&c, &server).await;
     let line = format!(
         "cyolo_frames_total{{outcome=\"ok\",transport=\"udp\"}} {}",
         status.detected

@@ -249,14 +249,7 @@ async fn zones_are_counted_and_reloaded_without_a_restart() {
     let v = next_json(&mut viewer).await.unwrap();
     assert_eq!(v["zones"][0]["kind"], "polygon");
     assert_eq!(v["zones"][1]["vertices"][1][0], 20.0);
-    let metrics = common::client()
-        .get(server.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = common::metrics_text(&common::client(), &server).await;
     let line = format!(
         "cyolo_zone_occupancy{{class=\"Car\",sensor=\"pole\",zone=\"region\"}} {occupancy}"
     );

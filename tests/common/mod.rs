@@ -184,3 +184,32 @@ pub async fn post_frame(
         .await
         .expect("request sent")
 }
+
+/// The body of `r` as JSON (panics with the text when it is not).
+pub async fn json(r: reqwest::Response) -> serde_json::Value {
+    let text = r.text().await.unwrap();
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
+}
+
+/// Asserts a JSON error answer (`{"error": "...", "kind": "..."}`) of `status` and
+/// `kind`; returns the body.
+pub async fn expect_error(r: reqwest::Response, status: u16, kind: &str) -> serde_json::Value {
+    assert_eq!(r.status().as_u16(), status, "status of {}", r.url());
+    let ct = r.headers()["content-type"].to_str().unwrap().to_string();
+    assert!(ct.starts_with("application/json"), "{ct}");
+    let v = json(r).await;
+    assert_eq!(v["kind"], kind, "{v}");
+    assert!(v["error"].as_str().is_some_and(|e| !e.is_empty()), "{v}");
+    v
+}
+
+/// The server's `/metrics` text.
+pub async fn metrics_text(c: &reqwest::Client, s: &Server) -> String {
+    c.get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap()
+}
