@@ -4,13 +4,13 @@
 
 use super::pb;
 use super::service::{detection, timings, track_end, tracked};
+use crate::sensor::hub::Next;
 use crate::sensor::{SensorFrame, SensorState};
 use crate::zone::{ZoneEvent, ZoneEventKind, ZoneStatus};
 use futures_util::Stream;
 use std::pin::Pin;
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
-use tokio::sync::{broadcast, watch};
+use tokio::sync::watch;
 use tonic::Status;
 
 /// The stream `Subscribe` answers.
@@ -18,48 +18,16 @@ pub type FrameStream = Pin<Box<dyn Stream<Item = Result<pb::SensorFrame, Status>
 
 /// `sensor`'s answers from the next one on, until the sensor stops or `stop` turns true.
 pub fn frames(sensor: Arc<SensorState>, stop: watch::Receiver<bool>) -> FrameStream {
-    let state = Relay {
-        rx: sensor.subscribe(),
-        finished: sensor.finished(),
-        stop,
-        sensor,
-    };
-    Box::pin(futures_util::stream::unfold(state, |mut s| async move {
-        let frame = s.next().await?;
-        Some((Ok(frame), s))
-    }))
-}
-
-struct Relay {
-    rx: broadcast::Receiver<Arc<SensorFrame>>,
-    finished: watch::Receiver<bool>,
-    stop: watch::Receiver<bool>,
-    sensor: Arc<SensorState>,
-}
-
-impl Relay {
-    /// The next answer to send, `None` at the end.
-    async fn next(&mut self) -> Option<pb::SensorFrame> {
-        let mut skipped = 0u64;
-        loop {
-            tokio::select! {
-                biased;
-                r = self.rx.recv() => match r {
-                    Ok(frame) => return Some(message(&frame, skipped)),
-                    Err(broadcast::error::RecvError::Lagged(n)) => {
-                        skipped += n;
-                        self.sensor
-                            .counters
-                            .subscriber_skips
-                            .fetch_add(n, Ordering::Relaxed);
-                    }
-                    Err(broadcast::error::RecvError::Closed) => return None,
-                },
-                _ = self.stop.wait_for(|s| *s) => return None,
-                _ = self.finished.wait_for(|s| *s) => return None,
+    let state = (sensor.subscription(), stop);
+    Box::pin(futures_util::stream::unfold(
+        state,
+        |(mut sub, mut stop)| async move {
+            match sub.next(&mut stop).await {
+                Next::Frame(frame, skipped) => Some((Ok(message(&frame, skipped)), (sub, stop))),
+                Next::SensorStopped | Next::Stopped => None,
             }
-        }
-    }
+        },
+    ))
 }
 
 /// A sensor frame as its protobuf message.

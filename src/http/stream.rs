@@ -13,15 +13,15 @@
 use super::AppState;
 use super::error::ApiError;
 use crate::pipeline::PipelineError;
+use crate::sensor::hub::Next;
 use crate::sensor::{SensorFrame, SensorState};
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade, close_code};
 use axum::extract::{Path, Query, State};
 use axum::response::Response;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
 use std::time::Duration;
-use tokio::sync::{broadcast, watch};
+use tokio::sync::watch;
 
 /// Longest a single message may wait for a blocked client before the socket is closed.
 pub const SEND_TIMEOUT: Duration = Duration::from_secs(5);
@@ -103,14 +103,11 @@ async fn relay(
     points: usize,
     mut shutdown: watch::Receiver<bool>,
 ) {
-    let mut rx = sensor.subscribe();
-    let mut finished = sensor.finished();
-    let mut skipped = 0u64;
-    let mut next = sensor.latest();
+    let mut sub = sensor.subscription();
+    let mut next = sensor.latest().map(|f| (f, 0));
     let end = loop {
-        if let Some(frame) = next.take() {
+        if let Some((frame, skipped)) = next.take() {
             let msg = Message::Text(encode(&frame, skipped, points));
-            skipped = 0;
             match tokio::time::timeout(SEND_TIMEOUT, socket.send(msg)).await {
                 Ok(Ok(())) => {}
                 _ => break End::Client,
@@ -118,21 +115,16 @@ async fn relay(
         }
         tokio::select! {
             biased;
-            r = rx.recv() => match r {
-                Ok(frame) => next = Some(frame),
-                Err(broadcast::error::RecvError::Lagged(n)) => {
-                    skipped += n;
-                    sensor.counters.subscriber_skips.fetch_add(n, Ordering::Relaxed);
-                }
-                Err(broadcast::error::RecvError::Closed) => break End::SensorStopped,
+            n = sub.next(&mut shutdown) => match n {
+                Next::Frame(frame, skipped) => next = Some((frame, skipped)),
+                Next::SensorStopped => break End::SensorStopped,
+                Next::Stopped => break End::Shutdown,
             },
             msg = socket.recv() => match msg {
                 // Pings are answered by axum; text, binary and pongs are ignored.
                 Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break End::Client,
                 Some(Ok(_)) => {}
             },
-            _ = shutdown.wait_for(|s| *s) => break End::Shutdown,
-            _ = finished.wait_for(|s| *s) => break End::SensorStopped,
         }
     };
     let reason = match end {

@@ -287,9 +287,9 @@ impl SensorState {
         lock(&self.zones).statuses()
     }
 
-    /// The settings of the sensor's tracker.
-    pub fn tracker_config(&self) -> TrackerConfig {
-        lock(&self.tracker).config().clone()
+    /// The tracker's low score: detections from it may extend a track.
+    pub fn track_low_score(&self) -> f32 {
+        lock(&self.tracker).config().low_score
     }
 
     /// The detect side answered its last rotation: subscribers end their streams.
@@ -321,6 +321,17 @@ impl SensorState {
         self.updates.subscribe()
     }
 
+    /// One subscriber's stream of this sensor's answers from now on (see
+    /// [`Subscription`]).
+    pub fn subscription(self: &Arc<Self>) -> Subscription {
+        Subscription {
+            rx: self.subscribe(),
+            finished: self.finished(),
+            sensor: self.clone(),
+            skipped: 0,
+        }
+    }
+
     /// Rotations assembled per second over the last few seconds.
     pub fn frames_per_second(&self) -> f64 {
         lock(&self.fps).rate(Instant::now())
@@ -350,6 +361,53 @@ impl SensorState {
             last_detections: latest.as_ref().map(|f| f.detections.len()),
             last_tracks: latest.as_ref().map(|f| f.tracks.len()),
             subscribers: self.updates.receiver_count(),
+        }
+    }
+}
+
+/// What a [`Subscription`] yields next.
+#[derive(Debug)]
+pub enum Next {
+    /// An answer, and how many this subscriber skipped before it (it read too slowly).
+    Frame(Arc<SensorFrame>, u64),
+    /// The sensor answered its last rotation.
+    SensorStopped,
+    /// The stop signal turned true.
+    Stopped,
+}
+
+/// One subscriber (WebSocket, gRPC `Subscribe`) of a sensor's answers: it reads the
+/// sensor's broadcast on its own, and one that falls behind skips the oldest answers
+/// (counted in [`SensorCounters::subscriber_skips`]) instead of holding the sensor back.
+#[derive(Debug)]
+pub struct Subscription {
+    rx: broadcast::Receiver<Arc<SensorFrame>>,
+    finished: watch::Receiver<bool>,
+    sensor: Arc<SensorState>,
+    skipped: u64,
+}
+
+impl Subscription {
+    /// The next answer, or why there is none. Cancel-safe: a call dropped before it
+    /// returns loses nothing (skips stay counted for the next answer).
+    pub async fn next(&mut self, stop: &mut watch::Receiver<bool>) -> Next {
+        loop {
+            tokio::select! {
+                biased;
+                r = self.rx.recv() => match r {
+                    Ok(frame) => return Next::Frame(frame, std::mem::take(&mut self.skipped)),
+                    Err(broadcast::error::RecvError::Lagged(n)) => {
+                        self.skipped += n;
+                        self.sensor
+                            .counters
+                            .subscriber_skips
+                            .fetch_add(n, Ordering::Relaxed);
+                    }
+                    Err(broadcast::error::RecvError::Closed) => return Next::SensorStopped,
+                },
+                _ = stop.wait_for(|s| *s) => return Next::Stopped,
+                _ = self.finished.wait_for(|s| *s) => return Next::SensorStopped,
+            }
         }
     }
 }

@@ -282,7 +282,7 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
         // detections are the ones at the model's default score.
         let report = pipeline.meta().defaults.score;
         let opts = DetectOptions {
-            score: Some(state.tracker_config().low_score.min(report)),
+            score: Some(state.track_low_score().min(report)),
             nms_iou: None,
         };
         match pipeline.detect(points, opts, Transport::Udp, arrived).await {
