@@ -14,7 +14,7 @@ use complex_yolo::detector::Detector;
 use complex_yolo::engine::{Device, EngineConfig};
 use complex_yolo::eval::{self, DontCarePolicy, EvalConfig, Fov, RunInfo};
 use complex_yolo::kitti::Dataset;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Arguments of `cyolo eval`.
 #[derive(clap::Args, Debug)]
@@ -62,10 +62,10 @@ pub struct Args {
     /// Camera field of view: `camera` counts only ground truth and detections whose
     /// centre lies inside the horizontal extent of the left camera's image (about ±40°
     /// around ahead; KITTI labels nothing outside it, so there a detection is neither hit
-    /// nor miss), `all` every direction, `auto` (default) `camera` unless the dataset root
-    /// holds a `synth.json` (simulator output, labelled all round). Needs the frames'
-    /// calib/ files; eval.md's header line states the choice.
-    #[arg(long, env = "CYOLO_EVAL_FOV", value_enum, default_value_t = FovChoice::Auto)]
+    /// nor miss; `cyolo synth` labels by the same rule), the default; `all` every
+    /// direction, for data labelled all round. Needs the frames' calib/ files; eval.md's
+    /// header line states the choice.
+    #[arg(long, env = "CYOLO_EVAL_FOV", value_enum, default_value_t = FovChoice::Camera)]
     pub fov: FovChoice,
     /// Classes to evaluate, comma separated.
     #[arg(
@@ -105,29 +105,21 @@ pub enum RegionChoice {
 /// Whether `cyolo eval` limits the objects to the camera's field of view.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FovChoice {
-    /// `camera` for real data, `all` for simulator output (a `synth.json` at the root).
-    Auto,
     /// Only objects inside the camera image's horizontal extent.
     Camera,
     /// Every direction.
     All,
 }
 
-impl FovChoice {
-    /// The filter for the dataset at `root` (as given) opened as `ds`.
-    pub fn resolve(self, root: &Path, ds: &Dataset) -> Fov {
-        match self {
+impl From<FovChoice> for Fov {
+    fn from(choice: FovChoice) -> Fov {
+        match choice {
             FovChoice::Camera => Fov::Camera,
             FovChoice::All => Fov::All,
-            FovChoice::Auto => {
-                let synth = [root, ds.root.as_path()]
-                    .iter()
-                    .any(|r| r.join("synth.json").is_file());
-                if synth { Fov::All } else { Fov::Camera }
-            }
         }
     }
 }
+
 /// Runs `cyolo eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut ds = Dataset::open(&args.data, args.split.as_deref())
@@ -145,7 +137,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         score_threshold: args.score_threshold.unwrap_or(0.5),
         region: None,
-        fov: args.fov.resolve(&args.data, &ds),
+        fov: args.fov.into(),
     };
     let (frames, run) = if let Some(model) = &args.model {
         let engine = EngineConfig {
@@ -245,21 +237,4 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!("\n{}", eval::tables::summary(&report));
     eprintln!("wrote {} files to {}", written.len(), args.out.display());
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn auto_fov_is_camera_unless_the_root_is_simulator_output() {
-        let dir = tempfile::tempdir().unwrap();
-        std::fs::create_dir(dir.path().join("velodyne")).unwrap();
-        let ds = Dataset::open(dir.path(), None).unwrap();
-        assert_eq!(FovChoice::Auto.resolve(dir.path(), &ds), Fov::Camera);
-        assert_eq!(FovChoice::All.resolve(dir.path(), &ds), Fov::All);
-        std::fs::write(dir.path().join("synth.json"), "{}").unwrap();
-        assert_eq!(FovChoice::Auto.resolve(dir.path(), &ds), Fov::All);
-        assert_eq!(FovChoice::Camera.resolve(dir.path(), &ds), Fov::Camera);
-    }
 }

@@ -10,10 +10,10 @@ pub struct Args {
     /// KITTI-format dataset root (holding `training/{velodyne,label_2,calib}` and `ImageSets/`).
     #[arg(long, env = "CYOLO_TRAIN_DATA")]
     pub data: Option<PathBuf>,
-    /// A data source, repeatable: `PATH[,split=S][,val=S][,weight=W][,fov=auto|camera|all]`
+    /// A data source, repeatable: `PATH[,split=S][,val=S][,weight=W][,fov=camera|all]`
     /// (splits are `ImageSets/<S>.txt` or a path to an ids file; `val=-`: not validated;
-    /// `fov=camera`: labelled only in the camera's view, the default for anything that
-    /// is not `cyolo synth` output). Replaces `--data`. In the env var, separate sources
+    /// `fov=camera`, the default: labelled only in the camera's view, as real KITTI frames
+    /// and `cyolo synth` output are; `fov=all` for data labelled all round). Replaces `--data`. In the env var, separate sources
     /// with `;`.
     #[arg(
         long = "source",

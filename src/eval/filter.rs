@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Fov {
-    /// Every direction counts (the devkit; right for simulator output, labelled all round).
+    /// Every direction counts (the devkit; right for data labelled all round).
     #[default]
     All,
     /// Only objects whose centre lies inside the camera image's horizontal extent

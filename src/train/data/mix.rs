@@ -34,12 +34,12 @@ pub struct SourceConfig {
     #[config(default = 1.0)]
     pub weight: f64,
     /// Where its labels are valid.
-    #[config(default = "FovMode::Auto")]
+    #[config(default = "FovMode::Camera")]
     pub fov: FovMode,
 }
 
 impl SourceConfig {
-    /// Parses `PATH[,split=S][,val=S][,weight=W][,fov=auto|camera|all]`.
+    /// Parses `PATH[,split=S][,val=S][,weight=W][,fov=camera|all]`.
     pub fn parse(text: &str) -> Result<SourceConfig, String> {
         let mut parts = text.split(',');
         let path = parts.next().unwrap_or_default().trim();
@@ -64,7 +64,7 @@ impl SourceConfig {
                 }
                 "fov" => {
                     cfg.fov = FovMode::parse(v.trim())
-                        .ok_or_else(|| format!("fov {v:?}: expected auto, camera or all"))?
+                        .ok_or_else(|| format!("fov {v:?}: expected camera or all"))?
                 }
                 other => {
                     return Err(format!(

@@ -127,38 +127,22 @@ impl Sample {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum FovMode {
-    /// `camera` for real data, `all` for simulator output (a `synth.json` at the root).
-    Auto,
-    /// Only inside the left camera's field of view (KITTI's labelling rule).
+    /// Only inside the left camera's field of view: KITTI's labelling rule, which real
+    /// frames and the simulator's output (`synth::writer`) both follow. Run states written
+    /// before `auto` was dropped read `auto` as this.
+    #[serde(alias = "auto")]
     Camera,
     /// Everywhere (simulator output, fully labelled recordings).
     All,
 }
 
 impl FovMode {
-    /// Parses `auto`, `camera` or `all`.
+    /// Parses `camera` or `all`.
     pub fn parse(text: &str) -> Option<FovMode> {
         match text {
-            "auto" => Some(FovMode::Auto),
             "camera" => Some(FovMode::Camera),
             "all" => Some(FovMode::All),
             _ => None,
-        }
-    }
-
-    /// `Auto` resolved for the dataset at `root`: simulator output (a `synth.json` in
-    /// `root` or its parent) is labelled everywhere, anything else only in the camera's view.
-    pub fn resolve(self, root: &Path) -> FovMode {
-        match self {
-            FovMode::Auto => {
-                let synth = [root.join("synth.json"), root.join("../synth.json")];
-                if synth.iter().any(|p| p.is_file()) {
-                    FovMode::All
-                } else {
-                    FovMode::Camera
-                }
-            }
-            other => other,
         }
     }
 }
@@ -186,9 +170,9 @@ pub struct FrameSource {
 impl FrameSource {
     /// Opens split `split` (`ImageSets/<split>.txt` or a path to an ids file; `None` =
     /// every velodyne frame) of the KITTI-format directory `root` (the one holding
-    /// `training/`, or `training/` itself), with [`FovMode::Auto`].
+    /// `training/`, or `training/` itself), with [`FovMode::Camera`].
     pub fn open(root: &Path, split: Option<&str>, meta: &ModelMeta) -> Result<Self, DataError> {
-        Self::open_with(root, split, meta, FovMode::Auto)
+        Self::open_with(root, split, meta, FovMode::Camera)
     }
 
     /// As [`Self::open`], with the labels valid where `fov` says.
@@ -210,7 +194,6 @@ impl FrameSource {
                 split: split.map(str::to_string),
             });
         }
-        let fov = fov.resolve(root);
         Ok(Self {
             dataset,
             meta: meta.clone(),

@@ -354,7 +354,7 @@ fn source_specs_parse_and_refuse_nonsense() {
     let d = mix::SourceConfig::parse("data/synth").unwrap();
     assert_eq!(
         (d.train(), d.val(), d.fov),
-        (Some(Some("train")), Some("val"), FovMode::Auto)
+        (Some(Some("train")), Some("val"), FovMode::Camera)
     );
     for bad in [
         "",
@@ -362,6 +362,7 @@ fn source_specs_parse_and_refuse_nonsense() {
         "x,weight=-1",
         "x,weight=abc",
         "x,fov=left",
+        "x,fov=auto",
         "x,colour=red",
         "x,split",
     ] {
