@@ -28,6 +28,7 @@
 //! | 5 | [`zone`] | counting zones over tracks: polygons and lines, events, counts, hot-reloaded file |
 //! | 6 | [`metrics`] | Prometheus registry |
 //! | 6 | [`sensor`] | live sensors: UDP packets → rotations → pose → the pipeline, newest first; pcap replay |
+//! | 6 | [`reload`] | hot model reload: load, check, warm up, swap with no frame failing |
 //! | 6 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the thesis's tables, PR curves |
 //! | 7 | [`http`] | axum REST API |
 //! | 7 | [`grpc`] | tonic gRPC API: unary, bidirectional stream, health, reflection |
@@ -61,6 +62,7 @@ pub mod zone;
 
 pub mod eval;
 pub mod metrics;
+pub mod reload;
 pub mod sensor;
 
 pub mod grpc;

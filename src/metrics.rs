@@ -16,7 +16,9 @@
 //! | `cyolo_grpc_streams` | gauge | open gRPC `DetectStream` calls |
 //! | `cyolo_frames_per_second` | gauge | answered frames over the last [`FPS_WINDOW`] |
 //! | `cyolo_batch_size` | histogram | |
-//! | `cyolo_model_info` | gauge (= 1) | `name`, `version`, `device`, `trained` |
+//! | `cyolo_model_info` | gauge (= 1) | `name`, `version`, `device`, `trained` (the model in service) |
+//! | `cyolo_model_reloads_total` | counter | `outcome` (`ok`, `refused`) |
+//! | `cyolo_model_loaded_timestamp_seconds` | gauge | when the model in service was put in |
 //! | `cyolo_auth_requests_total` | counter | `client` (`-`: no or unknown key), `transport`, `outcome` (`ok`, `unauthorized`, `forbidden`); only with API keys |
 
 use crate::auth::{Client, Denial, KeySet, UNKNOWN_CLIENT};
@@ -65,6 +67,8 @@ pub struct Metrics {
     fps: Gauge,
     batch: Histogram,
     model_info: IntGaugeVec,
+    reloads: IntCounterVec,
+    loaded_at: Gauge,
     auth: IntCounterVec,
     answered: Mutex<VecDeque<Instant>>,
     started: Instant,
@@ -136,6 +140,22 @@ impl Metrics {
             Opts::new(name("model_info"), "The served model (value is always 1)."),
             &["name", "version", "device", "trained"],
         )?;
+        let reloads = IntCounterVec::new(
+            Opts::new(
+                name("model_reloads_total"),
+                "Model reloads (POST /v1/admin/reload, SIGHUP), by outcome.",
+            ),
+            &["outcome"],
+        )?;
+        let loaded_at = Gauge::new(
+            name("model_loaded_timestamp_seconds"),
+            "Unix time at which the model in service was put in service.",
+        )?;
+        for outcome in ["ok", "refused"] {
+            reloads.with_label_values(&[outcome]);
+        }
+        registry.register(Box::new(reloads.clone()))?;
+        registry.register(Box::new(loaded_at.clone()))?;
         let auth = IntCounterVec::new(
             Opts::new(
                 name("auth_requests_total"),
@@ -185,6 +205,8 @@ impl Metrics {
             fps,
             batch,
             model_info,
+            reloads,
+            loaded_at,
             auth,
             answered: Mutex::new(VecDeque::new()),
             started: Instant::now(),
@@ -231,8 +253,19 @@ impl Metrics {
             .inc();
     }
 
-    /// Sets `cyolo_model_info{name,version,device,trained} = 1`.
+    /// Counts one model reload, put in service (`true`) or refused.
+    pub fn record_reload(&self, ok: bool) {
+        let outcome = if ok { "ok" } else { "refused" };
+        self.reloads.with_label_values(&[outcome]).inc();
+    }
+
+    /// Sets `cyolo_model_info{name,version,device,trained} = 1` (the only series) and
+    /// `cyolo_model_loaded_timestamp_seconds` to now.
     pub fn set_model_info(&self, name: &str, version: &str, device: &str, trained: bool) {
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default();
+        self.loaded_at.set(now.as_secs_f64());
         self.model_info.reset();
         self.model_info
             .with_label_values(&[

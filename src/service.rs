@@ -9,6 +9,7 @@ use crate::grpc::{self, GrpcConfig, GrpcError};
 use crate::http::{self, AppState, HttpConfig};
 use crate::metrics::{Metrics, MetricsError};
 use crate::pipeline::{Pipeline, PipelineConfig};
+use crate::reload::{ReloadError, ReloadReport, Reloader};
 use crate::sensor::{IngestError, RunningSensors, SensorCollector, SensorHub, SensorSpec};
 use crate::track::TrackerConfig;
 use crate::zone::{ZoneConfig, ZoneError};
@@ -72,7 +73,6 @@ pub enum ServiceError {
 /// The running stack (engine started, servers not yet listening).
 #[derive(Debug, Clone)]
 pub struct Service {
-    engine: Arc<Engine>,
     pipeline: Arc<Pipeline>,
     metrics: Arc<Metrics>,
     state: AppState,
@@ -81,6 +81,7 @@ pub struct Service {
     tracker: TrackerConfig,
     zones: Arc<ZoneConfig>,
     auth: Option<Arc<KeySet>>,
+    reloader: Arc<Reloader>,
 }
 
 impl Service {
@@ -92,25 +93,39 @@ impl Service {
         let backends = (0..n)
             .map(|_| OnnxModel::load(model, &config.engine).map(|m| Box::new(m) as WorkerBackend))
             .collect::<Result<Vec<_>, _>>()?;
-        Service::from_backends(backends, config)
+        Service::assemble(backends, config, Some(model.to_path_buf()))
     }
 
     /// Assembles the stack over `backends`, one worker each (the deterministic fake in
-    /// fast tests).
+    /// fast tests); such a service has no model file and refuses reloads.
     pub fn from_backends(
         backends: Vec<WorkerBackend>,
         config: ServiceConfig,
+    ) -> Result<Service, ServiceError> {
+        Service::assemble(backends, config, None)
+    }
+
+    fn assemble(
+        backends: Vec<WorkerBackend>,
+        config: ServiceConfig,
+        model: Option<PathBuf>,
     ) -> Result<Service, ServiceError> {
         let metrics = Arc::new(Metrics::new()?);
         let m = metrics.clone();
         let observer: BatchObserver = Arc::new(move |b| m.observe_batch(b.size));
         let engine = Arc::new(Engine::from_backends(
             backends,
-            config.engine,
-            Some(observer),
+            config.engine.clone(),
+            Some(observer.clone()),
         )?);
         let pipeline =
-            Arc::new(Pipeline::new(engine.clone(), config.pipeline).with_outcomes(metrics.clone()));
+            Arc::new(Pipeline::new(engine, config.pipeline).with_outcomes(metrics.clone()));
+        let reloader = Arc::new(Reloader::new(
+            pipeline.clone(),
+            metrics.clone(),
+            model.map(|path| (path, config.engine.clone())),
+            Some(observer),
+        ));
         let zones = Arc::new(match &config.zones {
             Some(path) => ZoneConfig::load(path)?,
             None => ZoneConfig::default(),
@@ -126,9 +141,9 @@ impl Service {
         }
         let state = AppState::new(pipeline.clone(), metrics.clone(), config.http)
             .with_sensors(sensors.clone())
-            .with_auth(config.auth.clone());
+            .with_auth(config.auth.clone())
+            .with_reloader(reloader.clone());
         Ok(Service {
-            engine,
             pipeline,
             metrics,
             state,
@@ -137,18 +152,25 @@ impl Service {
             tracker: config.tracker,
             zones,
             auth: config.auth,
+            reloader,
         })
     }
 
     /// Waits up to `timeout` for every worker's warm-up run (blocking); whether they
     /// finished.
     pub fn wait_ready(&self, timeout: Duration) -> bool {
-        self.engine.wait_ready(timeout)
+        self.pipeline.engine().wait_ready(timeout)
     }
 
-    /// The engine.
-    pub fn engine(&self) -> &Arc<Engine> {
-        &self.engine
+    /// The engine in service now.
+    pub fn engine(&self) -> Arc<Engine> {
+        self.pipeline.engine()
+    }
+
+    /// Reloads the model file ([`crate::reload`]): what `POST /v1/admin/reload` and
+    /// SIGHUP do.
+    pub async fn reload(&self) -> Result<ReloadReport, ReloadError> {
+        self.reloader.reload().await
     }
 
     /// The pipeline every transport runs frames through.
@@ -220,7 +242,7 @@ impl Service {
             None => Ok(()),
         };
         // Every accepted request has been answered; let the workers finish and exit.
-        let engine = self.engine.clone();
+        let engine = self.pipeline.engine();
         tokio::task::spawn_blocking(move || engine.shutdown()).await?;
         served?;
         grpc_served

@@ -72,6 +72,13 @@ groups:
         labels: { severity: warning }
         annotations:
           summary: "the zone file was refused; the zones in force are the previous ones"
+      - alert: CyoloModelReloadRefused
+        # POST /v1/admin/reload or SIGHUP found a bad model file: the old model still serves.
+        expr: increase(cyolo_model_reloads_total{outcome="refused"}[10m]) > 0
+        for: 0m
+        labels: { severity: warning }
+        annotations:
+          summary: "a model reload was refused; the model in service is the previous one"
       - alert: CyoloSubscribersSkipping
         # WebSocket / gRPC subscribers read slower than the sensor answers.
         expr: rate(cyolo_sensor_subscriber_skipped_total[5m]) > 0.5

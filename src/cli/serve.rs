@@ -132,6 +132,28 @@ fn shutdown_signal() -> anyhow::Result<impl std::future::Future<Output = ()> + S
     })
 }
 
+/// Reloads the model on every SIGHUP (as `POST /v1/admin/reload` does). Needs a tokio
+/// runtime context.
+#[cfg(unix)]
+fn reload_on_sighup(service: &Service) -> anyhow::Result<()> {
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut hup = signal(SignalKind::hangup()).context("cannot install the SIGHUP handler")?;
+    let service = service.clone();
+    tokio::spawn(async move {
+        while hup.recv().await.is_some() {
+            tracing::info!("SIGHUP: reloading the model");
+            // The reloader logs and counts the outcome.
+            let _ = service.reload().await;
+        }
+    });
+    Ok(())
+}
+
+#[cfg(not(unix))]
+fn reload_on_sighup(_service: &Service) -> anyhow::Result<()> {
+    Ok(())
+}
+
 /// Resolves on Ctrl-C.
 #[cfg(not(unix))]
 fn shutdown_signal() -> anyhow::Result<impl std::future::Future<Output = ()> + Send + 'static> {
@@ -225,6 +247,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Duration::from_secs(args.warmup_wait_s),
     )?;
     rt.block_on(async {
+        reload_on_sighup(&service)?;
         let http = tokio::net::TcpListener::bind(args.http_addr)
             .await
             .with_context(|| format!("cannot listen on {}", args.http_addr))?;

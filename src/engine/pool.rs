@@ -63,6 +63,7 @@ struct Shared {
     config: EngineConfig,
     depth: AtomicUsize,
     warmed: AtomicUsize,
+    warm_failed: AtomicBool,
     ready: AtomicBool,
 }
 
@@ -132,6 +133,7 @@ impl Engine {
             },
             depth: AtomicUsize::new(0),
             warmed: AtomicUsize::new(0),
+            warm_failed: AtomicBool::new(false),
             ready: AtomicBool::new(false),
         });
         let (tx, rx) = crossbeam_channel::bounded::<Job>(shared.config.queue_size);
@@ -199,11 +201,17 @@ impl Engine {
         self.shared.ready.load(Ordering::SeqCst)
     }
 
-    /// Waits up to `timeout` for [`Engine::is_ready`]; returns whether it became ready.
+    /// True when a worker's warm-up run failed: the engine never becomes ready.
+    pub fn warm_up_failed(&self) -> bool {
+        self.shared.warm_failed.load(Ordering::SeqCst)
+    }
+
+    /// Waits up to `timeout` for [`Engine::is_ready`]; returns whether it became ready
+    /// (at once `false` when a warm-up run failed or the engine was shut down).
     pub fn wait_ready(&self, timeout: Duration) -> bool {
         let deadline = Instant::now() + timeout;
         while !self.is_ready() {
-            if Instant::now() >= deadline || self.sender_closed() {
+            if Instant::now() >= deadline || self.sender_closed() || self.warm_up_failed() {
                 return self.is_ready();
             }
             std::thread::sleep(Duration::from_millis(5));
@@ -281,6 +289,7 @@ fn worker(
         let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| backend.run(&zeros, b)));
         if let Err(e) = run.unwrap_or_else(|_| Err(EngineError::Inference("panicked".into()))) {
             tracing::error!(worker = index, batch = b, error = %e, "warm-up run failed");
+            shared.warm_failed.store(true, Ordering::SeqCst);
             warm_ok = false;
             break;
         }

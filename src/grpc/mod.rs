@@ -111,11 +111,11 @@ pub async fn serve(
         .await;
     let ready_watch = {
         let health = health.clone();
-        let engine = pipeline.engine().clone();
+        let pipeline = pipeline.clone();
         let mut stop = stop_rx.clone();
         tokio::spawn(async move {
             loop {
-                if engine.is_ready() {
+                if pipeline.engine().is_ready() {
                     health
                         .set_service_status(SERVICE_NAME, tonic_health::ServingStatus::Serving)
                         .await;

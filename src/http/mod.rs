@@ -1,7 +1,8 @@
 //! The REST API (axum): `POST /v1/detect` (alias `/detect`), `POST /v1/render`,
 //! `GET /healthz`, `GET /readyz`, `GET /v1/model`, `GET /v1/sensors`,
 //! `GET /v1/sensors/{name}/detections`, `GET /v1/sensors/{name}/stream` (WebSocket),
-//! `GET /metrics`, `GET /openapi.json` and `GET /v1/admin/keys`.
+//! `GET /metrics`, `GET /openapi.json`, `GET /v1/admin/keys` and `POST /v1/admin/reload`
+//! ([`crate::reload`]).
 //!
 //! `POST /v1/detect` takes a raw KITTI/Velodyne frame (`application/octet-stream`,
 //! little-endian f32 `x, y, z, reflectance` records) and answers JSON detections in the
@@ -31,6 +32,7 @@ use crate::auth::KeySet;
 use crate::kitti::Calib;
 use crate::metrics::Metrics;
 use crate::pipeline::Pipeline;
+use crate::reload::Reloader;
 use crate::sensor::SensorHub;
 use axum::Router;
 use axum::body::Body;
@@ -95,6 +97,8 @@ pub struct AppState {
     pub shutdown: watch::Receiver<bool>,
     /// The API keys every request but the open ones needs (`None`: no keys, all open).
     pub auth: Option<Arc<KeySet>>,
+    /// Reloads the model for `POST /v1/admin/reload` (`None`: refused).
+    pub reloader: Option<Arc<Reloader>>,
     calib: Arc<Calib>,
 }
 
@@ -117,6 +121,7 @@ impl AppState {
             sensors: SensorHub::default(),
             shutdown: never(),
             auth: None,
+            reloader: None,
             calib,
         }
     }
@@ -130,6 +135,12 @@ impl AppState {
     /// The same state with requests checked against `keys`.
     pub fn with_auth(mut self, keys: Option<Arc<KeySet>>) -> Self {
         self.auth = keys;
+        self
+    }
+
+    /// The same state with `reloader` behind `POST /v1/admin/reload`.
+    pub fn with_reloader(mut self, reloader: Arc<Reloader>) -> Self {
+        self.reloader = Some(reloader);
         self
     }
 
@@ -170,6 +181,7 @@ pub fn router(state: AppState) -> Router {
         .route("/metrics", get(routes::metrics))
         .route("/openapi.json", get(routes::openapi))
         .route("/v1/admin/keys", get(auth::keys))
+        .route("/v1/admin/reload", post(routes::reload))
         .merge(viewer::routes())
         .fallback(routes::not_found)
         .method_not_allowed_fallback(routes::method_not_allowed);

@@ -1,10 +1,13 @@
 //! The hand-written OpenAPI 3.1 description of the REST API, served at `/openapi.json`.
 
+use crate::pipeline::{ErrorKind, IntoEnumIterator};
 use serde_json::{Value, json};
 
 /// The OpenAPI 3.1 document.
 pub fn document() -> Value {
     let error = json!({ "$ref": "#/components/responses/Error" });
+    // The error kinds come from the one table, so the document cannot miss one.
+    let kinds: Vec<&str> = ErrorKind::iter().map(ErrorKind::as_str).collect();
     let ident = |name: &str, desc: &str| {
         json!({ "name": name, "in": "header", "required": false, "description": desc,
                 "schema": { "type": "string" } })
@@ -159,6 +162,16 @@ pub fn document() -> Value {
               "clients": { "type": "array", "items": { "type": "object", "properties": {
                 "name": { "type": "string" }, "role": { "type": "string", "enum": ["detect", "admin"] } } } } } } } } },
             "401": error.clone(), "403": error.clone() } } },
+        "/v1/admin/reload": { "post": { "operationId": "adminReload",
+          "summary": "Load the model file again (after replacing it), check its metadata against its tensors, run a warm-up frame, then put it in service with no request failing (admin role with API keys; SIGHUP does the same)",
+          "responses": { "200": { "description": "The model now in service and the one it replaced.",
+            "content": { "application/json": { "schema": { "type": "object", "properties": {
+              "name": { "type": "string" }, "version": { "type": "string" },
+              "path": { "type": "string" }, "previous_name": { "type": "string" },
+              "previous_version": { "type": "string" }, "took_ms": { "type": "number" } } } } } },
+            "401": error.clone(), "403": error.clone(),
+            "422": { "description": "Refused (kind model_rejected), with the reason; the old model keeps serving.",
+              "content": { "application/json": { "schema": { "$ref": "#/components/schemas/Error" } } } } } } },
         "/openapi.json": { "get": { "operationId": "openapi", "summary": "This document",
           "responses": { "200": { "description": "OpenAPI 3.1.", "content": {
             "application/json": { "schema": { "type": "object" } } } } } } }
@@ -181,9 +194,7 @@ pub fn document() -> Value {
         "schemas": {
           "Error": { "type": "object", "required": ["error", "kind"], "properties": {
             "error": { "type": "string", "description": "Human-readable message." },
-            "kind": { "type": "string", "enum": ["bad_frame", "bad_request", "too_large",
-              "unsupported_media_type", "queue_full", "timeout", "unavailable", "internal",
-              "not_found", "method_not_allowed", "unauthorized", "forbidden"] } } },
+            "kind": { "type": "string", "enum": kinds } } },
           "Status": { "type": "object", "properties": { "status": { "type": "string" } } },
           "Detection": { "type": "object",
             "required": ["class", "score", "x", "y", "z", "l", "w", "h", "yaw"],
@@ -290,6 +301,7 @@ mod tests {
             "/metrics",
             "/openapi.json",
             "/v1/admin/keys",
+            "/v1/admin/reload",
         ] {
             assert!(d["paths"][p].is_object(), "{p}");
         }

@@ -334,6 +334,19 @@ pub(super) async fn model(State(state): State<AppState>) -> Response {
     .into_response()
 }
 
+/// `POST /v1/admin/reload`: load, check and warm up the model file, then serve it
+/// ([`crate::reload`]); 422 `model_rejected` with the reason when refused.
+pub(super) async fn reload(State(state): State<AppState>) -> Response {
+    let result = match &state.reloader {
+        Some(reloader) => reloader.reload().await,
+        None => Err(crate::reload::ReloadError::NoModelFile),
+    };
+    match result {
+        Ok(report) => Json(report).into_response(),
+        Err(e) => ApiError::from(PipelineError::from(e)).into_response(),
+    }
+}
+
 /// `GET /metrics`: Prometheus text exposition.
 pub(super) async fn metrics(State(state): State<AppState>) -> Response {
     state

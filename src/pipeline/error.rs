@@ -39,6 +39,9 @@ pub enum ErrorKind {
     TooLarge,
     /// A body media type other than `application/octet-stream`.
     UnsupportedMediaType,
+    /// A model reload was refused (unreadable file, metadata that does not match its
+    /// tensors, a failed warm-up run); the old model keeps serving.
+    ModelRejected,
     /// The inference queue is full.
     QueueFull,
     /// Not answered in time.
@@ -65,6 +68,7 @@ impl ErrorKind {
             ErrorKind::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             ErrorKind::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
             ErrorKind::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            ErrorKind::ModelRejected => StatusCode::UNPROCESSABLE_ENTITY,
             ErrorKind::QueueFull | ErrorKind::Unavailable => StatusCode::SERVICE_UNAVAILABLE,
             ErrorKind::Timeout => StatusCode::GATEWAY_TIMEOUT,
             ErrorKind::Internal => StatusCode::INTERNAL_SERVER_ERROR,
@@ -81,6 +85,7 @@ impl ErrorKind {
             ErrorKind::Forbidden => tonic::Code::PermissionDenied,
             ErrorKind::NotFound => tonic::Code::NotFound,
             ErrorKind::MethodNotAllowed => tonic::Code::Unimplemented,
+            ErrorKind::ModelRejected => tonic::Code::FailedPrecondition,
             ErrorKind::TooLarge | ErrorKind::QueueFull => tonic::Code::ResourceExhausted,
             ErrorKind::Timeout => tonic::Code::DeadlineExceeded,
             ErrorKind::Unavailable => tonic::Code::Unavailable,
@@ -131,6 +136,9 @@ pub enum PipelineError {
     /// The body's media type is not `application/octet-stream`.
     #[error("{0}")]
     UnsupportedMediaType(String),
+    /// A model reload was refused, with the reason; the old model keeps serving.
+    #[error("{0}")]
+    ModelRejected(String),
     /// The inference queue is full: retry after [`RETRY_AFTER_SECS`].
     #[error("inference queue is full, retry later")]
     QueueFull,
@@ -161,6 +169,7 @@ impl PipelineError {
             PipelineError::MethodNotAllowed(_) => ErrorKind::MethodNotAllowed,
             PipelineError::TooLarge(_) => ErrorKind::TooLarge,
             PipelineError::UnsupportedMediaType(_) => ErrorKind::UnsupportedMediaType,
+            PipelineError::ModelRejected(_) => ErrorKind::ModelRejected,
             PipelineError::QueueFull => ErrorKind::QueueFull,
             PipelineError::Timeout(_) => ErrorKind::Timeout,
             PipelineError::Unavailable => ErrorKind::Unavailable,

@@ -14,11 +14,14 @@ use crate::erpn::Detection3d;
 use crate::model::{ModelMeta, Thresholds};
 use crate::pointcloud::{self, FrameError, Point};
 use serde::Serialize;
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, RwLock};
 use std::time::{Duration, Instant};
 
 mod error;
+mod served;
 pub use error::{ErrorKind, IntoEnumIterator, PipelineError, RETRY_AFTER_SECS, cause_chain};
+use served::{BevSlot, Served};
+pub use served::{ModelRef, Retired};
 
 /// How a frame reached the pipeline: the `transport` label of the metrics and logs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -226,11 +229,6 @@ pub struct FrameOutput {
     pub batch_size: usize,
 }
 
-struct BevSlot {
-    encoder: BevEncoder,
-    buf: Vec<f32>,
-}
-
 /// A frame after parse and BEV, ready to queue.
 struct Encoded {
     encoder: BevEncoder,
@@ -278,19 +276,18 @@ impl Front {
     }
 }
 
-/// Runs frames through parse → BEV → engine → decode. Share it behind an `Arc`.
+/// Runs frames through parse → BEV → engine → decode. Share it behind an `Arc`. The
+/// model in service can be replaced while frames run ([`Pipeline::replace_engine`]).
 pub struct Pipeline {
-    engine: Arc<Engine>,
+    served: RwLock<Arc<Served>>,
     config: PipelineConfig,
-    pool: Mutex<Vec<BevSlot>>,
-    pool_cap: usize,
     outcomes: Option<Arc<dyn OutcomeSink>>,
 }
 
 impl std::fmt::Debug for Pipeline {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Pipeline")
-            .field("engine", &self.engine)
+            .field("engine", &self.current().engine)
             .field("config", &self.config)
             .finish_non_exhaustive()
     }
@@ -299,13 +296,9 @@ impl std::fmt::Debug for Pipeline {
 impl Pipeline {
     /// A pipeline over a started engine.
     pub fn new(engine: Arc<Engine>, config: PipelineConfig) -> Self {
-        let c = engine.config();
-        let pool_cap = (c.queue_size + c.workers * c.max_batch + 2).max(4);
         Pipeline {
-            engine,
+            served: RwLock::new(Served::new(engine)),
             config,
-            pool: Mutex::new(Vec::new()),
-            pool_cap,
             outcomes: None,
         }
     }
@@ -314,6 +307,26 @@ impl Pipeline {
     pub fn with_outcomes(mut self, sink: Arc<dyn OutcomeSink>) -> Self {
         self.outcomes = Some(sink);
         self
+    }
+
+    /// The model in service now; a frame takes it once and keeps it to its end.
+    fn current(&self) -> Arc<Served> {
+        self.served
+            .read()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
+    }
+
+    /// Puts `engine` (started, warmed up) in service for every frame that starts from
+    /// now on. Frames already running finish on the old model; the old model comes back
+    /// to be [drained](Retired::drain) off the async runtime.
+    pub fn replace_engine(&self, engine: Arc<Engine>) -> Retired {
+        let new = Served::new(engine);
+        let old = std::mem::replace(
+            &mut *self.served.write().unwrap_or_else(|e| e.into_inner()),
+            new,
+        );
+        Retired(old)
     }
 
     /// Logs and records one frame's outcome (the only place that does), and hands it
@@ -348,14 +361,14 @@ impl Pipeline {
         error
     }
 
-    /// The engine.
-    pub fn engine(&self) -> &Arc<Engine> {
-        &self.engine
+    /// The engine in service now.
+    pub fn engine(&self) -> Arc<Engine> {
+        self.current().engine.clone()
     }
 
-    /// The model metadata.
-    pub fn meta(&self) -> &ModelMeta {
-        self.engine.meta()
+    /// The metadata of the model in service now.
+    pub fn meta(&self) -> ModelRef {
+        ModelRef(self.engine())
     }
 
     /// The limits.
@@ -363,41 +376,23 @@ impl Pipeline {
         &self.config
     }
 
-    fn take_slot(&self) -> BevSlot {
-        let slot = self.pool.lock().unwrap_or_else(|e| e.into_inner()).pop();
-        slot.unwrap_or_else(|| {
-            let spec = &self.meta().bev;
-            BevSlot {
-                encoder: BevEncoder::new(spec),
-                buf: vec![0.0; spec.frame_len()],
-            }
-        })
-    }
-
-    fn put_slot(&self, encoder: BevEncoder, buf: Vec<f32>) {
-        if buf.len() != self.meta().bev.frame_len() {
-            return;
-        }
-        let mut pool = self.pool.lock().unwrap_or_else(|e| e.into_inner());
-        if pool.len() < self.pool_cap {
-            pool.push(BevSlot { encoder, buf });
-        }
-    }
-
     /// Parse and BEV-encode (CPU work, for a blocking thread).
-    fn encode(&self, input: &FrameInput) -> Result<Encoded, PipelineError> {
+    fn encode(&self, served: &Served, input: &FrameInput) -> Result<Encoded, PipelineError> {
         match input {
-            FrameInput::Bytes(bytes) => self.encode_bytes(bytes),
-            FrameInput::Points(points) => self.encode_with(|| self.check_points(points)),
+            FrameInput::Bytes(bytes) => self.encode_bytes(served, bytes),
+            FrameInput::Points(points) => self.encode_with(served, || self.check_points(points)),
         }
     }
 
-    fn encode_bytes(&self, bytes: &[u8]) -> Result<Encoded, PipelineError> {
-        self.encode_with(|| Ok(pointcloud::parse(bytes, self.config.max_points)?))
+    fn encode_bytes(&self, served: &Served, bytes: &[u8]) -> Result<Encoded, PipelineError> {
+        self.encode_with(served, || {
+            Ok(pointcloud::parse(bytes, self.config.max_points)?)
+        })
     }
 
     fn encode_with<'a>(
         &self,
+        served: &Served,
         parse: impl FnOnce() -> Result<pointcloud::ParsedFrame<'a>, PipelineError>,
     ) -> Result<Encoded, PipelineError> {
         let t = Instant::now();
@@ -407,7 +402,7 @@ impl Pipeline {
         let BevSlot {
             mut encoder,
             mut buf,
-        } = self.take_slot();
+        } = served.take_slot();
         let stats = detector::encode(&mut encoder, &frame.points, &mut buf);
         let bev = t.elapsed();
         Ok(Encoded {
@@ -454,6 +449,7 @@ impl Pipeline {
 
     fn submit(
         &self,
+        served: &Served,
         enc: Encoded,
     ) -> Result<(tokio::sync::oneshot::Receiver<JobOutput>, BevEncoder, Front), PipelineError> {
         let Encoded {
@@ -461,26 +457,30 @@ impl Pipeline {
             buf,
             front,
         } = enc;
-        match self.engine.submit(buf) {
+        match served.engine.submit(buf) {
             Ok(rx) => Ok((rx, encoder, front)),
             Err(Refused { error, input }) => {
-                self.put_slot(encoder, input);
+                served.put_slot(encoder, input);
                 Err(error.into())
             }
         }
     }
 
     /// Decode, NMS and lift of one frame's heads (batch item 0 of each).
-    pub fn decode(
-        &self,
+    fn decode(
+        served: &Served,
         heads: &[HeadOutput],
         opts: &DetectOptions,
     ) -> Result<Vec<Detection3d>, PipelineError> {
-        let meta = self.meta();
+        let meta = served.meta();
         Ok(detector::decode(meta, heads, 0, &opts.params(meta))?)
     }
 
-    fn finish(&self, out: JobOutput, encoder: BevEncoder) -> Result<Inferred, PipelineError> {
+    fn finish(
+        served: &Served,
+        out: JobOutput,
+        encoder: BevEncoder,
+    ) -> Result<Inferred, PipelineError> {
         let JobOutput {
             result,
             input,
@@ -488,7 +488,7 @@ impl Pipeline {
             inference,
             batch_size,
         } = out;
-        self.put_slot(encoder, input);
+        served.put_slot(encoder, input);
         let heads = result?;
         Ok(Inferred {
             heads,
@@ -521,15 +521,16 @@ impl Pipeline {
         start: Instant,
     ) -> Result<FrameOutput, PipelineError> {
         opts.validate()?;
+        let served = self.current();
         // Refuse at once, before spending CPU on the BEV, when the queue is already full.
-        if self.engine.queue_depth() >= self.engine.config().queue_size {
+        if served.engine.queue_depth() >= served.engine.config().queue_size {
             return Err(PipelineError::QueueFull);
         }
-        let this = self.clone();
-        let enc = tokio::task::spawn_blocking(move || this.encode(&body))
+        let (this, model) = (self.clone(), served.clone());
+        let enc = tokio::task::spawn_blocking(move || this.encode(&model, &body))
             .await
             .map_err(|e| PipelineError::Internal(format!("encode task failed: {e}")))??;
-        let (rx, encoder, front) = self.submit(enc)?;
+        let (rx, encoder, front) = self.submit(&served, enc)?;
         let left = self.config.timeout.saturating_sub(start.elapsed());
         let mut rx = rx;
         let out = match tokio::time::timeout(left, &mut rx).await {
@@ -541,20 +542,18 @@ impl Pipeline {
             }
             Err(_) => {
                 // Still answered by the worker later: recycle its buffer then.
-                let this = self.clone();
                 tokio::spawn(async move {
                     if let Ok(out) = rx.await {
-                        this.put_slot(encoder, out.input);
+                        served.put_slot(encoder, out.input);
                     }
                 });
                 return Err(PipelineError::Timeout(self.config.timeout));
             }
         };
-        let mut inferred = self.finish(out, encoder)?;
+        let mut inferred = Self::finish(&served, out, encoder)?;
         let heads = std::mem::take(&mut inferred.heads);
-        let this = self.clone();
         let t = Instant::now();
-        let detections = tokio::task::spawn_blocking(move || this.decode(&heads, &opts))
+        let detections = tokio::task::spawn_blocking(move || Self::decode(&served, &heads, &opts))
             .await
             .map_err(|e| PipelineError::Internal(format!("decode task failed: {e}")))?;
         let decode = t.elapsed();
@@ -570,14 +569,15 @@ impl Pipeline {
     ) -> Result<FrameOutput, PipelineError> {
         let start = Instant::now();
         opts.validate()?;
-        let enc = self.encode_bytes(bytes)?;
-        let (rx, encoder, front) = self.submit(enc)?;
+        let served = self.current();
+        let enc = self.encode_bytes(&served, bytes)?;
+        let (rx, encoder, front) = self.submit(&served, enc)?;
         let out = rx
             .blocking_recv()
             .map_err(|_| PipelineError::Internal("inference worker dropped a job".into()))?;
-        let inferred = self.finish(out, encoder)?;
+        let inferred = Self::finish(&served, out, encoder)?;
         let t = Instant::now();
-        let detections = self.decode(&inferred.heads, &opts)?;
+        let detections = Self::decode(&served, &inferred.heads, &opts)?;
         let decode = t.elapsed();
         Ok(front.output(start, inferred, detections, decode))
     }

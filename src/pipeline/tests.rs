@@ -130,6 +130,7 @@ fn error_table_covers_every_kind() {
         PipelineError::MethodNotAllowed(String::new()),
         PipelineError::TooLarge(String::new()),
         PipelineError::UnsupportedMediaType(String::new()),
+        PipelineError::ModelRejected(String::new()),
         PipelineError::QueueFull,
         PipelineError::Timeout(Duration::from_secs(1)),
         PipelineError::Unavailable,
@@ -141,7 +142,9 @@ fn error_table_covers_every_kind() {
     let statuses: Vec<u16> = all.iter().map(|e| e.http_status().as_u16()).collect();
     assert_eq!(
         statuses,
-        [400, 400, 401, 403, 404, 405, 413, 415, 503, 504, 503, 500]
+        [
+            400, 400, 401, 403, 404, 405, 413, 415, 422, 503, 504, 503, 500
+        ]
     );
     let mut names = std::collections::HashSet::new();
     for k in ErrorKind::iter() {

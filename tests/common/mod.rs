@@ -15,7 +15,6 @@ use complex_yolo::pipeline::{Pipeline, PipelineConfig};
 use complex_yolo::sensor::{SensorHub, SensorSpec};
 use complex_yolo::service::{Service, ServiceConfig, ServiceError};
 use std::net::SocketAddr;
-use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::oneshot;
@@ -34,6 +33,8 @@ pub fn frame(i: usize) -> Vec<u8> {
 /// Everything a test may want to tweak.
 #[derive(Clone, Debug)]
 pub struct Setup {
+    /// The model file served (the repository's by default).
+    pub model: std::path::PathBuf,
     pub engine: EngineConfig,
     pub pipeline: PipelineConfig,
     pub http: HttpConfig,
@@ -48,6 +49,7 @@ pub struct Setup {
 impl Default for Setup {
     fn default() -> Self {
         Setup {
+            model: MODEL.into(),
             engine: EngineConfig {
                 device: Device::Cpu,
                 intra_threads: 1,
@@ -81,7 +83,8 @@ pub async fn start_service(setup: &Setup) -> Service {
         auth: setup.auth.clone(),
         ..ServiceConfig::default()
     };
-    let service = tokio::task::spawn_blocking(move || Service::start(Path::new(MODEL), config))
+    let model = setup.model.clone();
+    let service = tokio::task::spawn_blocking(move || Service::start(&model, config))
         .await
         .unwrap()
         .expect("the repository model loads");

@@ -1,0 +1,114 @@
+//! The model in service and its replacement without a failed frame.
+//!
+//! Each frame takes the model in service once, when it starts ([`Served`], behind an
+//! `Arc`), and keeps it to the end: its BEV is encoded for that model's grid, queued on
+//! that model's engine and decoded with that model's metadata, whatever a reload does
+//! meanwhile. A reload puts a new [`Served`] in place; the old one is handed back as a
+//! [`Retired`] model that waits for the last frame holding it, then stops its workers.
+
+use crate::bev::BevEncoder;
+use crate::engine::Engine;
+use crate::model::ModelMeta;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// A pooled BEV encoder with the buffer it last wrote.
+pub(super) struct BevSlot {
+    pub(super) encoder: BevEncoder,
+    pub(super) buf: Vec<f32>,
+}
+
+/// One model in service: its engine and the BEV buffers sized for its grid.
+pub(super) struct Served {
+    pub(super) engine: Arc<Engine>,
+    pool: Mutex<Vec<BevSlot>>,
+    pool_cap: usize,
+}
+
+impl Served {
+    pub(super) fn new(engine: Arc<Engine>) -> Arc<Served> {
+        let c = engine.config();
+        let pool_cap = (c.queue_size + c.workers * c.max_batch + 2).max(4);
+        Arc::new(Served {
+            engine,
+            pool: Mutex::new(Vec::new()),
+            pool_cap,
+        })
+    }
+
+    pub(super) fn meta(&self) -> &ModelMeta {
+        self.engine.meta()
+    }
+
+    /// A pooled encoder and buffer, or new ones for this model's grid.
+    pub(super) fn take_slot(&self) -> BevSlot {
+        let slot = self.pool.lock().unwrap_or_else(|e| e.into_inner()).pop();
+        slot.unwrap_or_else(|| {
+            let spec = &self.meta().bev;
+            BevSlot {
+                encoder: BevEncoder::new(spec),
+                buf: vec![0.0; spec.frame_len()],
+            }
+        })
+    }
+
+    /// Returns an encoder with the buffer it last wrote (dropped when the pool is full).
+    pub(super) fn put_slot(&self, encoder: BevEncoder, buf: Vec<f32>) {
+        if buf.len() != self.meta().bev.frame_len() {
+            return;
+        }
+        let mut pool = self.pool.lock().unwrap_or_else(|e| e.into_inner());
+        if pool.len() < self.pool_cap {
+            pool.push(BevSlot { encoder, buf });
+        }
+    }
+}
+
+/// The model in service when it was taken, read as its metadata.
+pub struct ModelRef(pub(super) Arc<Engine>);
+
+impl ModelRef {
+    /// The engine serving that model.
+    pub fn engine(&self) -> &Arc<Engine> {
+        &self.0
+    }
+}
+
+impl std::ops::Deref for ModelRef {
+    type Target = ModelMeta;
+
+    fn deref(&self) -> &ModelMeta {
+        self.0.meta()
+    }
+}
+
+/// A model that a reload took out of service.
+pub struct Retired(pub(super) Arc<Served>);
+
+impl std::fmt::Debug for Retired {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_tuple("Retired").field(&self.0.engine).finish()
+    }
+}
+
+impl Retired {
+    /// Its engine.
+    pub fn engine(&self) -> &Arc<Engine> {
+        &self.0.engine
+    }
+
+    /// Blocks until no frame holds the old model any more (at most `timeout`), then
+    /// shuts its workers down after they answer what is queued. Returns whether every
+    /// frame had let go in time (if not, the stragglers are still answered: the workers
+    /// finish the queue; a frame that had not queued yet gets `unavailable`).
+    pub fn drain(self, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        let mut idle = Arc::strong_count(&self.0) == 1;
+        while !idle && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(10));
+            idle = Arc::strong_count(&self.0) == 1;
+        }
+        self.0.engine.shutdown();
+        idle
+    }
+}
