@@ -689,43 +689,59 @@ async fn a_stalled_body_is_refused_after_the_body_timeout() {
     s.stop().await;
 }
 
+/// Header read timeout of the slow-loris test.
+const HEADER_TIMEOUT: Duration = Duration::from_millis(400);
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn stalled_headers_hold_only_their_own_connection() {
-    let s = Server::start(short_body_timeout()).await;
-    // Half a request head, then nothing. `axum::serve` sets no header read timeout
-    // (hyper's needs a timer it is not given), so the server waits on this connection.
+async fn stalled_headers_are_dropped_after_the_header_timeout() {
+    let s = Server::start(Setup {
+        http: HttpConfig {
+            header_timeout: HEADER_TIMEOUT,
+            ..HttpConfig::default()
+        },
+        ..Setup::default()
+    })
+    .await;
+    // Half a request head, one byte, nothing at all (slow-loris clients), and a
+    // keep-alive connection that goes idle after one request.
     let mut stalled = Vec::new();
     for part in [&b"POST /v1/detect HTTP/1.1\r\nHost: local"[..], b"G", b""] {
         let mut stream = TcpStream::connect(s.addr).await.unwrap();
         stream.write_all(part).await.unwrap();
-        stalled.push(stream);
+        stalled.push((Instant::now(), stream));
     }
-    // Others are served meanwhile, several times over the body timeout.
-    for _ in 0..3 {
-        assert_alive(&s).await;
-    }
-    tokio::time::sleep(BODY_TIMEOUT * 5).await;
+    let mut idle = BufReader::new(TcpStream::connect(s.addr).await.unwrap());
+    idle.get_mut()
+        .write_all(b"GET /healthz HTTP/1.1\r\nHost: local\r\n\r\n")
+        .await
+        .unwrap();
+    let r = read_response(&mut idle).await.unwrap().expect("an answer");
+    assert_eq!(r.status, 200);
+    stalled.push((Instant::now(), idle.into_inner()));
+    // Others are served meanwhile.
     assert_alive(&s).await;
-    // The stalled connections are still open, unanswered: a known limit (bounded by
-    // the kernel's and the proxy's limits in front, not by the server).
-    for stream in &mut stalled {
-        let mut buf = [0u8; 64];
-        let read = tokio::time::timeout(Duration::from_millis(50), stream.read(&mut buf)).await;
+    // Each is closed once the timeout has passed, without an answer.
+    for (opened, mut stream) in stalled {
+        let mut rest = Vec::new();
+        let read = tokio::time::timeout(SOON, stream.read_to_end(&mut rest))
+            .await
+            .expect("a stalled head is not waited for forever");
         assert!(
-            read.is_err(),
-            "a stalled head was answered or closed: {read:?}"
+            opened.elapsed() >= HEADER_TIMEOUT,
+            "closed before the timeout"
+        );
+        assert!(
+            read.is_err() || rest.is_empty() || rest.starts_with(b"HTTP/1.1 408"),
+            "{rest:?}"
         );
     }
-    // Finishing a stalled head gets it served.
-    let mut stream = stalled.remove(0);
-    stream
-        .write_all(b"host\r\nContent-Type: application/octet-stream\r\nContent-Length: 16\r\n\r\n")
-        .await
-        .unwrap();
-    stream
-        .write_all(&raw(&[Point::new(20.0, 0.0, -1.0, 0.5)]))
-        .await
-        .unwrap();
+    // A head that arrives slowly but within the timeout is served.
+    let mut stream = TcpStream::connect(s.addr).await.unwrap();
+    let head = b"GET /healthz HTTP/1.1\r\nHost: local\r\n\r\n";
+    for chunk in head.chunks(head.len() / 4 + 1) {
+        stream.write_all(chunk).await.unwrap();
+        tokio::time::sleep(HEADER_TIMEOUT / 8).await;
+    }
     let mut rd = BufReader::new(stream);
     let r = tokio::time::timeout(SOON, read_response(&mut rd))
         .await
@@ -733,7 +749,6 @@ async fn stalled_headers_hold_only_their_own_connection() {
         .unwrap()
         .expect("an answer");
     assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
-    drop(stalled);
     assert_alive(&s).await;
     s.stop().await;
 }

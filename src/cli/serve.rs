@@ -45,6 +45,11 @@ pub struct Args {
     /// `bad_frame`) and its connection closed (bounds slow or stalled uploads).
     #[arg(long, env = "CYOLO_BODY_TIMEOUT_MS", default_value_t = http::DEFAULT_BODY_TIMEOUT.as_millis() as u64)]
     pub body_timeout_ms: u64,
+    /// A connection that has not sent a whole request head (request line and headers)
+    /// this many milliseconds after it opened or after its previous request is closed
+    /// (slow-loris clients, idle keep-alive connections).
+    #[arg(long, env = "CYOLO_HEADER_TIMEOUT_MS", default_value_t = http::DEFAULT_HEADER_TIMEOUT.as_millis() as u64)]
+    pub header_timeout_ms: u64,
     /// A frame not answered within this many milliseconds gets 504.
     #[arg(long, env = "CYOLO_REQUEST_TIMEOUT_MS", default_value_t = 10_000)]
     pub request_timeout_ms: u64,
@@ -198,6 +203,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.body_timeout_ms == 0 {
         anyhow::bail!("--body-timeout-ms must be at least 1");
     }
+    if args.header_timeout_ms == 0 {
+        anyhow::bail!("--header-timeout-ms must be at least 1");
+    }
     let calib = match &args.calib {
         Some(p) => Some(Calib::load(p).with_context(|| format!("calib {}", p.display()))?),
         None => None,
@@ -230,6 +238,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         http: HttpConfig {
             body_limit: args.body_limit,
             body_timeout: Duration::from_millis(args.body_timeout_ms),
+            header_timeout: Duration::from_millis(args.header_timeout_ms),
             calib,
             protect_metrics: args.protect_metrics,
             ..HttpConfig::default()
@@ -288,5 +297,16 @@ mod tests {
             .unwrap()
             .serve;
         assert_eq!(a.body_timeout_ms, 250);
+        let a = Cli::try_parse_from(["serve", "--header-timeout-ms", "750"])
+            .unwrap()
+            .serve;
+        assert_eq!(a.header_timeout_ms, 750);
+        assert_eq!(
+            Cli::try_parse_from(["serve"])
+                .unwrap()
+                .serve
+                .header_timeout_ms,
+            http::DEFAULT_HEADER_TIMEOUT.as_millis() as u64
+        );
     }
 }

@@ -23,6 +23,7 @@ mod error;
 pub mod openapi;
 mod routes;
 mod sensors;
+mod server;
 mod stream;
 mod viewer;
 
@@ -50,6 +51,8 @@ use tower_http::trace::TraceLayer;
 pub const DEFAULT_BODY_LIMIT: usize = 8 << 20;
 /// Default request body read timeout: 10 s without a byte of a frame body.
 pub const DEFAULT_BODY_TIMEOUT: Duration = Duration::from_secs(10);
+/// Default [`HttpConfig::header_timeout`].
+pub const DEFAULT_HEADER_TIMEOUT: Duration = Duration::from_secs(10);
 /// KITTI `image_2` size used for the 2D boxes of `format=kitti`.
 pub const KITTI_IMAGE_SIZE: (u32, u32) = (1242, 375);
 
@@ -62,6 +65,10 @@ pub struct HttpConfig {
     /// a body stalled longer is refused (`bad_frame`) and its connection closed. An idle
     /// timeout: it restarts with every chunk received.
     pub body_timeout: Duration,
+    /// Longest wait for a request head (request line and headers), from the connection's
+    /// start or the end of its previous request: a connection that has not sent a whole
+    /// head by then is closed (slow-loris clients, idle keep-alive connections).
+    pub header_timeout: Duration,
     /// Calibration for `format=kitti`; [`Calib::typical`] when `None`.
     pub calib: Option<Calib>,
     /// `(width, height)` of the camera image for `format=kitti` 2D boxes.
@@ -75,6 +82,7 @@ impl Default for HttpConfig {
         HttpConfig {
             body_limit: DEFAULT_BODY_LIMIT,
             body_timeout: DEFAULT_BODY_TIMEOUT,
+            header_timeout: DEFAULT_HEADER_TIMEOUT,
             calib: None,
             image_size: KITTI_IMAGE_SIZE,
             protect_metrics: false,
@@ -209,9 +217,8 @@ pub async fn serve(
     if let Ok(addr) = listener.local_addr() {
         tracing::info!(%addr, "HTTP listening");
     }
-    axum::serve(listener, router(state))
-        .with_graceful_shutdown(shutdown)
-        .await?;
+    let header_timeout = state.config.header_timeout;
+    server::run(listener, router(state), header_timeout, shutdown).await?;
     tracing::info!("HTTP server stopped");
     Ok(())
 }
