@@ -31,6 +31,7 @@ use prometheus::{
 };
 use std::collections::VecDeque;
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 /// The metric name prefix.
@@ -71,6 +72,8 @@ pub struct Metrics {
     loaded_at: Gauge,
     auth: IntCounterVec,
     answered: Mutex<VecDeque<Instant>>,
+    /// Frames answered / refused since start, every transport (for the drain log line).
+    totals: [AtomicU64; 2],
     started: Instant,
 }
 
@@ -209,6 +212,7 @@ impl Metrics {
             loaded_at,
             auth,
             answered: Mutex::new(VecDeque::new()),
+            totals: [AtomicU64::new(0), AtomicU64::new(0)],
             started: Instant::now(),
         })
     }
@@ -289,6 +293,7 @@ impl Metrics {
             .with_label_values(&[transport])
             .observe(elapsed.as_secs_f64());
         self.frames.with_label_values(&[transport, "ok"]).inc();
+        self.totals[0].fetch_add(1, Ordering::Relaxed);
         self.points.inc_by(out.counts.points_in as u64);
         self.dropped.inc_by(out.counts.points_dropped as u64);
         for d in &out.detections {
@@ -308,6 +313,7 @@ impl Metrics {
             .observe(elapsed.as_secs_f64());
         self.frames.with_label_values(&[transport, kind]).inc();
         self.errors.with_label_values(&[kind]).inc();
+        self.totals[1].fetch_add(1, Ordering::Relaxed);
     }
 
     /// Observes one inference batch's size.
@@ -347,6 +353,15 @@ impl Metrics {
         } else {
             0.0
         });
+    }
+
+    /// `(answered, refused)`: frames answered and refused since start, every transport
+    /// (the sums of `cyolo_frames_total` over `outcome="ok"` and the error kinds).
+    pub fn frame_totals(&self) -> (u64, u64) {
+        (
+            self.totals[0].load(Ordering::Relaxed),
+            self.totals[1].load(Ordering::Relaxed),
+        )
     }
 
     /// Frames per second over the window, as of now.

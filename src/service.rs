@@ -244,6 +244,12 @@ impl Service {
         // Every accepted request has been answered; let the workers finish and exit.
         let engine = self.pipeline.engine();
         tokio::task::spawn_blocking(move || engine.shutdown()).await?;
+        let (answered, refused) = self.metrics.frame_totals();
+        tracing::info!(
+            answered,
+            refused,
+            "drained: every accepted frame has its answer"
+        );
         served?;
         grpc_served
     }

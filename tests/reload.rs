@@ -5,6 +5,7 @@
 
 mod common;
 
+use common::process::{ServeProcess, eventually};
 use common::{Server, Setup, client, expect_error, frame, json, metrics_text};
 use complex_yolo::model::METADATA_KEY;
 use complex_yolo::onnx;
@@ -172,82 +173,24 @@ async fn a_service_without_a_model_file_refuses_reloads() {
     );
 }
 
-/// Polls `check` every 100 ms for up to a minute.
-async fn eventually(mut check: impl AsyncFnMut() -> bool) -> bool {
-    for _ in 0..600 {
-        if check().await {
-            return true;
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    false
-}
-
 /// `cyolo serve` reloads the model file on SIGHUP and still exits 0 on SIGTERM.
 #[tokio::test]
 async fn serve_reloads_on_sighup() {
     let dir = tempfile::tempdir().unwrap();
     let path = served_copy(dir.path());
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_cyolo"))
-        .args(["serve", "--model"])
-        .arg(&path)
-        .args([
-            "--http-addr",
-            &format!("127.0.0.1:{port}"),
-            "--workers",
-            "1",
-        ])
-        .env_remove("CYOLO_GRPC_ADDR")
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut child = KillOnDrop(child);
-    let pid = child.0.id().to_string();
-    let signal = |sig: &str| {
-        std::process::Command::new("sh")
-            .args(["-c", &format!("kill -{sig} {pid}")])
-            .status()
-            .unwrap()
-            .success()
-    };
+    let mut server = ServeProcess::start(&path, &["--workers", "1"]);
     let c = client();
-    let get = async |p: &str| match c.get(format!("http://127.0.0.1:{port}{p}")).send().await {
-        Ok(r) if r.status() == 200 => Some(r.text().await.unwrap_or_default()),
-        _ => None,
-    };
-    assert!(
-        eventually(async || get("/readyz").await.is_some()).await,
-        "cyolo serve came up"
-    );
+    assert!(server.wait_ready(&c).await, "cyolo serve came up");
     write_variant(&path, |m| m["version"] = "sighup-test".into());
-    assert!(signal("HUP"), "SIGHUP sent");
-    let reloaded = eventually(async || {
-        get("/v1/model")
-            .await
-            .is_some_and(|b| b.contains("sighup-test"))
+    assert!(server.signal("HUP"), "SIGHUP sent");
+    let reloaded = eventually(async || match c.get(server.url("/v1/model")).send().await {
+        Ok(r) => r.text().await.is_ok_and(|b| b.contains("sighup-test")),
+        Err(_) => false,
     })
     .await;
     assert!(reloaded, "SIGHUP put the new model in service");
-    assert!(signal("TERM"), "SIGTERM sent");
-    let exited = eventually(async || child.0.try_wait().unwrap().is_some()).await;
-    assert!(exited, "exits after SIGTERM");
-    let status = child.0.wait().unwrap();
+    assert!(server.signal("TERM"), "SIGTERM sent");
+    let status = server.wait_exit().await.expect("exits after SIGTERM");
     assert!(status.success(), "exits 0 on SIGTERM: {status}");
-}
-
-/// Kills the server if the test fails before it stopped.
-struct KillOnDrop(std::process::Child);
-
-impl Drop for KillOnDrop {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
+    assert!(server.log().contains("reload"), "{}", server.log());
 }

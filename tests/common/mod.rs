@@ -5,6 +5,7 @@
 
 pub mod cdp;
 pub mod live;
+pub mod process;
 
 use complex_yolo::auth::KeySet;
 use complex_yolo::engine::{Device, Engine, EngineConfig};
