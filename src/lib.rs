@@ -15,6 +15,7 @@
 //! | 1 | [`model`] | the model-file metadata contract |
 //! | 1 | [`onnx`] | ONNX protobuf messages: read any model file, write ours |
 //! | 1 | [`auth`] | optional API keys: the hashed key file, constant-time check, roles |
+//! | 1 | [`tls`] | TLS for HTTP and gRPC: PEM certificate and key, checked at start (rustls) |
 //! | 1 | [`velodyne`] | Velodyne UDP packets, pcap captures, rotations (HDL-32E, VLP-16, VLP-32C, HDL-64E) |
 //! | 2 | [`kitti`] | KITTI labels, calibration and dataset layout |
 //! | 2 | [`bev`] | points → `[3, rows, cols]` tensor (scalar and SIMD) |
@@ -44,6 +45,7 @@ pub mod geometry;
 pub mod model;
 pub mod onnx;
 pub mod pointcloud;
+pub mod tls;
 pub mod velodyne;
 
 pub mod bev;

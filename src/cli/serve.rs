@@ -9,6 +9,7 @@ use complex_yolo::kitti::Calib;
 use complex_yolo::pipeline::PipelineConfig;
 use complex_yolo::sensor::{self, SensorSpec};
 use complex_yolo::service::{Service, ServiceConfig};
+use complex_yolo::tls::TlsFiles;
 use complex_yolo::track::TrackerConfig;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -50,6 +51,13 @@ pub struct Args {
     /// (slow-loris clients, idle keep-alive connections).
     #[arg(long, env = "CYOLO_HEADER_TIMEOUT_MS", default_value_t = http::DEFAULT_HEADER_TIMEOUT.as_millis() as u64)]
     pub header_timeout_ms: u64,
+    /// Serve HTTPS and gRPC over TLS with this certificate chain (PEM, leaf first);
+    /// needs --tls-key.
+    #[arg(long, env = "CYOLO_TLS_CERT", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// The private key of --tls-cert (PEM: PKCS#8, PKCS#1 or SEC1).
+    #[arg(long, env = "CYOLO_TLS_KEY", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
     /// A frame not answered within this many milliseconds gets 504.
     #[arg(long, env = "CYOLO_REQUEST_TIMEOUT_MS", default_value_t = 10_000)]
     pub request_timeout_ms: u64,
@@ -206,6 +214,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.header_timeout_ms == 0 {
         anyhow::bail!("--header-timeout-ms must be at least 1");
     }
+    let tls = match (&args.tls_cert, &args.tls_key) {
+        (Some(cert), Some(key)) => Some(
+            TlsFiles {
+                cert: cert.clone(),
+                key: key.clone(),
+            }
+            .load()?,
+        ),
+        _ => None,
+    };
     let calib = match &args.calib {
         Some(p) => Some(Calib::load(p).with_context(|| format!("calib {}", p.display()))?),
         None => None,
@@ -236,6 +254,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             timeout: Duration::from_millis(args.request_timeout_ms),
         },
         http: HttpConfig {
+            tls: tls.clone(),
             body_limit: args.body_limit,
             body_timeout: Duration::from_millis(args.body_timeout_ms),
             header_timeout: Duration::from_millis(args.header_timeout_ms),
@@ -246,6 +265,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         grpc: GrpcConfig {
             max_message_bytes: args.grpc_max_message_bytes,
             stream_window: args.grpc_stream_window,
+            tls,
         },
         ..ServiceConfig::default()
     };
@@ -284,6 +304,17 @@ mod tests {
     struct Cli {
         #[command(flatten)]
         serve: Args,
+    }
+
+    #[test]
+    fn tls_flags_come_in_pairs() {
+        assert!(Cli::try_parse_from(["serve", "--tls-cert", "c.pem"]).is_err());
+        assert!(Cli::try_parse_from(["serve", "--tls-key", "k.pem"]).is_err());
+        let a = Cli::try_parse_from(["serve", "--tls-cert", "c.pem", "--tls-key", "k.pem"])
+            .unwrap()
+            .serve;
+        assert_eq!(a.tls_cert.as_deref(), Some(Path::new("c.pem")));
+        assert_eq!(a.tls_key.as_deref(), Some(Path::new("k.pem")));
     }
 
     #[test]

@@ -33,6 +33,7 @@ use crate::auth::KeySet;
 use crate::metrics::Metrics;
 use crate::pipeline::Pipeline;
 use crate::sensor::SensorHub;
+use crate::tls::TlsIdentity;
 use crate::track::TrackerConfig;
 use std::future::Future;
 use std::sync::Arc;
@@ -65,6 +66,8 @@ pub struct GrpcConfig {
     pub max_message_bytes: usize,
     /// Frames of one `DetectStream` in flight at once (at least 1).
     pub stream_window: usize,
+    /// Serve gRPC over TLS with this certificate (`cyolo serve --tls-cert/--tls-key`).
+    pub tls: Option<TlsIdentity>,
 }
 
 impl Default for GrpcConfig {
@@ -72,6 +75,7 @@ impl Default for GrpcConfig {
         GrpcConfig {
             max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
             stream_window: DEFAULT_STREAM_WINDOW,
+            tls: None,
         }
     }
 }
@@ -102,7 +106,7 @@ pub async fn serve(
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), GrpcError> {
     if let Ok(addr) = listener.local_addr() {
-        tracing::info!(%addr, "gRPC listening");
+        tracing::info!(%addr, tls = config.tls.is_some(), "gRPC listening");
     }
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let (health, health_service) = tonic_health::server::health_reporter();
@@ -133,6 +137,7 @@ pub async fn serve(
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1()?;
     let limit = config.max_message_bytes;
+    let tls = config.tls.clone();
     let (sensors, tracker) = tracking;
     let interceptor = AuthInterceptor::new(auth, metrics.clone());
     let detector = pb::detector_server::DetectorServer::new(
@@ -156,7 +161,12 @@ pub async fn serve(
             tracing::info!("gRPC: draining");
         }
     };
-    tonic::transport::Server::builder()
+    let mut server = tonic::transport::Server::builder();
+    if let Some(tls) = &tls {
+        let identity = tonic::transport::Identity::from_pem(&tls.cert_pem, &tls.key_pem);
+        server = server.tls_config(tonic::transport::ServerTlsConfig::new().identity(identity))?;
+    }
+    server
         .add_service(health_service)
         .add_service(reflection)
         .add_service(detector)

@@ -35,6 +35,7 @@ use crate::metrics::Metrics;
 use crate::pipeline::Pipeline;
 use crate::reload::Reloader;
 use crate::sensor::SensorHub;
+use crate::tls::TlsIdentity;
 use axum::Router;
 use axum::body::Body;
 use axum::extract::DefaultBodyLimit;
@@ -69,6 +70,9 @@ pub struct HttpConfig {
     /// start or the end of its previous request: a connection that has not sent a whole
     /// head by then is closed (slow-loris clients, idle keep-alive connections).
     pub header_timeout: Duration,
+    /// Serve HTTPS with this certificate (`cyolo serve --tls-cert/--tls-key`); plain
+    /// HTTP when `None`.
+    pub tls: Option<TlsIdentity>,
     /// Calibration for `format=kitti`; [`Calib::typical`] when `None`.
     pub calib: Option<Calib>,
     /// `(width, height)` of the camera image for `format=kitti` 2D boxes.
@@ -83,6 +87,7 @@ impl Default for HttpConfig {
             body_limit: DEFAULT_BODY_LIMIT,
             body_timeout: DEFAULT_BODY_TIMEOUT,
             header_timeout: DEFAULT_HEADER_TIMEOUT,
+            tls: None,
             calib: None,
             image_size: KITTI_IMAGE_SIZE,
             protect_metrics: false,
@@ -215,10 +220,16 @@ pub async fn serve(
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
     if let Ok(addr) = listener.local_addr() {
-        tracing::info!(%addr, "HTTP listening");
+        let tls = state.config.tls.is_some();
+        tracing::info!(%addr, tls, "HTTP listening");
     }
     let header_timeout = state.config.header_timeout;
-    server::run(listener, router(state), header_timeout, shutdown).await?;
+    let tls = state
+        .config
+        .tls
+        .as_ref()
+        .map(|t| tokio_rustls::TlsAcceptor::from(t.http.clone()));
+    server::run(listener, router(state), header_timeout, tls, shutdown).await?;
     tracing::info!("HTTP server stopped");
     Ok(())
 }

@@ -1,13 +1,15 @@
 //! The HTTP/1.1 accept loop: hyper's connection driver with a header read timeout (a
 //! client that opens a connection and never finishes its request head is dropped after
 //! [`HttpConfig::header_timeout`]), WebSocket upgrades, and graceful shutdown that lets
-//! every accepted request finish.
+//! every accepted request finish. With TLS ([`HttpConfig::tls`]) each connection first
+//! completes its handshake, within the same timeout.
 //!
 //! `axum::serve` gives hyper no timer, so hyper's header read timeout never runs there:
 //! a slow-loris client could hold its connection for ever. HTTP/2 is not offered on this
 //! port (gRPC has its own); clients speak HTTP/1.1, keep-alive included.
 //!
 //! [`HttpConfig::header_timeout`]: super::HttpConfig::header_timeout
+//! [`HttpConfig::tls`]: super::HttpConfig::tls
 
 use axum::Router;
 use hyper_util::rt::{TokioIo, TokioTimer};
@@ -16,8 +18,10 @@ use std::future::Future;
 use std::net::SocketAddr;
 use std::pin::pin;
 use std::time::Duration;
-use tokio::net::{TcpListener, TcpStream};
+use tokio::io::{AsyncRead, AsyncWrite};
+use tokio::net::TcpListener;
 use tokio::sync::watch;
+use tokio_rustls::TlsAcceptor;
 
 /// Pause after an accept error that is not the client's (e.g. out of file descriptors),
 /// so that the loop does not spin while the condition lasts.
@@ -29,6 +33,7 @@ pub(super) async fn run(
     listener: TcpListener,
     router: Router,
     header_timeout: Duration,
+    tls: Option<TlsAcceptor>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
     let mut builder = hyper::server::conn::http1::Builder::new();
@@ -54,11 +59,24 @@ pub(super) async fn run(
             },
             () = &mut shutdown => break,
         };
+        if let Err(e) = stream.set_nodelay(true) {
+            tracing::debug!(%peer, error = %e, "cannot set TCP_NODELAY");
+        }
         let service = TowerToHyperService::new(router.clone());
         let builder = builder.clone();
         let (mut stop, open) = (stop_rx.clone(), open_rx.clone());
+        let tls = tls.clone();
         tokio::spawn(async move {
-            serve_connection(builder, stream, peer, service, &mut stop).await;
+            match tls {
+                None => serve_connection(builder, stream, peer, service, &mut stop).await,
+                Some(tls) => match tokio::time::timeout(header_timeout, tls.accept(stream)).await {
+                    Ok(Ok(stream)) => {
+                        serve_connection(builder, stream, peer, service, &mut stop).await
+                    }
+                    Ok(Err(e)) => tracing::debug!(%peer, error = %e, "TLS handshake failed"),
+                    Err(_) => tracing::debug!(%peer, "TLS handshake not finished in time"),
+                },
+            }
             drop(open);
         });
     }
@@ -74,14 +92,11 @@ pub(super) async fn run(
 /// closes.
 async fn serve_connection(
     builder: hyper::server::conn::http1::Builder,
-    stream: TcpStream,
+    stream: impl AsyncRead + AsyncWrite + Unpin + Send + 'static,
     peer: SocketAddr,
     service: TowerToHyperService<Router>,
     stop: &mut watch::Receiver<bool>,
 ) {
-    if let Err(e) = stream.set_nodelay(true) {
-        tracing::debug!(%peer, error = %e, "cannot set TCP_NODELAY");
-    }
     let conn = builder
         .serve_connection(TokioIo::new(stream), service)
         .with_upgrades();

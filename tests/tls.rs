@@ -1,0 +1,119 @@
+//! TLS on both ports (issue 13, item 6) against real clients: reqwest over rustls for
+//! HTTPS (`/v1/detect` on a real frame, the WebSocket-free routes) and tonic's TLS
+//! channel for gRPC, with a self-signed certificate made for the test. A client that
+//! does not trust the certificate, or speaks plain HTTP to the TLS port, gets no answer
+//! and the server goes on serving.
+
+mod common;
+
+use common::{Server, Setup, frame};
+use complex_yolo::grpc::{GrpcConfig, pb};
+use complex_yolo::http::HttpConfig;
+use complex_yolo::tls::{TlsFiles, TlsIdentity};
+use pb::detector_client::DetectorClient;
+use std::net::SocketAddr;
+use std::time::Duration;
+
+/// A self-signed certificate for `localhost`: its identity and its PEM (to trust it).
+fn identity(dir: &std::path::Path) -> (TlsIdentity, String) {
+    let generated = rcgen::generate_simple_self_signed(vec!["localhost".into()]).unwrap();
+    let files = TlsFiles {
+        cert: dir.join("cert.pem"),
+        key: dir.join("key.pem"),
+    };
+    std::fs::write(&files.cert, generated.cert.pem()).unwrap();
+    std::fs::write(&files.key, generated.signing_key.serialize_pem()).unwrap();
+    (files.load().unwrap(), generated.cert.pem())
+}
+
+/// An HTTPS client that trusts `ca` (or nothing but the system's when `None`) and finds
+/// `localhost` at `addr`.
+fn https_client(ca: Option<&str>, addr: SocketAddr) -> reqwest::Client {
+    let mut b = reqwest::Client::builder()
+        .https_only(true)
+        .resolve("localhost", addr)
+        .timeout(Duration::from_secs(30));
+    if let Some(ca) = ca {
+        b = b.add_root_certificate(reqwest::Certificate::from_pem(ca.as_bytes()).unwrap());
+    }
+    b.build().unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn https_and_grpc_over_tls_answer_real_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let (tls, ca) = identity(dir.path());
+    let s = Server::start(Setup {
+        http: HttpConfig {
+            tls: Some(tls.clone()),
+            ..HttpConfig::default()
+        },
+        grpc: GrpcConfig {
+            tls: Some(tls),
+            ..GrpcConfig::default()
+        },
+        ..Setup::default()
+    })
+    .await;
+    let url = |p: &str| format!("https://localhost:{}{p}", s.addr.port());
+
+    // HTTPS: a real frame, answered with detections, several on one connection.
+    let c = https_client(Some(&ca), s.addr);
+    for i in 0..3 {
+        let r = c
+            .post(url("/v1/detect"))
+            .header("content-type", "application/octet-stream")
+            .body(frame(i))
+            .send()
+            .await
+            .expect("HTTPS request");
+        assert_eq!(r.status(), 200);
+        let v: serde_json::Value = r.json().await.unwrap();
+        assert_eq!(v["counts"]["points_in"], frame(i).len() / 16, "{v}");
+        assert!(v["detections"].is_array(), "{v}");
+    }
+    let r = c.get(url("/healthz")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+
+    // A client that does not trust the certificate gets no answer.
+    let untrusting = https_client(None, s.addr);
+    let err = untrusting.get(url("/healthz")).send().await.unwrap_err();
+    assert!(err.is_connect() || err.is_request(), "{err:?}");
+    // Nor does plain HTTP on the TLS port.
+    let plain = reqwest::Client::new()
+        .get(format!("http://{}/healthz", s.addr))
+        .timeout(Duration::from_secs(30))
+        .send()
+        .await;
+    assert!(
+        plain.as_ref().map_or(true, |r| r.status() != 200),
+        "plain HTTP was served on the TLS port: {plain:?}"
+    );
+    // And the server still serves.
+    assert_eq!(c.get(url("/healthz")).send().await.unwrap().status(), 200);
+
+    // gRPC over TLS with tonic's client.
+    let channel =
+        tonic::transport::Channel::from_shared(format!("https://localhost:{}", s.grpc_addr.port()))
+            .unwrap()
+            .tls_config(
+                tonic::transport::ClientTlsConfig::new()
+                    .ca_certificate(tonic::transport::Certificate::from_pem(&ca))
+                    .domain_name("localhost"),
+            )
+            .unwrap();
+    // (`localhost` may resolve to ::1 first; the connector then tries 127.0.0.1.)
+    let channel = channel.connect().await.expect("gRPC TLS channel");
+    let mut grpc = DetectorClient::new(channel);
+    let answer = grpc
+        .detect(pb::DetectRequest {
+            points: frame(0).into(),
+            frame_id: "tls".into(),
+            ..Default::default()
+        })
+        .await
+        .expect("gRPC Detect over TLS")
+        .into_inner();
+    assert_eq!(answer.frame_id, "tls");
+    s.stop().await;
+}
