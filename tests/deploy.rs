@@ -189,3 +189,24 @@ fn dashboard_panels_read_exported_series() {
         }
     }
 }
+
+/// The Prometheus Operator's copy of the rules (`deploy/k8s/prometheusrule.yaml`) holds
+/// exactly the groups of `alerts.yml`, and kustomize applies it.
+#[test]
+fn the_kubernetes_prometheus_rule_matches_the_alert_file() {
+    let read = |p: &str| -> serde_norway::Value {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(p);
+        serde_norway::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
+    };
+    let rules = read("deploy/prometheus/alerts.yml");
+    let crd = read("deploy/k8s/prometheusrule.yaml");
+    assert_eq!(crd["kind"], serde_norway::Value::from("PrometheusRule"));
+    assert!(rules["groups"].as_sequence().is_some_and(|g| !g.is_empty()));
+    assert_eq!(
+        crd["spec"]["groups"], rules["groups"],
+        "deploy/k8s/prometheusrule.yaml differs from deploy/prometheus/alerts.yml"
+    );
+    let kustomization = read("deploy/k8s/kustomization.yaml");
+    let resources = kustomization["resources"].as_sequence().unwrap();
+    assert!(resources.contains(&serde_norway::Value::from("prometheusrule.yaml")));
+}
