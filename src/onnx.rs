@@ -1,6 +1,6 @@
-//! ONNX model files without Python or `protoc`: hand-written protobuf messages for the
-//! subset of `onnx.proto` we need ([`proto`]), a small [`GraphBuilder`] to write our own
-//! graphs, and [`ModelInfo`] to summarise any `.onnx` file (IR version, opsets, producer,
+//! ONNX model files without Python or `protoc`: protobuf messages for the subset of
+//! ONNX's format we need ([`proto`], generated from `proto/onnx/onnx_subset.proto`), a
+//! small [`GraphBuilder`] to write our own graphs, and [`ModelInfo`] to summarise any `.onnx` file (IR version, opsets, producer,
 //! inputs and outputs with shapes, `metadata_props`, parameter and node counts).
 
 pub mod proto;
@@ -478,6 +478,18 @@ pub fn model(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The messages generated from `proto/onnx/onnx_subset.proto` decode the shipped model
+    /// and encode it again byte for byte (it was written by the hand-written messages they
+    /// replace, so the wire format is unchanged).
+    #[test]
+    fn the_shipped_model_round_trips_byte_for_byte() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/models/complex-yolo-v1.onnx");
+        let bytes = std::fs::read(path).unwrap();
+        let model = read_model(path).unwrap();
+        assert!(model.graph.as_ref().is_some_and(|g| !g.node.is_empty()));
+        assert_eq!(model.encode_to_vec(), bytes);
+    }
 
     fn tiny() -> ModelProto {
         let mut g = GraphBuilder::new("tiny");
