@@ -24,7 +24,7 @@ pub const SCHEMA_VERSION: u32 = 1;
 pub const INPUT_NAME: &str = "bev";
 /// The BEV channel order every model of this schema uses.
 pub const CHANNELS: [&str; 3] = ["height", "intensity", "density"];
-/// Largest BEV grid (rows × cols) a model may declare: 16 Mi cells (e.g. 4096 × 4096).
+/// Bound on the BEV grid a model may declare: fewer than 16 Mi cells (rows × cols).
 pub const MAX_CELLS: usize = 1 << 24;
 /// Values per anchor before the class logits: t_x, t_y, t_w, t_l, t_im, t_re, conf.
 pub const BOX_FIELDS: usize = 7;
@@ -286,9 +286,11 @@ impl ModelMeta {
         if self.bev.rows == 0 || self.bev.cols == 0 {
             return bad("bev.rows and bev.cols must be positive".into());
         }
-        if self.bev.rows.saturating_mul(self.bev.cols) > MAX_CELLS {
+        // Fewer than MAX_CELLS cells also keeps each side below 2^24, where the encoder's
+        // f32 cell coordinates stop counting exactly (`BevEncoder::new` refuses those).
+        if self.bev.rows.saturating_mul(self.bev.cols) >= MAX_CELLS {
             return bad(format!(
-                "bev grid {}x{} exceeds {MAX_CELLS} cells",
+                "bev grid {}x{} has {MAX_CELLS} cells or more",
                 self.bev.rows, self.bev.cols
             ));
         }
@@ -337,6 +339,12 @@ impl ModelMeta {
             {
                 return bad(format!("head {:?} has a non-positive anchor", h.output));
             }
+        }
+        if let Some((name, ap)) = self.provenance.ap.iter().find(|(_, v)| !v.is_finite()) {
+            // JSON has no infinity: such a value would not survive `to_json`.
+            return bad(format!(
+                "provenance.ap {name:?} is not a finite number: {ap}"
+            ));
         }
         let t = &self.defaults;
         if !(0.0..=1.0).contains(&t.score) || !(0.0..=1.0).contains(&t.nms_iou) {

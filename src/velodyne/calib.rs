@@ -328,7 +328,7 @@ impl Calibration {
         // angle = azimuth - rot_correction
         let cos_a = cos_az * c.cos_rot + sin_az * c.sin_rot;
         let sin_a = sin_az * c.cos_rot - cos_az * c.sin_rot;
-        let azimuth_out = (azimuth_deg - cal.rot_correction.to_degrees()).rem_euclid(360.0);
+        let azimuth_out = degrees_in_turn(azimuth_deg - cal.rot_correction.to_degrees());
         let in_range = |r: f64| r >= f64::from(min_range_m) && r <= f64::from(max_range_m);
 
         if !self.advanced {
@@ -341,7 +341,7 @@ impl Calibration {
                 y: (-xy * sin_a) as f32,
                 z: (measured * c.sin_vert + cal.vert_offset_correction) as f32,
                 intensity: f32::from(raw_intensity) / 255.0,
-                azimuth_deg: azimuth_out as f32,
+                azimuth_deg: azimuth_out,
             });
         }
 
@@ -387,14 +387,30 @@ impl Calibration {
             y: (-x_v) as f32,
             z: z_v as f32,
             intensity: (intensity / 255.0) as f32,
-            azimuth_deg: azimuth_out as f32,
+            azimuth_deg: azimuth_out,
         })
     }
+}
+
+/// `deg` wrapped into [0, 360) as f32. `rem_euclid` alone is not enough: an f64 just below
+/// 360 (or a tiny negative one, which `rem_euclid` maps to 360 - ε) rounds to 360.0 as f32.
+fn degrees_in_turn(deg: f64) -> f32 {
+    let wrapped = deg.rem_euclid(360.0) as f32;
+    if wrapped >= 360.0 { 0.0 } else { wrapped }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn azimuths_stay_below_360_in_f32() {
+        for deg in [-1e-12, 360.0 - 1e-9, 719.999_999_999, 0.0, 358.6] {
+            let a = degrees_in_turn(deg);
+            assert!((0.0..360.0).contains(&a), "{deg} -> {a}");
+        }
+        assert_eq!(degrees_in_turn(-90.0), 270.0);
+    }
 
     const YAML: &str = "\
 num_lasers: 3
