@@ -8,7 +8,7 @@ CARGO ?= cargo
 
 VELODYNE_REF := third_party/velodyne-reference/.done
 
-.PHONY: help setup build serve test lint unit bench synth train-smoke velodyne-ref
+.PHONY: help setup build serve test lint unit bench fuzz synth train-smoke velodyne-ref
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*##/\t/'
@@ -41,3 +41,7 @@ test: lint unit ## set up, then lint and run all tests (what CI runs)
 
 bench: setup ## benchmarks (criterion) and figures
 	$(CARGO) bench
+
+FUZZ_SECONDS ?= 60
+fuzz: ## cargo-fuzz every target for FUZZ_SECONDS (default 60) each; prints executions and coverage
+	scripts/fuzz.sh $(FUZZ_SECONDS)

@@ -1,0 +1,8 @@
+//! libFuzzer target `http_detect`: see `harness::http_detect` in `fuzz/harness.rs`.
+
+#![no_main]
+
+#[path = "../harness.rs"]
+mod harness;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| harness::http_detect(data));

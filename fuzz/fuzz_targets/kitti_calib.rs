@@ -1,0 +1,8 @@
+//! libFuzzer target `kitti_calib`: see `harness::kitti_calib` in `fuzz/harness.rs`.
+
+#![no_main]
+
+#[path = "../harness.rs"]
+mod harness;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| harness::kitti_calib(data));

@@ -1,0 +1,8 @@
+//! libFuzzer target `model_meta`: see `harness::model_meta` in `fuzz/harness.rs`.
+
+#![no_main]
+
+#[path = "../harness.rs"]
+mod harness;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| harness::model_meta(data));

@@ -1,0 +1,8 @@
+//! libFuzzer target `pointcloud_bev`: see `harness::pointcloud_bev` in `fuzz/harness.rs`.
+
+#![no_main]
+
+#[path = "../harness.rs"]
+mod harness;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| harness::pointcloud_bev(data));
