@@ -379,8 +379,12 @@ impl Calibration {
             let dist = 1.0 - f64::from(raw_distance) / 65535.0;
             intensity += 256.0 * cal.focal_slope * (focal * focal - dist * dist).abs();
         }
-        // NaN-safe (`max`/`min` ignore NaN) and within 0..=255 whatever the calibration says.
-        let lo = cal.min_intensity.max(0.0).min(255.0);
+        // Within 0..=255 whatever the calibration says (a NaN bound would make `clamp` panic).
+        let lo = if cal.min_intensity.is_nan() {
+            0.0
+        } else {
+            cal.min_intensity.clamp(0.0, 255.0)
+        };
         let hi = cal.max_intensity.min(255.0).max(lo);
         let intensity = intensity.clamp(lo, hi);
         Some(CorrectedReturn {
