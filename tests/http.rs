@@ -198,6 +198,8 @@ async fn every_error_has_its_status_and_kind() {
     assert!(v["error"].as_str().unwrap().contains("33"), "{v}");
     // Over the 1 MiB body limit: a real 1.8 MB frame.
     let r = post_frame(&c, &s, "", frame(0)).await;
+    // The unread rest of the body ends the connection, and the answer says so.
+    assert_eq!(r.headers()["connection"], "close");
     let v = expect_error(r, 413, "too_large").await;
     assert!(v["error"].as_str().unwrap().contains("limit"), "{v}");
     let r = c

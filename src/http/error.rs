@@ -42,6 +42,12 @@ impl IntoResponse for ApiError {
             resp.headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from(secs));
         }
+        if e.kind() == ErrorKind::TooLarge {
+            // The rest of an over-limit body is never read: tell the client that this
+            // connection ends here, so that it does not send its next request on it.
+            resp.headers_mut()
+                .insert(header::CONNECTION, HeaderValue::from_static("close"));
+        }
         if e.kind() == ErrorKind::Unauthorized {
             resp.headers_mut().insert(
                 header::WWW_AUTHENTICATE,
