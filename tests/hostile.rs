@@ -705,19 +705,23 @@ async fn stalled_headers_are_dropped_after_the_header_timeout() {
     // Half a request head, one byte, nothing at all (slow-loris clients), and a
     // keep-alive connection that goes idle after one request.
     let mut stalled = Vec::new();
+    // Each instant is taken before the server can start its timer (at the accept, or
+    // at the end of the previous answer), so a close comes at least the timeout after it.
     for part in [&b"POST /v1/detect HTTP/1.1\r\nHost: local"[..], b"G", b""] {
+        let opened = Instant::now();
         let mut stream = TcpStream::connect(s.addr).await.unwrap();
         stream.write_all(part).await.unwrap();
-        stalled.push((Instant::now(), stream));
+        stalled.push((opened, stream));
     }
     let mut idle = BufReader::new(TcpStream::connect(s.addr).await.unwrap());
+    let asked = Instant::now();
     idle.get_mut()
         .write_all(b"GET /healthz HTTP/1.1\r\nHost: local\r\n\r\n")
         .await
         .unwrap();
     let r = read_response(&mut idle).await.unwrap().expect("an answer");
     assert_eq!(r.status, 200);
-    stalled.push((Instant::now(), idle.into_inner()));
+    stalled.push((asked, idle.into_inner()));
     // Others are served meanwhile.
     assert_alive(&s).await;
     // Each is closed once the timeout has passed, without an answer.
