@@ -263,6 +263,19 @@ impl Metrics {
         self.reloads.with_label_values(&[outcome]).inc();
     }
 
+    /// Names the model `engine` serves: `cyolo_model_info` and its classes'
+    /// `cyolo_detections_total` series (at start and after every reload).
+    pub fn set_model_in_service(&self, engine: &crate::engine::Engine) {
+        let meta = engine.meta();
+        self.set_model_info(
+            &meta.name,
+            &meta.version,
+            &engine.device().to_string(),
+            meta.provenance.trained,
+        );
+        self.declare_classes(meta.classes.iter().map(|c| c.name.as_str()));
+    }
+
     /// Sets `cyolo_model_info{name,version,device,trained} = 1` (the only series) and
     /// `cyolo_model_loaded_timestamp_seconds` to now.
     pub fn set_model_info(&self, name: &str, version: &str, device: &str, trained: bool) {

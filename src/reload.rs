@@ -152,15 +152,8 @@ impl Reloader {
         })
         .await??;
         let engine = Arc::new(engine);
+        self.metrics.set_model_in_service(&engine);
         let meta = engine.meta();
-        self.metrics.set_model_info(
-            &meta.name,
-            &meta.version,
-            &engine.device().to_string(),
-            meta.provenance.trained,
-        );
-        self.metrics
-            .declare_classes(meta.classes.iter().map(|c| c.name.as_str()));
         let retired = self.pipeline.replace_engine(engine.clone());
         let report = ReloadReport {
             name: meta.name.clone(),

@@ -118,14 +118,7 @@ pub struct AppState {
 impl AppState {
     /// Builds the state and sets `cyolo_model_info` from the engine's model.
     pub fn new(pipeline: Arc<Pipeline>, metrics: Arc<Metrics>, config: HttpConfig) -> Self {
-        let meta = pipeline.meta();
-        metrics.set_model_info(
-            &meta.name,
-            &meta.version,
-            &pipeline.engine().device().to_string(),
-            meta.provenance.trained,
-        );
-        metrics.declare_classes(meta.classes.iter().map(|c| c.name.as_str()));
+        metrics.set_model_in_service(&pipeline.engine());
         let calib = Arc::new(config.calib.clone().unwrap_or_else(Calib::typical));
         AppState {
             pipeline,
