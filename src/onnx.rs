@@ -39,8 +39,8 @@ pub enum OnnxError {
     NoGraph,
 }
 
-/// One axis of a tensor shape.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+/// One axis of a tensor shape. Serialises as its size, its name or `null`.
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Dim {
     /// A fixed size.
     Fixed(i64),
@@ -60,6 +60,16 @@ impl Dim {
     }
 }
 
+impl serde::Serialize for Dim {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Dim::Fixed(v) => s.serialize_i64(*v),
+            Dim::Param(p) => s.serialize_str(p),
+            Dim::Unknown => s.serialize_none(),
+        }
+    }
+}
+
 impl std::fmt::Display for Dim {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
@@ -70,7 +80,8 @@ impl std::fmt::Display for Dim {
     }
 }
 
-/// A graph input or output: name, element type and shape.
+/// A graph input or output: name, element type and shape. The one description of a model
+/// tensor: read from a file here, from a session by the engine, served by `/v1/model`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct TensorInfo {
     /// Value name.
@@ -82,6 +93,15 @@ pub struct TensorInfo {
 }
 
 impl TensorInfo {
+    /// A float32 tensor of the given axes.
+    pub fn f32(name: impl Into<String>, dims: Vec<Dim>) -> TensorInfo {
+        TensorInfo {
+            name: name.into(),
+            elem_type: data_type_name(DataType::Float as i32),
+            shape: Some(dims),
+        }
+    }
+
     /// The shape as [`crate::model::Shape`] (dynamic axes `None`; no shape = rank 0).
     pub fn model_shape(&self) -> crate::model::Shape {
         self.shape
@@ -233,7 +253,8 @@ pub fn write_model(model: &ModelProto, path: impl AsRef<Path>) -> Result<(), Onn
     })
 }
 
-fn data_type_name(t: i32) -> String {
+/// The ONNX name of a `TensorProto.DataType` value, e.g. `FLOAT` (`TYPE<n>` if unknown).
+pub fn data_type_name(t: i32) -> String {
     DataType::try_from(t)
         .map(|d| format!("{d:?}").to_uppercase())
         .unwrap_or_else(|_| format!("TYPE{t}"))

@@ -5,8 +5,9 @@
 //! is a deterministic one for fast tests of everything above the engine; the trainer
 //! wraps its Burn network in one for validation.
 
-use super::{Device, EngineError, HeadOutput, TensorInfo};
+use super::{Device, EngineError, HeadOutput};
 use crate::model::ModelMeta;
+use crate::onnx::{Dim, TensorInfo};
 use std::path::PathBuf;
 
 /// What a backend runs: the validated metadata and the tensors it was checked against.
@@ -63,21 +64,25 @@ pub fn check_input(meta: &ModelMeta, input: &[f32], batch: usize) -> Result<(), 
 /// reports).
 pub fn declared_io(meta: &ModelMeta) -> (Vec<TensorInfo>, Vec<TensorInfo>) {
     let bev = &meta.bev;
-    let input = TensorInfo {
-        name: crate::model::INPUT_NAME.to_string(),
-        shape: vec![None, Some(3), Some(bev.rows as i64), Some(bev.cols as i64)],
-    };
+    let batch = || Dim::Param("batch".into());
+    let fixed = |n: usize| Dim::Fixed(n as i64);
+    let input = TensorInfo::f32(
+        crate::model::INPUT_NAME,
+        vec![batch(), fixed(3), fixed(bev.rows), fixed(bev.cols)],
+    );
     let outputs = meta
         .heads
         .iter()
-        .map(|h| TensorInfo {
-            name: h.output.clone(),
-            shape: vec![
-                None,
-                Some((h.anchors.len() * (crate::model::BOX_FIELDS + meta.classes.len())) as i64),
-                Some((bev.rows / h.stride) as i64),
-                Some((bev.cols / h.stride) as i64),
-            ],
+        .map(|h| {
+            TensorInfo::f32(
+                h.output.clone(),
+                vec![
+                    batch(),
+                    fixed(h.anchors.len() * (crate::model::BOX_FIELDS + meta.classes.len())),
+                    fixed(bev.rows / h.stride),
+                    fixed(bev.cols / h.stride),
+                ],
+            )
         })
         .collect();
     (vec![input], outputs)

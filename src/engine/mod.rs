@@ -21,7 +21,8 @@ pub use backend::{Backend, BackendInfo};
 pub use pool::{BatchObserver, BatchStats, Engine, JobOutput, Refused, WorkerBackend};
 
 use crate::erpn::HeadView;
-use crate::model::{INPUT_NAME, METADATA_KEY, MetaError, ModelMeta, Shape};
+use crate::model::{INPUT_NAME, METADATA_KEY, MetaError, ModelMeta};
+use crate::onnx::{self, Dim, TensorInfo};
 use ort::session::Session;
 use ort::value::{TensorRef, ValueType};
 use serde::Serialize;
@@ -158,15 +159,6 @@ impl Default for EngineConfig {
     }
 }
 
-/// Name and shape of one model tensor (`None` for a dynamic axis).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct TensorInfo {
-    /// Tensor name.
-    pub name: String,
-    /// Dimensions; `None` where dynamic.
-    pub shape: Shape,
-}
-
 /// One head's raw output for the whole batch: `[batch, channels, h, w]`, row-major.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HeadOutput {
@@ -293,14 +285,32 @@ impl std::fmt::Debug for OnnxModel {
 fn outlet_info(outlets: &[ort::value::Outlet]) -> Vec<TensorInfo> {
     outlets
         .iter()
-        .map(|o| TensorInfo {
-            name: o.name().to_string(),
-            shape: match o.dtype() {
-                ValueType::Tensor { shape, .. } => shape
-                    .iter()
-                    .map(|&d| if d >= 0 { Some(d) } else { None })
-                    .collect(),
-                _ => Vec::new(),
+        .map(|o| match o.dtype() {
+            ValueType::Tensor {
+                ty,
+                shape,
+                dimension_symbols,
+            } => TensorInfo {
+                name: o.name().to_string(),
+                elem_type: onnx::data_type_name(
+                    ort::sys::ONNXTensorElementDataType::from(*ty) as i32
+                ),
+                shape: Some(
+                    shape
+                        .iter()
+                        .zip(dimension_symbols.iter())
+                        .map(|(&d, sym)| match d {
+                            d if d >= 0 => Dim::Fixed(d),
+                            _ if !sym.is_empty() => Dim::Param(sym.clone()),
+                            _ => Dim::Unknown,
+                        })
+                        .collect(),
+                ),
+            },
+            other => TensorInfo {
+                name: o.name().to_string(),
+                elem_type: format!("{other:?}"),
+                shape: None,
             },
         })
         .collect()
@@ -361,7 +371,7 @@ impl OnnxModel {
         let meta = ModelMeta::from_json(&json).map_err(meta_err)?;
         let pairs = |t: &[TensorInfo]| {
             t.iter()
-                .map(|t| (t.name.clone(), t.shape.clone()))
+                .map(|t| (t.name.clone(), t.model_shape()))
                 .collect::<Vec<_>>()
         };
         meta.check_io(&pairs(&inputs), &pairs(&outputs))

@@ -3,8 +3,9 @@
 //! micro-batching and a warm-up run. No lock is held while a worker waits for jobs.
 
 use super::backend::{Backend, BackendInfo};
-use super::{Device, EngineConfig, EngineError, HeadOutput, OnnxModel, TensorInfo};
+use super::{Device, EngineConfig, EngineError, HeadOutput, OnnxModel};
 use crate::model::ModelMeta;
+use crate::onnx::TensorInfo;
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};

@@ -1,75 +1,13 @@
-//! A tiny ONNX model writer for tests: one strided `Conv` per head, so the engine can be
-//! tested without the real network (a few hand-encoded protobuf messages).
+//! A tiny ONNX model for tests: one strided `Conv` per head, so the engine can be tested
+//! without the real network. Written with [`crate::onnx::GraphBuilder`], the exporter's own
+//! writer.
+
+use crate::onnx::{self, Dim, GraphBuilder, attr_ints};
+use prost::Message;
 
 use crate::model::{
     Anchor, BevSpec, ClassSpec, HeadSpec, ModelMeta, Provenance, Region, SCHEMA_VERSION, Thresholds,
 };
-
-fn varint(out: &mut Vec<u8>, mut v: u64) {
-    while v >= 0x80 {
-        out.push((v as u8) | 0x80);
-        v >>= 7;
-    }
-    out.push(v as u8);
-}
-fn key(out: &mut Vec<u8>, field: u32, wire: u32) {
-    varint(out, ((field << 3) | wire) as u64);
-}
-fn int(out: &mut Vec<u8>, field: u32, v: i64) {
-    key(out, field, 0);
-    varint(out, v as u64);
-}
-fn bytes(out: &mut Vec<u8>, field: u32, b: &[u8]) {
-    key(out, field, 2);
-    varint(out, b.len() as u64);
-    out.extend_from_slice(b);
-}
-fn msg(out: &mut Vec<u8>, field: u32, f: impl FnOnce(&mut Vec<u8>)) {
-    let mut m = Vec::new();
-    f(&mut m);
-    bytes(out, field, &m);
-}
-
-fn value_info(out: &mut Vec<u8>, field: u32, name: &str, dims: &[Option<i64>]) {
-    msg(out, field, |v| {
-        bytes(v, 1, name.as_bytes());
-        msg(v, 2, |t| {
-            msg(t, 1, |tt| {
-                int(tt, 1, 1); // FLOAT
-                msg(tt, 2, |s| {
-                    for d in dims {
-                        msg(s, 1, |dim| match d {
-                            Some(n) => int(dim, 1, *n),
-                            None => bytes(dim, 2, b"batch"),
-                        });
-                    }
-                });
-            });
-        });
-    });
-}
-
-fn tensor(out: &mut Vec<u8>, field: u32, name: &str, dims: &[i64], data: &[f32]) {
-    msg(out, field, |t| {
-        for d in dims {
-            int(t, 1, *d);
-        }
-        int(t, 2, 1);
-        bytes(t, 8, name.as_bytes());
-        let raw: Vec<u8> = data.iter().flat_map(|f| f.to_le_bytes()).collect();
-        bytes(t, 9, &raw);
-    });
-}
-
-fn ints_attr(out: &mut Vec<u8>, name: &str, v: &[i64]) {
-    msg(out, 5, |a| {
-        bytes(a, 1, name.as_bytes());
-        for x in v {
-            int(a, 8, *x);
-        }
-        int(a, 20, 7); // INTS
-    });
-}
 
 /// Metadata for a small test model: `rows × cols` grid, the three KITTI classes, one head per stride.
 pub(crate) fn meta(rows: usize, cols: usize, strides: &[usize]) -> ModelMeta {
@@ -101,53 +39,40 @@ pub(crate) fn meta(rows: usize, cols: usize, strides: &[usize]) -> ModelMeta {
 /// convolution of the input. `metadata` is stored under `complex_yolo` when given.
 pub(crate) fn model_bytes(meta: &ModelMeta, metadata: Option<&str>) -> Vec<u8> {
     let (rows, cols) = (meta.bev.rows as i64, meta.bev.cols as i64);
-    let mut out = Vec::new();
-    int(&mut out, 1, 8); // ir_version
-    bytes(&mut out, 2, b"cyolo-test");
-    msg(&mut out, 7, |g| {
-        for (hi, head) in meta.heads.iter().enumerate() {
-            let s = head.stride as i64;
-            let c_out = head.channels(meta.classes.len()) as i64;
-            let n = (c_out * 3 * s * s) as usize;
-            let w: Vec<f32> = (0..n)
-                .map(|i| (((i * 7919 + hi * 31) % 1000) as f32 / 1000.0 - 0.5) * 0.1)
-                .collect();
-            let b: Vec<f32> = (0..c_out).map(|i| (i % 5) as f32 * 0.1 - 0.2).collect();
-            msg(g, 1, |node| {
-                bytes(node, 1, b"bev");
-                bytes(node, 1, format!("w{hi}").as_bytes());
-                bytes(node, 1, format!("b{hi}").as_bytes());
-                bytes(node, 2, head.output.as_bytes());
-                bytes(node, 3, format!("conv{hi}").as_bytes());
-                bytes(node, 4, b"Conv");
-                ints_attr(node, "kernel_shape", &[s, s]);
-                ints_attr(node, "strides", &[s, s]);
-            });
-            tensor(g, 5, &format!("w{hi}"), &[c_out, 3, s, s], &w);
-            tensor(g, 5, &format!("b{hi}"), &[c_out], &b);
-        }
-        bytes(g, 2, b"test");
-        value_info(g, 11, "bev", &[None, Some(3), Some(rows), Some(cols)]);
-        for head in &meta.heads {
-            let s = head.stride as i64;
-            let c_out = head.channels(meta.classes.len()) as i64;
-            value_info(
-                g,
-                12,
-                &head.output,
-                &[None, Some(c_out), Some(rows / s), Some(cols / s)],
-            );
-        }
-    });
-    msg(&mut out, 8, |o| {
-        bytes(o, 1, b"");
-        int(o, 2, 17);
-    });
-    if let Some(json) = metadata {
-        msg(&mut out, 14, |kv| {
-            bytes(kv, 1, crate::model::METADATA_KEY.as_bytes());
-            bytes(kv, 2, json.as_bytes());
-        });
+    let batch = || Dim::Param("batch".into());
+    let mut g = GraphBuilder::new("test");
+    g.input(
+        "bev",
+        &[batch(), Dim::Fixed(3), Dim::Fixed(rows), Dim::Fixed(cols)],
+    );
+    for (hi, head) in meta.heads.iter().enumerate() {
+        let s = head.stride as i64;
+        let c_out = head.channels(meta.classes.len()) as i64;
+        let n = (c_out * 3 * s * s) as usize;
+        let w: Vec<f32> = (0..n)
+            .map(|i| (((i * 7919 + hi * 31) % 1000) as f32 / 1000.0 - 0.5) * 0.1)
+            .collect();
+        let b: Vec<f32> = (0..c_out).map(|i| (i % 5) as f32 * 0.1 - 0.2).collect();
+        let w = g.initializer_f32(&format!("w{hi}"), &[c_out, 3, s, s], &w);
+        let b = g.initializer_f32(&format!("b{hi}"), &[c_out], &b);
+        g.node(
+            "Conv",
+            &["bev", &w, &b],
+            &[&head.output],
+            vec![
+                attr_ints("kernel_shape", &[s, s]),
+                attr_ints("strides", &[s, s]),
+            ],
+        );
+        let grid = [Dim::Fixed(rows / s), Dim::Fixed(cols / s)];
+        g.output(
+            &head.output,
+            &[batch(), Dim::Fixed(c_out), grid[0].clone(), grid[1].clone()],
+        );
     }
-    out
+    let props: Vec<(&str, &str)> = metadata
+        .map(|json| (crate::model::METADATA_KEY, json))
+        .into_iter()
+        .collect();
+    onnx::model(g.build(), "cyolo-test", "", &props).encode_to_vec()
 }

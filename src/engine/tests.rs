@@ -37,9 +37,17 @@ fn loads_and_runs_a_model_with_metadata() {
     let model = OnnxModel::load(&path, &cpu()).unwrap();
     assert_eq!(model.meta(), &m);
     assert_eq!(model.device(), Device::Cpu);
+    // The session reports the file's named batch axis and element type.
+    let input = &model.inputs()[0];
+    assert_eq!(input.elem_type, "FLOAT");
     assert_eq!(
-        model.inputs()[0].shape,
-        vec![None, Some(3), Some(32), Some(64)]
+        input.shape,
+        Some(vec![
+            crate::onnx::Dim::Param("batch".into()),
+            crate::onnx::Dim::Fixed(3),
+            crate::onnx::Dim::Fixed(32),
+            crate::onnx::Dim::Fixed(64)
+        ])
     );
     let frame: Vec<f32> = (0..m.bev.frame_len())
         .map(|i| (i % 13) as f32 / 13.0)

@@ -277,7 +277,8 @@ pub fn document() -> Value {
             "reason": { "type": "string", "enum": ["missed", "unconfirmed"] } } },
           "Tensor": { "type": "object", "properties": {
             "name": { "type": "string" },
-            "shape": { "type": "array", "items": { "type": ["integer", "null"] } } } }
+            "elem_type": { "type": "string", "description": "ONNX element type, e.g. FLOAT." },
+            "shape": { "type": "array", "description": "Axes: a size, a named dynamic axis (e.g. \"batch\") or null.", "items": { "type": ["integer", "string", "null"] } } } }
         }
       }
     })
