@@ -46,7 +46,7 @@ fn bench(c: &mut Criterion) {
         .throughput(Throughput::Elements(mean));
 
     let mut enc = BevEncoder::new(&spec);
-    let mut out = vec![0.0f32; spec.frame_len()];
+    let mut out = enc.tensor(1);
 
     let mut i = 0;
     group.bench_function("scalar", |b| {
@@ -72,10 +72,11 @@ fn bench(c: &mut Criterion) {
         },
     );
 
+    let mut floor = vec![0.0f32; spec.frame_len()];
     group.bench_function("memset", |b| {
         b.iter(|| {
-            out.fill(0.0);
-            black_box(&mut out);
+            floor.fill(0.0);
+            black_box(&mut floor);
         })
     });
     group.finish();

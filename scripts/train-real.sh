@@ -10,6 +10,7 @@
 #   INIT_FROM        checkpoint to start from (default models/complex-yolo-v1.ckpt)
 #   PASTE            1 (default) pastes database objects, 0 does not
 #   LR               peak learning rate (default 3e-4)
+#   REAL_WEIGHT      sampling weight of the real frames against the simulator's 1 (default 1)
 #   EXTRA            more `cyolo train` flags for a new run (e.g. "--epoch-frames 400")
 set -euo pipefail
 run="${1:-runs/real-mix}"
@@ -30,7 +31,7 @@ fi
 # shellcheck disable=SC2086
 exec "$bin" train --run-dir "$run" --epochs "$epochs" \
   --source "$synth,split=train,val=val,weight=1" \
-  --source "$real,split=configs/splits/kitti-real-train.txt,val=configs/splits/kitti-real-val.txt,weight=1,fov=camera" \
+  --source "$real,split=configs/splits/kitti-real-train.txt,val=configs/splits/kitti-real-val.txt,weight=${REAL_WEIGHT:-1},fov=camera" \
   --init-from "$init" "${paste[@]}" \
   --epoch-frames 400 --batch-size 4 --lr "${LR:-3e-4}" --warmup-epochs 0.5 \
   --rows 256 --cols 512 --width 1.0 --seed 7 --workers 2 --val-max-frames 100 \

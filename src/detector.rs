@@ -6,7 +6,7 @@
 //! runs the same two halves, [`encode`] before its queue and [`decode`] after it, so
 //! every caller turns points into boxes the same way.
 
-use crate::bev::{BevEncoder, BevStats};
+use crate::bev::{BevEncoder, BevStats, BevTensor};
 use crate::engine::{Backend, EngineConfig, EngineError, HeadOutput, OnnxModel};
 use crate::erpn::{self, Detection3d};
 use crate::model::ModelMeta;
@@ -15,8 +15,8 @@ use crate::pointcloud::Point;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-/// BEV-encodes `points` into `buf` (one `[3, rows, cols]` frame) with `encoder`.
-pub fn encode(encoder: &mut BevEncoder, points: &[Point], buf: &mut [f32]) -> BevStats {
+/// BEV-encodes `points` into `buf` (a one-frame tensor) with `encoder`.
+pub fn encode(encoder: &mut BevEncoder, points: &[Point], buf: &mut BevTensor) -> BevStats {
     encoder.encode(points, buf)
 }
 
@@ -53,7 +53,7 @@ pub struct Detected {
 pub struct Detector<B: Backend> {
     backend: B,
     encoder: BevEncoder,
-    input: Vec<f32>,
+    input: BevTensor,
     params: Thresholds,
 }
 
@@ -79,7 +79,7 @@ impl<B: Backend> Detector<B> {
         let meta = &backend.info().meta;
         Detector {
             encoder: BevEncoder::new(&meta.bev),
-            input: vec![0.0; meta.bev.frame_len()],
+            input: BevTensor::new(&meta.bev, 1),
             params: meta.defaults,
             backend,
         }
@@ -120,7 +120,7 @@ impl<B: Backend> Detector<B> {
         let stats = encode(&mut self.encoder, points, &mut self.input);
         let bev = t.elapsed();
         let t = Instant::now();
-        let heads = self.backend.run(&self.input, 1)?;
+        let heads = self.backend.run(self.input.view())?;
         let inference = t.elapsed();
         let t = Instant::now();
         let detections = decode(&self.backend.info().meta, &heads, 0, &self.params)?;

@@ -12,10 +12,26 @@
 use super::{BAND_SHIFT, Grid};
 use crate::pointcloud::Point;
 
+/// Proof that this CPU runs AVX2: [`Avx2::detect`] is the only way to make one, so the
+/// SIMD kernel can only be reached where the feature was detected at run time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct Avx2(());
+
+impl Avx2 {
+    /// `Some` when the CPU has AVX2.
+    pub(super) fn detect() -> Option<Avx2> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            return Some(Avx2(()));
+        }
+        None
+    }
+}
+
 /// Compacts the in-region points of `points` into `cells`, `zs`, `rs` (each at least
 /// `points.len()` long), adds one to `hist[cell >> BAND_SHIFT]` for each, and
-/// returns their count. `avx2` selects the SIMD kernel and must only be true when
-/// the CPU has AVX2.
+/// returns their count: with the SIMD kernel when given the [`Avx2`] proof, else with
+/// the portable loop.
 pub(super) fn compact(
     grid: &Grid,
     points: &[Point],
@@ -23,13 +39,13 @@ pub(super) fn compact(
     zs: &mut [f32],
     rs: &mut [f32],
     hist: &mut [usize],
-    avx2: bool,
+    avx2: Option<Avx2>,
 ) -> usize {
     assert!(cells.len() >= points.len() && zs.len() >= points.len() && rs.len() >= points.len());
     #[cfg(target_arch = "x86_64")]
-    if avx2 {
-        // SAFETY: `avx2` is only true when `is_x86_feature_detected!("avx2")` said so
-        // (see `BevEncoder::new`), and the slices are long enough (asserted above).
+    if let Some(Avx2(())) = avx2 {
+        // SAFETY: an `Avx2` exists only where `is_x86_feature_detected!("avx2")` said
+        // so, and the slices are long enough (asserted above).
         return unsafe { compact_avx2(grid, points, cells, zs, rs, hist) };
     }
     let _ = avx2;

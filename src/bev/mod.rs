@@ -39,7 +39,7 @@
 //! 2. a stable counting sort of those triples by band of 2048 consecutive cells;
 //! 3. per band, a branch-free reduction into band-local state that stays in L1 and
 //!    an occupancy bitmap; then the band's cells occupied now or by the previous
-//!    frame (whose bitmap the encoder keeps per output buffer) are written in
+//!    frame (whose bitmap the [`BevTensor`] keeps per frame) are written in
 //!    address order: new values, or the zeros that clear a cell the previous frame
 //!    used. Nothing else in the output is touched.
 //!
@@ -48,8 +48,11 @@
 //! tests check this on every real KITTI frame at both grids.
 
 mod index;
+mod tensor;
 #[cfg(test)]
 mod tests;
+
+pub use tensor::BevTensor;
 
 use crate::model::{BevSpec, Region};
 use crate::pointcloud::Point;
@@ -186,25 +189,6 @@ struct Entry {
 /// 64-bit words of a band's occupancy bitmap.
 const WORDS: usize = BAND / 64;
 
-/// What one fast-path call wrote into one output buffer, so the next call into the
-/// same buffer clears exactly those cells.
-#[derive(Debug, Clone)]
-struct Slot {
-    /// Address and length of the buffer, `None` before any write.
-    buf: Option<(usize, usize)>,
-    /// One bit per cell (`WORDS` words a band): the cells the last frame occupied.
-    bits: Vec<u64>,
-}
-
-impl Slot {
-    fn new(bands: usize) -> Self {
-        Slot {
-            buf: None,
-            bits: vec![0; bands * WORDS],
-        }
-    }
-}
-
 /// A BEV encoder for one grid, owning the scratch state of the fast path.
 ///
 /// Build one per worker thread ([`BevEncoder::new`]) and reuse it: after the scratch
@@ -214,7 +198,7 @@ impl Slot {
 pub struct BevEncoder {
     spec: BevSpec,
     grid: Grid,
-    avx2: bool,
+    avx2: Option<index::Avx2>,
     density: [f32; DENSITY_TABLE],
     // Fast-path scratch.
     cells: Vec<u32>,
@@ -224,8 +208,6 @@ pub struct BevEncoder {
     /// Per band: its start, then (after the scatter) its end in `sorted`.
     offsets: Vec<usize>,
     acc: Box<[Acc; BAND]>,
-    /// Clear state per output slot (slot 0 for `encode`, slot i for batch frame i).
-    slots: Vec<Slot>,
     // Reference-path state, grown on first use.
     reference: Vec<Acc>,
 }
@@ -271,7 +253,7 @@ impl BevEncoder {
         BevEncoder {
             spec: spec.clone(),
             grid,
-            avx2: detect_avx2(),
+            avx2: index::Avx2::detect(),
             density: table,
             cells: Vec::new(),
             zs: Vec::new(),
@@ -279,7 +261,6 @@ impl BevEncoder {
             sorted: Vec::new(),
             offsets: vec![0; bands],
             acc: Box::new([Acc::empty(grid.z_min); BAND]),
-            slots: vec![Slot::new(bands)],
             reference: Vec::new(),
         }
     }
@@ -296,7 +277,7 @@ impl BevEncoder {
 
     /// True when the fast path's index pass uses AVX2 on this CPU.
     pub fn uses_avx2(&self) -> bool {
-        self.avx2
+        self.avx2.is_some()
     }
 
     /// Grows the scratch state for frames of up to `max_points` points, so that even
@@ -316,68 +297,56 @@ impl BevEncoder {
         }
     }
 
-    /// Encodes one frame into `out` (`[3, rows, cols]`, [`BevEncoder::frame_len`]
-    /// elements) on the fast path; bit-identical to [`BevEncoder::encode_scalar`].
-    ///
-    /// `out` is written sparsely: the encoder remembers which cells it wrote into
-    /// which buffer and, when `out` is the buffer of its previous `encode` call,
-    /// clears only those cells while writing the new ones. **Precondition:** a
-    /// buffer encoded into before must not have been modified by anyone else since
-    /// (stale values would survive in cells this frame does not touch). A buffer the
-    /// encoder did not write last (another address or length) is cleared in full
-    /// first, so a fresh or foreign buffer is always correct; reuse one buffer to get
-    /// the sparse clear.
-    ///
-    /// # Panics
-    ///
-    /// When `out.len()` is not [`BevEncoder::frame_len`] (a caller bug, not input).
-    pub fn encode(&mut self, points: &[Point], out: &mut [f32]) -> BevStats {
-        self.encode_slot(0, points, out)
+    /// An empty output of `frames` frames for this encoder's grid.
+    pub fn tensor(&self, frames: usize) -> BevTensor {
+        BevTensor::new(&self.spec, frames)
     }
 
-    /// Encodes a batch: frame `i` of `frames` into
-    /// `out[i * frame_len..(i + 1) * frame_len]` (`out` is the NCHW
-    /// `[frames.len(), 3, rows, cols]` tensor). Each batch position keeps its own
-    /// clear state, so reusing the same batch buffer clears sparsely; the
-    /// precondition of [`BevEncoder::encode`] holds for every frame. Allocates only
-    /// the returned statistics (and a position's clear state the first time a batch
-    /// is that large).
+    /// Encodes one frame into `out` on the fast path (`out` becomes a one-frame tensor);
+    /// bit-identical to [`BevEncoder::encode_scalar`].
+    ///
+    /// `out` is written sparsely: it remembers the cells its last fast encode occupied,
+    /// and only those and the new ones are written. Reuse one tensor to get the sparse
+    /// clear; any encoder of the same grid may write it next.
     ///
     /// # Panics
     ///
-    /// When `out.len()` is not `frames.len() * frame_len`.
-    pub fn encode_batch(&mut self, frames: &[&[Point]], out: &mut [f32]) -> Vec<BevStats> {
-        let len = self.frame_len();
-        assert_eq!(
-            out.len(),
-            frames.len() * len,
-            "BEV batch buffer must hold {} frames of {len} floats",
-            frames.len()
-        );
+    /// When `out` is another grid's tensor (a caller bug, not input).
+    pub fn encode(&mut self, points: &[Point], out: &mut BevTensor) -> BevStats {
+        self.check_out(out);
+        out.set_frames(1);
+        self.encode_frame(points, out, 0)
+    }
+
+    /// Encodes a batch: frame `i` of `frames` into frame `i` of `out`, which becomes a
+    /// `[frames.len(), 3, rows, cols]` tensor. Each frame keeps its own clear state, so
+    /// reusing the same tensor clears sparsely. Allocates only the returned statistics
+    /// (and a frame's clear state the first time the batch is that large).
+    ///
+    /// # Panics
+    ///
+    /// When `out` is another grid's tensor.
+    pub fn encode_batch(&mut self, frames: &[&[Point]], out: &mut BevTensor) -> Vec<BevStats> {
+        self.check_out(out);
+        out.set_frames(frames.len());
         frames
             .iter()
-            .zip(out.chunks_exact_mut(len))
             .enumerate()
-            .map(|(i, (points, frame))| self.encode_slot(i, points, frame))
+            .map(|(i, points)| self.encode_frame(points, out, i))
             .collect()
     }
 
-    fn check_out(&self, out: &[f32]) {
-        assert_eq!(
-            out.len(),
-            self.frame_len(),
-            "BEV output must hold 3 x {} x {} floats",
+    fn check_out(&self, out: &BevTensor) {
+        assert!(
+            out.fits(&self.spec),
+            "BEV tensor {:?} is not of this encoder's {} x {} grid",
+            out.shape(),
             self.spec.rows,
             self.spec.cols
         );
     }
 
-    fn encode_slot(&mut self, slot: usize, points: &[Point], out: &mut [f32]) -> BevStats {
-        self.check_out(out);
-        if self.slots.len() <= slot {
-            let bands = self.offsets.len();
-            self.slots.resize_with(slot + 1, || Slot::new(bands));
-        }
+    fn encode_frame(&mut self, points: &[Point], out: &mut BevTensor, frame: usize) -> BevStats {
         self.grow(points.len());
         let g = self.grid;
         let n = points.len();
@@ -419,23 +388,17 @@ impl BevEncoder {
         // 3. Per band: reduce into band-local state, then write, in address order,
         //    every cell occupied now or by the previous frame (an empty accumulator
         //    writes the zeros that clear it).
-        let key = (out.as_ptr() as usize, out.len());
-        let state = &mut self.slots[slot];
-        if state.buf != Some(key) {
+        let (out, state) = out.frame_mut(frame);
+        let bits = state.get_or_insert_with(|| {
             out.fill(0.0);
-            state.bits.fill(0);
-        }
-        state.buf = Some(key);
+            vec![0; offsets.len() * WORDS]
+        });
         let (height, rest) = out.split_at_mut(g.cells);
         let (intensity, dens) = rest.split_at_mut(g.cells);
         let acc = &mut *self.acc;
         let empty = Acc::empty(g.z_min);
         let mut begin = 0usize;
-        for ((b, &end), prev) in offsets
-            .iter()
-            .enumerate()
-            .zip(state.bits.chunks_exact_mut(WORDS))
-        {
+        for ((b, &end), prev) in offsets.iter().enumerate().zip(bits.chunks_exact_mut(WORDS)) {
             let entries = &sorted[begin..end];
             begin = end;
             if entries.is_empty() && prev.iter().all(|&w| w == 0) {
@@ -465,22 +428,20 @@ impl BevEncoder {
         BevStats { in_region: m }
     }
 
-    /// Encodes one frame into `out` with the plain reference algorithm: scatter
-    /// every point into zeroed per-cell state, then write every cell of `out`
-    /// (whatever `out` held before). Slow; it defines the result the fast path must
-    /// reproduce bit for bit.
+    /// Encodes one frame into `out` (which becomes a one-frame tensor) with the plain
+    /// reference algorithm: scatter every point into zeroed per-cell state, then write
+    /// every cell. Slow; it defines the result the fast path must reproduce bit for bit.
     ///
     /// # Panics
     ///
-    /// When `out.len()` is not [`BevEncoder::frame_len`].
-    pub fn encode_scalar(&mut self, points: &[Point], out: &mut [f32]) -> BevStats {
+    /// When `out` is another grid's tensor.
+    pub fn encode_scalar(&mut self, points: &[Point], out: &mut BevTensor) -> BevStats {
         self.check_out(out);
+        out.set_frames(1);
+        let (out, state) = out.frame_mut(0);
+        // Every cell is written here: no bitmap describes the frame any more.
+        *state = None;
         let g = self.grid;
-        // The fast path's clear state no longer describes a buffer this call may
-        // have overwritten.
-        for s in &mut self.slots {
-            s.buf = None;
-        }
         self.reference.clear();
         self.reference.resize(g.cells, Acc::empty(g.z_min));
         let state = &mut self.reference;
@@ -510,17 +471,6 @@ impl BevEncoder {
     /// Test hook: run the fast path with the portable index pass.
     #[cfg(test)]
     fn set_avx2(&mut self, on: bool) {
-        self.avx2 = on && detect_avx2();
-    }
-}
-
-fn detect_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
+        self.avx2 = index::Avx2::detect().filter(|_| on);
     }
 }

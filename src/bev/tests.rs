@@ -43,9 +43,9 @@ fn assert_same(fast: &[f32], reference: &[f32], what: &str) {
 
 fn reference(spec: &BevSpec, points: &[Point]) -> (Vec<f32>, BevStats) {
     let mut enc = BevEncoder::new(spec);
-    let mut out = vec![0.0; spec.frame_len()];
+    let mut out = enc.tensor(1);
     let stats = enc.encode_scalar(points, &mut out);
-    (out, stats)
+    (out.as_slice().to_vec(), stats)
 }
 
 /// Value of channel `ch` at `(row, col)`.
@@ -82,7 +82,7 @@ fn real_frames_fast_equals_reference_at_both_grids() {
         for avx2 in [true, false] {
             let mut enc = BevEncoder::new(&spec);
             enc.set_avx2(avx2);
-            let mut out = vec![0.0; spec.frame_len()];
+            let mut out = BevTensor::new(&spec, 1);
             // Back to back into the same buffer, forwards then backwards, so every
             // frame follows a different one and the sparse clear is exercised.
             let order: Vec<usize> = (0..frames.len()).chain((0..frames.len()).rev()).collect();
@@ -95,7 +95,7 @@ fn real_frames_fast_equals_reference_at_both_grids() {
                     enc.uses_avx2()
                 );
                 assert_eq!(stats, refs[i].1, "{what}");
-                assert_same(&out, &refs[i].0, &what);
+                assert_same(out.as_slice(), &refs[i].0, &what);
             }
         }
         // The frames are real: most points in front fall in the region.
@@ -142,12 +142,16 @@ fn synthetic_clouds_match_including_tails_and_nan() {
             for avx2 in [true, false] {
                 let mut enc = BevEncoder::new(&spec);
                 enc.set_avx2(avx2);
-                let mut out = vec![0.0; spec.frame_len()];
+                let mut out = BevTensor::new(&spec, 1);
                 // Twice: once into a zeroed buffer, once after a different frame.
                 enc.encode(&lcg_points(3000, seed + 100, 50.0), &mut out);
                 for _ in 0..2 {
                     assert_eq!(enc.encode(&pts, &mut out), stats);
-                    assert_same(&out, &want, &format!("n={n} seed={seed} avx2={avx2}"));
+                    assert_same(
+                        out.as_slice(),
+                        &want,
+                        &format!("n={n} seed={seed} avx2={avx2}"),
+                    );
                 }
             }
         }
@@ -180,16 +184,16 @@ fn region_edges() {
         (Point::new(1e30, -1e30, 0.0, 0.5), None),
     ];
     let mut enc = BevEncoder::new(&spec);
-    let mut out = vec![0.0; spec.frame_len()];
+    let mut out = BevTensor::new(&spec, 1);
     for (p, cell) in cases {
         // Pad to 9 points (one AVX2 chunk plus a tail), all the same point.
         let pts = vec![p; 9];
         let (want, stats) = reference(&spec, &pts);
         assert_eq!(enc.encode(&pts, &mut out), stats, "{p:?}");
-        assert_same(&out, &want, &format!("{p:?}"));
+        assert_same(out.as_slice(), &want, &format!("{p:?}"));
         let Some((row, col)) = cell else {
             assert_eq!(stats.in_region, 0, "{p:?} must not count");
-            assert!(out.iter().all(|&v| v == 0.0), "{p:?}");
+            assert!(out.as_slice().iter().all(|&v| v == 0.0), "{p:?}");
             continue;
         };
         assert_eq!(stats.in_region, 9, "{p:?}");
@@ -200,36 +204,36 @@ fn region_edges() {
             (row, col),
             "{p:?}"
         );
-        assert_eq!(at(&spec, &out, 2, row, col), density(9), "{p:?}");
-        assert_eq!(at(&spec, &out, 1, row, col), 0.5);
-        let nonzero = out.iter().filter(|&&v| v != 0.0).count();
+        assert_eq!(at(&spec, out.as_slice(), 2, row, col), density(9), "{p:?}");
+        assert_eq!(at(&spec, out.as_slice(), 1, row, col), 0.5);
+        let nonzero = out.as_slice().iter().filter(|&&v| v != 0.0).count();
         assert!(nonzero <= 3, "{p:?} touched {nonzero} values");
     }
     // Height at the z limits.
     let pts = [Point::new(10.0, 5.0, -2.0, 0.25)];
     enc.encode(&pts, &mut out);
-    assert_eq!(at(&spec, &out, 0, 384, 448), 0.0);
-    assert_eq!(at(&spec, &out, 1, 384, 448), 0.25);
+    assert_eq!(at(&spec, out.as_slice(), 0, 384, 448), 0.0);
+    assert_eq!(at(&spec, out.as_slice(), 1, 384, 448), 0.25);
     let pts = [Point::new(10.0, 5.0, 1.25, 0.25)];
     enc.encode(&pts, &mut out);
-    assert_eq!(at(&spec, &out, 0, 384, 448), 1.0);
+    assert_eq!(at(&spec, out.as_slice(), 0, 384, 448), 1.0);
 }
 
 #[test]
 fn channels_take_maxima_and_density() {
     let spec = thesis_spec();
     let mut enc = BevEncoder::new(&spec);
-    let mut out = vec![0.0; spec.frame_len()];
+    let mut out = BevTensor::new(&spec, 1);
     // Two points in one cell: the max z and the max reflectance come from different points.
     let pts = [
         Point::new(10.01, 5.01, -1.0, 0.9),
         Point::new(10.02, 5.02, 0.5, 0.1),
     ];
     enc.encode(&pts, &mut out);
-    assert_same(&out, &reference(&spec, &pts).0, "two points");
-    assert_eq!(at(&spec, &out, 0, 383, 447), (0.5 + 2.0) / 3.25);
-    assert_eq!(at(&spec, &out, 1, 383, 447), 0.9);
-    assert_eq!(at(&spec, &out, 2, 383, 447), density(2));
+    assert_same(out.as_slice(), &reference(&spec, &pts).0, "two points");
+    assert_eq!(at(&spec, out.as_slice(), 0, 383, 447), (0.5 + 2.0) / 3.25);
+    assert_eq!(at(&spec, out.as_slice(), 1, 383, 447), 0.9);
+    assert_eq!(at(&spec, out.as_slice(), 2, 383, 447), density(2));
 
     // NaN reflectance is ignored, negative reflectance reads as 0.
     let pts = [
@@ -237,20 +241,27 @@ fn channels_take_maxima_and_density() {
         Point::new(10.02, 5.02, -1.5, -0.5),
     ];
     enc.encode(&pts, &mut out);
-    assert_same(&out, &reference(&spec, &pts).0, "odd reflectance");
-    assert_eq!(at(&spec, &out, 0, 383, 447), 1.0 / 3.25);
-    assert_eq!(at(&spec, &out, 1, 383, 447).to_bits(), 0.0f32.to_bits());
-    assert_eq!(at(&spec, &out, 2, 383, 447), density(2));
+    assert_same(out.as_slice(), &reference(&spec, &pts).0, "odd reflectance");
+    assert_eq!(at(&spec, out.as_slice(), 0, 383, 447), 1.0 / 3.25);
+    assert_eq!(
+        at(&spec, out.as_slice(), 1, 383, 447).to_bits(),
+        0.0f32.to_bits()
+    );
+    assert_eq!(at(&spec, out.as_slice(), 2, 383, 447), density(2));
 
     assert!((density(1) - 1.0 / 6.0).abs() < 1e-6, "{}", density(1));
     assert!(density(62) < 1.0);
     for (n, want) in [(1usize, density(1)), (63, 1.0), (64, 1.0), (100, 1.0)] {
         let pts = vec![Point::new(30.0, -12.0, 0.0, 0.5); n];
         enc.encode(&pts, &mut out);
-        assert_same(&out, &reference(&spec, &pts).0, &format!("{n} points"));
+        assert_same(
+            out.as_slice(),
+            &reference(&spec, &pts).0,
+            &format!("{n} points"),
+        );
         let (u, v) = spec.to_pixel(30.0, -12.0);
         assert_eq!(
-            at(&spec, &out, 2, v as usize, u as usize),
+            at(&spec, out.as_slice(), 2, v as usize, u as usize),
             want,
             "{n} points"
         );
@@ -268,9 +279,9 @@ fn v4_grid_cells_follow_to_pixel() {
     let pts = lcg_points(4000, 9, 60.0);
     let (out, stats) = reference(&spec, &pts);
     let mut enc = BevEncoder::new(&spec);
-    let mut fast = vec![0.0; spec.frame_len()];
+    let mut fast = BevTensor::new(&spec, 1);
     assert_eq!(enc.encode(&pts, &mut fast), stats);
-    assert_same(&fast, &out, "608x608");
+    assert_same(fast.as_slice(), &out, "608x608");
     let r = spec.region;
     let mut counted = 0;
     for p in &pts {
@@ -282,7 +293,7 @@ fn v4_grid_cells_follow_to_pixel() {
         if inside {
             counted += 1;
             assert!(
-                at(&spec, &out, 2, row as usize, col as usize) > 0.0,
+                at(&spec, out.as_slice(), 2, row as usize, col as usize) > 0.0,
                 "{p:?}"
             );
         }
@@ -292,27 +303,41 @@ fn v4_grid_cells_follow_to_pixel() {
 }
 
 #[test]
-fn foreign_or_overwritten_buffers_are_cleared() {
+fn tensors_written_by_others_are_cleared_correctly() {
     let spec = v4_spec();
     let frames = [lcg_points(5000, 11, 60.0), lcg_points(5000, 12, 60.0)];
     let mut enc = BevEncoder::new(&spec);
-    // A buffer full of garbage that this encoder never wrote.
-    let mut out = vec![7.0; spec.frame_len()];
+    let mut out = enc.tensor(1);
     enc.encode(&frames[0], &mut out);
-    assert_same(&out, &reference(&spec, &frames[0]).0, "garbage buffer");
-    // The reference path overwrites the buffer; the fast path must not trust its
-    // old clear list afterwards.
+    // The reference path writes every cell; the fast path must not trust an old
+    // bitmap afterwards.
     enc.encode_scalar(&frames[1], &mut out);
     enc.encode(&frames[0], &mut out);
-    assert_same(&out, &reference(&spec, &frames[0]).0, "after encode_scalar");
-    // Alternating between two buffers.
-    let mut other = vec![0.0; spec.frame_len()];
+    assert_same(
+        out.as_slice(),
+        &reference(&spec, &frames[0]).0,
+        "after encode_scalar",
+    );
+    // Another encoder of the same grid writes the tensor in between: the bitmap
+    // travels with the tensor, not the encoder.
+    let mut other_enc = BevEncoder::new(&spec);
+    other_enc.encode(&frames[1], &mut out);
+    enc.encode(&frames[0], &mut out);
+    assert_same(
+        out.as_slice(),
+        &reference(&spec, &frames[0]).0,
+        "after another encoder",
+    );
+    // Alternating between two tensors, and between batch sizes of one tensor.
+    let mut other = enc.tensor(1);
     for i in 0..4 {
         let (a, b) = (&frames[i % 2], &frames[(i + 1) % 2]);
         enc.encode(a, &mut out);
         enc.encode(b, &mut other);
-        assert_same(&out, &reference(&spec, a).0, "buffer a");
-        assert_same(&other, &reference(&spec, b).0, "buffer b");
+        assert_same(out.as_slice(), &reference(&spec, a).0, "tensor a");
+        assert_same(other.as_slice(), &reference(&spec, b).0, "tensor b");
+        enc.encode_batch(&[b, a], &mut out);
+        assert_same(out.frame(1), &reference(&spec, a).0, "batch frame 1");
     }
 }
 
@@ -322,14 +347,19 @@ fn batches_are_consecutive_frames() {
     let frames: Vec<Vec<Point>> = (0..3).map(|s| lcg_points(4000, 20 + s, 60.0)).collect();
     let len = spec.frame_len();
     let mut enc = BevEncoder::new(&spec);
-    let mut batch = vec![0.0; 3 * len];
+    let mut batch = enc.tensor(3);
     for order in [[0, 1, 2], [2, 0, 1], [1, 1, 0]] {
         let views: Vec<&[Point]> = order.iter().map(|&i| frames[i].as_slice()).collect();
         let stats = enc.encode_batch(&views, &mut batch);
         for (k, &i) in order.iter().enumerate() {
             let (want, s) = reference(&spec, &frames[i]);
             assert_eq!(stats[k], s);
-            assert_same(&batch[k * len..(k + 1) * len], &want, &format!("slot {k}"));
+            assert_same(batch.frame(k), &want, &format!("slot {k}"));
+            assert_same(
+                batch.as_slice()[k * len..(k + 1) * len].as_ref(),
+                batch.frame_view(k).as_slice().unwrap(),
+                "view",
+            );
         }
     }
 }
@@ -340,31 +370,29 @@ fn no_allocation_after_the_largest_frame() {
     let frames = real_frames();
     let largest = frames.iter().map(Vec::len).max().unwrap();
     let mut enc = BevEncoder::new(&spec);
-    let mut out = vec![0.0; spec.frame_len()];
+    let mut out = BevTensor::new(&spec, 1);
     enc.reserve(largest);
-    let fingerprint = |e: &BevEncoder| {
-        let mut v = vec![
+    let fingerprint = |e: &BevEncoder, t: &BevTensor| {
+        vec![
             e.cells.as_ptr() as usize,
             e.zs.as_ptr() as usize,
             e.rs.as_ptr() as usize,
             e.sorted.as_ptr() as usize,
             e.offsets.as_ptr() as usize,
-        ];
-        v.extend(e.slots.iter().map(|s| s.bits.as_ptr() as usize));
-        v
+            t.as_slice().as_ptr() as usize,
+        ]
     };
     enc.encode(&frames[0], &mut out);
-    let before = fingerprint(&enc);
+    let before = fingerprint(&enc, &out);
     for f in frames.iter().chain(&frames) {
         enc.encode(f, &mut out);
-        assert_eq!(fingerprint(&enc), before);
+        assert_eq!(fingerprint(&enc, &out), before);
     }
 }
 
 #[test]
-#[should_panic(expected = "BEV output must hold")]
-fn wrong_output_length_is_a_caller_bug() {
-    let spec = v4_spec();
-    let mut enc = BevEncoder::new(&spec);
-    enc.encode(&[], &mut [0.0; 10]);
+#[should_panic(expected = "is not of this encoder's")]
+fn another_grids_tensor_is_a_caller_bug() {
+    let mut enc = BevEncoder::new(&v4_spec());
+    enc.encode(&[], &mut BevTensor::new(&thesis_spec(), 1));
 }

@@ -52,8 +52,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let mut fast = BevEncoder::new(&spec);
     let mut scalar = BevEncoder::new(&spec);
-    let mut buf = vec![0.0f32; spec.frame_len()];
-    let mut reference = vec![0.0f32; spec.frame_len()];
+    let mut buf = fast.tensor(1);
+    let mut reference = scalar.tensor(1);
     println!(
         "grid {}x{} (x {}..{} m, y {}..{} m, z {}..{} m), avx2 {}",
         spec.rows,
@@ -87,8 +87,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 t_fast.push(t.elapsed().as_secs_f64() * 1e3);
             }
             let same = reference
+                .as_slice()
                 .iter()
-                .zip(&buf)
+                .zip(buf.as_slice())
                 .all(|(a, b)| a.to_bits() == b.to_bits());
             line += &format!(
                 "; median encode ms: scalar {:.3}, fast {:.3} ({} runs, identical: {same})",
@@ -99,7 +100,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         println!("{line}");
         if let Some(w) = out.as_mut() {
-            let bytes: Vec<u8> = buf.iter().flat_map(|v| v.to_le_bytes()).collect();
+            let bytes: Vec<u8> = buf
+                .as_slice()
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect();
             w.write_all(&bytes)?;
         }
     }

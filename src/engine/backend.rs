@@ -8,6 +8,7 @@
 use super::{Device, EngineError, HeadOutput};
 use crate::model::ModelMeta;
 use crate::onnx::{Dim, TensorInfo};
+use ndarray::ArrayView4;
 use std::path::PathBuf;
 
 /// What a backend runs: the validated metadata and the tensors it was checked against.
@@ -30,10 +31,10 @@ pub trait Backend {
     /// What this backend runs.
     fn info(&self) -> &BackendInfo;
 
-    /// Runs `batch` frames: `input` is float32 NCHW `[batch, 3, rows, cols]` of
-    /// `info().meta.bev`. Returns one [`HeadOutput`] per head, in `meta.heads` order,
-    /// each `[batch, channels, h, w]`.
-    fn run(&mut self, input: &[f32], batch: usize) -> Result<Vec<HeadOutput>, EngineError>;
+    /// Runs a batch: `input` is float32 NCHW `[batch, 3, rows, cols]` of
+    /// `info().meta.bev`, in standard (row-major) layout. Returns one [`HeadOutput`] per
+    /// head, in `meta.heads` order, each `[batch, channels, h, w]`.
+    fn run(&mut self, input: ArrayView4<'_, f32>) -> Result<Vec<HeadOutput>, EngineError>;
 }
 
 impl<B: Backend + ?Sized> Backend for Box<B> {
@@ -41,23 +42,28 @@ impl<B: Backend + ?Sized> Backend for Box<B> {
         (**self).info()
     }
 
-    fn run(&mut self, input: &[f32], batch: usize) -> Result<Vec<HeadOutput>, EngineError> {
-        (**self).run(input, batch)
+    fn run(&mut self, input: ArrayView4<'_, f32>) -> Result<Vec<HeadOutput>, EngineError> {
+        (**self).run(input)
     }
 }
 
-/// Checks `input` holds `batch` frames of `meta`'s BEV (the contract of [`Backend::run`]).
-pub fn check_input(meta: &ModelMeta, input: &[f32], batch: usize) -> Result<(), EngineError> {
+/// Checks `input` is a non-empty row-major `[batch, 3, rows, cols]` batch of `meta`'s BEV
+/// (the contract of [`Backend::run`]) and returns `batch`.
+pub fn check_input(meta: &ModelMeta, input: &ArrayView4<'_, f32>) -> Result<usize, EngineError> {
     let bev = &meta.bev;
-    if batch == 0 || input.len() != batch * bev.frame_len() {
+    let [batch, channels, rows, cols] = input.dim().into();
+    if batch == 0 || (channels, rows, cols) != (3, bev.rows, bev.cols) {
         return Err(EngineError::Input(format!(
-            "got {} values for batch {batch}, expected {batch} x 3 x {} x {}",
-            input.len(),
+            "got a {:?} batch, expected [batch ≥ 1, 3, {}, {}]",
+            input.shape(),
             bev.rows,
             bev.cols
         )));
     }
-    Ok(())
+    if !input.is_standard_layout() {
+        return Err(EngineError::Input("the batch is not row-major".into()));
+    }
+    Ok(batch)
 }
 
 /// The input and output tensors `meta` declares (what a backend without a model file

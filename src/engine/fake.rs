@@ -14,6 +14,7 @@ use crate::model::{
     Anchor, BOX_FIELDS, BevSpec, ClassSpec, HeadSpec, ModelMeta, Provenance, Region,
     SCHEMA_VERSION, Thresholds,
 };
+use ndarray::{ArrayView3, ArrayView4, Axis, s};
 use std::time::Duration;
 
 /// The footprint of the car the fake sees, metres (`w`, `l`).
@@ -109,13 +110,13 @@ impl FakeBackend {
 
     /// Where the fake sees the car of one `[3, rows, cols]` frame: the density-weighted
     /// centroid of its occupied cells, in the LiDAR frame; `None` when it is empty.
-    pub fn car_at(bev: &BevSpec, frame: &[f32]) -> Option<(f32, f32)> {
-        let plane = bev.rows * bev.cols;
-        let density = frame.get(2 * plane..3 * plane)?;
+    pub fn car_at(bev: &BevSpec, frame: ArrayView3<'_, f32>) -> Option<(f32, f32)> {
+        if frame.dim() != (3, bev.rows, bev.cols) {
+            return None;
+        }
         let (mut sum, mut su, mut sv) = (0.0f64, 0.0f64, 0.0f64);
-        for (cell, &d) in density.iter().enumerate() {
+        for ((v, u), &d) in frame.index_axis(Axis(0), 2).indexed_iter() {
             if d > 0.0 && d.is_finite() {
-                let (v, u) = (cell / bev.cols, cell % bev.cols);
                 sum += d as f64;
                 su += d as f64 * (u as f64 + 0.5);
                 sv += d as f64 * (v as f64 + 0.5);
@@ -124,8 +125,9 @@ impl FakeBackend {
         (sum > 0.0).then(|| bev.from_pixel((su / sum) as f32, (sv / sum) as f32))
     }
 
-    fn heads(&self, input: &[f32], batch: usize) -> Vec<HeadOutput> {
+    fn heads(&self, input: ArrayView4<'_, f32>) -> Vec<HeadOutput> {
         let meta = &self.info.meta;
+        let batch = input.len_of(Axis(0));
         let classes = meta.classes.len();
         let fields = BOX_FIELDS + classes;
         let mut heads: Vec<HeadOutput> = meta
@@ -133,24 +135,16 @@ impl FakeBackend {
             .iter()
             .map(|h| {
                 let (rows, cols) = (meta.bev.rows / h.stride, meta.bev.cols / h.stride);
-                let channels = h.channels(classes);
-                let mut data = vec![0.0f32; batch * channels * rows * cols];
+                let mut out = HeadOutput::zeros((batch, h.channels(classes), rows, cols));
                 // Objectness off everywhere.
-                for b in 0..batch {
-                    for a in 0..h.anchors.len() {
-                        let at = ((b * channels) + a * fields + 6) * rows * cols;
-                        data[at..at + rows * cols].fill(-20.0);
-                    }
+                for a in 0..h.anchors.len() {
+                    out.slice_mut(s![.., a * fields + 6, .., ..]).fill(-20.0);
                 }
-                HeadOutput {
-                    data,
-                    shape: [batch, channels, rows, cols],
-                }
+                out
             })
             .collect();
-        let frame = meta.bev.frame_len();
-        for b in 0..batch {
-            let Some((x, y)) = Self::car_at(&meta.bev, &input[b * frame..(b + 1) * frame]) else {
+        for (b, frame) in input.outer_iter().enumerate() {
+            let Some((x, y)) = Self::car_at(&meta.bev, frame) else {
                 continue;
             };
             let rect = RotRect {
@@ -164,8 +158,7 @@ impl FakeBackend {
                 continue;
             };
             let out = &mut heads[0];
-            let [_, channels, rows, cols] = out.shape;
-            let at = |k: usize| ((b * channels + k) * rows + c.i) * cols + c.j;
+            let at = |k: usize| [b, k, c.i, c.j];
             let logit = |p: f32| {
                 let p = p.clamp(1e-4, 1.0 - 1e-4);
                 (p / (1.0 - p)).ln()
@@ -174,11 +167,11 @@ impl FakeBackend {
                 .into_iter()
                 .enumerate()
             {
-                out.data[at(k)] = v;
+                out[at(k)] = v;
             }
-            out.data[at(6)] = 8.0;
+            out[at(6)] = 8.0;
             for k in 0..classes {
-                out.data[at(BOX_FIELDS + k)] = if k == 0 { 8.0 } else { -8.0 };
+                out[at(BOX_FIELDS + k)] = if k == 0 { 8.0 } else { -8.0 };
             }
         }
         heads
@@ -190,8 +183,8 @@ impl Backend for FakeBackend {
         &self.info
     }
 
-    fn run(&mut self, input: &[f32], batch: usize) -> Result<Vec<HeadOutput>, EngineError> {
-        check_input(&self.info.meta, input, batch)?;
+    fn run(&mut self, input: ArrayView4<'_, f32>) -> Result<Vec<HeadOutput>, EngineError> {
+        check_input(&self.info.meta, &input)?;
         self.runs = self.runs.saturating_add(1);
         if !self.delay.is_zero() {
             std::thread::sleep(self.delay);
@@ -205,7 +198,7 @@ impl Backend for FakeBackend {
                 Fault::Panic => panic!("injected panic"),
             }
         }
-        Ok(self.heads(input, batch))
+        Ok(self.heads(input))
     }
 }
 
@@ -220,7 +213,7 @@ mod tests {
         let m = meta(64, 128, &[8, 16]);
         let mut fake = FakeBackend::new(m.clone());
         let mut enc = BevEncoder::new(&m.bev);
-        let mut bev = vec![0.0; m.bev.frame_len()];
+        let mut bev = enc.tensor(1);
         let cluster: Vec<Point> = (0..50)
             .map(|i| Point {
                 x: 20.0 + (i % 5) as f32 * 0.1,
@@ -230,9 +223,10 @@ mod tests {
             })
             .collect();
         enc.encode(&cluster, &mut bev);
-        let mut input = bev.clone();
+        let mut input = bev.as_slice().to_vec();
         input.extend(std::iter::repeat_n(0.0, m.bev.frame_len()));
-        let heads = fake.run(&input, 2).unwrap();
+        let input = ndarray::ArrayView4::from_shape((2, 3, 64, 128), &input).unwrap();
+        let heads = fake.run(input).unwrap();
         let views = crate::engine::views(&heads, 0).unwrap();
         let dets = erpn::postprocess(&m, &views, &m.defaults);
         assert_eq!(dets.len(), 1, "{dets:?}");
@@ -244,11 +238,14 @@ mod tests {
         assert!(erpn::postprocess(&m, &empty, &m.defaults).is_empty());
         // Faults come after the runs they are told to spare.
         let mut failing = FakeBackend::new(m.clone()).with_fault(Fault::Fail, 1);
-        assert!(failing.run(&bev, 1).is_ok());
+        assert!(failing.run(bev.view()).is_ok());
         assert!(matches!(
-            failing.run(&bev, 1),
+            failing.run(bev.view()),
             Err(EngineError::Inference(_))
         ));
-        assert!(matches!(fake.run(&bev[1..], 1), Err(EngineError::Input(_))));
+        let cut = bev.view().slice_move(ndarray::s![.., .., 1.., ..]);
+        assert!(matches!(fake.run(cut), Err(EngineError::Input(_))));
+        let flipped = bev.view().slice_move(ndarray::s![.., .., ..;-1, ..]);
+        assert!(matches!(fake.run(flipped), Err(EngineError::Input(_))));
     }
 }

@@ -23,6 +23,7 @@ pub use pool::{BatchObserver, BatchStats, Engine, JobOutput, Refused, WorkerBack
 use crate::erpn::HeadView;
 use crate::model::{INPUT_NAME, METADATA_KEY, MetaError, ModelMeta};
 use crate::onnx::{self, Dim, TensorInfo};
+use ndarray::{Array4, ArrayView4, Axis, Ix4};
 use ort::session::Session;
 use ort::value::{TensorRef, ValueType};
 use serde::Serialize;
@@ -159,30 +160,17 @@ impl Default for EngineConfig {
     }
 }
 
-/// One head's raw output for the whole batch: `[batch, channels, h, w]`, row-major.
-#[derive(Debug, Clone, PartialEq)]
-pub struct HeadOutput {
-    /// The values.
-    pub data: Vec<f32>,
-    /// `[batch, channels, h, w]`.
-    pub shape: [usize; 4],
-}
+/// One head's raw output for the whole batch: `[batch, channels, h, w]`.
+pub type HeadOutput = Array4<f32>;
 
-impl HeadOutput {
-    /// The values of batch item `b` (`channels · h · w` of them), if it exists.
-    pub fn item(&self, b: usize) -> Option<&[f32]> {
-        self.view(b).map(|v| v.data)
-    }
-
-    /// The decoder's view of batch item `b`, if it exists.
-    pub fn view(&self, b: usize) -> Option<HeadView<'_>> {
-        HeadView::of_batch(&self.data, self.shape, b)
-    }
+/// The decoder's view of batch item `b` of one head, if the head holds it.
+pub fn view(head: &HeadOutput, b: usize) -> Option<HeadView<'_>> {
+    (b < head.len_of(Axis(0))).then(|| head.index_axis(Axis(0), b))
 }
 
 /// The decoder's views of batch item `b` of every head, if each head holds it.
 pub fn views(heads: &[HeadOutput], b: usize) -> Option<Vec<HeadView<'_>>> {
-    heads.iter().map(|h| h.view(b)).collect()
+    heads.iter().map(|h| view(h, b)).collect()
 }
 
 static RUNTIME: OnceLock<(PathBuf, ort::environment::Environment)> = OnceLock::new();
@@ -417,13 +405,12 @@ impl OnnxModel {
         &self.info.outputs
     }
 
-    /// Runs `batch` frames: `input` is float32 NCHW `[batch, 3, rows, cols]`. Returns one
-    /// [`HeadOutput`] per head, in `meta().heads` order.
-    pub fn run(&self, input: &[f32], batch: usize) -> Result<Vec<HeadOutput>, EngineError> {
-        let bev = &self.info.meta.bev;
-        backend::check_input(&self.info.meta, input, batch)?;
-        let tensor = TensorRef::from_array_view(([batch, 3, bev.rows, bev.cols], input))
-            .map_err(|e| EngineError::Input(e.to_string()))?;
+    /// Runs a float32 NCHW `[batch, 3, rows, cols]` batch (handed to ONNX Runtime without
+    /// a copy). Returns one [`HeadOutput`] per head, in `meta().heads` order.
+    pub fn run(&self, input: ArrayView4<'_, f32>) -> Result<Vec<HeadOutput>, EngineError> {
+        let batch = backend::check_input(&self.info.meta, &input)?;
+        let tensor =
+            TensorRef::from_array_view(input).map_err(|e| EngineError::Input(e.to_string()))?;
         let mut session = self.session.lock().unwrap_or_else(|e| e.into_inner());
         let outputs = session
             .run(ort::inputs![INPUT_NAME => tensor])
@@ -433,26 +420,23 @@ impl OnnxModel {
             let value = outputs.get(&head.output).ok_or_else(|| {
                 EngineError::Inference(format!("output `{}` missing", head.output))
             })?;
-            let (shape, data) = value
-                .try_extract_tensor::<f32>()
+            let array = value
+                .try_extract_array::<f32>()
                 .map_err(|e| EngineError::Inference(format!("output `{}`: {e}", head.output)))?;
-            let dims: Vec<usize> = shape.iter().map(|&d| d.max(0) as usize).collect();
-            let [b, c, h, w] = dims[..] else {
-                return Err(EngineError::Inference(format!(
+            let dims = array.shape().to_vec();
+            let array = array.into_dimensionality::<Ix4>().map_err(|_| {
+                EngineError::Inference(format!(
                     "output `{}` has shape {dims:?}, expected rank 4",
                     head.output
-                )));
-            };
-            if b != batch || b * c * h * w != data.len() {
+                ))
+            })?;
+            if array.len_of(Axis(0)) != batch {
                 return Err(EngineError::Inference(format!(
                     "output `{}` has shape {dims:?} for batch {batch}",
                     head.output
                 )));
             }
-            heads.push(HeadOutput {
-                data: data.to_vec(),
-                shape: [b, c, h, w],
-            });
+            heads.push(array.to_owned());
         }
         Ok(heads)
     }
@@ -463,8 +447,8 @@ impl Backend for OnnxModel {
         &self.info
     }
 
-    fn run(&mut self, input: &[f32], batch: usize) -> Result<Vec<HeadOutput>, EngineError> {
-        OnnxModel::run(self, input, batch)
+    fn run(&mut self, input: ArrayView4<'_, f32>) -> Result<Vec<HeadOutput>, EngineError> {
+        OnnxModel::run(self, input)
     }
 }
 

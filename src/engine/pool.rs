@@ -4,9 +4,11 @@
 
 use super::backend::{Backend, BackendInfo};
 use super::{Device, EngineConfig, EngineError, HeadOutput, OnnxModel};
+use crate::bev::BevTensor;
 use crate::model::ModelMeta;
 use crate::onnx::TensorInfo;
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
+use ndarray::{ArrayView4, s};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -31,8 +33,8 @@ pub type BatchObserver = Arc<dyn Fn(&BatchStats) + Send + Sync>;
 pub struct JobOutput {
     /// This frame's heads (`[1, channels, h, w]` each, in metadata order), or why not.
     pub result: Result<Vec<HeadOutput>, EngineError>,
-    /// The job's input buffer, handed back for reuse.
-    pub input: Vec<f32>,
+    /// The job's input tensor, handed back for reuse.
+    pub input: BevTensor,
     /// Time from submission until its batch started.
     pub queue: Duration,
     /// Time its batch spent in ONNX Runtime.
@@ -46,12 +48,12 @@ pub struct JobOutput {
 pub struct Refused {
     /// Why: [`EngineError::QueueFull`] or [`EngineError::Stopped`].
     pub error: EngineError,
-    /// The input buffer.
-    pub input: Vec<f32>,
+    /// The input tensor.
+    pub input: BevTensor,
 }
 
 struct Job {
-    input: Vec<f32>,
+    input: BevTensor,
     submitted: Instant,
     reply: oneshot::Sender<JobOutput>,
 }
@@ -154,12 +156,17 @@ impl Engine {
         })
     }
 
-    /// Queues one frame (`3 · rows · cols` floats). Never blocks: a full queue is refused at
-    /// once with [`EngineError::QueueFull`]. An accepted job is always answered.
-    pub fn submit(&self, input: Vec<f32>) -> Result<oneshot::Receiver<JobOutput>, Refused> {
-        let want = self.shared.info.meta.bev.frame_len();
-        if input.len() != want {
-            let error = EngineError::Input(format!("got {} values, expected {want}", input.len()));
+    /// Queues one frame (a one-frame tensor of the model's grid). Never blocks: a full queue
+    /// is refused at once with [`EngineError::QueueFull`]. An accepted job is always answered.
+    pub fn submit(&self, input: BevTensor) -> Result<oneshot::Receiver<JobOutput>, Refused> {
+        let bev = &self.shared.info.meta.bev;
+        if input.shape() != [1, 3, bev.rows, bev.cols] {
+            let error = EngineError::Input(format!(
+                "got a {:?} tensor, expected one 3 x {} x {} frame",
+                input.shape(),
+                bev.rows,
+                bev.cols
+            ));
             return Err(Refused { error, input });
         }
         let guard = self.sender.lock().unwrap_or_else(|e| e.into_inner());
@@ -280,14 +287,14 @@ fn worker(
     rx: Receiver<Job>,
     observer: Option<BatchObserver>,
 ) {
-    let frame = shared.info.meta.bev.frame_len();
     let max_batch = shared.config.max_batch;
     // Warm-up: the first run allocates and plans; do it before serving.
     let started = Instant::now();
     let mut warm_ok = true;
     for b in [1, max_batch] {
-        let zeros = vec![0.0f32; frame * b];
-        let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| backend.run(&zeros, b)));
+        let zeros = BevTensor::new(&shared.info.meta.bev, b);
+        let run =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| backend.run(zeros.view())));
         if let Err(e) = run.unwrap_or_else(|_| Err(EngineError::Inference("panicked".into()))) {
             tracing::error!(worker = index, batch = b, error = %e, "warm-up run failed");
             shared.warm_failed.store(true, Ordering::SeqCst);
@@ -329,7 +336,7 @@ fn worker(
             }
         }
         shared.depth.fetch_sub(jobs.len(), Ordering::SeqCst);
-        run_batch(&mut backend, jobs, &mut batch_buf, frame, observer.as_ref());
+        run_batch(&mut backend, jobs, &mut batch_buf, observer.as_ref());
     }
     tracing::debug!(worker = index, "worker stopped");
 }
@@ -338,20 +345,22 @@ fn run_batch(
     backend: &mut WorkerBackend,
     jobs: Vec<Job>,
     batch_buf: &mut Vec<f32>,
-    frame: usize,
     observer: Option<&BatchObserver>,
 ) {
     let n = jobs.len();
     let start = Instant::now();
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         if n == 1 {
-            backend.run(&jobs[0].input, 1)
+            backend.run(jobs[0].input.view())
         } else {
             batch_buf.clear();
             for j in &jobs {
-                batch_buf.extend_from_slice(&j.input[..frame]);
+                batch_buf.extend_from_slice(j.input.as_slice());
             }
-            backend.run(batch_buf, n)
+            let [_, c, h, w] = jobs[0].input.shape();
+            let batch = ArrayView4::from_shape((n, c, h, w), batch_buf.as_slice())
+                .map_err(|e| EngineError::Input(e.to_string()))?;
+            backend.run(batch)
         }
     }))
     .unwrap_or_else(|_| Err(EngineError::Inference("the backend panicked".into())));
@@ -363,10 +372,7 @@ fn run_batch(
         let result = match &result {
             Ok(heads) => Ok(heads
                 .iter()
-                .map(|h| HeadOutput {
-                    data: h.item(b).map(<[f32]>::to_vec).unwrap_or_default(),
-                    shape: [1, h.shape[1], h.shape[2], h.shape[3]],
-                })
+                .map(|h| h.slice(s![b..b + 1, .., .., ..]).to_owned())
                 .collect()),
             // One error for the whole batch, handed to each of its frames.
             Err(EngineError::Inference(m)) => Err(EngineError::Inference(m.clone())),

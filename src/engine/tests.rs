@@ -1,7 +1,28 @@
 //! Engine tests against tiny generated ONNX models.
 use super::testmodel::{meta, model_bytes};
 use super::*;
+use crate::bev::{BevEncoder, BevTensor};
+use crate::pointcloud::Point;
 use std::sync::Arc;
+
+/// A one-frame BEV tensor of `m`'s grid with a few hundred points placed by `seed`.
+fn frame(m: &ModelMeta, seed: usize) -> BevTensor {
+    let mut enc = BevEncoder::new(&m.bev);
+    let points: Vec<Point> = (0..400)
+        .map(|i| {
+            let k = (i * 7919 + seed * 104_729) % 10_000;
+            Point::new(
+                2.0 + (k % 100) as f32 * 0.35,
+                -30.0 + (k / 100) as f32 * 0.6,
+                -1.5 + (i % 7) as f32 * 0.3,
+                (i % 10) as f32 / 10.0,
+            )
+        })
+        .collect();
+    let mut out = enc.tensor(1);
+    enc.encode(&points, &mut out);
+    out
+}
 
 fn write_model(dir: &tempfile::TempDir, name: &str, bytes: &[u8]) -> PathBuf {
     let p = dir.path().join(name);
@@ -49,20 +70,23 @@ fn loads_and_runs_a_model_with_metadata() {
             crate::onnx::Dim::Fixed(64)
         ])
     );
-    let frame: Vec<f32> = (0..m.bev.frame_len())
-        .map(|i| (i % 13) as f32 / 13.0)
-        .collect();
-    let one = model.run(&frame, 1).unwrap();
+    let frame = frame(&m, 1);
+    let one = model.run(frame.view()).unwrap();
     assert_eq!(one.len(), 2);
-    assert_eq!(one[0].shape, [1, 20, 4, 8]);
-    assert_eq!(one[1].shape, [1, 20, 2, 4]);
-    assert!(one[0].data.iter().any(|v| *v != 0.0));
-    let two = model.run(&[frame.clone(), frame].concat(), 2).unwrap();
-    assert_eq!(two[0].shape, [2, 20, 4, 8]);
-    for (a, b) in one[0].data.iter().zip(two[0].item(1).unwrap()) {
+    assert_eq!(one[0].shape(), [1, 20, 4, 8]);
+    assert_eq!(one[1].shape(), [1, 20, 2, 4]);
+    assert!(one[0].iter().any(|v| *v != 0.0));
+    let pair = [frame.as_slice(), frame.as_slice()].concat();
+    let two = model
+        .run(ndarray::ArrayView4::from_shape((2, 3, 32, 64), &pair).unwrap())
+        .unwrap();
+    assert_eq!(two[0].shape(), [2, 20, 4, 8]);
+    for (a, b) in one[0].iter().zip(view(&two[0], 1).unwrap()) {
         assert!((a - b).abs() < 1e-5);
     }
-    let err = model.run(&[0.0; 10], 1).unwrap_err();
+    assert!(view(&two[0], 2).is_none());
+    let cut = frame.view().slice_move(ndarray::s![.., .., ..10, ..]);
+    let err = model.run(cut).unwrap_err();
     assert!(matches!(err, EngineError::Input(_)), "{err}");
 }
 
@@ -170,17 +194,17 @@ fn engine_answers_every_accepted_job_and_refuses_when_full() {
     };
     let (_dir, e) = engine(256, 512, cfg);
     assert!(e.wait_ready(Duration::from_secs(30)));
-    let frame = e.meta().bev.frame_len();
+    let m = e.meta().clone();
     let mut accepted = Vec::new();
     let mut refused = 0;
-    // Buffers first, so the submissions come faster than the worker can drain them.
-    let buffers: Vec<Vec<f32>> = (0..40).map(|_| vec![0.5; frame]).collect();
+    // Tensors first, so the submissions come faster than the worker can drain them.
+    let buffers: Vec<BevTensor> = (0..40).map(|i| frame(&m, i)).collect();
     for buf in buffers {
         match e.submit(buf) {
             Ok(rx) => accepted.push(rx),
             Err(r) => {
                 assert!(matches!(r.error, EngineError::QueueFull));
-                assert_eq!(r.input.len(), frame);
+                assert_eq!(r.input.shape(), [1, 3, 256, 512]);
                 refused += 1;
             }
         }
@@ -189,15 +213,18 @@ fn engine_answers_every_accepted_job_and_refuses_when_full() {
     for rx in accepted {
         let out = rx.blocking_recv().unwrap();
         let heads = out.result.unwrap();
-        assert_eq!(heads[0].shape, [1, 20, 32, 64]);
-        assert_eq!(out.input.len(), frame);
+        assert_eq!(heads[0].shape(), [1, 20, 32, 64]);
+        assert_eq!(out.input.shape(), [1, 3, 256, 512]);
     }
     assert_eq!(e.queue_depth(), 0);
-    let err = e.submit(vec![0.0; 3]).unwrap_err();
+    // Another grid's tensor, and a batch where one frame is due.
+    let err = e.submit(frame(&meta(32, 64, &[8]), 0)).unwrap_err();
+    assert!(matches!(err.error, EngineError::Input(_)));
+    let err = e.submit(BevTensor::new(&m.bev, 2)).unwrap_err();
     assert!(matches!(err.error, EngineError::Input(_)));
     e.shutdown();
     assert!(matches!(
-        e.submit(vec![0.0; frame]).unwrap_err().error,
+        e.submit(frame(&m, 0)).unwrap_err().error,
         EngineError::Stopped
     ));
 }
@@ -218,10 +245,7 @@ fn engine_micro_batches() {
     };
     let e = Engine::start(&path, cfg, Some(observer)).unwrap();
     assert!(e.wait_ready(Duration::from_secs(30)));
-    let frame = m.bev.frame_len();
-    let rxs: Vec<_> = (0..4)
-        .map(|i| e.submit(vec![i as f32 * 0.1; frame]).unwrap())
-        .collect();
+    let rxs: Vec<_> = (0..4).map(|i| e.submit(frame(&m, i)).unwrap()).collect();
     let outs: Vec<_> = rxs
         .into_iter()
         .map(|r| r.blocking_recv().unwrap())
@@ -234,9 +258,10 @@ fn engine_micro_batches() {
     // Each frame gets its own output, the same as running it alone.
     let model = OnnxModel::load(&path, &cpu()).unwrap();
     for (i, o) in outs.iter().enumerate() {
-        let alone = model.run(&vec![i as f32 * 0.1; frame], 1).unwrap();
-        let got = &o.result.as_ref().unwrap()[0].data;
-        for (a, b) in alone[0].data.iter().zip(got) {
+        let alone = model.run(frame(&m, i).view()).unwrap();
+        let got = &o.result.as_ref().unwrap()[0];
+        assert_eq!(got.shape(), alone[0].shape());
+        for (a, b) in alone[0].iter().zip(got) {
             assert!((a - b).abs() < 1e-4);
         }
     }

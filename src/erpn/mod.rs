@@ -20,39 +20,14 @@
 use crate::geometry::{Box3d, RotRect, iou_bev, normalize_angle};
 use crate::kitti::{Calib, box_to_label};
 use crate::model::{BOX_FIELDS, ModelMeta, Thresholds};
+use ndarray::{ArrayView3, Axis, s};
 use serde::{Deserialize, Serialize};
 
 #[cfg(test)]
 mod tests;
 
-/// One head's output for one batch item, CHW, row-major.
-#[derive(Debug, Clone, Copy)]
-pub struct HeadView<'a> {
-    /// `channels·h·w` values.
-    pub data: &'a [f32],
-    /// `A·(7+C)`.
-    pub channels: usize,
-    /// Head rows (`rows / stride`).
-    pub h: usize,
-    /// Head columns (`cols / stride`).
-    pub w: usize,
-}
-
-impl<'a> HeadView<'a> {
-    /// Batch item `item` of a head output laid out `[batch, channels, h, w]` in `data`,
-    /// if `data` holds it.
-    pub fn of_batch(data: &'a [f32], shape: [usize; 4], item: usize) -> Option<Self> {
-        let [_, channels, h, w] = shape;
-        let n = channels * h * w;
-        let data = data.get(item * n..(item + 1) * n)?;
-        Some(HeadView {
-            data,
-            channels,
-            h,
-            w,
-        })
-    }
-}
+/// One head's output for one batch item: `[A·(7+C) channels, h, w]` (any layout).
+pub type HeadView<'a> = ArrayView3<'a, f32>;
 
 /// A decoded BEV box.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -175,8 +150,8 @@ pub fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
 }
 
-/// Checks that `heads` match `meta.heads` one for one: `A·(7+C)` channels,
-/// `rows/stride × cols/stride` cells, and `channels·h·w` values.
+/// Checks that `heads` match `meta.heads` one for one: `A·(7+C)` channels and
+/// `rows/stride × cols/stride` cells.
 pub fn check_heads(meta: &ModelMeta, heads: &[HeadView]) -> Result<(), ErpnError> {
     if heads.len() != meta.heads.len() {
         return Err(ErpnError::HeadCount {
@@ -193,18 +168,12 @@ pub fn check_heads(meta: &ModelMeta, heads: &[HeadView]) -> Result<(), ErpnError
         };
         let channels = spec.channels(meta.classes.len());
         let (h, w) = (meta.bev.rows / spec.stride, meta.bev.cols / spec.stride);
-        if view.channels != channels {
-            return bad(format!("{} channels, expected {channels}", view.channels));
+        let (got_c, got_h, got_w) = view.dim();
+        if got_c != channels {
+            return bad(format!("{got_c} channels, expected {channels}"));
         }
-        if (view.h, view.w) != (h, w) {
-            return bad(format!("{}x{} cells, expected {h}x{w}", view.h, view.w));
-        }
-        if view.data.len() != channels * h * w {
-            return bad(format!(
-                "{} values, expected {}",
-                view.data.len(),
-                channels * h * w
-            ));
+        if (got_h, got_w) != (h, w) {
+            return bad(format!("{got_h}x{got_w} cells, expected {h}x{w}"));
         }
     }
     Ok(())
@@ -222,19 +191,15 @@ pub fn decode(meta: &ModelMeta, heads: &[HeadView], score: f32) -> Vec<Detection
     let fields = BOX_FIELDS + classes;
     let mut out = Vec::new();
     for (spec, view) in meta.heads.iter().zip(heads) {
-        let plane = view.h * view.w;
-        if classes == 0
-            || view.channels != spec.channels(classes)
-            || view.data.len() != view.channels * plane
-        {
+        if classes == 0 || view.len_of(Axis(0)) != spec.channels(classes) {
             continue;
         }
         let stride = spec.stride as f32;
         for (a, anchor) in spec.anchors.iter().enumerate() {
-            let base = a * fields * plane;
-            let at = |k: usize, cell: usize| view.data[base + k * plane + cell];
-            let conf = &view.data[base + 6 * plane..base + 7 * plane];
-            for (cell, &c) in conf.iter().enumerate() {
+            // This anchor's planes: field k of cell (i, j) at [k, i, j].
+            let planes = view.slice(s![a * fields..(a + 1) * fields, .., ..]);
+            let at = |k: usize, (i, j): (usize, usize)| planes[[k, i, j]];
+            for (cell, &c) in planes.index_axis(Axis(0), 6).indexed_iter() {
                 let obj = sigmoid(c);
                 if obj.is_nan() || obj < score {
                     continue;
@@ -259,7 +224,7 @@ pub fn decode(meta: &ModelMeta, heads: &[HeadView], score: f32) -> Vec<Detection
                 if s.is_nan() || s < score {
                     continue;
                 }
-                let (i, j) = (cell / view.w, cell % view.w);
+                let (i, j) = cell;
                 let u = (sigmoid(at(0, cell)) + j as f32) * stride;
                 let v = (sigmoid(at(1, cell)) + i as f32) * stride;
                 let (x, y) = meta.bev.from_pixel(u, v);

@@ -106,12 +106,7 @@ impl Heads {
         self.bufs
             .iter()
             .zip(&self.shapes)
-            .map(|(data, &(channels, h, w))| HeadView {
-                data,
-                channels,
-                h,
-                w,
-            })
+            .map(|(data, &shape)| HeadView::from_shape(shape, data).expect("consistent test heads"))
             .collect()
     }
 }
@@ -492,15 +487,17 @@ fn inconsistent_heads_are_reported_and_skipped() {
         Err(ErpnError::HeadCount { got: 1, want: 2 })
     ));
     let mut bad = views.clone();
-    bad[1].channels = 11;
+    let fewer = views[1].len_of(ndarray::Axis(0)) - 1;
+    bad[1] = views[1].slice_move(ndarray::s![..fewer, .., ..]);
     let err = check_heads(&m, &bad).unwrap_err().to_string();
     assert!(
-        err.contains("head16") && err.contains("11 channels"),
+        err.contains("head16") && err.contains(&format!("{fewer} channels")),
         "{err}"
     );
     let mut bad = views.clone();
-    bad[0].data = &views[0].data[1..];
-    assert!(check_heads(&m, &bad).is_err());
+    bad[0] = views[0].slice_move(ndarray::s![.., .., 1..]);
+    let err = check_heads(&m, &bad).unwrap_err().to_string();
+    assert!(err.contains("cells"), "{err}");
     assert!(decode(&m, &bad, 0.0).iter().all(|d| d.score.is_finite()));
 }
 

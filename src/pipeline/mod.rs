@@ -4,10 +4,10 @@
 //! The BEV map is encoded on the caller's blocking thread with a pooled
 //! [`BevEncoder`] and buffer *before* the job is queued, so the next frame's encoding
 //! overlaps this frame's inference on the engine's workers. The buffer travels with the
-//! job and comes back with the answer; it is returned to the pool together with the
-//! encoder that last wrote it (the fast encoder clears only the cells it touched).
+//! job and comes back with the answer, and goes back to the pool with an encoder (the
+//! tensor remembers the cells it holds, so the next encode clears only those).
 
-use crate::bev::BevEncoder;
+use crate::bev::{BevEncoder, BevTensor};
 use crate::detector;
 use crate::engine::{Engine, HeadOutput, JobOutput, Refused};
 use crate::erpn::Detection3d;
@@ -232,7 +232,7 @@ pub struct FrameOutput {
 /// A frame after parse and BEV, ready to queue.
 struct Encoded {
     encoder: BevEncoder,
-    buf: Vec<f32>,
+    buf: BevTensor,
     front: Front,
 }
 

@@ -6,16 +6,17 @@
 //! meanwhile. A reload puts a new [`Served`] in place; the old one is handed back as a
 //! [`Retired`] model that waits for the last frame holding it, then stops its workers.
 
-use crate::bev::BevEncoder;
+use crate::bev::{BevEncoder, BevTensor};
 use crate::engine::Engine;
 use crate::model::ModelMeta;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-/// A pooled BEV encoder with the buffer it last wrote.
+/// A pooled BEV encoder and an output tensor (which remembers what it holds, so the
+/// next encode into it clears sparsely).
 pub(super) struct BevSlot {
     pub(super) encoder: BevEncoder,
-    pub(super) buf: Vec<f32>,
+    pub(super) buf: BevTensor,
 }
 
 /// One model in service: its engine and the BEV buffers sized for its grid.
@@ -47,14 +48,15 @@ impl Served {
             let spec = &self.meta().bev;
             BevSlot {
                 encoder: BevEncoder::new(spec),
-                buf: vec![0.0; spec.frame_len()],
+                buf: BevTensor::new(spec, 1),
             }
         })
     }
 
-    /// Returns an encoder with the buffer it last wrote (dropped when the pool is full).
-    pub(super) fn put_slot(&self, encoder: BevEncoder, buf: Vec<f32>) {
-        if buf.len() != self.meta().bev.frame_len() {
+    /// Returns an encoder and a tensor of this model's grid (dropped when the pool is full).
+    pub(super) fn put_slot(&self, encoder: BevEncoder, buf: BevTensor) {
+        let bev = &self.meta().bev;
+        if buf.shape() != [1, 3, bev.rows, bev.cols] {
             return;
         }
         let mut pool = self.pool.lock().unwrap_or_else(|e| e.into_inner());

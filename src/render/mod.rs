@@ -129,8 +129,9 @@ fn bev_canvas(points: &[Point], spec: &BevSpec, scale: u32, grid: bool) -> RgbIm
         return RgbImage::new(1, 1, [0; 3]);
     }
     let mut enc = BevEncoder::new(spec);
-    let mut map = vec![0f32; spec.frame_len()];
-    enc.encode(points, &mut map);
+    let mut tensor = enc.tensor(1);
+    enc.encode(points, &mut tensor);
+    let map = tensor.as_slice();
     let (rows, cols) = (spec.rows, spec.cols);
     let mut img = RgbImage::new((cols * s) as u32, (rows * s) as u32, [0; 3]);
     if grid {

@@ -2,10 +2,11 @@
 //! bare ONNX Runtime inference at batch 1 and 4, and decode + NMS on its real outputs.
 
 use super::{BATCH, BenchFrame, mean, median, ms, quantile};
-use complex_yolo::bev::BevEncoder;
+use complex_yolo::bev::{BevEncoder, BevTensor};
 use complex_yolo::engine::{self, HeadOutput, OnnxModel};
 use complex_yolo::erpn;
 use complex_yolo::model::{BevSpec, ModelMeta, Thresholds};
+use complex_yolo::pointcloud::Point;
 use serde::Serialize;
 use std::hint::black_box;
 use std::time::Instant;
@@ -44,15 +45,17 @@ pub(super) fn bench_bev(
 ) -> BevFigures {
     let mut scalar = BevEncoder::new(spec);
     let mut fast = BevEncoder::new(spec);
-    let mut reference = vec![0f32; spec.frame_len()];
-    let mut buf = vec![0f32; spec.frame_len()];
+    let mut reference = scalar.tensor(1);
+    let mut buf = fast.tensor(1);
+    let mut floor = vec![0f32; spec.frame_len()];
     let mut identical = true;
     for f in frames {
         scalar.encode_scalar(&f.points, &mut reference);
         fast.encode(&f.points, &mut buf);
         identical &= reference
+            .as_slice()
             .iter()
-            .zip(&buf)
+            .zip(buf.as_slice())
             .all(|(a, b)| a.to_bits() == b.to_bits());
     }
     let (mut t_scalar, mut t_fast, mut t_memset) = (Vec::new(), Vec::new(), Vec::new());
@@ -65,8 +68,8 @@ pub(super) fn bench_bev(
             black_box(fast.encode(black_box(&f.points), &mut buf));
             t_fast.push(ms(t.elapsed()));
             let t = Instant::now();
-            reference.fill(0.0);
-            black_box(&mut reference);
+            floor.fill(0.0);
+            black_box(&mut floor);
             t_memset.push(ms(t.elapsed()));
         }
     }
@@ -90,35 +93,36 @@ pub(super) fn bench_inference(
 ) -> anyhow::Result<(InferenceFigures, Vec<Vec<HeadOutput>>)> {
     let spec = &model.meta().bev;
     let mut enc = BevEncoder::new(spec);
-    let inputs: Vec<Vec<f32>> = frames
+    let inputs: Vec<BevTensor> = frames
         .iter()
         .map(|f| {
-            let mut buf = vec![0f32; spec.frame_len()];
+            let mut buf = enc.tensor(1);
             enc.encode(&f.points, &mut buf);
             buf
         })
         .collect();
-    let mut batch = Vec::with_capacity(BATCH * spec.frame_len());
-    for i in 0..BATCH {
-        batch.extend_from_slice(&inputs[i % inputs.len()]);
-    }
+    let mut batch = enc.tensor(BATCH);
+    let four: Vec<&[Point]> = (0..BATCH)
+        .map(|i| frames[i % frames.len()].points.as_slice())
+        .collect();
+    enc.encode_batch(&four, &mut batch);
     // Warm-up (first runs allocate and pick kernels); keeps every frame's heads.
     let heads = inputs
         .iter()
-        .map(|x| model.run(x, 1))
+        .map(|x| model.run(x.view()))
         .collect::<Result<Vec<_>, _>>()?;
-    model.run(&batch, BATCH)?;
+    model.run(batch.view())?;
     let mut t1 = Vec::with_capacity(iterations);
     for i in 0..iterations {
         let t = Instant::now();
-        black_box(model.run(&inputs[i % inputs.len()], 1)?);
+        black_box(model.run(inputs[i % inputs.len()].view())?);
         t1.push(ms(t.elapsed()));
     }
     let runs4 = (iterations / BATCH).max(3);
     let mut t4 = Vec::with_capacity(runs4);
     for _ in 0..runs4 {
         let t = Instant::now();
-        black_box(model.run(&batch, BATCH)?);
+        black_box(model.run(batch.view())?);
         t4.push(ms(t.elapsed()));
     }
     let b4 = median(&t4);

@@ -267,8 +267,9 @@ fn load_frames(dir: &Path) -> anyhow::Result<Vec<Bytes>> {
 async fn bare_inference(engine: &Engine, frame: &[u8], span: Duration) -> anyhow::Result<Bare> {
     let spec = &engine.meta().bev;
     let points = pointcloud::parse(frame, usize::MAX).context("the first frame")?;
-    let mut input = vec![0f32; spec.frame_len()];
-    BevEncoder::new(spec).encode(&points.points, &mut input);
+    let mut encoder = BevEncoder::new(spec);
+    let mut input = encoder.tensor(1);
+    encoder.encode(&points.points, &mut input);
     let (mut runs, mut inference) = (0u64, Duration::ZERO);
     let t = Instant::now();
     while t.elapsed() < span || runs < 3 {

@@ -33,7 +33,7 @@ pub use mix::Mix;
 pub use paste::{GtDatabase, PasteConfig};
 pub use targets::{GtBox, HeadBatch};
 
-use crate::bev::BevEncoder;
+use crate::bev::{BevEncoder, BevTensor};
 use crate::geometry::RotRect;
 use crate::kitti::{self, CameraFov};
 use crate::model::ModelMeta;
@@ -342,7 +342,7 @@ impl Batch {
 pub struct BatchBuilder {
     meta: ModelMeta,
     encoder: BevEncoder,
-    scratch: Vec<f32>,
+    scratch: BevTensor,
     ignore_iou: Option<f32>,
 }
 
@@ -352,7 +352,7 @@ impl BatchBuilder {
         Self {
             meta: meta.clone(),
             encoder: BevEncoder::new(&meta.bev),
-            scratch: vec![0.0; meta.bev.frame_len()],
+            scratch: BevTensor::new(&meta.bev, 1),
             ignore_iou,
         }
     }
@@ -370,7 +370,7 @@ impl BatchBuilder {
         for (item, s) in samples.iter().enumerate() {
             let stats = self.encoder.encode(&s.points, &mut self.scratch);
             points_in_region += stats.in_region;
-            input[item * frame..(item + 1) * frame].copy_from_slice(&self.scratch);
+            input[item * frame..(item + 1) * frame].copy_from_slice(self.scratch.as_slice());
             let boxes: Vec<GtBox> = s
                 .boxes
                 .iter()

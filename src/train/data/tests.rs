@@ -120,11 +120,9 @@ fn targets_decode_back_to_the_ground_truth_with_the_server_decoder() {
             .heads
             .iter()
             .zip(&outs)
-            .map(|(t, o)| HeadView {
-                data: o,
-                channels: t.anchors * (BOX_FIELDS + t.classes),
-                h: t.h,
-                w: t.w,
+            .map(|(t, o)| {
+                HeadView::from_shape((t.anchors * (BOX_FIELDS + t.classes), t.h, t.w), o)
+                    .expect("perfect_head gives a whole head")
             })
             .collect();
         let dets = erpn::decode(&m, &views, 0.5);

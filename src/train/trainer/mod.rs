@@ -226,6 +226,9 @@ pub enum TrainError {
     /// Validation could not read a frame's labels or calibration for the KITTI metric.
     #[error("validation: {0}")]
     Eval(#[from] crate::eval::EvalError),
+    /// Validation inference (the network through the detector) failed.
+    #[error("validation inference: {0}")]
+    Inference(#[from] crate::engine::EngineError),
     /// A run-directory file could not be read or written.
     #[error("{path}: {msg}")]
     File {

@@ -295,8 +295,6 @@ pub(super) fn run_epochs(
                     &meta,
                     src.clone(),
                     &validate::EvalOptions {
-                        batch_size: cfg.batch_size,
-                        workers: cfg.workers.max(1),
                         max_frames: cfg.val_max_frames,
                         score: cfg.val_score,
                     },

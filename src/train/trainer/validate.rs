@@ -1,5 +1,6 @@
-//! Validation: the model (in eval mode, no autodiff) on a split, decoded with the server's
-//! own [`erpn::postprocess`], its detections turned into KITTI label lines exactly as
+//! Validation: the model (in eval mode, no autodiff) on a split, run as a [`Backend`]
+//! ([`NetBackend`]) through the server's own [`Detector`] (BEV encoder, E-RPN decode,
+//! NMS), its detections turned into KITTI label lines exactly as
 //! `cyolo eval --model` turns them ([`eval::data::detector_frame`]), and scored with the
 //! official KITTI metric of [`crate::eval`] ([`kitti_ap::eval_class`]): [`METRIC`], i.e.
 //! BEV AP at IoU 0.5 for every class ([`IouSet::Iou50`]), Moderate difficulty, AP|R40, with
@@ -20,13 +21,16 @@ use std::sync::Arc;
 use burn::tensor::{Device, Tensor, TensorData};
 
 use super::TrainError;
-use crate::erpn::{self, HeadView};
+use crate::detector::Detector;
+use crate::engine::backend::{check_input, declared_io};
+use crate::engine::{Backend, BackendInfo, EngineError, HeadOutput};
 use crate::eval::{
     self, Difficulty, DontCarePolicy, Fov, Frame, IouSet, Metric, PreparedFrame, Query, kitti_ap,
 };
 use crate::model::{ModelMeta, Region, Thresholds};
-use crate::train::data::{FovMode, FrameSource, Loader, LoaderConfig, Mix};
+use crate::train::data::{FovMode, FrameSource};
 use crate::train::net::ComplexYolo;
+use ndarray::ArrayView4;
 
 /// The validation metric, for logs and docs.
 pub const METRIC: &str = "KITTI BEV AP@0.5, Moderate, R40, inside the BEV region";
@@ -41,10 +45,6 @@ pub const DIFFICULTY: Difficulty = Difficulty::Moderate;
 /// How to validate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvalOptions {
-    /// Frames per forward pass.
-    pub batch_size: usize,
-    /// Loader threads.
-    pub workers: usize,
     /// At most this many frames (0: all).
     pub max_frames: usize,
     /// Decode score threshold: detections below it do not enter the AP.
@@ -75,17 +75,67 @@ pub struct ValReport {
     pub sampled_ap: Vec<Option<f32>>,
 }
 
-/// Runs `model` over `source` (at most `opts.max_frames` frames) and scores its detections
-/// with [`METRIC`] ([`score`]).
+/// The network being trained as an inference [`Backend`], so validation turns points into
+/// boxes through the same [`Detector`] as `cyolo detect` and `cyolo eval`.
+pub struct NetBackend<'a> {
+    model: &'a ComplexYolo,
+    info: BackendInfo,
+    device: Device,
+}
+
+impl<'a> NetBackend<'a> {
+    /// `model` (in eval mode) with `meta`'s contract, on Burn's CPU backend.
+    pub fn new(model: &'a ComplexYolo, meta: &ModelMeta) -> Self {
+        let (inputs, outputs) = declared_io(meta);
+        NetBackend {
+            model,
+            info: BackendInfo {
+                meta: meta.clone(),
+                device: crate::engine::Device::Cpu,
+                path: "burn:training".into(),
+                inputs,
+                outputs,
+            },
+            device: Device::flex(),
+        }
+    }
+}
+
+impl Backend for NetBackend<'_> {
+    fn info(&self) -> &BackendInfo {
+        &self.info
+    }
+
+    fn run(&mut self, input: ArrayView4<'_, f32>) -> Result<Vec<HeadOutput>, EngineError> {
+        check_input(&self.info.meta, &input)?;
+        let dims = input.dim();
+        let data = TensorData::new(input.iter().copied().collect::<Vec<f32>>(), input.shape());
+        let x = Tensor::<4>::from_data(data, &self.device);
+        self.model
+            .forward(x)
+            .into_iter()
+            .map(|t| {
+                let [b, c, h, w] = t.dims();
+                let v = t
+                    .into_data()
+                    .convert::<f32>()
+                    .try_to_vec::<f32>()
+                    .map_err(|e| EngineError::Inference(format!("{e:?}")))?;
+                HeadOutput::from_shape_vec((b, c, h, w), v)
+                    .map_err(|e| EngineError::Inference(format!("head for input {dims:?}: {e}")))
+            })
+            .collect()
+    }
+}
+
+/// Runs `model` over `source` (at most `opts.max_frames` frames, unaugmented) through a
+/// [`Detector`] and scores its detections with [`METRIC`] ([`score`]).
 pub fn evaluate(
     model: &ComplexYolo,
     meta: &ModelMeta,
     source: Arc<FrameSource>,
     opts: &EvalOptions,
 ) -> Result<ValReport, TrainError> {
-    let device = Device::flex();
-    let mut cfg = LoaderConfig::eval(opts.batch_size.max(1), opts.workers.max(1));
-    cfg.ignore_iou = None;
     let limit = if opts.max_frames == 0 {
         usize::MAX
     } else {
@@ -93,48 +143,17 @@ pub fn evaluate(
     };
     let params = Thresholds {
         score: opts.score,
-        nms_iou: meta.defaults.nms_iou,
-        max_detections: meta.defaults.max_detections,
-        pre_nms_top_k: meta.defaults.pre_nms_top_k,
+        ..meta.defaults
     };
+    let mut detector = Detector::new(NetBackend::new(model, meta)).with_params(params);
     let mut frames: Vec<Frame> = Vec::new();
-    let mix = Arc::new(Mix::single(source.clone()));
-    for batch in Loader::new(mix, &cfg, 0) {
-        if frames.len() >= limit {
-            break;
-        }
-        let batch = batch?;
-        let n = batch.len();
-        let dims = [n, 3, meta.bev.rows, meta.bev.cols];
-        let input = Tensor::<4>::from_data(TensorData::new(batch.input.clone(), dims), &device);
-        let outputs: Vec<(Vec<f32>, [usize; 4])> = model
-            .forward(input)
-            .into_iter()
-            .map(|t| {
-                let dims = t.dims();
-                let v = t
-                    .into_data()
-                    .convert::<f32>()
-                    .try_to_vec::<f32>()
-                    .unwrap_or_default();
-                (v, dims)
-            })
-            .collect();
-        for (item, id) in batch.ids.iter().enumerate() {
-            if frames.len() >= limit {
-                break;
-            }
-            let views: Vec<HeadView> = outputs
-                .iter()
-                // The network answers every item of its batch.
-                .filter_map(|(v, dims)| HeadView::of_batch(v, *dims, item))
-                .collect();
-            let dets = erpn::postprocess(meta, &views, &params);
-            // The frame's objects carry their camera-view flag; whether it filters is
-            // the source's view mode (below), as in `cyolo eval`.
-            let (frame, _) = eval::data::detector_frame(source.dataset(), id, &dets)?;
-            frames.push(frame);
-        }
+    for (index, id) in source.ids().iter().enumerate().take(limit) {
+        let sample = source.load(index)?;
+        let dets = detector.detect(&sample.points)?.detections;
+        // The frame's objects carry their camera-view flag; whether it filters is
+        // the source's view mode (below), as in `cyolo eval`.
+        let (frame, _) = eval::data::detector_frame(source.dataset(), id, &dets)?;
+        frames.push(frame);
     }
     let fov = match source.fov() {
         FovMode::Camera => Fov::Camera,
