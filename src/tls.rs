@@ -1,14 +1,17 @@
 //! TLS for the HTTP and gRPC ports (rustls, ring provider): one certificate chain and
 //! private key, PEM files, read and checked at start so that a bad file is a one-line
-//! error before anything listens.
+//! error before anything listens, and read again on [`TlsIdentity::reload`] (SIGHUP) so a
+//! renewed certificate serves without a restart.
 //!
-//! HTTP offers `http/1.1` over ALPN (the HTTP port speaks HTTP/1.1); tonic builds its own
-//! rustls config for gRPC (`h2`) from the same PEM bytes.
+//! HTTP offers `http/1.1` over ALPN (the HTTP port speaks HTTP/1.1), gRPC `h2`; both
+//! configs take the certificate from one store.
 
 use rustls::pki_types::pem::PemObject;
 use rustls::pki_types::{CertificateDer, PrivateKeyDer};
+use rustls::server::{ClientHello, ResolvesServerCert};
+use rustls::sign::CertifiedKey;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::{Arc, RwLock};
 
 /// A certificate chain and its private key, as PEM files.
 #[derive(Debug, Clone)]
@@ -54,21 +57,63 @@ pub enum TlsError {
     },
 }
 
-/// The PEM files read and checked: the HTTP server's rustls config and, for tonic, the
-/// PEM bytes.
+/// The certificate in service, swapped by [`TlsIdentity::reload`]: rustls asks for it at
+/// every handshake, so a reload changes what new connections get and nothing else.
+#[derive(Debug)]
+struct CertStore {
+    current: RwLock<Arc<CertifiedKey>>,
+}
+
+impl ResolvesServerCert for CertStore {
+    fn resolve(&self, _hello: ClientHello<'_>) -> Option<Arc<CertifiedKey>> {
+        Some(
+            self.current
+                .read()
+                .unwrap_or_else(|e| e.into_inner())
+                .clone(),
+        )
+    }
+}
+
+/// The PEM files read and checked, and the rustls configs of both ports, which take the
+/// certificate from one store. Clones share the store: a [`TlsIdentity::reload`] through
+/// any of them serves every port.
 #[derive(Debug, Clone)]
 pub struct TlsIdentity {
+    files: TlsFiles,
+    store: Arc<CertStore>,
     /// rustls config of the HTTP port (ALPN `http/1.1`).
     pub http: Arc<rustls::ServerConfig>,
-    /// The certificate chain, PEM bytes (for gRPC).
-    pub cert_pem: Vec<u8>,
-    /// The private key, PEM bytes (for gRPC).
-    pub key_pem: Vec<u8>,
+    /// rustls config of the gRPC port (ALPN `h2`).
+    pub grpc: Arc<rustls::ServerConfig>,
 }
 
 impl TlsFiles {
     /// Reads both files and checks that they make a server identity.
     pub fn load(&self) -> Result<TlsIdentity, TlsError> {
+        let key = self.certified_key()?;
+        let store = Arc::new(CertStore {
+            current: RwLock::new(Arc::new(key)),
+        });
+        let config = |alpn: &[u8]| {
+            let mut c = rustls::ServerConfig::builder_with_provider(provider())
+                .with_safe_default_protocol_versions()
+                .map_err(|source| self.config_error(source))?
+                .with_no_client_auth()
+                .with_cert_resolver(store.clone());
+            c.alpn_protocols = vec![alpn.to_vec()];
+            Ok(Arc::new(c))
+        };
+        Ok(TlsIdentity {
+            http: config(b"http/1.1")?,
+            grpc: config(b"h2")?,
+            files: self.clone(),
+            store,
+        })
+    }
+
+    /// The chain and key of the files, checked to belong together.
+    fn certified_key(&self) -> Result<CertifiedKey, TlsError> {
         let cert_pem = read(&self.cert, "certificate")?;
         let key_pem = read(&self.key, "key")?;
         let pem_error = |what, path: &Path, reason: String| TlsError::Pem {
@@ -88,36 +133,63 @@ impl TlsFiles {
         }
         let key = PrivateKeyDer::from_pem_slice(&key_pem)
             .map_err(|e| pem_error("key", &self.key, e.to_string()))?;
-        // ring, as tonic's `tls-ring` uses for gRPC: one provider for both ports, built
-        // from crates.io with the C compiler alone. rustls 0.23.48 deprecates it for
-        // lacking post-quantum key exchange (aws-lc-rs has it).
-        #[allow(deprecated)]
-        let provider = Arc::new(rustls::crypto::ring::default_provider());
-        let config_error = |source| TlsError::Config {
+        let certified = CertifiedKey::from_der(chain, key, &provider())
+            .map_err(|source| self.config_error(source))?;
+        // `from_der` lets a key whose public half it cannot read pass; ring reads them all.
+        certified
+            .keys_match()
+            .map_err(|source| self.config_error(source))?;
+        Ok(certified)
+    }
+
+    fn config_error(&self, source: rustls::Error) -> TlsError {
+        TlsError::Config {
             cert: self.cert.clone(),
             key: self.key.clone(),
             source,
-        };
-        let mut http = rustls::ServerConfig::builder_with_provider(provider)
-            .with_safe_default_protocol_versions()
-            .map_err(config_error)?
-            .with_no_client_auth()
-            .with_single_cert(chain, key)
-            .map_err(config_error)?;
-        http.alpn_protocols = vec![b"http/1.1".to_vec()];
-        Ok(TlsIdentity {
-            http: Arc::new(http),
-            cert_pem,
-            key_pem,
-        })
+        }
     }
 }
 
-/// Same files, same identity (the rustls config follows from the PEM bytes).
+impl TlsIdentity {
+    /// Reads the files again and, when they make a valid identity, serves it to every new
+    /// connection on both ports (connections already open keep theirs). A bad file is an
+    /// error and changes nothing: the old certificate keeps serving.
+    pub fn reload(&self) -> Result<(), TlsError> {
+        let key = self.files.certified_key()?;
+        *self
+            .store
+            .current
+            .write()
+            .unwrap_or_else(|e| e.into_inner()) = Arc::new(key);
+        Ok(())
+    }
+
+    /// The certificate and key files.
+    pub fn files(&self) -> &TlsFiles {
+        &self.files
+    }
+
+    /// The DER bytes of the leaf certificate in service.
+    pub fn leaf_der(&self) -> Vec<u8> {
+        let current = self.store.current.read().unwrap_or_else(|e| e.into_inner());
+        current.cert.first().map(|c| c.to_vec()).unwrap_or_default()
+    }
+}
+
+/// The same identity: one certificate store (clones of one [`TlsFiles::load`]).
 impl PartialEq for TlsIdentity {
     fn eq(&self, other: &Self) -> bool {
-        self.cert_pem == other.cert_pem && self.key_pem == other.key_pem
+        Arc::ptr_eq(&self.store, &other.store)
     }
+}
+
+/// ring, as tonic's `tls-ring` feature uses elsewhere: one provider for both ports, built
+/// from crates.io with the C compiler alone. rustls 0.23.48 deprecates it for lacking
+/// post-quantum key exchange (aws-lc-rs has it).
+fn provider() -> Arc<rustls::crypto::CryptoProvider> {
+    #[allow(deprecated)]
+    Arc::new(rustls::crypto::ring::default_provider())
 }
 
 fn read(path: &Path, what: &'static str) -> Result<Vec<u8>, TlsError> {
@@ -171,9 +243,22 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("cert.pem") && e.contains("key.pem"), "{e}");
-        let ok = files(dir.path(), &cert, &generated.signing_key.serialize_pem())
-            .load()
-            .unwrap();
+        let good = files(dir.path(), &cert, &generated.signing_key.serialize_pem());
+        let ok = good.load().unwrap();
         assert_eq!(ok.http.alpn_protocols, vec![b"http/1.1".to_vec()]);
+        assert_eq!(ok.grpc.alpn_protocols, vec![b"h2".to_vec()]);
+        let first = ok.leaf_der();
+        // A reload from broken files is refused and keeps the certificate; one from a new
+        // pair serves it through every clone.
+        std::fs::write(&good.cert, "not pem").unwrap();
+        assert!(ok.reload().is_err());
+        assert_eq!(ok.leaf_der(), first);
+        let renewed = rcgen::generate_simple_self_signed(vec!["localhost".into()]).unwrap();
+        std::fs::write(&good.cert, renewed.cert.pem()).unwrap();
+        std::fs::write(&good.key, renewed.signing_key.serialize_pem()).unwrap();
+        let clone = ok.clone();
+        clone.reload().unwrap();
+        assert_eq!(ok.leaf_der(), renewed.cert.der().to_vec());
+        assert_ne!(ok.leaf_der(), first);
     }
 }

@@ -2,7 +2,8 @@
 //! HTTPS (`/v1/detect` on a real frame, the WebSocket-free routes) and tonic's TLS
 //! channel for gRPC, with a self-signed certificate made for the test. A client that
 //! does not trust the certificate, or speaks plain HTTP to the TLS port, gets no answer
-//! and the server goes on serving.
+//! and the server goes on serving. A certificate reload (what SIGHUP runs) serves the
+//! renewed certificate on both ports without a restart; a broken file changes nothing.
 
 mod common;
 
@@ -14,8 +15,9 @@ use pb::detector_client::DetectorClient;
 use std::net::SocketAddr;
 use std::time::Duration;
 
-/// A self-signed certificate for `localhost`: its identity and its PEM (to trust it).
-fn identity(dir: &std::path::Path) -> (TlsIdentity, String) {
+/// Writes a new self-signed certificate for `localhost` and its key into `dir`; returns
+/// the files and the certificate's PEM (to trust it).
+fn write_certificate(dir: &std::path::Path) -> (TlsFiles, String) {
     let generated = rcgen::generate_simple_self_signed(vec!["localhost".into()]).unwrap();
     let files = TlsFiles {
         cert: dir.join("cert.pem"),
@@ -23,7 +25,49 @@ fn identity(dir: &std::path::Path) -> (TlsIdentity, String) {
     };
     std::fs::write(&files.cert, generated.cert.pem()).unwrap();
     std::fs::write(&files.key, generated.signing_key.serialize_pem()).unwrap();
-    (files.load().unwrap(), generated.cert.pem())
+    (files, generated.cert.pem())
+}
+
+/// A self-signed certificate for `localhost`: its identity and its PEM (to trust it).
+fn identity(dir: &std::path::Path) -> (TlsIdentity, String) {
+    let (files, pem) = write_certificate(dir);
+    (files.load().unwrap(), pem)
+}
+
+/// A gRPC health check over TLS trusting only `ca`: whether the server answered.
+async fn grpc_answers(ca: &str, addr: SocketAddr) -> bool {
+    let Ok(channel) =
+        tonic::transport::Channel::from_shared(format!("https://localhost:{}", addr.port()))
+            .unwrap()
+            .tls_config(
+                tonic::transport::ClientTlsConfig::new()
+                    .ca_certificate(tonic::transport::Certificate::from_pem(ca))
+                    .domain_name("localhost"),
+            )
+    else {
+        return false;
+    };
+    let Ok(channel) = channel
+        .connect_timeout(Duration::from_secs(10))
+        .connect()
+        .await
+    else {
+        return false;
+    };
+    tonic_health::pb::health_client::HealthClient::new(channel)
+        .check(tonic_health::pb::HealthCheckRequest::default())
+        .await
+        .is_ok()
+}
+
+/// An HTTPS `/healthz` trusting only `ca` on a new connection: whether it answered 200.
+async fn https_answers(ca: &str, addr: SocketAddr) -> bool {
+    let url = format!("https://localhost:{}/healthz", addr.port());
+    https_client(Some(ca), addr)
+        .get(url)
+        .send()
+        .await
+        .is_ok_and(|r| r.status() == 200)
 }
 
 /// An HTTPS client that trusts `ca` (or nothing but the system's when `None`) and finds
@@ -115,5 +159,55 @@ async fn https_and_grpc_over_tls_answer_real_frames() {
         .expect("gRPC Detect over TLS")
         .into_inner();
     assert_eq!(answer.frame_id, "tls");
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_reloaded_certificate_serves_both_ports_without_a_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let (tls, old) = identity(dir.path());
+    let s = Server::start(Setup {
+        http: HttpConfig {
+            tls: Some(tls.clone()),
+            ..HttpConfig::default()
+        },
+        grpc: GrpcConfig {
+            tls: Some(tls.clone()),
+            ..GrpcConfig::default()
+        },
+        ..Setup::default()
+    })
+    .await;
+    assert!(https_answers(&old, s.addr).await);
+    assert!(grpc_answers(&old, s.grpc_addr).await);
+    // A connection opened before the reload keeps working after it.
+    let kept = https_client(Some(&old), s.addr);
+    let url = format!("https://localhost:{}/healthz", s.addr.port());
+    assert_eq!(kept.get(&url).send().await.unwrap().status(), 200);
+
+    // A renewed pair on disk is not served until the reload.
+    let (_, new) = write_certificate(dir.path());
+    assert!(!https_answers(&new, s.addr).await);
+    tls.reload().expect("the renewed pair loads");
+    assert!(
+        https_answers(&new, s.addr).await,
+        "HTTPS serves the renewed certificate"
+    );
+    assert!(
+        grpc_answers(&new, s.grpc_addr).await,
+        "gRPC serves the renewed certificate"
+    );
+    assert!(
+        !https_answers(&old, s.addr).await,
+        "the old certificate is gone"
+    );
+    assert!(!grpc_answers(&old, s.grpc_addr).await);
+    assert_eq!(kept.get(&url).send().await.unwrap().status(), 200);
+
+    // A broken file is refused and the renewed certificate keeps serving.
+    std::fs::write(dir.path().join("key.pem"), "not a key").unwrap();
+    assert!(tls.reload().is_err());
+    assert!(https_answers(&new, s.addr).await);
+    assert!(grpc_answers(&new, s.grpc_addr).await);
     s.stop().await;
 }

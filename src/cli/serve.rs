@@ -9,7 +9,7 @@ use complex_yolo::kitti::Calib;
 use complex_yolo::pipeline::PipelineConfig;
 use complex_yolo::sensor::{self, SensorSpec};
 use complex_yolo::service::{Service, ServiceConfig};
-use complex_yolo::tls::TlsFiles;
+use complex_yolo::tls::{TlsFiles, TlsIdentity};
 use complex_yolo::track::TrackerConfig;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -52,7 +52,8 @@ pub struct Args {
     #[arg(long, env = "CYOLO_HEADER_TIMEOUT_MS", default_value_t = http::DEFAULT_HEADER_TIMEOUT.as_millis() as u64)]
     pub header_timeout_ms: u64,
     /// Serve HTTPS and gRPC over TLS with this certificate chain (PEM, leaf first);
-    /// needs --tls-key.
+    /// needs --tls-key. SIGHUP reads both files again (a renewed certificate serves new
+    /// connections; a bad file is logged and the old one keeps serving).
     #[arg(long, env = "CYOLO_TLS_CERT", requires = "tls_key")]
     pub tls_cert: Option<PathBuf>,
     /// The private key of --tls-cert (PEM: PKCS#8, PKCS#1 or SEC1).
@@ -145,10 +146,10 @@ fn shutdown_signal() -> anyhow::Result<impl std::future::Future<Output = ()> + S
     })
 }
 
-/// Reloads the model on every SIGHUP (as `POST /v1/admin/reload` does). Needs a tokio
-/// runtime context.
+/// Reloads the model (as `POST /v1/admin/reload` does) and the TLS certificate on every
+/// SIGHUP. Needs a tokio runtime context.
 #[cfg(unix)]
-fn reload_on_sighup(service: &Service) -> anyhow::Result<()> {
+fn reload_on_sighup(service: &Service, tls: Option<TlsIdentity>) -> anyhow::Result<()> {
     use tokio::signal::unix::{SignalKind, signal};
     let mut hup = signal(SignalKind::hangup()).context("cannot install the SIGHUP handler")?;
     let service = service.clone();
@@ -157,13 +158,23 @@ fn reload_on_sighup(service: &Service) -> anyhow::Result<()> {
             tracing::info!("SIGHUP: reloading the model");
             // The reloader logs and counts the outcome.
             let _ = service.reload().await;
+            if let Some(tls) = &tls {
+                let cert = tls.files().cert.display().to_string();
+                match tls.reload() {
+                    Ok(()) => tracing::info!(%cert, "TLS certificate reloaded"),
+                    Err(e) => tracing::warn!(
+                        error = %e,
+                        "TLS certificate reload refused; the old certificate keeps serving"
+                    ),
+                }
+            }
         }
     });
     Ok(())
 }
 
 #[cfg(not(unix))]
-fn reload_on_sighup(_service: &Service) -> anyhow::Result<()> {
+fn reload_on_sighup(_service: &Service, _tls: Option<TlsIdentity>) -> anyhow::Result<()> {
     Ok(())
 }
 
@@ -265,7 +276,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         grpc: GrpcConfig {
             max_message_bytes: args.grpc_max_message_bytes,
             stream_window: args.grpc_stream_window,
-            tls,
+            tls: tls.clone(),
         },
         ..ServiceConfig::default()
     };
@@ -276,7 +287,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Duration::from_secs(args.warmup_wait_s),
     )?;
     rt.block_on(async {
-        reload_on_sighup(&service)?;
+        reload_on_sighup(&service, tls)?;
         let http = tokio::net::TcpListener::bind(args.http_addr)
             .await
             .with_context(|| format!("cannot listen on {}", args.http_addr))?;

@@ -23,6 +23,7 @@
 //! reflection stay open.
 
 mod auth;
+mod incoming;
 mod service;
 mod subscribe;
 
@@ -161,20 +162,24 @@ pub async fn serve(
             tracing::info!("gRPC: draining");
         }
     };
-    let mut server = tonic::transport::Server::builder();
-    if let Some(tls) = &tls {
-        let identity = tonic::transport::Identity::from_pem(&tls.cert_pem, &tls.key_pem);
-        server = server.tls_config(tonic::transport::ServerTlsConfig::new().identity(identity))?;
-    }
-    server
+    let router = tonic::transport::Server::builder()
         .add_service(health_service)
         .add_service(reflection)
-        .add_service(detector)
-        .serve_with_incoming_shutdown(
-            tokio_stream::wrappers::TcpListenerStream::new(listener),
-            signal,
-        )
-        .await?;
+        .add_service(detector);
+    match tls {
+        Some(tls) => {
+            let incoming = incoming::tls(listener, tls.grpc.clone());
+            router
+                .serve_with_incoming_shutdown(incoming, signal)
+                .await?
+        }
+        None => {
+            let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
+            router
+                .serve_with_incoming_shutdown(incoming, signal)
+                .await?
+        }
+    }
     tracing::info!("gRPC server stopped");
     Ok(())
 }
