@@ -1,7 +1,8 @@
 //! Live sensors end to end: a real capture replayed over loopback UDP into the served stack
 //! of `cyolo serve --sensor` (real engine, shipped model), its rotations checked against
-//! decoding the same capture offline (itself checked against the reference decoder in
-//! `tests/velodyne`), the detections, `/v1/sensors`, the metrics, and lost packets.
+//! decoding the same capture offline and, point by point, against the `velodyne-decoder`
+//! reference's output (`VELODYNE_REFERENCE_DIR`, which `make test` makes), the
+//! detections, `/v1/sensors`, the metrics, and lost packets.
 
 mod common;
 
@@ -201,5 +202,105 @@ async fn a_burst_faster_than_the_detector_keeps_the_newest_rotation() {
     // The last rotation assembled is the one answered last: the newest won.
     let latest = sensor.latest().unwrap();
     assert_eq!(latest.sequence + 1, status.frames);
+    server.stop().await;
+}
+
+/// The reference decoder's rotations of [`common::live::CAPTURE`]: points per rotation and
+/// every point's `[x, y, z]` (see `scripts/velodyne_reference.py`), when
+/// `VELODYNE_REFERENCE_DIR` names its output.
+fn reference_rotations() -> Option<(Vec<usize>, Vec<[f32; 3]>)> {
+    let Some(dir) = std::env::var_os("VELODYNE_REFERENCE_DIR") else {
+        eprintln!(
+            "skipping: VELODYNE_REFERENCE_DIR is not set (see scripts/velodyne_reference.py)"
+        );
+        return None;
+    };
+    let dir = std::path::Path::new(&dir).join("hdl32_example");
+    let index = std::fs::read_to_string(dir.join("rotations.csv")).unwrap();
+    let counts = index
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').nth(1)?.parse().ok())
+        .collect();
+    // Eight f32 a point: x, y, z, intensity, time, column, ring, return type.
+    let raw = std::fs::read(dir.join("points.f32")).unwrap();
+    let f = |c: &[u8], i: usize| f32::from_le_bytes(c[4 * i..4 * i + 4].try_into().unwrap());
+    let points = raw
+        .chunks_exact(32)
+        .map(|c| [f(c, 0), f(c, 1), f(c, 2)])
+        .collect();
+    Some((counts, points))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn served_rotations_match_the_reference_decoder_point_by_point() {
+    let Some(path) = capture() else { return };
+    let Some((ref_counts, ref_points)) = reference_rotations() else {
+        return;
+    };
+    let starts: Vec<usize> = ref_counts
+        .iter()
+        .scan(0, |at, &n| {
+            let start = *at;
+            *at += n;
+            Some(start)
+        })
+        .collect();
+    let replay = Replay::from_pcap(&path, 2368).unwrap();
+    let _serial = SERIAL.lock().await;
+    let (server, sensor, addr) = server_with_sensor(None).await;
+    let mut frames = sensor.subscribe();
+    let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    replay.send(&socket, addr, 1.0, |_| false).await.unwrap();
+    let received = wait_for_packets(&sensor, replay.len() as u64).await;
+    settle(&sensor).await;
+    let dropped = replay.len() as u64 - received;
+    // Every rotation the server answered, as its subscribers get it: its point count and
+    // its cloud (every `stride`-th point, in the detector's frame; the pose is identity)
+    // against the reference's same rotation.
+    let mut compared = 0;
+    let mut max_err = 0f32;
+    while let Ok(frame) = frames.try_recv() {
+        if frame.gaps > 0 {
+            // A datagram the kernel dropped under load: not the reference's rotation.
+            assert!(
+                dropped > 0,
+                "a gap with no datagram lost: {}",
+                frame.sequence
+            );
+            continue;
+        }
+        let seq = frame.sequence as usize;
+        assert!(
+            seq < ref_counts.len(),
+            "rotation {seq} beyond the reference's"
+        );
+        if dropped > 0 && frame.points != ref_counts[seq] {
+            continue;
+        }
+        assert_eq!(frame.points, ref_counts[seq], "points of rotation {seq}");
+        let stride = frame.points.div_ceil(frame.cloud.len().max(1)).max(1);
+        assert_eq!(frame.cloud.len(), frame.points.div_ceil(stride));
+        for (k, p) in frame.cloud.iter().enumerate() {
+            let r = ref_points[starts[seq] + k * stride];
+            let err =
+                ((p[0] - r[0]).powi(2) + (p[1] - r[1]).powi(2) + (p[2] - r[2]).powi(2)).sqrt();
+            assert!(
+                err <= 0.01,
+                "rotation {seq} point {}: {p:?} vs {r:?}",
+                k * stride
+            );
+            max_err = max_err.max(err);
+        }
+        compared += 1;
+    }
+    // The live stream's last rotation stays open; on an idle machine every other one is
+    // answered (a busy one may supersede a few).
+    let answered = sensor.status().detected as usize;
+    assert!(compared >= 1 && compared + 2 >= answered.min(ref_counts.len() - 1) / 2);
+    eprintln!(
+        "{compared} served rotations equal the reference's (max error {:.2} mm, {dropped} datagrams dropped)",
+        max_err * 1000.0
+    );
     server.stop().await;
 }
