@@ -20,7 +20,7 @@
 use crate::geometry::{Box3d, RotRect, iou_bev, normalize_angle};
 use crate::kitti::{Calib, box_to_label};
 use crate::model::{BOX_FIELDS, ModelMeta, Thresholds};
-use ndarray::{ArrayView3, Axis, s};
+use ndarray::{ArrayView2, ArrayView3, Axis, s};
 use serde::{Deserialize, Serialize};
 
 #[cfg(test)]
@@ -196,10 +196,17 @@ pub fn decode(meta: &ModelMeta, heads: &[HeadView], score: f32) -> Vec<Detection
         }
         let stride = spec.stride as f32;
         for (a, anchor) in spec.anchors.iter().enumerate() {
-            // This anchor's planes: field k of cell (i, j) at [k, i, j].
-            let planes = view.slice(s![a * fields..(a + 1) * fields, .., ..]);
-            let at = |k: usize, (i, j): (usize, usize)| planes[[k, i, j]];
-            for (cell, &c) in planes.index_axis(Axis(0), 6).indexed_iter() {
+            // This anchor's planes, one `[h, w]` view a field: field k of cell (i, j) is
+            // `planes[k][[i, j]]`.
+            let anchor_view = view.slice(s![a * fields..(a + 1) * fields, .., ..]);
+            let planes: Vec<ArrayView2<f32>> = anchor_view.outer_iter().collect();
+            let at = |k: usize, cell: (usize, usize)| planes[k][cell];
+            // Row by row: each row of the objectness plane is a contiguous run.
+            for (cell, &c) in planes[6]
+                .outer_iter()
+                .enumerate()
+                .flat_map(|(i, row)| row.into_iter().enumerate().map(move |(j, c)| ((i, j), c)))
+            {
                 let obj = sigmoid(c);
                 if obj.is_nan() || obj < score {
                     continue;
