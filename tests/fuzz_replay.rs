@@ -1,8 +1,9 @@
 //! The fuzz targets on stable, in the normal `cargo test`.
 //!
 //! `fuzz/` holds libFuzzer targets for `cargo fuzz` (nightly flags; see
-//! `fuzz/README.md` and `scripts/fuzz.sh`). Their bodies live in one plain file,
-//! `fuzz/harness.rs`, which this test includes as a module, so that without a fuzzer:
+//! `fuzz/README.md` and `scripts/fuzz.sh`). Their bodies live in plain files,
+//! `fuzz/harness/` (one module a target), which this test includes as a module, so that
+//! without a fuzzer:
 //!
 //! - every committed seed, `fuzz/corpus/<target>/*`, and every saved crash,
 //!   `fuzz/regressions/<target>/*`, runs through its target's harness function;
@@ -14,10 +15,16 @@
 //! in the library); bad input is answered with an error by the library. A failing
 //! mutated input is written under `CARGO_TARGET_TMPDIR/fuzz_replay/` so that it can
 //! be copied into `fuzz/regressions/<target>/`.
+//!
+//! The `grpc_detect` seeds are encoded `DetectRequest` messages: `grpc_detect_seeds`
+//! checks them against the requests they are written from (`FUZZ_WRITE_SEEDS=1` rewrites
+//! them).
 
-#[path = "../fuzz/harness.rs"]
+#[path = "../fuzz/harness/mod.rs"]
 mod harness;
 
+use complex_yolo::grpc::pb;
+use prost::Message;
 use std::panic::{self, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 
@@ -226,4 +233,99 @@ fn velodyne_packet() {
 #[test]
 fn http_detect() {
     replay("http_detect", harness::http_detect, 200);
+}
+
+#[test]
+fn grpc_detect() {
+    replay("grpc_detect", harness::grpc_detect, 300);
+}
+
+/// The `grpc_detect` seeds, from the KITTI cuts of the `http_detect` seeds: encoded
+/// `DetectRequest`s (options and identity, defaults only, no points, a score outside
+/// [0, 1], a non-finite point) and one raw input (header bytes, then points).
+fn grpc_seeds() -> Vec<(&'static str, Vec<u8>)> {
+    let http = |name: &str| std::fs::read(Path::new(FUZZ).join("corpus/http_detect").join(name));
+    let mid500 = http("kitti_000003_mid500").expect("http_detect seed");
+    let render = http("render_mid100").expect("http_detect seed");
+    let mid100 = render[render.len() - 100 * 16..].to_vec();
+    let encode = |r: pb::DetectRequest| r.encode_to_vec();
+    let ids = |points: Vec<u8>| pb::DetectRequest {
+        points: points.into(),
+        frame_id: "000003".into(),
+        sensor_id: "hdl64-front".into(),
+        timestamp: "2011-09-26T13:02:25.964Z".into(),
+        ..Default::default()
+    };
+    let mut nan_point = mid100[..4 * 16].to_vec();
+    nan_point[16 + 8..16 + 12].copy_from_slice(&f32::NAN.to_le_bytes());
+    let mut raw = vec![0x07, 60, 80]; // score 0.3, nms 0.4, identity fields
+    raw.extend_from_slice(&mid100);
+    vec![
+        (
+            "kitti_mid100_score_nms",
+            encode(pb::DetectRequest {
+                score: Some(0.3),
+                nms: Some(0.4),
+                time_s: Some(12.5),
+                ..ids(mid100.clone())
+            }),
+        ),
+        (
+            "kitti_mid500_defaults",
+            encode(pb::DetectRequest {
+                points: mid500.into(),
+                ..Default::default()
+            }),
+        ),
+        ("no_points", encode(ids(Vec::new()))),
+        (
+            "score_out_of_range",
+            encode(pb::DetectRequest {
+                score: Some(1.5),
+                ..ids(mid100[..10 * 16].to_vec())
+            }),
+        ),
+        ("nan_point", encode(ids(nan_point))),
+        ("raw_kitti_mid100", raw),
+    ]
+}
+
+#[test]
+fn grpc_detect_seeds() {
+    let dir = Path::new(FUZZ).join("corpus/grpc_detect");
+    let write = std::env::var_os("FUZZ_WRITE_SEEDS").is_some();
+    for (name, bytes) in grpc_seeds() {
+        let path = dir.join(name);
+        if write {
+            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::write(&path, &bytes).unwrap();
+        }
+        let committed = std::fs::read(&path)
+            .unwrap_or_else(|e| panic!("{}: {e} (FUZZ_WRITE_SEEDS=1 writes it)", path.display()));
+        assert!(
+            committed == bytes,
+            "{} differs from its request (FUZZ_WRITE_SEEDS=1 rewrites it)",
+            path.display()
+        );
+    }
+}
+
+/// The limits `grpc_detect` predicts, at their edges (inputs too large for seeds): the
+/// point limit, and a message of exactly the message limit and one byte over it.
+#[test]
+fn grpc_detect_limits() {
+    let points = |n: usize| pb::DetectRequest {
+        points: vec![0u8; n].into(),
+        ..Default::default()
+    };
+    let max = harness::MAX_POINTS * 16;
+    for len in [max, max + 16] {
+        harness::grpc_detect(&points(len).encode_to_vec());
+    }
+    let limit = harness::MAX_MESSAGE_BYTES;
+    let at_limit = points(limit - 4); // tag, 3 length bytes, the points
+    assert_eq!(at_limit.encoded_len(), limit);
+    for req in [at_limit, points(limit - 3)] {
+        harness::grpc_detect(&req.encode_to_vec());
+    }
 }
