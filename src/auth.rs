@@ -40,7 +40,19 @@ pub const MIN_RECOMMENDED_KEY_LEN: usize = 16;
 pub const MAX_NAME_LEN: usize = 64;
 
 /// What a client may call.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    utoipa::ToSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Role {
     /// Detect, render, stream, subscribe and the read-only `GET` endpoints.

@@ -47,7 +47,7 @@ pub enum MetaError {
 }
 
 /// The whole `complex_yolo` metadata document.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ModelMeta {
     /// Schema version, [`SCHEMA_VERSION`].
     pub schema: u32,
@@ -68,7 +68,7 @@ pub struct ModelMeta {
 }
 
 /// The BEV region Ω (LiDAR frame, metres) and grid.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Region {
     /// Nearest x (forward), metres.
     pub x_min: f32,
@@ -113,7 +113,7 @@ impl Region {
 }
 
 /// BEV encoding parameters.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct BevSpec {
     /// The region the grid covers.
     pub region: Region,
@@ -166,7 +166,7 @@ impl BevSpec {
 }
 
 /// One class: its name and the fixed height and box-centre z used to lift BEV boxes to 3D.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ClassSpec {
     /// Class name, as in KITTI labels (`Car`, `Pedestrian`, `Cyclist`).
     pub name: String,
@@ -177,7 +177,7 @@ pub struct ClassSpec {
 }
 
 /// An anchor: width (across the heading) and length (along it), metres.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Anchor {
     /// Width, metres.
     pub w: f32,
@@ -186,7 +186,7 @@ pub struct Anchor {
 }
 
 /// One detection head.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct HeadSpec {
     /// ONNX output name.
     pub output: String,
@@ -204,7 +204,7 @@ impl HeadSpec {
 }
 
 /// Post-processing defaults.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Thresholds {
     /// Minimum score σ(conf)·p(class).
     pub score: f32,
@@ -227,7 +227,7 @@ fn default_pre_nms_top_k() -> usize {
 }
 
 /// Where the weights came from and how well they do.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Provenance {
     /// False for randomly initialised weights.
     pub trained: bool,

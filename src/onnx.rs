@@ -70,6 +70,25 @@ impl serde::Serialize for Dim {
     }
 }
 
+/// The schema of [`Dim`]'s JSON: an integer, a string or `null`.
+impl utoipa::PartialSchema for Dim {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{ObjectBuilder, SchemaType, Type};
+        ObjectBuilder::new()
+            .schema_type(SchemaType::Array(vec![
+                Type::Integer,
+                Type::String,
+                Type::Null,
+            ]))
+            .description(Some(
+                "An axis: its size, the name of a dynamic axis (e.g. `batch`) or null.",
+            ))
+            .into()
+    }
+}
+
+impl utoipa::ToSchema for Dim {}
+
 impl std::fmt::Display for Dim {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
@@ -82,6 +101,8 @@ impl std::fmt::Display for Dim {
 
 /// A graph input or output: name, element type and shape. The one description of a model
 /// tensor: read from a file here, from a session by the engine, served by `/v1/model`.
+#[derive(utoipa::ToSchema)]
+#[schema(as = Tensor)]
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct TensorInfo {
     /// Value name.

@@ -63,7 +63,7 @@ impl From<ReloadError> for PipelineError {
 }
 
 /// What a successful reload put in service.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct ReloadReport {
     /// The new model's name.
     pub name: String,

@@ -187,3 +187,40 @@ async fn a_burst_over_a_small_queue_is_shed_and_every_accepted_frame_answered() 
     assert_eq!(ok + shed, 8);
     assert_eq!((count(&s, "ok"), count(&s, "queue_full")), (ok, shed));
 }
+
+/// Every operation of `/openapi.json`, against the real router: each is served (neither the
+/// fallback's 404 nor a 405) and answers one of its documented statuses, and every other
+/// method on a documented path is refused with 405.
+#[tokio::test]
+async fn every_documented_operation_is_served_and_no_undocumented_method() {
+    let s = service(fake(), EngineConfig::default());
+    let get = |uri: &str| Request::get(uri).body(Body::empty()).unwrap();
+    let (status, doc) = send(&s, get("/openapi.json")).await;
+    assert_eq!(status, StatusCode::OK);
+    let (status, unrouted) = send(&s, get("/no/such/route")).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    let paths = doc["paths"].as_object().unwrap();
+    assert!(paths.len() >= 15, "{paths:?}");
+    for (path, item) in paths {
+        let uri = path.replace("{name}", "nope");
+        for method in ["get", "post", "put", "delete", "patch"] {
+            let req = Request::builder()
+                .method(method.to_uppercase().as_str())
+                .uri(&uri)
+                .header(header::CONTENT_TYPE, OCTETS)
+                .body(Body::from(cluster()))
+                .unwrap();
+            let (status, v) = send(&s, req).await;
+            let what = format!("{method} {path}: {status} {v}");
+            match item.get(method) {
+                Some(op) => {
+                    assert_ne!(status, StatusCode::METHOD_NOT_ALLOWED, "{what}");
+                    assert!(status != StatusCode::NOT_FOUND || v != unrouted, "{what}");
+                    let documented = &op["responses"][status.as_str()];
+                    assert!(documented.is_object(), "{what}: status not documented");
+                }
+                None => assert_eq!(status, StatusCode::METHOD_NOT_ALLOWED, "{what}"),
+            }
+        }
+    }
+}

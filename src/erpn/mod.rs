@@ -68,6 +68,8 @@ pub struct Detection {
 /// A 3D detection in the LiDAR frame (x forward, y left, z up, metres; yaw
 /// counter-clockwise from +x). `z` (the box centre) and `h` come from the class's
 /// [`ClassSpec`](crate::model::ClassSpec).
+#[derive(utoipa::ToSchema)]
+#[schema(as = Detection)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Detection3d {
     /// Class name.

@@ -19,7 +19,12 @@ use axum::extract::{Query, Request, State};
 use axum::http::{Method, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
+use serde::Serialize;
 use std::sync::Arc;
+use utoipa::ToSchema;
+
+/// The query parameter that may carry a key on `GET /v1/sensors*`.
+pub(super) const KEY_QUERY_PARAM: &str = "key";
 
 /// What the middleware checks against.
 #[derive(Clone, Debug)]
@@ -41,7 +46,7 @@ impl Guard {
 }
 
 /// The role `path` needs; `None`: open.
-fn needed_role(path: &str, protect_metrics: bool) -> Option<Role> {
+pub(super) fn needed_role(path: &str, protect_metrics: bool) -> Option<Role> {
     match path {
         "/healthz" | "/readyz" | "/" | "/viewer.js" | "/viewer.css" => None,
         "/metrics" if !protect_metrics => None,
@@ -73,7 +78,7 @@ fn presented_key(req: &Request) -> Option<String> {
         let Query(pairs) = Query::<Vec<(String, String)>>::try_from_uri(req.uri()).ok()?;
         return pairs
             .into_iter()
-            .find(|(k, v)| k == "key" && !v.is_empty())
+            .find(|(k, v)| k == KEY_QUERY_PARAM && !v.is_empty())
             .map(|(_, v)| v);
     }
     None
@@ -96,15 +101,38 @@ pub(super) async fn require(State(guard): State<Guard>, req: Request, next: Next
     }
 }
 
-/// `GET /v1/admin/keys`: the configured clients' names and roles (never their digests).
+/// The API key clients.
+#[derive(Serialize, ToSchema)]
+pub(super) struct ClientList<'a> {
+    /// Whether keys are configured (`cyolo serve --api-key-file`).
+    enabled: bool,
+    clients: Vec<ClientInfo<'a>>,
+}
+
+/// One client of the key file.
+#[derive(Serialize, ToSchema)]
+pub(super) struct ClientInfo<'a> {
+    name: &'a str,
+    role: Role,
+}
+
+/// With API keys (admin role): the configured clients' names and roles, never their digests
+#[utoipa::path(get, path = "/v1/admin/keys", operation_id = "adminKeys",
+    responses((status = 200, description = "The clients.", body = ClientList)),
+    security((), ("bearer" = ["admin"]), ("apiKeyHeader" = ["admin"])),
+)]
 pub(super) async fn keys(State(state): State<AppState>) -> Response {
-    let clients: Vec<_> = state
+    let clients = state
         .auth
         .iter()
         .flat_map(|k| k.clients())
-        .map(|c| serde_json::json!({ "name": c.name(), "role": c.role() }))
+        .map(|c| ClientInfo {
+            name: c.name(),
+            role: c.role(),
+        })
         .collect();
-    Json(serde_json::json!({ "enabled": state.auth.is_some(), "clients": clients })).into_response()
+    let enabled = state.auth.is_some();
+    Json(ClientList { enabled, clients }).into_response()
 }
 
 #[cfg(test)]

@@ -5,6 +5,10 @@
 use crate::pipeline::{ErrorKind, PipelineError};
 use axum::http::{HeaderMap, HeaderValue, header};
 use axum::response::{IntoResponse, Response};
+use serde::Serialize;
+use utoipa::openapi::schema::{ObjectBuilder, Schema, Type};
+use utoipa::openapi::{Content, Header, Ref, RefOr, ResponseBuilder};
+use utoipa::{PartialSchema, ToResponse, ToSchema};
 
 /// The `WWW-Authenticate` challenge of a 401.
 const WWW_AUTHENTICATE: &str = "Bearer realm=\"cyolo\"";
@@ -27,9 +31,77 @@ impl From<PipelineError> for ApiError {
     }
 }
 
+/// The JSON body of every error answer.
+#[derive(Serialize, ToSchema)]
+#[schema(as = Error)]
+pub(super) struct ErrorBody<'a> {
+    /// Human-readable message.
+    error: &'a str,
+    #[schema(inline)]
+    kind: ErrorKind,
+}
+
+/// The schema of [`ErrorKind`]: a string, one of the kinds, taken from the one table
+/// ([`ErrorKind::iter`]) so that the document cannot miss one.
+impl PartialSchema for ErrorKind {
+    fn schema() -> RefOr<Schema> {
+        use crate::pipeline::IntoEnumIterator;
+        ObjectBuilder::new()
+            .schema_type(Type::String)
+            .description(Some("Machine-readable kind; it sets the status."))
+            .enum_values(Some(ErrorKind::iter().map(ErrorKind::as_str)))
+            .into()
+    }
+}
+
+impl ToSchema for ErrorKind {}
+
+/// The `Error` response of the OpenAPI document: an [`ErrorBody`].
+pub(super) struct ErrorResponse;
+
+impl<'r> ToResponse<'r> for ErrorResponse {
+    fn response() -> (&'r str, RefOr<utoipa::openapi::Response>) {
+        let response = ResponseBuilder::new()
+            .description("Error.")
+            .content("application/json", error_content())
+            .build();
+        ("Error", response.into())
+    }
+}
+
+/// The `Busy` response of the OpenAPI document: `queue_full` or `unavailable`, with
+/// `Retry-After`.
+pub(super) struct BusyResponse;
+
+impl<'r> ToResponse<'r> for BusyResponse {
+    fn response() -> (&'r str, RefOr<utoipa::openapi::Response>) {
+        let retry_after = Header::builder()
+            .schema(u32::schema())
+            .description(Some("Seconds."))
+            .build();
+        let response = ResponseBuilder::new()
+            .description(
+                "Queue full (kind queue_full) or shutting down (kind unavailable); retry after \
+                 Retry-After seconds.",
+            )
+            .header("Retry-After", retry_after)
+            .content("application/json", error_content())
+            .build();
+        ("Busy", response.into())
+    }
+}
+
+/// `application/json` content of schema [`ErrorBody`].
+fn error_content() -> Content {
+    Content::new(Some(Ref::from_schema_name(ErrorBody::name())))
+}
+
 /// A JSON error body of `kind`, with that kind's status.
 fn json_error(kind: ErrorKind, message: &str) -> Response {
-    let body = serde_json::json!({ "error": message, "kind": kind });
+    let body = ErrorBody {
+        error: message,
+        kind,
+    };
     (kind.http_status(), axum::Json(body)).into_response()
 }
 

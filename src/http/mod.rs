@@ -13,7 +13,9 @@
 //! `score` / `nms` query and answers `image/png`: the BEV map the network saw with the
 //! detections drawn ([`crate::render::render_detections_png`]). Errors are JSON `{"error": "...", "kind": "..."}` with
 //! the status of [`crate::pipeline::ErrorKind::http_status`]; `queue_full` carries `Retry-After`.
-//! The hand-written OpenAPI 3.1 document in [`openapi`] describes all of it.
+//! The OpenAPI 3.1 document of [`openapi`], generated from the handlers' annotations and
+//! the body types, describes every route (the viewer's files too): the router and the
+//! document are built from one list of endpoints.
 //!
 //! With API keys ([`AppState::with_auth`]) every route but health, readiness, the viewer's
 //! files and (unless [`HttpConfig::protect_metrics`]) `/metrics` needs a key: see `auth`.
@@ -40,7 +42,6 @@ use axum::Router;
 use axum::body::Body;
 use axum::extract::DefaultBodyLimit;
 use axum::http::Request;
-use axum::routing::{get, post};
 use std::future::Future;
 use std::sync::Arc;
 use std::time::Duration;
@@ -172,23 +173,17 @@ pub fn router(state: AppState) -> Router {
         .layer(DefaultBodyLimit::max(limit))
         .layer(RequestBodyTimeoutLayer::new(state.config.body_timeout))
         .map_request(|r: Request<TimeoutBody<Body>>| r.map(Body::new));
-    let detect = post(routes::detect).layer(frame_body.clone());
-    let render = post(routes::render).layer(frame_body);
-    let router = Router::new()
-        .route("/v1/detect", detect.clone())
-        .route("/detect", detect)
-        .route("/v1/render", render)
-        .route("/healthz", get(routes::healthz))
-        .route("/readyz", get(routes::readyz))
-        .route("/v1/model", get(routes::model))
-        .route("/v1/sensors", get(sensors::list))
-        .route("/v1/sensors/{name}/detections", get(sensors::latest))
-        .route("/v1/sensors/{name}/stream", get(stream::subscribe))
-        .route("/metrics", get(routes::metrics))
-        .route("/openapi.json", get(routes::openapi))
-        .route("/v1/admin/keys", get(auth::keys))
-        .route("/v1/admin/reload", post(routes::reload))
-        .merge(viewer::routes())
+    // Each route at the method and path of its handler's `#[utoipa::path]`, the ones the
+    // document describes.
+    let router = openapi::endpoints()
+        .into_iter()
+        .fold(Router::new(), |router, e| {
+            let handler = match e.reads_frame {
+                true => e.handler.layer(frame_body.clone()),
+                false => e.handler,
+            };
+            router.route(&e.path, handler)
+        })
         .fallback(routes::not_found)
         .method_not_allowed_fallback(routes::method_not_allowed);
     let router = match &state.auth {

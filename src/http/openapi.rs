@@ -1,297 +1,228 @@
-//! The hand-written OpenAPI 3.1 description of the REST API, served at `/openapi.json`.
+//! The OpenAPI 3.1 document of the REST API, served at `/openapi.json`, and the one list of
+//! the API's routes.
+//!
+//! Each handler carries a `#[utoipa::path]` (method, path, parameters, body, responses,
+//! security) and each body type derives [`utoipa::ToSchema`]. One list, `endpoints`, names
+//! the handlers: [`super::router`] serves each one at the method and path of its annotation
+//! and [`document`] describes that same list, so that routes and document cannot drift apart
+//! (a route cannot be added without an annotation, and its path is written once).
 
-use crate::pipeline::{ErrorKind, IntoEnumIterator};
-use serde_json::{Value, json};
+use super::AppState;
+use super::auth::KEY_QUERY_PARAM;
+use super::error::{BusyResponse, ErrorBody, ErrorResponse};
+use super::{auth, routes, sensors, stream, viewer};
+use crate::auth::API_KEY_HEADER;
+use axum::handler::Handler;
+use axum::routing::{MethodFilter, MethodRouter, on};
+use serde_json::Value;
+use std::sync::OnceLock;
+use utoipa::openapi::Ref;
+use utoipa::openapi::Required;
+use utoipa::openapi::path::{HttpMethod, Operation};
+use utoipa::openapi::security::{ApiKey, ApiKeyValue, HttpAuthScheme, HttpBuilder, SecurityScheme};
+use utoipa::{OpenApi, ToResponse};
 
-/// The OpenAPI 3.1 document.
-pub fn document() -> Value {
-    let error = json!({ "$ref": "#/components/responses/Error" });
-    // The error kinds come from the one table, so the document cannot miss one.
-    let kinds: Vec<&str> = ErrorKind::iter().map(ErrorKind::as_str).collect();
-    let ident = |name: &str, desc: &str| {
-        json!({ "name": name, "in": "header", "required": false, "description": desc,
-                "schema": { "type": "string" } })
-    };
-    let echoed = |desc: &str| json!({ "description": desc, "schema": { "type": "string" } });
-    json!({
-      "openapi": "3.1.0",
-      "info": {
-        "title": "complex-yolo detection service",
-        "version": env!("CARGO_PKG_VERSION"),
-        "description": "Real-time 3D object detection on LiDAR point clouds (Complex YOLOv1). \
-    POST a raw KITTI/Velodyne frame, get oriented 3D boxes in the LiDAR frame \
-    (x forward, y left, z up, metres; yaw counter-clockwise from +x, radians)."
-      },
-      "security": [ {}, { "bearer": [] }, { "apiKeyHeader": [] } ],
-      "paths": {
-        "/v1/detect": {
-          "post": {
-            "operationId": "detect",
-            "summary": "Detect objects in one raw LiDAR frame (alias: POST /detect)",
-            "parameters": [
-              { "name": "score", "in": "query", "required": false,
-                "description": "Minimum score σ(conf)·p(class); the model default when absent.",
-                "schema": { "type": "number", "minimum": 0, "maximum": 1 } },
-              { "name": "nms", "in": "query", "required": false,
-                "description": "Rotated BEV IoU above which NMS suppresses a box of the same class.",
-                "schema": { "type": "number", "minimum": 0, "maximum": 1 } },
-              { "name": "format", "in": "query", "required": false,
-                "description": "json (default) or kitti: KITTI label lines with scores, in the camera \
-    frame of the server's calibration (the typical KITTI calibration unless one is configured).",
-                "schema": { "type": "string", "enum": ["json", "kitti"], "default": "json" } },
-              ident("x-frame-id", "Frame identifier, echoed back."),
-              ident("x-sensor-id", "Sensor identifier, echoed back."),
-              ident("x-timestamp", "Capture timestamp (any string), echoed back.")
-            ],
-            "requestBody": {
-              "required": true,
-              "description": "Little-endian float32 records x, y, z, reflectance (16 bytes a point). \
-    Non-finite points are dropped and counted.",
-              "content": { "application/octet-stream": { "schema": { "type": "string", "format": "binary" } } }
-            },
-            "responses": {
-              "200": {
-                "description": "Detections.",
-                "headers": {
-                  "x-frame-id": echoed("Echo of the request header."),
-                  "x-sensor-id": echoed("Echo of the request header."),
-                  "x-timestamp": echoed("Echo of the request header."),
-                  "x-inference-time-ms": echoed("Inference time of the frame's batch, ms."),
-                  "x-total-time-ms": echoed("Arrival to answer, ms.")
-                },
-                "content": {
-                  "application/json": { "schema": { "$ref": "#/components/schemas/DetectResponse" } },
-                  "text/plain": { "schema": { "type": "string",
-                    "description": "KITTI label lines (format=kitti), one detection a line." } }
-                }
-              },
-              "400": error, "413": error, "415": error,
-              "500": error,
-              "503": { "$ref": "#/components/responses/Busy" },
-              "504": error
-            }
-          }
-        },
-        "/v1/render": {
-          "post": {
-            "operationId": "render",
-            "summary": "Detect objects in one raw LiDAR frame and answer a PNG of its BEV map with the boxes drawn",
-            "description": "The BEV map the network saw (height red, intensity green, density blue; forward up, \
-    one pixel a cell: width = the model's grid columns, height = its rows) with each detection's rotated \
-    box, heading mark and score in its class colour. Same body, headers and errors as POST /v1/detect.",
-            "parameters": [
-              { "name": "score", "in": "query", "required": false,
-                "description": "Minimum score σ(conf)·p(class); the model default when absent.",
-                "schema": { "type": "number", "minimum": 0, "maximum": 1 } },
-              { "name": "nms", "in": "query", "required": false,
-                "description": "Rotated BEV IoU above which NMS suppresses a box of the same class.",
-                "schema": { "type": "number", "minimum": 0, "maximum": 1 } },
-              ident("x-frame-id", "Frame identifier, echoed back."),
-              ident("x-sensor-id", "Sensor identifier, echoed back."),
-              ident("x-timestamp", "Capture timestamp (any string), echoed back.")
-            ],
-            "requestBody": {
-              "required": true,
-              "description": "Little-endian float32 records x, y, z, reflectance (16 bytes a point).",
-              "content": { "application/octet-stream": { "schema": { "type": "string", "format": "binary" } } }
-            },
-            "responses": {
-              "200": {
-                "description": "PNG (8-bit RGB) of the BEV map with the detections.",
-                "headers": {
-                  "x-frame-id": echoed("Echo of the request header."),
-                  "x-sensor-id": echoed("Echo of the request header."),
-                  "x-timestamp": echoed("Echo of the request header."),
-                  "x-inference-time-ms": echoed("Inference time of the frame's batch, ms."),
-                  "x-total-time-ms": echoed("Arrival to detections (before drawing), ms.")
-                },
-                "content": { "image/png": { "schema": { "type": "string", "format": "binary" } } }
-              },
-              "400": error, "413": error, "415": error,
-              "500": error,
-              "503": { "$ref": "#/components/responses/Busy" },
-              "504": error
-            }
-          }
-        },
-        "/healthz": { "get": { "operationId": "healthz", "summary": "Liveness",
-          "responses": { "200": { "description": "Alive.", "content": { "application/json": {
-            "schema": { "$ref": "#/components/schemas/Status" } } } } } } },
-        "/readyz": { "get": { "operationId": "readyz", "summary": "Readiness: model loaded and warmed up",
-          "responses": {
-            "200": { "description": "Ready.", "content": { "application/json": {
-              "schema": { "$ref": "#/components/schemas/Status" } } } },
-            "503": { "description": "Still warming up.", "content": { "application/json": {
-              "schema": { "$ref": "#/components/schemas/Status" } } } } } } },
-        "/v1/model": { "get": { "operationId": "model",
-          "summary": "The served model: metadata, device actually used, inputs and outputs",
-          "responses": { "200": { "description": "Model description.", "content": { "application/json": {
-            "schema": { "$ref": "#/components/schemas/Model" } } } } } } },
-        "/v1/sensors": { "get": { "operationId": "sensors",
-          "summary": "Live sensors (cyolo serve --sensor): configuration, packet and frame counters, FPS",
-          "responses": { "200": { "description": "Every configured sensor.", "content": { "application/json": {
-            "schema": { "type": "object", "properties": { "sensors": { "type": "array",
-              "items": { "$ref": "#/components/schemas/SensorStatus" } } } } } } } } } },
-        "/v1/sensors/{name}/detections": { "get": { "operationId": "sensorDetections",
-          "summary": "The latest answered rotation of one sensor",
-          "parameters": [ { "name": "name", "in": "path", "required": true, "schema": { "type": "string" } } ],
-          "responses": {
-            "200": { "description": "Detections of the sensor's latest answered rotation.", "content": {
-              "application/json": { "schema": { "$ref": "#/components/schemas/SensorFrame" } } } },
-            "404": error.clone() } } },
-        "/v1/sensors/{name}/stream": { "get": { "operationId": "sensorStream",
-          "summary": "WebSocket: every answered rotation of one sensor, the latest first, as one JSON text message (SensorFrame plus `skipped`, and `cloud` when asked)",
-          "description": "A subscriber that reads too slowly skips the oldest answers (`skipped` counts them) and never slows the sensor; one blocked for 5 s is closed. The stream ends with a close frame (1001) when the sensor stops or the server shuts down.",
-          "parameters": [
-            { "name": "name", "in": "path", "required": true, "schema": { "type": "string" } },
-            { "name": "points", "in": "query", "required": false,
-              "description": "Add `cloud`: at most this many of the rotation's points, flat [x, y, z, ...] in metres (0: none; at most 30000).",
-              "schema": { "type": "integer", "minimum": 0, "maximum": 30000, "default": 0 } } ],
-          "responses": {
-            "101": { "description": "Switching to the WebSocket protocol; then messages of schema SensorFrame.", "content": {
-              "application/json": { "schema": { "$ref": "#/components/schemas/SensorFrame" } } } },
-            "400": error.clone(),
-            "404": error.clone() } } },
-        "/metrics": { "get": { "operationId": "metrics", "summary": "Prometheus metrics (text exposition 0.0.4)",
-          "responses": { "200": { "description": "Metrics.",
-            "content": { "text/plain": { "schema": { "type": "string" } } } } } } },
-        "/v1/admin/keys": { "get": { "operationId": "adminKeys",
-          "summary": "With API keys (admin role): the configured clients' names and roles, never their digests",
-          "responses": { "200": { "description": "The clients.", "content": { "application/json": {
-            "schema": { "type": "object", "properties": { "enabled": { "type": "boolean" },
-              "clients": { "type": "array", "items": { "type": "object", "properties": {
-                "name": { "type": "string" }, "role": { "type": "string", "enum": ["detect", "admin"] } } } } } } } } },
-            "401": error.clone(), "403": error.clone() } } },
-        "/v1/admin/reload": { "post": { "operationId": "adminReload",
-          "summary": "Load the model file again (after replacing it), check its metadata against its tensors, run a warm-up frame, then put it in service with no request failing (admin role with API keys; SIGHUP does the same)",
-          "responses": { "200": { "description": "The model now in service and the one it replaced.",
-            "content": { "application/json": { "schema": { "type": "object", "properties": {
-              "name": { "type": "string" }, "version": { "type": "string" },
-              "path": { "type": "string" }, "previous_name": { "type": "string" },
-              "previous_version": { "type": "string" }, "took_ms": { "type": "number" } } } } } },
-            "401": error.clone(), "403": error.clone(),
-            "422": { "description": "Refused (kind model_rejected), with the reason; the old model keeps serving.",
-              "content": { "application/json": { "schema": { "$ref": "#/components/schemas/Error" } } } } } } },
-        "/openapi.json": { "get": { "operationId": "openapi", "summary": "This document",
-          "responses": { "200": { "description": "OpenAPI 3.1.", "content": {
-            "application/json": { "schema": { "type": "object" } } } } } } }
-      },
-      "components": {
-        "securitySchemes": {
-          "bearer": { "type": "http", "scheme": "bearer",
-            "description": "Only with `cyolo serve --api-key-file`: every route but /healthz, /readyz, the viewer's files and (unless --protect-metrics) /metrics; 401 (kind unauthorized) without a known key, 403 (kind forbidden) when its role is too low." },
-          "apiKeyHeader": { "type": "apiKey", "in": "header", "name": "x-api-key" },
-          "apiKeyQuery": { "type": "apiKey", "in": "query", "name": "key",
-            "description": "GET /v1/sensors* only (browsers cannot give a WebSocket headers)." }
-        },
-        "responses": {
-          "Error": { "description": "Error.", "content": { "application/json": {
-            "schema": { "$ref": "#/components/schemas/Error" } } } },
-          "Busy": { "description": "Queue full (kind queue_full) or shutting down; retry after Retry-After seconds.",
-            "headers": { "Retry-After": { "schema": { "type": "integer" } } },
-            "content": { "application/json": { "schema": { "$ref": "#/components/schemas/Error" } } } }
-        },
-        "schemas": {
-          "Error": { "type": "object", "required": ["error", "kind"], "properties": {
-            "error": { "type": "string", "description": "Human-readable message." },
-            "kind": { "type": "string", "enum": kinds } } },
-          "Status": { "type": "object", "properties": { "status": { "type": "string" } } },
-          "Detection": { "type": "object",
-            "required": ["class", "score", "x", "y", "z", "l", "w", "h", "yaw"],
-            "properties": {
-              "class": { "type": "string" }, "score": { "type": "number" },
-              "x": { "type": "number", "description": "Centre, metres (LiDAR frame)." },
-              "y": { "type": "number" }, "z": { "type": "number" },
-              "l": { "type": "number", "description": "Length along the heading, metres." },
-              "w": { "type": "number", "description": "Width across the heading, metres." },
-              "h": { "type": "number", "description": "Height, metres." },
-              "yaw": { "type": "number", "description": "Heading, radians, (-π, π]." } } },
-          "DetectResponse": { "type": "object",
-            "required": ["model", "counts", "timings_ms", "detections"],
-            "properties": {
-              "frame_id": { "type": ["string", "null"] },
-              "sensor_id": { "type": ["string", "null"] },
-              "timestamp": { "type": ["string", "null"] },
-              "model": { "type": "object", "properties": {
-                "name": { "type": "string" }, "version": { "type": "string" } } },
-              "counts": { "type": "object", "properties": {
-                "points_in": { "type": "integer" }, "points_dropped": { "type": "integer" },
-                "points_in_region": { "type": "integer" } } },
-              "timings_ms": { "type": "object", "properties": {
-                "parse": { "type": "number" }, "bev": { "type": "number" },
-                "queue": { "type": "number" }, "inference": { "type": "number" },
-                "decode": { "type": "number" }, "total": { "type": "number" } } },
-              "batch_size": { "type": "integer" },
-              "detections": { "type": "array", "items": { "$ref": "#/components/schemas/Detection" } } } },
-          "Model": { "type": "object", "properties": {
-            "name": { "type": "string" }, "version": { "type": "string" }, "path": { "type": "string" },
-            "device": { "type": "string", "enum": ["cpu", "cuda"] },
-            "requested_device": { "type": "string", "enum": ["cpu", "cuda", "auto"] },
-            "ready": { "type": "boolean" },
-            "inputs": { "type": "array", "items": { "$ref": "#/components/schemas/Tensor" } },
-            "outputs": { "type": "array", "items": { "$ref": "#/components/schemas/Tensor" } },
-            "engine": { "type": "object" }, "limits": { "type": "object" },
-            "metadata": { "type": "object", "description": "The model file's complex_yolo metadata." } } },
-          "SensorStatus": { "type": "object", "properties": {
-            "name": { "type": "string" }, "url": { "type": "string", "description": "udp://IP:PORT" },
-            "type": { "type": "string", "enum": ["hdl-32e", "vlp-16", "vlp-32c", "hdl-64e"] },
-            "pose": { "type": "string", "description": "x,y,z,roll,pitch,yaw (m, degrees): sensor → detector frame." },
-            "cut_azimuth": { "type": "number" },
-            "packets": { "type": "integer" }, "bad_packets": { "type": "integer" },
-            "lost_packets": { "type": "integer", "description": "Estimated from azimuth gaps." },
-            "frames": { "type": "integer", "description": "Rotations assembled." },
-            "detected": { "type": "integer", "description": "Rotations answered." },
-            "superseded": { "type": "integer", "description": "Rotations dropped for a newer one." },
-            "refused": { "type": "integer", "description": "Rotations the pipeline refused." },
-            "frames_per_second": { "type": "number" },
-            "last_sequence": { "type": ["integer", "null"] },
-            "last_received_unix_ms": { "type": ["integer", "null"] },
-            "last_detections": { "type": ["integer", "null"] },
-            "last_tracks": { "type": ["integer", "null"] },
-            "subscribers": { "type": "integer", "description": "Open WebSocket and gRPC subscriptions." } } },
-          "SensorFrame": { "type": "object", "properties": {
-            "version": { "type": "integer", "const": 1, "description": "Schema version: raised when a field changes meaning or goes away; new fields may appear within a version." },
-            "sensor": { "type": "string" },
-            "sequence": { "type": "integer", "description": "Rotation number; a skipped one was dropped." },
-            "received_unix_ms": { "type": "integer" },
-            "points": { "type": "integer" }, "points_in_region": { "type": "integer" },
-            "packets": { "type": "integer" }, "gaps": { "type": "integer" },
-            "detections": { "type": "array", "items": { "$ref": "#/components/schemas/Detection" } },
-            "tracks": { "type": "array", "description": "The sensor's confirmed tracks after this rotation, by ID.",
-              "items": { "$ref": "#/components/schemas/TrackedObject" } },
-            "ended": { "type": "array", "description": "Tracks that ended with this rotation.",
-              "items": { "$ref": "#/components/schemas/TrackEnd" } },
-            "timings_ms": { "type": "object", "description": "Per stage, as in DetectResponse; total from the last packet." },
-            "skipped": { "type": "integer", "description": "WebSocket only: answers this subscriber skipped before this one." },
-            "cloud": { "type": "array", "items": { "type": "number" }, "description": "WebSocket with ?points=N only: flat [x, y, z, ...], metres." } } },
-          "TrackedObject": { "type": "object", "description": "A Detection (the filtered box) plus the track's identity and motion.",
-            "allOf": [ { "$ref": "#/components/schemas/Detection" } ],
-            "properties": {
-              "track_id": { "type": "integer", "minimum": 1, "description": "Never reused within its sensor." },
-              "velocity": { "type": "array", "items": { "type": "number" }, "minItems": 2, "maxItems": 2, "description": "[vx, vy], m/s, LiDAR frame." },
-              "age": { "type": "integer", "description": "Frames since birth." },
-              "hits": { "type": "integer", "description": "Frames with a matched detection." } } },
-          "TrackEnd": { "type": "object", "properties": {
-            "track_id": { "type": "integer" }, "class": { "type": "string" },
-            "age": { "type": "integer" },
-            "reason": { "type": "string", "enum": ["missed", "unconfirmed"] } } },
-          "Tensor": { "type": "object", "properties": {
-            "name": { "type": "string" },
-            "elem_type": { "type": "string", "description": "ONNX element type, e.g. FLOAT." },
-            "shape": { "type": "array", "description": "Axes: a size, a named dynamic axis (e.g. \"batch\") or null.", "items": { "type": ["integer", "string", "null"] } } } }
+/// One route of the API: a handler with the methods, path and operation of its
+/// `#[utoipa::path]`.
+#[derive(Clone)]
+pub(super) struct Endpoint {
+    /// The path, in the syntax of axum and OpenAPI alike (`/v1/sensors/{name}/stream`).
+    pub path: String,
+    /// The methods it answers.
+    pub methods: Vec<HttpMethod>,
+    /// What the document says of it.
+    pub operation: Operation,
+    /// The handler, on those methods.
+    pub handler: MethodRouter<AppState>,
+    /// It reads a frame body: the body limit and read timeout apply.
+    pub reads_frame: bool,
+}
+
+/// The endpoint of a handler and its annotation (`P` is the `__path_` type that
+/// `#[utoipa::path]` generates next to the handler).
+fn endpoint<P: utoipa::Path, T: 'static>(handler: impl Handler<T, AppState>) -> Endpoint {
+    let methods = P::methods();
+    let filter = methods.iter().map(method_filter).reduce(MethodFilter::or);
+    Endpoint {
+        path: P::path(),
+        operation: P::operation(),
+        // `#[utoipa::path]` does not compile without a method.
+        handler: on(filter.unwrap_or(MethodFilter::GET), handler),
+        methods,
+        reads_frame: false,
+    }
+}
+
+fn method_filter(method: &HttpMethod) -> MethodFilter {
+    match method {
+        HttpMethod::Get => MethodFilter::GET,
+        HttpMethod::Post => MethodFilter::POST,
+        HttpMethod::Put => MethodFilter::PUT,
+        HttpMethod::Delete => MethodFilter::DELETE,
+        HttpMethod::Options => MethodFilter::OPTIONS,
+        HttpMethod::Head => MethodFilter::HEAD,
+        HttpMethod::Patch => MethodFilter::PATCH,
+        HttpMethod::Trace => MethodFilter::TRACE,
+    }
+}
+
+impl Endpoint {
+    /// The same endpoint, reading a frame body.
+    fn reads_frame(mut self) -> Self {
+        self.reads_frame = true;
+        self
+    }
+
+    /// The same endpoint served at `path` too, documented as an alias (operation `id`).
+    fn alias(&self, path: &str, id: &str) -> Endpoint {
+        let mut alias = self.clone();
+        alias.operation.summary = Some(format!("Alias of {}", self.path));
+        alias.operation.operation_id = Some(id.into());
+        alias.path = path.into();
+        alias
+    }
+}
+
+/// Every route of the router but its fallbacks, in the order of the document.
+pub(super) fn endpoints() -> Vec<Endpoint> {
+    let detect = endpoint::<routes::__path_detect, _>(routes::detect).reads_frame();
+    vec![
+        detect.alias("/detect", "detectAlias"),
+        detect,
+        endpoint::<routes::__path_render, _>(routes::render).reads_frame(),
+        endpoint::<routes::__path_healthz, _>(routes::healthz),
+        endpoint::<routes::__path_readyz, _>(routes::readyz),
+        endpoint::<routes::__path_model, _>(routes::model),
+        endpoint::<sensors::__path_list, _>(sensors::list),
+        endpoint::<sensors::__path_latest, _>(sensors::latest),
+        endpoint::<stream::__path_subscribe, _>(stream::subscribe),
+        endpoint::<routes::__path_metrics, _>(routes::metrics),
+        endpoint::<routes::__path_openapi, _>(routes::openapi),
+        endpoint::<auth::__path_keys, _>(auth::keys),
+        endpoint::<routes::__path_reload, _>(routes::reload),
+        endpoint::<viewer::__path_index, _>(viewer::index),
+        endpoint::<viewer::__path_script, _>(viewer::script),
+        endpoint::<viewer::__path_style, _>(viewer::style),
+    ]
+}
+
+/// Everything of the document but its paths (added from [`endpoints`]).
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "complex-yolo detection service",
+        version = env!("CARGO_PKG_VERSION"),
+        description = "Real-time 3D object detection on LiDAR point clouds (Complex YOLOv1). \
+            POST a raw KITTI/Velodyne frame, get oriented 3D boxes in the LiDAR frame \
+            (x forward, y left, z up, metres; yaw counter-clockwise from +x, radians)."
+    ),
+    components(
+        schemas(
+            ErrorBody,
+            routes::Status,
+            routes::DetectResponse,
+            routes::ModelResponse,
+            crate::reload::ReloadReport,
+            sensors::SensorList,
+            crate::sensor::SensorFrame,
+            stream::Push,
+            auth::ClientList
+        ),
+        responses(ErrorResponse, BusyResponse)
+    ),
+    modifiers(&SecuritySchemes)
+)]
+struct ApiDoc;
+
+/// Adds the API key schemes (`cyolo serve --api-key-file`); an operation's scopes name the
+/// role it needs.
+struct SecuritySchemes;
+
+impl utoipa::Modify for SecuritySchemes {
+    fn modify(&self, doc: &mut utoipa::openapi::OpenApi) {
+        let bearer = HttpBuilder::new()
+            .scheme(HttpAuthScheme::Bearer)
+            .description(Some(
+                "Only with `cyolo serve --api-key-file`: every route but /healthz, /readyz, the \
+                 viewer's files and (unless --protect-metrics) /metrics; 401 (kind unauthorized) \
+                 without a known key, 403 (kind forbidden) when its role is too low. The \
+                 operation's scopes name the role it needs (detect or admin).",
+            ))
+            .build();
+        let header = ApiKeyValue::new(API_KEY_HEADER);
+        let query = ApiKeyValue::with_description(
+            KEY_QUERY_PARAM,
+            "GET /v1/sensors* only (browsers cannot give a WebSocket headers).",
+        );
+        let components = doc.components.get_or_insert_with(Default::default);
+        components.add_security_scheme("bearer", SecurityScheme::Http(bearer));
+        components.add_security_scheme(
+            "apiKeyHeader",
+            SecurityScheme::ApiKey(ApiKey::Header(header)),
+        );
+        components.add_security_scheme("apiKeyQuery", SecurityScheme::ApiKey(ApiKey::Query(query)));
+    }
+}
+
+/// The document: [`ApiDoc`] with the operation of every endpoint; a frame body is required,
+/// and an operation that takes a key also answers 401 and 403.
+fn build() -> utoipa::openapi::OpenApi {
+    let mut doc = ApiDoc::openapi();
+    let error = ErrorResponse::response().0;
+    for Endpoint {
+        path,
+        methods,
+        mut operation,
+        reads_frame,
+        ..
+    } in endpoints()
+    {
+        if let Some(body) = operation.request_body.as_mut().filter(|_| reads_frame) {
+            body.required = Some(Required::True);
         }
-      }
-    })
+        if operation.security.as_ref().is_some_and(|s| !s.is_empty()) {
+            for status in ["401", "403"] {
+                let responses = &mut operation.responses.responses;
+                let refused = Ref::from_response_name(error).into();
+                responses.entry(status.into()).or_insert(refused);
+            }
+        }
+        doc.paths.add_path_operation(path, methods, operation);
+    }
+    doc
+}
+
+/// The OpenAPI 3.1 document of the REST API.
+pub fn document() -> Value {
+    static DOCUMENT: OnceLock<Value> = OnceLock::new();
+    let doc = DOCUMENT.get_or_init(|| serde_json::to_value(build()).unwrap_or_default());
+    doc.clone()
 }
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+    use crate::pipeline::{ErrorKind, IntoEnumIterator};
+    use std::collections::BTreeSet;
+
+    /// Every operation of the document: path, method (lower case) and operation.
+    fn operations(d: &Value) -> Vec<(String, String, Value)> {
+        let mut ops = Vec::new();
+        for (path, item) in d["paths"].as_object().unwrap() {
+            for (method, op) in item.as_object().unwrap() {
+                ops.push((path.clone(), method.clone(), op.clone()));
+            }
+        }
+        ops
+    }
+
     #[test]
     fn document_lists_every_route() {
         let d = super::document();
         assert_eq!(d["openapi"], "3.1.0");
         for p in [
             "/v1/detect",
+            "/detect",
             "/v1/render",
             "/healthz",
             "/readyz",
@@ -303,8 +234,161 @@ mod tests {
             "/openapi.json",
             "/v1/admin/keys",
             "/v1/admin/reload",
+            "/",
         ] {
             assert!(d["paths"][p].is_object(), "{p}");
         }
+    }
+
+    #[test]
+    fn the_document_describes_the_endpoints_the_router_serves_and_only_those() {
+        let d = document();
+        let served: BTreeSet<(String, String)> = endpoints()
+            .into_iter()
+            .flat_map(|e| {
+                let path = e.path.clone();
+                e.methods.into_iter().map(move |m| {
+                    let m = serde_json::to_value(m).unwrap();
+                    (path.clone(), m.as_str().unwrap().to_string())
+                })
+            })
+            .collect();
+        let documented: BTreeSet<(String, String)> =
+            operations(&d).into_iter().map(|(p, m, _)| (p, m)).collect();
+        assert_eq!(served, documented);
+        assert_eq!(served.len(), endpoints().len(), "one method an endpoint");
+        let ids: BTreeSet<String> = operations(&d)
+            .iter()
+            .map(|(p, m, op)| {
+                let id = op["operationId"].as_str();
+                id.unwrap_or_else(|| panic!("{m} {p}: no operationId"))
+                    .into()
+            })
+            .collect();
+        assert_eq!(ids.len(), served.len(), "operation ids are unique");
+    }
+
+    /// Every `$ref` under `v`.
+    fn refs<'a>(v: &'a Value, out: &mut Vec<&'a str>) {
+        match v {
+            Value::Object(map) => {
+                for (k, v) in map {
+                    match (k.as_str(), v) {
+                        ("$ref", Value::String(r)) => out.push(r),
+                        _ => refs(v, out),
+                    }
+                }
+            }
+            Value::Array(items) => items.iter().for_each(|v| refs(v, out)),
+            _ => {}
+        }
+    }
+
+    #[test]
+    fn the_document_is_openapi_3_1_json_and_every_ref_resolves() {
+        let text = serde_json::to_string(&document()).unwrap();
+        let d: Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(d["openapi"], "3.1.0");
+        assert_eq!(d["info"]["title"], "complex-yolo detection service");
+        assert_eq!(d["info"]["version"], env!("CARGO_PKG_VERSION"));
+        let mut all = Vec::new();
+        refs(&d, &mut all);
+        assert!(all.len() > 20, "{all:?}");
+        for r in all {
+            let target = r
+                .strip_prefix('#')
+                .filter(|t| t.starts_with("/components/"));
+            let target = target.unwrap_or_else(|| panic!("{r} is not a local component"));
+            assert!(d.pointer(target).is_some_and(Value::is_object), "{r}");
+        }
+        let schemes = d["components"]["securitySchemes"].as_object().unwrap();
+        assert_eq!(schemes["apiKeyHeader"]["name"], API_KEY_HEADER);
+        assert_eq!(schemes["apiKeyQuery"]["name"], KEY_QUERY_PARAM);
+        for (path, method, op) in operations(&d) {
+            for requirement in op["security"].as_array().into_iter().flatten() {
+                for name in requirement.as_object().unwrap().keys() {
+                    assert!(schemes.contains_key(name), "{method} {path}: {name}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn error_kinds_come_from_the_table() {
+        let d = document();
+        let error = &d["components"]["schemas"]["Error"];
+        let kinds: Vec<&str> = ErrorKind::iter().map(ErrorKind::as_str).collect();
+        assert_eq!(
+            error["properties"]["kind"]["enum"],
+            serde_json::json!(kinds)
+        );
+        assert_eq!(error["required"], serde_json::json!(["error", "kind"]));
+        let busy = &d["components"]["responses"]["Busy"];
+        assert!(busy["headers"]["Retry-After"].is_object(), "{busy}");
+    }
+
+    #[test]
+    fn security_names_the_role_the_guard_asks_for() {
+        for (path, method, op) in operations(&document()) {
+            let concrete = path.replace("{name}", "lidar");
+            // With --protect-metrics: every route that can ask for a key.
+            let role = auth::needed_role(&concrete, true);
+            let what = format!("{method} {path}");
+            let Some(role) = role else {
+                assert!(op.get("security").is_none(), "{what} is open");
+                continue;
+            };
+            let security = op["security"].as_array().unwrap();
+            // Keys are optional (only with --api-key-file): the first requirement is empty.
+            assert_eq!(security[0], serde_json::json!({}), "{what}");
+            for requirement in &security[1..] {
+                for scopes in requirement.as_object().unwrap().values() {
+                    assert_eq!(scopes, &serde_json::json!([role.as_str()]), "{what}");
+                }
+            }
+            for status in ["401", "403"] {
+                let r = &op["responses"][status]["$ref"];
+                assert_eq!(r, "#/components/responses/Error", "{what} {status}");
+            }
+        }
+    }
+
+    #[test]
+    fn frame_routes_document_their_media_types_headers_and_limits() {
+        let d = document();
+        for path in ["/v1/detect", "/detect", "/v1/render"] {
+            let op = &d["paths"][path]["post"];
+            let body = op["requestBody"]["content"].as_object().unwrap();
+            let media: Vec<&String> = body.keys().collect();
+            assert_eq!(media, [routes::FRAME_MEDIA_TYPE], "{path}");
+            let headers = &op["responses"]["200"]["headers"];
+            for name in routes::IDENTITY_HEADERS {
+                let param = op["parameters"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .find(|p| p["name"] == name);
+                assert_eq!(
+                    param.map(|p| &p["in"]),
+                    Some(&Value::from("header")),
+                    "{path} {name}"
+                );
+                assert!(headers[name].is_object(), "{path} answers {name}");
+            }
+        }
+        let png = &d["paths"]["/v1/render"]["post"]["responses"]["200"]["content"];
+        assert!(png[routes::PNG_MEDIA_TYPE].is_object(), "{png}");
+        let stream = &d["paths"]["/v1/sensors/{name}/stream"]["get"]["parameters"];
+        let points = stream
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["name"] == "points");
+        let max = points.map(|p| &p["schema"]["maximum"]);
+        assert_eq!(
+            max,
+            Some(&Value::from(stream::MAX_CLOUD_POINTS)),
+            "{stream}"
+        );
     }
 }

@@ -1,10 +1,14 @@
 //! The route handlers.
 
 use super::AppState;
-use super::error::ApiError;
+use super::error::{ApiError, BusyResponse, ErrorBody, ErrorResponse};
+use crate::engine::Device;
 use crate::erpn::{self, Detection3d};
 use crate::metrics::CONTENT_TYPE as METRICS_CONTENT_TYPE;
+use crate::model::ModelMeta;
+use crate::onnx::TensorInfo;
 use crate::pipeline::{Counts, DetectOptions, FrameOutput, PipelineError, TimingsMs, Transport};
+use crate::reload::ReloadReport;
 use crate::{pointcloud, render};
 use axum::Json;
 use axum::body::Bytes;
@@ -14,6 +18,7 @@ use axum::http::{HeaderMap, HeaderName, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 use std::time::Instant;
+use utoipa::ToSchema;
 
 /// Identity headers echoed from request to response.
 pub const IDENTITY_HEADERS: [&str; 3] = ["x-frame-id", "x-sensor-id", "x-timestamp"];
@@ -23,27 +28,92 @@ pub const FRAME_MEDIA_TYPE: &str = "application/octet-stream";
 pub const PNG_MEDIA_TYPE: &str = "image/png";
 const TRANSPORT: Transport = Transport::Http;
 
-#[derive(Serialize)]
-struct ModelRef<'a> {
+/// The model that answered.
+#[derive(Serialize, ToSchema)]
+pub(super) struct ModelRef<'a> {
     name: &'a str,
     version: &'a str,
 }
 
-#[derive(Serialize)]
-struct DetectResponse<'a> {
+/// The detections of one frame, LiDAR frame (x forward, y left, z up, metres).
+#[derive(Serialize, ToSchema)]
+pub(super) struct DetectResponse<'a> {
+    /// The request's `x-frame-id`.
     frame_id: Option<String>,
+    /// The request's `x-sensor-id`.
     sensor_id: Option<String>,
+    /// The request's `x-timestamp`.
     timestamp: Option<String>,
     model: ModelRef<'a>,
     counts: Counts,
     timings_ms: TimingsMs,
+    /// Frames in the engine batch that ran this one.
     batch_size: usize,
     detections: &'a [Detection3d],
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Format {
+/// A liveness or readiness answer.
+#[derive(Serialize, ToSchema)]
+pub(super) struct Status {
+    /// `ok` (`/healthz`), `ready` or `warming_up` (`/readyz`).
+    status: &'static str,
+}
+
+/// The served model: metadata, the device used, inputs and outputs, engine settings.
+#[derive(Serialize, ToSchema)]
+#[schema(as = Model)]
+pub(super) struct ModelResponse<'a> {
+    name: &'a str,
+    version: &'a str,
+    /// The model file.
+    path: String,
+    /// The device inference runs on.
+    device: Device,
+    /// The device asked for (`auto`: CUDA when it can be registered, else CPU).
+    requested_device: Device,
+    /// Loaded and warmed up.
+    ready: bool,
+    inputs: &'a [TensorInfo],
+    outputs: &'a [TensorInfo],
+    engine: EngineSettings,
+    limits: Limits,
+    /// The model file's `complex_yolo` metadata.
+    metadata: &'a ModelMeta,
+}
+
+/// The engine's settings.
+#[derive(Serialize, ToSchema)]
+pub(super) struct EngineSettings {
+    /// Inference workers (sessions).
+    workers: usize,
+    /// ONNX Runtime intra-op threads a worker.
+    intra_threads: usize,
+    /// Frames the queue holds before it refuses (`queue_full`).
+    queue_size: usize,
+    /// Most frames in one batch.
+    max_batch: usize,
+    /// Longest wait for a batch to fill, ms.
+    batch_wait_ms: f64,
+}
+
+/// The request limits.
+#[derive(Serialize, ToSchema)]
+pub(super) struct Limits {
+    /// Most points a frame may have.
+    max_points: usize,
+    /// Largest request body, bytes.
+    body_limit: usize,
+    /// Longest a frame may take, ms.
+    request_timeout_ms: u64,
+}
+
+/// The answer format of `/v1/detect` (`?format=`).
+#[derive(Debug, Clone, Copy, PartialEq, ToSchema)]
+#[schema(rename_all = "lowercase")]
+pub(super) enum Format {
+    /// JSON detections.
     Json,
+    /// KITTI label lines.
     Kitti,
 }
 
@@ -198,7 +268,57 @@ fn finish(mut resp: Response, echo: HeaderMap, out: &FrameOutput) -> Response {
     resp
 }
 
-/// `POST /v1/detect`: one raw frame in, detections out.
+/// Detect objects in one raw LiDAR frame
+///
+/// The answer: JSON detections in the LiDAR frame (x forward, y left, z up, metres; yaw
+/// counter-clockwise from +x, radians), or with `format=kitti` KITTI label lines with
+/// scores, in the camera frame of the server's calibration (the typical KITTI calibration
+/// unless one is configured).
+#[utoipa::path(
+    post,
+    path = "/v1/detect",
+    params(
+        ("score" = Option<f32>, Query, minimum = 0, maximum = 1,
+            description = "Minimum score σ(conf)·p(class); the model default when absent."),
+        ("nms" = Option<f32>, Query, minimum = 0, maximum = 1,
+            description = "Rotated BEV IoU above which NMS suppresses a box of the same class."),
+        ("format" = inline(Option<Format>), Query, description = "`json` (default) or `kitti`."),
+        ("x-frame-id" = Option<String>, Header, nullable = false,
+            description = "Frame identifier, echoed back."),
+        ("x-sensor-id" = Option<String>, Header, nullable = false,
+            description = "Sensor identifier, echoed back."),
+        ("x-timestamp" = Option<String>, Header, nullable = false,
+            description = "Capture timestamp (any string), echoed back."),
+    ),
+    request_body(
+        description = "Little-endian float32 records x, y, z, reflectance (16 bytes a point). \
+            Non-finite points are dropped and counted.",
+        content(("application/octet-stream")),
+    ),
+    responses(
+        (status = 200, description = "Detections: JSON, or KITTI label lines (`format=kitti`), \
+            one detection a line.",
+            headers(
+                ("x-frame-id" = String, description = "Echo of the request header."),
+                ("x-sensor-id" = String, description = "Echo of the request header."),
+                ("x-timestamp" = String, description = "Echo of the request header."),
+                ("x-inference-time-ms" = String,
+                    description = "Inference time of the frame's batch, ms."),
+                ("x-total-time-ms" = String, description = "Arrival to answer, ms."),
+            ),
+            content(
+                (DetectResponse = "application/json"),
+                (String = "text/plain"),
+            )),
+        (status = 400, response = ErrorResponse),
+        (status = 413, response = ErrorResponse),
+        (status = 415, response = ErrorResponse),
+        (status = 500, response = ErrorResponse),
+        (status = 503, response = BusyResponse),
+        (status = 504, response = ErrorResponse),
+    ),
+    security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"])),
+)]
 pub(super) async fn detect(
     State(state): State<AppState>,
     headers: HeaderMap,
@@ -242,9 +362,52 @@ pub(super) async fn detect(
     finish(resp, echo, &out)
 }
 
-/// `POST /v1/render`: one raw frame in, a PNG of its BEV map with the detections out.
-/// Same checks, query (`score`, `nms`) and errors as [`detect`]; the frame is parsed a
-/// second time for drawing (cheap next to inference).
+/// Detect objects in one raw LiDAR frame and answer a PNG of its BEV map with the boxes drawn
+///
+/// The BEV map the network saw (height red, intensity green, density blue; forward up, one
+/// pixel a cell: width = the model's grid columns, height = its rows) with each detection's
+/// rotated box, heading mark and score in its class colour. Same body, headers and errors as
+/// `POST /v1/detect`.
+#[utoipa::path(
+    post,
+    path = "/v1/render",
+    params(
+        ("score" = Option<f32>, Query, minimum = 0, maximum = 1,
+            description = "Minimum score σ(conf)·p(class); the model default when absent."),
+        ("nms" = Option<f32>, Query, minimum = 0, maximum = 1,
+            description = "Rotated BEV IoU above which NMS suppresses a box of the same class."),
+        ("x-frame-id" = Option<String>, Header, nullable = false,
+            description = "Frame identifier, echoed back."),
+        ("x-sensor-id" = Option<String>, Header, nullable = false,
+            description = "Sensor identifier, echoed back."),
+        ("x-timestamp" = Option<String>, Header, nullable = false,
+            description = "Capture timestamp (any string), echoed back."),
+    ),
+    request_body(
+        description = "Little-endian float32 records x, y, z, reflectance (16 bytes a point).",
+        content(("application/octet-stream")),
+    ),
+    responses(
+        (status = 200, description = "PNG (8-bit RGB) of the BEV map with the detections.",
+            headers(
+                ("x-frame-id" = String, description = "Echo of the request header."),
+                ("x-sensor-id" = String, description = "Echo of the request header."),
+                ("x-timestamp" = String, description = "Echo of the request header."),
+                ("x-inference-time-ms" = String,
+                    description = "Inference time of the frame's batch, ms."),
+                ("x-total-time-ms" = String,
+                    description = "Arrival to detections (before drawing), ms."),
+            ),
+            content(("image/png"))),
+        (status = 400, response = ErrorResponse),
+        (status = 413, response = ErrorResponse),
+        (status = 415, response = ErrorResponse),
+        (status = 500, response = ErrorResponse),
+        (status = 503, response = BusyResponse),
+        (status = 504, response = ErrorResponse),
+    ),
+    security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"])),
+)]
 pub(super) async fn render(
     State(state): State<AppState>,
     headers: HeaderMap,
@@ -259,6 +422,7 @@ pub(super) async fn render(
         let pipeline = state.pipeline.clone();
         let dets = out.detections.clone();
         let png = tokio::task::spawn_blocking(move || {
+            // Parsed a second time for drawing (cheap next to inference).
             let frame = pointcloud::parse(&body, pipeline.config().max_points)?;
             Ok::<_, PipelineError>(render::render_detections_png(
                 &frame.points,
@@ -284,17 +448,26 @@ pub(super) async fn render(
     finish(resp, echo, &out)
 }
 
-/// `GET /healthz`: the process is alive.
+/// Liveness
+#[utoipa::path(get, path = "/healthz",
+    responses((status = 200, description = "Alive.", body = Status)))]
 pub(super) async fn healthz() -> Response {
-    Json(serde_json::json!({ "status": "ok" })).into_response()
+    Json(Status { status: "ok" }).into_response()
 }
 
-/// `GET /readyz`: 200 once the model is loaded and warmed up, 503 before.
+/// Readiness: model loaded and warmed up
+#[utoipa::path(get, path = "/readyz", responses(
+    (status = 200, description = "Ready.", body = Status),
+    (status = 503, description = "Still warming up; retry after Retry-After seconds.", body = Status,
+        headers(("Retry-After" = u32, description = "Seconds."))),
+))]
 pub(super) async fn readyz(State(state): State<AppState>) -> Response {
     if state.pipeline.engine().is_ready() {
-        Json(serde_json::json!({ "status": "ready" })).into_response()
+        Json(Status { status: "ready" }).into_response()
     } else {
-        let body = serde_json::json!({ "status": "warming_up" });
+        let body = Status {
+            status: "warming_up",
+        };
         (
             StatusCode::SERVICE_UNAVAILABLE,
             [(header::RETRY_AFTER, "1")],
@@ -304,38 +477,55 @@ pub(super) async fn readyz(State(state): State<AppState>) -> Response {
     }
 }
 
-/// `GET /v1/model`: the metadata, the device used, inputs and outputs, engine settings.
+/// The served model: metadata, device actually used, inputs and outputs
+#[utoipa::path(get, path = "/v1/model",
+    responses((status = 200, description = "Model description.", body = ModelResponse)),
+    security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"])),
+)]
 pub(super) async fn model(State(state): State<AppState>) -> Response {
     let engine = state.pipeline.engine();
     let c = engine.config();
-    Json(serde_json::json!({
-        "name": engine.meta().name,
-        "version": engine.meta().version,
-        "path": engine.path().display().to_string(),
-        "device": engine.device(),
-        "requested_device": c.device,
-        "ready": engine.is_ready(),
-        "inputs": engine.inputs(),
-        "outputs": engine.outputs(),
-        "engine": {
-            "workers": c.workers,
-            "intra_threads": c.intra_threads,
-            "queue_size": c.queue_size,
-            "max_batch": c.max_batch,
-            "batch_wait_ms": c.batch_wait.as_secs_f64() * 1e3,
+    Json(ModelResponse {
+        name: &engine.meta().name,
+        version: &engine.meta().version,
+        path: engine.path().display().to_string(),
+        device: engine.device(),
+        requested_device: c.device,
+        ready: engine.is_ready(),
+        inputs: engine.inputs(),
+        outputs: engine.outputs(),
+        engine: EngineSettings {
+            workers: c.workers,
+            intra_threads: c.intra_threads,
+            queue_size: c.queue_size,
+            max_batch: c.max_batch,
+            batch_wait_ms: c.batch_wait.as_secs_f64() * 1e3,
         },
-        "limits": {
-            "max_points": state.pipeline.config().max_points,
-            "body_limit": state.config.body_limit,
-            "request_timeout_ms": state.pipeline.config().timeout.as_millis() as u64,
+        limits: Limits {
+            max_points: state.pipeline.config().max_points,
+            body_limit: state.config.body_limit,
+            request_timeout_ms: state.pipeline.config().timeout.as_millis() as u64,
         },
-        "metadata": engine.meta(),
-    }))
+        metadata: engine.meta(),
+    })
     .into_response()
 }
 
-/// `POST /v1/admin/reload`: load, check and warm up the model file, then serve it
-/// ([`crate::reload`]); 422 `model_rejected` with the reason when refused.
+/// Load the model file again and put it in service
+///
+/// Loads the model file again (after replacing it), checks its metadata against its tensors,
+/// runs a warm-up frame, then puts it in service with no request failing (admin role with
+/// API keys; SIGHUP does the same).
+#[utoipa::path(post, path = "/v1/admin/reload", operation_id = "adminReload",
+    responses(
+        (status = 200, description = "The model now in service and the one it replaced.",
+            body = ReloadReport),
+        (status = 422, description = "Refused (kind model_rejected), with the reason; the old \
+            model keeps serving.", body = ErrorBody),
+        (status = 500, response = ErrorResponse),
+    ),
+    security((), ("bearer" = ["admin"]), ("apiKeyHeader" = ["admin"])),
+)]
 pub(super) async fn reload(State(state): State<AppState>) -> Response {
     let result = match &state.reloader {
         Some(reloader) => reloader.reload().await,
@@ -347,7 +537,13 @@ pub(super) async fn reload(State(state): State<AppState>) -> Response {
     }
 }
 
-/// `GET /metrics`: Prometheus text exposition.
+/// Prometheus metrics (text exposition 0.0.4)
+///
+/// Open unless `cyolo serve --protect-metrics`.
+#[utoipa::path(get, path = "/metrics",
+    responses((status = 200, description = "Metrics.", body = String, content_type = "text/plain")),
+    security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"])),
+)]
 pub(super) async fn metrics(State(state): State<AppState>) -> Response {
     state
         .metrics
@@ -358,7 +554,11 @@ pub(super) async fn metrics(State(state): State<AppState>) -> Response {
     }
 }
 
-/// `GET /openapi.json`.
+/// This document
+#[utoipa::path(get, path = "/openapi.json",
+    responses((status = 200, description = "OpenAPI 3.1.", body = Object)),
+    security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"])),
+)]
 pub(super) async fn openapi() -> Response {
     Json(super::openapi::document()).into_response()
 }
@@ -413,6 +613,31 @@ mod tests {
         let e = parse_query(&q(&[("format", "json")]), false).unwrap_err();
         assert_eq!(e.kind(), ErrorKind::BadRequest);
         assert!(e.to_string().contains("`format`"), "{e}");
+    }
+
+    #[test]
+    fn the_documented_query_is_the_one_parsed() {
+        let d = crate::http::openapi::document();
+        for (path, allow_format, want) in [
+            ("/v1/detect", true, &["score", "nms", "format"][..]),
+            ("/v1/render", false, &["score", "nms"][..]),
+        ] {
+            let params = d["paths"][path]["post"]["parameters"].as_array().unwrap();
+            let query: Vec<_> = params.iter().filter(|p| p["in"] == "query").collect();
+            let names: Vec<&str> = query.iter().filter_map(|p| p["name"].as_str()).collect();
+            assert_eq!(names, want, "{path}");
+            for p in query {
+                let name = p["name"].as_str().unwrap();
+                let values: Vec<String> = match p["schema"]["enum"].as_array() {
+                    Some(values) => values.iter().map(|v| v.as_str().unwrap().into()).collect(),
+                    None => vec!["0".into(), "0.5".into(), "1".into()],
+                };
+                for v in values {
+                    let parsed = parse_query(&q(&[(name, &v)]), allow_format);
+                    assert!(parsed.is_ok(), "{path}: {name}={v}: {parsed:?}");
+                }
+            }
+        }
     }
 
     #[test]

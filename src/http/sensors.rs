@@ -2,17 +2,43 @@
 //! `GET /v1/sensors/{name}/detections` (the latest answered rotation of one).
 
 use super::AppState;
-use super::error::ApiError;
+use super::error::{ApiError, ErrorBody};
 use crate::pipeline::PipelineError;
+use crate::sensor::{SensorFrame, SensorStatus};
 use axum::Json;
 use axum::extract::{Path, State};
 use axum::response::{IntoResponse, Response};
+use serde::Serialize;
+use utoipa::ToSchema;
 
-pub(super) async fn list(State(state): State<AppState>) -> Response {
-    let sensors: Vec<_> = state.sensors.sensors().iter().map(|s| s.status()).collect();
-    Json(serde_json::json!({ "sensors": sensors })).into_response()
+/// Every configured sensor.
+#[derive(Serialize, ToSchema)]
+pub(super) struct SensorList {
+    sensors: Vec<SensorStatus>,
 }
 
+/// Live sensors (`cyolo serve --sensor`): configuration, packet and frame counters, FPS
+#[utoipa::path(get, path = "/v1/sensors", operation_id = "sensors",
+    responses((status = 200, description = "Every configured sensor.", body = SensorList)),
+    security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"]), ("apiKeyQuery" = ["detect"])),
+)]
+pub(super) async fn list(State(state): State<AppState>) -> Response {
+    let sensors = state.sensors.sensors().iter().map(|s| s.status()).collect();
+    Json(SensorList { sensors }).into_response()
+}
+
+/// The latest answered rotation of one sensor
+#[utoipa::path(get, path = "/v1/sensors/{name}/detections",
+    operation_id = "sensorDetections",
+    params(("name" = String, Path, description = "The sensor's name.")),
+    responses(
+        (status = 200, description = "Detections of the sensor's latest answered rotation.",
+            body = SensorFrame),
+        (status = 404, description = "No such sensor, or none of its rotations answered yet.",
+            body = ErrorBody),
+    ),
+    security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"]), ("apiKeyQuery" = ["detect"])),
+)]
 pub(super) async fn latest(
     State(state): State<AppState>,
     Path(name): Path<String>,

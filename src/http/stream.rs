@@ -11,7 +11,7 @@
 //! client sends is ignored.
 
 use super::AppState;
-use super::error::ApiError;
+use super::error::{ApiError, ErrorBody};
 use crate::pipeline::PipelineError;
 use crate::sensor::hub::Next;
 use crate::sensor::{SensorFrame, SensorState};
@@ -22,6 +22,7 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::watch;
+use utoipa::{IntoParams, ToSchema};
 
 /// Longest a single message may wait for a blocked client before the socket is closed.
 pub const SEND_TIMEOUT: Duration = Duration::from_secs(5);
@@ -30,13 +31,33 @@ pub const SEND_TIMEOUT: Duration = Duration::from_secs(5);
 pub const MAX_CLOUD_POINTS: usize = crate::sensor::hub::CLOUD_MAX_POINTS;
 
 /// The query of `GET /v1/sensors/{name}/stream`.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
 pub(super) struct StreamQuery {
-    /// Points of the rotation to add, at most (0: none).
+    /// Add `cloud`: at most this many of the rotation's points, flat `[x, y, z, ...]` in
+    /// metres (0: none).
     #[serde(default)]
+    #[param(maximum = 30000)]
     points: usize,
 }
 
+/// WebSocket: every answered rotation of one sensor, the latest first
+///
+/// Each one is a JSON text message (StreamMessage: a SensorFrame plus `skipped`, and `cloud`
+/// when asked). A subscriber that reads too slowly skips the oldest answers (`skipped` counts
+/// them) and never slows the sensor; one blocked for 5 s is closed. The stream ends with a
+/// close frame (1001) when the sensor stops or the server shuts down.
+#[utoipa::path(get, path = "/v1/sensors/{name}/stream", operation_id = "sensorStream",
+    params(("name" = String, Path, description = "The sensor's name."), StreamQuery),
+    responses(
+        (status = 101, description = "Switching to the WebSocket protocol; then messages of \
+            schema StreamMessage.", body = Push),
+        (status = 400, description = "Not a WebSocket upgrade, or `points` too large.",
+            body = ErrorBody),
+        (status = 404, description = "No such sensor.", body = ErrorBody),
+    ),
+    security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"]), ("apiKeyQuery" = ["detect"])),
+)]
 pub(super) async fn subscribe(
     State(state): State<AppState>,
     Path(name): Path<String>,
@@ -59,12 +80,16 @@ pub(super) async fn subscribe(
 
 /// One message: the frame's fields, how many answers this subscriber skipped before
 /// it, and the cloud when asked for.
-#[derive(Serialize)]
-struct Push<'a> {
+#[derive(Serialize, ToSchema)]
+#[schema(as = StreamMessage)]
+pub(super) struct Push<'a> {
     #[serde(flatten)]
     frame: &'a SensorFrame,
+    /// Answers this subscriber skipped before this one.
     skipped: u64,
+    /// With `?points=N` only: flat `[x, y, z, ...]`, metres.
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(nullable = false)]
     cloud: Option<Vec<f32>>,
 }
 

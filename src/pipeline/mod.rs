@@ -145,7 +145,7 @@ impl DetectOptions {
 }
 
 /// Point counts of one frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, utoipa::ToSchema)]
 pub struct Counts {
     /// Points in the frame (all records, non-finite ones included).
     pub points_in: usize,
@@ -173,7 +173,7 @@ pub struct Timings {
 }
 
 /// [`Timings`] in milliseconds, as transports report them.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct TimingsMs {
     /// Parse, ms.
     pub parse: f64,

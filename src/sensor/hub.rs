@@ -40,7 +40,7 @@ pub const SENSOR_FRAME_VERSION: u32 = 1;
 pub const CLOUD_MAX_POINTS: usize = 30_000;
 
 /// A sensor frame's answer, as `/v1/sensors/{name}/detections` and subscribers see it.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct SensorFrame {
     /// Schema version, [`SENSOR_FRAME_VERSION`].
     pub version: u32,
@@ -413,7 +413,7 @@ impl Subscription {
 }
 
 /// What `GET /v1/sensors` says of one sensor.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct SensorStatus {
     /// Name.
     pub name: String,

@@ -78,7 +78,7 @@ impl TrackerConfig {
 
 /// A confirmed track as reported by [`Tracker::update`], LiDAR frame: its filtered box
 /// (serialised flat, the fields of a detection) plus the track's identity and motion.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct TrackedObject {
     /// Track ID, from 1, never reused (per tracker: per sensor or per stream).
     pub track_id: u64,
@@ -87,6 +87,7 @@ pub struct TrackedObject {
     #[serde(flatten)]
     pub object: Detection3d,
     /// Estimated velocity `[vx, vy]`, m/s, in the detector's frame.
+    #[schema(min_items = 2, max_items = 2)]
     pub velocity: [f32; 2],
     /// Updates since birth (0 in the frame of birth).
     pub age: u32,
@@ -102,7 +103,7 @@ impl TrackedObject {
 }
 
 /// Why a track ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum TrackEndReason {
     /// A confirmed track went `max_misses` frames without a match.
@@ -112,6 +113,8 @@ pub enum TrackEndReason {
 }
 
 /// A track that ended in an update.
+#[derive(utoipa::ToSchema)]
+#[schema(as = TrackEnd)]
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TrackEvent {
     /// Track ID.

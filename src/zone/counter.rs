@@ -9,7 +9,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::sync::Arc;
 
 /// What happened to a track at a zone.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ZoneEventKind {
     /// Its centre moved into the polygon.
@@ -21,7 +21,7 @@ pub enum ZoneEventKind {
 }
 
 /// One event of a frame.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct ZoneEvent {
     /// The zone.
     pub zone: String,
@@ -40,7 +40,7 @@ pub struct ZoneEvent {
 }
 
 /// Counts of one class at one zone.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct ZoneCounts {
     /// Crossings `in` (lines) or entries (polygons).
     #[serde(rename = "in")]
@@ -58,7 +58,7 @@ fn is_zero(v: &f64) -> bool {
 }
 
 /// A zone's state after a frame, as answers show it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct ZoneStatus {
     /// Name.
     pub name: String,
