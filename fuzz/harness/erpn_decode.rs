@@ -1,17 +1,18 @@
 //! `erpn_decode`: head checks, decoding, NMS and post-processing of the E-RPN heads.
 
 use super::byte;
-use complex_yolo::engine::fake;
+use complex_yolo::engine::{self, HeadOutput, fake};
 use complex_yolo::erpn::{self, Detection, HeadView};
 use complex_yolo::geometry::iou_bev;
 use complex_yolo::model::{ModelMeta, Thresholds};
+use ndarray::s;
 
 /// Head tensors for a fake model: decode, NMS, postprocess.
 ///
 /// Input: byte 0 picks the grid and heads (bits 0–1) and the batch size (bit 2);
 /// bytes 1–4 the score threshold, NMS IoU, max detections and pre-NMS top-k; byte 5 a
 /// shape fault (`% 8`: 0–3 none, 4 wrong channels, 5 swapped h/w, 6 one view short,
-/// 7 data one value short); the rest little-endian f32s filling the head tensors
+/// 7 one row short); the rest little-endian f32s filling the head tensors
 /// (cycled when short; NaN, ±∞ and huge logits welcome).
 pub fn erpn_decode(data: &[u8]) {
     let config = byte(data, 0);
@@ -63,19 +64,18 @@ pub fn erpn_decode(data: &[u8]) {
             ]
         })
         .collect();
-    let tensors: Vec<Vec<f32>> = shapes.iter().map(|s| fill(s.iter().product())).collect();
-    let item = batch - 1;
-    let views: Vec<HeadView> = tensors
+    let heads: Vec<HeadOutput> = shapes
         .iter()
-        .zip(&shapes)
-        .map(|(t, &s)| HeadView::of_batch(t, s, item).expect("the tensor holds the item"))
+        .map(|&s| HeadOutput::from_shape_vec(s, fill(s.iter().product())).expect("shape"))
+        .collect();
+    let item = batch - 1;
+    let views: Vec<HeadView> = heads
+        .iter()
+        .map(|h| engine::view(h, item).expect("the tensor holds the item"))
         .collect();
     assert!(
-        tensors
-            .iter()
-            .zip(&shapes)
-            .all(|(t, &s)| HeadView::of_batch(t, s, batch).is_none()),
-        "of_batch past the batch"
+        heads.iter().all(|h| engine::view(h, batch).is_none()),
+        "a view past the batch"
     );
     erpn::check_heads(&meta, &views).expect("well-shaped heads");
 
@@ -83,12 +83,11 @@ pub fn erpn_decode(data: &[u8]) {
     let mut bad = views.clone();
     let broken = match fault {
         4 => {
-            bad[0].channels -= 1;
+            bad[0] = views[0].slice_move(s![1.., .., ..]);
             true
         }
-        5 if bad[0].h != bad[0].w => {
-            let v = &mut bad[0];
-            std::mem::swap(&mut v.h, &mut v.w);
+        5 if views[0].dim().1 != views[0].dim().2 => {
+            bad[0].swap_axes(1, 2);
             true
         }
         6 => {
@@ -96,7 +95,7 @@ pub fn erpn_decode(data: &[u8]) {
             true
         }
         7 => {
-            bad[0].data = &bad[0].data[1..];
+            bad[0] = views[0].slice_move(s![.., 1.., ..]);
             true
         }
         _ => false,

@@ -1,6 +1,7 @@
 //! `model_meta`: ONNX model files and the `complex_yolo` metadata JSON.
 
 use complex_yolo::bev::BevEncoder;
+use complex_yolo::engine::{self, HeadOutput};
 use complex_yolo::erpn::{self, HeadView};
 use complex_yolo::model::{METADATA_KEY, ModelMeta};
 use complex_yolo::onnx::ModelInfo;
@@ -60,19 +61,15 @@ fn check_meta_json(json: &str, io: Option<Io>) {
         .collect();
     let total: usize = shapes.iter().map(|s| s.iter().product::<usize>()).sum();
     if meta.bev.frame_len() <= 1 << 16 {
-        let mut out = vec![0f32; enc.frame_len()];
+        let mut out = enc.tensor(1);
         let _ = enc.encode(&[Point::new(1.0, 0.0, 0.0, 0.5)], &mut out);
     }
     if total <= 1 << 13 {
         // Logit 0 everywhere: σ = 0.5, anchors' own sizes, yaw atan2(0, 0).
-        let tensors: Vec<Vec<f32>> = shapes
+        let heads: Vec<HeadOutput> = shapes.iter().map(|&s| HeadOutput::zeros(s)).collect();
+        let views: Vec<HeadView> = heads
             .iter()
-            .map(|s| vec![0.0; s.iter().product()])
-            .collect();
-        let views: Vec<HeadView> = tensors
-            .iter()
-            .zip(&shapes)
-            .map(|(t, &s)| HeadView::of_batch(t, s, 0).expect("one item"))
+            .map(|h| engine::view(h, 0).expect("one item"))
             .collect();
         erpn::check_heads(&meta, &views).expect("heads shaped from the metadata");
         let mut params = meta.defaults;

@@ -196,17 +196,22 @@ pub fn pointcloud_bev(data: &[u8]) {
     let mut reference = fast.clone();
     let n = fast.frame_len();
     assert_eq!(n, spec.frame_len());
-    let mut fast_out = vec![0f32; n];
+    let mut fast_out = fast.tensor(1);
     let mut scalar_out: Vec<(Vec<f32>, usize)> = Vec::new();
+    // One tensor for the reference too: what the fast path left in it must not survive.
+    let mut scalar = reference.tensor(1);
     for (k, f) in frames.iter().enumerate() {
+        // Into the tensor the reference wrote last: the fast path must not trust its
+        // old bitmap.
+        reference.encode(points, &mut scalar);
         let fast_stats = fast.encode(f, &mut fast_out);
-        // NaN first: the reference must write every cell.
-        let mut s = vec![f32::NAN; n];
-        let ref_stats = reference.encode_scalar(f, &mut s);
+        let ref_stats = reference.encode_scalar(f, &mut scalar);
+        let s = scalar.as_slice().to_vec();
+        let fast_out = fast_out.as_slice();
         assert_eq!(fast_stats, ref_stats, "frame {k}: stats differ");
         let want = f.iter().filter(|p| counts(&spec, p)).count();
         assert_eq!(ref_stats.in_region, want, "frame {k}: in_region");
-        if let Some(i) = first_bit_difference(&fast_out, &s) {
+        if let Some(i) = first_bit_difference(fast_out, &s) {
             panic!(
                 "frame {k}: encode and encode_scalar differ at {i} (avx2 {}): {} vs {}",
                 fast.uses_avx2(),
@@ -224,7 +229,7 @@ pub fn pointcloud_bev(data: &[u8]) {
         return;
     }
     // Batch: [all, first half], then again in the same buffer with the order swapped.
-    let mut batch = vec![0f32; 2 * n];
+    let mut batch = fast.tensor(2);
     for order in [[1usize, 0], [0, 1]] {
         let batch_frames = [frames[order[0]], frames[order[1]]];
         let stats = fast.encode_batch(&batch_frames, &mut batch);
@@ -234,7 +239,7 @@ pub fn pointcloud_bev(data: &[u8]) {
                 stats[slot].in_region, *in_region,
                 "encode_batch slot {slot}: stats"
             );
-            if let Some(i) = first_bit_difference(&batch[slot * n..(slot + 1) * n], want) {
+            if let Some(i) = first_bit_difference(batch.frame(slot), want) {
                 panic!("encode_batch slot {slot} (frame {k}) differs from encode_scalar at {i}");
             }
         }
