@@ -32,15 +32,17 @@ fn max_error(model: &ComplexYolo, cfg: &NetConfig, onnx: &Path, batch: usize, se
     let input = bev.to_data().try_to_vec::<f32>().unwrap();
     let want = model.forward(bev);
     let engine = OnnxModel::load(onnx, &EngineConfig::default()).unwrap();
-    let got = engine.run(&input, batch).unwrap();
+    let view =
+        ndarray::ArrayView4::from_shape((batch, 3, cfg.rows, cfg.cols), input.as_slice()).unwrap();
+    let got = engine.run(view).unwrap();
     assert_eq!(got.len(), want.len());
     let mut worst = 0.0f32;
     for (g, w) in got.iter().zip(want) {
-        assert_eq!(g.shape, w.dims(), "head shape");
+        assert_eq!(g.shape(), w.dims(), "head shape");
         let w: TensorData = w.into_data();
         let w = w.try_to_vec::<f32>().unwrap();
         let mut scale = 0.0f32;
-        for (a, b) in g.data.iter().zip(&w) {
+        for (a, b) in g.iter().zip(&w) {
             assert!(a.is_finite() && b.is_finite());
             worst = worst.max((a - b).abs());
             scale = scale.max(b.abs());
