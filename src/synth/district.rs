@@ -8,7 +8,7 @@
 //! frame has the same label statistics as an open one.
 
 use super::furniture::{self, BoxKind};
-use super::scene::{Frame, Layout, Part, SceneBuilder, to_xy};
+use super::scene::{LocalFrame, Layout, Part, SceneBuilder, to_xy};
 use super::street::{self, Lot, Style};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -80,7 +80,7 @@ impl Side {
         self.edge + self.side * d
     }
 
-    /// Frame yaw whose +y points back towards the road.
+    /// Yaw of a local frame whose +y points back towards the road.
     fn facing_road(&self) -> f32 {
         if self.side < 0.0 { 0.0 } else { PI }
     }
@@ -167,10 +167,10 @@ fn item(
     b: &mut SceneBuilder,
     (u, v, yaw): (f32, f32, f32),
     r: f32,
-    build: impl FnOnce(&Frame) -> Vec<Part>,
+    build: impl FnOnce(&LocalFrame) -> Vec<Part>,
 ) -> bool {
     let g = b.ground();
-    let f = Frame::new(g, (u, v), yaw);
+    let f = LocalFrame::new(g, (u, v), yaw);
     let (x, y) = to_xy(g, u, v);
     let parts = build(&f);
     b.add_furniture((x, y, r), parts)
@@ -179,7 +179,7 @@ fn item(
 /// A tree: the trunk must be clear; crown blobs over a road user are pruned.
 fn tree(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, (u, v): (f32, f32), scale: f32) {
     let g = b.ground();
-    let f = Frame::new(g, (u, v), 0.0);
+    let f = LocalFrame::new(g, (u, v), 0.0);
     let (x, y) = to_xy(g, u, v);
     let mut parts = furniture::tree(&f, rng, scale);
     let crown = parts.split_off(1);
@@ -371,7 +371,7 @@ fn furniture_on_pavement(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, s: &Side) {
             if item(b, at, 0.45, furniture::bike_stand) {
                 for off in [-0.3f32, 0.3] {
                     if rng.random_bool(0.6) {
-                        let f = Frame::new(b.ground(), (at.0 + off, at.1), FRAC_PI_2);
+                        let f = LocalFrame::new(b.ground(), (at.0 + off, at.1), FRAC_PI_2);
                         let bike = furniture::bicycle(&f, rng);
                         b.add_structure(bike);
                     }

@@ -5,10 +5,10 @@
 //! containers, kiosks, portable toilets), street cabinets, benches, planters and bus
 //! shelters.
 //!
-//! Every builder takes a [`Frame`] at the item's spot (its x axis along the item's
+//! Every builder takes a [`LocalFrame`] at the item's spot (its x axis along the item's
 //! length) and returns its parts; the caller places them (see module `district`).
 
-use super::scene::{Frame, Kind, Part};
+use super::scene::{LocalFrame, Kind, Part};
 use super::world::Material;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -18,7 +18,7 @@ use std::f32::consts::PI;
 /// ellipsoid, so the crown's outline is ragged and its hits stochastic. The trunk is
 /// `parts[0]`; the blobs may be pruned one by one where they would overlap a road user.
 /// `scale` (about 0.5–1.3) sizes the tree.
-pub fn tree(f: &Frame, rng: &mut ChaCha8Rng, scale: f32) -> Vec<Part> {
+pub fn tree(f: &LocalFrame, rng: &mut ChaCha8Rng, scale: f32) -> Vec<Part> {
     let trunk_r = rng.random_range(0.1..0.28) * scale;
     let trunk_h = rng.random_range(2.2..3.6) * scale.max(0.8);
     let crown_r = rng.random_range(1.2..3.2) * scale;
@@ -52,7 +52,7 @@ pub fn tree(f: &Frame, rng: &mut ChaCha8Rng, scale: f32) -> Vec<Part> {
 }
 
 /// A bush: a few porous foliage blobs on the ground, up to `height` tall.
-pub fn bush(f: &Frame, rng: &mut ChaCha8Rng, height: f32) -> Vec<Part> {
+pub fn bush(f: &LocalFrame, rng: &mut ChaCha8Rng, height: f32) -> Vec<Part> {
     let leaf = rng.random_range(0.12..0.3);
     (0..rng.random_range(4..10))
         .map(|_| {
@@ -73,7 +73,7 @@ pub fn bush(f: &Frame, rng: &mut ChaCha8Rng, height: f32) -> Vec<Part> {
 }
 
 /// A lamp post with an arm over the road along the frame's +y, and a lamp head.
-pub fn lamp(f: &Frame, rng: &mut ChaCha8Rng) -> Vec<Part> {
+pub fn lamp(f: &LocalFrame, rng: &mut ChaCha8Rng) -> Vec<Part> {
     let h = rng.random_range(5.0..9.0);
     let r = rng.random_range(0.06..0.11);
     let arm = rng.random_range(0.8..2.5);
@@ -95,7 +95,7 @@ pub fn lamp(f: &Frame, rng: &mut ChaCha8Rng) -> Vec<Part> {
 
 /// A sign post with one or two plates facing the frame's −x (retro-reflective face,
 /// plain metal back), or a traffic light head.
-pub fn sign(f: &Frame, rng: &mut ChaCha8Rng) -> Vec<Part> {
+pub fn sign(f: &LocalFrame, rng: &mut ChaCha8Rng) -> Vec<Part> {
     let top = rng.random_range(2.2..3.2);
     let metal = Material::Metal(rng.random_range(0.3..0.5));
     let mut parts = vec![f.round(
@@ -143,7 +143,7 @@ pub fn sign(f: &Frame, rng: &mut ChaCha8Rng) -> Vec<Part> {
 }
 
 /// A bollard.
-pub fn bollard(f: &Frame, rng: &mut ChaCha8Rng) -> Vec<Part> {
+pub fn bollard(f: &LocalFrame, rng: &mut ChaCha8Rng) -> Vec<Part> {
     let m = Material::Metal(rng.random_range(0.15..0.5));
     let h = rng.random_range(0.8..1.1);
     vec![f.round(
@@ -158,7 +158,7 @@ pub fn bollard(f: &Frame, rng: &mut ChaCha8Rng) -> Vec<Part> {
 
 /// A parked bicycle along the frame's x axis: a porous frame and wheels, saddle and
 /// handlebar. No rider, so no label.
-pub fn bicycle(f: &Frame, rng: &mut ChaCha8Rng) -> Vec<Part> {
+pub fn bicycle(f: &LocalFrame, rng: &mut ChaCha8Rng) -> Vec<Part> {
     let len = rng.random_range(1.65..1.8);
     let h = rng.random_range(0.95..1.1);
     let bar = Material::Metal(rng.random_range(0.2..0.5));
@@ -199,7 +199,7 @@ pub fn bicycle(f: &Frame, rng: &mut ChaCha8Rng) -> Vec<Part> {
 }
 
 /// A bike stand along the frame's x axis (an inverted U of steel tube).
-pub fn bike_stand(f: &Frame) -> Vec<Part> {
+pub fn bike_stand(f: &LocalFrame) -> Vec<Part> {
     let m = Material::Metal(0.45);
     vec![
         f.round(Kind::Bicycle, (-0.35, 0.0), 0.025, (-0.1, 0.8), m, 0.0),
@@ -216,7 +216,7 @@ pub fn bike_stand(f: &Frame) -> Vec<Part> {
 }
 
 /// A bin: a 240 l wheelie bin, an 1100 l container or a litter bin.
-pub fn bin(f: &Frame, rng: &mut ChaCha8Rng) -> Vec<Part> {
+pub fn bin(f: &LocalFrame, rng: &mut ChaCha8Rng) -> Vec<Part> {
     let plastic = Material::Plastic(rng.random_range(0.04..0.35));
     match rng.random_range(0..3u8) {
         0 => vec![f.rect(
@@ -263,7 +263,7 @@ pub enum BoxKind {
 
 /// A car-sized box that is not a car, its length along the frame's x axis, its front
 /// (for kiosks) towards −y.
-pub fn container(f: &Frame, rng: &mut ChaCha8Rng, kind: BoxKind) -> Vec<Part> {
+pub fn container(f: &LocalFrame, rng: &mut ChaCha8Rng, kind: BoxKind) -> Vec<Part> {
     let paint = Material::Metal(rng.random_range(0.12..0.6));
     let k = Kind::Container;
     match kind {
@@ -322,7 +322,7 @@ pub fn container(f: &Frame, rng: &mut ChaCha8Rng, kind: BoxKind) -> Vec<Part> {
 }
 
 /// A small fixture: a street cabinet, a bench or a planter with a bush in it.
-pub fn fixture(f: &Frame, rng: &mut ChaCha8Rng) -> Vec<Part> {
+pub fn fixture(f: &LocalFrame, rng: &mut ChaCha8Rng) -> Vec<Part> {
     let k = Kind::Container;
     match rng.random_range(0..3u8) {
         0 => {
@@ -383,7 +383,7 @@ pub fn fixture(f: &Frame, rng: &mut ChaCha8Rng) -> Vec<Part> {
 
 /// A bus shelter along the frame's x axis, open towards −y: glass back and side
 /// panels (one side an advertising panel), four posts, a roof, a bench.
-pub fn shelter(f: &Frame, rng: &mut ChaCha8Rng) -> Vec<Part> {
+pub fn shelter(f: &LocalFrame, rng: &mut ChaCha8Rng) -> Vec<Part> {
     let (l, d) = (rng.random_range(3.0..5.0), rng.random_range(1.3..1.6));
     let k = Kind::Shelter;
     let m = Material::Metal(rng.random_range(0.3..0.5));

@@ -438,7 +438,7 @@ pub fn to_xy(g: &Ground, u: f32, v: f32) -> (f32, f32) {
 /// above the smooth surface at the origin (so every part of a structure shares one
 /// base, and a façade's windows line up).
 #[derive(Debug, Clone, Copy)]
-pub struct Frame {
+pub struct LocalFrame {
     u: f32,
     v: f32,
     /// Road heading's (sin, cos).
@@ -451,12 +451,12 @@ pub struct Frame {
     base: f32,
 }
 
-impl Frame {
+impl LocalFrame {
     /// A frame at road coordinates (u, v), turned by `yaw` from the road's direction.
-    pub fn new(g: &Ground, (u, v): (f32, f32), yaw: f32) -> Frame {
+    pub fn new(g: &Ground, (u, v): (f32, f32), yaw: f32) -> LocalFrame {
         let road = g.heading.sin_cos();
         let (x, y) = to_xy(g, u, v);
-        Frame {
+        LocalFrame {
             u,
             v,
             road,

@@ -9,7 +9,7 @@
 //! road (`side` −1 on the right, +1 on the left). Depths are measured from the face,
 //! positive away from the road.
 
-use super::scene::{Frame, Kind, Part};
+use super::scene::{LocalFrame, Kind, Part};
 use super::world::{Ground, Material};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -30,7 +30,7 @@ pub struct Lot {
 
 /// A lot's drawing frame: parts by road u range, depth range and heights.
 struct Lay {
-    f: Frame,
+    f: LocalFrame,
     mid: f32,
     side: f32,
 }
@@ -39,7 +39,7 @@ impl Lay {
     fn new(g: &Ground, lot: &Lot) -> Lay {
         let mid = lot.u0 + lot.len / 2.0;
         Lay {
-            f: Frame::new(g, (mid, lot.v), 0.0),
+            f: LocalFrame::new(g, (mid, lot.v), 0.0),
             mid,
             side: lot.side,
         }

@@ -5,7 +5,7 @@
 
 use super::furniture::{self, BoxKind};
 use super::lidar::scan;
-use super::scene::{self, Frame, Kind, Part, foot_rect};
+use super::scene::{self, LocalFrame, Kind, Part, foot_rect};
 use super::street::{self, Lot, Style};
 use super::world::{Footprint, Ground, Material, Owner, Prim, World};
 use super::*;
@@ -58,7 +58,7 @@ fn specimens(g: &Ground, rng: &mut ChaCha8Rng) -> Vec<(&'static str, Vec<Part>)>
         side: -1.0,
     };
     let kerb = Lot { v: -3.0, ..lot };
-    let at = |u: f32, v: f32, yaw: f32| Frame::new(g, (u, v), yaw);
+    let at = |u: f32, v: f32, yaw: f32| LocalFrame::new(g, (u, v), yaw);
     let spot = at(10.0, -4.0, 0.0);
     let mut out = vec![
         (
