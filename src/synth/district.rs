@@ -8,7 +8,7 @@
 //! frame has the same label statistics as an open one.
 
 use super::furniture::{self, BoxKind};
-use super::scene::{LocalFrame, Layout, Part, SceneBuilder, to_xy};
+use super::scene::{Layout, LocalFrame, Part, SceneBuilder, to_xy};
 use super::street::{self, Lot, Style};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;

@@ -8,7 +8,7 @@
 //! Every builder takes a [`LocalFrame`] at the item's spot (its x axis along the item's
 //! length) and returns its parts; the caller places them (see module `district`).
 
-use super::scene::{LocalFrame, Kind, Part};
+use super::scene::{Kind, LocalFrame, Part};
 use super::world::Material;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;

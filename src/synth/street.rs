@@ -9,7 +9,7 @@
 //! road (`side` −1 on the right, +1 on the left). Depths are measured from the face,
 //! positive away from the road.
 
-use super::scene::{LocalFrame, Kind, Part};
+use super::scene::{Kind, LocalFrame, Part};
 use super::world::{Ground, Material};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;

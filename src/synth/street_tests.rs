@@ -5,7 +5,7 @@
 
 use super::furniture::{self, BoxKind};
 use super::lidar::scan;
-use super::scene::{self, LocalFrame, Kind, Part, foot_rect};
+use super::scene::{self, Kind, LocalFrame, Part, foot_rect};
 use super::street::{self, Lot, Style};
 use super::world::{Footprint, Ground, Material, Owner, Prim, World};
 use super::*;
