@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{Server, Setup, frame};
+use common::{Server, Setup, frame, request};
 use complex_yolo::grpc::{GrpcConfig, SERVICE_NAME, pb};
 use complex_yolo::metrics::Metrics;
 use complex_yolo::pipeline::{DetectOptions, PipelineConfig, Transport};
@@ -79,16 +79,6 @@ async fn open_stream(
         .expect("stream opens")
         .into_inner();
     (tx, answers)
-}
-
-fn request(points: Vec<u8>, id: &str) -> pb::DetectRequest {
-    pb::DetectRequest {
-        points: points.into(),
-        frame_id: id.to_string(),
-        sensor_id: "hdl64-front".into(),
-        timestamp: "2011-09-26T13:02:25.964Z".into(),
-        ..Default::default()
-    }
 }
 
 /// The `cyolo_frames_total` sample for `transport="grpc"` and `outcome`, 0 if absent.

@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{Server, Setup, frame};
+use common::{Server, Setup, frame, request};
 use complex_yolo::grpc::{GrpcConfig, pb};
 use complex_yolo::http::HttpConfig;
 use complex_yolo::tls::{TlsFiles, TlsIdentity};
@@ -150,11 +150,7 @@ async fn https_and_grpc_over_tls_answer_real_frames() {
     let channel = channel.connect().await.expect("gRPC TLS channel");
     let mut grpc = DetectorClient::new(channel);
     let answer = grpc
-        .detect(pb::DetectRequest {
-            points: frame(0).into(),
-            frame_id: "tls".into(),
-            ..Default::default()
-        })
+        .detect(request(frame(0), "tls"))
         .await
         .expect("gRPC Detect over TLS")
         .into_inner();

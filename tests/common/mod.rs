@@ -217,3 +217,15 @@ pub async fn metrics_text(c: &reqwest::Client, s: &Server) -> String {
         .await
         .unwrap()
 }
+
+/// A gRPC `DetectRequest` of `points` (raw frame bytes) with frame id `id`, and a sensor id
+/// and timestamp for the answer to echo.
+pub fn request(points: Vec<u8>, id: &str) -> complex_yolo::grpc::pb::DetectRequest {
+    complex_yolo::grpc::pb::DetectRequest {
+        points: points.into(),
+        frame_id: id.to_string(),
+        sensor_id: "hdl64-front".into(),
+        timestamp: "2011-09-26T13:02:25.964Z".into(),
+        ..Default::default()
+    }
+}
