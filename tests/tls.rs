@@ -34,6 +34,22 @@ fn identity(dir: &std::path::Path) -> (TlsIdentity, String) {
     (files.load().unwrap(), pem)
 }
 
+/// The served stack with `tls` on both ports.
+async fn tls_server(tls: &TlsIdentity) -> Server {
+    Server::start(Setup {
+        http: HttpConfig {
+            tls: Some(tls.clone()),
+            ..HttpConfig::default()
+        },
+        grpc: GrpcConfig {
+            tls: Some(tls.clone()),
+            ..GrpcConfig::default()
+        },
+        ..Setup::default()
+    })
+    .await
+}
+
 /// A gRPC health check over TLS trusting only `ca`: whether the server answered.
 async fn grpc_answers(ca: &str, addr: SocketAddr) -> bool {
     let Ok(channel) =
@@ -87,18 +103,7 @@ fn https_client(ca: Option<&str>, addr: SocketAddr) -> reqwest::Client {
 async fn https_and_grpc_over_tls_answer_real_frames() {
     let dir = tempfile::tempdir().unwrap();
     let (tls, ca) = identity(dir.path());
-    let s = Server::start(Setup {
-        http: HttpConfig {
-            tls: Some(tls.clone()),
-            ..HttpConfig::default()
-        },
-        grpc: GrpcConfig {
-            tls: Some(tls),
-            ..GrpcConfig::default()
-        },
-        ..Setup::default()
-    })
-    .await;
+    let s = tls_server(&tls).await;
     let url = |p: &str| format!("https://localhost:{}{p}", s.addr.port());
 
     // HTTPS: a real frame, answered with detections, several on one connection.
@@ -162,18 +167,7 @@ async fn https_and_grpc_over_tls_answer_real_frames() {
 async fn a_reloaded_certificate_serves_both_ports_without_a_restart() {
     let dir = tempfile::tempdir().unwrap();
     let (tls, old) = identity(dir.path());
-    let s = Server::start(Setup {
-        http: HttpConfig {
-            tls: Some(tls.clone()),
-            ..HttpConfig::default()
-        },
-        grpc: GrpcConfig {
-            tls: Some(tls.clone()),
-            ..GrpcConfig::default()
-        },
-        ..Setup::default()
-    })
-    .await;
+    let s = tls_server(&tls).await;
     assert!(https_answers(&old, s.addr).await);
     assert!(grpc_answers(&old, s.grpc_addr).await);
     // A connection opened before the reload keeps working after it.

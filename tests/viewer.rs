@@ -3,7 +3,7 @@
 //! model) gets a real HDL-32E capture replayed over loopback UDP, the page opens the
 //! sensor's WebSocket stream and must draw frames, points and (when the detector found
 //! something) boxes, with no JavaScript exception; its screenshot is written to
-//! `target/viewer-screenshot.png`.
+//! `target/tmp/viewer-screenshot.png` (cargo's `CARGO_TARGET_TMPDIR`).
 //!
 //! Chromium is required: without it the test fails, unless `CYOLO_SKIP_BROWSER=1`.
 
@@ -193,7 +193,8 @@ async fn the_viewer_draws_a_replayed_capture_in_a_real_browser() {
 
     // The screenshot: a PNG of the viewport whose canvas is not just background.
     let png_bytes = page.screenshot_png(&mut cdp).await;
-    let out = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/viewer-screenshot.png");
+    // Cargo's scratch folder for integration tests, inside whatever target dir is in use.
+    let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("viewer-screenshot.png");
     std::fs::write(&out, &png_bytes).unwrap();
     let canvas = page
         .evaluate(

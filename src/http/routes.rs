@@ -22,6 +22,36 @@ use utoipa::ToSchema;
 
 /// Identity headers echoed from request to response.
 pub const IDENTITY_HEADERS: [&str; 3] = ["x-frame-id", "x-sensor-id", "x-timestamp"];
+
+/// The decode parameters of both frame routes' query, for the OpenAPI document
+/// ([`parse_query`] reads them; a test keeps the two equal).
+#[derive(utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+#[allow(dead_code)]
+struct DecodeParams {
+    /// Minimum score σ(conf)·p(class); the model default when absent.
+    #[param(minimum = 0, maximum = 1, nullable = false)]
+    score: Option<f32>,
+    /// Rotated BEV IoU above which NMS suppresses a box of the same class.
+    #[param(minimum = 0, maximum = 1, nullable = false)]
+    nms: Option<f32>,
+}
+
+/// The [`IDENTITY_HEADERS`] of both frame routes, echoed back, for the OpenAPI document.
+#[derive(utoipa::IntoParams)]
+#[into_params(parameter_in = Header)]
+#[allow(dead_code)]
+struct IdentityHeaders {
+    /// Frame identifier, echoed back.
+    #[param(rename = "x-frame-id", nullable = false)]
+    frame_id: Option<String>,
+    /// Sensor identifier, echoed back.
+    #[param(rename = "x-sensor-id", nullable = false)]
+    sensor_id: Option<String>,
+    /// Capture timestamp (any string), echoed back.
+    #[param(rename = "x-timestamp", nullable = false)]
+    timestamp: Option<String>,
+}
 /// The only accepted request media type.
 pub const FRAME_MEDIA_TYPE: &str = "application/octet-stream";
 /// The media type of `/v1/render` answers.
@@ -278,17 +308,9 @@ fn finish(mut resp: Response, echo: HeaderMap, out: &FrameOutput) -> Response {
     post,
     path = "/v1/detect",
     params(
-        ("score" = Option<f32>, Query, minimum = 0, maximum = 1,
-            description = "Minimum score σ(conf)·p(class); the model default when absent."),
-        ("nms" = Option<f32>, Query, minimum = 0, maximum = 1,
-            description = "Rotated BEV IoU above which NMS suppresses a box of the same class."),
+        DecodeParams,
         ("format" = inline(Option<Format>), Query, description = "`json` (default) or `kitti`."),
-        ("x-frame-id" = Option<String>, Header, nullable = false,
-            description = "Frame identifier, echoed back."),
-        ("x-sensor-id" = Option<String>, Header, nullable = false,
-            description = "Sensor identifier, echoed back."),
-        ("x-timestamp" = Option<String>, Header, nullable = false,
-            description = "Capture timestamp (any string), echoed back."),
+        IdentityHeaders,
     ),
     request_body(
         description = "Little-endian float32 records x, y, z, reflectance (16 bytes a point). \
@@ -371,18 +393,7 @@ pub(super) async fn detect(
 #[utoipa::path(
     post,
     path = "/v1/render",
-    params(
-        ("score" = Option<f32>, Query, minimum = 0, maximum = 1,
-            description = "Minimum score σ(conf)·p(class); the model default when absent."),
-        ("nms" = Option<f32>, Query, minimum = 0, maximum = 1,
-            description = "Rotated BEV IoU above which NMS suppresses a box of the same class."),
-        ("x-frame-id" = Option<String>, Header, nullable = false,
-            description = "Frame identifier, echoed back."),
-        ("x-sensor-id" = Option<String>, Header, nullable = false,
-            description = "Sensor identifier, echoed back."),
-        ("x-timestamp" = Option<String>, Header, nullable = false,
-            description = "Capture timestamp (any string), echoed back."),
-    ),
+    params(DecodeParams, IdentityHeaders),
     request_body(
         description = "Little-endian float32 records x, y, z, reflectance (16 bytes a point).",
         content(("application/octet-stream")),
