@@ -6,9 +6,10 @@ use crate::pipeline::{ErrorKind, PipelineError};
 use axum::http::{HeaderMap, HeaderValue, header};
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
+use std::collections::BTreeMap;
 use utoipa::openapi::schema::{ObjectBuilder, Schema, Type};
 use utoipa::openapi::{Content, Header, Ref, RefOr, ResponseBuilder};
-use utoipa::{PartialSchema, ToResponse, ToSchema};
+use utoipa::{IntoResponses, PartialSchema, ToResponse, ToSchema};
 
 /// The `WWW-Authenticate` challenge of a 401.
 const WWW_AUTHENTICATE: &str = "Bearer realm=\"cyolo\"";
@@ -66,6 +67,23 @@ impl<'r> ToResponse<'r> for ErrorResponse {
             .content("application/json", error_content())
             .build();
         ("Error", response.into())
+    }
+}
+
+/// The refusals both frame routes (`POST /v1/detect`, `POST /v1/render`) document: 400,
+/// 413, 415, 500 and 504 as [`ErrorResponse`], 503 as [`BusyResponse`].
+pub(super) struct FrameRefusals;
+
+impl IntoResponses for FrameRefusals {
+    fn responses() -> BTreeMap<String, RefOr<utoipa::openapi::Response>> {
+        let by_name = |name: &str| RefOr::Ref(Ref::from_response_name(name));
+        ["400", "413", "415", "500", "503", "504"]
+            .into_iter()
+            .map(|status| {
+                let name = if status == "503" { "Busy" } else { "Error" };
+                (status.to_string(), by_name(name))
+            })
+            .collect()
     }
 }
 

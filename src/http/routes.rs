@@ -1,7 +1,7 @@
 //! The route handlers.
 
 use super::AppState;
-use super::error::{ApiError, BusyResponse, ErrorBody, ErrorResponse};
+use super::error::{ApiError, ErrorBody, ErrorResponse, FrameRefusals};
 use crate::engine::Device;
 use crate::erpn::{self, Detection3d};
 use crate::metrics::CONTENT_TYPE as METRICS_CONTENT_TYPE;
@@ -332,12 +332,7 @@ fn finish(mut resp: Response, echo: HeaderMap, out: &FrameOutput) -> Response {
                 (DetectResponse = "application/json"),
                 (String = "text/plain"),
             )),
-        (status = 400, response = ErrorResponse),
-        (status = 413, response = ErrorResponse),
-        (status = 415, response = ErrorResponse),
-        (status = 500, response = ErrorResponse),
-        (status = 503, response = BusyResponse),
-        (status = 504, response = ErrorResponse),
+        FrameRefusals,
     ),
     security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"])),
 )]
@@ -410,12 +405,7 @@ pub(super) async fn detect(
                     description = "Arrival to detections (before drawing), ms."),
             ),
             content(("image/png"))),
-        (status = 400, response = ErrorResponse),
-        (status = 413, response = ErrorResponse),
-        (status = 415, response = ErrorResponse),
-        (status = 500, response = ErrorResponse),
-        (status = 503, response = BusyResponse),
-        (status = 504, response = ErrorResponse),
+        FrameRefusals,
     ),
     security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"])),
 )]
