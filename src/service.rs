@@ -105,6 +105,35 @@ impl Service {
         Service::assemble(backends, config, None)
     }
 
+    /// The stack over one deterministic [`FakeBackend`](crate::engine::fake::FakeBackend)
+    /// worker, frames bounded by `max_points` points and `max_message_bytes` bytes (the
+    /// HTTP body and the gRPC message alike): what the fast router tests and the fuzz
+    /// targets serve.
+    pub fn over_fake(
+        backend: crate::engine::fake::FakeBackend,
+        engine: EngineConfig,
+        max_points: usize,
+        max_message_bytes: usize,
+    ) -> Result<Service, ServiceError> {
+        let config = ServiceConfig {
+            engine,
+            pipeline: PipelineConfig {
+                max_points,
+                ..PipelineConfig::default()
+            },
+            http: HttpConfig {
+                body_limit: max_message_bytes,
+                ..HttpConfig::default()
+            },
+            grpc: GrpcConfig {
+                max_message_bytes,
+                ..GrpcConfig::default()
+            },
+            ..ServiceConfig::default()
+        };
+        Service::from_backends(vec![Box::new(backend) as WorkerBackend], config)
+    }
+
     fn assemble(
         backends: Vec<WorkerBackend>,
         config: ServiceConfig,

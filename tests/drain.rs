@@ -6,10 +6,12 @@
 mod common;
 
 use common::process::{ServeProcess, eventually};
-use common::{MODEL, client, frame};
+use common::senders::Senders;
+use common::{MODEL, client};
+use std::ops::ControlFlow;
 use std::path::Path;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 /// What the clients saw.
@@ -28,20 +30,11 @@ async fn sigterm_under_load_answers_every_accepted_frame_and_exits_0() {
     assert!(server.wait_ready(&client()).await, "cyolo serve came up");
 
     let seen = Arc::new(Seen::default());
-    let stop = Arc::new(AtomicBool::new(false));
-    let mut senders = Vec::new();
-    for i in 0..4 {
-        let (seen, stop, url) = (seen.clone(), stop.clone(), server.url("/v1/detect"));
-        senders.push(tokio::spawn(async move {
-            let c = client();
-            let body = frame(i);
-            while !stop.load(Ordering::SeqCst) {
-                let sent = c
-                    .post(&url)
-                    .header("content-type", "application/octet-stream")
-                    .body(body.clone())
-                    .send()
-                    .await;
+    let judge = {
+        let seen = seen.clone();
+        move |sent: Result<reqwest::Response, reqwest::Error>| {
+            let seen = seen.clone();
+            async move {
                 match sent {
                     Ok(r) if r.status() == 200 => {
                         // The answer counts once its body has arrived whole.
@@ -59,21 +52,20 @@ async fn sigterm_under_load_answers_every_accepted_frame_and_exits_0() {
                         }
                     }
                     // The listener is closed: the server no longer accepts.
-                    Err(e) if e.is_connect() => break,
+                    Err(e) if e.is_connect() => return ControlFlow::Break(()),
                     // Closed before the request was read (a keep-alive race): not taken.
                     Err(_) => tokio::time::sleep(Duration::from_millis(5)).await,
                 }
+                ControlFlow::Continue(())
             }
-        }));
-    }
+        }
+    };
+    let senders = Senders::start(4, server.url("/v1/detect"), judge);
     let busy = eventually(async || seen.ok.load(Ordering::SeqCst) >= 12).await;
     assert!(busy, "frames were answered before the signal");
     assert!(server.signal("TERM"), "SIGTERM sent");
     let status = server.wait_exit().await.expect("exits after SIGTERM");
-    stop.store(true, Ordering::SeqCst);
-    for s in senders {
-        s.await.unwrap();
-    }
+    senders.stop().await;
     assert!(status.success(), "exit status {status}\n{}", server.log());
     let other = seen.other.lock().unwrap().clone();
     assert!(other.is_empty(), "answers other than 200 / 503: {other:?}");

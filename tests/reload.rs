@@ -6,12 +6,14 @@
 mod common;
 
 use common::process::{ServeProcess, eventually};
-use common::{Server, Setup, client, expect_error, frame, json, metrics_text};
+use common::senders::Senders;
+use common::{Server, Setup, client, expect_error, json, metrics_text};
 use complex_yolo::model::METADATA_KEY;
 use complex_yolo::onnx;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 /// Writes the repository model to `to` with its metadata changed by `edit` (by rename,
@@ -68,32 +70,21 @@ async fn reload_swaps_the_model_without_failing_a_frame_and_refuses_bad_files() 
     let original = served_version(&s).await;
 
     // Clients keep sending frames through every reload below.
-    let stop = Arc::new(AtomicBool::new(false));
     let (ok, failed) = (Arc::new(AtomicUsize::new(0)), Arc::new(AtomicUsize::new(0)));
-    let mut senders = Vec::new();
-    for i in 0..3 {
-        let (stop, ok, failed, url) = (
-            stop.clone(),
-            ok.clone(),
-            failed.clone(),
-            s.url("/v1/detect"),
-        );
-        senders.push(tokio::spawn(async move {
-            let c = client();
-            let body = frame(i);
-            while !stop.load(Ordering::SeqCst) {
-                let r = c
-                    .post(&url)
-                    .header("content-type", "application/octet-stream")
-                    .body(body.clone())
-                    .send()
-                    .await
-                    .unwrap();
-                let counter = if r.status() == 200 { &ok } else { &failed };
+    let judge = {
+        let (ok, failed) = (ok.clone(), failed.clone());
+        move |sent: Result<reqwest::Response, reqwest::Error>| {
+            let counter = match sent.expect("request sent").status() {
+                reqwest::StatusCode::OK => ok.clone(),
+                _ => failed.clone(),
+            };
+            async move {
                 counter.fetch_add(1, Ordering::SeqCst);
+                ControlFlow::Continue(())
             }
-        }));
-    }
+        }
+    };
+    let senders = Senders::start(3, s.url("/v1/detect"), judge);
 
     // A valid new model goes into service.
     write_variant(&path, |m| m["version"] = "reload-test-2".into());
@@ -128,10 +119,7 @@ async fn reload_swaps_the_model_without_failing_a_frame_and_refuses_bad_files() 
 
     // Frames kept flowing during all of it, every one answered.
     tokio::time::sleep(Duration::from_millis(300)).await;
-    stop.store(true, Ordering::SeqCst);
-    for t in senders {
-        t.await.unwrap();
-    }
+    senders.stop().await;
     assert_eq!(
         failed.load(Ordering::SeqCst),
         0,

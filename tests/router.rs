@@ -4,28 +4,15 @@
 
 use axum::body::Body;
 use axum::http::{Request, StatusCode, header};
+use complex_yolo::engine::EngineConfig;
 use complex_yolo::engine::fake::{self, FakeBackend, Fault};
-use complex_yolo::engine::{EngineConfig, WorkerBackend};
-use complex_yolo::http::HttpConfig;
-use complex_yolo::pipeline::{ErrorKind, IntoEnumIterator, PipelineConfig};
-use complex_yolo::service::{Service, ServiceConfig};
+use complex_yolo::pipeline::{ErrorKind, IntoEnumIterator};
+use complex_yolo::service::Service;
 use std::time::Duration;
 use tower::ServiceExt;
 
 fn service(backend: FakeBackend, engine: EngineConfig) -> Service {
-    let config = ServiceConfig {
-        engine,
-        pipeline: PipelineConfig {
-            max_points: 1000,
-            ..PipelineConfig::default()
-        },
-        http: HttpConfig {
-            body_limit: 64 << 10,
-            ..HttpConfig::default()
-        },
-        ..ServiceConfig::default()
-    };
-    let s = Service::from_backends(vec![Box::new(backend) as WorkerBackend], config).unwrap();
+    let s = Service::over_fake(backend, engine, 1000, 64 << 10).unwrap();
     assert!(s.wait_ready(Duration::from_secs(10)));
     s
 }

@@ -22,35 +22,15 @@ pub struct Served {
 pub fn served() -> &'static Served {
     static SERVED: OnceLock<Served> = OnceLock::new();
     SERVED.get_or_init(|| {
-        use complex_yolo::engine::{EngineConfig, WorkerBackend};
-        use complex_yolo::grpc::GrpcConfig;
-        use complex_yolo::http::HttpConfig;
-        use complex_yolo::pipeline::PipelineConfig;
-        use complex_yolo::service::ServiceConfig;
         let runtime = tokio::runtime::Builder::new_current_thread()
             .enable_all()
             .build()
             .expect("tokio runtime");
-        let config = ServiceConfig {
-            engine: EngineConfig::default(),
-            pipeline: PipelineConfig {
-                max_points: MAX_POINTS,
-                ..PipelineConfig::default()
-            },
-            http: HttpConfig {
-                body_limit: MAX_MESSAGE_BYTES,
-                ..HttpConfig::default()
-            },
-            grpc: GrpcConfig {
-                max_message_bytes: MAX_MESSAGE_BYTES,
-                ..GrpcConfig::default()
-            },
-            ..ServiceConfig::default()
-        };
         let service = {
             let _guard = runtime.enter();
             let backend = FakeBackend::new(fake::meta(64, 128, &[8, 16]));
-            Service::from_backends(vec![Box::new(backend) as WorkerBackend], config)
+            let engine = complex_yolo::engine::EngineConfig::default();
+            Service::over_fake(backend, engine, MAX_POINTS, MAX_MESSAGE_BYTES)
                 .expect("service over the fake backend")
         };
         assert!(service.wait_ready(std::time::Duration::from_secs(30)));

@@ -6,6 +6,7 @@
 pub mod cdp;
 pub mod live;
 pub mod process;
+pub mod senders;
 
 use complex_yolo::auth::KeySet;
 use complex_yolo::engine::{Device, Engine, EngineConfig};
