@@ -3,6 +3,7 @@
 //! small [`GraphBuilder`] to write our own graphs, and [`ModelInfo`] to summarise any `.onnx` file (IR version, opsets, producer,
 //! inputs and outputs with shapes, `metadata_props`, parameter and node counts).
 
+pub mod functions;
 pub mod proto;
 
 use prost::Message;

@@ -304,10 +304,36 @@ fn outlet_info(outlets: &[ort::value::Outlet]) -> Vec<TensorInfo> {
         .collect()
 }
 
+/// What ONNX Runtime gets for a model file's `bytes`: `Some` rewritten bytes with every
+/// `ai.onnx` `Mish` node pointed at the fast, equal function of [`crate::onnx::functions`]
+/// (ONNX Runtime has no `Mish` kernel and runs the definition's scalar `Softplus`: 60 % of
+/// the shipped network's time), with how many nodes that was; `None` to load the file as
+/// it is (no `Mish`, bytes that do not decode, for ONNX Runtime to refuse with its own
+/// reason, or tensors kept in external files, which resolve next to the file).
+pub fn prepare_model(bytes: &[u8]) -> (Option<Vec<u8>>, usize) {
+    use prost::Message;
+    const EXTERNAL: i32 = 1;
+    let Ok(mut model) = crate::onnx::proto::ModelProto::decode(bytes) else {
+        return (None, 0);
+    };
+    let external = model
+        .graph
+        .as_ref()
+        .is_some_and(|g| g.initializer.iter().any(|t| t.data_location == EXTERNAL));
+    if external {
+        return (None, 0);
+    }
+    match crate::onnx::functions::retarget_mish(&mut model) {
+        0 => (None, 0),
+        n => (Some(model.encode_to_vec()), n),
+    }
+}
+
 impl OnnxModel {
     /// Loads `path` into a session on the configured device (loading the runtime first
-    /// if [`init_runtime`] has not run), reads and validates its `complex_yolo` metadata
-    /// and checks it against the session's inputs and outputs.
+    /// if [`init_runtime`] has not run; `Mish` runs as the fast function, see
+    /// [`prepare_model`]), reads and validates its `complex_yolo` metadata and checks it
+    /// against the session's inputs and outputs.
     pub fn load(path: &Path, config: &EngineConfig) -> Result<OnnxModel, EngineError> {
         let env = environment()?;
         let model_err = |message: String| EngineError::Model {
@@ -317,6 +343,8 @@ impl OnnxModel {
         if !path.is_file() {
             return Err(model_err("no such file".into()));
         }
+        let bytes = std::fs::read(path).map_err(|e| model_err(e.to_string()))?;
+        let (prepared, fast_mish) = prepare_model(&bytes);
         let session_on = |device: Device| -> Result<(Session, Device), EngineError> {
             let mut builder = Session::builder(env).map_err(|e| model_err(e.to_string()))?;
             if config.intra_threads > 0 {
@@ -330,9 +358,11 @@ impl OnnxModel {
                     .map_err(|e| model_err(e.to_string()))?;
             }
             let (mut builder, used) = register_device(builder, device)?;
-            let session = builder
-                .commit_from_file(path)
-                .map_err(|e| model_err(e.to_string()))?;
+            let session = match &prepared {
+                Some(bytes) => builder.commit_from_memory(bytes),
+                None => builder.commit_from_file(path),
+            }
+            .map_err(|e| model_err(e.to_string()))?;
             Ok((session, used))
         };
         let (session, device) = match session_on(config.device) {
@@ -366,7 +396,7 @@ impl OnnxModel {
             .map_err(meta_err)?;
         tracing::info!(
             model = %path.display(), name = %meta.name, version = %meta.version,
-            device = %device, requested = %config.device, "model loaded"
+            device = %device, requested = %config.device, fast_mish, "model loaded"
         );
         Ok(OnnxModel {
             session: Mutex::new(session),

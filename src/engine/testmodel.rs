@@ -38,6 +38,15 @@ pub(crate) fn meta(rows: usize, cols: usize, strides: &[usize]) -> ModelMeta {
 /// The ONNX bytes of a model computing each head as a `stride × stride`, stride-`stride`
 /// convolution of the input. `metadata` is stored under `complex_yolo` when given.
 pub(crate) fn model_bytes(meta: &ModelMeta, metadata: Option<&str>) -> Vec<u8> {
+    heads_model(meta, metadata, false)
+}
+
+/// As [`model_bytes`], with an ONNX `Mish` applied to each head's convolution.
+pub(crate) fn mish_model_bytes(meta: &ModelMeta, metadata: Option<&str>) -> Vec<u8> {
+    heads_model(meta, metadata, true)
+}
+
+fn heads_model(meta: &ModelMeta, metadata: Option<&str>, mish: bool) -> Vec<u8> {
     let (rows, cols) = (meta.bev.rows as i64, meta.bev.cols as i64);
     let batch = || Dim::Param("batch".into());
     let mut g = GraphBuilder::new("test");
@@ -55,15 +64,22 @@ pub(crate) fn model_bytes(meta: &ModelMeta, metadata: Option<&str>) -> Vec<u8> {
         let b: Vec<f32> = (0..c_out).map(|i| (i % 5) as f32 * 0.1 - 0.2).collect();
         let w = g.initializer_f32(&format!("w{hi}"), &[c_out, 3, s, s], &w);
         let b = g.initializer_f32(&format!("b{hi}"), &[c_out], &b);
+        let conv = g.fresh("conv");
         g.node(
             "Conv",
             &["bev", &w, &b],
-            &[&head.output],
+            &[&conv],
             vec![
                 attr_ints("kernel_shape", &[s, s]),
                 attr_ints("strides", &[s, s]),
             ],
         );
+        let y = if mish {
+            g.op("Mish", &[&conv], vec![])
+        } else {
+            conv
+        };
+        g.rename(&y, &head.output);
         let grid = [Dim::Fixed(rows / s), Dim::Fixed(cols / s)];
         g.output(
             &head.output,

@@ -1,5 +1,5 @@
 //! Engine tests against tiny generated ONNX models.
-use super::testmodel::{meta, model_bytes};
+use super::testmodel::{meta, mish_model_bytes, model_bytes};
 use super::*;
 use crate::bev::{BevEncoder, BevTensor};
 use crate::pointcloud::Point;
@@ -88,6 +88,44 @@ fn loads_and_runs_a_model_with_metadata() {
     let cut = frame.view().slice_move(ndarray::s![.., .., ..10, ..]);
     let err = model.run(cut).unwrap_err();
     assert!(matches!(err, EngineError::Input(_)), "{err}");
+}
+
+/// A model's ONNX `Mish` runs as the fast function ([`prepare_model`]) and gives the
+/// definition's values: the same heads with and without it differ by exactly `mish`
+/// elementwise, in ONNX Runtime.
+#[test]
+fn runs_the_fast_mish_function_as_defined() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = meta(32, 64, &[8, 16]);
+    let plain = write_model(&dir, "plain.onnx", &model_bytes(&m, Some(&m.to_json())));
+    let mish = write_model(&dir, "mish.onnx", &mish_model_bytes(&m, Some(&m.to_json())));
+    let info = crate::onnx::read_model_info(&mish).unwrap();
+    assert_eq!(info.ops["Mish"], 2);
+    let (prepared, n) = prepare_model(&std::fs::read(&mish).unwrap());
+    assert_eq!(n, 2, "both Mish nodes run as the fast function");
+    let prepared = crate::onnx::ModelInfo::from_bytes(&prepared.unwrap()).unwrap();
+    assert_eq!(prepared.ops["ai.complex_yolo::Mish"], 2);
+    assert_eq!(prepare_model(&std::fs::read(&plain).unwrap()), (None, 0));
+    assert_eq!(prepare_model(b"not a model"), (None, 0));
+    let (plain, mish) = (
+        OnnxModel::load(&plain, &cpu()).unwrap(),
+        OnnxModel::load(&mish, &cpu()).unwrap(),
+    );
+    let x = frame(&m, 3);
+    let (a, b) = (plain.run(x.view()).unwrap(), mish.run(x.view()).unwrap());
+    let mut range = (f32::MAX, f32::MIN);
+    for (a, b) in a.iter().zip(&b) {
+        assert_eq!(a.shape(), b.shape());
+        for (&x, &y) in a.iter().zip(b.iter()) {
+            let want = crate::onnx::functions::mish_reference(x);
+            assert!(
+                (y - want).abs() <= 1e-5 * want.abs().max(1e-2),
+                "mish({x}) = {y}, want {want}"
+            );
+            range = (range.0.min(x), range.1.max(x));
+        }
+    }
+    assert!(range.0 < -0.3 && range.1 > 0.3, "inputs span {range:?}");
 }
 
 #[test]
