@@ -7,7 +7,7 @@ services:
     image: complex-yolo:latest
     ports: ["8080:8080", "50051:50051"]
     environment:
-      CYOLO_INTRA_THREADS: "2"
+      # CYOLO_WORKERS unset: one single-threaded inference worker per core of the box.
       CYOLO_QUEUE_SIZE: "32"
     stop_grace_period: 30s
     restart: unless-stopped

@@ -4,7 +4,7 @@
 //! all run this, so the tests run what `serve` runs.
 
 use crate::auth::KeySet;
-use crate::engine::{BatchObserver, Engine, EngineConfig, EngineError, OnnxModel, WorkerBackend};
+use crate::engine::{BatchObserver, Engine, EngineConfig, EngineError, WorkerBackend};
 use crate::grpc::{self, GrpcConfig, GrpcError};
 use crate::http::{self, AppState, HttpConfig};
 use crate::metrics::{Metrics, MetricsError};
@@ -85,14 +85,14 @@ pub struct Service {
 }
 
 impl Service {
-    /// Loads `config.engine.workers` ONNX Runtime sessions of `model` (the runtime must
+    /// Loads the workers' ONNX Runtime sessions of `model` (the runtime must
     /// be initialised, [`crate::engine::init_runtime`]) and assembles the stack. The
     /// engine warms up in the background ([`Engine::is_ready`]).
     pub fn start(model: &Path, config: ServiceConfig) -> Result<Service, ServiceError> {
-        let n = config.engine.workers.max(1);
-        let backends = (0..n)
-            .map(|_| OnnxModel::load(model, &config.engine).map(|m| Box::new(m) as WorkerBackend))
-            .collect::<Result<Vec<_>, _>>()?;
+        let backends = crate::engine::load_sessions(model, &config.engine)?
+            .into_iter()
+            .map(|m| Box::new(m) as WorkerBackend)
+            .collect();
         Service::assemble(backends, config, Some(model.to_path_buf()))
     }
 

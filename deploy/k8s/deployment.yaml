@@ -21,7 +21,9 @@ spec:
             - {name: http, containerPort: 8080}
             - {name: grpc, containerPort: 50051}
           env:
-            - {name: CYOLO_INTRA_THREADS, value: "2"}
+            # One single-threaded inference worker per CPU of the limit below.
+            - {name: CYOLO_WORKERS, value: "2"}
+            - {name: CYOLO_INTRA_THREADS, value: "1"}
             - {name: CYOLO_QUEUE_SIZE, value: "32"}
           resources:
             requests: {cpu: "2", memory: 1Gi}

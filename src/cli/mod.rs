@@ -100,11 +100,13 @@ pub struct EngineArgs {
     /// Execution device: cpu, cuda (needs the `cuda` build) or auto (CUDA when available).
     #[arg(long, env = "CYOLO_DEVICE", default_value = "auto")]
     pub device: Device,
-    /// ONNX Runtime threads inside one operator, per worker (0: ONNX Runtime's default).
-    #[arg(long, env = "CYOLO_INTRA_THREADS", default_value_t = 0)]
+    /// ONNX Runtime threads inside one operator, per worker (0: ONNX Runtime's default,
+    /// one per core).
+    #[arg(long, env = "CYOLO_INTRA_THREADS", default_value_t = 1)]
     pub intra_threads: usize,
-    /// Inference worker threads, each with its own session.
-    #[arg(long, env = "CYOLO_WORKERS", default_value_t = 1)]
+    /// Inference worker threads, each with its own session (0: on CPU one per core over
+    /// --intra-threads, on CUDA one).
+    #[arg(long, env = "CYOLO_WORKERS", default_value_t = 0)]
     pub workers: usize,
     /// Frames that may wait for inference; beyond this requests get 503 at once.
     #[arg(long, env = "CYOLO_QUEUE_SIZE", default_value_t = 16)]

@@ -131,9 +131,10 @@ impl std::str::FromStr for Device {
 pub struct EngineConfig {
     /// Requested device; [`OnnxModel::device`] tells which one is used.
     pub device: Device,
-    /// Threads ONNX Runtime uses inside one operator, per session (0: its default).
+    /// Threads ONNX Runtime uses inside one operator, per session (0: its default, one
+    /// per core).
     pub intra_threads: usize,
-    /// Worker threads, each owning one session.
+    /// Worker threads, each owning one session; 0 picks [`EngineConfig::worker_count`].
     pub workers: usize,
     /// Jobs that may wait in the queue before submissions are refused.
     pub queue_size: usize,
@@ -150,14 +151,53 @@ impl Default for EngineConfig {
     fn default() -> Self {
         EngineConfig {
             device: Device::Auto,
-            intra_threads: 0,
-            workers: 1,
+            intra_threads: 1,
+            workers: 0,
             queue_size: 16,
             max_batch: 1,
             batch_wait: Duration::from_millis(2),
             intra_spinning: true,
         }
     }
+}
+
+impl EngineConfig {
+    /// The workers to start for sessions on `device`: [`EngineConfig::workers`], or when
+    /// that is 0, on CPU as many as the cores divided by the threads each session uses
+    /// (at least 1), on CUDA one.
+    ///
+    /// One single-threaded session per core is the CPU default because this network's
+    /// operators are too small to share out: on the 2-core machine one session with two
+    /// intra-op threads ran a frame no faster than one with a single thread, so two
+    /// single-threaded workers nearly double the frames a second (see the README's load
+    /// test figures).
+    pub fn worker_count(&self, device: Device) -> usize {
+        if self.workers > 0 {
+            return self.workers;
+        }
+        if device == Device::Cuda {
+            return 1;
+        }
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let per_session = if self.intra_threads == 0 {
+            cores
+        } else {
+            self.intra_threads
+        };
+        (cores / per_session).max(1)
+    }
+}
+
+/// Loads the sessions of `config`'s workers for the model at `path`: the first decides the
+/// device, which decides how many ([`EngineConfig::worker_count`]).
+pub fn load_sessions(path: &Path, config: &EngineConfig) -> Result<Vec<OnnxModel>, EngineError> {
+    let first = OnnxModel::load(path, config)?;
+    let n = config.worker_count(first.device());
+    let mut sessions = vec![first];
+    for _ in 1..n {
+        sessions.push(OnnxModel::load(path, config)?);
+    }
+    Ok(sessions)
 }
 
 /// One head's raw output for the whole batch: `[batch, channels, h, w]`.

@@ -89,17 +89,15 @@ impl std::fmt::Debug for Engine {
 }
 
 impl Engine {
-    /// Loads `config.workers` sessions of the model at `path` and starts the workers.
+    /// Loads the workers' sessions of the model at `path` ([`super::load_sessions`]) and
+    /// starts the workers.
     /// Returns once the sessions exist; warm-up runs in the background (see [`Engine::is_ready`]).
     pub fn start(
         path: &Path,
         config: EngineConfig,
         observer: Option<BatchObserver>,
     ) -> Result<Engine, EngineError> {
-        let n = config.workers.max(1);
-        let models = (0..n)
-            .map(|_| OnnxModel::load(path, &config))
-            .collect::<Result<Vec<_>, _>>()?;
+        let models = super::load_sessions(path, &config)?;
         Engine::from_models(models, config, observer)
     }
 

@@ -305,3 +305,44 @@ fn engine_micro_batches() {
     }
     assert_eq!(batches.lock().unwrap().iter().sum::<usize>(), 4);
 }
+
+#[test]
+fn worker_count_is_one_single_threaded_session_per_core_on_cpu_by_default() {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let auto = EngineConfig::default();
+    assert_eq!((auto.workers, auto.intra_threads), (0, 1));
+    assert_eq!(auto.worker_count(Device::Cpu), cores);
+    assert_eq!(auto.worker_count(Device::Auto), cores);
+    assert_eq!(auto.worker_count(Device::Cuda), 1);
+    let all_threads = EngineConfig {
+        intra_threads: 0,
+        ..EngineConfig::default()
+    };
+    assert_eq!(all_threads.worker_count(Device::Cpu), 1);
+    let wide = EngineConfig {
+        intra_threads: cores + 1,
+        ..EngineConfig::default()
+    };
+    assert_eq!(wide.worker_count(Device::Cpu), 1, "at least one");
+    let fixed = EngineConfig {
+        workers: 3,
+        ..EngineConfig::default()
+    };
+    assert_eq!(fixed.worker_count(Device::Cpu), 3);
+    assert_eq!(fixed.worker_count(Device::Cuda), 3);
+}
+
+#[test]
+fn engine_start_loads_one_session_per_worker() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = meta(32, 64, &[8, 16]);
+    let path = write_model(&dir, "m.onnx", &model_bytes(&m, Some(&m.to_json())));
+    let config = EngineConfig {
+        device: Device::Cpu,
+        ..EngineConfig::default()
+    };
+    let sessions = load_sessions(&path, &config).unwrap();
+    assert_eq!(sessions.len(), config.worker_count(Device::Cpu));
+    let engine = Engine::start(&path, config.clone(), None).unwrap();
+    assert_eq!(engine.config().workers, config.worker_count(Device::Cpu));
+}
