@@ -6,11 +6,16 @@ latency percentiles. Flat RSS and descriptors over the run mean no leak.
 Usage: scripts/soak.py [--minutes 10] [--sensors 2] [--rate 10] [--interval-s 30]
                        [--bin target/release/cyolo] [--model models/complex-yolo-v1.onnx]
                        [--frames ../shared/data/kitti/training/velodyne] [--out soak.md]
+                       [--serve-arg=--max-batch=4 ...]
 
 Each simulated sensor is a thread with its own keep-alive HTTP/1.1 connection that sends
 `POST /v1/detect` of the real KITTI frames (round robin) every 1/rate s on a fixed
-schedule; latency counts from the intended send time, so a stall shows. Standard library
-only; Linux (/proc) only. Exit status 1 if any frame failed or the server died.
+schedule; latency counts from the intended send time, so a stall shows. At the end it
+reads the server's own /metrics and prints the inference batches it formed (count, mean
+size, size distribution) and the queue wait of its frames (mean and the p50 / p99 that the
+`stage="queue"` histogram buckets bound), which compare queue implementations under the
+same load. Standard library only; Linux (/proc) only. Exit status 1 if any frame failed
+or the server died.
 """
 
 import argparse
@@ -113,6 +118,58 @@ def sensor(port, frames, offset, period, stop, rec):
             due = time.monotonic()
 
 
+def histograms(text, name, match=""):
+    """The cumulative buckets (le, count), sum and count of histogram `name` in a
+    Prometheus text exposition, from the series whose labels contain `match`."""
+    buckets, total, count = [], 0.0, 0
+    for line in text.splitlines():
+        if line.startswith("#") or match not in line:
+            continue
+        key, _, value = line.rpartition(" ")
+        if key.startswith(name + "_bucket"):
+            le = key.split('le="')[1].split('"')[0]
+            buckets.append((float("inf") if le == "+Inf" else float(le), float(value)))
+        elif key.startswith(name + "_sum"):
+            total = float(value)
+        elif key.startswith(name + "_count"):
+            count = int(float(value))
+    return sorted(buckets), total, count
+
+
+def bucket_quantile(buckets, count, q):
+    """The upper bound of the bucket holding quantile `q`."""
+    for le, c in buckets:
+        if c >= q * count:
+            return le
+    return float("nan")
+
+
+def server_report(port):
+    """The server's batch sizes and queue waits, from its /metrics."""
+    c = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+    c.request("GET", "/metrics")
+    text = c.getresponse().read().decode()
+    b, b_sum, b_count = histograms(text, "cyolo_batch_size")
+    q, q_sum, q_count = histograms(text, "cyolo_stage_duration_seconds", 'stage="queue"')
+    lines = ["", "server /metrics:"]
+    if b_count:
+        shares, below = [], 0.0
+        for le, c in b:
+            if c > below:
+                shares.append(f"≤{le:g}: {100 * (c - below) / b_count:.0f} %")
+            below = c
+        lines.append(
+            f"- inference batches: {b_count}, mean size {b_sum / b_count:.2f} frames ({', '.join(shares)})"
+        )
+    if q_count:
+        lines.append(
+            f"- queue wait over {q_count} frames: mean {1000 * q_sum / q_count:.2f} ms, "
+            f"p50 ≤ {1000 * bucket_quantile(q, q_count, 0.5):g} ms, "
+            f"p99 ≤ {1000 * bucket_quantile(q, q_count, 0.99):g} ms (histogram bucket bounds)"
+        )
+    return "\n".join(lines)
+
+
 def wait_ready(port, proc, limit_s=120):
     deadline = time.monotonic() + limit_s
     while time.monotonic() < deadline:
@@ -139,6 +196,12 @@ def main():
     ap.add_argument("--model", default="models/complex-yolo-v1.onnx")
     ap.add_argument("--frames", default="../shared/data/kitti/training/velodyne")
     ap.add_argument("--out", default=None, help="also write the Markdown report here")
+    ap.add_argument(
+        "--serve-arg",
+        action="append",
+        default=[],
+        help="one more `cyolo serve` argument (repeatable, e.g. --serve-arg=--max-batch=4)",
+    )
     args = ap.parse_args()
 
     frames = [p.read_bytes() for p in sorted(Path(args.frames).glob("*.bin"))]
@@ -146,7 +209,7 @@ def main():
         sys.exit(f"no .bin frames in {args.frames}")
     port = free_port()
     proc = subprocess.Popen(
-        [args.bin, "serve", "--model", args.model, "--http-addr", f"127.0.0.1:{port}"],
+        [args.bin, "serve", "--model", args.model, "--http-addr", f"127.0.0.1:{port}", *args.serve_arg],
         env={k: v for k, v in os.environ.items() if k != "CYOLO_GRPC_ADDR"},
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -164,7 +227,8 @@ def main():
             w.start()
         header = (
             f"soak: {args.sensors} sensors × {args.rate:g} Hz for {args.minutes:g} min, "
-            f"`{args.bin} serve --model {args.model}`, {len(frames)} real KITTI frames\n\n"
+            f"`{args.bin} serve --model {args.model}{''.join(' ' + a for a in args.serve_arg)}`, "
+            f"{len(frames)} real KITTI frames\n\n"
             "| t (s) | RSS (MiB) | fds | threads | answered | failed | p50 (ms) | p99 (ms) | max (ms) |\n"
             "|---|---|---|---|---|---|---|---|---|"
         )
@@ -193,6 +257,8 @@ def main():
         summary = f"\nfailed frames: {total_failed}" + (f" (e.g. {examples[:3]})" if examples else "")
         if died:
             summary += f"; the server exited with {proc.returncode} during the run"
+        else:
+            summary += server_report(port)
         print(summary)
         if args.out:
             Path(args.out).write_text(header + "\n" + "\n".join(rows) + "\n" + summary + "\n")
