@@ -166,11 +166,12 @@ impl EngineConfig {
     /// that is 0, on CPU as many as the cores divided by the threads each session uses
     /// (at least 1), on CUDA one.
     ///
-    /// One single-threaded session per core is the CPU default because this network's
-    /// operators are too small to share out: on the 2-core machine one session with two
-    /// intra-op threads ran a frame no faster than one with a single thread, so two
-    /// single-threaded workers nearly double the frames a second (see the README's load
-    /// test figures).
+    /// One single-threaded session per core is the CPU default because it serves the most
+    /// frames a second: on the 2-core machine, two single-threaded workers served 1.15–1.2×
+    /// the frames of one worker with two intra-op threads (4 HTTP clients) and held 4–5
+    /// sensors at 10 Hz within p99 100 ms against 3. One worker with all the threads has
+    /// the lowest latency for a single client (about 12 ms a frame against 21 ms there):
+    /// set `workers: 1, intra_threads: 0` for that (see the README's figures).
     pub fn worker_count(&self, device: Device) -> usize {
         if self.workers > 0 {
             return self.workers;
