@@ -7,13 +7,15 @@
 #   CYOLO_TRAIN_BIN  a `cyolo` built with --features train (default target/release/cyolo)
 #   CYOLO_BIN        any `cyolo` for eval/render (default: the same)
 #   SYNTH_DIR        the run's synthetic data (default data/synth)
+#   CKPT             ship this checkpoint directory instead of RUN's EPOCH (e.g. a
+#                    `cyolo average` of several epochs); RUN still gives the state to resume
 set -euo pipefail
 run="${1:?usage: scripts/ship-model.sh RUN_DIR [EPOCH]}"
 train_bin="${CYOLO_TRAIN_BIN:-target/release/cyolo}"
 bin="${CYOLO_BIN:-$train_bin}"
 synth="${SYNTH_DIR:-data/synth}"
 epoch="${2:-$(python3 -c "import json,sys; s=json.load(open(sys.argv[1])); print(s['best_epoch'] or s['epochs_done'])" "$run/state.json")}"
-ckpt="$run/checkpoints/$(printf 'epoch-%03d' "$epoch")"
+ckpt="${CKPT:-$run/checkpoints/$(printf 'epoch-%03d' "$epoch")}"
 [ -d "$ckpt" ] || { echo "no checkpoint $ckpt" >&2; exit 1; }
 
 echo "== export $ckpt"
@@ -58,4 +60,4 @@ first_val="$(head -n1 "$synth/ImageSets/val.txt")"
   --labels ../shared/data/kitti/training/label_2/000003.txt \
   --calib ../shared/data/kitti/training/calib/000003.txt \
   --image ../shared/data/kitti/training/image_2/000003.png --out docs/img/kitti-000003.png
-echo "shipped epoch $epoch of $run"
+echo "shipped $ckpt (run state: $run)"

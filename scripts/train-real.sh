@@ -11,6 +11,7 @@
 #   PASTE            1 (default) pastes database objects, 0 does not
 #   LR               peak learning rate (default 3e-4)
 #   REAL_WEIGHT      sampling weight of the real frames against the simulator's 1 (default 1)
+#   SEED             seed of the run's sampling, pasting and augmentation (default 7)
 #   EXTRA            more `cyolo train` flags for a new run (e.g. "--epoch-frames 400")
 set -euo pipefail
 run="${1:-runs/real-mix}"
@@ -34,5 +35,5 @@ exec "$bin" train --run-dir "$run" --epochs "$epochs" \
   --source "$real,split=configs/splits/kitti-real-train.txt,val=configs/splits/kitti-real-val.txt,weight=${REAL_WEIGHT:-1},fov=camera" \
   --init-from "$init" "${paste[@]}" \
   --epoch-frames 400 --batch-size 4 --lr "${LR:-3e-4}" --warmup-epochs 0.5 \
-  --rows 256 --cols 512 --width 1.0 --seed 7 --workers 2 --val-max-frames 100 \
+  --rows 256 --cols 512 --width 1.0 --seed "${SEED:-7}" --workers 2 --val-max-frames 100 \
   ${EXTRA:-}

@@ -1,6 +1,7 @@
 //! The trainer end to end on a tiny synthetic KITTI-format dataset and a tiny network:
 //! loss falls on a fixed batch, a run writes checkpoints, logs and an ONNX model the
-//! server's reader accepts, and a run resumes from its last checkpoint.
+//! server's reader accepts, a run resumes from its last checkpoint, and its epochs
+//! average into a checkpoint that exports.
 #![cfg(feature = "train")]
 
 use std::path::Path;
@@ -9,7 +10,9 @@ use std::sync::Arc;
 use burn::tensor::Device;
 use complex_yolo::onnx::ModelInfo;
 use complex_yolo::synth::{self, SynthConfig};
+use complex_yolo::train::average::average_checkpoints;
 use complex_yolo::train::data::{BatchBuilder, FrameSource, Sample};
+use complex_yolo::train::export::{ProvenanceOverrides, export_checkpoint, save_checkpoint};
 use complex_yolo::train::loss::LossConfig;
 use complex_yolo::train::net::NetConfig;
 use complex_yolo::train::trainer::{
@@ -169,6 +172,21 @@ fn trains_checkpoints_exports_and_resumes() {
     assert!(run_dir.join("model.onnx").is_file());
     let src = Arc::new(FrameSource::open(&data, Some("val"), meta).unwrap());
     assert_eq!(src.len(), 2);
+
+    // The run's epochs average into a checkpoint that exports like any other.
+    let epochs: Vec<_> = (1..=3)
+        .map(|e| trainer::checkpoint_dir(&run_dir, e))
+        .collect();
+    let avg = average_checkpoints(&epochs, &Device::flex()).unwrap();
+    let soup = tmp.path().join("soup");
+    save_checkpoint(&avg.model, &avg.config, avg.provenance.as_ref(), &soup).unwrap();
+    let soup_onnx = tmp.path().join("soup.onnx");
+    let soup_meta = export_checkpoint(&soup, &soup_onnx, &ProvenanceOverrides::default()).unwrap();
+    let soup_info = ModelInfo::read(&soup_onnx).unwrap();
+    soup_meta
+        .check_io(&soup_info.input_shapes(), &soup_info.output_shapes())
+        .unwrap();
+    assert_eq!(soup_info.parameters, info.parameters);
 }
 
 /// Training throughput at the shipped grid (run with `--ignored --nocapture`; set

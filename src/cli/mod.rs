@@ -1,9 +1,11 @@
 //! The `cyolo` command line: `serve`, `detect`, `bev`, `bench`, `loadtest`, `info`, `synth`,
 //! `decode`, `replay`, `ground`, `eval`, `track-eval`, `render`, `hash-key`, and with the
-//! `train` feature `export` and `train`.
+//! `train` feature `export`, `average` and `train`.
 //!
 //! Every flag has an environment variable (`CYOLO_...`), shown in `--help`.
 
+#[cfg(feature = "train")]
+mod average;
 mod bench;
 mod bev;
 mod decode;
@@ -90,6 +92,9 @@ enum Command {
     /// Export a checkpoint or a random network to an ONNX model with metadata.
     #[cfg(feature = "train")]
     Export(export::Args),
+    /// Average several checkpoints' weights into a new checkpoint (a "model soup").
+    #[cfg(feature = "train")]
+    Average(average::Args),
     /// Train Complex-YOLOv1 (needs the `train` feature).
     Train(train::Args),
 }
@@ -192,6 +197,8 @@ pub fn main() -> anyhow::Result<()> {
         Command::HashKey(a) => hash_key::run(a),
         #[cfg(feature = "train")]
         Command::Export(a) => export::run(a),
+        #[cfg(feature = "train")]
+        Command::Average(a) => average::run(a),
         Command::Train(a) => train::run(a),
     }
 }
