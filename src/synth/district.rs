@@ -1,12 +1,11 @@
 //! The street around the road users: per scene a district (city block, residential,
 //! industrial, open country) and a clutter level, then on each side a pavement with
 //! kerbs and dropped kerbs, the frontage beyond it (buildings, walls, fences, hedges,
-//! gardens, yards), grass mounds on the verges, and the street furniture on the pavement
-//! (trees, lamps, signs, bollards, parked bicycles, bins, benches, cabinets, shelters,
-//! kiosks), and clutter in the parking strips (skips, dumpsters, containers). Nothing is
-//! placed where it would overlap a labelled road user (see
-//! [`SceneBuilder::add_structure`]), so a cluttered frame has the same label statistics
-//! as an open one.
+//! gardens, yards) and the street furniture on it (trees, lamps, signs, bollards,
+//! parked bicycles, bins, benches, cabinets, shelters, kiosks), and clutter in the
+//! parking strips (skips, dumpsters, containers). Nothing is placed where it would
+//! overlap a labelled road user (see [`SceneBuilder::add_structure`]), so a cluttered
+//! frame has the same label statistics as an open one.
 
 use super::furniture::{self, BoxKind};
 use super::scene::{Layout, LocalFrame, Part, SceneBuilder, to_xy};
@@ -62,7 +61,6 @@ pub fn street(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, lay: &Layout) {
         pavement(b, rng, lay, &s);
         frontage(b, rng, &s);
         furniture_on_pavement(b, rng, &s);
-        verge_mounds(b, rng, &s);
     }
     parking_clutter(b, rng, lay, district, clutter);
 }
@@ -303,28 +301,6 @@ fn frontage(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, s: &Side) {
                 }
                 u += len + rng.random_range(0.0..10.0);
             }
-        }
-    }
-}
-
-/// Grass mounds and berms beyond the pavement (most in open country), a third of them
-/// with a sign post on or beside them.
-fn verge_mounds(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, s: &Side) {
-    let most = match s.district {
-        District::Open => 4,
-        District::Residential | District::Industrial => 2,
-        District::City => 1,
-    };
-    let yaw = s.facing_road();
-    for _ in 0..rng.random_range(0..=most) {
-        let u = rng.random_range(-20.0..90.0);
-        let v = s.at(s.pave + rng.random_range(0.5..10.0));
-        let turn = rng.random_range(-0.4..0.4);
-        if item(b, (u, v, yaw + turn), 2.5, |f| furniture::mound(f, rng)) && rng.random_bool(0.33) {
-            let at = (u + rng.random_range(-2.0..2.0), v);
-            let f = LocalFrame::new(b.ground(), at, yaw);
-            let sign = furniture::sign(&f, rng);
-            b.add_structure(sign);
         }
     }
 }

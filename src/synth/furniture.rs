@@ -1,5 +1,5 @@
 //! Street furniture and clutter, built from vertical prisms: trees with ragged crowns
-//! (many small porous foliage blobs), bushes, grass mounds and berms, lamp posts, sign posts with
+//! (many small porous foliage blobs), bushes, lamp posts, sign posts with
 //! retro-reflective plates, bollards, parked bicycles and bike stands (no rider, no
 //! label), bins, car-sized boxes that are not cars (skips, dumpsters, shipping
 //! containers, kiosks, portable toilets), street cabinets, benches, planters and bus
@@ -138,46 +138,6 @@ pub fn sign(f: &LocalFrame, rng: &mut ChaCha8Rng) -> Vec<Part> {
             0.0,
         ));
         z -= h + 0.1;
-    }
-    parts
-}
-
-/// A grass mound or berm along the frame's x axis: raised ground up to 0.3–1.3 m, 2–9 m
-/// long and 1.6–5 m wide, as 4–6 stacked grass terraces whose outlines shrink with height
-/// like a smooth bump's and are a little ragged, with the odd tuft on top. Car-sized and
-/// car-high, but not a car: real verges and embankments carry such mounds, often with a
-/// sign post on them.
-pub fn mound(f: &LocalFrame, rng: &mut ChaCha8Rng) -> Vec<Part> {
-    let len = rng.random_range(2.0..9.0f32);
-    let wide = rng.random_range(1.6..5.0f32).min(len);
-    let h = rng.random_range(0.3..1.3f32);
-    let grass = Material::Foliage(rng.random_range(0.15..0.35));
-    let steps = rng.random_range(4..=6);
-    let mut parts = Vec::with_capacity(steps + 2);
-    let mut below = (f32::INFINITY, f32::INFINITY);
-    for i in 0..steps {
-        // A raised-cosine profile: the terrace at height fraction t spans where
-        // (1 + cos(pi x)) / 2 >= t, i.e. |x| <= acos(2t - 1) / pi of the half-length.
-        let t = (i as f32 + 0.5) / steps as f32;
-        let reach = (2.0 * t - 1.0).clamp(-1.0, 1.0).acos() / PI;
-        let jitter = |rng: &mut ChaCha8Rng| rng.random_range(0.9..1.1f32);
-        // Never wider than the terrace below.
-        let l = (len * reach * jitter(rng)).max(0.3).min(0.95 * below.0);
-        let w = (wide * reach * jitter(rng)).max(0.3).min(0.95 * below.1);
-        below = (l, w);
-        let at = (rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1));
-        let top = h * (i + 1) as f32 / steps as f32;
-        parts.push(f.rect(Kind::Mound, at, (l, w), (-0.1, top), grass, 0.05));
-    }
-    for _ in 0..rng.random_range(0..3) {
-        // On the top terrace, so that no tuft floats.
-        let at = (
-            rng.random_range(-below.0 / 2.0..=below.0 / 2.0),
-            rng.random_range(-below.1 / 2.0..=below.1 / 2.0),
-        );
-        let r = rng.random_range(0.15..0.4);
-        let top = h + rng.random_range(0.1..0.35);
-        parts.push(f.round(Kind::Mound, at, r, (h - 0.1, top), grass, 0.3));
     }
     parts
 }

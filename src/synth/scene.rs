@@ -59,8 +59,6 @@ pub enum Kind {
     Wall,
     /// Hedges and bushes.
     Hedge,
-    /// Grass mounds and berms: raised ground on verges and in gardens.
-    Mound,
     /// Tree trunks and foliage blobs.
     Tree,
     /// Lamp posts, sign posts and bollards.

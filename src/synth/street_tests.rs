@@ -117,42 +117,7 @@ fn specimens(g: &Ground, rng: &mut ChaCha8Rng) -> Vec<(&'static str, Vec<Part>)>
             furniture::container(&at(14.0, -5.0, 0.0), rng, kind),
         ));
     }
-    out.push(("mound", furniture::mound(&at(12.0, -7.0, 0.3), rng)));
     out
-}
-
-#[test]
-fn mounds_rise_in_shrinking_terraces() {
-    let g = Ground::flat((-3.0, 3.0));
-    let f = LocalFrame::new(&g, (12.0, -7.0), 0.0);
-    for seed in 0..20 {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let parts = furniture::mound(&f, &mut rng);
-        let terraces: Vec<_> = parts
-            .iter()
-            .filter_map(|(k, p)| match p.foot {
-                Footprint::Rect { hl, hw, .. } => Some((*k, 4.0 * hl * hw, p.zmax)),
-                _ => None,
-            })
-            .collect();
-        assert!(
-            (4..=6).contains(&terraces.len()),
-            "seed {seed}: {terraces:?}"
-        );
-        assert!(parts.iter().all(|(k, _)| *k == Kind::Mound));
-        for w in terraces.windows(2) {
-            assert!(
-                w[1].2 > w[0].2,
-                "seed {seed}: terraces must rise: {terraces:?}"
-            );
-            assert!(
-                w[1].1 < w[0].1,
-                "seed {seed}: terraces must shrink: {terraces:?}"
-            );
-        }
-        let top = terraces.last().unwrap().2 - (-1.73);
-        assert!((0.3..=1.31).contains(&top), "seed {seed}: height {top}");
-    }
 }
 
 #[test]
@@ -452,7 +417,6 @@ fn no_background_overlaps_a_labelled_box_and_clutter_carries_no_label() {
         Kind::Fence,
         Kind::Wall,
         Kind::Hedge,
-        Kind::Mound,
         Kind::Tree,
         Kind::Pole,
         Kind::Sign,
