@@ -137,8 +137,27 @@ pub fn average_checkpoints(dirs: &[PathBuf], device: &Device) -> Result<Averaged
             });
         }
         let w = weights(&model, dir)?;
-        // The same config gives the same modules in the same visit order and shapes.
-        for (sum, v) in sums.iter_mut().zip(w) {
+        // The same config gives the same modules in the same visit order; check the sizes
+        // anyway, since a weights file may disagree with its config.
+        if w.len() != sums.len() {
+            return Err(AverageError::Weight {
+                path: dir.clone(),
+                index: w.len().min(sums.len()),
+                message: format!(
+                    "{} weights, the first checkpoint has {}",
+                    w.len(),
+                    sums.len()
+                ),
+            });
+        }
+        for (index, (sum, v)) in sums.iter_mut().zip(w).enumerate() {
+            if v.len() != sum.len() {
+                return Err(AverageError::Weight {
+                    path: dir.clone(),
+                    index,
+                    message: format!("{} values, the first checkpoint has {}", v.len(), sum.len()),
+                });
+            }
             for (s, x) in sum.iter_mut().zip(v) {
                 *s += f64::from(x);
             }
