@@ -82,6 +82,12 @@ pub struct Args {
     /// Name of this run in the comparison table (default: the model or prediction path).
     #[arg(long, env = "CYOLO_EVAL_NAME")]
     pub name: Option<String>,
+    /// Frame draws of the bootstrap intervals beside the false positives per frame and the
+    /// recall-sampled AP (the 5th–95th percentile over draws of the frames with
+    /// replacement: how far a figure on a small set could move); 0: none. Sets of more
+    /// than 1000 frames get none.
+    #[arg(long, env = "CYOLO_EVAL_BOOTSTRAP", default_value_t = 1000)]
+    pub bootstrap: usize,
     /// Evaluate only the first N frames of the split (0: all).
     #[arg(long, env = "CYOLO_EVAL_LIMIT", default_value_t = 0)]
     pub limit: usize,
@@ -138,6 +144,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         score_threshold: args.score_threshold.unwrap_or(0.5),
         region: None,
         fov: args.fov.into(),
+        bootstrap: args.bootstrap,
     };
     let (frames, run) = if let Some(model) = &args.model {
         let engine = EngineConfig {

@@ -22,6 +22,7 @@
 //! the detection on it, exactly as one that counts), and Easy would also ignore detections
 //! 25–40 px high, so Moderate ignores the least while naming the devkit's headline level.
 
+use super::bootstrap::{self, Interval};
 use super::kitti_ap::{self, Difficulty, DontCarePolicy, Metric, PreparedFrame, Query};
 use serde::{Deserialize, Serialize};
 
@@ -51,6 +52,9 @@ pub struct FpRow {
     pub frames: usize,
     /// `fp / frames` (0 without frames).
     pub fp_per_frame: f64,
+    /// Frame-bootstrap interval of `fp_per_frame` ([`with_intervals`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interval: Option<Interval>,
 }
 
 /// One row per class of `classes`, then the total, over `frames` (prepared with the
@@ -69,22 +73,50 @@ pub fn fp_per_frame(
         fp,
         frames: n,
         fp_per_frame: if n > 0 { fp as f64 / n as f64 } else { 0.0 },
+        interval: None,
     };
     let mut rows: Vec<FpRow> = classes
         .iter()
         .map(|class| {
-            let q = Query {
-                class,
-                metric: Metric::Bev,
-                difficulty: FP_DIFFICULTY,
-                min_overlap: FP_MIN_OVERLAP,
-                dontcare: DontCarePolicy::AllMetrics,
-            };
-            let fp = kitti_ap::counts_at(frames, &q, f64::from(score_threshold)).fp;
+            let fp = kitti_ap::counts_at(frames, &query(class), f64::from(score_threshold)).fp;
             row(class.as_str(), fp)
         })
         .collect();
     let total = rows.iter().map(|r| r.fp).sum();
     rows.push(row(ALL_CLASSES, total));
+    rows
+}
+
+/// The query a class's false positives are counted with (see the module docs).
+fn query(class: &str) -> Query<'_> {
+    Query {
+        class,
+        metric: Metric::Bev,
+        difficulty: FP_DIFFICULTY,
+        min_overlap: FP_MIN_OVERLAP,
+        dontcare: DontCarePolicy::AllMetrics,
+    }
+}
+
+/// `rows` (from [`fp_per_frame`] over `frames`) with their frame-bootstrap intervals
+/// ([`bootstrap::rate_interval`], `resamples` draws; the total row from the frames' summed
+/// counts); unchanged when [`bootstrap::applies`] says no.
+pub fn with_intervals(
+    mut rows: Vec<FpRow>,
+    frames: &[PreparedFrame],
+    resamples: usize,
+) -> Vec<FpRow> {
+    if !bootstrap::applies(frames.len(), resamples) {
+        return rows;
+    }
+    let mut total = vec![0usize; frames.len()];
+    for r in rows.iter_mut().filter(|r| r.class != ALL_CLASSES) {
+        let per = bootstrap::fp_by_frame(frames, &query(&r.class), f64::from(r.score_threshold));
+        total.iter_mut().zip(&per).for_each(|(t, p)| *t += p);
+        r.interval = bootstrap::rate_interval(&per, resamples);
+    }
+    for r in rows.iter_mut().filter(|r| r.class == ALL_CLASSES) {
+        r.interval = bootstrap::rate_interval(&total, resamples);
+    }
     rows
 }

@@ -8,6 +8,9 @@
 //!   and F1 at the model's default score threshold (the thesis's Table 4.1) and false
 //!   positives per frame at that threshold ([`fp`]), in one serialisable [`EvalReport`].
 //! - [`filter`]: which objects count (BEV region, camera field of view).
+//! - [`sampled`]: AP with recall points from the curve itself, for small sets.
+//! - [`bootstrap`]: frame-bootstrap intervals of that AP and of the false positives per
+//!   frame, so a figure on a few frames comes with how far it could move.
 //! - [`tables`]: the report as Markdown (and the Table 4.2-style comparison) and JSON.
 //! - [`plot`]: precision–recall curves as PNG, one curve per difficulty.
 //!
@@ -23,6 +26,7 @@
 //! IoU sets: `official` (Car 0.7, Pedestrian 0.5, Cyclist 0.5, in every metric) and
 //! `iou50` (0.5 for every class).
 
+pub mod bootstrap;
 pub mod data;
 pub mod filter;
 pub mod fp;
@@ -133,6 +137,10 @@ pub struct EvalConfig {
     /// whose centre lies outside it are ignored, see [`filter`]). Default [`Fov::All`].
     #[serde(default)]
     pub fov: Fov,
+    /// Frame draws of the bootstrap intervals ([`bootstrap`]); 0, the default, computes
+    /// none.
+    #[serde(default)]
+    pub bootstrap: usize,
 }
 
 impl Default for EvalConfig {
@@ -143,6 +151,7 @@ impl Default for EvalConfig {
             score_threshold: 0.5,
             region: None,
             fov: Fov::All,
+            bootstrap: 0,
         }
     }
 }
@@ -176,6 +185,10 @@ pub struct SampledAp {
     pub ap_r40: Option<f64>,
     /// AP over recall `0, 0.1, …, 1`.
     pub ap_r11: Option<f64>,
+    /// Frame-bootstrap interval of `ap_r40` ([`bootstrap::sampled_ap_interval`]), when
+    /// [`EvalConfig::bootstrap`] asked for one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interval_r40: Option<bootstrap::Interval>,
 }
 
 /// One row of the precision / recall / F1 table (Table 4.1).
@@ -349,7 +362,11 @@ pub fn evaluate(frames: Vec<Frame>, config: &EvalConfig, run: RunInfo) -> EvalRe
         has_2d,
         entries,
         table41: Vec::new(),
-        fp_per_frame: fp::fp_per_frame(&prepared, &config.classes, config.score_threshold),
+        fp_per_frame: fp::with_intervals(
+            fp::fp_per_frame(&prepared, &config.classes, config.score_threshold),
+            &prepared,
+            config.bootstrap,
+        ),
         sampled: Vec::new(),
         run,
     };
@@ -376,6 +393,7 @@ pub fn evaluate(frames: Vec<Frame>, config: &EvalConfig, run: RunInfo) -> EvalRe
                 difficulty,
                 ap_r40: sampled_r40,
                 ap_r11: sampled_r11,
+                interval_r40: bootstrap::sampled_ap_interval(&prepared, &q, config.bootstrap),
             });
             let e = report.entry(class, Metric::Bev, IouSet::Iou50, difficulty);
             let (ap_r11, ap_r40) = e.map_or((None, None), |e| (e.curve.ap_r11, e.curve.ap_r40));

@@ -20,6 +20,22 @@ const MAX_THRESHOLDS: usize = 400;
 /// AP|R40 and AP|R11 in percent, sampled from the curve; `None` without ground truth
 /// that counts for the query.
 pub fn sampled_ap(frames: &[PreparedFrame], q: &Query) -> (Option<f64>, Option<f64>) {
+    // Ground truth that counts: TP + FN at any threshold.
+    let all = kitti_ap::counts_at(frames, q, f64::NEG_INFINITY);
+    let positives = all.tp + all.fn_;
+    let counts = thresholds(frames, q).into_iter().map(|t| {
+        let s = kitti_ap::counts_at(frames, q, t);
+        (s.tp, s.fp)
+    });
+    match ap_of_curve(counts, positives) {
+        Some((r40, r11)) => (Some(r40), Some(r11)),
+        None => (None, None),
+    }
+}
+
+/// The score thresholds the curve is measured at: every distinct detection score of the
+/// query's class, highest first ([`MAX_THRESHOLDS`] of them, evenly spaced, beyond that).
+pub fn thresholds(frames: &[PreparedFrame], q: &Query) -> Vec<f64> {
     let mut scores: Vec<f64> = frames
         .iter()
         .flat_map(|f| &f.frame().det)
@@ -35,22 +51,27 @@ pub fn sampled_ap(frames: &[PreparedFrame], q: &Query) -> (Option<f64>, Option<f
             .map(|k| scores[k * (n - 1) / (MAX_THRESHOLDS - 1)])
             .collect();
     }
-    // Ground truth that counts: TP + FN at any threshold.
-    let all = kitti_ap::counts_at(frames, q, f64::NEG_INFINITY);
-    let positives = all.tp + all.fn_;
+    scores
+}
+
+/// AP|R40 and AP|R11 in percent from the curve's `(tp, fp)` counts at each threshold and
+/// the number of ground-truth objects that count; `None` when there are none.
+pub fn ap_of_curve(
+    counts: impl IntoIterator<Item = (usize, usize)>,
+    positives: usize,
+) -> Option<(f64, f64)> {
     if positives == 0 {
-        return (None, None);
+        return None;
     }
-    let curve: Vec<(f64, f64)> = scores
-        .iter()
-        .map(|&t| {
-            let s = kitti_ap::counts_at(frames, q, t);
-            let precision = if s.tp + s.fp > 0 {
-                s.tp as f64 / (s.tp + s.fp) as f64
+    let curve: Vec<(f64, f64)> = counts
+        .into_iter()
+        .map(|(tp, fp)| {
+            let precision = if tp + fp > 0 {
+                tp as f64 / (tp + fp) as f64
             } else {
                 0.0
             };
-            (s.tp as f64 / positives as f64, precision)
+            (tp as f64 / positives as f64, precision)
         })
         .collect();
     let at = |r: f64| {
@@ -62,16 +83,16 @@ pub fn sampled_ap(frames: &[PreparedFrame], q: &Query) -> (Option<f64>, Option<f
     };
     let r40 = (1..=40).map(|i| at(i as f64 / 40.0)).sum::<f64>() / 40.0;
     let r11 = (0..=10).map(|i| at(i as f64 / 10.0)).sum::<f64>() / 11.0;
-    (Some(100.0 * r40), Some(100.0 * r11))
+    Some((100.0 * r40, 100.0 * r11))
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::eval::{Difficulty, DontCarePolicy, Frame, Metric, Object};
     use crate::geometry::Box3d;
 
-    fn obj(kind: &str, x: f32, score: f32) -> Object {
+    pub(crate) fn obj(kind: &str, x: f32, score: f32) -> Object {
         Object {
             kind: kind.into(),
             truncated: 0.0,
@@ -93,7 +114,7 @@ mod tests {
         }
     }
 
-    fn q() -> Query<'static> {
+    pub(crate) fn q() -> Query<'static> {
         Query {
             class: "Car",
             metric: Metric::Bev,

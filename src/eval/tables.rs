@@ -3,7 +3,8 @@
 //! - AP tables, one per IoU set: a row per metric and class, `AP|R40 (AP|R11)` for
 //!   easy / moderate / hard, and the ground-truth count per difficulty.
 //! - False positives per frame at the model's default score threshold, per class and in
-//!   total, beside BEV AP at IoU 0.5, Moderate (see [`super::fp`]).
+//!   total, beside BEV AP at IoU 0.5, Moderate (see [`super::fp`]), with frame-bootstrap
+//!   intervals when the report has them ([`super::bootstrap`]).
 //! - Table 4.1 (the thesis's): precision, recall, F1 and AP at BEV IoU 0.5 per class and
 //!   difficulty, at the model's default score threshold.
 //! - Table 4.2 (the thesis's comparison): model, FPS over the evaluation run and BEV
@@ -11,6 +12,7 @@
 //!   first, then any earlier `eval.json` given for comparison). R11 is what the
 //!   Complex-YOLO papers report.
 
+use super::bootstrap::Interval;
 use super::{Difficulty, EvalReport, Fov, IouSet, Metric, fp, kitti_ap};
 use std::fmt::Write;
 
@@ -148,10 +150,31 @@ pub fn markdown(report: &EvalReport, compare: &[EvalReport]) -> String {
     s
 }
 
-/// False positives per frame beside BEV AP at IoU 0.5 (Moderate, R40 (R11)).
+/// `[lo–hi]` of a bootstrap interval with `digits` decimals, or "—".
+fn interval(i: Option<&Interval>, digits: usize) -> String {
+    i.map_or_else(
+        || "—".to_string(),
+        |i| format!("{:.digits$}–{:.digits$}", i.lo, i.hi),
+    )
+}
+
+/// False positives per frame beside BEV AP at IoU 0.5 (Moderate, R40 (R11)), and their
+/// bootstrap intervals when the report has them.
 fn fp_table(s: &mut String, report: &EvalReport) {
     let Some(first) = report.fp_per_frame.first() else {
         return;
+    };
+    let boot = report
+        .fp_per_frame
+        .iter()
+        .find_map(|r| r.interval)
+        .or_else(|| report.sampled.iter().find_map(|r| r.interval_r40));
+    let (fp_col, ap_col, extra) = match &boot {
+        Some(i) => {
+            let level = format!("{:.0} % interval", 100.0 * i.level);
+            (format!(" {level} |"), format!(" {level} |"), "---|---|")
+        }
+        None => (String::new(), String::new(), ""),
     };
     let _ = writeln!(
         s,
@@ -159,7 +182,8 @@ fn fp_table(s: &mut String, report: &EvalReport) {
          Detections at or above the model's default score that match no ground truth \
          (BEV IoU {}, {}; not counted: detections on ignored or neighbouring-class ground \
          truth, on DontCare regions, or lower than {} px in the image), over all {} frames.\n\n\
-         | Class | FP | FP / frame | BEV AP IoU 0.5, {} | recall-sampled AP |\n|---|---|---|---|---|",
+         | Class | FP | FP / frame |{fp_col} BEV AP IoU 0.5, {} | recall-sampled AP |{ap_col}\n\
+         |---|---|---|---|---|{extra}",
         first.score_threshold,
         first.min_overlap,
         first.difficulty.name(),
@@ -168,9 +192,10 @@ fn fp_table(s: &mut String, report: &EvalReport) {
         first.difficulty.name()
     );
     for r in &report.fp_per_frame {
-        let (ap, sampled) = if r.class == fp::ALL_CLASSES {
-            (String::new(), String::new())
+        let (ap, sampled, sampled_interval) = if r.class == fp::ALL_CLASSES {
+            (String::new(), String::new(), String::new())
         } else {
+            let row = report.sampled(&r.class, r.difficulty);
             (
                 report
                     .entry(&r.class, Metric::Bev, IouSet::Iou50, r.difficulty)
@@ -178,15 +203,24 @@ fn fp_table(s: &mut String, report: &EvalReport) {
                         || "—".to_string(),
                         |e| format!("{} ({})", pct(e.curve.ap_r40), pct(e.curve.ap_r11)),
                     ),
-                report.sampled(&r.class, r.difficulty).map_or_else(
+                row.map_or_else(
                     || "—".to_string(),
                     |e| format!("{} ({})", pct(e.ap_r40), pct(e.ap_r11)),
                 ),
+                interval(row.and_then(|e| e.interval_r40.as_ref()), 1),
             )
+        };
+        let (fp_cell, ap_cell) = if boot.is_some() {
+            (
+                format!(" {} |", interval(r.interval.as_ref(), 2)),
+                format!(" {sampled_interval} |"),
+            )
+        } else {
+            (String::new(), String::new())
         };
         let _ = writeln!(
             s,
-            "| {} | {} | {:.2} | {ap} | {sampled} |",
+            "| {} | {} | {:.2} |{fp_cell} {ap} | {sampled} |{ap_cell}",
             r.class, r.fp, r.fp_per_frame
         );
     }
@@ -201,6 +235,19 @@ fn fp_table(s: &mut String, report: &EvalReport) {
             kitti_ap::N_SAMPLE_PTS
         );
     }
+    if let Some(i) = boot {
+        let _ = writeln!(
+            s,
+            "Intervals: the {:.0}th to {:.0}th percentile over {} draws of {} frames with \
+             replacement from these (a frame bootstrap of the FP rate and of the \
+             recall-sampled AP|R40): how far the figure could move on another set of frames \
+             like these.\n",
+            100.0 * (1.0 - i.level) / 2.0,
+            100.0 * (1.0 + i.level) / 2.0,
+            report.config.bootstrap,
+            report.frames
+        );
+    }
 }
 
 /// One line for a terminal: BEV AP@0.5 Moderate R40 and FP / frame per class, and the
@@ -212,9 +259,11 @@ pub fn summary(report: &EvalReport) -> String {
         let fpf = report
             .fp_per_frame(class)
             .map_or_else(|| "—".to_string(), |r| format!("{:.2}", r.fp_per_frame));
-        let sampled = pct(report
-            .sampled(class, Difficulty::Moderate)
-            .and_then(|r| r.ap_r40));
+        let row = report.sampled(class, Difficulty::Moderate);
+        let mut sampled = pct(row.and_then(|r| r.ap_r40));
+        if let Some(i) = row.and_then(|r| r.interval_r40.as_ref()) {
+            let _ = write!(sampled, " [{}]", interval(Some(i), 1));
+        }
         parts.push(format!(
             "{class} AP {ap} (recall-sampled {sampled}), FP/frame {fpf}"
         ));

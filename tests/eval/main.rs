@@ -142,6 +142,54 @@ fn few_ground_truth_objects_hit_the_devkit_threshold_quirk() {
     close((s.ap_r11.unwrap(), s.ap_r40.unwrap()), (100.0, 100.0));
     let md = complex_yolo::eval::tables::markdown(&r, &[]);
     assert!(md.contains("recall-sampled AP"), "{md}");
+    // No bootstrap unless asked for (the default config): no interval columns.
+    assert!(
+        s.interval_r40.is_none() && !md.contains("% interval"),
+        "{md}"
+    );
+}
+
+#[test]
+fn bootstrap_intervals_join_the_report_when_asked_for() {
+    // 6 frames, one car each: 4 found, one found below a confident false box in another
+    // frame, one missed.
+    let mut frames: Vec<Frame> = (0..6)
+        .map(|i| Frame {
+            gt: vec![obj(&gt("Car"))],
+            det: if i < 5 {
+                vec![obj(&det("Car", 0.9 - i as f32 * 0.1))]
+            } else {
+                vec![]
+            },
+        })
+        .collect();
+    let mut ghost = det("Car", 0.95);
+    ghost.location[0] = -6.0;
+    ghost.bbox = [200.0, 150.0, 300.0, 210.0];
+    frames[0].det.push(obj(&ghost));
+    let cfg = EvalConfig {
+        bootstrap: 500,
+        ..EvalConfig::default()
+    };
+    let r = eval::evaluate(frames, &cfg, RunInfo::default());
+    let s = r.sampled("Car", M).unwrap();
+    let (ap, i) = (s.ap_r40.unwrap(), s.interval_r40.unwrap());
+    assert!(i.lo <= ap && ap <= i.hi && i.hi - i.lo > 10.0, "{ap} {i:?}");
+    assert!(i.draws > 0 && i.draws <= 500);
+    let fp = r.fp_per_frame("Car").unwrap();
+    let fi = fp.interval.unwrap();
+    assert!(
+        fi.lo <= fp.fp_per_frame && fp.fp_per_frame <= fi.hi,
+        "{fp:?}"
+    );
+    let md = complex_yolo::eval::tables::markdown(&r, &[]);
+    assert!(
+        md.contains("90 % interval") && md.contains("500 draws of 6 frames"),
+        "{md}"
+    );
+    // The intervals survive a JSON round trip.
+    let back: EvalReport = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+    assert_eq!(back.sampled("Car", M).unwrap().interval_r40, Some(i));
 }
 
 #[test]
