@@ -12,7 +12,7 @@
 //! draws would cost seconds per class.
 
 use super::kitti_ap::{self, PreparedFrame, Query};
-use super::sampled;
+use super::sampled::FrameCurves;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -65,51 +65,15 @@ pub fn percentile_interval(mut values: Vec<f64>) -> Option<Interval> {
     })
 }
 
-/// Interval of the recall-sampled AP|R40 ([`sampled::sampled_ap`]), percent; `None` when
-/// the set is out of [`applies`]' range or no draw has counted ground truth.
-///
-/// Counts add up over frames, so each frame's `(tp, fp)` at every threshold of the whole
-/// set is computed once and a draw sums its frames' rows. A threshold at which a draw has
-/// no detection repeats the draw's next curve point, which leaves its AP unchanged.
-pub fn sampled_ap_interval(
-    frames: &[PreparedFrame],
-    q: &Query,
-    resamples: usize,
-) -> Option<Interval> {
-    if !applies(frames.len(), resamples) {
+/// Interval of the recall-sampled AP|R40 ([`super::sampled::sampled_ap`]) of the frames counted
+/// in `curves`, percent; `None` when the set is out of [`applies`]' range or no draw has
+/// counted ground truth. A draw sums its frames' counts ([`FrameCurves::ap`]).
+pub fn sampled_ap_interval(curves: &FrameCurves, resamples: usize) -> Option<Interval> {
+    if !applies(curves.len(), resamples) {
         return None;
     }
-    let thresholds = sampled::thresholds(frames, q);
-    let per_frame: Vec<(usize, Vec<(usize, usize)>)> = frames
-        .iter()
-        .map(|f| {
-            let one = std::slice::from_ref(f);
-            let all = kitti_ap::counts_at(one, q, f64::NEG_INFINITY);
-            let row = thresholds
-                .iter()
-                .map(|&t| {
-                    let s = kitti_ap::counts_at(one, q, t);
-                    (s.tp, s.fp)
-                })
-                .collect();
-            (all.tp + all.fn_, row)
-        })
-        .collect();
-    let mut sums = vec![(0usize, 0usize); thresholds.len()];
-    let values = draw_indices(frames.len(), resamples)
-        .filter_map(|idx| {
-            sums.iter_mut().for_each(|c| *c = (0, 0));
-            let mut positives = 0;
-            for &i in &idx {
-                let (pos, row) = &per_frame[i];
-                positives += pos;
-                for (c, (tp, fp)) in sums.iter_mut().zip(row) {
-                    c.0 += tp;
-                    c.1 += fp;
-                }
-            }
-            sampled::ap_of_curve(sums.iter().copied(), positives).map(|(r40, _)| r40)
-        })
+    let values = draw_indices(curves.len(), resamples)
+        .filter_map(|idx| curves.ap(idx).map(|(r40, _)| r40))
         .collect();
     percentile_interval(values)
 }
@@ -139,7 +103,10 @@ pub fn fp_by_frame(frames: &[PreparedFrame], q: &Query, score: f64) -> Vec<usize
 mod tests {
     use super::*;
     use crate::eval::Frame;
-    use crate::eval::sampled::tests::{obj, q};
+    use crate::eval::sampled::{
+        self,
+        tests::{obj, q},
+    };
 
     /// A frame with one car at x = 10, found at `hit` (if any), and a false car at x = 40
     /// scoring `fp` (if any).
@@ -157,7 +124,7 @@ mod tests {
     fn ap_interval_of_identical_frames_is_their_ap() {
         let frames: Vec<_> = (0..5).map(|_| frame(Some(0.8), Some(0.9))).collect();
         let ap = sampled::sampled_ap(&frames, &q()).0.unwrap();
-        let i = sampled_ap_interval(&frames, &q(), 100).unwrap();
+        let i = sampled_ap_interval(&FrameCurves::new(&frames, &q()), 100).unwrap();
         assert!(
             (i.lo - ap).abs() < 1e-9 && (i.hi - ap).abs() < 1e-9,
             "{ap} {i:?}"
@@ -177,11 +144,12 @@ mod tests {
             frame(None, None),
         ];
         let ap = sampled::sampled_ap(&frames, &q()).0.unwrap();
-        let i = sampled_ap_interval(&frames, &q(), 1000).unwrap();
+        let curves = FrameCurves::new(&frames, &q());
+        let i = sampled_ap_interval(&curves, 1000).unwrap();
         assert!(i.lo <= ap && ap <= i.hi, "{ap} {i:?}");
         assert!(i.hi - i.lo > 20.0, "{i:?}");
         assert!(i.lo >= 0.0 && i.hi <= 100.0, "{i:?}");
-        assert_eq!(sampled_ap_interval(&frames, &q(), 0), None);
+        assert_eq!(sampled_ap_interval(&curves, 0), None);
     }
 
     #[test]

@@ -387,13 +387,14 @@ pub fn evaluate(frames: Vec<Frame>, config: &EvalConfig, run: RunInfo) -> EvalRe
             } else {
                 0.0
             };
-            let (sampled_r40, sampled_r11) = sampled::sampled_ap(&prepared, &q);
+            let curves = sampled::FrameCurves::new(&prepared, &q);
+            let sampled = curves.ap(0..curves.len());
             report.sampled.push(SampledAp {
                 class: class.clone(),
                 difficulty,
-                ap_r40: sampled_r40,
-                ap_r11: sampled_r11,
-                interval_r40: bootstrap::sampled_ap_interval(&prepared, &q, config.bootstrap),
+                ap_r40: sampled.map(|(r40, _)| r40),
+                ap_r11: sampled.map(|(_, r11)| r11),
+                interval_r40: bootstrap::sampled_ap_interval(&curves, config.bootstrap),
             });
             let e = report.entry(class, Metric::Bev, IouSet::Iou50, difficulty);
             let (ap_r11, ap_r40) = e.map_or((None, None), |e| (e.curve.ap_r11, e.curve.ap_r40));

@@ -20,22 +20,79 @@ const MAX_THRESHOLDS: usize = 400;
 /// AP|R40 and AP|R11 in percent, sampled from the curve; `None` without ground truth
 /// that counts for the query.
 pub fn sampled_ap(frames: &[PreparedFrame], q: &Query) -> (Option<f64>, Option<f64>) {
-    // Ground truth that counts: TP + FN at any threshold.
-    let all = kitti_ap::counts_at(frames, q, f64::NEG_INFINITY);
-    let positives = all.tp + all.fn_;
-    let counts = thresholds(frames, q).into_iter().map(|t| {
-        let s = kitti_ap::counts_at(frames, q, t);
-        (s.tp, s.fp)
-    });
-    match ap_of_curve(counts, positives) {
+    let curves = FrameCurves::new(frames, q);
+    match curves.ap(0..curves.len()) {
         Some((r40, r11)) => (Some(r40), Some(r11)),
         None => (None, None),
     }
 }
 
+/// A query's curve counted frame by frame: each frame's ground truth that counts (TP + FN
+/// at any threshold) and its `(tp, fp)` at every distinct detection score of the whole set
+/// (at most 400 of them, evenly spaced, as [`sampled_ap`] measures the curve).
+/// Counts add up over frames, so the set's curve is the sum of the rows, and so is the
+/// curve of any draw of its frames ([`super::bootstrap`]); at a threshold where a draw has
+/// no detection its point repeats the next one, which leaves the AP unchanged.
+pub struct FrameCurves {
+    rows: Vec<(usize, Vec<(usize, usize)>)>,
+    thresholds: usize,
+}
+
+impl FrameCurves {
+    /// Counts every frame of `frames` for `q`.
+    pub fn new(frames: &[PreparedFrame], q: &Query) -> Self {
+        let thresholds = thresholds(frames, q);
+        let rows = frames
+            .iter()
+            .map(|f| {
+                let one = std::slice::from_ref(f);
+                let all = kitti_ap::counts_at(one, q, f64::NEG_INFINITY);
+                let row = thresholds
+                    .iter()
+                    .map(|&t| {
+                        let s = kitti_ap::counts_at(one, q, t);
+                        (s.tp, s.fp)
+                    })
+                    .collect();
+                (all.tp + all.fn_, row)
+            })
+            .collect();
+        FrameCurves {
+            rows,
+            thresholds: thresholds.len(),
+        }
+    }
+
+    /// The number of frames.
+    pub fn len(&self) -> usize {
+        self.rows.len()
+    }
+
+    /// Whether there are no frames.
+    pub fn is_empty(&self) -> bool {
+        self.rows.is_empty()
+    }
+
+    /// AP|R40 and AP|R11 in percent of the frames `pick` (indices into the set, repeats
+    /// allowed); `None` when no ground truth among them counts.
+    pub fn ap(&self, pick: impl IntoIterator<Item = usize>) -> Option<(f64, f64)> {
+        let mut sums = vec![(0usize, 0usize); self.thresholds];
+        let mut positives = 0;
+        for i in pick {
+            let (pos, row) = &self.rows[i];
+            positives += pos;
+            for (c, (tp, fp)) in sums.iter_mut().zip(row) {
+                c.0 += tp;
+                c.1 += fp;
+            }
+        }
+        ap_of_curve(sums, positives)
+    }
+}
+
 /// The score thresholds the curve is measured at: every distinct detection score of the
 /// query's class, highest first ([`MAX_THRESHOLDS`] of them, evenly spaced, beyond that).
-pub fn thresholds(frames: &[PreparedFrame], q: &Query) -> Vec<f64> {
+fn thresholds(frames: &[PreparedFrame], q: &Query) -> Vec<f64> {
     let mut scores: Vec<f64> = frames
         .iter()
         .flat_map(|f| &f.frame().det)
@@ -56,7 +113,7 @@ pub fn thresholds(frames: &[PreparedFrame], q: &Query) -> Vec<f64> {
 
 /// AP|R40 and AP|R11 in percent from the curve's `(tp, fp)` counts at each threshold and
 /// the number of ground-truth objects that count; `None` when there are none.
-pub fn ap_of_curve(
+fn ap_of_curve(
     counts: impl IntoIterator<Item = (usize, usize)>,
     positives: usize,
 ) -> Option<(f64, f64)> {

@@ -169,12 +169,9 @@ fn fp_table(s: &mut String, report: &EvalReport) {
         .iter()
         .find_map(|r| r.interval)
         .or_else(|| report.sampled.iter().find_map(|r| r.interval_r40));
-    let (fp_col, ap_col, extra) = match &boot {
-        Some(i) => {
-            let level = format!("{:.0} % interval", 100.0 * i.level);
-            (format!(" {level} |"), format!(" {level} |"), "---|---|")
-        }
-        None => (String::new(), String::new(), ""),
+    let (col, extra) = match &boot {
+        Some(i) => (format!(" {:.0} % interval |", 100.0 * i.level), "---|---|"),
+        None => (String::new(), ""),
     };
     let _ = writeln!(
         s,
@@ -182,7 +179,7 @@ fn fp_table(s: &mut String, report: &EvalReport) {
          Detections at or above the model's default score that match no ground truth \
          (BEV IoU {}, {}; not counted: detections on ignored or neighbouring-class ground \
          truth, on DontCare regions, or lower than {} px in the image), over all {} frames.\n\n\
-         | Class | FP | FP / frame |{fp_col} BEV AP IoU 0.5, {} | recall-sampled AP |{ap_col}\n\
+         | Class | FP | FP / frame |{col} BEV AP IoU 0.5, {} | recall-sampled AP |{col}\n\
          |---|---|---|---|---|{extra}",
         first.score_threshold,
         first.min_overlap,
