@@ -190,13 +190,16 @@ impl EngineConfig {
 }
 
 /// Loads the sessions of `config`'s workers for the model at `path`: the first decides the
-/// device, which decides how many ([`EngineConfig::worker_count`]).
+/// device, which decides how many ([`EngineConfig::worker_count`]). The file is read and
+/// prepared once ([`ModelFile`]), so every worker runs the same bytes even when the file
+/// is replaced while they load.
 pub fn load_sessions(path: &Path, config: &EngineConfig) -> Result<Vec<OnnxModel>, EngineError> {
-    let first = OnnxModel::load(path, config)?;
+    let file = ModelFile::read(path)?;
+    let first = OnnxModel::from_file(&file, config)?;
     let n = config.worker_count(first.device());
     let mut sessions = vec![first];
     for _ in 1..n {
-        sessions.push(OnnxModel::load(path, config)?);
+        sessions.push(OnnxModel::from_file(&file, config)?);
     }
     Ok(sessions)
 }
@@ -345,38 +348,53 @@ fn outlet_info(outlets: &[ort::value::Outlet]) -> Vec<TensorInfo> {
         .collect()
 }
 
-/// What ONNX Runtime gets for a model file's `bytes`: `Some` rewritten bytes with every
-/// `ai.onnx` `Mish` node pointed at the fast, equal function of [`crate::onnx::functions`]
-/// (ONNX Runtime has no `Mish` kernel and runs the definition's scalar `Softplus`: 60 % of
-/// the shipped network's time), with how many nodes that was; `None` to load the file as
-/// it is (no `Mish`, bytes that do not decode, for ONNX Runtime to refuse with its own
-/// reason, or tensors kept in external files, which resolve next to the file).
-pub fn prepare_model(bytes: &[u8]) -> (Option<Vec<u8>>, usize) {
+/// What ONNX Runtime gets for a model file's bytes ([`prepare_model`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Prepared {
+    /// Rewritten bytes with every `ai.onnx` `Mish` node pointed at the fast, equal
+    /// function of [`crate::onnx::functions`], and how many nodes that was.
+    FastMish(Vec<u8>, usize),
+    /// The bytes as they are: no `Mish`, or bytes that do not decode (for ONNX Runtime to
+    /// refuse with its own reason).
+    AsIs,
+    /// Tensors kept in external files: the session loads from the file's path, so that
+    /// they resolve next to it.
+    External,
+}
+
+/// Prepares a model file's `bytes` for ONNX Runtime. ONNX Runtime has no `Mish` kernel and
+/// runs the definition's scalar `Softplus`, 60 % of the shipped network's time, so `Mish`
+/// nodes are retargeted at the fast function ([`Prepared::FastMish`]).
+pub fn prepare_model(bytes: &[u8]) -> Prepared {
     use prost::Message;
     const EXTERNAL: i32 = 1;
     let Ok(mut model) = crate::onnx::proto::ModelProto::decode(bytes) else {
-        return (None, 0);
+        return Prepared::AsIs;
     };
     let external = model
         .graph
         .as_ref()
         .is_some_and(|g| g.initializer.iter().any(|t| t.data_location == EXTERNAL));
     if external {
-        return (None, 0);
+        return Prepared::External;
     }
     match crate::onnx::functions::retarget_mish(&mut model) {
-        0 => (None, 0),
-        n => (Some(model.encode_to_vec()), n),
+        0 => Prepared::AsIs,
+        n => Prepared::FastMish(model.encode_to_vec(), n),
     }
 }
 
-impl OnnxModel {
-    /// Loads `path` into a session on the configured device (loading the runtime first
-    /// if [`init_runtime`] has not run; `Mish` runs as the fast function, see
-    /// [`prepare_model`]), reads and validates its `complex_yolo` metadata and checks it
-    /// against the session's inputs and outputs.
-    pub fn load(path: &Path, config: &EngineConfig) -> Result<OnnxModel, EngineError> {
-        let env = environment()?;
+/// A model file read and prepared once, for any number of sessions.
+#[derive(Debug, Clone)]
+pub struct ModelFile {
+    path: PathBuf,
+    bytes: Vec<u8>,
+    prepared: Prepared,
+}
+
+impl ModelFile {
+    /// Reads and prepares the model at `path`.
+    pub fn read(path: &Path) -> Result<ModelFile, EngineError> {
         let model_err = |message: String| EngineError::Model {
             path: path.to_path_buf(),
             message,
@@ -385,7 +403,42 @@ impl OnnxModel {
             return Err(model_err("no such file".into()));
         }
         let bytes = std::fs::read(path).map_err(|e| model_err(e.to_string()))?;
-        let (prepared, fast_mish) = prepare_model(&bytes);
+        let prepared = prepare_model(&bytes);
+        Ok(ModelFile {
+            path: path.to_path_buf(),
+            bytes,
+            prepared,
+        })
+    }
+
+    /// How many `Mish` nodes run as the fast function.
+    pub fn fast_mish(&self) -> usize {
+        match self.prepared {
+            Prepared::FastMish(_, n) => n,
+            _ => 0,
+        }
+    }
+}
+
+impl OnnxModel {
+    /// Loads `path` into a session on the configured device ([`ModelFile::read`], then
+    /// [`OnnxModel::from_file`]).
+    pub fn load(path: &Path, config: &EngineConfig) -> Result<OnnxModel, EngineError> {
+        Self::from_file(&ModelFile::read(path)?, config)
+    }
+
+    /// A session for `file` on the configured device (loading the runtime first if
+    /// [`init_runtime`] has not run; `Mish` runs as the fast function, see
+    /// [`prepare_model`]); reads and validates its `complex_yolo` metadata and checks it
+    /// against the session's inputs and outputs.
+    pub fn from_file(file: &ModelFile, config: &EngineConfig) -> Result<OnnxModel, EngineError> {
+        let env = environment()?;
+        let path = file.path.as_path();
+        let model_err = |message: String| EngineError::Model {
+            path: path.to_path_buf(),
+            message,
+        };
+        let fast_mish = file.fast_mish();
         let session_on = |device: Device| -> Result<(Session, Device), EngineError> {
             let mut builder = Session::builder(env).map_err(|e| model_err(e.to_string()))?;
             if config.intra_threads > 0 {
@@ -399,9 +452,10 @@ impl OnnxModel {
                     .map_err(|e| model_err(e.to_string()))?;
             }
             let (mut builder, used) = register_device(builder, device)?;
-            let session = match &prepared {
-                Some(bytes) => builder.commit_from_memory(bytes),
-                None => builder.commit_from_file(path),
+            let session = match &file.prepared {
+                Prepared::FastMish(bytes, _) => builder.commit_from_memory(bytes),
+                Prepared::AsIs => builder.commit_from_memory(&file.bytes),
+                Prepared::External => builder.commit_from_file(path),
             }
             .map_err(|e| model_err(e.to_string()))?;
             Ok((session, used))

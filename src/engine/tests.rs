@@ -101,12 +101,17 @@ fn runs_the_fast_mish_function_as_defined() {
     let mish = write_model(&dir, "mish.onnx", &mish_model_bytes(&m, Some(&m.to_json())));
     let info = crate::onnx::read_model_info(&mish).unwrap();
     assert_eq!(info.ops["Mish"], 2);
-    let (prepared, n) = prepare_model(&std::fs::read(&mish).unwrap());
+    let Prepared::FastMish(prepared, n) = prepare_model(&std::fs::read(&mish).unwrap()) else {
+        panic!("Mish not retargeted");
+    };
     assert_eq!(n, 2, "both Mish nodes run as the fast function");
-    let prepared = crate::onnx::ModelInfo::from_bytes(&prepared.unwrap()).unwrap();
+    let prepared = crate::onnx::ModelInfo::from_bytes(&prepared).unwrap();
     assert_eq!(prepared.ops["ai.complex_yolo::Mish"], 2);
-    assert_eq!(prepare_model(&std::fs::read(&plain).unwrap()), (None, 0));
-    assert_eq!(prepare_model(b"not a model"), (None, 0));
+    assert_eq!(
+        prepare_model(&std::fs::read(&plain).unwrap()),
+        Prepared::AsIs
+    );
+    assert_eq!(prepare_model(b"not a model"), Prepared::AsIs);
     let (plain, mish) = (
         OnnxModel::load(&plain, &cpu()).unwrap(),
         OnnxModel::load(&mish, &cpu()).unwrap(),
@@ -330,6 +335,24 @@ fn worker_count_is_one_single_threaded_session_per_core_on_cpu_by_default() {
     };
     assert_eq!(fixed.worker_count(Device::Cpu), 3);
     assert_eq!(fixed.worker_count(Device::Cuda), 3);
+}
+
+/// Every worker's session comes from the bytes read once: replacing or removing the
+/// file after [`ModelFile::read`] changes none of them.
+#[test]
+fn sessions_are_built_from_the_bytes_read_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = meta(32, 64, &[8, 16]);
+    let path = write_model(&dir, "m.onnx", &mish_model_bytes(&m, Some(&m.to_json())));
+    let file = ModelFile::read(&path).unwrap();
+    assert_eq!(file.fast_mish(), 2);
+    std::fs::write(&path, b"replaced by something that is not a model").unwrap();
+    let a = OnnxModel::from_file(&file, &cpu()).unwrap();
+    std::fs::remove_file(&path).unwrap();
+    let b = OnnxModel::from_file(&file, &cpu()).unwrap();
+    let x = frame(&m, 1);
+    assert_eq!(a.run(x.view()).unwrap(), b.run(x.view()).unwrap());
+    assert!(OnnxModel::load(&path, &cpu()).is_err());
 }
 
 #[test]
