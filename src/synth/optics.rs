@@ -15,7 +15,12 @@
 //!
 //! On top, every echo is weakened by range (`1 / (1 + (r / 40 m)²)`) and lost when it
 //! falls below a random detection threshold, and a fixed fraction of returns is lost at
-//! random (the sensor's dropouts).
+//! random (the sensor's dropouts). The reported value also fades with range
+//! (`− 0.2·(r / 40 m)³`), and a value below 0.04 reads 0, so that beyond about 30 m most matte and painted
+//! surfaces read 0 while retro-reflectors stay bright, as on a real HDL-64E: on the 12
+//! real KITTI training frames, half the ground returns beyond 30 m, 15 % of the
+//! returns above the ground within 10 m and 39 % of the car returns read 0, and only
+//! 2.6 % of the car returns read above 0.6.
 
 use super::world::{Footprint, Material, Prim};
 use rand::Rng;
@@ -49,6 +54,11 @@ const GLASS_ECHO: f32 = 0.2;
 const HALF_RANGE: f32 = 40.0;
 /// Largest random detection threshold on the range-weakened echo.
 const THRESHOLD: f32 = 0.012;
+/// How much the reported reflectance fades at `HALF_RANGE` (it grows with the cube of the
+/// range).
+const FADE: f32 = 0.2;
+/// Reported reflectance below this reads 0 (the sensor rounds weak echoes down).
+const FLOOR: f32 = 0.04;
 
 /// The surface a ray hits on `prim`: `axis0` when it entered through one of the faces
 /// across the prism's heading (front or back of a rectangle), `local` the hit in the
@@ -62,7 +72,7 @@ pub fn surface(prim: &Prim, axis0: bool, local: [f32; 3]) -> Surface {
                     return Surface::Retro; // number plate
                 }
                 if across.abs() > hw - 0.35 && (0.3..0.5).contains(&up) {
-                    return Surface::Matte(0.8); // lamps
+                    return Surface::Matte(0.5); // lamps
                 }
             }
             Surface::Paint(base)
@@ -126,13 +136,7 @@ pub fn reflect(surface: Surface, cos_inc: f32, rng: &mut ChaCha8Rng) -> Option<f
 
 /// The echo of a hit: the reflectance written to the frame, or `None` when it is lost
 /// (random dropout, or too weak at this range). Draws from `rng`.
-pub fn echo(
-    reflectance: f32,
-    range: f32,
-    max_range: f32,
-    dropout: f32,
-    rng: &mut ChaCha8Rng,
-) -> Option<f32> {
+pub fn echo(reflectance: f32, range: f32, dropout: f32, rng: &mut ChaCha8Rng) -> Option<f32> {
     let signal = reflectance / (1.0 + (range / HALF_RANGE).powi(2));
     let u: f32 = rng.random();
     let threshold = rng.random::<f32>() * THRESHOLD;
@@ -140,7 +144,13 @@ pub fn echo(
         return None;
     }
     let rn: f32 = StandardNormal.sample(rng);
-    Some((reflectance * (1.0 - 0.2 * range / max_range) + 0.025 * rn).clamp(0.0, 1.0))
+    let fade = FADE * (range / HALF_RANGE).powi(3);
+    let reported = reflectance - fade + 0.025 * rn;
+    Some(if reported < FLOOR {
+        0.0
+    } else {
+        reported.min(1.0)
+    })
 }
 
 #[cfg(test)]
@@ -183,5 +193,22 @@ mod tests {
             .count();
         assert!((100..300).contains(&echoes), "{echoes}");
         assert!(reflect(Surface::Glass, 0.9999, &mut rng).is_some());
+    }
+
+    #[test]
+    fn matte_echoes_fade_to_zero_at_range_and_retro_ones_do_not() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut median = |refl: f32, range: f32| {
+            let mut v: Vec<f32> = (0..2001)
+                .filter_map(|_| echo(refl, range, 0.0, &mut rng))
+                .collect();
+            v.sort_by(f32::total_cmp);
+            v[v.len() / 2]
+        };
+        let (near, mid, far) = (median(0.3, 10.0), median(0.3, 35.0), median(0.3, 50.0));
+        assert!((near - 0.3).abs() < 0.01, "{near}");
+        assert!(mid < 0.2 && mid > 0.1, "{mid}");
+        assert_eq!(far, 0.0);
+        assert!(median(0.95, 50.0) > 0.5);
     }
 }

@@ -36,10 +36,11 @@ fn part(along: f32, across: f32, l: f32, w: f32, z0: f32, z1: f32, material: Mat
     }
 }
 
-/// Car paint: mostly dark, grey, silver and white, a few bright or metallic ones.
+/// Car paint's diffuse reflectance: glossy paint sends most of the pulse away, so even
+/// white cars read darker than walls, and dark ones read 0 (half the palette).
 fn paint(rng: &mut ChaCha8Rng) -> f32 {
-    let palette = [0.04, 0.08, 0.15, 0.25, 0.4, 0.55, 0.7, 0.85];
-    palette[rng.random_range(0..palette.len())] + rng.random_range(-0.03..0.03)
+    let palette: [f32; 8] = [0.0, 0.01, 0.03, 0.06, 0.2, 0.28, 0.35, 0.42];
+    (palette[rng.random_range(0..palette.len())] + rng.random_range(-0.02..0.02)).max(0.0)
 }
 
 /// The prisms of one object, all inside its label box.

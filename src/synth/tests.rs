@@ -168,6 +168,68 @@ fn frames_are_plausible_like_kitti() {
 }
 
 #[test]
+fn reflectance_follows_kitti_statistics() {
+    // Measured on the 12 real KITTI training frames inside the BEV region: car returns
+    // read darker than the background (median 0.15 against 0.29), 39 % of them read 0
+    // and 2.6 % above 0.6; cars at 30-40 m have a median of 0, and half the ground
+    // returns beyond 30 m read 0. Before the calibration the simulator had cars
+    // brighter than the background (15 % above 0.6) and almost no zeros at any range.
+    let cfg = SynthConfig {
+        seed: 5,
+        ..SynthConfig::default()
+    };
+    let (mut car, mut far_car, mut far_ground, mut near_bg) = (vec![], vec![], vec![], vec![]);
+    for i in 0..6 {
+        let f = simulate_frame(&cfg, i);
+        let cars: Vec<&Box3d> = f
+            .objects
+            .iter()
+            .filter(|o| matches!(o.class, SimClass::Car | SimClass::Van))
+            .map(|o| &o.box3d)
+            .collect();
+        for p in &f.points {
+            let r = p.x.hypot(p.y);
+            let on_car = cars
+                .iter()
+                .any(|b| points_in(b, std::slice::from_ref(p), 0.05) > 0);
+            if on_car {
+                car.push(p.r);
+                if (30.0..40.0).contains(&r) {
+                    far_car.push(p.r);
+                }
+            } else if p.z < -1.4 && r > 30.0 && r < 40.0 {
+                far_ground.push(p.r);
+            } else if r < 20.0 && p.z > -1.4 {
+                near_bg.push(p.r);
+            }
+        }
+    }
+    let median = |v: &mut Vec<f32>| {
+        v.sort_by(f32::total_cmp);
+        v[v.len() / 2]
+    };
+    let share =
+        |v: &[f32], f: fn(f32) -> bool| v.iter().filter(|&&r| f(r)).count() as f32 / v.len() as f32;
+    assert!(
+        car.len() > 5_000 && far_car.len() > 100 && far_ground.len() > 500,
+        "{} {} {}",
+        car.len(),
+        far_car.len(),
+        far_ground.len()
+    );
+    let (zero, bright) = (share(&car, |r| r == 0.0), share(&car, |r| r > 0.6));
+    assert!(
+        zero > 0.1 && bright < 0.06,
+        "car returns: {zero} read 0, {bright} above 0.6"
+    );
+    let (m_car, m_bg) = (median(&mut car), median(&mut near_bg));
+    assert!(m_car < m_bg, "median car {m_car} against background {m_bg}");
+    assert!(median(&mut far_car) < 0.05, "far cars read bright");
+    let zero_far = share(&far_ground, |r| r == 0.0);
+    assert!(zero_far > 0.25, "{zero_far} of the far ground reads 0");
+}
+
+#[test]
 fn sizes_follow_kitti_statistics() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     for (class, (h, w, l)) in [
