@@ -4,6 +4,7 @@
 #![allow(dead_code)]
 
 pub mod cdp;
+pub mod hostile;
 pub mod live;
 pub mod process;
 pub mod senders;
