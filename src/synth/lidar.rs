@@ -474,7 +474,8 @@ pub fn scan(spec: &LidarSpec, world: &World, rng: &mut ChaCha8Rng) -> Scan {
             let Some(bright) = optics::reflect(surface, cos_inc, rng) else {
                 continue;
             };
-            let Some(refl) = optics::echo(bright, range, spec.dropout, rng) else {
+            let Some(refl) = optics::echo(bright, range, spec.sensor.fade(), spec.dropout, rng)
+            else {
                 continue;
             };
             let noise: f32 = StandardNormal.sample(rng);

@@ -15,12 +15,13 @@
 //!
 //! On top, every echo is weakened by range (`1 / (1 + (r / 40 m)²)`) and lost when it
 //! falls below a random detection threshold, and a fixed fraction of returns is lost at
-//! random (the sensor's dropouts). The reported value also fades with range
-//! (`− 0.2·(r / 40 m)³`), and a value below 0.04 reads 0, so that beyond about 30 m most matte and painted
+//! random (the sensor's dropouts). On KITTI's HDL-64E the reported value also fades
+//! with range (`− 0.2·(r / 40 m)³`, [`Fade`]), and a value below 0.04 reads 0, so that beyond about 30 m most matte and painted
 //! surfaces read 0 while retro-reflectors stay bright, as on a real HDL-64E: on the 12
 //! real KITTI training frames, half the ground returns beyond 30 m, 15 % of the
 //! returns above the ground within 10 m and 39 % of the car returns read 0, and only
-//! 2.6 % of the car returns read above 0.6.
+//! 2.6 % of the car returns read above 0.6. The HDL-32E and VLPs report calibrated
+//! reflectivity, which does not fade ([`super::Sensor::fade`]).
 
 use super::world::{Footprint, Material, Prim};
 use rand::Rng;
@@ -54,11 +55,28 @@ const GLASS_ECHO: f32 = 0.2;
 const HALF_RANGE: f32 = 40.0;
 /// Largest random detection threshold on the range-weakened echo.
 const THRESHOLD: f32 = 0.012;
-/// How much the reported reflectance fades at `HALF_RANGE` (it grows with the cube of the
-/// range).
-const FADE: f32 = 0.2;
-/// Reported reflectance below this reads 0 (the sensor rounds weak echoes down).
-const FLOOR: f32 = 0.04;
+/// How a sensor's reported reflectance fades with range: it loses
+/// `at_half_range·(r / HALF_RANGE)³` and reads 0 below `floor`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Fade {
+    /// Reflectance lost at `HALF_RANGE` (it grows with the cube of the range).
+    pub at_half_range: f32,
+    /// Reported values below this read 0 (the sensor rounds weak echoes down).
+    pub floor: f32,
+}
+
+impl Fade {
+    /// Calibrated reflectivity: no fade, no floor.
+    pub const NONE: Fade = Fade {
+        at_half_range: 0.0,
+        floor: 0.0,
+    };
+    /// KITTI's HDL-64E, fitted to the 12 real training frames.
+    pub const KITTI_HDL64E: Fade = Fade {
+        at_half_range: 0.2,
+        floor: 0.04,
+    };
+}
 
 /// The surface a ray hits on `prim`: `axis0` when it entered through one of the faces
 /// across the prism's heading (front or back of a rectangle), `local` the hit in the
@@ -135,8 +153,15 @@ pub fn reflect(surface: Surface, cos_inc: f32, rng: &mut ChaCha8Rng) -> Option<f
 }
 
 /// The echo of a hit: the reflectance written to the frame, or `None` when it is lost
-/// (random dropout, or too weak at this range). Draws from `rng`.
-pub fn echo(reflectance: f32, range: f32, dropout: f32, rng: &mut ChaCha8Rng) -> Option<f32> {
+/// (random dropout, or too weak at this range), faded as the sensor's `fade` says.
+/// Draws from `rng`.
+pub fn echo(
+    reflectance: f32,
+    range: f32,
+    fade: Fade,
+    dropout: f32,
+    rng: &mut ChaCha8Rng,
+) -> Option<f32> {
     let signal = reflectance / (1.0 + (range / HALF_RANGE).powi(2));
     let u: f32 = rng.random();
     let threshold = rng.random::<f32>() * THRESHOLD;
@@ -144,9 +169,8 @@ pub fn echo(reflectance: f32, range: f32, dropout: f32, rng: &mut ChaCha8Rng) ->
         return None;
     }
     let rn: f32 = StandardNormal.sample(rng);
-    let fade = FADE * (range / HALF_RANGE).powi(3);
-    let reported = reflectance - fade + 0.025 * rn;
-    Some(if reported < FLOOR {
+    let reported = reflectance - fade.at_half_range * (range / HALF_RANGE).powi(3) + 0.025 * rn;
+    Some(if reported < fade.floor {
         0.0
     } else {
         reported.min(1.0)
@@ -200,7 +224,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let mut median = |refl: f32, range: f32| {
             let mut v: Vec<f32> = (0..2001)
-                .filter_map(|_| echo(refl, range, 0.0, &mut rng))
+                .filter_map(|_| echo(refl, range, Fade::KITTI_HDL64E, 0.0, &mut rng))
                 .collect();
             v.sort_by(f32::total_cmp);
             v[v.len() / 2]
@@ -210,5 +234,10 @@ mod tests {
         assert!(mid < 0.2 && mid > 0.1, "{mid}");
         assert_eq!(far, 0.0);
         assert!(median(0.95, 50.0) > 0.5);
+        let kept = (0..1000)
+            .filter_map(|_| echo(0.3, 50.0, Fade::NONE, 0.0, &mut rng))
+            .filter(|&r| r > 0.2)
+            .count();
+        assert!(kept > 990, "{kept} of 1000 without a fade");
     }
 }

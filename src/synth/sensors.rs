@@ -83,6 +83,18 @@ impl Sensor {
         }
     }
 
+    /// How the reported reflectance fades with range ([`super::optics::Fade`]). KITTI's
+    /// HDL-64E reports raw intensity: weak echoes read 0 beyond about 30 m (half the
+    /// ground returns at 30-40 m on the real training frames). The HDL-32E and VLP
+    /// sensors report calibrated reflectivity, which does not fade: on the shared
+    /// HDL-32E and VLP-16 captures no range band reads 0 more than 2 % of the time.
+    pub fn fade(self) -> super::optics::Fade {
+        match self {
+            Sensor::Hdl64e => super::optics::Fade::KITTI_HDL64E,
+            Sensor::Hdl32e | Sensor::Vlp32c | Sensor::Vlp16 => super::optics::Fade::NONE,
+        }
+    }
+
     /// Laser elevations in degrees, top to bottom (positive up).
     pub fn elevations_deg(self) -> Vec<f32> {
         match self {
