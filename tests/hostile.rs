@@ -245,11 +245,7 @@ async fn frames_over_the_limits_are_413() {
         std::io::Result::Ok(sent)
     });
     let mut rd = BufReader::new(rd);
-    let r = tokio::time::timeout(SOON, read_response(&mut rd))
-        .await
-        .expect("answered")
-        .expect("read")
-        .expect("an answer");
+    let r = next_answer(&mut rd, "answered").await;
     assert_eq!(r.status, 413, "{r:?}");
     let v = r.json();
     assert_eq!(v["kind"], "too_large", "{v}");

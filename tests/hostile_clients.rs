@@ -82,11 +82,7 @@ async fn a_stalled_body_is_refused_after_the_body_timeout() {
     assert_alive(&s).await;
     for (sent_at, stream) in stalled {
         let mut rd = BufReader::new(stream);
-        let r = tokio::time::timeout(SOON, read_response(&mut rd))
-            .await
-            .expect("a stalled body is not waited for forever")
-            .expect("read")
-            .expect("an answer");
+        let r = next_answer(&mut rd, "a stalled body is not waited for forever").await;
         assert!(
             sent_at.elapsed() >= BODY_TIMEOUT,
             "answered before the timeout"
@@ -119,11 +115,7 @@ async fn a_stalled_body_is_refused_after_the_body_timeout() {
     }
     assert!(started.elapsed() > BODY_TIMEOUT * 2);
     let mut rd = BufReader::new(stream);
-    let r = tokio::time::timeout(SOON, read_response(&mut rd))
-        .await
-        .expect("answered")
-        .unwrap()
-        .expect("an answer");
+    let r = next_answer(&mut rd, "answered").await;
     assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
     assert_eq!(r.json()["counts"]["points_in"], bytes.len() / 16);
     assert_alive(&s).await;
@@ -188,11 +180,7 @@ async fn stalled_headers_are_dropped_after_the_header_timeout() {
         tokio::time::sleep(HEADER_TIMEOUT / 8).await;
     }
     let mut rd = BufReader::new(stream);
-    let r = tokio::time::timeout(SOON, read_response(&mut rd))
-        .await
-        .expect("answered")
-        .unwrap()
-        .expect("an answer");
+    let r = next_answer(&mut rd, "answered").await;
     assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
     assert_alive(&s).await;
     s.stop().await;
@@ -233,11 +221,7 @@ async fn a_slow_reader_delays_only_itself() {
     let mut rd = BufReader::with_capacity(1024, rd);
     let mut statuses = Vec::new();
     for _ in 0..20 {
-        let r = tokio::time::timeout(SOON, read_response(&mut rd))
-            .await
-            .expect("answered")
-            .unwrap()
-            .expect("an answer");
+        let r = next_answer(&mut rd, "answered").await;
         assert!(!r.body.is_empty());
         statuses.push(r.status);
         tokio::time::sleep(Duration::from_millis(20)).await;

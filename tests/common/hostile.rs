@@ -154,6 +154,16 @@ pub async fn read_response<R: AsyncBufRead + Unpin>(
     Ok(Some(resp))
 }
 
+/// The next answer on `rd`: panics with `what` when none comes within [`SOON`], and when
+/// the connection fails or closes first.
+pub async fn next_answer<R: AsyncBufRead + Unpin>(rd: &mut R, what: &str) -> RawResponse {
+    tokio::time::timeout(SOON, read_response(rd))
+        .await
+        .unwrap_or_else(|_| panic!("{what}: no answer within {SOON:?}"))
+        .expect("read")
+        .expect("an answer")
+}
+
 /// Request head of a frame POST with `content_length`.
 pub fn post_head(path: &str, content_length: usize) -> String {
     format!(
