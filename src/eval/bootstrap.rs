@@ -11,7 +11,6 @@
 //! Sets of more than [`MAX_FRAMES`] frames get no interval: there it is narrow, and the
 //! draws would cost seconds per class.
 
-use super::kitti_ap::{self, PreparedFrame, Query};
 use super::sampled::FrameCurves;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -91,18 +90,11 @@ pub fn rate_interval(per_frame: &[usize], resamples: usize) -> Option<Interval> 
     percentile_interval(values)
 }
 
-/// Each frame's false positives for `q` at `score` ([`kitti_ap::counts_at`] frame by frame).
-pub fn fp_by_frame(frames: &[PreparedFrame], q: &Query, score: f64) -> Vec<usize> {
-    frames
-        .iter()
-        .map(|f| kitti_ap::counts_at(std::slice::from_ref(f), q, score).fp)
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::eval::Frame;
+    use crate::eval::kitti_ap::PreparedFrame;
     use crate::eval::sampled::{
         self,
         tests::{obj, q},

@@ -52,38 +52,56 @@ pub struct FpRow {
     pub frames: usize,
     /// `fp / frames` (0 without frames).
     pub fp_per_frame: f64,
-    /// Frame-bootstrap interval of `fp_per_frame` ([`with_intervals`]).
+    /// Frame-bootstrap interval of `fp_per_frame` ([`bootstrap::rate_interval`]), when
+    /// asked for.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub interval: Option<Interval>,
 }
 
 /// One row per class of `classes`, then the total, over `frames` (prepared with the
-/// evaluation's filters) at `score_threshold`.
+/// evaluation's filters) at `score_threshold`. Each row's false positives are counted
+/// frame by frame and summed, so the same counts give its frame-bootstrap interval
+/// ([`bootstrap::rate_interval`], `resamples` draws; the total row from the frames'
+/// summed counts); no intervals when [`bootstrap::applies`] says no.
 pub fn fp_per_frame(
     frames: &[PreparedFrame],
     classes: &[String],
     score_threshold: f32,
+    resamples: usize,
 ) -> Vec<FpRow> {
     let n = frames.len();
-    let row = |class: &str, fp: usize| FpRow {
-        class: class.to_string(),
-        difficulty: FP_DIFFICULTY,
-        min_overlap: FP_MIN_OVERLAP,
-        score_threshold,
-        fp,
-        frames: n,
-        fp_per_frame: if n > 0 { fp as f64 / n as f64 } else { 0.0 },
-        interval: None,
+    let intervals = bootstrap::applies(n, resamples);
+    let row = |class: &str, per_frame: &[usize]| {
+        let fp = per_frame.iter().sum();
+        FpRow {
+            class: class.to_string(),
+            difficulty: FP_DIFFICULTY,
+            min_overlap: FP_MIN_OVERLAP,
+            score_threshold,
+            fp,
+            frames: n,
+            fp_per_frame: if n > 0 { fp as f64 / n as f64 } else { 0.0 },
+            interval: intervals
+                .then(|| bootstrap::rate_interval(per_frame, resamples))
+                .flatten(),
+        }
     };
+    let mut total = vec![0usize; n];
     let mut rows: Vec<FpRow> = classes
         .iter()
         .map(|class| {
-            let fp = kitti_ap::counts_at(frames, &query(class), f64::from(score_threshold)).fp;
-            row(class.as_str(), fp)
+            let q = query(class);
+            let per_frame: Vec<usize> = frames
+                .iter()
+                .map(|f| {
+                    kitti_ap::counts_at(std::slice::from_ref(f), &q, f64::from(score_threshold)).fp
+                })
+                .collect();
+            total.iter_mut().zip(&per_frame).for_each(|(t, p)| *t += p);
+            row(class.as_str(), &per_frame)
         })
         .collect();
-    let total = rows.iter().map(|r| r.fp).sum();
-    rows.push(row(ALL_CLASSES, total));
+    rows.push(row(ALL_CLASSES, &total));
     rows
 }
 
@@ -96,27 +114,4 @@ fn query(class: &str) -> Query<'_> {
         min_overlap: FP_MIN_OVERLAP,
         dontcare: DontCarePolicy::AllMetrics,
     }
-}
-
-/// `rows` (from [`fp_per_frame`] over `frames`) with their frame-bootstrap intervals
-/// ([`bootstrap::rate_interval`], `resamples` draws; the total row from the frames' summed
-/// counts); unchanged when [`bootstrap::applies`] says no.
-pub fn with_intervals(
-    mut rows: Vec<FpRow>,
-    frames: &[PreparedFrame],
-    resamples: usize,
-) -> Vec<FpRow> {
-    if !bootstrap::applies(frames.len(), resamples) {
-        return rows;
-    }
-    let mut total = vec![0usize; frames.len()];
-    for r in rows.iter_mut().filter(|r| r.class != ALL_CLASSES) {
-        let per = bootstrap::fp_by_frame(frames, &query(&r.class), f64::from(r.score_threshold));
-        total.iter_mut().zip(&per).for_each(|(t, p)| *t += p);
-        r.interval = bootstrap::rate_interval(&per, resamples);
-    }
-    for r in rows.iter_mut().filter(|r| r.class == ALL_CLASSES) {
-        r.interval = bootstrap::rate_interval(&total, resamples);
-    }
-    rows
 }

@@ -362,9 +362,10 @@ pub fn evaluate(frames: Vec<Frame>, config: &EvalConfig, run: RunInfo) -> EvalRe
         has_2d,
         entries,
         table41: Vec::new(),
-        fp_per_frame: fp::with_intervals(
-            fp::fp_per_frame(&prepared, &config.classes, config.score_threshold),
+        fp_per_frame: fp::fp_per_frame(
             &prepared,
+            &config.classes,
+            config.score_threshold,
             config.bootstrap,
         ),
         sampled: Vec::new(),

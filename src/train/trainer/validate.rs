@@ -166,7 +166,7 @@ pub fn evaluate(
         .map(|f| PreparedFrame::with_filters(f, region, fov))
         .collect();
     let classes: Vec<String> = meta.class_names().iter().map(|c| c.to_string()).collect();
-    report.fp_per_frame = eval::fp::fp_per_frame(&prepared, &classes, meta.defaults.score)
+    report.fp_per_frame = eval::fp::fp_per_frame(&prepared, &classes, meta.defaults.score, 0)
         .iter()
         .find(|r| r.class == eval::fp::ALL_CLASSES)
         .map(|r| r.fp_per_frame as f32);
@@ -347,7 +347,7 @@ mod tests {
         let classes: Vec<String> = meta.class_names().iter().map(|c| c.to_string()).collect();
         let fp = |fov: Fov| {
             let p = [PreparedFrame::with_filters(frame.clone(), region, fov)];
-            eval::fp::fp_per_frame(&p, &classes, 0.5)[0].fp
+            eval::fp::fp_per_frame(&p, &classes, 0.5, 0)[0].fp
         };
         assert_eq!((fp(Fov::Camera), fp(Fov::All)), (1, 2));
     }
