@@ -384,6 +384,14 @@ pub fn prepare_model(bytes: &[u8]) -> Prepared {
     }
 }
 
+/// The [`EngineError::Model`] for `path` with a given message.
+fn model_error(path: &Path) -> impl Fn(String) -> EngineError + '_ {
+    move |message| EngineError::Model {
+        path: path.to_path_buf(),
+        message,
+    }
+}
+
 /// A model file read and prepared once, for any number of sessions.
 #[derive(Debug, Clone)]
 pub struct ModelFile {
@@ -395,10 +403,7 @@ pub struct ModelFile {
 impl ModelFile {
     /// Reads and prepares the model at `path`.
     pub fn read(path: &Path) -> Result<ModelFile, EngineError> {
-        let model_err = |message: String| EngineError::Model {
-            path: path.to_path_buf(),
-            message,
-        };
+        let model_err = model_error(path);
         if !path.is_file() {
             return Err(model_err("no such file".into()));
         }
@@ -434,10 +439,7 @@ impl OnnxModel {
     pub fn from_file(file: &ModelFile, config: &EngineConfig) -> Result<OnnxModel, EngineError> {
         let env = environment()?;
         let path = file.path.as_path();
-        let model_err = |message: String| EngineError::Model {
-            path: path.to_path_buf(),
-            message,
-        };
+        let model_err = model_error(path);
         let fast_mish = file.fast_mish();
         let session_on = |device: Device| -> Result<(Session, Device), EngineError> {
             let mut builder = Session::builder(env).map_err(|e| model_err(e.to_string()))?;

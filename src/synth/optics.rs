@@ -16,12 +16,12 @@
 //! On top, every echo is weakened by range (`1 / (1 + (r / 40 m)²)`) and lost when it
 //! falls below a random detection threshold, and a fixed fraction of returns is lost at
 //! random (the sensor's dropouts). On KITTI's HDL-64E the reported value also fades
-//! with range (`− 0.2·(r / 40 m)³`, [`Fade`]), and a value below 0.04 reads 0, so that beyond about 30 m most matte and painted
-//! surfaces read 0 while retro-reflectors stay bright, as on a real HDL-64E: on the 12
-//! real KITTI training frames, half the ground returns beyond 30 m, 15 % of the
-//! returns above the ground within 10 m and 39 % of the car returns read 0, and only
-//! 2.6 % of the car returns read above 0.6. The HDL-32E and VLPs report calibrated
-//! reflectivity, which does not fade ([`super::Sensor::fade`]).
+//! with range (`− 0.2·(r / 40 m)³`, [`Fade`]), and a value below 0.04 reads 0, so that
+//! beyond about 30 m most matte and painted surfaces read 0 while retro-reflectors stay
+//! bright, as on a real HDL-64E: on the 12 real KITTI training frames, half the ground
+//! returns beyond 30 m, 15 % of the returns above the ground within 10 m and 39 % of the
+//! car returns read 0, and only 2.6 % of the car returns read above 0.6. The HDL-32E and
+//! VLPs report calibrated reflectivity, which does not fade ([`super::Sensor::fade`]).
 
 use super::world::{Footprint, Material, Prim};
 use rand::Rng;
