@@ -71,6 +71,11 @@ pub struct Args {
     /// Objects with fewer LiDAR points get no label (DontCare inside the image).
     #[arg(long, env = "CYOLO_SYNTH_MIN_POINTS", default_value_t = 10)]
     pub min_points: usize,
+    /// Parked cars and cyclists face either way with equal chance (about 40 % of the
+    /// cars ahead oncoming) instead of mostly the sensor's way (20 %, the street data
+    /// the released models were trained on).
+    #[arg(long, env = "CYOLO_SYNTH_BALANCED_HEADINGS")]
+    pub balanced_headings: bool,
 }
 
 impl Args {
@@ -89,6 +94,11 @@ impl Args {
             range_noise: self.range_noise,
             dropout: self.dropout,
             min_points: self.min_points,
+            traffic: if self.balanced_headings {
+                complex_yolo::synth::Traffic::BALANCED
+            } else {
+                complex_yolo::synth::Traffic::STREET
+            },
         }
     }
 }

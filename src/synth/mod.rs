@@ -64,6 +64,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 pub use lidar::LidarSpec;
+pub use scene::Traffic;
 pub use motion::{Actor, ActorState, Waypoint};
 pub use sensors::{Sensor, UnknownSensor};
 pub use sequence::{
@@ -143,6 +144,10 @@ pub struct SynthConfig {
     /// Objects with fewer LiDAR points are not labelled (written as `DontCare` when
     /// inside the camera image).
     pub min_points: usize,
+    /// Which way parked cars and cyclists face ([`Traffic`]); written to `synth.json`
+    /// only when it is not [`Traffic::STREET`], so older data sets' files are unchanged.
+    #[serde(skip_serializing_if = "Traffic::is_street")]
+    pub traffic: Traffic,
 }
 
 impl Default for SynthConfig {
@@ -160,6 +165,7 @@ impl Default for SynthConfig {
             range_noise: 0.02,
             dropout: 0.07,
             min_points: 10,
+            traffic: Traffic::STREET,
         }
     }
 }
@@ -323,7 +329,7 @@ fn occlusion_level(blocked: f32) -> u8 {
 /// [`SynthConfig::validate`]). Deterministic in (`cfg`, `index`).
 pub fn simulate_frame(cfg: &SynthConfig, index: usize) -> SimFrame {
     let mut rng = frame_rng(cfg.seed, index);
-    let scene = scene::sample(&mut rng, cfg.sensor_height);
+    let scene = scene::sample_with(&mut rng, cfg.sensor_height, cfg.traffic);
     let scan = lidar::scan(&cfg.lidar(), &scene.world, &mut rng);
     let objects = scene
         .objects

@@ -544,7 +544,45 @@ impl LocalFrame {
 }
 
 /// Places the road users.
-fn road_users(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, lay: &Layout) {
+/// Which way the road users that may face either way face: the chance that a parked car
+/// or a cyclist points the sensor's way (the road heading) rather than towards it. Moving
+/// cars follow their lane's direction whatever this says.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Traffic {
+    /// A parked car faces the road heading with this probability.
+    pub parked_with_us: f64,
+    /// A cyclist rides the road heading with this probability.
+    pub cyclists_with_us: f64,
+}
+
+impl Traffic {
+    /// The street data's mix since the first release: four in five parked cars and three
+    /// in five cyclists point the sensor's way (20 % of the cars ahead are oncoming).
+    pub const STREET: Traffic = Traffic {
+        parked_with_us: 0.8,
+        cyclists_with_us: 0.6,
+    };
+    /// Either way with equal chance (about 40 % of the cars ahead oncoming).
+    pub const BALANCED: Traffic = Traffic {
+        parked_with_us: 0.5,
+        cyclists_with_us: 0.5,
+    };
+}
+
+impl Traffic {
+    /// Whether this is [`Traffic::STREET`].
+    pub fn is_street(&self) -> bool {
+        *self == Traffic::STREET
+    }
+}
+
+impl Default for Traffic {
+    fn default() -> Self {
+        Traffic::STREET
+    }
+}
+
+fn road_users(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, lay: &Layout, traffic: Traffic) {
     let g = b.ground().clone();
     let heading = g.heading;
     let vehicle = |rng: &mut ChaCha8Rng| {
@@ -590,7 +628,7 @@ fn road_users(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, lay: &Layout) {
         let density = rng.random_range(0.4..0.9);
         while u < 70.0 {
             let class = vehicle(rng);
-            let yaw = if rng.random_bool(0.8) {
+            let yaw = if rng.random_bool(traffic.parked_with_us) {
                 heading
             } else {
                 heading + PI
@@ -627,18 +665,19 @@ fn road_users(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, lay: &Layout) {
     for _ in 0..rng.random_range(0..6) {
         let (edge, side, _) = sides[rng.random_range(0..2)];
         let u = rng.random_range(-5.0..50.0);
-        let with_us = rng.random_bool(0.6);
+        let with_us = rng.random_bool(traffic.cyclists_with_us);
         let yaw = if with_us { heading } else { heading + PI } + gauss(rng, 0.0, 0.1, -1.0);
         let v = edge - side * rng.random_range(0.5..1.2);
         place(b, rng, SimClass::Cyclist, u, v, yaw, 0.3);
     }
 }
 
-/// Samples one scene: the road, its users, then the street around them.
-pub fn sample(rng: &mut ChaCha8Rng, sensor_height: f32) -> Scene {
+/// Samples one scene: the road, its users (facing as `traffic` says), then the street
+/// around them.
+pub fn sample_with(rng: &mut ChaCha8Rng, sensor_height: f32, traffic: Traffic) -> Scene {
     let (ground, layout) = sample_ground(rng, sensor_height);
     let mut b = SceneBuilder::new(ground);
-    road_users(&mut b, rng, &layout);
+    road_users(&mut b, rng, &layout, traffic);
     super::district::street(&mut b, rng, &layout);
     b.finish()
 }
