@@ -174,6 +174,11 @@ pub struct ClassSpec {
     pub height: f32,
     /// Box centre z in the LiDAR frame, metres.
     pub z_center: f32,
+    /// The class's own serving threshold (minimum score), chosen on validation frames by
+    /// the rule in the model card; absent: [`Thresholds::score`] applies. A request that
+    /// names a score (`?score=`) overrides every class's ([`Thresholds::per_class`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub score: Option<f32>,
 }
 
 /// An anchor: width (across the heading) and length (along it), metres.
@@ -206,7 +211,8 @@ impl HeadSpec {
 /// Post-processing defaults.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Thresholds {
-    /// Minimum score σ(conf)·p(class).
+    /// Minimum score σ(conf)·p(class), for the classes without their own
+    /// ([`ClassSpec::score`]).
     pub score: f32,
     /// Rotated-IoU above which NMS suppresses a box of the same class.
     pub nms_iou: f32,
@@ -216,6 +222,44 @@ pub struct Thresholds {
     /// work whatever `score` a request asks for). Absent in older model files: 500.
     #[serde(default = "default_pre_nms_top_k")]
     pub pre_nms_top_k: usize,
+    /// Whether each class's own threshold ([`ClassSpec::score`]) applies where it has one:
+    /// true for the model's defaults, false when a request names a score, which then holds
+    /// for every class. Not part of the file's metadata (always true when read).
+    #[serde(skip, default = "per_class_default")]
+    pub per_class: bool,
+}
+
+fn per_class_default() -> bool {
+    true
+}
+
+impl ModelMeta {
+    /// The minimum score of class `k` under `params`: the class's own
+    /// ([`ClassSpec::score`]) when `params.per_class` and it has one, else `params.score`.
+    pub fn class_score(&self, k: usize, params: &Thresholds) -> f32 {
+        match self.classes.get(k).and_then(|c| c.score) {
+            Some(s) if params.per_class => s,
+            _ => params.score,
+        }
+    }
+
+    /// The lowest of the classes' default thresholds ([`Self::default_score`]): what a
+    /// detection must reach to be answered for some class.
+    pub fn min_default_score(&self) -> f32 {
+        (0..self.classes.len())
+            .map(|k| self.class_score(k, &self.defaults))
+            .reduce(f32::min)
+            .unwrap_or(self.defaults.score)
+    }
+
+    /// The model's default threshold of the class named `name` (case-insensitive):
+    /// its own, else `defaults.score`.
+    pub fn default_score(&self, name: &str) -> f32 {
+        self.classes
+            .iter()
+            .position(|c| c.name.eq_ignore_ascii_case(name))
+            .map_or(self.defaults.score, |k| self.class_score(k, &self.defaults))
+    }
 }
 
 /// The candidates NMS looks at by default: ten times the most detections a KITTI frame
@@ -350,6 +394,16 @@ impl ModelMeta {
         if !(0.0..=1.0).contains(&t.score) || !(0.0..=1.0).contains(&t.nms_iou) {
             return bad("defaults.score and defaults.nms_iou must lie in [0, 1]".into());
         }
+        if let Some(c) = self
+            .classes
+            .iter()
+            .find(|c| c.score.is_some_and(|s| !(0.0..=1.0).contains(&s)))
+        {
+            return bad(format!(
+                "classes[{:?}].score must lie in [0, 1], got {:?}",
+                c.name, c.score
+            ));
+        }
         if t.pre_nms_top_k < t.max_detections {
             return bad("defaults.pre_nms_top_k must be at least max_detections".into());
         }
@@ -445,6 +499,7 @@ impl ClassSpec {
                 name: name.into(),
                 height: h,
                 z_center: -SENSOR_HEIGHT + h / 2.0,
+                score: None,
             })
             .collect()
     }
@@ -471,6 +526,7 @@ mod tests {
                 nms_iou: 0.3,
                 max_detections: 100,
                 pre_nms_top_k: DEFAULT_PRE_NMS_TOP_K,
+                per_class: true,
             },
             provenance: Provenance::default(),
         }

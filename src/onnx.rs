@@ -275,6 +275,18 @@ pub fn write_model(model: &ModelProto, path: impl AsRef<Path>) -> Result<(), Onn
     })
 }
 
+/// Sets (or adds) the `metadata_props` entry `key` of `model` to `value`; the graph and
+/// every other entry stay as they are.
+pub fn set_metadata(model: &mut ModelProto, key: &str, value: &str) {
+    match model.metadata_props.iter_mut().find(|e| e.key == key) {
+        Some(e) => e.value = value.to_string(),
+        None => model.metadata_props.push(StringStringEntryProto {
+            key: key.to_string(),
+            value: value.to_string(),
+        }),
+    }
+}
+
 /// The ONNX name of a `TensorProto.DataType` value, e.g. `FLOAT` (`TYPE<n>` if unknown).
 pub fn data_type_name(t: i32) -> String {
     DataType::try_from(t)

@@ -142,6 +142,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             DontCarePolicy::Devkit
         },
         score_threshold: args.score_threshold.unwrap_or(0.5),
+        class_thresholds: Default::default(),
         region: None,
         fov: args.fov.into(),
         bootstrap: args.bootstrap,
@@ -156,7 +157,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .with_context(|| format!("loading model {}", model.display()))?
             .with_min_score(Some(args.min_score));
         if args.score_threshold.is_none() {
-            config.score_threshold = det.meta().defaults.score;
+            let meta = det.meta();
+            config.score_threshold = meta.defaults.score;
+            config.class_thresholds = meta
+                .classes
+                .iter()
+                .filter(|c| c.score.is_some())
+                .map(|c| (c.name.clone(), meta.default_score(&c.name)))
+                .collect();
         }
         if args.region.unwrap_or(RegionChoice::Model) == RegionChoice::Model {
             config.region = Some(det.meta().bev.region);

@@ -21,6 +21,7 @@ mod render;
 mod replay;
 mod serve;
 mod synth;
+mod threshold;
 mod track_eval;
 mod train;
 
@@ -84,6 +85,10 @@ enum Command {
     /// Track KITTI tracking-layout sequences with the model and the tracker and score
     /// them (MOTA, MOTP, IDF1, ID switches, FP, FN, mostly tracked / lost).
     TrackEval(track_eval::Args),
+    /// Choose each class's serving threshold on labelled frames by a declared rule (the
+    /// lowest whose false positives a frame stay within a budget) and write it into a
+    /// model file's metadata.
+    Threshold(threshold::Args),
     /// Render frames and boxes to PNG.
     Render(render::Args),
     /// Read an API key from stdin and print its SHA-256 hex digest, the `sha256` of
@@ -193,6 +198,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::Ground(a) => ground::run(a),
         Command::Eval(a) => eval::run(a),
         Command::TrackEval(a) => track_eval::run(a),
+        Command::Threshold(a) => threshold::run(a),
         Command::Render(a) => render::run(a),
         Command::HashKey(a) => hash_key::run(a),
         #[cfg(feature = "train")]

@@ -71,6 +71,7 @@ pub fn meta(rows: usize, cols: usize, strides: &[usize]) -> ModelMeta {
             nms_iou: 0.3,
             max_detections: 50,
             pre_nms_top_k: crate::model::DEFAULT_PRE_NMS_TOP_K,
+            per_class: true,
         },
         provenance: Provenance::default(),
     }

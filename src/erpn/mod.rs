@@ -181,15 +181,30 @@ pub fn check_heads(meta: &ModelMeta, heads: &[HeadView]) -> Result<(), ErpnError
     Ok(())
 }
 
-/// Decodes every cell/anchor with score ≥ `score` (heads in `meta.heads` order).
+/// Decodes every cell/anchor with score ≥ `score`, whatever its class (heads in
+/// `meta.heads` order); [`decode_per_class`] with the same threshold for every class.
+pub fn decode(meta: &ModelMeta, heads: &[HeadView], score: f32) -> Vec<Detection> {
+    decode_per_class(meta, heads, &vec![score; meta.classes.len()])
+}
+
+/// Decodes every cell/anchor whose score reaches its best class's threshold
+/// `class_score[class]` (heads in `meta.heads` order; the serving thresholds are
+/// [`ModelMeta::class_score`]).
 ///
 /// Threshold first: `σ(conf)` is computed and compared before anything else of the
 /// cell is read; then the class softmax, the score check, and the box. Candidates
 /// with a non-finite value are dropped, so the output never holds NaN. A head view
 /// whose shape is inconsistent (see [`check_heads`]) is skipped, as are views beyond
 /// `meta.heads`.
-pub fn decode(meta: &ModelMeta, heads: &[HeadView], score: f32) -> Vec<Detection> {
+pub fn decode_per_class(
+    meta: &ModelMeta,
+    heads: &[HeadView],
+    class_score: &[f32],
+) -> Vec<Detection> {
     let classes = meta.classes.len();
+    // The lowest threshold screens on σ(conf) before the class is known.
+    let score = class_score.iter().copied().reduce(f32::min).unwrap_or(1.0);
+    let min_of = |k: usize| class_score.get(k).copied().unwrap_or(score);
     let fields = BOX_FIELDS + classes;
     let mut out = Vec::new();
     for (spec, view) in meta.heads.iter().zip(heads) {
@@ -230,7 +245,7 @@ pub fn decode(meta: &ModelMeta, heads: &[HeadView], score: f32) -> Vec<Detection
                     .map(|k| (at(BOX_FIELDS + k, cell) - max).exp())
                     .sum();
                 let s = obj / sum;
-                if s.is_nan() || s < score {
+                if s.is_nan() || s < min_of(best) {
                     continue;
                 }
                 let (i, j) = cell;
@@ -308,7 +323,10 @@ pub fn lift(meta: &ModelMeta, det: &Detection) -> Detection3d {
 
 /// decode → nms → lift.
 pub fn postprocess(meta: &ModelMeta, heads: &[HeadView], params: &Thresholds) -> Vec<Detection3d> {
-    let dets = decode(meta, heads, params.score);
+    let class_score: Vec<f32> = (0..meta.classes.len())
+        .map(|k| meta.class_score(k, params))
+        .collect();
+    let dets = decode_per_class(meta, heads, &class_score);
     nms(
         dets,
         params.nms_iou,

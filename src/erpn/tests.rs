@@ -33,6 +33,7 @@ fn meta() -> ModelMeta {
             nms_iou: 0.3,
             max_detections: 50,
             pre_nms_top_k: DEFAULT_PRE_NMS_TOP_K,
+            per_class: true,
         },
         provenance: Provenance::default(),
     }
@@ -468,6 +469,7 @@ fn postprocess_lifts_with_class_height() {
             nms_iou: 0.3,
             max_detections: 1,
             pre_nms_top_k: DEFAULT_PRE_NMS_TOP_K,
+            per_class: true,
         },
     );
     assert_eq!(one.len(), 1);

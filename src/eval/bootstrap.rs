@@ -90,6 +90,33 @@ pub fn rate_interval(per_frame: &[usize], resamples: usize) -> Option<Interval> 
     percentile_interval(values)
 }
 
+/// Interval of a figure of summed counts (precision, recall or F1 at a threshold), from
+/// each frame's own counts (`per_frame[i]`: true positives, false positives and false
+/// negatives of frame `i`); `figure` maps the summed counts of a draw to its value, `None`
+/// where it is undefined (a draw left out). `None` out of [`applies`]' range or when no
+/// draw gives a value.
+pub fn counts_interval(
+    per_frame: &[[usize; 3]],
+    resamples: usize,
+    figure: impl Fn([usize; 3]) -> Option<f64>,
+) -> Option<Interval> {
+    if !applies(per_frame.len(), resamples) {
+        return None;
+    }
+    let values = draw_indices(per_frame.len(), resamples)
+        .filter_map(|idx| {
+            let mut sum = [0usize; 3];
+            for i in idx {
+                for (s, c) in sum.iter_mut().zip(per_frame[i]) {
+                    *s += c;
+                }
+            }
+            figure(sum)
+        })
+        .collect();
+    percentile_interval(values)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

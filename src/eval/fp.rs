@@ -59,19 +59,19 @@ pub struct FpRow {
 }
 
 /// One row per class of `classes`, then the total, over `frames` (prepared with the
-/// evaluation's filters) at `score_threshold`. Each row's false positives are counted
+/// evaluation's filters), each class at `threshold(class)`. Each row's false positives are counted
 /// frame by frame and summed, so the same counts give its frame-bootstrap interval
 /// ([`bootstrap::rate_interval`], `resamples` draws; the total row from the frames'
 /// summed counts); no intervals when [`bootstrap::applies`] says no.
 pub fn fp_per_frame(
     frames: &[PreparedFrame],
     classes: &[String],
-    score_threshold: f32,
+    threshold: impl Fn(&str) -> f32,
     resamples: usize,
 ) -> Vec<FpRow> {
     let n = frames.len();
     let intervals = bootstrap::applies(n, resamples);
-    let row = |class: &str, per_frame: &[usize]| {
+    let row = |class: &str, score_threshold: f32, per_frame: &[usize]| {
         let fp = per_frame.iter().sum();
         FpRow {
             class: class.to_string(),
@@ -91,6 +91,7 @@ pub fn fp_per_frame(
         .iter()
         .map(|class| {
             let q = query(class);
+            let score_threshold = threshold(class);
             let per_frame: Vec<usize> = frames
                 .iter()
                 .map(|f| {
@@ -98,10 +99,16 @@ pub fn fp_per_frame(
                 })
                 .collect();
             total.iter_mut().zip(&per_frame).for_each(|(t, p)| *t += p);
-            row(class.as_str(), &per_frame)
+            row(class.as_str(), score_threshold, &per_frame)
         })
         .collect();
-    rows.push(row(ALL_CLASSES, &total));
+    // The total row names the lowest of the classes' thresholds.
+    let lowest = rows
+        .iter()
+        .map(|r| r.score_threshold)
+        .reduce(f32::min)
+        .unwrap_or_else(|| threshold(ALL_CLASSES));
+    rows.push(row(ALL_CLASSES, lowest, &total));
     rows
 }
 

@@ -57,6 +57,10 @@ pub enum Difficulty {
     Moderate,
     /// Height ≥ 25 px, occlusion ≤ 2, truncation ≤ 0.50.
     Hard,
+    /// Every labelled object, whatever its height, occlusion or truncation: what a
+    /// traffic monitor counts. Not one of the devkit's levels (not in [`Difficulty::ALL`]);
+    /// the operating-point tables use it ([`super::operating`]).
+    All,
 }
 
 impl Difficulty {
@@ -68,6 +72,7 @@ impl Difficulty {
         match self {
             Difficulty::Easy => 40.0,
             Difficulty::Moderate | Difficulty::Hard => 25.0,
+            Difficulty::All => 0.0,
         }
     }
     /// Maximum occlusion level.
@@ -76,6 +81,7 @@ impl Difficulty {
             Difficulty::Easy => 0,
             Difficulty::Moderate => 1,
             Difficulty::Hard => 2,
+            Difficulty::All => u8::MAX,
         }
     }
     /// Maximum truncation.
@@ -84,6 +90,7 @@ impl Difficulty {
             Difficulty::Easy => 0.15,
             Difficulty::Moderate => 0.30,
             Difficulty::Hard => 0.50,
+            Difficulty::All => f32::INFINITY,
         }
     }
     /// `easy`, `moderate`, `hard`.
@@ -92,6 +99,7 @@ impl Difficulty {
             Difficulty::Easy => "easy",
             Difficulty::Moderate => "moderate",
             Difficulty::Hard => "hard",
+            Difficulty::All => "all",
         }
     }
 }
@@ -293,6 +301,29 @@ impl PreparedFrame {
             overlaps,
             gt_outside,
             det_outside,
+        }
+    }
+
+    /// A copy that also ignores the ground truth for which `gt_outside` is true and the
+    /// detections for which `det_outside` is, keeping the overlaps already computed: a
+    /// slice of the set (a distance band, a heading) scored by the same rules.
+    pub fn also_ignoring(
+        &self,
+        gt_outside: impl Fn(&Object) -> bool,
+        det_outside: impl Fn(&Object) -> bool,
+    ) -> PreparedFrame {
+        let or = |objects: &[Object], was: &[bool], outside: &dyn Fn(&Object) -> bool| {
+            objects
+                .iter()
+                .zip(was)
+                .map(|(o, &w)| w || outside(o))
+                .collect::<Vec<bool>>()
+        };
+        PreparedFrame {
+            gt_outside: or(&self.frame.gt, &self.gt_outside, &gt_outside),
+            det_outside: or(&self.frame.det, &self.det_outside, &det_outside),
+            frame: self.frame.clone(),
+            overlaps: self.overlaps.clone(),
         }
     }
 

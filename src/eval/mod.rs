@@ -7,6 +7,8 @@
 //! - [`evaluate`]: every class × metric × difficulty × IoU set, plus precision, recall
 //!   and F1 at the model's default score threshold (the thesis's Table 4.1) and false
 //!   positives per frame at that threshold ([`fp`]), in one serialisable [`EvalReport`].
+//! - [`operating`]: the operating point: precision, recall, F1 and false positives at each
+//!   class's serving threshold, over the whole set, by distance band and by heading.
 //! - [`filter`]: which objects count (BEV region, camera field of view).
 //! - [`sampled`]: AP with recall points from the curve itself, for small sets.
 //! - [`bootstrap`]: frame-bootstrap intervals of that AP and of the false positives per
@@ -31,6 +33,7 @@ pub mod data;
 pub mod filter;
 pub mod fp;
 pub mod kitti_ap;
+pub mod operating;
 pub mod plot;
 pub mod sampled;
 pub mod tables;
@@ -44,6 +47,7 @@ pub use kitti_ap::{
 
 use crate::model::Region;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// What can go wrong loading or writing evaluation data.
@@ -128,6 +132,10 @@ pub struct EvalConfig {
     pub dontcare: DontCarePolicy,
     /// Score threshold of the precision / recall / F1 table (the model's default).
     pub score_threshold: f32,
+    /// Per-class serving thresholds (the model's `defaults.class_scores`); a class not
+    /// named uses [`Self::score_threshold`]. See [`Self::threshold`].
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub class_thresholds: BTreeMap<String, f32>,
     /// Evaluate only inside this region (LiDAR frame, x/y bounds): objects whose centre
     /// lies outside are ignored. `None` (the default): every labelled object counts, the
     /// official metric.
@@ -149,10 +157,21 @@ impl Default for EvalConfig {
             classes: ["Car", "Pedestrian", "Cyclist"].map(String::from).to_vec(),
             dontcare: DontCarePolicy::Devkit,
             score_threshold: 0.5,
+            class_thresholds: BTreeMap::new(),
             region: None,
             fov: Fov::All,
             bootstrap: 0,
         }
+    }
+}
+
+impl EvalConfig {
+    /// The score threshold of `class`: its own, else [`Self::score_threshold`].
+    pub fn threshold(&self, class: &str) -> f32 {
+        self.class_thresholds
+            .iter()
+            .find(|(c, _)| c.eq_ignore_ascii_case(class))
+            .map_or(self.score_threshold, |(_, &t)| t)
     }
 }
 
@@ -257,6 +276,10 @@ pub struct EvalReport {
     /// where the devkit's threshold sampling caps it. Empty in older reports.
     #[serde(default)]
     pub sampled: Vec<SampledAp>,
+    /// The operating point ([`operating::rows`]): per class and slice (all, distance
+    /// bands, headings) at the class's serving threshold. Empty in older reports.
+    #[serde(default)]
+    pub operating: Vec<operating::OpRow>,
     /// Where the detections came from.
     pub run: RunInfo,
 }
@@ -267,6 +290,13 @@ impl EvalReport {
         self.sampled
             .iter()
             .find(|r| r.class.eq_ignore_ascii_case(class) && r.difficulty == difficulty)
+    }
+
+    /// The operating-point row of one class and slice ([`operating::Slice::name`]).
+    pub fn operating(&self, class: &str, slice: &str) -> Option<&operating::OpRow> {
+        self.operating
+            .iter()
+            .find(|r| r.class.eq_ignore_ascii_case(class) && r.slice == slice)
     }
 
     /// The entry for one class, metric, IoU set and difficulty.
@@ -365,10 +395,16 @@ pub fn evaluate(frames: Vec<Frame>, config: &EvalConfig, run: RunInfo) -> EvalRe
         fp_per_frame: fp::fp_per_frame(
             &prepared,
             &config.classes,
-            config.score_threshold,
+            |c| config.threshold(c),
             config.bootstrap,
         ),
         sampled: Vec::new(),
+        operating: operating::rows(
+            &prepared,
+            &config.classes,
+            |c| config.threshold(c),
+            config.bootstrap,
+        ),
         run,
     };
     for class in &config.classes {
@@ -380,7 +416,7 @@ pub fn evaluate(frames: Vec<Frame>, config: &EvalConfig, run: RunInfo) -> EvalRe
                 min_overlap: 0.5,
                 dontcare: config.dontcare,
             };
-            let s = kitti_ap::counts_at(&prepared, &q, config.score_threshold as f64);
+            let s = kitti_ap::counts_at(&prepared, &q, config.threshold(class) as f64);
             let precision = ratio(s.tp, s.tp + s.fp);
             let recall = ratio(s.tp, s.tp + s.fn_);
             let f1 = if precision + recall > 0.0 {
@@ -404,7 +440,7 @@ pub fn evaluate(frames: Vec<Frame>, config: &EvalConfig, run: RunInfo) -> EvalRe
                 difficulty,
                 metric: Metric::Bev,
                 min_overlap: 0.5,
-                score_threshold: config.score_threshold,
+                score_threshold: config.threshold(class),
                 tp: s.tp,
                 fp: s.fp,
                 fn_: s.fn_,

@@ -23,6 +23,7 @@ pub fn difficulty_color(d: Difficulty) -> Rgb {
         Difficulty::Easy => [0, 150, 60],
         Difficulty::Moderate => [30, 90, 220],
         Difficulty::Hard => [210, 40, 40],
+        Difficulty::All => [90, 90, 90],
     }
 }
 

@@ -5,6 +5,9 @@
 //! - False positives per frame at the model's default score threshold, per class and in
 //!   total, beside BEV AP at IoU 0.5, Moderate (see [`super::fp`]), with frame-bootstrap
 //!   intervals when the report has them ([`super::bootstrap`]).
+//! - The operating point ([`super::operating`]): precision, recall, F1 and false positives
+//!   per frame at each class's serving score, overall, by distance band and by heading,
+//!   with frame-bootstrap intervals when the report has them.
 //! - Table 4.1 (the thesis's): precision, recall, F1 and AP at BEV IoU 0.5 per class and
 //!   difficulty, at the model's default score threshold.
 //! - Table 4.2 (the thesis's comparison): model, FPS over the evaluation run and BEV
@@ -145,6 +148,7 @@ pub fn markdown(report: &EvalReport, compare: &[EvalReport]) -> String {
         s.push('\n');
     }
     fp_table(&mut s, report);
+    operating_table(&mut s, report);
     table41(&mut s, report);
     table42(&mut s, report, compare);
     s
@@ -247,6 +251,62 @@ fn fp_table(s: &mut String, report: &EvalReport) {
     }
 }
 
+/// `0.75` and, with an interval, ` [0.50–1.00]`; "—" when undefined.
+fn ratio_cell(v: Option<f64>, i: Option<&Interval>) -> String {
+    match (v, i) {
+        (None, _) => "—".to_string(),
+        (Some(v), None) => format!("{v:.2}"),
+        (Some(v), Some(i)) => format!("{v:.2} [{}]", interval(Some(i), 2)),
+    }
+}
+
+/// The operating point: a row per class and slice.
+fn operating_table(s: &mut String, report: &EvalReport) {
+    if report.operating.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "## Operating point: what the model returns at its serving score\n\n\
+         Each class at its own default score (the model's metadata, or \
+         `--score-threshold`); BEV IoU {}, every labelled object ({} difficulty: no height, \
+         occlusion or truncation limit); DontCare regions take the detections on them. \
+         Distance bands by the centre's ground range from the sensor; headings by the box's \
+         yaw against the sensor's forward axis (away ≤ 45°, oncoming ≥ 135°), which sort the \
+         ground truth only, so they give recall only (a box's footprint is the same whichever \
+         way it points). Intervals, where given: the frame bootstrap's {:.0} % interval.\n\n\
+         | Class | Slice | Score ≥ | TP | FP | FN | Precision | Recall | F1 | FP / frame |\n\
+         |---|---|---|---|---|---|---|---|---|---|",
+        super::operating::MIN_OVERLAP,
+        super::operating::DIFFICULTY.name(),
+        100.0 * super::bootstrap::LEVEL,
+    );
+    for class in &report.config.classes {
+        for r in report
+            .operating
+            .iter()
+            .filter(|r| r.class.eq_ignore_ascii_case(class))
+        {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                r.class,
+                r.slice,
+                r.score_threshold,
+                r.tp,
+                r.fp.map_or_else(|| "—".to_string(), |v| v.to_string()),
+                r.fn_,
+                ratio_cell(r.precision, r.precision_interval.as_ref()),
+                ratio_cell(r.recall, r.recall_interval.as_ref()),
+                ratio_cell(r.f1, r.f1_interval.as_ref()),
+                r.fp_per_frame
+                    .map_or_else(|| "—".to_string(), |v| format!("{v:.2}"))
+            );
+        }
+    }
+    s.push('\n');
+}
+
 /// One line for a terminal: BEV AP@0.5 Moderate R40 and FP / frame per class, and the
 /// filters used.
 pub fn summary(report: &EvalReport) -> String {
@@ -267,6 +327,27 @@ pub fn summary(report: &EvalReport) -> String {
     }
     if let Some(all) = report.fp_per_frame(fp::ALL_CLASSES) {
         parts.push(format!("all FP/frame {:.2}", all.fp_per_frame));
+    }
+    for class in &report.config.classes {
+        let Some(all) = report.operating(class, "all") else {
+            continue;
+        };
+        let bands: Vec<String> = super::operating::BANDS
+            .iter()
+            .map(|&(a, b)| super::operating::Slice::Band(a, b).name())
+            .filter_map(|name| {
+                let r = report.operating(class, &name)?;
+                Some(format!("{name} {}", ratio_cell(r.recall, None)))
+            })
+            .collect();
+        parts.push(format!(
+            "{class} at score ≥ {}: P {} R {} F1 {} (recall {})",
+            all.score_threshold,
+            ratio_cell(all.precision, all.precision_interval.as_ref()),
+            ratio_cell(all.recall, all.recall_interval.as_ref()),
+            ratio_cell(all.f1, None),
+            bands.join(", ")
+        ));
     }
     let threshold = report.config.score_threshold;
     format!(

@@ -104,14 +104,18 @@ impl DetectorService {
         sequence: u64,
     ) -> (pb::DetectResponse, Option<Vec<Detection3d>>) {
         let ident = Identity::take(&mut req);
-        let report = req.score.unwrap_or(self.pipeline.meta().defaults.score);
-        if report.is_finite() && (0.0..=1.0).contains(&report) {
-            req.score = Some(report.min(self.tracker.low_score));
+        let meta = self.pipeline.meta();
+        // The answer holds what the request's score (or each class's default) lets through.
+        let asked = req.score;
+        let lowest = asked.unwrap_or_else(|| meta.min_default_score());
+        if lowest.is_finite() && (0.0..=1.0).contains(&lowest) {
+            req.score = Some(lowest.min(self.tracker.low_score));
         }
         match self.run(req).await {
             Ok(mut out) => {
                 let all = out.detections.clone();
-                out.detections.retain(|d| d.score >= report);
+                out.detections
+                    .retain(|d| d.score >= asked.unwrap_or_else(|| meta.default_score(&d.class)));
                 (self.response(ident, sequence, out), Some(all))
             }
             Err(e) => (self.refused(ident, sequence, &e), None),

@@ -140,6 +140,7 @@ impl DetectOptions {
             nms_iou: self.nms_iou.unwrap_or(meta.defaults.nms_iou),
             max_detections: meta.defaults.max_detections,
             pre_nms_top_k: meta.defaults.pre_nms_top_k,
+            per_class: self.score.is_none(),
         }
     }
 }

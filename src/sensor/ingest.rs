@@ -280,15 +280,16 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
         let cloud = cloud_subset(&points, CLOUD_MAX_POINTS);
         // Down to the tracker's low score: those may extend a track; the answer's
         // detections are the ones at the model's default score.
-        let report = pipeline.meta().defaults.score;
+        let meta = pipeline.meta();
         let opts = DetectOptions {
-            score: Some(state.track_low_score().min(report)),
+            score: Some(state.track_low_score().min(meta.min_default_score())),
             nms_iou: None,
         };
         match pipeline.detect(points, opts, Transport::Udp, arrived).await {
             Ok(mut out) => {
                 let tracked = state.track(&out.detections, arrived);
-                out.detections.retain(|d| d.score >= report);
+                out.detections
+                    .retain(|d| d.score >= meta.default_score(&d.class));
                 state.publish(SensorFrame {
                     version: SENSOR_FRAME_VERSION,
                     sensor: state.name().to_string(),

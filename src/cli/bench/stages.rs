@@ -182,6 +182,7 @@ pub(super) fn bench_decode(
     let (default_ms, mean_detections) = time(&params, repeat);
     let worst = Thresholds {
         score: 0.0,
+        per_class: false,
         ..params
     };
     let (worst_ms, _) = time(&worst, repeat.div_ceil(4).max(1));

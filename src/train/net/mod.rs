@@ -164,6 +164,7 @@ impl NetConfig {
                     name: format!("class{i}"),
                     height: 1.5,
                     z_center: -crate::model::SENSOR_HEIGHT + 0.75,
+                    score: None,
                 })
             })
             .collect()
@@ -202,6 +203,7 @@ impl NetConfig {
                 nms_iou: 0.3,
                 max_detections: 100,
                 pre_nms_top_k: crate::model::DEFAULT_PRE_NMS_TOP_K,
+                per_class: true,
             },
             provenance,
         }

@@ -143,6 +143,7 @@ pub fn evaluate(
     };
     let params = Thresholds {
         score: opts.score,
+        per_class: false,
         ..meta.defaults
     };
     let mut detector = Detector::new(NetBackend::new(model, meta)).with_params(params);
@@ -166,7 +167,7 @@ pub fn evaluate(
         .map(|f| PreparedFrame::with_filters(f, region, fov))
         .collect();
     let classes: Vec<String> = meta.class_names().iter().map(|c| c.to_string()).collect();
-    report.fp_per_frame = eval::fp::fp_per_frame(&prepared, &classes, meta.defaults.score, 0)
+    report.fp_per_frame = eval::fp::fp_per_frame(&prepared, &classes, |c| meta.default_score(c), 0)
         .iter()
         .find(|r| r.class == eval::fp::ALL_CLASSES)
         .map(|r| r.fp_per_frame as f32);
@@ -347,7 +348,7 @@ mod tests {
         let classes: Vec<String> = meta.class_names().iter().map(|c| c.to_string()).collect();
         let fp = |fov: Fov| {
             let p = [PreparedFrame::with_filters(frame.clone(), region, fov)];
-            eval::fp::fp_per_frame(&p, &classes, 0.5, 0)[0].fp
+            eval::fp::fp_per_frame(&p, &classes, |_| 0.5, 0)[0].fp
         };
         assert_eq!((fp(Fov::Camera), fp(Fov::All)), (1, 2));
     }
