@@ -1,39 +1,11 @@
 //! A tiny ONNX model for tests: one strided `Conv` per head, so the engine can be tested
 //! without the real network. Written with [`crate::onnx::GraphBuilder`], the exporter's own
-//! writer.
+//! writer. Its metadata is the fake's ([`super::fake::meta`]), the one test-model builder.
 
 use crate::onnx::{self, Dim, GraphBuilder, attr_ints};
 use prost::Message;
 
-use crate::model::{
-    Anchor, BevSpec, ClassSpec, HeadSpec, ModelMeta, Provenance, Region, SCHEMA_VERSION, Thresholds,
-};
-
-/// Metadata for a small test model: `rows × cols` grid, the three KITTI classes, one head per stride.
-pub(crate) fn meta(rows: usize, cols: usize, strides: &[usize]) -> ModelMeta {
-    ModelMeta {
-        schema: SCHEMA_VERSION,
-        name: "test-conv".into(),
-        version: "0.0.1".into(),
-        bev: BevSpec::new(Region::THESIS, rows, cols),
-        classes: ClassSpec::kitti(),
-        heads: strides
-            .iter()
-            .map(|&s| HeadSpec {
-                output: format!("head{s}"),
-                stride: s,
-                anchors: vec![Anchor { w: 1.6, l: 3.9 }, Anchor { w: 0.6, l: 0.8 }],
-            })
-            .collect(),
-        defaults: Thresholds {
-            score: 0.5,
-            nms_iou: 0.3,
-            max_detections: 50,
-            pre_nms_top_k: crate::model::DEFAULT_PRE_NMS_TOP_K,
-        },
-        provenance: Provenance::default(),
-    }
-}
+use crate::model::ModelMeta;
 
 /// The ONNX bytes of a model computing each head as a `stride × stride`, stride-`stride`
 /// convolution of the input. `metadata` is stored under `complex_yolo` when given.

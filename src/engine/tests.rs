@@ -1,5 +1,6 @@
 //! Engine tests against tiny generated ONNX models.
-use super::testmodel::{meta, mish_model_bytes, model_bytes};
+use super::fake::meta;
+use super::testmodel::{mish_model_bytes, model_bytes};
 use super::*;
 use crate::bev::{BevEncoder, BevTensor};
 use crate::pointcloud::Point;

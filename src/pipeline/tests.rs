@@ -1,6 +1,7 @@
 //! Pipeline tests with a tiny generated model and real KITTI frames.
 use super::*;
-use crate::engine::testmodel::{meta, model_bytes};
+use crate::engine::fake::meta;
+use crate::engine::testmodel::model_bytes;
 use crate::engine::{Device, EngineConfig};
 
 const KITTI: &str = concat!(
