@@ -5,7 +5,7 @@
 //! `PERMISSION_DENIED`. Health and reflection are not intercepted (always open). Each
 //! checked call counts in `cyolo_auth_requests_total{transport="grpc"}`.
 
-use super::service::status;
+use super::convert::status;
 use crate::auth::{API_KEY_HEADER, KeySet, Role, bearer_token};
 use crate::metrics::Metrics;
 use crate::pipeline::{PipelineError, Transport};

@@ -23,6 +23,7 @@
 //! reflection stay open.
 
 mod auth;
+mod convert;
 mod incoming;
 mod service;
 mod subscribe;

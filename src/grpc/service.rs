@@ -1,14 +1,15 @@
-//! The `Detector` service: requests → [`Pipeline::detect`] → responses, errors → status;
-//! a tracker per `DetectStream`; `Subscribe` relays a live sensor's answers.
+//! The `Detector` service: requests → [`Pipeline::detect`] → responses, errors → status
+//! (the messages built in [`super::convert`]); a tracker per `DetectStream`; `Subscribe`
+//! relays a live sensor's answers.
 
 use super::GrpcConfig;
 use super::pb;
-use super::subscribe;
+use super::{convert, subscribe};
 use crate::erpn::Detection3d;
 use crate::metrics::Metrics;
-use crate::pipeline::{DetectOptions, FrameOutput, Pipeline, PipelineError, TimingsMs, Transport};
+use crate::pipeline::{DetectOptions, FrameOutput, Pipeline, PipelineError, Transport};
 use crate::sensor::SensorHub;
-use crate::track::{TrackEvent, TrackFrame, TrackedObject, Tracker, TrackerConfig};
+use crate::track::{TrackFrame, Tracker, TrackerConfig};
 use futures_util::{Stream, StreamExt};
 use std::pin::Pin;
 use std::sync::Arc;
@@ -84,13 +85,9 @@ impl DetectorService {
     fn response(&self, ident: Identity, sequence: u64, out: FrameOutput) -> pb::DetectResponse {
         let ms = out.timings.ms();
         pb::DetectResponse {
-            detections: out.detections.iter().map(detection).collect(),
-            counts: Some(pb::Counts {
-                points_in: out.counts.points_in as u64,
-                points_dropped: out.counts.points_dropped as u64,
-                points_in_region: out.counts.points_in_region as u64,
-            }),
-            timings_ms: Some(timings(&ms)),
+            detections: out.detections.iter().map(convert::detection).collect(),
+            counts: Some(convert::counts(&out.counts)),
+            timings_ms: Some(convert::timings(&ms)),
             batch_size: out.batch_size as u32,
             ..self.header(ident, sequence)
         }
@@ -121,11 +118,7 @@ impl DetectorService {
     /// A refused stream frame's in-band answer.
     fn refused(&self, ident: Identity, sequence: u64, e: &PipelineError) -> pb::DetectResponse {
         pb::DetectResponse {
-            error: Some(pb::FrameError {
-                kind: e.kind().to_string(),
-                message: e.public_message(),
-                code: e.kind().grpc_code() as i32,
-            }),
+            error: Some(convert::frame_error(e)),
             ..self.header(ident, sequence)
         }
     }
@@ -174,74 +167,10 @@ impl StreamTracker {
                 .as_secs_f64()
         });
         let TrackFrame { tracks, ended, .. } = self.tracker.update(&detections, t);
-        resp.tracks = tracks.iter().map(tracked).collect();
-        resp.ended = ended.iter().map(track_end).collect();
+        resp.tracks = tracks.iter().map(convert::tracked).collect();
+        resp.ended = ended.iter().map(convert::track_end).collect();
         resp
     }
-}
-
-/// A track as its protobuf message.
-pub(super) fn tracked(t: &TrackedObject) -> pb::TrackedObject {
-    pb::TrackedObject {
-        track_id: t.track_id,
-        r#box: Some(detection(&t.object)),
-        vx: t.velocity[0],
-        vy: t.velocity[1],
-        age: t.age,
-        hits: t.hits,
-    }
-}
-
-/// An ended track as its protobuf message.
-pub(super) fn track_end(e: &TrackEvent) -> pb::TrackEnd {
-    pb::TrackEnd {
-        track_id: e.track_id,
-        class_name: e.class.clone(),
-        age: e.age,
-        reason: serde_json::to_value(e.reason)
-            .ok()
-            .and_then(|v| v.as_str().map(str::to_string))
-            .unwrap_or_default(),
-    }
-}
-
-/// Stage timings as their protobuf message.
-pub(super) fn timings(ms: &TimingsMs) -> pb::TimingsMs {
-    pb::TimingsMs {
-        parse: ms.parse,
-        bev: ms.bev,
-        queue: ms.queue,
-        inference: ms.inference,
-        decode: ms.decode,
-        total: ms.total,
-    }
-}
-
-/// A detection as its protobuf message.
-pub(super) fn detection(d: &Detection3d) -> pb::Detection {
-    pb::Detection {
-        class_name: d.class.clone(),
-        score: d.score,
-        x: d.x,
-        y: d.y,
-        z: d.z,
-        l: d.l,
-        w: d.w,
-        h: d.h,
-        yaw: d.yaw,
-    }
-}
-
-/// The status of a refused unary frame: the error table's code and the public message;
-/// `queue_full` and `unavailable` carry `grpc-retry-pushback-ms`.
-pub fn status(e: &PipelineError) -> Status {
-    let mut status = Status::new(e.kind().grpc_code(), e.public_message());
-    if let Some(secs) = e.retry_after() {
-        status
-            .metadata_mut()
-            .insert("grpc-retry-pushback-ms", (secs * 1000).into());
-    }
-    status
 }
 
 /// Decrements the open-stream gauge when the stream it lives in is dropped.
@@ -272,7 +201,7 @@ impl pb::detector_server::Detector for DetectorService {
         let ident = Identity::take(&mut req);
         match self.run(req).await {
             Ok(out) => Ok(Response::new(self.response(ident, 0, out))),
-            Err(e) => Err(status(&e)),
+            Err(e) => Err(convert::status(&e)),
         }
     }
 
@@ -343,7 +272,7 @@ impl pb::detector_server::Detector for DetectorService {
         let engine = self.pipeline.engine();
         let meta = engine.meta();
         let metadata_json = serde_json::to_string(meta)
-            .map_err(|e| status(&PipelineError::Internal(format!("model metadata: {e}"))))?;
+            .map_err(|e| convert::status(&PipelineError::Internal(format!("model metadata: {e}"))))?;
         Ok(Response::new(pb::GetModelResponse {
             name: meta.name.clone(),
             version: meta.version.clone(),

@@ -1,0 +1,157 @@
+//! The protobuf forms of the library's types: detections, tracks, timings, counts, sensor
+//! frames and zones, and a refused frame's error and status. The service and `Subscribe`
+//! build their messages here and nowhere else.
+
+use super::pb;
+use crate::erpn::Detection3d;
+use crate::pipeline::{Counts, PipelineError, TimingsMs};
+use crate::sensor::SensorFrame;
+use crate::track::{TrackEvent, TrackedObject};
+use crate::zone::{ZoneEvent, ZoneEventKind, ZoneStatus};
+use tonic::Status;
+
+/// Point counts as their protobuf message.
+pub fn counts(c: &Counts) -> pb::Counts {
+    pb::Counts {
+        points_in: c.points_in as u64,
+        points_dropped: c.points_dropped as u64,
+        points_in_region: c.points_in_region as u64,
+    }
+}
+
+/// A refused stream frame's in-band error.
+pub fn frame_error(e: &PipelineError) -> pb::FrameError {
+    pb::FrameError {
+        kind: e.kind().to_string(),
+        message: e.public_message(),
+        code: e.kind().grpc_code() as i32,
+    }
+}
+
+/// A track as its protobuf message.
+pub fn tracked(t: &TrackedObject) -> pb::TrackedObject {
+    pb::TrackedObject {
+        track_id: t.track_id,
+        r#box: Some(detection(&t.object)),
+        vx: t.velocity[0],
+        vy: t.velocity[1],
+        age: t.age,
+        hits: t.hits,
+    }
+}
+
+/// An ended track as its protobuf message.
+pub fn track_end(e: &TrackEvent) -> pb::TrackEnd {
+    pb::TrackEnd {
+        track_id: e.track_id,
+        class_name: e.class.clone(),
+        age: e.age,
+        reason: serde_json::to_value(e.reason)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default(),
+    }
+}
+
+/// Stage timings as their protobuf message.
+pub fn timings(ms: &TimingsMs) -> pb::TimingsMs {
+    pb::TimingsMs {
+        parse: ms.parse,
+        bev: ms.bev,
+        queue: ms.queue,
+        inference: ms.inference,
+        decode: ms.decode,
+        total: ms.total,
+    }
+}
+
+/// A detection as its protobuf message.
+pub fn detection(d: &Detection3d) -> pb::Detection {
+    pb::Detection {
+        class_name: d.class.clone(),
+        score: d.score,
+        x: d.x,
+        y: d.y,
+        z: d.z,
+        l: d.l,
+        w: d.w,
+        h: d.h,
+        yaw: d.yaw,
+    }
+}
+
+/// The status of a refused unary frame: the error table's code and the public message;
+/// `queue_full` and `unavailable` carry `grpc-retry-pushback-ms`.
+pub fn status(e: &PipelineError) -> Status {
+    let mut status = Status::new(e.kind().grpc_code(), e.public_message());
+    if let Some(secs) = e.retry_after() {
+        status
+            .metadata_mut()
+            .insert("grpc-retry-pushback-ms", (secs * 1000).into());
+    }
+    status
+}
+
+/// A live sensor's answer as its protobuf message; `skipped`: answers the subscriber missed
+/// before it.
+pub fn sensor_frame(f: &SensorFrame, skipped: u64) -> pb::SensorFrame {
+    pb::SensorFrame {
+        version: f.version,
+        sensor: f.sensor.clone(),
+        sequence: f.sequence,
+        received_unix_ms: f.received_unix_ms,
+        points: f.points as u64,
+        points_in_region: f.points_in_region as u64,
+        packets: f.packets as u64,
+        gaps: f.gaps as u64,
+        detections: f.detections.iter().map(detection).collect(),
+        tracks: f.tracks.iter().map(tracked).collect(),
+        ended: f.ended.iter().map(track_end).collect(),
+        timings_ms: Some(timings(&f.timings_ms)),
+        skipped,
+        zones: f.zones.iter().map(zone).collect(),
+        zone_events: f.zone_events.iter().map(zone_event).collect(),
+    }
+}
+
+/// A zone's state as its protobuf message (classes in name order).
+pub fn zone(z: &ZoneStatus) -> pb::ZoneStatus {
+    let mut classes: Vec<&String> = z.counts.keys().chain(z.occupancy.keys()).collect();
+    classes.sort();
+    classes.dedup();
+    pb::ZoneStatus {
+        name: z.name.clone(),
+        kind: z.kind.to_string(),
+        vertices: z.vertices.iter().flatten().copied().collect(),
+        counts: classes
+            .into_iter()
+            .map(|c| {
+                let n = z.counts.get(c).copied().unwrap_or_default();
+                pb::ZoneClassCounts {
+                    class_name: c.clone(),
+                    r#in: n.inward,
+                    out: n.outward,
+                    occupancy: z.occupancy.get(c).copied().unwrap_or(0),
+                    dwell_s_total: n.dwell_s_total,
+                }
+            })
+            .collect(),
+    }
+}
+
+/// A zone event as its protobuf message.
+pub fn zone_event(e: &ZoneEvent) -> pb::ZoneEvent {
+    pb::ZoneEvent {
+        zone: e.zone.clone(),
+        kind: match e.kind {
+            ZoneEventKind::Enter => "enter",
+            ZoneEventKind::Exit => "exit",
+            ZoneEventKind::Cross => "cross",
+        }
+        .to_string(),
+        direction: e.direction.to_string(),
+        track_id: e.track_id,
+        class_name: e.class.clone(),
+        dwell_s: e.dwell_s.unwrap_or(0.0),
+    }
+}
