@@ -22,12 +22,14 @@
 
 mod auth;
 mod error;
+mod frames;
 pub mod openapi;
-mod routes;
+mod probes;
 mod sensors;
 mod server;
 mod stream;
 mod viewer;
+mod wire;
 
 pub use error::ApiError;
 
@@ -184,8 +186,8 @@ pub fn router(state: AppState) -> Router {
             };
             router.route(&e.path, handler)
         })
-        .fallback(routes::not_found)
-        .method_not_allowed_fallback(routes::method_not_allowed);
+        .fallback(probes::not_found)
+        .method_not_allowed_fallback(probes::method_not_allowed);
     let router = match &state.auth {
         Some(keys) => {
             let guard = auth::Guard::new(

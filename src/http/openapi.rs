@@ -10,9 +10,11 @@
 use super::AppState;
 use super::auth::KEY_QUERY_PARAM;
 use super::error::{BusyResponse, ErrorBody, ErrorResponse};
-use super::{auth, routes, sensors, stream, viewer};
+use super::{auth, frames, probes, sensors, stream, viewer, wire};
 use crate::auth::API_KEY_HEADER;
+use axum::Json;
 use axum::handler::Handler;
+use axum::response::{IntoResponse, Response};
 use axum::routing::{MethodFilter, MethodRouter, on};
 use serde_json::Value;
 use std::sync::OnceLock;
@@ -85,26 +87,36 @@ impl Endpoint {
 
 /// Every route of the router but its fallbacks, in the order of the document.
 pub(super) fn endpoints() -> Vec<Endpoint> {
-    let detect = endpoint::<routes::__path_detect, _>(routes::detect).reads_frame();
+    let detect = endpoint::<frames::__path_detect, _>(frames::detect).reads_frame();
     vec![
         detect.alias("/detect", "detectAlias"),
         detect,
-        endpoint::<routes::__path_render, _>(routes::render).reads_frame(),
-        endpoint::<routes::__path_healthz, _>(routes::healthz),
-        endpoint::<routes::__path_readyz, _>(routes::readyz),
-        endpoint::<routes::__path_model, _>(routes::model),
+        endpoint::<frames::__path_render, _>(frames::render).reads_frame(),
+        endpoint::<probes::__path_healthz, _>(probes::healthz),
+        endpoint::<probes::__path_readyz, _>(probes::readyz),
+        endpoint::<probes::__path_model, _>(probes::model),
         endpoint::<sensors::__path_list, _>(sensors::list),
         endpoint::<sensors::__path_latest, _>(sensors::latest),
         endpoint::<stream::__path_subscribe, _>(stream::subscribe),
-        endpoint::<routes::__path_metrics, _>(routes::metrics),
-        endpoint::<routes::__path_openapi, _>(routes::openapi),
+        endpoint::<probes::__path_metrics, _>(probes::metrics),
+        endpoint::<__path_openapi, _>(openapi),
         endpoint::<auth::__path_keys, _>(auth::keys),
-        endpoint::<routes::__path_reload, _>(routes::reload),
+        endpoint::<probes::__path_reload, _>(probes::reload),
         endpoint::<viewer::__path_index, _>(viewer::index),
         endpoint::<viewer::__path_script, _>(viewer::script),
         endpoint::<viewer::__path_style, _>(viewer::style),
     ]
 }
+
+/// This document
+#[utoipa::path(get, path = "/openapi.json",
+    responses((status = 200, description = "OpenAPI 3.1.", body = Object)),
+    security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"])),
+)]
+pub(super) async fn openapi() -> Response {
+    Json(document()).into_response()
+}
+
 
 /// Everything of the document but its paths (added from [`endpoints`]).
 #[derive(OpenApi)]
@@ -119,9 +131,9 @@ pub(super) fn endpoints() -> Vec<Endpoint> {
     components(
         schemas(
             ErrorBody,
-            routes::Status,
-            routes::DetectResponse,
-            routes::ModelResponse,
+            wire::Status,
+            wire::DetectResponse,
+            wire::ModelResponse,
             crate::reload::ReloadReport,
             sensors::SensorList,
             crate::sensor::SensorFrame,
@@ -360,9 +372,9 @@ mod tests {
             let op = &d["paths"][path]["post"];
             let body = op["requestBody"]["content"].as_object().unwrap();
             let media: Vec<&String> = body.keys().collect();
-            assert_eq!(media, [routes::FRAME_MEDIA_TYPE], "{path}");
+            assert_eq!(media, [wire::FRAME_MEDIA_TYPE], "{path}");
             let headers = &op["responses"]["200"]["headers"];
-            for name in routes::IDENTITY_HEADERS {
+            for name in wire::IDENTITY_HEADERS {
                 let param = op["parameters"]
                     .as_array()
                     .unwrap()
@@ -377,7 +389,7 @@ mod tests {
             }
         }
         let png = &d["paths"]["/v1/render"]["post"]["responses"]["200"]["content"];
-        assert!(png[routes::PNG_MEDIA_TYPE].is_object(), "{png}");
+        assert!(png[wire::PNG_MEDIA_TYPE].is_object(), "{png}");
         let stream = &d["paths"]["/v1/sensors/{name}/stream"]["get"]["parameters"];
         let points = stream
             .as_array()
@@ -390,5 +402,30 @@ mod tests {
             Some(&Value::from(stream::MAX_CLOUD_POINTS)),
             "{stream}"
         );
+    }
+
+    #[test]
+    fn the_documented_query_is_the_one_parsed() {
+        let d = document();
+        for (path, allow_format, want) in [
+            ("/v1/detect", true, &["score", "nms", "format"][..]),
+            ("/v1/render", false, &["score", "nms"][..]),
+        ] {
+            let params = d["paths"][path]["post"]["parameters"].as_array().unwrap();
+            let query: Vec<_> = params.iter().filter(|p| p["in"] == "query").collect();
+            let names: Vec<&str> = query.iter().filter_map(|p| p["name"].as_str()).collect();
+            assert_eq!(names, want, "{path}");
+            for p in query {
+                let name = p["name"].as_str().unwrap();
+                let values: Vec<String> = match p["schema"]["enum"].as_array() {
+                    Some(values) => values.iter().map(|v| v.as_str().unwrap().into()).collect(),
+                    None => vec!["0".into(), "0.5".into(), "1".into()],
+                };
+                for v in values {
+                    let parsed = frames::parse_query(&[(name.to_string(), v.clone())], allow_format);
+                    assert!(parsed.is_ok(), "{path}: {name}={v}: {parsed:?}");
+                }
+            }
+        }
     }
 }

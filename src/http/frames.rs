@@ -1,0 +1,387 @@
+//! The frame routes, `POST /v1/detect` (and its alias `/detect`) and `POST /v1/render`:
+//! the request's checks (media type, query, body), the frame through the pipeline, and
+//! the answer in the asked format with the echoed identity and timing headers.
+
+use super::AppState;
+use super::error::{ApiError, FrameRefusals};
+use super::wire::{
+    DecodeParams, DetectResponse, FRAME_MEDIA_TYPE, Format, IDENTITY_HEADERS, IdentityHeaders,
+    ModelRef, PNG_MEDIA_TYPE,
+};
+use crate::erpn;
+use crate::pipeline::{DetectOptions, FrameOutput, PipelineError, Transport};
+use crate::{pointcloud, render};
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::extract::{Query, State};
+use axum::http::{HeaderMap, HeaderName, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use std::time::Instant;
+
+const TRANSPORT: Transport = Transport::Http;
+
+/// The query of `/v1/detect` (`allow_format`) or `/v1/render` (score and nms only).
+pub(super) fn parse_query(
+    pairs: &[(String, String)],
+    allow_format: bool,
+) -> Result<(DetectOptions, Format), PipelineError> {
+    let mut opts = DetectOptions::default();
+    let mut format = Format::Json;
+    let unit = |name: &str, v: &str| -> Result<f32, PipelineError> {
+        match v.trim().parse::<f32>() {
+            Ok(x) if (0.0..=1.0).contains(&x) => Ok(x),
+            _ => Err(PipelineError::BadRequest(format!(
+                "query `{name}` must be a number in [0, 1], got {v:?}"
+            ))),
+        }
+    };
+    for (k, v) in pairs {
+        match k.as_str() {
+            "score" => opts.score = Some(unit("score", v)?),
+            "nms" => opts.nms_iou = Some(unit("nms", v)?),
+            "format" if allow_format => {
+                format = match v.as_str() {
+                    "json" => Format::Json,
+                    "kitti" => Format::Kitti,
+                    other => {
+                        return Err(PipelineError::BadRequest(format!(
+                            "query `format` must be `json` or `kitti`, got {other:?}"
+                        )));
+                    }
+                }
+            }
+            other => {
+                let expected = if allow_format {
+                    "score, nms, format"
+                } else {
+                    "score, nms"
+                };
+                return Err(PipelineError::BadRequest(format!(
+                    "unknown query parameter `{other}` (expected {expected})"
+                )));
+            }
+        }
+    }
+    Ok((opts, format))
+}
+
+fn check_media_type(headers: &HeaderMap) -> Result<(), PipelineError> {
+    let got = headers
+        .get(header::CONTENT_TYPE)
+        .map(|v| String::from_utf8_lossy(v.as_bytes()).into_owned());
+    let essence = got
+        .as_deref()
+        .and_then(|v| v.split(';').next())
+        .map(str::trim);
+    match essence {
+        Some(m) if m.eq_ignore_ascii_case(FRAME_MEDIA_TYPE) => Ok(()),
+        _ => Err(PipelineError::UnsupportedMediaType(format!(
+            "Content-Type must be {FRAME_MEDIA_TYPE} (raw KITTI frame), got {}",
+            got.as_deref()
+                .map_or("none".to_string(), |g| format!("{g:?}"))
+        ))),
+    }
+}
+
+fn ms_header(v: f64) -> HeaderValue {
+    HeaderValue::from_str(&format!("{v:.3}")).unwrap_or(HeaderValue::from_static("0"))
+}
+
+/// Which answer a frame route gives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Answer {
+    /// `/v1/detect`: JSON or KITTI label lines.
+    Detect,
+    /// `/v1/render`: PNG of the BEV map with the detections.
+    Render,
+}
+
+/// The echoed identity headers of a request.
+fn identity(headers: &HeaderMap) -> HeaderMap {
+    let mut echo = HeaderMap::new();
+    for name in IDENTITY_HEADERS {
+        if let Some(v) = headers.get(name) {
+            echo.insert(HeaderName::from_static(name), v.clone());
+        }
+    }
+    echo
+}
+
+/// Checks the request and runs its frame through the pipeline (which records the
+/// outcome, refusals here included); returns the answer, the requested format and the
+/// body (for drawing).
+async fn run_frame(
+    state: &AppState,
+    headers: &HeaderMap,
+    query: Result<Query<Vec<(String, String)>>, QueryRejection>,
+    body: Result<Bytes, BytesRejection>,
+    answer: Answer,
+    start: Instant,
+) -> Result<(FrameOutput, Format, Bytes), PipelineError> {
+    let checked = check_request(state, headers, query, body, answer);
+    let (opts, format, body) = checked.map_err(|e| state.pipeline.refuse(TRANSPORT, start, e))?;
+    let out = state
+        .pipeline
+        .detect(body.clone(), opts, TRANSPORT, start)
+        .await?;
+    Ok((out, format, body))
+}
+
+/// The request's options, format and body, or why it is refused.
+fn check_request(
+    state: &AppState,
+    headers: &HeaderMap,
+    query: Result<Query<Vec<(String, String)>>, QueryRejection>,
+    body: Result<Bytes, BytesRejection>,
+    answer: Answer,
+) -> Result<(DetectOptions, Format, Bytes), PipelineError> {
+    check_media_type(headers)?;
+    let Query(pairs) =
+        query.map_err(|e| PipelineError::BadRequest(format!("malformed query string: {e}")))?;
+    let (opts, format) = parse_query(&pairs, answer == Answer::Detect)?;
+    let body = body.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            PipelineError::TooLarge(format!(
+                "request body exceeds the limit of {} bytes",
+                state.config.body_limit
+            ))
+        } else {
+            PipelineError::BadFrame(format!("cannot read the request body: {e}"))
+        }
+    })?;
+    Ok((opts, format, body))
+}
+
+/// The JSON error answer of a frame route (already logged and recorded).
+fn refuse(error: PipelineError, echo: HeaderMap) -> Response {
+    ApiError {
+        error,
+        headers: echo,
+    }
+    .into_response()
+}
+
+/// Adds the echoed identity and the timing headers to a frame route's answer.
+fn finish(mut resp: Response, echo: HeaderMap, out: &FrameOutput) -> Response {
+    let ms = out.timings.ms();
+    let h = resp.headers_mut();
+    h.extend(echo);
+    h.insert("x-inference-time-ms", ms_header(ms.inference));
+    h.insert("x-total-time-ms", ms_header(ms.total));
+    resp
+}
+
+/// Detect objects in one raw LiDAR frame
+///
+/// The answer: JSON detections in the LiDAR frame (x forward, y left, z up, metres; yaw
+/// counter-clockwise from +x, radians), or with `format=kitti` KITTI label lines with
+/// scores, in the camera frame of the server's calibration (the typical KITTI calibration
+/// unless one is configured).
+#[utoipa::path(
+    post,
+    path = "/v1/detect",
+    params(
+        DecodeParams,
+        ("format" = inline(Option<Format>), Query, description = "`json` (default) or `kitti`."),
+        IdentityHeaders,
+    ),
+    request_body(
+        description = "Little-endian float32 records x, y, z, reflectance (16 bytes a point). \
+            Non-finite points are dropped and counted.",
+        content(("application/octet-stream")),
+    ),
+    responses(
+        (status = 200, description = "Detections: JSON, or KITTI label lines (`format=kitti`), \
+            one detection a line.",
+            headers(
+                ("x-frame-id" = String, description = "Echo of the request header."),
+                ("x-sensor-id" = String, description = "Echo of the request header."),
+                ("x-timestamp" = String, description = "Echo of the request header."),
+                ("x-inference-time-ms" = String,
+                    description = "Inference time of the frame's batch, ms."),
+                ("x-total-time-ms" = String, description = "Arrival to answer, ms."),
+            ),
+            content(
+                (DetectResponse = "application/json"),
+                (String = "text/plain"),
+            )),
+        FrameRefusals,
+    ),
+    security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"])),
+)]
+pub(super) async fn detect(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    query: Result<Query<Vec<(String, String)>>, QueryRejection>,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    let start = Instant::now();
+    let echo = identity(&headers);
+    let (out, format) = match run_frame(&state, &headers, query, body, Answer::Detect, start).await
+    {
+        Ok((out, format, _)) => (out, format),
+        Err(error) => return refuse(error, echo),
+    };
+    let ident = |name: &str| {
+        headers
+            .get(name)
+            .map(|v| String::from_utf8_lossy(v.as_bytes()).into_owned())
+    };
+    let meta = state.pipeline.meta();
+    let resp = match format {
+        Format::Json => Json(DetectResponse {
+            frame_id: ident("x-frame-id"),
+            sensor_id: ident("x-sensor-id"),
+            timestamp: ident("x-timestamp"),
+            model: ModelRef {
+                name: &meta.name,
+                version: &meta.version,
+            },
+            counts: out.counts,
+            timings_ms: out.timings.ms(),
+            batch_size: out.batch_size,
+            detections: &out.detections,
+        })
+        .into_response(),
+        Format::Kitti => (
+            [(header::CONTENT_TYPE, "text/plain; charset=utf-8")],
+            erpn::kitti_lines(&out.detections, &state.calib, state.config.image_size),
+        )
+            .into_response(),
+    };
+    finish(resp, echo, &out)
+}
+
+/// Detect objects in one raw LiDAR frame and answer a PNG of its BEV map with the boxes drawn
+///
+/// The BEV map the network saw (height red, intensity green, density blue; forward up, one
+/// pixel a cell: width = the model's grid columns, height = its rows) with each detection's
+/// rotated box, heading mark and score in its class colour. Same body, headers and errors as
+/// `POST /v1/detect`.
+#[utoipa::path(
+    post,
+    path = "/v1/render",
+    params(DecodeParams, IdentityHeaders),
+    request_body(
+        description = "Little-endian float32 records x, y, z, reflectance (16 bytes a point).",
+        content(("application/octet-stream")),
+    ),
+    responses(
+        (status = 200, description = "PNG (8-bit RGB) of the BEV map with the detections.",
+            headers(
+                ("x-frame-id" = String, description = "Echo of the request header."),
+                ("x-sensor-id" = String, description = "Echo of the request header."),
+                ("x-timestamp" = String, description = "Echo of the request header."),
+                ("x-inference-time-ms" = String,
+                    description = "Inference time of the frame's batch, ms."),
+                ("x-total-time-ms" = String,
+                    description = "Arrival to detections (before drawing), ms."),
+            ),
+            content(("image/png"))),
+        FrameRefusals,
+    ),
+    security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"])),
+)]
+pub(super) async fn render(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    query: Result<Query<Vec<(String, String)>>, QueryRejection>,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    let start = Instant::now();
+    let echo = identity(&headers);
+    let result = async {
+        let (out, _, body) =
+            run_frame(&state, &headers, query, body, Answer::Render, start).await?;
+        let pipeline = state.pipeline.clone();
+        let dets = out.detections.clone();
+        let png = tokio::task::spawn_blocking(move || {
+            // Parsed a second time for drawing (cheap next to inference).
+            let frame = pointcloud::parse(&body, pipeline.config().max_points)?;
+            Ok::<_, PipelineError>(render::render_detections_png(
+                &frame.points,
+                &pipeline.meta().bev,
+                &dets,
+            ))
+        })
+        .await
+        .map_err(|e| PipelineError::Internal(format!("render task failed: {e}")))??;
+        if png.is_empty() {
+            // After the frame's outcome was recorded: logged here, not recorded twice.
+            tracing::error!("PNG encoding failed");
+            return Err(PipelineError::Internal("PNG encoding failed".into()));
+        }
+        Ok((out, png))
+    }
+    .await;
+    let (out, png) = match result {
+        Ok(v) => v,
+        Err(error) => return refuse(error, echo),
+    };
+    let resp = ([(header::CONTENT_TYPE, PNG_MEDIA_TYPE)], png).into_response();
+    finish(resp, echo, &out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::ErrorKind;
+
+    fn q(pairs: &[(&str, &str)]) -> Vec<(String, String)> {
+        pairs
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect()
+    }
+
+    #[test]
+    fn query_validation() {
+        let (o, f) = parse_query(
+            &q(&[("score", "0.3"), ("nms", "1"), ("format", "kitti")]),
+            true,
+        )
+        .unwrap();
+        assert_eq!(
+            (o.score, o.nms_iou, f),
+            (Some(0.3), Some(1.0), Format::Kitti)
+        );
+        for bad in [
+            ("score", "1.5"),
+            ("score", "-0.1"),
+            ("nms", "abc"),
+            ("score", "NaN"),
+            ("format", "xml"),
+            ("thresh", "1"),
+        ] {
+            let e = parse_query(&q(&[bad]), true).unwrap_err();
+            assert_eq!(e.kind(), ErrorKind::BadRequest, "{bad:?}");
+            assert!(e.to_string().contains(bad.0), "{e}");
+        }
+        // `/v1/render` takes score and nms only.
+        let (o, _) = parse_query(&q(&[("score", "0.2"), ("nms", "0.5")]), false).unwrap();
+        assert_eq!((o.score, o.nms_iou), (Some(0.2), Some(0.5)));
+        let e = parse_query(&q(&[("format", "json")]), false).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::BadRequest);
+        assert!(e.to_string().contains("`format`"), "{e}");
+    }
+
+    #[test]
+    fn media_type() {
+        let mut h = HeaderMap::new();
+        assert_eq!(
+            check_media_type(&h).unwrap_err().kind(),
+            ErrorKind::UnsupportedMediaType
+        );
+        h.insert(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/json"),
+        );
+        assert!(check_media_type(&h).is_err());
+        h.insert(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("Application/Octet-Stream; x=1"),
+        );
+        check_media_type(&h).unwrap();
+    }
+}

@@ -1,0 +1,128 @@
+//! The probes and the admin routes: liveness, readiness, the served model, Prometheus
+//! metrics, the model reload, and the answers for an unknown route or method.
+
+use super::AppState;
+use super::error::{ApiError, ErrorBody, ErrorResponse};
+use super::wire::{EngineSettings, Limits, ModelResponse, Status};
+use crate::metrics::CONTENT_TYPE as METRICS_CONTENT_TYPE;
+use crate::pipeline::PipelineError;
+use crate::reload::ReloadReport;
+use axum::Json;
+use axum::extract::State;
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+
+/// Liveness
+#[utoipa::path(get, path = "/healthz",
+    responses((status = 200, description = "Alive.", body = Status)))]
+pub(super) async fn healthz() -> Response {
+    Json(Status { status: "ok" }).into_response()
+}
+
+/// Readiness: model loaded and warmed up
+#[utoipa::path(get, path = "/readyz", responses(
+    (status = 200, description = "Ready.", body = Status),
+    (status = 503, description = "Still warming up; retry after Retry-After seconds.", body = Status,
+        headers(("Retry-After" = u32, description = "Seconds."))),
+))]
+pub(super) async fn readyz(State(state): State<AppState>) -> Response {
+    if state.pipeline.engine().is_ready() {
+        Json(Status { status: "ready" }).into_response()
+    } else {
+        let body = Status {
+            status: "warming_up",
+        };
+        (
+            StatusCode::SERVICE_UNAVAILABLE,
+            [(header::RETRY_AFTER, "1")],
+            Json(body),
+        )
+            .into_response()
+    }
+}
+
+/// The served model: metadata, device actually used, inputs and outputs
+#[utoipa::path(get, path = "/v1/model",
+    responses((status = 200, description = "Model description.", body = ModelResponse)),
+    security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"])),
+)]
+pub(super) async fn model(State(state): State<AppState>) -> Response {
+    let engine = state.pipeline.engine();
+    let c = engine.config();
+    Json(ModelResponse {
+        name: &engine.meta().name,
+        version: &engine.meta().version,
+        path: engine.path().display().to_string(),
+        device: engine.device(),
+        requested_device: c.device,
+        ready: engine.is_ready(),
+        inputs: engine.inputs(),
+        outputs: engine.outputs(),
+        engine: EngineSettings {
+            workers: c.workers,
+            intra_threads: c.intra_threads,
+            queue_size: c.queue_size,
+            max_batch: c.max_batch,
+            batch_wait_ms: c.batch_wait.as_secs_f64() * 1e3,
+        },
+        limits: Limits {
+            max_points: state.pipeline.config().max_points,
+            body_limit: state.config.body_limit,
+            request_timeout_ms: state.pipeline.config().timeout.as_millis() as u64,
+        },
+        metadata: engine.meta(),
+    })
+    .into_response()
+}
+
+/// Load the model file again and put it in service
+///
+/// Loads the model file again (after replacing it), checks its metadata against its tensors,
+/// runs a warm-up frame, then puts it in service with no request failing (admin role with
+/// API keys; SIGHUP does the same).
+#[utoipa::path(post, path = "/v1/admin/reload", operation_id = "adminReload",
+    responses(
+        (status = 200, description = "The model now in service and the one it replaced.",
+            body = ReloadReport),
+        (status = 422, description = "Refused (kind model_rejected), with the reason; the old \
+            model keeps serving.", body = ErrorBody),
+        (status = 500, response = ErrorResponse),
+    ),
+    security((), ("bearer" = ["admin"]), ("apiKeyHeader" = ["admin"])),
+)]
+pub(super) async fn reload(State(state): State<AppState>) -> Response {
+    let result = match &state.reloader {
+        Some(reloader) => reloader.reload().await,
+        None => Err(crate::reload::ReloadError::NoModelFile),
+    };
+    match result {
+        Ok(report) => Json(report).into_response(),
+        Err(e) => ApiError::from(PipelineError::from(e)).into_response(),
+    }
+}
+
+/// Prometheus metrics (text exposition 0.0.4)
+///
+/// Open unless `cyolo serve --protect-metrics`.
+#[utoipa::path(get, path = "/metrics",
+    responses((status = 200, description = "Metrics.", body = String, content_type = "text/plain")),
+    security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"])),
+)]
+pub(super) async fn metrics(State(state): State<AppState>) -> Response {
+    state
+        .metrics
+        .set_queue_depth(state.pipeline.engine().queue_depth());
+    match state.metrics.render() {
+        Ok(text) => ([(header::CONTENT_TYPE, METRICS_CONTENT_TYPE)], text).into_response(),
+        Err(e) => ApiError::from(PipelineError::Internal(e.to_string())).into_response(),
+    }
+}
+
+pub(super) async fn not_found() -> ApiError {
+    PipelineError::NotFound("no such route (see /openapi.json)".into()).into()
+}
+
+pub(super) async fn method_not_allowed() -> ApiError {
+    PipelineError::MethodNotAllowed("method not allowed on this route (see /openapi.json)".into())
+        .into()
+}

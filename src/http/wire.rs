@@ -1,0 +1,138 @@
+//! The REST API's wire types: the JSON bodies the handlers answer, the frame routes'
+//! media types, identity headers and documented query, each deriving its schema for the
+//! OpenAPI document.
+
+use crate::engine::Device;
+use crate::erpn::Detection3d;
+use crate::model::ModelMeta;
+use crate::onnx::TensorInfo;
+use crate::pipeline::{Counts, TimingsMs};
+use serde::Serialize;
+use utoipa::ToSchema;
+
+/// Identity headers echoed from request to response.
+pub const IDENTITY_HEADERS: [&str; 3] = ["x-frame-id", "x-sensor-id", "x-timestamp"];
+
+/// The decode parameters of both frame routes' query, for the OpenAPI document
+/// ([`super::frames`] parses them; a test keeps the two equal).
+#[derive(utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+#[allow(dead_code)]
+pub(super) struct DecodeParams {
+    /// Minimum score σ(conf)·p(class); the model default when absent.
+    #[param(minimum = 0, maximum = 1, nullable = false)]
+    score: Option<f32>,
+    /// Rotated BEV IoU above which NMS suppresses a box of the same class.
+    #[param(minimum = 0, maximum = 1, nullable = false)]
+    nms: Option<f32>,
+}
+
+/// The [`IDENTITY_HEADERS`] of both frame routes, echoed back, for the OpenAPI document.
+#[derive(utoipa::IntoParams)]
+#[into_params(parameter_in = Header)]
+#[allow(dead_code)]
+pub(super) struct IdentityHeaders {
+    /// Frame identifier, echoed back.
+    #[param(rename = "x-frame-id", nullable = false)]
+    frame_id: Option<String>,
+    /// Sensor identifier, echoed back.
+    #[param(rename = "x-sensor-id", nullable = false)]
+    sensor_id: Option<String>,
+    /// Capture timestamp (any string), echoed back.
+    #[param(rename = "x-timestamp", nullable = false)]
+    timestamp: Option<String>,
+}
+
+/// The only accepted request media type.
+pub const FRAME_MEDIA_TYPE: &str = "application/octet-stream";
+/// The media type of `/v1/render` answers.
+pub const PNG_MEDIA_TYPE: &str = "image/png";
+
+/// The model that answered.
+#[derive(Serialize, ToSchema)]
+pub(super) struct ModelRef<'a> {
+    pub(super) name: &'a str,
+    pub(super) version: &'a str,
+}
+
+/// The detections of one frame, LiDAR frame (x forward, y left, z up, metres).
+#[derive(Serialize, ToSchema)]
+pub(super) struct DetectResponse<'a> {
+    /// The request's `x-frame-id`.
+    pub(super) frame_id: Option<String>,
+    /// The request's `x-sensor-id`.
+    pub(super) sensor_id: Option<String>,
+    /// The request's `x-timestamp`.
+    pub(super) timestamp: Option<String>,
+    pub(super) model: ModelRef<'a>,
+    pub(super) counts: Counts,
+    pub(super) timings_ms: TimingsMs,
+    /// Frames in the engine batch that ran this one.
+    pub(super) batch_size: usize,
+    pub(super) detections: &'a [Detection3d],
+}
+
+/// A liveness or readiness answer.
+#[derive(Serialize, ToSchema)]
+pub(super) struct Status {
+    /// `ok` (`/healthz`), `ready` or `warming_up` (`/readyz`).
+    pub(super) status: &'static str,
+}
+
+/// The served model: metadata, the device used, inputs and outputs, engine settings.
+#[derive(Serialize, ToSchema)]
+#[schema(as = Model)]
+pub(super) struct ModelResponse<'a> {
+    pub(super) name: &'a str,
+    pub(super) version: &'a str,
+    /// The model file.
+    pub(super) path: String,
+    /// The device inference runs on.
+    pub(super) device: Device,
+    /// The device asked for (`auto`: CUDA when it can be registered, else CPU).
+    pub(super) requested_device: Device,
+    /// Loaded and warmed up.
+    pub(super) ready: bool,
+    pub(super) inputs: &'a [TensorInfo],
+    pub(super) outputs: &'a [TensorInfo],
+    pub(super) engine: EngineSettings,
+    pub(super) limits: Limits,
+    /// The model file's `complex_yolo` metadata.
+    pub(super) metadata: &'a ModelMeta,
+}
+
+/// The engine's settings.
+#[derive(Serialize, ToSchema)]
+pub(super) struct EngineSettings {
+    /// Inference workers (sessions).
+    pub(super) workers: usize,
+    /// ONNX Runtime intra-op threads a worker.
+    pub(super) intra_threads: usize,
+    /// Frames the queue holds before it refuses (`queue_full`).
+    pub(super) queue_size: usize,
+    /// Most frames in one batch.
+    pub(super) max_batch: usize,
+    /// Longest wait for a batch to fill, ms.
+    pub(super) batch_wait_ms: f64,
+}
+
+/// The request limits.
+#[derive(Serialize, ToSchema)]
+pub(super) struct Limits {
+    /// Most points a frame may have.
+    pub(super) max_points: usize,
+    /// Largest request body, bytes.
+    pub(super) body_limit: usize,
+    /// Longest a frame may take, ms.
+    pub(super) request_timeout_ms: u64,
+}
+
+/// The answer format of `/v1/detect` (`?format=`).
+#[derive(Debug, Clone, Copy, PartialEq, ToSchema)]
+#[schema(rename_all = "lowercase")]
+pub(super) enum Format {
+    /// JSON detections.
+    Json,
+    /// KITTI label lines.
+    Kitti,
+}
