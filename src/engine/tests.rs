@@ -3,7 +3,10 @@ use super::fake::meta;
 use super::testmodel::{mish_model_bytes, model_bytes};
 use super::*;
 use crate::bev::{BevEncoder, BevTensor};
+use crate::model::ModelMeta;
 use crate::pointcloud::Point;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 use std::sync::Arc;
 
 /// A one-frame BEV tensor of `m`'s grid with a few hundred points placed by `seed`.
@@ -199,7 +202,7 @@ fn cuda_without_the_feature_is_a_clear_error_and_auto_is_cpu() {
 #[cfg(feature = "cuda")]
 #[test]
 fn auto_falls_back_to_cpu_when_cuda_cannot_register() {
-    use ort::ep::ExecutionProvider;
+    use ::ort::ep::ExecutionProvider;
     let dir = tempfile::tempdir().unwrap();
     let m = meta(16, 32, &[8]);
     let path = write_model(&dir, "m.onnx", &model_bytes(&m, Some(&m.to_json())));
@@ -209,7 +212,7 @@ fn auto_falls_back_to_cpu_when_cuda_cannot_register() {
         ..cpu()
     };
     let model = OnnxModel::load(&path, &cfg).unwrap();
-    if !ort::ep::CUDA::is_available().unwrap_or(false) {
+    if !::ort::ep::CUDA::is_available().unwrap_or(false) {
         assert_eq!(model.device(), Device::Cpu);
         let cfg = EngineConfig {
             device: Device::Cuda,
