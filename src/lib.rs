@@ -21,10 +21,9 @@
 //! | 2 | [`bev`] | points → `[3, rows, cols]` tensor (scalar and SIMD) |
 //! | 2 | [`erpn`] | head tensors → boxes → NMS → 3D |
 //! | 3 | [`engine`] | the inference seam ([`engine::Backend`]), ONNX Runtime sessions, a deterministic fake, inference workers |
-//! | 4 | [`detector`] | the one way from points to detections: BEV → backend → decode |
 //! | 4 | [`render`] | BEV and camera pictures with boxes |
 //! | 4 | [`synth`] | simulated LiDAR street scenes (HDL-64E, HDL-32E, VLP-32C, VLP-16) in KITTI format |
-//! | 5 | [`pipeline`] | one served frame end to end, with stage timings; records every outcome |
+//! | 5 | [`pipeline`] | the one way from points to boxes (BEV → backend → decode): a served frame end to end, with stage timings, recording every outcome; [`pipeline::Detector`] on the calling thread for the offline tools |
 //! | 5 | [`track`] | multi-object tracking: constant-velocity Kalman filter, optimal assignment, track life cycle, MOT metrics |
 //! | 5 | [`zone`] | counting zones over tracks: polygons and lines, events, counts, hot-reloaded file |
 //! | 6 | [`metrics`] | Prometheus registry |
@@ -54,7 +53,6 @@ pub mod kitti;
 
 pub mod engine;
 
-pub mod detector;
 pub mod render;
 pub mod synth;
 

@@ -5,7 +5,8 @@
 //! y left, z up, metres; reflectance 0..1). The same bytes arrive as an HTTP body
 //! (`application/octet-stream`), a gRPC message or a file.
 //!
-//! [`parse`] validates a frame without panicking on any input:
+//! [`parse`] validates a frame without panicking on any input ([`check_points`] applies
+//! the same limits to points decoded elsewhere, a live sensor's rotation):
 //! - empty input, a length that is not a multiple of 16, or more points than the
 //!   caller's limit are rejected with a [`FrameError`] that says what is wrong;
 //! - points with any non-finite field (NaN, ±∞) are dropped and counted in
@@ -162,18 +163,7 @@ pub fn parse(bytes: &[u8], max_points: usize) -> Result<ParsedFrame<'_>, FrameEr
     }
     #[cfg(target_endian = "little")]
     if let Ok(points) = bytemuck::try_cast_slice::<u8, Point>(bytes) {
-        let bad = points.iter().filter(|p| !p.is_finite()).count();
-        if bad == 0 {
-            return Ok(ParsedFrame {
-                points: Cow::Borrowed(points),
-                dropped: 0,
-            });
-        }
-        let kept: Vec<Point> = points.iter().copied().filter(Point::is_finite).collect();
-        return Ok(ParsedFrame {
-            points: Cow::Owned(kept),
-            dropped: bad,
-        });
+        return Ok(keep_finite(points));
     }
     // Unaligned input (or a big-endian target): decode record by record.
     let mut kept = Vec::with_capacity(n);
@@ -189,6 +179,32 @@ pub fn parse(bytes: &[u8], max_points: usize) -> Result<ParsedFrame<'_>, FrameEr
         points: Cow::Owned(kept),
         dropped,
     })
+}
+
+/// The checks [`parse`] applies to bytes, for points already decoded (a sensor's rotation):
+/// none or more than `max_points` is a [`FrameError`]; non-finite points are dropped and
+/// counted. Borrows `points` when every one is finite.
+pub fn check_points(points: &[Point], max_points: usize) -> Result<ParsedFrame<'_>, FrameError> {
+    if points.is_empty() {
+        return Err(FrameError::Empty);
+    }
+    if points.len() > max_points {
+        return Err(FrameError::TooManyPoints {
+            points: points.len(),
+            max: max_points,
+        });
+    }
+    Ok(keep_finite(points))
+}
+
+/// The finite points of `points` (borrowed when every one is) and how many were not.
+fn keep_finite(points: &[Point]) -> ParsedFrame<'_> {
+    let dropped = points.iter().filter(|p| !p.is_finite()).count();
+    let points = match dropped {
+        0 => Cow::Borrowed(points),
+        _ => Cow::Owned(points.iter().copied().filter(Point::is_finite).collect()),
+    };
+    ParsedFrame { points, dropped }
 }
 
 /// Reads a KITTI `.bin` file: its finite points (non-finite ones are dropped).
@@ -267,6 +283,24 @@ mod tests {
             assert!(frame.is_borrowed());
             assert_eq!(frame.points.as_ptr() as *const u8, raw.as_ptr());
         }
+    }
+
+    #[test]
+    fn decoded_points_get_the_checks_of_bytes() {
+        let mut pts = sample();
+        let frame = check_points(&pts, 3).unwrap();
+        assert!(frame.is_borrowed() && frame.dropped == 0);
+        assert!(matches!(check_points(&[], 3), Err(FrameError::Empty)));
+        assert!(matches!(
+            check_points(&pts, 2),
+            Err(FrameError::TooManyPoints { points: 3, max: 2 })
+        ));
+        pts[1].y = f32::NAN;
+        let frame = check_points(&pts, 3).unwrap();
+        assert_eq!((frame.dropped, frame.points.len()), (1, 2));
+        let bytes = to_bytes(&pts);
+        let parsed = parse(&bytes, 3).unwrap();
+        assert_eq!((parsed.dropped, parsed.points), (frame.dropped, frame.points));
     }
 
     #[test]

@@ -4,7 +4,7 @@
 
 use super::{DEFAULT_MODEL, EngineArgs};
 use anyhow::Context;
-use complex_yolo::detector::Detector;
+use complex_yolo::pipeline::Detector;
 use complex_yolo::engine::EngineConfig;
 use complex_yolo::erpn;
 use complex_yolo::http::KITTI_IMAGE_SIZE;

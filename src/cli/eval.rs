@@ -10,7 +10,7 @@
 //! gives false positives per frame at the model's default score.
 
 use anyhow::Context;
-use complex_yolo::detector::Detector;
+use complex_yolo::pipeline::Detector;
 use complex_yolo::engine::{Device, EngineConfig};
 use complex_yolo::eval::{self, DontCarePolicy, EvalConfig, Fov, RunInfo};
 use complex_yolo::kitti::Dataset;

@@ -15,7 +15,7 @@
 
 use super::{DEFAULT_MODEL, EngineArgs};
 use anyhow::Context;
-use complex_yolo::detector::Detector;
+use complex_yolo::pipeline::Detector;
 use complex_yolo::engine::EngineConfig;
 use complex_yolo::geometry::Box3d;
 use complex_yolo::kitti::{self, Calib, CameraFov};

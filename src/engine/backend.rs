@@ -1,4 +1,4 @@
-//! The inference seam: what the engine's workers (and [`crate::detector::Detector`])
+//! The inference seam: what the engine's workers (and [`crate::pipeline::Detector`])
 //! need from a network, with no ONNX Runtime type in it.
 //!
 //! [`super::OnnxModel`] is the product's implementation; [`super::fake::FakeBackend`]

@@ -121,7 +121,7 @@ pub async fn serve(
         let mut stop = stop_rx.clone();
         tokio::spawn(async move {
             loop {
-                if pipeline.engine().is_ready() {
+                if pipeline.is_ready() {
                     health
                         .set_service_status(SERVICE_NAME, tonic_health::ServingStatus::Serving)
                         .await;

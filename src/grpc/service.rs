@@ -269,14 +269,13 @@ impl pb::detector_server::Detector for DetectorService {
         &self,
         _request: Request<pb::GetModelRequest>,
     ) -> Result<Response<pb::GetModelResponse>, Status> {
-        let engine = self.pipeline.engine();
-        let meta = engine.meta();
-        let metadata_json = serde_json::to_string(meta)
+        let meta = self.pipeline.meta();
+        let metadata_json = serde_json::to_string(&*meta)
             .map_err(|e| convert::status(&PipelineError::Internal(format!("model metadata: {e}"))))?;
         Ok(Response::new(pb::GetModelResponse {
             name: meta.name.clone(),
             version: meta.version.clone(),
-            device: engine.device().to_string(),
+            device: meta.device().to_string(),
             metadata_json,
         }))
     }

@@ -10,7 +10,8 @@ use super::wire::{
 };
 use crate::erpn;
 use crate::pipeline::{DetectOptions, FrameOutput, PipelineError, Transport};
-use crate::{pointcloud, render};
+use crate::pointcloud::Point;
+use crate::render;
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
@@ -109,8 +110,8 @@ fn identity(headers: &HeaderMap) -> HeaderMap {
 }
 
 /// Checks the request and runs its frame through the pipeline (which records the
-/// outcome, refusals here included); returns the answer, the requested format and the
-/// body (for drawing).
+/// outcome, refusals here included); returns the answer, the requested format and, for
+/// `/v1/render`, the frame's points as the pipeline parsed them (for drawing).
 async fn run_frame(
     state: &AppState,
     headers: &HeaderMap,
@@ -118,14 +119,22 @@ async fn run_frame(
     body: Result<Bytes, BytesRejection>,
     answer: Answer,
     start: Instant,
-) -> Result<(FrameOutput, Format, Bytes), PipelineError> {
+) -> Result<(FrameOutput, Format, Vec<Point>), PipelineError> {
     let checked = check_request(state, headers, query, body, answer);
     let (opts, format, body) = checked.map_err(|e| state.pipeline.refuse(TRANSPORT, start, e))?;
-    let out = state
-        .pipeline
-        .detect(body.clone(), opts, TRANSPORT, start)
-        .await?;
-    Ok((out, format, body))
+    let pipeline = &state.pipeline;
+    match answer {
+        Answer::Detect => {
+            let out = pipeline.detect(body, opts, TRANSPORT, start).await?;
+            Ok((out, format, Vec::new()))
+        }
+        Answer::Render => {
+            let (out, points) = pipeline
+                .detect_keeping_points(body, opts, TRANSPORT, start)
+                .await?;
+            Ok((out, format, points))
+        }
+    }
 }
 
 /// The request's options, format and body, or why it is refused.
@@ -292,21 +301,15 @@ pub(super) async fn render(
     let start = Instant::now();
     let echo = identity(&headers);
     let result = async {
-        let (out, _, body) =
+        let (out, _, points) =
             run_frame(&state, &headers, query, body, Answer::Render, start).await?;
         let pipeline = state.pipeline.clone();
         let dets = out.detections.clone();
         let png = tokio::task::spawn_blocking(move || {
-            // Parsed a second time for drawing (cheap next to inference).
-            let frame = pointcloud::parse(&body, pipeline.config().max_points)?;
-            Ok::<_, PipelineError>(render::render_detections_png(
-                &frame.points,
-                &pipeline.meta().bev,
-                &dets,
-            ))
+            render::render_detections_png(&points, &pipeline.meta().bev, &dets)
         })
         .await
-        .map_err(|e| PipelineError::Internal(format!("render task failed: {e}")))??;
+        .map_err(|e| PipelineError::Internal(format!("render task failed: {e}")))?;
         if png.is_empty() {
             // After the frame's outcome was recorded: logged here, not recorded twice.
             tracing::error!("PNG encoding failed");

@@ -26,7 +26,7 @@ pub(super) async fn healthz() -> Response {
         headers(("Retry-After" = u32, description = "Seconds."))),
 ))]
 pub(super) async fn readyz(State(state): State<AppState>) -> Response {
-    if state.pipeline.engine().is_ready() {
+    if state.pipeline.is_ready() {
         Json(Status { status: "ready" }).into_response()
     } else {
         let body = Status {
@@ -47,17 +47,17 @@ pub(super) async fn readyz(State(state): State<AppState>) -> Response {
     security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"])),
 )]
 pub(super) async fn model(State(state): State<AppState>) -> Response {
-    let engine = state.pipeline.engine();
-    let c = engine.config();
+    let model = state.pipeline.meta();
+    let c = model.engine_config();
     Json(ModelResponse {
-        name: &engine.meta().name,
-        version: &engine.meta().version,
-        path: engine.path().display().to_string(),
-        device: engine.device(),
+        name: &model.name,
+        version: &model.version,
+        path: model.path().display().to_string(),
+        device: model.device(),
         requested_device: c.device,
-        ready: engine.is_ready(),
-        inputs: engine.inputs(),
-        outputs: engine.outputs(),
+        ready: state.pipeline.is_ready(),
+        inputs: model.inputs(),
+        outputs: model.outputs(),
         engine: EngineSettings {
             workers: c.workers,
             intra_threads: c.intra_threads,
@@ -70,7 +70,7 @@ pub(super) async fn model(State(state): State<AppState>) -> Response {
             body_limit: state.config.body_limit,
             request_timeout_ms: state.pipeline.config().timeout.as_millis() as u64,
         },
-        metadata: engine.meta(),
+        metadata: &*model,
     })
     .into_response()
 }
@@ -111,7 +111,7 @@ pub(super) async fn reload(State(state): State<AppState>) -> Response {
 pub(super) async fn metrics(State(state): State<AppState>) -> Response {
     state
         .metrics
-        .set_queue_depth(state.pipeline.engine().queue_depth());
+        .set_queue_depth(state.pipeline.queue_depth());
     match state.metrics.render() {
         Ok(text) => ([(header::CONTENT_TYPE, METRICS_CONTENT_TYPE)], text).into_response(),
         Err(e) => ApiError::from(PipelineError::Internal(e.to_string())).into_response(),

@@ -1,6 +1,11 @@
 //! One frame end to end: parse → BEV → engine queue → decode, with per-stage timings
 //! and point counts, and the one error type every transport maps to its status codes.
 //!
+//! This is the one way from points to boxes. The served path ([`Pipeline`]) and the
+//! synchronous one of the offline tools and the trainer's validation ([`Detector`], in
+//! `detector.rs`) run the same two halves: the BEV encode before the backend and the
+//! decode (threshold, rotated NMS, 3D lift) after it.
+//!
 //! The BEV map is encoded on the caller's blocking thread with a pooled
 //! [`BevEncoder`] and buffer *before* the job is queued, so the next frame's encoding
 //! overlaps this frame's inference on the engine's workers. The buffer travels with the
@@ -8,17 +13,18 @@
 //! tensor remembers the cells it holds, so the next encode clears only those).
 
 use crate::bev::{BevEncoder, BevTensor};
-use crate::detector;
 use crate::engine::{Engine, HeadOutput, JobOutput, Refused};
 use crate::erpn::Detection3d;
 use crate::model::{ModelMeta, Thresholds};
-use crate::pointcloud::{self, FrameError, Point};
+use crate::pointcloud::{self, Point};
 use serde::Serialize;
 use std::sync::{Arc, RwLock};
 use std::time::{Duration, Instant};
 
+mod detector;
 mod error;
 mod served;
+pub use detector::{Detected, Detector};
 pub use error::{ErrorKind, IntoEnumIterator, PipelineError, RETRY_AFTER_SECS, cause_chain};
 use served::{BevSlot, Served};
 pub use served::{ModelRef, Retired};
@@ -241,6 +247,8 @@ struct Front {
     counts: Counts,
     parse: Duration,
     bev: Duration,
+    /// The parsed points, when the caller asked to keep them ([`Pipeline::detect_keeping_points`]).
+    points: Option<Vec<Point>>,
 }
 
 /// A frame's answer from the engine.
@@ -252,15 +260,15 @@ struct Inferred {
 }
 
 impl Front {
-    /// The frame's answer, its total time measured from `start`.
+    /// The frame's answer, its total time measured from `start`, and its points if kept.
     fn output(
         self,
         start: Instant,
         inferred: Inferred,
         detections: Vec<Detection3d>,
         decode: Duration,
-    ) -> FrameOutput {
-        FrameOutput {
+    ) -> (FrameOutput, Option<Vec<Point>>) {
+        let out = FrameOutput {
             detections,
             counts: self.counts,
             timings: Timings {
@@ -272,7 +280,8 @@ impl Front {
                 total: start.elapsed(),
             },
             batch_size: inferred.batch_size,
-        }
+        };
+        (out, self.points)
     }
 }
 
@@ -366,9 +375,20 @@ impl Pipeline {
         self.current().engine.clone()
     }
 
-    /// The metadata of the model in service now.
+    /// The metadata of the model in service now (and through it the file, device,
+    /// tensors and engine settings that serve it).
     pub fn meta(&self) -> ModelRef {
         ModelRef(self.engine())
+    }
+
+    /// Whether the model in service is loaded and warmed up (`/readyz`, gRPC health).
+    pub fn is_ready(&self) -> bool {
+        self.current().engine.is_ready()
+    }
+
+    /// Frames waiting in the queue of the model in service.
+    pub fn queue_depth(&self) -> usize {
+        self.current().engine.queue_depth()
     }
 
     /// The limits.
@@ -376,27 +396,20 @@ impl Pipeline {
         &self.config
     }
 
-    /// Parse and BEV-encode (CPU work, for a blocking thread).
-    fn encode(&self, served: &Served, input: &FrameInput) -> Result<Encoded, PipelineError> {
-        match input {
-            FrameInput::Bytes(bytes) => self.encode_bytes(served, bytes),
-            FrameInput::Points(points) => self.encode_with(served, || self.check_points(points)),
-        }
-    }
-
-    fn encode_bytes(&self, served: &Served, bytes: &[u8]) -> Result<Encoded, PipelineError> {
-        self.encode_with(served, || {
-            Ok(pointcloud::parse(bytes, self.config.max_points)?)
-        })
-    }
-
-    fn encode_with<'a>(
+    /// Parse and BEV-encode (CPU work, for a blocking thread); keeps the parsed points
+    /// when `keep_points`.
+    fn encode(
         &self,
         served: &Served,
-        parse: impl FnOnce() -> Result<pointcloud::ParsedFrame<'a>, PipelineError>,
+        input: &FrameInput,
+        keep_points: bool,
     ) -> Result<Encoded, PipelineError> {
+        let max = self.config.max_points;
         let t = Instant::now();
-        let frame = parse()?;
+        let frame = match input {
+            FrameInput::Bytes(bytes) => pointcloud::parse(bytes, max)?,
+            FrameInput::Points(points) => pointcloud::check_points(points, max)?,
+        };
         let parse = t.elapsed();
         let t = Instant::now();
         let BevSlot {
@@ -416,34 +429,8 @@ impl Pipeline {
                 },
                 parse,
                 bev,
+                points: keep_points.then(|| frame.points.into_owned()),
             },
-        })
-    }
-
-    /// The limits [`pointcloud::parse`] applies to bytes, for decoded points.
-    fn check_points<'a>(
-        &self,
-        points: &'a [Point],
-    ) -> Result<pointcloud::ParsedFrame<'a>, PipelineError> {
-        if points.is_empty() {
-            return Err(FrameError::Empty.into());
-        }
-        if points.len() > self.config.max_points {
-            return Err(FrameError::TooManyPoints {
-                points: points.len(),
-                max: self.config.max_points,
-            }
-            .into());
-        }
-        let bad = points.iter().filter(|p| !p.is_finite()).count();
-        let points = if bad == 0 {
-            std::borrow::Cow::Borrowed(points)
-        } else {
-            std::borrow::Cow::Owned(points.iter().copied().filter(Point::is_finite).collect())
-        };
-        Ok(pointcloud::ParsedFrame {
-            points,
-            dropped: bad,
         })
     }
 
@@ -509,9 +496,24 @@ impl Pipeline {
         transport: Transport,
         start: Instant,
     ) -> Result<FrameOutput, PipelineError> {
-        let result = self.run_frame(body.into(), opts, start).await;
-        self.report(transport, start, result.as_ref());
-        result
+        let result = self.run_frame(body.into(), opts, start, false).await;
+        self.report(transport, start, result.as_ref().map(|(out, _)| out));
+        result.map(|(out, _)| out)
+    }
+
+    /// [`Pipeline::detect`], handing back the frame's points as parsed (the finite ones)
+    /// with its answer, for a caller that draws them (`/v1/render`): the body is parsed
+    /// once.
+    pub async fn detect_keeping_points(
+        self: &Arc<Self>,
+        body: impl Into<FrameInput>,
+        opts: DetectOptions,
+        transport: Transport,
+        start: Instant,
+    ) -> Result<(FrameOutput, Vec<Point>), PipelineError> {
+        let result = self.run_frame(body.into(), opts, start, true).await;
+        self.report(transport, start, result.as_ref().map(|(out, _)| out));
+        result.map(|(out, points)| (out, points.unwrap_or_default()))
     }
 
     async fn run_frame(
@@ -519,7 +521,8 @@ impl Pipeline {
         body: FrameInput,
         opts: DetectOptions,
         start: Instant,
-    ) -> Result<FrameOutput, PipelineError> {
+        keep_points: bool,
+    ) -> Result<(FrameOutput, Option<Vec<Point>>), PipelineError> {
         opts.validate()?;
         let served = self.current();
         // Refuse at once, before spending CPU on the BEV, when the queue is already full.
@@ -527,7 +530,7 @@ impl Pipeline {
             return Err(PipelineError::QueueFull);
         }
         let (this, model) = (self.clone(), served.clone());
-        let enc = tokio::task::spawn_blocking(move || this.encode(&model, &body))
+        let enc = tokio::task::spawn_blocking(move || this.encode(&model, &body, keep_points))
             .await
             .map_err(|e| PipelineError::Internal(format!("encode task failed: {e}")))??;
         let (rx, encoder, front) = self.submit(&served, enc)?;
@@ -558,28 +561,6 @@ impl Pipeline {
             .map_err(|e| PipelineError::Internal(format!("decode task failed: {e}")))?;
         let decode = t.elapsed();
         Ok(front.output(start, inferred, detections?, decode))
-    }
-
-    /// [`Pipeline::detect`] for synchronous callers (the CLI): same stages on the
-    /// calling thread, no timeout. Must not be called from inside a tokio runtime.
-    pub fn detect_blocking(
-        &self,
-        bytes: &[u8],
-        opts: DetectOptions,
-    ) -> Result<FrameOutput, PipelineError> {
-        let start = Instant::now();
-        opts.validate()?;
-        let served = self.current();
-        let enc = self.encode_bytes(&served, bytes)?;
-        let (rx, encoder, front) = self.submit(&served, enc)?;
-        let out = rx
-            .blocking_recv()
-            .map_err(|_| PipelineError::Internal("inference worker dropped a job".into()))?;
-        let inferred = Self::finish(&served, out, encoder)?;
-        let t = Instant::now();
-        let detections = Self::decode(&served, &inferred.heads, &opts)?;
-        let decode = t.elapsed();
-        Ok(front.output(start, inferred, detections, decode))
     }
 }
 

@@ -7,8 +7,10 @@
 //! [`Retired`] model that waits for the last frame holding it, then stops its workers.
 
 use crate::bev::{BevEncoder, BevTensor};
-use crate::engine::Engine;
+use crate::engine::{Device, Engine, EngineConfig};
 use crate::model::ModelMeta;
+use crate::onnx::TensorInfo;
+use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -73,6 +75,31 @@ impl ModelRef {
     /// The engine serving that model.
     pub fn engine(&self) -> &Arc<Engine> {
         &self.0
+    }
+
+    /// The model file.
+    pub fn path(&self) -> &Path {
+        self.0.path()
+    }
+
+    /// The device inference runs on (`Cpu` or `Cuda`).
+    pub fn device(&self) -> Device {
+        self.0.device()
+    }
+
+    /// The engine's settings (the device asked for among them).
+    pub fn engine_config(&self) -> &EngineConfig {
+        self.0.config()
+    }
+
+    /// The model's inputs.
+    pub fn inputs(&self) -> &[TensorInfo] {
+        self.0.inputs()
+    }
+
+    /// The model's outputs.
+    pub fn outputs(&self) -> &[TensorInfo] {
+        self.0.outputs()
     }
 }
 

@@ -28,11 +28,22 @@ fn frame(i: usize) -> Vec<u8> {
     std::fs::read(format!("{KITTI}/{i:06}.bin")).unwrap()
 }
 
+/// Runs `bytes` through [`Pipeline::detect`], the path every transport takes, on a
+/// runtime of its own.
+fn detect(p: &Arc<Pipeline>, bytes: &[u8], opts: DetectOptions) -> Result<FrameOutput, PipelineError> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let body = bytes::Bytes::copy_from_slice(bytes);
+    rt.block_on(p.detect(body, opts, Transport::Http, Instant::now()))
+}
+
 #[test]
 fn real_frame_end_to_end() {
     let (_d, p) = pipeline(PipelineConfig::default());
     let bytes = frame(0);
-    let out = p.detect_blocking(&bytes, DetectOptions::default()).unwrap();
+    let out = detect(&p, &bytes, DetectOptions::default()).unwrap();
     assert_eq!(out.counts.points_in, bytes.len() / 16);
     assert_eq!(out.counts.points_dropped, 0);
     assert!(out.counts.points_in_region > 1000);
@@ -48,7 +59,7 @@ fn real_frame_end_to_end() {
         score: Some(0.9),
         nms_iou: None,
     };
-    let fewer = p.detect_blocking(&bytes, strict).unwrap();
+    let fewer = detect(&p, &bytes, strict).unwrap();
     assert!(fewer.detections.len() <= out.detections.len());
 }
 
@@ -75,8 +86,13 @@ fn pooled_encoders_give_the_same_answer_every_time() {
     assert_eq!(first.detections, again.detections);
     assert_eq!(first.counts, again.counts);
     assert_ne!(first.counts, other.counts);
-    let sync = p.detect_blocking(&a, opts).unwrap();
-    assert_eq!(sync.detections, first.detections);
+    // Keeping the points changes nothing of the answer; they are the frame's, as parsed.
+    let (kept, points) = rt
+        .block_on(p.detect_keeping_points(a.clone(), opts, Transport::Http, Instant::now()))
+        .unwrap();
+    assert_eq!(kept.detections, first.detections);
+    assert_eq!(kept.counts, first.counts);
+    assert_eq!(points[..], *crate::pointcloud::parse(&a, usize::MAX).unwrap().points);
 }
 
 #[test]
@@ -86,7 +102,7 @@ fn bad_input_is_an_error_with_a_kind_never_a_panic() {
         ..Default::default()
     });
     let o = DetectOptions::default();
-    let kind = |bytes: &[u8], o: DetectOptions| p.detect_blocking(bytes, o).unwrap_err().kind();
+    let kind = |bytes: &[u8], o: DetectOptions| detect(&p, bytes, o).unwrap_err().kind();
     assert_eq!(kind(&[], o), ErrorKind::BadFrame);
     assert_eq!(kind(&[0u8; 17], o), ErrorKind::BadFrame);
     assert_eq!(kind(&frame(0), o), ErrorKind::TooLarge);
@@ -109,7 +125,7 @@ fn bad_input_is_an_error_with_a_kind_never_a_panic() {
     ] {
         bytes.extend(p.iter().flat_map(|v| v.to_le_bytes()));
     }
-    let out = p.detect_blocking(&bytes, o).unwrap();
+    let out = detect(&p, &bytes, o).unwrap();
     assert_eq!(
         out.counts,
         Counts {

@@ -21,7 +21,7 @@ use std::sync::Arc;
 use burn::tensor::{Device, Tensor, TensorData};
 
 use super::TrainError;
-use crate::detector::Detector;
+use crate::pipeline::Detector;
 use crate::engine::backend::{check_input, declared_io};
 use crate::engine::{Backend, BackendInfo, EngineError, HeadOutput};
 use crate::eval::{

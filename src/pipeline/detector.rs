@@ -1,10 +1,9 @@
-//! One way from points to detections: BEV encoding → a [`Backend`] → E-RPN decode,
-//! rotated NMS and 3D lift.
+//! The synchronous half of the one way from points to detections: BEV encoding → a
+//! [`Backend`] → E-RPN decode, rotated NMS and 3D lift, on the calling thread.
 //!
-//! [`Detector`] is the synchronous entry point (`cyolo detect`, `eval`, `render`,
-//! `bench` and the trainer's validation); the server's [`crate::pipeline::Pipeline`]
-//! runs the same two halves, [`encode`] before its queue and [`decode`] after it, so
-//! every caller turns points into boxes the same way.
+//! [`Detector`] serves `cyolo detect`, `eval`, `render`, `track-eval` and the trainer's
+//! validation; the served [`super::Pipeline`] runs the same two halves, [`encode`] before
+//! its queue and [`decode`] after it, so every caller turns points into boxes the same way.
 
 use crate::bev::{BevEncoder, BevStats, BevTensor};
 use crate::engine::{Backend, EngineConfig, EngineError, HeadOutput, OnnxModel};
@@ -16,13 +15,13 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 /// BEV-encodes `points` into `buf` (a one-frame tensor) with `encoder`.
-pub fn encode(encoder: &mut BevEncoder, points: &[Point], buf: &mut BevTensor) -> BevStats {
+pub(super) fn encode(encoder: &mut BevEncoder, points: &[Point], buf: &mut BevTensor) -> BevStats {
     encoder.encode(points, buf)
 }
 
 /// Decodes batch item `item` of `heads` with `params`: threshold, rotated NMS per
 /// class, 3D lift. An item the heads do not hold is an [`EngineError::Inference`].
-pub fn decode(
+pub(super) fn decode(
     meta: &ModelMeta,
     heads: &[HeadOutput],
     item: usize,
