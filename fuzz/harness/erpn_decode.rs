@@ -29,6 +29,7 @@ pub fn erpn_decode(data: &[u8]) {
         nms_iou: f32::from(byte(data, 2)) / 255.0,
         max_detections: usize::from(byte(data, 3) % 64),
         pre_nms_top_k: usize::from(byte(data, 4)),
+        per_class: (config >> 3) & 1 == 1,
     };
     let fault = byte(data, 5) % 8;
     let values: Vec<f32> = data

@@ -23,6 +23,7 @@
 //! reflection stay open.
 
 mod auth;
+mod convert;
 mod incoming;
 mod service;
 mod subscribe;
@@ -120,7 +121,7 @@ pub async fn serve(
         let mut stop = stop_rx.clone();
         tokio::spawn(async move {
             loop {
-                if pipeline.engine().is_ready() {
+                if pipeline.is_ready() {
                     health
                         .set_service_status(SERVICE_NAME, tonic_health::ServingStatus::Serving)
                         .await;
