@@ -274,12 +274,19 @@ fn operating_table(s: &mut String, report: &EvalReport) {
          Distance bands by the centre's ground range from the sensor; headings by the box's \
          yaw against the sensor's forward axis (away ≤ 45°, oncoming ≥ 135°), which sort the \
          ground truth only, so they give recall only (a box's footprint is the same whichever \
-         way it points). Intervals, where given: the frame bootstrap's {:.0} % interval.\n\n\
+         way it points).{}\n\n\
          | Class | Slice | Score ≥ | TP | FP | FN | Precision | Recall | F1 | FP / frame |\n\
          |---|---|---|---|---|---|---|---|---|---|",
         super::operating::MIN_OVERLAP,
         super::operating::DIFFICULTY.name(),
-        100.0 * super::bootstrap::LEVEL,
+        if report.operating.iter().any(|r| r.recall_interval.is_some()) {
+            format!(
+                " In brackets: the frame bootstrap's {:.0} % interval.",
+                100.0 * super::bootstrap::LEVEL
+            )
+        } else {
+            String::new()
+        },
     );
     for class in &report.config.classes {
         for r in report
