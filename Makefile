@@ -39,8 +39,9 @@ unit: setup velodyne-ref ## every unit and integration test, trainer included (O
 
 test: lint unit ## set up, then lint and run all tests (what CI runs)
 
-bench: setup ## benchmarks (criterion) and figures
-	$(CARGO) bench
+bench: setup ## stage micro-benchmarks (BEV, inference, decode) and served end to end (loadtest)
+	$(CARGO) run --release -- bench
+	$(CARGO) run --release -- loadtest --profile serving --sensors 4
 
 FUZZ_SECONDS ?= 60
 fuzz: ## cargo-fuzz every target for FUZZ_SECONDS (default 60) each; prints executions and coverage

@@ -1,5 +1,6 @@
 //! `cyolo bev`: encode frames to BEV tensors (raw little-endian f32 NCHW
-//! `[frames, 3, rows, cols]`) and time the scalar and fast encoders.
+//! `[frames, 3, rows, cols]`) and say how many points fell in the region. Encoding is
+//! timed by `cyolo bench`.
 
 use super::DEFAULT_MODEL;
 use anyhow::Context;
@@ -7,7 +8,6 @@ use complex_yolo::bev::{self, BevEncoder};
 use complex_yolo::pointcloud;
 use std::io::Write;
 use std::path::PathBuf;
-use std::time::Instant;
 
 /// Arguments of `cyolo bev`.
 #[derive(clap::Args, Debug)]
@@ -22,14 +22,6 @@ pub struct Args {
     /// Write the tensors here: raw little-endian f32, NCHW `[frames, 3, rows, cols]`.
     #[arg(long, env = "CYOLO_BEV_OUT")]
     pub out: Option<PathBuf>,
-    /// Encode every frame this many times with each path and print the median ms.
-    #[arg(long, env = "CYOLO_BEV_REPEAT")]
-    pub repeat: Option<usize>,
-}
-
-fn median_ms(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 /// Runs `cyolo bev`.
@@ -51,9 +43,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => None,
     };
     let mut fast = BevEncoder::new(&spec);
-    let mut scalar = BevEncoder::new(&spec);
     let mut buf = fast.tensor(1);
-    let mut reference = scalar.tensor(1);
     println!(
         "grid {}x{} (x {}..{} m, y {}..{} m, z {}..{} m), avx2 {}",
         spec.rows,
@@ -69,36 +59,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for path in &args.frames {
         let points = pointcloud::read_bin(path)?;
         let stats = fast.encode(&points, &mut buf);
-        let mut line = format!(
+        println!(
             "{}: {} points, {} in region",
             path.display(),
             points.len(),
             stats.in_region
         );
-        if let Some(n) = args.repeat.filter(|&n| n > 0) {
-            let mut t_scalar = Vec::with_capacity(n);
-            let mut t_fast = Vec::with_capacity(n);
-            for _ in 0..n {
-                let t = Instant::now();
-                scalar.encode_scalar(&points, &mut reference);
-                t_scalar.push(t.elapsed().as_secs_f64() * 1e3);
-                let t = Instant::now();
-                fast.encode(&points, &mut buf);
-                t_fast.push(t.elapsed().as_secs_f64() * 1e3);
-            }
-            let same = reference
-                .as_slice()
-                .iter()
-                .zip(buf.as_slice())
-                .all(|(a, b)| a.to_bits() == b.to_bits());
-            line += &format!(
-                "; median encode ms: scalar {:.3}, fast {:.3} ({} runs, identical: {same})",
-                median_ms(t_scalar),
-                median_ms(t_fast),
-                n
-            );
-        }
-        println!("{line}");
         if let Some(w) = out.as_mut() {
             let bytes: Vec<u8> = buf
                 .as_slice()

@@ -60,14 +60,16 @@ enum Command {
     Serve(serve::Args),
     /// Detect objects in one KITTI .bin frame and print them (JSON or KITTI labels).
     Detect(detect::Args),
-    /// Encode frames to BEV tensors (raw little-endian f32 NCHW) and time the encoders.
+    /// Encode frames to BEV tensors (raw little-endian f32 NCHW).
     Bev(bev::Args),
-    /// Time every stage (BEV, inference, decode, HTTP end to end) on real frames in one
-    /// run, each next to the bare ONNX Runtime inference time, as a Markdown table.
+    /// Time the stages (BEV, bare inference, decode + NMS) on real frames in one run, each
+    /// next to the bare ONNX Runtime inference time, as a Markdown table (served traffic:
+    /// `loadtest`).
     Bench(bench::Args),
     /// Drive the served stack in process on loopback with N simulated sensors (HTTP, gRPC
     /// or UDP; open or closed loop) and report latency percentiles, drops by cause and
-    /// server stage timings next to bare inference; `--find-capacity` finds how many hold.
+    /// server stage timings next to bare inference; `--profile serving` runs HTTP and gRPC
+    /// end to end, `--find-capacity` finds how many sensors hold.
     Loadtest(loadtest::Args),
     /// Describe a model file: metadata, inputs and outputs, parameters, nodes.
     Info(info::Args),
@@ -99,7 +101,7 @@ enum Command {
     Train(train::Args),
 }
 
-/// Inference flags shared by `serve`, `detect` and `bench`.
+/// Inference flags shared by `serve`, `detect`, `bench` and `loadtest`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct EngineArgs {
     /// Execution device: cpu, cuda (needs the `cuda` build) or auto (CUDA when available).
@@ -250,7 +252,7 @@ mod tests {
         };
         assert_eq!(a.model, PathBuf::from(DEFAULT_MODEL));
         assert_eq!(a.frames, PathBuf::from(bench::DEFAULT_FRAMES));
-        assert_eq!((a.requests, a.clients), (200, 4));
+        assert_eq!((a.repeat, a.iterations), (20, 50));
         assert_eq!(a.engine.workers, 2);
         assert!(a.json.is_none());
     }

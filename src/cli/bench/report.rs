@@ -12,8 +12,8 @@ pub(super) fn table(f: &Figures) -> String {
         out.push('\n');
     };
     line(format!(
-        "model {} ({}), device {}, {} CPUs, intra-threads {}, served with {} worker(s), max batch {}",
-        f.model, f.model_name, f.device, f.cpus, f.intra_threads, f.workers, f.max_batch
+        "model {} ({}), device {}, {} CPUs, intra-threads {}",
+        f.model, f.model_name, f.device, f.cpus, f.intra_threads
     ));
     line(format!(
         "{} real frames, {:.0} points on average\n",
@@ -34,13 +34,13 @@ pub(super) fn table(f: &Figures) -> String {
         row(
             format!("BEV scalar reference, {grid}"),
             b.scalar_ms,
-            "median".into(),
+            "p50".into(),
         );
         row(
             format!("BEV fast encoder, {grid}"),
             b.fast_ms,
             format!(
-                "median, {same}, avx2 {}, {:.1}× faster than scalar",
+                "p50, {same}, avx2 {}, {:.1}× faster than scalar",
                 b.avx2,
                 b.scalar_ms / b.fast_ms
             ),
@@ -53,7 +53,7 @@ pub(super) fn table(f: &Figures) -> String {
     }
     let i = &f.inference;
     row(
-        "ONNX Runtime inference, batch 1, median".into(),
+        "ONNX Runtime inference, batch 1, p50".into(),
         i.batch1_median_ms,
         format!("{} runs", i.batch1_runs),
     );
@@ -66,7 +66,7 @@ pub(super) fn table(f: &Figures) -> String {
         format!("ONNX Runtime inference, batch {BATCH}, per frame"),
         i.batch4_per_frame_ms,
         format!(
-            "median run {:.3} ms over {} runs",
+            "p50 run {:.3} ms over {} runs",
             i.batch4_median_ms, i.batch4_runs
         ),
     );
@@ -75,7 +75,7 @@ pub(super) fn table(f: &Figures) -> String {
         "decode + NMS + 3D lift".into(),
         d.default_ms,
         format!(
-            "median, model thresholds, {:.1} boxes/frame",
+            "p50, model thresholds, {:.1} boxes/frame",
             d.mean_detections
         ),
     );
@@ -96,64 +96,9 @@ pub(super) fn table(f: &Figures) -> String {
             d.uncapped_ms / d.default_ms.max(1e-9)
         ),
     );
-    for (p, what) in [(&f.http_sequential, "1 client"), (&f.http_concurrent, "")] {
-        let who = if what.is_empty() {
-            format!("{} clients", p.clients)
-        } else {
-            what.to_string()
-        };
-        let failed = if p.failed > 0 {
-            format!(", {} FAILED", p.failed)
-        } else {
-            String::new()
-        };
-        row(
-            format!("HTTP /v1/detect end to end, {who}, p50"),
-            p.p50_ms,
-            format!("{} requests{failed}", p.requests),
-        );
-        row(
-            format!("HTTP /v1/detect end to end, {who}, p99"),
-            p.p99_ms,
-            format!("{} requests{failed}", p.requests),
-        );
-        row(
-            format!("HTTP /v1/detect end to end, {who}, throughput"),
-            1e3 / p.frames_per_s,
-            format!("{:.2} frames/s", p.frames_per_s),
-        );
-    }
-    let g = &f.grpc_stream;
-    let failed = if g.failed > 0 {
-        format!(", {} FAILED", g.failed)
-    } else {
-        String::new()
-    };
-    let what = format!("gRPC DetectStream, 1 stream, window {}", f.stream_window);
-    let note = format!(
-        "{} frames fed back to back (latency counts the frames queued ahead){failed}",
-        g.requests
-    );
-    row(format!("{what}, p50"), g.p50_ms, note.clone());
-    row(format!("{what}, p99"), g.p99_ms, note);
-    row(
-        format!("{what}, throughput"),
-        1e3 / g.frames_per_s,
-        format!("{:.2} frames/s", g.frames_per_s),
-    );
-    let verdict = if f.pipeline_fps >= f.target_fps {
-        "meets"
-    } else {
-        "misses"
-    };
     line(format!(
-        "\nend to end (HTTP, {} clients): {:.2} frames/s against the {:.0} frames/s target: \
-         {verdict} it ({:.2}× the target; bare inference alone allows {:.2} frames/s at batch 1, \
-         {:.2} at batch {BATCH})",
-        f.http_concurrent.clients,
-        f.pipeline_fps,
-        f.target_fps,
-        f.pipeline_fps / f.target_fps,
+        "\nbare inference alone allows {:.2} frames/s at batch 1, {:.2} at batch {BATCH}; served \
+         traffic end to end: `cyolo loadtest --profile serving`",
         1e3 / inf,
         1e3 / f.inference.batch4_per_frame_ms,
     ));

@@ -1,7 +1,7 @@
 //! Steps 1–3 of `cyolo bench`: BEV encoding (scalar reference, fast encoder, memset floor),
 //! bare ONNX Runtime inference at batch 1 and 4, and decode + NMS on its real outputs.
 
-use super::{BATCH, BenchFrame, mean, median, ms, quantile};
+use super::{BATCH, BenchFrame, Recorder, mean, p50};
 use complex_yolo::bev::{BevEncoder, BevTensor};
 use complex_yolo::engine::{self, HeadOutput, OnnxModel};
 use complex_yolo::erpn;
@@ -58,28 +58,29 @@ pub(super) fn bench_bev(
             .zip(buf.as_slice())
             .all(|(a, b)| a.to_bits() == b.to_bits());
     }
-    let (mut t_scalar, mut t_fast, mut t_memset) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut t_scalar, mut t_fast, mut t_memset) =
+        (Recorder::new(), Recorder::new(), Recorder::new());
     for _ in 0..repeat {
         for f in frames {
             let t = Instant::now();
             black_box(scalar.encode_scalar(black_box(&f.points), &mut reference));
-            t_scalar.push(ms(t.elapsed()));
+            t_scalar.timed(t.elapsed());
             let t = Instant::now();
             black_box(fast.encode(black_box(&f.points), &mut buf));
-            t_fast.push(ms(t.elapsed()));
+            t_fast.timed(t.elapsed());
             let t = Instant::now();
             floor.fill(0.0);
             black_box(&mut floor);
-            t_memset.push(ms(t.elapsed()));
+            t_memset.timed(t.elapsed());
         }
     }
     BevFigures {
         grid,
         rows: spec.rows,
         cols: spec.cols,
-        scalar_ms: median(&t_scalar),
-        fast_ms: median(&t_fast),
-        memset_ms: median(&t_memset),
+        scalar_ms: p50(&t_scalar),
+        fast_ms: p50(&t_fast),
+        memset_ms: p50(&t_memset),
         identical,
         avx2: fast.uses_avx2(),
     }
@@ -112,24 +113,24 @@ pub(super) fn bench_inference(
         .map(|x| model.run(x.view()))
         .collect::<Result<Vec<_>, _>>()?;
     model.run(batch.view())?;
-    let mut t1 = Vec::with_capacity(iterations);
+    let mut t1 = Recorder::new();
     for i in 0..iterations {
         let t = Instant::now();
         black_box(model.run(inputs[i % inputs.len()].view())?);
-        t1.push(ms(t.elapsed()));
+        t1.timed(t.elapsed());
     }
     let runs4 = (iterations / BATCH).max(3);
-    let mut t4 = Vec::with_capacity(runs4);
+    let mut t4 = Recorder::new();
     for _ in 0..runs4 {
         let t = Instant::now();
         black_box(model.run(batch.view())?);
-        t4.push(ms(t.elapsed()));
+        t4.timed(t.elapsed());
     }
-    let b4 = median(&t4);
+    let b4 = p50(&t4);
     Ok((
         InferenceFigures {
-            batch1_median_ms: median(&t1),
-            batch1_p99_ms: quantile(&t1, 0.99),
+            batch1_median_ms: p50(&t1),
+            batch1_p99_ms: t1.latency().p99_ms,
             batch1_runs: iterations,
             batch4_median_ms: b4,
             batch4_per_frame_ms: b4 / BATCH as f64,
@@ -142,11 +143,11 @@ pub(super) fn bench_inference(
 /// Decode + NMS + lift timings.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub(super) struct DecodeFigures {
-    /// Median ms with the model's default thresholds.
+    /// p50 ms with the model's default thresholds.
     pub(super) default_ms: f64,
     /// Mean boxes a frame with them.
     pub(super) mean_detections: f64,
-    /// Median ms of the worst request, `score=0` (every candidate passes), with the
+    /// p50 ms of the worst request, `score=0` (every candidate passes), with the
     /// model's pre-NMS top-k cap.
     pub(super) worst_ms: f64,
     /// The same without the cap (every candidate into NMS): what the cap saves.
@@ -163,7 +164,7 @@ pub(super) fn bench_decode(
     repeat: usize,
 ) -> DecodeFigures {
     let time = |params: &Thresholds, repeat: usize| {
-        let mut times = Vec::new();
+        let mut times = Recorder::new();
         let mut boxes = Vec::new();
         for _ in 0..repeat {
             for frame in heads {
@@ -172,11 +173,11 @@ pub(super) fn bench_decode(
                 };
                 let t = Instant::now();
                 let dets = black_box(erpn::postprocess(meta, &views, params));
-                times.push(ms(t.elapsed()));
+                times.timed(t.elapsed());
                 boxes.push(dets.len() as f64);
             }
         }
-        (median(&times), mean(&boxes))
+        (p50(&times), mean(&boxes))
     };
     let params = meta.defaults;
     let (default_ms, mean_detections) = time(&params, repeat);

@@ -3,6 +3,9 @@
 //! sensors for D seconds over HTTP, gRPC or UDP, open or closed loop; latency
 //! percentiles from an HDR histogram, drops by cause, the server's own stage timings, and
 //! the bare inference rate measured back to back in the same process before the run.
+//! A [`Profile`] names a set of runs: one as the flags say, or `serving` (HTTP with one
+//! client, HTTP with N, gRPC with N streams, all closed loop): every end-to-end figure of
+//! the project comes from here, with one client per transport and one recorder.
 //!
 //! * [`schedule`]: the open-loop schedule, the recorded window, the capacity search;
 //! * [`stats`]: per-sensor records (histogram, drops by cause, stage sums);
@@ -18,7 +21,7 @@ mod grpc;
 mod http;
 mod report;
 mod schedule;
-mod stats;
+pub(super) mod stats;
 mod udp;
 
 use super::{DEFAULT_MODEL, EngineArgs, serve};
@@ -95,12 +98,34 @@ impl Mode {
     }
 }
 
+/// A named set of runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Profile {
+    /// One run as --transport, --mode and --sensors say (or the --find-capacity search).
+    Single,
+    /// Served traffic end to end, closed loop, in three runs: HTTP with one client, HTTP with
+    /// --sensors clients, gRPC with --sensors DetectStreams (overrides --transport and --mode).
+    Serving,
+}
+
+/// One run of a profile.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Plan {
+    transport: Transport,
+    mode: Mode,
+    sensors: usize,
+}
+
 /// Arguments of `cyolo loadtest`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// ONNX model file with `complex_yolo` metadata.
     #[arg(long, env = "CYOLO_LOADTEST_MODEL", default_value = DEFAULT_MODEL)]
     pub model: PathBuf,
+    /// single: one run as the flags say; serving: HTTP with 1 client, HTTP with --sensors
+    /// clients and gRPC with --sensors streams, closed loop.
+    #[arg(long, env = "CYOLO_LOADTEST_PROFILE", value_enum, default_value_t = Profile::Single)]
+    pub profile: Profile,
     /// How the sensors send: http (POST /v1/detect), grpc (a DetectStream each) or udp
     /// (live Velodyne sensors fed by a replayed capture).
     #[arg(long, env = "CYOLO_LOADTEST_TRANSPORT", value_enum, default_value_t = Transport::Http)]
@@ -207,6 +232,9 @@ impl Args {
             );
         }
         if self.find_capacity {
+            if self.profile != Profile::Single {
+                bail!("--find-capacity searches one transport: use --profile single");
+            }
             if self.mode != Mode::Open {
                 bail!("--find-capacity needs --mode open (a rate to hold)");
             }
@@ -235,6 +263,23 @@ impl Args {
             }
         }
         Ok(())
+    }
+
+    /// The runs of the profile (a `--find-capacity` search steps the sensors of the one run).
+    fn plans(&self) -> Vec<Plan> {
+        let plan = |transport, mode, sensors| Plan {
+            transport,
+            mode,
+            sensors,
+        };
+        match self.profile {
+            Profile::Single => vec![plan(self.transport, self.mode, self.sensors)],
+            Profile::Serving => vec![
+                plan(Transport::Http, Mode::Closed, 1),
+                plan(Transport::Http, Mode::Closed, self.sensors),
+                plan(Transport::Grpc, Mode::Closed, self.sensors),
+            ],
+        }
     }
 
     fn warmup(&self) -> Duration {
@@ -299,7 +344,12 @@ struct Load<'a> {
 }
 
 /// HTTP sensors, open or closed loop.
-async fn drive_http(load: &Load<'_>, n: usize, addr: SocketAddr) -> anyhow::Result<Recorder> {
+async fn drive_http(
+    load: &Load<'_>,
+    mode: Mode,
+    n: usize,
+    addr: SocketAddr,
+) -> anyhow::Result<Recorder> {
     let a = load.args;
     let url: Arc<str> = format!("http://{addr}/v1/detect").into();
     let start = Instant::now() + LEAD;
@@ -311,7 +361,7 @@ async fn drive_http(load: &Load<'_>, n: usize, addr: SocketAddr) -> anyhow::Resu
             sensor: format!("s{i}").into(),
         };
         let send = move |body: Bytes| http::post(client.clone(), target.clone(), body);
-        tasks.push(spawn_sensor(load, i, n, start, send));
+        tasks.push(spawn_sensor(load, mode, i, n, start, send));
     }
     let mut record = Recorder::new();
     for t in tasks {
@@ -323,6 +373,7 @@ async fn drive_http(load: &Load<'_>, n: usize, addr: SocketAddr) -> anyhow::Resu
 /// Sensor `i` of `n`, sending through `send` from `start`, open or closed loop as asked.
 fn spawn_sensor<F, Fut>(
     load: &Load<'_>,
+    mode: Mode,
     i: usize,
     n: usize,
     start: Instant,
@@ -334,8 +385,7 @@ where
 {
     let a = load.args;
     let frames = load.frames.clone();
-    let (mode, rate, max, warmup, duration) =
-        (a.mode, a.rate, a.max_in_flight, a.warmup(), a.duration());
+    let (rate, max, warmup, duration) = (a.rate, a.max_in_flight, a.warmup(), a.duration());
     tokio::spawn(async move {
         match mode {
             Mode::Open => {
@@ -348,7 +398,12 @@ where
 }
 
 /// gRPC sensors, one stream each, open or closed loop.
-async fn drive_grpc(load: &Load<'_>, n: usize, addr: SocketAddr) -> anyhow::Result<Recorder> {
+async fn drive_grpc(
+    load: &Load<'_>,
+    mode: Mode,
+    n: usize,
+    addr: SocketAddr,
+) -> anyhow::Result<Recorder> {
     let a = load.args;
     let mut streams = Vec::with_capacity(n);
     for i in 0..n {
@@ -362,7 +417,7 @@ async fn drive_grpc(load: &Load<'_>, n: usize, addr: SocketAddr) -> anyhow::Resu
     for (i, (sensor, _)) in streams.iter().enumerate() {
         let s = sensor.clone();
         let send = move |body: Bytes| s.send(body);
-        tasks.push(spawn_sensor(load, i, n, start, send));
+        tasks.push(spawn_sensor(load, mode, i, n, start, send));
     }
     let mut record = Recorder::new();
     for t in tasks {
@@ -381,16 +436,17 @@ async fn drive_grpc(load: &Load<'_>, n: usize, addr: SocketAddr) -> anyhow::Resu
     Ok(record)
 }
 
-/// One run with `n` sensors on a freshly built service; with `measure_bare`, the bare
-/// inference figure first.
+/// One run of `plan` on a freshly built service; with `measure_bare`, the bare inference
+/// figure first.
 fn run_once(
     load: &Load<'_>,
     rt: &tokio::runtime::Runtime,
-    n: usize,
+    plan: Plan,
     measure_bare: bool,
 ) -> anyhow::Result<(Recorder, Option<Bare>, Arc<Engine>)> {
     let a = load.args;
-    let sensors = match a.transport {
+    let n = plan.sensors;
+    let sensors = match plan.transport {
         Transport::Udp => (0..n).map(udp::spec).collect::<anyhow::Result<Vec<_>>>()?,
         _ => Vec::new(),
     };
@@ -429,9 +485,9 @@ fn run_once(
         let server = tokio::spawn(service.serve(http_l, Some(grpc_l), async {
             let _ = stopped.await;
         }));
-        let record = match a.transport {
-            Transport::Http => drive_http(load, n, http_addr).await,
-            Transport::Grpc => drive_grpc(load, n, grpc_addr).await,
+        let record = match plan.transport {
+            Transport::Http => drive_http(load, plan.mode, n, http_addr).await,
+            Transport::Grpc => drive_grpc(load, plan.mode, n, grpc_addr).await,
             Transport::Udp => {
                 let plan = udp::UdpPlan {
                     capture: load.capture.clone().context("no capture loaded")?,
@@ -454,8 +510,9 @@ fn run_once(
 pub fn run(args: Args) -> anyhow::Result<()> {
     args.check()?;
     let frames = Arc::new(load_frames(&args.frames)?);
-    let capture = match args.transport {
-        Transport::Udp => {
+    let plans = args.plans();
+    let capture = if plans.iter().any(|p| p.transport == Transport::Udp) {
+        {
             let c = udp::load_capture(&args.pcap, &udp::spec(0)?)?;
             eprintln!(
                 "capture {}: {} whole {} rotations a loop at {:.2} Hz; replayed at {:.3}× for {} Hz",
@@ -468,7 +525,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
             Some(Arc::new(c))
         }
-        _ => None,
+    } else {
+        None
     };
     let load = Load {
         args: &args,
@@ -479,19 +537,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .enable_all()
         .thread_name("cyolo-loadtest")
         .build()?;
-    let transport = args.transport.name();
-    let mode = args.mode.name();
-    let rate = (args.mode == Mode::Open).then_some(args.rate);
     let (mut bare, mut engine) = (None::<Bare>, None::<Arc<Engine>>);
     let mut runs = Vec::new();
-    let mut one = |n: usize, runs: &mut Vec<RunFigures>| -> anyhow::Result<RunFigures> {
+    let mut one = |plan: Plan, runs: &mut Vec<RunFigures>| -> anyhow::Result<RunFigures> {
+        let (transport, mode, n) = (plan.transport.name(), plan.mode.name(), plan.sensors);
+        let rate = (plan.mode == Mode::Open).then_some(args.rate);
         eprintln!(
             "{transport} {mode} loop: {n} sensor(s){} for {} s after {} s of warm-up ...",
             rate.map_or(String::new(), |r| format!(" at {r} Hz")),
             args.duration_s,
             args.warmup_s
         );
-        let (record, b, e) = run_once(&load, &rt, n, bare.is_none())?;
+        let (record, b, e) = run_once(&load, &rt, plan, bare.is_none())?;
         bare = bare.or(b);
         engine.get_or_insert(e);
         let fig = RunFigures::new(
@@ -513,7 +570,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let capacity = if args.find_capacity {
         let mut search = CapacitySearch::new(args.max_sensors);
         while let Some(n) = search.next() {
-            let fig = one(n, &mut runs)?;
+            let fig = one(
+                Plan {
+                    sensors: n,
+                    ..plans[0]
+                },
+                &mut runs,
+            )?;
             let held = holds(
                 fig.answered,
                 fig.latency.p99_ms,
@@ -535,7 +598,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             hit_max: search.hit_max(),
         })
     } else {
-        one(args.sensors, &mut runs)?;
+        for plan in plans {
+            one(plan, &mut runs)?;
+        }
         None
     };
     let engine = engine.context("no run")?;
@@ -584,6 +649,7 @@ mod tests {
     fn defaults() {
         let a = parse(&[]);
         assert_eq!((a.transport, a.mode), (Transport::Http, Mode::Open));
+        assert_eq!(a.profile, Profile::Single);
         assert_eq!(
             (a.sensors, a.rate, a.duration_s, a.warmup_s),
             (1, 10.0, 10.0, 2.0)
@@ -631,6 +697,10 @@ mod tests {
             "at most 3600 s",
         );
         refused(&["--find-capacity", "--max-drop-percent", "101"], "drop");
+        refused(
+            &["--find-capacity", "--profile", "serving"],
+            "--profile single",
+        );
         parse(&["--find-capacity", "--duration-s", "5"])
             .check()
             .unwrap();
@@ -644,5 +714,26 @@ mod tests {
         ])
         .check()
         .unwrap();
+    }
+
+    #[test]
+    fn profiles_name_their_runs() {
+        let a = parse(&["--sensors", "3", "--transport", "udp"]);
+        let plan = |transport, mode, sensors| Plan {
+            transport,
+            mode,
+            sensors,
+        };
+        assert_eq!(a.plans(), vec![plan(Transport::Udp, Mode::Open, 3)]);
+        let a = parse(&["--profile", "serving", "--sensors", "4"]);
+        a.check().unwrap();
+        assert_eq!(
+            a.plans(),
+            vec![
+                plan(Transport::Http, Mode::Closed, 1),
+                plan(Transport::Http, Mode::Closed, 4),
+                plan(Transport::Grpc, Mode::Closed, 4),
+            ]
+        );
     }
 }

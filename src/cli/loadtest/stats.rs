@@ -1,19 +1,21 @@
-//! What `cyolo loadtest` records per sensor: every offered frame is either answered (its
-//! latency into an HDR histogram, in µs at 3 significant digits, and the server's own stage
-//! timings summed) or dropped, with its cause counted.
+//! The one recorder of the measuring tools: what `cyolo loadtest` records per sensor, and
+//! what `cyolo bench` records per stage. Every offered frame is either answered (its
+//! latency into an HDR histogram, in ns at 3 significant digits, and the server's own stage
+//! timings summed) or dropped, with its cause counted. Every quantile either tool reports
+//! comes from [`Recorder::latency`].
 
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 
-/// Largest latency the histogram holds, µs (one hour; larger ones saturate).
-const MAX_LATENCY_US: u64 = 3_600_000_000;
+/// Largest latency the histogram holds, ns (one hour; larger ones saturate).
+const MAX_LATENCY_NS: u64 = 3_600_000_000_000;
 /// Significant digits of the histogram.
 const SIGNIFICANT_DIGITS: u8 = 3;
 
 /// Why an offered frame got no answer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum DropCause {
+pub(in crate::cli) enum DropCause {
     /// The server's inference queue was full: HTTP 503 `queue_full`, gRPC
     /// `RESOURCE_EXHAUSTED` / in-band `queue_full`.
     QueueFull,
@@ -30,7 +32,7 @@ pub(super) enum DropCause {
 
 impl DropCause {
     /// The cause of a refusal the server named by its error kind (`pipeline::ErrorKind`).
-    pub(super) fn from_kind(kind: &str) -> DropCause {
+    pub(in crate::cli) fn from_kind(kind: &str) -> DropCause {
         match kind {
             "queue_full" => DropCause::QueueFull,
             "timeout" => DropCause::Timeout,
@@ -41,18 +43,18 @@ impl DropCause {
 
 /// The server's own stage timings of one answer, ms (the `timings_ms` of every transport).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub(super) struct Stages {
+pub(in crate::cli) struct Stages {
     /// Waiting in the engine queue (and for the batch to fill).
-    pub(super) queue: f64,
+    pub(in crate::cli) queue: f64,
     /// The ONNX Runtime run of the frame's batch.
-    pub(super) inference: f64,
+    pub(in crate::cli) inference: f64,
     /// Arrival (HTTP / gRPC: the request; UDP: the rotation's last packet) to answer.
-    pub(super) total: f64,
+    pub(in crate::cli) total: f64,
 }
 
 /// How one offered frame ended.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) enum Outcome {
+pub(in crate::cli) enum Outcome {
     /// Answered, with the server's stage timings.
     Answered(Stages),
     /// Not answered.
@@ -61,22 +63,22 @@ pub(super) enum Outcome {
 
 /// Dropped frames by cause.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
-pub(super) struct Drops {
-    pub(super) queue_full: u64,
-    pub(super) timeout: u64,
-    pub(super) other: u64,
-    pub(super) client_backlog: u64,
-    pub(super) superseded: u64,
+pub(in crate::cli) struct Drops {
+    pub(in crate::cli) queue_full: u64,
+    pub(in crate::cli) timeout: u64,
+    pub(in crate::cli) other: u64,
+    pub(in crate::cli) client_backlog: u64,
+    pub(in crate::cli) superseded: u64,
 }
 
 impl Drops {
     /// Counts one drop.
-    pub(super) fn add(&mut self, cause: DropCause) {
+    pub(in crate::cli) fn add(&mut self, cause: DropCause) {
         self.add_n(cause, 1);
     }
 
     /// Counts `n` drops of one cause.
-    pub(super) fn add_n(&mut self, cause: DropCause, n: u64) {
+    pub(in crate::cli) fn add_n(&mut self, cause: DropCause, n: u64) {
         let c = match cause {
             DropCause::QueueFull => &mut self.queue_full,
             DropCause::Timeout => &mut self.timeout,
@@ -88,7 +90,7 @@ impl Drops {
     }
 
     /// All drops.
-    pub(super) fn total(&self) -> u64 {
+    pub(in crate::cli) fn total(&self) -> u64 {
         self.queue_full + self.timeout + self.other + self.client_backlog + self.superseded
     }
 
@@ -103,33 +105,33 @@ impl Drops {
 
 /// Latency percentiles, ms.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
-pub(super) struct Latency {
-    pub(super) p50_ms: f64,
-    pub(super) p90_ms: f64,
-    pub(super) p99_ms: f64,
-    pub(super) max_ms: f64,
-    pub(super) mean_ms: f64,
+pub(in crate::cli) struct Latency {
+    pub(in crate::cli) p50_ms: f64,
+    pub(in crate::cli) p90_ms: f64,
+    pub(in crate::cli) p99_ms: f64,
+    pub(in crate::cli) max_ms: f64,
+    pub(in crate::cli) mean_ms: f64,
 }
 
-/// The p50 / p90 / p99 / max / mean of a histogram of µs, in ms; zeros when empty.
-pub(super) fn summarize(h: &Histogram<u64>) -> Latency {
+/// The p50 / p90 / p99 / max / mean of a histogram of ns, in ms; zeros when empty.
+pub(in crate::cli) fn summarize(h: &Histogram<u64>) -> Latency {
     if h.is_empty() {
         return Latency::default();
     }
-    let ms = |us: u64| us as f64 / 1e3;
+    let ms = |ns: u64| ns as f64 / 1e6;
     Latency {
         p50_ms: ms(h.value_at_quantile(0.50)),
         p90_ms: ms(h.value_at_quantile(0.90)),
         p99_ms: ms(h.value_at_quantile(0.99)),
         max_ms: ms(h.max()),
-        mean_ms: h.mean() / 1e3,
+        mean_ms: h.mean() / 1e6,
     }
 }
 
 /// One sensor's (or, merged, one run's) record of its measured frames.
 #[derive(Debug, Clone)]
-pub(super) struct Recorder {
-    latency_us: Histogram<u64>,
+pub(in crate::cli) struct Recorder {
+    latency_ns: Histogram<u64>,
     offered: u64,
     drops: Drops,
     stage_sum: Stages,
@@ -143,9 +145,9 @@ impl Default for Recorder {
 
 impl Recorder {
     /// An empty record.
-    pub(super) fn new() -> Recorder {
+    pub(in crate::cli) fn new() -> Recorder {
         Recorder {
-            latency_us: Histogram::new_with_bounds(1, MAX_LATENCY_US, SIGNIFICANT_DIGITS)
+            latency_ns: Histogram::new_with_bounds(1, MAX_LATENCY_NS, SIGNIFICANT_DIGITS)
                 .expect("valid histogram bounds"),
             offered: 0,
             drops: Drops::default(),
@@ -154,7 +156,7 @@ impl Recorder {
     }
 
     /// One offered frame's outcome, answered after `latency`.
-    pub(super) fn record(&mut self, outcome: Outcome, latency: Duration) {
+    pub(in crate::cli) fn record(&mut self, outcome: Outcome, latency: Duration) {
         match outcome {
             Outcome::Answered(s) => self.answered(latency, s),
             Outcome::Dropped(cause) => self.dropped(cause),
@@ -162,34 +164,37 @@ impl Recorder {
     }
 
     /// One offered frame answered after `latency` with the server's stage timings `s`.
-    pub(super) fn answered(&mut self, latency: Duration, s: Stages) {
+    pub(in crate::cli) fn answered(&mut self, latency: Duration, s: Stages) {
         self.offered += 1;
-        let us = u64::try_from(latency.as_micros())
-            .unwrap_or(u64::MAX)
-            .max(1);
-        self.latency_us.saturating_record(us);
+        let ns = u64::try_from(latency.as_nanos()).unwrap_or(u64::MAX).max(1);
+        self.latency_ns.saturating_record(ns);
         self.stage_sum.queue += s.queue;
         self.stage_sum.inference += s.inference;
         self.stage_sum.total += s.total;
     }
 
+    /// One timed run of a stage (`cyolo bench`): answered after `d`, no server stages.
+    pub(in crate::cli) fn timed(&mut self, d: Duration) {
+        self.answered(d, Stages::default());
+    }
+
     /// One offered frame not answered.
-    pub(super) fn dropped(&mut self, cause: DropCause) {
+    pub(in crate::cli) fn dropped(&mut self, cause: DropCause) {
         self.offered += 1;
         self.drops.add(cause);
     }
 
     /// `n` frames offered outside this record (UDP rotations the server dropped) and their
     /// cause.
-    pub(super) fn dropped_n(&mut self, cause: DropCause, n: u64) {
+    pub(in crate::cli) fn dropped_n(&mut self, cause: DropCause, n: u64) {
         self.offered += n;
         self.drops.add_n(cause, n);
     }
 
     /// Adds another record (another sensor's).
-    pub(super) fn merge(&mut self, o: &Recorder) {
-        self.latency_us
-            .add(&o.latency_us)
+    pub(in crate::cli) fn merge(&mut self, o: &Recorder) {
+        self.latency_ns
+            .add(&o.latency_ns)
             .expect("histograms of equal bounds");
         self.offered += o.offered;
         self.drops.merge(&o.drops);
@@ -199,22 +204,22 @@ impl Recorder {
     }
 
     /// Frames offered (answered or dropped).
-    pub(super) fn offered(&self) -> u64 {
+    pub(in crate::cli) fn offered(&self) -> u64 {
         self.offered
     }
 
     /// Frames answered.
-    pub(super) fn answered_count(&self) -> u64 {
-        self.latency_us.len()
+    pub(in crate::cli) fn answered_count(&self) -> u64 {
+        self.latency_ns.len()
     }
 
     /// The drops by cause.
-    pub(super) fn drops(&self) -> Drops {
+    pub(in crate::cli) fn drops(&self) -> Drops {
         self.drops
     }
 
     /// Dropped share of the offered frames, 0–1 (0 when nothing was offered).
-    pub(super) fn drop_fraction(&self) -> f64 {
+    pub(in crate::cli) fn drop_fraction(&self) -> f64 {
         if self.offered == 0 {
             0.0
         } else {
@@ -223,12 +228,12 @@ impl Recorder {
     }
 
     /// The latency percentiles.
-    pub(super) fn latency(&self) -> Latency {
-        summarize(&self.latency_us)
+    pub(in crate::cli) fn latency(&self) -> Latency {
+        summarize(&self.latency_ns)
     }
 
     /// The mean server stage timings of the answered frames, ms.
-    pub(super) fn mean_stages(&self) -> Stages {
+    pub(in crate::cli) fn mean_stages(&self) -> Stages {
         let n = self.answered_count();
         if n == 0 {
             return Stages::default();
@@ -268,7 +273,7 @@ mod tests {
         assert!(close(l.p99_ms, 99.0), "{l:?}");
         assert!(close(l.max_ms, 100.0), "{l:?}");
         assert!(close(l.mean_ms, 50.5), "{l:?}");
-        assert_eq!(summarize(&Recorder::new().latency_us), Latency::default());
+        assert_eq!(summarize(&Recorder::new().latency_ns), Latency::default());
     }
 
     #[test]
@@ -314,7 +319,7 @@ mod tests {
         assert_eq!(a.drops().timeout, 1);
         assert_eq!(a.mean_stages().inference, 20.0);
         assert!((a.latency().max_ms - 30.0).abs() < 0.05);
-        // A latency under 1 µs counts as 1 µs; one over an hour saturates.
+        // A latency under 1 ns counts as 1 ns; one over an hour saturates.
         let mut c = Recorder::new();
         c.answered(Duration::ZERO, Stages::default());
         c.answered(Duration::from_secs(7200), Stages::default());
