@@ -1,7 +1,10 @@
 //! The shipped Prometheus alert rules (`deploy/prometheus/alerts.yml`): each rule is
 //! complete, and every `cyolo_*` series an expression reads is one the server exports
 //! (so a renamed metric cannot leave an alert that never fires). With `promtool` on the
-//! PATH the file is also checked by Prometheus itself.
+//! PATH the file is also checked by Prometheus itself; under CI without it that test fails.
+
+#[path = "common/input.rs"]
+mod input;
 
 use complex_yolo::metrics::Metrics;
 use complex_yolo::sensor::{SensorCollector, SensorHub};
@@ -141,7 +144,10 @@ fn promtool_accepts_the_rules_when_installed() {
         .args(["check", "rules", RULES])
         .output()
     else {
-        eprintln!("skipping: promtool is not installed");
+        input::missing(
+            "promtool",
+            "install Prometheus's promtool (Debian: `apt-get install prometheus`), as .ci/run does",
+        );
         return;
     };
     assert!(

@@ -210,8 +210,10 @@ async fn a_burst_faster_than_the_detector_keeps_the_newest_rotation() {
 /// `VELODYNE_REFERENCE_DIR` names its output.
 fn reference_rotations() -> Option<(Vec<usize>, Vec<[f32; 3]>)> {
     let Some(dir) = std::env::var_os("VELODYNE_REFERENCE_DIR") else {
-        eprintln!(
-            "skipping: VELODYNE_REFERENCE_DIR is not set (see scripts/velodyne_reference.py)"
+        common::input::missing(
+            "the reference decoder's output (VELODYNE_REFERENCE_DIR)",
+            "run `make velodyne-ref` (scripts/velodyne-reference.sh) and set \
+             VELODYNE_REFERENCE_DIR to its output, as `make unit` does",
         );
         return None;
     };

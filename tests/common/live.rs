@@ -12,8 +12,8 @@ use std::time::Duration;
 /// The real capture the tests replay.
 pub const CAPTURE: &str = "hdl32_example.pcap";
 
-/// The capture's path (`VELODYNE_DATA_DIR` or `../shared/data/velodyne`), `None` (and a
-/// note) when it is not there.
+/// The capture's path (`VELODYNE_DATA_DIR` or `../shared/data/velodyne`); `None` when it
+/// is not there, which fails under CI ([`super::input::missing`]).
 pub fn capture() -> Option<PathBuf> {
     let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let dir = std::env::var_os("VELODYNE_DATA_DIR")
@@ -21,7 +21,10 @@ pub fn capture() -> Option<PathBuf> {
         .unwrap_or_else(|| manifest.join("../shared/data/velodyne"));
     let path = dir.join(CAPTURE);
     if !path.is_file() {
-        eprintln!("skipping: {} is not there", path.display());
+        super::input::missing(
+            &format!("the Velodyne capture {}", path.display()),
+            "set VELODYNE_DATA_DIR to the shared captures (../shared/data/velodyne)",
+        );
         return None;
     }
     Some(path)

@@ -5,6 +5,7 @@
 
 pub mod cdp;
 pub mod hostile;
+pub mod input;
 pub mod live;
 pub mod process;
 pub mod senders;

@@ -13,7 +13,8 @@ use complex_yolo::velodyne::{
 pub const DATA_PORT: u16 = 2368;
 
 /// The directory with the real captures: `$VELODYNE_DATA_DIR`, else `shared/data/velodyne`
-/// next to or above the crate. `None` (and a message) when absent.
+/// next to or above the crate. `None` when absent, which fails under CI
+/// ([`crate::input::missing`]).
 pub fn data_dir() -> Option<PathBuf> {
     let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let candidates = std::env::var_os("VELODYNE_DATA_DIR")
@@ -28,7 +29,10 @@ pub fn data_dir() -> Option<PathBuf> {
         .into_iter()
         .find(|d| d.join("SOURCES.md").is_file());
     if found.is_none() {
-        eprintln!("skipping: no Velodyne captures (set VELODYNE_DATA_DIR)");
+        crate::input::missing(
+            "the Velodyne captures",
+            "set VELODYNE_DATA_DIR to the shared captures (../shared/data/velodyne)",
+        );
     }
     found
 }

@@ -5,6 +5,8 @@
 
 mod captures;
 mod common;
+#[path = "../common/input.rs"]
+mod input;
 mod oracle;
 mod pose;
 mod replay;

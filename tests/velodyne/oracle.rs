@@ -89,9 +89,10 @@ fn compare(file: &str, stem: &str, sensor: SensorType, reference_dir: &Path) {
 #[test]
 fn matches_reference_decoder() {
     let Some(dir) = std::env::var_os("VELODYNE_REFERENCE_DIR") else {
-        eprintln!(
-            "skipping oracle test: VELODYNE_REFERENCE_DIR is not set \
-             (see scripts/velodyne_reference.py)"
+        crate::input::missing(
+            "the reference decoder's output (VELODYNE_REFERENCE_DIR)",
+            "run `make velodyne-ref` (scripts/velodyne-reference.sh) and set \
+             VELODYNE_REFERENCE_DIR to its output, as `make unit` does",
         );
         return;
     };
