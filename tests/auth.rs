@@ -1,5 +1,5 @@
-//! API keys end to end (`cyolo serve --api-key-file`): the served stack on the real
-//! engine and model with a key file read from disk, real HTTP, WebSocket and tonic
+//! API keys end to end (`cyolo serve --api-key-file`): the served stack over the
+//! deterministic fake backend with a key file read from disk, real HTTP, WebSocket and tonic
 //! clients; what needs a key, what stays open, 401 / 403 / UNAUTHENTICATED, and the
 //! per-client counters.
 
@@ -46,7 +46,7 @@ fn setup(keys: Arc<KeySet>, protect_metrics: bool) -> Setup {
             ..HttpConfig::default()
         },
         sensors: vec!["pole=udp://127.0.0.1:0,type=hdl-32e".parse().unwrap()],
-        ..Setup::default()
+        ..Setup::fake()
     }
 }
 

@@ -1,5 +1,7 @@
-//! The gRPC API end to end: the real engine on the repository model, a real tonic
-//! server on port 0, the generated tonic client, real KITTI frames.
+//! The gRPC API end to end: a real tonic server on port 0, the generated tonic client,
+//! real KITTI frames. The unary smoke test and tracking run the real engine on the
+//! repository model; refusals, stream order, cancellation, shutdown, health and reflection
+//! run over the deterministic fake backend (`Setup::fake`: no model, no ONNX Runtime).
 
 mod common;
 
@@ -171,7 +173,7 @@ async fn unary_refusals_carry_the_error_tables_codes_and_change_nothing() {
             max_points: 130_000,
             ..PipelineConfig::default()
         },
-        ..Setup::default()
+        ..Setup::fake()
     };
     let config = GrpcConfig {
         max_message_bytes: 3 << 20,
@@ -234,7 +236,7 @@ async fn unary_refusals_carry_the_error_tables_codes_and_change_nothing() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn stream_answers_in_order_with_refusals_in_band() {
-    let s = GrpcServer::start(Setup::default(), GrpcConfig::default()).await;
+    let s = GrpcServer::start(Setup::fake(), GrpcConfig::default()).await;
     let mut c = s.client().await;
     let frames: Vec<Vec<u8>> = (0..6)
         .map(|i| if i == 2 { vec![1, 2, 3] } else { frame(i) })
@@ -277,7 +279,11 @@ async fn stream_answers_in_order_with_refusals_in_band() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_client_that_goes_away_cancels_its_stream() {
-    let s = GrpcServer::start(Setup::default(), GrpcConfig::default()).await;
+    let s = GrpcServer::start(
+        Setup::fake_slow(Duration::from_millis(20)),
+        GrpcConfig::default(),
+    )
+    .await;
     let mut c = s.client().await;
     let (tx, mut answers) = open_stream(&mut c).await;
     for i in 0..3 {
@@ -302,7 +308,11 @@ async fn a_client_that_goes_away_cancels_its_stream() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn shutdown_answers_the_frames_in_flight_then_ends_streams() {
-    let s = GrpcServer::start(Setup::default(), GrpcConfig::default()).await;
+    let s = GrpcServer::start(
+        Setup::fake_slow(Duration::from_millis(50)),
+        GrpcConfig::default(),
+    )
+    .await;
     let mut c = s.client().await;
     let (tx, mut answers) = open_stream(&mut c).await;
     tx.send(request(frame(0), "f0")).await.unwrap();
@@ -339,7 +349,7 @@ async fn health_and_reflection_describe_the_service() {
     use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
     use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
 
-    let s = GrpcServer::start(Setup::default(), GrpcConfig::default()).await;
+    let s = GrpcServer::start(Setup::fake(), GrpcConfig::default()).await;
     let mut health = HealthClient::new(s.channel().await);
     for service in ["", SERVICE_NAME] {
         let mut status = ServingStatus::Unknown;

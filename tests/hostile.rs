@@ -1,5 +1,5 @@
-//! Hostile inputs against the served stack of `cyolo serve` (real model, real engine,
-//! real sockets): every one gets its precise answer (status and `kind`), and the
+//! Hostile inputs against the served stack of `cyolo serve` (over the deterministic fake
+//! backend, real pipeline, decoder and sockets): every one gets its precise answer (status and `kind`), and the
 //! server goes on answering good frames and `/healthz`. Point values, sizes, content
 //! types, query values and gRPC message limits here; broken clients (bodies cut short,
 //! stalled bodies and headers, slow readers) in `tests/hostile_clients.rs`.
@@ -25,7 +25,7 @@ use tokio::net::TcpStream;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn non_finite_points_are_dropped_and_counted() {
-    let s = Server::start(Setup::default()).await;
+    let s = Server::start(Setup::fake()).await;
     let c = client();
     let nans = [
         f32::NAN,
@@ -100,7 +100,7 @@ async fn non_finite_points_are_dropped_and_counted() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn huge_finite_values_are_kept_and_fall_outside_the_map() {
-    let s = Server::start(Setup::default()).await;
+    let s = Server::start(Setup::fake()).await;
     let c = client();
     let empty =
         expect_ok(post_frame(&c, &s, "", raw(&[Point::new(f32::NAN, 0.0, 0.0, 0.0)])).await).await;
@@ -189,7 +189,7 @@ async fn huge_finite_values_are_kept_and_fall_outside_the_map() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn degenerate_frames_are_answered() {
-    let s = Server::start(Setup::default()).await;
+    let s = Server::start(Setup::fake()).await;
     let c = client();
     // Exactly one point, in the map.
     let one = raw(&[Point::new(20.0, 0.0, -1.0, 0.5)]);
@@ -220,7 +220,7 @@ async fn degenerate_frames_are_answered() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn frames_over_the_limits_are_413() {
-    let s = Server::start(Setup::default()).await;
+    let s = Server::start(Setup::fake()).await;
     let max_points = s.pipeline.config().max_points;
     let limit = complex_yolo::http::DEFAULT_BODY_LIMIT;
     assert!(
@@ -282,7 +282,7 @@ async fn frames_over_the_limits_are_413() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn only_octet_stream_bodies_are_taken() {
-    let s = Server::start(Setup::default()).await;
+    let s = Server::start(Setup::fake()).await;
     let c = client();
     let one = raw(&[Point::new(20.0, 0.0, -1.0, 0.5)]);
     // The media type is compared case-insensitively, parameters ignored.
@@ -345,7 +345,7 @@ async fn only_octet_stream_bodies_are_taken() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn absurd_query_values_are_400() {
-    let s = Server::start(Setup::default()).await;
+    let s = Server::start(Setup::fake()).await;
     let c = client();
     let one = raw(&[Point::new(20.0, 0.0, -1.0, 0.5)]);
     let cases = [
@@ -423,7 +423,7 @@ async fn grpc_messages_at_and_one_byte_over_the_limit() {
             max_message_bytes: limit,
             ..GrpcConfig::default()
         },
-        ..Setup::default()
+        ..Setup::fake()
     })
     .await;
     let channel = tonic::transport::Channel::from_shared(format!("http://{}", s.grpc_addr))

@@ -1,5 +1,5 @@
-//! Broken clients against the served stack of `cyolo serve` (real model, real engine,
-//! real sockets). Raw-socket clients (hand-written HTTP/1.1 over `tokio::net::TcpStream`)
+//! Broken clients against the served stack of `cyolo serve` (over the deterministic fake
+//! backend, real pipeline and sockets). Raw-socket clients (hand-written HTTP/1.1 over `tokio::net::TcpStream`)
 //! play the clients no HTTP library would be: bodies cut short, stalled bodies and
 //! headers, pipelined requests read slowly, invalid header bytes. Each gets its precise
 //! answer, or is dropped after its timeout, and the server goes on answering good frames
@@ -18,7 +18,7 @@ use tokio::net::TcpStream;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_body_cut_short_is_not_a_frame() {
-    let s = Server::start(Setup::default()).await;
+    let s = Server::start(Setup::fake()).await;
     let ok_before = frames_total(&s.metrics, "http", "ok");
     for close_write_only in [false, true] {
         let mut stream = TcpStream::connect(s.addr).await.unwrap();
@@ -60,7 +60,7 @@ fn short_body_timeout() -> Setup {
             body_timeout: BODY_TIMEOUT,
             ..HttpConfig::default()
         },
-        ..Setup::default()
+        ..Setup::fake()
     }
 }
 
@@ -132,7 +132,7 @@ async fn stalled_headers_are_dropped_after_the_header_timeout() {
             header_timeout: HEADER_TIMEOUT,
             ..HttpConfig::default()
         },
-        ..Setup::default()
+        ..Setup::fake()
     })
     .await;
     // Half a request head, one byte, nothing at all (slow-loris clients), and a
@@ -188,7 +188,7 @@ async fn stalled_headers_are_dropped_after_the_header_timeout() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_slow_reader_delays_only_itself() {
-    let s = Server::start(Setup::default()).await;
+    let s = Server::start(Setup::fake()).await;
     // 20 pipelined requests for the largest static answers and a real frame's PNG,
     // with a small receive buffer, not read at first.
     let socket = tokio::net::TcpSocket::new_v4().unwrap();

@@ -1,5 +1,8 @@
-//! The detection service end to end: the served stack of `cyolo serve` on port 0, the
-//! shipped ONNX model through ONNX Runtime, and real KITTI frames over HTTP.
+//! The detection service end to end: the served stack of `cyolo serve` on port 0 and real
+//! KITTI frames over HTTP. The smoke test (`detect_answers_a_real_frame`), the rendering
+//! and the model description run the shipped ONNX model through ONNX Runtime; errors,
+//! limits, the queue, readiness and shutdown run over the deterministic fake backend
+//! (`Setup::fake`), which needs neither.
 
 mod common;
 
@@ -184,7 +187,7 @@ async fn every_error_has_its_status_and_kind() {
             body_limit: 1 << 20,
             ..HttpConfig::default()
         },
-        ..Setup::default()
+        ..Setup::fake()
     };
     let s = Server::start(setup).await;
     let c = client();
@@ -266,7 +269,7 @@ async fn too_many_points_is_413() {
             max_points: 50_000,
             ..PipelineConfig::default()
         },
-        ..Setup::default()
+        ..Setup::fake()
     };
     let s = Server::start(setup).await;
     let c = client();
@@ -284,7 +287,8 @@ async fn slow_answers_are_504() {
             timeout: Duration::from_millis(1),
             ..PipelineConfig::default()
         },
-        ..Setup::default()
+        // Each run takes 50 ms, the deadline is 1 ms.
+        ..Setup::fake_slow(Duration::from_millis(50))
     };
     let s = Server::start(setup).await;
     let c = client();
@@ -299,7 +303,7 @@ async fn a_full_queue_is_503_with_retry_after_and_the_rest_is_answered() {
             queue_size: 1,
             ..Setup::default().engine
         },
-        ..Setup::default()
+        ..Setup::fake_slow(Duration::from_millis(30))
     };
     let s = Server::start(setup).await;
     let c = client();
@@ -438,14 +442,14 @@ async fn info_routes_describe_the_service() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn readyz_is_503_until_warmed_up() {
-    // A 16-frame warm-up batch takes a while on a CPU.
+    // The warm-up run takes 300 ms.
     let setup = Setup {
         engine: EngineConfig {
             max_batch: 16,
             ..Setup::default().engine
         },
         wait_ready: false,
-        ..Setup::default()
+        ..Setup::fake_slow(Duration::from_millis(300))
     };
     let s = Server::start(setup).await;
     let c = client();
@@ -466,7 +470,7 @@ async fn readyz_is_503_until_warmed_up() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn graceful_shutdown_answers_what_was_accepted() {
-    let mut s = Server::start(Setup::default()).await;
+    let mut s = Server::start(Setup::fake_slow(Duration::from_millis(100))).await;
     let c = client();
     let reqs: Vec<_> = (0..4)
         .map(|i| {
@@ -481,7 +485,7 @@ async fn graceful_shutdown_answers_what_was_accepted() {
             })
         })
         .collect();
-    // Let the requests arrive (4 frames at ~100 ms of inference each are still in flight).
+    // Let the requests arrive (4 frames at 100 ms of inference each are still in flight).
     let deadline = std::time::Instant::now() + Duration::from_secs(10);
     while s.engine.queue_depth() < 2 && std::time::Instant::now() < deadline {
         tokio::time::sleep(Duration::from_millis(2)).await;

@@ -6,8 +6,8 @@
 
 mod common;
 
-use common::Server;
-use common::live::{capture, server_with_sensor, settle};
+use common::live::{capture, sensor_server, server_with_sensor, settle};
+use common::{Server, Setup};
 use complex_yolo::grpc::pb;
 use complex_yolo::sensor::SensorState;
 use complex_yolo::sensor::replay::Replay;
@@ -179,7 +179,8 @@ async fn a_subscriber_that_does_not_read_never_slows_the_sensor() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn unknown_sensors_and_bad_queries_are_refused() {
     let _serial = SERIAL.lock().await;
-    let (server, _sensor, _addr) = server_with_sensor(None).await;
+    // Routing only: the deterministic fake backend, no model.
+    let (server, _sensor, _addr) = sensor_server(Setup::fake(), None).await;
     let url = format!("ws://{}/v1/sensors/nowhere/stream", server.addr);
     match tokio_tungstenite::connect_async(url).await {
         Err(tokio_tungstenite::tungstenite::Error::Http(r)) => assert_eq!(r.status(), 404),

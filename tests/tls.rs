@@ -34,8 +34,8 @@ fn identity(dir: &std::path::Path) -> (TlsIdentity, String) {
     (files.load().unwrap(), pem)
 }
 
-/// The served stack with `tls` on both ports.
-async fn tls_server(tls: &TlsIdentity) -> Server {
+/// The served stack over `base` with `tls` on both ports.
+async fn tls_server(tls: &TlsIdentity, base: Setup) -> Server {
     Server::start(Setup {
         http: HttpConfig {
             tls: Some(tls.clone()),
@@ -45,7 +45,7 @@ async fn tls_server(tls: &TlsIdentity) -> Server {
             tls: Some(tls.clone()),
             ..GrpcConfig::default()
         },
-        ..Setup::default()
+        ..base
     })
     .await
 }
@@ -103,7 +103,7 @@ fn https_client(ca: Option<&str>, addr: SocketAddr) -> reqwest::Client {
 async fn https_and_grpc_over_tls_answer_real_frames() {
     let dir = tempfile::tempdir().unwrap();
     let (tls, ca) = identity(dir.path());
-    let s = tls_server(&tls).await;
+    let s = tls_server(&tls, Setup::default()).await;
     let url = |p: &str| format!("https://localhost:{}{p}", s.addr.port());
 
     // HTTPS: a real frame, answered with detections, several on one connection.
@@ -167,7 +167,8 @@ async fn https_and_grpc_over_tls_answer_real_frames() {
 async fn a_reloaded_certificate_serves_both_ports_without_a_restart() {
     let dir = tempfile::tempdir().unwrap();
     let (tls, old) = identity(dir.path());
-    let s = tls_server(&tls).await;
+    // Certificates only (health checks): the deterministic fake backend, no model.
+    let s = tls_server(&tls, Setup::fake()).await;
     assert!(https_answers(&old, s.addr).await);
     assert!(grpc_answers(&old, s.grpc_addr).await);
     // A connection opened before the reload keeps working after it.

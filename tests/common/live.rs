@@ -30,13 +30,21 @@ pub fn capture() -> Option<PathBuf> {
     Some(path)
 }
 
-/// The served stack with sensor `pole` (HDL-32E, loopback, a free port) and `zones`;
-/// its state and bound address.
+/// The served stack (real engine, shipped model) with sensor `pole` (HDL-32E, loopback, a
+/// free port) and `zones`; its state and bound address.
 pub async fn server_with_sensor(zones: Option<PathBuf>) -> (Server, Arc<SensorState>, SocketAddr) {
+    sensor_server(Setup::default(), zones).await
+}
+
+/// [`server_with_sensor`] over `base` (e.g. [`Setup::fake`]).
+pub async fn sensor_server(
+    base: Setup,
+    zones: Option<PathBuf>,
+) -> (Server, Arc<SensorState>, SocketAddr) {
     let setup = Setup {
         sensors: vec!["pole=udp://127.0.0.1:0,type=hdl-32e".parse().unwrap()],
         zones,
-        ..Setup::default()
+        ..base
     };
     let server = Server::start(setup).await;
     let sensor = server.sensors.get("pole").expect("configured").clone();

@@ -1,5 +1,8 @@
 //! Helpers for the HTTP and gRPC integration tests: the served stack of `cyolo serve`
-//! ([`Service`]) on the real engine and the real model, real servers on port 0.
+//! ([`Service`]) on real servers on port 0, over the real engine and the real model
+//! ([`Setup::default`]: parity, smoke tests, real data, live captures) or over the
+//! deterministic fake backend ([`Setup::fake`]: routing, errors, limits, auth), which
+//! needs no model and no ONNX Runtime.
 
 #![allow(dead_code)]
 
@@ -11,7 +14,8 @@ pub mod process;
 pub mod senders;
 
 use complex_yolo::auth::KeySet;
-use complex_yolo::engine::{Device, Engine, EngineConfig};
+use complex_yolo::engine::fake::{self, FakeBackend};
+use complex_yolo::engine::{Device, Engine, EngineConfig, WorkerBackend};
 use complex_yolo::grpc::GrpcConfig;
 use complex_yolo::http::HttpConfig;
 use complex_yolo::metrics::Metrics;
@@ -37,8 +41,10 @@ pub fn frame(i: usize) -> Vec<u8> {
 /// Everything a test may want to tweak.
 #[derive(Clone, Debug)]
 pub struct Setup {
-    /// The model file served (the repository's by default).
+    /// The model file served (the repository's by default); unused with `fake`.
     pub model: std::path::PathBuf,
+    /// Serve this deterministic fake (one worker) instead of `model` on ONNX Runtime.
+    pub fake: Option<FakeBackend>,
     pub engine: EngineConfig,
     pub pipeline: PipelineConfig,
     pub http: HttpConfig,
@@ -54,6 +60,7 @@ impl Default for Setup {
     fn default() -> Self {
         Setup {
             model: MODEL.into(),
+            fake: None,
             engine: EngineConfig {
                 device: Device::Cpu,
                 intra_threads: 1,
@@ -74,8 +81,29 @@ impl Default for Setup {
     }
 }
 
-/// Assembles the served stack on the repository model with `setup`, waiting for its
-/// warm-up if `setup.wait_ready`.
+impl Setup {
+    /// The stack over the deterministic fake backend ([`FakeBackend`]: one car at the
+    /// centroid of each non-empty frame, a 64 × 128 grid over the thesis region), with
+    /// every other setting as [`Setup::default`]: no model, no ONNX Runtime.
+    pub fn fake() -> Setup {
+        Setup {
+            fake: Some(FakeBackend::new(fake::meta(64, 128, &[8, 16]))),
+            ..Setup::default()
+        }
+    }
+
+    /// [`Setup::fake`] taking `delay` a run (warm-up included): queues fill, deadlines
+    /// pass, shutdown finds frames in flight.
+    pub fn fake_slow(delay: Duration) -> Setup {
+        Setup {
+            fake: Some(FakeBackend::new(fake::meta(64, 128, &[8, 16])).with_delay(delay)),
+            ..Setup::default()
+        }
+    }
+}
+
+/// Assembles the served stack with `setup` (the repository model, or `setup.fake`),
+/// waiting for its warm-up if `setup.wait_ready`.
 pub async fn start_service(setup: &Setup) -> Service {
     let config = ServiceConfig {
         engine: setup.engine.clone(),
@@ -88,10 +116,14 @@ pub async fn start_service(setup: &Setup) -> Service {
         ..ServiceConfig::default()
     };
     let model = setup.model.clone();
-    let service = tokio::task::spawn_blocking(move || Service::start(&model, config))
-        .await
-        .unwrap()
-        .expect("the repository model loads");
+    let fake = setup.fake.clone();
+    let service = tokio::task::spawn_blocking(move || match fake {
+        Some(f) => Service::from_backends(vec![Box::new(f) as WorkerBackend], config),
+        None => Service::start(&model, config),
+    })
+    .await
+    .unwrap()
+    .expect("the served stack assembles (the repository model loads)");
     if setup.wait_ready {
         let s = service.clone();
         let ready = tokio::task::spawn_blocking(move || s.wait_ready(Duration::from_secs(120)))
