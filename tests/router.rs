@@ -1,6 +1,7 @@
 //! Fast tests of the served stack over the deterministic fake backend: the router
-//! driven with `oneshot` (no socket), the real pipeline, decoder and metrics. The same
-//! routes run on ONNX Runtime and the real model in `tests/http.rs`.
+//! driven with `oneshot` (no socket), the real pipeline, decoder and metrics. Over real
+//! sockets, `tests/http.rs` runs the errors and limits on the fake too and its smoke test
+//! on ONNX Runtime and the real model.
 
 use axum::body::Body;
 use axum::http::{Request, StatusCode, header};
