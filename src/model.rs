@@ -533,6 +533,32 @@ mod tests {
     }
 
     #[test]
+    fn each_class_has_its_serving_score_unless_a_score_is_named() {
+        let mut m = sample();
+        assert_eq!(m.default_score("Car"), 0.5, "no own score: defaults.score");
+        m.classes[0].score = Some(0.35);
+        m.classes[1].score = Some(0.85);
+        m.validate().unwrap();
+        assert_eq!(m.default_score("car"), 0.35);
+        assert_eq!(m.default_score("Pedestrian"), 0.85);
+        assert_eq!(m.default_score("Cyclist"), 0.5);
+        assert_eq!(m.default_score("Tram"), 0.5);
+        assert_eq!(m.min_default_score(), 0.35);
+        let named = Thresholds {
+            score: 0.2,
+            per_class: false,
+            ..m.defaults
+        };
+        assert_eq!(m.class_score(1, &named), 0.2, "a named score holds for every class");
+        // The field round-trips and is read as the per-class default.
+        let back = ModelMeta::from_json(&m.to_json()).unwrap();
+        assert_eq!(back.classes[1].score, Some(0.85));
+        assert!(back.defaults.per_class);
+        m.classes[2].score = Some(1.5);
+        assert!(m.validate().is_err());
+    }
+
+    #[test]
     fn json_round_trip() {
         let m = sample();
         assert_eq!(ModelMeta::from_json(&m.to_json()).unwrap(), m);

@@ -179,13 +179,17 @@ fn fp_table(s: &mut String, report: &EvalReport) {
     };
     let _ = writeln!(
         s,
-        "## False positives per frame, score ≥ {}\n\n\
+        "## False positives per frame, {}\n\n\
          Detections at or above the model's default score that match no ground truth \
          (BEV IoU {}, {}; not counted: detections on ignored or neighbouring-class ground \
          truth, on DontCare regions, or lower than {} px in the image), over all {} frames.\n\n\
          | Class | FP | FP / frame |{col} BEV AP IoU 0.5, {} | recall-sampled AP |{col}\n\
          |---|---|---|---|---|{extra}",
-        first.score_threshold,
+        if report.config.class_thresholds.is_empty() {
+            format!("score ≥ {}", first.score_threshold)
+        } else {
+            "each class at its serving score".to_string()
+        },
         first.min_overlap,
         first.difficulty.name(),
         first.difficulty.min_height(),
@@ -222,7 +226,13 @@ fn fp_table(s: &mut String, report: &EvalReport) {
         let _ = writeln!(
             s,
             "| {} | {} | {:.2} |{fp_cell} {ap} | {sampled} |{ap_cell}",
-            r.class, r.fp, r.fp_per_frame
+            if report.config.class_thresholds.is_empty() || r.class == fp::ALL_CLASSES {
+                r.class.clone()
+            } else {
+                format!("{} (score ≥ {})", r.class, r.score_threshold)
+            },
+            r.fp,
+            r.fp_per_frame
         );
     }
     s.push('\n');
@@ -356,9 +366,13 @@ pub fn summary(report: &EvalReport) -> String {
             bands.join(", ")
         ));
     }
-    let threshold = report.config.score_threshold;
+    let threshold = if report.config.class_thresholds.is_empty() {
+        format!("score ≥ {}", report.config.score_threshold)
+    } else {
+        "each class's serving score".to_string()
+    };
     format!(
-        "{} frames, BEV IoU 0.5 moderate (AP R40; FP at score ≥ {threshold}), region: {}, \
+        "{} frames, BEV IoU 0.5 moderate (AP R40; FP at {threshold}), region: {}, \
          field of view: {}: {}",
         report.frames,
         if report.config.region.is_some() {

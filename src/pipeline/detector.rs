@@ -94,6 +94,8 @@ impl<B: Backend> Detector<B> {
     pub fn with_min_score(mut self, score: Option<f32>) -> Self {
         if let Some(s) = score {
             self.params.score = s;
+            // A named score holds for every class, as a request's `?score=` does.
+            self.params.per_class = false;
         }
         self
     }
@@ -156,7 +158,15 @@ mod tests {
         assert!((out.detections[0].x - 15.3).abs() < 0.5);
         assert!(det.detect(&[]).unwrap().detections.is_empty());
         // A score above the fake's confidence drops its car.
-        let mut strict = Detector::new(FakeBackend::new(m)).with_min_score(Some(0.9999));
+        let mut strict = Detector::new(FakeBackend::new(m.clone())).with_min_score(Some(0.9999));
         assert!(strict.detect(&car).unwrap().detections.is_empty());
+        // A class's own serving threshold in the metadata applies by default …
+        let mut picky = m.clone();
+        picky.classes[0].score = Some(0.9999);
+        let mut served = Detector::new(FakeBackend::new(picky.clone()));
+        assert!(served.detect(&car).unwrap().detections.is_empty());
+        // … and a named score overrides every class's.
+        let mut named = Detector::new(FakeBackend::new(picky)).with_min_score(Some(0.5));
+        assert_eq!(named.detect(&car).unwrap().detections.len(), 1);
     }
 }

@@ -64,6 +64,23 @@ fn real_frame_end_to_end() {
 }
 
 #[test]
+fn each_class_is_answered_at_its_own_score_unless_the_request_names_one() {
+    let m = meta(64, 128, &[8, 16]);
+    let params = |o: DetectOptions| o.params(&m);
+    let served = params(DetectOptions::default());
+    assert!(served.per_class, "no score asked: the classes' own scores apply");
+    let asked = params(DetectOptions {
+        score: Some(0.3),
+        nms_iou: None,
+    });
+    assert!(!asked.per_class && asked.score == 0.3);
+    let mut picky = m.clone();
+    picky.classes[0].score = Some(0.9);
+    assert_eq!(picky.class_score(0, &served), 0.9);
+    assert_eq!(picky.class_score(0, &asked), 0.3);
+}
+
+#[test]
 fn pooled_encoders_give_the_same_answer_every_time() {
     let (_d, p) = pipeline(PipelineConfig::default());
     let rt = tokio::runtime::Builder::new_multi_thread()
