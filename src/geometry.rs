@@ -206,7 +206,7 @@ fn polygon_area(p: &[[f64; 2]]) -> f64 {
 
 /// An oriented 3D box in the LiDAR frame: centre, size (`l` along the heading, `w`
 /// across, `h` up) and yaw about +z.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Box3d {
     /// Centre x.
     pub x: f32,

@@ -418,13 +418,15 @@ mod tests {
             detections: vec![Detection3d {
                 class: "Car".into(),
                 score: 0.9,
-                x: 10.0,
-                y: 1.0,
-                z: -1.0,
-                l: 3.9,
-                w: 1.6,
-                h: 1.5,
-                yaw: 0.1,
+                box3d: crate::geometry::Box3d {
+                    x: 10.0,
+                    y: 1.0,
+                    z: -1.0,
+                    l: 3.9,
+                    w: 1.6,
+                    h: 1.5,
+                    yaw: 0.1,
+                },
             }],
             counts: Counts {
                 points_in: 1000,

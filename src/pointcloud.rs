@@ -300,7 +300,10 @@ mod tests {
         assert_eq!((frame.dropped, frame.points.len()), (1, 2));
         let bytes = to_bytes(&pts);
         let parsed = parse(&bytes, 3).unwrap();
-        assert_eq!((parsed.dropped, parsed.points), (frame.dropped, frame.points));
+        assert_eq!(
+            (parsed.dropped, parsed.points),
+            (frame.dropped, frame.points)
+        );
     }
 
     #[test]

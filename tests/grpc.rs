@@ -139,13 +139,13 @@ async fn unary_detect_answers_a_real_frame_as_the_pipeline_does() {
         assert!(g.score >= 0.3);
         for (a, b) in [
             (g.score, d.score),
-            (g.x, d.x),
-            (g.y, d.y),
-            (g.z, d.z),
-            (g.l, d.l),
-            (g.w, d.w),
-            (g.h, d.h),
-            (g.yaw, d.yaw),
+            (g.x, d.box3d.x),
+            (g.y, d.box3d.y),
+            (g.z, d.box3d.z),
+            (g.l, d.box3d.l),
+            (g.w, d.box3d.w),
+            (g.h, d.box3d.h),
+            (g.yaw, d.box3d.yaw),
         ] {
             assert!((a - b).abs() < 1e-5, "{g:?} vs {d:?}");
         }

@@ -96,7 +96,7 @@ async fn a_replayed_capture_is_detected_rotation_by_rotation() {
     }
     assert!(latest.points_in_region > 1000);
     for d in &latest.detections {
-        assert!(d.score.is_finite() && d.x.is_finite() && d.l > 0.0);
+        assert!(d.score.is_finite() && d.box3d.x.is_finite() && d.box3d.l > 0.0);
     }
 
     let c = client();

@@ -8,7 +8,7 @@
 //! car that a van hides for a few frames.
 
 use complex_yolo::erpn::Detection3d;
-use complex_yolo::geometry::{RotRect, intersection_area};
+use complex_yolo::geometry::{Box3d, RotRect, intersection_area};
 use complex_yolo::kitti::{self, Calib, CameraFov};
 use complex_yolo::model::Region;
 use complex_yolo::pointcloud;
@@ -70,13 +70,11 @@ fn detections(
             Some(Detection3d {
                 class: kitti::class_map(o.object.class.name())?.to_string(),
                 score: 0.9,
-                x: b.x + rng.noise(noise),
-                y: b.y + rng.noise(noise),
-                z: b.z,
-                l: b.l,
-                w: b.w,
-                h: b.h,
-                yaw: b.yaw,
+                box3d: Box3d {
+                    x: b.x + rng.noise(noise),
+                    y: b.y + rng.noise(noise),
+                    ..b
+                },
             })
         })
         .collect()
@@ -124,8 +122,8 @@ fn ground_truth_boxes_with_noise_track_with_mota_above_0_9() {
                 .map(|t| MotObject {
                     id: t.track_id,
                     class: t.object.class.clone(),
-                    x: t.object.x,
-                    y: t.object.y,
+                    x: t.object.box3d.x,
+                    y: t.object.box3d.y,
                 })
                 .collect();
             frames.push(m);
@@ -234,13 +232,11 @@ fn seen(frame: &SeqFrame, min_points: usize, rng: &mut Lcg) -> Vec<(u32, Detecti
                     .unwrap_or("Car")
                     .to_string(),
                 score: 0.9,
-                x: b.x + rng.noise(0.05),
-                y: b.y + rng.noise(0.05),
-                z: b.z,
-                l: b.l,
-                w: b.w,
-                h: b.h,
-                yaw: b.yaw,
+                box3d: Box3d {
+                    x: b.x + rng.noise(0.05),
+                    y: b.y + rng.noise(0.05),
+                    ..b
+                },
             };
             (o.track_id, det)
         })
@@ -271,7 +267,7 @@ fn follow(
                     let t = out
                         .tracks
                         .iter()
-                        .find(|t| (t.object.x - b.x).hypot(t.object.y - b.y) < 1.5)?;
+                        .find(|t| (t.object.box3d.x - b.x).hypot(t.object.box3d.y - b.y) < 1.5)?;
                     Some((o.track_id, (t.track_id, t.speed())))
                 })
                 .collect()

@@ -132,9 +132,18 @@ pub fn erpn_decode(data: &[u8]) {
             "postprocess is not decode → nms → lift"
         );
         assert!(
-            [d3.x, d3.y, d3.z, d3.l, d3.w, d3.h, d3.yaw, d3.score]
-                .iter()
-                .all(|v| v.is_finite()),
+            [
+                d3.box3d.x,
+                d3.box3d.y,
+                d3.box3d.z,
+                d3.box3d.l,
+                d3.box3d.w,
+                d3.box3d.h,
+                d3.box3d.yaw,
+                d3.score
+            ]
+            .iter()
+            .all(|v| v.is_finite()),
             "non-finite 3D detection {d3:?}"
         );
         assert!((0.0..=1.0).contains(&d3.score), "score {}", d3.score);

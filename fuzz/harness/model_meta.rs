@@ -77,7 +77,11 @@ fn check_meta_json(json: &str, io: Option<Io>) {
         params.max_detections = params.max_detections.min(params.pre_nms_top_k);
         for d in erpn::postprocess(&meta, &views, &params) {
             assert!(d.score.is_finite() && (0.0..=1.0).contains(&d.score));
-            assert!([d.x, d.y, d.l, d.w, d.yaw].iter().all(|v| v.is_finite()));
+            assert!(
+                [d.box3d.x, d.box3d.y, d.box3d.l, d.box3d.w, d.box3d.yaw]
+                    .iter()
+                    .all(|v| v.is_finite())
+            );
         }
     }
 }

@@ -4,11 +4,11 @@
 
 use super::{DEFAULT_MODEL, EngineArgs};
 use anyhow::Context;
-use complex_yolo::pipeline::Detector;
 use complex_yolo::engine::EngineConfig;
 use complex_yolo::erpn;
 use complex_yolo::http::KITTI_IMAGE_SIZE;
 use complex_yolo::kitti::Calib;
+use complex_yolo::pipeline::Detector;
 use complex_yolo::pipeline::{Counts, DetectOptions, FrameOutput, PipelineError, Timings};
 use complex_yolo::pointcloud;
 use std::path::PathBuf;

@@ -10,10 +10,10 @@
 //! gives false positives per frame at the model's default score.
 
 use anyhow::Context;
-use complex_yolo::pipeline::Detector;
 use complex_yolo::engine::{Device, EngineConfig};
 use complex_yolo::eval::{self, DontCarePolicy, EvalConfig, Fov, RunInfo};
 use complex_yolo::kitti::Dataset;
+use complex_yolo::pipeline::Detector;
 use std::path::PathBuf;
 
 /// Arguments of `cyolo eval`.

@@ -4,9 +4,9 @@
 //! 3D boxes goes above it.
 
 use anyhow::Context;
-use complex_yolo::pipeline::Detector;
 use complex_yolo::engine::{Device, EngineConfig};
 use complex_yolo::kitti::{self, Calib};
+use complex_yolo::pipeline::Detector;
 use complex_yolo::render::{self, RenderOptions};
 use complex_yolo::{bev, pointcloud};
 use std::path::PathBuf;

@@ -15,11 +15,11 @@
 
 use super::{DEFAULT_MODEL, EngineArgs};
 use anyhow::Context;
-use complex_yolo::pipeline::Detector;
 use complex_yolo::engine::EngineConfig;
 use complex_yolo::geometry::Box3d;
 use complex_yolo::kitti::{self, Calib, CameraFov};
 use complex_yolo::model::Region;
+use complex_yolo::pipeline::Detector;
 use complex_yolo::pointcloud;
 use complex_yolo::synth::{IMAGE_SIZE, TrackingLabel, parse_tracking_labels};
 use complex_yolo::track::mot::{
@@ -294,8 +294,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .map(|t| MotObject {
                     id: t.track_id,
                     class: t.object.class.clone(),
-                    x: t.object.x,
-                    y: t.object.y,
+                    x: t.object.box3d.x,
+                    y: t.object.box3d.y,
                 })
                 .collect();
             frames.push(frame);

@@ -232,8 +232,14 @@ mod tests {
         assert_eq!(dets.len(), 1, "{dets:?}");
         let d = &dets[0];
         assert_eq!(d.class, "Car");
-        assert!((d.x - 20.2).abs() < 0.5 && (d.y - 3.2).abs() < 0.5, "{d:?}");
-        assert!((d.l - FAKE_CAR.1).abs() < 0.01 && d.score > 0.99, "{d:?}");
+        assert!(
+            (d.box3d.x - 20.2).abs() < 0.5 && (d.box3d.y - 3.2).abs() < 0.5,
+            "{d:?}"
+        );
+        assert!(
+            (d.box3d.l - FAKE_CAR.1).abs() < 0.01 && d.score > 0.99,
+            "{d:?}"
+        );
         let empty = crate::engine::views(&heads, 1).unwrap();
         assert!(erpn::postprocess(&m, &empty, &m.defaults).is_empty());
         // Faults come after the runs they are told to spare.

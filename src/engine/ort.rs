@@ -37,7 +37,6 @@ pub fn load_sessions(path: &Path, config: &EngineConfig) -> Result<Vec<OnnxModel
     Ok(sessions)
 }
 
-
 static RUNTIME: OnceLock<(PathBuf, ort::environment::Environment)> = OnceLock::new();
 static RUNTIME_INIT: Mutex<()> = Mutex::new(());
 

@@ -6,8 +6,8 @@ use crate::bev::{BevEncoder, BevTensor};
 use crate::model::ModelMeta;
 use crate::pointcloud::Point;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 use std::sync::Arc;
+use std::sync::Mutex;
 
 /// A one-frame BEV tensor of `m`'s grid with a few hundred points placed by `seed`.
 fn frame(m: &ModelMeta, seed: usize) -> BevTensor {

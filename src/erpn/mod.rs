@@ -41,8 +41,10 @@ pub struct Detection {
 }
 
 /// A 3D detection in the LiDAR frame (x forward, y left, z up, metres; yaw
-/// counter-clockwise from +x). `z` (the box centre) and `h` come from the class's
-/// [`ClassSpec`](crate::model::ClassSpec).
+/// counter-clockwise from +x): a class, a score and a [`Box3d`], whose `z` (the box
+/// centre) and `h` come from the class's [`ClassSpec`](crate::model::ClassSpec). On the
+/// wire the box's fields sit beside `class` and `score`:
+/// `{"class", "score", "x", "y", "z", "l", "w", "h", "yaw"}`.
 #[derive(utoipa::ToSchema)]
 #[schema(as = Detection)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -51,20 +53,10 @@ pub struct Detection3d {
     pub class: String,
     /// Score in `[0, 1]`.
     pub score: f32,
-    /// Centre x.
-    pub x: f32,
-    /// Centre y.
-    pub y: f32,
-    /// Centre z.
-    pub z: f32,
-    /// Length, along the heading.
-    pub l: f32,
-    /// Width, across the heading.
-    pub w: f32,
-    /// Height.
-    pub h: f32,
-    /// Heading, `(-π, π]`.
-    pub yaw: f32,
+    /// The box; its heading lies in `(-π, π]`.
+    #[serde(flatten)]
+    #[schema(inline)]
+    pub box3d: Box3d,
 }
 
 impl Detection3d {
@@ -73,26 +65,7 @@ impl Detection3d {
         Detection3d {
             class,
             score,
-            x: b.x,
-            y: b.y,
-            z: b.z,
-            l: b.l,
-            w: b.w,
-            h: b.h,
-            yaw: b.yaw,
-        }
-    }
-
-    /// The detection as a [`Box3d`].
-    pub fn to_box3d(&self) -> Box3d {
-        Box3d {
-            x: self.x,
-            y: self.y,
-            z: self.z,
-            l: self.l,
-            w: self.w,
-            h: self.h,
-            yaw: self.yaw,
+            box3d: *b,
         }
     }
 }
@@ -293,9 +266,7 @@ pub fn lift(meta: &ModelMeta, det: &Detection) -> Detection3d {
         None => (format!("class{}", det.class), 0.0, 0.0),
     };
     let r = det.rect;
-    Detection3d {
-        class,
-        score: det.score,
+    let box3d = Box3d {
         x: r.x,
         y: r.y,
         z,
@@ -303,7 +274,8 @@ pub fn lift(meta: &ModelMeta, det: &Detection) -> Detection3d {
         w: r.w,
         h,
         yaw: r.yaw,
-    }
+    };
+    Detection3d::from_box3d(class, det.score, &box3d)
 }
 
 /// decode → nms → lift.
@@ -361,7 +333,7 @@ pub fn encode_box(
 pub fn kitti_lines(dets: &[Detection3d], calib: &Calib, image_size: (u32, u32)) -> String {
     let mut out = String::new();
     for d in dets {
-        let label = box_to_label(&d.to_box3d(), &d.class, Some(d.score), calib, image_size);
+        let label = box_to_label(&d.box3d, &d.class, Some(d.score), calib, image_size);
         out.push_str(&label.to_line());
         out.push('\n');
     }

@@ -426,7 +426,7 @@ fn threshold_first_skips_garbage_below_threshold() {
     assert_eq!(dets[0].class, 1);
     let out = postprocess(&m, &heads.views(), &m.defaults);
     assert_eq!(out.len(), 1);
-    assert!(out[0].score.is_finite() && out[0].x.is_finite());
+    assert!(out[0].score.is_finite() && out[0].box3d.x.is_finite());
 }
 
 #[test]
@@ -449,14 +449,14 @@ fn postprocess_lifts_with_class_height() {
     let p = out.iter().find(|d| d.class == "Pedestrian").unwrap();
     assert!(c.score > p.score - 1e-3);
     assert!(
-        (c.h - 1.53).abs() < 1e-6 && (c.z - (-1.73 + 0.765)).abs() < 1e-5,
+        (c.box3d.h - 1.53).abs() < 1e-6 && (c.box3d.z - (-1.73 + 0.765)).abs() < 1e-5,
         "{c:?}"
     );
     assert!(
-        (p.h - 1.76).abs() < 1e-6 && (p.z - (-1.73 + 0.88)).abs() < 1e-5,
+        (p.box3d.h - 1.76).abs() < 1e-6 && (p.box3d.z - (-1.73 + 0.88)).abs() < 1e-5,
         "{p:?}"
     );
-    assert!((c.x - 15.0).abs() < 1e-3 && (c.yaw - 0.2).abs() < 1e-4);
+    assert!((c.box3d.x - 15.0).abs() < 1e-3 && (c.box3d.yaw - 0.2).abs() < 1e-4);
     let json = serde_json::to_string(c).unwrap();
     assert!(json.contains("\"class\":\"Car\""), "{json}");
     // max_detections applies after NMS.
@@ -473,7 +473,7 @@ fn postprocess_lifts_with_class_height() {
     assert_eq!(one.len(), 1);
     // Lifting an unknown class index does not panic.
     let d = lift(&m, &det(9, 0.5, car));
-    assert_eq!((d.class.as_str(), d.h), ("class9", 0.0));
+    assert_eq!((d.class.as_str(), d.box3d.h), ("class9", 0.0));
 }
 
 #[test]
@@ -515,10 +515,10 @@ fn kitti_lines_with_scores() {
     // Round trip through the camera frame (to the 2 decimals of the format).
     let back = crate::kitti::label_to_box(&label, &calib);
     assert!(
-        (back.x - d.x).abs() < 0.02 && (back.y - d.y).abs() < 0.02,
+        (back.x - d.box3d.x).abs() < 0.02 && (back.y - d.box3d.y).abs() < 0.02,
         "{back:?}"
     );
-    assert!((back.z - d.z).abs() < 0.02, "{back:?} vs {d:?}");
+    assert!((back.z - d.box3d.z).abs() < 0.02, "{back:?} vs {d:?}");
     assert!(
         label.bbox[0] < label.bbox[2] && label.truncated == 0.0,
         "{label:?}"

@@ -44,7 +44,7 @@ pub fn detections_to_labels(
     image_size: (u32, u32),
 ) -> Vec<Label> {
     dets.iter()
-        .map(|d| kitti::box_to_label(&d.to_box3d(), &d.class, Some(d.score), calib, image_size))
+        .map(|d| kitti::box_to_label(&d.box3d, &d.class, Some(d.score), calib, image_size))
         .collect()
 }
 

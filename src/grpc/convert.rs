@@ -70,13 +70,13 @@ pub fn detection(d: &Detection3d) -> pb::Detection {
     pb::Detection {
         class_name: d.class.clone(),
         score: d.score,
-        x: d.x,
-        y: d.y,
-        z: d.z,
-        l: d.l,
-        w: d.w,
-        h: d.h,
-        yaw: d.yaw,
+        x: d.box3d.x,
+        y: d.box3d.y,
+        z: d.box3d.z,
+        l: d.box3d.l,
+        w: d.box3d.w,
+        h: d.box3d.h,
+        yaw: d.box3d.yaw,
     }
 }
 

@@ -270,8 +270,9 @@ impl pb::detector_server::Detector for DetectorService {
         _request: Request<pb::GetModelRequest>,
     ) -> Result<Response<pb::GetModelResponse>, Status> {
         let meta = self.pipeline.meta();
-        let metadata_json = serde_json::to_string(&*meta)
-            .map_err(|e| convert::status(&PipelineError::Internal(format!("model metadata: {e}"))))?;
+        let metadata_json = serde_json::to_string(&*meta).map_err(|e| {
+            convert::status(&PipelineError::Internal(format!("model metadata: {e}")))
+        })?;
         Ok(Response::new(pb::GetModelResponse {
             name: meta.name.clone(),
             version: meta.version.clone(),

@@ -117,7 +117,6 @@ pub(super) async fn openapi() -> Response {
     Json(document()).into_response()
 }
 
-
 /// Everything of the document but its paths (added from [`endpoints`]).
 #[derive(OpenApi)]
 #[openapi(
@@ -422,7 +421,8 @@ mod tests {
                     None => vec!["0".into(), "0.5".into(), "1".into()],
                 };
                 for v in values {
-                    let parsed = frames::parse_query(&[(name.to_string(), v.clone())], allow_format);
+                    let parsed =
+                        frames::parse_query(&[(name.to_string(), v.clone())], allow_format);
                     assert!(parsed.is_ok(), "{path}: {name}={v}: {parsed:?}");
                 }
             }

@@ -109,9 +109,7 @@ pub(super) async fn reload(State(state): State<AppState>) -> Response {
     security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"])),
 )]
 pub(super) async fn metrics(State(state): State<AppState>) -> Response {
-    state
-        .metrics
-        .set_queue_depth(state.pipeline.queue_depth());
+    state.metrics.set_queue_depth(state.pipeline.queue_depth());
     match state.metrics.render() {
         Ok(text) => ([(header::CONTENT_TYPE, METRICS_CONTENT_TYPE)], text).into_response(),
         Err(e) => ApiError::from(PipelineError::Internal(e.to_string())).into_response(),

@@ -153,7 +153,7 @@ mod tests {
         let out = det.detect(&car).unwrap();
         assert_eq!(out.points_in_region, 40);
         assert_eq!(out.detections.len(), 1, "{:?}", out.detections);
-        assert!((out.detections[0].x - 15.3).abs() < 0.5);
+        assert!((out.detections[0].box3d.x - 15.3).abs() < 0.5);
         assert!(det.detect(&[]).unwrap().detections.is_empty());
         // A score above the fake's confidence drops its car.
         let mut strict = Detector::new(FakeBackend::new(m)).with_min_score(Some(0.9999));

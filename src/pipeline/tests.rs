@@ -30,7 +30,11 @@ fn frame(i: usize) -> Vec<u8> {
 
 /// Runs `bytes` through [`Pipeline::detect`], the path every transport takes, on a
 /// runtime of its own.
-fn detect(p: &Arc<Pipeline>, bytes: &[u8], opts: DetectOptions) -> Result<FrameOutput, PipelineError> {
+fn detect(
+    p: &Arc<Pipeline>,
+    bytes: &[u8],
+    opts: DetectOptions,
+) -> Result<FrameOutput, PipelineError> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -92,7 +96,10 @@ fn pooled_encoders_give_the_same_answer_every_time() {
         .unwrap();
     assert_eq!(kept.detections, first.detections);
     assert_eq!(kept.counts, first.counts);
-    assert_eq!(points[..], *crate::pointcloud::parse(&a, usize::MAX).unwrap().points);
+    assert_eq!(
+        points[..],
+        *crate::pointcloud::parse(&a, usize::MAX).unwrap().points
+    );
 }
 
 #[test]

@@ -224,7 +224,7 @@ pub fn render_bev(
         draw_bev_box(&mut img, spec, scale, &g.box3d, stroke);
     }
     for d in dets {
-        let b = d.to_box3d();
+        let b = d.box3d;
         let color = class_color(&d.class);
         draw_bev_box(&mut img, spec, scale, &b, Stroke::solid(color, 2));
         if opts.scores {
@@ -304,7 +304,7 @@ pub fn render_camera(
         draw_camera_box(
             &mut img,
             calib,
-            &d.to_box3d(),
+            &d.box3d,
             Stroke::solid(class_color(&d.class), 2),
         );
     }
@@ -430,13 +430,15 @@ mod tests {
         let det = Detection3d {
             class: "Cyclist".into(),
             score: 0.87,
-            x: 20.0,
-            y: 5.0,
-            z: -0.9,
-            l: 1.8,
-            w: 0.6,
-            h: 1.7,
-            yaw: 0.5,
+            box3d: crate::geometry::Box3d {
+                x: 20.0,
+                y: 5.0,
+                z: -0.9,
+                l: 1.8,
+                w: 0.6,
+                h: 1.7,
+                yaw: 0.5,
+            },
         };
         let png = render_detections_png(&points, &spec, std::slice::from_ref(&det));
         let img = decode_png(&png).unwrap();

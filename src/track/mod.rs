@@ -152,13 +152,15 @@ mod fixtures {
         Detection3d {
             class: class.to_string(),
             score,
-            x,
-            y,
-            z: -0.9,
-            l,
-            w,
-            h,
-            yaw,
+            box3d: crate::geometry::Box3d {
+                x,
+                y,
+                z: -0.9,
+                l,
+                w,
+                h,
+                yaw,
+            },
         }
     }
 

@@ -24,13 +24,13 @@ struct Track {
 
 impl Track {
     fn absorb(&mut self, d: &Detection3d, cfg: &TrackerConfig) {
-        self.kf.update(d.x as f64, d.y as f64);
+        self.kf.update(d.box3d.x as f64, d.box3d.y as f64);
         let a = cfg.size_alpha;
-        self.z = smooth(self.z, d.z as f64, a);
-        self.l = smooth(self.l, d.l as f64, a);
-        self.w = smooth(self.w, d.w as f64, a);
-        self.h = smooth(self.h, d.h as f64, a);
-        self.yaw = smooth_yaw(self.yaw, d.yaw as f64, cfg.yaw_alpha);
+        self.z = smooth(self.z, d.box3d.z as f64, a);
+        self.l = smooth(self.l, d.box3d.l as f64, a);
+        self.w = smooth(self.w, d.box3d.w as f64, a);
+        self.h = smooth(self.h, d.box3d.h as f64, a);
+        self.yaw = smooth_yaw(self.yaw, d.box3d.yaw as f64, cfg.yaw_alpha);
         self.score = d.score;
         self.hits = self.hits.saturating_add(1);
         self.misses = 0;
@@ -47,13 +47,15 @@ impl Track {
             object: Detection3d {
                 class: self.class.clone(),
                 score: self.score,
-                x: x as f32,
-                y: y as f32,
-                z: self.z as f32,
-                l: self.l as f32,
-                w: self.w as f32,
-                h: self.h as f32,
-                yaw: self.yaw as f32,
+                box3d: crate::geometry::Box3d {
+                    x: x as f32,
+                    y: y as f32,
+                    z: self.z as f32,
+                    l: self.l as f32,
+                    w: self.w as f32,
+                    h: self.h as f32,
+                    yaw: self.yaw as f32,
+                },
             },
             velocity: [vx as f32, vy as f32],
             age: self.age,
@@ -121,9 +123,18 @@ impl Tracker {
         let valid: Vec<usize> = (0..detections.len())
             .filter(|&i| {
                 let d = &detections[i];
-                [d.score, d.x, d.y, d.z, d.l, d.w, d.h, d.yaw]
-                    .iter()
-                    .all(|v| v.is_finite())
+                [
+                    d.score,
+                    d.box3d.x,
+                    d.box3d.y,
+                    d.box3d.z,
+                    d.box3d.l,
+                    d.box3d.w,
+                    d.box3d.h,
+                    d.box3d.yaw,
+                ]
+                .iter()
+                .all(|v| v.is_finite())
                     && d.score >= cfg.low_score
             })
             .collect();
@@ -207,13 +218,13 @@ impl Tracker {
             self.tracks.push(Track {
                 id,
                 class: d.class.clone(),
-                kf: CvKalman::new(d.x as f64, d.y as f64, cfg.motion),
+                kf: CvKalman::new(d.box3d.x as f64, d.box3d.y as f64, cfg.motion),
                 score: d.score,
-                z: d.z as f64,
-                l: d.l as f64,
-                w: d.w as f64,
-                h: d.h as f64,
-                yaw: wrap_angle(d.yaw as f64),
+                z: d.box3d.z as f64,
+                l: d.box3d.l as f64,
+                w: d.box3d.w as f64,
+                h: d.box3d.h as f64,
+                yaw: wrap_angle(d.box3d.yaw as f64),
                 age: 0,
                 hits: 1,
                 misses: 0,
@@ -251,7 +262,7 @@ impl Tracker {
             let [px, py] = self.tracks[t].kf.position();
             for &d in dets {
                 let d = &detections[d];
-                costs.push((d.x as f64 - px).hypot(d.y as f64 - py));
+                costs.push((d.box3d.x as f64 - px).hypot(d.box3d.y as f64 - py));
             }
         }
         assign(&costs, tracks.len(), dets.len(), gate)
@@ -326,7 +337,7 @@ mod tests {
             }
             assert_eq!(f.tracks.len(), 2, "frame {k}");
             let nearest = |x: f32, y: f32| {
-                let d = |o: &TrackedObject| (o.object.x - x).hypot(o.object.y - y);
+                let d = |o: &TrackedObject| (o.object.box3d.x - x).hypot(o.object.box3d.y - y);
                 let best = f.tracks.iter().min_by(|p, q| d(p).total_cmp(&d(q)));
                 best.unwrap().track_id
             };
@@ -426,13 +437,13 @@ mod tests {
                     k as f64 * DT,
                 );
                 for o in &f.tracks {
-                    let d = wrap(o.object.yaw - heading).abs();
+                    let d = wrap(o.object.box3d.yaw - heading).abs();
                     assert!(
                         d < 0.01,
                         "heading {heading}, frame {k}: yaw {}",
-                        o.object.yaw
+                        o.object.box3d.yaw
                     );
-                    assert!(o.object.yaw > -PI && o.object.yaw <= PI);
+                    assert!(o.object.box3d.yaw > -PI && o.object.box3d.yaw <= PI);
                 }
                 if k >= 2 {
                     assert_eq!(f.tracks.len(), 1);
@@ -457,8 +468,8 @@ mod tests {
                 assert_eq!(f.tracks.len(), 2);
                 for o in &f.tracks {
                     match o.object.class.as_str() {
-                        "Car" => assert!(o.object.y.abs() < 0.1),
-                        "Pedestrian" => assert!((o.object.y - 1.2).abs() < 0.1),
+                        "Car" => assert!(o.object.box3d.y.abs() < 0.1),
+                        "Pedestrian" => assert!((o.object.box3d.y - 1.2).abs() < 0.1),
                         c => panic!("class {c}"),
                     }
                 }

@@ -194,7 +194,7 @@ impl ZoneCounter {
         let mut events = Vec::new();
         for tr in tracks {
             let (id, class) = (tr.track_id, tr.object.class.as_str());
-            let now = [tr.object.x, tr.object.y];
+            let now = [tr.object.box3d.x, tr.object.box3d.y];
             if !now.iter().all(|v| v.is_finite()) {
                 continue;
             }
@@ -262,13 +262,15 @@ mod tests {
             object: Detection3d {
                 class: class.into(),
                 score: 0.9,
-                x,
-                y,
-                z: -0.9,
-                l: 4.0,
-                w: 1.7,
-                h: 1.5,
-                yaw: 0.0,
+                box3d: crate::geometry::Box3d {
+                    x,
+                    y,
+                    z: -0.9,
+                    l: 4.0,
+                    w: 1.7,
+                    h: 1.5,
+                    yaw: 0.0,
+                },
             },
             velocity: [0.0; 2],
             age: 5,

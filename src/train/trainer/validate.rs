@@ -21,13 +21,13 @@ use std::sync::Arc;
 use burn::tensor::{Device, Tensor, TensorData};
 
 use super::TrainError;
-use crate::pipeline::Detector;
 use crate::engine::backend::{check_input, declared_io};
 use crate::engine::{Backend, BackendInfo, EngineError, HeadOutput};
 use crate::eval::{
     self, Difficulty, DontCarePolicy, Fov, Frame, IouSet, Metric, PreparedFrame, Query, kitti_ap,
 };
 use crate::model::{ModelMeta, Region, Thresholds};
+use crate::pipeline::Detector;
 use crate::train::data::{FovMode, FrameSource};
 use crate::train::net::ComplexYolo;
 use ndarray::ArrayView4;
