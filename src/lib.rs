@@ -20,7 +20,7 @@
 //! | 2 | [`kitti`] | KITTI labels, calibration and dataset layout |
 //! | 2 | [`bev`] | points → `[3, rows, cols]` tensor (scalar and SIMD) |
 //! | 2 | [`erpn`] | head tensors → boxes → NMS → 3D |
-//! | 3 | [`engine`] | the inference seam ([`engine::Backend`]), ONNX Runtime sessions, a deterministic fake, inference workers |
+//! | 3 | [`engine`] | the inference seam ([`engine::Backend`], errors, settings), the ONNX Runtime backend (`engine/ort.rs`), a deterministic fake, inference workers |
 //! | 4 | [`render`] | BEV and camera pictures with boxes |
 //! | 4 | [`synth`] | simulated LiDAR street scenes (HDL-64E, HDL-32E, VLP-32C, VLP-16) in KITTI format |
 //! | 5 | [`pipeline`] | the one way from points to boxes (BEV → backend → decode): a served frame end to end, with stage timings, recording every outcome; [`pipeline::Detector`] on the calling thread for the offline tools |
@@ -30,7 +30,7 @@
 //! | 6 | [`sensor`] | live sensors: UDP packets → rotations → pose → the pipeline, newest first; pcap replay |
 //! | 6 | [`reload`] | hot model reload: load, check, warm up, swap with no frame failing |
 //! | 6 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the thesis's tables, PR curves |
-//! | 7 | [`http`] | axum REST API |
+//! | 7 | [`http`] | axum REST API: wire types, frame routes, probes and admin, the OpenAPI document and route list |
 //! | 7 | [`grpc`] | tonic gRPC API: unary, bidirectional stream, health, reflection |
 //! | 7 | `train` | Burn network, loss, trainer and exporter (feature `train`) |
 //! | 8 | [`service`] | the served stack from one config: engine, metrics, pipeline, HTTP, gRPC and sensors |

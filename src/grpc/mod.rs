@@ -20,7 +20,8 @@
 //! `RESOURCE_EXHAUSTED` (`too_large`).
 //!
 //! With API keys every Detector call needs one ([`AuthInterceptor`]); health and
-//! reflection stay open.
+//! reflection stay open. The protobuf forms of the library's types are built in one
+//! place, `convert`, for the service and `Subscribe` alike.
 
 mod auth;
 mod convert;

@@ -17,6 +17,10 @@
 //! the body types, describes every route (the viewer's files too): the router and the
 //! document are built from one list of endpoints.
 //!
+//! The handlers live by kind: `frames` (the two frame routes), `probes` (health,
+//! readiness, the model, metrics, reload and the fallbacks), `sensors`, `stream` and
+//! `viewer`; the bodies they answer are in `wire`, and [`openapi`] lists them all.
+//!
 //! With API keys ([`AppState::with_auth`]) every route but health, readiness, the viewer's
 //! files and (unless [`HttpConfig::protect_metrics`]) `/metrics` needs a key: see `auth`.
 

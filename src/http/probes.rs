@@ -70,7 +70,7 @@ pub(super) async fn model(State(state): State<AppState>) -> Response {
             body_limit: state.config.body_limit,
             request_timeout_ms: state.pipeline.config().timeout.as_millis() as u64,
         },
-        metadata: &*model,
+        metadata: &model,
     })
     .into_response()
 }
