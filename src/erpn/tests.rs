@@ -525,3 +525,23 @@ fn kitti_lines_with_scores() {
     );
     assert!(kitti_lines(&[], &calib, (1242, 375)).is_empty());
 }
+
+#[test]
+fn a_detection_is_flat_on_the_wire() {
+    let box3d = Box3d {
+        x: 1.5,
+        y: -2.0,
+        z: -1.0,
+        l: 3.9,
+        w: 1.6,
+        h: 1.5,
+        yaw: 0.25,
+    };
+    let d = Detection3d::from_box3d("Car".into(), 0.75, &box3d);
+    let json = serde_json::to_string(&d).unwrap();
+    assert_eq!(
+        json,
+        r#"{"class":"Car","score":0.75,"x":1.5,"y":-2.0,"z":-1.0,"l":3.9,"w":1.6,"h":1.5,"yaw":0.25}"#
+    );
+    assert_eq!(serde_json::from_str::<Detection3d>(&json).unwrap(), d);
+}
