@@ -9,13 +9,12 @@
 
 use complex_yolo::erpn::Detection3d;
 use complex_yolo::geometry::{RotRect, intersection_area};
-use complex_yolo::kitti::{self, Calib, CameraFov};
+use complex_yolo::kitti::{self, Calib, CameraFov, TrackingLabel, parse_tracking_labels};
 use complex_yolo::model::Region;
 use complex_yolo::pointcloud;
 use complex_yolo::synth::{
     Actor, IMAGE_SIZE, POLE_FROM_KERB, Sensor, SeqFrame, SequenceConfig, SimClass, SimSequence,
-    SynthConfig, SynthError, TrackingLabel, Waypoint, generate_sequences, parse_tracking_labels,
-    tracking_labels,
+    SynthConfig, SynthError, Waypoint, generate_sequences, tracking_labels,
 };
 use complex_yolo::track::mot::{MotConfig, MotEvaluator, MotFrame, MotObject};
 use complex_yolo::track::{Tracker, TrackerConfig};
@@ -84,20 +83,8 @@ fn detections(
 
 /// Ground truth of a frame from its label lines, as `cyolo track-eval` reads them.
 fn ground_truth(labels: &[TrackingLabel], calib: &Calib) -> MotFrame {
-    let mut f = MotFrame::default();
-    for l in labels {
-        let b = kitti::label_to_box(&l.label, calib);
-        match kitti::class_map(&l.label.kind) {
-            Some(class) if l.track_id >= 0 => f.gt.push(MotObject {
-                id: l.track_id as u64,
-                class: class.to_string(),
-                x: b.x,
-                y: b.y,
-            }),
-            _ => f.ignore.push([b.x, b.y]),
-        }
-    }
-    f
+    let classes = ["Car", "Pedestrian", "Cyclist"].map(String::from);
+    MotFrame::from_tracking_labels(labels, calib, &classes)
 }
 
 #[test]
@@ -507,6 +494,13 @@ fn writes_the_kitti_tracking_layout() {
                 .all(|l| l.frame < 4)
         );
         Calib::load(&t.join(format!("calib/{s}.txt"))).unwrap();
+        let data = kitti::TrackingDataset::open(dir.path()).unwrap();
+        assert_eq!(
+            data.labels(s).unwrap(),
+            parse_tracking_labels(&text).unwrap()
+        );
+        assert_eq!(data.calib(s).unwrap(), Some(Calib::typical()));
+        assert_eq!(data.frames(s).unwrap().len(), 4);
     }
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("synth.json")).unwrap()).unwrap();

@@ -1,6 +1,7 @@
 //! `cyolo track-eval`: tracking accuracy on a KITTI tracking-layout directory
 //! (`training/velodyne/SSSS/FFFFFF.bin`, `training/label_02/SSSS.txt`,
-//! `training/calib/SSSS.txt`; e.g. the output of `cyolo synth --sequence`). Every frame
+//! `training/calib/SSSS.txt`: the official KITTI tracking files or the output of
+//! `cyolo synth --sequence`, read by [`TrackingDataset`]). Every frame
 //! of a sequence goes through the model ([`Detector`]) and one [`Tracker`] per sequence
 //! (timestamps `frame × dt`, dt from the dataset's `synth.json`, else 0.1 s); the tracks
 //! are scored against the labelled trajectories with the bird's-eye MOT metrics of
@@ -11,17 +12,17 @@
 //! Ground truth counts inside the model's BEV region and the camera's field of view
 //! (labels exist only there); `DontCare` boxes, ground truth outside, and classes not
 //! evaluated are places where an unmatched track is not a false positive. `Van` counts
-//! as `Car` and `Person_sitting` as `Pedestrian` (the usual 3-class mapping).
+//! as `Car`, `Person_sitting` (and KITTI tracking's `Person`) as `Pedestrian` (the
+//! usual 3-class mapping, [`complex_yolo::kitti::class_map`]).
 
 use super::{DEFAULT_MODEL, EngineArgs};
 use anyhow::Context;
 use complex_yolo::detector::Detector;
 use complex_yolo::engine::EngineConfig;
-use complex_yolo::geometry::Box3d;
-use complex_yolo::kitti::{self, Calib, CameraFov};
+use complex_yolo::kitti::{Calib, CameraFov, TrackingDataset, TrackingLabel};
 use complex_yolo::model::Region;
 use complex_yolo::pointcloud;
-use complex_yolo::synth::{IMAGE_SIZE, TrackingLabel, parse_tracking_labels};
+use complex_yolo::synth::IMAGE_SIZE;
 use complex_yolo::track::mot::{
     MotConfig, MotCounts, MotEvaluator, MotFrame, MotObject, markdown_table,
 };
@@ -104,19 +105,6 @@ pub enum Area {
     All,
 }
 
-/// The folder holding velodyne/, label_02/ and calib/.
-fn tracking_root(data: &Path) -> anyhow::Result<PathBuf> {
-    [data.join("training"), data.to_path_buf()]
-        .into_iter()
-        .find(|r| r.join("velodyne").is_dir() && r.join("label_02").is_dir())
-        .with_context(|| {
-            format!(
-                "{} holds no velodyne/ and label_02/ (nor training/ with them)",
-                data.display()
-            )
-        })
-}
-
 /// `dt_s` from a synth.json in `data` or its parent.
 fn manifest_dt(data: &Path, root: &Path) -> Option<f64> {
     [data, root, root.parent().unwrap_or(root)]
@@ -129,79 +117,16 @@ fn manifest_dt(data: &Path, root: &Path) -> Option<f64> {
         .filter(|d| d.is_finite() && *d > 0.0)
 }
 
-/// The sorted sequence folders under velodyne/.
-fn sequence_ids(root: &Path) -> anyhow::Result<Vec<String>> {
-    let dir = root.join("velodyne");
-    let mut ids = Vec::new();
-    for e in std::fs::read_dir(&dir).with_context(|| format!("reading {}", dir.display()))? {
-        let e = e.with_context(|| format!("reading {}", dir.display()))?;
-        if e.path().is_dir()
-            && let Some(name) = e.file_name().to_str()
-        {
-            ids.push(name.to_string());
-        }
-    }
-    ids.sort();
-    Ok(ids)
-}
-
-/// The frames of a sequence as (frame number, file), by number.
-fn frame_files(dir: &Path) -> anyhow::Result<Vec<(usize, PathBuf)>> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
-        let path = e
-            .with_context(|| format!("reading {}", dir.display()))?
-            .path();
-        if path.extension().is_some_and(|x| x == "bin")
-            && let Some(n) = path
-                .file_stem()
-                .and_then(|s| s.to_str())
-                .and_then(|s| s.parse::<usize>().ok())
-        {
-            out.push((n, path));
-        }
-    }
-    out.sort();
-    Ok(out)
-}
-
-/// The evaluated class of a label type, if any (`Van` → `Car`, …).
-fn eval_class(kind: &str, classes: &[String]) -> Option<String> {
-    kitti::class_map(kind)
-        .filter(|c| classes.iter().any(|k| k == c))
-        .map(str::to_string)
-}
-
-/// Ground truth and ignored places of one frame from its tracking labels.
-fn ground_truth(labels: &[&TrackingLabel], calib: &Calib, classes: &[String]) -> MotFrame {
-    let mut frame = MotFrame::default();
-    for l in labels {
-        let b: Box3d = kitti::label_to_box(&l.label, calib);
-        if !(b.x.is_finite() && b.y.is_finite()) || l.label.location[0] <= -999.0 {
-            continue;
-        }
-        match eval_class(&l.label.kind, classes) {
-            Some(class) if l.track_id >= 0 => frame.gt.push(MotObject {
-                id: l.track_id as u64,
-                class,
-                x: b.x,
-                y: b.y,
-            }),
-            _ => frame.ignore.push([b.x, b.y]),
-        }
-    }
-    frame
-}
-
 /// Runs `cyolo track-eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let root = tracking_root(&args.data)?;
+    let data = TrackingDataset::open(&args.data)?;
+    let root = data.root().to_path_buf();
     let dt = args
         .dt
         .or_else(|| manifest_dt(&args.data, &root))
         .unwrap_or(0.1);
     anyhow::ensure!(dt.is_finite() && dt > 0.0, "--dt must be positive");
-    let mut seqs = sequence_ids(&root)?;
+    let mut seqs = data.sequences()?;
     if !args.sequences.is_empty() {
         for s in &args.sequences {
             anyhow::ensure!(seqs.contains(s), "no sequence {s} under {}", root.display());
@@ -245,29 +170,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut per_sequence = Vec::new();
     let (mut frames_run, mut seconds) = (0usize, 0.0f64);
     for seq in &seqs {
-        let calib_path = root.join("calib").join(format!("{seq}.txt"));
-        let calib = if calib_path.is_file() {
-            Calib::load(&calib_path).with_context(|| format!("calib {}", calib_path.display()))?
-        } else {
-            eprintln!(
-                "warning: no {}; using the typical KITTI calibration",
-                calib_path.display()
-            );
-            Calib::typical()
+        let calib = match data.calib(seq)? {
+            Some(calib) => calib,
+            None => {
+                eprintln!(
+                    "warning: no {}; using the typical KITTI calibration",
+                    data.calib_path(seq).display()
+                );
+                Calib::typical()
+            }
         };
-        let fov = CameraFov::new(&calib, IMAGE_SIZE);
-        let label_path = root.join("label_02").join(format!("{seq}.txt"));
-        let text = std::fs::read_to_string(&label_path)
-            .with_context(|| format!("reading {}", label_path.display()))?;
-        let labels = parse_tracking_labels(&text)
-            .with_context(|| format!("parsing {}", label_path.display()))?;
+        let mut files = data.frames(seq)?;
+        if args.limit > 0 {
+            files.truncate(args.limit);
+        }
+        // The camera's image size from the sequence's first image (real KITTI
+        // tracking), else KITTI's usual size (the simulator's).
+        let image_size = files
+            .first()
+            .and_then(|(n, _)| data.image_size(seq, *n).ok())
+            .unwrap_or(IMAGE_SIZE);
+        let fov = CameraFov::new(&calib, image_size);
+        let labels = data.labels(seq)?;
         let mut by_frame: BTreeMap<usize, Vec<&TrackingLabel>> = BTreeMap::new();
         for l in &labels {
             by_frame.entry(l.frame).or_default().push(l);
-        }
-        let mut files = frame_files(&root.join("velodyne").join(seq))?;
-        if args.limit > 0 {
-            files.truncate(args.limit);
         }
         let mut tracker = Tracker::new(tracker_cfg.clone());
         let mut frames = Vec::with_capacity(files.len());
@@ -282,8 +209,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let out = tracker.update(&detections, *n as f64 * dt);
             seconds += start.elapsed().as_secs_f64();
             frames_run += 1;
-            let mut frame = ground_truth(
-                by_frame.get(n).map_or(&[][..], |v| v.as_slice()),
+            let mut frame = MotFrame::from_tracking_labels(
+                by_frame.get(n).into_iter().flatten().copied(),
                 &calib,
                 &args.classes,
             );
@@ -402,40 +329,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn labels_become_ground_truth_and_ignored_places() {
-        let text = "\
-0 3 Van 0 0 -1.5 500 150 600 250 2.2 1.9 5.1 1.0 1.6 20.0 -1.57
-0 4 Pedestrian 0 0 0 600 150 620 250 1.7 0.6 0.8 -2.0 1.6 10.0 0
-0 -1 DontCare -1 -1 -10 10 10 20 20 1.5 1.6 3.9 3.0 1.6 30.0 0
-0 -1 DontCare -1 -1 -10 10 10 20 20 -1 -1 -1 -1000 -1000 -1000 -10
-0 5 Tram 0 0 0 10 10 20 20 3 2.5 15 5.0 1.6 40.0 0
-";
-        let labels = parse_tracking_labels(text).unwrap();
-        let refs: Vec<&TrackingLabel> = labels.iter().collect();
-        let classes = vec!["Car".to_string(), "Cyclist".to_string()];
-        let f = ground_truth(&refs, &Calib::typical(), &classes);
-        // The van counts as a car; the pedestrian (not evaluated), the 3D DontCare and
-        // the tram are ignored places; the DontCare without a 3D box is dropped.
-        assert_eq!(f.gt.len(), 1);
-        assert_eq!((f.gt[0].id, f.gt[0].class.as_str()), (3, "Car"));
-        assert!((f.gt[0].x - 20.0).abs() < 1.0, "{:?}", f.gt[0]);
-        assert_eq!(f.ignore.len(), 3);
-    }
-
-    #[test]
-    fn finds_the_layout_and_the_manifest_dt() {
+    fn finds_the_manifest_dt() {
         let dir = tempfile::tempdir().unwrap();
-        assert!(tracking_root(dir.path()).is_err());
         let t = dir.path().join("training");
-        std::fs::create_dir_all(t.join("velodyne/0001")).unwrap();
-        std::fs::create_dir_all(t.join("velodyne/0000")).unwrap();
-        std::fs::create_dir_all(t.join("label_02")).unwrap();
-        std::fs::write(t.join("velodyne/0000/000010.bin"), b"").unwrap();
-        std::fs::write(t.join("velodyne/0000/000002.bin"), b"").unwrap();
-        assert_eq!(tracking_root(dir.path()).unwrap(), t);
-        assert_eq!(sequence_ids(&t).unwrap(), ["0000", "0001"]);
-        let files = frame_files(&t.join("velodyne/0000")).unwrap();
-        assert_eq!(files.iter().map(|f| f.0).collect::<Vec<_>>(), [2, 10]);
+        std::fs::create_dir_all(&t).unwrap();
         assert_eq!(manifest_dt(dir.path(), &t), None);
         std::fs::write(dir.path().join("synth.json"), r#"{"dt_s": 0.05}"#).unwrap();
         assert_eq!(manifest_dt(&t, &t), Some(0.05));

@@ -71,6 +71,13 @@ impl Calib {
     /// `Tr_velo_to_cam` are required (the older spellings `R_rect` and `Tr_velo_cam`
     /// are accepted too); other keys (P0, P1, P3, Tr_imu_to_velo, …) are ignored.
     pub fn parse(text: &str) -> Result<Calib, KittiError> {
+        Calib::parse_keyed(text, false)
+    }
+
+    /// [`Calib::parse`], and with `colon_optional` also lines `KEY v v v …` without
+    /// the colon, as KITTI tracking's `calib/SSSS.txt` writes `R_rect`, `Tr_velo_cam`
+    /// and `Tr_imu_velo` (see [`super::parse_tracking_calib`]).
+    pub(super) fn parse_keyed(text: &str, colon_optional: bool) -> Result<Calib, KittiError> {
         let mut p2 = None;
         let mut r0 = None;
         let mut tr = None;
@@ -83,8 +90,12 @@ impl Calib {
                 line: n + 1,
                 reason,
             };
-            let Some((key, rest)) = line.split_once(':') else {
-                return Err(err(format!("expected `KEY: values`, found {line:?}")));
+            let (key, rest) = match line.split_once(':') {
+                Some((key, rest)) if !(colon_optional && key.contains(char::is_whitespace)) => {
+                    (key, rest)
+                }
+                _ if colon_optional => line.split_once(char::is_whitespace).unwrap_or((line, "")),
+                _ => return Err(err(format!("expected `KEY: values`, found {line:?}"))),
             };
             let key = key.trim();
             if !REQUIRED.contains(&key) {

@@ -121,6 +121,14 @@ impl Label {
         })
     }
 
+    /// True when the label has a 3D box: positive dimensions and a location that is
+    /// not KITTI's `-1000` placeholder (`DontCare` lines of the object files have
+    /// `-1 -1 -1 -1000 -1000 -1000`, those of the tracking files `-1000 -1000 -1000
+    /// -10 -1 -1`).
+    pub fn has_box(&self) -> bool {
+        self.h > 0.0 && self.w > 0.0 && self.l > 0.0 && self.location.iter().all(|&v| v > -999.0)
+    }
+
     /// The devkit's line format: every float with 2 decimals, `occluded` as an
     /// integer; the score, when present, with 4 decimals (2 would tie detections in
     /// the AP ranking). No trailing newline.
@@ -160,10 +168,19 @@ impl Label {
 /// Parses a label file's text; blank lines are skipped (and still counted for the
 /// line numbers in errors).
 pub fn parse_labels(text: &str) -> Result<Vec<Label>, KittiError> {
+    parse_lines(text, Label::parse_line_at)
+}
+
+/// Parses every non-blank line of a label file's text with `parse(line, line_no)`
+/// (1-based line numbers, blank lines counted).
+pub(super) fn parse_lines<T>(
+    text: &str,
+    parse: impl Fn(&str, usize) -> Result<T, KittiError>,
+) -> Result<Vec<T>, KittiError> {
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(n, l)| Label::parse_line_at(l, n + 1))
+        .map(|(n, l)| parse(l, n + 1))
         .collect()
 }
 
@@ -174,12 +191,13 @@ pub fn load_labels(path: &Path) -> Result<Vec<Label>, KittiError> {
 }
 
 /// The 3-class mapping of the usual KITTI setup: Car and Van → `Car`,
-/// Pedestrian and Person_sitting → `Pedestrian`, Cyclist → `Cyclist`; anything else
-/// (Truck, Tram, Misc, DontCare) → `None`.
+/// Pedestrian, Person_sitting and Person (KITTI tracking's name of a sitting person)
+/// → `Pedestrian`, Cyclist → `Cyclist`; anything else (Truck, Tram, Misc, DontCare)
+/// → `None`.
 pub fn class_map(kind: &str) -> Option<&'static str> {
     match kind {
         "Car" | "Van" => Some("Car"),
-        "Pedestrian" | "Person_sitting" => Some("Pedestrian"),
+        "Pedestrian" | "Person_sitting" | "Person" => Some("Pedestrian"),
         "Cyclist" => Some("Cyclist"),
         _ => None,
     }

@@ -1,5 +1,5 @@
-//! KITTI object-detection formats: calibration files, label files, the dataset
-//! folder layout, and the conversion between camera-frame labels and LiDAR-frame
+//! KITTI formats: the object benchmark's calibration files, label files and dataset
+//! folder layout, the tracking benchmark's ([`tracking`]), and the conversion between camera-frame labels and LiDAR-frame
 //! [`Box3d`](crate::geometry::Box3d)es.
 //!
 //! Frames: the Velodyne frame is x forward, y left, z up; the rectified camera frame
@@ -12,12 +12,17 @@ mod calib;
 mod dataset;
 mod fov;
 mod label;
+pub mod tracking;
 
 pub use calib::{Calib, Mat33, Mat34};
 pub use dataset::Dataset;
 pub use fov::{BEV_PROBE_Z, CameraFov};
 pub use label::{
     Label, OCCLUSION_UNSET, box_to_label, class_map, label_to_box, load_labels, parse_labels,
+};
+pub use tracking::{
+    TrackingDataset, TrackingLabel, load_tracking_calib, load_tracking_labels,
+    parse_tracking_calib, parse_tracking_labels, sequence_id, tracking_calib_text,
 };
 
 use std::path::{Path, PathBuf};
@@ -75,6 +80,12 @@ pub enum KittiError {
         /// Where it was looked for.
         path: PathBuf,
     },
+    /// A folder holds no KITTI tracking layout.
+    #[error(
+        "{} holds no velodyne/ and label_02/ (nor training/ with them)",
+        .0.display()
+    )]
+    NoTrackingLayout(PathBuf),
     /// An image is not a PNG.
     #[error("{}: not a PNG file", .0.display())]
     NotPng(PathBuf),

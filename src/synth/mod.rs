@@ -68,8 +68,7 @@ pub use motion::{Actor, ActorState, Waypoint};
 pub use sensors::{Sensor, UnknownSensor};
 pub use sequence::{
     POLE_FROM_KERB, SCRIPTED_ROAD, SeqFrame, SeqObject, SequenceConfig, SequenceReport,
-    SequenceSummary, SimSequence, TrackingLabel, generate_sequences, parse_tracking_labels,
-    sequence_id, tracking_labels,
+    SequenceSummary, SimSequence, generate_sequences, tracking_labels,
 };
 pub use writer::{IMAGE_SIZE, frame_id, split};
 

@@ -19,7 +19,8 @@
 //! [`generate_sequences`] writes the KITTI tracking layout under `out`:
 //! `training/velodyne/SSSS/FFFFFF.bin`, `training/label_02/SSSS.txt`,
 //! `training/calib/SSSS.txt` (the typical KITTI calibration with the tracking files' key
-//! names) and `synth.json` (with `dt_s`). A label line ([`TrackingLabel`]) is KITTI
+//! names, [`kitti::tracking_calib_text`]) and `synth.json` (with `dt_s`); module
+//! [`kitti::tracking`] reads them back. A label line ([`TrackingLabel`]) is KITTI
 //! tracking's `frame track_id type truncated occluded alpha bbox(4) h w l x y z
 //! rotation_y` in the rectified camera frame of [`Calib::typical`] with KITTI's image
 //! size, as the single-frame writer makes them: an object gets a line with its track id
@@ -38,7 +39,9 @@ use super::shapes::shape;
 use super::world::{Ground, Owner, Prim, World};
 use super::{IMAGE_SIZE, SimClass, SimObject, SynthConfig, SynthError, occlusion_level, writer};
 use crate::geometry::RotRect;
-use crate::kitti::{self, Calib, KittiError, Label, OCCLUSION_UNSET};
+use crate::kitti::{
+    self, Calib, OCCLUSION_UNSET, TrackingDataset, TrackingLabel, sequence_id, tracking_calib_text,
+};
 use crate::pointcloud::{self, Point};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -313,96 +316,6 @@ impl SimSequence {
     }
 }
 
-/// One line of a KITTI tracking label file (`label_02/SSSS.txt`): the frame, the track
-/// id (−1 for `DontCare`) and the object's 15 KITTI fields (plus a score in result
-/// files).
-#[derive(Debug, Clone, PartialEq)]
-pub struct TrackingLabel {
-    /// Frame index within the sequence.
-    pub frame: usize,
-    /// Track id, −1 for `DontCare`.
-    pub track_id: i64,
-    /// The object (`truncated` holds the integer truncation level).
-    pub label: Label,
-}
-
-/// Splits off the first whitespace-separated token.
-fn token(s: &str) -> (&str, &str) {
-    let s = s.trim_start();
-    let end = s.find(char::is_whitespace).unwrap_or(s.len());
-    (&s[..end], &s[end..])
-}
-
-impl TrackingLabel {
-    /// The devkit's line format: integers for frame, track id, truncated (when whole)
-    /// and occluded, six decimals elsewhere. No trailing newline.
-    pub fn to_line(&self) -> String {
-        let l = &self.label;
-        let occ = if l.occluded == OCCLUSION_UNSET {
-            -1
-        } else {
-            i32::from(l.occluded)
-        };
-        let trunc = if l.truncated.fract() == 0.0 {
-            format!("{}", l.truncated as i32)
-        } else {
-            format!("{:.2}", l.truncated)
-        };
-        let [bl, bt, br, bb] = l.bbox;
-        let [x, y, z] = l.location;
-        let mut s = format!(
-            "{} {} {} {trunc} {occ} {:.6} {bl:.6} {bt:.6} {br:.6} {bb:.6} {:.6} {:.6} {:.6} {x:.6} {y:.6} {z:.6} {:.6}",
-            self.frame, self.track_id, l.kind, l.alpha, l.h, l.w, l.l, l.rotation_y
-        );
-        if let Some(score) = l.score {
-            s.push_str(&format!(" {score:.6}"));
-        }
-        s
-    }
-
-    /// Parses one line (`frame track_id` and 15 or 16 KITTI fields), reporting errors
-    /// at line number `line_no`.
-    ///
-    /// # Errors
-    ///
-    /// [`KittiError::Label`] naming the bad field.
-    pub fn parse_line(line: &str, line_no: usize) -> Result<TrackingLabel, KittiError> {
-        let err = |field: &'static str, reason: String| KittiError::Label {
-            line: line_no,
-            field,
-            reason,
-        };
-        let (f, rest) = token(line);
-        let frame = f
-            .parse::<usize>()
-            .map_err(|_| err("frame", format!("{f:?} is not a frame number")))?;
-        let (id, rest) = token(rest);
-        let track_id = id
-            .parse::<i64>()
-            .map_err(|_| err("track_id", format!("{id:?} is not an integer")))?;
-        let label = Label::parse_line_at(rest, line_no)?;
-        Ok(TrackingLabel {
-            frame,
-            track_id,
-            label,
-        })
-    }
-}
-
-/// Parses a tracking label file's text; blank lines are skipped (and still counted
-/// for the line numbers in errors).
-///
-/// # Errors
-///
-/// The first bad line's [`KittiError::Label`].
-pub fn parse_tracking_labels(text: &str) -> Result<Vec<TrackingLabel>, KittiError> {
-    text.lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(n, l)| TrackingLabel::parse_line(l, n + 1))
-        .collect()
-}
-
 /// True when a projected 2D box has some area inside the image.
 fn in_image(bbox: &[f32; 4]) -> bool {
     let (w, h) = (IMAGE_SIZE.0 as f32, IMAGE_SIZE.1 as f32);
@@ -451,21 +364,6 @@ pub fn tracking_labels(frame: &SeqFrame, calib: &Calib, min_points: usize) -> Ve
     // Stable: the DontCare lines keep their order.
     out.sort_by_key(|l| (l.track_id < 0, l.track_id.max(0)));
     out
-}
-
-/// The typical KITTI calibration with the tracking files' key names (`R_rect`,
-/// `Tr_velo_cam`, `Tr_imu_velo`).
-fn tracking_calib_text(calib: &Calib) -> String {
-    calib
-        .to_kitti_string()
-        .replace("R0_rect:", "R_rect:")
-        .replace("Tr_velo_to_cam:", "Tr_velo_cam:")
-        .replace("Tr_imu_to_velo:", "Tr_imu_velo:")
-}
-
-/// KITTI tracking's folder name of sequence `index` (`0003`).
-pub fn sequence_id(index: usize) -> String {
-    format!("{index:04}")
 }
 
 /// What one sequence of [`generate_sequences`] holds.
@@ -563,14 +461,13 @@ fn summarise(
 pub fn generate_sequences(cfg: &SequenceConfig) -> Result<SequenceReport, SynthError> {
     cfg.validate()?;
     let start = Instant::now();
-    let root = cfg.synth.out.join("training");
+    let layout = TrackingDataset::at(cfg.synth.out.join("training"));
     let velodyne: Vec<_> = (0..cfg.sequences)
-        .map(|s| root.join("velodyne").join(sequence_id(s)))
+        .map(|s| layout.velodyne_dir(&sequence_id(s)))
         .collect();
-    for dir in velodyne
-        .iter()
-        .chain(&[root.join("label_02"), root.join("calib")])
-    {
+    let label_dir = layout.root().join("label_02");
+    let calib_dir = layout.root().join("calib");
+    for dir in velodyne.iter().chain([&label_dir, &calib_dir]) {
         std::fs::create_dir_all(dir).map_err(|source| SynthError::Io {
             path: dir.clone(),
             source,
@@ -625,10 +522,8 @@ pub fn generate_sequences(cfg: &SequenceConfig) -> Result<SequenceReport, SynthE
     for (seq, chunk) in seqs.iter().zip(done.chunks(frames.max(1))) {
         let (text, summary) = summarise(seq, chunk);
         let id = &summary.sequence;
-        let labels = root.join("label_02").join(format!("{id}.txt"));
-        writer::write(&labels, text.as_bytes())?;
-        let calib = root.join("calib").join(format!("{id}.txt"));
-        writer::write(&calib, calib_text.as_bytes())?;
+        writer::write(&layout.label_path(id), text.as_bytes())?;
+        writer::write(&layout.calib_path(id), calib_text.as_bytes())?;
         summaries.push(summary);
     }
     write_manifest(&cfg.synth.out, cfg, &summaries)?;

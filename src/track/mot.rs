@@ -37,6 +37,7 @@
 //! sums the counts.
 
 use super::assign;
+use crate::kitti::{self, Calib, TrackingLabel};
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 
@@ -122,6 +123,38 @@ pub struct MotFrame {
     /// BEV places to ignore (e.g. `DontCare` boxes): a hypothesis left unmatched
     /// within the threshold of one is not a false positive.
     pub ignore: Vec<[f32; 2]>,
+}
+
+impl MotFrame {
+    /// The ground truth and ignored places of one frame from its KITTI tracking labels
+    /// in the camera frame of `calib`: a label of an evaluated class (after
+    /// [`kitti::class_map`]: `Van` → `Car`, …) with a track id is ground truth; the
+    /// others (`DontCare`, classes not in `classes`) are ignored places; a label with no
+    /// 3D box ([`kitti::Label::has_box`]) is left out.
+    pub fn from_tracking_labels<'a>(
+        labels: impl IntoIterator<Item = &'a TrackingLabel>,
+        calib: &Calib,
+        classes: &[String],
+    ) -> MotFrame {
+        let mut frame = MotFrame::default();
+        for l in labels {
+            let b = kitti::label_to_box(&l.label, calib);
+            if !(b.x.is_finite() && b.y.is_finite()) || !l.label.has_box() {
+                continue;
+            }
+            let class = kitti::class_map(&l.label.kind).filter(|c| classes.iter().any(|k| k == c));
+            match class {
+                Some(class) if l.track_id >= 0 => frame.gt.push(MotObject {
+                    id: l.track_id as u64,
+                    class: class.to_string(),
+                    x: b.x,
+                    y: b.y,
+                }),
+                _ => frame.ignore.push([b.x, b.y]),
+            }
+        }
+        frame
+    }
 }
 
 /// Why an evaluation failed.

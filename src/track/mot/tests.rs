@@ -228,3 +228,25 @@ fn the_evaluator_sums_sequences_and_tables_print() {
     let table = markdown_table(&[("Car".to_string(), all)]);
     assert!(table.contains("| Car | 90.0 | 0.000 | 70.0 |"), "{table}");
 }
+
+#[test]
+fn tracking_labels_become_ground_truth_and_ignored_places() {
+    let text = "\
+0 3 Van 0 0 -1.5 500 150 600 250 2.2 1.9 5.1 1.0 1.6 20.0 -1.57
+0 4 Pedestrian 0 0 0 600 150 620 250 1.7 0.6 0.8 -2.0 1.6 10.0 0
+0 -1 DontCare -1 -1 -10 10 10 20 20 1.5 1.6 3.9 3.0 1.6 30.0 0
+0 -1 DontCare -1 -1 -10 10 10 20 20 -1 -1 -1 -1000 -1000 -1000 -10
+0 -1 DontCare -1 -1 -10 10 10 20 20 -1000 -1000 -1000 -10 -1 -1 -1
+0 5 Tram 0 0 0 10 10 20 20 3 2.5 15 5.0 1.6 40.0 0
+";
+    let labels = kitti::parse_tracking_labels(text).unwrap();
+    let classes = vec!["Car".to_string(), "Cyclist".to_string()];
+    let f = MotFrame::from_tracking_labels(&labels, &Calib::typical(), &classes);
+    // The van counts as a car; the pedestrian (not evaluated), the 3D DontCare and
+    // the tram are ignored places; the DontCare lines without a 3D box (the object
+    // files' and the tracking files' placeholders) are dropped.
+    assert_eq!(f.gt.len(), 1);
+    assert_eq!((f.gt[0].id, f.gt[0].class.as_str()), (3, "Car"));
+    assert!((f.gt[0].x - 20.0).abs() < 1.0, "{:?}", f.gt[0]);
+    assert_eq!(f.ignore.len(), 3);
+}
