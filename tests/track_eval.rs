@@ -13,11 +13,12 @@ use complex_yolo::kitti::{self, Calib, CameraFov, TrackingLabel, parse_tracking_
 use complex_yolo::model::Region;
 use complex_yolo::pointcloud;
 use complex_yolo::synth::{
-    Actor, IMAGE_SIZE, POLE_FROM_KERB, Sensor, SeqFrame, SequenceConfig, SimClass, SimSequence,
+    Actor, IMAGE_SIZE, POLE_FROM_KERB, SeqFrame, SequenceConfig, SimClass, SimSequence,
     SynthConfig, SynthError, Waypoint, generate_sequences, tracking_labels,
 };
 use complex_yolo::track::mot::{MotConfig, MotEvaluator, MotFrame, MotObject};
 use complex_yolo::track::{Tracker, TrackerConfig};
+use complex_yolo::velodyne::SensorType;
 use std::collections::BTreeMap;
 use std::f32::consts::FRAC_PI_2;
 
@@ -361,7 +362,7 @@ fn a_car_hidden_behind_a_van_keeps_its_id() {
 /// A quick sensor: 16 beams at 0.4°.
 fn quick(frames: usize, sequences: usize) -> SequenceConfig {
     let mut cfg = config(frames, sequences, 5);
-    cfg.synth.sensor = Sensor::Vlp16;
+    cfg.synth.sensor = SensorType::Vlp16;
     cfg.synth.azimuth_step_deg = Some(0.4);
     cfg
 }

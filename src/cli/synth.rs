@@ -11,7 +11,8 @@
 //! deterministic in (seed, sequence, frame).
 
 use anyhow::Context;
-use complex_yolo::synth::{self, Sensor, SequenceConfig, SynthConfig};
+use complex_yolo::synth::{self, SequenceConfig, SynthConfig};
+use complex_yolo::velodyne::SensorType;
 use std::path::PathBuf;
 
 /// Arguments of `cyolo synth`.
@@ -48,8 +49,8 @@ pub struct Args {
     /// Simulated sensor: hdl-64e (KITTI's, 64 lasers +2° to −24.9°), hdl-32e (32 lasers
     /// +10.67° to −30.67°), vlp-32c (32 lasers +15° to −25°, non-uniform) or vlp-16
     /// (16 lasers ±15° at 2°). Written to synth.json.
-    #[arg(long, env = "CYOLO_SYNTH_SENSOR", default_value_t = Sensor::Hdl64e)]
-    pub sensor: Sensor,
+    #[arg(long, env = "CYOLO_SYNTH_SENSOR", default_value_t = SensorType::Hdl64e)]
+    pub sensor: SensorType,
     /// Horizontal angle between two firings of one laser, degrees. Default: the sensor's
     /// step at 10 Hz (HDL-64E 0.17, HDL-32E 0.16, VLP-32C and VLP-16 0.2); 0.08 is the
     /// HDL-64E's 5 Hz step.

@@ -14,9 +14,9 @@
 //! fraction of rays through to the next hit.
 
 use super::optics;
-use super::sensors::Sensor;
 use super::world::{Footprint, Material, Owner, Prim, World};
 use crate::pointcloud::Point;
+use crate::velodyne::SensorType;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -25,7 +25,7 @@ use rand_distr::{Distribution, StandardNormal};
 #[derive(Debug, Clone, PartialEq)]
 pub struct LidarSpec {
     /// The sensor whose beam layout this is.
-    pub sensor: Sensor,
+    pub sensor: SensorType,
     /// Beam elevations in degrees (positive up), one per laser.
     pub elevations_deg: Vec<f32>,
     /// Horizontal angle between two firings of one laser, degrees.
@@ -41,11 +41,11 @@ pub struct LidarSpec {
 }
 
 impl LidarSpec {
-    /// The beam layout of `sensor` (see [`Sensor::elevations_deg`]) with the given
+    /// The beam layout of `sensor` (see [`SensorType::beam_elevations_deg`]) with the given
     /// azimuth step (degrees), maximum range (metres), range noise (metres, σ) and
     /// random dropout probability.
     pub fn new(
-        sensor: Sensor,
+        sensor: SensorType,
         azimuth_step_deg: f32,
         max_range: f32,
         range_noise: f32,
@@ -53,7 +53,7 @@ impl LidarSpec {
     ) -> Self {
         LidarSpec {
             sensor,
-            elevations_deg: sensor.elevations_deg(),
+            elevations_deg: sensor.beam_elevations_deg(),
             azimuth_step_deg,
             max_range,
             min_range: 1.0,
@@ -62,10 +62,10 @@ impl LidarSpec {
         }
     }
 
-    /// The HDL-64E layout (KITTI's sensor; see [`Sensor::Hdl64e`]).
+    /// The HDL-64E layout (KITTI's sensor; see [`SensorType::Hdl64e`]).
     pub fn hdl64e(azimuth_step_deg: f32, max_range: f32, range_noise: f32, dropout: f32) -> Self {
         Self::new(
-            Sensor::Hdl64e,
+            SensorType::Hdl64e,
             azimuth_step_deg,
             max_range,
             range_noise,
@@ -474,8 +474,13 @@ pub fn scan(spec: &LidarSpec, world: &World, rng: &mut ChaCha8Rng) -> Scan {
             let Some(bright) = optics::reflect(surface, cos_inc, rng) else {
                 continue;
             };
-            let Some(refl) = optics::echo(bright, range, spec.sensor.fade(), spec.dropout, rng)
-            else {
+            let Some(refl) = optics::echo(
+                bright,
+                range,
+                optics::Fade::of(spec.sensor),
+                spec.dropout,
+                rng,
+            ) else {
                 continue;
             };
             let noise: f32 = StandardNormal.sample(rng);

@@ -18,9 +18,10 @@
 //!   skips, dumpsters, shipping containers, kiosks, portable toilets, cabinets, benches,
 //!   planters, bus shelters. None of it is labelled: a detector trained on these frames
 //!   learns that a wall, a doorway, a hedge or a skip is not a car.
-//! - `sensors`: the HDL-64E (KITTI's: 64 lasers, +2° to −24.9°, the upper block at 1/3°,
-//!   the lower at ≈ 0.52°), HDL-32E, VLP-32C and VLP-16 elevation tables, azimuth steps
-//!   at 10 Hz and ranges, from their manuals ([`Sensor`], `cyolo synth --sensor`).
+//! - the sensors: the HDL-64E (KITTI's: 64 lasers, +2° to −24.9°, the upper block at
+//!   1/3°, the lower at ≈ 0.52°), HDL-32E, VLP-32C and VLP-16 with their elevation
+//!   tables, azimuth steps at 10 Hz and ranges are the decoder's
+//!   ([`SensorType`], `cyolo synth --sensor`).
 //! - `lidar`: analytic ray casting of vertical prisms, sensor 1.73 m above the road,
 //!   nearest hit wins, porous prisms (foliage, mesh, glass) let some rays through.
 //! - `optics`: reflectance by material and incidence angle (Lambertian-like matte
@@ -45,7 +46,6 @@ mod lidar;
 mod motion;
 mod optics;
 mod scene;
-mod sensors;
 mod sequence;
 mod shapes;
 mod street;
@@ -55,6 +55,7 @@ mod writer;
 use crate::geometry::Box3d;
 use crate::kitti::Calib;
 use crate::pointcloud::Point;
+use crate::velodyne::SensorType;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -65,7 +66,6 @@ use std::time::Instant;
 
 pub use lidar::LidarSpec;
 pub use motion::{Actor, ActorState, Waypoint};
-pub use sensors::{Sensor, UnknownSensor};
 pub use sequence::{
     POLE_FROM_KERB, SCRIPTED_ROAD, SeqFrame, SeqObject, SequenceConfig, SequenceReport,
     SequenceSummary, SimSequence, generate_sequences, tracking_labels,
@@ -127,11 +127,11 @@ pub struct SynthConfig {
     /// Fraction of frames listed in `ImageSets/val.txt` (the rest in `train.txt`).
     pub val_fraction: f32,
     /// The simulated sensor (beam layout, default azimuth step and range).
-    pub sensor: Sensor,
+    pub sensor: SensorType,
     /// Horizontal angle between firings of one laser, degrees (`None`: the sensor's at
-    /// 10 Hz, see [`Sensor::azimuth_step_deg`]).
+    /// 10 Hz, see [`SensorType::azimuth_step_deg`]).
     pub azimuth_step_deg: Option<f32>,
-    /// Maximum range, metres (`None`: the sensor's, see [`Sensor::max_range`]).
+    /// Maximum range, metres (`None`: the sensor's, see [`SensorType::max_range`]).
     pub max_range: Option<f32>,
     /// Sensor height above the road, metres.
     pub sensor_height: f32,
@@ -152,7 +152,7 @@ impl Default for SynthConfig {
             seed: 0,
             threads: 0,
             val_fraction: 0.2,
-            sensor: Sensor::Hdl64e,
+            sensor: SensorType::Hdl64e,
             azimuth_step_deg: None,
             max_range: None,
             sensor_height: crate::model::SENSOR_HEIGHT,
@@ -165,7 +165,7 @@ impl Default for SynthConfig {
 
 /// Azimuth step of the default sensor, degrees: the HDL-64E's horizontal resolution at
 /// KITTI's 10 Hz spin rate (≈ 0.17°; the data sheet's 0.08° is for 5 Hz).
-pub const DEFAULT_AZIMUTH_STEP_DEG: f32 = 0.17;
+pub const DEFAULT_AZIMUTH_STEP_DEG: f32 = SensorType::Hdl64e.azimuth_step_deg();
 
 impl SynthConfig {
     /// The azimuth step in use, degrees (the setting or the sensor's).

@@ -21,9 +21,10 @@
 //! bright, as on a real HDL-64E: on the 12 real KITTI training frames, half the ground
 //! returns beyond 30 m, 15 % of the returns above the ground within 10 m and 39 % of the
 //! car returns read 0, and only 2.6 % of the car returns read above 0.6. The HDL-32E and
-//! VLPs report calibrated reflectivity, which does not fade ([`super::Sensor::fade`]).
+//! VLPs report calibrated reflectivity, which does not fade ([`Fade::of`]).
 
 use super::world::{Footprint, Material, Prim};
+use crate::velodyne::SensorType;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -76,6 +77,18 @@ impl Fade {
         at_half_range: 0.2,
         floor: 0.04,
     };
+
+    /// How `sensor`'s reported reflectance fades with range. KITTI's HDL-64E reports raw
+    /// intensity: weak echoes read 0 beyond about 30 m (half the ground returns at
+    /// 30-40 m on the real training frames). The HDL-32E and VLP sensors report
+    /// calibrated reflectivity, which does not fade: on the shared HDL-32E and VLP-16
+    /// captures no range band reads 0 more than 2 % of the time.
+    pub fn of(sensor: SensorType) -> Fade {
+        match sensor {
+            SensorType::Hdl64e => Fade::KITTI_HDL64E,
+            SensorType::Hdl32e | SensorType::Vlp32c | SensorType::Vlp16 => Fade::NONE,
+        }
+    }
 }
 
 /// The surface a ray hits on `prim`: `axis0` when it entered through one of the faces

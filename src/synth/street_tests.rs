@@ -13,7 +13,7 @@ use crate::geometry::intersection_area;
 use std::collections::HashSet;
 
 /// A noiseless sensor that keeps every return it can.
-fn quiet(sensor: Sensor) -> LidarSpec {
+fn quiet(sensor: SensorType) -> LidarSpec {
     LidarSpec {
         min_range: 0.5,
         ..LidarSpec::new(sensor, 0.2, 120.0, 0.0, 0.0)
@@ -126,7 +126,7 @@ fn every_structure_returns_points_where_it_stands_and_nowhere_else() {
     let mut rng = ChaCha8Rng::seed_from_u64(40);
     for (name, parts) in specimens(&g, &mut rng) {
         let world = world_of(g.clone(), &parts);
-        let s = scan(&quiet(Sensor::Hdl64e), &world, &mut rng);
+        let s = scan(&quiet(SensorType::Hdl64e), &world, &mut rng);
         let mut on = 0;
         for p in &s.points {
             if p.z < -1.73 + 0.01 {
@@ -164,7 +164,7 @@ fn glass_drops_most_returns() {
             objects: 0,
         };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let s = scan(&quiet(Sensor::Hdl64e), &world, &mut rng);
+        let s = scan(&quiet(SensorType::Hdl64e), &world, &mut rng);
         s.points
             .iter()
             .filter(|q| inside(&p, (q.x, q.y, q.z), 0.01))
@@ -181,7 +181,7 @@ fn glass_drops_most_returns() {
         objects: 0,
     };
     let mut rng = ChaCha8Rng::seed_from_u64(2);
-    let s = scan(&quiet(Sensor::Hdl64e), &world, &mut rng);
+    let s = scan(&quiet(SensorType::Hdl64e), &world, &mut rng);
     let on: Vec<_> = s
         .points
         .iter()
@@ -205,7 +205,7 @@ fn windows_in_a_facade_swallow_returns() {
     };
     let parts = street::building(&g, &mut rng, &lot, Style::City).concat();
     let world = world_of(g, &parts);
-    let s = scan(&quiet(Sensor::Hdl64e), &world, &mut rng);
+    let s = scan(&quiet(SensorType::Hdl64e), &world, &mut rng);
     let on = |kind: Kind| {
         s.points
             .iter()
@@ -235,58 +235,18 @@ fn windows_in_a_facade_swallow_returns() {
 }
 
 #[test]
-fn sensor_tables_have_the_right_count_and_extent() {
-    for (sensor, n, top, bottom) in [
-        (Sensor::Hdl64e, 64, 2.0, -24.9),
-        (Sensor::Hdl32e, 32, 10.67, -30.67),
-        (Sensor::Vlp32c, 32, 15.0, -25.0),
-        (Sensor::Vlp16, 16, 15.0, -15.0),
-    ] {
-        let e = sensor.elevations_deg();
-        assert_eq!(e.len(), n, "{sensor}");
-        assert!(
-            (e[0] - top).abs() < 0.01 && (e[n - 1] - bottom).abs() < 0.01,
-            "{sensor}: {e:?}"
-        );
-        assert!(
-            e.windows(2).all(|w| w[0] > w[1]),
-            "{sensor}: not descending"
-        );
-        assert_eq!(sensor.name().parse::<Sensor>(), Ok(sensor));
+fn each_sensor_gives_the_simulator_its_beam_table() {
+    // The tables themselves are the decoder's (velodyne::sensor's tests).
+    for sensor in SensorType::ALL {
         let spec = LidarSpec::new(sensor, sensor.azimuth_step_deg(), 100.0, 0.0, 0.0);
-        assert_eq!(spec.elevations_deg.len(), n);
+        assert_eq!(
+            spec.elevations_deg,
+            sensor.beam_elevations_deg(),
+            "{sensor}"
+        );
+        assert_eq!(spec.elevations_deg.len(), sensor.num_lasers(), "{sensor}");
     }
-    let gaps =
-        |s: Sensor| -> Vec<f32> { s.elevations_deg().windows(2).map(|w| w[0] - w[1]).collect() };
-    // HDL-64E: the upper block at 1/3°, the lower block wider, a 0.5° step between.
-    let hdl = gaps(Sensor::Hdl64e);
-    assert!(
-        hdl[..31].iter().all(|d| (d - 1.0 / 3.0).abs() < 0.01),
-        "{hdl:?}"
-    );
-    assert!((hdl[31] - 0.497).abs() < 0.01, "{}", hdl[31]);
-    assert!(
-        hdl[32..].iter().all(|d| (d - 0.518).abs() < 0.01),
-        "{hdl:?}"
-    );
-    // VLP-32C: dense near the horizon, sparse at the bottom.
-    let vlp = gaps(Sensor::Vlp32c);
-    let (lo, hi) = vlp
-        .iter()
-        .fold((f32::MAX, 0.0f32), |(a, b), &d| (a.min(d), b.max(d)));
-    assert!(lo < 0.34 && hi > 9.0, "{vlp:?}");
-    assert!(gaps(Sensor::Vlp16).iter().all(|d| (d - 2.0).abs() < 1e-4));
-    assert!(
-        gaps(Sensor::Hdl32e)
-            .iter()
-            .all(|d| (d - 4.0 / 3.0).abs() < 0.01)
-    );
-    assert_eq!("HDL64E".parse::<Sensor>(), Ok(Sensor::Hdl64e));
-    assert!("hdl-128".parse::<Sensor>().is_err());
-    assert_eq!(
-        [0.17, 0.16, 0.2, 0.2],
-        Sensor::ALL.map(|s| s.azimuth_step_deg())
-    );
+    assert_eq!(DEFAULT_AZIMUTH_STEP_DEG, 0.17);
 }
 
 #[test]
@@ -296,11 +256,11 @@ fn each_sensor_scans_its_own_rings_and_stays_deterministic() {
         prims: vec![],
         objects: 0,
     };
-    for sensor in Sensor::ALL {
+    for sensor in SensorType::ALL {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let s = scan(&quiet(sensor), &world, &mut rng);
         // Every point's elevation is one of the sensor's.
-        let table = sensor.elevations_deg();
+        let table = sensor.beam_elevations_deg();
         let mut seen = HashSet::new();
         for p in &s.points {
             let el = p.z.atan2(p.x.hypot(p.y)).to_degrees();
@@ -329,8 +289,8 @@ fn each_sensor_scans_its_own_rings_and_stays_deterministic() {
         sensor,
         ..SynthConfig::default()
     };
-    let sparse = simulate_frame(&cfg(Sensor::Vlp16), 0).points.len();
-    let dense = simulate_frame(&cfg(Sensor::Hdl64e), 0).points.len();
+    let sparse = simulate_frame(&cfg(SensorType::Vlp16), 0).points.len();
+    let dense = simulate_frame(&cfg(SensorType::Hdl64e), 0).points.len();
     assert!(sparse * 3 < dense, "VLP-16 {sparse}, HDL-64E {dense}");
 }
 
@@ -351,7 +311,7 @@ fn cambered_road_points_lie_on_the_surface() {
         objects: 0,
     };
     let mut rng = ChaCha8Rng::seed_from_u64(6);
-    let s = scan(&quiet(Sensor::Hdl64e), &world, &mut rng);
+    let s = scan(&quiet(SensorType::Hdl64e), &world, &mut rng);
     for p in s.points.iter().filter(|p| p.x.hypot(p.y) < 15.0) {
         assert!(
             (p.z - g.height(p.x, p.y)).abs() < 0.02,

@@ -1,9 +1,24 @@
-//! Supported Velodyne models and their fixed geometry and timing.
+//! Supported Velodyne models and their fixed geometry and timing: the one list of the
+//! four models, used by the decoder and by the simulator (`crate::synth`).
 //!
-//! The numbers are those of Velodyne's user manuals (HDL-32E, VLP-16, VLP-32C, HDL-64E S3):
-//! laser elevation tables, the VLP-32C per-laser azimuth offsets, the firing timing tables and
-//! the distance resolution. The HDL-64E differs per unit: its geometry comes from a
-//! calibration file (see [`crate::velodyne::calib`]); only its timing is fixed here.
+//! The numbers are those of Velodyne's user manuals and data sheets (HDL-32E, VLP-16,
+//! VLP-32C, HDL-64E S3): laser elevation tables, the VLP-32C per-laser azimuth offsets, the
+//! firing timing tables, the distance resolution, the horizontal resolution at a 10 Hz spin
+//! and the maximum range. The HDL-64E differs per unit: the decoder takes its geometry from
+//! a calibration file (see [`crate::velodyne::calib`]); only its timing is fixed here, and a
+//! nominal beam layout of KITTI's unit for simulation ([`SensorType::beam_elevations_deg`]).
+//!
+//! | sensor | lasers | elevations | spacing | azimuth step at 10 Hz | range |
+//! |--------|--------|------------|---------|-----------------------|-------|
+//! | HDL-64E (KITTI) | 64 | +2.0° … −24.9° | upper block 1/3°, lower ≈ 0.52° | ≈ 0.17° | 120 m |
+//! | HDL-32E | 32 | +10.67° … −30.67° | 4/3° | ≈ 0.16° | 100 m |
+//! | VLP-32C | 32 | +15° … −25° | non-uniform, densest around −1° | 0.2° | 200 m |
+//! | VLP-16 | 16 | +15° … −15° | 2° | 0.2° | 100 m |
+//!
+//! The HDL-64E has two blocks of 32 lasers: the upper block from +2.0° to −8.33° at 1/3°
+//! spacing, the lower block from −8.83° down to −24.9° (the 26.9° vertical field of view of
+//! the KITTI sensor; the manual's nominal 1/2° lower spacing is stretched to ≈ 0.518° to
+//! reach it).
 
 use std::fmt;
 use std::str::FromStr;
@@ -58,6 +73,13 @@ const VLP32C_AZIMUTH_OFFSET_DEG: [f32; 32] = [
 /// No azimuth offsets (HDL-32E, VLP-16).
 const ZERO_OFFSETS_DEG: [f32; 32] = [0.0; 32];
 
+/// `n` elevations from `top` down to `bottom`, evenly spaced (computed in f64, so the
+/// table holds the nearest f32 to each nominal angle).
+fn block(top: f64, bottom: f64, n: usize) -> impl Iterator<Item = f32> {
+    let step = (top - bottom) / (n - 1) as f64;
+    (0..n).map(move |i| (top - step * i as f64) as f32)
+}
+
 /// HDL-64E S3 firing pattern within a group of four lasers (µs).
 const HDL64E_GROUP_PATTERN_US: [f32; 4] = [0.0, 1.3, 2.5, 3.7];
 
@@ -110,6 +132,51 @@ impl SensorType {
             Self::Vlp16 => &VLP16_ELEVATION_DEG,
             Self::Vlp32c => &VLP32C_ELEVATION_DEG,
             Self::Hdl64e => &[],
+        }
+    }
+
+    /// Every laser's elevation in degrees, top to bottom (positive up): the table of
+    /// [`Self::elevations_deg`] sorted; for the HDL-64E, whose angles differ per unit, the
+    /// nominal layout of KITTI's (see the module docs).
+    pub fn beam_elevations_deg(self) -> Vec<f32> {
+        match self {
+            Self::Hdl64e => block(2.0, 2.0 - 31.0 / 3.0, 32)
+                .chain(block(-8.83, -24.9, 32))
+                .collect(),
+            _ => {
+                let mut e = self.elevations_deg().to_vec();
+                e.sort_by(|a, b| b.total_cmp(a));
+                e
+            }
+        }
+    }
+
+    /// The product name (`Velodyne HDL-64E`, …).
+    pub fn model(self) -> &'static str {
+        match self {
+            Self::Hdl64e => "Velodyne HDL-64E",
+            Self::Hdl32e => "Velodyne HDL-32E",
+            Self::Vlp32c => "Velodyne VLP-32C",
+            Self::Vlp16 => "Velodyne VLP-16",
+        }
+    }
+
+    /// Horizontal angle between two firings of one laser at a 10 Hz spin, degrees (the
+    /// data sheets' horizontal resolution; the HDL-64E's 0.17°, as in KITTI's frames).
+    pub const fn azimuth_step_deg(self) -> f32 {
+        match self {
+            Self::Hdl64e => 0.17,
+            Self::Hdl32e => 0.16,
+            Self::Vlp32c | Self::Vlp16 => 0.2,
+        }
+    }
+
+    /// The data sheet's maximum range, metres.
+    pub fn max_range(self) -> f32 {
+        match self {
+            Self::Hdl64e => 120.0,
+            Self::Hdl32e | Self::Vlp16 => 100.0,
+            Self::Vlp32c => 200.0,
         }
     }
 
@@ -232,6 +299,7 @@ mod tests {
             assert_eq!(s.to_string().parse::<SensorType>(), Ok(s));
         }
         assert_eq!("VLP_16".parse::<SensorType>(), Ok(SensorType::Vlp16));
+        assert_eq!("HDL64E".parse::<SensorType>(), Ok(SensorType::Hdl64e));
         assert!("hdl-128".parse::<SensorType>().is_err());
     }
 
@@ -250,6 +318,64 @@ mod tests {
             assert_eq!(s.azimuth_offsets_deg().len(), s.num_lasers());
             assert_eq!(s.vertical_offsets_m().len(), s.num_lasers());
         }
+    }
+
+    #[test]
+    fn beam_layouts_run_top_to_bottom() {
+        for (sensor, n, top, bottom) in [
+            (SensorType::Hdl64e, 64, 2.0, -24.9),
+            (SensorType::Hdl32e, 32, 10.67, -30.67),
+            (SensorType::Vlp32c, 32, 15.0, -25.0),
+            (SensorType::Vlp16, 16, 15.0, -15.0),
+        ] {
+            let e = sensor.beam_elevations_deg();
+            assert_eq!(e.len(), n, "{sensor}");
+            assert!(
+                (e[0] - top).abs() < 1e-4 && (e[n - 1] - bottom).abs() < 1e-4,
+                "{sensor}: {e:?}"
+            );
+            assert!(e.windows(2).all(|w| w[0] > w[1]), "{sensor}");
+        }
+        let gaps = |s: SensorType| -> Vec<f32> {
+            let e = s.beam_elevations_deg();
+            e.windows(2).map(|w| w[0] - w[1]).collect()
+        };
+        // HDL-64E: the upper block at 1/3°, the lower block wider, a 0.5° step between.
+        let hdl = gaps(SensorType::Hdl64e);
+        assert!(
+            hdl[..31].iter().all(|d| (d - 1.0 / 3.0).abs() < 0.01),
+            "{hdl:?}"
+        );
+        assert!((hdl[31] - 0.497).abs() < 0.01, "{}", hdl[31]);
+        assert!(
+            hdl[32..].iter().all(|d| (d - 0.518).abs() < 0.01),
+            "{hdl:?}"
+        );
+        // VLP-32C: dense near the horizon, sparse at the bottom.
+        let vlp = gaps(SensorType::Vlp32c);
+        let (lo, hi) = vlp
+            .iter()
+            .fold((f32::MAX, 0.0f32), |(a, b), &d| (a.min(d), b.max(d)));
+        assert!(lo < 0.34 && hi > 9.0, "{vlp:?}");
+        assert!(
+            gaps(SensorType::Vlp16)
+                .iter()
+                .all(|d| (d - 2.0).abs() < 1e-4)
+        );
+        let hdl32 = gaps(SensorType::Hdl32e);
+        assert!(
+            hdl32.iter().all(|d| (d - 4.0 / 3.0).abs() < 0.01),
+            "{hdl32:?}"
+        );
+        assert_eq!(
+            SensorType::ALL.map(|s| s.azimuth_step_deg()),
+            [0.16, 0.2, 0.2, 0.17]
+        );
+        // The same numbers as the decoder's tables, in another order.
+        let mut by_id = SensorType::Vlp32c.elevations_deg().to_vec();
+        by_id.sort_by(f32::total_cmp);
+        by_id.reverse();
+        assert_eq!(SensorType::Vlp32c.beam_elevations_deg(), by_id);
     }
 
     #[test]
