@@ -18,6 +18,7 @@
 //! | 1 | [`tls`] | TLS for HTTP and gRPC: PEM certificate and key, checked at start (rustls) |
 //! | 1 | [`velodyne`] | Velodyne UDP packets, pcap captures, rotations (HDL-32E, VLP-16, VLP-32C, HDL-64E) |
 //! | 2 | [`kitti`] | KITTI labels, calibration and dataset layout (object and tracking benchmarks) |
+//! | 2 | [`mount`] | sensor mounting geometry: pose (extrinsic), ground-plane fit |
 //! | 2 | [`bev`] | points → `[3, rows, cols]` tensor (scalar and SIMD) |
 //! | 2 | [`erpn`] | head tensors → boxes → NMS → 3D |
 //! | 3 | [`engine`] | the inference seam ([`engine::Backend`]), ONNX Runtime sessions, a deterministic fake, inference workers |
@@ -28,7 +29,7 @@
 //! | 5 | [`track`] | multi-object tracking: constant-velocity Kalman filter, optimal assignment, track life cycle, MOT metrics |
 //! | 5 | [`zone`] | counting zones over tracks: polygons and lines, events, counts, hot-reloaded file |
 //! | 6 | [`metrics`] | Prometheus registry |
-//! | 6 | [`sensor`] | live sensors: UDP packets → rotations → pose → the pipeline, newest first; pcap replay |
+//! | 6 | [`sensor`] | live sensors: UDP packets → rotations → pose ([`mount`]) → the pipeline, newest first; pcap replay |
 //! | 6 | [`reload`] | hot model reload: load, check, warm up, swap with no frame failing |
 //! | 6 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the thesis's tables, PR curves |
 //! | 7 | [`http`] | axum REST API |
@@ -51,6 +52,7 @@ pub mod velodyne;
 pub mod bev;
 pub mod erpn;
 pub mod kitti;
+pub mod mount;
 
 pub mod engine;
 

@@ -6,8 +6,8 @@
 //! `cyolo serve --sensor NAME=udp://…,type=…,pose=<string>`.
 
 use anyhow::{Context, bail};
-use complex_yolo::sensor::ground::{self, GroundConfig};
-use complex_yolo::sensor::pose::Pose;
+use complex_yolo::mount::Pose;
+use complex_yolo::mount::ground::{self, GroundConfig};
 use complex_yolo::velodyne::{
     Calibration, Decoder, DecoderConfig, Packet, PcapReader, Rotation, RotationAssembler,
     RotationConfig, SensorType,

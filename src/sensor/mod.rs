@@ -4,27 +4,22 @@
 //!
 //! * [`spec`]: one sensor's configuration ([`SensorSpec`]: `--sensor NAME=udp://…,type=…`
 //!   or a YAML file);
-//! * [`pose`]: a sensor's extrinsic (translation + roll / pitch / yaw, or a 4×4 matrix);
-//! * [`ground`]: RANSAC ground-plane estimate that proposes a pose;
+//! * the pose and the ground plane are pure geometry, in [`crate::mount`];
 //! * [`hub`]: every sensor's live state: counters, its one-rotation slot (newest wins),
 //!   latest detections and a broadcast to subscribers;
 //! * [`ingest`]: a sensor's receive thread and detect task;
 //! * [`metrics`]: the sensors' Prometheus series;
 //! * [`replay`]: a pcap capture's packets sent over UDP at their recorded pace.
 
-pub mod ground;
 pub mod hub;
 pub mod ingest;
 pub mod metrics;
-pub mod pose;
 pub mod replay;
 pub mod spec;
 
-pub use ground::{GroundConfig, GroundError, GroundPlane};
 pub use hub::{SensorFrame, SensorHub, SensorState, SensorStatus};
 pub use ingest::{BoundSensor, IngestError, SensorTasks};
 pub use metrics::SensorCollector;
-pub use pose::{Pose, PoseError};
 pub use replay::{Replay, ReplayError, ReplayStats};
 pub use spec::{SensorSpec, SpecError};
 

@@ -2,7 +2,7 @@
 //! pose and where its rotations are cut. Given on the command line
 //! (`NAME=udp://HOST:PORT,type=hdl-32e,pose=x,y,z,roll,pitch,yaw`) or in a YAML file.
 
-use super::pose::Pose;
+use crate::mount::Pose;
 use crate::velodyne::{RotationConfig, SensorType};
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;

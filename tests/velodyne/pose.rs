@@ -2,9 +2,9 @@
 //! roll and pitch, then levelled again by the pose that `cyolo ground` would print.
 
 use super::common::{data_packets, frames_of};
+use complex_yolo::mount::Pose;
+use complex_yolo::mount::ground::{GroundConfig, estimate};
 use complex_yolo::pointcloud::Point;
-use complex_yolo::sensor::Pose;
-use complex_yolo::sensor::ground::{GroundConfig, estimate};
 use complex_yolo::sensor::ingest::to_point;
 use complex_yolo::velodyne::SensorType;
 
