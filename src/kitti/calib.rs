@@ -2,6 +2,7 @@
 //! transform, with the transforms between the Velodyne and rectified camera frames.
 
 use super::KittiError;
+use nalgebra::{Matrix3, Matrix3x4, Vector3, Vector4};
 use std::path::Path;
 
 /// The keys [`Calib::parse`] reads.
@@ -183,10 +184,8 @@ impl Calib {
 
     /// Velodyne point → rectified camera frame: `R0_rect · (R · p + t)`.
     pub fn velo_to_rect(&self, p: [f64; 3]) -> [f64; 3] {
-        let tr = &self.tr_velo_to_cam;
-        let cam: [f64; 3] =
-            std::array::from_fn(|i| tr[i][0] * p[0] + tr[i][1] * p[1] + tr[i][2] * p[2] + tr[i][3]);
-        mul33(&self.r0_rect, cam)
+        let (r, t) = rigid(&self.tr_velo_to_cam);
+        (mat33(&self.r0_rect) * (r * Vector3::from(p) + t)).into()
     }
 
     /// Rectified camera point → Velodyne frame, the exact inverse of
@@ -194,21 +193,17 @@ impl Calib {
     /// as general matrices (for a rigid `R` that is `Rᵀ`; KITTI's 7-digit values are
     /// only nearly orthonormal, and the general inverse keeps the round trip exact).
     pub fn rect_to_velo(&self, p: [f64; 3]) -> [f64; 3] {
-        let cam = mul33(&inverse33(&self.r0_rect), p);
-        let tr = &self.tr_velo_to_cam;
-        let r: Mat33 = std::array::from_fn(|i| [tr[i][0], tr[i][1], tr[i][2]]);
-        let d = [cam[0] - tr[0][3], cam[1] - tr[1][3], cam[2] - tr[2][3]];
-        mul33(&inverse33(&r), d)
+        let cam = inverse33(&mat33(&self.r0_rect)) * Vector3::from(p);
+        let (r, t) = rigid(&self.tr_velo_to_cam);
+        (inverse33(&r) * (cam - t)).into()
     }
 
     /// Projects a rectified-camera point into image_2 with P2: `Some([u, v])` pixels,
     /// `None` when the point is not in front of the camera (projective depth ≤ 1 mm).
     pub fn project_rect_to_image(&self, p: [f64; 3]) -> Option<[f64; 2]> {
-        let q: [f64; 3] = std::array::from_fn(|i| {
-            let m = &self.p2[i];
-            m[0] * p[0] + m[1] * p[1] + m[2] * p[2] + m[3]
-        });
-        (q[2] > 1e-3).then(|| [q[0] / q[2], q[1] / q[2]])
+        let p2 = Matrix3x4::from_fn(|i, j| self.p2[i][j]);
+        let q = p2 * Vector4::new(p[0], p[1], p[2], 1.0);
+        (q.z > 1e-3).then(|| [q.x / q.z, q.y / q.z])
     }
 
     /// Projects a Velodyne point into image_2 (see [`Self::project_rect_to_image`]).
@@ -221,25 +216,27 @@ fn to_34(v: &[f64]) -> Mat34 {
     std::array::from_fn(|i| std::array::from_fn(|j| v[i * 4 + j]))
 }
 
-fn mul33(m: &Mat33, p: [f64; 3]) -> [f64; 3] {
-    std::array::from_fn(|i| m[i][0] * p[0] + m[i][1] * p[1] + m[i][2] * p[2])
+/// A row-major 3×3 array as a matrix.
+fn mat33(m: &Mat33) -> Matrix3<f64> {
+    Matrix3::from_fn(|i, j| m[i][j])
 }
 
-/// Inverse by the adjugate; the identity for a singular matrix (never the case for a
-/// real calibration, and no panics on bad input).
-fn inverse33(m: &Mat33) -> Mat33 {
-    let c =
-        |r0: usize, c0: usize, r1: usize, c1: usize| m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0];
-    let adj = [
-        [c(1, 1, 2, 2), -c(0, 1, 2, 2), c(0, 1, 1, 2)],
-        [-c(1, 0, 2, 2), c(0, 0, 2, 2), -c(0, 0, 1, 2)],
-        [c(1, 0, 2, 1), -c(0, 0, 2, 1), c(0, 0, 1, 1)],
-    ];
-    let det = m[0][0] * adj[0][0] + m[0][1] * adj[1][0] + m[0][2] * adj[2][0];
+/// The rotation and the translation of a `[R | t]` 3×4 transform.
+fn rigid(m: &Mat34) -> (Matrix3<f64>, Vector3<f64>) {
+    (
+        Matrix3::from_fn(|i, j| m[i][j]),
+        Vector3::new(m[0][3], m[1][3], m[2][3]),
+    )
+}
+
+/// The general inverse; the identity for a singular matrix (never the case for a real
+/// calibration, and no panics on bad input).
+fn inverse33(m: &Matrix3<f64>) -> Matrix3<f64> {
+    let det = m.determinant();
     if det.abs() < 1e-12 || !det.is_finite() {
-        return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        return Matrix3::identity();
     }
-    adj.map(|row| row.map(|v| v / det))
+    m.try_inverse().unwrap_or_else(Matrix3::identity)
 }
 
 /// `%.12e` as C writes it (`7.070493000000e+02`).

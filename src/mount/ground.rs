@@ -20,13 +20,14 @@
 //!    (almost) nothing under it. Among the others, the plane with the most points within
 //!    [`GroundConfig::inlier_distance_m`] wins.
 //! 4. The winner is refined by a total-least-squares fit (the smallest-eigenvalue direction
-//!    of the inliers' covariance) over all points, three times, re-selecting inliers each
-//!    time.
+//!    of the inliers' covariance, from nalgebra's symmetric eigen solver) over all points,
+//!    three times, re-selecting inliers each time.
 //!
 //! All randomness comes from a ChaCha8 generator seeded with [`GroundConfig::seed`]: the same
 //! points and configuration always give the same plane.
 
 use super::pose::Pose;
+use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -178,7 +179,7 @@ impl GroundPlane {
 
     /// Signed height of `p` above the plane (m; negative below).
     pub fn height_of(&self, p: [f64; 3]) -> f64 {
-        dot(self.normal, p) + self.d
+        Vector3::from(self.normal).dot(&Vector3::from(p)) + self.d
     }
 
     /// The pose that levels this plane and puts it at `z = -sensor_height_m` (the model's
@@ -286,7 +287,7 @@ pub fn estimate(points: &[[f32; 3]], cfg: &GroundConfig) -> Result<GroundPlane, 
         .filter(|&&p| plane.height_of(p).abs() <= cfg.inlier_distance_m)
         .count();
     Ok(GroundPlane {
-        normal: plane.n,
+        normal: plane.n.into(),
         d: plane.d,
         inliers,
         points: all.len(),
@@ -296,34 +297,35 @@ pub fn estimate(points: &[[f32; 3]], cfg: &GroundConfig) -> Result<GroundPlane, 
 /// A plane with a unit, upward normal.
 #[derive(Debug, Clone, Copy)]
 struct Plane {
-    n: [f64; 3],
+    n: Vector3<f64>,
     d: f64,
 }
 
 impl Plane {
     /// The plane through a point with a normal (normalised and turned up); `None` when the
     /// normal is (nearly) zero.
-    fn new(point: [f64; 3], normal: [f64; 3]) -> Option<Self> {
-        let len = dot(normal, normal).sqrt();
+    fn new(point: Vector3<f64>, normal: Vector3<f64>) -> Option<Self> {
+        let len = normal.norm();
         if len.is_nan() || len <= 1e-12 {
             return None;
         }
-        let sign = if normal[2] < 0.0 { -1.0 } else { 1.0 };
+        let sign = if normal.z < 0.0 { -1.0 } else { 1.0 };
         let n = normal.map(|v| sign * v / len);
         Some(Self {
             n,
-            d: -dot(n, point),
+            d: -n.dot(&point),
         })
     }
 
     /// The plane through three points; `None` when they are (nearly) collinear.
     fn through(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> Option<Self> {
-        let u = sub(b, a);
-        let v = sub(c, a);
-        let n = cross(u, v);
+        let a = Vector3::from(a);
+        let u = Vector3::from(b) - a;
+        let v = Vector3::from(c) - a;
+        let n = u.cross(&v);
         // Reject slivers: |u × v| = |u||v| sin θ must not be tiny relative to |u||v|.
-        let scale = dot(u, u).sqrt() * dot(v, v).sqrt();
-        let area = dot(n, n).sqrt();
+        let scale = u.norm() * v.norm();
+        let area = n.norm();
         if area.is_nan() || area <= 1e-6 * scale {
             return None;
         }
@@ -337,26 +339,18 @@ impl Plane {
             return None;
         }
         let count = points.len() as f64;
-        let mut c = [0.0; 3];
-        for p in points {
-            for i in 0..3 {
-                c[i] += p[i] / count;
-            }
-        }
-        let mut cov = [[0.0; 3]; 3];
-        for p in points {
-            let q = sub(*p, c);
-            for i in 0..3 {
-                for j in 0..3 {
-                    cov[i][j] += q[i] * q[j];
-                }
-            }
-        }
+        let c = points
+            .iter()
+            .fold(Vector3::zeros(), |c, p| c + Vector3::from(*p) / count);
+        let cov = points.iter().fold(Matrix3::zeros(), |cov, p| {
+            let q = Vector3::from(*p) - c;
+            cov + q * q.transpose()
+        });
         Self::new(c, smallest_eigenvector(cov))
     }
 
     fn height_of(&self, p: [f64; 3]) -> f64 {
-        dot(self.n, p) + self.d
+        self.n.dot(&Vector3::from(p)) + self.d
     }
 }
 
@@ -376,62 +370,13 @@ fn three_distinct(rng: &mut ChaCha8Rng, n: usize) -> (usize, usize, usize) {
     (i, j, k)
 }
 
-/// Eigenvector of the smallest eigenvalue of a symmetric 3×3 matrix (cyclic Jacobi).
-fn smallest_eigenvector(mut a: [[f64; 3]; 3]) -> [f64; 3] {
-    let mut v = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-    let scale: f64 = a.iter().flatten().map(|x| x.abs()).sum();
-    for _sweep in 0..50 {
-        let off = a[0][1].abs() + a[0][2].abs() + a[1][2].abs();
-        if off <= 1e-15 * scale || off == 0.0 {
-            break;
-        }
-        for (p, q) in [(0, 1), (0, 2), (1, 2)] {
-            if a[p][q] == 0.0 {
-                continue;
-            }
-            // Rotation in the (p, q) plane that zeroes a[p][q] (Numerical Recipes §11.1).
-            let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-            let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-            let c = 1.0 / (t * t + 1.0).sqrt();
-            let s = t * c;
-            let mut rot = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-            rot[p][p] = c;
-            rot[q][q] = c;
-            rot[p][q] = s;
-            rot[q][p] = -s;
-            // a ← rotᵀ·a·rot, v ← v·rot.
-            a = matmul(&transpose(&rot), &matmul(&a, &rot));
-            v = matmul(&v, &rot);
-        }
-    }
-    let k = (0..3)
-        .min_by(|&i, &j| a[i][i].total_cmp(&a[j][j]))
-        .unwrap_or(2);
-    [v[0][k], v[1][k], v[2][k]]
-}
-
-fn matmul(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
-    std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|k| a[i][k] * b[k][j]).sum()))
-}
-
-fn transpose(a: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
-    std::array::from_fn(|i| std::array::from_fn(|j| a[j][i]))
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
+/// Eigenvector of the smallest eigenvalue of a symmetric 3×3 matrix.
+fn smallest_eigenvector(a: Matrix3<f64>) -> Vector3<f64> {
+    let eigen = a.symmetric_eigen();
+    eigen
+        .eigenvectors
+        .column(eigen.eigenvalues.imin())
+        .into_owned()
 }
 
 #[cfg(test)]
@@ -485,11 +430,8 @@ mod tests {
         pts
     }
 
-    fn angle_deg(a: [f64; 3], b: [f64; 3]) -> f64 {
-        (dot(a, b) / (dot(a, a) * dot(b, b)).sqrt())
-            .clamp(-1.0, 1.0)
-            .acos()
-            .to_degrees()
+    fn angle_deg(a: impl Into<Vector3<f64>>, b: [f64; 3]) -> f64 {
+        a.into().angle(&Vector3::from(b)).to_degrees()
     }
 
     #[test]
@@ -601,7 +543,7 @@ mod tests {
     }
 
     #[test]
-    fn jacobi_finds_the_smallest_axis() {
+    fn fit_finds_the_smallest_axis() {
         let pts: Vec<[f64; 3]> = (0..100)
             .map(|i| {
                 let (x, y) = (f64::from(i % 10), f64::from(i / 10));

@@ -19,6 +19,7 @@
 //! `0,0,1,0,10,0`.
 
 use crate::pointcloud::Point;
+use nalgebra::{Matrix3, Rotation3, Vector3};
 use std::fmt;
 use std::str::FromStr;
 
@@ -77,10 +78,10 @@ pub enum PoseError {
 /// uses the same string.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pose {
-    /// Rotation, row-major.
-    r: [[f64; 3]; 3],
+    /// Rotation.
+    r: Matrix3<f64>,
     /// Translation (m).
-    t: [f64; 3],
+    t: Vector3<f64>,
 }
 
 impl Default for Pose {
@@ -93,8 +94,8 @@ impl Pose {
     /// The identity: the sensor's frame is the detector's frame.
     pub fn identity() -> Self {
         Self {
-            r: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-            t: [0.0; 3],
+            r: Matrix3::identity(),
+            t: Vector3::zeros(),
         }
     }
 
@@ -104,16 +105,9 @@ impl Pose {
     /// The numbers should be finite (`FromStr` checks; here a NaN gives a NaN pose).
     pub fn from_xyz_rpy(t: [f64; 3], roll_pitch_yaw_deg: [f64; 3]) -> Self {
         let [roll, pitch, yaw] = roll_pitch_yaw_deg.map(f64::to_radians);
-        let (sr, cr) = roll.sin_cos();
-        let (sp, cp) = pitch.sin_cos();
-        let (sy, cy) = yaw.sin_cos();
         Self {
-            r: [
-                [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                [-sp, cp * sr, cp * cr],
-            ],
-            t,
+            r: Rotation3::from_euler_angles(roll, pitch, yaw).into_inner(),
+            t: t.into(),
         }
     }
 
@@ -129,25 +123,18 @@ impl Pose {
         if last != [0.0, 0.0, 0.0, 1.0] {
             return Err(PoseError::LastRow(last));
         }
-        let r: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| m[4 * i + j]));
-        let mut deviation = 0f64;
-        for i in 0..3 {
-            for j in 0..3 {
-                let dot: f64 = (0..3).map(|k| r[i][k] * r[j][k]).sum();
-                let want = if i == j { 1.0 } else { 0.0 };
-                deviation = deviation.max((dot - want).abs());
-            }
-        }
+        let r = Matrix3::from_fn(|i, j| m[4 * i + j]);
+        let deviation = (r * r.transpose() - Matrix3::identity()).amax();
         if deviation > ORTHONORMAL_TOLERANCE {
             return Err(PoseError::NotOrthonormal { deviation });
         }
-        let det = det3(&r);
+        let det = r.determinant();
         if (det - 1.0).abs() > ORTHONORMAL_TOLERANCE {
             return Err(PoseError::Determinant { det });
         }
         Ok(Self {
             r,
-            t: [m[3], m[7], m[11]],
+            t: Vector3::new(m[3], m[7], m[11]),
         })
     }
 
@@ -155,21 +142,33 @@ impl Pose {
     pub fn matrix(&self) -> [f64; 16] {
         let (r, t) = (&self.r, &self.t);
         [
-            r[0][0], r[0][1], r[0][2], t[0], //
-            r[1][0], r[1][1], r[1][2], t[1], //
-            r[2][0], r[2][1], r[2][2], t[2], //
-            0.0, 0.0, 0.0, 1.0,
+            r[(0, 0)],
+            r[(0, 1)],
+            r[(0, 2)],
+            t[0], //
+            r[(1, 0)],
+            r[(1, 1)],
+            r[(1, 2)],
+            t[1], //
+            r[(2, 0)],
+            r[(2, 1)],
+            r[(2, 2)],
+            t[2], //
+            0.0,
+            0.0,
+            0.0,
+            1.0,
         ]
     }
 
     /// The rotation `R`, row-major.
     pub fn rotation(&self) -> [[f64; 3]; 3] {
-        self.r
+        std::array::from_fn(|i| std::array::from_fn(|j| self.r[(i, j)]))
     }
 
     /// The translation `t` (m): where the sensor's origin lies in the detector's frame.
     pub fn translation(&self) -> [f64; 3] {
-        self.t
+        self.t.into()
     }
 
     /// Roll, pitch and yaw (degrees) of the rotation, in the convention of
@@ -177,12 +176,12 @@ impl Pose {
     /// `(-180, 180]`. At pitch ±90° (gimbal lock) roll is reported as 0.
     pub fn rpy_deg(&self) -> [f64; 3] {
         let r = &self.r;
-        let pitch = (-r[2][0]).clamp(-1.0, 1.0).asin();
-        let (roll, yaw) = if r[2][0].abs() < 1.0 - 1e-12 {
-            (r[2][1].atan2(r[2][2]), r[1][0].atan2(r[0][0]))
+        let pitch = (-r[(2, 0)]).clamp(-1.0, 1.0).asin();
+        let (roll, yaw) = if r[(2, 0)].abs() < 1.0 - 1e-12 {
+            (r[(2, 1)].atan2(r[(2, 2)]), r[(1, 0)].atan2(r[(0, 0)]))
         } else {
             // cos(pitch) = 0: only roll ∓ yaw is defined; put it all into yaw.
-            (0.0, (-r[0][1]).atan2(r[1][1]))
+            (0.0, (-r[(0, 1)]).atan2(r[(1, 1)]))
         };
         [roll, pitch, yaw].map(f64::to_degrees)
     }
@@ -190,34 +189,32 @@ impl Pose {
     /// True when the pose changes no point (rotation and translation within 1e-12 of the
     /// identity): [`transform_points`](Self::transform_points) then does nothing.
     pub fn is_identity(&self) -> bool {
-        let id = Self::identity();
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-12;
-        (0..3).all(|i| (0..3).all(|j| close(self.r[i][j], id.r[i][j])) && close(self.t[i], 0.0))
+        let id = Matrix3::identity();
+        self.r.iter().zip(id.iter()).all(|(&a, &b)| close(a, b))
+            && self.t.iter().all(|&v| close(v, 0.0))
     }
 
     /// The pose that applies `self` first, then `next`: `p ↦ next(self(p))`.
     pub fn then(&self, next: &Pose) -> Pose {
-        let (a, b) = (&self.r, &next.r);
-        let r = std::array::from_fn(|i| {
-            std::array::from_fn(|j| (0..3).map(|k| b[i][k] * a[k][j]).sum())
-        });
         Pose {
-            r,
-            t: next.apply_f64(self.t),
+            r: next.r * self.r,
+            t: next.r * self.t + next.t,
         }
     }
 
     /// The inverse transform (detector frame → sensor frame).
     pub fn inverse(&self) -> Pose {
-        let rt: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| self.r[j][i]));
-        let t = std::array::from_fn(|i| -(0..3).map(|k| rt[i][k] * self.t[k]).sum::<f64>());
-        Pose { r: rt, t }
+        let rt = self.r.transpose();
+        Pose {
+            r: rt,
+            t: -(rt * self.t),
+        }
     }
 
     /// Transforms one point (double precision).
     pub fn apply_f64(&self, p: [f64; 3]) -> [f64; 3] {
-        let r = &self.r;
-        std::array::from_fn(|i| r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + self.t[i])
+        (self.r * Vector3::from(p) + self.t).into()
     }
 
     /// Transforms one point (computed in `f64`, rounded to `f32`).
@@ -231,21 +228,13 @@ impl Pose {
         if self.is_identity() {
             return;
         }
-        let r = self.r.map(|row| row.map(|v| v as f32));
-        let t = self.t.map(|v| v as f32);
+        let r: Matrix3<f32> = self.r.cast();
+        let t: Vector3<f32> = self.t.cast();
         for p in points {
-            let (x, y, z) = (p.x, p.y, p.z);
-            p.x = r[0][0] * x + r[0][1] * y + r[0][2] * z + t[0];
-            p.y = r[1][0] * x + r[1][1] * y + r[1][2] * z + t[1];
-            p.z = r[2][0] * x + r[2][1] * y + r[2][2] * z + t[2];
+            let q = r * Vector3::new(p.x, p.y, p.z) + t;
+            (p.x, p.y, p.z) = (q.x, q.y, q.z);
         }
     }
-}
-
-fn det3(r: &[[f64; 3]; 3]) -> f64 {
-    r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
-        - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
-        + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0])
 }
 
 /// `v` with [`DISPLAY_DECIMALS`] decimals, trailing zeros (and a lone `-0`) removed.
@@ -263,7 +252,7 @@ impl fmt::Display for Pose {
     /// `x,y,z,roll,pitch,yaw` (metres, degrees; 6 decimals, trailing zeros dropped).
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let [roll, pitch, yaw] = self.rpy_deg();
-        let [x, y, z] = self.t;
+        let [x, y, z]: [f64; 3] = self.t.into();
         let parts = [x, y, z, roll, pitch, yaw].map(short);
         f.write_str(&parts.join(","))
     }

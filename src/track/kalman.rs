@@ -1,9 +1,8 @@
 //! Constant-velocity Kalman filter over `[x, y, vx, vy]` and exponential smoothing of
 //! box size and yaw.
 
+use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector4};
 use std::f64::consts::{PI, TAU};
-
-type M4 = [[f64; 4]; 4];
 
 /// Noise parameters of [`CvKalman`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -30,49 +29,29 @@ impl Default for CvParams {
 /// measuring position `[x, y]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CvKalman {
-    x: [f64; 4],
-    p: M4,
+    x: Vector4<f64>,
+    p: Matrix4<f64>,
     params: CvParams,
 }
 
-fn mat_mul(a: &M4, b: &M4) -> M4 {
-    let mut c = [[0.0; 4]; 4];
-    for (i, row) in c.iter_mut().enumerate() {
-        for (j, v) in row.iter_mut().enumerate() {
-            *v = (0..4).map(|k| a[i][k] * b[k][j]).sum();
-        }
-    }
-    c
+/// The measurement matrix: position out of `[x, y, vx, vy]`.
+fn h() -> Matrix2x4<f64> {
+    Matrix2x4::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
 }
 
-fn transpose(a: &M4) -> M4 {
-    let mut t = [[0.0; 4]; 4];
-    for (i, row) in a.iter().enumerate() {
-        for (j, v) in row.iter().enumerate() {
-            t[j][i] = *v;
-        }
-    }
-    t
+/// `(P + Pᵀ) / 2`: keeps the covariance symmetric against rounding.
+fn symmetrize(p: &Matrix4<f64>) -> Matrix4<f64> {
+    (p + p.transpose()) * 0.5
 }
 
-fn symmetrize(p: &mut M4) {
-    let t = transpose(p);
-    for (row, trow) in p.iter_mut().zip(t.iter()) {
-        for (v, tv) in row.iter_mut().zip(trow.iter()) {
-            *v = 0.5 * (*v + tv);
-        }
-    }
-}
-
-fn inv2(s: &[[f64; 2]; 2]) -> Option<[[f64; 2]; 2]> {
-    let det = s[0][0] * s[1][1] - s[0][1] * s[1][0];
+/// The inverse of an innovation covariance; `None` unless its determinant is positive
+/// and finite.
+fn inv2(s: &Matrix2<f64>) -> Option<Matrix2<f64>> {
+    let det = s.determinant();
     if !(det.is_finite() && det > 0.0) {
         return None;
     }
-    Some([
-        [s[1][1] / det, -s[0][1] / det],
-        [-s[1][0] / det, s[0][0] / det],
-    ])
+    s.try_inverse()
 }
 
 impl CvKalman {
@@ -81,14 +60,9 @@ impl CvKalman {
     pub fn new(x: f64, y: f64, params: CvParams) -> Self {
         let pv = params.meas_std_m * params.meas_std_m;
         let vv = params.init_vel_std * params.init_vel_std;
-        let mut p = [[0.0; 4]; 4];
-        p[0][0] = pv;
-        p[1][1] = pv;
-        p[2][2] = vv;
-        p[3][3] = vv;
         CvKalman {
-            x: [x, y, 0.0, 0.0],
-            p,
+            x: Vector4::new(x, y, 0.0, 0.0),
+            p: Matrix4::from_diagonal(&Vector4::new(pv, pv, vv, vv)),
             params,
         }
     }
@@ -103,35 +77,27 @@ impl CvKalman {
         if !(dt.is_finite() && dt > 0.0) {
             return;
         }
-        let mut f = [[0.0; 4]; 4];
-        for (i, row) in f.iter_mut().enumerate() {
-            row[i] = 1.0;
-        }
-        f[0][2] = dt;
-        f[1][3] = dt;
-        let x = self.x;
-        self.x = [x[0] + dt * x[2], x[1] + dt * x[3], x[2], x[3]];
-        let mut p = mat_mul(&mat_mul(&f, &self.p), &transpose(&f));
+        let mut f = Matrix4::identity();
+        f[(0, 2)] = dt;
+        f[(1, 3)] = dt;
+        self.x = f * self.x;
         let q = self.params.accel_psd;
         let (q_pp, q_pv, q_vv) = (q * dt.powi(3) / 3.0, q * dt * dt / 2.0, q * dt);
+        let mut noise = Matrix4::zeros();
         for axis in 0..2 {
             let (pi, vi) = (axis, axis + 2);
-            p[pi][pi] += q_pp;
-            p[pi][vi] += q_pv;
-            p[vi][pi] += q_pv;
-            p[vi][vi] += q_vv;
+            noise[(pi, pi)] = q_pp;
+            noise[(pi, vi)] = q_pv;
+            noise[(vi, pi)] = q_pv;
+            noise[(vi, vi)] = q_vv;
         }
-        symmetrize(&mut p);
-        self.p = p;
+        self.p = symmetrize(&(f * self.p * f.transpose() + noise));
     }
 
     /// The innovation covariance `S = H P Hᵀ + R` of a position measurement, m².
-    pub fn innovation_covariance(&self) -> [[f64; 2]; 2] {
+    pub fn innovation_covariance(&self) -> Matrix2<f64> {
         let r = self.params.meas_std_m * self.params.meas_std_m;
-        [
-            [self.p[0][0] + r, self.p[0][1]],
-            [self.p[1][0], self.p[1][1] + r],
-        ]
+        self.p.fixed_view::<2, 2>(0, 0) + Matrix2::from_diagonal_element(r)
     }
 
     /// The squared Mahalanobis distance of a measured position from the predicted one
@@ -140,8 +106,8 @@ impl CvKalman {
         let Some(si) = inv2(&self.innovation_covariance()) else {
             return f64::INFINITY;
         };
-        let (dx, dy) = (x - self.x[0], y - self.x[1]);
-        dx * (si[0][0] * dx + si[0][1] * dy) + dy * (si[1][0] * dx + si[1][1] * dy)
+        let d = Vector2::new(x, y) - h() * self.x;
+        d.dot(&(si * d))
     }
 
     /// Corrects the state with a measured position `(x, y)`. Non-finite input does nothing.
@@ -152,25 +118,12 @@ impl CvKalman {
         let Some(si) = inv2(&self.innovation_covariance()) else {
             return;
         };
+        let h = h();
         // K = P Hᵀ S⁻¹ (4×2).
-        let mut k = [[0.0; 2]; 4];
-        for (i, row) in k.iter_mut().enumerate() {
-            for (c, v) in row.iter_mut().enumerate() {
-                *v = self.p[i][0] * si[0][c] + self.p[i][1] * si[1][c];
-            }
-        }
-        let innov = [x - self.x[0], y - self.x[1]];
-        for (i, row) in k.iter().enumerate() {
-            self.x[i] += row[0] * innov[0] + row[1] * innov[1];
-        }
+        let k = self.p * h.transpose() * si;
+        self.x += k * (Vector2::new(x, y) - h * self.x);
         // P = (I - K H) P.
-        let old = self.p;
-        for ((row, old_row), k_row) in self.p.iter_mut().zip(old.iter()).zip(k.iter()) {
-            for (j, v) in row.iter_mut().enumerate() {
-                *v = old_row[j] - k_row[0] * old[0][j] - k_row[1] * old[1][j];
-            }
-        }
-        symmetrize(&mut self.p);
+        self.p = symmetrize(&((Matrix4::identity() - k * h) * self.p));
     }
 
     /// The estimated position `[x, y]`, metres.
@@ -184,7 +137,7 @@ impl CvKalman {
     }
 
     /// The state covariance, rows and columns in `[x, y, vx, vy]` order.
-    pub fn covariance(&self) -> &[[f64; 4]; 4] {
+    pub fn covariance(&self) -> &Matrix4<f64> {
         &self.p
     }
 }
@@ -263,7 +216,7 @@ mod tests {
             "{v:?}"
         );
         let s = kf.innovation_covariance();
-        assert!(s[0][0] > 0.04 && s[1][1] > 0.04);
+        assert!(s[(0, 0)] > 0.04 && s[(1, 1)] > 0.04);
         assert!(kf.mahalanobis2(kf.position()[0], kf.position()[1]) < 1e-12);
         assert!(kf.mahalanobis2(kf.position()[0] + 5.0, kf.position()[1]) > 9.0);
     }
@@ -272,9 +225,9 @@ mod tests {
     fn predict_grows_uncertainty() {
         let mut kf = CvKalman::new(1.0, 2.0, CvParams::default());
         kf.update(1.0, 2.0);
-        let before = kf.covariance()[0][0];
+        let before = kf.covariance()[(0, 0)];
         kf.predict(0.5);
-        assert!(kf.covariance()[0][0] > before);
+        assert!(kf.covariance()[(0, 0)] > before);
         kf.predict(f64::NAN);
         kf.update(f64::NAN, 0.0);
         assert!(kf.position().iter().all(|v| v.is_finite()));
