@@ -139,7 +139,7 @@ impl MotFrame {
         let mut frame = MotFrame::default();
         for l in labels {
             let b = kitti::label_to_box(&l.label, calib);
-            if !(b.x.is_finite() && b.y.is_finite()) || !l.label.has_box() {
+            if !(b.x.is_finite() && b.y.is_finite() && l.label.has_box()) {
                 continue;
             }
             let class = kitti::class_map(&l.label.kind).filter(|c| classes.iter().any(|k| k == c));
