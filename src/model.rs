@@ -549,7 +549,11 @@ mod tests {
             per_class: false,
             ..m.defaults
         };
-        assert_eq!(m.class_score(1, &named), 0.2, "a named score holds for every class");
+        assert_eq!(
+            m.class_score(1, &named),
+            0.2,
+            "a named score holds for every class"
+        );
         // The field round-trips and is read as the per-class default.
         let back = ModelMeta::from_json(&m.to_json()).unwrap();
         assert_eq!(back.classes[1].score, Some(0.85));

@@ -168,7 +168,10 @@ mod tests {
 
     #[test]
     fn grid_and_budgets_parse() {
-        assert_eq!(grid(0.1, 0.3, 0.05).unwrap(), vec![0.1, 0.15, 0.2, 0.25, 0.3]);
+        assert_eq!(
+            grid(0.1, 0.3, 0.05).unwrap(),
+            vec![0.1, 0.15, 0.2, 0.25, 0.3]
+        );
         assert!(grid(0.5, 0.3, 0.05).is_err());
         let b = budgets(&["Car=0.3".into(), " Cyclist = 0 ".into()]).unwrap();
         assert_eq!(b["Car"], 0.3);

@@ -164,8 +164,11 @@ pub struct OpRow {
     pub f1_interval: Option<Interval>,
 }
 
+/// Precision, recall and F1, each `None` where undefined.
+pub type Figures = (Option<f64>, Option<f64>, Option<f64>);
+
 /// Precision, recall and F1 of summed `[tp, fp, fn]` counts.
-pub fn figures([tp, fp, fn_]: [usize; 3]) -> (Option<f64>, Option<f64>, Option<f64>) {
+pub fn figures([tp, fp, fn_]: [usize; 3]) -> Figures {
     let ratio = |a: usize, b: usize| (b > 0).then(|| a as f64 / b as f64);
     let p = ratio(tp, tp + fp);
     let r = ratio(tp, tp + fn_);
@@ -237,7 +240,7 @@ pub fn rows(
             if !dets {
                 (precision, f1) = (None, None);
             }
-            let interval = |pick: fn((Option<f64>, Option<f64>, Option<f64>)) -> Option<f64>| {
+            let interval = |pick: fn(Figures) -> Option<f64>| {
                 bootstrap::counts_interval(&per_frame, resamples, |c| pick(figures(c)))
             };
             out.push(OpRow {
@@ -319,7 +322,12 @@ pub fn choose(frames: &[PreparedFrame], class: &str, budget: f64, grid: &[f32]) 
 /// [`choose`] picks on all the other frames, summed (`[tp, fp, fn]`). On a handful of
 /// frames this is the honest estimate of what the chosen threshold will return, where
 /// the counts at the threshold chosen on all frames are optimistic.
-pub fn leave_one_out(frames: &[PreparedFrame], class: &str, budget: f64, grid: &[f32]) -> [usize; 3] {
+pub fn leave_one_out(
+    frames: &[PreparedFrame],
+    class: &str,
+    budget: f64,
+    grid: &[f32],
+) -> [usize; 3] {
     let mut sum = [0usize; 3];
     for i in 0..frames.len() {
         let others: Vec<PreparedFrame> = frames
@@ -385,7 +393,11 @@ mod tests {
         assert_eq!(all.recall, Some(0.5));
         assert_eq!(all.fp_per_frame, Some(1.0));
         let near = row(&served, "0–15 m").unwrap();
-        assert_eq!((near.tp, near.fp, near.fn_), (0, Some(0), 1), "the near car scores 0.3");
+        assert_eq!(
+            (near.tp, near.fp, near.fn_),
+            (0, Some(0), 1),
+            "the near car scores 0.3"
+        );
         let mid = row(&served, "15–30 m").unwrap();
         assert_eq!((mid.tp, mid.fp, mid.fn_), (1, Some(0), 0));
         let far = row(&served, "30–45 m").unwrap();
@@ -393,7 +405,10 @@ mod tests {
         assert_eq!(far.recall, None);
         // Headings: recall only. Both cars point the sensor's way.
         let away = row(&served, "away").unwrap();
-        assert_eq!((away.tp, away.fp, away.fn_, away.precision), (1, None, 1, None));
+        assert_eq!(
+            (away.tp, away.fp, away.fn_, away.precision),
+            (1, None, 1, None)
+        );
         assert_eq!(row(&served, "oncoming").unwrap().recall, None);
         // At a lower threshold the near car is returned.
         let low = at(0.2);

@@ -72,7 +72,10 @@ fn each_class_is_answered_at_its_own_score_unless_the_request_names_one() {
     let m = meta(64, 128, &[8, 16]);
     let params = |o: DetectOptions| o.params(&m);
     let served = params(DetectOptions::default());
-    assert!(served.per_class, "no score asked: the classes' own scores apply");
+    assert!(
+        served.per_class,
+        "no score asked: the classes' own scores apply"
+    );
     let asked = params(DetectOptions {
         score: Some(0.3),
         nms_iou: None,

@@ -65,8 +65,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 pub use lidar::LidarSpec;
-pub use scene::Traffic;
 pub use motion::{Actor, ActorState, Waypoint};
+pub use scene::Traffic;
 pub use sequence::{
     POLE_FROM_KERB, SCRIPTED_ROAD, SeqFrame, SeqObject, SequenceConfig, SequenceReport,
     SequenceSummary, SimSequence, generate_sequences, tracking_labels,
