@@ -30,7 +30,7 @@
 //! | 6 | [`metrics`] | Prometheus registry |
 //! | 6 | [`sensor`] | live sensors: UDP packets → rotations → pose ([`mount`]) → the pipeline, newest first; pcap replay |
 //! | 6 | [`reload`] | hot model reload: load, check, warm up, swap with no frame failing |
-//! | 6 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the thesis's tables, PR curves |
+//! | 6 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the operating point at the serving scores (by range and heading) and the rule that chooses them, the thesis's tables, PR curves |
 //! | 7 | [`http`] | axum REST API: wire types, frame routes, probes and admin, the OpenAPI document and route list |
 //! | 7 | [`grpc`] | tonic gRPC API: unary, bidirectional stream, health, reflection |
 //! | 7 | `train` | Burn network, loss, trainer and exporter (feature `train`) |

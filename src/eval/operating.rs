@@ -191,6 +191,13 @@ pub fn query(class: &str) -> Query<'_> {
     }
 }
 
+/// The sum of per-frame `[tp, fp, fn]` counts.
+pub fn total(per_frame: &[[usize; 3]]) -> [usize; 3] {
+    per_frame
+        .iter()
+        .fold([0; 3], |[a, b, c], [x, y, z]| [a + x, b + y, c + z])
+}
+
 /// Per-frame `[tp, fp, fn]` of `class` at `threshold` over `frames`.
 pub fn frame_counts(frames: &[PreparedFrame], class: &str, threshold: f32) -> Vec<[usize; 3]> {
     let q = query(class);
@@ -229,12 +236,7 @@ pub fn rows(
         for class in classes {
             let t = threshold(class);
             let per_frame = frame_counts(&sliced, class, t);
-            let mut sum = [0usize; 3];
-            for c in &per_frame {
-                for (s, v) in sum.iter_mut().zip(c) {
-                    *s += v;
-                }
-            }
+            let sum = total(&per_frame);
             let dets = slice.slices_detections();
             let (mut precision, recall, mut f1) = figures(sum);
             if !dets {
@@ -289,15 +291,7 @@ pub struct Choice {
 /// counts ([`query`]: every labelled object, BEV IoU 0.5, DontCare taking its detections).
 pub fn choose(frames: &[PreparedFrame], class: &str, budget: f64, grid: &[f32]) -> Choice {
     let n = frames.len().max(1) as f64;
-    let at = |t: f32| {
-        let mut sum = [0usize; 3];
-        for c in frame_counts(frames, class, t) {
-            for (s, v) in sum.iter_mut().zip(c) {
-                *s += v;
-            }
-        }
-        sum
-    };
+    let at = |t: f32| total(&frame_counts(frames, class, t));
     let pick = grid
         .iter()
         .map(|&t| (t, at(t)))
@@ -328,22 +322,19 @@ pub fn leave_one_out(
     budget: f64,
     grid: &[f32],
 ) -> [usize; 3] {
-    let mut sum = [0usize; 3];
-    for i in 0..frames.len() {
-        let others: Vec<PreparedFrame> = frames
-            .iter()
-            .enumerate()
-            .filter(|&(j, _)| j != i)
-            .map(|(_, f)| f.clone())
-            .collect();
-        let t = choose(&others, class, budget, grid).threshold;
-        for c in frame_counts(std::slice::from_ref(&frames[i]), class, t) {
-            for (s, v) in sum.iter_mut().zip(c) {
-                *s += v;
-            }
-        }
-    }
-    sum
+    let held_out: Vec<[usize; 3]> = (0..frames.len())
+        .flat_map(|i| {
+            let others: Vec<PreparedFrame> = frames
+                .iter()
+                .enumerate()
+                .filter(|&(j, _)| j != i)
+                .map(|(_, f)| f.clone())
+                .collect();
+            let t = choose(&others, class, budget, grid).threshold;
+            frame_counts(std::slice::from_ref(&frames[i]), class, t)
+        })
+        .collect();
+    total(&held_out)
 }
 
 #[cfg(test)]
