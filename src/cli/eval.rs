@@ -162,8 +162,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             config.class_thresholds = meta
                 .classes
                 .iter()
-                .filter(|c| c.score.is_some())
-                .map(|c| (c.name.clone(), meta.default_score(&c.name)))
+                .filter_map(|c| Some((c.name.clone(), c.score?)))
                 .collect();
         }
         if args.region.unwrap_or(RegionChoice::Model) == RegionChoice::Model {

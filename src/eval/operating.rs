@@ -30,6 +30,7 @@
 use super::bootstrap::{self, Interval};
 use super::kitti_ap::{self, Difficulty, DontCarePolicy, Metric, Object, PreparedFrame, Query};
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 
 /// The distance bands, metres from the sensor: `[from, to)`.
 pub const BANDS: [(f32, f32); 3] = [(0.0, 15.0), (15.0, 30.0), (30.0, 45.0)];
@@ -221,17 +222,19 @@ pub fn rows(
     let n = frames.len();
     let mut out = Vec::new();
     for slice in Slice::every() {
-        let sliced: Vec<PreparedFrame> = match slice {
-            Slice::All => frames.to_vec(),
-            _ => frames
-                .iter()
-                .map(|f| {
-                    f.also_ignoring(
-                        |o| !slice.contains(o),
-                        |o| slice.slices_detections() && !slice.contains(o),
-                    )
-                })
-                .collect(),
+        let sliced: Cow<[PreparedFrame]> = match slice {
+            Slice::All => Cow::Borrowed(frames),
+            _ => Cow::Owned(
+                frames
+                    .iter()
+                    .map(|f| {
+                        f.also_ignoring(
+                            |o| !slice.contains(o),
+                            |o| slice.slices_detections() && !slice.contains(o),
+                        )
+                    })
+                    .collect(),
+            ),
         };
         for class in classes {
             let t = threshold(class);
@@ -284,30 +287,48 @@ pub struct Choice {
     pub recall: Option<f64>,
 }
 
+/// `[tp, fp, fn]` of `class` per frame at each threshold of `grid`: `table[g][f]`.
+fn grid_counts(frames: &[PreparedFrame], class: &str, grid: &[f32]) -> Vec<Vec<[usize; 3]>> {
+    grid.iter()
+        .map(|&t| frame_counts(frames, class, t))
+        .collect()
+}
+
+/// The grid index the rule picks from summed counts `sums[g]` over `frames` frames, and
+/// whether it met the budget (else the last index).
+fn pick(sums: &[[usize; 3]], frames: usize, budget: f64) -> (usize, bool) {
+    let n = frames.max(1) as f64;
+    match sums.iter().position(|c| c[1] as f64 / n <= budget) {
+        Some(g) => (g, true),
+        None => (sums.len() - 1, false),
+    }
+}
+
+/// The grid, or `[1.0]` when it is empty.
+fn or_one(grid: &[f32]) -> &[f32] {
+    if grid.is_empty() { &[1.0] } else { grid }
+}
+
 /// The rule for a class's serving threshold: the lowest threshold of `grid` (ascending)
 /// at which the class's false positives a frame over `frames` stay within `budget` —
 /// the highest recall the budget allows, since lowering a threshold only adds
 /// detections; the grid's highest value when none does. Counted as the operating point
 /// counts ([`query`]: every labelled object, BEV IoU 0.5, DontCare taking its detections).
 pub fn choose(frames: &[PreparedFrame], class: &str, budget: f64, grid: &[f32]) -> Choice {
-    let n = frames.len().max(1) as f64;
-    let at = |t: f32| total(&frame_counts(frames, class, t));
-    let pick = grid
+    let grid = or_one(grid);
+    let sums: Vec<[usize; 3]> = grid_counts(frames, class, grid)
         .iter()
-        .map(|&t| (t, at(t)))
-        .find(|(_, c)| c[1] as f64 / n <= budget);
-    let met = pick.is_some();
-    let (threshold, counts) = pick.unwrap_or_else(|| {
-        let t = grid.last().copied().unwrap_or(1.0);
-        (t, at(t))
-    });
+        .map(|per_frame| total(per_frame))
+        .collect();
+    let (g, met) = pick(&sums, frames.len(), budget);
+    let counts = sums[g];
     Choice {
         class: class.to_string(),
-        threshold,
+        threshold: grid[g],
         budget,
         met,
         counts,
-        fp_per_frame: counts[1] as f64 / n,
+        fp_per_frame: counts[1] as f64 / frames.len().max(1) as f64,
         recall: figures(counts).1,
     }
 }
@@ -315,23 +336,25 @@ pub fn choose(frames: &[PreparedFrame], class: &str, budget: f64, grid: &[f32]) 
 /// The rule's counts on frames it did not see: each frame scored at the threshold
 /// [`choose`] picks on all the other frames, summed (`[tp, fp, fn]`). On a handful of
 /// frames this is the honest estimate of what the chosen threshold will return, where
-/// the counts at the threshold chosen on all frames are optimistic.
+/// the counts at the threshold chosen on all frames are optimistic. The frames are
+/// counted once at every threshold; each held-out choice subtracts its frame.
 pub fn leave_one_out(
     frames: &[PreparedFrame],
     class: &str,
     budget: f64,
     grid: &[f32],
 ) -> [usize; 3] {
+    let table = grid_counts(frames, class, or_one(grid));
+    let sums: Vec<[usize; 3]> = table.iter().map(|per_frame| total(per_frame)).collect();
     let held_out: Vec<[usize; 3]> = (0..frames.len())
-        .flat_map(|i| {
-            let others: Vec<PreparedFrame> = frames
+        .map(|i| {
+            let others: Vec<[usize; 3]> = sums
                 .iter()
-                .enumerate()
-                .filter(|&(j, _)| j != i)
-                .map(|(_, f)| f.clone())
+                .zip(&table)
+                .map(|(s, t)| [s[0] - t[i][0], s[1] - t[i][1], s[2] - t[i][2]])
                 .collect();
-            let t = choose(&others, class, budget, grid).threshold;
-            frame_counts(std::slice::from_ref(&frames[i]), class, t)
+            let (g, _) = pick(&others, frames.len() - 1, budget);
+            table[g][i]
         })
         .collect();
     total(&held_out)

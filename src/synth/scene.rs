@@ -576,12 +576,6 @@ impl Traffic {
     }
 }
 
-impl Default for Traffic {
-    fn default() -> Self {
-        Traffic::STREET
-    }
-}
-
 fn road_users(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, lay: &Layout, traffic: Traffic) {
     let g = b.ground().clone();
     let heading = g.heading;
