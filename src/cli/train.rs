@@ -117,6 +117,11 @@ pub struct Args {
     /// Loss weight of the no-object confidence term.
     #[arg(long, env = "CYOLO_TRAIN_LAMBDA_NOOBJ", default_value_t = 0.5)]
     pub lambda_noobj: f32,
+    /// Per class in the model's order (Car, Pedestrian, Cyclist), comma-separated: the loss
+    /// weight of that class's objects (box, angle, confidence and class terms; the
+    /// no-object term is not weighted). Empty: 1 each.
+    #[arg(long, env = "CYOLO_TRAIN_CLASS_WEIGHTS", value_delimiter = ',')]
+    pub class_weights: Vec<f32>,
     /// Description of the data for the model's provenance (e.g. `synth seed=7 frames=2000`).
     #[arg(long, env = "CYOLO_TRAIN_DATA_DESCRIPTION", default_value = "")]
     pub data_description: String,
@@ -200,7 +205,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .with_jitter_translation(args.jitter);
         let loss = LossConfig::new()
             .with_lambda_coord(args.lambda_coord)
-            .with_lambda_noobj(args.lambda_noobj);
+            .with_lambda_noobj(args.lambda_noobj)
+            .with_class_weights(
+                (!args.class_weights.is_empty()).then(|| args.class_weights.clone()),
+            );
+        if let Some(w) = args
+            .class_weights
+            .iter()
+            .find(|w| !w.is_finite() || **w < 0.0)
+        {
+            anyhow::bail!("--class-weights: {w} is not a finite weight ≥ 0");
+        }
         let mut cfg = TrainConfig::new(net, data.to_string_lossy().into_owned())
             .with_batch_size(args.batch_size)
             .with_lr(args.lr)

@@ -13,7 +13,9 @@
 //! `Σ_obj` runs over the responsible anchor of each ground-truth box, `Σ_noobj` over every
 //! other anchor cell except the ignored ones (non-best anchors overlapping a box well).
 //! BCE and CE are computed from logits with `log σ` / `log softmax` so they stay finite.
-//! The sum over both heads is divided by the batch size.
+//! The sum over both heads is divided by the batch size. With per-class weights
+//! ([`LossConfig::class_weights`]) each object's own terms (every `Σ_obj`) count its
+//! class's weight times; the no-object term does not.
 
 use burn::prelude::*;
 use burn::tensor::activation::{log_sigmoid, log_softmax, sigmoid};
@@ -33,6 +35,28 @@ pub struct LossConfig {
     /// Weight of the `(1 − |z|)²` magnitude regulariser on the complex angle (0 = off).
     #[config(default = 0.0)]
     pub lambda_magnitude: f32,
+    /// Per model class (logit order): the weight of an object's own terms (box, angle,
+    /// confidence, class) in the total; none, or a class left out, weighs 1. The no-object
+    /// term is not weighted. The logged parts stay unweighted. (An `Option` so that run
+    /// configs written before it read as they are.)
+    pub class_weights: Option<Vec<f32>>,
+}
+
+impl LossConfig {
+    /// The weight of class `c` (1 where none is given).
+    pub fn class_weight(&self, c: usize) -> f32 {
+        self.class_weights
+            .as_ref()
+            .and_then(|w| w.get(c).copied())
+            .unwrap_or(1.0)
+    }
+
+    /// Whether any class weighs other than 1.
+    fn weighs_classes(&self) -> bool {
+        self.class_weights
+            .as_ref()
+            .is_some_and(|w| w.iter().any(|&w| w != 1.0))
+    }
 }
 
 /// Dense targets of one head for a batch, as tensors on the training device.
@@ -241,9 +265,19 @@ fn head_loss(
             w: tw,
         });
     }
+    let device = out.device();
     let p: Tensor<5> = out.reshape([b, a, f, h, w]);
     let obj4 = t.obj.clone();
+    // The weight of each responsible anchor cell: its class's weight (1 without weights).
+    let weight4 = if cfg.weighs_classes() {
+        let wc: Vec<f32> = (0..c).map(|k| cfg.class_weight(k)).collect();
+        let wc = Tensor::<5>::from_data(TensorData::new(wc, [1, 1, c, 1, 1]), &device);
+        (t.classes.clone() * wc).sum_dim(2).squeeze_dim::<4>(2) * obj4.clone()
+    } else {
+        obj4.clone()
+    };
     let obj: Tensor<5> = obj4.clone().unsqueeze_dim(2);
+    let weight: Tensor<5> = weight4.clone().unsqueeze_dim(2);
 
     let xy = sigmoid(p.clone().narrow(2, 0, 2));
     let wl = p.clone().narrow(2, 2, 2);
@@ -251,12 +285,10 @@ fn head_loss(
     let conf: Tensor<4> = p.clone().narrow(2, 6, 1).squeeze_dim(2);
     let cls = p.narrow(2, BOX_FIELDS, c);
 
-    let coord = (xy - t.boxes.clone().narrow(2, 0, 2)).square()
+    let coord_e = (xy - t.boxes.clone().narrow(2, 0, 2)).square()
         + (wl - t.boxes.clone().narrow(2, 2, 2)).square();
-    let coord = (coord * obj.clone()).sum();
-    let euler = (ang.clone() - t.boxes.clone().narrow(2, 4, 2)).square();
-    let euler = (euler * obj).sum();
-    let magnitude = (ang
+    let euler_e = (ang.clone() - t.boxes.clone().narrow(2, 4, 2)).square();
+    let magnitude_e = (ang
         .square()
         .sum_dim(2)
         .add_scalar(1e-9)
@@ -264,16 +296,40 @@ fn head_loss(
         .sub_scalar(1.0))
     .square()
     .squeeze_dim::<4>(2);
-    let magnitude = (magnitude * obj4.clone()).sum();
-    let conf_obj = (log_sigmoid(conf.clone()) * obj4).sum().neg();
+    let conf_obj_e = log_sigmoid(conf.clone()).neg();
+    let class_e = (log_softmax(cls, 2) * t.classes.clone()).neg();
     let conf_noobj = (log_sigmoid(conf.neg()) * t.noobj.clone()).sum().neg();
-    let class = (log_softmax(cls, 2) * t.classes.clone()).sum().neg();
 
-    let total = (coord.clone() + euler.clone()).mul_scalar(cfg.lambda_coord)
-        + conf_obj.clone()
+    // Unweighted sums (the logged parts) and the sums weighted by class (the total).
+    let coord = (coord_e.clone() * obj.clone()).sum();
+    let euler = (euler_e.clone() * obj).sum();
+    let magnitude = (magnitude_e.clone() * obj4.clone()).sum();
+    let conf_obj = (conf_obj_e.clone() * obj4).sum();
+    let class = class_e.clone().sum();
+    let weighted = if cfg.weighs_classes() {
+        (
+            (coord_e * weight.clone()).sum(),
+            (euler_e * weight.clone()).sum(),
+            (magnitude_e * weight4.clone()).sum(),
+            (conf_obj_e * weight4).sum(),
+            (class_e * weight).sum(),
+        )
+    } else {
+        (
+            coord.clone(),
+            euler.clone(),
+            magnitude.clone(),
+            conf_obj.clone(),
+            class.clone(),
+        )
+    };
+    let (w_coord, w_euler, w_magnitude, w_conf_obj, w_class) = weighted;
+
+    let total = (w_coord + w_euler).mul_scalar(cfg.lambda_coord)
+        + w_conf_obj
         + conf_noobj.clone().mul_scalar(cfg.lambda_noobj)
-        + class.clone()
-        + magnitude.clone().mul_scalar(cfg.lambda_magnitude);
+        + w_class
+        + w_magnitude.mul_scalar(cfg.lambda_magnitude);
     let parts = Tensor::cat(
         vec![
             coord.zeros_like().detach(),
@@ -421,6 +477,46 @@ mod tests {
         assert!((p.euler - euler / B as f32).abs() < 1e-4, "{p:?}");
         let want = 5.0 * (p.coord + p.euler) + p.conf_obj + 0.5 * p.conf_noobj + p.class;
         assert!((p.total - want).abs() < 1e-3, "{p:?} vs {want}");
+    }
+
+    #[test]
+    fn class_weights_scale_only_their_objects_terms() {
+        let device = Device::flex();
+        let t = targets();
+        let out = || Tensor::<4>::zeros([B, A * (BOX_FIELDS + C), H, W], &device);
+        let plain = yolo_euler_loss(
+            &[out()],
+            &[HeadTargets::from_batch(&t, &device)],
+            &LossConfig::new(),
+        )
+        .unwrap()
+        .parts();
+        // Class 1 (one object, box [0.9, 0.1, 0, 0] and angle (0, 1)) weighs 3.
+        let cfg = LossConfig::new().with_class_weights(Some(vec![1.0, 3.0]));
+        let weighted = yolo_euler_loss(&[out()], &[HeadTargets::from_batch(&t, &device)], &cfg)
+            .unwrap()
+            .parts();
+        let ln2 = std::f32::consts::LN_2;
+        let own = 5.0 * (0.32 + 1.0) + ln2 + (C as f32).ln();
+        let want = plain.total + 2.0 * own / B as f32;
+        assert!(
+            (weighted.total - want).abs() < 1e-3,
+            "{weighted:?} vs {want}"
+        );
+        // The logged parts stay unweighted.
+        assert_eq!(
+            (weighted.coord, weighted.conf_obj, weighted.class),
+            (plain.coord, plain.conf_obj, plain.class)
+        );
+        assert_eq!(cfg.class_weight(2), 1.0, "a class left out weighs 1");
+    }
+
+    #[test]
+    fn a_config_written_before_class_weights_still_reads() {
+        let old = r#"{"lambda_coord": 5.0, "lambda_noobj": 1.0, "lambda_magnitude": 0.0}"#;
+        let cfg: LossConfig = serde_json::from_str(old).unwrap();
+        assert!(cfg.class_weights.is_none());
+        assert_eq!(cfg.lambda_noobj, 1.0);
     }
 
     #[test]
