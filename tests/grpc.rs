@@ -123,6 +123,7 @@ async fn unary_detect_answers_a_real_frame_as_the_pipeline_does() {
     let opts = DetectOptions {
         score: Some(0.3),
         nms_iou: Some(0.4),
+        ..DetectOptions::default()
     };
     // (Run as an HTTP frame so the gRPC counts below stay the client's.)
     let direct = s

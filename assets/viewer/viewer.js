@@ -10,7 +10,8 @@
 //
 // What was drawn is exposed on <body> for tests: data-frames (messages drawn),
 // data-boxes (detections + tracks of the last draw), data-points (points of the last draw
-// inside the canvas), data-errors (uncaught errors so far; data-last-error the newest).
+// inside the canvas), data-regions (view regions drawn dashed: one a view of the sensor's
+// cover), data-errors (uncaught errors so far; data-last-error the newest).
 "use strict";
 
 (() => {
@@ -92,8 +93,28 @@
   const sy = (x) => view.oy - x * view.scale;
 
   // --- view: fit, resize, zoom, pan ---------------------------------------------------------
+  // The regions the current sensor's detector covers, one a view of its cover (from
+  // /v1/sensors, in the detector frame); the model's region when the list has none.
+  function viewRegions() {
+    const sensor = state.sensors.find((s) => s.name === state.current);
+    const ok = (r) => r && ["x_min", "x_max", "y_min", "y_max"].every((k) => finite(r[k]));
+    const views = list(sensor && sensor.views)
+      .map((v) => dict(v).region)
+      .filter(ok);
+    if (views.length) return views;
+    return state.region ? [state.region] : [];
+  }
+
   function fit() {
-    const r = state.region || { x_min: 0, x_max: 40, y_min: -40, y_max: 40 };
+    const regions = viewRegions();
+    const r = regions.length
+      ? {
+          x_min: Math.min(...regions.map((g) => g.x_min)),
+          x_max: Math.max(...regions.map((g) => g.x_max)),
+          y_min: Math.min(...regions.map((g) => g.y_min)),
+          y_max: Math.max(...regions.map((g) => g.y_max)),
+        }
+      : { x_min: 0, x_max: 40, y_min: -40, y_max: 40 };
     const spanY = r.y_max - r.y_min + 10;
     const spanX = r.x_max - r.x_min + 10;
     view.scale = Math.max(0.5, Math.min(view.width / spanY, view.height / spanX));
@@ -201,13 +222,15 @@
     ctx.strokeStyle = "#2c3844";
     stroke([[-120, 0], [120, 0]], false);
     stroke([[0, -120], [0, 120]], false);
-    const r = state.region;
-    if (r) {
-      ctx.setLineDash([4, 4]);
-      ctx.strokeStyle = "#3d4c5c";
+    // Every view's region, dashed (one for cover=front, ahead and behind for surround).
+    const regions = viewRegions();
+    ctx.setLineDash([4, 4]);
+    ctx.strokeStyle = "#3d4c5c";
+    for (const r of regions) {
       stroke([[r.x_min, r.y_min], [r.x_max, r.y_min], [r.x_max, r.y_max], [r.x_min, r.y_max]], true);
-      ctx.setLineDash([]);
     }
+    ctx.setLineDash([]);
+    document.body.dataset.regions = String(regions.length);
   }
 
   function drawCloud(cloud) {
@@ -398,6 +421,7 @@
     const entries = [
       ["sensor", state.current ? `${state.current}${sensor && sensor.type ? ` (${sensor.type})` : ""}` : "–"],
       ["sequence", finite(f.sequence) ? String(f.sequence) : "–"],
+      ["cover", sensor && typeof sensor.cover === "string" ? sensor.cover : "–"],
       ["sensor FPS", fmt(fps)],
       ["received FPS", fmt(measuredFps())],
       ["frames drawn", String(state.frames)],
@@ -539,10 +563,13 @@
       state.sensorNote = `no sensor named ${JSON.stringify(state.wanted)}`;
     }
     if (!state.current && names.length) show(names.includes(state.wanted) ? state.wanted : names[0]);
+    // The sensor's views may have changed the regions drawn (and the extent to fit).
+    if (!view.moved) fit();
+    draw();
     renderPanel();
   }
 
-  // The model's BEV region (drawn dashed, and the first view's extent) and z range.
+  // The model's BEV region (drawn dashed until the sensor list names the views) and z range.
   async function loadModel() {
     const j = await getJson("/v1/model");
     if (j instanceof Error) return; // the view works without it

@@ -8,6 +8,7 @@ use complex_yolo::grpc::pb;
 use complex_yolo::grpc::pb::detector_client::DetectorClient;
 use complex_yolo::grpc::pb::detector_server::DetectorServer;
 use complex_yolo::grpc::{AuthInterceptor, DEFAULT_MAX_MESSAGE_BYTES, DetectorService, GrpcConfig};
+use complex_yolo::mount::Cover;
 use complex_yolo::pipeline::DetectOptions;
 use complex_yolo::pointcloud::POINT_BYTES;
 use prost::Message;
@@ -100,20 +101,31 @@ fn request_of(data: &[u8]) -> pb::DetectRequest {
         sensor_id: text("fuzz"),
         timestamp: text("2011-09-26T13:02:25.964Z"),
         time_s: ids.then_some(1.5),
+        cover: String::new(),
     }
 }
 
 /// The status the documented rules give `req`, `Code::Ok` when it must be answered: the
 /// transport's message limit first, then the options, then the frame.
 fn expected_code(req: &pb::DetectRequest) -> Code {
+    let cover = if req.cover.is_empty() {
+        Ok(Cover::Front)
+    } else {
+        req.cover.parse::<Cover>()
+    };
     let opts = DetectOptions {
         score: req.score,
         nms_iou: req.nms,
+        cover: cover.clone().unwrap_or_default(),
     };
     let len = req.points.len();
     if req.encoded_len() > MAX_MESSAGE_BYTES {
         Code::OutOfRange
-    } else if opts.validate().is_err() || len == 0 || !len.is_multiple_of(POINT_BYTES) {
+    } else if cover.is_err()
+        || opts.validate().is_err()
+        || len == 0
+        || !len.is_multiple_of(POINT_BYTES)
+    {
         Code::InvalidArgument
     } else if len / POINT_BYTES > MAX_POINTS {
         Code::ResourceExhausted

@@ -8,6 +8,7 @@ use complex_yolo::engine::EngineConfig;
 use complex_yolo::erpn;
 use complex_yolo::http::KITTI_IMAGE_SIZE;
 use complex_yolo::kitti::Calib;
+use complex_yolo::mount::Cover;
 use complex_yolo::pipeline::Detector;
 use complex_yolo::pipeline::{Counts, DetectOptions, FrameOutput, PipelineError, Timings};
 use complex_yolo::pointcloud;
@@ -46,6 +47,11 @@ pub struct Args {
     /// Frames with more points are refused.
     #[arg(long, env = "CYOLO_MAX_POINTS", default_value_t = 400_000)]
     pub max_points: usize,
+    /// Views the network runs: `front` (the model's region ahead of the sensor) or
+    /// `surround` (ahead and behind: the points turned by 180° as a second view in the same
+    /// batch, the boxes turned back and merged across the seam x = 0).
+    #[arg(long, env = "CYOLO_COVER", default_value_t = Cover::Front)]
+    pub cover: Cover,
     #[command(flatten)]
     pub engine: EngineArgs,
 }
@@ -62,6 +68,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let opts = DetectOptions {
         score: args.score,
         nms_iou: args.nms,
+        cover: args.cover,
     };
     let refused = |e: PipelineError| anyhow::anyhow!("{e} ({})", e.kind());
     opts.validate().map_err(refused)?;
@@ -77,7 +84,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut det = Detector::load(&args.model, &config)
         .with_context(|| format!("loading model {}", args.model.display()))?;
     let params = opts.params(det.meta());
-    det = det.with_params(params);
+    det = det.with_params(params).with_cover(opts.cover);
     let start = Instant::now();
     let d = det
         .detect(&frame.points)
@@ -97,7 +104,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             decode: d.decode,
             total: parse + start.elapsed(),
         },
-        batch_size: 1,
+        batch_size: opts.cover.views().len(),
     };
     let device = det.backend().device();
     let meta = det.meta();
@@ -108,6 +115,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "frame": args.frame.display().to_string(),
                 "model": { "name": meta.name, "version": meta.version },
                 "device": device,
+                "cover": opts.cover,
                 "counts": out.counts,
                 "timings_ms": ms,
                 "detections": out.detections,

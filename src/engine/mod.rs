@@ -8,7 +8,9 @@
 //! The [`Engine`] owns dedicated std threads, each with its own session, fed by a
 //! bounded queue: a full queue is reported at once ([`EngineError::QueueFull`]), jobs
 //! are micro-batched (up to `max_batch` frames, waiting at most `batch_wait` for the
-//! batch to fill), and every accepted job is answered through its oneshot channel.
+//! batch to fill), and every accepted job is answered through its oneshot channel. A job
+//! may hold several frames (the views of one rotation, `cover=surround`): they always run
+//! in one batch, and count towards `max_batch`.
 
 pub mod backend;
 pub mod fake;
@@ -133,7 +135,8 @@ pub struct EngineConfig {
     pub workers: usize,
     /// Jobs that may wait in the queue before submissions are refused.
     pub queue_size: usize,
-    /// Largest micro-batch.
+    /// Largest micro-batch, in frames: a worker stops collecting jobs once it holds this
+    /// many frames (a multi-frame job may take the batch past it; it is never split).
     pub max_batch: usize,
     /// How long a worker waits for a batch to fill after its first job.
     pub batch_wait: Duration,

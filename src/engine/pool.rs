@@ -19,7 +19,7 @@ use tokio::sync::oneshot;
 /// What one micro-batch looked like, reported to a [`BatchObserver`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BatchStats {
-    /// Frames in the batch.
+    /// Frames in the batch (batch items: a multi-frame job counts each of its frames).
     pub size: usize,
     /// Time the batch spent in ONNX Runtime.
     pub inference: Duration,
@@ -31,7 +31,8 @@ pub type BatchObserver = Arc<dyn Fn(&BatchStats) + Send + Sync>;
 /// The answer to one job.
 #[derive(Debug)]
 pub struct JobOutput {
-    /// This frame's heads (`[1, channels, h, w]` each, in metadata order), or why not.
+    /// This job's heads (`[frames, channels, h, w]` each, its frames in its input's order,
+    /// heads in metadata order), or why not.
     pub result: Result<Vec<HeadOutput>, EngineError>,
     /// The job's input tensor, handed back for reuse.
     pub input: BevTensor,
@@ -39,7 +40,7 @@ pub struct JobOutput {
     pub queue: Duration,
     /// Time its batch spent in ONNX Runtime.
     pub inference: Duration,
-    /// Frames in its batch.
+    /// Frames in its batch (its own and those of the jobs it ran with).
     pub batch_size: usize,
 }
 
@@ -154,13 +155,15 @@ impl Engine {
         })
     }
 
-    /// Queues one frame (a one-frame tensor of the model's grid). Never blocks: a full queue
+    /// Queues one job: a tensor of one or more frames of the model's grid (the views of
+    /// one rotation), answered together and run in one batch. Never blocks: a full queue
     /// is refused at once with [`EngineError::QueueFull`]. An accepted job is always answered.
     pub fn submit(&self, input: BevTensor) -> Result<oneshot::Receiver<JobOutput>, Refused> {
         let bev = &self.shared.info.meta.bev;
-        if input.shape() != [1, 3, bev.rows, bev.cols] {
+        let [frames, channels, rows, cols] = input.shape();
+        if frames == 0 || [channels, rows, cols] != [3, bev.rows, bev.cols] {
             let error = EngineError::Input(format!(
-                "got a {:?} tensor, expected one 3 x {} x {} frame",
+                "got a {:?} tensor, expected frames of 3 x {} x {}",
                 input.shape(),
                 bev.rows,
                 bev.cols
@@ -316,22 +319,26 @@ fn worker(
     let mut batch_buf: Vec<f32> = Vec::new();
     // Each worker waits on the shared receiver on its own: no lock while waiting.
     while let Ok(first) = rx.recv() {
+        let mut frames = first.input.frames();
         let mut jobs = vec![first];
         let deadline = Instant::now() + shared.config.batch_wait;
-        while jobs.len() < max_batch {
+        while frames < max_batch {
             // Take what is already queued, then wait for the rest until the deadline.
-            if let Ok(j) = rx.try_recv() {
-                jobs.push(j);
-                continue;
-            }
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                break;
-            }
-            match rx.recv_timeout(left) {
-                Ok(j) => jobs.push(j),
-                Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => break,
-            }
+            let next = match rx.try_recv() {
+                Ok(j) => j,
+                Err(_) => {
+                    let left = deadline.saturating_duration_since(Instant::now());
+                    if left.is_zero() {
+                        break;
+                    }
+                    match rx.recv_timeout(left) {
+                        Ok(j) => j,
+                        Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => break,
+                    }
+                }
+            };
+            frames += next.input.frames();
+            jobs.push(next);
         }
         shared.depth.fetch_sub(jobs.len(), Ordering::SeqCst);
         run_batch(&mut backend, jobs, &mut batch_buf, observer.as_ref());
@@ -345,10 +352,10 @@ fn run_batch(
     batch_buf: &mut Vec<f32>,
     observer: Option<&BatchObserver>,
 ) {
-    let n = jobs.len();
+    let n: usize = jobs.iter().map(|j| j.input.frames()).sum();
     let start = Instant::now();
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        if n == 1 {
+        if jobs.len() == 1 {
             backend.run(jobs[0].input.view())
         } else {
             batch_buf.clear();
@@ -366,11 +373,14 @@ fn run_batch(
     if let Some(obs) = observer {
         obs(&BatchStats { size: n, inference });
     }
-    for (b, job) in jobs.into_iter().enumerate() {
+    let mut b = 0;
+    for job in jobs {
+        let (from, to) = (b, b + job.input.frames());
+        b = to;
         let result = match &result {
             Ok(heads) => Ok(heads
                 .iter()
-                .map(|h| h.slice(s![b..b + 1, .., .., ..]).to_owned())
+                .map(|h| h.slice(s![from..to, .., .., ..]).to_owned())
                 .collect()),
             // One error for the whole batch, handed to each of its frames.
             Err(EngineError::Inference(m)) => Err(EngineError::Inference(m.clone())),

@@ -4,11 +4,22 @@
 
 use super::pb;
 use crate::erpn::Detection3d;
+use crate::mount::Cover;
 use crate::pipeline::{Counts, PipelineError, TimingsMs};
 use crate::sensor::SensorFrame;
 use crate::track::{TrackEvent, TrackedObject};
 use crate::zone::{ZoneEvent, ZoneEventKind, ZoneStatus};
 use tonic::Status;
+
+/// A request's `cover` field: empty is [`Cover::Front`]; a value that names no cover is a
+/// bad request that says which values there are.
+pub fn cover(text: &str) -> Result<Cover, PipelineError> {
+    if text.is_empty() {
+        return Ok(Cover::Front);
+    }
+    text.parse::<Cover>()
+        .map_err(|e| PipelineError::BadRequest(format!("`cover`: {e}")))
+}
 
 /// Point counts as their protobuf message.
 pub fn counts(c: &Counts) -> pb::Counts {

@@ -58,12 +58,16 @@ impl DetectorService {
 
     /// Runs one request's frame (the pipeline records the outcome).
     async fn run(&self, req: pb::DetectRequest) -> Result<FrameOutput, PipelineError> {
+        let start = Instant::now();
+        let cover =
+            convert::cover(&req.cover).map_err(|e| self.pipeline.refuse(TRANSPORT, start, e))?;
         let opts = DetectOptions {
             score: req.score,
             nms_iou: req.nms,
+            cover,
         };
         self.pipeline
-            .detect(req.points, opts, TRANSPORT, Instant::now())
+            .detect(req.points, opts, TRANSPORT, start)
             .await
     }
 

@@ -9,6 +9,7 @@ use super::wire::{
     ModelRef, PNG_MEDIA_TYPE,
 };
 use crate::erpn;
+use crate::mount::Cover;
 use crate::pipeline::{DetectOptions, FrameOutput, PipelineError, Transport};
 use crate::pointcloud::Point;
 use crate::render;
@@ -22,7 +23,7 @@ use std::time::Instant;
 
 const TRANSPORT: Transport = Transport::Http;
 
-/// The query of `/v1/detect` (`allow_format`) or `/v1/render` (score and nms only).
+/// The query of `/v1/detect` (`allow_format`) or `/v1/render` (score, nms and cover only).
 pub(super) fn parse_query(
     pairs: &[(String, String)],
     allow_format: bool,
@@ -41,6 +42,11 @@ pub(super) fn parse_query(
         match k.as_str() {
             "score" => opts.score = Some(unit("score", v)?),
             "nms" => opts.nms_iou = Some(unit("nms", v)?),
+            "cover" => {
+                opts.cover = v
+                    .parse::<Cover>()
+                    .map_err(|e| PipelineError::BadRequest(format!("query `cover`: {e}")))?
+            }
             "format" if allow_format => {
                 format = match v.as_str() {
                     "json" => Format::Json,
@@ -54,9 +60,9 @@ pub(super) fn parse_query(
             }
             other => {
                 let expected = if allow_format {
-                    "score, nms, format"
+                    "score, nms, cover, format"
                 } else {
-                    "score, nms"
+                    "score, nms, cover"
                 };
                 return Err(PipelineError::BadRequest(format!(
                     "unknown query parameter `{other}` (expected {expected})"
@@ -361,7 +367,18 @@ mod tests {
             assert_eq!(e.kind(), ErrorKind::BadRequest, "{bad:?}");
             assert!(e.to_string().contains(bad.0), "{e}");
         }
-        // `/v1/render` takes score and nms only.
+        // `cover` is front unless asked; a value that names no cover says which there are.
+        assert_eq!(parse_query(&[], true).unwrap().0.cover, Cover::Front);
+        let (o, _) = parse_query(&q(&[("cover", "surround")]), true).unwrap();
+        assert_eq!(o.cover, Cover::Surround);
+        let e = parse_query(&q(&[("cover", "all")]), false).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::BadRequest);
+        let msg = e.to_string();
+        assert!(
+            msg.contains("`cover`") && msg.contains("front or surround"),
+            "{msg}"
+        );
+        // `/v1/render` takes score, nms and cover only.
         let (o, _) = parse_query(&q(&[("score", "0.2"), ("nms", "0.5")]), false).unwrap();
         assert_eq!((o.score, o.nms_iou), (Some(0.2), Some(0.5)));
         let e = parse_query(&q(&[("format", "json")]), false).unwrap_err();

@@ -407,8 +407,8 @@ mod tests {
     fn the_documented_query_is_the_one_parsed() {
         let d = document();
         for (path, allow_format, want) in [
-            ("/v1/detect", true, &["score", "nms", "format"][..]),
-            ("/v1/render", false, &["score", "nms"][..]),
+            ("/v1/detect", true, &["score", "nms", "cover", "format"][..]),
+            ("/v1/render", false, &["score", "nms", "cover"][..]),
         ] {
             let params = d["paths"][path]["post"]["parameters"].as_array().unwrap();
             let query: Vec<_> = params.iter().filter(|p| p["in"] == "query").collect();

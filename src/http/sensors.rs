@@ -17,13 +17,20 @@ pub(super) struct SensorList {
     sensors: Vec<SensorStatus>,
 }
 
-/// Live sensors (`cyolo serve --sensor`): configuration, packet and frame counters, FPS
+/// Live sensors (`cyolo serve --sensor`): configuration (with the cover and the region
+/// each of its views covers), packet and frame counters, FPS
 #[utoipa::path(get, path = "/v1/sensors", operation_id = "sensors",
     responses((status = 200, description = "Every configured sensor.", body = SensorList)),
     security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"]), ("apiKeyQuery" = ["detect"])),
 )]
 pub(super) async fn list(State(state): State<AppState>) -> Response {
-    let sensors = state.sensors.sensors().iter().map(|s| s.status()).collect();
+    let region = state.pipeline.meta().bev.region;
+    let sensors = state
+        .sensors
+        .sensors()
+        .iter()
+        .map(|s| s.status(&region))
+        .collect();
     Json(SensorList { sensors }).into_response()
 }
 

@@ -2,7 +2,8 @@
 //! from `assets/viewer/` at build time (nothing is fetched from elsewhere). The page lists
 //! `GET /v1/sensors`, opens the chosen sensor's WebSocket `/v1/sensors/{name}/stream` and
 //! draws every frame as a bird's-eye view: points by height, detections, tracks with their
-//! trails, zones, and a status panel (sequence, FPS, stage latency).
+//! trails, zones, the region of every view of the sensor's cover (dashed; ahead and behind
+//! for `cover=surround`), and a status panel (sequence, cover, FPS, stage latency).
 
 use axum::http::header;
 use axum::response::IntoResponse;

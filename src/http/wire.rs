@@ -25,6 +25,11 @@ pub(super) struct DecodeParams {
     /// Rotated BEV IoU above which NMS suppresses a box of the same class.
     #[param(minimum = 0, maximum = 1, nullable = false)]
     nms: Option<f32>,
+    /// Views of the frame the network runs: `front` (default; the model's region ahead of
+    /// the sensor) or `surround` (ahead and behind, the points turned by 180° as a second
+    /// view in the same batch, the boxes merged across the seam x = 0).
+    #[param(inline, nullable = false)]
+    cover: Option<crate::mount::Cover>,
 }
 
 /// The [`IDENTITY_HEADERS`] of both frame routes, echoed back, for the OpenAPI document.

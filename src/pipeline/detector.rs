@@ -2,47 +2,31 @@
 //! [`Backend`] → E-RPN decode, rotated NMS and 3D lift, on the calling thread.
 //!
 //! [`Detector`] serves `cyolo detect`, `eval`, `render`, `track-eval` and the trainer's
-//! validation; the served [`super::Pipeline`] runs the same two halves, [`encode`] before
-//! its queue and [`decode`] after it, so every caller turns points into boxes the same way.
+//! validation; the served [`super::Pipeline`] runs the same two halves (`cover.rs`: the
+//! views' encode before its queue and their decode and merge after it), so every caller
+//! turns points into boxes the same way.
 
-use crate::bev::{BevEncoder, BevStats, BevTensor};
-use crate::engine::{Backend, EngineConfig, EngineError, HeadOutput, OnnxModel};
-use crate::erpn::{self, Detection3d};
+use super::cover::{decode_views, encode_views};
+use crate::bev::{BevEncoder, BevTensor};
+use crate::engine::{Backend, EngineConfig, EngineError, OnnxModel};
+use crate::erpn::Detection3d;
 use crate::model::ModelMeta;
 use crate::model::Thresholds;
+use crate::mount::Cover;
 use crate::pointcloud::Point;
 use std::path::Path;
 use std::time::{Duration, Instant};
-
-/// BEV-encodes `points` into `buf` (a one-frame tensor) with `encoder`.
-pub(super) fn encode(encoder: &mut BevEncoder, points: &[Point], buf: &mut BevTensor) -> BevStats {
-    encoder.encode(points, buf)
-}
-
-/// Decodes batch item `item` of `heads` with `params`: threshold, rotated NMS per
-/// class, 3D lift. An item the heads do not hold is an [`EngineError::Inference`].
-pub(super) fn decode(
-    meta: &ModelMeta,
-    heads: &[HeadOutput],
-    item: usize,
-    params: &Thresholds,
-) -> Result<Vec<Detection3d>, EngineError> {
-    let views = crate::engine::views(heads, item).ok_or_else(|| {
-        EngineError::Inference(format!("the backend answered no batch item {item}"))
-    })?;
-    Ok(erpn::postprocess(meta, &views, params))
-}
 
 /// One frame's detections and what it took.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Detected {
     /// Detections in the LiDAR frame, best first per class.
     pub detections: Vec<Detection3d>,
-    /// Points inside the BEV region.
+    /// Points inside the BEV region (summed over the views).
     pub points_in_region: usize,
     /// BEV encoding time.
     pub bev: Duration,
-    /// Backend time.
+    /// Backend time (one run, every view in its batch).
     pub inference: Duration,
     /// Decode, NMS and lift time.
     pub decode: Duration,
@@ -54,6 +38,8 @@ pub struct Detector<B: Backend> {
     encoder: BevEncoder,
     input: BevTensor,
     params: Thresholds,
+    cover: Cover,
+    turned: Vec<Point>,
 }
 
 impl<B: Backend> std::fmt::Debug for Detector<B> {
@@ -61,6 +47,7 @@ impl<B: Backend> std::fmt::Debug for Detector<B> {
         f.debug_struct("Detector")
             .field("model", &self.backend.info().path)
             .field("params", &self.params)
+            .field("cover", &self.cover)
             .finish_non_exhaustive()
     }
 }
@@ -80,6 +67,8 @@ impl<B: Backend> Detector<B> {
             encoder: BevEncoder::new(&meta.bev),
             input: BevTensor::new(&meta.bev, 1),
             params: meta.defaults,
+            cover: Cover::Front,
+            turned: Vec::new(),
             backend,
         }
     }
@@ -100,6 +89,17 @@ impl<B: Backend> Detector<B> {
         self
     }
 
+    /// Runs the views of `cover` (one batch item a view; [`Cover::Front`] by default).
+    pub fn with_cover(mut self, cover: Cover) -> Self {
+        self.cover = cover;
+        self
+    }
+
+    /// The views it runs.
+    pub fn cover(&self) -> Cover {
+        self.cover
+    }
+
     /// The decode parameters in use.
     pub fn params(&self) -> &Thresholds {
         &self.params
@@ -115,16 +115,23 @@ impl<B: Backend> Detector<B> {
         &self.backend
     }
 
-    /// Detects the objects of one frame.
+    /// Detects the objects of one frame (every view of its cover, in one backend run).
     pub fn detect(&mut self, points: &[Point]) -> Result<Detected, EngineError> {
         let t = Instant::now();
-        let stats = encode(&mut self.encoder, points, &mut self.input);
+        let stats = encode_views(
+            &mut self.encoder,
+            points,
+            self.cover,
+            &mut self.turned,
+            &mut self.input,
+        );
         let bev = t.elapsed();
         let t = Instant::now();
         let heads = self.backend.run(self.input.view())?;
         let inference = t.elapsed();
         let t = Instant::now();
-        let detections = decode(&self.backend.info().meta, &heads, 0, &self.params)?;
+        let meta = &self.backend.info().meta;
+        let detections = decode_views(meta, &heads, 0, self.cover, &self.params)?;
         Ok(Detected {
             detections,
             points_in_region: stats.in_region,

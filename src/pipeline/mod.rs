@@ -6,27 +6,35 @@
 //! `detector.rs`) run the same two halves: the BEV encode before the backend and the
 //! decode (threshold, rotated NMS, 3D lift) after it.
 //!
+//! A frame's [`Cover`] (in [`DetectOptions`]) says which views of it the network runs:
+//! `front` one, `surround` two (the points as they are and turned by 180°), encoded as
+//! one two-frame tensor, queued as one job and run as one batch; the second view's boxes
+//! are turned back and the views merged across the seam (`cover.rs`).
+//!
 //! The BEV map is encoded on the caller's blocking thread with a pooled
-//! [`BevEncoder`] and buffer *before* the job is queued, so the next frame's encoding
+//! [`BevEncoder`](crate::bev::BevEncoder) and buffer *before* the job is queued, so the next frame's encoding
 //! overlaps this frame's inference on the engine's workers. The buffer travels with the
 //! job and comes back with the answer, and goes back to the pool with an encoder (the
 //! tensor remembers the cells it holds, so the next encode clears only those).
 
-use crate::bev::{BevEncoder, BevTensor};
+use crate::bev::BevTensor;
 use crate::engine::{Engine, HeadOutput, JobOutput, Refused};
 use crate::erpn::Detection3d;
 use crate::model::{ModelMeta, Thresholds};
+use crate::mount::Cover;
 use crate::pointcloud::{self, Point};
 use serde::Serialize;
 use std::sync::{Arc, RwLock};
 use std::time::{Duration, Instant};
 
+mod cover;
 mod detector;
 mod error;
 mod served;
+pub use cover::{SEAM_BAND_M, merge_views};
 pub use detector::{Detected, Detector};
 pub use error::{ErrorKind, IntoEnumIterator, PipelineError, RETRY_AFTER_SECS, cause_chain};
-use served::{BevSlot, Served};
+use served::{BevSlot, Encoders, Served};
 pub use served::{ModelRef, Retired};
 
 /// How a frame reached the pipeline: the `transport` label of the metrics and logs.
@@ -115,13 +123,17 @@ impl Default for PipelineConfig {
     }
 }
 
-/// Per-request post-processing overrides (the model's defaults where `None`).
+/// Per-request post-processing overrides (the model's defaults where `None`) and the
+/// views the frame is run in.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct DetectOptions {
     /// Minimum score, in [0, 1].
     pub score: Option<f32>,
     /// NMS rotated-IoU threshold, in [0, 1].
     pub nms_iou: Option<f32>,
+    /// The views of the frame the network runs, in one batch ([`Cover::Front`]: the
+    /// model's region ahead only; [`Cover::Surround`]: ahead and behind, merged).
+    pub cover: Cover,
 }
 
 impl DetectOptions {
@@ -158,7 +170,7 @@ pub struct Counts {
     pub points_in: usize,
     /// Non-finite points dropped.
     pub points_dropped: usize,
-    /// Points inside the BEV region (the ones encoded).
+    /// Points inside the BEV region (the ones encoded), summed over the cover's views.
     pub points_in_region: usize,
 }
 
@@ -232,13 +244,13 @@ pub struct FrameOutput {
     pub counts: Counts,
     /// Stage timings.
     pub timings: Timings,
-    /// Frames in the micro-batch this frame ran in.
+    /// Batch items (views of frames) in the micro-batch this frame ran in.
     pub batch_size: usize,
 }
 
 /// A frame after parse and BEV, ready to queue.
 struct Encoded {
-    encoder: BevEncoder,
+    encoders: Encoders,
     buf: BevTensor,
     front: Front,
 }
@@ -397,12 +409,13 @@ impl Pipeline {
         &self.config
     }
 
-    /// Parse and BEV-encode (CPU work, for a blocking thread); keeps the parsed points
-    /// when `keep_points`.
+    /// Parse and BEV-encode the views of `cover` (CPU work, for a blocking thread); keeps
+    /// the parsed points when `keep_points`.
     fn encode(
         &self,
         served: &Served,
         input: &FrameInput,
+        cover: Cover,
         keep_points: bool,
     ) -> Result<Encoded, PipelineError> {
         let max = self.config.max_points;
@@ -414,13 +427,14 @@ impl Pipeline {
         let parse = t.elapsed();
         let t = Instant::now();
         let BevSlot {
-            mut encoder,
+            mut encoders,
             mut buf,
         } = served.take_slot();
-        let stats = detector::encode(&mut encoder, &frame.points, &mut buf);
+        let Encoders { encoder, turned } = &mut encoders;
+        let stats = cover::encode_views(encoder, &frame.points, cover, turned, &mut buf);
         let bev = t.elapsed();
         Ok(Encoded {
-            encoder,
+            encoders,
             buf,
             front: Front {
                 counts: Counts {
@@ -439,35 +453,42 @@ impl Pipeline {
         &self,
         served: &Served,
         enc: Encoded,
-    ) -> Result<(tokio::sync::oneshot::Receiver<JobOutput>, BevEncoder, Front), PipelineError> {
+    ) -> Result<(tokio::sync::oneshot::Receiver<JobOutput>, Encoders, Front), PipelineError> {
         let Encoded {
-            encoder,
+            encoders,
             buf,
             front,
         } = enc;
         match served.engine.submit(buf) {
-            Ok(rx) => Ok((rx, encoder, front)),
+            Ok(rx) => Ok((rx, encoders, front)),
             Err(Refused { error, input }) => {
-                served.put_slot(encoder, input);
+                served.put_slot(encoders, input);
                 Err(error.into())
             }
         }
     }
 
-    /// Decode, NMS and lift of one frame's heads (batch item 0 of each).
+    /// Decode, NMS (across the views of the cover) and lift of one frame's heads (batch
+    /// items from 0, one a view).
     fn decode(
         served: &Served,
         heads: &[HeadOutput],
         opts: &DetectOptions,
     ) -> Result<Vec<Detection3d>, PipelineError> {
         let meta = served.meta();
-        Ok(detector::decode(meta, heads, 0, &opts.params(meta))?)
+        Ok(cover::decode_views(
+            meta,
+            heads,
+            0,
+            opts.cover,
+            &opts.params(meta),
+        )?)
     }
 
     fn finish(
         served: &Served,
         out: JobOutput,
-        encoder: BevEncoder,
+        encoders: Encoders,
     ) -> Result<Inferred, PipelineError> {
         let JobOutput {
             result,
@@ -476,7 +497,7 @@ impl Pipeline {
             inference,
             batch_size,
         } = out;
-        served.put_slot(encoder, input);
+        served.put_slot(encoders, input);
         let heads = result?;
         Ok(Inferred {
             heads,
@@ -531,10 +552,12 @@ impl Pipeline {
             return Err(PipelineError::QueueFull);
         }
         let (this, model) = (self.clone(), served.clone());
-        let enc = tokio::task::spawn_blocking(move || this.encode(&model, &body, keep_points))
-            .await
-            .map_err(|e| PipelineError::Internal(format!("encode task failed: {e}")))??;
-        let (rx, encoder, front) = self.submit(&served, enc)?;
+        let enc = tokio::task::spawn_blocking(move || {
+            this.encode(&model, &body, opts.cover, keep_points)
+        })
+        .await
+        .map_err(|e| PipelineError::Internal(format!("encode task failed: {e}")))??;
+        let (rx, encoders, front) = self.submit(&served, enc)?;
         let left = self.config.timeout.saturating_sub(start.elapsed());
         let mut rx = rx;
         let out = match tokio::time::timeout(left, &mut rx).await {
@@ -548,13 +571,13 @@ impl Pipeline {
                 // Still answered by the worker later: recycle its buffer then.
                 tokio::spawn(async move {
                     if let Ok(out) = rx.await {
-                        served.put_slot(encoder, out.input);
+                        served.put_slot(encoders, out.input);
                     }
                 });
                 return Err(PipelineError::Timeout(self.config.timeout));
             }
         };
-        let mut inferred = Self::finish(&served, out, encoder)?;
+        let mut inferred = Self::finish(&served, out, encoders)?;
         let heads = std::mem::take(&mut inferred.heads);
         let t = Instant::now();
         let detections = tokio::task::spawn_blocking(move || Self::decode(&served, &heads, &opts))

@@ -10,14 +10,22 @@ use crate::bev::{BevEncoder, BevTensor};
 use crate::engine::{Device, Engine, EngineConfig};
 use crate::model::ModelMeta;
 use crate::onnx::TensorInfo;
+use crate::pointcloud::Point;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-/// A pooled BEV encoder and an output tensor (which remembers what it holds, so the
-/// next encode into it clears sparsely).
-pub(super) struct BevSlot {
+/// A pooled BEV encoder with the buffer of turned points a `surround` frame's second view
+/// is encoded from.
+pub(super) struct Encoders {
     pub(super) encoder: BevEncoder,
+    pub(super) turned: Vec<Point>,
+}
+
+/// Pooled [`Encoders`] and an output tensor (which remembers what it holds, so the next
+/// encode into it clears sparsely; one frame a view).
+pub(super) struct BevSlot {
+    pub(super) encoders: Encoders,
     pub(super) buf: BevTensor,
 }
 
@@ -49,21 +57,26 @@ impl Served {
         slot.unwrap_or_else(|| {
             let spec = &self.meta().bev;
             BevSlot {
-                encoder: BevEncoder::new(spec),
+                encoders: Encoders {
+                    encoder: BevEncoder::new(spec),
+                    turned: Vec::new(),
+                },
                 buf: BevTensor::new(spec, 1),
             }
         })
     }
 
-    /// Returns an encoder and a tensor of this model's grid (dropped when the pool is full).
-    pub(super) fn put_slot(&self, encoder: BevEncoder, buf: BevTensor) {
+    /// Returns encoders and a tensor (of any number of frames) of this model's grid
+    /// (dropped when the pool is full).
+    pub(super) fn put_slot(&self, encoders: Encoders, buf: BevTensor) {
         let bev = &self.meta().bev;
-        if buf.shape() != [1, 3, bev.rows, bev.cols] {
+        let [frames, channels, rows, cols] = buf.shape();
+        if frames == 0 || [channels, rows, cols] != [3, bev.rows, bev.cols] {
             return;
         }
         let mut pool = self.pool.lock().unwrap_or_else(|e| e.into_inner());
         if pool.len() < self.pool_cap {
-            pool.push(BevSlot { encoder, buf });
+            pool.push(BevSlot { encoders, buf });
         }
     }
 }

@@ -62,6 +62,7 @@ fn real_frame_end_to_end() {
     let strict = DetectOptions {
         score: Some(0.9),
         nms_iou: None,
+        ..DetectOptions::default()
     };
     let fewer = detect(&p, &bytes, strict).unwrap();
     assert!(fewer.detections.len() <= out.detections.len());
@@ -79,6 +80,7 @@ fn each_class_is_answered_at_its_own_score_unless_the_request_names_one() {
     let asked = params(DetectOptions {
         score: Some(0.3),
         nms_iou: None,
+        ..DetectOptions::default()
     });
     assert!(!asked.per_class && asked.score == 0.3);
     let mut picky = m.clone();
@@ -136,11 +138,13 @@ fn bad_input_is_an_error_with_a_kind_never_a_panic() {
     let bad = DetectOptions {
         score: Some(1.5),
         nms_iou: None,
+        ..DetectOptions::default()
     };
     assert_eq!(kind(&[0u8; 16], bad), ErrorKind::BadRequest);
     let nan = DetectOptions {
         score: None,
         nms_iou: Some(f32::NAN),
+        ..DetectOptions::default()
     };
     assert_eq!(kind(&[0u8; 16], nan), ErrorKind::BadRequest);
     // Non-finite points are dropped and counted; the rest still runs.
@@ -268,4 +272,150 @@ fn cause_chains_name_each_cause_once() {
     #[error("run failed")]
     struct Plain(#[source] Inner);
     assert_eq!(cause_chain(&Plain(Inner)), "run failed: output missing");
+}
+
+mod cover {
+    //! `cover=surround` through both halves: the fake backend for the plumbing (one batch
+    //! of two views, the second view's box turned back), the shipped model for detections.
+    use super::*;
+    use crate::engine::fake::FakeBackend;
+    use crate::engine::{EngineConfig, WorkerBackend};
+    use crate::mount::Cover;
+    use crate::pointcloud::Point;
+
+    fn fake_pipeline() -> Arc<Pipeline> {
+        let backend = Box::new(FakeBackend::new(meta(64, 128, &[8, 16]))) as WorkerBackend;
+        let engine = Engine::from_backends(vec![backend], EngineConfig::default(), None).unwrap();
+        assert!(engine.wait_ready(Duration::from_secs(10)));
+        Arc::new(Pipeline::new(Arc::new(engine), PipelineConfig::default()))
+    }
+
+    /// A car-sized block of points centred at `(x, y)`, `len` metres along x.
+    fn block(x: f32, y: f32, len: f32) -> Vec<Point> {
+        let n = (len / 0.1) as usize;
+        (0..n)
+            .flat_map(|i| {
+                (0..16).map(move |j| Point {
+                    x: x - len / 2.0 + 0.05 + i as f32 * 0.1,
+                    y: y - 0.75 + j as f32 * 0.1,
+                    z: -1.0,
+                    r: 0.3,
+                })
+            })
+            .collect()
+    }
+
+    fn run(p: &Arc<Pipeline>, points: Vec<Point>, cover: Cover) -> FrameOutput {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let opts = DetectOptions {
+            cover,
+            ..DetectOptions::default()
+        };
+        rt.block_on(p.detect(points, opts, Transport::Udp, Instant::now()))
+            .unwrap()
+    }
+
+    #[test]
+    fn a_car_behind_the_sensor_comes_back_where_it_is_heading_backwards() {
+        let p = fake_pipeline();
+        let car = block(-15.0, 4.0, 3.0);
+        let front = run(&p, car.clone(), Cover::Front);
+        assert!(front.detections.is_empty(), "{:?}", front.detections);
+        assert_eq!((front.batch_size, front.counts.points_in_region), (1, 0));
+        let out = run(&p, car.clone(), Cover::Surround);
+        assert_eq!(out.batch_size, 2, "both views in one batch");
+        assert_eq!(out.counts.points_in_region, car.len());
+        assert_eq!(out.detections.len(), 1, "{:?}", out.detections);
+        let b = out.detections[0].box3d;
+        assert!((b.x + 15.0).abs() < 0.5 && (b.y - 4.0).abs() < 0.5, "{b:?}");
+        // The fake sees every car heading along its view's +x: behind, that is −x.
+        assert!((b.yaw.abs() - std::f32::consts::PI).abs() < 1e-3, "{b:?}");
+        // Ahead, surround gives what front gives.
+        let ahead = block(15.0, -4.0, 3.0);
+        let f = run(&p, ahead.clone(), Cover::Front).detections;
+        let s = run(&p, ahead, Cover::Surround).detections;
+        assert_eq!(f, s);
+        assert!(f[0].box3d.yaw.abs() < 1e-3);
+    }
+
+    #[test]
+    fn a_car_on_the_seam_is_not_doubled() {
+        let p = fake_pipeline();
+        // 6 m of points across x = 0: each view sees half and reports a car on its side.
+        let out = run(&p, block(0.0, 5.0, 6.0), Cover::Surround);
+        assert_eq!(out.detections.len(), 1, "{:?}", out.detections);
+        assert!((out.detections[0].box3d.y - 5.0).abs() < 0.5);
+        // Two cars, one ahead and one behind, well off the seam: two boxes.
+        let mut two = block(12.0, 5.0, 3.0);
+        two.extend(block(-20.0, -6.0, 3.0));
+        // (The fake sees one car a view, at the view's centroid.)
+        let out = run(&p, two, Cover::Surround);
+        assert_eq!(out.detections.len(), 2, "{:?}", out.detections);
+    }
+
+    #[test]
+    fn the_shipped_model_finds_a_turned_frame_behind_the_sensor() {
+        crate::engine::init_runtime(None).unwrap();
+        let model = concat!(env!("CARGO_MANIFEST_DIR"), "/models/complex-yolo-v1.onnx");
+        let config = EngineConfig {
+            device: crate::engine::Device::Cpu,
+            intra_threads: 1,
+            workers: 1,
+            ..EngineConfig::default()
+        };
+        let score = Some(0.3);
+        let mut front = Detector::load(std::path::Path::new(model), &config)
+            .unwrap()
+            .with_min_score(score);
+        // The first KITTI frame where the shipped model finds a car clear of the seam.
+        let (points, seen) = (0..20)
+            .map(|i| {
+                let points = crate::pointcloud::parse(&frame(i), 400_000)
+                    .unwrap()
+                    .points
+                    .into_owned();
+                let seen = front.detect(&points).unwrap().detections;
+                (points, seen)
+            })
+            .find(|(_, seen)| seen.iter().any(|d| d.class == "Car" && d.box3d.x > 3.0))
+            .expect("the shipped model finds a car in one of the first 20 frames");
+        let cars: Vec<_> = seen
+            .iter()
+            .filter(|d| d.class == "Car" && d.box3d.x > 3.0)
+            .collect();
+        // The same street behind the sensor: every point turned by 180° about z.
+        let turned: Vec<Point> = points
+            .iter()
+            .map(|p| Point {
+                x: -p.x,
+                y: -p.y,
+                ..*p
+            })
+            .collect();
+        let blind = front.detect(&turned).unwrap().detections;
+        assert!(blind.iter().all(|d| d.box3d.x >= 0.0));
+        let mut around = Detector::load(std::path::Path::new(model), &config)
+            .unwrap()
+            .with_min_score(score)
+            .with_cover(Cover::Surround);
+        let found = around.detect(&turned).unwrap();
+        for car in &cars {
+            let c = car.box3d;
+            let hit = found.detections.iter().find(|d| {
+                d.class == "Car" && (d.box3d.x + c.x).abs() < 1e-3 && (d.box3d.y + c.y).abs() < 1e-3
+            });
+            let Some(d) = hit else {
+                panic!("car {c:?} not found behind: {:?}", found.detections)
+            };
+            let turn = crate::geometry::normalize_angle(d.box3d.yaw - c.yaw);
+            assert!(
+                (turn.abs() - std::f32::consts::PI).abs() < 1e-4,
+                "{c:?} -> {d:?}"
+            );
+            assert_eq!((d.box3d.l, d.box3d.w, d.score), (c.l, c.w, car.score));
+        }
+    }
 }

@@ -4,6 +4,8 @@
 
 use super::spec::SensorSpec;
 use crate::erpn::Detection3d;
+use crate::model::Region;
+use crate::mount::{Cover, View};
 use crate::pipeline::TimingsMs;
 use crate::pointcloud::Point;
 use crate::track::{TrackEvent, TrackFrame, TrackedObject, Tracker, TrackerConfig};
@@ -338,7 +340,25 @@ impl SensorState {
     }
 
     /// The sensor's status for `GET /v1/sensors`.
-    pub fn status(&self) -> SensorStatus {
+    /// Live subscribers (WebSocket and gRPC streams).
+    pub fn subscriber_count(&self) -> usize {
+        self.updates.receiver_count()
+    }
+
+    /// The regions its detector covers, one a view of its cover, in the detector frame,
+    /// for a model whose BEV region is `region` ([`Cover::regions`]).
+    pub fn covered(&self, region: &Region) -> Vec<CoveredRegion> {
+        let cover = self.spec.cover;
+        cover
+            .views()
+            .iter()
+            .zip(cover.regions(region))
+            .map(|(&view, region)| CoveredRegion { view, region })
+            .collect()
+    }
+
+    /// What `GET /v1/sensors` says of it, for a model whose BEV region is `region`.
+    pub fn status(&self, region: &Region) -> SensorStatus {
         let c = &self.counters;
         let get = |a: &AtomicU64| a.load(Ordering::Relaxed);
         let latest = self.latest();
@@ -348,6 +368,8 @@ impl SensorState {
             sensor_type: self.spec.sensor_type.name(),
             pose: self.spec.pose.to_string(),
             cut_azimuth: self.spec.cut_azimuth,
+            cover: self.spec.cover,
+            views: self.covered(region),
             packets: get(&c.packets),
             bad_packets: get(&c.bad_packets),
             lost_packets: get(&c.lost_packets),
@@ -360,7 +382,7 @@ impl SensorState {
             last_received_unix_ms: latest.as_ref().map(|f| f.received_unix_ms),
             last_detections: latest.as_ref().map(|f| f.detections.len()),
             last_tracks: latest.as_ref().map(|f| f.tracks.len()),
-            subscribers: self.updates.receiver_count(),
+            subscribers: self.subscriber_count(),
         }
     }
 }
@@ -412,6 +434,15 @@ impl Subscription {
     }
 }
 
+/// One view of a sensor's cover and the ground it shows the network.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct CoveredRegion {
+    /// `ahead` (the points as they are) or `behind` (turned by 180°).
+    pub view: View,
+    /// The region it covers, in the detector frame, metres.
+    pub region: Region,
+}
+
 /// What `GET /v1/sensors` says of one sensor.
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct SensorStatus {
@@ -426,6 +457,10 @@ pub struct SensorStatus {
     pub pose: String,
     /// Cut azimuth, degrees.
     pub cut_azimuth: f32,
+    /// Which views of a rotation the detector runs (`front` or `surround`).
+    pub cover: Cover,
+    /// The region each view covers, in the detector frame (after the pose), in batch order.
+    pub views: Vec<CoveredRegion>,
     /// Datagrams received.
     pub packets: u64,
     /// Datagrams that were not data packets of this model.
@@ -572,7 +607,7 @@ mod tests {
             s.publish(answer(k));
             assert_eq!(fast.recv().await.unwrap().sequence, k);
         }
-        assert_eq!(s.status().subscribers, 2);
+        assert_eq!(s.status(&Region::THESIS).subscribers, 2);
         // The slow one lost the oldest answers and then reads the newest backlog in order.
         match slow.recv().await {
             Err(broadcast::error::RecvError::Lagged(n)) => {

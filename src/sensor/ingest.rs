@@ -284,6 +284,7 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
         let opts = DetectOptions {
             score: Some(state.track_low_score().min(meta.min_default_score())),
             nms_iou: None,
+            cover: state.spec().cover,
         };
         match pipeline.detect(points, opts, Transport::Udp, arrived).await {
             Ok(mut out) => {

@@ -138,13 +138,11 @@ impl SensorCollector {
             self.fps
                 .with_label_values(&[name])
                 .set(s.frames_per_second());
-            let status = s.status();
             self.subscribers
                 .with_label_values(&[name])
-                .set(status.subscribers as f64);
-            self.tracks
-                .with_label_values(&[name])
-                .set(status.last_tracks.unwrap_or(0) as f64);
+                .set(s.subscriber_count() as f64);
+            let tracks = s.latest().map_or(0, |f| f.tracks.len());
+            self.tracks.with_label_values(&[name]).set(tracks as f64);
         }
     }
 

@@ -17,7 +17,7 @@ pub mod metrics;
 pub mod replay;
 pub mod spec;
 
-pub use hub::{SensorFrame, SensorHub, SensorState, SensorStatus};
+pub use hub::{CoveredRegion, SensorFrame, SensorHub, SensorState, SensorStatus};
 pub use ingest::{BoundSensor, IngestError, SensorTasks};
 pub use metrics::SensorCollector;
 pub use replay::{Replay, ReplayError, ReplayStats};

@@ -1,8 +1,10 @@
 //! What configures one live sensor: its name, the UDP address it sends to, its model, its
-//! pose and where its rotations are cut. Given on the command line
-//! (`NAME=udp://HOST:PORT,type=hdl-32e,pose=x,y,z,roll,pitch,yaw`) or in a YAML file.
+//! pose, where its rotations are cut and which views of them the detector runs (its
+//! cover). Given on the command line
+//! (`NAME=udp://HOST:PORT,type=hdl-32e,pose=x,y,z,roll,pitch,yaw,cover=surround`) or in a
+//! YAML file.
 
-use crate::mount::Pose;
+use crate::mount::{Cover, Pose};
 use crate::velodyne::{RotationConfig, SensorType};
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
@@ -70,6 +72,10 @@ pub struct SensorSpec {
     /// Per-laser calibration YAML (the ROS velodyne driver's; required for hdl-64e).
     #[serde(default)]
     pub calibration: Option<PathBuf>,
+    /// Which views of each rotation the detector runs: `front` (the model's region ahead,
+    /// the default) or `surround` (ahead and behind, one batch; for a sensor on a pole).
+    #[serde(default)]
+    pub cover: Cover,
 }
 
 fn default_cut() -> f32 {
@@ -117,7 +123,8 @@ impl SensorSpec {
 impl FromStr for SensorSpec {
     type Err = SpecError;
 
-    /// `NAME=udp://HOST:PORT,type=T[,pose=x,y,z,roll,pitch,yaw][,cut=DEG][,calibration=PATH]`.
+    /// `NAME=udp://HOST:PORT,type=T[,pose=x,y,z,roll,pitch,yaw][,cut=DEG][,calibration=PATH]`
+    /// `[,cover=front|surround]`.
     /// A pose's own commas are allowed: a piece without `=` continues the previous value.
     fn from_str(text: &str) -> Result<Self, Self::Err> {
         let bad = |reason: String| SpecError::Syntax {
@@ -143,8 +150,8 @@ impl FromStr for SensorSpec {
                 },
             }
         }
-        let (mut sensor_type, mut pose, mut cut, mut calibration) =
-            (None, Pose::identity(), default_cut(), None);
+        let (mut sensor_type, mut pose, mut cut, mut calibration, mut cover) =
+            (None, Pose::identity(), default_cut(), None, Cover::Front);
         for (k, v) in keys {
             match k.as_str() {
                 "type" => {
@@ -157,9 +164,10 @@ impl FromStr for SensorSpec {
                         .map_err(|_| bad(format!("cut {v:?} is not a number of degrees")))?
                 }
                 "calibration" => calibration = Some(PathBuf::from(v)),
+                "cover" => cover = v.parse::<Cover>().map_err(|e| bad(e.to_string()))?,
                 other => {
                     return Err(bad(format!(
-                        "unknown key {other:?} (expected type, pose, cut, calibration)"
+                        "unknown key {other:?} (expected type, pose, cut, calibration, cover)"
                     )));
                 }
             }
@@ -173,13 +181,15 @@ impl FromStr for SensorSpec {
             pose,
             cut_azimuth: cut,
             calibration,
+            cover,
         }
         .check(text)
     }
 }
 
 /// The YAML file of `--sensor-config`: `sensors:` followed by a list of sensors with the
-/// fields of [`SensorSpec`] (`name`, `url`, `type`, `pose`, `cut_azimuth`, `calibration`).
+/// fields of [`SensorSpec`] (`name`, `url`, `type`, `pose`, `cut_azimuth`, `calibration`,
+/// `cover`).
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SensorFile {
@@ -268,6 +278,12 @@ mod tests {
         let plain: SensorSpec = "a=127.0.0.1:2368,type=vlp-16".parse().unwrap();
         assert!(plain.pose.is_identity());
         assert_eq!(plain.cut_azimuth, 180.0);
+        assert_eq!(plain.cover, Cover::Front);
+        let pole: SensorSpec = "p=127.0.0.1:2368,type=vlp-16,pose=0,0,5,0,0,0,cover=surround"
+            .parse()
+            .unwrap();
+        assert_eq!(pole.cover, Cover::Surround);
+        assert_eq!(pole.pose, "0,0,5,0,0,0".parse::<Pose>().unwrap());
     }
 
     #[test]
@@ -282,6 +298,11 @@ mod tests {
         assert!(err("a b=udp://0.0.0.0:1,type=vlp-16").contains("letters, digits"));
         assert!(err("a=udp://0.0.0.0:1,type=hdl-64e").contains("calibration"));
         assert!(err("a=udp://0.0.0.0:1,type=vlp-16,pose=1,2").contains("pose"));
+        let e = err("a=udp://0.0.0.0:1,type=vlp-16,cover=back");
+        assert!(
+            e.contains("\"back\"") && e.contains("front or surround"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -291,13 +312,17 @@ mod tests {
         let path = dir.join("sensors.yaml");
         std::fs::write(
             &path,
-            "sensors:\n  - name: north\n    url: udp://0.0.0.0:2368\n    type: hdl-32e\n    pose: \"0,0,5,0,10,0\"\n  - name: south\n    url: udp://0.0.0.0:2369\n    type: vlp-16\n",
+            "sensors:\n  - name: north\n    url: udp://0.0.0.0:2368\n    type: hdl-32e\n    pose: \"0,0,5,0,10,0\"\n    cover: surround\n  - name: south\n    url: udp://0.0.0.0:2369\n    type: vlp-16\n",
         )
         .unwrap();
         let specs = read_config(&path).unwrap();
         assert_eq!(specs.len(), 2);
         assert_eq!(specs[1].sensor_type, SensorType::Vlp16);
         assert_eq!(specs[0].pose, "0,0,5,0,10,0".parse::<Pose>().unwrap());
+        assert_eq!(
+            (specs[0].cover, specs[1].cover),
+            (Cover::Surround, Cover::Front)
+        );
         check_unique(&specs).unwrap();
         let mut twice = specs.clone();
         twice[1].url = twice[0].url;
@@ -317,6 +342,16 @@ mod tests {
                 .unwrap_err()
                 .to_string()
                 .contains("colour")
+        );
+        std::fs::write(
+            &path,
+            "sensors:\n  - name: x\n    url: udp://0.0.0.0:1\n    type: vlp-16\n    cover: all\n",
+        )
+        .unwrap();
+        let e = read_config(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("\"all\"") && e.contains("front or surround"),
+            "{e}"
         );
         std::fs::remove_dir_all(&dir).ok();
     }
