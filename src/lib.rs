@@ -18,7 +18,7 @@
 //! | 1 | [`tls`] | TLS for HTTP and gRPC: PEM certificate and key, checked at start (rustls) |
 //! | 1 | [`velodyne`] | Velodyne UDP packets, pcap captures, rotations (HDL-32E, VLP-16, VLP-32C, HDL-64E) |
 //! | 2 | [`kitti`] | KITTI labels, calibration and dataset layout (object and tracking benchmarks) |
-//! | 2 | [`mount`] | sensor mounting geometry: pose (extrinsic), ground-plane fit |
+//! | 2 | [`mount`] | sensor mounting geometry: pose (extrinsic), ground-plane fit, cover (the views of a rotation the detector runs and the regions they cover) |
 //! | 2 | [`bev`] | points → `[3, rows, cols]` tensor (scalar and SIMD) |
 //! | 2 | [`erpn`] | head tensors → boxes → NMS → 3D |
 //! | 3 | [`engine`] | the inference seam ([`engine::Backend`], errors, settings), the ONNX Runtime backend (`engine/ort.rs`), a deterministic fake, inference workers |

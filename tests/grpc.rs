@@ -207,6 +207,15 @@ async fn unary_refusals_carry_the_error_tables_codes_and_change_nothing() {
     let mut req = request(good.clone(), "nms");
     req.nms = Some(f32::INFINITY);
     assert_eq!(code(c.detect(req).await), Code::InvalidArgument);
+    let mut req = request(good.clone(), "cover");
+    req.cover = "sideways".into();
+    let status = c.detect(req).await.expect_err("refused");
+    assert_eq!(status.code(), Code::InvalidArgument);
+    let msg = status.message();
+    assert!(
+        msg.contains("cover") && msg.contains("front or surround"),
+        "{msg}"
+    );
     // 140k points: within the message limit, over the pipeline's point limit.
     let many = good
         .iter()
@@ -226,12 +235,51 @@ async fn unary_refusals_carry_the_error_tables_codes_and_change_nothing() {
     );
 
     assert_eq!(frames_total(&s.metrics, "bad_frame"), 2);
-    assert_eq!(frames_total(&s.metrics, "bad_request"), 4);
+    assert_eq!(frames_total(&s.metrics, "bad_request"), 5);
     assert_eq!(frames_total(&s.metrics, "too_large"), 1);
     // The server still answers, on the same connection.
     let r = c.detect(request(good, "after")).await.expect("answered");
     assert_eq!(r.into_inner().frame_id, "after");
     assert_eq!(frames_total(&s.metrics, "ok"), 1);
+    s.stop().await;
+}
+
+/// A car-sized block of points (1.6 m wide, 3 m long) centred at `(x, y)`, as frame bytes.
+fn block(x: f32, y: f32) -> Vec<u8> {
+    let mut out = Vec::new();
+    for i in 0..30 {
+        for j in 0..16 {
+            let p = [
+                x - 1.45 + i as f32 * 0.1,
+                y - 0.75 + j as f32 * 0.1,
+                -1.0,
+                0.3,
+            ];
+            out.extend(p.iter().flat_map(|v| v.to_le_bytes()));
+        }
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_surround_request_finds_the_car_behind_the_sensor() {
+    let s = GrpcServer::start(Setup::fake(), GrpcConfig::default()).await;
+    let mut c = s.client().await;
+    let behind = block(-15.0, 4.0);
+    let front = c
+        .detect(request(behind.clone(), "front"))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(front.detections.is_empty(), "{front:?}");
+    let mut req = request(behind, "surround");
+    req.cover = "surround".into();
+    let r = c.detect(req).await.unwrap().into_inner();
+    assert_eq!(r.batch_size, 2, "both views in one batch");
+    assert_eq!(r.detections.len(), 1, "{r:?}");
+    let d = &r.detections[0];
+    assert!((d.x + 15.0).abs() < 0.5 && (d.y - 4.0).abs() < 0.5, "{d:?}");
+    assert!((d.yaw.abs() - std::f32::consts::PI).abs() < 1e-3, "{d:?}");
     s.stop().await;
 }
 

@@ -554,3 +554,88 @@ fn broken_models_are_refused_naming_the_problem() {
     let ok = OnnxModel::load(std::path::Path::new(common::MODEL), &cfg).unwrap();
     assert_eq!(ok.outputs().len(), ok.meta().heads.len());
 }
+
+/// A car-sized block of points (1.6 m wide, `len` m long) centred at `(x, y)`, as frame bytes.
+fn block(x: f32, y: f32, len: f32) -> Vec<u8> {
+    let mut out = Vec::new();
+    for i in 0..(len / 0.1) as usize {
+        for j in 0..16 {
+            let p = [
+                x - len / 2.0 + 0.05 + i as f32 * 0.1,
+                y - 0.75 + j as f32 * 0.1,
+                -1.0,
+                0.3,
+            ];
+            out.extend(p.iter().flat_map(|v| v.to_le_bytes()));
+        }
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn surround_cover_over_http_and_in_the_sensor_list() {
+    let setup = Setup {
+        sensors: vec![
+            "pole=udp://127.0.0.1:0,type=vlp-16,cover=surround"
+                .parse()
+                .unwrap(),
+            "roof=udp://127.0.0.1:0,type=vlp-16".parse().unwrap(),
+        ],
+        ..Setup::fake()
+    };
+    let s = Server::start(setup).await;
+    let c = client();
+    // A car behind the sensor: front does not see it, surround finds it heading backwards.
+    let v = json(post_frame(&c, &s, "", block(-15.0, 4.0, 3.0)).await).await;
+    assert_eq!(v["detections"].as_array().unwrap().len(), 0, "{v}");
+    let r = post_frame(&c, &s, "?cover=surround", block(-15.0, 4.0, 3.0)).await;
+    assert_eq!(r.status(), 200);
+    let v = json(r).await;
+    let dets = v["detections"].as_array().unwrap();
+    assert_eq!(dets.len(), 1, "{v}");
+    let (x, y, yaw) = (
+        dets[0]["x"].as_f64().unwrap(),
+        dets[0]["y"].as_f64().unwrap(),
+        dets[0]["yaw"].as_f64().unwrap(),
+    );
+    assert!((x + 15.0).abs() < 0.5 && (y - 4.0).abs() < 0.5, "{v}");
+    assert!((yaw.abs() - std::f64::consts::PI).abs() < 1e-3, "{v}");
+    // On the seam: one car, not two.
+    let v = json(post_frame(&c, &s, "?cover=surround", block(0.0, 5.0, 6.0)).await).await;
+    assert_eq!(v["detections"].as_array().unwrap().len(), 1, "{v}");
+    // A cover that does not exist is refused, naming the choices.
+    let e = expect_error(
+        post_frame(&c, &s, "?cover=all", vec![0u8; 16]).await,
+        400,
+        "bad_request",
+    )
+    .await;
+    let msg = e["error"].as_str().unwrap();
+    assert!(
+        msg.contains("cover") && msg.contains("front or surround"),
+        "{msg}"
+    );
+    // The sensor list names each sensor's cover and the region of each view.
+    let list = json(c.get(s.url("/v1/sensors")).send().await.unwrap()).await;
+    let by_name = |n: &str| {
+        list["sensors"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|x| x["name"] == n)
+            .unwrap()
+            .clone()
+    };
+    let (pole, roof) = (by_name("pole"), by_name("roof"));
+    assert_eq!(pole["cover"], "surround");
+    assert_eq!(roof["cover"], "front");
+    let views = pole["views"].as_array().unwrap();
+    assert_eq!(views.len(), 2, "{pole}");
+    assert_eq!(views[0]["view"], "ahead");
+    assert_eq!(views[1]["view"], "behind");
+    let region = &s.engine.meta().bev.region;
+    assert_eq!(views[0]["region"]["x_max"], region.x_max as f64);
+    assert_eq!(views[1]["region"]["x_min"], -region.x_max as f64);
+    assert_eq!(views[1]["region"]["y_max"], -region.y_min as f64);
+    assert_eq!(roof["views"].as_array().unwrap().len(), 1);
+}

@@ -8,13 +8,19 @@
 //! 2. Bare inference: [`OnnxModel::run`] of one session at batch 1 (p50 and p99 over
 //!    `--iterations`) and at batch 4 (p50 run, per frame).
 //! 3. Decode + NMS ([`erpn::postprocess`]) on the real outputs of step 2.
+//! 4. Cover: one rotation end to end through the [`Detector`](complex_yolo::pipeline::Detector)
+//!    with `cover=front` and with `cover=surround` (two views in one batch), alternating,
+//!    p50 each over `--iterations` rotations, and their ratio (the target is ≤ 2.2×).
 //!
 //! Served traffic (HTTP, gRPC, UDP, end to end) is `cyolo loadtest`'s; every quantile here
 //! comes from its HDR recorder ([`super::loadtest::stats::Recorder`]). Figures go to stdout
 //! as a Markdown table, and with `--json` to a file.
 
+mod cover;
 mod report;
 mod stages;
+
+use cover::{CoverFigures, bench_cover};
 
 use stages::{
     BevFigures, DecodeFigures, InferenceFigures, bench_bev, bench_decode, bench_inference,
@@ -46,7 +52,8 @@ pub struct Args {
     /// Rounds over all frames for the BEV and decode timings (the p50 is reported).
     #[arg(long, env = "CYOLO_BENCH_REPEAT", default_value_t = 20)]
     pub repeat: usize,
-    /// Bare inference runs at batch 1 (batch 4 runs a quarter as many, at least 3).
+    /// Bare inference runs at batch 1 (batch 4 runs a quarter as many, at least 3), and
+    /// rotations timed per cover (front and surround).
     #[arg(long, env = "CYOLO_BENCH_ITERATIONS", default_value_t = 50)]
     pub iterations: usize,
     /// Also write the figures here as JSON.
@@ -74,6 +81,7 @@ struct Figures {
     bev: Vec<BevFigures>,
     inference: InferenceFigures,
     decode: DecodeFigures,
+    cover: CoverFigures,
 }
 
 /// The p50 of `timings`, ms.
@@ -147,6 +155,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     drop(model);
     eprintln!("decode + NMS ...");
     let decode = bench_decode(&meta, &heads, args.repeat);
+    eprintln!(
+        "cover: front and surround, {} rotations each ...",
+        args.iterations
+    );
+    let cover = bench_cover(&args.model, &config, &frames, args.iterations)?;
 
     let figures = Figures {
         model: args.model.display().to_string(),
@@ -159,6 +172,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bev,
         inference,
         decode,
+        cover,
     };
     print!("{}", report::table(&figures));
     if let Some(p) = &args.json {

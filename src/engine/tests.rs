@@ -10,9 +10,9 @@ use std::sync::Arc;
 use std::sync::Mutex;
 
 /// A one-frame BEV tensor of `m`'s grid with a few hundred points placed by `seed`.
-fn frame(m: &ModelMeta, seed: usize) -> BevTensor {
-    let mut enc = BevEncoder::new(&m.bev);
-    let points: Vec<Point> = (0..400)
+/// 400 scattered points, different for each `seed`.
+fn points(seed: usize) -> Vec<Point> {
+    (0..400)
         .map(|i| {
             let k = (i * 7919 + seed * 104_729) % 10_000;
             Point::new(
@@ -22,9 +22,13 @@ fn frame(m: &ModelMeta, seed: usize) -> BevTensor {
                 (i % 10) as f32 / 10.0,
             )
         })
-        .collect();
+        .collect()
+}
+
+fn frame(m: &ModelMeta, seed: usize) -> BevTensor {
+    let mut enc = BevEncoder::new(&m.bev);
     let mut out = enc.tensor(1);
-    enc.encode(&points, &mut out);
+    enc.encode(&points(seed), &mut out);
     out
 }
 
@@ -264,11 +268,21 @@ fn engine_answers_every_accepted_job_and_refuses_when_full() {
         assert_eq!(out.input.shape(), [1, 3, 256, 512]);
     }
     assert_eq!(e.queue_depth(), 0);
-    // Another grid's tensor, and a batch where one frame is due.
+    // Another grid's tensor, and a job of no frame, are refused.
     let err = e.submit(frame(&meta(32, 64, &[8]), 0)).unwrap_err();
     assert!(matches!(err.error, EngineError::Input(_)));
-    let err = e.submit(BevTensor::new(&m.bev, 2)).unwrap_err();
+    let err = e.submit(BevTensor::new(&m.bev, 0)).unwrap_err();
     assert!(matches!(err.error, EngineError::Input(_)));
+    // A job of two frames (the views of one rotation) runs as one batch of two and is
+    // answered with both frames' heads, in order.
+    let out = e
+        .submit(BevTensor::new(&m.bev, 2))
+        .unwrap()
+        .blocking_recv()
+        .unwrap();
+    assert_eq!(out.batch_size, 2);
+    assert_eq!(out.result.unwrap()[0].shape(), [2, 20, 32, 64]);
+    assert_eq!(out.input.shape(), [2, 3, 256, 512]);
     e.shutdown();
     assert!(matches!(
         e.submit(frame(&m, 0)).unwrap_err().error,
@@ -313,6 +327,40 @@ fn engine_micro_batches() {
         }
     }
     assert_eq!(batches.lock().unwrap().iter().sum::<usize>(), 4);
+    // A two-frame job batched with one-frame jobs gets its own two frames back, in order.
+    let pair = {
+        let mut enc = BevEncoder::new(&m.bev);
+        let mut t = enc.tensor(2);
+        enc.encode_batch(&[&points(7), &points(8)], &mut t);
+        t
+    };
+    let first = e.submit(frame(&m, 5)).unwrap();
+    let both = e.submit(pair).unwrap();
+    let last = e.submit(frame(&m, 6)).unwrap();
+    let (first, both, last) = (
+        first.blocking_recv().unwrap(),
+        both.blocking_recv().unwrap(),
+        last.blocking_recv().unwrap(),
+    );
+    assert!(both.batch_size >= 2, "{:?}", batches.lock().unwrap());
+    let heads = both.result.unwrap();
+    assert_eq!(heads[0].shape()[0], 2);
+    for (k, seed) in [(0, 7), (1, 8)] {
+        let alone = model.run(frame(&m, seed).view()).unwrap();
+        let got = heads[0].index_axis(ndarray::Axis(0), k);
+        for (a, b) in alone[0].index_axis(ndarray::Axis(0), 0).iter().zip(got) {
+            assert!((a - b).abs() < 1e-4, "frame {k} of the pair");
+        }
+    }
+    for (o, seed) in [(first, 5), (last, 6)] {
+        let alone = model.run(frame(&m, seed).view()).unwrap();
+        let got = &o.result.unwrap()[0];
+        assert_eq!(got.shape(), alone[0].shape());
+        for (a, b) in alone[0].iter().zip(got) {
+            assert!((a - b).abs() < 1e-4);
+        }
+    }
+    assert_eq!(batches.lock().unwrap().iter().sum::<usize>(), 8);
 }
 
 #[test]

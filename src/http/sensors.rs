@@ -4,7 +4,7 @@
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use crate::pipeline::PipelineError;
-use crate::sensor::{SensorFrame, SensorStatus};
+use crate::sensor::{CoveredRegion, SensorFrame, SensorStatus};
 use axum::Json;
 use axum::extract::{Path, State};
 use axum::response::{IntoResponse, Response};
@@ -14,7 +14,17 @@ use utoipa::ToSchema;
 /// Every configured sensor.
 #[derive(Serialize, ToSchema)]
 pub(super) struct SensorList {
-    sensors: Vec<SensorStatus>,
+    sensors: Vec<SensorEntry>,
+}
+
+/// One sensor: its configuration and counters, and what its detector covers.
+#[derive(Serialize, ToSchema)]
+pub(super) struct SensorEntry {
+    #[serde(flatten)]
+    status: SensorStatus,
+    /// The region each view of its cover shows the network, in the detector frame (after
+    /// the pose), in batch order: one for `front`, `ahead` and `behind` for `surround`.
+    views: Vec<CoveredRegion>,
 }
 
 /// Live sensors (`cyolo serve --sensor`): configuration (with the cover and the region
@@ -29,7 +39,10 @@ pub(super) async fn list(State(state): State<AppState>) -> Response {
         .sensors
         .sensors()
         .iter()
-        .map(|s| s.status(&region))
+        .map(|s| SensorEntry {
+            status: s.status(),
+            views: s.covered(&region),
+        })
         .collect();
     Json(SensorList { sensors }).into_response()
 }

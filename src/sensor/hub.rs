@@ -357,8 +357,8 @@ impl SensorState {
             .collect()
     }
 
-    /// What `GET /v1/sensors` says of it, for a model whose BEV region is `region`.
-    pub fn status(&self, region: &Region) -> SensorStatus {
+    /// Its configuration and counters (`GET /v1/sensors` adds [`SensorState::covered`]).
+    pub fn status(&self) -> SensorStatus {
         let c = &self.counters;
         let get = |a: &AtomicU64| a.load(Ordering::Relaxed);
         let latest = self.latest();
@@ -369,7 +369,6 @@ impl SensorState {
             pose: self.spec.pose.to_string(),
             cut_azimuth: self.spec.cut_azimuth,
             cover: self.spec.cover,
-            views: self.covered(region),
             packets: get(&c.packets),
             bad_packets: get(&c.bad_packets),
             lost_packets: get(&c.lost_packets),
@@ -459,8 +458,6 @@ pub struct SensorStatus {
     pub cut_azimuth: f32,
     /// Which views of a rotation the detector runs (`front` or `surround`).
     pub cover: Cover,
-    /// The region each view covers, in the detector frame (after the pose), in batch order.
-    pub views: Vec<CoveredRegion>,
     /// Datagrams received.
     pub packets: u64,
     /// Datagrams that were not data packets of this model.
@@ -607,7 +604,7 @@ mod tests {
             s.publish(answer(k));
             assert_eq!(fast.recv().await.unwrap().sequence, k);
         }
-        assert_eq!(s.status(&Region::THESIS).subscribers, 2);
+        assert_eq!(s.status().subscribers, 2);
         // The slow one lost the oldest answers and then reads the newest backlog in order.
         match slow.recv().await {
             Err(broadcast::error::RecvError::Lagged(n)) => {

@@ -96,6 +96,29 @@ pub(super) fn table(f: &Figures) -> String {
             d.uncapped_ms / d.default_ms.max(1e-9)
         ),
     );
+    let c = &f.cover;
+    for run in [&c.front, &c.surround] {
+        row(
+            format!(
+                "one rotation, cover={} (BEV + inference + decode)",
+                run.cover
+            ),
+            run.total_ms,
+            format!(
+                "p50 over {} rotations: BEV {:.3}, inference {:.3}, decode {:.3} ms; {:.1} boxes",
+                c.rotations, run.bev_ms, run.inference_ms, run.decode_ms, run.mean_detections
+            ),
+        );
+    }
+    line(format!(
+        "\ncover=surround costs {:.2}× cover=front per rotation (inference alone {:.2}×; \
+         target ≤ {:.1}×): {:.1} rotations/s against {:.1} on one session",
+        c.ratio,
+        c.inference_ratio,
+        c.target_ratio,
+        1e3 / c.surround.total_ms.max(1e-9),
+        1e3 / c.front.total_ms.max(1e-9),
+    ));
     line(format!(
         "\nbare inference alone allows {:.2} frames/s at batch 1, {:.2} at batch {BATCH}; served \
          traffic end to end: `cyolo loadtest --profile serving`",
