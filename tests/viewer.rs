@@ -10,8 +10,8 @@
 mod common;
 
 use common::cdp::{self, Cdp, Chromium, Page};
-use common::live::{capture, server_with_sensor};
-use common::{Server, client};
+use common::live::{capture, sensor_server};
+use common::{Server, Setup, client};
 use complex_yolo::sensor::replay::Replay;
 use serde_json::Value;
 use std::path::PathBuf;
@@ -46,6 +46,7 @@ struct Drawn {
     frames: u64,
     boxes: u64,
     points: u64,
+    regions: u64,
     errors: u64,
     last_error: String,
 }
@@ -63,6 +64,7 @@ async fn drawn(page: &Page, cdp: &mut Cdp) -> Drawn {
         frames: n("frames"),
         boxes: n("boxes"),
         points: n("points"),
+        regions: n("regions"),
         errors: n("errors"),
         last_error: d["lastError"].as_str().unwrap_or_default().to_string(),
     }
@@ -104,7 +106,16 @@ async fn the_viewer_draws_a_replayed_capture_in_a_real_browser() {
     let Some(path) = capture() else { return };
     let replay = Replay::from_pcap(&path, 2368).unwrap();
 
-    let (server, sensor, addr) = server_with_sensor(None).await;
+    // A pole-mounted sensor that sees all around: the page draws both views' regions.
+    let setup = Setup {
+        sensors: vec![
+            "pole=udp://127.0.0.1:0,type=hdl-32e,cover=surround"
+                .parse()
+                .unwrap(),
+        ],
+        ..Setup::default()
+    };
+    let (server, sensor, addr) = sensor_server(setup, None).await;
     check_assets(&server).await;
 
     // The capture (0.6 s, 6 rotations) over and over at its recorded pace.
@@ -176,6 +187,10 @@ async fn the_viewer_draws_a_replayed_capture_in_a_real_browser() {
     );
     assert!(last.frames >= 3, "the page drew too few frames: {context}");
     assert!(last.points > 0, "the page drew no points: {context}");
+    assert_eq!(
+        last.regions, 2,
+        "cover=surround: the regions ahead and behind are drawn: {context}"
+    );
     if seen_detections > 0 {
         assert!(
             max_boxes > 0,

@@ -71,12 +71,14 @@ pub struct Args {
     pub warmup_wait_s: u64,
     /// A live Velodyne feeding the pipeline over UDP, repeatable:
     /// `NAME=udp://HOST:PORT,type=hdl-32e|vlp-16|vlp-32c|hdl-64e[,pose=x,y,z,roll,pitch,yaw]`
-    /// `[,cut=DEG][,calibration=YAML]` (pose in metres and degrees, sensor → detector frame;
-    /// `cyolo ground` proposes one). In the env var, separate sensors with `;`.
+    /// `[,cut=DEG][,calibration=YAML][,cover=front|surround]` (pose in metres and degrees,
+    /// sensor → detector frame; `cyolo ground` proposes one; `cover=surround` also runs the
+    /// points turned by 180° in the same batch, for a sensor that sees all around). In the
+    /// env var, separate sensors with `;`.
     #[arg(long = "sensor", env = "CYOLO_SENSORS", value_delimiter = ';')]
     pub sensors: Vec<SensorSpec>,
     /// YAML file of sensors (`sensors:` then a list of `name`, `url`, `type`, `pose`,
-    /// `cut_azimuth`, `calibration`), added to those of `--sensor`.
+    /// `cut_azimuth`, `calibration`, `cover`), added to those of `--sensor`.
     #[arg(long, env = "CYOLO_SENSOR_CONFIG")]
     pub sensor_config: Option<PathBuf>,
     /// YAML file of counting zones (polygons and lines per sensor, see the README), checked

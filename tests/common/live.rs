@@ -36,13 +36,19 @@ pub async fn server_with_sensor(zones: Option<PathBuf>) -> (Server, Arc<SensorSt
     sensor_server(Setup::default(), zones).await
 }
 
-/// [`server_with_sensor`] over `base` (e.g. [`Setup::fake`]).
+/// [`server_with_sensor`] over `base` (e.g. [`Setup::fake`]); `base.sensors`, when it names
+/// one, replaces the default sensor (it must be called `pole` and listen on port 0).
 pub async fn sensor_server(
     base: Setup,
     zones: Option<PathBuf>,
 ) -> (Server, Arc<SensorState>, SocketAddr) {
+    let sensors = if base.sensors.is_empty() {
+        vec!["pole=udp://127.0.0.1:0,type=hdl-32e".parse().unwrap()]
+    } else {
+        base.sensors.clone()
+    };
     let setup = Setup {
-        sensors: vec!["pole=udp://127.0.0.1:0,type=hdl-32e".parse().unwrap()],
+        sensors,
         zones,
         ..base
     };
