@@ -603,6 +603,17 @@ async fn surround_cover_over_http_and_in_the_sensor_list() {
     // On the seam: one car, not two.
     let v = json(post_frame(&c, &s, "?cover=surround", block(0.0, 5.0, 6.0)).await).await;
     assert_eq!(v["detections"].as_array().unwrap().len(), 1, "{v}");
+    // `/v1/render` takes the cover too (it draws the region ahead: the box behind is off
+    // the picture, not an error).
+    let r = c
+        .post(s.url("/v1/render?cover=surround"))
+        .header("content-type", "application/octet-stream")
+        .body(block(-15.0, 4.0, 3.0))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.headers()["content-type"], "image/png");
     // A cover that does not exist is refused, naming the choices.
     let e = expect_error(
         post_frame(&c, &s, "?cover=all", vec![0u8; 16]).await,
