@@ -54,7 +54,8 @@ pub struct SensorFrame {
     pub received_unix_ms: u64,
     /// Points in the rotation.
     pub points: usize,
-    /// Points inside the model's BEV region.
+    /// Points inside the model's BEV region, summed over the views of the sensor's cover
+    /// (with `surround`, the region ahead and the one behind).
     pub points_in_region: usize,
     /// Packets in the rotation.
     pub packets: usize,
