@@ -4,7 +4,7 @@
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use crate::pipeline::PipelineError;
-use crate::sensor::{SensorFrame, SensorStatus};
+use crate::sensor::{CoveredRegion, SensorFrame, SensorStatus};
 use axum::Json;
 use axum::extract::{Path, State};
 use axum::response::{IntoResponse, Response};
@@ -14,16 +14,36 @@ use utoipa::ToSchema;
 /// Every configured sensor.
 #[derive(Serialize, ToSchema)]
 pub(super) struct SensorList {
-    sensors: Vec<SensorStatus>,
+    sensors: Vec<SensorEntry>,
 }
 
-/// Live sensors (`cyolo serve --sensor`): configuration, packet and frame counters, FPS
+/// One sensor: its configuration and counters, and what its detector covers.
+#[derive(Serialize, ToSchema)]
+pub(super) struct SensorEntry {
+    #[serde(flatten)]
+    status: SensorStatus,
+    /// The region each view of its cover shows the network, in the detector frame (after
+    /// the pose), in batch order: one for `front`, `ahead` and `behind` for `surround`.
+    views: Vec<CoveredRegion>,
+}
+
+/// Live sensors (`cyolo serve --sensor`): configuration (with the cover and the region
+/// each of its views covers), packet and frame counters, FPS
 #[utoipa::path(get, path = "/v1/sensors", operation_id = "sensors",
     responses((status = 200, description = "Every configured sensor.", body = SensorList)),
     security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"]), ("apiKeyQuery" = ["detect"])),
 )]
 pub(super) async fn list(State(state): State<AppState>) -> Response {
-    let sensors = state.sensors.sensors().iter().map(|s| s.status()).collect();
+    let region = state.pipeline.meta().bev.region;
+    let sensors = state
+        .sensors
+        .sensors()
+        .iter()
+        .map(|s| SensorEntry {
+            status: s.status(),
+            views: s.covered(&region),
+        })
+        .collect();
     Json(SensorList { sensors }).into_response()
 }
 
