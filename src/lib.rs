@@ -26,7 +26,7 @@
 //! | 4 | [`synth`] | simulated LiDAR street scenes (HDL-64E, HDL-32E, VLP-32C, VLP-16) in KITTI format |
 //! | 5 | [`pipeline`] | the one way from points to boxes (BEV → backend → decode): a served frame end to end, with stage timings, recording every outcome; [`pipeline::Detector`] on the calling thread for the offline tools |
 //! | 5 | [`track`] | multi-object tracking: constant-velocity Kalman filter, optimal assignment, track life cycle, MOT metrics |
-//! | 5 | [`zone`] | counting zones over tracks: polygons and lines, events, counts, hot-reloaded file |
+//! | 5 | [`zone`] | counting zones over tracks: polygons and lines, events, counts, hot-reloaded file checked against the model's classes, the sensors and their coverage |
 //! | 6 | [`metrics`] | Prometheus registry |
 //! | 6 | [`sensor`] | live sensors: UDP packets → rotations → pose ([`mount`]) → the pipeline, newest first; pcap replay |
 //! | 6 | [`reload`] | hot model reload: load, check, warm up, swap with no frame failing |

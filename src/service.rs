@@ -12,7 +12,7 @@ use crate::pipeline::{Pipeline, PipelineConfig};
 use crate::reload::{ReloadError, ReloadReport, Reloader};
 use crate::sensor::{IngestError, RunningSensors, SensorCollector, SensorHub, SensorSpec};
 use crate::track::TrackerConfig;
-use crate::zone::{ZoneConfig, ZoneError};
+use crate::zone::{ContextFn, SensorCoverage, ZoneConfig, ZoneContext, ZoneError};
 use std::future::Future;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -68,6 +68,25 @@ pub enum ServiceError {
     /// A server task panicked or was cancelled.
     #[error("server task: {0}")]
     Task(#[from] tokio::task::JoinError),
+}
+
+/// What the zone file is checked against, at start and at each reload: the classes of
+/// the model in service then, and `sensors` with the regions their detectors cover.
+fn zone_context(pipeline: &Arc<Pipeline>, sensors: &[SensorSpec]) -> ContextFn {
+    let (pipeline, sensors) = (pipeline.clone(), sensors.to_vec());
+    Arc::new(move || {
+        let meta = pipeline.meta();
+        ZoneContext {
+            classes: meta.class_names().into_iter().map(String::from).collect(),
+            sensors: sensors
+                .iter()
+                .map(|s| SensorCoverage {
+                    name: s.name.clone(),
+                    regions: s.coverage(&meta.bev.region),
+                })
+                .collect(),
+        }
+    })
 }
 
 /// The running stack (engine started, servers not yet listening).
@@ -156,7 +175,7 @@ impl Service {
             Some(observer),
         ));
         let zones = Arc::new(match &config.zones {
-            Some(path) => ZoneConfig::load(path)?,
+            Some(path) => ZoneConfig::load(path, zone_context(&pipeline, &config.sensors))?,
             None => ZoneConfig::default(),
         });
         let sensors = SensorHub::new(config.sensors, &config.tracker, zones.clone());

@@ -8,7 +8,7 @@ mod input;
 
 use complex_yolo::metrics::Metrics;
 use complex_yolo::sensor::{SensorCollector, SensorHub};
-use complex_yolo::zone::ZoneConfig;
+use complex_yolo::zone::{ZoneConfig, ZoneContext};
 use std::collections::BTreeSet;
 use std::path::Path;
 
@@ -50,10 +50,17 @@ fn exported() -> BTreeSet<String> {
     let hub = SensorHub::new(
         vec!["s=udp://127.0.0.1:1,type=vlp-16".parse().unwrap()],
         &Default::default(),
-        std::sync::Arc::new(ZoneConfig::load(&zones).unwrap()),
+        std::sync::Arc::new(
+            ZoneConfig::load(
+                &zones,
+                std::sync::Arc::new(|| ZoneContext {
+                    classes: vec!["Car".into()],
+                    sensors: Vec::new(),
+                }),
+            )
+            .unwrap(),
+        ),
     );
-    // One (empty) frame puts the zones in force.
-    hub.sensors()[0].track(&[], std::time::Instant::now());
     m.registry()
         .register(Box::new(SensorCollector::new(hub).unwrap()))
         .unwrap();

@@ -132,7 +132,7 @@ pub fn zone(z: &ZoneStatus) -> pb::ZoneStatus {
                     r#in: n.inward,
                     out: n.outward,
                     occupancy: z.occupancy.get(c).copied().unwrap_or(0),
-                    dwell_s_total: n.dwell_s_total,
+                    dwell_s_total: n.dwell_s_total.unwrap_or(0.0),
                 }
             })
             .collect(),

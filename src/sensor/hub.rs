@@ -265,9 +265,8 @@ impl SensorState {
     pub fn track(&self, detections: &[Detection3d], arrived: Instant) -> Tracked {
         let t = arrived.saturating_duration_since(self.epoch).as_secs_f64();
         let TrackFrame { tracks, ended, .. } = lock(&self.tracker).update(detections, t);
-        let (generation, zones) = self.zone_config.current();
         let mut counter = lock(&self.zones);
-        counter.configure(generation, &zones);
+        counter.configure(&self.zone_config.current());
         let (zone_events, zones) = counter.update(&tracks, &ended, t);
         Tracked {
             tracks,
@@ -282,9 +281,12 @@ impl SensorState {
         &self.zone_config
     }
 
-    /// Every zone's status now (for scrapes).
+    /// Every zone's status now (for scrapes), the zones in force taken first: a zone's
+    /// series exist before the sensor's first rotation.
     pub fn zone_statuses(&self) -> Vec<ZoneStatus> {
-        lock(&self.zones).statuses()
+        let mut counter = lock(&self.zones);
+        counter.configure(&self.zone_config.current());
+        counter.statuses()
     }
 
     /// The tracker's low score: detections from it may extend a track.

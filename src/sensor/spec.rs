@@ -2,8 +2,10 @@
 //! pose and where its rotations are cut. Given on the command line
 //! (`NAME=udp://HOST:PORT,type=hdl-32e,pose=x,y,z,roll,pitch,yaw`) or in a YAML file.
 
+use crate::model::Region;
 use crate::mount::Pose;
 use crate::velodyne::{RotationConfig, SensorType};
+use crate::zone::Coverage;
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -83,6 +85,25 @@ impl SensorSpec {
             cut_azimuth_deg: self.cut_azimuth,
             ..RotationConfig::default()
         }
+    }
+
+    /// The regions this sensor's detector covers, in the zones' frame (the detector's,
+    /// after the pose), for a model whose BEV region is `model`: today the model's region
+    /// itself (x ahead of the sensor, y across). Zones are checked against this list.
+    pub fn coverage(&self, model: &Region) -> Vec<Coverage> {
+        let r = model;
+        vec![Coverage {
+            label: format!(
+                "the model's region x {}..{} m, y {}..{} m",
+                r.x_min, r.x_max, r.y_min, r.y_max
+            ),
+            polygon: vec![
+                [r.x_min, r.y_min],
+                [r.x_max, r.y_min],
+                [r.x_max, r.y_max],
+                [r.x_min, r.y_max],
+            ],
+        }]
     }
 
     fn check(self, text: &str) -> Result<Self, SpecError> {
@@ -268,6 +289,17 @@ mod tests {
         let plain: SensorSpec = "a=127.0.0.1:2368,type=vlp-16".parse().unwrap();
         assert!(plain.pose.is_identity());
         assert_eq!(plain.cut_azimuth, 180.0);
+    }
+
+    #[test]
+    fn a_sensor_covers_the_models_region() {
+        let s: SensorSpec = "a=127.0.0.1:2368,type=vlp-16".parse().unwrap();
+        let c = s.coverage(&Region::THESIS);
+        assert_eq!(c.len(), 1);
+        assert_eq!(c[0].label, "the model's region x 0..40 m, y -40..40 m");
+        let inside = |q| crate::zone::contains(&c[0].polygon, q);
+        assert!(inside([20.0, 39.0]) && inside([1.0, -39.0]));
+        assert!(!inside([-1.0, 0.0]) && !inside([41.0, 0.0]) && !inside([5.0, 41.0]));
     }
 
     #[test]

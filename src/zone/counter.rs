@@ -2,11 +2,10 @@
 //! sensor, giving the frame's events (enter, exit, cross) and every zone's counts,
 //! occupancy and dwell times. State survives a reload for zones that did not change.
 
-use super::{Shape, Zone, contains, crossing};
+use super::{Shape, Zone, ZoneSet, contains, crossing};
 use crate::track::{TrackEvent, TrackedObject};
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
-use std::sync::Arc;
 
 /// What happened to a track at a zone.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
@@ -48,13 +47,11 @@ pub struct ZoneCounts {
     /// Crossings `out` (lines) or exits (polygons).
     #[serde(rename = "out")]
     pub outward: u64,
-    /// Polygons: seconds spent inside by the tracks that left, summed.
-    #[serde(skip_serializing_if = "is_zero")]
-    pub dwell_s_total: f64,
-}
-
-fn is_zero(v: &f64) -> bool {
-    *v == 0.0
+    /// Polygons only (always there, 0 before the first exit; absent for lines): seconds
+    /// spent inside by the tracks that left, summed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(nullable = false)]
+    pub dwell_s_total: Option<f64>,
 }
 
 /// A zone's state after a frame, as answers show it.
@@ -76,25 +73,32 @@ pub struct ZoneStatus {
 #[derive(Debug)]
 struct ZoneState {
     zone: Zone,
+    /// The classes it counts from the start (its own, or every model class).
+    classes: Vec<String>,
     /// Tracks inside a polygon: class and entry time.
     inside: HashMap<u64, (String, f64)>,
     counts: BTreeMap<String, ZoneCounts>,
 }
 
 impl ZoneState {
-    /// A zone that has seen nothing; the classes it names start at 0 (so their series
+    /// A zone that has seen nothing; every class in `classes` starts at 0 (so its series
     /// exist before the first event).
-    fn new(zone: Zone) -> Self {
-        let counts = zone
-            .classes
-            .iter()
-            .flatten()
-            .map(|c| (c.clone(), ZoneCounts::default()))
-            .collect();
-        ZoneState {
+    fn new(zone: Zone, classes: &[String]) -> Self {
+        let mut z = ZoneState {
             zone,
+            classes: classes.to_vec(),
             inside: HashMap::new(),
-            counts,
+            counts: BTreeMap::new(),
+        };
+        z.counts = classes.iter().map(|c| (c.clone(), z.zero())).collect();
+        z
+    }
+
+    /// No count yet: a polygon's with its dwell total at 0.
+    fn zero(&self) -> ZoneCounts {
+        ZoneCounts {
+            dwell_s_total: matches!(self.zone.shape, Shape::Polygon(_)).then_some(0.0),
+            ..ZoneCounts::default()
         }
     }
 
@@ -105,14 +109,15 @@ impl ZoneState {
         (track_id, class): (u64, &str),
         dwell_s: Option<f64>,
     ) -> ZoneEvent {
-        let c = self.counts.entry(class.to_string()).or_default();
+        let zero = self.zero();
+        let c = self.counts.entry(class.to_string()).or_insert(zero);
         if inward {
             c.inward += 1;
         } else {
             c.outward += 1;
         }
         if let Some(d) = dwell_s {
-            c.dwell_s_total += d;
+            *c.dwell_s_total.get_or_insert(0.0) += d;
         }
         ZoneEvent {
             zone: self.zone.name.clone(),
@@ -127,7 +132,7 @@ impl ZoneState {
     fn status(&self) -> ZoneStatus {
         let mut occupancy = BTreeMap::new();
         if matches!(self.zone.shape, Shape::Polygon(_)) {
-            for c in self.zone.classes.iter().flatten() {
+            for c in &self.classes {
                 occupancy.insert(c.clone(), 0);
             }
             for (class, _) in self.inside.values() {
@@ -165,20 +170,28 @@ impl ZoneCounter {
         }
     }
 
-    /// Takes the zones of configuration `generation` (those of this sensor), keeping the
-    /// state of every zone whose definition did not change.
-    pub fn configure(&mut self, generation: u64, zones: &Arc<[Zone]>) {
-        if generation == self.generation {
+    /// Takes the zones of `set` (those of this sensor) unless they are in force already,
+    /// keeping the state of every zone whose definition and counted classes did not
+    /// change.
+    pub fn configure(&mut self, set: &ZoneSet) {
+        if set.generation == self.generation {
             return;
         }
-        self.generation = generation;
+        self.generation = set.generation;
         let mut old: Vec<ZoneState> = std::mem::take(&mut self.zones);
-        self.zones = zones
+        self.zones = set
+            .zones
             .iter()
             .filter(|z| z.applies_to(&self.sensor))
-            .map(|z| match old.iter().position(|s| s.zone == *z) {
-                Some(i) => old.swap_remove(i),
-                None => ZoneState::new(z.clone()),
+            .map(|z| {
+                let classes = set.counted(z);
+                match old
+                    .iter()
+                    .position(|s| s.zone == *z && s.classes == classes)
+                {
+                    Some(i) => old.swap_remove(i),
+                    None => ZoneState::new(z.clone(), classes),
+                }
             })
             .collect();
     }
@@ -278,17 +291,22 @@ mod tests {
         }
     }
 
-    fn zones(yaml: &str) -> Arc<[Zone]> {
-        super::super::parse(yaml).unwrap().into()
+    /// Generation `generation` of `yaml`'s zones, for a model of three classes.
+    fn zones(generation: u64, yaml: &str) -> ZoneSet {
+        ZoneSet {
+            generation,
+            zones: super::super::parse(yaml).unwrap().into(),
+            classes: ["Car", "Pedestrian", "Cyclist"].map(String::from).into(),
+        }
     }
 
     #[test]
     fn a_car_crossing_a_line_both_ways_is_counted_once_each() {
         let mut c = ZoneCounter::new("pole");
-        c.configure(
+        c.configure(&zones(
             0,
-            &zones("zones:\n  - name: l\n    line: [[10, -5], [10, 5]]\n"),
-        );
+            "zones:\n  - name: l\n    line: [[10, -5], [10, 5]]\n",
+        ));
         let mut all = Vec::new();
         // Forward through x = 10 (left to right of A → B: out), then back (in).
         for (k, x) in [6.0, 8.0, 9.5, 10.5, 12.0, 11.0, 9.0, 8.0]
@@ -308,15 +326,34 @@ mod tests {
         assert_eq!(st[0].counts["Car"].inward, 1);
         assert_eq!(st[0].counts["Car"].outward, 1);
         assert!(st[0].occupancy.is_empty());
+        // No class filter: every model class from the start; a line has no dwell total.
+        assert_eq!(
+            st[0].counts.keys().collect::<Vec<_>>(),
+            ["Car", "Cyclist", "Pedestrian"]
+        );
+        assert_eq!(st[0].counts["Cyclist"], ZoneCounts::default());
+        let json = serde_json::to_value(&st[0]).unwrap();
+        assert!(
+            json["counts"]["Car"].get("dwell_s_total").is_none(),
+            "{json}"
+        );
     }
 
     #[test]
     fn polygon_entry_exit_dwell_and_occupancy_per_class() {
         let mut c = ZoneCounter::new("pole");
-        c.configure(
+        c.configure(&zones(
             0,
-            &zones("zones:\n  - name: p\n    polygon: [[0, 0], [10, 0], [10, 10], [0, 10]]\n    classes: [Pedestrian]\n"),
-        );
+            "zones:\n  - name: p\n    polygon: [[0, 0], [10, 0], [10, 10], [0, 10]]\n    classes: [Pedestrian]\n",
+        ));
+        // The class it names, and only that one, is there at 0 before any event, with a
+        // dwell total.
+        let st = c.statuses();
+        assert_eq!(st[0].counts.keys().collect::<Vec<_>>(), ["Pedestrian"]);
+        assert_eq!(st[0].counts["Pedestrian"].dwell_s_total, Some(0.0));
+        assert_eq!(st[0].occupancy["Pedestrian"], 0);
+        let json = serde_json::to_value(&st[0]).unwrap();
+        assert_eq!(json["counts"]["Pedestrian"]["dwell_s_total"], 0.0);
         let (ev, st) = c.update(
             &[track(1, "Pedestrian", 5.0, 5.0), track(2, "Car", 5.0, 5.0)],
             &[],
@@ -344,31 +381,29 @@ mod tests {
         );
         let counts = st[0].counts["Pedestrian"];
         assert_eq!((counts.inward, counts.outward), (2, 2));
-        assert_eq!(counts.dwell_s_total, 3.5);
+        assert_eq!(counts.dwell_s_total, Some(3.5));
     }
 
     #[test]
     fn a_reload_keeps_unchanged_zones_and_drops_others_sensors() {
         let mut c = ZoneCounter::new("pole");
         let yaml = "zones:\n  - name: l\n    line: [[10, -5], [10, 5]]\n";
-        c.configure(0, &zones(yaml));
+        c.configure(&zones(0, yaml));
         c.update(&[track(1, "Car", 9.0, 0.0)], &[], 0.0);
         c.update(&[track(1, "Car", 11.0, 0.0)], &[], 0.1);
         // The same zone plus one of another sensor: the count stays, the other is not ours.
-        c.configure(
+        c.configure(&zones(
             1,
-            &zones(&format!(
-                "{yaml}  - name: m\n    sensor: other\n    line: [[0, 0], [1, 0]]\n"
-            )),
-        );
+            &format!("{yaml}  - name: m\n    sensor: other\n    line: [[0, 0], [1, 0]]\n"),
+        ));
         let st = c.statuses();
         assert_eq!(st.len(), 1);
         assert_eq!(st[0].counts["Car"].outward, 1);
         // Moved: a new zone, counts from zero.
-        c.configure(
+        c.configure(&zones(
             2,
-            &zones("zones:\n  - name: l\n    line: [[20, -5], [20, 5]]\n"),
-        );
-        assert!(c.statuses()[0].counts.is_empty());
+            "zones:\n  - name: l\n    line: [[20, -5], [20, 5]]\n",
+        ));
+        assert_eq!(c.statuses()[0].counts["Car"], ZoneCounts::default());
     }
 }

@@ -4,6 +4,8 @@
 //!
 //! - this module: the file format ([`ZoneFile`], [`ZoneSpec`]), its validation and the
 //!   geometry (point in polygon, segment crossing);
+//! - [`check`]: the file against what is served ([`ZoneContext`]): the model's classes,
+//!   the configured sensors and the regions their detectors cover;
 //! - [`counter`]: one sensor's counting state, fed each frame's tracks
 //!   ([`ZoneCounter::update`]), with the events and counts of the frame;
 //! - [`reload`]: the shared, hot-reloadable configuration ([`ZoneConfig`]).
@@ -15,7 +17,7 @@
 //!     line: [[10, -6], [10, 6]]
 //!   - name: bus-stop          # a polygon, at least 3 vertices, any orientation
 //!     polygon: [[5, 3], [15, 3], [15, 8], [5, 8]]
-//!     classes: [Pedestrian]   # optional: every class when absent
+//!     classes: [Pedestrian]   # optional: every model class when absent
 //! ```
 //!
 //! Coordinates are the detector's frame (metres, x forward, y left), as the tracks'. A
@@ -23,11 +25,13 @@
 //! intersects the line: `in` when it passes from the right of A → B to its left, `out`
 //! the other way. A track is inside a polygon when its centre is.
 
+pub mod check;
 pub mod counter;
 pub mod reload;
 
+pub use check::{Coverage, SensorCoverage, ZoneContext};
 pub use counter::{ZoneCounter, ZoneEvent, ZoneEventKind, ZoneStatus};
-pub use reload::ZoneConfig;
+pub use reload::{ContextFn, ZoneConfig, ZoneSet};
 
 use serde::Deserialize;
 use std::path::{Path, PathBuf};

@@ -1,8 +1,11 @@
 //! The zones in force, shared by every sensor, and their hot reload: the file is checked
 //! every few seconds ([`ZoneConfig::watch`]) and re-read when its modification time or
-//! size changed. A file that does not parse or check is refused with an error log and a
-//! counted failure; the zones in force stay as they were.
+//! size changed. A file that does not parse or check (its own rules, then the served
+//! model's classes and the configured sensors, [`super::check`]) is refused with an error
+//! log and a counted failure; the zones in force stay as they were. The zones put in
+//! force are logged one line each, at start and on every reload.
 
+use super::check::{ZoneContext, check};
 use super::{Zone, ZoneError, read_file};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -13,22 +16,55 @@ use tokio::sync::watch;
 /// How often [`ZoneConfig::watch`] looks at the file.
 pub const RELOAD_INTERVAL: Duration = Duration::from_secs(2);
 
-/// The zones in force: a generation number (raised by each successful reload) and the
-/// zones.
-#[derive(Debug)]
+/// What a zone file is checked against, asked again at each reload (the model may have
+/// been reloaded in between).
+pub type ContextFn = Arc<dyn Fn() -> ZoneContext + Send + Sync>;
+
+/// The zones in force.
+#[derive(Debug, Clone, Default)]
+pub struct ZoneSet {
+    /// Raised by each successful reload (0 at start).
+    pub generation: u64,
+    /// The zones.
+    pub zones: Arc<[Zone]>,
+    /// The model's classes when they were checked: what a zone without a class filter
+    /// counts, each with its series from the start.
+    pub classes: Arc<[String]>,
+}
+
+impl ZoneSet {
+    /// The classes `zone` counts, each with its series from the start: those it names,
+    /// or every model class.
+    pub fn counted<'a>(&'a self, zone: &'a Zone) -> &'a [String] {
+        zone.classes.as_deref().unwrap_or(&self.classes)
+    }
+}
+
+/// The zones in force and where they come from.
 pub struct ZoneConfig {
     path: Option<PathBuf>,
-    current: RwLock<(u64, Arc<[Zone]>)>,
+    context: Option<ContextFn>,
+    current: RwLock<ZoneSet>,
     stamp: Mutex<Option<(SystemTime, u64)>>,
     reloads: AtomicU64,
     failures: AtomicU64,
+}
+
+impl std::fmt::Debug for ZoneConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ZoneConfig")
+            .field("path", &self.path)
+            .field("current", &self.current)
+            .finish_non_exhaustive()
+    }
 }
 
 impl Default for ZoneConfig {
     fn default() -> Self {
         ZoneConfig {
             path: None,
-            current: RwLock::new((0, Arc::from(Vec::new()))),
+            context: None,
+            current: RwLock::new(ZoneSet::default()),
             stamp: Mutex::new(None),
             reloads: AtomicU64::new(0),
             failures: AtomicU64::new(0),
@@ -41,15 +77,50 @@ fn stamp(path: &Path) -> Option<(SystemTime, u64)> {
     Some((m.modified().ok()?, m.len()))
 }
 
+/// Reads `path` and checks it against `context`: the zone set of `generation`, its
+/// coverage warnings logged and each zone logged as in force.
+fn accept(path: &Path, context: &ContextFn, generation: u64) -> Result<ZoneSet, ZoneError> {
+    let zones = read_file(path)?;
+    let context = context();
+    for warning in check(&zones, &context)? {
+        tracing::warn!(file = %path.display(), "{warning}");
+    }
+    let set = ZoneSet {
+        generation,
+        zones: zones.into(),
+        classes: context.classes.into(),
+    };
+    for z in set.zones.iter() {
+        let classes = match &z.classes {
+            Some(c) => c.join(","),
+            None => format!("every class ({})", set.classes.join(",")),
+        };
+        tracing::info!(
+            zone = z.name,
+            kind = z.shape.kind(),
+            classes,
+            sensor = z.sensor.as_deref().unwrap_or("every sensor"),
+            generation,
+            "zone in force"
+        );
+    }
+    if set.zones.is_empty() {
+        tracing::info!(file = %path.display(), generation, "no zones in force");
+    }
+    Ok(set)
+}
+
 impl ZoneConfig {
-    /// The zones of `path` (which must read and check: a bad file at start-up is an
-    /// error), reloaded later by [`reload_if_changed`](Self::reload_if_changed).
-    pub fn load(path: &Path) -> Result<Self, ZoneError> {
+    /// The zones of `path`, which must read and check against `context` (a bad file at
+    /// start-up is an error), reloaded later by
+    /// [`reload_if_changed`](Self::reload_if_changed) against `context` again.
+    pub fn load(path: &Path, context: ContextFn) -> Result<Self, ZoneError> {
         let before = stamp(path);
-        let zones = read_file(path)?;
+        let set = accept(path, &context, 0)?;
         Ok(ZoneConfig {
             path: Some(path.to_path_buf()),
-            current: RwLock::new((0, zones.into())),
+            context: Some(context),
+            current: RwLock::new(set),
             stamp: Mutex::new(before),
             ..ZoneConfig::default()
         })
@@ -60,10 +131,12 @@ impl ZoneConfig {
         self.path.as_deref()
     }
 
-    /// The generation and zones in force.
-    pub fn current(&self) -> (u64, Arc<[Zone]>) {
-        let g = self.current.read().unwrap_or_else(|e| e.into_inner());
-        (g.0, g.1.clone())
+    /// The zones in force.
+    pub fn current(&self) -> ZoneSet {
+        self.current
+            .read()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
     }
 
     /// Successful reloads since start.
@@ -80,7 +153,7 @@ impl ZoneConfig {
     /// zones are in force, `Ok(false)` when nothing changed, the error when the new file
     /// was refused (the old zones stay; the same file is not retried until it changes).
     pub fn reload_if_changed(&self) -> Result<bool, ZoneError> {
-        let Some(path) = &self.path else {
+        let (Some(path), Some(context)) = (&self.path, &self.context) else {
             return Ok(false);
         };
         let now = stamp(path);
@@ -91,10 +164,10 @@ impl ZoneConfig {
             }
             *last = now;
         }
-        match read_file(path) {
-            Ok(zones) => {
-                let mut g = self.current.write().unwrap_or_else(|e| e.into_inner());
-                *g = (g.0 + 1, zones.into());
+        let next = self.current().generation + 1;
+        match accept(path, context, next) {
+            Ok(set) => {
+                *self.current.write().unwrap_or_else(|e| e.into_inner()) = set;
                 self.reloads.fetch_add(1, Ordering::Relaxed);
                 Ok(true)
             }
@@ -120,8 +193,9 @@ impl ZoneConfig {
             let this = self.clone();
             match tokio::task::spawn_blocking(move || this.reload_if_changed()).await {
                 Ok(Ok(true)) => {
-                    let (generation, zones) = self.current();
-                    tracing::info!(generation, zones = zones.len(), "zones reloaded");
+                    let set = self.current();
+                    let (generation, zones) = (set.generation, set.zones.len());
+                    tracing::info!(generation, zones, "zones reloaded");
                 }
                 Ok(Ok(false)) => {}
                 Ok(Err(e)) => {
@@ -135,31 +209,80 @@ impl ZoneConfig {
 
 #[cfg(test)]
 mod tests {
+    use super::super::check::{Coverage, SensorCoverage};
     use super::*;
+
+    /// The model's three classes and sensor `pole` seeing x 0..40, y -40..40.
+    pub(crate) fn context() -> ContextFn {
+        Arc::new(|| ZoneContext {
+            classes: vec!["Car".into(), "Pedestrian".into(), "Cyclist".into()],
+            sensors: vec![SensorCoverage {
+                name: "pole".into(),
+                regions: vec![Coverage {
+                    label: "x 0..40 m, y -40..40 m".into(),
+                    polygon: vec![[0.0, -40.0], [40.0, -40.0], [40.0, 40.0], [0.0, 40.0]],
+                }],
+            }],
+        })
+    }
 
     #[test]
     fn a_changed_file_is_reloaded_and_a_broken_one_refused() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("zones.yaml");
         std::fs::write(&path, "zones:\n  - name: a\n    line: [[0, 0], [1, 0]]\n").unwrap();
-        let z = ZoneConfig::load(&path).unwrap();
-        assert_eq!(z.current().0, 0);
+        let z = ZoneConfig::load(&path, context()).unwrap();
+        assert_eq!(z.current().generation, 0);
+        assert_eq!(&*z.current().classes, ["Car", "Pedestrian", "Cyclist"]);
         assert!(!z.reload_if_changed().unwrap(), "unchanged");
         // Another size is a change whatever the clock's resolution.
         std::fs::write(&path, "zones:\n  - name: a\n    line: [[0, 0], [1, 0]]\n  - name: bb\n    line: [[0, 1], [1, 1]]\n").unwrap();
         assert!(z.reload_if_changed().unwrap());
-        let (g, zones) = z.current();
-        assert_eq!((g, zones.len()), (1, 2));
+        let set = z.current();
+        assert_eq!((set.generation, set.zones.len()), (1, 2));
         std::fs::write(&path, "zones:\n  - name: a\n    line: [[0, 0]]\n").unwrap();
         assert!(z.reload_if_changed().is_err());
-        assert_eq!(z.current().1.len(), 2, "the zones in force stay");
+        assert_eq!(z.current().zones.len(), 2, "the zones in force stay");
         assert_eq!((z.reloads(), z.failures()), (1, 1));
+        // A file naming a class the model does not have, or a sensor not configured, is
+        // refused the same way, by the zone's name.
+        for (yaml, what) in [
+            (
+                "zones:\n  - name: walk\n    line: [[0, 0], [1, 0]]\n    classes: [Pedestrain]\n",
+                "zone \"walk\": unknown class \"Pedestrain\"",
+            ),
+            (
+                "zones:\n  - name: gate\n    sensor: north\n    line: [[0, 0], [1, 0]]\n",
+                "zone \"gate\": sensor \"north\" is not configured",
+            ),
+        ] {
+            std::fs::write(&path, yaml).unwrap();
+            let e = z.reload_if_changed().unwrap_err().to_string();
+            assert!(e.contains(what), "{e}");
+            assert_eq!(z.current().zones.len(), 2, "the zones in force stay");
+        }
+        assert_eq!(z.failures(), 3);
+        // A zone outside the coverage is only warned about: it is in force.
+        std::fs::write(
+            &path,
+            "zones:\n  - name: behind\n    line: [[-10, 0], [-5, 0]]\n",
+        )
+        .unwrap();
+        assert!(z.reload_if_changed().unwrap());
+        assert_eq!(z.current().zones[0].name, "behind");
         // A file that vanishes is refused the same way.
         std::fs::remove_file(&path).unwrap();
         assert!(z.reload_if_changed().is_err());
-        assert_eq!(z.current().1.len(), 2);
-        // A broken file at start-up is an error.
+        assert_eq!(z.current().zones.len(), 1);
+        // A broken file at start-up is an error, and so is an unknown class.
         std::fs::write(&path, "zones: [").unwrap();
-        assert!(ZoneConfig::load(&path).is_err());
+        assert!(ZoneConfig::load(&path, context()).is_err());
+        std::fs::write(
+            &path,
+            "zones:\n  - name: a\n    line: [[0, 0], [1, 0]]\n    classes: [car]\n",
+        )
+        .unwrap();
+        let e = ZoneConfig::load(&path, context()).unwrap_err().to_string();
+        assert!(e.contains("did you mean \"Car\"?"), "{e}");
     }
 }
