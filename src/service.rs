@@ -36,6 +36,9 @@ pub struct ServiceConfig {
     pub tracker: TrackerConfig,
     /// The sensors' counting zones (`cyolo serve --zones`), reloaded when the file changes.
     pub zones: Option<PathBuf>,
+    /// A sensor without a packet for this long is silent (`cyolo serve
+    /// --sensor-silent-after-s`); `None`: [`crate::sensor::DEFAULT_SILENT_AFTER`].
+    pub sensor_silent_after: Option<Duration>,
     /// API keys every HTTP and gRPC request needs (`cyolo serve --api-key-file`); `None`:
     /// no keys, everything open.
     pub auth: Option<Arc<KeySet>>,
@@ -178,7 +181,12 @@ impl Service {
             Some(path) => ZoneConfig::load(path, zone_context(&pipeline, &config.sensors))?,
             None => ZoneConfig::default(),
         });
-        let sensors = SensorHub::new(config.sensors, &config.tracker, zones.clone());
+        let sensors = SensorHub::new(config.sensors, &config.tracker, zones.clone())
+            .with_silent_after(
+                config
+                    .sensor_silent_after
+                    .unwrap_or(crate::sensor::DEFAULT_SILENT_AFTER),
+            );
         if !sensors.is_empty() {
             metrics
                 .registry()

@@ -1,7 +1,8 @@
 //! The shipped Prometheus alert rules (`deploy/prometheus/alerts.yml`): each rule is
 //! complete, and every `cyolo_*` series an expression reads is one the server exports
 //! (so a renamed metric cannot leave an alert that never fires). With `promtool` on the
-//! PATH the file is also checked by Prometheus itself; under CI without it that test fails.
+//! PATH the file is also checked by Prometheus itself and its unit tests
+//! (`alerts_test.yml`) run; under CI without it those tests fail.
 
 #[path = "common/input.rs"]
 mod input;
@@ -163,6 +164,34 @@ fn promtool_accepts_the_rules_when_installed() {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+/// The rules' unit tests (`deploy/prometheus/alerts_test.yml`: a sensor going silent
+/// fires `CyoloSensorSilent` after a minute, for that sensor only, and it resolves when
+/// the sensor sends again) pass in `promtool test rules`.
+#[test]
+fn promtool_rule_unit_tests_pass_when_installed() {
+    let tests = Path::new(RULES).with_file_name("alerts_test.yml");
+    let Ok(out) = std::process::Command::new("promtool")
+        .arg("test")
+        .arg("rules")
+        .arg(&tests)
+        .output()
+    else {
+        input::missing(
+            "promtool",
+            "install Prometheus's promtool (Debian: `apt-get install prometheus`), as .ci/run does",
+        );
+        return;
+    };
+    assert!(
+        out.status.success(),
+        "promtool test rules:\n{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&tests).unwrap();
+    assert!(text.contains("alertname: CyoloSensorSilent"));
 }
 
 #[test]

@@ -2,12 +2,13 @@
 //! of `cyolo serve --sensor` (real engine, shipped model), its rotations checked against
 //! decoding the same capture offline and, point by point, against the `velodyne-decoder`
 //! reference's output (`VELODYNE_REFERENCE_DIR`, which `make test` makes), the
-//! detections, `/v1/sensors`, the metrics, and lost packets.
+//! detections, `/v1/sensors`, the metrics, and lost packets; over the fake backend, a
+//! sensor that sends nothing (silent, waiting) and zone files the service refuses.
 
 mod common;
 
-use common::live::{capture, server_with_sensor, settle};
-use common::{client, metrics_text};
+use common::live::{capture, sensor_server, server_with_sensor, settle};
+use common::{Setup, client, json, metrics_text};
 use complex_yolo::sensor::SensorState;
 use complex_yolo::sensor::replay::Replay;
 use complex_yolo::velodyne::{
@@ -305,4 +306,126 @@ async fn served_rotations_match_the_reference_decoder_point_by_point() {
         max_err * 1000.0
     );
     server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_silent_sensor_is_reported_and_answers_a_waiting_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let zones = dir.path().join("zones.yaml");
+    std::fs::write(
+        &zones,
+        "zones:\n  - name: area\n    polygon: [[5, -5], [15, -5], [15, 5], [5, 5]]\n  \
+         - name: gate\n    sensor: pole\n    line: [[20, -10], [20, 10]]\n    classes: [Car]\n",
+    )
+    .unwrap();
+    let setup = Setup {
+        sensor_silent_after: Some(Duration::from_millis(400)),
+        ..Setup::fake()
+    };
+    let (server, sensor, addr) = sensor_server(setup, Some(zones)).await;
+    let c = client();
+    // Before any rotation: 200 and an empty frame marked `waiting`, its zones at 0.
+    let r = c
+        .get(server.url("/v1/sensors/pole/detections"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let v = json(r).await;
+    assert_eq!(v["status"], "waiting", "{v}");
+    assert_eq!(v["sensor"], "pole");
+    assert_eq!(v["points"], 0);
+    assert!(v["detections"].as_array().unwrap().is_empty());
+    assert!(v["tracks"].as_array().unwrap().is_empty());
+    assert_eq!(v["zones"][0]["name"], "area");
+    assert_eq!(v["zones"][0]["counts"]["Cyclist"]["in"], 0);
+    assert_eq!(v["zones"][0]["counts"]["Cyclist"]["dwell_s_total"], 0.0);
+    assert!(
+        v["zones"][1]["counts"]["Car"]
+            .get("dwell_s_total")
+            .is_none()
+    );
+    // An unknown sensor is still 404.
+    let r = c
+        .get(server.url("/v1/sensors/nowhere/detections"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 404);
+    // Every zone's series exist at 0 from the start, for every class it counts.
+    let m = metrics_text(&c, &server).await;
+    for want in [
+        "cyolo_zone_crossings_total{class=\"Pedestrian\",direction=\"in\",sensor=\"pole\",zone=\"area\"} 0",
+        "cyolo_zone_crossings_total{class=\"Cyclist\",direction=\"out\",sensor=\"pole\",zone=\"area\"} 0",
+        "cyolo_zone_occupancy{class=\"Car\",sensor=\"pole\",zone=\"area\"} 0",
+        "cyolo_zone_crossings_total{class=\"Car\",direction=\"in\",sensor=\"pole\",zone=\"gate\"} 0",
+    ] {
+        assert!(m.contains(want), "missing {want} in\n{m}");
+    }
+    assert!(
+        !m.contains("class=\"Pedestrian\",direction=\"in\",sensor=\"pole\",zone=\"gate\""),
+        "the gate counts cars only"
+    );
+    // No packet past the threshold: silent in /v1/sensors, /readyz (still 200), metrics.
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    let list = json(c.get(server.url("/v1/sensors")).send().await.unwrap()).await;
+    assert_eq!(list["sensors"][0]["reception"], "silent", "{list}");
+    assert!(list["sensors"][0]["since_last_packet_s"].is_null());
+    assert_eq!(list["sensors"][0]["silent_after_s"], 0.4);
+    let r = c.get(server.url("/readyz")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let ready = json(r).await;
+    assert_eq!(ready["status"], "ready");
+    assert_eq!(ready["sensors"]["pole"], "silent", "{ready}");
+    let m = metrics_text(&c, &server).await;
+    assert!(m.contains("cyolo_sensor_silent{sensor=\"pole\"} 1"), "{m}");
+    // A datagram (even one that is not a data packet) ends the silence.
+    let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    socket.send_to(&[0u8; 64], addr).await.unwrap();
+    for _ in 0..100 {
+        if sensor.counters.packets.load(Ordering::Relaxed) > 0 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let list = json(c.get(server.url("/v1/sensors")).send().await.unwrap()).await;
+    assert_eq!(list["sensors"][0]["reception"], "receiving", "{list}");
+    assert!(list["sensors"][0]["since_last_packet_s"].as_f64().unwrap() < 0.4);
+    let m = metrics_text(&c, &server).await;
+    assert!(m.contains("cyolo_sensor_silent{sensor=\"pole\"} 0"), "{m}");
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_zone_file_that_would_count_nothing_is_refused_at_start() {
+    use complex_yolo::engine::WorkerBackend;
+    use complex_yolo::service::{Service, ServiceConfig};
+    let dir = tempfile::tempdir().unwrap();
+    let zones = dir.path().join("zones.yaml");
+    for (yaml, want) in [
+        (
+            "zones:\n  - name: stop\n    line: [[5, -5], [5, 5]]\n    classes: [car]\n",
+            "zone \"stop\": unknown class \"car\" (did you mean \"Car\"?)",
+        ),
+        (
+            "zones:\n  - name: walk\n    line: [[5, -5], [5, 5]]\n    classes: [Pedestrain]\n",
+            "zone \"walk\": unknown class \"Pedestrain\" (did you mean \"Pedestrian\"?)",
+        ),
+        (
+            "zones:\n  - name: gate\n    sensor: pol\n    line: [[5, -5], [5, 5]]\n",
+            "zone \"gate\": sensor \"pol\" is not configured (did you mean \"pole\"?)",
+        ),
+    ] {
+        std::fs::write(&zones, yaml).unwrap();
+        let config = ServiceConfig {
+            sensors: vec!["pole=udp://127.0.0.1:0,type=hdl-32e".parse().unwrap()],
+            zones: Some(zones.clone()),
+            ..ServiceConfig::default()
+        };
+        let backend = Setup::fake().fake.unwrap();
+        let e = Service::from_backends(vec![Box::new(backend) as WorkerBackend], config)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(want), "{e}");
+    }
 }

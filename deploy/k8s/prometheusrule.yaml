@@ -42,7 +42,9 @@ spec:
           annotations:
             summary: "p99 latency over 100 ms on {{ $labels.transport }}"
         - alert: CyoloSensorSilent
-          expr: rate(cyolo_sensor_packets_total[1m]) == 0
+          # No UDP datagram for longer than cyolo serve --sensor-silent-after-s (3 s): power,
+          # cable, switch, or the sensor sends to another address (its web page sets it).
+          expr: cyolo_sensor_silent == 1
           for: 1m
           labels: { severity: critical }
           annotations:

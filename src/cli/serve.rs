@@ -84,6 +84,11 @@ pub struct Args {
     /// zones in force stay.
     #[arg(long, env = "CYOLO_ZONES")]
     pub zones: Option<PathBuf>,
+    /// A sensor that sends no packet for this many seconds is silent: logged once (and
+    /// once when it sends again), `silent` in /v1/sensors and /readyz, `cyolo_sensor_silent`
+    /// 1.
+    #[arg(long, env = "CYOLO_SENSOR_SILENT_AFTER_S", default_value_t = 3.0)]
+    pub sensor_silent_after_s: f64,
     /// Tracker (every sensor and gRPC stream): matched frames before a track is reported.
     #[arg(long, env = "CYOLO_TRACK_MIN_HITS", default_value_t = TrackerConfig::default().min_hits)]
     pub track_min_hits: u32,
@@ -260,6 +265,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         sensors,
         tracker: args.tracker()?,
         zones: args.zones.clone(),
+        sensor_silent_after: Some(
+            Duration::try_from_secs_f64(args.sensor_silent_after_s)
+                .ok()
+                .filter(|d| !d.is_zero())
+                .context("--sensor-silent-after-s must be a positive number of seconds")?,
+        ),
         pipeline: PipelineConfig {
             max_points: args.max_points,
             timeout: Duration::from_millis(args.request_timeout_ms),

@@ -324,6 +324,37 @@ mod tests {
         }
     }
 
+    /// The live-sensor states a client must tell apart are in the document: a frame's
+    /// `status` (`waiting` before the first rotation), a sensor's `reception` (`silent`),
+    /// the sensors in `/readyz`.
+    #[test]
+    fn sensor_states_are_documented() {
+        let d: Value = serde_json::to_value(document()).unwrap();
+        let schemas = &d["components"]["schemas"];
+        let values = |name: &str| -> Vec<String> {
+            let text = schemas[name].to_string();
+            ["answered", "waiting", "receiving", "silent"]
+                .into_iter()
+                .filter(|v| text.contains(&format!("\"{v}\"")))
+                .map(String::from)
+                .collect()
+        };
+        assert_eq!(values("FrameStatus"), ["answered", "waiting"]);
+        assert_eq!(values("Reception"), ["waiting", "receiving", "silent"]);
+        let frame = &schemas["SensorFrame"]["properties"];
+        assert!(
+            frame["status"].to_string().contains("FrameStatus"),
+            "{frame}"
+        );
+        let status = &schemas["SensorStatus"]["properties"];
+        for field in ["reception", "since_last_packet_s", "silent_after_s"] {
+            assert!(status[field].is_object(), "SensorStatus.{field}");
+        }
+        assert!(schemas["Status"]["properties"]["sensors"].is_object());
+        let detections = d["paths"]["/v1/sensors/{name}/detections"]["get"].to_string();
+        assert!(detections.contains("waiting"), "{detections}");
+    }
+
     #[test]
     fn error_kinds_come_from_the_table() {
         let d = document();

@@ -16,21 +16,42 @@ use axum::response::{IntoResponse, Response};
 #[utoipa::path(get, path = "/healthz",
     responses((status = 200, description = "Alive.", body = Status)))]
 pub(super) async fn healthz() -> Response {
-    Json(Status { status: "ok" }).into_response()
+    Json(Status {
+        status: "ok",
+        sensors: None,
+    })
+    .into_response()
 }
 
 /// Readiness: model loaded and warmed up
+///
+/// With live sensors, `sensors` gives each one's reception; a `silent` sensor is reported,
+/// never a reason for 503.
 #[utoipa::path(get, path = "/readyz", responses(
     (status = 200, description = "Ready.", body = Status),
     (status = 503, description = "Still warming up; retry after Retry-After seconds.", body = Status,
         headers(("Retry-After" = u32, description = "Seconds."))),
 ))]
 pub(super) async fn readyz(State(state): State<AppState>) -> Response {
+    let now = std::time::Instant::now();
+    let sensors = (!state.sensors.is_empty()).then(|| {
+        state
+            .sensors
+            .sensors()
+            .iter()
+            .map(|s| (s.name().to_string(), s.silence().reception(now)))
+            .collect()
+    });
     if state.pipeline.is_ready() {
-        Json(Status { status: "ready" }).into_response()
+        Json(Status {
+            status: "ready",
+            sensors,
+        })
+        .into_response()
     } else {
         let body = Status {
             status: "warming_up",
+            sensors,
         };
         (
             StatusCode::SERVICE_UNAVAILABLE,

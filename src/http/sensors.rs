@@ -17,7 +17,7 @@ pub(super) struct SensorList {
     sensors: Vec<SensorStatus>,
 }
 
-/// Live sensors (`cyolo serve --sensor`): configuration, packet and frame counters, FPS
+/// Live sensors (`cyolo serve --sensor`): configuration, reception (`silent` after a few seconds without a packet), packet and frame counters, FPS
 #[utoipa::path(get, path = "/v1/sensors", operation_id = "sensors",
     responses((status = 200, description = "Every configured sensor.", body = SensorList)),
     security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"]), ("apiKeyQuery" = ["detect"])),
@@ -27,15 +27,16 @@ pub(super) async fn list(State(state): State<AppState>) -> Response {
     Json(SensorList { sensors }).into_response()
 }
 
-/// The latest answered rotation of one sensor
+/// The latest answered rotation of one sensor (an empty `waiting` frame before the first)
 #[utoipa::path(get, path = "/v1/sensors/{name}/detections",
     operation_id = "sensorDetections",
     params(("name" = String, Path, description = "The sensor's name.")),
     responses(
-        (status = 200, description = "Detections of the sensor's latest answered rotation.",
+        (status = 200, description = "Detections of the sensor's latest answered rotation \
+            (`status` `answered`); before its first one, an empty frame with `status` \
+            `waiting` (sequence, time and counts 0, no detections or tracks, its zones at 0).",
             body = SensorFrame),
-        (status = 404, description = "No such sensor, or none of its rotations answered yet.",
-            body = ErrorBody),
+        (status = 404, description = "No such sensor.", body = ErrorBody),
     ),
     security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"]), ("apiKeyQuery" = ["detect"])),
 )]
@@ -46,11 +47,8 @@ pub(super) async fn latest(
     let sensor = state.sensors.get(&name).ok_or_else(|| {
         ApiError::from(PipelineError::NotFound(format!("no sensor named {name:?}")))
     })?;
-    match sensor.latest() {
-        Some(frame) => Ok(Json(frame.as_ref()).into_response()),
-        None => Err(PipelineError::NotFound(format!(
-            "sensor {name:?} has not answered a rotation yet"
-        ))
-        .into()),
-    }
+    Ok(match sensor.latest() {
+        Some(frame) => Json(frame.as_ref()).into_response(),
+        None => Json(sensor.waiting_frame()).into_response(),
+    })
 }

@@ -77,6 +77,12 @@ pub(super) struct DetectResponse<'a> {
 pub(super) struct Status {
     /// `ok` (`/healthz`), `ready` or `warming_up` (`/readyz`).
     pub(super) status: &'static str,
+    /// `/readyz` with live sensors configured: each sensor's reception (`waiting`,
+    /// `receiving`, `silent`), by name. A silent sensor does not make the service unready:
+    /// the other sensors and the frame routes still work.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(nullable = false)]
+    pub(super) sensors: Option<std::collections::BTreeMap<String, crate::sensor::Reception>>,
 }
 
 /// The served model: metadata, the device used, inputs and outputs, engine settings.

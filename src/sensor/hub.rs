@@ -2,6 +2,7 @@
 //! slot: a newer rotation replaces an older one that has not started, the drop is
 //! counted), its tracker, and the latest answer with a broadcast to subscribers.
 
+use super::silence::{Reception, Silence};
 use super::spec::SensorSpec;
 use crate::erpn::Detection3d;
 use crate::pipeline::TimingsMs;
@@ -12,7 +13,7 @@ use serde::Serialize;
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
-use std::time::{Instant, SystemTime};
+use std::time::{Duration, Instant, SystemTime};
 use tokio::sync::{Notify, broadcast, watch};
 
 /// One rotation waiting for the detector.
@@ -39,11 +40,24 @@ pub const SENSOR_FRAME_VERSION: u32 = 1;
 /// Most points a frame keeps for viewers ([`SensorFrame::cloud`]).
 pub const CLOUD_MAX_POINTS: usize = 30_000;
 
+/// Whether a [`SensorFrame`] is a rotation's answer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum FrameStatus {
+    /// The answer of a rotation.
+    Answered,
+    /// No rotation of the sensor answered yet (`/v1/sensors/{name}/detections` only):
+    /// sequence, time and counts are 0, the lists empty but for the zones at 0.
+    Waiting,
+}
+
 /// A sensor frame's answer, as `/v1/sensors/{name}/detections` and subscribers see it.
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct SensorFrame {
     /// Schema version, [`SENSOR_FRAME_VERSION`].
     pub version: u32,
+    /// `answered`, or `waiting` before the sensor's first answered rotation.
+    pub status: FrameStatus,
     /// The sensor.
     pub sensor: String,
     /// Sequence number of the rotation (from 0; a skipped number was dropped).
@@ -141,6 +155,7 @@ pub struct SensorState {
     epoch: Instant,
     fps: Mutex<FpsWindow>,
     bound: OnceLock<SocketAddr>,
+    silence: Silence,
 }
 
 /// Rotations assembled in the last few seconds, for a frames-per-second figure.
@@ -184,6 +199,7 @@ impl SensorState {
 
     /// Fresh state for `spec`, tracking with `tracker`, counting the zones of `zones`.
     pub fn with_tracking(spec: SensorSpec, tracker: TrackerConfig, zones: Arc<ZoneConfig>) -> Self {
+        let epoch = Instant::now();
         SensorState {
             zones: Mutex::new(ZoneCounter::new(&spec.name)),
             zone_config: zones,
@@ -196,9 +212,43 @@ impl SensorState {
             updates: broadcast::channel(SUBSCRIBER_BACKLOG).0,
             finished: watch::channel(false).0,
             tracker: Mutex::new(Tracker::new(tracker)),
-            epoch: Instant::now(),
+            epoch,
             fps: Mutex::new(FpsWindow::default()),
             bound: OnceLock::new(),
+            silence: Silence::new(epoch),
+        }
+    }
+
+    /// Seconds since the sensor was set up.
+    pub fn uptime_s(&self) -> f64 {
+        self.epoch.elapsed().as_secs_f64()
+    }
+
+    /// Its last-packet clock: whether it went silent.
+    pub fn silence(&self) -> &Silence {
+        &self.silence
+    }
+
+    /// What `/v1/sensors/{name}/detections` answers before the first answered rotation:
+    /// a frame marked [`FrameStatus::Waiting`], its zones at 0.
+    pub fn waiting_frame(&self) -> SensorFrame {
+        SensorFrame {
+            version: SENSOR_FRAME_VERSION,
+            status: FrameStatus::Waiting,
+            sensor: self.name().to_string(),
+            sequence: 0,
+            received_unix_ms: 0,
+            points: 0,
+            points_in_region: 0,
+            packets: 0,
+            gaps: 0,
+            detections: Vec::new(),
+            tracks: Vec::new(),
+            ended: Vec::new(),
+            zones: self.zone_statuses(),
+            zone_events: Vec::new(),
+            timings_ms: crate::pipeline::Timings::default().ms(),
+            cloud: cloud_subset(&[], 0),
         }
     }
 
@@ -344,8 +394,12 @@ impl SensorState {
         let c = &self.counters;
         let get = |a: &AtomicU64| a.load(Ordering::Relaxed);
         let latest = self.latest();
+        let now = Instant::now();
         SensorStatus {
             name: self.spec.name.clone(),
+            reception: self.silence.reception(now),
+            since_last_packet_s: self.silence.since_last(now).map(|d| d.as_secs_f64()),
+            silent_after_s: self.silence.after().as_secs_f64(),
             url: format!("udp://{}", self.bound().unwrap_or(self.spec.url)),
             sensor_type: self.spec.sensor_type.name(),
             pose: self.spec.pose.to_string(),
@@ -419,6 +473,14 @@ impl Subscription {
 pub struct SensorStatus {
     /// Name.
     pub name: String,
+    /// `receiving`; `silent` when no packet came for longer than `silent_after_s`
+    /// (logged once, and once more when packets come again); `waiting` before the first
+    /// packet, within that time of the start.
+    pub reception: Reception,
+    /// Seconds since the last packet (null before the first).
+    pub since_last_packet_s: Option<f64>,
+    /// Seconds without a packet after which it is `silent` (`--sensor-silent-after-s`).
+    pub silent_after_s: f64,
     /// The UDP address it listens on.
     pub url: String,
     /// Model, e.g. `hdl-32e`.
@@ -478,6 +540,14 @@ impl SensorHub {
                 })
                 .collect(),
         }
+    }
+
+    /// Every sensor counts as silent after `after` without a packet.
+    pub fn with_silent_after(self, after: Duration) -> Self {
+        for s in &self.sensors {
+            s.silence.set_after(after);
+        }
+        self
     }
 
     /// The sensors, in configuration order.
@@ -548,6 +618,7 @@ mod tests {
     fn answer(sequence: u64) -> SensorFrame {
         SensorFrame {
             version: SENSOR_FRAME_VERSION,
+            status: FrameStatus::Answered,
             sensor: "s".into(),
             sequence,
             received_unix_ms: 0,
@@ -614,6 +685,7 @@ mod tests {
         assert!(cloud_subset(&points, 0).is_empty());
         let json = serde_json::to_value(answer(3)).unwrap();
         assert_eq!(json["version"], 1);
+        assert_eq!(json["status"], "answered");
         assert!(
             json.get("cloud").is_none(),
             "only subscribers that ask get points"

@@ -7,8 +7,10 @@
 //! the drop is counted. A lost packet gives a rotation with a gap, never a stall.
 
 use super::hub::{
-    CLOUD_MAX_POINTS, PendingFrame, SENSOR_FRAME_VERSION, SensorFrame, SensorState, cloud_subset,
+    CLOUD_MAX_POINTS, FrameStatus, PendingFrame, SENSOR_FRAME_VERSION, SensorFrame, SensorState,
+    cloud_subset,
 };
+use super::silence::Silence;
 use super::spec::SensorSpec;
 use crate::pipeline::{DetectOptions, Pipeline, Transport};
 use crate::pointcloud::Point;
@@ -195,24 +197,28 @@ fn receive(state: &SensorState, socket: &UdpSocket, decoder: &Decoder, stop: &At
     let mut told_mismatch = false;
     let mut lost_seen = 0u64;
     let c = &state.counters;
+    let silence = state.silence();
     while !stop.load(Ordering::Relaxed) {
         let n = match socket.recv_from(&mut buf) {
             Ok((n, _)) => n,
-            Err(e)
-                if matches!(
+            Err(e) => {
+                if !matches!(
                     e.kind(),
                     std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) =>
-            {
-                continue;
-            }
-            Err(e) => {
-                tracing::warn!(sensor = spec.name, error = %e, "UDP receive failed");
-                std::thread::sleep(POLL);
+                ) {
+                    tracing::warn!(sensor = spec.name, error = %e, "UDP receive failed");
+                    std::thread::sleep(POLL);
+                }
+                if let Some(change) = silence.poll(Instant::now()) {
+                    Silence::log(&spec.name, change);
+                }
                 continue;
             }
         };
         c.packets.fetch_add(1, Ordering::Relaxed);
+        if let Some(change) = silence.packet(Instant::now()) {
+            Silence::log(&spec.name, change);
+        }
         let packet = match (n == PACKET_SIZE)
             .then(|| Packet::parse(&buf[..n]))
             .and_then(Result::ok)
@@ -292,6 +298,7 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
                     .retain(|d| d.score >= meta.default_score(&d.class));
                 state.publish(SensorFrame {
                     version: SENSOR_FRAME_VERSION,
+                    status: FrameStatus::Answered,
                     sensor: state.name().to_string(),
                     sequence,
                     received_unix_ms: arrived_wall

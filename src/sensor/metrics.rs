@@ -21,6 +21,8 @@ pub struct SensorCollector {
     fps: GaugeVec,
     subscribers: GaugeVec,
     tracks: GaugeVec,
+    silent: GaugeVec,
+    quiet: GaugeVec,
     zone_descs: Vec<Desc>,
     /// Serialises scrapes, which bring the counters up to date.
     sync: Mutex<()>,
@@ -81,6 +83,15 @@ impl SensorCollector {
             tracks: gauge(
                 "tracks",
                 "Confirmed tracks in the latest answered rotation.",
+            )?,
+            silent: gauge(
+                "silent",
+                "1 while the sensor sends no packet for longer than --sensor-silent-after-s \
+                 (also before its first packet, once that time passed since the start), else 0.",
+            )?,
+            quiet: gauge(
+                "last_packet_age_seconds",
+                "Seconds since the sensor's last UDP datagram (since the start before the first).",
             )?,
             hub,
             zone_descs: Vec::new(),
@@ -145,6 +156,13 @@ impl SensorCollector {
             self.tracks
                 .with_label_values(&[name])
                 .set(status.last_tracks.unwrap_or(0) as f64);
+            let silent = status.reception == super::Reception::Silent;
+            self.silent
+                .with_label_values(&[name])
+                .set(if silent { 1.0 } else { 0.0 });
+            self.quiet
+                .with_label_values(&[name])
+                .set(status.since_last_packet_s.unwrap_or(s.uptime_s()));
         }
     }
 
@@ -213,7 +231,7 @@ impl SensorCollector {
         )
     }
 
-    fn parts(&self) -> [&dyn Collector; 9] {
+    fn parts(&self) -> [&dyn Collector; 11] {
         [
             &self.packets,
             &self.bad_packets,
@@ -224,6 +242,8 @@ impl SensorCollector {
             &self.fps,
             &self.subscribers,
             &self.tracks,
+            &self.silent,
+            &self.quiet,
         ]
     }
 }

@@ -8,6 +8,7 @@
 //! * [`hub`]: every sensor's live state: counters, its one-rotation slot (newest wins),
 //!   latest detections and a broadcast to subscribers;
 //! * [`ingest`]: a sensor's receive thread and detect task;
+//! * [`silence`]: whether a sensor went silent (no packet for a few seconds);
 //! * [`metrics`]: the sensors' Prometheus series;
 //! * [`replay`]: a pcap capture's packets sent over UDP at their recorded pace.
 
@@ -15,12 +16,14 @@ pub mod hub;
 pub mod ingest;
 pub mod metrics;
 pub mod replay;
+pub mod silence;
 pub mod spec;
 
-pub use hub::{SensorFrame, SensorHub, SensorState, SensorStatus};
+pub use hub::{FrameStatus, SensorFrame, SensorHub, SensorState, SensorStatus};
 pub use ingest::{BoundSensor, IngestError, SensorTasks};
 pub use metrics::SensorCollector;
 pub use replay::{Replay, ReplayError, ReplayStats};
+pub use silence::{DEFAULT_SILENT_AFTER, Reception};
 pub use spec::{SensorSpec, SpecError};
 
 use crate::pipeline::Pipeline;

@@ -51,6 +51,8 @@ pub struct Setup {
     pub grpc: GrpcConfig,
     pub sensors: Vec<SensorSpec>,
     pub zones: Option<std::path::PathBuf>,
+    /// `cyolo serve --sensor-silent-after-s`; `None`: the default.
+    pub sensor_silent_after: Option<Duration>,
     /// API keys (`cyolo serve --api-key-file`); `None`: everything open.
     pub auth: Option<Arc<KeySet>>,
     pub wait_ready: bool,
@@ -75,6 +77,7 @@ impl Default for Setup {
             grpc: GrpcConfig::default(),
             sensors: Vec::new(),
             zones: None,
+            sensor_silent_after: None,
             auth: None,
             wait_ready: true,
         }
@@ -112,6 +115,7 @@ pub async fn start_service(setup: &Setup) -> Service {
         grpc: setup.grpc.clone(),
         sensors: setup.sensors.clone(),
         zones: setup.zones.clone(),
+        sensor_silent_after: setup.sensor_silent_after,
         auth: setup.auth.clone(),
         ..ServiceConfig::default()
     };
