@@ -4,8 +4,10 @@
 //! (`NAME=udp://HOST:PORT,type=hdl-32e,pose=x,y,z,roll,pitch,yaw,cover=surround`) or in a
 //! YAML file.
 
+use crate::model::Region;
 use crate::mount::{Cover, Pose};
 use crate::velodyne::{RotationConfig, SensorType};
+use crate::zone::Coverage;
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -89,6 +91,38 @@ impl SensorSpec {
             cut_azimuth_deg: self.cut_azimuth,
             ..RotationConfig::default()
         }
+    }
+
+    /// The regions this sensor's detector covers, in the zones' frame (the detector's,
+    /// after the pose), for a model whose BEV region is `model`: one per view of its cover
+    /// ([`Cover::regions`]; `front` is the model's region ahead of the sensor, `surround`
+    /// adds the mirror one behind it). Zones are checked against this list.
+    pub fn coverage(&self, model: &Region) -> Vec<Coverage> {
+        self.cover
+            .views()
+            .iter()
+            .map(|view| {
+                let r = view.region(model);
+                // `+ 0.0` writes a turned 0 as `0`, not `-0`.
+                let m = |v: f32| v + 0.0;
+                Coverage {
+                    label: format!(
+                        "the {} view's region x {}..{} m, y {}..{} m",
+                        view.as_str(),
+                        m(r.x_min),
+                        m(r.x_max),
+                        m(r.y_min),
+                        m(r.y_max)
+                    ),
+                    polygon: vec![
+                        [r.x_min, r.y_min],
+                        [r.x_max, r.y_min],
+                        [r.x_max, r.y_max],
+                        [r.x_min, r.y_max],
+                    ],
+                }
+            })
+            .collect()
     }
 
     fn check(self, text: &str) -> Result<Self, SpecError> {
@@ -284,6 +318,25 @@ mod tests {
             .unwrap();
         assert_eq!(pole.cover, Cover::Surround);
         assert_eq!(pole.pose, "0,0,5,0,0,0".parse::<Pose>().unwrap());
+    }
+
+    #[test]
+    fn a_sensor_covers_the_models_region() {
+        let s: SensorSpec = "a=127.0.0.1:2368,type=vlp-16".parse().unwrap();
+        let c = s.coverage(&Region::THESIS);
+        assert_eq!(c.len(), 1);
+        assert_eq!(c[0].label, "the ahead view's region x 0..40 m, y -40..40 m");
+        let inside = |q| crate::zone::contains(&c[0].polygon, q);
+        assert!(inside([20.0, 39.0]) && inside([1.0, -39.0]));
+        assert!(!inside([-1.0, 0.0]) && !inside([41.0, 0.0]) && !inside([5.0, 41.0]));
+        // All round, the region behind the sensor is covered too.
+        let s: SensorSpec = "a=127.0.0.1:2368,type=vlp-16,cover=surround".parse().unwrap();
+        let c = s.coverage(&Region::THESIS);
+        assert_eq!(c.len(), 2);
+        assert_eq!(c[1].label, "the behind view's region x -40..0 m, y -40..40 m");
+        let covered = |q| c.iter().any(|r| crate::zone::contains(&r.polygon, q));
+        assert!(covered([-20.0, 10.0]) && covered([20.0, -10.0]));
+        assert!(!covered([-41.0, 0.0]));
     }
 
     #[test]
