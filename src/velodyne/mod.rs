@@ -10,7 +10,10 @@
 //! * [`packet`]: parsing of one 1206-byte data [`Packet`] (blocks, timestamp, factory bytes);
 //! * [`decode`]: the [`Decoder`] that turns a packet into points (azimuth interpolation
 //!   between firings, dual returns, calibration);
+//! * [`encode`]: the inverse of [`decode`]: a [`PacketEncoder`] lists a packet's firings
+//!   (laser, time, azimuth) at a spin rate and writes the echoes found into a data packet;
 //! * [`pcap`]: a minimal classic-libpcap reader ([`PcapReader`]) yielding IPv4 UDP payloads;
+//! * [`pcap_writer`]: its inverse ([`PcapWriter`]): UDP datagrams in Ethernet/IPv4 frames;
 //! * [`rotation`]: the [`RotationAssembler`] that groups decoded packets into one [`Rotation`] per
 //!   rotation and counts packets, points and gaps.
 //!
@@ -37,15 +40,19 @@
 
 pub mod calib;
 pub mod decode;
+pub mod encode;
 pub mod packet;
 pub mod pcap;
+pub mod pcap_writer;
 pub mod rotation;
 pub mod sensor;
 
 pub use calib::{CalibError, Calibration, CorrectedReturn, LaserCorrection};
 pub use decode::{DecodeError, DecodedPacket, Decoder, DecoderConfig};
+pub use encode::{Echo, EncodeError, FIRINGS_PER_PACKET, Firing, PacketEncoder};
 pub use packet::{Block, BlockFlag, PACKET_SIZE, Packet, PacketError, ReturnMode};
 pub use pcap::{PcapError, PcapReader, UdpPacket};
+pub use pcap_writer::{PcapWriteError, PcapWriter, UdpEndpoints};
 pub use rotation::{Rotation, RotationAssembler, RotationConfig, RotationStats};
 pub use sensor::{SensorType, UnknownSensorType};
 
