@@ -16,6 +16,12 @@
 //! stall: a frame is also closed when it has lasted longer than
 //! [`RotationConfig::max_frame_duration_us`] (sensor time), e.g. when many packets around the
 //! cut are lost or the sensor stops spinning.
+//!
+//! A packet whose timestamp lies *before* the previous one's (by more than a packet, modulo
+//! the hour) is not a gap but a **restart** of the stream: a replayed capture looping back to
+//! its start, or a sensor that rebooted. Its azimuth jump says nothing about lost packets, so
+//! none are counted ([`RotationStats::restarts`] instead); the frame in progress is closed
+//! (incomplete) and the packet starts the next one.
 
 use super::SensorPoint;
 use super::decode::DecodedPacket;
@@ -80,6 +86,9 @@ pub struct RotationStats {
     pub lost_packets: u64,
     /// Frames closed by the duration limit instead of the cut azimuth.
     pub timeouts: u64,
+    /// Times the stream started again (a packet's timestamp before the previous one's):
+    /// not counted as gaps.
+    pub restarts: u64,
 }
 
 /// What the assembler remembers of the previous packet.
@@ -87,7 +96,22 @@ pub struct RotationStats {
 struct PrevPacket {
     first_azimuth: u16,
     advance: f32,
+    timestamp_us: u32,
 }
+
+/// How a packet follows the previous one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Step {
+    /// As expected (or the first packet).
+    Next,
+    /// After lost packets.
+    Gap,
+    /// Earlier than the previous packet: the stream started again.
+    Restart,
+}
+
+/// A timestamp this far (µs) before the previous packet's is a restart, not jitter.
+const RESTART_SLACK_US: u32 = 2_000;
 
 /// Groups decoded packets (pushed in arrival order) into frames, one per rotation.
 #[derive(Debug, Clone)]
@@ -141,9 +165,14 @@ impl RotationAssembler {
         self.stats.packets += 1;
         self.stats.points += packet.points.len() as u64;
 
-        let gap = self.detect_gap(&packet);
+        let step = self.step(&packet);
         let mut out = None;
-        if self.packets > 0 {
+        if step == Step::Restart {
+            self.stats.restarts += 1;
+            if self.packets > 0 {
+                out = Some(self.take_frame(false));
+            }
+        } else if self.packets > 0 {
             let elapsed = packet
                 .timestamp_us
                 .wrapping_sub(self.start_time_us)
@@ -154,7 +183,7 @@ impl RotationAssembler {
                 out = Some(self.take_frame(false));
             }
         }
-        if gap {
+        if step == Step::Gap {
             self.gaps += 1;
         }
         if self.packets == 0 {
@@ -186,30 +215,42 @@ impl RotationAssembler {
         Some(self.take_frame(false))
     }
 
-    fn detect_gap(&mut self, packet: &DecodedPacket) -> bool {
+    /// How `packet` follows the previous one; counts gaps and lost packets.
+    fn step(&mut self, packet: &DecodedPacket) -> Step {
         let advance = packet.column_step * packet.columns as f32;
-        // A gap's size in packets: the jump over one packet's advance, less the one expected.
-        let gap = match self.prev {
-            Some(prev) if prev.advance > 0.0 => {
-                let step = (i32::from(packet.first_azimuth) - i32::from(prev.first_azimuth))
-                    .rem_euclid(FULL_CIRCLE) as f32;
-                (step > prev.advance * self.config.gap_factor + 1.0).then(|| {
-                    ((step / prev.advance).round() as u64)
-                        .saturating_sub(1)
-                        .max(1)
-                })
-            }
-            _ => None,
-        };
-        self.prev = Some(PrevPacket {
+        let prev = self.prev.replace(PrevPacket {
             first_azimuth: packet.first_azimuth,
             advance,
+            timestamp_us: packet.timestamp_us,
         });
-        if let Some(lost) = gap {
-            self.stats.gaps += 1;
-            self.stats.lost_packets += lost;
+        let Some(prev) = prev else {
+            return Step::Next;
+        };
+        // Time back from this packet to the previous one, modulo the hour: small when the
+        // previous packet came first, as it should.
+        let back = prev
+            .timestamp_us
+            .wrapping_sub(packet.timestamp_us)
+            .wrapping_add(HOUR_US)
+            % HOUR_US;
+        if back > RESTART_SLACK_US && back < HOUR_US / 2 {
+            return Step::Restart;
         }
-        gap.is_some()
+        if prev.advance <= 0.0 {
+            return Step::Next;
+        }
+        // A gap's size in packets: the jump over one packet's advance, less the one expected.
+        let step = (i32::from(packet.first_azimuth) - i32::from(prev.first_azimuth))
+            .rem_euclid(FULL_CIRCLE) as f32;
+        if step <= prev.advance * self.config.gap_factor + 1.0 {
+            return Step::Next;
+        }
+        let lost = ((step / prev.advance).round() as u64)
+            .saturating_sub(1)
+            .max(1);
+        self.stats.gaps += 1;
+        self.stats.lost_packets += lost;
+        Step::Gap
     }
 
     fn take_frame(&mut self, closed_at_cut: bool) -> Rotation {
@@ -296,6 +337,49 @@ mod tests {
         // Losing the packets right at the cut still cuts.
         let (frames, _) = run(&[182, 183], 400);
         assert_eq!(frames.len(), 4);
+    }
+
+    #[test]
+    fn a_stream_that_starts_again_is_not_a_gap() {
+        // A capture of 2.5 turns replayed twice (`cyolo replay --loop`): the second pass
+        // starts at the first packet's azimuth and time again.
+        let mut a = RotationAssembler::new(RotationConfig::default());
+        let mut frames = Vec::new();
+        for pass in 0..2 {
+            for i in 0..375 {
+                let az = 10_000 + 240 * i as i32;
+                frames.extend(a.push(packet(az, 1_000_000 + 552 * i as u32, 10)));
+            }
+            assert_eq!(a.stats().restarts, pass);
+        }
+        frames.extend(a.finish());
+        let s = a.stats();
+        assert_eq!((s.gaps, s.lost_packets, s.timeouts), (0, 0, 0), "{s:?}");
+        assert_eq!(s.restarts, 1);
+        // Per pass: the part before the first cut, two turns, the part after the last cut;
+        // the restart closed the second one, which is not a full turn.
+        let full: Vec<bool> = frames.iter().map(|f| f.complete).collect();
+        assert_eq!(full, [false, true, true, false, false, true, true, false]);
+        assert!(frames.iter().all(|f| f.gaps == 0));
+        // A packet lost right at the restart is a restart too; real losses still count.
+        let mut a = RotationAssembler::new(RotationConfig::default());
+        for (az, t) in [(0, 5_000_000), (240, 5_000_552), (960, 5_002_208), (0, 10)] {
+            a.push(packet(az, t, 1));
+        }
+        assert_eq!((a.stats().gaps, a.stats().lost_packets), (1, 2));
+        assert_eq!(a.stats().restarts, 1);
+        // Across the hour the timestamp wraps forward, which is no restart.
+        let mut a = RotationAssembler::new(RotationConfig::default());
+        a.push(packet(0, HOUR_US - 300, 1));
+        a.push(packet(240, 252, 1));
+        assert_eq!(
+            a.stats(),
+            RotationStats {
+                packets: 2,
+                points: 2,
+                ..Default::default()
+            }
+        );
     }
 
     #[test]
