@@ -16,14 +16,14 @@
 //! | 1 | [`onnx`] | ONNX protobuf messages: read any model file, write ours; fast forms of slow operators ([`onnx::functions`]) |
 //! | 1 | [`auth`] | optional API keys: the hashed key file, constant-time check, roles |
 //! | 1 | [`tls`] | TLS for HTTP and gRPC: PEM certificate and key, checked at start (rustls) |
-//! | 1 | [`velodyne`] | Velodyne UDP packets, pcap captures, rotations (HDL-32E, VLP-16, VLP-32C, HDL-64E) |
+//! | 1 | [`velodyne`] | Velodyne UDP packets, pcap captures, rotations (HDL-32E, VLP-16, VLP-32C, HDL-64E); writing packets and captures |
 //! | 2 | [`kitti`] | KITTI labels, calibration and dataset layout (object and tracking benchmarks) |
 //! | 2 | [`mount`] | sensor mounting geometry: pose (extrinsic), ground-plane fit |
 //! | 2 | [`bev`] | points → `[3, rows, cols]` tensor (scalar and SIMD) |
 //! | 2 | [`erpn`] | head tensors → boxes → NMS → 3D |
 //! | 3 | [`engine`] | the inference seam ([`engine::Backend`], errors, settings), the ONNX Runtime backend (`engine/ort.rs`), a deterministic fake, inference workers |
 //! | 4 | [`render`] | BEV and camera pictures with boxes |
-//! | 4 | [`synth`] | simulated LiDAR street scenes (HDL-64E, HDL-32E, VLP-32C, VLP-16) in KITTI format |
+//! | 4 | [`synth`] | simulated LiDAR street scenes (HDL-64E, HDL-32E, VLP-32C, VLP-16) in KITTI format; sequences as a live sensor's capture |
 //! | 5 | [`pipeline`] | the one way from points to boxes (BEV → backend → decode): a served frame end to end, with stage timings, recording every outcome; [`pipeline::Detector`] on the calling thread for the offline tools |
 //! | 5 | [`track`] | multi-object tracking: constant-velocity Kalman filter, optimal assignment, track life cycle, MOT metrics |
 //! | 5 | [`zone`] | counting zones over tracks: polygons and lines, events, counts, hot-reloaded file |

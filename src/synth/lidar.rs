@@ -289,45 +289,72 @@ fn clip(sp: &Span, p: &Prim, k: f32, inv_k: f32) -> Option<(f32, Face)> {
     })
 }
 
-/// Casts one revolution of the sensor through `world`, drawing noise from `rng`.
-///
-/// Per azimuth column the background prisms it crosses are sorted by entry distance, so
-/// a beam stops looking once the nearest solid hit so far (or the road) is closer than
-/// the next prism; labelled objects are always tested, for their occlusion statistics.
-pub fn scan(spec: &LidarSpec, world: &World, rng: &mut ChaCha8Rng) -> Scan {
-    let beams: Vec<(f32, f32, f32)> = spec
-        .elevations_deg
-        .iter()
-        .map(|e| {
-            let (s, c) = e.to_radians().sin_cos();
-            (s / c, c, s)
-        })
-        .collect();
-    let cols = spec.columns();
-    let step = 360.0 / cols as f32;
-    let sect = sectors(world, spec.max_range);
-    let n_sect = sect.len();
-    let mut objects = vec![ObjectRays::default(); world.objects];
-    let mut mark = vec![u32::MAX; world.objects];
-    let mut points = Vec::with_capacity(cols * beams.len() * 3 / 4);
-    let mut statics: Vec<Span> = Vec::with_capacity(128);
-    let mut objs: Vec<Span> = Vec::with_capacity(16);
-    let mut hits: Vec<Hit> = Vec::with_capacity(16);
-    let g = &world.ground;
-    let heading = g.heading.sin_cos();
-    let mut ray_id = 0u32;
+/// One beam: `tan`, `cos` and `sin` of its elevation.
+type Beam = (f32, f32, f32);
 
-    for j in 0..cols {
-        // Azimuth 0 points backwards, as the real sensor's scans start.
-        let az = -180.0 + (j as f32 + 0.5) * step;
+fn beam(elevation_deg: f32) -> Beam {
+    let (s, c) = elevation_deg.to_radians().sin_cos();
+    (s / c, c, s)
+}
+
+/// One simulated ray's return: the point (LiDAR frame, reflectance in [0, 1]) and its
+/// range along the ray, noise included.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RayHit {
+    /// The point.
+    pub point: Point,
+    /// Its distance from the sensor, metres.
+    pub range: f32,
+}
+
+/// A ray caster over one world: the per-column prism lists and the per-object counts.
+struct Caster<'a> {
+    spec: &'a LidarSpec,
+    world: &'a World,
+    sect: Vec<Vec<u32>>,
+    objects: Vec<ObjectRays>,
+    mark: Vec<u32>,
+    statics: Vec<Span>,
+    objs: Vec<Span>,
+    hits: Vec<Hit>,
+    heading: (f32, f32),
+    ray_id: u32,
+    /// The current column's direction and `gx·c + gy·s`.
+    c: f32,
+    s: f32,
+    plane_dir: f32,
+}
+
+impl<'a> Caster<'a> {
+    fn new(spec: &'a LidarSpec, world: &'a World) -> Self {
+        Caster {
+            spec,
+            world,
+            sect: sectors(world, spec.max_range),
+            objects: vec![ObjectRays::default(); world.objects],
+            mark: vec![u32::MAX; world.objects],
+            statics: Vec::with_capacity(128),
+            objs: Vec::with_capacity(16),
+            hits: Vec::with_capacity(16),
+            heading: world.ground.heading.sin_cos(),
+            ray_id: 0,
+            c: 1.0,
+            s: 0.0,
+            plane_dir: 0.0,
+        }
+    }
+
+    /// Aims at azimuth `az` (degrees, counter-clockwise from +x): the prisms a vertical
+    /// plane there crosses, background sorted by entry distance.
+    fn column(&mut self, az: f32) {
         let (s, c) = az.to_radians().sin_cos();
-        let sector = sector_of(az, n_sect);
-        statics.clear();
-        objs.clear();
-        for &pi in &sect[sector] {
-            let p = &world.prims[pi as usize];
+        let sector = sector_of(az, self.sect.len());
+        self.statics.clear();
+        self.objs.clear();
+        for &pi in &self.sect[sector] {
+            let p = &self.world.prims[pi as usize];
             if let Some((s0, s1, face)) = span_2d(&p.foot, c, s)
-                && s0 < spec.max_range
+                && s0 < self.spec.max_range
             {
                 let span = Span {
                     prim: pi,
@@ -336,165 +363,221 @@ pub fn scan(spec: &LidarSpec, world: &World, rng: &mut ChaCha8Rng) -> Scan {
                     face,
                 };
                 match p.owner {
-                    Owner::Object(_) => objs.push(span),
-                    Owner::Static => statics.push(span),
+                    Owner::Object(_) => self.objs.push(span),
+                    Owner::Static => self.statics.push(span),
                 }
             }
         }
-        statics.sort_unstable_by(|a, b| a.s0.total_cmp(&b.s0));
+        self.statics.sort_unstable_by(|a, b| a.s0.total_cmp(&b.s0));
+        let g = &self.world.ground;
         // Denominator of the plane intersection without the elevation term.
-        let plane_dir = g.gx * c + g.gy * s;
-        for &(k, cos_el, sin_el) in &beams {
-            ray_id = ray_id.wrapping_add(1);
-            hits.clear();
-            // The road first: the plane, then two fixed-point steps for camber and bumps.
-            let mut best = f32::INFINITY;
-            let mut best_hit = None;
-            let denom = k - plane_dir;
-            let inv_k = 1.0 / k;
-            if denom < -1e-6 {
-                let inv = 1.0 / denom;
-                let mut sg = g.z0 * inv;
-                if sg > 0.0 && sg < 1.5 * spec.max_range {
-                    sg = (g.z0 + g.relief_with(sg * c, sg * s, heading)) * inv;
-                    sg = (g.z0 + g.offset_with(sg * c, sg * s, heading)) * inv;
-                    if sg > 0.0 && sg <= spec.max_range * cos_el {
-                        best = sg;
-                        best_hit = Some(Hit {
-                            prim: GROUND,
-                            s: sg,
-                            face: Face::Top,
-                            skipped: false,
-                        });
-                    }
-                }
-            }
-            for sp in &statics {
-                if sp.s0 >= best {
-                    break;
-                }
-                let p = &world.prims[sp.prim as usize];
-                let Some((e, face)) = clip(sp, p, k, inv_k) else {
-                    continue;
-                };
-                if e >= best {
-                    continue;
-                }
-                let hit = Hit {
-                    prim: sp.prim,
-                    s: e,
-                    face,
-                    skipped: false,
-                };
-                if p.porosity > 0.0 {
-                    hits.push(hit);
-                } else {
-                    best = e;
-                    best_hit = Some(hit);
-                }
-            }
-            hits.extend(best_hit);
-            for sp in &objs {
-                if let Some((e, face)) = clip(sp, &world.prims[sp.prim as usize], k, inv_k) {
-                    hits.push(Hit {
-                        prim: sp.prim,
-                        s: e,
-                        face,
+        (self.c, self.s, self.plane_dir) = (c, s, g.gx * c + g.gy * s);
+    }
+
+    /// Casts one beam of the current column.
+    fn ray(&mut self, (k, cos_el, sin_el): Beam, rng: &mut ChaCha8Rng) -> Option<RayHit> {
+        let (spec, world) = (self.spec, self.world);
+        let g = &world.ground;
+        let (c, s, plane_dir, heading) = (self.c, self.s, self.plane_dir, self.heading);
+        self.ray_id = self.ray_id.wrapping_add(1);
+        let ray_id = self.ray_id;
+        let hits = &mut self.hits;
+        hits.clear();
+        // The road first: the plane, then two fixed-point steps for camber and bumps.
+        let mut best = f32::INFINITY;
+        let mut best_hit = None;
+        let denom = k - plane_dir;
+        let inv_k = 1.0 / k;
+        if denom < -1e-6 {
+            let inv = 1.0 / denom;
+            let mut sg = g.z0 * inv;
+            if sg > 0.0 && sg < 1.5 * spec.max_range {
+                sg = (g.z0 + g.relief_with(sg * c, sg * s, heading)) * inv;
+                sg = (g.z0 + g.offset_with(sg * c, sg * s, heading)) * inv;
+                if sg > 0.0 && sg <= spec.max_range * cos_el {
+                    best = sg;
+                    best_hit = Some(Hit {
+                        prim: GROUND,
+                        s: sg,
+                        face: Face::Top,
                         skipped: false,
                     });
                 }
             }
-            // Nearest hit, letting porous prisms (foliage, mesh, glass) pass some rays.
-            let chosen = loop {
-                let mut best: Option<usize> = None;
-                for (i, h) in hits.iter().enumerate() {
-                    if !h.skipped && best.is_none_or(|b| h.s < hits[b].s) {
-                        best = Some(i);
-                    }
-                }
-                match best {
-                    Some(b) if hits[b].prim != GROUND => {
-                        let por = world.prims[hits[b].prim as usize].porosity;
-                        if por > 0.0 && rng.random::<f32>() < por {
-                            hits[b].skipped = true;
-                            continue;
-                        }
-                        break Some(b);
-                    }
-                    other => break other,
-                }
-            };
-            let chosen_hit = chosen.map(|b| hits[b]);
-            let chosen_owner = chosen_hit
-                .and_then(|h| (h.prim != GROUND).then(|| world.prims[h.prim as usize].owner));
-            // Occlusion bookkeeping for the objects this ray passes through.
-            for h in &hits {
-                if h.prim == GROUND || h.s / cos_el > spec.max_range {
-                    continue;
-                }
-                if let Owner::Object(o) = world.prims[h.prim as usize].owner {
-                    let o = o as usize;
-                    if mark[o] == ray_id {
-                        continue;
-                    }
-                    mark[o] = ray_id;
-                    objects[o].rays += 1;
-                    match (chosen_owner, chosen_hit) {
-                        (Some(Owner::Object(w)), _) if w as usize == o => objects[o].visible += 1,
-                        (Some(_), Some(ch)) if ch.s < h.s => objects[o].blocked += 1,
-                        _ => {}
-                    }
-                }
+        }
+        for sp in &self.statics {
+            if sp.s0 >= best {
+                break;
             }
-            let Some(hit) = chosen_hit else { continue };
-            let range = hit.s / cos_el;
-            if range > spec.max_range || range < spec.min_range {
+            let p = &world.prims[sp.prim as usize];
+            let Some((e, face)) = clip(sp, p, k, inv_k) else {
+                continue;
+            };
+            if e >= best {
                 continue;
             }
-            let (mut x, mut y, mut z) = (hit.s * c, hit.s * s, hit.s * k);
-            let (surface, cos_inc, owner) = if hit.prim == GROUND {
-                // Normal of the plane is about (−gx, −gy, 1): the incidence is sin(−el).
-                (
-                    optics::Surface::Matte(g.reflectance_with(x, y, heading)),
-                    (-sin_el + plane_dir * cos_el).abs(),
-                    None,
-                )
+            let hit = Hit {
+                prim: sp.prim,
+                s: e,
+                face,
+                skipped: false,
+            };
+            if p.porosity > 0.0 {
+                hits.push(hit);
             } else {
-                let p = &world.prims[hit.prim as usize];
-                if p.material == Material::Ego {
-                    continue;
-                }
-                let (cos_inc, axis0) = match hit.face {
-                    Face::Side { nx, ny, axis } => ((cos_el * (nx * c + ny * s)).abs(), axis == 0),
-                    Face::Top | Face::Bottom => (sin_el.abs(), false),
-                };
-                let local = local_coords(p, x, y, z);
-                (optics::surface(p, axis0, local), cos_inc, Some(p.owner))
-            };
-            let Some(bright) = optics::reflect(surface, cos_inc, rng) else {
-                continue;
-            };
-            let Some(refl) = optics::echo(
-                bright,
-                range,
-                optics::Fade::of(spec.sensor),
-                spec.dropout,
-                rng,
-            ) else {
-                continue;
-            };
-            let noise: f32 = StandardNormal.sample(rng);
-            let scale = (range + noise * spec.range_noise) / range;
-            x *= scale;
-            y *= scale;
-            z *= scale;
-            points.push(Point::new(x, y, z, refl));
-            if let Some(Owner::Object(o)) = owner {
-                objects[o as usize].points += 1;
+                best = e;
+                best_hit = Some(hit);
             }
         }
+        hits.extend(best_hit);
+        for sp in &self.objs {
+            if let Some((e, face)) = clip(sp, &world.prims[sp.prim as usize], k, inv_k) {
+                hits.push(Hit {
+                    prim: sp.prim,
+                    s: e,
+                    face,
+                    skipped: false,
+                });
+            }
+        }
+        // Nearest hit, letting porous prisms (foliage, mesh, glass) pass some rays.
+        let chosen = loop {
+            let mut best: Option<usize> = None;
+            for (i, h) in hits.iter().enumerate() {
+                if !h.skipped && best.is_none_or(|b| h.s < hits[b].s) {
+                    best = Some(i);
+                }
+            }
+            match best {
+                Some(b) if hits[b].prim != GROUND => {
+                    let por = world.prims[hits[b].prim as usize].porosity;
+                    if por > 0.0 && rng.random::<f32>() < por {
+                        hits[b].skipped = true;
+                        continue;
+                    }
+                    break Some(b);
+                }
+                other => break other,
+            }
+        };
+        let chosen_hit = chosen.map(|b| hits[b]);
+        let chosen_owner =
+            chosen_hit.and_then(|h| (h.prim != GROUND).then(|| world.prims[h.prim as usize].owner));
+        // Occlusion bookkeeping for the objects this ray passes through.
+        for h in hits.iter() {
+            if h.prim == GROUND || h.s / cos_el > spec.max_range {
+                continue;
+            }
+            if let Owner::Object(o) = world.prims[h.prim as usize].owner {
+                let o = o as usize;
+                if self.mark[o] == ray_id {
+                    continue;
+                }
+                self.mark[o] = ray_id;
+                self.objects[o].rays += 1;
+                match (chosen_owner, chosen_hit) {
+                    (Some(Owner::Object(w)), _) if w as usize == o => self.objects[o].visible += 1,
+                    (Some(_), Some(ch)) if ch.s < h.s => self.objects[o].blocked += 1,
+                    _ => {}
+                }
+            }
+        }
+        let hit = chosen_hit?;
+        let range = hit.s / cos_el;
+        if range > spec.max_range || range < spec.min_range {
+            return None;
+        }
+        let (mut x, mut y, mut z) = (hit.s * c, hit.s * s, hit.s * k);
+        let (surface, cos_inc, owner) = if hit.prim == GROUND {
+            // Normal of the plane is about (−gx, −gy, 1): the incidence is sin(−el).
+            (
+                optics::Surface::Matte(g.reflectance_with(x, y, heading)),
+                (-sin_el + plane_dir * cos_el).abs(),
+                None,
+            )
+        } else {
+            let p = &world.prims[hit.prim as usize];
+            if p.material == Material::Ego {
+                return None;
+            }
+            let (cos_inc, axis0) = match hit.face {
+                Face::Side { nx, ny, axis } => ((cos_el * (nx * c + ny * s)).abs(), axis == 0),
+                Face::Top | Face::Bottom => (sin_el.abs(), false),
+            };
+            let local = local_coords(p, x, y, z);
+            (optics::surface(p, axis0, local), cos_inc, Some(p.owner))
+        };
+        let bright = optics::reflect(surface, cos_inc, rng)?;
+        let refl = optics::echo(
+            bright,
+            range,
+            optics::Fade::of(spec.sensor),
+            spec.dropout,
+            rng,
+        )?;
+        let noise: f32 = StandardNormal.sample(rng);
+        let scale = (range + noise * spec.range_noise) / range;
+        x *= scale;
+        y *= scale;
+        z *= scale;
+        if let Some(Owner::Object(o)) = owner {
+            self.objects[o as usize].points += 1;
+        }
+        Some(RayHit {
+            point: Point::new(x, y, z, refl),
+            range: range * scale,
+        })
     }
-    Scan { points, objects }
+}
+
+/// Casts one revolution of the sensor through `world`, drawing noise from `rng`.
+///
+/// Per azimuth column the background prisms it crosses are sorted by entry distance, so
+/// a beam stops looking once the nearest solid hit so far (or the road) is closer than
+/// the next prism; labelled objects are always tested, for their occlusion statistics.
+pub fn scan(spec: &LidarSpec, world: &World, rng: &mut ChaCha8Rng) -> Scan {
+    let beams: Vec<Beam> = spec.elevations_deg.iter().map(|e| beam(*e)).collect();
+    let cols = spec.columns();
+    let step = 360.0 / cols as f32;
+    let mut caster = Caster::new(spec, world);
+    let mut points = Vec::with_capacity(cols * beams.len() * 3 / 4);
+    for j in 0..cols {
+        // Azimuth 0 points backwards, as the real sensor's scans start.
+        caster.column(-180.0 + (j as f32 + 0.5) * step);
+        for &b in &beams {
+            points.extend(caster.ray(b, rng).map(|h| h.point));
+        }
+    }
+    Scan {
+        points,
+        objects: caster.objects,
+    }
+}
+
+/// Casts the given rays through `world`, each `(azimuth, elevation)` in degrees (azimuth
+/// counter-clockwise from +x, elevation positive up), in order, drawing noise from `rng`:
+/// a real sensor's firings, each laser at its own time and azimuth (see
+/// [`crate::velodyne::PacketEncoder::firings`]). `spec`'s beam layout and azimuth step
+/// are not used. One result a ray (`None`: no return) and the per-object counts.
+pub fn cast(
+    spec: &LidarSpec,
+    world: &World,
+    rays: &[(f32, f32)],
+    rng: &mut ChaCha8Rng,
+) -> (Vec<Option<RayHit>>, Vec<ObjectRays>) {
+    let mut caster = Caster::new(spec, world);
+    let mut aimed = f32::NAN;
+    let out = rays
+        .iter()
+        .map(|&(az, el)| {
+            if az != aimed {
+                caster.column(az);
+                aimed = az;
+            }
+            caster.ray(beam(el), rng)
+        })
+        .collect();
+    (out, caster.objects)
 }
 
 #[cfg(test)]

@@ -39,7 +39,12 @@
 //! `sequence` and `motion`: tracking sequences, one street seen from a roadside pole for
 //! many frames while its road users move ([`SimSequence`], [`Actor`]);
 //! [`generate_sequences`] writes the KITTI tracking layout (`cyolo synth --sequence`).
+//!
+//! `capture`: a sequence as a live sensor's capture ([`write_capture`], `cyolo synth
+//! --sequence --pcap`): each of a real HDL-32E's, VLP-16's or VLP-32C's firings cast and
+//! written as its UDP data packets ([`crate::velodyne::PacketEncoder`]) in a pcap file.
 
+mod capture;
 mod district;
 mod furniture;
 mod lidar;
@@ -64,6 +69,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
+pub use capture::{CaptureReport, START_UNIX_NS, write_capture};
 pub use lidar::LidarSpec;
 pub use motion::{Actor, ActorState, Waypoint};
 pub use scene::Traffic;

@@ -272,6 +272,26 @@ impl SimSequence {
     /// Scans frame `frame`: the background and the road users where they are at
     /// `frame × dt`. Deterministic in (`cfg`, the sequence, `frame`).
     pub fn frame(&self, cfg: &SequenceConfig, frame: usize) -> SeqFrame {
+        let (world, states) = self.world(cfg, frame);
+        let mut rng = self.ray_stream(cfg, frame);
+        let scan = lidar::scan(&cfg.synth.lidar(), &world, &mut rng);
+        let objects = states
+            .iter()
+            .zip(&scan.objects)
+            .map(|(st, r)| seq_object(st, r))
+            .collect();
+        SeqFrame {
+            sequence: self.index,
+            index: frame,
+            timestamp_s: cfg.timestamp_s(frame),
+            points: scan.points,
+            objects,
+        }
+    }
+
+    /// The world of frame `frame` (the background and the road users where they are at
+    /// `frame × dt`, object `k` the `k`-th of the states) and the road users' states.
+    pub(super) fn world(&self, cfg: &SequenceConfig, frame: usize) -> (World, Vec<ActorState>) {
         let states = self.truth(cfg, frame);
         let mut prims = Vec::with_capacity(self.background.len() + 8 * states.len());
         prims.extend_from_slice(&self.background);
@@ -289,30 +309,27 @@ impl SimSequence {
             prims,
             objects: states.len(),
         };
-        let mut rng = stream(cfg.synth.seed, SCENE_SALT, self.index, 1 + frame as u64);
-        let scan = lidar::scan(&cfg.synth.lidar(), &world, &mut rng);
-        let objects = states
-            .iter()
-            .zip(&scan.objects)
-            .map(|(st, r)| SeqObject {
-                track_id: st.track_id,
-                object: SimObject {
-                    class: st.class,
-                    box3d: st.box3d,
-                    occlusion: occlusion_level(r.blocked_fraction()),
-                    blocked_fraction: r.blocked_fraction(),
-                    points_on: r.points as usize,
-                },
-                velocity: st.velocity,
-            })
-            .collect();
-        SeqFrame {
-            sequence: self.index,
-            index: frame,
-            timestamp_s: cfg.timestamp_s(frame),
-            points: scan.points,
-            objects,
-        }
+        (world, states)
+    }
+
+    /// The random stream of frame `frame`'s rays.
+    pub(super) fn ray_stream(&self, cfg: &SequenceConfig, frame: usize) -> ChaCha8Rng {
+        stream(cfg.synth.seed, SCENE_SALT, self.index, 1 + frame as u64)
+    }
+}
+
+/// A road user as scanned: its state and what the rays saw of it.
+pub(super) fn seq_object(st: &ActorState, r: &lidar::ObjectRays) -> SeqObject {
+    SeqObject {
+        track_id: st.track_id,
+        object: SimObject {
+            class: st.class,
+            box3d: st.box3d,
+            occlusion: occlusion_level(r.blocked_fraction()),
+            blocked_fraction: r.blocked_fraction(),
+            points_on: r.points as usize,
+        },
+        velocity: st.velocity,
     }
 }
 
