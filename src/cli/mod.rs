@@ -1,5 +1,5 @@
 //! The `cyolo` command line: `serve`, `detect`, `bev`, `bench`, `loadtest`, `info`, `synth`,
-//! `decode`, `replay`, `ground`, `eval`, `track-eval`, `render`, `hash-key`, and with the
+//! `decode`, `replay`, `demo`, `ground`, `eval`, `track-eval`, `render`, `hash-key`, and with the
 //! `train` feature `export`, `average` and `train`.
 //!
 //! Every flag has an environment variable (`CYOLO_...`), shown in `--help`.
@@ -9,6 +9,7 @@ mod average;
 mod bench;
 mod bev;
 mod decode;
+mod demo;
 mod detect;
 mod eval;
 #[cfg(feature = "train")]
@@ -80,6 +81,9 @@ enum Command {
     Decode(decode::Args),
     /// Send a pcap capture's UDP packets to a socket at their recorded pace (or faster).
     Replay(replay::Args),
+    /// Write the live-sensor demo: a simulated HDL-32E capture of street traffic and the
+    /// zones that count on it, and print the commands that serve, replay and watch it.
+    Demo(demo::Args),
     /// Estimate the ground plane a sensor sees (pcap or KITTI .bin) and propose its pose.
     Ground(ground::Args),
     /// Evaluate detections with the KITTI metric (AP BEV / 3D, R11 / R40).
@@ -197,6 +201,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::Synth(a) => synth::run(a),
         Command::Decode(a) => decode::run(a),
         Command::Replay(a) => replay::run(a),
+        Command::Demo(a) => demo::run(a),
         Command::Ground(a) => ground::run(a),
         Command::Eval(a) => eval::run(a),
         Command::TrackEval(a) => track_eval::run(a),

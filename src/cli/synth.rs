@@ -9,8 +9,13 @@
 //! move, in the KITTI tracking layout (`training/velodyne/SSSS/FFFFFF.bin`,
 //! `training/label_02/SSSS.txt` with track ids, `training/calib/SSSS.txt`, `synth.json`),
 //! deterministic in (seed, sequence, frame).
+//!
+//! With `--sequence --pcap OUT.pcap` the sequence is also (or, without `--out`, only)
+//! written as its sensor's capture: the UDP data packets a real HDL-32E, VLP-16 or
+//! VLP-32C standing there would have sent, for `cyolo replay` into `cyolo serve --sensor`
+//! (see [`complex_yolo::synth::write_capture`]).
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use complex_yolo::synth::{self, SequenceConfig, SynthConfig};
 use complex_yolo::velodyne::SensorType;
 use std::path::PathBuf;
@@ -18,9 +23,16 @@ use std::path::PathBuf;
 /// Arguments of `cyolo synth`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Output directory (created); the KITTI layout is written under it.
-    #[arg(long, env = "CYOLO_SYNTH_OUT")]
-    pub out: PathBuf,
+    /// Output directory (created); the KITTI layout is written under it. Optional with
+    /// --pcap.
+    #[arg(long, env = "CYOLO_SYNTH_OUT", required_unless_present = "pcap")]
+    pub out: Option<PathBuf>,
+    /// With --sequence --sequences 1: write the sequence as a capture of its sensor to
+    /// this pcap file, the UDP data packets (port 2368) a real sensor there would send at
+    /// its packet rate, spinning once a frame (1 / --dt Hz), for `cyolo replay`. Sensors
+    /// hdl-32e, vlp-16, vlp-32c.
+    #[arg(long, env = "CYOLO_SYNTH_PCAP")]
+    pub pcap: Option<PathBuf>,
     /// Number of frames to simulate (with --sequence: frames per sequence).
     #[arg(long, env = "CYOLO_SYNTH_FRAMES", default_value_t = 100)]
     pub frames: usize,
@@ -83,7 +95,7 @@ impl Args {
     /// The library config these arguments describe.
     pub fn config(&self) -> SynthConfig {
         SynthConfig {
-            out: self.out.clone(),
+            out: self.out.clone().unwrap_or_default(),
             frames: self.frames,
             seed: self.seed,
             threads: self.threads,
@@ -107,6 +119,11 @@ impl Args {
 /// Runs `cyolo synth`: generates the data set and prints a summary with frames per
 /// second and mean points per frame.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.pcap.is_some() && !(args.sequence && args.sequences == 1) {
+        bail!(
+            "--pcap writes one sensor's capture of one sequence: use it with --sequence --sequences 1"
+        );
+    }
     if args.sequence {
         return run_sequences(&args);
     }
@@ -141,6 +158,12 @@ fn run_sequences(args: &Args) -> anyhow::Result<()> {
         sequences: args.sequences,
         dt_s: args.dt,
     };
+    if let Some(pcap) = &args.pcap {
+        write_capture(&cfg, pcap)?;
+        if args.out.is_none() {
+            return Ok(());
+        }
+    }
     let report = synth::generate_sequences(&cfg).with_context(|| {
         format!(
             "generating synthetic sequences into {}",
@@ -177,6 +200,38 @@ fn run_sequences(args: &Args) -> anyhow::Result<()> {
         column(|s| &s.tracks),
         column(|s| &s.labels),
         dont_care
+    );
+    Ok(())
+}
+
+/// `cyolo synth --sequence --pcap`: writes sequence 0 as its sensor's capture and prints
+/// what it holds and how to replay it.
+fn write_capture(cfg: &SequenceConfig, pcap: &std::path::Path) -> anyhow::Result<()> {
+    let r = synth::write_capture(cfg, 0, pcap)
+        .with_context(|| format!("writing the simulated capture {}", pcap.display()))?;
+    let seen: Vec<String> = r.seen.iter().map(|(c, n)| format!("{c} {n}")).collect();
+    println!(
+        "wrote {}: {} {} data packets, {} rotations ({:.1} s at {:.0} Hz), {:.0} returns/rotation, in {:.2} s; road users seen: {}",
+        pcap.display(),
+        r.packets,
+        cfg.synth.sensor,
+        r.frames,
+        r.span_s,
+        1.0 / cfg.dt_s,
+        r.returns as f64 / r.frames.max(1) as f64,
+        r.seconds,
+        seen.join(", ")
+    );
+    let pose = if r.pose.iter().all(|v| *v == 0.0) {
+        String::new()
+    } else {
+        let p: Vec<String> = r.pose.iter().map(|v| format!("{v}")).collect();
+        format!(",pose={}", p.join(","))
+    };
+    println!(
+        "replay it into a sensor: cyolo serve --sensor demo=udp://0.0.0.0:2368,type={}{pose}, then cyolo replay {} --to 127.0.0.1:2368 --loop",
+        cfg.synth.sensor,
+        pcap.display()
     );
     Ok(())
 }
