@@ -67,9 +67,7 @@ struct FramePackets {
 
 /// What the firings of some packets of a frame hit.
 struct FrameRays {
-    /// The firings, packet by packet.
-    firings: Vec<Firing>,
-    /// What each one's ray hit.
+    /// What each firing's ray hit, packet by packet ([`PacketEncoder::firings`]).
     hits: Vec<Option<RayHit>>,
     /// The road users in the frame's world.
     states: Vec<ActorState>,
@@ -77,8 +75,8 @@ struct FrameRays {
     objects: Vec<ObjectRays>,
 }
 
-/// Frame `frame`'s firings of packets `packets` of `enc`, what each one's ray hit in the
-/// frame's world, and the road users' ray counts.
+/// What the rays of the firings of packets `packets` of `enc` hit in frame `frame`'s world,
+/// and the road users' ray counts.
 fn cast_firings(
     cfg: &SequenceConfig,
     seq: &SimSequence,
@@ -96,7 +94,6 @@ fn cast_firings(
     let mut rng = seq.ray_stream(cfg, frame);
     let (hits, objects) = lidar::cast(&cfg.synth.lidar(), &world, &rays, &mut rng);
     FrameRays {
-        firings,
         hits,
         states,
         objects,
@@ -273,8 +270,8 @@ mod tests {
             // Packets ahead of the sensor (half a turn after the start, behind it).
             let per_turn = 100_000_000 / enc.packet_period_ns();
             let packets = per_turn / 2 - 10..per_turn / 2 + 10;
-            let FrameRays { firings, hits, .. } =
-                cast_firings(&cfg, &seq, &enc, 0, packets.clone());
+            let FrameRays { hits, .. } = cast_firings(&cfg, &seq, &enc, 0, packets.clone());
+            let firings: Vec<_> = packets.clone().flat_map(|k| enc.firings(k)).collect();
             let decoder = Decoder::new(sensor, DecoderConfig::default()).unwrap();
             let cal = Calibration::for_sensor(sensor).unwrap();
             let res = f64::from(sensor.distance_resolution_m());

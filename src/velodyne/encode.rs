@@ -247,7 +247,7 @@ mod tests {
                     120.0
                 };
                 let range = 1.0 + (state % 1_000_000) as f32 / 1e6 * max;
-                (state % 7 != 0).then_some(Echo {
+                (!state.is_multiple_of(7)).then_some(Echo {
                     range_m: range,
                     intensity: (state >> 24) as u8,
                 })
@@ -287,7 +287,7 @@ mod tests {
                         let daz =
                             (f64::from(p.azimuth_deg) - f.azimuth_deg + 540.0) % 360.0 - 180.0;
                         assert!(daz.abs() <= 0.01, "{what}: azimuth off by {daz}");
-                        let vo = f64::from(cal.lasers[p.laser as usize].vert_offset_correction);
+                        let vo = cal.lasers[p.laser as usize].vert_offset_correction;
                         let (x, y, z) = (f64::from(p.x), f64::from(p.y), f64::from(p.z) - vo);
                         let range = (x * x + y * y + z * z).sqrt();
                         let dr = (range - f64::from(e.range_m)).abs();

@@ -346,9 +346,9 @@ mod tests {
         let mut a = RotationAssembler::new(RotationConfig::default());
         let mut frames = Vec::new();
         for pass in 0..2 {
-            for i in 0..375 {
+            for i in 0..375u32 {
                 let az = 10_000 + 240 * i as i32;
-                frames.extend(a.push(packet(az, 1_000_000 + 552 * i as u32, 10)));
+                frames.extend(a.push(packet(az, 1_000_000 + 552 * i, 10)));
             }
             assert_eq!(a.stats().restarts, pass);
         }
