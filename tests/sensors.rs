@@ -2,7 +2,8 @@
 //! of `cyolo serve --sensor` (real engine, shipped model), its rotations checked against
 //! decoding the same capture offline and, point by point, against the `velodyne-decoder`
 //! reference's output (`VELODYNE_REFERENCE_DIR`, which `make test` makes), the
-//! detections, `/v1/sensors`, the metrics, and lost packets.
+//! detections, `/v1/sensors`, the metrics, and lost packets; and the README's demo: a
+//! simulated capture with the demo zones gives moving tracks and zone counts.
 
 mod common;
 
@@ -304,5 +305,111 @@ async fn served_rotations_match_the_reference_decoder_point_by_point() {
         "{compared} served rotations equal the reference's (max error {:.2} mm, {dropped} datagrams dropped)",
         max_err * 1000.0
     );
+    server.stop().await;
+}
+
+/// The README's demo end to end: a simulated HDL-32E capture (`cyolo synth --sequence
+/// --pcap`, the demo's seed, 4 s of traffic) replayed at its pace into the served stack
+/// (real engine, shipped model) with the shipped demo zones: moving tracks with speeds,
+/// zone counts and their Prometheus series above 0, no lost packets, also when the
+/// capture is replayed again from its start (`cyolo replay --loop`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_simulated_demo_capture_gives_tracks_speeds_and_zone_counts() {
+    use complex_yolo::synth::{SequenceConfig, SynthConfig, write_capture};
+    let dir = tempfile::tempdir().unwrap();
+    let pcap = dir.path().join("demo.pcap");
+    let d = SequenceConfig::default();
+    let cfg = SequenceConfig {
+        sequences: 1,
+        synth: SynthConfig {
+            sensor: SensorType::Hdl32e,
+            seed: 7,
+            frames: 40,
+            ..d.synth
+        },
+        ..d
+    };
+    let report = write_capture(&cfg, 0, &pcap).unwrap();
+    assert_eq!(report.frames, 40);
+    let mut replay = Replay::from_pcap(&pcap, 2368).unwrap();
+    assert_eq!(replay.len() as u64, report.packets);
+    // Not whole turns: the loop jumps back by a third of a turn.
+    replay.truncate(replay.len() - 60);
+    let zones = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/zones-demo.yaml");
+
+    let _serial = SERIAL.lock().await;
+    let (server, sensor, addr) = server_with_sensor(Some(zones)).await;
+    let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let sending = {
+        let replay = replay.clone();
+        tokio::spawn(async move {
+            // Twice, as `--loop` does: the jump back to the start is no packet loss.
+            for _ in 0..2 {
+                replay.send(&socket, addr, 1.0, |_| false).await.unwrap();
+            }
+        })
+    };
+    // Every answered rotation's moving tracks, by id: the fastest speed seen.
+    let mut moving = std::collections::BTreeMap::<u64, f32>::new();
+    let mut seen = u64::MAX;
+    while !sending.is_finished() {
+        if let Some(f) = sensor.latest()
+            && f.sequence != seen
+        {
+            seen = f.sequence;
+            for t in f.tracks.iter().filter(|t| t.speed() > 2.0) {
+                let v = moving.entry(t.track_id).or_default();
+                *v = v.max(t.speed());
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    sending.await.unwrap();
+    let sent = 2 * replay.len() as u64;
+    let dropped = sent - wait_for_packets(&sensor, sent).await;
+    settle(&sensor).await;
+    let status = sensor.status();
+    // Only what loopback dropped on a busy machine is lost (none on an idle one).
+    assert!(
+        status.lost_packets <= dropped,
+        "{dropped} dropped: {status:?}"
+    );
+    assert!(status.frames >= 70, "{status:?}");
+    // Cars at 30-60 km/h: tracked at town speeds, not standing and not flying.
+    assert!(moving.len() >= 2, "moving tracks: {moving:?}");
+    assert!(
+        moving.values().any(|v| (5.0..25.0).contains(v)),
+        "speeds: {moving:?}"
+    );
+    let latest = sensor.latest().expect("an answered rotation");
+    let count = |zone: &str| -> u64 {
+        let z = latest.zones.iter().find(|z| z.name == zone).expect(zone);
+        z.counts.values().map(|c| c.inward + c.outward).sum()
+    };
+    assert!(count("street-line") > 0, "{:?}", latest.zones);
+    assert!(count("near-lanes") > 0, "{:?}", latest.zones);
+
+    let c = client();
+    let frame: serde_json::Value = c
+        .get(server.url("/v1/sensors/pole/detections"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert!(!frame["tracks"].as_array().unwrap().is_empty(), "{frame}");
+    let metrics = metrics_text(&c, &server).await;
+    let crossed: f64 = metrics
+        .lines()
+        .filter(|l| l.starts_with("cyolo_zone_crossings_total{") && l.contains("sensor=\"pole\""))
+        .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+        .sum();
+    assert!(crossed > 0.0, "{metrics}");
+    let line = format!(
+        "cyolo_sensor_packets_lost_total{{sensor=\"pole\"}} {}",
+        status.lost_packets
+    );
+    assert!(metrics.contains(&line), "{line} not in\n{metrics}");
     server.stop().await;
 }

@@ -1,7 +1,8 @@
 //! The Velodyne decoder on the real captures in `../shared/data/velodyne`: packets, product
 //! bytes, rotations, lost packets ([`captures`]), point by point against the
-//! `velodyne-decoder` reference ([`oracle`]), and captures replayed over loopback UDP
-//! ([`replay`]).
+//! `velodyne-decoder` reference ([`oracle`]), captures replayed over loopback UDP
+//! ([`replay`]), and simulated captures of our packet writer read by the reference
+//! ([`writer`]).
 
 mod captures;
 mod common;
@@ -10,3 +11,4 @@ mod input;
 mod oracle;
 mod pose;
 mod replay;
+mod writer;

@@ -14,14 +14,14 @@
 
 use std::path::Path;
 
-use complex_yolo::velodyne::SensorType;
+use complex_yolo::velodyne::{Rotation, SensorType};
 
 /// Floats per reference point: x, y, z, intensity, time, column, ring, return type.
 const FIELDS: usize = 8;
 const TOLERANCE_M: f32 = 0.01;
 
 /// Reference rotations: point count per rotation and all points.
-fn read_reference(dir: &Path) -> (Vec<usize>, Vec<[f32; FIELDS]>) {
+pub fn read_reference(dir: &Path) -> (Vec<usize>, Vec<[f32; FIELDS]>) {
     let index = std::fs::read_to_string(dir.join("rotations.csv"))
         .unwrap_or_else(|e| panic!("{}: {e}", dir.join("rotations.csv").display()));
     let counts = index
@@ -52,8 +52,16 @@ fn compare(file: &str, stem: &str, sensor: SensorType, reference_dir: &Path) {
     let Some(payloads) = crate::common::data_packets(file) else {
         return;
     };
-    let (ref_counts, ref_points) = read_reference(&reference_dir.join(stem));
     let (frames, _) = crate::common::frames_of(&payloads, sensor);
+    compare_frames(file, &frames, &reference_dir.join(stem), 0.0);
+}
+
+/// Our rotations `frames` of `file` against the reference's output in `dir`: the same
+/// rotations, point counts and order, every point within 1 cm (plus the arc of
+/// `angle_deg` at its range: the two decoders interpolate firing azimuths between the
+/// packet's 0.01° block azimuths each its own way), the same intensity and return kind.
+pub fn compare_frames(file: &str, frames: &[Rotation], dir: &Path, angle_deg: f32) {
+    let (ref_counts, ref_points) = read_reference(dir);
     let counts: Vec<usize> = frames.iter().map(|f| f.points.len()).collect();
     assert_eq!(counts, ref_counts, "{file}: points per rotation");
 
@@ -62,8 +70,9 @@ fn compare(file: &str, stem: &str, sensor: SensorType, reference_dir: &Path) {
     let mut sum_err = 0f64;
     for (i, (p, r)) in ours.zip(&ref_points).enumerate() {
         let err = ((p.x - r[0]).powi(2) + (p.y - r[1]).powi(2) + (p.z - r[2]).powi(2)).sqrt();
+        let range = (p.x * p.x + p.y * p.y + p.z * p.z).sqrt();
         assert!(
-            err <= TOLERANCE_M,
+            err <= TOLERANCE_M + range * angle_deg.to_radians(),
             "{file}: point {i} off by {err} m: ours {p:?}, reference {r:?}"
         );
         assert!(
