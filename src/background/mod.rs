@@ -20,7 +20,12 @@
 //!   covers a span of ranges in it).
 //!
 //! A point is **foreground** when it is closer than the cell's `near` by more than the
-//! margin, `max(margin_m, margin_fraction · range)` (a beam's range noise grows with range).
+//! margin, `max(margin_m, margin_fraction · range)` (a beam's range noise grows with range),
+//! and closer than the `near` of the [`BackgroundConfig::neighbour_bins`] learned cells on
+//! either side of it (same laser) as well: a laser does not fire at the same azimuths in
+//! every rotation, and on a surface seen at a grazing angle (a long wall, the road far
+//! out) the range changes fast with azimuth, so a return a fraction of a bin away from
+//! the learned ones reads nearer than its cell's background without being anything new.
 //!
 //! # Learning and absorbing
 //!
@@ -70,6 +75,9 @@ pub struct BackgroundConfig {
     pub margin_fraction: f32,
     /// Fraction of a cell's observations that must agree on a range for it to be stable.
     pub stable_fraction: f32,
+    /// A foreground point must also be closer than the background of this many cells on
+    /// either side of its own (same laser): tolerance to the firing azimuths' jitter.
+    pub neighbour_bins: usize,
 }
 
 impl Default for BackgroundConfig {
@@ -82,6 +90,7 @@ impl Default for BackgroundConfig {
             margin_m: 0.2,
             margin_fraction: 0.01,
             stable_fraction: 0.3,
+            neighbour_bins: 1,
         }
     }
 }
@@ -103,6 +112,8 @@ impl BackgroundConfig {
             Some("margin_fraction must be in [0, 1)")
         } else if !(self.stable_fraction > 0.0 && self.stable_fraction <= 1.0) {
             Some("stable_fraction must be in (0, 1]")
+        } else if self.neighbour_bins > 8 || 2 * self.neighbour_bins >= self.bins {
+            Some("neighbour_bins must be at most 8 and less than half of bins")
         } else {
             None
         };
@@ -278,6 +289,12 @@ impl BackgroundModel {
         if age.is_finite() { age.max(0.0) } else { 0.0 }
     }
 
+    /// The model time (s) of the last rotation learned from, `None` before any: a caller
+    /// whose clock restarts (a new capture after [`Self::load`]) continues from it.
+    pub fn last_time_s(&self) -> Option<f64> {
+        self.last_time.is_finite().then_some(self.last_time)
+    }
+
     /// Fraction of the cells that are learned, in `[0, 1]`.
     pub fn learned_fraction(&self) -> f64 {
         let learned = self.cells.iter().filter(|c| self.is_learned(c)).count();
@@ -361,10 +378,9 @@ impl BackgroundModel {
             if !self.observed[i % bins] {
                 continue;
             }
-            let obs = match self.scratch[i] {
-                [_, far] if far == 0.0 => [0.0, 0.0],
-                o => o,
-            };
+            // No return in an observed bin: [0, 0].
+            let s = self.scratch[i];
+            let obs = if s[1] == 0.0 { [0.0, 0.0] } else { s };
             let pos = self.ring_pos[i] as usize;
             self.window[i * WINDOW + pos] = obs;
             self.ring_pos[i] = ((pos + 1) % WINDOW) as u8;
@@ -418,12 +434,23 @@ impl BackgroundModel {
         };
         let c = &self.cells[i];
         if !self.is_learned(c) {
-            Label::Unknown
-        } else if c.near == f32::INFINITY || r < c.near - self.config.margin(c.near) {
-            Label::Foreground
-        } else {
-            Label::Background
+            return Label::Unknown;
         }
+        let closer = |near: f32| near == f32::INFINITY || r < near - self.config.margin(near);
+        if !closer(c.near) {
+            return Label::Background;
+        }
+        let bins = self.config.bins;
+        let (row, bin) = (i - i % bins, i % bins);
+        for k in 1..=self.config.neighbour_bins {
+            for b in [(bin + k) % bins, (bin + bins - k) % bins] {
+                let n = &self.cells[row + b];
+                if self.is_learned(n) && !closer(n.near) {
+                    return Label::Background;
+                }
+            }
+        }
+        Label::Foreground
     }
 
     /// The label of every point, in order.

@@ -35,11 +35,21 @@ fn noise(seed: &mut u64, amp: f32) -> f32 {
 /// One rotation: 1800 firings of the 16 lasers; each point tagged with whether it hit an
 /// object.
 fn rotation(objects: &[Aabb], seed: u64) -> (Vec<SensorPoint>, Vec<bool>) {
+    rotation_at(objects, seed, 0.05, 0.2)
+}
+
+/// [`rotation`] with the first firing at azimuth `phase` and firings every `step` (degrees).
+fn rotation_at(
+    objects: &[Aabb],
+    seed: u64,
+    phase: f32,
+    step_deg: f32,
+) -> (Vec<SensorPoint>, Vec<bool>) {
     let elev = SensorType::Vlp16.elevations_deg();
     let mut seed = seed.wrapping_add(1);
     let (mut pts, mut on_object) = (Vec::new(), Vec::new());
-    for step in 0..1800 {
-        let az = step as f32 * 0.2 + 0.05;
+    for step in 0..(360.0 / step_deg).round() as usize {
+        let az = step as f32 * step_deg + phase;
         for (laser, &e) in elev.iter().enumerate() {
             let (w, a) = (e.to_radians(), az.to_radians());
             let d = [w.cos() * a.cos(), -w.cos() * a.sin(), w.sin()];
@@ -142,6 +152,31 @@ fn static_scene_is_learned_within_the_learn_rotations() {
     assert!(
         (r - 20.0 / 1f32.to_radians().cos()).abs() < 0.05,
         "range {r}"
+    );
+}
+
+#[test]
+fn firings_at_other_azimuths_on_grazing_walls_stay_background() {
+    let background_at = |neighbour_bins: usize| {
+        let mut m = model(BackgroundConfig {
+            neighbour_bins,
+            ..BackgroundConfig::default()
+        });
+        // A VLP-16 at 20 Hz fires every 0.4°, once a bin, not at the same azimuths in every
+        // rotation; a corridor wall 2 m to the left is seen at grazing angles ahead.
+        let corridor = [Aabb([-20.0, 20.0], [2.0, 2.2], [-2.0, 3.0])];
+        for k in 0..12 {
+            m.update(&rotation_at(&corridor, k, 0.32, 0.4).0, k as f64 * 0.05);
+        }
+        let (pts, _) = rotation_at(&corridor, 5, 0.02, 0.4);
+        let labels = m.classify(&pts);
+        labels.iter().filter(|l| **l == Label::Background).count() as f64 / labels.len() as f64
+    };
+    let (own, with_neighbours) = (background_at(0), background_at(1));
+    assert!(own < 0.999, "own cell only: {own}");
+    assert!(
+        with_neighbours > 0.999,
+        "with neighbours: {with_neighbours}"
     );
 }
 
@@ -286,6 +321,10 @@ fn invalid_settings_are_refused() {
         },
         BackgroundConfig {
             stable_fraction: 0.0,
+            ..Default::default()
+        },
+        BackgroundConfig {
+            neighbour_bins: 9,
             ..Default::default()
         },
     ] {

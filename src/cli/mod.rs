@@ -1,11 +1,12 @@
 //! The `cyolo` command line: `serve`, `detect`, `bev`, `bench`, `loadtest`, `info`, `synth`,
-//! `decode`, `replay`, `ground`, `eval`, `track-eval`, `render`, `hash-key`, and with the
+//! `decode`, `replay`, `ground`, `background`, `eval`, `track-eval`, `render`, `hash-key`, and with the
 //! `train` feature `export`, `average` and `train`.
 //!
 //! Every flag has an environment variable (`CYOLO_...`), shown in `--help`.
 
 #[cfg(feature = "train")]
 mod average;
+mod background;
 mod bench;
 mod bev;
 mod decode;
@@ -82,6 +83,10 @@ enum Command {
     Replay(replay::Args),
     /// Estimate the ground plane a sensor sees (pcap or KITTI .bin) and propose its pose.
     Ground(ground::Args),
+    /// Learn a fixed sensor's background from a pcap capture: per rotation the learned
+    /// fraction and the background / foreground points, then the objects clustered from the
+    /// last rotation's foreground.
+    Background(background::Args),
     /// Evaluate detections with the KITTI metric (AP BEV / 3D, R11 / R40).
     Eval(eval::Args),
     /// Track KITTI tracking-layout sequences with the model and the tracker and score
@@ -198,6 +203,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::Decode(a) => decode::run(a),
         Command::Replay(a) => replay::run(a),
         Command::Ground(a) => ground::run(a),
+        Command::Background(a) => background::run(a),
         Command::Eval(a) => eval::run(a),
         Command::TrackEval(a) => track_eval::run(a),
         Command::Threshold(a) => threshold::run(a),
