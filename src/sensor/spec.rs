@@ -330,10 +330,15 @@ mod tests {
         assert!(inside([20.0, 39.0]) && inside([1.0, -39.0]));
         assert!(!inside([-1.0, 0.0]) && !inside([41.0, 0.0]) && !inside([5.0, 41.0]));
         // All round, the region behind the sensor is covered too.
-        let s: SensorSpec = "a=127.0.0.1:2368,type=vlp-16,cover=surround".parse().unwrap();
+        let s: SensorSpec = "a=127.0.0.1:2368,type=vlp-16,cover=surround"
+            .parse()
+            .unwrap();
         let c = s.coverage(&Region::THESIS);
         assert_eq!(c.len(), 2);
-        assert_eq!(c[1].label, "the behind view's region x -40..0 m, y -40..40 m");
+        assert_eq!(
+            c[1].label,
+            "the behind view's region x -40..0 m, y -40..40 m"
+        );
         let covered = |q| c.iter().any(|r| crate::zone::contains(&r.polygon, q));
         assert!(covered([-20.0, 10.0]) && covered([20.0, -10.0]));
         assert!(!covered([-41.0, 0.0]));
