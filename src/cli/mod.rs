@@ -1,6 +1,6 @@
 //! The `cyolo` command line: `serve`, `detect`, `bev`, `bench`, `loadtest`, `info`, `synth`,
-//! `decode`, `replay`, `demo`, `ground`, `background`, `eval`, `track-eval`, `render`, `hash-key`, and with the
-//! `train` feature `export`, `average` and `train`.
+//! `decode`, `replay`, `demo`, `ground`, `background`, `eval`, `track-eval`, `render`,
+//! `hash-key`, and with the `train` feature `export`, `average` and `train`.
 //!
 //! Every flag has an environment variable (`CYOLO_...`), shown in `--help`.
 
