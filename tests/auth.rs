@@ -85,15 +85,6 @@ fn detect(c: &reqwest::Client, s: &Server) -> reqwest::RequestBuilder {
         .body(frame(0))
 }
 
-/// A detect request with a one-point body: refused requests are answered before their
-/// body is read, and a client still writing megabytes then sees the connection close
-/// before it reads the answer.
-fn detect_small(c: &reqwest::Client, s: &Server) -> reqwest::RequestBuilder {
-    c.post(s.url("/v1/detect"))
-        .header("content-type", "application/octet-stream")
-        .body(frame(0)[..16].to_vec())
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn http_requests_need_a_key_of_the_right_role() {
     let dir = tempfile::tempdir().unwrap();
@@ -131,13 +122,8 @@ async fn http_requests_need_a_key_of_the_right_role() {
     }
 
     // No key, a wrong key, a key one byte off: 401 with the challenge.
-    refused(
-        detect_small(&c, &s).send().await.unwrap(),
-        401,
-        "unauthorized",
-    )
-    .await;
-    let wrong = detect_small(&c, &s)
+    refused(detect(&c, &s).send().await.unwrap(), 401, "unauthorized").await;
+    let wrong = detect(&c, &s)
         .bearer_auth("not-a-key")
         .send()
         .await
@@ -146,13 +132,13 @@ async fn http_requests_need_a_key_of_the_right_role() {
     let mut near = DETECT_KEY.to_string();
     near.pop();
     near.push('1');
-    let near = detect_small(&c, &s)
+    let near = detect(&c, &s)
         .header("x-api-key", near)
         .send()
         .await
         .unwrap();
     refused(near, 401, "unauthorized").await;
-    let basic = detect_small(&c, &s)
+    let basic = detect(&c, &s)
         .basic_auth("ingest", Some(DETECT_KEY))
         .send()
         .await

@@ -223,7 +223,16 @@ pub async fn serve(
         .tls
         .as_ref()
         .map(|t| tokio_rustls::TlsAcceptor::from(t.http.clone()));
-    server::run(listener, router(state), header_timeout, tls, shutdown).await?;
+    let linger = server::Linger::new(state.config.body_limit, state.config.body_timeout);
+    server::run(
+        listener,
+        router(state),
+        header_timeout,
+        tls,
+        linger,
+        shutdown,
+    )
+    .await?;
     tracing::info!("HTTP server stopped");
     Ok(())
 }
