@@ -11,7 +11,7 @@
 //! | row | module | concept |
 //! |-----|--------|---------|
 //! | 1 | [`geometry`] | rotated BEV boxes, polygon IoU, 3D IoU |
-//! | 1 | [`pointcloud`] | raw frame bytes → validated points |
+//! | 1 | [`pointcloud`] | raw frame bytes → validated points; files of other formats known by their magic and refused |
 //! | 1 | [`model`] | the model-file metadata contract |
 //! | 1 | [`onnx`] | ONNX protobuf messages: read any model file, write ours; fast forms of slow operators ([`onnx::functions`]) |
 //! | 1 | [`auth`] | optional API keys: the hashed key file, constant-time check, roles |

@@ -10,7 +10,12 @@
 //! - empty input, a length that is not a multiple of 16, or more points than the
 //!   caller's limit are rejected with a [`FrameError`] that says what is wrong;
 //! - points with any non-finite field (NaN, ±∞) are dropped and counted in
-//!   [`ParsedFrame::dropped`].
+//!   [`ParsedFrame::dropped`];
+//! - a file of another format that starts with its magic ([`sniff`]: pcap, pcapng, PCD,
+//!   LAS, PLY, gzip) is refused as what it is ([`FrameError::NotAFrame`], with the
+//!   command that converts it), whatever its length, rather than read as points.
+//!   The magics need at least three bytes each and read as no plausible first point
+//!   (a first x of |x| < 2e-18 m or > 1e4 m), so a real frame is never taken for one.
 //!
 //! When the bytes are 4-byte aligned and every point is finite, the returned frame
 //! borrows them (zero-copy, [`Cow::Borrowed`]); otherwise it owns a copy of the finite
@@ -125,6 +130,13 @@ pub enum FrameError {
         /// The configured limit.
         max: usize,
     },
+    /// The input is a file of another format ([`sniff`]), not a frame.
+    #[error(
+        "this is {}, not a frame of f32 x, y, z, reflectance records: {}",
+        .0.name(),
+        .0.advice()
+    )]
+    NotAFrame(Foreign),
     /// A frame file could not be read.
     #[error("cannot read frame file {}: {source}", path.display())]
     Io {
@@ -136,6 +148,103 @@ pub enum FrameError {
     },
 }
 
+/// A file format that is not a frame, known by its first bytes ([`sniff`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Foreign {
+    /// A classic libpcap capture (`cyolo decode` reads it).
+    Pcap,
+    /// A pcapng capture.
+    Pcapng,
+    /// A Point Cloud Library `.pcd` file.
+    Pcd,
+    /// An ASPRS LAS (or LAZ) file.
+    Las,
+    /// A PLY file.
+    Ply,
+    /// gzip-compressed data.
+    Gzip,
+}
+
+impl Foreign {
+    /// What the file is, with an article: `a pcap capture`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Foreign::Pcap => "a pcap capture",
+            Foreign::Pcapng => "a pcapng capture",
+            Foreign::Pcd => "a PCD point cloud file",
+            Foreign::Las => "a LAS point cloud file",
+            Foreign::Ply => "a PLY file",
+            Foreign::Gzip => "gzip-compressed data",
+        }
+    }
+
+    /// How to make frames of it.
+    pub fn advice(self) -> &'static str {
+        match self {
+            Foreign::Pcap => {
+                "`cyolo decode CAPTURE --sensor-type TYPE --out DIR` writes its rotations as \
+                 frames (DIR/000000.bin, ...)"
+            }
+            Foreign::Pcapng => {
+                "convert it to classic pcap (`editcap -F pcap IN.pcapng OUT.pcap`), then \
+                 `cyolo decode OUT.pcap --sensor-type TYPE --out DIR` writes its rotations as \
+                 frames"
+            }
+            Foreign::Pcd | Foreign::Las | Foreign::Ply => {
+                "export its points as little-endian f32 x, y, z, reflectance records (KITTI \
+                 .bin), x forward, y left, z up in metres, reflectance 0-1"
+            }
+            Foreign::Gzip => "decompress it first (`gunzip FILE`) and send what it holds",
+        }
+    }
+}
+
+/// The format `bytes` start with, when it is a known one that is not a frame: the
+/// magic and, where the format has them, the version bytes after it.
+pub fn sniff(bytes: &[u8]) -> Option<Foreign> {
+    let u32_at = |i: usize, le: bool| {
+        let b: [u8; 4] = bytes.get(i..i + 4)?.try_into().ok()?;
+        Some(if le {
+            u32::from_le_bytes(b)
+        } else {
+            u32::from_be_bytes(b)
+        })
+    };
+    let u16_at = |i: usize, le: bool| {
+        let b: [u8; 2] = bytes.get(i..i + 2)?.try_into().ok()?;
+        Some(if le {
+            u16::from_le_bytes(b)
+        } else {
+            u16::from_be_bytes(b)
+        })
+    };
+    // pcap: the magic (µs or ns timestamps) in the writer's byte order, version 2.x.
+    let pcap = [true, false].into_iter().any(|le| {
+        matches!(u32_at(0, le), Some(0xa1b2_c3d4 | 0xa1b2_3c4d)) && u16_at(4, le) == Some(2)
+    });
+    // pcapng: a section header block, then its byte-order magic.
+    let pcapng = bytes.starts_with(&[0x0a, 0x0d, 0x0d, 0x0a])
+        && [true, false]
+            .into_iter()
+            .any(|le| u32_at(8, le) == Some(0x1a2b_3c4d));
+    let pcd = bytes.starts_with(b"# .PCD") || bytes.starts_with(b"VERSION ");
+    // LAS: the signature, then version 1.x at byte 24.
+    let las = bytes.starts_with(b"LASF") && bytes.get(24) == Some(&1);
+    let ply = bytes.starts_with(b"ply\n") || bytes.starts_with(b"ply\r\n");
+    // gzip: the magic, deflate, no reserved flag bits.
+    let gzip = bytes.len() >= 4 && bytes[..3] == [0x1f, 0x8b, 0x08] && bytes[3] & 0xe0 == 0;
+    [
+        (pcap, Foreign::Pcap),
+        (pcapng, Foreign::Pcapng),
+        (pcd, Foreign::Pcd),
+        (las, Foreign::Las),
+        (ply, Foreign::Ply),
+        (gzip, Foreign::Gzip),
+    ]
+    .into_iter()
+    .find_map(|(hit, format)| hit.then_some(format))
+}
+
 /// Parses and validates one frame of little-endian `x, y, z, r` f32 records.
 ///
 /// Returns a borrowed frame when `bytes` is 4-byte aligned (on a little-endian
@@ -144,12 +253,16 @@ pub enum FrameError {
 ///
 /// # Errors
 ///
-/// [`FrameError::Empty`] for no bytes, [`FrameError::BadLength`] when the length is
-/// not a multiple of 16, [`FrameError::TooManyPoints`] when it holds more than
-/// `max_points` points (non-finite ones included).
+/// [`FrameError::Empty`] for no bytes, [`FrameError::NotAFrame`] for a file of another
+/// format ([`sniff`]), [`FrameError::BadLength`] when the length is not a multiple of 16,
+/// [`FrameError::TooManyPoints`] when it holds more than `max_points` points (non-finite
+/// ones included).
 pub fn parse(bytes: &[u8], max_points: usize) -> Result<ParsedFrame<'_>, FrameError> {
     if bytes.is_empty() {
         return Err(FrameError::Empty);
+    }
+    if let Some(format) = sniff(bytes) {
+        return Err(FrameError::NotAFrame(format));
     }
     if !bytes.len().is_multiple_of(POINT_BYTES) {
         return Err(FrameError::BadLength { len: bytes.len() });
@@ -405,6 +518,96 @@ mod tests {
         // Round trip through the wire format.
         let bytes = to_bytes(&pts);
         assert_eq!(bytes, std::fs::read(&path).unwrap());
+    }
+
+    /// The first bytes of each known format, as its writers write them.
+    fn foreign_heads() -> Vec<(Vec<u8>, Foreign)> {
+        let pcap_le = [&0xa1b2_c3d4_u32.to_le_bytes()[..], &[2, 0, 4, 0], &[0; 16]].concat();
+        let pcap_be_ns = [&0xa1b2_3c4d_u32.to_be_bytes()[..], &[0, 2, 0, 4], &[0; 16]].concat();
+        let pcapng = [
+            &[0x0a, 0x0d, 0x0d, 0x0a][..],
+            &[28, 0, 0, 0],
+            &0x1a2b_3c4d_u32.to_le_bytes(),
+        ]
+        .concat();
+        let mut las = b"LASF".to_vec();
+        las.resize(24, 0);
+        las.extend_from_slice(&[1, 2]);
+        vec![
+            (pcap_le, Foreign::Pcap),
+            (pcap_be_ns, Foreign::Pcap),
+            (pcapng, Foreign::Pcapng),
+            (
+                b"# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\n".to_vec(),
+                Foreign::Pcd,
+            ),
+            (
+                b"VERSION 0.7\nFIELDS x y z intensity\n".to_vec(),
+                Foreign::Pcd,
+            ),
+            (las, Foreign::Las),
+            (
+                b"ply\nformat binary_little_endian 1.0\n".to_vec(),
+                Foreign::Ply,
+            ),
+            (vec![0x1f, 0x8b, 0x08, 0x08, 0, 0, 0, 0], Foreign::Gzip),
+        ]
+    }
+
+    #[test]
+    fn other_formats_are_refused_as_what_they_are() {
+        for (head, format) in foreign_heads() {
+            assert_eq!(sniff(&head), Some(format), "{head:?}");
+            // Padded to whole records, as a file that happens to fit.
+            let mut file = head.clone();
+            file.resize(
+                head.len().next_multiple_of(POINT_BYTES) + 4 * POINT_BYTES,
+                0,
+            );
+            let err = parse(&file, usize::MAX).unwrap_err();
+            assert!(
+                matches!(err, FrameError::NotAFrame(f) if f == format),
+                "{err}"
+            );
+            let msg = err.to_string();
+            assert!(msg.contains(format.name()), "{msg}");
+            assert!(msg.contains(format.advice()), "{msg}");
+            // Not a plausible first point either.
+            let x = f32::from_le_bytes(head[..4].try_into().unwrap()).abs();
+            assert!(!(2e-18..=1e4).contains(&x), "{format:?}: x = {x}");
+        }
+        let msg = FrameError::NotAFrame(Foreign::Pcap).to_string();
+        assert!(msg.contains("cyolo decode"), "{msg}");
+        // The real captures of the shared data.
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/velodyne");
+        let capture = std::fs::read(format!("{dir}/hdl32_example.pcap")).unwrap();
+        assert_eq!(sniff(&capture), Some(Foreign::Pcap));
+        assert!(matches!(
+            read_bin(format!("{dir}/velodyne_vlp16.pcap")),
+            Err(FrameError::NotAFrame(Foreign::Pcap))
+        ));
+    }
+
+    #[test]
+    fn real_frames_and_near_misses_are_frames() {
+        for entry in std::fs::read_dir(format!("{KITTI}/training/velodyne")).unwrap() {
+            let bytes = std::fs::read(entry.unwrap().path()).unwrap();
+            assert_eq!(sniff(&bytes), None);
+        }
+        // The magic without what follows it in the format is not enough.
+        let pcap_v1 = [&0xa1b2_c3d4_u32.to_le_bytes()[..], &[1, 0, 4, 0]].concat();
+        let las_v2 = [&b"LASF"[..], &[0; 20], &[2, 0]].concat();
+        let gzip_reserved = [0x1f, 0x8b, 0x08, 0xe0];
+        for bytes in [
+            &pcap_v1[..],
+            &las_v2,
+            &gzip_reserved,
+            b"ply",
+            b"# PCD",
+            &[0x1f, 0x8b],
+        ] {
+            assert_eq!(sniff(bytes), None, "{bytes:?}");
+        }
     }
 
     #[test]

@@ -341,6 +341,70 @@ async fn only_octet_stream_bodies_are_taken() {
     s.stop().await;
 }
 
+/// A file of another format as whole 16-byte "records" (as a file that happens to fit
+/// would be): cut to 1 MiB at most, padded with zeros to a multiple of 16.
+fn whole_records(mut bytes: Vec<u8>) -> Vec<u8> {
+    bytes.truncate(1 << 20);
+    bytes.resize(bytes.len().next_multiple_of(16), 0);
+    bytes
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn files_of_other_formats_are_refused_as_what_they_are() {
+    let s = Server::start(Setup::fake()).await;
+    let c = client();
+    let capture = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/data/velodyne/hdl32_example.pcap"
+    );
+    let files = [
+        (
+            std::fs::read(capture).unwrap(),
+            "a pcap capture",
+            "cyolo decode",
+        ),
+        (
+            b"# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z\n".to_vec(),
+            "a PCD point cloud file",
+            "f32 x, y, z, reflectance",
+        ),
+        (vec![0x1f, 0x8b, 0x08, 0x00, 0, 0, 0, 0], "gzip", "gunzip"),
+    ];
+    for (bytes, what, how) in &files {
+        let body = whole_records(bytes.clone());
+        for path in ["/v1/detect", "/v1/render"] {
+            let r = c
+                .post(s.url(path))
+                .header("content-type", "application/octet-stream")
+                .body(body.clone())
+                .send()
+                .await
+                .unwrap();
+            let msg = expect_error(r, 415, "not_a_frame").await;
+            assert!(msg.contains(what) && msg.contains(how), "{path}: {msg}");
+        }
+    }
+    // gRPC refuses the capture the same way.
+    let channel = tonic::transport::Channel::from_shared(format!("http://{}", s.grpc_addr))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let e = DetectorClient::new(channel)
+        .detect(pb::DetectRequest {
+            points: whole_records(files[0].0.clone()).into(),
+            ..Default::default()
+        })
+        .await
+        .expect_err("a capture is not a frame");
+    assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e:?}");
+    assert!(e.message().contains("cyolo decode"), "{e:?}");
+    assert_eq!(frames_total(&s.metrics, "http", "not_a_frame"), 6);
+    assert_eq!(frames_total(&s.metrics, "grpc", "not_a_frame"), 1);
+    assert_alive(&s).await;
+    s.stop().await;
+}
+
 // ---------------------------------------------------------------- queries
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -65,6 +65,13 @@ fn count(s: &Service, outcome: &str) -> u64 {
 
 const OCTETS: &str = "application/octet-stream";
 
+/// A gzip header padded to 64 bytes: four whole "records".
+fn gzip_of_whole_records() -> Vec<u8> {
+    let mut bytes = vec![0x1f, 0x8b, 0x08, 0x00];
+    bytes.resize(64, 0);
+    bytes
+}
+
 #[tokio::test]
 async fn a_frame_goes_through_the_pipeline_and_is_counted_once() {
     let s = service(fake(), EngineConfig::default());
@@ -88,6 +95,10 @@ async fn every_error_kind_answers_its_status_and_is_counted_once() {
     let s = service(fake(), EngineConfig::default());
     let cases: Vec<(Request<Body>, ErrorKind)> = vec![
         (post("/v1/detect", vec![0; 15], OCTETS), ErrorKind::BadFrame),
+        (
+            post("/v1/detect", gzip_of_whole_records(), OCTETS),
+            ErrorKind::NotAFrame,
+        ),
         (
             post("/v1/detect?score=2", cluster(), OCTETS),
             ErrorKind::BadRequest,
@@ -118,6 +129,7 @@ async fn every_error_kind_answers_its_status_and_is_counted_once() {
     for kind in ErrorKind::iter() {
         let want = match kind {
             ErrorKind::BadFrame
+            | ErrorKind::NotAFrame
             | ErrorKind::BadRequest
             | ErrorKind::TooLarge
             | ErrorKind::UnsupportedMediaType => 1,

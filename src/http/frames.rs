@@ -197,7 +197,8 @@ fn finish(mut resp: Response, echo: HeaderMap, out: &FrameOutput) -> Response {
     ),
     request_body(
         description = "Little-endian float32 records x, y, z, reflectance (16 bytes a point). \
-            Non-finite points are dropped and counted.",
+            Non-finite points are dropped and counted. A file of another format (pcap, pcapng, \
+            PCD, LAS, PLY, gzip) is refused (415, kind not_a_frame) with the way to convert it.",
         content(("application/octet-stream")),
     ),
     responses(

@@ -25,6 +25,9 @@ pub use strum::IntoEnumIterator;
 pub enum ErrorKind {
     /// The bytes are not a valid frame.
     BadFrame,
+    /// The bytes are a file of another format (a pcap capture, a PCD file, gzip), not a
+    /// frame.
+    NotAFrame,
     /// A request parameter is invalid.
     BadRequest,
     /// No API key, or an unknown one (`cyolo serve --api-key-file`).
@@ -67,7 +70,9 @@ impl ErrorKind {
             ErrorKind::NotFound => StatusCode::NOT_FOUND,
             ErrorKind::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             ErrorKind::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
-            ErrorKind::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            ErrorKind::NotAFrame | ErrorKind::UnsupportedMediaType => {
+                StatusCode::UNSUPPORTED_MEDIA_TYPE
+            }
             ErrorKind::ModelRejected => StatusCode::UNPROCESSABLE_ENTITY,
             ErrorKind::QueueFull | ErrorKind::Unavailable => StatusCode::SERVICE_UNAVAILABLE,
             ErrorKind::Timeout => StatusCode::GATEWAY_TIMEOUT,
@@ -78,9 +83,10 @@ impl ErrorKind {
     /// The gRPC status code of this kind.
     pub fn grpc_code(self) -> tonic::Code {
         match self {
-            ErrorKind::BadFrame | ErrorKind::BadRequest | ErrorKind::UnsupportedMediaType => {
-                tonic::Code::InvalidArgument
-            }
+            ErrorKind::BadFrame
+            | ErrorKind::NotAFrame
+            | ErrorKind::BadRequest
+            | ErrorKind::UnsupportedMediaType => tonic::Code::InvalidArgument,
             ErrorKind::Unauthorized => tonic::Code::Unauthenticated,
             ErrorKind::Forbidden => tonic::Code::PermissionDenied,
             ErrorKind::NotFound => tonic::Code::NotFound,
@@ -115,6 +121,9 @@ pub enum PipelineError {
     /// The bytes are not a valid frame (empty, length not a multiple of 16).
     #[error("{0}")]
     BadFrame(String),
+    /// The bytes are a file of another format, named with the command that converts it.
+    #[error("{0}")]
+    NotAFrame(String),
     /// A request parameter is invalid.
     #[error("{0}")]
     BadRequest(String),
@@ -162,6 +171,7 @@ impl PipelineError {
     pub fn kind(&self) -> ErrorKind {
         match self {
             PipelineError::BadFrame(_) => ErrorKind::BadFrame,
+            PipelineError::NotAFrame(_) => ErrorKind::NotAFrame,
             PipelineError::BadRequest(_) => ErrorKind::BadRequest,
             PipelineError::Unauthorized(_) => ErrorKind::Unauthorized,
             PipelineError::Forbidden(_) => ErrorKind::Forbidden,
@@ -217,6 +227,7 @@ impl From<FrameError> for PipelineError {
         match e {
             FrameError::TooManyPoints { .. } => PipelineError::TooLarge(e.to_string()),
             FrameError::Io { .. } => PipelineError::Internal(cause_chain(&e)),
+            FrameError::NotAFrame(_) => PipelineError::NotAFrame(e.to_string()),
             FrameError::Empty | FrameError::BadLength { .. } => {
                 PipelineError::BadFrame(e.to_string())
             }

@@ -167,6 +167,7 @@ fn bad_input_is_an_error_with_a_kind_never_a_panic() {
 fn error_table_covers_every_kind() {
     let all = [
         PipelineError::BadFrame(String::new()),
+        PipelineError::NotAFrame(String::new()),
         PipelineError::BadRequest(String::new()),
         PipelineError::Unauthorized(String::new()),
         PipelineError::Forbidden(String::new()),
@@ -187,7 +188,7 @@ fn error_table_covers_every_kind() {
     assert_eq!(
         statuses,
         [
-            400, 400, 401, 403, 404, 405, 413, 415, 422, 503, 504, 503, 500
+            400, 415, 400, 401, 403, 404, 405, 413, 415, 422, 503, 504, 503, 500
         ]
     );
     let mut names = std::collections::HashSet::new();
@@ -210,7 +211,9 @@ fn error_table_covers_every_kind() {
         PipelineError::QueueFull.retry_after(),
         Some(RETRY_AFTER_SECS)
     );
-    assert!(!all[11].public_message().contains("secret"));
+    let internal = all.last().unwrap();
+    assert_eq!(internal.kind(), ErrorKind::Internal);
+    assert!(!internal.public_message().contains("secret"));
 }
 
 #[test]
