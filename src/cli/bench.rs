@@ -38,7 +38,7 @@ const BATCH: usize = 4;
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// ONNX model file with `complex_yolo` metadata.
-    #[arg(long, env = "CYOLO_BENCH_MODEL", default_value = DEFAULT_MODEL)]
+    #[arg(long, env = "CYOLO_MODEL", default_value = DEFAULT_MODEL)]
     pub model: PathBuf,
     /// Directory of KITTI .bin frames (every `*.bin` in it, sorted by name).
     #[arg(long, env = "CYOLO_BENCH_FRAMES", default_value = DEFAULT_FRAMES)]

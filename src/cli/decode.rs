@@ -1,8 +1,10 @@
 //! `cyolo decode`: a Velodyne pcap capture → one KITTI `.bin` per rotation (x, y, z in
-//! the LiDAR frame, reflectance 0–1), the same decoder and rotation cut the sensor
-//! ingest uses.
+//! the LiDAR frame, reflectance 0–1), the same decoder, rotation cut and (`--pose`) pose
+//! the sensor ingest uses.
 
 use anyhow::Context;
+use complex_yolo::mount::Pose;
+use complex_yolo::pointcloud::{self, Point};
 use complex_yolo::velodyne::{
     Calibration, Decoder, DecoderConfig, Packet, PcapReader, RotationAssembler, RotationConfig,
     SensorType,
@@ -33,6 +35,12 @@ pub struct Args {
     /// begins (180: behind the sensor, as KITTI cuts).
     #[arg(long, env = "CYOLO_CUT_AZIMUTH", default_value_t = 180.0)]
     pub cut_azimuth: f32,
+    /// The sensor's pose, as `pose=` of `cyolo serve --sensor` (`x,y,z,roll,pitch,yaw`,
+    /// metres and degrees, or a row-major 4×4 matrix; `cyolo ground` prints it): the
+    /// points are moved by it, as a live sensor's rotations are, so a live result
+    /// reproduces offline.
+    #[arg(long, env = "CYOLO_POSE", allow_hyphen_values = true)]
+    pub pose: Option<Pose>,
     /// Also write the partial rotations at the start and end of the capture.
     #[arg(long, env = "CYOLO_DECODE_KEEP_PARTIAL")]
     pub keep_partial: bool,
@@ -67,11 +75,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut out = std::io::BufWriter::new(
             std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?,
         );
-        for p in &rotation.points {
-            for v in [p.x, p.y, p.z, p.intensity] {
-                out.write_all(&v.to_le_bytes())?;
-            }
+        let mut points: Vec<Point> = rotation
+            .points
+            .iter()
+            .map(|p| Point::new(p.x, p.y, p.z, p.intensity))
+            .collect();
+        if let Some(pose) = &args.pose {
+            pose.transform_points(&mut points);
         }
+        out.write_all(&pointcloud::to_bytes(&points))?;
         out.flush()?;
         println!(
             "{} {} points, {} packets, {} gaps{}",

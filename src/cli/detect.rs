@@ -1,13 +1,14 @@
 //! `cyolo detect`: one frame through the library's [`Detector`] (the encoder, decoder and
-//! limits the server runs), printed as JSON (with counts and per-stage timings) or as
-//! KITTI label lines.
+//! limits the server runs), printed as the JSON `POST /v1/detect` answers (same keys,
+//! order and numbers; the file's stem as `frame_id`) or as KITTI label lines.
 
 use super::{DEFAULT_MODEL, EngineArgs};
 use anyhow::Context;
 use complex_yolo::engine::EngineConfig;
 use complex_yolo::erpn;
-use complex_yolo::http::KITTI_IMAGE_SIZE;
+use complex_yolo::http::{DetectResponse, KITTI_IMAGE_SIZE};
 use complex_yolo::kitti::Calib;
+use complex_yolo::mount::Pose;
 use complex_yolo::pipeline::Detector;
 use complex_yolo::pipeline::{Counts, DetectOptions, FrameOutput, PipelineError, Timings};
 use complex_yolo::pointcloud;
@@ -43,6 +44,12 @@ pub struct Args {
     /// NMS rotated-IoU threshold in [0, 1] (default: the model's).
     #[arg(long, env = "CYOLO_NMS")]
     pub nms: Option<f32>,
+    /// The sensor's pose, as `pose=` of `cyolo serve --sensor` (`x,y,z,roll,pitch,yaw`,
+    /// metres and degrees, or a row-major 4×4 matrix; `cyolo ground` prints it): the
+    /// points are moved by it, as a live sensor's rotations are, so a live result
+    /// reproduces offline.
+    #[arg(long, env = "CYOLO_POSE", allow_hyphen_values = true)]
+    pub pose: Option<Pose>,
     /// Frames with more points are refused.
     #[arg(long, env = "CYOLO_MAX_POINTS", default_value_t = 400_000)]
     pub max_points: usize,
@@ -66,9 +73,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let refused = |e: PipelineError| anyhow::anyhow!("{e} ({})", e.kind());
     opts.validate().map_err(refused)?;
     let start = Instant::now();
-    let frame = pointcloud::parse(&bytes, args.max_points)
+    let mut frame = pointcloud::parse(&bytes, args.max_points)
         .map_err(|e| refused(e.into()))
         .with_context(|| format!("frame {}", args.frame.display()))?;
+    if let Some(pose) = &args.pose {
+        pose.transform_points(frame.points.to_mut());
+    }
     let parse = start.elapsed();
     let config = EngineConfig {
         workers: 1,
@@ -104,15 +114,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let ms = out.timings.ms();
     match args.format {
         Format::Json => {
-            let doc = serde_json::json!({
-                "frame": args.frame.display().to_string(),
-                "model": { "name": meta.name, "version": meta.version },
-                "device": device,
-                "counts": out.counts,
-                "timings_ms": ms,
-                "detections": out.detections,
-            });
+            // The answer of `POST /v1/detect`, the file's stem as the frame id.
+            let frame_id = args
+                .frame
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned());
+            let doc = DetectResponse::new([frame_id, None, None], meta, &out);
             println!("{}", serde_json::to_string_pretty(&doc)?);
+            eprintln!("device {device}");
         }
         Format::Kitti => {
             print!(

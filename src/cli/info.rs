@@ -8,7 +8,8 @@ use std::path::PathBuf;
 /// Arguments of `cyolo info`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// ONNX model file.
+    /// ONNX model file (default: the shipped model).
+    #[arg(env = "CYOLO_MODEL", default_value = super::DEFAULT_MODEL)]
     pub model: PathBuf,
     /// Print one JSON document instead of text.
     #[arg(long, env = "CYOLO_INFO_JSON")]

@@ -215,6 +215,7 @@ pub fn main() -> anyhow::Result<()> {
 mod tests {
     use super::*;
     use clap::CommandFactory;
+    use complex_yolo::mount::Pose;
 
     #[test]
     fn command_line_is_consistent() {
@@ -248,6 +249,66 @@ mod tests {
         assert_eq!(a.http_addr.to_string(), "0.0.0.0:8080");
         assert_eq!(a.model, PathBuf::from(DEFAULT_MODEL));
         assert_eq!(a.engine.device, Device::Auto);
+    }
+
+    #[test]
+    fn every_command_with_a_model_defaults_to_the_shipped_one() {
+        let model = |args: &[&str]| match Cli::try_parse_from(args).unwrap().command {
+            Command::Detect(a) => a.model,
+            Command::Render(a) => a.model,
+            Command::Info(a) => a.model,
+            Command::Threshold(a) => a.model,
+            Command::TrackEval(a) => a.model,
+            Command::Loadtest(a) => a.model,
+            _ => unreachable!(),
+        };
+        for args in [
+            &["cyolo", "detect", "f.bin"][..],
+            &["cyolo", "render", "f.bin"],
+            &["cyolo", "info"],
+            &[
+                "cyolo",
+                "threshold",
+                "--data",
+                "d",
+                "--split",
+                "s",
+                "--pred",
+                "p",
+            ],
+            &["cyolo", "track-eval", "--data", "d"],
+            &["cyolo", "loadtest"],
+        ] {
+            assert_eq!(model(args), PathBuf::from(DEFAULT_MODEL), "{args:?}");
+        }
+    }
+
+    #[test]
+    fn detect_and_decode_take_the_sensor_pose() {
+        let want = Some("0,0,1.73,0,-2,0".parse::<Pose>().unwrap());
+        let args = ["cyolo", "detect", "f.bin", "--pose", "0,0,1.73,0,-2,0"];
+        let Command::Detect(a) = Cli::try_parse_from(args).unwrap().command else {
+            panic!()
+        };
+        assert_eq!(a.pose, want);
+        let args = [
+            "cyolo",
+            "decode",
+            "c.pcap",
+            "--sensor-type",
+            "hdl-32e",
+            "--out",
+            "o",
+            "--pose",
+            "0,0,1.73,0,-2,0",
+        ];
+        let Command::Decode(a) = Cli::try_parse_from(args).unwrap().command else {
+            panic!()
+        };
+        assert_eq!(a.pose, want);
+        let bad = ["cyolo", "detect", "f.bin", "--pose", "0,0,1"];
+        let e = Cli::try_parse_from(bad).unwrap_err().to_string();
+        assert!(e.contains("--pose"), "{e}");
     }
 
     #[test]

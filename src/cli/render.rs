@@ -1,5 +1,5 @@
 //! `cyolo render`: a picture of one frame. The BEV map the network sees, with the
-//! model's detections (`--model`, solid) and the ground truth (`--labels` with
+//! model's detections (`--model`, the shipped one by default, solid) and the ground truth (`--labels` with
 //! `--calib`, dashed); with `--image` and `--calib` the camera view with the projected
 //! 3D boxes goes above it.
 
@@ -29,8 +29,11 @@ pub struct Args {
     #[arg(long, env = "CYOLO_RENDER_OUT", default_value = "render.png")]
     pub out: PathBuf,
     /// ONNX model to run on the frame; its BEV grid is used for the picture.
-    #[arg(long, env = "CYOLO_RENDER_MODEL")]
-    pub model: Option<PathBuf>,
+    #[arg(long, env = "CYOLO_MODEL", default_value = super::DEFAULT_MODEL)]
+    pub model: PathBuf,
+    /// Run no model: draw the points (and --labels) on the --grid only.
+    #[arg(long, env = "CYOLO_RENDER_NO_MODEL")]
+    pub no_model: bool,
     /// KITTI label file of the frame (ground truth, drawn dashed; needs --calib).
     #[arg(long, env = "CYOLO_RENDER_LABELS", requires = "calib")]
     pub labels: Option<PathBuf>,
@@ -43,7 +46,7 @@ pub struct Args {
     /// Score threshold for the model's detections (default: the model's).
     #[arg(long, env = "CYOLO_RENDER_SCORE")]
     pub score: Option<f32>,
-    /// BEV grid when no --model is given.
+    /// BEV grid with --no-model.
     #[arg(long, env = "CYOLO_RENDER_GRID", value_enum, default_value = "thesis")]
     pub grid: Grid,
     /// Output pixels per BEV cell.
@@ -63,7 +66,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .as_ref()
         .map(|p| Calib::load(p).with_context(|| format!("reading {}", p.display())))
         .transpose()?;
-    let (spec, dets) = match &args.model {
+    let model = (!args.no_model).then_some(&args.model);
+    let (spec, dets) = match model {
         Some(path) => {
             let config = EngineConfig {
                 device: args.device,

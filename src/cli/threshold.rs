@@ -30,7 +30,7 @@ pub struct Args {
     #[arg(long, env = "CYOLO_THRESHOLD_PRED")]
     pub pred: PathBuf,
     /// The model the detections came from: its classes and BEV region.
-    #[arg(long, env = "CYOLO_THRESHOLD_MODEL")]
+    #[arg(long, env = "CYOLO_MODEL", default_value = super::DEFAULT_MODEL)]
     pub model: PathBuf,
     /// False positives a frame each class may give: CLASS=RATE, comma-separated (classes
     /// not named: 0.1).

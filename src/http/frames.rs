@@ -6,7 +6,7 @@ use super::AppState;
 use super::error::{ApiError, FrameRefusals};
 use super::wire::{
     DecodeParams, DetectResponse, FRAME_MEDIA_TYPE, Format, IDENTITY_HEADERS, IdentityHeaders,
-    ModelRef, PNG_MEDIA_TYPE,
+    PNG_MEDIA_TYPE,
 };
 use crate::erpn;
 use crate::pipeline::{DetectOptions, FrameOutput, PipelineError, Transport};
@@ -240,19 +240,11 @@ pub(super) async fn detect(
     };
     let meta = state.pipeline.meta();
     let resp = match format {
-        Format::Json => Json(DetectResponse {
-            frame_id: ident("x-frame-id"),
-            sensor_id: ident("x-sensor-id"),
-            timestamp: ident("x-timestamp"),
-            model: ModelRef {
-                name: &meta.name,
-                version: &meta.version,
-            },
-            counts: out.counts,
-            timings_ms: out.timings.ms(),
-            batch_size: out.batch_size,
-            detections: &out.detections,
-        })
+        Format::Json => Json(DetectResponse::new(
+            IDENTITY_HEADERS.map(ident),
+            &meta,
+            &out,
+        ))
         .into_response(),
         Format::Kitti => (
             [(header::CONTENT_TYPE, "text/plain; charset=utf-8")],

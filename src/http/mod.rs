@@ -36,6 +36,7 @@ mod viewer;
 mod wire;
 
 pub use error::ApiError;
+pub use wire::DetectResponse;
 
 use crate::auth::KeySet;
 use crate::kitti::Calib;

@@ -6,7 +6,7 @@ use crate::engine::Device;
 use crate::erpn::Detection3d;
 use crate::model::ModelMeta;
 use crate::onnx::TensorInfo;
-use crate::pipeline::{Counts, TimingsMs};
+use crate::pipeline::{Counts, FrameOutput, TimingsMs};
 use serde::Serialize;
 use utoipa::ToSchema;
 
@@ -50,26 +50,53 @@ pub const PNG_MEDIA_TYPE: &str = "image/png";
 
 /// The model that answered.
 #[derive(Serialize, ToSchema)]
-pub(super) struct ModelRef<'a> {
-    pub(super) name: &'a str,
-    pub(super) version: &'a str,
+pub struct ModelRef<'a> {
+    /// The model's name.
+    pub name: &'a str,
+    /// The model's version.
+    pub version: &'a str,
 }
 
-/// The detections of one frame, LiDAR frame (x forward, y left, z up, metres).
+/// The detections of one frame, LiDAR frame (x forward, y left, z up, metres): the JSON
+/// answer of `POST /v1/detect`, and what `cyolo detect` prints.
 #[derive(Serialize, ToSchema)]
-pub(super) struct DetectResponse<'a> {
+pub struct DetectResponse<'a> {
     /// The request's `x-frame-id`.
-    pub(super) frame_id: Option<String>,
+    pub frame_id: Option<String>,
     /// The request's `x-sensor-id`.
-    pub(super) sensor_id: Option<String>,
+    pub sensor_id: Option<String>,
     /// The request's `x-timestamp`.
-    pub(super) timestamp: Option<String>,
-    pub(super) model: ModelRef<'a>,
-    pub(super) counts: Counts,
-    pub(super) timings_ms: TimingsMs,
+    pub timestamp: Option<String>,
+    /// The model that answered.
+    pub model: ModelRef<'a>,
+    /// Point counts.
+    pub counts: Counts,
+    /// Stage timings, ms.
+    pub timings_ms: TimingsMs,
     /// Frames in the engine batch that ran this one.
-    pub(super) batch_size: usize,
-    pub(super) detections: &'a [Detection3d],
+    pub batch_size: usize,
+    /// The detections, best first per class.
+    pub detections: &'a [Detection3d],
+}
+
+impl<'a> DetectResponse<'a> {
+    /// The answer for `out` by the model of `meta`, with the frame's identity.
+    pub fn new(identity: [Option<String>; 3], meta: &'a ModelMeta, out: &'a FrameOutput) -> Self {
+        let [frame_id, sensor_id, timestamp] = identity;
+        DetectResponse {
+            frame_id,
+            sensor_id,
+            timestamp,
+            model: ModelRef {
+                name: &meta.name,
+                version: &meta.version,
+            },
+            counts: out.counts,
+            timings_ms: out.timings.ms(),
+            batch_size: out.batch_size,
+            detections: &out.detections,
+        }
+    }
 }
 
 /// A liveness or readiness answer.

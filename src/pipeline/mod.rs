@@ -209,9 +209,10 @@ impl Timings {
         ]
     }
 
-    /// In milliseconds.
+    /// In milliseconds, to the microsecond: the one rounding of the answers' timings
+    /// (`0.329`, never `0.32890600000000003`).
     pub fn ms(&self) -> TimingsMs {
-        let ms = |d: Duration| d.as_secs_f64() * 1e3;
+        let ms = |d: Duration| (d.as_nanos() as f64 / 1e3).round() / 1e3;
         TimingsMs {
             parse: ms(self.parse),
             bev: ms(self.bev),

@@ -120,7 +120,7 @@ struct Plan {
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// ONNX model file with `complex_yolo` metadata.
-    #[arg(long, env = "CYOLO_LOADTEST_MODEL", default_value = DEFAULT_MODEL)]
+    #[arg(long, env = "CYOLO_MODEL", default_value = DEFAULT_MODEL)]
     pub model: PathBuf,
     /// single: one run as the flags say; serving: HTTP with 1 client, HTTP with --sensors
     /// clients and gRPC with --sensors streams, closed loop.
