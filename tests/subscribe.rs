@@ -274,3 +274,64 @@ async fn zones_are_counted_and_reloaded_without_a_restart() {
     assert_eq!(zone_names(&sensor), ["second"]);
     server.stop().await;
 }
+
+/// What a WebSocket client sees when its handshake is refused: the status and the JSON
+/// body.
+async fn ws_refusal(server: &Server, path: &str) -> (u16, serde_json::Value) {
+    let url = format!("ws://{}{path}", server.addr);
+    match tokio_tungstenite::connect_async(url).await {
+        Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
+            let body = resp.body().as_deref().unwrap_or_default();
+            let v = serde_json::from_slice(body)
+                .unwrap_or_else(|e| panic!("{path}: not JSON ({e}): {body:?}"));
+            (resp.status().as_u16(), v)
+        }
+        Err(e) => panic!("{path}: {e}"),
+        Ok(_) => panic!("{path}: the WebSocket opened"),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stream_refusals_are_the_documented_json_errors() {
+    let s = Server::start(Setup {
+        sensors: vec!["pole=udp://127.0.0.1:0,type=hdl-32e".parse().unwrap()],
+        ..Setup::fake()
+    })
+    .await;
+    // A plain GET (no upgrade).
+    let c = common::client();
+    for (path, status, kind, says) in [
+        ("/v1/sensors/nope/stream", 404, "not_found", "nope"),
+        (
+            "/v1/sensors/nope/stream?points=abc",
+            404,
+            "not_found",
+            "nope",
+        ),
+        ("/v1/sensors/pole/stream", 400, "bad_request", "WebSocket"),
+        (
+            "/v1/sensors/pole/stream?points=abc",
+            400,
+            "bad_request",
+            "points",
+        ),
+    ] {
+        let r = c.get(s.url(path)).send().await.unwrap();
+        let v = common::expect_error(r, status, kind).await;
+        assert!(v["error"].as_str().unwrap().contains(says), "{path}: {v}");
+    }
+    // A WebSocket client.
+    for (path, status, kind) in [
+        ("/v1/sensors/nope/stream", 404, "not_found"),
+        ("/v1/sensors/pole/stream?points=abc", 400, "bad_request"),
+        ("/v1/sensors/pole/stream?points=30001", 400, "bad_request"),
+    ] {
+        let (got, v) = ws_refusal(&s, path).await;
+        assert_eq!(
+            (got, v["kind"].as_str()),
+            (status, Some(kind)),
+            "{path}: {v}"
+        );
+    }
+    s.stop().await;
+}

@@ -15,6 +15,8 @@ use super::error::{ApiError, ErrorBody};
 use crate::pipeline::PipelineError;
 use crate::sensor::hub::Next;
 use crate::sensor::{SensorFrame, SensorState};
+use axum::extract::rejection::QueryRejection;
+use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade, close_code};
 use axum::extract::{Path, Query, State};
 use axum::response::Response;
@@ -61,11 +63,25 @@ pub(super) struct StreamQuery {
 pub(super) async fn subscribe(
     State(state): State<AppState>,
     Path(name): Path<String>,
-    Query(query): Query<StreamQuery>,
-    upgrade: WebSocketUpgrade,
+    query: Result<Query<StreamQuery>, QueryRejection>,
+    upgrade: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
+    // Checked in the documented order, each refusal the JSON error of its kind (axum's
+    // own rejections are plain text).
     let sensor = state.sensors.get(&name).cloned().ok_or_else(|| {
         ApiError::from(PipelineError::NotFound(format!("no sensor named {name:?}")))
+    })?;
+    let Query(query) = query.map_err(|e| {
+        PipelineError::BadRequest(format!(
+            "bad query (expected points=N, N ≤ {MAX_CLOUD_POINTS}): {}",
+            e.body_text()
+        ))
+    })?;
+    let upgrade = upgrade.map_err(|e| {
+        PipelineError::BadRequest(format!(
+            "not a WebSocket upgrade (connect with a WebSocket client): {}",
+            e.body_text()
+        ))
     })?;
     if query.points > MAX_CLOUD_POINTS {
         return Err(PipelineError::BadRequest(format!(

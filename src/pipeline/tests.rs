@@ -272,3 +272,20 @@ fn cause_chains_name_each_cause_once() {
     struct Plain(#[source] Inner);
     assert_eq!(cause_chain(&Plain(Inner)), "run failed: output missing");
 }
+
+#[test]
+fn timings_are_reported_to_the_microsecond() {
+    let t = Timings {
+        parse: Duration::from_nanos(328_906),
+        bev: Duration::from_nanos(1_999_500),
+        total: Duration::from_millis(50),
+        ..Timings::default()
+    };
+    let ms = t.ms();
+    assert_eq!(
+        (ms.parse, ms.bev, ms.queue, ms.total),
+        (0.329, 2.0, 0.0, 50.0)
+    );
+    let json = serde_json::to_string(&ms).unwrap();
+    assert!(json.contains("\"parse\":0.329,"), "{json}");
+}
