@@ -219,6 +219,8 @@ async fn tls_connect(
     roots
         .add(rustls::pki_types::CertificateDer::from_pem_slice(ca.as_bytes()).unwrap())
         .unwrap();
+    // ring, as the server's (deprecated by rustls for lacking post-quantum key exchange).
+    #[allow(deprecated)]
     let provider = Arc::new(rustls::crypto::ring::default_provider());
     let config = rustls::ClientConfig::builder_with_provider(provider)
         .with_safe_default_protocol_versions()
