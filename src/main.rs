@@ -1,6 +1,18 @@
 //! `cyolo`: serve, detect, encode, inspect, export, train and evaluate (see `cyolo --help`).
 mod cli;
 
-fn main() -> anyhow::Result<()> {
-    cli::main()
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    match cli::main() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{}", cli::report(&e));
+            let trace = e.backtrace();
+            if trace.status() == std::backtrace::BacktraceStatus::Captured {
+                eprintln!("\nStack backtrace:\n{trace}");
+            }
+            ExitCode::FAILURE
+        }
+    }
 }

@@ -164,7 +164,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     );
     println!("  {pose}");
-    println!("use: --sensor NAME=udp://HOST:PORT,type=...,pose={pose}");
+    let sensor_type = args
+        .sensor_type
+        .map_or_else(|| "...".to_string(), |t| t.to_string());
+    println!("use: --sensor NAME=udp://HOST:PORT,type={sensor_type},pose={pose}");
     Ok(())
 }
 

@@ -174,13 +174,39 @@ pub fn read_meta(path: &Path) -> anyhow::Result<ModelMeta> {
 fn init_logging(format: LogFormat) {
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    // Colours only for a terminal: a file or a pipe gets plain text.
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(ansi)
         .with_writer(std::io::stderr);
     let _ = match format {
         LogFormat::Pretty => builder.try_init(),
         LogFormat::Json => builder.json().flatten_event(true).try_init(),
     };
+}
+
+/// A failed command's message, as anyhow prints it (`Error: ...`, then `Caused by:` and
+/// the causes), but each cause once: one whose text the message above it already holds
+/// (an error that prints its source, `cannot read X: No such file`) is left out.
+pub fn report(e: &anyhow::Error) -> String {
+    let mut kept: Vec<String> = Vec::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if kept.last().is_some_and(|above| above.contains(&text)) {
+            continue;
+        }
+        kept.push(text);
+    }
+    let mut out = format!("Error: {}", kept[0]);
+    if kept.len() > 1 {
+        out.push_str("\n\nCaused by:");
+        for cause in &kept[1..] {
+            out.push_str("\n    ");
+            out.push_str(cause);
+        }
+    }
+    out
 }
 
 /// Parses the command line and runs the command.
@@ -309,6 +335,21 @@ mod tests {
         let bad = ["cyolo", "detect", "f.bin", "--pose", "0,0,1"];
         let e = Cli::try_parse_from(bad).unwrap_err().to_string();
         assert!(e.contains("--pose"), "{e}");
+    }
+
+    #[test]
+    fn a_cause_the_message_already_holds_is_not_repeated() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file");
+        let e = anyhow::Error::new(complex_yolo::pointcloud::FrameError::Io {
+            path: "f.bin".into(),
+            source: io,
+        })
+        .context("frame f.bin");
+        assert_eq!(
+            report(&e),
+            "Error: frame f.bin\n\nCaused by:\n    cannot read frame file f.bin: No such file"
+        );
+        assert_eq!(report(&anyhow::anyhow!("alone")), "Error: alone");
     }
 
     #[test]

@@ -290,12 +290,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         reload_on_sighup(&service, tls)?;
         let http = tokio::net::TcpListener::bind(args.http_addr)
             .await
-            .with_context(|| format!("cannot listen on {}", args.http_addr))?;
+            .with_context(|| format!("HTTP: cannot listen on {} (--http-addr)", args.http_addr))?;
         let grpc = match args.grpc_addr {
             Some(addr) => Some(
                 tokio::net::TcpListener::bind(addr)
                     .await
-                    .with_context(|| format!("cannot listen on {addr}"))?,
+                    .with_context(|| format!("gRPC: cannot listen on {addr} (--grpc-addr)"))?,
             ),
             None => None,
         };
