@@ -183,13 +183,39 @@ pub fn read_meta(path: &Path) -> anyhow::Result<ModelMeta> {
 fn init_logging(format: LogFormat) {
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    // Colours only for a terminal: a file or a pipe gets plain text.
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(ansi)
         .with_writer(std::io::stderr);
     let _ = match format {
         LogFormat::Pretty => builder.try_init(),
         LogFormat::Json => builder.json().flatten_event(true).try_init(),
     };
+}
+
+/// A failed command's message, as anyhow prints it (`Error: ...`, then `Caused by:` and
+/// the causes), but each cause once: one whose text the message above it already holds
+/// (an error that prints its source, `cannot read X: No such file`) is left out.
+pub fn report(e: &anyhow::Error) -> String {
+    let mut kept: Vec<String> = Vec::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if kept.last().is_some_and(|above| above.contains(&text)) {
+            continue;
+        }
+        kept.push(text);
+    }
+    let mut out = format!("Error: {}", kept[0]);
+    if kept.len() > 1 {
+        out.push_str("\n\nCaused by:");
+        for cause in &kept[1..] {
+            out.push_str("\n    ");
+            out.push_str(cause);
+        }
+    }
+    out
 }
 
 /// Parses the command line and runs the command.
@@ -226,6 +252,7 @@ pub fn main() -> anyhow::Result<()> {
 mod tests {
     use super::*;
     use clap::CommandFactory;
+    use complex_yolo::mount::Pose;
 
     #[test]
     fn command_line_is_consistent() {
@@ -259,6 +286,81 @@ mod tests {
         assert_eq!(a.http_addr.to_string(), "0.0.0.0:8080");
         assert_eq!(a.model, PathBuf::from(DEFAULT_MODEL));
         assert_eq!(a.engine.device, Device::Auto);
+    }
+
+    #[test]
+    fn every_command_with_a_model_defaults_to_the_shipped_one() {
+        let model = |args: &[&str]| match Cli::try_parse_from(args).unwrap().command {
+            Command::Detect(a) => a.model,
+            Command::Render(a) => a.model,
+            Command::Info(a) => a.model,
+            Command::Threshold(a) => a.model,
+            Command::TrackEval(a) => a.model,
+            Command::Loadtest(a) => a.model,
+            _ => unreachable!(),
+        };
+        for args in [
+            &["cyolo", "detect", "f.bin"][..],
+            &["cyolo", "render", "f.bin"],
+            &["cyolo", "info"],
+            &[
+                "cyolo",
+                "threshold",
+                "--data",
+                "d",
+                "--split",
+                "s",
+                "--pred",
+                "p",
+            ],
+            &["cyolo", "track-eval", "--data", "d"],
+            &["cyolo", "loadtest"],
+        ] {
+            assert_eq!(model(args), PathBuf::from(DEFAULT_MODEL), "{args:?}");
+        }
+    }
+
+    #[test]
+    fn detect_and_decode_take_the_sensor_pose() {
+        let want = Some("0,0,1.73,0,-2,0".parse::<Pose>().unwrap());
+        let args = ["cyolo", "detect", "f.bin", "--pose", "0,0,1.73,0,-2,0"];
+        let Command::Detect(a) = Cli::try_parse_from(args).unwrap().command else {
+            panic!()
+        };
+        assert_eq!(a.pose, want);
+        let args = [
+            "cyolo",
+            "decode",
+            "c.pcap",
+            "--sensor-type",
+            "hdl-32e",
+            "--out",
+            "o",
+            "--pose",
+            "0,0,1.73,0,-2,0",
+        ];
+        let Command::Decode(a) = Cli::try_parse_from(args).unwrap().command else {
+            panic!()
+        };
+        assert_eq!(a.pose, want);
+        let bad = ["cyolo", "detect", "f.bin", "--pose", "0,0,1"];
+        let e = Cli::try_parse_from(bad).unwrap_err().to_string();
+        assert!(e.contains("--pose"), "{e}");
+    }
+
+    #[test]
+    fn a_cause_the_message_already_holds_is_not_repeated() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file");
+        let e = anyhow::Error::new(complex_yolo::pointcloud::FrameError::Io {
+            path: "f.bin".into(),
+            source: io,
+        })
+        .context("frame f.bin");
+        assert_eq!(
+            report(&e),
+            "Error: frame f.bin\n\nCaused by:\n    cannot read frame file f.bin: No such file"
+        );
+        assert_eq!(report(&anyhow::anyhow!("alone")), "Error: alone");
     }
 
     #[test]

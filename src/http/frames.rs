@@ -6,7 +6,7 @@ use super::AppState;
 use super::error::{ApiError, FrameRefusals};
 use super::wire::{
     DecodeParams, DetectResponse, FRAME_MEDIA_TYPE, Format, IDENTITY_HEADERS, IdentityHeaders,
-    ModelRef, PNG_MEDIA_TYPE,
+    PNG_MEDIA_TYPE,
 };
 use crate::erpn;
 use crate::mount::Cover;
@@ -203,7 +203,8 @@ fn finish(mut resp: Response, echo: HeaderMap, out: &FrameOutput) -> Response {
     ),
     request_body(
         description = "Little-endian float32 records x, y, z, reflectance (16 bytes a point). \
-            Non-finite points are dropped and counted.",
+            Non-finite points are dropped and counted. A file of another format (pcap, pcapng, \
+            PCD, LAS, PLY, gzip) is refused (415, kind not_a_frame) with the way to convert it.",
         content(("application/octet-stream")),
     ),
     responses(
@@ -245,19 +246,11 @@ pub(super) async fn detect(
     };
     let meta = state.pipeline.meta();
     let resp = match format {
-        Format::Json => Json(DetectResponse {
-            frame_id: ident("x-frame-id"),
-            sensor_id: ident("x-sensor-id"),
-            timestamp: ident("x-timestamp"),
-            model: ModelRef {
-                name: &meta.name,
-                version: &meta.version,
-            },
-            counts: out.counts,
-            timings_ms: out.timings.ms(),
-            batch_size: out.batch_size,
-            detections: &out.detections,
-        })
+        Format::Json => Json(DetectResponse::new(
+            IDENTITY_HEADERS.map(ident),
+            &meta,
+            &out,
+        ))
         .into_response(),
         Format::Kitti => (
             [(header::CONTENT_TYPE, "text/plain; charset=utf-8")],

@@ -36,6 +36,7 @@ mod viewer;
 mod wire;
 
 pub use error::ApiError;
+pub use wire::DetectResponse;
 
 use crate::auth::KeySet;
 use crate::kitti::Calib;
@@ -223,7 +224,16 @@ pub async fn serve(
         .tls
         .as_ref()
         .map(|t| tokio_rustls::TlsAcceptor::from(t.http.clone()));
-    server::run(listener, router(state), header_timeout, tls, shutdown).await?;
+    let linger = server::Linger::new(state.config.body_limit, state.config.body_timeout);
+    server::run(
+        listener,
+        router(state),
+        header_timeout,
+        tls,
+        linger,
+        shutdown,
+    )
+    .await?;
     tracing::info!("HTTP server stopped");
     Ok(())
 }

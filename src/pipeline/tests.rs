@@ -171,6 +171,7 @@ fn bad_input_is_an_error_with_a_kind_never_a_panic() {
 fn error_table_covers_every_kind() {
     let all = [
         PipelineError::BadFrame(String::new()),
+        PipelineError::NotAFrame(String::new()),
         PipelineError::BadRequest(String::new()),
         PipelineError::Unauthorized(String::new()),
         PipelineError::Forbidden(String::new()),
@@ -191,7 +192,7 @@ fn error_table_covers_every_kind() {
     assert_eq!(
         statuses,
         [
-            400, 400, 401, 403, 404, 405, 413, 415, 422, 503, 504, 503, 500
+            400, 415, 400, 401, 403, 404, 405, 413, 415, 422, 503, 504, 503, 500
         ]
     );
     let mut names = std::collections::HashSet::new();
@@ -214,7 +215,9 @@ fn error_table_covers_every_kind() {
         PipelineError::QueueFull.retry_after(),
         Some(RETRY_AFTER_SECS)
     );
-    assert!(!all[11].public_message().contains("secret"));
+    let internal = all.last().unwrap();
+    assert_eq!(internal.kind(), ErrorKind::Internal);
+    assert!(!internal.public_message().contains("secret"));
 }
 
 #[test]
@@ -418,4 +421,21 @@ mod cover {
             assert_eq!((d.box3d.l, d.box3d.w, d.score), (c.l, c.w, car.score));
         }
     }
+}
+
+#[test]
+fn timings_are_reported_to_the_microsecond() {
+    let t = Timings {
+        parse: Duration::from_nanos(328_906),
+        bev: Duration::from_nanos(1_999_500),
+        total: Duration::from_millis(50),
+        ..Timings::default()
+    };
+    let ms = t.ms();
+    assert_eq!(
+        (ms.parse, ms.bev, ms.queue, ms.total),
+        (0.329, 2.0, 0.0, 50.0)
+    );
+    let json = serde_json::to_string(&ms).unwrap();
+    assert!(json.contains("\"parse\":0.329,"), "{json}");
 }
