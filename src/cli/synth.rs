@@ -10,6 +10,10 @@
 //! `training/label_02/SSSS.txt` with track ids, `training/calib/SSSS.txt`, `synth.json`),
 //! deterministic in (seed, sequence, frame).
 //!
+//! With `--mount pole[:HEIGHT]` (frames or sequences) the sensor stands on a roadside
+//! pole HEIGHT metres up (default 5), slightly tilted, road users all around it, every
+//! road user within 40 m labelled (see [`complex_yolo::synth::Mount`]).
+//!
 //! With `--sequence --pcap OUT.pcap` the sequence is also (or, without `--out`, only)
 //! written as its sensor's capture: the UDP data packets a real HDL-32E, VLP-16 or
 //! VLP-32C standing there would have sent, for `cyolo replay` into `cyolo serve --sensor`
@@ -72,7 +76,19 @@ pub struct Args {
     /// and VLP-16 100, VLP-32C 200).
     #[arg(long, env = "CYOLO_SYNTH_MAX_RANGE")]
     pub max_range: Option<f32>,
-    /// Sensor height above the road, metres.
+    /// Where the sensor is mounted: `roof` (single frames' default: level on a car's
+    /// roof at --sensor-height, labels only in the camera's view ahead) or
+    /// `pole[:HEIGHT]` (a roadside pole at the kerb, HEIGHT metres above the road, default
+    /// 5, HEIGHT in [1, 20]; a seeded roll and pitch of up to ±1.5° per frame or per
+    /// sequence; road users all around; every road user within 40 m labelled, no
+    /// camera-view filter, `"labels": "all-round"` in synth.json, for the trainer's
+    /// `fov=all`). Points are written in the tilted sensor's frame, labels in the levelled
+    /// frame; synth.json's `level_poses` (x,y,z,roll,pitch,yaw, as --sensor pose=) take
+    /// the points there. Without it, --sequence writes today's low level roadside
+    /// sensor at --sensor-height with camera-view labels, unchanged.
+    #[arg(long, env = "CYOLO_SYNTH_MOUNT")]
+    pub mount: Option<complex_yolo::synth::Mount>,
+    /// Sensor height above the road, metres (not used with --mount pole).
     #[arg(long, env = "CYOLO_SYNTH_SENSOR_HEIGHT", default_value_t = complex_yolo::model::SENSOR_HEIGHT)]
     pub sensor_height: f32,
     /// Standard deviation of the range noise, metres.
@@ -112,6 +128,7 @@ impl Args {
             } else {
                 complex_yolo::synth::Traffic::STREET
             },
+            mount: self.mount.unwrap_or_default(),
         }
     }
 }

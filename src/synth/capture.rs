@@ -87,9 +87,18 @@ fn cast_firings(
     let (world, states) = seq.world(cfg, frame);
     let firings: Vec<Firing> = packets.flat_map(|k| enc.firings(k)).collect();
     // The simulator's azimuth is counter-clockwise, the sensor's clockwise.
+    // A tilted sensor's (module `pole`) rays are turned into the levelled world.
+    let tilted = !cfg.synth.mount.is_roof();
     let rays: Vec<(f32, f32)> = firings
         .iter()
         .map(|f| (-f.azimuth_deg as f32, f.elevation_deg))
+        .map(|r| {
+            if tilted {
+                seq.tilt().ray_to_level(r)
+            } else {
+                r
+            }
+        })
         .collect();
     let mut rng = seq.ray_stream(cfg, frame);
     let (hits, objects) = lidar::cast(&cfg.synth.lidar(), &world, &rays, &mut rng);
@@ -232,9 +241,9 @@ pub fn write_capture(
         pose: [
             0.0,
             0.0,
-            cfg.synth.sensor_height - crate::model::SENSOR_HEIGHT,
-            0.0,
-            0.0,
+            cfg.synth.height() - crate::model::SENSOR_HEIGHT,
+            seq.tilt().roll_deg,
+            seq.tilt().pitch_deg,
             0.0,
         ],
         seconds: start.elapsed().as_secs_f64(),

@@ -4,8 +4,13 @@
 //! A frame is a sampled street scene scanned by a simulated rotating Velodyne:
 //!
 //! - `scene`: the road (lanes, camber, slope, a vertical curve, bumps) and the labelled
-//!   road users (cars, vans, pedestrians, cyclists with KITTI's size statistics), placed
-//!   first; `shapes` builds a road user's prisms inside its box.
+//!   road users (cars, vans, pedestrians, cyclists with KITTI's size statistics, module
+//!   `users`: mostly ahead of a roof sensor, all around a pole), placed first; `shapes`
+//!   builds a road user's prisms inside its box.
+//! - `pole`: where the sensor is mounted ([`Mount`], `cyolo synth --mount
+//!   roof|pole[:HEIGHT]`): on a car's roof (labels in the camera's view), or on a
+//!   roadside pole at the kerb, HEIGHT up, slightly tilted ([`Tilt`]), road users all
+//!   around and labelled all round within [`ALL_ROUND_RANGE`].
 //! - `district`: the street around them, per scene a city block, a residential street,
 //!   an industrial estate or open country, with a clutter level from open to crowded;
 //!   nothing overlaps a labelled box, so labels keep their statistics.
@@ -50,10 +55,12 @@ mod furniture;
 mod lidar;
 mod motion;
 mod optics;
+mod pole;
 mod scene;
 mod sequence;
 mod shapes;
 mod street;
+mod users;
 mod world;
 mod writer;
 
@@ -72,11 +79,12 @@ use std::time::Instant;
 pub use capture::{CaptureReport, START_UNIX_NS, write_capture};
 pub use lidar::LidarSpec;
 pub use motion::{Actor, ActorState, Waypoint};
-pub use scene::Traffic;
+pub use pole::{ALL_ROUND_RANGE, DEFAULT_POLE_HEIGHT, MAX_TILT_DEG, Mount, MountError, Tilt};
 pub use sequence::{
     POLE_FROM_KERB, SCRIPTED_ROAD, SeqFrame, SeqObject, SequenceConfig, SequenceReport,
-    SequenceSummary, SimSequence, generate_sequences, tracking_labels,
+    SequenceSummary, SimSequence, all_round_tracking_labels, generate_sequences, tracking_labels,
 };
+pub use users::{Spread, Traffic};
 pub use writer::{IMAGE_SIZE, frame_id, split};
 
 /// A simulated road-user class (KITTI label names).
@@ -153,6 +161,9 @@ pub struct SynthConfig {
     /// only when it is not [`Traffic::STREET`], so older data sets' files are unchanged.
     #[serde(skip_serializing_if = "Traffic::is_street")]
     pub traffic: Traffic,
+    /// Where the sensor is mounted ([`Mount`]); written to `synth.json` only for a pole.
+    #[serde(skip_serializing_if = "Mount::is_roof")]
+    pub mount: Mount,
 }
 
 impl Default for SynthConfig {
@@ -171,6 +182,7 @@ impl Default for SynthConfig {
             dropout: 0.07,
             min_points: 10,
             traffic: Traffic::STREET,
+            mount: Mount::Roof,
         }
     }
 }
@@ -189,6 +201,11 @@ impl SynthConfig {
     /// The maximum range in use, metres (the setting or the sensor's).
     pub fn range(&self) -> f32 {
         self.max_range.unwrap_or_else(|| self.sensor.max_range())
+    }
+
+    /// The sensor's height above the road: the pole's, or the sensor height setting.
+    pub fn height(&self) -> f32 {
+        self.mount.pole_height().unwrap_or(self.sensor_height)
     }
 
     /// The simulated sensor.
@@ -226,6 +243,12 @@ impl SynthConfig {
         if !(self.sensor_height > 0.2 && self.sensor_height < 10.0) {
             return bad("sensor height must lie in (0.2, 10) m");
         }
+        if let Some(h) = self.mount.pole_height() {
+            let (lo, hi) = pole::POLE_HEIGHTS;
+            if !(lo..=hi).contains(&h) {
+                return bad("pole height must lie in [1, 20] m");
+            }
+        }
         if !(self.range_noise >= 0.0 && self.range_noise < 1.0) {
             return bad("range noise must lie in [0, 1) m");
         }
@@ -260,8 +283,10 @@ pub struct SimFrame {
     pub index: usize,
     /// The returned points (LiDAR frame, reflectance in [0, 1]).
     pub points: Vec<Point>,
-    /// The road users.
+    /// The road users (boxes in the levelled sensor frame, see module `pole`).
     pub objects: Vec<SimObject>,
+    /// The sensor's tilt (zero on a roof): [`Tilt::pose`] levels `points`.
+    pub tilt: Tilt,
 }
 
 /// What [`generate`] made.
@@ -334,8 +359,20 @@ fn occlusion_level(blocked: f32) -> u8 {
 /// [`SynthConfig::validate`]). Deterministic in (`cfg`, `index`).
 pub fn simulate_frame(cfg: &SynthConfig, index: usize) -> SimFrame {
     let mut rng = frame_rng(cfg.seed, index);
-    let scene = scene::sample_with(&mut rng, cfg.sensor_height, cfg.traffic);
-    let scan = lidar::scan(&cfg.lidar(), &scene.world, &mut rng);
+    let (scene, tilt) = match cfg.mount {
+        Mount::Roof => (
+            scene::sample_with(&mut rng, cfg.sensor_height, cfg.traffic),
+            Tilt::default(),
+        ),
+        Mount::Pole { height } => {
+            let tilt = Tilt::sample(&mut rng);
+            (scene::sample_pole(&mut rng, height, cfg.traffic), tilt)
+        }
+    };
+    let mut scan = lidar::scan(&cfg.lidar(), &scene.world, &mut rng);
+    if !cfg.mount.is_roof() {
+        tilt.to_sensor(&mut scan.points);
+    }
     let objects = scene
         .objects
         .iter()
@@ -352,7 +389,16 @@ pub fn simulate_frame(cfg: &SynthConfig, index: usize) -> SimFrame {
         index,
         points: scan.points,
         objects,
+        tilt,
     }
+}
+
+/// The tilt of frame `index` of a pole-mounted `cfg` (`None` on a roof), without
+/// simulating it: the first draws of the frame's stream.
+pub fn frame_tilt(cfg: &SynthConfig, index: usize) -> Option<Tilt> {
+    cfg.mount
+        .pole_height()
+        .map(|_| Tilt::sample(&mut frame_rng(cfg.seed, index)))
 }
 
 /// Number of worker threads for `cfg`: its setting, or one per available core, and
@@ -394,8 +440,14 @@ pub fn generate(cfg: &SynthConfig) -> Result<SynthReport, SynthError> {
                         break;
                     }
                     let frame = simulate_frame(cfg, i);
-                    match writer::write_frame(&cfg.out, &frame, &calib, &calib_text, cfg.min_points)
-                    {
+                    match writer::write_frame(
+                        &cfg.out,
+                        &frame,
+                        &calib,
+                        &calib_text,
+                        cfg.min_points,
+                        !cfg.mount.is_roof(),
+                    ) {
                         Ok(c) => {
                             local.points += c.points;
                             local.dont_care += c.dont_care;
@@ -445,6 +497,8 @@ pub fn generate(cfg: &SynthConfig) -> Result<SynthReport, SynthError> {
     })
 }
 
+#[cfg(test)]
+mod pole_tests;
 #[cfg(test)]
 mod street_tests;
 #[cfg(test)]

@@ -337,7 +337,11 @@ fn start_range(speed: f32, dir: f32, duration: f32) -> (f32, f32) {
 /// Samples the actors of a street with layout `lay` (the sensor's pole at v = 0, on the
 /// right pavement) over the frame times `times` (seconds from 0, increasing). Ids are
 /// 0, 1, 2, … in the order accepted.
-pub fn plan(rng: &mut ChaCha8Rng, lay: &Layout, times: &[f32]) -> Vec<Actor> {
+///
+/// With `all_round` (a pole mount) the people are spread all around the pole
+/// (pedestrians from 45 m behind it to 45 m ahead, crossings within 30 m either way)
+/// instead of mostly ahead; the traffic passes both ways over [`SPREAD`] either way.
+pub fn plan(rng: &mut ChaCha8Rng, lay: &Layout, times: &[f32], all_round: bool) -> Vec<Actor> {
     let duration = times.last().copied().unwrap_or(0.0);
     let mut p = Planner {
         times,
@@ -353,8 +357,13 @@ pub fn plan(rng: &mut ChaCha8Rng, lay: &Layout, times: &[f32]) -> Vec<Actor> {
     };
     lane_traffic(&mut p, rng, lay, duration);
     parked_cars(&mut p, rng, lay);
-    pavement_users(&mut p, rng, lay, duration);
-    crossings(&mut p, rng, lay, duration);
+    let (walk, cross) = if all_round {
+        ((-45.0, 45.0), (-30.0, 30.0))
+    } else {
+        ((-20.0, 70.0), (6.0, 35.0))
+    };
+    pavement_users(&mut p, rng, lay, duration, walk);
+    crossings(&mut p, rng, lay, duration, cross);
     p.actors
 }
 
@@ -450,7 +459,13 @@ fn pavements(lay: &Layout) -> [(f32, f32, f32, f32); 2] {
     ]
 }
 
-fn pavement_users(p: &mut Planner, rng: &mut ChaCha8Rng, lay: &Layout, duration: f32) {
+fn pavement_users(
+    p: &mut Planner,
+    rng: &mut ChaCha8Rng,
+    lay: &Layout,
+    duration: f32,
+    walk: (f32, f32),
+) {
     for (edge, side, width, near) in pavements(lay) {
         let far = width - 0.5;
         if far <= near {
@@ -476,7 +491,7 @@ fn pavement_users(p: &mut Planner, rng: &mut ChaCha8Rng, lay: &Layout, duration:
             let class = SimClass::Pedestrian;
             let size = size_of(rng, class);
             let v = edge + side * rng.random_range(near..far);
-            let u = rng.random_range(-20.0..70.0);
+            let u = rng.random_range(walk.0..walk.1);
             let a = if rng.random_bool(0.85) {
                 let dir = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
                 let speed = rng.random_range(0.9..1.8);
@@ -490,12 +505,18 @@ fn pavement_users(p: &mut Planner, rng: &mut ChaCha8Rng, lay: &Layout, duration:
     }
 }
 
-fn crossings(p: &mut Planner, rng: &mut ChaCha8Rng, lay: &Layout, duration: f32) {
+fn crossings(
+    p: &mut Planner,
+    rng: &mut ChaCha8Rng,
+    lay: &Layout,
+    duration: f32,
+    cross: (f32, f32),
+) {
     let (right, left) = lay.edges;
     for _ in 0..rng.random_range(0..3) {
         let class = SimClass::Pedestrian;
         let size = size_of(rng, class);
-        let u = rng.random_range(6.0..35.0);
+        let u = rng.random_range(cross.0..cross.1);
         let (from, to) = if rng.random_bool(0.5) {
             (right - 0.5, left + 0.5)
         } else {

@@ -12,12 +12,12 @@
 
 use super::SimClass;
 use super::shapes::shape;
+pub use super::users::{Spread, Traffic, road_users};
 use super::world::{Footprint, Ground, Material, Owner, Prim, World};
 use crate::geometry::{Box3d, RotRect, intersection_area};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
-use std::f32::consts::PI;
 
 /// A labelled road user of a scene.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -109,7 +109,7 @@ fn size_stats(class: SimClass) -> [(f32, f32); 3] {
 }
 
 /// A normal sample clamped to mean ± 2.5 σ (and at least `floor`).
-fn gauss(rng: &mut ChaCha8Rng, mean: f32, sd: f32, floor: f32) -> f32 {
+pub fn gauss(rng: &mut ChaCha8Rng, mean: f32, sd: f32, floor: f32) -> f32 {
     let v = Normal::new(mean, sd).map_or(mean, |n| n.sample(rng));
     v.clamp(mean - 2.5 * sd, mean + 2.5 * sd).max(floor)
 }
@@ -543,135 +543,34 @@ impl LocalFrame {
     }
 }
 
-/// Places the road users.
-/// Which way the road users that may face either way face: the chance that a parked car
-/// or a cyclist points the sensor's way (the road heading) rather than towards it. Moving
-/// cars follow their lane's direction whatever this says.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct Traffic {
-    /// A parked car faces the road heading with this probability.
-    pub parked_with_us: f64,
-    /// A cyclist rides the road heading with this probability.
-    pub cyclists_with_us: f64,
-}
-
-impl Traffic {
-    /// The street data's mix since the first release: four in five parked cars and three
-    /// in five cyclists point the sensor's way (20 % of the cars ahead are oncoming).
-    pub const STREET: Traffic = Traffic {
-        parked_with_us: 0.8,
-        cyclists_with_us: 0.6,
-    };
-    /// Either way with equal chance (about 40 % of the cars ahead oncoming).
-    pub const BALANCED: Traffic = Traffic {
-        parked_with_us: 0.5,
-        cyclists_with_us: 0.5,
-    };
-}
-
-impl Traffic {
-    /// Whether this is [`Traffic::STREET`].
-    pub fn is_street(&self) -> bool {
-        *self == Traffic::STREET
-    }
-}
-
-fn road_users(b: &mut SceneBuilder, rng: &mut ChaCha8Rng, lay: &Layout, traffic: Traffic) {
-    let g = b.ground().clone();
-    let heading = g.heading;
-    let vehicle = |rng: &mut ChaCha8Rng| {
-        if rng.random_bool(0.09) {
-            SimClass::Van
-        } else {
-            SimClass::Car
-        }
-    };
-    let (edge_r, edge_l) = lay.edges;
-    let place =
-        |b: &mut SceneBuilder, rng: &mut ChaCha8Rng, class, u: f32, v: f32, yaw: f32, margin| {
-            let (x, y) = to_xy(&g, u, v);
-            let size = sample_size(rng, class);
-            // Off the asphalt, people stand on the pavement.
-            let lift = if v < edge_r || v > edge_l {
-                lay.kerb
-            } else {
-                0.0
-            };
-            b.try_add_object(rng, class, (x, y, yaw), size, margin, lift)
-        };
-    // Moving traffic in the lanes.
-    for &(v, with_us) in &lay.lanes {
-        let mut u = if v == 0.0 {
-            rng.random_range(6.0..20.0)
-        } else {
-            rng.random_range(-35.0..5.0)
-        };
-        while u < 75.0 {
-            let class = vehicle(rng);
-            let yaw = if with_us { heading } else { heading + PI } + gauss(rng, 0.0, 0.04, -1.0);
-            let dv = gauss(rng, 0.0, 0.25, -1.0).clamp(-0.4 * lay.lane_w, 0.4 * lay.lane_w);
-            if rng.random_bool(0.75) {
-                place(b, rng, class, u, v + dv, yaw, 0.8);
-            }
-            u += rng.random_range(9.0..40.0);
-        }
-    }
-    // Parked cars along the kerb.
-    for &v in &lay.parking {
-        let mut u = rng.random_range(-30.0..0.0);
-        let density = rng.random_range(0.4..0.9);
-        while u < 70.0 {
-            let class = vehicle(rng);
-            let yaw = if rng.random_bool(traffic.parked_with_us) {
-                heading
-            } else {
-                heading + PI
-            } + gauss(rng, 0.0, 0.06, -1.0);
-            if rng.random_bool(density) {
-                let dv = gauss(rng, 0.0, 0.12, -1.0);
-                place(b, rng, class, u, v + dv, yaw, 0.25);
-            }
-            u += rng.random_range(4.8..8.0);
-        }
-    }
-    // Pedestrians on the pavements (a few crossing), cyclists at the road edge.
-    let sides = [
-        (lay.edges.0, -1.0, lay.pavement.0),
-        (lay.edges.1, 1.0, lay.pavement.1),
-    ];
-    for _ in 0..rng.random_range(0..10) {
-        let (edge, side, pave) = sides[rng.random_range(0..2)];
-        let (u, v) = if rng.random_bool(0.85) {
-            (
-                rng.random_range(-15.0..55.0),
-                // Inside the pavement, clear of the frontage beyond it.
-                edge + side * rng.random_range(0.4..(pave - 0.7).max(0.5)),
-            )
-        } else {
-            (
-                rng.random_range(5.0..40.0),
-                rng.random_range(lay.edges.0..lay.edges.1),
-            )
-        };
-        let yaw = rng.random_range(-PI..PI);
-        place(b, rng, SimClass::Pedestrian, u, v, yaw, 0.15);
-    }
-    for _ in 0..rng.random_range(0..6) {
-        let (edge, side, _) = sides[rng.random_range(0..2)];
-        let u = rng.random_range(-5.0..50.0);
-        let with_us = rng.random_bool(traffic.cyclists_with_us);
-        let yaw = if with_us { heading } else { heading + PI } + gauss(rng, 0.0, 0.1, -1.0);
-        let v = edge - side * rng.random_range(0.5..1.2);
-        place(b, rng, SimClass::Cyclist, u, v, yaw, 0.3);
-    }
-}
-
 /// Samples one scene: the road, its users (facing as `traffic` says), then the street
 /// around them.
 pub fn sample_with(rng: &mut ChaCha8Rng, sensor_height: f32, traffic: Traffic) -> Scene {
     let (ground, layout) = sample_ground(rng, sensor_height);
     let mut b = SceneBuilder::new(ground);
-    road_users(&mut b, rng, &layout, traffic);
+    road_users(&mut b, rng, &layout, traffic, &Spread::ROOF);
+    super::district::street(&mut b, rng, &layout);
+    b.finish()
+}
+
+/// Samples one scene seen from a pole `height` above the road: the road moved sideways so
+/// the sensor stands on the right pavement [`super::POLE_FROM_KERB`] from the kerb,
+/// nothing within 1.2 m of the pole, road users all around it ([`Spread::POLE`]), then the
+/// street around them.
+pub fn sample_pole(rng: &mut ChaCha8Rng, height: f32, traffic: Traffic) -> Scene {
+    let (mut ground, mut layout) = sample_ground(rng, height);
+    let dv = super::POLE_FROM_KERB - layout.edges.0;
+    super::sequence::shift(&mut ground, &mut layout, dv);
+    let mut b = SceneBuilder::bare(ground);
+    let pole = RotRect {
+        x: 0.0,
+        y: 0.0,
+        l: 2.4,
+        w: 2.4,
+        yaw: 0.0,
+    };
+    b.reserve(pole, -100.0, 100.0);
+    road_users(&mut b, rng, &layout, traffic, &Spread::POLE);
     super::district::street(&mut b, rng, &layout);
     b.finish()
 }

@@ -34,6 +34,7 @@
 
 use super::lidar;
 use super::motion::{self, Actor, ActorState};
+use super::pole::Tilt;
 use super::scene::{self, Layout, SceneBuilder};
 use super::shapes::shape;
 use super::world::{Ground, Owner, Prim, World};
@@ -123,6 +124,8 @@ const WORLD_MARGIN: f32 = 10.0;
 /// Seeds of the street (and scans) and of the road users' shapes.
 const SCENE_SALT: u64 = 0x7365_7175_656e_6365;
 const SHAPE_SALT: u64 = 0x7368_6170_6573_2121;
+/// Seed of a pole-mounted sequence's tilt.
+const TILT_SALT: u64 = 0x7469_6c74_2f70_6f6c;
 
 /// The random stream `sub` of sequence `sequence`.
 fn stream(seed: u64, salt: u64, sequence: usize, sub: u64) -> ChaCha8Rng {
@@ -151,10 +154,10 @@ pub struct SeqFrame {
     pub index: usize,
     /// `index × dt`, seconds.
     pub timestamp_s: f64,
-    /// The returned points (LiDAR frame, reflectance in [0, 1]).
+    /// The returned points (the sensor's frame, reflectance in [0, 1]).
     pub points: Vec<Point>,
     /// The road users within the sensor's range (also those hidden or outside the
-    /// camera's view; see [`SimObject::points_on`]).
+    /// camera's view; see [`SimObject::points_on`]), boxes in the levelled frame.
     pub objects: Vec<SeqObject>,
 }
 
@@ -167,10 +170,12 @@ pub struct SimSequence {
     kerb: f32,
     background: Vec<Prim>,
     actors: Vec<Actor>,
+    /// The sensor's tilt (zero unless on a pole, module `pole`).
+    tilt: Tilt,
 }
 
 /// Moves every lateral coordinate of the road and its layout by `dv`.
-fn shift(g: &mut Ground, lay: &mut Layout, dv: f32) {
+pub(super) fn shift(g: &mut Ground, lay: &mut Layout, dv: f32) {
     for line in &mut g.lines {
         line.0 += dv;
     }
@@ -191,10 +196,16 @@ impl SimSequence {
     /// count and dt).
     pub fn sample(cfg: &SequenceConfig, index: usize) -> SimSequence {
         let mut rng = stream(cfg.synth.seed, SCENE_SALT, index, 0);
-        let (mut ground, mut lay) = scene::sample_ground(&mut rng, cfg.synth.sensor_height);
+        let (mut ground, mut lay) = scene::sample_ground(&mut rng, cfg.synth.height());
         let dv = POLE_FROM_KERB - lay.edges.0;
         shift(&mut ground, &mut lay, dv);
-        let actors = motion::plan(&mut rng, &lay, &cfg.times());
+        let pole = !cfg.synth.mount.is_roof();
+        let actors = motion::plan(&mut rng, &lay, &cfg.times(), pole);
+        let tilt = if pole {
+            Tilt::sample(&mut stream(cfg.synth.seed, TILT_SALT, index, 0))
+        } else {
+            Tilt::default()
+        };
         let mut b = SceneBuilder::bare(ground.clone());
         // Nothing within 1.2 m of the pole, nothing on a road user's path.
         let pole = RotRect {
@@ -214,6 +225,7 @@ impl SimSequence {
             kerb: lay.kerb,
             background,
             actors,
+            tilt,
         }
     }
 
@@ -242,7 +254,20 @@ impl SimSequence {
             kerb: 0.0,
             background: Vec::new(),
             actors,
+            tilt: Tilt::default(),
         }
+    }
+
+    /// The sensor's tilt ([`Tilt::pose`] levels the frames' points; zero unless on a
+    /// pole).
+    pub fn tilt(&self) -> Tilt {
+        self.tilt
+    }
+
+    /// Its road surface.
+    #[cfg(test)]
+    pub(super) fn ground(&self) -> &Ground {
+        &self.ground
     }
 
     /// Its index.
@@ -274,7 +299,10 @@ impl SimSequence {
     pub fn frame(&self, cfg: &SequenceConfig, frame: usize) -> SeqFrame {
         let (world, states) = self.world(cfg, frame);
         let mut rng = self.ray_stream(cfg, frame);
-        let scan = lidar::scan(&cfg.synth.lidar(), &world, &mut rng);
+        let mut scan = lidar::scan(&cfg.synth.lidar(), &world, &mut rng);
+        if !cfg.synth.mount.is_roof() {
+            self.tilt.to_sensor(&mut scan.points);
+        }
         let objects = states
             .iter()
             .zip(&scan.objects)
@@ -347,6 +375,32 @@ fn truncation_level(fraction: f32) -> u8 {
         f if f < 0.5 => 1,
         _ => 2,
     }
+}
+
+/// The label lines of a frame seen from a pole (a pole mount, module `pole`): every
+/// road user within 40 m whatever its direction (see `cyolo synth --mount`), by
+/// track id, then the `DontCare` ones (track id −1, 3D box kept).
+pub fn all_round_tracking_labels(
+    frame: &SeqFrame,
+    calib: &Calib,
+    min_points: usize,
+) -> Vec<TrackingLabel> {
+    let mut out: Vec<TrackingLabel> = frame
+        .objects
+        .iter()
+        .filter_map(|o| {
+            let (label, seen) = super::pole::all_round_label(&o.object, calib, min_points)?;
+            let track_id = if seen { i64::from(o.track_id) } else { -1 };
+            Some(TrackingLabel {
+                frame: frame.index,
+                track_id,
+                label,
+            })
+        })
+        .collect();
+    // Stable: the DontCare lines keep their order.
+    out.sort_by_key(|l| (l.track_id < 0, l.track_id.max(0)));
+    out
 }
 
 /// The label lines of a frame (see the module docs for which objects get one): the
@@ -426,7 +480,11 @@ fn simulate_and_write(
     let f = seq.frame(cfg, frame);
     let path = velodyne.join(format!("{}.bin", writer::frame_id(frame)));
     writer::write(&path, &pointcloud::to_bytes(&f.points))?;
-    let labels = tracking_labels(&f, &Calib::typical(), cfg.synth.min_points);
+    let labels = if cfg.synth.mount.is_roof() {
+        tracking_labels(&f, &Calib::typical(), cfg.synth.min_points)
+    } else {
+        all_round_tracking_labels(&f, &Calib::typical(), cfg.synth.min_points)
+    };
     Ok((labels, f.points.len()))
 }
 
@@ -543,7 +601,7 @@ pub fn generate_sequences(cfg: &SequenceConfig) -> Result<SequenceReport, SynthE
         writer::write(&layout.calib_path(id), calib_text.as_bytes())?;
         summaries.push(summary);
     }
-    write_manifest(&cfg.synth.out, cfg, &summaries)?;
+    write_manifest(&cfg.synth.out, cfg, &seqs, &summaries)?;
     let seconds = start.elapsed().as_secs_f64();
     Ok(SequenceReport {
         sequences: summaries,
@@ -566,6 +624,12 @@ struct LidarManifest<'a> {
     mount: &'a str,
 }
 
+const LEGACY_MOUNT: &str = "static, on a pole on the right pavement 0.3 m from the kerb, \
+                            looking along the road";
+const POLE_MOUNT: &str = "static, on a pole on the right pavement 0.3 m from the kerb, \
+                          looking along the road, tilted by a small roll and pitch \
+                          (level_poses), road users all around";
+
 /// `synth.json` of a tracking data set (typed fields, so `f32`s print as written).
 #[derive(Serialize)]
 struct Manifest<'a> {
@@ -580,14 +644,20 @@ struct Manifest<'a> {
     calib: &'a str,
     labels: &'a str,
     sequences: &'a [SequenceSummary],
+    /// Pole mounts only, so the legacy sequences' files are unchanged.
+    #[serde(skip_serializing_if = "Option::is_none", flatten)]
+    roadside: Option<writer::Roadside>,
 }
 
 fn write_manifest(
     out: &Path,
     cfg: &SequenceConfig,
+    seqs: &[SimSequence],
     sequences: &[SequenceSummary],
 ) -> Result<(), SynthError> {
     let lidar = cfg.synth.lidar();
+    let pole = !cfg.synth.mount.is_roof();
+    let tilts: Vec<Tilt> = seqs.iter().map(|s| s.tilt).collect();
     let manifest = Manifest {
         generator: "complex-yolo synth --sequence",
         version: env!("CARGO_PKG_VERSION"),
@@ -602,16 +672,24 @@ fn write_manifest(
             beams: lidar.elevations_deg.len(),
             azimuth_step_deg: lidar.azimuth_step_deg,
             max_range: lidar.max_range,
-            height_m: cfg.synth.sensor_height,
-            mount: "static, on a pole on the right pavement 0.3 m from the kerb, \
-                    looking along the road",
+            height_m: cfg.synth.height(),
+            mount: if pole { POLE_MOUNT } else { LEGACY_MOUNT },
         },
         image_size: [IMAGE_SIZE.0, IMAGE_SIZE.1],
         calib: "typical KITTI values (Calib::typical), tracking key names",
-        labels: "inside the camera image with at least min_points LiDAR points: class and \
-                 track id; fewer points: DontCare, track id -1, 3D box kept; truncated as \
-                 the tracking benchmark's level 0/1/2",
+        labels: if pole {
+            "all-round"
+        } else {
+            "inside the camera image with at least min_points LiDAR points: class and \
+             track id; fewer points: DontCare, track id -1, 3D box kept; truncated as \
+             the tracking benchmark's level 0/1/2"
+        },
         sequences,
+        roadside: cfg
+            .synth
+            .mount
+            .pole_height()
+            .map(|h| writer::Roadside::new(h, &tilts)),
     };
     let path = out.join("synth.json");
     writer::write(&path, serde_json::to_string_pretty(&manifest)?.as_bytes())

@@ -423,7 +423,7 @@ fn parked_bicycles_and_bins_are_not_labelled() {
             }
         }
         let calib = crate::kitti::Calib::typical();
-        let (labels, _) = writer::frame_labels(&frame, &calib, cfg.min_points);
+        let (labels, _) = writer::frame_labels(&frame, &calib, cfg.min_points, false);
         for class in SimClass::ALL {
             let labelled = labels.iter().filter(|l| l.kind == class.name()).count();
             let there = frame.objects.iter().filter(|o| o.class == class).count();

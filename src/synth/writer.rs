@@ -4,7 +4,8 @@
 //! Labels are in the rectified camera frame of [`Calib::typical`] with KITTI's image
 //! size (1242 × 375): an object gets a label line when it lies inside the camera image
 //! and has at least `min_points` LiDAR points; one inside the image with fewer points is
-//! written as `DontCare` (its 2D box only), one outside the image is left out.
+//! written as `DontCare` (its 2D box only), one outside the image is left out. With a
+//! pole mount (module `pole`) every road user within 40 m is labelled all round instead.
 
 use super::{SimFrame, SynthConfig, SynthError};
 use crate::kitti::{self, Calib, Label};
@@ -58,17 +59,27 @@ pub fn frame_id(index: usize) -> String {
 }
 
 /// True when a projected 2D box has some area inside the image.
-fn in_image(bbox: &[f32; 4]) -> bool {
+pub(super) fn in_image(bbox: &[f32; 4]) -> bool {
     let (w, h) = (IMAGE_SIZE.0 as f32, IMAGE_SIZE.1 as f32);
     let [l, t, r, b] = *bbox;
     r - l >= 1.0 && b - t >= 1.0 && r > 0.0 && l < w && b > 0.0 && t < h
 }
 
-/// The label lines of a frame (see the module docs for which objects get one).
+/// Position of `class` in [`super::SimClass::ALL`].
+fn class_index(class: super::SimClass) -> usize {
+    super::SimClass::ALL
+        .iter()
+        .position(|c| *c == class)
+        .unwrap_or(0)
+}
+
+/// The label lines of a frame (see the module docs for which objects get one; with
+/// `all_round`, every road user within 40 m, [`super::pole::all_round_label`]).
 pub fn frame_labels(
     frame: &SimFrame,
     calib: &Calib,
     min_points: usize,
+    all_round: bool,
 ) -> (Vec<Label>, FrameCounts) {
     let mut counts = FrameCounts {
         points: frame.points.len(),
@@ -77,6 +88,17 @@ pub fn frame_labels(
     let mut labels = Vec::new();
     let mut dont_care = Vec::new();
     for o in &frame.objects {
+        if all_round {
+            if let Some((label, seen)) = super::pole::all_round_label(o, calib, min_points) {
+                if seen {
+                    counts.labels[class_index(o.class)] += 1;
+                    labels.push(label);
+                } else {
+                    dont_care.push(label);
+                }
+            }
+            continue;
+        }
         // Only boxes ahead of the camera can be seen in the image.
         let cam = calib.velo_to_rect([o.box3d.x as f64, o.box3d.y as f64, o.box3d.z as f64]);
         if cam[2] < 1.0 {
@@ -88,11 +110,7 @@ pub fn frame_labels(
         }
         if o.points_on >= min_points {
             label.occluded = o.occlusion;
-            let k = super::SimClass::ALL
-                .iter()
-                .position(|c| *c == o.class)
-                .unwrap_or(0);
-            counts.labels[k] += 1;
+            counts.labels[class_index(o.class)] += 1;
             labels.push(label);
         } else {
             dont_care.push(Label {
@@ -122,13 +140,14 @@ pub fn write_frame(
     calib: &Calib,
     calib_text: &str,
     min_points: usize,
+    all_round: bool,
 ) -> Result<FrameCounts, SynthError> {
     let id = frame_id(frame.index);
     write(
         &out.join("velodyne").join(format!("{id}.bin")),
         &pointcloud::to_bytes(&frame.points),
     )?;
-    let (labels, counts) = frame_labels(frame, calib, min_points);
+    let (labels, counts) = frame_labels(frame, calib, min_points, all_round);
     let mut text = String::new();
     for l in &labels {
         text.push_str(&l.to_line());
@@ -195,6 +214,45 @@ struct Manifest<'a> {
     image_size: [u32; 2],
     calib: &'a str,
     split: SplitSizes,
+    /// `all-round` for pole mounts (no camera-view filter); absent on a roof.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    labels: Option<&'static str>,
+    /// Pole mounts only, so roof data sets' files are unchanged.
+    #[serde(skip_serializing_if = "Option::is_none", flatten)]
+    roadside: Option<Roadside>,
+}
+
+/// What `synth.json` says of a pole-mounted sensor's data set.
+#[derive(serde::Serialize)]
+pub(super) struct Roadside {
+    /// Labels' reach, BEV metres from the sensor.
+    pub label_range_m: f32,
+    /// Sensor height above the road, metres.
+    pub height_m: f32,
+    /// The frames the points and labels are in.
+    pub frames: &'static str,
+    /// Per frame (or sequence), the pose `x,y,z,roll,pitch,yaw` that levels its points.
+    pub level_poses: Vec<String>,
+}
+
+/// How `synth.json` describes the frames of a pole-mounted sensor's data.
+pub(super) const ROADSIDE_FRAMES: &str = "points: the tilted sensor's own frame, as a real \
+    sensor reports them; labels and boxes: the levelled sensor frame (origin at the \
+    sensor, z up, the road height_m below), reached from the points by level_poses (the \
+    cyolo --sensor pose= convention: roll, then pitch, no translation); 3D boxes in the \
+    rectified camera frame of the typical calibration as KITTI's, also behind the \
+    camera, 2D box 0 0 0 0 outside the image";
+
+impl Roadside {
+    /// The block for a pole at `height` whose frames are tilted by `tilts`.
+    pub(super) fn new(height: f32, tilts: &[super::pole::Tilt]) -> Roadside {
+        Roadside {
+            label_range_m: super::pole::ALL_ROUND_RANGE,
+            height_m: height,
+            frames: ROADSIDE_FRAMES,
+            level_poses: tilts.iter().map(|t| t.pose().to_string()).collect(),
+        }
+    }
 }
 
 #[derive(serde::Serialize)]
@@ -228,6 +286,13 @@ pub fn write_manifest(
         image_size: [IMAGE_SIZE.0, IMAGE_SIZE.1],
         calib: "typical KITTI values (Calib::typical)",
         split: SplitSizes { train, val },
+        labels: cfg.mount.pole_height().map(|_| "all-round"),
+        roadside: cfg.mount.pole_height().map(|h| {
+            let tilts: Vec<_> = (0..cfg.frames)
+                .map(|i| super::frame_tilt(cfg, i).unwrap_or_default())
+                .collect();
+            Roadside::new(h, &tilts)
+        }),
     };
     let path = out.join("synth.json");
     write(&path, serde_json::to_string_pretty(&manifest)?.as_bytes())?;
