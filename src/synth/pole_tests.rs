@@ -324,3 +324,45 @@ fn bad_pole_heights_are_refused() {
     assert!(e.contains("tower") && e.contains("pole:HEIGHT"), "{e}");
     assert!("pole:-1".parse::<Mount>().is_err());
 }
+
+#[test]
+fn a_pole_capture_decodes_to_a_levelled_road_under_its_pose() {
+    use crate::velodyne::{Decoder, DecoderConfig, Packet, PcapReader};
+    let d = tmp("capture");
+    let pcap = d.path().join("pole.pcap");
+    let cfg = SequenceConfig {
+        synth: SynthConfig {
+            frames: 2,
+            ..pole(6.0, SensorType::Vlp32c)
+        },
+        sequences: 1,
+        dt_s: 0.1,
+    };
+    let report = write_capture(&cfg, 0, &pcap).expect("capture");
+    let seq = SimSequence::sample(&cfg, 0);
+    let t = seq.tilt();
+    assert_eq!(report.pose[3..5], [t.roll_deg, t.pitch_deg]);
+    assert!((report.pose[2] - (6.0 - crate::model::SENSOR_HEIGHT)).abs() < 1e-6);
+    let decoder = Decoder::new(SensorType::Vlp32c, DecoderConfig::default()).expect("decoder");
+    let mut raw = Vec::new();
+    for udp in PcapReader::open(&pcap).expect("open") {
+        let udp = udp.expect("record");
+        let packet = Packet::parse(&udp.payload).expect("packet");
+        let points = decoder.decode(&packet).expect("decode").points;
+        raw.extend(
+            points
+                .iter()
+                .map(|p| Point::new(p.x, p.y, p.z, p.intensity)),
+        );
+    }
+    assert!(raw.len() > 20_000, "{} returns", raw.len());
+    // The VLP-32C's lowest beam (−25°) meets the road 13 m out from 6 m up.
+    let g = seq.ground();
+    let ground = cell_floors(&levelled(&raw, t), g, (13.0, 30.0));
+    assert!(ground.len() > 200, "{} ground cells", ground.len());
+    let (lo, hi) = (ground[ground.len() / 10], ground[ground.len() * 4 / 10]);
+    assert!(lo > -0.1 && hi < 0.22, "ground from {lo} to {hi} m off");
+    let tilted = cell_floors(&raw, g, (13.0, 30.0));
+    let spread = |z: &[f32]| z[z.len() * 4 / 10] - z[z.len() / 10];
+    assert!(spread(&tilted) > spread(&ground), "the capture is tilted");
+}
