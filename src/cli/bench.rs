@@ -27,7 +27,7 @@ use stages::{
 };
 
 use super::loadtest::stats::Recorder;
-use super::{DEFAULT_MODEL, EngineArgs};
+use super::{DEFAULT_MODEL, RuntimeArgs};
 use anyhow::{Context, bail};
 use complex_yolo::bev;
 use complex_yolo::engine::OnnxModel;
@@ -60,7 +60,7 @@ pub struct Args {
     #[arg(long, env = "CYOLO_BENCH_JSON")]
     pub json: Option<PathBuf>,
     #[command(flatten)]
-    pub engine: EngineArgs,
+    pub engine: RuntimeArgs,
 }
 
 /// One benchmark frame.

@@ -2,7 +2,7 @@
 //! limits the server runs), printed as the JSON `POST /v1/detect` answers (same keys,
 //! order and numbers; the file's stem as `frame_id`) or as KITTI label lines.
 
-use super::{DEFAULT_MODEL, EngineArgs};
+use super::{DEFAULT_MODEL, RuntimeArgs};
 use anyhow::Context;
 use complex_yolo::engine::EngineConfig;
 use complex_yolo::erpn;
@@ -59,7 +59,7 @@ pub struct Args {
     #[arg(long, env = "CYOLO_COVER", default_value_t = Cover::Front)]
     pub cover: Cover,
     #[command(flatten)]
-    pub engine: EngineArgs,
+    pub engine: RuntimeArgs,
 }
 
 /// Runs `cyolo detect`.

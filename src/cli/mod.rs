@@ -115,16 +115,51 @@ enum Command {
     Train(train::Args),
 }
 
-/// Inference flags shared by `serve`, `detect`, `bench` and `loadtest`.
+/// ONNX Runtime flags of every command that runs the model: `detect`, `bench` and
+/// `track-eval` (one session on the calling thread), and, in [`EngineArgs`], `serve` and
+/// `loadtest`.
 #[derive(clap::Args, Debug, Clone)]
-pub struct EngineArgs {
+pub struct RuntimeArgs {
     /// Execution device: cpu, cuda (needs the `cuda` build) or auto (CUDA when available).
     #[arg(long, env = "CYOLO_DEVICE", default_value = "auto")]
     pub device: Device,
-    /// ONNX Runtime threads inside one operator, per worker (0: ONNX Runtime's default,
+    /// ONNX Runtime threads inside one operator, per session (0: ONNX Runtime's default,
     /// one per core).
     #[arg(long, env = "CYOLO_INTRA_THREADS", default_value_t = 1)]
     pub intra_threads: usize,
+    /// Let ONNX Runtime's intra-op threads spin while idle (`true`, its default: lowest
+    /// back-to-back latency) or sleep (`false`: no CPU burnt between paced sensor frames).
+    #[arg(long, env = "CYOLO_INTRA_SPINNING", default_value_t = true, action = clap::ArgAction::Set)]
+    pub intra_spinning: bool,
+    /// ONNX Runtime 1.31 library (default: CYOLO_ORT_LIB, ORT_DYLIB_PATH,
+    /// third_party/onnxruntime/libonnxruntime.so here or next to the executable).
+    #[arg(long, env = "CYOLO_ORT_LIB")]
+    pub ort_lib: Option<PathBuf>,
+}
+
+impl RuntimeArgs {
+    /// The engine configuration: these flags, and the defaults for workers and batching.
+    pub fn config(&self) -> EngineConfig {
+        EngineConfig {
+            device: self.device,
+            intra_threads: self.intra_threads,
+            intra_spinning: self.intra_spinning,
+            ..EngineConfig::default()
+        }
+    }
+
+    /// Loads ONNX Runtime (from `--ort-lib` or the default places).
+    pub fn init_runtime(&self) -> anyhow::Result<PathBuf> {
+        Ok(complex_yolo::engine::init_runtime(self.ort_lib.as_deref())?)
+    }
+}
+
+/// The served engine's flags (`serve`, `loadtest`): the runtime's, and the inference
+/// workers, their queue and micro-batching.
+#[derive(clap::Args, Debug, Clone)]
+pub struct EngineArgs {
+    #[command(flatten)]
+    pub runtime: RuntimeArgs,
     /// Inference worker threads, each with its own session (0: on CPU one per core over
     /// --intra-threads, on CUDA one).
     #[arg(long, env = "CYOLO_WORKERS", default_value_t = 0)]
@@ -138,33 +173,23 @@ pub struct EngineArgs {
     /// How long a worker waits for a micro-batch to fill, milliseconds.
     #[arg(long, env = "CYOLO_BATCH_WAIT_MS", default_value_t = 2)]
     pub batch_wait_ms: u64,
-    /// Let ONNX Runtime's intra-op threads spin while idle (`true`, its default: lowest
-    /// back-to-back latency) or sleep (`false`: no CPU burnt between paced sensor frames).
-    #[arg(long, env = "CYOLO_INTRA_SPINNING", default_value_t = true, action = clap::ArgAction::Set)]
-    pub intra_spinning: bool,
-    /// ONNX Runtime 1.31 library (default: CYOLO_ORT_LIB, ORT_DYLIB_PATH,
-    /// third_party/onnxruntime/libonnxruntime.so here or next to the executable).
-    #[arg(long, env = "CYOLO_ORT_LIB")]
-    pub ort_lib: Option<PathBuf>,
 }
 
 impl EngineArgs {
     /// The engine configuration.
     pub fn config(&self) -> EngineConfig {
         EngineConfig {
-            device: self.device,
-            intra_threads: self.intra_threads,
             workers: self.workers,
             queue_size: self.queue_size,
             max_batch: self.max_batch,
             batch_wait: Duration::from_millis(self.batch_wait_ms),
-            intra_spinning: self.intra_spinning,
+            ..self.runtime.config()
         }
     }
 
     /// Loads ONNX Runtime (from `--ort-lib` or the default places).
     pub fn init_runtime(&self) -> anyhow::Result<PathBuf> {
-        Ok(complex_yolo::engine::init_runtime(self.ort_lib.as_deref())?)
+        self.runtime.init_runtime()
     }
 }
 
@@ -285,7 +310,7 @@ mod tests {
         };
         assert_eq!(a.http_addr.to_string(), "0.0.0.0:8080");
         assert_eq!(a.model, PathBuf::from(DEFAULT_MODEL));
-        assert_eq!(a.engine.device, Device::Auto);
+        assert_eq!(a.engine.runtime.device, Device::Auto);
     }
 
     #[test]
@@ -365,14 +390,29 @@ mod tests {
 
     #[test]
     fn bench_defaults() {
-        let cli = Cli::try_parse_from(["cyolo", "bench", "--workers", "2"]).unwrap();
+        let cli = Cli::try_parse_from(["cyolo", "bench", "--intra-threads", "2"]).unwrap();
         let Command::Bench(a) = cli.command else {
             panic!()
         };
         assert_eq!(a.model, PathBuf::from(DEFAULT_MODEL));
         assert_eq!(a.frames, PathBuf::from(bench::DEFAULT_FRAMES));
         assert_eq!((a.repeat, a.iterations), (20, 50));
-        assert_eq!(a.engine.workers, 2);
+        assert_eq!(a.engine.intra_threads, 2);
         assert!(a.json.is_none());
+        // The serving flags would do nothing here, so bench, detect and track-eval refuse
+        // them; serve and loadtest take them.
+        for cmd in ["bench", "detect", "track-eval"] {
+            let mut argv = vec!["cyolo", cmd, "--workers", "2"];
+            if cmd == "detect" {
+                argv.push("f.bin");
+            }
+            assert!(Cli::try_parse_from(&argv).is_err(), "{cmd} took --workers");
+        }
+        for cmd in ["serve", "loadtest"] {
+            assert!(
+                Cli::try_parse_from(["cyolo", cmd, "--workers", "2"]).is_ok(),
+                "{cmd}"
+            );
+        }
     }
 }

@@ -15,7 +15,7 @@
 //! as `Car`, `Person_sitting` (and KITTI tracking's `Person`) as `Pedestrian` (the
 //! usual 3-class mapping, [`complex_yolo::kitti::class_map`]).
 
-use super::{DEFAULT_MODEL, EngineArgs};
+use super::{DEFAULT_MODEL, RuntimeArgs};
 use anyhow::Context;
 use complex_yolo::engine::EngineConfig;
 use complex_yolo::kitti::{Calib, CameraFov, TrackingDataset, TrackingLabel};
@@ -93,7 +93,7 @@ pub struct Args {
     #[arg(long, env = "CYOLO_TRACK_EVAL_OUT")]
     pub out: Option<PathBuf>,
     #[command(flatten)]
-    pub engine: EngineArgs,
+    pub engine: RuntimeArgs,
 }
 
 /// Where `cyolo track-eval` counts ground truth.
