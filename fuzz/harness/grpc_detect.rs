@@ -106,7 +106,8 @@ fn request_of(data: &[u8]) -> pb::DetectRequest {
 }
 
 /// The status the documented rules give `req`, `Code::Ok` when it must be answered: the
-/// transport's message limit first, then the options, then the frame.
+/// transport's message limit first, then the options, then the frame (a file of another
+/// format, recognised by its magic, is refused whatever its length).
 fn expected_code(req: &pb::DetectRequest) -> Code {
     let cover = if req.cover.is_empty() {
         Ok(Cover::Front)
@@ -124,6 +125,7 @@ fn expected_code(req: &pb::DetectRequest) -> Code {
     } else if cover.is_err()
         || opts.validate().is_err()
         || len == 0
+        || complex_yolo::pointcloud::sniff(&req.points).is_some()
         || !len.is_multiple_of(POINT_BYTES)
     {
         Code::InvalidArgument

@@ -106,7 +106,8 @@ fn check_bev_frame(spec: &BevSpec, out: &[f32], in_region: usize, what: &str) {
 /// `pointcloud::parse` on the raw bytes, then the BEV encoder: the fast path (`encode`,
 /// AVX2 when the CPU has it, reusing one buffer so the sparse clear runs), the batch path
 /// and the scalar reference must give bit-identical tensors and equal stats; values are
-/// finite and in their channel ranges; `in_region` matches the documented cell rule.
+/// finite and in their channel ranges; `in_region` matches the documented cell rule. A
+/// file of another format (`pointcloud::sniff`) is refused and goes no further.
 ///
 /// Input: a frame of 16-byte records; the `len % 16` trailing bytes (if any) choose the
 /// grid ([`bev_spec_of`]) and, with a tenth byte, a point limit. Large grids (the 608 × 608
@@ -121,6 +122,11 @@ pub fn pointcloud_bev(data: &[u8]) {
         Err(FrameError::BadLength { len }) => {
             assert_eq!(len, data.len());
             assert!(!data.len().is_multiple_of(POINT_BYTES));
+        }
+        // A file of another format is refused by its magic, whatever its length.
+        Err(FrameError::NotAFrame(f)) => {
+            assert_eq!(pointcloud::sniff(data), Some(f));
+            return;
         }
         Err(e) => panic!("parse without a limit failed with {e}"),
         Ok(p) => assert!(!data.is_empty() && tail.is_empty() && p.len() + p.dropped > 0),
@@ -139,6 +145,10 @@ pub fn pointcloud_bev(data: &[u8]) {
         Err(FrameError::TooManyPoints { points, max }) => {
             assert_eq!(max, limit);
             assert!(points > max && points == frame.len() / POINT_BYTES);
+            return;
+        }
+        Err(FrameError::NotAFrame(f)) => {
+            assert_eq!(pointcloud::sniff(frame), Some(f));
             return;
         }
         Err(e) => panic!("parse of a whole-record frame failed with {e}"),
