@@ -66,6 +66,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ..RotationConfig::default()
     });
     let (mut written, mut skipped, mut bad, mut mismatch_told) = (0usize, 0usize, 0usize, false);
+    // UDP datagrams to other ports, by port: what a capture on the wrong port holds.
+    let mut elsewhere = std::collections::BTreeMap::<u16, usize>::new();
     let mut write = |rotation: complex_yolo::velodyne::Rotation| -> anyhow::Result<()> {
         if !rotation.complete && !args.keep_partial {
             skipped += 1;
@@ -99,6 +101,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for udp in reader {
         let udp = udp.with_context(|| format!("reading {}", args.capture.display()))?;
         if udp.dst_port != args.port {
+            *elsewhere.entry(udp.dst_port).or_default() += 1;
             continue;
         }
         let packet = match Packet::parse(&udp.payload) {
@@ -135,5 +138,89 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         stats.points,
         stats.gaps
     );
+    if written == 0 {
+        eprintln!(
+            "{}",
+            why_nothing(&args, stats.packets, skipped, bad, &elsewhere)
+        );
+    }
     Ok(())
+}
+
+/// Why a decode wrote no rotation, and what to do about it.
+fn why_nothing(
+    args: &Args,
+    packets: u64,
+    skipped: usize,
+    bad: usize,
+    elsewhere: &std::collections::BTreeMap<u16, usize>,
+) -> String {
+    if packets == 0 && bad == 0 {
+        let Some((port, n)) = elsewhere.iter().max_by_key(|(_, n)| **n) else {
+            return format!(
+                "note: {} holds no UDP datagram at all",
+                args.capture.display()
+            );
+        };
+        return format!(
+            "note: no UDP datagram to port {} in the capture; most go to port {port} ({n}): \
+             try --port {port}",
+            args.port
+        );
+    }
+    if packets == 0 {
+        return format!(
+            "note: none of the {bad} datagrams to port {} is a Velodyne data packet (1206 \
+             bytes, 0xFFEE blocks); run with RUST_LOG=debug to see why each was skipped",
+            args.port
+        );
+    }
+    format!(
+        "note: the capture holds less than one whole rotation ({skipped} partial, cut at \
+         {}°): pass --keep-partial to write them",
+        args.cut_azimuth
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    fn args(extra: &[&str]) -> Args {
+        let mut argv = vec![
+            "cyolo",
+            "decode",
+            "c.pcap",
+            "--sensor-type",
+            "vlp-16",
+            "--out",
+            "o",
+        ];
+        argv.extend_from_slice(extra);
+        match super::super::Cli::try_parse_from(argv).unwrap().command {
+            super::super::Command::Decode(a) => a,
+            _ => unreachable!(),
+        }
+    }
+
+    #[test]
+    fn nothing_written_says_why_and_what_to_try() {
+        let a = args(&["--port", "9999"]);
+        let ports = std::collections::BTreeMap::from([(2368u16, 84usize), (8308, 3)]);
+        let why = why_nothing(&a, 0, 0, 0, &ports);
+        assert!(
+            why.contains("port 9999") && why.contains("--port 2368"),
+            "{why}"
+        );
+        let why = why_nothing(&a, 0, 0, 0, &Default::default());
+        assert!(why.contains("no UDP datagram at all"), "{why}");
+        let why = why_nothing(&a, 0, 0, 12, &Default::default());
+        assert!(why.contains("none of the 12 datagrams"), "{why}");
+        let why = why_nothing(&args(&[]), 84, 2, 0, &Default::default());
+        assert!(
+            why.contains("2 partial") && why.contains("--keep-partial"),
+            "{why}"
+        );
+    }
 }
