@@ -230,6 +230,18 @@ impl SceneBuilder {
         self.solids.push((rect, zmin, zmax));
     }
 
+    /// Keeps everything within 1.2 m of a pole at the origin (a roadside sensor's mount).
+    pub fn reserve_pole(&mut self) {
+        let pole = RotRect {
+            x: 0.0,
+            y: 0.0,
+            l: 2.4,
+            w: 2.4,
+            yaw: 0.0,
+        };
+        self.reserve(pole, -100.0, 100.0);
+    }
+
     /// The ground of the scene.
     pub fn ground(&self) -> &Ground {
         &self.world.ground
@@ -562,14 +574,7 @@ pub fn sample_pole(rng: &mut ChaCha8Rng, height: f32, traffic: Traffic) -> Scene
     let dv = super::POLE_FROM_KERB - layout.edges.0;
     super::sequence::shift(&mut ground, &mut layout, dv);
     let mut b = SceneBuilder::bare(ground);
-    let pole = RotRect {
-        x: 0.0,
-        y: 0.0,
-        l: 2.4,
-        w: 2.4,
-        yaw: 0.0,
-    };
-    b.reserve(pole, -100.0, 100.0);
+    b.reserve_pole();
     road_users(&mut b, rng, &layout, traffic, &Spread::POLE);
     super::district::street(&mut b, rng, &layout);
     b.finish()

@@ -39,7 +39,6 @@ use super::scene::{self, Layout, SceneBuilder};
 use super::shapes::shape;
 use super::world::{Ground, Owner, Prim, World};
 use super::{IMAGE_SIZE, SimClass, SimObject, SynthConfig, SynthError, occlusion_level, writer};
-use crate::geometry::RotRect;
 use crate::kitti::{
     self, Calib, OCCLUSION_UNSET, TrackingDataset, TrackingLabel, sequence_id, tracking_calib_text,
 };
@@ -207,15 +206,8 @@ impl SimSequence {
             Tilt::default()
         };
         let mut b = SceneBuilder::bare(ground.clone());
-        // Nothing within 1.2 m of the pole, nothing on a road user's path.
-        let pole = RotRect {
-            x: 0.0,
-            y: 0.0,
-            l: 2.4,
-            w: 2.4,
-            yaw: 0.0,
-        };
-        b.reserve(pole, -100.0, 100.0);
+        // Nothing at the pole, nothing on a road user's path.
+        b.reserve_pole();
         motion::keep_clear(&mut b, &actors, lay.kerb);
         super::district::street(&mut b, &mut rng, &lay);
         let background = b.finish().world.prims;
