@@ -146,24 +146,28 @@ fn alert_rules_are_complete_and_read_exported_series() {
     assert!(prom.contains("alerts.yml"));
 }
 
-#[test]
-fn promtool_accepts_the_rules_when_installed() {
-    let Ok(out) = std::process::Command::new("promtool")
-        .args(["check", "rules", RULES])
-        .output()
-    else {
+/// Runs `promtool ARGS` and asserts it succeeded; `false` when promtool is not installed
+/// (which fails under CI, see [`input::missing`]).
+fn promtool(args: &[&std::ffi::OsStr]) -> bool {
+    let Ok(out) = std::process::Command::new("promtool").args(args).output() else {
         input::missing(
             "promtool",
             "install Prometheus's promtool (Debian: `apt-get install prometheus`), as .ci/run does",
         );
-        return;
+        return false;
     };
     assert!(
         out.status.success(),
-        "promtool check rules:\n{}{}",
+        "promtool {args:?}:\n{}{}",
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
+    true
+}
+
+#[test]
+fn promtool_accepts_the_rules_when_installed() {
+    promtool(&["check".as_ref(), "rules".as_ref(), RULES.as_ref()]);
 }
 
 /// The rules' unit tests (`deploy/prometheus/alerts_test.yml`: a sensor going silent
@@ -172,24 +176,9 @@ fn promtool_accepts_the_rules_when_installed() {
 #[test]
 fn promtool_rule_unit_tests_pass_when_installed() {
     let tests = Path::new(RULES).with_file_name("alerts_test.yml");
-    let Ok(out) = std::process::Command::new("promtool")
-        .arg("test")
-        .arg("rules")
-        .arg(&tests)
-        .output()
-    else {
-        input::missing(
-            "promtool",
-            "install Prometheus's promtool (Debian: `apt-get install prometheus`), as .ci/run does",
-        );
+    if !promtool(&["test".as_ref(), "rules".as_ref(), tests.as_os_str()]) {
         return;
-    };
-    assert!(
-        out.status.success(),
-        "promtool test rules:\n{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    }
     let text = std::fs::read_to_string(&tests).unwrap();
     assert!(text.contains("alertname: CyoloSensorSilent"));
 }

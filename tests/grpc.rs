@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{Server, Setup, frame, request};
+use common::{Server, Setup, car_block, frame, request};
 use complex_yolo::grpc::{GrpcConfig, SERVICE_NAME, pb};
 use complex_yolo::metrics::Metrics;
 use complex_yolo::pipeline::{DetectOptions, PipelineConfig, Transport};
@@ -244,28 +244,11 @@ async fn unary_refusals_carry_the_error_tables_codes_and_change_nothing() {
     s.stop().await;
 }
 
-/// A car-sized block of points (1.6 m wide, 3 m long) centred at `(x, y)`, as frame bytes.
-fn block(x: f32, y: f32) -> Vec<u8> {
-    let mut out = Vec::new();
-    for i in 0..30 {
-        for j in 0..16 {
-            let p = [
-                x - 1.45 + i as f32 * 0.1,
-                y - 0.75 + j as f32 * 0.1,
-                -1.0,
-                0.3,
-            ];
-            out.extend(p.iter().flat_map(|v| v.to_le_bytes()));
-        }
-    }
-    out
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_surround_request_finds_the_car_behind_the_sensor() {
     let s = GrpcServer::start(Setup::fake(), GrpcConfig::default()).await;
     let mut c = s.client().await;
-    let behind = block(-15.0, 4.0);
+    let behind = car_block(-15.0, 4.0, 3.0);
     let front = c
         .detect(request(behind.clone(), "front"))
         .await

@@ -6,7 +6,9 @@
 
 mod common;
 
-use common::{Server, Setup, client, expect_error, frame, json, metrics_text, post_frame};
+use common::{
+    Server, Setup, car_block, client, expect_error, frame, json, metrics_text, post_frame,
+};
 use complex_yolo::engine::{EngineConfig, EngineError, OnnxModel};
 use complex_yolo::http::HttpConfig;
 use complex_yolo::model::MetaError;
@@ -555,23 +557,6 @@ fn broken_models_are_refused_naming_the_problem() {
     assert_eq!(ok.outputs().len(), ok.meta().heads.len());
 }
 
-/// A car-sized block of points (1.6 m wide, `len` m long) centred at `(x, y)`, as frame bytes.
-fn block(x: f32, y: f32, len: f32) -> Vec<u8> {
-    let mut out = Vec::new();
-    for i in 0..(len / 0.1) as usize {
-        for j in 0..16 {
-            let p = [
-                x - len / 2.0 + 0.05 + i as f32 * 0.1,
-                y - 0.75 + j as f32 * 0.1,
-                -1.0,
-                0.3,
-            ];
-            out.extend(p.iter().flat_map(|v| v.to_le_bytes()));
-        }
-    }
-    out
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn surround_cover_over_http_and_in_the_sensor_list() {
     let setup = Setup {
@@ -586,9 +571,9 @@ async fn surround_cover_over_http_and_in_the_sensor_list() {
     let s = Server::start(setup).await;
     let c = client();
     // A car behind the sensor: front does not see it, surround finds it heading backwards.
-    let v = json(post_frame(&c, &s, "", block(-15.0, 4.0, 3.0)).await).await;
+    let v = json(post_frame(&c, &s, "", car_block(-15.0, 4.0, 3.0)).await).await;
     assert_eq!(v["detections"].as_array().unwrap().len(), 0, "{v}");
-    let r = post_frame(&c, &s, "?cover=surround", block(-15.0, 4.0, 3.0)).await;
+    let r = post_frame(&c, &s, "?cover=surround", car_block(-15.0, 4.0, 3.0)).await;
     assert_eq!(r.status(), 200);
     let v = json(r).await;
     let dets = v["detections"].as_array().unwrap();
@@ -601,14 +586,14 @@ async fn surround_cover_over_http_and_in_the_sensor_list() {
     assert!((x + 15.0).abs() < 0.5 && (y - 4.0).abs() < 0.5, "{v}");
     assert!((yaw.abs() - std::f64::consts::PI).abs() < 1e-3, "{v}");
     // On the seam: one car, not two.
-    let v = json(post_frame(&c, &s, "?cover=surround", block(0.0, 5.0, 6.0)).await).await;
+    let v = json(post_frame(&c, &s, "?cover=surround", car_block(0.0, 5.0, 6.0)).await).await;
     assert_eq!(v["detections"].as_array().unwrap().len(), 1, "{v}");
     // `/v1/render` takes the cover too (it draws the region ahead: the box behind is off
     // the picture, not an error).
     let r = c
         .post(s.url("/v1/render?cover=surround"))
         .header("content-type", "application/octet-stream")
-        .body(block(-15.0, 4.0, 3.0))
+        .body(car_block(-15.0, 4.0, 3.0))
         .send()
         .await
         .unwrap();

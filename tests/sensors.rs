@@ -514,14 +514,13 @@ async fn the_simulated_demo_capture_gives_tracks_speeds_and_zone_counts() {
     assert!(count("near-lanes") > 0, "{:?}", latest.zones);
 
     let c = client();
-    let frame: serde_json::Value = c
-        .get(server.url("/v1/sensors/pole/detections"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let frame = json(
+        c.get(server.url("/v1/sensors/pole/detections"))
+            .send()
+            .await
+            .unwrap(),
+    )
+    .await;
     assert!(!frame["tracks"].as_array().unwrap().is_empty(), "{frame}");
     let metrics = metrics_text(&c, &server).await;
     let crossed: f64 = metrics

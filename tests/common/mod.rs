@@ -38,6 +38,24 @@ pub fn frame(i: usize) -> Vec<u8> {
     std::fs::read(format!("{KITTI}/velodyne/{i:06}.bin")).expect("KITTI frame")
 }
 
+/// A car-sized block of points (1.6 m wide, `len` m long, 0.1 m apart) centred at `(x, y)`,
+/// as frame bytes: what the fake backend reads as one car.
+pub fn car_block(x: f32, y: f32, len: f32) -> Vec<u8> {
+    let mut out = Vec::new();
+    for i in 0..(len / 0.1) as usize {
+        for j in 0..16 {
+            let p = [
+                x - len / 2.0 + 0.05 + i as f32 * 0.1,
+                y - 0.75 + j as f32 * 0.1,
+                -1.0,
+                0.3,
+            ];
+            out.extend(p.iter().flat_map(|v| v.to_le_bytes()));
+        }
+    }
+    out
+}
+
 /// Everything a test may want to tweak.
 #[derive(Clone, Debug)]
 pub struct Setup {
