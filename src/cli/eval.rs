@@ -14,6 +14,7 @@ use complex_yolo::engine::{Device, EngineConfig};
 use complex_yolo::eval::{self, DontCarePolicy, EvalConfig, Fov, RunInfo};
 use complex_yolo::kitti::Dataset;
 use complex_yolo::pipeline::Detector;
+use complex_yolo::synth::Levelling;
 use std::path::PathBuf;
 
 /// Arguments of `cyolo eval`.
@@ -67,6 +68,12 @@ pub struct Args {
     /// header line states the choice.
     #[arg(long, env = "CYOLO_EVAL_FOV", value_enum, default_value_t = FovChoice::Camera)]
     pub fov: FovChoice,
+    /// `synth`: level each frame of a pole-mounted `cyolo synth` folder by its synth.json
+    /// pose and raise it to the model's 1.73 m before running the model, as a served pole
+    /// sensor is (boxes go back to the labels' frame); `off`, the default: frames as read.
+    /// With --pred it only checks that the folder has levelling poses.
+    #[arg(long, env = "CYOLO_EVAL_LEVEL", value_enum, default_value_t = LevelChoice::Off)]
+    pub level: LevelChoice,
     /// Classes to evaluate, comma separated.
     #[arg(
         long,
@@ -108,6 +115,15 @@ pub enum RegionChoice {
     All,
 }
 
+/// Whether `cyolo eval` levels a pole-mounted data set's frames.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LevelChoice {
+    /// Frames as read.
+    Off,
+    /// Levelled by synth.json's poses and raised to the model's sensor height.
+    Synth,
+}
+
 /// Whether `cyolo eval` limits the objects to the camera's field of view.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FovChoice {
@@ -134,6 +150,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ds.ids.truncate(args.limit);
     }
     anyhow::ensure!(!ds.ids.is_empty(), "{} has no frames", args.data.display());
+    let level = match args.level {
+        LevelChoice::Off => None,
+        LevelChoice::Synth => Some(Levelling::load(&ds.root)?.with_context(|| {
+            format!("{} has no levelling poses in synth.json", ds.root.display())
+        })?),
+    };
     let mut config = EvalConfig {
         classes: args.classes.clone(),
         dontcare: if args.dontcare_all_metrics {
@@ -178,7 +200,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             frames,
             mut run,
             labels,
-        } = eval::data::run_detector(&ds, |p| det.detect(p).map(|d| d.detections))?;
+        } = eval::data::run_detector(&ds, level.as_ref(), |p| det.detect(p).map(|d| d.detections))?;
         let pred_dir = args.out.join("pred");
         std::fs::create_dir_all(&pred_dir)
             .with_context(|| format!("creating {}", pred_dir.display()))?;

@@ -10,11 +10,14 @@ pub struct Args {
     /// KITTI-format dataset root (holding `training/{velodyne,label_2,calib}` and `ImageSets/`).
     #[arg(long, env = "CYOLO_TRAIN_DATA")]
     pub data: Option<PathBuf>,
-    /// A data source, repeatable: `PATH[,split=S][,val=S][,weight=W][,fov=camera|all]`
-    /// (splits are `ImageSets/<S>.txt` or a path to an ids file; `val=-`: not validated;
-    /// `fov=camera`, the default: labelled only in the camera's view, as real KITTI frames
-    /// and `cyolo synth` output are; `fov=all` for data labelled all round). Replaces `--data`. In the env var, separate sources
-    /// with `;`.
+    /// A data source, repeatable:
+    /// `PATH[,split=S][,val=S][,weight=W][,fov=camera|all][,level=synth|off]` (splits are
+    /// `ImageSets/<S>.txt` or a path to an ids file; `val=-`: not validated; `fov=camera`,
+    /// the default: labelled only in the camera's view, as real KITTI frames and `cyolo
+    /// synth` output are; `fov=all` for data labelled all round; `level=synth`: level each
+    /// frame by its synth.json pose and raise it to the model's 1.73 m, as a served pole
+    /// sensor is, for `cyolo synth --mount pole` output). Replaces `--data`. In the env
+    /// var, separate sources with `;`.
     #[arg(
         long = "source",
         env = "CYOLO_TRAIN_SOURCES",

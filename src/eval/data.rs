@@ -20,6 +20,7 @@ use super::{EvalError, Frame, RunInfo};
 use crate::erpn::Detection3d;
 use crate::kitti::{self, Calib, CameraFov, Dataset, Label};
 use crate::pointcloud::{self, Point};
+use crate::synth::Levelling;
 use std::path::Path;
 use std::time::Instant;
 
@@ -155,8 +156,14 @@ pub struct DetectorRun {
 
 /// Runs `detect` on every velodyne frame of the dataset and pairs its detections
 /// (as KITTI labels) with the ground truth. Only the detector call is timed; the first
-/// frame is a warm-up and not timed when there are more than one.
-pub fn run_detector<F, E>(ds: &Dataset, mut detect: F) -> Result<DetectorRun, EvalError>
+/// frame is a warm-up and not timed when there are more than one. With `level` (a
+/// pole-mounted data set), each frame is levelled and raised as a served pole sensor's
+/// is, and the boxes found are lowered back to the labels' frame.
+pub fn run_detector<F, E>(
+    ds: &Dataset,
+    level: Option<&Levelling>,
+    mut detect: F,
+) -> Result<DetectorRun, EvalError>
 where
     F: FnMut(&[Point]) -> Result<Vec<Detection3d>, E>,
     E: std::fmt::Display,
@@ -170,16 +177,29 @@ where
     let mut seconds = 0.0f64;
     for (k, id) in ds.ids.iter().enumerate() {
         let vpath = ds.velodyne_path(id);
-        let points = pointcloud::read_bin(&vpath).map_err(|e| EvalError::Points {
+        let mut points = pointcloud::read_bin(&vpath).map_err(|e| EvalError::Points {
             path: vpath.clone(),
             message: e.to_string(),
         })?;
+        if let Some(level) = level {
+            level
+                .apply(id, &mut points)
+                .map_err(|e| EvalError::Points {
+                    path: vpath.clone(),
+                    message: e.to_string(),
+                })?;
+        }
         let start = Instant::now();
-        let dets = detect(&points).map_err(|e| EvalError::Detector {
+        let mut dets = detect(&points).map_err(|e| EvalError::Detector {
             id: id.clone(),
             message: e.to_string(),
         })?;
         let dt = start.elapsed().as_secs_f64();
+        if let Some(level) = level {
+            for d in &mut dets {
+                d.box3d.z = level.label_z(d.box3d.z);
+            }
+        }
         if k > 0 || ds.ids.len() == 1 {
             timed += 1;
             seconds += dt;

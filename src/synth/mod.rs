@@ -48,10 +48,14 @@
 //! `capture`: a sequence as a live sensor's capture ([`write_capture`], `cyolo synth
 //! --sequence --pcap`): each of a real HDL-32E's, VLP-16's or VLP-32C's firings cast and
 //! written as its UDP data packets ([`crate::velodyne::PacketEncoder`]) in a pcap file.
+//!
+//! `level`: a pole-mounted data set read as the server sees a pole sensor ([`Levelling`]:
+//! each frame levelled by its `synth.json` pose and raised to the model's 1.73 m).
 
 mod capture;
 mod district;
 mod furniture;
+pub mod level;
 mod lidar;
 mod motion;
 mod optics;
@@ -77,6 +81,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 pub use capture::{CaptureReport, START_UNIX_NS, write_capture};
+pub use level::{LevelError, Levelling};
 pub use lidar::LidarSpec;
 pub use motion::{Actor, ActorState, Waypoint};
 pub use pole::{ALL_ROUND_RANGE, DEFAULT_POLE_HEIGHT, MAX_TILT_DEG, Mount, MountError, Tilt};

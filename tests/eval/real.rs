@@ -86,7 +86,7 @@ fn detector_run_on_real_frames() {
     use complex_yolo::kitti::{class_map, label_to_box};
     let ds = first_six_real_frames();
     let mut next = 0;
-    let out = eval::data::run_detector(&ds, |points| {
+    let out = eval::data::run_detector(&ds, None, |points| {
         assert!(points.len() > 10_000);
         let id = &ds.ids[next];
         next += 1;

@@ -36,10 +36,14 @@ pub struct SourceConfig {
     /// Where its labels are valid.
     #[config(default = "FovMode::Camera")]
     pub fov: FovMode,
+    /// Level each frame by its `synth.json` pose and raise it to the model's sensor
+    /// height, as a served pole sensor is ([`crate::synth::Levelling`]; `level=synth`).
+    #[config(default = false)]
+    pub level: bool,
 }
 
 impl SourceConfig {
-    /// Parses `PATH[,split=S][,val=S][,weight=W][,fov=camera|all]`.
+    /// Parses `PATH[,split=S][,val=S][,weight=W][,fov=camera|all][,level=synth|off]`.
     pub fn parse(text: &str) -> Result<SourceConfig, String> {
         let mut parts = text.split(',');
         let path = parts.next().unwrap_or_default().trim();
@@ -66,9 +70,16 @@ impl SourceConfig {
                     cfg.fov = FovMode::parse(v.trim())
                         .ok_or_else(|| format!("fov {v:?}: expected camera or all"))?
                 }
+                "level" => {
+                    cfg.level = match v.trim() {
+                        "synth" => true,
+                        "off" => false,
+                        _ => return Err(format!("level {v:?}: expected synth or off")),
+                    }
+                }
                 other => {
                     return Err(format!(
-                        "unknown source option {other:?} (split, val, weight, fov)"
+                        "unknown source option {other:?} (split, val, weight, fov, level)"
                     ));
                 }
             }

@@ -38,6 +38,7 @@ use crate::geometry::RotRect;
 use crate::kitti::{self, CameraFov};
 use crate::model::ModelMeta;
 use crate::pointcloud::{self, Point};
+use crate::synth::Levelling;
 
 /// Why a dataset or a frame could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -165,6 +166,7 @@ pub struct FrameSource {
     meta: ModelMeta,
     split: Option<String>,
     fov: FovMode,
+    level: Option<Levelling>,
 }
 
 impl FrameSource {
@@ -199,7 +201,29 @@ impl FrameSource {
             meta: meta.clone(),
             split: split.map(str::to_string),
             fov,
+            level: None,
         })
+    }
+
+    /// Levels every frame by its `synth.json` pose, as a served pole sensor is (see
+    /// [`Levelling`]); refused for a folder that has no levelling poses.
+    pub fn levelled(mut self) -> Result<Self, DataError> {
+        let root = self.dataset.root.clone();
+        let open_err = |msg: String| DataError::Open {
+            root: root.clone(),
+            split: self.split.clone(),
+            msg,
+        };
+        let level = Levelling::load(&root)
+            .map_err(|e| open_err(e.to_string()))?
+            .ok_or_else(|| open_err("level=synth, but synth.json has no level_poses".into()))?;
+        self.level = Some(level);
+        Ok(self)
+    }
+
+    /// The levelling applied to each frame, if any.
+    pub fn levelling(&self) -> Option<&Levelling> {
+        self.level.as_ref()
     }
 
     /// Where this source's labels are valid ([`FovMode::Camera`] or [`FovMode::All`]).
@@ -251,8 +275,13 @@ impl FrameSource {
             msg,
         };
         let velo = self.dataset.velodyne_path(&id);
-        let points =
+        let mut points =
             pointcloud::read_bin(&velo).map_err(|e| frame_err(velo.clone(), e.to_string()))?;
+        if let Some(level) = &self.level {
+            level
+                .apply(&id, &mut points)
+                .map_err(|e| frame_err(velo.clone(), e.to_string()))?;
+        }
         let label_path = self.dataset.label_path(&id);
         let labels = kitti::load_labels(&label_path)
             .map_err(|e| frame_err(label_path.clone(), e.to_string()))?;

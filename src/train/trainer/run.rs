@@ -72,12 +72,15 @@ fn open_sources(
     for sc in cfg.data_sources() {
         let root = PathBuf::from(&sc.path);
         if let Some(split) = sc.train() {
-            let src = FrameSource::open_with(&root, split, meta, sc.fov)?;
+            let mut src = FrameSource::open_with(&root, split, meta, sc.fov)?;
+            if sc.level {
+                src = src.levelled()?;
+            }
             train.push((Arc::new(src), sc.weight));
         }
         if let Some(name) = sc.val() {
             match FrameSource::open_with(&root, Some(name), meta, sc.fov) {
-                Ok(src) => val.push(Arc::new(src)),
+                Ok(src) => val.push(Arc::new(if sc.level { src.levelled()? } else { src })),
                 // A dataset without that split (or an empty one) is not validated.
                 Err(e @ (DataError::Open { .. } | DataError::Empty { .. })) => {
                     if progress {
