@@ -39,6 +39,9 @@ pub struct ServiceConfig {
     /// A sensor without a packet for this long is silent (`cyolo serve
     /// --sensor-silent-after-s`); `None`: [`crate::sensor::DEFAULT_SILENT_AFTER`].
     pub sensor_silent_after: Option<Duration>,
+    /// Where sensors with `background=learn` keep their background state, and how often
+    /// they save it (`cyolo serve --background-state-dir`); `None`: not kept.
+    pub background_state: Option<crate::sensor::StateFile>,
     /// API keys every HTTP and gRPC request needs (`cyolo serve --api-key-file`); `None`:
     /// no keys, everything open.
     pub auth: Option<Arc<KeySet>>,
@@ -186,7 +189,8 @@ impl Service {
                 config
                     .sensor_silent_after
                     .unwrap_or(crate::sensor::DEFAULT_SILENT_AFTER),
-            );
+            )
+            .with_state_file(config.background_state.clone());
         if !sensors.is_empty() {
             metrics
                 .registry()

@@ -1,15 +1,18 @@
 // cyolo live viewer. Lists the sensors of GET /v1/sensors, opens the chosen sensor's
 // WebSocket /v1/sensors/{name}/stream?points=N and draws every frame it sends as a
 // bird's-eye view: points coloured by height, detections (thin boxes), tracks (thick boxes
-// with id, speed, heading arrow and trail) and zones with their counts. Plain JS and a 2D
-// canvas; nothing is fetched from anywhere but this server.
+// with id, speed, heading arrow and trail) and zones with their counts. With a sensor's
+// `background=learn`, objects whose `source` is `cluster` (foreground points no network box
+// explains) are drawn dashed, and tracks say `cluster` and `static` in their label. Plain
+// JS and a 2D canvas; nothing is fetched from anywhere but this server.
 //
 // LiDAR frame: x forward (up on screen), y left (left on screen), z up, metres; yaw counter-
 // clockwise from +x. Unknown message fields are ignored; a message whose `version` is not
 // VERSION is skipped.
 //
 // What was drawn is exposed on <body> for tests: data-frames (messages drawn),
-// data-boxes (detections + tracks of the last draw), data-points (points of the last draw
+// data-boxes (detections + tracks of the last draw), data-clusters (those of them whose
+// source is `cluster`, drawn dashed), data-points (points of the last draw
 // inside the canvas), data-regions (view regions drawn dashed: one a view of the sensor's
 // cover), data-errors (uncaught errors so far; data-last-error the newest).
 "use strict";
@@ -294,7 +297,8 @@
     return { x: b.x, y: b.y, l: Math.max(0.1, num(b.l, 1)), w: Math.max(0.1, num(b.w, 1)), yaw: num(b.yaw, 0) };
   }
 
-  function strokeBox(b, style, width) {
+  function strokeBox(b, style, width, dashed) {
+    ctx.setLineDash(dashed ? [5, 4] : []);
     const c = Math.cos(b.yaw);
     const s = Math.sin(b.yaw);
     const corners = [[1, 1], [1, -1], [-1, -1], [-1, 1]].map(([i, j]) => {
@@ -306,6 +310,12 @@
     stroke(corners, true);
     // the front: centre to the middle of the front edge
     stroke([[b.x, b.y], [b.x + (c * b.l) / 2, b.y + (s * b.l) / 2]], false);
+    ctx.setLineDash([]);
+  }
+
+  // Whether a detection or track came from a cluster of foreground points.
+  function isCluster(o) {
+    return dict(o).source === "cluster";
   }
 
   function arrow(x0, y0, x1, y1, style) {
@@ -327,7 +337,8 @@
     const b = boxOf(t);
     if (!b) return false;
     const style = colour(t.class);
-    strokeBox(b, style, 3);
+    if (t.static === true) ctx.globalAlpha = 0.45;
+    strokeBox(b, style, 3, isCluster(t));
     const v = list(t.velocity);
     const [vx, vy] = [num(v[0]), num(v[1])];
     const speed = Math.hypot(vx, vy);
@@ -336,8 +347,10 @@
     arrow(b.x, b.y, b.x + len * Math.cos(heading), b.y + len * Math.sin(heading), style);
     const id = t.track_id === undefined ? "?" : t.track_id;
     const lift = (Math.hypot(b.l, b.w) / 2) * view.scale + 6;
-    const text = `#${id} ${(speed * 3.6).toFixed(0)} km/h`;
+    const marks = [isCluster(t) ? " cluster" : "", t.static === true ? " static" : ""].join("");
+    const text = `#${id} ${(speed * 3.6).toFixed(0)} km/h${marks}`;
     label(text, sx(b.y) + 6, sy(b.x) - lift, style, "bold 12px system-ui, sans-serif");
+    ctx.globalAlpha = 1;
     return true;
   }
 
@@ -382,6 +395,7 @@
     const f = state.frame;
     let points = 0;
     let boxes = 0;
+    let clusters = 0;
     if (f) {
       points = drawCloud(list(f.cloud));
       drawZones(list(f.zones));
@@ -389,12 +403,18 @@
       for (const d of list(f.detections)) {
         const b = boxOf(d);
         if (!b) continue;
-        strokeBox(b, colour(d.class), 1);
+        strokeBox(b, colour(d.class), 1, isCluster(d));
         boxes += 1;
+        if (isCluster(d)) clusters += 1;
       }
-      for (const t of list(f.tracks)) if (drawTrack(dict(t))) boxes += 1;
+      for (const t of list(f.tracks)) {
+        if (!drawTrack(dict(t))) continue;
+        boxes += 1;
+        if (isCluster(t)) clusters += 1;
+      }
     }
     body.dataset.boxes = String(boxes);
+    body.dataset.clusters = String(clusters);
     body.dataset.points = String(points);
   }
 
@@ -433,6 +453,12 @@
       ["tracks", String(list(f.tracks).length)],
       ["frame age", age],
     ];
+    const bg = sensor ? dict(sensor.background) : {};
+    if (typeof bg.state === "string") {
+      const pct = (v) => `${(100 * num(v)).toFixed(1)} %`;
+      entries.push(["background", `${bg.state}, ${pct(bg.learned_fraction)} learned, ${num(bg.rotations)} rotations`]);
+      entries.push(["foreground", `${pct(bg.foreground_fraction)} of points, ${num(bg.clusters)} clusters`]);
+    }
     for (const note of [state.sensorNote, state.notice]) if (note) entries.push(["note", note]);
     if (state.badMessages) entries.push(["bad messages", String(state.badMessages)]);
     statusEl.replaceChildren(...entries.flatMap(([k, v]) => [el("dt", k), el("dd", v)]));

@@ -71,14 +71,18 @@ pub struct Args {
     pub warmup_wait_s: u64,
     /// A live Velodyne feeding the pipeline over UDP, repeatable:
     /// `NAME=udp://HOST:PORT,type=hdl-32e|vlp-16|vlp-32c|hdl-64e[,pose=x,y,z,roll,pitch,yaw]`
-    /// `[,cut=DEG][,calibration=YAML][,cover=front|surround]` (pose in metres and degrees,
-    /// sensor → detector frame; `cyolo ground` proposes one; `cover=surround` also runs the
-    /// points turned by 180° in the same batch, for a sensor that sees all around). In the
-    /// env var, separate sensors with `;`.
+    /// `[,cut=DEG][,calibration=YAML][,cover=front|surround][,background=learn|off]`
+    /// `[,bg_bins=N][,bg_learn_rotations=N][,bg_absorb_s=S][,bg_release_s=S][,bg_margin_m=M]`
+    /// `[,static_fraction=F][,cluster_min_points=N]` (pose in metres and degrees, sensor →
+    /// detector frame; `cyolo ground` proposes one; `cover=surround` also runs the points
+    /// turned by 180° in the same batch, for a sensor that sees all around;
+    /// `background=learn` learns a fixed sensor's static scene and adds clusters of what
+    /// is not background, see docs/roadside.md). In the env var, separate sensors with `;`.
     #[arg(long = "sensor", env = "CYOLO_SENSORS", value_delimiter = ';')]
     pub sensors: Vec<SensorSpec>,
     /// YAML file of sensors (`sensors:` then a list of `name`, `url`, `type`, `pose`,
-    /// `cut_azimuth`, `calibration`, `cover`), added to those of `--sensor`.
+    /// `cut_azimuth`, `calibration`, `cover`, `background` and its `bg_*`,
+    /// `static_fraction`, `cluster_min_points` keys), added to those of `--sensor`.
     #[arg(long, env = "CYOLO_SENSOR_CONFIG")]
     pub sensor_config: Option<PathBuf>,
     /// YAML file of counting zones (polygons and lines per sensor, see the README), checked
@@ -91,6 +95,15 @@ pub struct Args {
     /// 1.
     #[arg(long, env = "CYOLO_SENSOR_SILENT_AFTER_S", default_value_t = 3.0)]
     pub sensor_silent_after_s: f64,
+    /// Directory where sensors with `background=learn` keep their learned background
+    /// (`NAME.background`): loaded at start (a file of another sensor model or bin count
+    /// is refused with a warning and learning starts fresh), saved every
+    /// --background-save-interval-s and at shutdown. Default: not kept.
+    #[arg(long, env = "CYOLO_BACKGROUND_STATE_DIR")]
+    pub background_state_dir: Option<PathBuf>,
+    /// Seconds between two saves of the background state (with --background-state-dir).
+    #[arg(long, env = "CYOLO_BACKGROUND_SAVE_INTERVAL_S", default_value_t = 60.0)]
+    pub background_save_interval_s: f64,
     /// Tracker (every sensor and gRPC stream): matched frames before a track is reported.
     #[arg(long, env = "CYOLO_TRACK_MIN_HITS", default_value_t = TrackerConfig::default().min_hits)]
     pub track_min_hits: u32,
@@ -267,6 +280,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         sensors,
         tracker: args.tracker()?,
         zones: args.zones.clone(),
+        background_state: match &args.background_state_dir {
+            Some(dir) => Some(sensor::StateFile {
+                dir: dir.clone(),
+                every: Duration::try_from_secs_f64(args.background_save_interval_s)
+                    .ok()
+                    .filter(|d| !d.is_zero())
+                    .context("--background-save-interval-s must be a positive number of seconds")?,
+            }),
+            None => None,
+        },
         sensor_silent_after: Some(
             Duration::try_from_secs_f64(args.sensor_silent_after_s)
                 .ok()

@@ -115,7 +115,11 @@ pub fn sensor_frame(f: &SensorFrame, skipped: u64) -> pb::SensorFrame {
         points_in_region: f.points_in_region as u64,
         packets: f.packets as u64,
         gaps: f.gaps as u64,
-        detections: f.detections.iter().map(detection).collect(),
+        detections: f
+            .detections
+            .iter()
+            .map(|d| detection(&d.detection))
+            .collect(),
         tracks: f.tracks.iter().map(tracked).collect(),
         ended: f.ended.iter().map(track_end).collect(),
         timings_ms: Some(timings(&f.timings_ms)),

@@ -351,6 +351,31 @@ mod tests {
             assert!(status[field].is_object(), "SensorStatus.{field}");
         }
         assert!(schemas["Status"]["properties"]["sensors"].is_object());
+        // background=learn: the background's state, and each detection's source.
+        assert!(
+            status["background"]
+                .to_string()
+                .contains("BackgroundStatus")
+        );
+        let background = &schemas["BackgroundStatus"]["properties"];
+        for field in [
+            "state",
+            "learned_fraction",
+            "rotations",
+            "foreground_fraction",
+        ] {
+            assert!(background[field].is_object(), "BackgroundStatus.{field}");
+        }
+        let states = schemas["BackgroundState"].to_string();
+        assert!(
+            states.contains("\"learning\"") && states.contains("\"ready\""),
+            "{states}"
+        );
+        let detection = schemas["FrameDetection"].to_string();
+        assert!(
+            detection.contains("\"source\"") && detection.contains("\"static\""),
+            "{detection}"
+        );
         let detections = d["paths"]["/v1/sensors/{name}/detections"]["get"].to_string();
         assert!(detections.contains("waiting"), "{detections}");
     }

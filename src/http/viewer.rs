@@ -3,7 +3,9 @@
 //! `GET /v1/sensors`, opens the chosen sensor's WebSocket `/v1/sensors/{name}/stream` and
 //! draws every frame as a bird's-eye view: points by height, detections, tracks with their
 //! trails, zones, the region of every view of the sensor's cover (dashed; ahead and behind
-//! for `cover=surround`), and a status panel (sequence, cover, FPS, stage latency).
+//! for `cover=surround`), objects of foreground clusters (`source: cluster`, with
+//! `background=learn`) dashed, and a status panel (sequence, cover, FPS, stage latency,
+//! the background's state).
 
 use axum::http::header;
 use axum::response::IntoResponse;

@@ -1,123 +1,33 @@
 //! The live state of every configured sensor: counters, the newest pending frame (one
 //! slot: a newer rotation replaces an older one that has not started, the drop is
-//! counted), its tracker, and the latest answer with a broadcast to subscribers.
+//! counted), its tracker (and with `background=learn` its tracks' source and static flags
+//! and its background figures), and the latest answer with a broadcast to subscribers.
+//!
+//! The frame types are in [`super::frame`], a subscriber's stream in
+//! [`super::subscription`], `/v1/sensors`' entry in [`super::status`]; they are re-exported
+//! here.
 
-use super::silence::{Reception, Silence};
+pub use super::frame::{
+    CLOUD_MAX_POINTS, FrameDetection, FrameStatus, PendingFrame, SENSOR_FRAME_VERSION, SensorFrame,
+    Tracked, cloud_subset,
+};
+pub use super::status::{BackgroundState, BackgroundStatus, CoveredRegion, SensorStatus};
+pub use super::subscription::{Next, Subscription};
+
+use super::learn::{ModelFigures, StateFile};
+use super::roadside::{BackgroundMode, Flags, RoadsideConfig};
+use super::silence::Silence;
 use super::spec::SensorSpec;
 use crate::erpn::Detection3d;
 use crate::model::Region;
-use crate::mount::{Cover, View};
-use crate::pipeline::TimingsMs;
-use crate::pointcloud::Point;
-use crate::track::{TrackEvent, TrackFrame, TrackedObject, Tracker, TrackerConfig};
-use crate::zone::{ZoneConfig, ZoneCounter, ZoneEvent, ZoneStatus};
-use serde::Serialize;
+use crate::track::{TrackEndReason, TrackEvent, TrackFrame, Tracker, TrackerConfig};
+use crate::zone::{ZoneConfig, ZoneCounter, ZoneStatus};
+use std::collections::{BTreeMap, HashMap};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Duration, Instant};
 use tokio::sync::{Notify, broadcast, watch};
-
-/// One rotation waiting for the detector.
-#[derive(Debug)]
-pub struct PendingFrame {
-    /// Sequence number of the rotation (from 0, per sensor).
-    pub sequence: u64,
-    /// When its last packet arrived.
-    pub arrived: Instant,
-    /// Wall-clock time of the same moment.
-    pub arrived_wall: SystemTime,
-    /// Its points in the detector's frame (the sensor's pose applied).
-    pub points: Vec<Point>,
-    /// Packets in the rotation.
-    pub packets: usize,
-    /// Gaps (lost packets) inside it.
-    pub gaps: usize,
-}
-
-/// The version of [`SensorFrame`]'s JSON (its `version` field): raised when a field
-/// changes meaning or goes away; new fields may appear within a version.
-pub const SENSOR_FRAME_VERSION: u32 = 1;
-
-/// Most points a frame keeps for viewers ([`SensorFrame::cloud`]).
-pub const CLOUD_MAX_POINTS: usize = 30_000;
-
-/// Whether a [`SensorFrame`] is a rotation's answer.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum FrameStatus {
-    /// The answer of a rotation.
-    Answered,
-    /// No rotation of the sensor answered yet (`/v1/sensors/{name}/detections` only):
-    /// sequence, time and counts are 0, the lists empty but for the zones at 0.
-    Waiting,
-}
-
-/// A sensor frame's answer, as `/v1/sensors/{name}/detections` and subscribers see it.
-#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
-pub struct SensorFrame {
-    /// Schema version, [`SENSOR_FRAME_VERSION`].
-    pub version: u32,
-    /// `answered`, or `waiting` before the sensor's first answered rotation.
-    pub status: FrameStatus,
-    /// The sensor.
-    pub sensor: String,
-    /// Sequence number of the rotation (from 0; a skipped number was dropped).
-    pub sequence: u64,
-    /// When the rotation's last packet arrived, ms since the Unix epoch.
-    pub received_unix_ms: u64,
-    /// Points in the rotation.
-    pub points: usize,
-    /// Points inside the model's BEV region, summed over the views of the sensor's cover
-    /// (with `surround`, the region ahead and the one behind).
-    pub points_in_region: usize,
-    /// Packets in the rotation.
-    pub packets: usize,
-    /// Gaps (lost packets) inside the rotation.
-    pub gaps: usize,
-    /// Detections in the detector's frame.
-    pub detections: Vec<Detection3d>,
-    /// Confirmed tracks after this frame (the sensor's tracker), by ID.
-    pub tracks: Vec<TrackedObject>,
-    /// Tracks that ended with this frame.
-    pub ended: Vec<TrackEvent>,
-    /// The sensor's zones after this frame: counts by class, occupancy.
-    pub zones: Vec<ZoneStatus>,
-    /// Zone events of this frame (enter, exit, cross).
-    pub zone_events: Vec<ZoneEvent>,
-    /// Per-stage timings, ms (total: last packet to answer).
-    pub timings_ms: TimingsMs,
-    /// An evenly strided subset of the rotation's points (at most [`CLOUD_MAX_POINTS`]),
-    /// `[x, y, z]` after the pose, for viewers; sent only to subscribers that ask.
-    #[serde(skip)]
-    pub cloud: Arc<[[f32; 3]]>,
-}
-
-/// What the tracker and the zones made of one frame.
-#[derive(Debug, Clone)]
-pub struct Tracked {
-    /// Confirmed tracks.
-    pub tracks: Vec<TrackedObject>,
-    /// Tracks that ended.
-    pub ended: Vec<TrackEvent>,
-    /// Zone statuses.
-    pub zones: Vec<ZoneStatus>,
-    /// Zone events.
-    pub zone_events: Vec<ZoneEvent>,
-}
-
-/// Every `stride`-th point of `points` so that at most `max` remain, as `[x, y, z]`.
-pub fn cloud_subset(points: &[Point], max: usize) -> Arc<[[f32; 3]]> {
-    if max == 0 {
-        return Arc::from(Vec::new());
-    }
-    let stride = points.len().div_ceil(max).max(1);
-    points
-        .iter()
-        .step_by(stride)
-        .map(|p| [p.x, p.y, p.z])
-        .collect()
-}
 
 /// Counters of one sensor (also exported as Prometheus series).
 #[derive(Debug, Default)]
@@ -159,6 +69,23 @@ pub struct SensorState {
     fps: Mutex<FpsWindow>,
     bound: OnceLock<SocketAddr>,
     silence: Silence,
+    roadside: Option<RoadsideConfig>,
+    state_file: OnceLock<StateFile>,
+    background: Mutex<BackgroundFigures>,
+    /// Per live track (`background=learn`): its latest detection's flags.
+    track_flags: Mutex<HashMap<u64, Flags>>,
+    /// Cluster objects answered, by class.
+    cluster_counts: Mutex<BTreeMap<String, u64>>,
+}
+
+/// The background figures of `/v1/sensors` and the metrics, kept up to date by the
+/// receive side (the model) and the detect side (the latest rotation's objects).
+#[derive(Debug, Default, Clone, Copy)]
+struct BackgroundFigures {
+    model: ModelFigures,
+    points: usize,
+    foreground_points: usize,
+    clusters: usize,
 }
 
 /// Rotations assembled in the last few seconds, for a frames-per-second figure.
@@ -203,6 +130,8 @@ impl SensorState {
     /// Fresh state for `spec`, tracking with `tracker`, counting the zones of `zones`.
     pub fn with_tracking(spec: SensorSpec, tracker: TrackerConfig, zones: Arc<ZoneConfig>) -> Self {
         let epoch = Instant::now();
+        // The spec was checked when it was parsed.
+        let roadside = spec_roadside(&spec);
         SensorState {
             zones: Mutex::new(ZoneCounter::new(&spec.name)),
             zone_config: zones,
@@ -219,7 +148,72 @@ impl SensorState {
             fps: Mutex::new(FpsWindow::default()),
             bound: OnceLock::new(),
             silence: Silence::new(epoch),
+            roadside,
+            state_file: OnceLock::new(),
+            background: Mutex::default(),
+            track_flags: Mutex::default(),
+            cluster_counts: Mutex::default(),
         }
+    }
+
+    /// The background learning settings (`background=learn`; `None` with `off`).
+    pub fn roadside(&self) -> Option<&RoadsideConfig> {
+        self.roadside.as_ref()
+    }
+
+    /// Where its background state is kept (`--background-state-dir`), if anywhere.
+    pub fn state_file(&self) -> Option<&StateFile> {
+        self.state_file.get()
+    }
+
+    /// Records the background model's figures (the receive side, after each rotation).
+    pub fn set_model_figures(&self, figures: ModelFigures) {
+        lock(&self.background).model = figures;
+    }
+
+    /// Records what the latest answered rotation (of `points` points) had in foreground
+    /// and gave as cluster objects, and counts those by class.
+    pub fn record_objects<'a>(
+        &self,
+        points: usize,
+        foreground_points: usize,
+        clusters: impl Iterator<Item = &'a str>,
+    ) {
+        let mut counts = lock(&self.cluster_counts);
+        let mut n = 0;
+        for class in clusters {
+            *counts.entry(class.to_string()).or_default() += 1;
+            n += 1;
+        }
+        let mut b = lock(&self.background);
+        b.points = points;
+        b.foreground_points = foreground_points;
+        b.clusters = n;
+    }
+
+    /// Cluster objects answered since the start, by class.
+    pub fn cluster_counts(&self) -> BTreeMap<String, u64> {
+        lock(&self.cluster_counts).clone()
+    }
+
+    /// The background's status (`background=learn` only).
+    pub fn background_status(&self) -> Option<BackgroundStatus> {
+        self.roadside.as_ref()?;
+        let b = *lock(&self.background);
+        Some(BackgroundStatus {
+            mode: BackgroundMode::Learn,
+            state: BackgroundState::of(b.model.learned_fraction),
+            learned_fraction: b.model.learned_fraction,
+            foreground_points: b.foreground_points,
+            foreground_fraction: if b.points == 0 {
+                0.0
+            } else {
+                b.foreground_points as f64 / b.points as f64
+            },
+            clusters: b.clusters,
+            age_s: b.model.age_s,
+            rotations: b.model.rotations,
+        })
     }
 
     /// Seconds since the sensor was set up.
@@ -316,11 +310,67 @@ impl SensorState {
     /// Runs the sensor's tracker on a rotation's detections, then its zones on the
     /// tracks; `arrived` (when its last packet came) is the frame's time.
     pub fn track(&self, detections: &[Detection3d], arrived: Instant) -> Tracked {
+        self.track_flagged(detections, None, arrived)
+    }
+
+    /// [`SensorState::track`] with one [`Flags`] a detection (`background=learn`): each
+    /// track takes its latest matched detection's source and static flag (a coasting one
+    /// keeps its own), and the zones see only the tracks that are not static (one that
+    /// turns static leaves its zones as if it had ended).
+    pub fn track_flagged(
+        &self,
+        detections: &[Detection3d],
+        flags: Option<&[Flags]>,
+        arrived: Instant,
+    ) -> Tracked {
         let t = arrived.saturating_duration_since(self.epoch).as_secs_f64();
-        let TrackFrame { tracks, ended, .. } = lock(&self.tracker).update(detections, t);
+        let (tracks, ended, turned_static) = {
+            let mut tracker = lock(&self.tracker);
+            let TrackFrame {
+                mut tracks, ended, ..
+            } = tracker.update(detections, t);
+            let mut turned_static = Vec::new();
+            if let Some(flags) = flags {
+                let mut known = lock(&self.track_flags);
+                for e in &ended {
+                    known.remove(&e.track_id);
+                }
+                for tr in &mut tracks {
+                    let now = tracker.matched(tr.track_id).and_then(|i| flags.get(i));
+                    let before = known.get(&tr.track_id).copied();
+                    let f = now.or(before.as_ref()).copied().unwrap_or(Flags {
+                        source: crate::cluster::Source::Network,
+                        is_static: false,
+                    });
+                    if f.is_static && !before.is_some_and(|b| b.is_static) {
+                        turned_static.push(TrackEvent {
+                            track_id: tr.track_id,
+                            class: tr.object.class.clone(),
+                            age: tr.age,
+                            reason: TrackEndReason::Missed,
+                        });
+                    }
+                    known.insert(tr.track_id, f);
+                    tr.source = Some(f.source);
+                    tr.is_static = Some(f.is_static);
+                }
+            }
+            (tracks, ended, turned_static)
+        };
         let mut counter = lock(&self.zones);
         counter.configure(&self.zone_config.current());
-        let (zone_events, zones) = counter.update(&tracks, &ended, t);
+        let (zone_events, zones) = if flags.is_some() {
+            let moving: Vec<_> = tracks
+                .iter()
+                .filter(|t| t.is_static != Some(true))
+                .cloned()
+                .collect();
+            let mut gone = ended.clone();
+            gone.extend(turned_static);
+            counter.update(&moving, &gone, t)
+        } else {
+            counter.update(&tracks, &ended, t)
+        };
         Tracked {
             tracks,
             ended,
@@ -379,12 +429,7 @@ impl SensorState {
     /// One subscriber's stream of this sensor's answers from now on (see
     /// [`Subscription`]).
     pub fn subscription(self: &Arc<Self>) -> Subscription {
-        Subscription {
-            rx: self.subscribe(),
-            finished: self.finished(),
-            sensor: self.clone(),
-            skipped: 0,
-        }
+        Subscription::new(self)
     }
 
     /// Rotations assembled per second over the last few seconds.
@@ -439,116 +484,9 @@ impl SensorState {
             last_detections: latest.as_ref().map(|f| f.detections.len()),
             last_tracks: latest.as_ref().map(|f| f.tracks.len()),
             subscribers: self.subscriber_count(),
+            background: self.background_status(),
         }
     }
-}
-
-/// What a [`Subscription`] yields next.
-#[derive(Debug)]
-pub enum Next {
-    /// An answer, and how many this subscriber skipped before it (it read too slowly).
-    Frame(Arc<SensorFrame>, u64),
-    /// The sensor answered its last rotation.
-    SensorStopped,
-    /// The stop signal turned true.
-    Stopped,
-}
-
-/// One subscriber (WebSocket, gRPC `Subscribe`) of a sensor's answers: it reads the
-/// sensor's broadcast on its own, and one that falls behind skips the oldest answers
-/// (counted in [`SensorCounters::subscriber_skips`]) instead of holding the sensor back.
-#[derive(Debug)]
-pub struct Subscription {
-    rx: broadcast::Receiver<Arc<SensorFrame>>,
-    finished: watch::Receiver<bool>,
-    sensor: Arc<SensorState>,
-    skipped: u64,
-}
-
-impl Subscription {
-    /// The next answer, or why there is none. Cancel-safe: a call dropped before it
-    /// returns loses nothing (skips stay counted for the next answer).
-    pub async fn next(&mut self, stop: &mut watch::Receiver<bool>) -> Next {
-        loop {
-            tokio::select! {
-                biased;
-                r = self.rx.recv() => match r {
-                    Ok(frame) => return Next::Frame(frame, std::mem::take(&mut self.skipped)),
-                    Err(broadcast::error::RecvError::Lagged(n)) => {
-                        self.skipped += n;
-                        self.sensor
-                            .counters
-                            .subscriber_skips
-                            .fetch_add(n, Ordering::Relaxed);
-                    }
-                    Err(broadcast::error::RecvError::Closed) => return Next::SensorStopped,
-                },
-                _ = stop.wait_for(|s| *s) => return Next::Stopped,
-                _ = self.finished.wait_for(|s| *s) => return Next::SensorStopped,
-            }
-        }
-    }
-}
-
-/// One view of a sensor's cover and the ground it shows the network.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct CoveredRegion {
-    /// `ahead` (the points as they are) or `behind` (turned by 180°).
-    pub view: View,
-    /// The region it covers, in the detector frame, metres.
-    pub region: Region,
-}
-
-/// What `GET /v1/sensors` says of one sensor.
-#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
-pub struct SensorStatus {
-    /// Name.
-    pub name: String,
-    /// `receiving`; `silent` when no packet came for longer than `silent_after_s`
-    /// (logged once, and once more when packets come again); `waiting` before the first
-    /// packet, within that time of the start.
-    pub reception: Reception,
-    /// Seconds since the last packet (null before the first).
-    pub since_last_packet_s: Option<f64>,
-    /// Seconds without a packet after which it is `silent` (`--sensor-silent-after-s`).
-    pub silent_after_s: f64,
-    /// The UDP address it listens on.
-    pub url: String,
-    /// Model, e.g. `hdl-32e`.
-    #[serde(rename = "type")]
-    pub sensor_type: &'static str,
-    /// Pose, `x,y,z,roll,pitch,yaw` (m, degrees).
-    pub pose: String,
-    /// Cut azimuth, degrees.
-    pub cut_azimuth: f32,
-    /// Which views of a rotation the detector runs (`front` or `surround`).
-    pub cover: Cover,
-    /// Datagrams received.
-    pub packets: u64,
-    /// Datagrams that were not data packets of this model.
-    pub bad_packets: u64,
-    /// Packets lost in gaps (estimated).
-    pub lost_packets: u64,
-    /// Rotations assembled.
-    pub frames: u64,
-    /// Rotations answered.
-    pub detected: u64,
-    /// Rotations dropped for a newer one.
-    pub superseded: u64,
-    /// Rotations the pipeline refused.
-    pub refused: u64,
-    /// Rotations per second, last 5 s.
-    pub frames_per_second: f64,
-    /// Sequence number of the latest answered rotation.
-    pub last_sequence: Option<u64>,
-    /// When it arrived, ms since the Unix epoch.
-    pub last_received_unix_ms: Option<u64>,
-    /// Its number of detections.
-    pub last_detections: Option<usize>,
-    /// Its number of confirmed tracks.
-    pub last_tracks: Option<usize>,
-    /// Live subscribers (WebSocket and gRPC streams).
-    pub subscribers: usize,
 }
 
 /// Every configured sensor, by name.
@@ -575,6 +513,17 @@ impl SensorHub {
         }
     }
 
+    /// Every sensor with `background=learn` keeps its background state in `file`'s
+    /// directory ([`super::learn`]).
+    pub fn with_state_file(self, file: Option<StateFile>) -> Self {
+        if let Some(file) = file {
+            for s in &self.sensors {
+                let _ = s.state_file.set(file.clone());
+            }
+        }
+        self
+    }
+
     /// Every sensor counts as silent after `after` without a packet.
     pub fn with_silent_after(self, after: Duration) -> Self {
         for s in &self.sensors {
@@ -599,129 +548,15 @@ impl SensorHub {
     }
 }
 
+/// The roadside settings of a checked spec (a spec that fails them has none).
+fn spec_roadside(spec: &SensorSpec) -> Option<RoadsideConfig> {
+    spec.roadside().ok().flatten()
+}
+
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn spec() -> SensorSpec {
-        "s=udp://127.0.0.1:1,type=vlp-16".parse().unwrap()
-    }
-
-    fn frame(sequence: u64) -> PendingFrame {
-        PendingFrame {
-            sequence,
-            arrived: Instant::now(),
-            arrived_wall: SystemTime::now(),
-            points: Vec::new(),
-            packets: 1,
-            gaps: 0,
-        }
-    }
-
-    #[tokio::test]
-    async fn the_newest_rotation_wins_and_the_drop_is_counted() {
-        let s = SensorState::new(spec());
-        assert!(!s.offer(frame(0)));
-        assert!(s.offer(frame(1)));
-        assert!(s.offer(frame(2)));
-        assert_eq!(s.next_frame().await.unwrap().sequence, 2);
-        assert!(s.try_take().is_none());
-        assert_eq!(s.counters.superseded.load(Ordering::Relaxed), 2);
-        assert_eq!(s.counters.frames.load(Ordering::Relaxed), 3);
-        // A waiter wakes for a frame offered after it started waiting.
-        let s = Arc::new(s);
-        let waiter = {
-            let s = s.clone();
-            tokio::spawn(async move { s.next_frame().await.map(|f| f.sequence) })
-        };
-        tokio::task::yield_now().await;
-        s.offer(frame(7));
-        assert_eq!(waiter.await.unwrap(), Some(7));
-        // Closing answers what is pending, then ends.
-        s.offer(frame(8));
-        s.close();
-        assert_eq!(s.next_frame().await.map(|f| f.sequence), Some(8));
-        assert!(s.next_frame().await.is_none());
-    }
-
-    fn answer(sequence: u64) -> SensorFrame {
-        SensorFrame {
-            version: SENSOR_FRAME_VERSION,
-            status: FrameStatus::Answered,
-            sensor: "s".into(),
-            sequence,
-            received_unix_ms: 0,
-            points: 0,
-            points_in_region: 0,
-            packets: 1,
-            gaps: 0,
-            detections: Vec::new(),
-            tracks: Vec::new(),
-            ended: Vec::new(),
-            zones: Vec::new(),
-            zone_events: Vec::new(),
-            timings_ms: crate::pipeline::Timings::default().ms(),
-            cloud: cloud_subset(&[], 0),
-        }
-    }
-
-    #[tokio::test]
-    async fn a_subscriber_that_does_not_read_skips_and_never_blocks_publishing() {
-        let s = SensorState::new(spec());
-        let mut slow = s.subscribe();
-        let mut fast = s.subscribe();
-        for k in 0..40 {
-            s.publish(answer(k));
-            assert_eq!(fast.recv().await.unwrap().sequence, k);
-        }
-        assert_eq!(s.status().subscribers, 2);
-        // The slow one lost the oldest answers and then reads the newest backlog in order.
-        match slow.recv().await {
-            Err(broadcast::error::RecvError::Lagged(n)) => {
-                assert_eq!(n, 40 - SUBSCRIBER_BACKLOG as u64)
-            }
-            other => panic!("expected a lag, got {other:?}"),
-        }
-        let rest: Vec<u64> =
-            std::iter::from_fn(|| slow.try_recv().ok().map(|f| f.sequence)).collect();
-        assert_eq!(
-            rest,
-            (40 - SUBSCRIBER_BACKLOG as u64..40).collect::<Vec<_>>()
-        );
-        assert_eq!(s.latest().unwrap().sequence, 39);
-        // The stream's end is announced once the detect side finishes.
-        let mut finished = s.finished();
-        assert!(!*finished.borrow());
-        s.finish();
-        finished.changed().await.unwrap();
-        assert!(*finished.borrow());
-    }
-
-    #[test]
-    fn the_cloud_keeps_at_most_its_limit_evenly() {
-        let points: Vec<Point> = (0..1000)
-            .map(|i| Point {
-                x: i as f32,
-                y: 0.0,
-                z: 0.0,
-                r: 0.0,
-            })
-            .collect();
-        let c = cloud_subset(&points, 300);
-        assert!(c.len() <= 300 && c.len() >= 250, "{}", c.len());
-        assert_eq!(c[1][0] - c[0][0], 4.0);
-        assert_eq!(cloud_subset(&points, 5000).len(), 1000);
-        assert!(cloud_subset(&points, 0).is_empty());
-        let json = serde_json::to_value(answer(3)).unwrap();
-        assert_eq!(json["version"], 1);
-        assert_eq!(json["status"], "answered");
-        assert!(
-            json.get("cloud").is_none(),
-            "only subscribers that ask get points"
-        );
-    }
-}
+#[path = "hub_tests.rs"]
+mod tests;

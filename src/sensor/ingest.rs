@@ -5,11 +5,17 @@
 //! The receive side never waits for the detector: a rotation that arrives while the
 //! previous one still waits is put in its place (a stale LiDAR frame is worthless) and
 //! the drop is counted. A lost packet gives a rotation with a gap, never a stall.
+//!
+//! With `background=learn` the receive thread also learns the background from every
+//! rotation and labels its points ([`super::learn`]), and the detect task adds what the
+//! labels show to the network's detections ([`super::roadside`]) before tracking.
 
 use super::hub::{
-    CLOUD_MAX_POINTS, FrameStatus, PendingFrame, SENSOR_FRAME_VERSION, SensorFrame, SensorState,
-    cloud_subset,
+    CLOUD_MAX_POINTS, FrameDetection, FrameStatus, PendingFrame, SENSOR_FRAME_VERSION, SensorFrame,
+    SensorState, cloud_subset,
 };
+use super::learn::Learner;
+use super::roadside::{self, LabelledPoints};
 use super::silence::Silence;
 use super::spec::SensorSpec;
 use crate::pipeline::{DetectOptions, Pipeline, Transport};
@@ -55,6 +61,15 @@ pub enum IngestError {
         #[source]
         source: DecodeError,
     },
+    /// Its background model could not be set up.
+    #[error("sensor {name}: {source}")]
+    Background {
+        /// The sensor.
+        name: String,
+        /// The underlying error.
+        #[source]
+        source: crate::background::BackgroundError,
+    },
 }
 
 /// Socket receive buffer asked for: a few rotations of an HDL-32E (~1.8k packets/s).
@@ -68,6 +83,7 @@ pub struct BoundSensor {
     state: Arc<SensorState>,
     socket: UdpSocket,
     decoder: Decoder,
+    learner: Option<Learner>,
 }
 
 impl std::fmt::Debug for BoundSensor {
@@ -80,10 +96,28 @@ impl std::fmt::Debug for BoundSensor {
 }
 
 impl BoundSensor {
-    /// Builds the decoder and binds the sensor's UDP address.
+    /// Builds the decoder, sets up the background model (`background=learn`: loaded from
+    /// its state file when there is one that fits) and binds the sensor's UDP address.
     pub fn bind(state: Arc<SensorState>) -> Result<BoundSensor, IngestError> {
         let spec = state.spec();
         let decoder = decoder_for(spec)?;
+        let learner = match state.roadside() {
+            Some(cfg) => {
+                let l = Learner::start(
+                    &spec.name,
+                    spec.sensor_type,
+                    cfg.background,
+                    state.state_file(),
+                )
+                .map_err(|source| IngestError::Background {
+                    name: spec.name.clone(),
+                    source,
+                })?;
+                state.set_model_figures(l.figures());
+                Some(l)
+            }
+            None => None,
+        };
         let socket = bind_udp(spec.url).map_err(|source| IngestError::Bind {
             name: spec.name.clone(),
             addr: spec.url,
@@ -93,6 +127,7 @@ impl BoundSensor {
             state,
             socket,
             decoder,
+            learner,
         })
     }
 
@@ -118,13 +153,19 @@ impl BoundSensor {
             state,
             socket,
             decoder,
+            mut learner,
         } = self;
         let recv = {
             let state = state.clone();
             let stop = stop.clone();
             std::thread::Builder::new()
                 .name(format!("sensor-{}", state.name()))
-                .spawn(move || receive(&state, &socket, &decoder, &stop))
+                .spawn(move || {
+                    receive(&state, &socket, &decoder, learner.as_mut(), &stop);
+                    if let Some(l) = &mut learner {
+                        l.save();
+                    }
+                })
                 .expect("spawning a sensor thread")
         };
         let detect = tokio::spawn(detect_loop(state, pipeline));
@@ -188,8 +229,15 @@ pub fn to_point(p: &SensorPoint) -> Point {
     }
 }
 
-/// The receive thread: runs until `stop`, then wakes the detect task.
-fn receive(state: &SensorState, socket: &UdpSocket, decoder: &Decoder, stop: &AtomicBool) {
+/// The receive thread: runs until `stop`, then wakes the detect task; with a `learner`,
+/// every rotation is learned from and labelled.
+fn receive(
+    state: &SensorState,
+    socket: &UdpSocket,
+    decoder: &Decoder,
+    mut learner: Option<&mut Learner>,
+    stop: &AtomicBool,
+) {
     let spec = state.spec();
     let mut assembler = RotationAssembler::new(spec.rotation());
     let mut buf = vec![0u8; 2048];
@@ -254,15 +302,23 @@ fn receive(state: &SensorState, socket: &UdpSocket, decoder: &Decoder, stop: &At
             .fetch_add(lost - lost_seen, Ordering::Relaxed);
         lost_seen = lost;
         let Some(rotation) = rotation else { continue };
+        let arrived = Instant::now();
+        let labels = learner.as_mut().map(|l| {
+            let labels = l.observe(&rotation.points, arrived);
+            state.set_model_figures(l.figures());
+            l.save_if_due(arrived);
+            labels
+        });
         let mut points: Vec<Point> = rotation.points.iter().map(to_point).collect();
         spec.pose.transform_points(&mut points);
         state.offer(PendingFrame {
             sequence,
-            arrived: Instant::now(),
+            arrived,
             arrived_wall: SystemTime::now(),
             points,
             packets: rotation.packets,
             gaps: rotation.gaps,
+            labels,
         });
         sequence += 1;
     }
@@ -281,8 +337,14 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
             points,
             packets,
             gaps,
+            labels,
         } = frame;
         let n = points.len();
+        // With `background=learn`: the points in the detector frame and their labels.
+        let labelled = state.roadside().zip(labels).map(|(cfg, labels)| {
+            let xyz = points.iter().map(|p| [p.x, p.y, p.z]).collect();
+            (cfg, LabelledPoints { xyz, labels })
+        });
         let cloud = cloud_subset(&points, CLOUD_MAX_POINTS);
         // Down to the tracker's low score: those may extend a track; the answer's
         // detections are the ones at the model's default score.
@@ -294,9 +356,38 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
         };
         match pipeline.detect(points, opts, Transport::Udp, arrived).await {
             Ok(mut out) => {
-                let tracked = state.track(&out.detections, arrived);
-                out.detections
-                    .retain(|d| d.score >= meta.default_score(&d.class));
+                let shown = |d: &crate::erpn::Detection3d| d.score >= meta.default_score(&d.class);
+                let (tracked, detections) = match &labelled {
+                    None => {
+                        let tracked = state.track(&out.detections, arrived);
+                        out.detections.retain(shown);
+                        let d = out.detections.into_iter().map(FrameDetection::plain);
+                        (tracked, d.collect())
+                    }
+                    Some((cfg, points)) => {
+                        let all = std::mem::take(&mut out.detections);
+                        let c = roadside::combine(points, all, shown, cfg);
+                        let tracked = state.track_flagged(&c.detections, Some(&c.flags), arrived);
+                        let first_cluster = c.detections.len() - c.clusters;
+                        let answer: Vec<FrameDetection> = c
+                            .detections
+                            .into_iter()
+                            .zip(c.flags)
+                            .enumerate()
+                            .filter(|(i, (d, _))| *i >= first_cluster || shown(d))
+                            .map(|(_, (detection, f))| FrameDetection {
+                                detection,
+                                source: Some(f.source),
+                                is_static: Some(f.is_static),
+                            })
+                            .collect();
+                        let classes = answer[answer.len() - c.clusters..]
+                            .iter()
+                            .map(|d| d.detection.class.as_str());
+                        state.record_objects(n, c.foreground_points, classes);
+                        (tracked, answer)
+                    }
+                };
                 state.publish(SensorFrame {
                     version: SENSOR_FRAME_VERSION,
                     status: FrameStatus::Answered,
@@ -310,7 +401,7 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
                     points_in_region: out.counts.points_in_region,
                     packets,
                     gaps,
-                    detections: out.detections,
+                    detections,
                     tracks: tracked.tracks,
                     ended: tracked.ended,
                     zones: tracked.zones,

@@ -23,6 +23,12 @@ pub struct SensorCollector {
     tracks: GaugeVec,
     silent: GaugeVec,
     quiet: GaugeVec,
+    bg_learned: GaugeVec,
+    bg_ready: GaugeVec,
+    bg_rotations: GaugeVec,
+    bg_age: GaugeVec,
+    foreground: GaugeVec,
+    clusters: IntCounterVec,
     zone_descs: Vec<Desc>,
     /// Serialises scrapes, which bring the counters up to date.
     sync: Mutex<()>,
@@ -92,6 +98,37 @@ impl SensorCollector {
             quiet: gauge(
                 "last_packet_age_seconds",
                 "Seconds since the sensor's last UDP datagram (since the start before the first).",
+            )?,
+            bg_learned: gauge(
+                "background_learned_fraction",
+                "background=learn: fraction of the background model's cells (laser x \
+                 azimuth bin) learned, 0..1.",
+            )?,
+            bg_ready: gauge(
+                "background_ready",
+                "background=learn: 1 once at least half of the background model's cells are \
+                 learned (GET /v1/sensors: state ready), 0 while learning.",
+            )?,
+            bg_rotations: gauge(
+                "background_rotations",
+                "background=learn: rotations the background model learned from (a loaded \
+                 state's included).",
+            )?,
+            bg_age: gauge(
+                "background_age_seconds",
+                "background=learn: seconds between the first and the latest rotation the \
+                 background model learned from (a loaded state's included).",
+            )?,
+            foreground: gauge(
+                "foreground_fraction",
+                "background=learn: fraction of the latest answered rotation's points that \
+                 are foreground (closer than the learned background).",
+            )?,
+            clusters: counter(
+                "cluster_objects_total",
+                "background=learn: cluster objects answered (foreground points no network \
+                 box explains), by the class their size gave them.",
+                &["sensor", "class"],
             )?,
             hub,
             zone_descs: Vec::new(),
@@ -163,6 +200,21 @@ impl SensorCollector {
             self.quiet
                 .with_label_values(&[name])
                 .set(status.since_last_packet_s.unwrap_or(s.uptime_s()));
+            if let Some(b) = status.background {
+                let ready = b.state == super::BackgroundState::Ready;
+                for (g, v) in [
+                    (&self.bg_learned, b.learned_fraction),
+                    (&self.bg_ready, if ready { 1.0 } else { 0.0 }),
+                    (&self.bg_rotations, b.rotations as f64),
+                    (&self.bg_age, b.age_s),
+                    (&self.foreground, b.foreground_fraction),
+                ] {
+                    g.with_label_values(&[name]).set(v);
+                }
+                for (class, n) in s.cluster_counts() {
+                    set(&self.clusters, &[name, &class], n);
+                }
+            }
         }
     }
 
@@ -231,7 +283,7 @@ impl SensorCollector {
         )
     }
 
-    fn parts(&self) -> [&dyn Collector; 11] {
+    fn parts(&self) -> [&dyn Collector; 17] {
         [
             &self.packets,
             &self.bad_packets,
@@ -244,6 +296,12 @@ impl SensorCollector {
             &self.tracks,
             &self.silent,
             &self.quiet,
+            &self.bg_learned,
+            &self.bg_ready,
+            &self.bg_rotations,
+            &self.bg_age,
+            &self.foreground,
+            &self.clusters,
         ]
     }
 }

@@ -6,23 +6,40 @@
 //!   or a YAML file);
 //! * the pose and the ground plane are pure geometry, in [`crate::mount`];
 //! * [`hub`]: every sensor's live state: counters, its one-rotation slot (newest wins),
-//!   latest detections and a broadcast to subscribers;
+//!   its tracker, latest detections and a broadcast to subscribers;
+//! * [`frame`]: a rotation waiting for the detector and its answer ([`SensorFrame`]);
+//! * [`subscription`]: one subscriber's stream of a sensor's answers;
+//! * [`status`]: what `GET /v1/sensors` says of a sensor;
 //! * [`ingest`]: a sensor's receive thread and detect task;
+//! * [`learn`]: a fixed sensor's background model in the live path (`background=learn`),
+//!   its state file across restarts;
+//! * [`roadside`]: what the learned background adds to one rotation's detections: static
+//!   marks and clusters of foreground points no network box explains;
 //! * [`silence`]: whether a sensor went silent (no packet for a few seconds);
 //! * [`metrics`]: the sensors' Prometheus series;
 //! * [`replay`]: a pcap capture's packets sent over UDP at their recorded pace.
 
+pub mod frame;
 pub mod hub;
 pub mod ingest;
+pub mod learn;
 pub mod metrics;
 pub mod replay;
+pub mod roadside;
 pub mod silence;
 pub mod spec;
+pub mod status;
+pub mod subscription;
 
-pub use hub::{CoveredRegion, FrameStatus, SensorFrame, SensorHub, SensorState, SensorStatus};
+pub use hub::{
+    BackgroundState, BackgroundStatus, CoveredRegion, FrameDetection, FrameStatus, SensorFrame,
+    SensorHub, SensorState, SensorStatus,
+};
 pub use ingest::{BoundSensor, IngestError, SensorTasks};
+pub use learn::{DEFAULT_SAVE_INTERVAL, StateFile};
 pub use metrics::SensorCollector;
 pub use replay::{Replay, ReplayError, ReplayStats};
+pub use roadside::BackgroundMode;
 pub use silence::{DEFAULT_SILENT_AFTER, Reception};
 pub use spec::{SensorSpec, SpecError};
 

@@ -1,9 +1,12 @@
 //! What configures one live sensor: its name, the UDP address it sends to, its model, its
 //! pose, where its rotations are cut and which views of them the detector runs (its
-//! cover). Given on the command line
+//! cover), and whether it learns its static background (`background=learn`, with the
+//! `bg_*`, `static_fraction` and `cluster_min_points` keys; see [`super::roadside`]). Given
+//! on the command line
 //! (`NAME=udp://HOST:PORT,type=hdl-32e,pose=x,y,z,roll,pitch,yaw,cover=surround`) or in a
 //! YAML file.
 
+use super::roadside::{BackgroundMode, RoadsideConfig};
 use crate::model::Region;
 use crate::mount::{Cover, Pose};
 use crate::velodyne::{RotationConfig, SensorType};
@@ -78,6 +81,33 @@ pub struct SensorSpec {
     /// the default) or `surround` (ahead and behind, one batch; for a sensor on a pole).
     #[serde(default)]
     pub cover: Cover,
+    /// `learn`: learn the static scene of a fixed sensor and add clusters of what is not
+    /// background to the network's detections ([`super::roadside`]); `off` (the default).
+    #[serde(default)]
+    pub background: BackgroundMode,
+    /// Azimuth bins of the background model (default 900, 0.4°).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bg_bins: Option<usize>,
+    /// Rotations a cell must be seen in before it is learned (default 10, at most 16).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bg_learn_rotations: Option<usize>,
+    /// Seconds a nearer surface must stay before it is background (default 180).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bg_absorb_s: Option<f64>,
+    /// Seconds a farther background must stay before a cell moves out to it (default 5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bg_release_s: Option<f64>,
+    /// Smallest margin (m) by which a foreground point is closer than the background
+    /// (default 0.2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bg_margin_m: Option<f32>,
+    /// A detection whose known points are at least this fraction background is
+    /// `static` (default 0.9).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub static_fraction: Option<f32>,
+    /// Fewest foreground points of a cluster object (default 5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cluster_min_points: Option<usize>,
 }
 
 fn default_cut() -> f32 {
@@ -150,7 +180,39 @@ impl SensorSpec {
                 "hdl-64e needs calibration=PATH (the ROS velodyne driver's YAML)".into(),
             ));
         }
+        self.roadside().map_err(bad)?;
         Ok(self)
+    }
+
+    /// The background learning and cluster settings of a sensor with `background=learn`
+    /// (`None` with `off`); an error that says which key is wrong.
+    pub fn roadside(&self) -> Result<Option<RoadsideConfig>, String> {
+        let given = [
+            ("bg_bins", self.bg_bins.is_some()),
+            ("bg_learn_rotations", self.bg_learn_rotations.is_some()),
+            ("bg_absorb_s", self.bg_absorb_s.is_some()),
+            ("bg_release_s", self.bg_release_s.is_some()),
+            ("bg_margin_m", self.bg_margin_m.is_some()),
+            ("static_fraction", self.static_fraction.is_some()),
+            ("cluster_min_points", self.cluster_min_points.is_some()),
+        ];
+        if self.background == BackgroundMode::Off {
+            return match given.iter().find(|(_, set)| *set) {
+                Some((key, _)) => Err(format!("{key} needs background=learn")),
+                None => Ok(None),
+            };
+        }
+        let mut c = RoadsideConfig::default();
+        let b = &mut c.background;
+        b.bins = self.bg_bins.unwrap_or(b.bins);
+        b.learn_rotations = self.bg_learn_rotations.unwrap_or(b.learn_rotations);
+        b.absorb_s = self.bg_absorb_s.unwrap_or(b.absorb_s);
+        b.release_s = self.bg_release_s.unwrap_or(b.release_s);
+        b.margin_m = self.bg_margin_m.unwrap_or(b.margin_m);
+        c.static_fraction = self.static_fraction.unwrap_or(c.static_fraction);
+        c.clusters.min_points = self.cluster_min_points.unwrap_or(c.clusters.min_points);
+        c.validate()?;
+        Ok(Some(c))
     }
 }
 
@@ -158,7 +220,9 @@ impl FromStr for SensorSpec {
     type Err = SpecError;
 
     /// `NAME=udp://HOST:PORT,type=T[,pose=x,y,z,roll,pitch,yaw][,cut=DEG][,calibration=PATH]`
-    /// `[,cover=front|surround]`.
+    /// `[,cover=front|surround][,background=learn|off][,bg_bins=N][,bg_learn_rotations=N]`
+    /// `[,bg_absorb_s=S][,bg_release_s=S][,bg_margin_m=M][,static_fraction=F]`
+    /// `[,cluster_min_points=N]`.
     /// A pose's own commas are allowed: a piece without `=` continues the previous value.
     fn from_str(text: &str) -> Result<Self, Self::Err> {
         let bad = |reason: String| SpecError::Syntax {
@@ -186,6 +250,15 @@ impl FromStr for SensorSpec {
         }
         let (mut sensor_type, mut pose, mut cut, mut calibration, mut cover) =
             (None, Pose::identity(), default_cut(), None, Cover::Front);
+        let mut background = BackgroundMode::Off;
+        let (mut bg_bins, mut bg_learn_rotations, mut cluster_min_points) = (None, None, None);
+        let (mut bg_absorb_s, mut bg_release_s) = (None, None);
+        let (mut bg_margin_m, mut static_fraction) = (None, None);
+        fn num<T: FromStr>(key: &str, v: &str, what: &str) -> Result<Option<T>, String> {
+            v.parse::<T>()
+                .map(Some)
+                .map_err(|_| format!("{key} {v:?} is not {what}"))
+        }
         for (k, v) in keys {
             match k.as_str() {
                 "type" => {
@@ -199,9 +272,29 @@ impl FromStr for SensorSpec {
                 }
                 "calibration" => calibration = Some(PathBuf::from(v)),
                 "cover" => cover = v.parse::<Cover>().map_err(|e| bad(e.to_string()))?,
+                "background" => {
+                    background = v
+                        .parse::<BackgroundMode>()
+                        .map_err(|e| bad(e.to_string()))?
+                }
+                "bg_bins" => bg_bins = num(&k, &v, "a whole number of bins").map_err(bad)?,
+                "bg_learn_rotations" => {
+                    bg_learn_rotations = num(&k, &v, "a whole number of rotations").map_err(bad)?
+                }
+                "bg_absorb_s" => bg_absorb_s = num(&k, &v, "a number of seconds").map_err(bad)?,
+                "bg_release_s" => bg_release_s = num(&k, &v, "a number of seconds").map_err(bad)?,
+                "bg_margin_m" => bg_margin_m = num(&k, &v, "a number of metres").map_err(bad)?,
+                "static_fraction" => {
+                    static_fraction = num(&k, &v, "a fraction in (0, 1]").map_err(bad)?
+                }
+                "cluster_min_points" => {
+                    cluster_min_points = num(&k, &v, "a whole number of points").map_err(bad)?
+                }
                 other => {
                     return Err(bad(format!(
-                        "unknown key {other:?} (expected type, pose, cut, calibration, cover)"
+                        "unknown key {other:?} (expected type, pose, cut, calibration, cover, \
+                         background, bg_bins, bg_learn_rotations, bg_absorb_s, bg_release_s, \
+                         bg_margin_m, static_fraction, cluster_min_points)"
                     )));
                 }
             }
@@ -216,6 +309,14 @@ impl FromStr for SensorSpec {
             cut_azimuth: cut,
             calibration,
             cover,
+            background,
+            bg_bins,
+            bg_learn_rotations,
+            bg_absorb_s,
+            bg_release_s,
+            bg_margin_m,
+            static_fraction,
+            cluster_min_points,
         }
         .check(text)
     }
@@ -223,7 +324,7 @@ impl FromStr for SensorSpec {
 
 /// The YAML file of `--sensor-config`: `sensors:` followed by a list of sensors with the
 /// fields of [`SensorSpec`] (`name`, `url`, `type`, `pose`, `cut_azimuth`, `calibration`,
-/// `cover`).
+/// `cover`, `background` and its keys).
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SensorFile {
@@ -412,5 +513,54 @@ mod tests {
             "{e}"
         );
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn background_keys_on_the_command_line_and_in_yaml() {
+        let off: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16".parse().unwrap();
+        assert_eq!(off.background, BackgroundMode::Off);
+        assert_eq!(off.roadside(), Ok(None));
+        let s: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16,background=learn,bg_bins=720,\
+                             bg_absorb_s=30,static_fraction=0.8,cluster_min_points=8"
+            .parse()
+            .unwrap();
+        let r = s.roadside().unwrap().expect("learn");
+        assert_eq!(r.background.bins, 720);
+        assert_eq!(r.background.absorb_s, 30.0);
+        assert_eq!(r.background.learn_rotations, 10, "the rest at defaults");
+        assert_eq!(r.static_fraction, 0.8);
+        assert_eq!(r.clusters.min_points, 8);
+
+        let err = |t: &str| t.parse::<SensorSpec>().unwrap_err().to_string();
+        let e = err("a=udp://0.0.0.0:1,type=vlp-16,bg_bins=720");
+        assert!(e.contains("bg_bins needs background=learn"), "{e}");
+        let e = err("a=udp://0.0.0.0:1,type=vlp-16,background=on");
+        assert!(e.contains("\"on\"") && e.contains("learn or off"), "{e}");
+        let e = err("a=udp://0.0.0.0:1,type=vlp-16,background=learn,bg_bins=many");
+        assert!(e.contains("bg_bins \"many\""), "{e}");
+        let e = err("a=udp://0.0.0.0:1,type=vlp-16,background=learn,static_fraction=1.5");
+        assert!(e.contains("static_fraction"), "{e}");
+        let e = err("a=udp://0.0.0.0:1,type=vlp-16,background=learn,bg_learn_rotations=99");
+        assert!(e.contains("bg_learn_rotations"), "{e}");
+        let e = err("a=udp://0.0.0.0:1,type=vlp-16,background=learn,cluster_min_points=0");
+        assert!(e.contains("cluster_min_points"), "{e}");
+
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sensors.yaml");
+        std::fs::write(
+            &path,
+            "sensors:\n  - name: pole\n    url: udp://0.0.0.0:2368\n    type: hdl-32e\n    background: learn\n    bg_release_s: 2.5\n",
+        )
+        .unwrap();
+        let specs = read_config(&path).unwrap();
+        let r = specs[0].roadside().unwrap().expect("learn");
+        assert_eq!(r.background.release_s, 2.5);
+        std::fs::write(
+            &path,
+            "sensors:\n  - name: pole\n    url: udp://0.0.0.0:2368\n    type: hdl-32e\n    bg_margin_m: 0.3\n",
+        )
+        .unwrap();
+        let e = read_config(&path).unwrap_err().to_string();
+        assert!(e.contains("bg_margin_m needs background=learn"), "{e}");
     }
 }

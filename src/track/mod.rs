@@ -93,6 +93,14 @@ pub struct TrackedObject {
     pub age: u32,
     /// Frames with a matched detection, birth included.
     pub hits: u32,
+    /// Where its latest matched detection came from, `network` or `cluster` (a live
+    /// sensor with `background=learn` only; absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub source: Option<crate::cluster::Source>,
+    /// True while its latest matched detection sits on background (a live sensor with
+    /// `background=learn` only; absent otherwise). Zones do not count static tracks.
+    #[serde(rename = "static", skip_serializing_if = "Option::is_none")]
+    pub is_static: Option<bool>,
 }
 
 impl TrackedObject {

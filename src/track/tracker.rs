@@ -20,6 +20,8 @@ struct Track {
     hits: u32,
     misses: u32,
     confirmed: bool,
+    /// The detection (index into the latest update's) it was matched to or born of.
+    matched: Option<usize>,
 }
 
 impl Track {
@@ -60,6 +62,8 @@ impl Track {
             velocity: [vx as f32, vy as f32],
             age: self.age,
             hits: self.hits,
+            source: None,
+            is_static: None,
         }
     }
 }
@@ -97,6 +101,16 @@ impl Tracker {
         &self.config
     }
 
+    /// The index (into the detections of the latest [`Tracker::update`]) of the
+    /// detection track `track_id` was matched to or born of in that update; `None` when it
+    /// coasted or is no live track.
+    pub fn matched(&self, track_id: u64) -> Option<usize> {
+        self.tracks
+            .iter()
+            .find(|t| t.id == track_id)
+            .and_then(|t| t.matched)
+    }
+
     /// Live tracks, tentative and confirmed.
     pub fn num_tracks(&self) -> usize {
         self.tracks.len()
@@ -117,6 +131,7 @@ impl Tracker {
         for t in &mut self.tracks {
             t.kf.predict(dt);
             t.age = t.age.saturating_add(1);
+            t.matched = None;
         }
 
         let cfg = &self.config;
@@ -184,6 +199,7 @@ impl Tracker {
         let cfg = self.config.clone();
         for (t, d) in matches {
             self.tracks[t].absorb(&detections[d], &cfg);
+            self.tracks[t].matched = Some(d);
         }
         let mut ended = Vec::new();
         for (mut t, matched) in std::mem::take(&mut self.tracks)
@@ -211,8 +227,8 @@ impl Tracker {
             });
         }
         births.sort_unstable();
-        for d in births {
-            let d = &detections[d];
+        for i in births {
+            let d = &detections[i];
             let id = self.next_id;
             self.next_id += 1;
             self.tracks.push(Track {
@@ -229,6 +245,7 @@ impl Tracker {
                 hits: 1,
                 misses: 0,
                 confirmed: cfg.min_hits <= 1,
+                matched: Some(i),
             });
         }
 

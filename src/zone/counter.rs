@@ -288,6 +288,8 @@ mod tests {
             velocity: [0.0; 2],
             age: 5,
             hits: 5,
+            source: None,
+            is_static: None,
         }
     }
 

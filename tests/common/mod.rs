@@ -71,6 +71,8 @@ pub struct Setup {
     pub zones: Option<std::path::PathBuf>,
     /// `cyolo serve --sensor-silent-after-s`; `None`: the default.
     pub sensor_silent_after: Option<Duration>,
+    /// `cyolo serve --background-state-dir` and its save interval; `None`: not kept.
+    pub background_state: Option<complex_yolo::sensor::StateFile>,
     /// API keys (`cyolo serve --api-key-file`); `None`: everything open.
     pub auth: Option<Arc<KeySet>>,
     pub wait_ready: bool,
@@ -96,6 +98,7 @@ impl Default for Setup {
             sensors: Vec::new(),
             zones: None,
             sensor_silent_after: None,
+            background_state: None,
             auth: None,
             wait_ready: true,
         }
@@ -134,6 +137,7 @@ pub async fn start_service(setup: &Setup) -> Service {
         sensors: setup.sensors.clone(),
         zones: setup.zones.clone(),
         sensor_silent_after: setup.sensor_silent_after,
+        background_state: setup.background_state.clone(),
         auth: setup.auth.clone(),
         ..ServiceConfig::default()
     };

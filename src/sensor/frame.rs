@@ -1,0 +1,230 @@
+//! One rotation on its way through a live sensor: the rotation waiting for the detector
+//! ([`PendingFrame`]), its answer as `/v1/sensors/{name}/detections` and subscribers see
+//! it ([`SensorFrame`], its detections with their source, [`FrameDetection`]), what the
+//! tracker and the zones made of it ([`Tracked`]) and the points kept for viewers.
+
+use crate::background::Label;
+use crate::cluster::Source;
+use crate::erpn::Detection3d;
+use crate::pipeline::TimingsMs;
+use crate::pointcloud::Point;
+use crate::track::{TrackEvent, TrackedObject};
+use crate::zone::{ZoneEvent, ZoneStatus};
+use serde::Serialize;
+use std::sync::Arc;
+use std::time::{Instant, SystemTime};
+
+/// One rotation waiting for the detector.
+#[derive(Debug)]
+pub struct PendingFrame {
+    /// Sequence number of the rotation (from 0, per sensor).
+    pub sequence: u64,
+    /// When its last packet arrived.
+    pub arrived: Instant,
+    /// Wall-clock time of the same moment.
+    pub arrived_wall: SystemTime,
+    /// Its points in the detector's frame (the sensor's pose applied).
+    pub points: Vec<Point>,
+    /// Packets in the rotation.
+    pub packets: usize,
+    /// Gaps (lost packets) inside it.
+    pub gaps: usize,
+    /// With `background=learn`, one background label a point of `points`.
+    pub labels: Option<Vec<Label>>,
+}
+
+/// The version of [`SensorFrame`]'s JSON (its `version` field): raised when a field
+/// changes meaning or goes away; new fields may appear within a version.
+pub const SENSOR_FRAME_VERSION: u32 = 1;
+
+/// Most points a frame keeps for viewers ([`SensorFrame::cloud`]).
+pub const CLOUD_MAX_POINTS: usize = 30_000;
+
+/// Whether a [`SensorFrame`] is a rotation's answer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum FrameStatus {
+    /// The answer of a rotation.
+    Answered,
+    /// No rotation of the sensor answered yet (`/v1/sensors/{name}/detections` only):
+    /// sequence, time and counts are 0, the lists empty but for the zones at 0.
+    Waiting,
+}
+
+/// A sensor frame's answer, as `/v1/sensors/{name}/detections` and subscribers see it.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct SensorFrame {
+    /// Schema version, [`SENSOR_FRAME_VERSION`].
+    pub version: u32,
+    /// `answered`, or `waiting` before the sensor's first answered rotation.
+    pub status: FrameStatus,
+    /// The sensor.
+    pub sensor: String,
+    /// Sequence number of the rotation (from 0; a skipped number was dropped).
+    pub sequence: u64,
+    /// When the rotation's last packet arrived, ms since the Unix epoch.
+    pub received_unix_ms: u64,
+    /// Points in the rotation.
+    pub points: usize,
+    /// Points inside the model's BEV region, summed over the views of the sensor's cover
+    /// (with `surround`, the region ahead and the one behind).
+    pub points_in_region: usize,
+    /// Packets in the rotation.
+    pub packets: usize,
+    /// Gaps (lost packets) inside the rotation.
+    pub gaps: usize,
+    /// Detections in the detector's frame; with `background=learn` the network's
+    /// (`source: "network"`) and then the clusters of foreground points no network box
+    /// explains (`source: "cluster"`).
+    pub detections: Vec<FrameDetection>,
+    /// Confirmed tracks after this frame (the sensor's tracker), by ID.
+    pub tracks: Vec<TrackedObject>,
+    /// Tracks that ended with this frame.
+    pub ended: Vec<TrackEvent>,
+    /// The sensor's zones after this frame: counts by class, occupancy.
+    pub zones: Vec<ZoneStatus>,
+    /// Zone events of this frame (enter, exit, cross).
+    pub zone_events: Vec<ZoneEvent>,
+    /// Per-stage timings, ms (total: last packet to answer).
+    pub timings_ms: TimingsMs,
+    /// An evenly strided subset of the rotation's points (at most [`CLOUD_MAX_POINTS`]),
+    /// `[x, y, z]` after the pose, for viewers; sent only to subscribers that ask.
+    #[serde(skip)]
+    pub cloud: Arc<[[f32; 3]]>,
+}
+
+/// One detection of a [`SensorFrame`]: the network's box, and with `background=learn`
+/// where it came from and whether it sits on background (both absent otherwise).
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct FrameDetection {
+    /// Class, score and box.
+    #[serde(flatten)]
+    pub detection: Detection3d,
+    /// `network` or `cluster` (`background=learn` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub source: Option<Source>,
+    /// True when nearly all of its points are background (`background=learn` only).
+    #[serde(rename = "static", skip_serializing_if = "Option::is_none")]
+    pub is_static: Option<bool>,
+}
+
+impl FrameDetection {
+    /// A detection without roadside fields (`background=off`).
+    pub fn plain(detection: Detection3d) -> Self {
+        FrameDetection {
+            detection,
+            source: None,
+            is_static: None,
+        }
+    }
+}
+
+/// The network's (or the cluster's) detection, so a frame's detections read as before.
+impl std::ops::Deref for FrameDetection {
+    type Target = Detection3d;
+
+    fn deref(&self) -> &Detection3d {
+        &self.detection
+    }
+}
+
+/// What the tracker and the zones made of one frame.
+#[derive(Debug, Clone)]
+pub struct Tracked {
+    /// Confirmed tracks.
+    pub tracks: Vec<TrackedObject>,
+    /// Tracks that ended.
+    pub ended: Vec<TrackEvent>,
+    /// Zone statuses.
+    pub zones: Vec<ZoneStatus>,
+    /// Zone events.
+    pub zone_events: Vec<ZoneEvent>,
+}
+
+/// Every `stride`-th point of `points` so that at most `max` remain, as `[x, y, z]`.
+pub fn cloud_subset(points: &[Point], max: usize) -> Arc<[[f32; 3]]> {
+    if max == 0 {
+        return Arc::from(Vec::new());
+    }
+    let stride = points.len().div_ceil(max).max(1);
+    points
+        .iter()
+        .step_by(stride)
+        .map(|p| [p.x, p.y, p.z])
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn answer(sequence: u64) -> SensorFrame {
+        SensorFrame {
+            version: SENSOR_FRAME_VERSION,
+            status: FrameStatus::Answered,
+            sensor: "s".into(),
+            sequence,
+            received_unix_ms: 0,
+            points: 0,
+            points_in_region: 0,
+            packets: 1,
+            gaps: 0,
+            detections: Vec::new(),
+            tracks: Vec::new(),
+            ended: Vec::new(),
+            zones: Vec::new(),
+            zone_events: Vec::new(),
+            timings_ms: crate::pipeline::Timings::default().ms(),
+            cloud: cloud_subset(&[], 0),
+        }
+    }
+
+    #[test]
+    fn the_cloud_keeps_at_most_its_limit_evenly() {
+        let points: Vec<Point> = (0..1000)
+            .map(|i| Point {
+                x: i as f32,
+                y: 0.0,
+                z: 0.0,
+                r: 0.0,
+            })
+            .collect();
+        let c = cloud_subset(&points, 300);
+        assert!(c.len() <= 300 && c.len() >= 250, "{}", c.len());
+        assert_eq!(c[1][0] - c[0][0], 4.0);
+        assert_eq!(cloud_subset(&points, 5000).len(), 1000);
+        assert!(cloud_subset(&points, 0).is_empty());
+        let json = serde_json::to_value(answer(3)).unwrap();
+        assert_eq!(json["version"], 1);
+        assert_eq!(json["status"], "answered");
+        assert!(
+            json.get("cloud").is_none(),
+            "only subscribers that ask get points"
+        );
+    }
+
+    #[test]
+    fn roadside_fields_show_only_when_set() {
+        let b = crate::geometry::Box3d {
+            x: 1.0,
+            y: 2.0,
+            z: -1.0,
+            l: 4.0,
+            w: 1.8,
+            h: 1.5,
+            yaw: 0.0,
+        };
+        let d = Detection3d::from_box3d("Car".into(), 0.9, &b);
+        let plain = serde_json::to_value(FrameDetection::plain(d.clone())).unwrap();
+        assert_eq!(plain, serde_json::to_value(&d).unwrap());
+        let flagged = FrameDetection {
+            detection: d,
+            source: Some(Source::Cluster),
+            is_static: Some(true),
+        };
+        let json = serde_json::to_value(flagged).unwrap();
+        assert_eq!(json["source"], "cluster");
+        assert_eq!(json["static"], true);
+        assert_eq!(json["class"], "Car");
+    }
+}

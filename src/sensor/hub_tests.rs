@@ -1,0 +1,184 @@
+//! Tests of [`super`]: the one-rotation slot, subscribers, tracking with roadside flags.
+
+use super::*;
+use std::time::SystemTime;
+
+fn spec() -> SensorSpec {
+    "s=udp://127.0.0.1:1,type=vlp-16".parse().unwrap()
+}
+
+fn frame(sequence: u64) -> PendingFrame {
+    PendingFrame {
+        sequence,
+        arrived: Instant::now(),
+        arrived_wall: SystemTime::now(),
+        points: Vec::new(),
+        packets: 1,
+        gaps: 0,
+        labels: None,
+    }
+}
+
+#[tokio::test]
+async fn the_newest_rotation_wins_and_the_drop_is_counted() {
+    let s = SensorState::new(spec());
+    assert!(!s.offer(frame(0)));
+    assert!(s.offer(frame(1)));
+    assert!(s.offer(frame(2)));
+    assert_eq!(s.next_frame().await.unwrap().sequence, 2);
+    assert!(s.try_take().is_none());
+    assert_eq!(s.counters.superseded.load(Ordering::Relaxed), 2);
+    assert_eq!(s.counters.frames.load(Ordering::Relaxed), 3);
+    // A waiter wakes for a frame offered after it started waiting.
+    let s = Arc::new(s);
+    let waiter = {
+        let s = s.clone();
+        tokio::spawn(async move { s.next_frame().await.map(|f| f.sequence) })
+    };
+    tokio::task::yield_now().await;
+    s.offer(frame(7));
+    assert_eq!(waiter.await.unwrap(), Some(7));
+    // Closing answers what is pending, then ends.
+    s.offer(frame(8));
+    s.close();
+    assert_eq!(s.next_frame().await.map(|f| f.sequence), Some(8));
+    assert!(s.next_frame().await.is_none());
+}
+
+fn answer(sequence: u64) -> SensorFrame {
+    SensorFrame {
+        version: SENSOR_FRAME_VERSION,
+        status: FrameStatus::Answered,
+        sensor: "s".into(),
+        sequence,
+        received_unix_ms: 0,
+        points: 0,
+        points_in_region: 0,
+        packets: 1,
+        gaps: 0,
+        detections: Vec::new(),
+        tracks: Vec::new(),
+        ended: Vec::new(),
+        zones: Vec::new(),
+        zone_events: Vec::new(),
+        timings_ms: crate::pipeline::Timings::default().ms(),
+        cloud: cloud_subset(&[], 0),
+    }
+}
+
+/// With flags (`background=learn`) every track takes its matched detection's source
+/// and static mark, and the zones stop counting a track once it is static.
+#[test]
+fn static_tracks_leave_their_zones_and_tracks_keep_their_source() {
+    use crate::cluster::Source;
+    use crate::zone::check::{Coverage, SensorCoverage, ZoneContext};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("zones.yaml");
+    std::fs::write(
+        &path,
+        "zones:\n  - name: lot\n    polygon: [[5, -5], [15, -5], [15, 5], [5, 5]]\n",
+    )
+    .unwrap();
+    let context: crate::zone::ContextFn = Arc::new(|| ZoneContext {
+        classes: vec!["Car".into()],
+        sensors: vec![SensorCoverage {
+            name: "s".into(),
+            regions: vec![Coverage {
+                label: "ahead".into(),
+                polygon: vec![[0.0, -40.0], [40.0, -40.0], [40.0, 40.0], [0.0, 40.0]],
+            }],
+        }],
+    });
+    let zones = Arc::new(ZoneConfig::load(&path, context).unwrap());
+    let tracker = TrackerConfig {
+        min_hits: 1,
+        ..TrackerConfig::default()
+    };
+    let s = SensorState::with_tracking(spec(), tracker, zones);
+    let b = |x: f32, y: f32| crate::geometry::Box3d {
+        x,
+        y,
+        z: -1.0,
+        l: 4.0,
+        w: 1.8,
+        h: 1.5,
+        yaw: 0.0,
+    };
+    let dets = [
+        Detection3d::from_box3d("Car".into(), 0.9, &b(10.0, 0.0)),
+        Detection3d::from_box3d("Car".into(), 0.5, &b(25.0, 10.0)),
+    ];
+    let flags = |parked: bool| {
+        [
+            Flags {
+                source: Source::Network,
+                is_static: parked,
+            },
+            Flags {
+                source: Source::Cluster,
+                is_static: false,
+            },
+        ]
+    };
+    let t0 = Instant::now();
+    let occupancy = |t: &Tracked| t.zones[0].occupancy.get("Car").copied().unwrap_or(0);
+    let first = s.track_flagged(&dets, Some(&flags(false)), t0);
+    assert_eq!(first.tracks.len(), 2);
+    let by_x = |t: &Tracked, x: f32| {
+        t.tracks
+            .iter()
+            .find(|o| (o.object.box3d.x - x).abs() < 1.0)
+            .cloned()
+            .unwrap()
+    };
+    assert_eq!(by_x(&first, 10.0).source, Some(Source::Network));
+    assert_eq!(by_x(&first, 25.0).source, Some(Source::Cluster));
+    assert_eq!(by_x(&first, 10.0).is_static, Some(false));
+    assert_eq!(occupancy(&first), 1);
+    // The car in the lot turns static: still tracked, no longer counted.
+    let later = s.track_flagged(&dets, Some(&flags(true)), t0 + Duration::from_millis(100));
+    assert_eq!(later.tracks.len(), 2);
+    assert_eq!(by_x(&later, 10.0).is_static, Some(true));
+    assert_eq!(occupancy(&later), 0, "{:?}", later.zones);
+    let exits = later.zones[0].counts.get("Car").map_or(0, |c| c.outward);
+    assert_eq!(exits, 1, "{:?}", later.zones);
+    // Without flags (`background=off`) tracks carry neither field.
+    let plain = SensorState::new(spec());
+    let t = plain.track(&dets, t0);
+    assert!(
+        t.tracks
+            .iter()
+            .all(|o| o.source.is_none() && o.is_static.is_none())
+    );
+}
+
+#[tokio::test]
+async fn a_subscriber_that_does_not_read_skips_and_never_blocks_publishing() {
+    let s = SensorState::new(spec());
+    let mut slow = s.subscribe();
+    let mut fast = s.subscribe();
+    for k in 0..40 {
+        s.publish(answer(k));
+        assert_eq!(fast.recv().await.unwrap().sequence, k);
+    }
+    assert_eq!(s.status().subscribers, 2);
+    // The slow one lost the oldest answers and then reads the newest backlog in order.
+    match slow.recv().await {
+        Err(broadcast::error::RecvError::Lagged(n)) => {
+            assert_eq!(n, 40 - SUBSCRIBER_BACKLOG as u64)
+        }
+        other => panic!("expected a lag, got {other:?}"),
+    }
+    let rest: Vec<u64> = std::iter::from_fn(|| slow.try_recv().ok().map(|f| f.sequence)).collect();
+    assert_eq!(
+        rest,
+        (40 - SUBSCRIBER_BACKLOG as u64..40).collect::<Vec<_>>()
+    );
+    assert_eq!(s.latest().unwrap().sequence, 39);
+    // The stream's end is announced once the detect side finishes.
+    let mut finished = s.finished();
+    assert!(!*finished.borrow());
+    s.finish();
+    finished.changed().await.unwrap();
+    assert!(*finished.borrow());
+}

@@ -1,0 +1,325 @@
+//! Roadside mode for one rotation: what a fixed sensor's learned background adds to the
+//! network's detections (`background=learn`).
+//!
+//! Given the rotation's points in the detector frame with their background labels
+//! ([`crate::background::Label`], from [`super::learn`]) and the network's detections,
+//! [`combine`]:
+//!
+//! 1. marks every network detection **static** when nearly all of its points are
+//!    background: of the points inside its box that are higher than
+//!    [`ClusterConfig::min_height_m`] above the ground and not `unknown`, at least
+//!    [`RoadsideConfig::static_min_points`] and at least [`RoadsideConfig::static_fraction`]
+//!    of them are background (a sign post the network reads as a car, a car parked for
+//!    longer than `absorb_s`);
+//! 2. clusters the foreground points ([`crate::cluster::extract`], the ground at the
+//!    detector frame's level, [`crate::model::SENSOR_HEIGHT`] below the origin) and keeps
+//!    the clusters that no network detection of the answer explains
+//!    ([`crate::cluster::drop_explained`], [`RoadsideConfig::explain_overlap`]);
+//! 3. gives the tracker every network detection (down to its low score) and those
+//!    clusters, each with its [`Source`] and static flag.
+//!
+//! Everything here is per rotation and pure; the sensor's state (the model, the tracks'
+//! flags, the counters) lives in [`super::hub`].
+
+use crate::background::{BackgroundConfig, Label};
+use crate::cluster::{self, ClusterConfig, Source};
+use crate::erpn::Detection3d;
+use crate::geometry::Box3d;
+use serde::{Deserialize, Serialize};
+use std::str::FromStr;
+
+/// Whether a sensor learns its static background (`background=` of its spec).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum BackgroundMode {
+    /// The network alone (the default).
+    #[default]
+    Off,
+    /// Learn the background; clusters of foreground points join the network's detections.
+    Learn,
+}
+
+impl BackgroundMode {
+    /// `off` or `learn`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            BackgroundMode::Off => "off",
+            BackgroundMode::Learn => "learn",
+        }
+    }
+}
+
+impl std::fmt::Display for BackgroundMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A `background=` value that names no mode.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("background {0:?}: expected learn or off")]
+pub struct BadMode(pub String);
+
+impl FromStr for BackgroundMode {
+    type Err = BadMode;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "off" => Ok(BackgroundMode::Off),
+            "learn" => Ok(BackgroundMode::Learn),
+            _ => Err(BadMode(s.to_string())),
+        }
+    }
+}
+
+/// The settings of a sensor with `background=learn` ([`super::SensorSpec::roadside`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoadsideConfig {
+    /// The background model (`bg_bins`, `bg_learn_rotations`, `bg_absorb_s`,
+    /// `bg_release_s`, `bg_margin_m`; the rest at their defaults).
+    pub background: BackgroundConfig,
+    /// The clustering of foreground points (`cluster_min_points`; the ground level at
+    /// `-SENSOR_HEIGHT`, the detector frame's road).
+    pub clusters: ClusterConfig,
+    /// Fraction of a detection's known points that must be background for it to be
+    /// static (`static_fraction`, default 0.9).
+    pub static_fraction: f32,
+    /// Fewest known points a detection needs to be judged static (5).
+    pub static_min_points: usize,
+    /// A cluster is explained by a detection of the answer whose box holds its centre or
+    /// this fraction of its BEV area (0.3).
+    pub explain_overlap: f32,
+}
+
+impl Default for RoadsideConfig {
+    fn default() -> Self {
+        RoadsideConfig {
+            background: BackgroundConfig::default(),
+            clusters: ClusterConfig::default(),
+            static_fraction: 0.9,
+            static_min_points: 5,
+            explain_overlap: 0.3,
+        }
+    }
+}
+
+impl RoadsideConfig {
+    /// Checks the settings; the message names the spec key.
+    pub fn validate(&self) -> Result<(), String> {
+        self.background.validate().map_err(|e| {
+            // The library names its fields; the spec's keys carry a `bg_` prefix.
+            let text = e.to_string();
+            for field in [
+                "bins",
+                "learn_rotations",
+                "absorb_s",
+                "release_s",
+                "margin_m",
+            ] {
+                if text.contains(&format!(": {field} ")) {
+                    return text.replace(&format!(": {field} "), &format!(": bg_{field} "));
+                }
+            }
+            text
+        })?;
+        if !(self.static_fraction > 0.0 && self.static_fraction <= 1.0) {
+            return Err("static_fraction must be in (0, 1]".into());
+        }
+        if self.clusters.min_points == 0 {
+            return Err("cluster_min_points must be at least 1".into());
+        }
+        self.clusters.validate().map_err(|e| e.to_string())
+    }
+}
+
+/// One rotation's points in the detector frame and their background labels, in order.
+#[derive(Debug, Clone, Default)]
+pub struct LabelledPoints {
+    /// `[x, y, z]` after the pose.
+    pub xyz: Vec<[f32; 3]>,
+    /// One label a point.
+    pub labels: Vec<Label>,
+}
+
+impl LabelledPoints {
+    /// The foreground points.
+    pub fn foreground(&self) -> Vec<[f32; 3]> {
+        self.xyz
+            .iter()
+            .zip(&self.labels)
+            .filter(|(_, l)| **l == Label::Foreground)
+            .map(|(p, _)| *p)
+            .collect()
+    }
+}
+
+/// Where a detection came from and whether it is static.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Flags {
+    /// The network's or a cluster's.
+    pub source: Source,
+    /// Its points are nearly all background.
+    pub is_static: bool,
+}
+
+/// What [`combine`] made of one rotation.
+#[derive(Debug, Clone, Default)]
+pub struct Combined {
+    /// The tracker's input: every network detection given, in order, then the clusters no
+    /// detection of the answer explains.
+    pub detections: Vec<Detection3d>,
+    /// One a detection of [`Combined::detections`].
+    pub flags: Vec<Flags>,
+    /// Foreground points of the rotation.
+    pub foreground_points: usize,
+    /// The clusters among [`Combined::detections`] (its last ones).
+    pub clusters: usize,
+}
+
+/// True when `p` lies inside `b`'s footprint, between the ground (plus `min_h`) and its top.
+fn inside(b: &Box3d, p: [f32; 3], floor: f32) -> bool {
+    let (s, c) = b.yaw.sin_cos();
+    let (dx, dy) = (p[0] - b.x, p[1] - b.y);
+    let (u, v) = (dx * c + dy * s, -dx * s + dy * c);
+    u.abs() <= b.l / 2.0 && v.abs() <= b.w / 2.0 && p[2] >= floor && p[2] <= b.z + b.h / 2.0
+}
+
+/// Whether `d` sits on background (see the module docs).
+pub fn is_static(d: &Detection3d, points: &LabelledPoints, cfg: &RoadsideConfig) -> bool {
+    let b = &d.box3d;
+    let floor = cfg.clusters.ground.z_at(b.x, b.y) + cfg.clusters.min_height_m;
+    let (mut background, mut known) = (0usize, 0usize);
+    for (p, l) in points.xyz.iter().zip(&points.labels) {
+        if *l == Label::Unknown || !inside(b, *p, floor) {
+            continue;
+        }
+        known += 1;
+        if *l == Label::Background {
+            background += 1;
+        }
+    }
+    known >= cfg.static_min_points && background as f32 >= cfg.static_fraction * known as f32
+}
+
+/// The network's detections and the unexplained clusters of one rotation, flagged (see
+/// the module docs). `explains` tells the detections of the answer (at the model's
+/// default score) from those kept only for the tracker.
+pub fn combine(
+    points: &LabelledPoints,
+    network: Vec<Detection3d>,
+    explains: impl Fn(&Detection3d) -> bool,
+    cfg: &RoadsideConfig,
+) -> Combined {
+    let mut flags: Vec<Flags> = network
+        .iter()
+        .map(|d| Flags {
+            source: Source::Network,
+            is_static: is_static(d, points, cfg),
+        })
+        .collect();
+    let foreground = points.foreground();
+    let answer: Vec<Detection3d> = network.iter().filter(|d| explains(d)).cloned().collect();
+    // The settings were checked with the spec; a failure finds no cluster.
+    let clusters = cluster::extract(&foreground, &cfg.clusters).unwrap_or_default();
+    let clusters = cluster::drop_explained(clusters, &answer, cfg.explain_overlap);
+    let n = clusters.len();
+    let mut detections = network;
+    for c in clusters {
+        detections.push(c.detection);
+        flags.push(Flags {
+            source: Source::Cluster,
+            is_static: false,
+        });
+    }
+    Combined {
+        detections,
+        flags,
+        foreground_points: foreground.len(),
+        clusters: n,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A block of points 4 × 1.8 × 1.4 m (a car) centred at `(x, y)` on the detector
+    /// frame's road, every point labelled `label`.
+    fn car(x: f32, y: f32, label: Label, out: &mut LabelledPoints) {
+        let ground = -crate::model::SENSOR_HEIGHT;
+        for i in 0..20 {
+            for j in 0..9 {
+                for k in 0..7 {
+                    out.xyz.push([
+                        x - 2.0 + 0.2 * i as f32,
+                        y - 0.9 + 0.2 * j as f32,
+                        ground + 0.3 + 0.2 * k as f32,
+                    ]);
+                    out.labels.push(label);
+                }
+            }
+        }
+    }
+
+    fn det(x: f32, y: f32, score: f32) -> Detection3d {
+        let b = Box3d {
+            x,
+            y,
+            z: -crate::model::SENSOR_HEIGHT + 0.8,
+            l: 4.2,
+            w: 2.0,
+            h: 1.6,
+            yaw: 0.0,
+        };
+        Detection3d::from_box3d("Car".into(), score, &b)
+    }
+
+    #[test]
+    fn background_boxes_are_static_and_foreground_ones_are_not() {
+        let cfg = RoadsideConfig::default();
+        let mut pts = LabelledPoints::default();
+        car(10.0, 0.0, Label::Background, &mut pts);
+        car(-10.0, 5.0, Label::Foreground, &mut pts);
+        car(20.0, -5.0, Label::Unknown, &mut pts);
+        assert!(is_static(&det(10.0, 0.0, 0.9), &pts, &cfg));
+        assert!(!is_static(&det(-10.0, 5.0, 0.9), &pts, &cfg));
+        // Unknown points (cells not learned yet) decide nothing; nor does an empty box.
+        assert!(!is_static(&det(20.0, -5.0, 0.9), &pts, &cfg));
+        assert!(!is_static(&det(30.0, 30.0, 0.9), &pts, &cfg));
+    }
+
+    #[test]
+    fn clusters_no_detection_explains_join_with_their_source() {
+        let cfg = RoadsideConfig::default();
+        let mut pts = LabelledPoints::default();
+        car(10.0, 0.0, Label::Foreground, &mut pts);
+        car(-12.0, 4.0, Label::Foreground, &mut pts);
+        car(0.0, 20.0, Label::Background, &mut pts);
+        // The network saw the car ahead (and a weak one that explains nothing).
+        let network = vec![det(10.0, 0.0, 0.8), det(-12.0, 4.0, 0.25)];
+        let out = combine(&pts, network, |d| d.score >= 0.5, &cfg);
+        assert_eq!(out.foreground_points, 2 * 20 * 9 * 7);
+        assert_eq!(out.clusters, 1, "{:?}", out.detections);
+        assert_eq!(out.detections.len(), 3);
+        assert_eq!(out.flags.len(), 3);
+        assert_eq!(out.flags[0].source, Source::Network);
+        assert_eq!(out.flags[2].source, Source::Cluster);
+        let c = &out.detections[2];
+        assert_eq!(c.class, "Car");
+        assert!(
+            (c.box3d.x + 12.0).abs() < 0.3 && (c.box3d.y - 4.0).abs() < 0.3,
+            "{c:?}"
+        );
+        assert!((3.5..4.5).contains(&c.box3d.l), "{c:?}");
+        assert!(out.flags.iter().all(|f| !f.is_static));
+    }
+
+    #[test]
+    fn modes_parse_and_name_themselves() {
+        assert_eq!("learn".parse::<BackgroundMode>(), Ok(BackgroundMode::Learn));
+        assert_eq!(" OFF ".parse::<BackgroundMode>(), Ok(BackgroundMode::Off));
+        let e = "on".parse::<BackgroundMode>().unwrap_err().to_string();
+        assert!(e.contains("\"on\"") && e.contains("learn or off"), "{e}");
+        assert_eq!(BackgroundMode::Learn.to_string(), "learn");
+    }
+}

@@ -1,0 +1,218 @@
+//! Roadside mode on a live sensor (`background=learn`, issue 25): a simulated capture of
+//! an HDL-32E on a 5 m pole (`cyolo synth --sequence --mount pole:5 --pcap`, traffic all
+//! around it) replayed at its pace into the served stack (real engine, shipped model,
+//! `cover=front`). The sensor learns its background from the first rotations
+//! (`/v1/sensors` goes from `learning` to `ready`, with the metrics), the foreground the
+//! network does not explain (everything behind the sensor, at least) becomes cluster
+//! objects that the tracker follows with `source: "cluster"`, and the learned state is
+//! saved at shutdown and loaded by the next start (`--background-state-dir`).
+
+mod common;
+
+use common::live::{sensor_server, settle};
+use common::{Setup, client, json, metrics_text};
+use complex_yolo::cluster::Source;
+use complex_yolo::sensor::StateFile;
+use complex_yolo::sensor::replay::Replay;
+use complex_yolo::synth::{Mount, SequenceConfig, SynthConfig, write_capture};
+use complex_yolo::velodyne::SensorType;
+use serde_json::Value;
+use std::collections::{BTreeMap, BTreeSet, HashSet};
+use std::path::Path;
+use std::time::Duration;
+
+/// Frames (rotations, 10 Hz) of the simulated capture.
+const FRAMES: usize = 60;
+
+/// Writes the pole capture to `path`; the sensor spec that replays it with
+/// `background=learn`.
+fn pole_capture(path: &Path) -> String {
+    let d = SequenceConfig::default();
+    let cfg = SequenceConfig {
+        sequences: 1,
+        synth: SynthConfig {
+            sensor: SensorType::Hdl32e,
+            seed: 25,
+            frames: FRAMES,
+            mount: Mount::Pole { height: 5.0 },
+            ..d.synth
+        },
+        ..d
+    };
+    let report = write_capture(&cfg, 0, path).unwrap();
+    assert_eq!(report.frames, FRAMES);
+    let pose: Vec<String> = report.pose.iter().map(|v| v.to_string()).collect();
+    format!(
+        "pole=udp://127.0.0.1:0,type=hdl-32e,pose={},background=learn",
+        pose.join(",")
+    )
+}
+
+/// The sensor's `background` object of `GET /v1/sensors`.
+async fn background(c: &reqwest::Client, server: &common::Server) -> Value {
+    let list = json(c.get(server.url("/v1/sensors")).send().await.unwrap()).await;
+    list["sensors"][0]["background"].clone()
+}
+
+/// The value of the series `name{sensor="pole"...}` in a scrape (summed over the other
+/// labels), `None` when there is none.
+fn series(metrics: &str, name: &str) -> Option<f64> {
+    let prefix = format!("{name}{{");
+    let values: Vec<f64> = metrics
+        .lines()
+        .filter(|l| l.starts_with(&prefix) && l.contains("sensor=\"pole\""))
+        .filter_map(|l| l.rsplit(' ').next()?.parse().ok())
+        .collect();
+    (!values.is_empty()).then(|| values.iter().sum())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_pole_capture_learns_its_background_and_tracks_cluster_objects() {
+    let dir = tempfile::tempdir().unwrap();
+    let pcap = dir.path().join("pole.pcap");
+    let spec = pole_capture(&pcap);
+    let replay = Replay::from_pcap(&pcap, 2368).unwrap();
+    let state = StateFile {
+        dir: dir.path().join("state"),
+        // Saved at shutdown only.
+        every: Duration::from_secs(3600),
+    };
+    let setup = Setup {
+        sensors: vec![spec.parse().unwrap()],
+        background_state: Some(state.clone()),
+        ..Setup::default()
+    };
+
+    let (server, sensor, addr) = sensor_server(setup.clone(), None).await;
+    let c = client();
+    let before = background(&c, &server).await;
+    assert_eq!(before["mode"], "learn", "{before}");
+    assert_eq!(before["state"], "learning", "{before}");
+    assert_eq!(before["rotations"], 0, "{before}");
+    assert_eq!(before["learned_fraction"], 0.0, "{before}");
+
+    let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let sending = {
+        let replay = replay.clone();
+        tokio::spawn(async move { replay.send(&socket, addr, 1.0, |_| false).await })
+    };
+    // Every answered rotation: the background state it was answered in, and every
+    // confirmed track's source and static flag.
+    let mut states = Vec::new();
+    let mut sources = BTreeMap::<u64, HashSet<Source>>::new();
+    let mut moving_clusters = BTreeSet::new();
+    let mut unflagged = 0;
+    let mut seen = u64::MAX;
+    while !sending.is_finished() {
+        if let Some(f) = sensor.latest()
+            && f.sequence != seen
+        {
+            seen = f.sequence;
+            let b = sensor.status().background.expect("background=learn");
+            states.push(b.state);
+            for t in &f.tracks {
+                match (t.source, t.is_static) {
+                    (Some(s), Some(_)) => {
+                        sources.entry(t.track_id).or_default().insert(s);
+                        if s == Source::Cluster && t.speed() > 2.0 {
+                            moving_clusters.insert(t.track_id);
+                        }
+                    }
+                    _ => unflagged += 1,
+                }
+            }
+            for d in &f.detections {
+                assert!(d.source.is_some() && d.is_static.is_some(), "{d:?}");
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    sending.await.unwrap().unwrap();
+    // The last rotation is closed 0.3 s after its last packet.
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    settle(&sensor).await;
+
+    // Learning first, then ready, and never back.
+    use complex_yolo::sensor::BackgroundState::{Learning, Ready};
+    assert_eq!(states.first(), Some(&Learning), "{states:?}");
+    assert_eq!(states.last(), Some(&Ready), "{states:?}");
+    let turned = states.windows(2).filter(|w| w[0] != w[1]).count();
+    assert_eq!(turned, 1, "{states:?}");
+
+    let after = background(&c, &server).await;
+    assert_eq!(after["state"], "ready", "{after}");
+    let learned = after["learned_fraction"].as_f64().unwrap();
+    assert!(learned > 0.9, "{after}");
+    let rotations = after["rotations"].as_u64().unwrap();
+    let frames = sensor.status().frames;
+    assert_eq!(
+        rotations, frames,
+        "every assembled rotation is learned from"
+    );
+    assert!(frames as usize >= FRAMES - 2, "{frames}");
+    let fg = after["foreground_fraction"].as_f64().unwrap();
+    assert!(fg > 0.0 && fg < 0.3, "{after}");
+    assert!(after["foreground_points"].as_u64().unwrap() > 0, "{after}");
+    assert!(after["age_s"].as_f64().unwrap() > 4.0, "{after}");
+
+    // The tracker follows cluster objects, moving ones among them; every track says
+    // where it came from.
+    assert_eq!(unflagged, 0, "tracks without source / static");
+    let cluster_tracks = sources
+        .values()
+        .filter(|s| s.contains(&Source::Cluster))
+        .count();
+    eprintln!(
+        "{} tracks, {cluster_tracks} with cluster detections, moving: {moving_clusters:?}; {after}",
+        sources.len()
+    );
+    assert!(cluster_tracks >= 2, "tracks by source: {sources:?}");
+    assert!(
+        !moving_clusters.is_empty(),
+        "no moving cluster track: {sources:?}"
+    );
+
+    // The answer over HTTP says the same: each detection and track has its flags.
+    let frame = json(
+        c.get(server.url("/v1/sensors/pole/detections"))
+            .send()
+            .await
+            .unwrap(),
+    )
+    .await;
+    for d in frame["detections"].as_array().unwrap() {
+        assert!(d["source"] == "network" || d["source"] == "cluster", "{d}");
+        assert!(d["static"].is_boolean(), "{d}");
+    }
+    for t in frame["tracks"].as_array().unwrap() {
+        assert!(t["source"].is_string() && t["static"].is_boolean(), "{t}");
+    }
+
+    let metrics = metrics_text(&c, &server).await;
+    assert_eq!(
+        series(&metrics, "cyolo_sensor_background_ready"),
+        Some(1.0),
+        "{metrics}"
+    );
+    assert_eq!(
+        series(&metrics, "cyolo_sensor_background_rotations"),
+        Some(rotations as f64)
+    );
+    let fraction = series(&metrics, "cyolo_sensor_background_learned_fraction").unwrap();
+    assert!((fraction - learned).abs() < 1e-9, "{fraction} vs {learned}");
+    assert!(series(&metrics, "cyolo_sensor_cluster_objects_total").unwrap() > 0.0);
+    assert!(series(&metrics, "cyolo_sensor_foreground_fraction").is_some());
+    server.stop().await;
+
+    // Saved at shutdown; the next start begins ready with what was learned.
+    let file = state.dir.join("pole.background");
+    assert!(file.is_file(), "{}", file.display());
+    let (server, _sensor, _addr) = sensor_server(setup, None).await;
+    let again = background(&c, &server).await;
+    assert_eq!(again["state"], "ready", "{again}");
+    // The receive thread learns the open last rotation too when the sensor stops.
+    let loaded = again["rotations"].as_u64().unwrap();
+    assert!((rotations..=rotations + 1).contains(&loaded), "{again}");
+    assert!(again["learned_fraction"].as_f64().unwrap() > 0.9, "{again}");
+    server.stop().await;
+}
