@@ -5,7 +5,9 @@
 //! (`/v1/sensors` goes from `learning` to `ready`, with the metrics), the foreground the
 //! network does not explain (everything behind the sensor, at least) becomes cluster
 //! objects that the tracker follows with `source: "cluster"`, and the learned state is
-//! saved at shutdown and loaded by the next start (`--background-state-dir`).
+//! saved at shutdown and loaded by the next start (`--background-state-dir`). The live
+//! viewer, in a real headless Chromium, draws those cluster objects (dashed) and shows the
+//! background's state (skipped with `CYOLO_SKIP_BROWSER=1`).
 
 mod common;
 
@@ -20,6 +22,9 @@ use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet, HashSet};
 use std::path::Path;
 use std::time::Duration;
+
+/// The tests of this file one at a time: each replays at full pace on two cores.
+static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 /// Frames (rotations, 10 Hz) of the simulated capture.
 const FRAMES: usize = 60;
@@ -83,6 +88,7 @@ async fn a_pole_capture_learns_its_background_and_tracks_cluster_objects() {
         ..Setup::default()
     };
 
+    let _serial = SERIAL.lock().await;
     let (server, sensor, addr) = sensor_server(setup.clone(), None).await;
     let c = client();
     let before = background(&c, &server).await;
@@ -214,5 +220,70 @@ async fn a_pole_capture_learns_its_background_and_tracks_cluster_objects() {
     let loaded = again["rotations"].as_u64().unwrap();
     assert!((rotations..=rotations + 1).contains(&loaded), "{again}");
     assert!(again["learned_fraction"].as_f64().unwrap() > 0.9, "{again}");
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_viewer_draws_cluster_objects_and_the_background_state() {
+    use common::cdp::{self, Cdp, Chromium};
+    if std::env::var("CYOLO_SKIP_BROWSER").is_ok_and(|v| v == "1") {
+        eprintln!("skipping the browser test: CYOLO_SKIP_BROWSER=1");
+        return;
+    }
+    let browser_bin = cdp::find_chromium().expect(
+        "the viewer test needs Chromium (Debian's `chromium`, or CYOLO_CHROMIUM); \
+         CYOLO_SKIP_BROWSER=1 skips it",
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let pcap = dir.path().join("pole.pcap");
+    let spec = pole_capture(&pcap);
+    let replay = Replay::from_pcap(&pcap, 2368).unwrap();
+    let setup = Setup {
+        sensors: vec![spec.parse().unwrap()],
+        ..Setup::default()
+    };
+    let _serial = SERIAL.lock().await;
+    let (server, sensor, addr) = sensor_server(setup, None).await;
+    let sending = tokio::spawn(async move {
+        let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        replay.send(&socket, addr, 1.0, |_| false).await
+    });
+    let browser = Chromium::launch(&browser_bin, 1280, 800);
+    let mut cdp = Cdp::connect(&browser.ws_url).await;
+    let page = cdp.open_page(1280, 800).await;
+    page.navigate(&mut cdp, &server.url("/?sensor=pole")).await;
+    // Until the capture ends: the most cluster boxes one draw had, and the panel's text.
+    let expr = "(() => { const b = document.body; if (!b) return null; \
+                return JSON.stringify({ clusters: b.dataset.clusters || '0', \
+                panel: (document.getElementById('status') || b).textContent }); })()";
+    let (mut clusters, mut panel) = (0u64, String::new());
+    while !sending.is_finished() {
+        if let Ok(Value::String(text)) = page.evaluate(&mut cdp, expr).await {
+            let v: Value = serde_json::from_str(&text).unwrap();
+            let n = v["clusters"]
+                .as_str()
+                .and_then(|n| n.parse().ok())
+                .unwrap_or(0);
+            clusters = clusters.max(n);
+            panel = v["panel"].as_str().unwrap_or_default().to_string();
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    sending.await.unwrap().unwrap();
+    let exceptions: Vec<String> = page
+        .events(&cdp, "Runtime.exceptionThrown")
+        .into_iter()
+        .map(|e| e["params"]["exceptionDetails"].to_string())
+        .collect();
+    let context = format!(
+        "panel {panel:?}; exceptions {exceptions:?}; sensor {:?}; chromium stderr:\n{}",
+        sensor.status(),
+        browser.stderr_tail()
+    );
+    assert!(exceptions.is_empty(), "JavaScript exceptions: {context}");
+    assert!(clusters > 0, "no cluster box drawn: {context}");
+    assert!(panel.contains("ready"), "the background's state: {context}");
+    assert!(panel.contains("clusters"), "{context}");
+    drop(browser);
     server.stop().await;
 }
