@@ -35,8 +35,9 @@
 //! | 6 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the operating point at the serving scores (by range and heading) and the rule that chooses them, the thesis's tables, PR curves |
 //! | 7 | [`http`] | axum REST API: wire types, frame routes, probes and admin, the OpenAPI document and route list |
 //! | 7 | [`grpc`] | tonic gRPC API: unary, bidirectional stream, health, reflection |
+//! | 7 | [`publish`] | MQTT publishing of each sensor's tracks, zone events, counts and status: topic layout, versioned JSON messages, bounded queue, reconnecting client |
 //! | 7 | `train` | Burn network, loss, trainer and exporter (feature `train`) |
-//! | 8 | [`service`] | the served stack from one config: engine, metrics, pipeline, HTTP, gRPC and sensors |
+//! | 8 | [`service`] | the served stack from one config: engine, metrics, pipeline, HTTP, gRPC, sensors and the MQTT publisher |
 //!
 //! The `cyolo` binary (`src/main.rs`, `src/cli/`) is a thin layer of commands over these.
 
@@ -73,6 +74,7 @@ pub mod sensor;
 
 pub mod grpc;
 pub mod http;
+pub mod publish;
 #[cfg(feature = "train")]
 pub mod train;
 

@@ -9,6 +9,7 @@ use crate::grpc::{self, GrpcConfig, GrpcError};
 use crate::http::{self, AppState, HttpConfig};
 use crate::metrics::{Metrics, MetricsError};
 use crate::pipeline::{Pipeline, PipelineConfig};
+use crate::publish::{MqttConfig, PublishError, PublishMetrics, Publisher, PublisherHealth};
 use crate::reload::{ReloadError, ReloadReport, Reloader};
 use crate::sensor::{IngestError, RunningSensors, SensorCollector, SensorHub, SensorSpec};
 use crate::track::TrackerConfig;
@@ -42,6 +43,8 @@ pub struct ServiceConfig {
     /// API keys every HTTP and gRPC request needs (`cyolo serve --api-key-file`); `None`:
     /// no keys, everything open.
     pub auth: Option<Arc<KeySet>>,
+    /// Publish every sensor's answers to this MQTT broker (`cyolo serve --mqtt-url`).
+    pub mqtt: Option<MqttConfig>,
 }
 
 /// Why the service could not start or stopped with an error.
@@ -68,6 +71,9 @@ pub enum ServiceError {
     /// The sensor series could not be registered.
     #[error("sensor metrics: {0}")]
     SensorMetrics(#[from] prometheus::Error),
+    /// The MQTT publisher could not be set up.
+    #[error(transparent)]
+    Publish(#[from] PublishError),
     /// A server task panicked or was cancelled.
     #[error("server task: {0}")]
     Task(#[from] tokio::task::JoinError),
@@ -104,6 +110,7 @@ pub struct Service {
     zones: Arc<ZoneConfig>,
     auth: Option<Arc<KeySet>>,
     reloader: Arc<Reloader>,
+    mqtt: Option<(MqttConfig, PublishMetrics)>,
 }
 
 impl Service {
@@ -195,6 +202,10 @@ impl Service {
         if let Some(keys) = &config.auth {
             metrics.declare_auth_clients(keys);
         }
+        let mqtt = match config.mqtt {
+            Some(c) => Some((c, Publisher::metrics(metrics.registry(), &sensors)?)),
+            None => None,
+        };
         let state = AppState::new(pipeline.clone(), metrics.clone(), config.http)
             .with_sensors(sensors.clone())
             .with_auth(config.auth.clone())
@@ -209,6 +220,7 @@ impl Service {
             zones,
             auth: config.auth,
             reloader,
+            mqtt,
         })
     }
 
@@ -259,6 +271,11 @@ impl Service {
         shutdown: impl Future<Output = ()> + Send + 'static,
     ) -> Result<(), ServiceError> {
         let sensors = RunningSensors::start(&self.sensors, &self.pipeline)?;
+        // The publisher subscribes before the first rotation can be answered.
+        let publisher = self.mqtt.as_ref().map(|(config, metrics)| {
+            let model = crate::publish::model_of(&self.pipeline);
+            Publisher::start(config, &self.sensors, model, metrics.clone())
+        });
         let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
         let stopped = {
             let stop_rx = stop_rx.clone();
@@ -290,9 +307,16 @@ impl Service {
             let _ = stop_tx.send(true);
         });
         // WebSocket subscribers end on the same signal (the HTTP server waits for them).
-        let state = self.state.clone().with_shutdown(stop_rx.clone());
+        let mut state = self.state.clone().with_shutdown(stop_rx.clone());
+        if let Some(p) = &publisher {
+            state = state.with_mqtt(mqtt_probe(p.health()));
+        }
         let served = http::serve(http, state, stopped()).await;
         sensors.stop().await;
+        // After the sensors' last answers: the publisher sends what they gave, then goes.
+        if let Some(p) = publisher {
+            p.stop().await;
+        }
         let grpc_served = match grpc {
             Some(task) => task.await.map_err(ServiceError::from).and_then(|r| Ok(r?)),
             None => Ok(()),
@@ -309,4 +333,26 @@ impl Service {
         served?;
         grpc_served
     }
+}
+
+/// The publisher's health as `/readyz` shows it.
+fn mqtt_probe(health: PublisherHealth) -> http::MqttProbe {
+    http::MqttProbe(Arc::new(move || {
+        let s = health.status();
+        http::MqttReadiness {
+            broker: s.broker,
+            connected: s.connected,
+            sensors: s
+                .sensors
+                .into_iter()
+                .map(|(name, l)| {
+                    let link = http::MqttLinkReadiness {
+                        connected: l.connected,
+                        last_error: l.last_error,
+                    };
+                    (name, link)
+                })
+                .collect(),
+        }
+    }))
 }

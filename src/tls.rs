@@ -186,8 +186,8 @@ impl PartialEq for TlsIdentity {
 
 /// ring, as tonic's `tls-ring` feature uses elsewhere: one provider for both ports, built
 /// from crates.io with the C compiler alone. rustls 0.23.48 deprecates it for lacking
-/// post-quantum key exchange (aws-lc-rs has it).
-fn provider() -> Arc<rustls::crypto::CryptoProvider> {
+/// post-quantum key exchange (aws-lc-rs has it). The MQTT client's TLS uses it too.
+pub fn provider() -> Arc<rustls::crypto::CryptoProvider> {
     #[allow(deprecated)]
     Arc::new(rustls::crypto::ring::default_provider())
 }

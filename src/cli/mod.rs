@@ -19,6 +19,7 @@ mod ground;
 mod hash_key;
 mod info;
 mod loadtest;
+mod mqtt;
 mod render;
 mod replay;
 mod serve;

@@ -112,6 +112,8 @@ pub struct Args {
     /// With --api-key-file: /metrics needs a key too.
     #[arg(long, env = "CYOLO_PROTECT_METRICS")]
     pub protect_metrics: bool,
+    #[command(flatten)]
+    pub mqtt: super::mqtt::MqttArgs,
 }
 
 impl Args {
@@ -262,8 +264,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         None => None,
     };
+    let mqtt = args.mqtt.config()?;
+    if mqtt.is_some() && sensors.is_empty() {
+        tracing::warn!("--mqtt-url without a live sensor: nothing will be published");
+    }
     let config = ServiceConfig {
         auth,
+        mqtt,
         sensors,
         tracker: args.tracker()?,
         zones: args.zones.clone(),

@@ -36,7 +36,7 @@ mod viewer;
 mod wire;
 
 pub use error::ApiError;
-pub use wire::DetectResponse;
+pub use wire::{DetectResponse, MqttLinkReadiness, MqttProbe, MqttReadiness};
 
 use crate::auth::KeySet;
 use crate::kitti::Calib;
@@ -120,6 +120,8 @@ pub struct AppState {
     pub auth: Option<Arc<KeySet>>,
     /// Reloads the model for `POST /v1/admin/reload` (`None`: refused).
     pub reloader: Option<Arc<Reloader>>,
+    /// The MQTT publisher's state in `/readyz` (`None`: no `--mqtt-url`).
+    pub mqtt: Option<MqttProbe>,
     calib: Arc<Calib>,
 }
 
@@ -136,6 +138,7 @@ impl AppState {
             shutdown: never(),
             auth: None,
             reloader: None,
+            mqtt: None,
             calib,
         }
     }
@@ -155,6 +158,12 @@ impl AppState {
     /// The same state with `reloader` behind `POST /v1/admin/reload`.
     pub fn with_reloader(mut self, reloader: Arc<Reloader>) -> Self {
         self.reloader = Some(reloader);
+        self
+    }
+
+    /// The same state with the MQTT publisher's state in `/readyz`.
+    pub fn with_mqtt(mut self, probe: MqttProbe) -> Self {
+        self.mqtt = Some(probe);
         self
     }
 

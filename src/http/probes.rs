@@ -19,6 +19,7 @@ pub(super) async fn healthz() -> Response {
     Json(Status {
         status: "ok",
         sensors: None,
+        mqtt: None,
     })
     .into_response()
 }
@@ -26,7 +27,8 @@ pub(super) async fn healthz() -> Response {
 /// Readiness: model loaded and warmed up
 ///
 /// With live sensors, `sensors` gives each one's reception; a `silent` sensor is reported,
-/// never a reason for 503.
+/// never a reason for 503. With `--mqtt-url`, `mqtt` gives the publisher's connections;
+/// a broker that is down is reported, never a reason for 503.
 #[utoipa::path(get, path = "/readyz", responses(
     (status = 200, description = "Ready.", body = Status),
     (status = 503, description = "Still warming up; retry after Retry-After seconds.", body = Status,
@@ -42,16 +44,19 @@ pub(super) async fn readyz(State(state): State<AppState>) -> Response {
             .map(|s| (s.name().to_string(), s.silence().reception(now)))
             .collect()
     });
+    let mqtt = state.mqtt.as_ref().map(|probe| (probe.0)());
     if state.pipeline.is_ready() {
         Json(Status {
             status: "ready",
             sensors,
+            mqtt,
         })
         .into_response()
     } else {
         let body = Status {
             status: "warming_up",
             sensors,
+            mqtt,
         };
         (
             StatusCode::SERVICE_UNAVAILABLE,

@@ -115,6 +115,43 @@ pub(super) struct Status {
     #[serde(skip_serializing_if = "Option::is_none")]
     #[schema(nullable = false)]
     pub(super) sensors: Option<std::collections::BTreeMap<String, crate::sensor::Reception>>,
+    /// `/readyz` with `--mqtt-url`: the MQTT publisher's connections. A broker that is down
+    /// does not make the service unready (the detector keeps answering; see `docs/mqtt.md`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(nullable = false)]
+    pub(super) mqtt: Option<MqttReadiness>,
+}
+
+/// The MQTT publisher's connections, as `/readyz` reports them.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct MqttReadiness {
+    /// The broker, `mqtt://HOST:PORT` or `mqtts://HOST:PORT`.
+    pub broker: String,
+    /// Whether every sensor's connection is up.
+    pub connected: bool,
+    /// Each sensor's connection, by sensor name.
+    pub sensors: std::collections::BTreeMap<String, MqttLinkReadiness>,
+}
+
+/// One sensor's MQTT connection.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct MqttLinkReadiness {
+    /// Whether it is up.
+    pub connected: bool,
+    /// The last connection error (kept after a reconnect), if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(nullable = false)]
+    pub last_error: Option<String>,
+}
+
+/// Reads the MQTT publisher's state for `/readyz`.
+#[derive(Clone)]
+pub struct MqttProbe(pub std::sync::Arc<dyn Fn() -> MqttReadiness + Send + Sync>);
+
+impl std::fmt::Debug for MqttProbe {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("MqttProbe")
+    }
 }
 
 /// The served model: metadata, the device used, inputs and outputs, engine settings.
