@@ -34,6 +34,10 @@ velodyne-ref: $(VELODYNE_REF) ## decode the shared Velodyne captures with the Py
 $(VELODYNE_REF): scripts/velodyne-reference.sh scripts/velodyne_reference.py
 	scripts/velodyne-reference.sh
 
+# The tests also use Debian tools when installed (under CI=1 a missing one fails its test):
+# prometheus (promtool), chromium (the viewer) and mosquitto + mosquitto-clients (tests/mqtt.rs
+# starts its own broker on a free loopback port). `.ci/run` installs them; by hand:
+#   apt-get install prometheus chromium mosquitto mosquitto-clients
 unit: setup velodyne-ref ## every unit and integration test, trainer included (ONNX parity, HTTP, eval, train, Velodyne oracle)
 	VELODYNE_REFERENCE_DIR=$(CURDIR)/third_party/velodyne-reference $(CARGO) test --features train --lib --bins --tests
 

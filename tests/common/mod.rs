@@ -10,6 +10,7 @@ pub mod cdp;
 pub mod hostile;
 pub mod input;
 pub mod live;
+pub mod mosquitto;
 pub mod process;
 pub mod senders;
 

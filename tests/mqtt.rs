@@ -1,0 +1,571 @@
+//! MQTT publishing against a real broker: Debian's `mosquitto` on a free loopback port,
+//! the real `cyolo serve` binary (real engine, shipped model) fed a simulated capture over
+//! UDP, and `mosquitto_sub` reading back. Every answered rotation arrives in order with
+//! its tracks, zone events arrive, the retained zones and status exist, the last will
+//! says `offline` when the server is killed; a broker restart loses only what the queue
+//! bound lets go (and every loss is counted); a wrong password is refused with a clear
+//! log line and metric; TLS with a generated CA works and a foreign CA is refused. Every
+//! message is checked against `docs/schema/mqtt-*.v1.json`.
+//!
+//! Without `mosquitto` installed these tests fail under CI and are skipped, saying so,
+//! otherwise.
+
+mod common;
+
+use common::mosquitto::{self, Broker, BrokerConfig, Subscriber, retained};
+use common::process::{ServeProcess, eventually};
+use common::{MODEL, client};
+use complex_yolo::sensor::Replay;
+use complex_yolo::velodyne::SensorType;
+use serde_json::Value;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+const PREFIX: &str = "cyolo/test";
+
+/// The JSON Schema validators of the four topics, by topic kind.
+fn validators() -> Vec<(&'static str, jsonschema::Validator)> {
+    ["objects", "events", "zones", "status"]
+        .into_iter()
+        .map(|kind| {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join(format!("docs/schema/mqtt-{kind}.v1.json"));
+            let schema: Value =
+                serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+            (kind, jsonschema::validator_for(&schema).unwrap())
+        })
+        .collect()
+}
+
+/// Checks `msg` of topic `…/<kind>` against its schema.
+fn check_schema(validators: &[(&str, jsonschema::Validator)], topic: &str, msg: &Value) {
+    let kind = topic.rsplit('/').next().unwrap();
+    let (_, v) = validators
+        .iter()
+        .find(|(k, _)| *k == kind)
+        .unwrap_or_else(|| panic!("unexpected topic {topic}"));
+    let errors: Vec<String> = v.iter_errors(msg).map(|e| e.to_string()).collect();
+    assert!(errors.is_empty(), "{topic}: {errors:?}\n{msg}");
+}
+
+/// The demo's simulated HDL-32E capture (seed 7, 40 rotations, 4 s): cars crossing the
+/// demo zones.
+fn capture(dir: &Path) -> Replay {
+    use complex_yolo::synth::{SequenceConfig, SynthConfig, write_capture};
+    let pcap = dir.join("demo.pcap");
+    let d = SequenceConfig::default();
+    let cfg = SequenceConfig {
+        sequences: 1,
+        synth: SynthConfig {
+            sensor: SensorType::Hdl32e,
+            seed: 7,
+            frames: 40,
+            ..d.synth
+        },
+        ..d
+    };
+    write_capture(&cfg, 0, &pcap).unwrap();
+    Replay::from_pcap(&pcap, 2368).unwrap()
+}
+
+fn demo_zones() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/zones-demo.yaml")
+}
+
+/// `cyolo serve` with sensor `pole` (HDL-32E, a free loopback port), site `test`,
+/// publishing to `url`, with `extra` flags; ready.
+async fn serve(url: &str, extra: &[&str]) -> ServeProcess {
+    let mut args = vec![
+        "--sensor",
+        "pole=udp://127.0.0.1:0,type=hdl-32e",
+        "--site",
+        "test",
+        "--mqtt-url",
+        url,
+    ];
+    args.extend_from_slice(extra);
+    let server = ServeProcess::start(Path::new(MODEL), &args);
+    assert!(server.wait_ready(&client()).await, "{}", server.log());
+    server
+}
+
+async fn get_json(server: &ServeProcess, path: &str) -> Value {
+    client()
+        .get(server.url(path))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap()
+}
+
+/// The sensor's UDP address and its entry in `/v1/sensors`.
+async fn pole(server: &ServeProcess) -> (SocketAddr, Value) {
+    let list = get_json(server, "/v1/sensors").await;
+    let s = list["sensors"][0].clone();
+    let url = s["url"].as_str().unwrap();
+    (url.strip_prefix("udp://").unwrap().parse().unwrap(), s)
+}
+
+/// Waits until every assembled rotation is answered, superseded or refused; the sensor's
+/// entry then.
+async fn settled(server: &ServeProcess) -> Value {
+    let mut last = Value::Null;
+    for _ in 0..300 {
+        let (_, s) = pole(server).await;
+        let n = |k: &str| s[k].as_u64().unwrap();
+        if n("frames") > 0 && n("frames") == n("detected") + n("superseded") + n("refused") {
+            return s;
+        }
+        last = s;
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    panic!("rotations still in flight: {last}");
+}
+
+/// The sum of the samples of `name` whose labels contain every one of `labels`.
+async fn metric(server: &ServeProcess, name: &str, labels: &[&str]) -> f64 {
+    let text = client()
+        .get(server.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    text.lines()
+        .filter(|l| l.starts_with(&format!("{name}{{")))
+        .filter(|l| labels.iter().all(|want| l.contains(want)))
+        .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+        .sum()
+}
+
+/// `/readyz`'s MQTT part (and that it answered 200).
+async fn mqtt_ready(server: &ServeProcess) -> Value {
+    let r = client().get(server.url("/readyz")).send().await.unwrap();
+    assert_eq!(r.status(), 200, "a broker's state never makes /readyz fail");
+    r.json::<Value>().await.unwrap()["mqtt"].clone()
+}
+
+async fn wait_connected(server: &ServeProcess, up: bool) {
+    let ok = eventually(async || mqtt_ready(server).await["connected"] == up).await;
+    assert!(ok, "MQTT connected never {up}: {}", server.log());
+}
+
+/// Sends the capture to the sensor at its recorded pace.
+async fn replay(capture: &Replay, to: SocketAddr) {
+    let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    capture.send(&socket, to, 1.0, |_| false).await.unwrap();
+}
+
+fn of_kind<'a>(msgs: &'a [(String, Value)], kind: &str) -> Vec<&'a Value> {
+    let suffix = format!("/{kind}");
+    msgs.iter()
+        .filter(|(t, _)| t.ends_with(&suffix))
+        .map(|(_, v)| v)
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_answered_rotation_arrives_in_order_with_tracks_events_zones_and_status() {
+    if !mosquitto::installed() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let capture = capture(dir.path());
+    let broker = Broker::start(dir.path(), &BrokerConfig::default());
+    let sub = Subscriber::start(&broker, &format!("{PREFIX}/#"), "test-main", &[]);
+    let zones = demo_zones();
+    let server = serve(
+        &broker.url(),
+        &[
+            "--zones",
+            zones.to_str().unwrap(),
+            "--mqtt-zones-interval-s",
+            "1",
+        ],
+    )
+    .await;
+    wait_connected(&server, true).await;
+    let (addr, _) = pole(&server).await;
+    replay(&capture, addr).await;
+    let status = settled(&server).await;
+    let answered = status["detected"].as_u64().unwrap();
+    assert!(answered >= 20, "{status}");
+    // Every answered rotation handed to the broker, then read back.
+    let published = async || {
+        metric(
+            &server,
+            "cyolo_mqtt_published_total",
+            &["sensor=\"pole\"", "topic_kind=\"objects\""],
+        )
+        .await as u64
+    };
+    assert!(eventually(async || published().await == answered).await);
+    let ok =
+        eventually(async || of_kind(&sub.messages(), "objects").len() as u64 == answered).await;
+    let msgs = sub.messages();
+    assert!(
+        ok,
+        "{} of {answered} objects messages",
+        of_kind(&msgs, "objects").len()
+    );
+
+    let validators = validators();
+    for (topic, m) in &msgs {
+        check_schema(&validators, topic, m);
+    }
+    let objects = of_kind(&msgs, "objects");
+    let seqs: Vec<u64> = objects
+        .iter()
+        .map(|m| m["sequence"].as_u64().unwrap())
+        .collect();
+    assert!(
+        seqs.windows(2).all(|w| w[0] < w[1]),
+        "out of order: {seqs:?}"
+    );
+    assert_eq!(seqs.last().copied(), status["last_sequence"].as_u64());
+    let tracked = objects
+        .iter()
+        .filter(|m| !m["objects"].as_array().unwrap().is_empty())
+        .count();
+    assert!(
+        tracked >= answered as usize / 2,
+        "{tracked} of {answered} with tracks"
+    );
+    assert!(
+        objects.iter().any(|m| m["objects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|o| o["speed"].as_f64().unwrap() > 2.0)),
+        "no moving track"
+    );
+    assert_eq!(
+        objects[0]["sensor_pose"]["position"],
+        serde_json::json!([0.0, 0.0, 0.0])
+    );
+
+    // Zone events, each of a published rotation and of a track it shows (or that ended).
+    let events = of_kind(&msgs, "events");
+    assert!(!events.is_empty(), "no zone event");
+    for e in &events {
+        let seq = e["sequence"].as_u64().unwrap();
+        let frame = objects
+            .iter()
+            .find(|m| m["sequence"].as_u64() == Some(seq))
+            .unwrap_or_else(|| panic!("events of unpublished rotation {seq}"));
+        for ev in e["events"].as_array().unwrap() {
+            let shown = frame["objects"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|o| o["track_id"] == ev["track_id"]);
+            assert!(shown || ev["speed"].is_null(), "{ev} not in rotation {seq}");
+        }
+    }
+    assert!(
+        events
+            .iter()
+            .flat_map(|e| e["events"].as_array().unwrap())
+            .any(|ev| ev["zone"] == "street-line" && ev["kind"] == "cross")
+    );
+
+    // Retained: the zones' counts (the line was crossed) and `online`.
+    let zones = retained(&broker, &format!("{PREFIX}/pole/zones"), &[]).expect("retained zones");
+    check_schema(&validators, "x/zones", &zones);
+    let line = zones["zones"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|z| z["name"] == "street-line")
+        .unwrap();
+    let crossed: u64 = line["counts"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|c| c["in"].as_u64().unwrap() + c["out"].as_u64().unwrap())
+        .sum();
+    assert!(crossed > 0, "{zones}");
+    let online = retained(&broker, &format!("{PREFIX}/pole/status"), &[]).expect("status");
+    check_schema(&validators, "x/status", &online);
+    assert_eq!(online["state"], "online");
+    assert!(!online["model"]["name"].as_str().unwrap().is_empty());
+
+    // Killed (no clean disconnect): the broker sends the last will.
+    drop(server);
+    let mut offline = Value::Null;
+    for _ in 0..50 {
+        offline = retained(&broker, &format!("{PREFIX}/pole/status"), &[]).unwrap_or_default();
+        if offline["state"] == "offline" {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    check_schema(&validators, "x/status", &offline);
+    assert_eq!(offline["state"], "offline", "{offline}");
+    assert_eq!(offline["reason"], "connection_lost");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_broker_restart_loses_at_most_what_the_queue_bound_lets_go() {
+    if !mosquitto::installed() {
+        return;
+    }
+    const QUEUE: u64 = 5;
+    let dir = tempfile::tempdir().unwrap();
+    let capture = capture(dir.path());
+    let config = BrokerConfig {
+        persistent: true,
+        ..BrokerConfig::default()
+    };
+    let mut broker = Broker::start(dir.path(), &config);
+    // A persistent session: the broker keeps what comes while the reader reconnects.
+    let sub = Subscriber::start(
+        &broker,
+        &format!("{PREFIX}/pole/objects"),
+        "test-restart",
+        &[],
+    );
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let queue = QUEUE.to_string();
+    let server = serve(
+        &broker.url(),
+        &["--mqtt-queue", &queue, "--mqtt-zones-interval-s", "3600"],
+    )
+    .await;
+    wait_connected(&server, true).await;
+    let (addr, _) = pole(&server).await;
+    let sending = {
+        let capture = capture.clone();
+        tokio::spawn(async move { replay(&capture, addr).await })
+    };
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    let detected = async || pole(&server).await.1["detected"].as_u64().unwrap();
+    broker.stop();
+    let at_stop = detected().await;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    // Down, reported, and the detector keeps answering.
+    assert_eq!(mqtt_ready(&server).await["connected"], false);
+    broker.restart();
+    wait_connected(&server, true).await;
+    let at_reconnect = detected().await;
+    sending.await.unwrap();
+    let status = settled(&server).await;
+    let answered = status["detected"].as_u64().unwrap();
+    let outage = at_reconnect - at_stop;
+    assert!(
+        outage > QUEUE + 2,
+        "the outage ({outage} rotations) must outrun the queue"
+    );
+
+    let published = async || {
+        metric(
+            &server,
+            "cyolo_mqtt_published_total",
+            &["topic_kind=\"objects\""],
+        )
+        .await as u64
+    };
+    let dropped =
+        async || metric(&server, "cyolo_mqtt_dropped_total", &["sensor=\"pole\""]).await as u64;
+    assert!(eventually(async || published().await + dropped().await >= answered).await);
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let received = of_kind(&sub.messages(), "objects").len() as u64;
+    let lost = answered - received;
+    let dropped = dropped().await;
+    let full = metric(
+        &server,
+        "cyolo_mqtt_dropped_total",
+        &["reason=\"queue_full\""],
+    )
+    .await;
+    assert!(full >= 1.0, "the queue never overflowed");
+    // Every message counted as dropped is missing; at most a few more went down with the
+    // broker's socket (written, never read).
+    assert!(
+        lost >= dropped && lost <= dropped + 3,
+        "lost {lost}, dropped {dropped}"
+    );
+    // The queue kept its bound's worth of the outage.
+    assert!(
+        lost + QUEUE <= outage,
+        "lost {lost} of {outage} with a queue of {QUEUE}"
+    );
+    let errors = metric(
+        &server,
+        "cyolo_mqtt_connection_errors_total",
+        &["sensor=\"pole\""],
+    )
+    .await;
+    assert!(errors >= 1.0);
+    assert!(
+        server.log().contains("MQTT connection lost"),
+        "{}",
+        server.log()
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_wrong_password_is_refused_with_a_clear_log_and_metric() {
+    if !mosquitto::installed() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let config = BrokerConfig {
+        user: Some(("cyolo".into(), "right-horse".into())),
+        ..BrokerConfig::default()
+    };
+    let broker = Broker::start(dir.path(), &config);
+    let wrong = dir.path().join("wrong");
+    std::fs::write(&wrong, "battery-staple\n").unwrap();
+    let server = serve(
+        &broker.url(),
+        &[
+            "--mqtt-username",
+            "cyolo",
+            "--mqtt-password-file",
+            wrong.to_str().unwrap(),
+        ],
+    )
+    .await;
+    let refused = async || {
+        metric(
+            &server,
+            "cyolo_mqtt_connection_errors_total",
+            &["reason=\"not_authorized\""],
+        )
+        .await
+            + metric(
+                &server,
+                "cyolo_mqtt_connection_errors_total",
+                &["reason=\"bad_credentials\""],
+            )
+            .await
+    };
+    assert!(
+        eventually(async || refused().await >= 1.0).await,
+        "{}",
+        server.log()
+    );
+    let ready = mqtt_ready(&server).await;
+    assert_eq!(ready["sensors"]["pole"]["connected"], false);
+    let why = ready["sensors"]["pole"]["last_error"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    assert!(
+        why.contains("refused") && why.contains("--mqtt-password-file"),
+        "{why}"
+    );
+    let log = server.log();
+    assert!(
+        log.contains("MQTT connection failed") && log.contains("refused"),
+        "{log}"
+    );
+    assert!(
+        !log.contains("battery-staple"),
+        "the password is in the log"
+    );
+    assert_eq!(
+        metric(&server, "cyolo_mqtt_connected", &["sensor=\"pole\""]).await,
+        0.0
+    );
+    drop(server);
+
+    let right = dir.path().join("right");
+    std::fs::write(&right, "right-horse\n").unwrap();
+    let server = serve(
+        &broker.url(),
+        &[
+            "--mqtt-username",
+            "cyolo",
+            "--mqtt-password-file",
+            right.to_str().unwrap(),
+        ],
+    )
+    .await;
+    wait_connected(&server, true).await;
+    let status = retained(
+        &broker,
+        &format!("{PREFIX}/pole/status"),
+        &["-u", "cyolo", "-P", "right-horse"],
+    )
+    .expect("status");
+    assert_eq!(status["state"], "online");
+}
+
+/// A CA and a certificate it signed for `localhost` and 127.0.0.1, as PEM files in `dir`:
+/// (ca, cert, key).
+fn ca_and_server_cert(dir: &Path, name: &str) -> (PathBuf, PathBuf, PathBuf) {
+    use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, IsCa, KeyPair};
+    let mut ca = CertificateParams::new(Vec::<String>::new()).unwrap();
+    ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    ca.distinguished_name
+        .push(rcgen::DnType::CommonName, format!("{name} test CA"));
+    let ca = CertifiedIssuer::self_signed(ca, KeyPair::generate().unwrap()).unwrap();
+    let key = KeyPair::generate().unwrap();
+    let leaf = CertificateParams::new(vec!["localhost".to_string(), "127.0.0.1".to_string()])
+        .unwrap()
+        .signed_by(&key, &ca)
+        .unwrap();
+    let files = (
+        dir.join(format!("{name}-ca.pem")),
+        dir.join(format!("{name}-cert.pem")),
+        dir.join(format!("{name}-key.pem")),
+    );
+    std::fs::write(&files.0, ca.pem()).unwrap();
+    std::fs::write(&files.1, leaf.pem()).unwrap();
+    std::fs::write(&files.2, key.serialize_pem()).unwrap();
+    files
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tls_with_a_generated_ca_works_and_a_foreign_ca_is_refused() {
+    if !mosquitto::installed() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (ca, cert, key) = ca_and_server_cert(dir.path(), "site");
+    let (foreign, _, _) = ca_and_server_cert(dir.path(), "foreign");
+    let config = BrokerConfig {
+        tls: Some((ca.clone(), cert, key)),
+        ..BrokerConfig::default()
+    };
+    let broker = Broker::start(dir.path(), &config);
+    let url = format!("mqtts://localhost:{}", broker.port);
+    let server = serve(&url, &["--mqtt-ca-file", foreign.to_str().unwrap()]).await;
+    let tls = async || {
+        metric(
+            &server,
+            "cyolo_mqtt_connection_errors_total",
+            &["reason=\"tls\""],
+        )
+        .await
+    };
+    assert!(
+        eventually(async || tls().await >= 1.0).await,
+        "{}",
+        server.log()
+    );
+    let why = mqtt_ready(&server).await["sensors"]["pole"]["last_error"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    assert!(why.contains("TLS"), "{why}");
+    drop(server);
+
+    let server = serve(&url, &["--mqtt-ca-file", ca.to_str().unwrap()]).await;
+    wait_connected(&server, true).await;
+    assert_eq!(mqtt_ready(&server).await["broker"], url);
+    let cafile = ca.to_str().unwrap();
+    let status = retained(
+        &broker,
+        &format!("{PREFIX}/pole/status"),
+        &["--cafile", cafile, "--insecure"],
+    )
+    .expect("status over TLS");
+    assert_eq!(status["state"], "online");
+}
