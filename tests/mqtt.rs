@@ -2,7 +2,7 @@
 //! the real `cyolo serve` binary (real engine, shipped model) fed a simulated capture over
 //! UDP, and `mosquitto_sub` reading back. Every answered rotation arrives in order with
 //! its tracks, zone events arrive, the retained zones and status exist, the last will
-//! says `offline` when the server is killed; a broker restart loses only what the queue
+//! says `offline` when the server is killed (and a SIGTERM says `shutdown`); a broker restart loses only what the queue
 //! bound lets go (and every loss is counted); a wrong password is refused with a clear
 //! log line and metric; TLS with a generated CA works and a foreign CA is refused. Every
 //! message is checked against `docs/schema/mqtt-*.v1.json`.
@@ -495,6 +495,20 @@ async fn a_wrong_password_is_refused_with_a_clear_log_and_metric() {
     )
     .expect("status");
     assert_eq!(status["state"], "online");
+
+    // A clean stop (SIGTERM) says `offline` with reason `shutdown`, not the last will.
+    assert!(server.signal("TERM"));
+    let mut offline = Value::Null;
+    for _ in 0..50 {
+        let creds = ["-u", "cyolo", "-P", "right-horse"];
+        offline = retained(&broker, &format!("{PREFIX}/pole/status"), &creds).unwrap_or_default();
+        if offline["state"] == "offline" {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(offline["state"], "offline", "{offline}\n{}", server.log());
+    assert_eq!(offline["reason"], "shutdown", "{offline}\n{}", server.log());
 }
 
 /// A CA and a certificate it signed for `localhost` and 127.0.0.1, as PEM files in `dir`:

@@ -197,14 +197,21 @@ pub fn spawn(
         )),
         tokio::spawn(drain(
             shared.clone(),
-            client,
+            client.clone(),
             up_rx,
             stop.clone(),
             done_tx,
             client_id.clone(),
         )),
         tokio::spawn(connect(
-            shared, eventloop, broker, client_id, model, up_tx, done_rx, stop,
+            shared,
+            (client, eventloop),
+            broker,
+            client_id,
+            model,
+            up_tx,
+            done_rx,
+            stop,
         )),
     ];
     Link {
@@ -382,12 +389,23 @@ fn classify(e: &ConnectionError, user: Option<&str>) -> (ConnectionErrorKind, St
     }
 }
 
+/// Writes out what the drainer queued last (`offline`, the disconnect) and reads until the
+/// broker closes the connection, at most a second. Closing first would lose the
+/// disconnect: our socket would reset on the broker's late PUBACK, the broker would drop
+/// what it had not read yet and send the last will (`connection_lost`) instead.
+async fn until_closed(eventloop: &mut EventLoop) {
+    let closed = async { while eventloop.poll().await.is_ok() {} };
+    let _ = tokio::time::timeout(Duration::from_secs(1), closed).await;
+}
+
 /// Drives the event loop: connects, reconnects with backoff, sends `online` first on
 /// every connection and resends what a lost connection had in flight.
 #[allow(clippy::too_many_arguments)]
 async fn connect(
     shared: Arc<Shared>,
-    mut eventloop: EventLoop,
+    // A handle kept here: the requests channel stays open until the connection is closed
+    // (else the event loop would end on `RequestsDone` before the broker's last answers).
+    (_client, mut eventloop): (AsyncClient, EventLoop),
     broker: String,
     client_id: String,
     model: ModelFn,
@@ -409,8 +427,15 @@ async fn connect(
     loop {
         let event = tokio::select! {
             biased;
-            _ = done.wait_for(|d| *d) => break,
-            e = eventloop.poll() => e,
+            _ = done.wait_for(|d| *d) => None,
+            e = eventloop.poll() => Some(e),
+        };
+        let Some(event) = event else {
+            // The drainer is done and, if connected, queued `offline` and a disconnect.
+            if *up.borrow() {
+                until_closed(&mut eventloop).await;
+            }
+            break;
         };
         match event {
             Ok(Event::Incoming(Incoming::ConnAck(_))) => {
@@ -432,7 +457,10 @@ async fn connect(
                 tracing::info!(%sensor, %broker, %client_id, resent, down_s = after_s, "MQTT connected");
                 set_up(true);
             }
-            Ok(Event::Outgoing(Outgoing::Disconnect)) => break,
+            Ok(Event::Outgoing(Outgoing::Disconnect)) => {
+                until_closed(&mut eventloop).await;
+                break;
+            }
             Ok(_) => {}
             Err(ConnectionError::RequestsDone) => break,
             Err(e) => {

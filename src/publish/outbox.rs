@@ -166,16 +166,26 @@ mod tests {
         assert_eq!(left, [1, 2, 3]);
     }
 
+    /// Polls `fut` once, no clock involved: whether it is still pending.
+    async fn pending_once<F: std::future::Future>(mut fut: std::pin::Pin<&mut F>) -> bool {
+        std::future::poll_fn(|cx| std::task::Poll::Ready(fut.as_mut().poll(cx).is_pending())).await
+    }
+
     #[tokio::test]
-    async fn pop_waits_for_a_push() {
-        let q = std::sync::Arc::new(Outbox::new(2));
-        let waiter = {
-            let q = q.clone();
-            tokio::spawn(async move { q.pop().await })
-        };
-        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
-        assert!(!waiter.is_finished());
+    async fn pop_waits_for_a_push_and_ends_after_close() {
+        let q = Outbox::new(2);
+        let pop = q.pop();
+        tokio::pin!(pop);
+        assert!(
+            pending_once(pop.as_mut()).await,
+            "popped from an empty queue"
+        );
         q.push(msg(5));
-        assert_eq!(waiter.await.unwrap().unwrap().payload, [5]);
+        assert_eq!(pop.await.unwrap().payload, [5]);
+        let pop = q.pop();
+        tokio::pin!(pop);
+        assert!(pending_once(pop.as_mut()).await);
+        q.close();
+        assert_eq!(pop.await, None);
     }
 }
