@@ -37,6 +37,7 @@
 //! | 7 | [`grpc`] | tonic gRPC API: unary, bidirectional stream, health, reflection |
 //! | 7 | `train` | Burn network, loss, trainer and exporter (feature `train`) |
 //! | 8 | [`service`] | the served stack from one config: engine, metrics, pipeline, HTTP, gRPC and sensors |
+//! | 9 | [`loadtest`] | the served stack on loopback driven by simulated HTTP, gRPC and UDP sensors, open or closed loop: HDR latency, drops by cause, capacity search, the report; the one recorder of the measuring tools |
 //!
 //! The `cyolo` binary (`src/main.rs`, `src/cli/`) is a thin layer of commands over these.
 
@@ -77,3 +78,5 @@ pub mod http;
 pub mod train;
 
 pub mod service;
+
+pub mod loadtest;

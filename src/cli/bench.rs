@@ -13,7 +13,7 @@
 //!    p50 each over `--iterations` rotations, and their ratio (the target is ≤ 2.2×).
 //!
 //! Served traffic (HTTP, gRPC, UDP, end to end) is `cyolo loadtest`'s; every quantile here
-//! comes from its HDR recorder ([`super::loadtest::stats::Recorder`]). Figures go to stdout
+//! comes from its HDR recorder ([`complex_yolo::loadtest::Recorder`]). Figures go to stdout
 //! as a Markdown table, and with `--json` to a file.
 
 mod cover;
@@ -26,11 +26,11 @@ use stages::{
     BevFigures, DecodeFigures, InferenceFigures, bench_bev, bench_decode, bench_inference,
 };
 
-use super::loadtest::stats::Recorder;
 use super::{DEFAULT_MODEL, RuntimeArgs};
 use anyhow::{Context, bail};
 use complex_yolo::bev;
 use complex_yolo::engine::OnnxModel;
+use complex_yolo::loadtest::Recorder;
 use complex_yolo::pointcloud::{self, Point};
 use serde::Serialize;
 use std::path::{Path, PathBuf};

@@ -7,41 +7,47 @@ use std::fmt::Write;
 
 /// Bare inference back to back on the served engine, before the run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
-pub(super) struct Bare {
+pub struct Bare {
     /// Batch-1 runs.
-    pub(super) runs: u64,
+    pub runs: u64,
     /// Runs per second, one after another (hand-over included).
-    pub(super) frames_per_s: f64,
+    pub frames_per_s: f64,
     /// Mean time in ONNX Runtime per run, ms (the engine's own `inference` stage).
-    pub(super) mean_inference_ms: f64,
+    pub mean_inference_ms: f64,
 }
 
 /// The figures of one run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub(super) struct RunFigures {
-    pub(super) transport: &'static str,
-    pub(super) mode: &'static str,
-    pub(super) sensors: usize,
+pub struct RunFigures {
+    /// `http`, `grpc` or `udp`.
+    pub transport: &'static str,
+    /// `open` or `closed`.
+    pub mode: &'static str,
+    /// Simulated sensors.
+    pub sensors: usize,
     /// Frames per second per sensor (`None`: closed loop, as fast as answered).
-    pub(super) rate_hz: Option<f64>,
+    pub rate_hz: Option<f64>,
     /// The recorded window, s.
-    pub(super) duration_s: f64,
+    pub duration_s: f64,
     /// Frames due (open loop) or sent (closed loop) in the window; UDP: rotations assembled.
-    pub(super) offered: u64,
-    pub(super) answered: u64,
+    pub offered: u64,
+    /// Frames answered in the window.
+    pub answered: u64,
     /// Answered frames per second over the window, all sensors.
-    pub(super) frames_per_s: f64,
-    pub(super) latency: Latency,
-    pub(super) drops: Drops,
+    pub frames_per_s: f64,
+    /// Latency percentiles of the answered frames.
+    pub latency: Latency,
+    /// Dropped frames by cause.
+    pub drops: Drops,
     /// Dropped share of the offered frames, %.
-    pub(super) drop_percent: f64,
+    pub drop_percent: f64,
     /// The server's mean stage timings of the answered frames, ms.
-    pub(super) server_mean_ms: Stages,
+    pub server_mean_ms: Stages,
     /// Mean server `inference` stage over the bare back-to-back mean.
-    pub(super) inference_vs_bare: f64,
+    pub inference_vs_bare: f64,
     /// `--find-capacity`: whether the run held the budget.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub(super) held: Option<bool>,
+    pub held: Option<bool>,
 }
 
 impl RunFigures {
@@ -80,26 +86,30 @@ impl RunFigures {
 }
 
 /// `a / b`, 0 when either is not positive.
-pub(super) fn ratio(a: f64, b: f64) -> f64 {
+fn ratio(a: f64, b: f64) -> f64 {
     if a > 0.0 && b > 0.0 { a / b } else { 0.0 }
 }
 
 /// What `--find-capacity` found.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub(super) struct Capacity {
+pub struct Capacity {
     /// The largest sensor count that held (`None`: not even one).
-    pub(super) sensors: Option<usize>,
-    pub(super) rate_hz: f64,
-    pub(super) p99_budget_ms: f64,
-    pub(super) max_drop_percent: f64,
+    pub sensors: Option<usize>,
+    /// Frames per second of each sensor.
+    pub rate_hz: f64,
+    /// The p99 a run had to stay within, ms.
+    pub p99_budget_ms: f64,
+    /// The share of offered frames a run could drop, %.
+    pub max_drop_percent: f64,
     /// The search's upper bound, and whether it still held there.
-    pub(super) max_sensors: usize,
-    pub(super) hit_max: bool,
+    pub max_sensors: usize,
+    /// Whether the largest count tried still held (the capacity may be higher).
+    pub hit_max: bool,
 }
 
 impl Capacity {
     /// The one-line answer, e.g. "4 sensors at 10 Hz within p99 100 ms".
-    pub(super) fn line(&self, transport: &str) -> String {
+    pub fn line(&self, transport: &str) -> String {
         let budget = format!(
             "at {} Hz within p99 {} ms and {}% drops ({transport}, open loop)",
             num(self.rate_hz),
@@ -125,21 +135,34 @@ fn num(v: f64) -> String {
 
 /// Everything one invocation measured.
 #[derive(Debug, Clone, Serialize)]
-pub(super) struct Report {
-    pub(super) model: String,
-    pub(super) model_name: String,
-    pub(super) device: String,
-    pub(super) cpus: usize,
-    pub(super) workers: usize,
-    pub(super) intra_threads: usize,
-    pub(super) max_batch: usize,
-    pub(super) queue_size: usize,
-    pub(super) max_in_flight: usize,
-    pub(super) stream_window: usize,
-    pub(super) bare: Bare,
-    pub(super) runs: Vec<RunFigures>,
+pub struct Report {
+    /// The model file.
+    pub model: String,
+    /// The model's name and version from its metadata.
+    pub model_name: String,
+    /// The execution device the engine ran on.
+    pub device: String,
+    /// CPUs available to the process.
+    pub cpus: usize,
+    /// Inference workers of the engine.
+    pub workers: usize,
+    /// ONNX Runtime intra-op threads per session.
+    pub intra_threads: usize,
+    /// Largest batch the engine forms.
+    pub max_batch: usize,
+    /// The engine's queue bound.
+    pub queue_size: usize,
+    /// Open loop: frames a sensor may have unanswered.
+    pub max_in_flight: usize,
+    /// Frames of one gRPC `DetectStream` the server keeps in flight.
+    pub stream_window: usize,
+    /// Bare inference measured before the first run.
+    pub bare: Bare,
+    /// Every run, in order.
+    pub runs: Vec<RunFigures>,
+    /// `--find-capacity`: what the search found.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub(super) capacity: Option<Capacity>,
+    pub capacity: Option<Capacity>,
 }
 
 fn f1(v: f64) -> String {
@@ -151,7 +174,7 @@ fn f2(v: f64) -> String {
 }
 
 /// The Markdown report.
-pub(super) fn table(r: &Report) -> String {
+pub fn table(r: &Report) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,

@@ -14,12 +14,12 @@
 //! warm-up and before the end (by sequence number); each is answered, superseded, or
 //! refused by the pipeline (its cause from `cyolo_frames_total{transport="udp"}`).
 
+use super::error::LoadtestError;
 use super::schedule::stagger;
 use super::stats::{DropCause, Recorder, Stages};
-use anyhow::{Context, bail};
-use complex_yolo::metrics::Metrics;
-use complex_yolo::sensor::{Replay, SensorFrame, SensorHub, SensorSpec, SensorState};
-use complex_yolo::velodyne::{Decoder, DecoderConfig, RotationAssembler};
+use crate::metrics::Metrics;
+use crate::sensor::{Replay, SensorFrame, SensorHub, SensorSpec, SensorState};
+use crate::velodyne::{Decoder, DecoderConfig, RotationAssembler};
 use std::net::SocketAddr;
 use std::ops::Range;
 use std::path::Path;
@@ -35,10 +35,10 @@ pub(super) const SENSOR_TYPE: &str = "hdl-32e";
 const BIND_WAIT: Duration = Duration::from_secs(10);
 
 /// The spec of loopback sensor `i`.
-pub(super) fn spec(i: usize) -> anyhow::Result<SensorSpec> {
+pub(super) fn spec(i: usize) -> Result<SensorSpec, LoadtestError> {
     format!("s{i}=udp://127.0.0.1:0,type={SENSOR_TYPE}")
         .parse::<SensorSpec>()
-        .context("loopback sensor spec")
+        .map_err(|e| LoadtestError::step("loopback sensor spec", e))
 }
 
 /// A capture ready to loop: whole rotations only.
@@ -69,10 +69,11 @@ pub(super) fn whole_rotations(
 }
 
 /// Reads `path` and trims it to the whole rotations `spec`'s sensor would cut.
-pub(super) fn load_capture(path: &Path, spec: &SensorSpec) -> anyhow::Result<Capture> {
-    let replay =
-        Replay::from_pcap(path, 0).with_context(|| format!("capture {}", path.display()))?;
-    let decoder = Decoder::new(spec.sensor_type, DecoderConfig::default())?;
+pub(super) fn load_capture(path: &Path, spec: &SensorSpec) -> Result<Capture, LoadtestError> {
+    let replay = Replay::from_pcap(path, 0)
+        .map_err(|e| LoadtestError::step(format!("capture {}", path.display()), e))?;
+    let decoder =
+        Decoder::new(spec.sensor_type, DecoderConfig::default()).map_err(LoadtestError::other)?;
     let mut assembler = RotationAssembler::new(spec.rotation());
     let mut ends = Vec::new();
     for (i, (_, payload)) in replay.packets().iter().enumerate() {
@@ -84,11 +85,11 @@ pub(super) fn load_capture(path: &Path, spec: &SensorSpec) -> anyhow::Result<Cap
     }
     let offsets: Vec<u64> = replay.packets().iter().map(|(t, _)| *t).collect();
     let Some((range, rotations, rotation_hz)) = whole_rotations(&offsets, &ends) else {
-        bail!(
+        return Err(LoadtestError::Input(format!(
             "{} holds fewer than two {} rotation cuts; it cannot be looped",
             path.display(),
             spec.sensor_type
-        );
+        )));
     };
     let t0 = offsets[range.start];
     let packets = replay.packets()[range]
@@ -213,7 +214,7 @@ pub(super) async fn drive(
     hub: &SensorHub,
     metrics: &Metrics,
     plan: &UdpPlan,
-) -> anyhow::Result<Recorder> {
+) -> Result<Recorder, LoadtestError> {
     let sensors = hub.sensors().to_vec();
     let bind_deadline = Instant::now() + BIND_WAIT;
     let targets: Vec<SocketAddr> = loop {
@@ -225,7 +226,9 @@ pub(super) async fn drive(
             break t;
         }
         if Instant::now() >= bind_deadline {
-            bail!("the service did not bind the sensors' UDP ports within {BIND_WAIT:?}");
+            return Err(LoadtestError::Stalled(format!(
+                "the service did not bind the sensors' UDP ports within {BIND_WAIT:?}"
+            )));
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
     };
@@ -252,16 +255,18 @@ pub(super) async fn drive(
                     capture
                         .replay
                         .send(&socket, to, speed, |_| Instant::now() >= end)
-                        .await?;
+                        .await
+                        .map_err(LoadtestError::other)?;
                 }
-                anyhow::Ok(())
+                Ok::<(), LoadtestError>(())
             })
         })
         .collect();
     tokio::time::sleep_until(start + plan.warmup).await;
     let before = snapshot(&sensors, metrics);
     for r in replayers {
-        r.await.context("replay task")??;
+        r.await
+            .map_err(|e| LoadtestError::step("replay task", e))??;
     }
     // The recorded rotations: assembled after the warm-up, before the replay ended.
     let windows: Vec<Range<u64>> = sensors
@@ -279,7 +284,9 @@ pub(super) async fn drive(
     let mut record = Recorder::new();
     let mut lagged = 0;
     for (i, c) in collectors.into_iter().enumerate() {
-        let (answers, l) = c.await.context("collector task")?;
+        let (answers, l) = c
+            .await
+            .map_err(|e| LoadtestError::step("collector task", e))?;
         lagged += l;
         for a in answers.iter().filter(|a| windows[i].contains(&a.sequence)) {
             record.answered(Duration::from_secs_f64(a.stages.total / 1e3), a.stages);
@@ -331,7 +338,7 @@ mod tests {
 
     #[test]
     fn the_real_capture_loops_whole_rotations_at_its_spin_rate() {
-        let path = Path::new(super::super::DEFAULT_PCAP);
+        let path = Path::new(super::super::settings::DEFAULT_PCAP);
         if !path.exists() {
             eprintln!("skipped: no {}", path.display());
             return;

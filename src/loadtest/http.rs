@@ -5,20 +5,23 @@
 //! sensor's connections (at most `--max-in-flight`, reused); in the closed loop a sensor uses
 //! exactly one. The latency is until the answer's last byte.
 
+use super::error::LoadtestError;
 use super::stats::{DropCause, Outcome, Stages};
-use anyhow::Context;
 use bytes::Bytes;
 use serde::Deserialize;
 use std::sync::Arc;
 use std::time::Duration;
 
 /// One sensor's HTTP client: its own connections, the client-side `timeout` per frame.
-pub(super) fn client(timeout: Duration, max_in_flight: usize) -> anyhow::Result<reqwest::Client> {
+pub(super) fn client(
+    timeout: Duration,
+    max_in_flight: usize,
+) -> Result<reqwest::Client, LoadtestError> {
     reqwest::Client::builder()
         .timeout(timeout)
         .pool_max_idle_per_host(max_in_flight.max(1))
         .build()
-        .context("HTTP client")
+        .map_err(|e| LoadtestError::step("HTTP client", e))
 }
 
 /// Where and as whom a sensor posts.

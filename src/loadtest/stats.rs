@@ -3,6 +3,9 @@
 //! latency into an HDR histogram, in ns at 3 significant digits, and the server's own stage
 //! timings summed) or dropped, with its cause counted. Every quantile either tool reports
 //! comes from [`Recorder::latency`].
+//!
+//! `cyolo bench` (in the binary) uses the [`Recorder`] for its stage timings, so these
+//! types are public.
 
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
@@ -15,7 +18,7 @@ const SIGNIFICANT_DIGITS: u8 = 3;
 
 /// Why an offered frame got no answer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(in crate::cli) enum DropCause {
+pub enum DropCause {
     /// The server's inference queue was full: HTTP 503 `queue_full`, gRPC
     /// `RESOURCE_EXHAUSTED` / in-band `queue_full`.
     QueueFull,
@@ -32,7 +35,7 @@ pub(in crate::cli) enum DropCause {
 
 impl DropCause {
     /// The cause of a refusal the server named by its error kind (`pipeline::ErrorKind`).
-    pub(in crate::cli) fn from_kind(kind: &str) -> DropCause {
+    pub fn from_kind(kind: &str) -> DropCause {
         match kind {
             "queue_full" => DropCause::QueueFull,
             "timeout" => DropCause::Timeout,
@@ -43,18 +46,18 @@ impl DropCause {
 
 /// The server's own stage timings of one answer, ms (the `timings_ms` of every transport).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub(in crate::cli) struct Stages {
+pub struct Stages {
     /// Waiting in the engine queue (and for the batch to fill).
-    pub(in crate::cli) queue: f64,
+    pub queue: f64,
     /// The ONNX Runtime run of the frame's batch.
-    pub(in crate::cli) inference: f64,
+    pub inference: f64,
     /// Arrival (HTTP / gRPC: the request; UDP: the rotation's last packet) to answer.
-    pub(in crate::cli) total: f64,
+    pub total: f64,
 }
 
 /// How one offered frame ended.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(in crate::cli) enum Outcome {
+pub enum Outcome {
     /// Answered, with the server's stage timings.
     Answered(Stages),
     /// Not answered.
@@ -63,22 +66,27 @@ pub(in crate::cli) enum Outcome {
 
 /// Dropped frames by cause.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
-pub(in crate::cli) struct Drops {
-    pub(in crate::cli) queue_full: u64,
-    pub(in crate::cli) timeout: u64,
-    pub(in crate::cli) other: u64,
-    pub(in crate::cli) client_backlog: u64,
-    pub(in crate::cli) superseded: u64,
+pub struct Drops {
+    /// The server's queue was full.
+    pub queue_full: u64,
+    /// Not answered in time.
+    pub timeout: u64,
+    /// Any other refusal or transport failure.
+    pub other: u64,
+    /// Not sent: the sensor's in-flight window was full.
+    pub client_backlog: u64,
+    /// UDP: replaced by a newer rotation before it ran.
+    pub superseded: u64,
 }
 
 impl Drops {
     /// Counts one drop.
-    pub(in crate::cli) fn add(&mut self, cause: DropCause) {
+    pub fn add(&mut self, cause: DropCause) {
         self.add_n(cause, 1);
     }
 
     /// Counts `n` drops of one cause.
-    pub(in crate::cli) fn add_n(&mut self, cause: DropCause, n: u64) {
+    pub fn add_n(&mut self, cause: DropCause, n: u64) {
         let c = match cause {
             DropCause::QueueFull => &mut self.queue_full,
             DropCause::Timeout => &mut self.timeout,
@@ -90,7 +98,7 @@ impl Drops {
     }
 
     /// All drops.
-    pub(in crate::cli) fn total(&self) -> u64 {
+    pub fn total(&self) -> u64 {
         self.queue_full + self.timeout + self.other + self.client_backlog + self.superseded
     }
 
@@ -105,16 +113,21 @@ impl Drops {
 
 /// Latency percentiles, ms.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
-pub(in crate::cli) struct Latency {
-    pub(in crate::cli) p50_ms: f64,
-    pub(in crate::cli) p90_ms: f64,
-    pub(in crate::cli) p99_ms: f64,
-    pub(in crate::cli) max_ms: f64,
-    pub(in crate::cli) mean_ms: f64,
+pub struct Latency {
+    /// Median.
+    pub p50_ms: f64,
+    /// 90th percentile.
+    pub p90_ms: f64,
+    /// 99th percentile.
+    pub p99_ms: f64,
+    /// Largest.
+    pub max_ms: f64,
+    /// Mean.
+    pub mean_ms: f64,
 }
 
 /// The p50 / p90 / p99 / max / mean of a histogram of ns, in ms; zeros when empty.
-pub(in crate::cli) fn summarize(h: &Histogram<u64>) -> Latency {
+pub fn summarize(h: &Histogram<u64>) -> Latency {
     if h.is_empty() {
         return Latency::default();
     }
@@ -130,7 +143,7 @@ pub(in crate::cli) fn summarize(h: &Histogram<u64>) -> Latency {
 
 /// One sensor's (or, merged, one run's) record of its measured frames.
 #[derive(Debug, Clone)]
-pub(in crate::cli) struct Recorder {
+pub struct Recorder {
     latency_ns: Histogram<u64>,
     offered: u64,
     drops: Drops,
@@ -145,7 +158,7 @@ impl Default for Recorder {
 
 impl Recorder {
     /// An empty record.
-    pub(in crate::cli) fn new() -> Recorder {
+    pub fn new() -> Recorder {
         Recorder {
             latency_ns: Histogram::new_with_bounds(1, MAX_LATENCY_NS, SIGNIFICANT_DIGITS)
                 .expect("valid histogram bounds"),
@@ -156,7 +169,7 @@ impl Recorder {
     }
 
     /// One offered frame's outcome, answered after `latency`.
-    pub(in crate::cli) fn record(&mut self, outcome: Outcome, latency: Duration) {
+    pub fn record(&mut self, outcome: Outcome, latency: Duration) {
         match outcome {
             Outcome::Answered(s) => self.answered(latency, s),
             Outcome::Dropped(cause) => self.dropped(cause),
@@ -164,7 +177,7 @@ impl Recorder {
     }
 
     /// One offered frame answered after `latency` with the server's stage timings `s`.
-    pub(in crate::cli) fn answered(&mut self, latency: Duration, s: Stages) {
+    pub fn answered(&mut self, latency: Duration, s: Stages) {
         self.offered += 1;
         let ns = u64::try_from(latency.as_nanos()).unwrap_or(u64::MAX).max(1);
         self.latency_ns.saturating_record(ns);
@@ -174,25 +187,25 @@ impl Recorder {
     }
 
     /// One timed run of a stage (`cyolo bench`): answered after `d`, no server stages.
-    pub(in crate::cli) fn timed(&mut self, d: Duration) {
+    pub fn timed(&mut self, d: Duration) {
         self.answered(d, Stages::default());
     }
 
     /// One offered frame not answered.
-    pub(in crate::cli) fn dropped(&mut self, cause: DropCause) {
+    pub fn dropped(&mut self, cause: DropCause) {
         self.offered += 1;
         self.drops.add(cause);
     }
 
     /// `n` frames offered outside this record (UDP rotations the server dropped) and their
     /// cause.
-    pub(in crate::cli) fn dropped_n(&mut self, cause: DropCause, n: u64) {
+    pub fn dropped_n(&mut self, cause: DropCause, n: u64) {
         self.offered += n;
         self.drops.add_n(cause, n);
     }
 
     /// Adds another record (another sensor's).
-    pub(in crate::cli) fn merge(&mut self, o: &Recorder) {
+    pub fn merge(&mut self, o: &Recorder) {
         self.latency_ns
             .add(&o.latency_ns)
             .expect("histograms of equal bounds");
@@ -204,22 +217,22 @@ impl Recorder {
     }
 
     /// Frames offered (answered or dropped).
-    pub(in crate::cli) fn offered(&self) -> u64 {
+    pub fn offered(&self) -> u64 {
         self.offered
     }
 
     /// Frames answered.
-    pub(in crate::cli) fn answered_count(&self) -> u64 {
+    pub fn answered_count(&self) -> u64 {
         self.latency_ns.len()
     }
 
     /// The drops by cause.
-    pub(in crate::cli) fn drops(&self) -> Drops {
+    pub fn drops(&self) -> Drops {
         self.drops
     }
 
     /// Dropped share of the offered frames, 0–1 (0 when nothing was offered).
-    pub(in crate::cli) fn drop_fraction(&self) -> f64 {
+    pub fn drop_fraction(&self) -> f64 {
         if self.offered == 0 {
             0.0
         } else {
@@ -228,12 +241,12 @@ impl Recorder {
     }
 
     /// The latency percentiles.
-    pub(in crate::cli) fn latency(&self) -> Latency {
+    pub fn latency(&self) -> Latency {
         summarize(&self.latency_ns)
     }
 
     /// The mean server stage timings of the answered frames, ms.
-    pub(in crate::cli) fn mean_stages(&self) -> Stages {
+    pub fn mean_stages(&self) -> Stages {
         let n = self.answered_count();
         if n == 0 {
             return Stages::default();

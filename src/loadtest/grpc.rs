@@ -6,10 +6,10 @@
 //! reading the answers hands each answer to the front waiter. A refused frame is answered
 //! in-band (`error.kind`) and the stream goes on; a stream that breaks fails its waiters.
 
+use super::error::LoadtestError;
 use super::stats::{DropCause, Outcome, Stages};
-use anyhow::Context;
+use crate::grpc::{self, pb};
 use bytes::Bytes;
-use complex_yolo::grpc::{self, pb};
 use std::collections::VecDeque;
 use std::future::Future;
 use std::net::SocketAddr;
@@ -46,16 +46,16 @@ impl StreamSensor {
         sensor: &str,
         capacity: usize,
         timeout: Duration,
-    ) -> anyhow::Result<(StreamSensor, tokio::task::JoinHandle<()>)> {
+    ) -> Result<(StreamSensor, tokio::task::JoinHandle<()>), LoadtestError> {
         let mut client = pb::detector_client::DetectorClient::connect(format!("http://{addr}"))
             .await
-            .context("gRPC client")?
+            .map_err(|e| LoadtestError::step("gRPC client", e))?
             .max_decoding_message_size(grpc::DEFAULT_MAX_MESSAGE_BYTES);
         let (tx, rx) = mpsc::channel(capacity.max(1));
         let mut answers = client
             .detect_stream(tokio_stream::wrappers::ReceiverStream::new(rx))
             .await
-            .context("opening DetectStream")?
+            .map_err(|e| LoadtestError::step("opening DetectStream", e))?
             .into_inner();
         let inner = Arc::new(Mutex::new(Inner {
             requests: Some(tx),
