@@ -1,7 +1,9 @@
 //! Evaluation: the official KITTI object metric (2D / BEV / 3D, AP|R11 and AP|R40,
 //! easy / moderate / hard), the thesis's tables and PR-curve pictures.
 //!
-//! - [`kitti_ap`]: the metric itself, after the devkit's `evaluate_object.cpp`.
+//! - [`kitti_ap`]: the metric itself, after the devkit's `evaluate_object.cpp`, over the
+//!   objects and frames of `objects.rs` (their overlaps computed once; re-exported by
+//!   [`kitti_ap`]).
 //! - [`data`]: ground truth and predictions from a KITTI-format directory, or from a
 //!   detector run on every velodyne frame (timed, for the FPS column).
 //! - [`evaluate`]: every class × metric × difficulty × IoU set, plus precision, recall
@@ -33,6 +35,7 @@ pub mod data;
 pub mod filter;
 pub mod fp;
 pub mod kitti_ap;
+mod objects;
 pub mod operating;
 pub mod plot;
 pub mod sampled;
