@@ -2,7 +2,7 @@
 //! road, a near car hiding the one behind, foliage letting some rays through.
 
 use super::*;
-use crate::synth::world::Ground;
+use crate::synth::world::{Footprint, Ground, Prim};
 use rand::SeedableRng;
 
 fn flat() -> Ground {
