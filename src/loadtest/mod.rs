@@ -15,7 +15,8 @@
 //! * `http`, `grpc`, `udp`: the transports (reqwest, the generated tonic client, live
 //!   sensors fed by a replayed capture);
 //! * [`report`]: the figures, as a Markdown table and (serialised) as JSON;
-//! * [`error`]: why a load test stopped.
+//! * [`error`]: why a load test stopped;
+//! * `tests`: the load test end to end over the fake backend (real clients, no model).
 //!
 //! Bounded: at most [`MAX_DURATION_S`] s a run, [`MAX_SENSORS`] sensors, and a capacity
 //! search of at most [`MAX_SEARCH_S`] s in all; traffic goes to 127.0.0.1 only. The caller
@@ -41,3 +42,6 @@ pub use settings::{
     Transport, WARMUP_WAIT,
 };
 pub use stats::Recorder;
+
+#[cfg(test)]
+mod tests;
