@@ -85,7 +85,10 @@ pub use sequence::{
     SequenceSummary, SimSequence, all_round_tracking_labels, generate_sequences, tracking_labels,
 };
 pub use users::{Spread, Traffic};
-pub use writer::{IMAGE_SIZE, frame_id, split};
+pub use writer::{frame_id, split};
+
+/// KITTI's image size (width, height), pixels.
+pub const IMAGE_SIZE: (u32, u32) = (1242, 375);
 
 /// A simulated road-user class (KITTI label names).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
@@ -355,18 +358,50 @@ fn occlusion_level(blocked: f32) -> u8 {
     }
 }
 
+/// Samples one scene: the road, its users (facing as `traffic` says), then the street
+/// around them.
+fn sample_with(rng: &mut ChaCha8Rng, sensor_height: f32, traffic: Traffic) -> scene::Scene {
+    let (ground, layout) = scene::sample_ground(rng, sensor_height);
+    let mut b = scene::SceneBuilder::new(ground);
+    users::road_users(&mut b, rng, &layout, traffic, &Spread::ROOF);
+    district::street(&mut b, rng, &layout);
+    b.finish()
+}
+
+/// Samples one scene seen from a pole `height` above the road: the road moved sideways so
+/// the sensor stands on the right pavement [`POLE_FROM_KERB`] from the kerb,
+/// nothing within 1.2 m of the pole, road users all around it ([`Spread::POLE`]), then the
+/// street around them.
+fn sample_pole(rng: &mut ChaCha8Rng, height: f32, traffic: Traffic) -> scene::Scene {
+    let (mut ground, mut layout) = scene::sample_ground(rng, height);
+    let dv = POLE_FROM_KERB - layout.edges.0;
+    scene::shift(&mut ground, &mut layout, dv);
+    let mut b = scene::SceneBuilder::bare(ground);
+    b.reserve_pole();
+    users::road_users(&mut b, rng, &layout, traffic, &Spread::POLE);
+    district::street(&mut b, rng, &layout);
+    b.finish()
+}
+
+/// True when a projected 2D box has some area inside the image.
+fn in_image(bbox: &[f32; 4]) -> bool {
+    let (w, h) = (IMAGE_SIZE.0 as f32, IMAGE_SIZE.1 as f32);
+    let [l, t, r, b] = *bbox;
+    r - l >= 1.0 && b - t >= 1.0 && r > 0.0 && l < w && b > 0.0 && t < h
+}
+
 /// Simulates frame `index` of `cfg` (settings are used as given; see
 /// [`SynthConfig::validate`]). Deterministic in (`cfg`, `index`).
 pub fn simulate_frame(cfg: &SynthConfig, index: usize) -> SimFrame {
     let mut rng = frame_rng(cfg.seed, index);
     let (scene, tilt) = match cfg.mount {
         Mount::Roof => (
-            scene::sample_with(&mut rng, cfg.sensor_height, cfg.traffic),
+            sample_with(&mut rng, cfg.sensor_height, cfg.traffic),
             Tilt::default(),
         ),
         Mount::Pole { height } => {
             let tilt = Tilt::sample(&mut rng);
-            (scene::sample_pole(&mut rng, height, cfg.traffic), tilt)
+            (sample_pole(&mut rng, height, cfg.traffic), tilt)
         }
     };
     let mut scan = lidar::scan(&cfg.lidar(), &scene.world, &mut rng);

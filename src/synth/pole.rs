@@ -176,7 +176,7 @@ pub fn all_round_label(o: &SimObject, calib: &Calib, min_points: usize) -> Optio
         return None;
     }
     let mut label = kitti::box_to_label(b, o.class.name(), None, calib, super::IMAGE_SIZE);
-    if !super::writer::in_image(&label.bbox) || label.truncated >= 0.95 {
+    if !super::in_image(&label.bbox) || label.truncated >= 0.95 {
         (label.bbox, label.truncated) = ([0.0; 4], 0.0);
     }
     let seen = o.points_on >= min_points;

@@ -97,7 +97,7 @@ fn a_pole_sensor_stands_at_its_height_once_levelled() {
         // The scene the frame was cast in: its road 6 m (± 3 cm) below the sensor.
         let mut rng = frame_rng(cfg.seed, i);
         assert_eq!(Tilt::sample(&mut rng), f.tilt);
-        let g = scene::sample_pole(&mut rng, 6.0, cfg.traffic).world.ground;
+        let g = sample_pole(&mut rng, 6.0, cfg.traffic).world.ground;
         assert!(
             (g.height(0.0, 0.0) + 6.0).abs() < 0.05,
             "{}",

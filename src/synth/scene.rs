@@ -12,7 +12,6 @@
 
 use super::SimClass;
 use super::shapes::shape;
-pub use super::users::{Spread, Traffic, road_users};
 use super::world::{Footprint, Ground, Material, Owner, Prim, World};
 use crate::geometry::{Box3d, RotRect, intersection_area};
 use rand::Rng;
@@ -555,27 +554,18 @@ impl LocalFrame {
     }
 }
 
-/// Samples one scene: the road, its users (facing as `traffic` says), then the street
-/// around them.
-pub fn sample_with(rng: &mut ChaCha8Rng, sensor_height: f32, traffic: Traffic) -> Scene {
-    let (ground, layout) = sample_ground(rng, sensor_height);
-    let mut b = SceneBuilder::new(ground);
-    road_users(&mut b, rng, &layout, traffic, &Spread::ROOF);
-    super::district::street(&mut b, rng, &layout);
-    b.finish()
-}
-
-/// Samples one scene seen from a pole `height` above the road: the road moved sideways so
-/// the sensor stands on the right pavement [`super::POLE_FROM_KERB`] from the kerb,
-/// nothing within 1.2 m of the pole, road users all around it ([`Spread::POLE`]), then the
-/// street around them.
-pub fn sample_pole(rng: &mut ChaCha8Rng, height: f32, traffic: Traffic) -> Scene {
-    let (mut ground, mut layout) = sample_ground(rng, height);
-    let dv = super::POLE_FROM_KERB - layout.edges.0;
-    super::sequence::shift(&mut ground, &mut layout, dv);
-    let mut b = SceneBuilder::bare(ground);
-    b.reserve_pole();
-    road_users(&mut b, rng, &layout, traffic, &Spread::POLE);
-    super::district::street(&mut b, rng, &layout);
-    b.finish()
+/// Moves every lateral coordinate of the road and its layout by `dv`.
+pub(super) fn shift(g: &mut Ground, lay: &mut Layout, dv: f32) {
+    for line in &mut g.lines {
+        line.0 += dv;
+    }
+    g.road = (g.road.0 + dv, g.road.1 + dv);
+    g.crown += dv;
+    for lane in &mut lay.lanes {
+        lane.0 += dv;
+    }
+    for p in &mut lay.parking {
+        *p += dv;
+    }
+    lay.edges = (lay.edges.0 + dv, lay.edges.1 + dv);
 }

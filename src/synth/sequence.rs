@@ -35,10 +35,12 @@
 use super::lidar;
 use super::motion::{self, Actor, ActorState};
 use super::pole::Tilt;
-use super::scene::{self, Layout, SceneBuilder};
+use super::scene::{self, SceneBuilder};
 use super::shapes::shape;
 use super::world::{Ground, Owner, Prim, World};
-use super::{IMAGE_SIZE, SimClass, SimObject, SynthConfig, SynthError, occlusion_level, writer};
+use super::{
+    IMAGE_SIZE, SimClass, SimObject, SynthConfig, SynthError, in_image, occlusion_level, writer,
+};
 use crate::kitti::{
     self, Calib, OCCLUSION_UNSET, TrackingDataset, TrackingLabel, sequence_id, tracking_calib_text,
 };
@@ -173,22 +175,6 @@ pub struct SimSequence {
     tilt: Tilt,
 }
 
-/// Moves every lateral coordinate of the road and its layout by `dv`.
-pub(super) fn shift(g: &mut Ground, lay: &mut Layout, dv: f32) {
-    for line in &mut g.lines {
-        line.0 += dv;
-    }
-    g.road = (g.road.0 + dv, g.road.1 + dv);
-    g.crown += dv;
-    for lane in &mut lay.lanes {
-        lane.0 += dv;
-    }
-    for p in &mut lay.parking {
-        *p += dv;
-    }
-    lay.edges = (lay.edges.0 + dv, lay.edges.1 + dv);
-}
-
 impl SimSequence {
     /// Samples sequence `index` of `cfg`: a street with its road users, the background
     /// built around their paths. Deterministic in (`cfg.synth.seed`, `index`, the frame
@@ -197,7 +183,7 @@ impl SimSequence {
         let mut rng = stream(cfg.synth.seed, SCENE_SALT, index, 0);
         let (mut ground, mut lay) = scene::sample_ground(&mut rng, cfg.synth.height());
         let dv = POLE_FROM_KERB - lay.edges.0;
-        shift(&mut ground, &mut lay, dv);
+        scene::shift(&mut ground, &mut lay, dv);
         let pole = !cfg.synth.mount.is_roof();
         let actors = motion::plan(&mut rng, &lay, &cfg.times(), pole);
         let tilt = if pole {
@@ -351,13 +337,6 @@ pub(super) fn seq_object(st: &ActorState, r: &lidar::ObjectRays) -> SeqObject {
         },
         velocity: st.velocity,
     }
-}
-
-/// True when a projected 2D box has some area inside the image.
-fn in_image(bbox: &[f32; 4]) -> bool {
-    let (w, h) = (IMAGE_SIZE.0 as f32, IMAGE_SIZE.1 as f32);
-    let [l, t, r, b] = *bbox;
-    r - l >= 1.0 && b - t >= 1.0 && r > 0.0 && l < w && b > 0.0 && t < h
 }
 
 /// The tracking benchmark's truncation level of a truncated fraction.

@@ -5,7 +5,7 @@
 
 use super::furniture::{self, BoxKind};
 use super::lidar::scan;
-use super::scene::{self, Kind, LocalFrame, Part, foot_rect};
+use super::scene::{Kind, LocalFrame, Part, foot_rect};
 use super::street::{self, Lot, Style};
 use super::world::{Footprint, Ground, Material, Owner, Prim, World};
 use super::*;
@@ -335,7 +335,7 @@ fn no_background_overlaps_a_labelled_box_and_clutter_carries_no_label() {
     let mut unlabelled = 0;
     for seed in 0..30 {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let sc = scene::sample_with(&mut rng, 1.73, scene::Traffic::STREET);
+        let sc = sample_with(&mut rng, 1.73, Traffic::STREET);
         assert_eq!(sc.kinds.len(), sc.world.prims.len());
         sizes.push(sc.world.prims.len());
         for (k, p) in sc.kinds.iter().zip(&sc.world.prims) {
@@ -403,7 +403,7 @@ fn parked_bicycles_and_bins_are_not_labelled() {
     };
     for i in 0..4 {
         let mut rng = frame_rng(cfg.seed, i);
-        let sc = scene::sample_with(&mut rng, cfg.sensor_height, scene::Traffic::STREET);
+        let sc = sample_with(&mut rng, cfg.sensor_height, Traffic::STREET);
         let frame = simulate_frame(&cfg, i);
         assert_eq!(frame.objects.len(), sc.objects.len());
         for (k, p) in sc.kinds.iter().zip(&sc.world.prims) {

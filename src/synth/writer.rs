@@ -7,16 +7,13 @@
 //! written as `DontCare` (its 2D box only), one outside the image is left out. With a
 //! pole mount (module `pole`) every road user within 40 m is labelled all round instead.
 
-use super::{SimFrame, SynthConfig, SynthError};
+use super::{IMAGE_SIZE, SimFrame, SynthConfig, SynthError, in_image};
 use crate::kitti::{self, Calib, Label};
 use crate::pointcloud;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
-
-/// KITTI's image size (width, height), pixels.
-pub const IMAGE_SIZE: (u32, u32) = (1242, 375);
 
 /// Sub-folders of the layout.
 pub const FOLDERS: [&str; 4] = ["velodyne", "label_2", "calib", "ImageSets"];
@@ -56,13 +53,6 @@ pub fn create_layout(out: &Path) -> Result<(), SynthError> {
 /// KITTI's file stem of frame `index` (`000042`).
 pub fn frame_id(index: usize) -> String {
     format!("{index:06}")
-}
-
-/// True when a projected 2D box has some area inside the image.
-pub(super) fn in_image(bbox: &[f32; 4]) -> bool {
-    let (w, h) = (IMAGE_SIZE.0 as f32, IMAGE_SIZE.1 as f32);
-    let [l, t, r, b] = *bbox;
-    r - l >= 1.0 && b - t >= 1.0 && r > 0.0 && l < w && b > 0.0 && t < h
 }
 
 /// Position of `class` in [`super::SimClass::ALL`].
