@@ -38,6 +38,7 @@
 //! | 7 | [`publish`] | MQTT publishing of each sensor's tracks, zone events, counts and status: topic layout, versioned JSON messages, bounded queue, reconnecting client |
 //! | 7 | `train` | Burn network, loss, trainer and exporter (feature `train`) |
 //! | 8 | [`service`] | the served stack from one config: engine, metrics, pipeline, HTTP, gRPC, sensors and the MQTT publisher |
+//! | 9 | [`loadtest`] | the served stack on loopback driven by simulated HTTP, gRPC and UDP sensors, open or closed loop: HDR latency, drops by cause, capacity search, the report; the one recorder of the measuring tools |
 //!
 //! The `cyolo` binary (`src/main.rs`, `src/cli/`) is a thin layer of commands over these.
 
@@ -79,3 +80,5 @@ pub mod publish;
 pub mod train;
 
 pub mod service;
+
+pub mod loadtest;
