@@ -1,12 +1,13 @@
 //! The served stack, assembled from one config: engine workers, the metrics registry,
 //! the pipeline that records every frame's outcome into it, and the HTTP and gRPC
-//! servers and live sensors over that pipeline. `cyolo serve`, `cyolo bench` and the integration tests
+//! servers (and an admin listener, [`Service::serve_with_admin`]) and live sensors over
+//! that pipeline. `cyolo serve`, `cyolo bench` and the integration tests
 //! all run this, so the tests run what `serve` runs.
 
 use crate::auth::KeySet;
 use crate::engine::{BatchObserver, Engine, EngineConfig, EngineError, WorkerBackend};
 use crate::grpc::{self, GrpcConfig, GrpcError};
-use crate::http::{self, AppState, HttpConfig};
+use crate::http::{self, AppState, HttpConfig, Scope};
 use crate::metrics::{Metrics, MetricsError};
 use crate::pipeline::{Pipeline, PipelineConfig};
 use crate::reload::{ReloadError, ReloadReport, Reloader};
@@ -258,6 +259,20 @@ impl Service {
         grpc: Option<TcpListener>,
         shutdown: impl Future<Output = ()> + Send + 'static,
     ) -> Result<(), ServiceError> {
+        self.serve_with_admin(http, grpc, None, shutdown).await
+    }
+
+    /// [`Service::serve`], with the admin routes (`/v1/admin/*`) on `admin` alone when it
+    /// is given (`cyolo serve --admin-addr`): the HTTP listener then refuses them. Without
+    /// it the HTTP listener serves them only when API keys are configured
+    /// ([`http::Scope`]).
+    pub async fn serve_with_admin(
+        self,
+        http: TcpListener,
+        grpc: Option<TcpListener>,
+        admin: Option<TcpListener>,
+        shutdown: impl Future<Output = ()> + Send + 'static,
+    ) -> Result<(), ServiceError> {
         let sensors = RunningSensors::start(&self.sensors, &self.pipeline)?;
         let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
         let stopped = {
@@ -291,7 +306,22 @@ impl Service {
         });
         // WebSocket subscribers end on the same signal (the HTTP server waits for them).
         let state = self.state.clone().with_shutdown(stop_rx.clone());
-        let served = http::serve(http, state, stopped()).await;
+        let (scope, admin) = match admin {
+            Some(listener) => {
+                let served = http::serve(listener, state.clone(), Scope::Admin, stopped());
+                (Scope::AllButAdmin, Some(tokio::spawn(served)))
+            }
+            None => (Scope::All, None),
+        };
+        let served = http::serve(http, state, scope, stopped()).await;
+        let served = match admin {
+            Some(task) if served.is_err() => {
+                task.abort();
+                served
+            }
+            Some(task) => served.and(task.await.unwrap_or_else(|e| Err(std::io::Error::other(e)))),
+            None => served,
+        };
         sensors.stop().await;
         let grpc_served = match grpc {
             Some(task) => task.await.map_err(ServiceError::from).and_then(|r| Ok(r?)),

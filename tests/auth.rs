@@ -379,14 +379,19 @@ async fn without_keys_nothing_changes() {
     for path in ["/v1/model", "/metrics", "/v1/admin/keys"] {
         let req = axum::http::Request::get(path).body(Body::empty()).unwrap();
         let resp = s.router().oneshot(req).await.unwrap();
-        assert_eq!(resp.status(), 200, "{path}");
+        let status = resp.status();
         let body = axum::body::to_bytes(resp.into_body(), 1 << 20)
             .await
             .unwrap();
         if path == "/v1/admin/keys" {
+            // Safe by default: without keys (and without an admin listener) the admin
+            // routes are off (tests/admin.rs).
+            assert_eq!(status, 403, "{path}");
             let v: Value = serde_json::from_slice(&body).unwrap();
-            assert_eq!(v, serde_json::json!({ "enabled": false, "clients": [] }));
+            assert_eq!(v["kind"], "forbidden", "{v}");
+            continue;
         }
+        assert_eq!(status, 200, "{path}");
         if path == "/metrics" {
             let text = String::from_utf8(body.to_vec()).unwrap();
             assert!(!text.contains("cyolo_auth_requests_total"), "{text}");

@@ -241,3 +241,50 @@ fn the_kubernetes_prometheus_rule_matches_the_alert_file() {
     let resources = kustomization["resources"].as_sequence().unwrap();
     assert!(resources.contains(&serde_norway::Value::from("prometheusrule.yaml")));
 }
+
+/// The Kubernetes files lock the service down as the README says: the NetworkPolicy is
+/// applied and opens only the ports the Service names, and the admin routes listen on the
+/// pod's loopback (`CYOLO_ADMIN_ADDR`), on no port the Service or the policy opens.
+#[test]
+fn the_kubernetes_files_keep_the_admin_routes_on_loopback() {
+    let read = |p: &str| -> serde_norway::Value {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(p);
+        serde_norway::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
+    };
+    let kustomization = read("deploy/k8s/kustomization.yaml");
+    let resources = kustomization["resources"].as_sequence().unwrap();
+    assert!(resources.contains(&serde_norway::Value::from("networkpolicy.yaml")));
+    let policy = read("deploy/k8s/networkpolicy.yaml");
+    assert_eq!(policy["kind"], serde_norway::Value::from("NetworkPolicy"));
+    let service = read("deploy/k8s/service.yaml");
+    let names = |ports: &serde_norway::Value, key: &str| -> Vec<String> {
+        let ports = ports.as_sequence().unwrap();
+        let names = ports.iter().map(|p| p[key].as_str().unwrap().to_string());
+        names.collect()
+    };
+    let served = names(&service["spec"]["ports"], "name");
+    for rule in policy["spec"]["ingress"].as_sequence().unwrap() {
+        for port in names(&rule["ports"], "port") {
+            assert!(
+                served.contains(&port),
+                "the policy opens {port}, not a Service port"
+            );
+        }
+    }
+    let deployment = read("deploy/k8s/deployment.yaml");
+    let container = &deployment["spec"]["template"]["spec"]["containers"][0];
+    let env = container["env"].as_sequence().unwrap();
+    let admin = env
+        .iter()
+        .find(|e| e["name"].as_str() == Some("CYOLO_ADMIN_ADDR"))
+        .and_then(|e| e["value"].as_str())
+        .expect("deployment.yaml sets CYOLO_ADMIN_ADDR");
+    let admin: std::net::SocketAddr = admin.parse().unwrap();
+    assert!(admin.ip().is_loopback(), "{admin}");
+    for port in container["ports"].as_sequence().unwrap() {
+        assert_ne!(
+            port["containerPort"].as_u64(),
+            Some(u64::from(admin.port()))
+        );
+    }
+}

@@ -46,7 +46,7 @@ async fn served_version(s: &Server) -> String {
 
 async fn reload(s: &Server) -> reqwest::Response {
     client()
-        .post(s.url("/v1/admin/reload"))
+        .post(s.admin_url("/v1/admin/reload"))
         .send()
         .await
         .unwrap()
@@ -64,6 +64,7 @@ async fn reload_swaps_the_model_without_failing_a_frame_and_refuses_bad_files() 
     let path = served_copy(dir.path());
     let s = Server::start(Setup {
         model: path.clone(),
+        admin: true,
         ..Setup::default()
     })
     .await;

@@ -25,6 +25,9 @@ spec:
             - {name: CYOLO_WORKERS, value: "2"}
             - {name: CYOLO_INTRA_THREADS, value: "1"}
             - {name: CYOLO_QUEUE_SIZE, value: "32"}
+            # The admin routes (model reload) on the pod's loopback only: reach them with
+            # `kubectl port-forward pod/POD 8081`. Without it (and without API keys) they are off.
+            - {name: CYOLO_ADMIN_ADDR, value: "127.0.0.1:8081"}
           resources:
             requests: {cpu: "2", memory: 1Gi}
             limits: {cpu: "2", memory: 2Gi}

@@ -25,6 +25,13 @@ pub struct Args {
     /// HTTP listen address.
     #[arg(long, env = "CYOLO_HTTP_ADDR", default_value = "0.0.0.0:8080")]
     pub http_addr: SocketAddr,
+    /// Admin listen address, meant for loopback (suggested: `127.0.0.1:8081`): serves
+    /// `/v1/admin/*` (model reload, key list) alone, and the HTTP port then refuses them
+    /// (403). Without it the admin routes are served only with --api-key-file (admin
+    /// role), else off (403). With --api-key-file they need the admin key here too; with
+    /// TLS it speaks HTTPS.
+    #[arg(long, env = "CYOLO_ADMIN_ADDR")]
+    pub admin_addr: Option<SocketAddr>,
     /// gRPC listen address (`complex_yolo.v1.Detector`, health, reflection); none: no gRPC.
     #[arg(long, env = "CYOLO_GRPC_ADDR")]
     pub grpc_addr: Option<SocketAddr>,
@@ -312,7 +319,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ),
             None => None,
         };
-        service.serve(http, grpc, shutdown).await?;
+        let admin = match args.admin_addr {
+            Some(addr) => Some(
+                tokio::net::TcpListener::bind(addr)
+                    .await
+                    .with_context(|| format!("admin: cannot listen on {addr} (--admin-addr)"))?,
+            ),
+            None => None,
+        };
+        service
+            .serve_with_admin(http, grpc, admin, shutdown)
+            .await?;
         anyhow::Ok(())
     })?;
     tracing::info!("stopped");

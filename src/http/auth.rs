@@ -10,7 +10,7 @@
 //! `cyolo_auth_requests_total{transport="http"}`.
 
 use super::AppState;
-use super::error::ApiError;
+use super::error::{ApiError, ErrorBody};
 use crate::auth::{API_KEY_HEADER, KeySet, Role, bearer_token};
 use crate::metrics::Metrics;
 use crate::pipeline::{PipelineError, Transport};
@@ -50,7 +50,7 @@ pub(super) fn needed_role(path: &str, protect_metrics: bool) -> Option<Role> {
     match path {
         "/healthz" | "/readyz" | "/" | "/viewer.js" | "/viewer.css" => None,
         "/metrics" if !protect_metrics => None,
-        p if p == "/v1/admin" || p.starts_with("/v1/admin/") => Some(Role::Admin),
+        p if super::admin::is_admin_path(p) => Some(Role::Admin),
         _ => Some(Role::Detect),
     }
 }
@@ -117,8 +117,16 @@ pub(super) struct ClientInfo<'a> {
 }
 
 /// With API keys (admin role): the configured clients' names and roles, never their digests
+///
+/// Off unless API keys are configured or an admin listener (`cyolo serve --admin-addr`)
+/// serves it: otherwise 403 (kind forbidden).
 #[utoipa::path(get, path = "/v1/admin/keys", operation_id = "adminKeys",
-    responses((status = 200, description = "The clients.", body = ClientList)),
+    responses(
+        (status = 200, description = "The clients.", body = ClientList),
+        (status = 403, description = "Kind forbidden: the admin routes are off (no API keys and \
+            no admin listener), served on the admin listener instead of this one, or the key's \
+            role is not admin.", body = ErrorBody),
+    ),
     security((), ("bearer" = ["admin"]), ("apiKeyHeader" = ["admin"])),
 )]
 pub(super) async fn keys(State(state): State<AppState>) -> Response {

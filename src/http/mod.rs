@@ -23,7 +23,10 @@
 //!
 //! With API keys ([`AppState::with_auth`]) every route but health, readiness, the viewer's
 //! files and (unless [`HttpConfig::protect_metrics`]) `/metrics` needs a key: see `auth`.
+//! The admin routes are off unless keys are configured or an admin listener serves them
+//! ([`Scope`], see `admin`).
 
+mod admin;
 mod auth;
 mod error;
 mod frames;
@@ -35,6 +38,7 @@ mod stream;
 mod viewer;
 mod wire;
 
+pub use admin::Scope;
 pub use error::ApiError;
 pub use wire::DetectResponse;
 
@@ -172,8 +176,16 @@ fn never() -> watch::Receiver<bool> {
 }
 
 /// The router with every route, the body limit and read timeout, the API key check
-/// (when keys are configured) and request tracing.
+/// (when keys are configured) and request tracing: [`router_for`] the main listener of a
+/// server without an admin listener ([`Scope::All`]).
 pub fn router(state: AppState) -> Router {
+    router_for(state, Scope::All)
+}
+
+/// The router of a listener that serves `scope`: its routes, the body limit and read
+/// timeout, the refusal of the admin routes where this listener does not serve them, the
+/// API key check (when keys are configured) and request tracing.
+pub fn router_for(state: AppState, scope: Scope) -> Router {
     let limit = state.config.body_limit;
     // The frame routes read a body: bound both its size and the wait for its bytes.
     let frame_body = tower::ServiceBuilder::new()
@@ -184,15 +196,27 @@ pub fn router(state: AppState) -> Router {
     // document describes.
     let router = openapi::endpoints()
         .into_iter()
+        .filter(|e| scope != Scope::Admin || admin::is_admin_path(&e.path))
         .fold(Router::new(), |router, e| {
             let handler = match e.reads_frame {
                 true => e.handler.layer(frame_body.clone()),
                 false => e.handler,
             };
             router.route(&e.path, handler)
-        })
-        .fallback(probes::not_found)
-        .method_not_allowed_fallback(probes::method_not_allowed);
+        });
+    // On the routes alone (an unknown path stays 404, a wrong method 405) and inside the
+    // key check: a listener that does not serve the admin routes says so.
+    let router = match admin::refusal(scope, state.auth.is_some()) {
+        Some(reason) => {
+            router.route_layer(axum::middleware::from_fn_with_state(reason, admin::gate))
+        }
+        None => router,
+    }
+    .method_not_allowed_fallback(probes::method_not_allowed);
+    let router = match scope {
+        Scope::Admin => router.fallback(admin::not_served_here),
+        _ => router.fallback(probes::not_found),
+    };
     let router = match &state.auth {
         Some(keys) => {
             let guard = auth::Guard::new(
@@ -207,16 +231,20 @@ pub fn router(state: AppState) -> Router {
     router.layer(TraceLayer::new_for_http()).with_state(state)
 }
 
-/// Serves until `shutdown` resolves, then stops accepting connections and waits for
-/// the requests already accepted to finish.
+/// Serves the routes of `scope` until `shutdown` resolves, then stops accepting
+/// connections and waits for the requests already accepted to finish.
 pub async fn serve(
     listener: tokio::net::TcpListener,
     state: AppState,
+    scope: Scope,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
     if let Ok(addr) = listener.local_addr() {
         let tls = state.config.tls.is_some();
-        tracing::info!(%addr, tls, "HTTP listening");
+        if scope != Scope::Admin {
+            tracing::info!(%addr, tls, "HTTP listening");
+        }
+        admin::log_scope(scope, state.auth.is_some(), addr);
     }
     let header_timeout = state.config.header_timeout;
     let tls = state
@@ -227,13 +255,16 @@ pub async fn serve(
     let linger = server::Linger::new(state.config.body_limit, state.config.body_timeout);
     server::run(
         listener,
-        router(state),
+        router_for(state, scope),
         header_timeout,
         tls,
         linger,
         shutdown,
     )
     .await?;
-    tracing::info!("HTTP server stopped");
+    match scope {
+        Scope::Admin => tracing::info!("admin listener stopped"),
+        _ => tracing::info!("HTTP server stopped"),
+    }
     Ok(())
 }

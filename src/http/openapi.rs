@@ -388,9 +388,21 @@ mod tests {
                     assert_eq!(scopes, &serde_json::json!([role.as_str()]), "{what}");
                 }
             }
-            for status in ["401", "403"] {
-                let r = &op["responses"][status]["$ref"];
-                assert_eq!(r, "#/components/responses/Error", "{what} {status}");
+            let r = &op["responses"]["401"]["$ref"];
+            assert_eq!(r, "#/components/responses/Error", "{what} 401");
+            // The admin routes say why they answer 403 (off, or on the admin listener).
+            let forbidden = &op["responses"]["403"];
+            match role {
+                crate::auth::Role::Admin => {
+                    let schema = &forbidden["content"]["application/json"]["schema"]["$ref"];
+                    assert_eq!(schema, "#/components/schemas/Error", "{what} 403");
+                    let text = forbidden["description"].as_str().unwrap_or_default();
+                    assert!(text.contains("admin listener"), "{what} 403: {text}");
+                }
+                _ => assert_eq!(
+                    forbidden["$ref"], "#/components/responses/Error",
+                    "{what} 403"
+                ),
             }
         }
     }

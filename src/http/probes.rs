@@ -99,12 +99,17 @@ pub(super) async fn model(State(state): State<AppState>) -> Response {
 /// Load the model file again and put it in service
 ///
 /// Loads the model file again (after replacing it), checks its metadata against its tensors,
-/// runs a warm-up frame, then puts it in service with no request failing (admin role with
-/// API keys; SIGHUP does the same).
+/// runs a warm-up frame, then puts it in service with no request failing (SIGHUP does the
+/// same). Off unless API keys are configured (admin role) or an admin listener
+/// (`cyolo serve --admin-addr`) serves it: otherwise 403 (kind forbidden) with what to
+/// configure.
 #[utoipa::path(post, path = "/v1/admin/reload", operation_id = "adminReload",
     responses(
         (status = 200, description = "The model now in service and the one it replaced.",
             body = ReloadReport),
+        (status = 403, description = "Kind forbidden: the admin routes are off (no API keys and \
+            no admin listener), served on the admin listener instead of this one, or the key's \
+            role is not admin.", body = ErrorBody),
         (status = 422, description = "Refused (kind model_rejected), with the reason; the old \
             model keeps serving.", body = ErrorBody),
         (status = 500, response = ErrorResponse),

@@ -73,6 +73,9 @@ pub struct Setup {
     pub sensor_silent_after: Option<Duration>,
     /// API keys (`cyolo serve --api-key-file`); `None`: everything open.
     pub auth: Option<Arc<KeySet>>,
+    /// Serve the admin routes on a loopback listener of their own (`cyolo serve
+    /// --admin-addr`), at [`Server::admin_url`]; the HTTP port then refuses them.
+    pub admin: bool,
     pub wait_ready: bool,
 }
 
@@ -97,6 +100,7 @@ impl Default for Setup {
             zones: None,
             sensor_silent_after: None,
             auth: None,
+            admin: false,
             wait_ready: true,
         }
     }
@@ -161,6 +165,8 @@ pub async fn start_service(setup: &Setup) -> Service {
 pub struct Server {
     pub addr: SocketAddr,
     pub grpc_addr: SocketAddr,
+    /// The admin listener's address, with [`Setup::admin`].
+    pub admin_addr: Option<SocketAddr>,
     pub engine: Arc<Engine>,
     pub pipeline: Arc<Pipeline>,
     pub metrics: Arc<Metrics>,
@@ -176,6 +182,11 @@ impl Server {
         let http = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let grpc = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let (addr, grpc_addr) = (http.local_addr().unwrap(), grpc.local_addr().unwrap());
+        let admin = match setup.admin {
+            true => Some(tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap()),
+            false => None,
+        };
+        let admin_addr = admin.as_ref().map(|l| l.local_addr().unwrap());
         let (engine, pipeline, metrics) = (
             service.engine().clone(),
             service.pipeline().clone(),
@@ -183,12 +194,13 @@ impl Server {
         );
         let sensors = service.sensors().clone();
         let (tx, rx) = oneshot::channel::<()>();
-        let handle = tokio::spawn(service.serve(http, Some(grpc), async {
+        let handle = tokio::spawn(service.serve_with_admin(http, Some(grpc), admin, async {
             let _ = rx.await;
         }));
         Server {
             addr,
             grpc_addr,
+            admin_addr,
             engine,
             pipeline,
             metrics,
@@ -201,6 +213,12 @@ impl Server {
     /// `http://addr{path}`.
     pub fn url(&self, path: &str) -> String {
         format!("http://{}{path}", self.addr)
+    }
+
+    /// `http://admin_addr{path}` (panics without [`Setup::admin`]).
+    pub fn admin_url(&self, path: &str) -> String {
+        let addr = self.admin_addr.expect("Setup::admin");
+        format!("http://{addr}{path}")
     }
 
     /// Triggers graceful shutdown.

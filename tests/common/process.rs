@@ -16,6 +16,11 @@ impl ServeProcess {
     /// Starts `cyolo serve --model model` on HTTP only, with `extra` flags, logging to a
     /// temporary file ([`ServeProcess::log`]).
     pub fn start(model: &Path, extra: &[&str]) -> ServeProcess {
+        ServeProcess::start_with_env(model, extra, &[])
+    }
+
+    /// [`ServeProcess::start`] with the environment variables `env` set too.
+    pub fn start_with_env(model: &Path, extra: &[&str], env: &[(&str, &str)]) -> ServeProcess {
         let port = std::net::TcpListener::bind("127.0.0.1:0")
             .unwrap()
             .local_addr()
@@ -28,6 +33,8 @@ impl ServeProcess {
             .args(["--http-addr", &format!("127.0.0.1:{port}")])
             .args(extra)
             .env_remove("CYOLO_GRPC_ADDR")
+            .env_remove("CYOLO_ADMIN_ADDR")
+            .envs(env.iter().copied())
             .env("RUST_LOG", "info")
             .env("CYOLO_LOG_FORMAT", "json")
             .current_dir(env!("CARGO_MANIFEST_DIR"))
