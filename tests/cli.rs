@@ -79,3 +79,120 @@ async fn cyolo_detect_prints_what_v1_detect_answers() {
     let score = b["detections"][0]["score"].to_string();
     assert!(printed.contains(&score) && score.len() < 12, "{score}");
 }
+
+/// `cyolo` at `exe`, run in `dir` with neither CYOLO_MODEL nor the eval variables set
+/// (unless `env` sets them).
+fn cyolo_in(
+    exe: &std::path::Path,
+    dir: &std::path::Path,
+    args: &[&str],
+    env: &[(&str, &str)],
+) -> std::process::Output {
+    Command::new(exe)
+        .args(args)
+        .current_dir(dir)
+        .env_remove("CYOLO_MODEL")
+        .env_remove("CYOLO_EVAL_PRED")
+        .envs(env.iter().copied())
+        .output()
+        .expect("cyolo runs")
+}
+
+/// The model `cyolo info --json` read, run as `cyolo_in` runs it.
+fn model_read(exe: &std::path::Path, dir: &std::path::Path) -> std::path::PathBuf {
+    let out = cyolo_in(exe, dir, &["info", "--json"], &[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    doc["path"].as_str().unwrap().into()
+}
+
+/// Works from anywhere (issue 26, item 5): outside the checkout the built binary reads the
+/// checkout's model, and a binary installed under a prefix reads
+/// `PREFIX/share/complex-yolo/models/`, before the checkout's.
+#[test]
+fn the_default_model_is_found_next_to_the_binary() {
+    let tmp = tempfile::tempdir_in(env!("CARGO_TARGET_TMPDIR")).unwrap();
+    let built = std::path::Path::new(env!("CARGO_BIN_EXE_cyolo"));
+    let read = model_read(built, tmp.path());
+    assert_eq!(
+        read.canonicalize().unwrap(),
+        std::path::Path::new(MODEL).canonicalize().unwrap()
+    );
+
+    let prefix = tmp.path().join("prefix");
+    let models = prefix.join("share/complex-yolo/models");
+    std::fs::create_dir_all(prefix.join("bin")).unwrap();
+    std::fs::create_dir_all(&models).unwrap();
+    let exe = prefix.join("bin/cyolo");
+    // A hard link where it can (the same file system), a copy else: not a symbolic link,
+    // which the executable's path resolves through.
+    if std::fs::hard_link(built, &exe).is_err() {
+        std::fs::copy(built, &exe).unwrap();
+    }
+    std::fs::copy(MODEL, models.join("complex-yolo-v1.onnx")).unwrap();
+    let read = model_read(&exe, tmp.path());
+    assert_eq!(
+        read,
+        prefix.join("bin/../share/complex-yolo/models/complex-yolo-v1.onnx")
+    );
+    // CYOLO_MODEL (like --model) comes before any default.
+    let out = cyolo_in(
+        &exe,
+        tmp.path(),
+        &["info", "--json"],
+        &[("CYOLO_MODEL", "nope.onnx")],
+    );
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nope.onnx"));
+}
+
+/// `cyolo eval` reads CYOLO_MODEL like the other commands; `--pred` given as a flag
+/// wins over a CYOLO_MODEL exported for them, and the two given as flags are refused.
+#[test]
+fn eval_reads_cyolo_model() {
+    let tmp = tempfile::tempdir().unwrap();
+    let exe = std::path::Path::new(env!("CARGO_BIN_EXE_cyolo"));
+    let pred = tmp.path().join("pred");
+    std::fs::create_dir_all(&pred).unwrap();
+    let pred = pred.to_str().unwrap();
+    let base = ["eval", "--data", KITTI, "--limit", "1", "--out"];
+    let args = |out: &str, more: &[&'static str]| -> Vec<String> {
+        let mut v: Vec<String> = base.iter().map(|s| s.to_string()).collect();
+        v.push(tmp.path().join(out).display().to_string());
+        v.extend(more.iter().map(|s| s.to_string()));
+        v
+    };
+    let run = |args: &[String], env: &[(&str, &str)]| {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        cyolo_in(exe, tmp.path(), &args, env)
+    };
+    // The model from the environment: it runs, and writes its detections.
+    let out = run(&args("m", &[]), &[("CYOLO_MODEL", MODEL)]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(tmp.path().join("m/pred").is_dir());
+    assert!(tmp.path().join("m/eval.json").is_file());
+    // --pred as a flag, CYOLO_MODEL exported (to a file that is not there): --pred wins.
+    let mut a = args("p", &[]);
+    a.extend(["--pred".to_string(), pred.to_string()]);
+    let out = run(&a, &[("CYOLO_MODEL", "/nonexistent/model.onnx")]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(!tmp.path().join("p/pred").exists());
+    // Both as flags: refused, saying so.
+    a.extend(["--model".to_string(), MODEL.to_string()]);
+    let out = run(&a, &[]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("exclude each other"), "{stderr}");
+    // Neither: clap says what is missing.
+    let out = run(&args("n", &[]), &[]);
+    assert!(!out.status.success());
+}

@@ -2,7 +2,6 @@
 //! `[frames, 3, rows, cols]`) and say how many points fell in the region. Encoding is
 //! timed by `cyolo bench`.
 
-use super::DEFAULT_MODEL;
 use anyhow::Context;
 use complex_yolo::bev::{self, BevEncoder};
 use complex_yolo::pointcloud;
@@ -28,9 +27,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let spec = match &args.model {
         Some(p) => super::read_meta(p)?.bev,
-        None if std::path::Path::new(DEFAULT_MODEL).is_file() => {
-            super::read_meta(std::path::Path::new(DEFAULT_MODEL))?.bev
-        }
+        None if super::default_model().is_file() => super::read_meta(&super::default_model())?.bev,
         None => {
             tracing::info!("no model: using the thesis grid");
             bev::thesis_spec()

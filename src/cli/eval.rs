@@ -27,16 +27,13 @@ pub struct Args {
     #[arg(long, env = "CYOLO_EVAL_SPLIT")]
     pub split: Option<String>,
     /// Directory of KITTI label files with a 16th score field, one `<id>.txt` per frame
-    /// (a missing file counts as no detections).
-    #[arg(
-        long,
-        env = "CYOLO_EVAL_PRED",
-        conflicts_with = "model",
-        required_unless_present = "model"
-    )]
+    /// (a missing file counts as no detections). Excludes --model; one of the two that
+    /// comes from the environment gives way to the other given as a flag.
+    #[arg(long, env = "CYOLO_EVAL_PRED", required_unless_present = "model")]
     pub pred: Option<PathBuf>,
-    /// ONNX model (with complex_yolo metadata) to run on every velodyne frame.
-    #[arg(long, env = "CYOLO_EVAL_MODEL")]
+    /// ONNX model (with complex_yolo metadata) to run on every velodyne frame (CYOLO_MODEL,
+    /// as for the other commands; no default, since --pred may be given instead).
+    #[arg(long, env = "CYOLO_MODEL")]
     pub model: Option<PathBuf>,
     /// Output directory for eval.md, eval.json and pr_<class>.png.
     #[arg(long, env = "CYOLO_EVAL_OUT", default_value = "eval-out")]
@@ -126,8 +123,30 @@ impl From<FovChoice> for Fov {
     }
 }
 
+/// Whether `value` is what environment variable `var` holds (so the flag was not given).
+fn from_env(var: &str, value: &std::path::Path) -> bool {
+    std::env::var_os(var).is_some_and(|v| std::path::Path::new(&v) == value)
+}
+
+/// `--pred` and `--model` exclude each other; one set only in the environment (a
+/// `CYOLO_MODEL` exported for the other commands) gives way to the other.
+fn one_source(mut args: Args) -> anyhow::Result<Args> {
+    if let (Some(pred), Some(model)) = (&args.pred, &args.model) {
+        match (
+            from_env("CYOLO_EVAL_PRED", pred),
+            from_env("CYOLO_MODEL", model),
+        ) {
+            (false, true) => args.model = None,
+            (true, false) => args.pred = None,
+            _ => anyhow::bail!("--pred and --model exclude each other: give one"),
+        }
+    }
+    Ok(args)
+}
+
 /// Runs `cyolo eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let args = one_source(args)?;
     let mut ds = Dataset::open(&args.data, args.split.as_deref())
         .with_context(|| format!("opening dataset {}", args.data.display()))?;
     if args.limit > 0 {

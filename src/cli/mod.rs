@@ -34,8 +34,56 @@ use complex_yolo::model::ModelMeta;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-/// The model file used when `--model` is not given.
+/// The model file used when `--model` is not given: under the working directory, else
+/// where [`default_model`] finds it (next to the executable, or in the checkout).
 pub const DEFAULT_MODEL: &str = "models/complex-yolo-v1.onnx";
+
+/// Where an installed or built `cyolo` at `exe` keeps the shipped model, in the order
+/// [`default_model`] tries them: `<exe dir>/../share/complex-yolo/models/` (an install
+/// under a prefix), `<exe dir>/../models/` (the container image's `/opt/cyolo`),
+/// `<exe dir>/models/`, and `<exe dir>/../../models/` (the checkout, from
+/// `target/{debug,release}/`).
+pub fn default_model_candidates(exe: &Path) -> Vec<PathBuf> {
+    let Some(dir) = exe.parent() else {
+        return Vec::new();
+    };
+    let file = Path::new(DEFAULT_MODEL)
+        .file_name()
+        .unwrap_or(DEFAULT_MODEL.as_ref());
+    [
+        "../share/complex-yolo/models",
+        "../models",
+        "models",
+        "../../models",
+    ]
+    .iter()
+    .map(|sub| dir.join(sub).join(file))
+    .collect()
+}
+
+/// The first of [`default_model_candidates`] of `exe` that is a file.
+pub fn default_model_near(exe: &Path) -> Option<PathBuf> {
+    default_model_candidates(exe)
+        .into_iter()
+        .find(|p| p.is_file())
+}
+
+/// The shipped model: [`DEFAULT_MODEL`] under the working directory when it is there, else
+/// next to this executable ([`default_model_near`]), else in the checkout this binary was
+/// built from (wherever its target directory is), else [`DEFAULT_MODEL`] (whose absence
+/// the command then reports).
+pub fn default_model() -> PathBuf {
+    let here = PathBuf::from(DEFAULT_MODEL);
+    if here.is_file() {
+        return here;
+    }
+    let checkout = Path::new(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_MODEL);
+    std::env::current_exe()
+        .ok()
+        .and_then(|exe| default_model_near(&exe))
+        .or_else(|| checkout.is_file().then_some(checkout))
+        .unwrap_or(here)
+}
 
 /// Real-time 3D object detection on LiDAR point clouds (Complex YOLOv1).
 #[derive(Parser, Debug)]
@@ -243,10 +291,35 @@ pub fn report(e: &anyhow::Error) -> String {
     out
 }
 
+impl Command {
+    /// The model of a command that runs the shipped one unless told otherwise.
+    fn model_mut(&mut self) -> Option<&mut PathBuf> {
+        match self {
+            Command::Serve(a) => Some(&mut a.model),
+            Command::Detect(a) => Some(&mut a.model),
+            Command::Bench(a) => Some(&mut a.model),
+            Command::Loadtest(a) => Some(&mut a.model),
+            Command::Info(a) => Some(&mut a.model),
+            Command::TrackEval(a) => Some(&mut a.model),
+            Command::Threshold(a) => Some(&mut a.model),
+            Command::Render(a) => Some(&mut a.model),
+            _ => None,
+        }
+    }
+}
+
 /// Parses the command line and runs the command.
 pub fn main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
+    let mut cli = Cli::parse();
     init_logging(cli.log_format);
+    // The default model path is the checkout's; an installed binary finds its own.
+    if let Some(model) = cli
+        .command
+        .model_mut()
+        .filter(|m| *m == Path::new(DEFAULT_MODEL))
+    {
+        *model = default_model();
+    }
     match cli.command {
         Command::Serve(a) => serve::run(a),
         Command::Detect(a) => detect::run(a),
@@ -343,6 +416,41 @@ mod tests {
         ] {
             assert_eq!(model(args), PathBuf::from(DEFAULT_MODEL), "{args:?}");
         }
+    }
+
+    #[test]
+    fn an_installed_binary_finds_the_shipped_model_next_to_itself() {
+        let dir = tempfile::tempdir().unwrap();
+        let exe = dir.path().join("bin/cyolo");
+        std::fs::create_dir_all(dir.path().join("bin")).unwrap();
+        assert_eq!(default_model_near(&exe), None);
+        let name = "complex-yolo-v1.onnx";
+        let last = dir.path().join("bin/../../models").join(name);
+        assert_eq!(default_model_candidates(&exe).last(), Some(&last));
+        // The container image's layout, then an install under a prefix, which comes first.
+        for (sub, want) in [
+            ("models", "bin/../models"),
+            (
+                "share/complex-yolo/models",
+                "bin/../share/complex-yolo/models",
+            ),
+        ] {
+            std::fs::create_dir_all(dir.path().join(sub)).unwrap();
+            std::fs::write(dir.path().join(sub).join(name), b"onnx").unwrap();
+            assert_eq!(
+                default_model_near(&exe),
+                Some(dir.path().join(want).join(name)),
+                "{sub}"
+            );
+        }
+        // From a checkout's target/debug, the checkout's models/.
+        let checkout = dir.path().join("checkout");
+        std::fs::create_dir_all(checkout.join("target/debug")).unwrap();
+        std::fs::create_dir_all(checkout.join("models")).unwrap();
+        std::fs::write(checkout.join("models").join(name), b"onnx").unwrap();
+        let built = checkout.join("target/debug/cyolo");
+        let want = checkout.join("target/debug/../../models").join(name);
+        assert_eq!(default_model_near(&built), Some(want));
     }
 
     #[test]

@@ -407,6 +407,70 @@ mod tests {
         }
     }
 
+    /// The property names of component schema `name` (through `allOf` and `$ref`).
+    fn properties(d: &Value, name: &str, out: &mut BTreeSet<String>) {
+        fn walk(d: &Value, schema: &Value, out: &mut BTreeSet<String>) {
+            if let Some(r) = schema["$ref"].as_str() {
+                let name = r.trim_start_matches("#/components/schemas/");
+                walk(d, &d["components"]["schemas"][name], out);
+            }
+            for part in schema["allOf"].as_array().into_iter().flatten() {
+                walk(d, part, out);
+            }
+            for key in schema["properties"]
+                .as_object()
+                .into_iter()
+                .flatten()
+                .map(|p| p.0)
+            {
+                out.insert(key.clone());
+            }
+        }
+        let schema = &d["components"]["schemas"][name];
+        assert!(schema.is_object(), "no schema {name}");
+        walk(d, schema, out);
+    }
+
+    /// The README names the JSON fields as the server writes them: every field of the
+    /// answers it describes is in a code span of it (`answered` for `detected` would fail).
+    #[test]
+    fn the_readme_names_every_field_of_the_answers() {
+        let readme = include_str!("../../README.md");
+        let words: BTreeSet<&str> = readme
+            .split('`')
+            .skip(1)
+            .step_by(2)
+            .flat_map(|span| span.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_')))
+            .collect();
+        let d = document();
+        for schema in [
+            "DetectResponse",
+            "Counts",
+            "TimingsMs",
+            "SensorList",
+            "SensorEntry",
+            "SensorFrame",
+            "TrackedObject",
+            "TrackEnd",
+            "ZoneStatus",
+            "ZoneCounts",
+            "ZoneEvent",
+            "ReloadReport",
+            "ClientList",
+            "Status",
+        ] {
+            let mut fields = BTreeSet::new();
+            properties(&d, schema, &mut fields);
+            assert!(!fields.is_empty(), "{schema} has no properties");
+            for field in fields {
+                assert!(
+                    words.contains(field.as_str()),
+                    "README does not name {schema}.{field}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn frame_routes_document_their_media_types_headers_and_limits() {
         let d = document();
