@@ -146,9 +146,12 @@ impl From<&TrackedObject> for Object {
             speed: t.speed(),
             age: t.age,
             hits: t.hits,
-            // The served frames carry no per-track source or static flag yet.
-            source: "network",
-            is_static: false,
+            // Sensors without background learning carry neither flag: network, moving.
+            source: match t.source {
+                Some(crate::cluster::Source::Cluster) => "cluster",
+                _ => "network",
+            },
+            is_static: t.is_static.unwrap_or(false),
         }
     }
 }
@@ -445,6 +448,8 @@ mod tests {
             velocity: [3.0, 4.0],
             age: 12,
             hits: 11,
+            source: None,
+            is_static: None,
         };
         let v = serde_json::to_value(Object::from(&t)).unwrap();
         assert_eq!(v["track_id"], 7);
@@ -454,5 +459,14 @@ mod tests {
         assert_eq!(v["static"], false);
         assert_eq!(v["source"], "network");
         assert_eq!(v["velocity"]["x"], 3.0);
+        // A roadside sensor's flags come through as they are.
+        let parked = TrackedObject {
+            source: Some(crate::cluster::Source::Cluster),
+            is_static: Some(true),
+            ..t
+        };
+        let v = serde_json::to_value(Object::from(&parked)).unwrap();
+        assert_eq!(v["static"], true);
+        assert_eq!(v["source"], "cluster");
     }
 }
