@@ -7,17 +7,20 @@
 //! objects that the tracker follows with `source: "cluster"`, and the learned state is
 //! saved at shutdown and loaded by the next start (`--background-state-dir`). The live
 //! viewer, in a real headless Chromium, draws those cluster objects (dashed) and shows the
-//! background's state (skipped with `CYOLO_SKIP_BROWSER=1`).
+//! background's state (skipped with `CYOLO_SKIP_BROWSER=1`). A real gRPC subscriber
+//! (`Subscribe`) sees the same `source` and `static` flags as the library's frames.
 
 mod common;
 
 use common::live::{sensor_server, settle};
 use common::{Setup, client, json, metrics_text};
 use complex_yolo::cluster::Source;
+use complex_yolo::grpc::pb;
 use complex_yolo::sensor::StateFile;
 use complex_yolo::sensor::replay::Replay;
 use complex_yolo::synth::{Mount, SequenceConfig, SynthConfig, write_capture};
 use complex_yolo::velodyne::SensorType;
+use futures_util::StreamExt;
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet, HashSet};
 use std::path::Path;
@@ -96,6 +99,25 @@ async fn a_pole_capture_learns_its_background_and_tracks_cluster_objects() {
     assert_eq!(before["state"], "learning", "{before}");
     assert_eq!(before["rotations"], 0, "{before}");
     assert_eq!(before["learned_fraction"], 0.0, "{before}");
+
+    // A gRPC subscriber reads every answer until the server shuts down.
+    let mut grpc =
+        pb::detector_client::DetectorClient::connect(format!("http://{}", server.grpc_addr))
+            .await
+            .unwrap()
+            .subscribe(pb::SubscribeRequest {
+                sensor: "pole".into(),
+            })
+            .await
+            .expect("subscribes")
+            .into_inner();
+    let subscriber = tokio::spawn(async move {
+        let mut frames = Vec::new();
+        while let Some(f) = grpc.next().await {
+            frames.push(f.expect("a frame"));
+        }
+        frames
+    });
 
     let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let sending = {
@@ -195,6 +217,73 @@ async fn a_pole_capture_learns_its_background_and_tracks_cluster_objects() {
     }
 
     let metrics = metrics_text(&c, &server).await;
+    let latest = sensor.latest().expect("answered");
+    server.stop().await;
+
+    // gRPC says the same: every detection and track of every frame has both flags, the
+    // tracker's cluster objects come through as "cluster", and the last frame's flags are
+    // the library's.
+    let frames = subscriber.await.unwrap();
+    let words = |s: Source| match s {
+        Source::Network => "network",
+        Source::Cluster => "cluster",
+    };
+    let mut grpc_cluster_tracks = BTreeSet::new();
+    for f in &frames {
+        for d in &f.detections {
+            let source = d.source.as_deref();
+            assert!(matches!(source, Some("network" | "cluster")), "{d:?}");
+            assert!(d.r#static.is_some(), "{d:?}");
+        }
+        for t in &f.tracks {
+            assert!(t.r#static.is_some(), "{t:?}");
+            match t.source.as_deref() {
+                Some("cluster") => {
+                    grpc_cluster_tracks.insert(t.track_id);
+                }
+                Some("network") => {}
+                other => panic!("track {} source {other:?}", t.track_id),
+            }
+            let b = t.r#box.as_ref().unwrap();
+            assert_eq!((&b.source, b.r#static), (&None, None), "the track has them");
+        }
+    }
+    assert!(
+        !grpc_cluster_tracks.is_empty(),
+        "no cluster track over gRPC"
+    );
+    let last = frames.last().expect("frames over gRPC");
+    assert_eq!(last.sequence, latest.sequence);
+    let flags = |f: &pb::SensorFrame| {
+        let d: Vec<_> = f
+            .detections
+            .iter()
+            .map(|d| (d.source.clone(), d.r#static))
+            .collect();
+        let t: Vec<_> = f
+            .tracks
+            .iter()
+            .map(|t| (t.track_id, t.source.clone(), t.r#static))
+            .collect();
+        (d, t)
+    };
+    let want = (
+        latest
+            .detections
+            .iter()
+            .map(|d| (d.source.map(|s| words(s).to_string()), d.is_static))
+            .collect::<Vec<_>>(),
+        latest
+            .tracks
+            .iter()
+            .map(|t| {
+                let s = t.source.map(|s| words(s).to_string());
+                (t.track_id, s, t.is_static)
+            })
+            .collect::<Vec<_>>(),
+    );
+    assert_eq!(flags(last), want);
+
     assert_eq!(
         series(&metrics, "cyolo_sensor_background_ready"),
         Some(1.0),
@@ -208,7 +297,6 @@ async fn a_pole_capture_learns_its_background_and_tracks_cluster_objects() {
     assert!((fraction - learned).abs() < 1e-9, "{fraction} vs {learned}");
     assert!(series(&metrics, "cyolo_sensor_cluster_objects_total").unwrap() > 0.0);
     assert!(series(&metrics, "cyolo_sensor_foreground_fraction").is_some());
-    server.stop().await;
 
     // Saved at shutdown; the next start begins ready with what was learned.
     let file = state.dir.join("pole.background");

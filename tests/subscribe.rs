@@ -93,7 +93,18 @@ async fn websocket_and_grpc_subscribers_see_every_answer() {
             v["detections"].as_array().unwrap().len(),
             g.detections.len()
         );
+        // Without `background=learn` neither answer carries the roadside flags.
+        for d in &g.detections {
+            assert_eq!((&d.source, d.r#static), (&None, None), "{d:?}");
+        }
+        for t in &g.tracks {
+            assert_eq!((&t.source, t.r#static), (&None, None), "{t:?}");
+        }
         for t in v["tracks"].as_array().unwrap() {
+            assert!(
+                t.get("source").is_none() && t.get("static").is_none(),
+                "{t}"
+            );
             assert!(t["track_id"].as_u64().unwrap() >= 1);
             assert!(t["class"].is_string() && t["x"].is_number() && t["l"].is_number());
             assert_eq!(t["velocity"].as_array().unwrap().len(), 2);

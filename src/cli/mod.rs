@@ -106,6 +106,8 @@ enum LogFormat {
     Json,
 }
 
+// Parsed once per run: the size of the largest variant (`serve`'s flags) costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Serve the detection API over HTTP (graceful shutdown on SIGTERM / Ctrl-C).
