@@ -67,6 +67,15 @@ impl RotRect {
         }
     }
 
+    /// Whether `(x, y)` lies in the rectangle grown by `margin` metres on every side.
+    pub fn contains(&self, x: f32, y: f32, margin: f32) -> bool {
+        let (s, c) = self.yaw.sin_cos();
+        let (dx, dy) = (x - self.x, y - self.y);
+        let along = c * dx + s * dy;
+        let across = -s * dx + c * dy;
+        along.abs() <= self.l / 2.0 + margin && across.abs() <= self.w / 2.0 + margin
+    }
+
     /// True when every field is finite and both sides are positive.
     pub fn is_valid(&self) -> bool {
         [self.x, self.y, self.l, self.w, self.yaw]
@@ -282,6 +291,17 @@ mod tests {
 
     fn rect(x: f32, y: f32, l: f32, w: f32, yaw: f32) -> RotRect {
         RotRect { x, y, l, w, yaw }
+    }
+
+    #[test]
+    fn contains_follows_the_heading_and_the_margin() {
+        // 4 m along a heading of 90°, 2 m across: it spans y ∈ [-2, 2], x ∈ [-1, 1].
+        let r = rect(0.0, 0.0, 4.0, 2.0, FRAC_PI_2);
+        assert!(r.contains(0.0, 1.9, 0.0));
+        assert!(!r.contains(1.9, 0.0, 0.0));
+        assert!(!r.contains(0.0, 2.2, 0.0));
+        assert!(r.contains(0.0, 2.2, 0.25));
+        assert!(r.contains(1.2, 0.0, 0.25));
     }
 
     fn close(a: f32, b: f32, tol: f32) -> bool {

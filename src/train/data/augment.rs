@@ -178,15 +178,6 @@ pub fn flip_y(points: &mut [Point], boxes: &mut [GtBox]) {
     }
 }
 
-/// Whether `(x, y)` lies in `r` grown by `margin` metres on every side.
-pub fn inside(r: &RotRect, x: f32, y: f32, margin: f32) -> bool {
-    let (s, c) = r.yaw.sin_cos();
-    let (dx, dy) = (x - r.x, y - r.y);
-    let along = c * dx + s * dy;
-    let across = -s * dx + c * dy;
-    along.abs() <= r.l / 2.0 + margin && across.abs() <= r.w / 2.0 + margin
-}
-
 fn jitter_objects(
     points: &mut [Point],
     boxes: &mut [GtBox],
@@ -219,7 +210,7 @@ fn jitter_objects(
         }
         let (s, c) = dt.sin_cos();
         for p in points.iter_mut() {
-            if inside(&old, p.x, p.y, 0.1) {
+            if old.contains(p.x, p.y, 0.1) {
                 let (lx, ly) = (p.x - old.x, p.y - old.y);
                 p.x = new.x + c * lx - s * ly;
                 p.y = new.y + s * lx + c * ly;
@@ -281,7 +272,7 @@ mod tests {
             );
             for (k, b) in boxes.iter().enumerate() {
                 for p in &points[k * 3..k * 3 + 3] {
-                    assert!(inside(&b.rect, p.x, p.y, 1e-3), "{p:?} left {b:?}");
+                    assert!(b.rect.contains(p.x, p.y, 1e-3), "{p:?} left {b:?}");
                 }
                 assert!(b.rect.yaw > -std::f32::consts::PI && b.rect.yaw <= std::f32::consts::PI);
             }

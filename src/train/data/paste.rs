@@ -77,9 +77,7 @@ pub struct GtDatabase {
 /// above the bottom to `margin` above the top.
 fn in_box(b: &Box3d, p: &Point, margin: f32, floor: f32) -> bool {
     let bottom = b.z - b.h / 2.0;
-    p.z >= bottom + floor
-        && p.z <= bottom + b.h + margin
-        && super::augment::inside(&b.bev(), p.x, p.y, margin)
+    p.z >= bottom + floor && p.z <= bottom + b.h + margin && b.bev().contains(p.x, p.y, margin)
 }
 
 impl GtDatabase {
@@ -233,7 +231,7 @@ impl GtDatabase {
 fn ground_under(points: &[Point], rect: &RotRect) -> Option<f32> {
     let mut z: Vec<f32> = points
         .iter()
-        .filter(|p| super::augment::inside(rect, p.x, p.y, 2.0))
+        .filter(|p| rect.contains(p.x, p.y, 2.0))
         .map(|p| p.z)
         .collect();
     if z.len() < 4 {

@@ -211,10 +211,7 @@ pub fn mask_unlabelled(
             for j in 0..t.w {
                 let y = r.y_max - (j as f32 + 0.5) * sy;
                 let unlabelled = !sample.labelled_at(x, y)
-                    || sample
-                        .ignore
-                        .iter()
-                        .any(|d| super::augment::inside(d, x, y, margin));
+                    || sample.ignore.iter().any(|d| d.contains(x, y, margin));
                 if !unlabelled {
                     continue;
                 }

@@ -271,7 +271,7 @@ fn real_frames_leave_the_unlabelled_area_out_of_the_loss() {
             if !inside {
                 assert_eq!(noobj, 0.0, "cell {i},{j} outside the labels is penalised");
                 seen[usize::from(fov.contains_bev(x, y))] += 1;
-            } else if !s.ignore.iter().any(|d| augment::inside(d, x, y, res_x)) {
+            } else if !s.ignore.iter().any(|d| d.contains(x, y, res_x)) {
                 seen[2] += 1;
             }
         }

@@ -122,7 +122,7 @@ fn pasted_objects_stand_free_on_the_ground_and_cast_shadows() {
             let inside = s
                 .points
                 .iter()
-                .filter(|p| p.z > GROUND + 0.05 && super::super::augment::inside(&r, p.x, p.y, 0.1))
+                .filter(|p| p.z > GROUND + 0.05 && r.contains(p.x, p.y, 0.1))
                 .count();
             assert!(inside >= 15, "{inside} points in {r:?}");
         }
