@@ -3,8 +3,8 @@
 //! says how many in `skipped`) instead of holding the sensor back.
 
 use super::{convert, pb};
+use crate::sensor::Next;
 use crate::sensor::SensorState;
-use crate::sensor::hub::Next;
 use futures_util::Stream;
 use std::pin::Pin;
 use std::sync::Arc;

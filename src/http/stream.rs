@@ -13,7 +13,7 @@
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use crate::pipeline::PipelineError;
-use crate::sensor::hub::Next;
+use crate::sensor::Next;
 use crate::sensor::{SensorFrame, SensorState};
 use axum::extract::rejection::QueryRejection;
 use axum::extract::ws::rejection::WebSocketUpgradeRejection;

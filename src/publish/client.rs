@@ -8,8 +8,8 @@ use super::config::{MqttConfig, TopicKind, Topics};
 use super::message::{ModelInfo, Source, State};
 use super::metrics::{ConnectionErrorKind, DropReason, PublishMetrics};
 use super::outbox::{Message, Outbox};
+use crate::sensor::Next;
 use crate::sensor::SensorState;
-use crate::sensor::hub::Next;
 use rumqttc::{
     AsyncClient, ConnectReturnCode, ConnectionError, Event, EventLoop, Incoming, LastWill,
     MqttOptions, Outgoing, Publish, QoS, Request, StateError, TlsConfiguration, Transport,

@@ -3,16 +3,15 @@
 //! counted), its tracker (and with `background=learn` its tracks' source and static flags
 //! and its background figures), and the latest answer with a broadcast to subscribers.
 //!
-//! The frame types are in [`super::frame`], a subscriber's stream in
-//! [`super::subscription`], `/v1/sensors`' entry in [`super::status`]; they are re-exported
-//! here.
+//! The frame types are in [`super::frame`] and `/v1/sensors`' entry in [`super::status`]
+//! (both re-exported here); a subscriber's stream, which reads a sensor's state, is in
+//! [`super::subscription`].
 
 pub use super::frame::{
     CLOUD_MAX_POINTS, FrameDetection, FrameStatus, PendingFrame, SENSOR_FRAME_VERSION, SensorFrame,
     Tracked, cloud_subset,
 };
 pub use super::status::{BackgroundState, BackgroundStatus, CoveredRegion, SensorStatus};
-pub use super::subscription::{Next, Subscription};
 
 use super::learn::{ModelFigures, StateFile};
 use super::roadside::{BackgroundMode, Flags, RoadsideConfig};
@@ -424,12 +423,6 @@ impl SensorState {
     /// A receiver of every answered frame from now on (a slow one skips frames).
     pub fn subscribe(&self) -> broadcast::Receiver<Arc<SensorFrame>> {
         self.updates.subscribe()
-    }
-
-    /// One subscriber's stream of this sensor's answers from now on (see
-    /// [`Subscription`]).
-    pub fn subscription(self: &Arc<Self>) -> Subscription {
-        Subscription::new(self)
     }
 
     /// Rotations assembled per second over the last few seconds.

@@ -42,6 +42,7 @@ pub use replay::{Replay, ReplayError, ReplayStats};
 pub use roadside::BackgroundMode;
 pub use silence::{DEFAULT_SILENT_AFTER, Reception};
 pub use spec::{SensorSpec, SpecError};
+pub use subscription::{Next, Subscription};
 
 use crate::pipeline::Pipeline;
 use std::sync::Arc;

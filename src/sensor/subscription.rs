@@ -29,6 +29,14 @@ pub struct Subscription {
     skipped: u64,
 }
 
+impl SensorState {
+    /// One subscriber's stream of this sensor's answers from now on (see
+    /// [`Subscription`]).
+    pub fn subscription(self: &Arc<Self>) -> Subscription {
+        Subscription::new(self)
+    }
+}
+
 impl Subscription {
     /// A subscription to `sensor`'s answers from now on.
     pub fn new(sensor: &Arc<SensorState>) -> Self {
