@@ -132,9 +132,16 @@ impl IntoResponse for ApiError {
             resp.headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from(secs));
         }
-        if e.kind() == ErrorKind::TooLarge {
-            // The rest of an over-limit body is never read: tell the client that this
-            // connection ends here, so that it does not send its next request on it.
+        if matches!(
+            e.kind(),
+            ErrorKind::TooLarge
+                | ErrorKind::Unauthorized
+                | ErrorKind::Forbidden
+                | ErrorKind::UnsupportedMediaType
+        ) {
+            // Refused before the body is read: the connection closes lingering after this
+            // answer (`server::Linger`). Say so, so that a client does not send its next
+            // request on it (a pooled client that did saw the connection end under it).
             resp.headers_mut()
                 .insert(header::CONNECTION, HeaderValue::from_static("close"));
         }
