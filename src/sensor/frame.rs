@@ -154,30 +154,32 @@ pub fn cloud_subset(points: &[Point], max: usize) -> Arc<[[f32; 3]]> {
         .collect()
 }
 
+/// An answered frame with nothing in it, number `sequence` (tests of this module and the hub).
+#[cfg(test)]
+pub(crate) fn answer(sequence: u64) -> SensorFrame {
+    SensorFrame {
+        version: SENSOR_FRAME_VERSION,
+        status: FrameStatus::Answered,
+        sensor: "s".into(),
+        sequence,
+        received_unix_ms: 0,
+        points: 0,
+        points_in_region: 0,
+        packets: 1,
+        gaps: 0,
+        detections: Vec::new(),
+        tracks: Vec::new(),
+        ended: Vec::new(),
+        zones: Vec::new(),
+        zone_events: Vec::new(),
+        timings_ms: crate::pipeline::Timings::default().ms(),
+        cloud: cloud_subset(&[], 0),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn answer(sequence: u64) -> SensorFrame {
-        SensorFrame {
-            version: SENSOR_FRAME_VERSION,
-            status: FrameStatus::Answered,
-            sensor: "s".into(),
-            sequence,
-            received_unix_ms: 0,
-            points: 0,
-            points_in_region: 0,
-            packets: 1,
-            gaps: 0,
-            detections: Vec::new(),
-            tracks: Vec::new(),
-            ended: Vec::new(),
-            zones: Vec::new(),
-            zone_events: Vec::new(),
-            timings_ms: crate::pipeline::Timings::default().ms(),
-            cloud: cloud_subset(&[], 0),
-        }
-    }
 
     #[test]
     fn the_cloud_keeps_at_most_its_limit_evenly() {

@@ -1,6 +1,7 @@
 //! Tests of [`super`]: the one-rotation slot, subscribers, tracking with roadside flags.
 
 use super::*;
+use crate::sensor::frame::answer;
 use std::time::SystemTime;
 
 fn spec() -> SensorSpec {
@@ -43,27 +44,6 @@ async fn the_newest_rotation_wins_and_the_drop_is_counted() {
     s.close();
     assert_eq!(s.next_frame().await.map(|f| f.sequence), Some(8));
     assert!(s.next_frame().await.is_none());
-}
-
-fn answer(sequence: u64) -> SensorFrame {
-    SensorFrame {
-        version: SENSOR_FRAME_VERSION,
-        status: FrameStatus::Answered,
-        sensor: "s".into(),
-        sequence,
-        received_unix_ms: 0,
-        points: 0,
-        points_in_region: 0,
-        packets: 1,
-        gaps: 0,
-        detections: Vec::new(),
-        tracks: Vec::new(),
-        ended: Vec::new(),
-        zones: Vec::new(),
-        zone_events: Vec::new(),
-        timings_ms: crate::pipeline::Timings::default().ms(),
-        cloud: cloud_subset(&[], 0),
-    }
 }
 
 /// With flags (`background=learn`) every track takes its matched detection's source
