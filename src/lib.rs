@@ -25,7 +25,7 @@
 //! | 3 | [`cluster`] | objects from foreground points: ground removed, BEV connected components, L-shape boxes, class by size, those no detection explains |
 //! | 3 | [`engine`] | the inference seam ([`engine::Backend`], errors, settings), the ONNX Runtime backend (`engine/ort.rs`), a deterministic fake, inference workers |
 //! | 4 | [`render`] | BEV and camera pictures with boxes |
-//! | 4 | [`synth`] | simulated LiDAR street scenes (HDL-64E, HDL-32E, VLP-32C, VLP-16) in KITTI format, from a car's roof or a roadside pole (all-round labels); sequences as a live sensor's capture |
+//! | 4 | [`synth`] | simulated LiDAR street scenes (HDL-64E, HDL-32E, VLP-32C, VLP-16, or any spinning lidar from a YAML sensor spec) in KITTI format, from a car's roof or a roadside pole (all-round labels); sequences as a live sensor's capture |
 //! | 5 | [`pipeline`] | the one way from points to boxes (BEV → backend → decode): a served frame end to end, with stage timings, recording every outcome; [`pipeline::Detector`] on the calling thread for the offline tools |
 //! | 5 | [`track`] | multi-object tracking: constant-velocity Kalman filter, optimal assignment, track life cycle, MOT metrics |
 //! | 5 | [`zone`] | counting zones over tracks: polygons and lines, events, counts, hot-reloaded file checked against the model's classes, the sensors and their coverage |

@@ -18,9 +18,14 @@
 //! written as its sensor's capture: the UDP data packets a real HDL-32E, VLP-16 or
 //! VLP-32C standing there would have sent, for `cyolo replay` into `cyolo serve --sensor`
 //! (see [`complex_yolo::synth::write_capture`]).
+//!
+//! With `--sensor-spec FILE.yaml` any spinning LiDAR stands in for the built-in models:
+//! its lasers, step, rotation rate, range and intensity behaviour from the file (format in
+//! `docs/sensor-spec.md`, examples in `configs/sensors/`), the whole spec recorded in
+//! synth.json. Frames and sequences; no `--pcap` (a spec has no packet format).
 
 use anyhow::{Context, bail};
-use complex_yolo::synth::{self, SequenceConfig, SynthConfig};
+use complex_yolo::synth::{self, SensorSpec, SequenceConfig, SpecError, SynthConfig};
 use complex_yolo::velodyne::SensorType;
 use std::path::PathBuf;
 
@@ -67,6 +72,15 @@ pub struct Args {
     /// (16 lasers ±15° at 2°). Written to synth.json.
     #[arg(long, env = "CYOLO_SYNTH_SENSOR", default_value_t = SensorType::Hdl64e)]
     pub sensor: SensorType,
+    /// Simulate the sensor described in this YAML file instead of a built-in model:
+    /// laser elevations (and azimuth offsets), azimuth step or firing rate, rotation
+    /// rate, range window, range noise, dropout and intensity behaviour (format:
+    /// docs/sensor-spec.md; examples: configs/sensors/). Unknown fields and bad values
+    /// are refused, naming the field. The spec replaces --sensor, --azimuth-step,
+    /// --max-range, --range-noise and --dropout; synth.json records it whole. Not with
+    /// --pcap.
+    #[arg(long, env = "CYOLO_SYNTH_SENSOR_SPEC", conflicts_with_all = ["sensor", "azimuth_step", "max_range", "range_noise", "dropout"])]
+    pub sensor_spec: Option<PathBuf>,
     /// Horizontal angle between two firings of one laser, degrees. Default: the sensor's
     /// step at 10 Hz (HDL-64E 0.17, HDL-32E 0.16, VLP-32C and VLP-16 0.2); 0.08 is the
     /// HDL-64E's 5 Hz step.
@@ -108,15 +122,26 @@ pub struct Args {
 }
 
 impl Args {
-    /// The library config these arguments describe.
-    pub fn config(&self) -> SynthConfig {
-        SynthConfig {
+    /// The library config these arguments describe (the spec file read and checked).
+    pub fn config(&self) -> anyhow::Result<SynthConfig> {
+        let sensor_spec = match &self.sensor_spec {
+            // Read and parse errors name the file already; a bad value names its field.
+            Some(path) => Some(SensorSpec::load(path).map_err(|e| match e {
+                SpecError::Field { .. } => {
+                    anyhow::Error::new(e).context(format!("sensor spec {}", path.display()))
+                }
+                other => other.into(),
+            })?),
+            None => None,
+        };
+        Ok(SynthConfig {
             out: self.out.clone().unwrap_or_default(),
             frames: self.frames,
             seed: self.seed,
             threads: self.threads,
             val_fraction: self.val_fraction,
             sensor: self.sensor,
+            sensor_spec,
             azimuth_step_deg: self.azimuth_step,
             max_range: self.max_range,
             sensor_height: self.sensor_height,
@@ -129,7 +154,7 @@ impl Args {
                 complex_yolo::synth::Traffic::STREET
             },
             mount: self.mount.unwrap_or_default(),
-        }
+        })
     }
 }
 
@@ -141,10 +166,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "--pcap writes one sensor's capture of one sequence: use it with --sequence --sequences 1"
         );
     }
+    if let (Some(_), Some(spec)) = (&args.pcap, &args.sensor_spec) {
+        bail!(
+            "--pcap writes a built-in Velodyne model's UDP packets (--sensor hdl-32e, vlp-16 or \
+             vlp-32c); the sensor spec {} has no packet format: leave out --pcap, or use --sensor",
+            spec.display()
+        );
+    }
     if args.sequence {
         return run_sequences(&args);
     }
-    let cfg = args.config();
+    let cfg = args.config()?;
     let report = synth::generate(&cfg)
         .with_context(|| format!("generating synthetic frames into {}", cfg.out.display()))?;
     let labels: Vec<String> = report
@@ -155,7 +187,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!(
         "wrote {} {} frames to {} (train {}, val {}) in {:.2} s: {:.1} frames/s, {:.0} points/frame; labels: {}, DontCare {}",
         report.frames,
-        cfg.sensor,
+        cfg.sensor_name(),
         cfg.out.display(),
         report.train,
         report.val,
@@ -171,7 +203,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// `cyolo synth --sequence`: writes the tracking sequences and prints a summary.
 fn run_sequences(args: &Args) -> anyhow::Result<()> {
     let cfg = SequenceConfig {
-        synth: args.config(),
+        synth: args.config()?,
         sequences: args.sequences,
         dt_s: args.dt,
     };
@@ -207,7 +239,7 @@ fn run_sequences(args: &Args) -> anyhow::Result<()> {
     println!(
         "wrote {} {} sequences of {} frames ({} s apart) to {} in {:.2} s: {:.1} frames/s, {:.0} points/frame; tracks: {}; labels: {}, DontCare {}",
         cfg.sequences,
-        cfg.synth.sensor,
+        cfg.synth.sensor_name(),
         cfg.synth.frames,
         cfg.dt_s,
         cfg.synth.out.display(),

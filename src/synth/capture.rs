@@ -158,8 +158,8 @@ fn cast_frame(
 ///
 /// # Errors
 ///
-/// [`SynthError::Config`] for bad settings, a model that cannot be written (the HDL-64E)
-/// or a frame interval outside 0.05–0.2 s; [`SynthError::Io`] when the file cannot be
+/// [`SynthError::Config`] for bad settings, a model that cannot be written (the HDL-64E,
+/// a sensor spec) or a frame interval outside 0.05–0.2 s; [`SynthError::Io`] when the file cannot be
 /// written.
 pub fn write_capture(
     cfg: &SequenceConfig,
@@ -167,6 +167,13 @@ pub fn write_capture(
     path: &Path,
 ) -> Result<CaptureReport, SynthError> {
     cfg.validate()?;
+    if let Some(spec) = &cfg.synth.sensor_spec {
+        return Err(SynthError::Config(format!(
+            "sensor spec {:?} has no packet format: a capture is written only for the \
+             built-in Velodyne models (--sensor hdl-32e, vlp-16 or vlp-32c)",
+            spec.name
+        )));
+    }
     let start = Instant::now();
     let spin_hz = 1.0 / cfg.dt_s;
     let enc = PacketEncoder::new(cfg.synth.sensor, spin_hz, START_AZIMUTH_DEG, START_UNIX_NS)

@@ -27,6 +27,9 @@
 //!   1/3°, the lower at ≈ 0.52°), HDL-32E, VLP-32C and VLP-16 with their elevation
 //!   tables, azimuth steps at 10 Hz and ranges are the decoder's
 //!   ([`SensorType`], `cyolo synth --sensor`).
+//! - `spec`: any other spinning LiDAR, described in a YAML file ([`SensorSpec`], `cyolo
+//!   synth --sensor-spec`, `docs/sensor-spec.md`): elevations, azimuth offsets, step or
+//!   firing rate, rotation rate, range window, range noise, dropouts, intensity.
 //! - `lidar`: analytic ray casting of vertical prisms, sensor 1.73 m above the road,
 //!   nearest hit wins, porous prisms (foliage, mesh, glass) let some rays through.
 //! - `optics`: reflectance by material and incidence angle (Lambertian-like matte
@@ -63,6 +66,7 @@ mod pole;
 mod scene;
 mod sequence;
 mod shapes;
+mod spec;
 mod street;
 mod users;
 mod world;
@@ -84,11 +88,13 @@ pub use capture::{CaptureReport, START_UNIX_NS, write_capture};
 pub use level::{LevelError, Levelling};
 pub use lidar::LidarSpec;
 pub use motion::{Actor, ActorState, Waypoint};
+pub use optics::Intensity;
 pub use pole::{ALL_ROUND_RANGE, DEFAULT_POLE_HEIGHT, MAX_TILT_DEG, Mount, MountError, Tilt};
 pub use sequence::{
     POLE_FROM_KERB, SCRIPTED_ROAD, SeqFrame, SeqObject, SequenceConfig, SequenceReport,
     SequenceSummary, SimSequence, all_round_tracking_labels, generate_sequences, tracking_labels,
 };
+pub use spec::{IntensitySpec, MAX_LASERS, SensorSpec, SpecError};
 pub use users::{Spread, Traffic};
 pub use writer::{frame_id, split};
 
@@ -134,23 +140,26 @@ impl std::fmt::Display for SimClass {
     }
 }
 
-/// Settings of a synthetic data set.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// Settings of a synthetic data set (serialised to `synth.json`'s `config` as module
+/// `spec` says).
+#[derive(Debug, Clone, PartialEq)]
 pub struct SynthConfig {
     /// Output folder (KITTI layout is written under it).
-    #[serde(skip)]
     pub out: PathBuf,
     /// Number of frames.
     pub frames: usize,
     /// Random seed; frame `i` depends only on (seed, i).
     pub seed: u64,
     /// Worker threads (0: one per available core).
-    #[serde(skip)]
     pub threads: usize,
     /// Fraction of frames listed in `ImageSets/val.txt` (the rest in `train.txt`).
     pub val_fraction: f32,
-    /// The simulated sensor (beam layout, default azimuth step and range).
+    /// The simulated sensor (beam layout, default azimuth step and range); not used
+    /// when `sensor_spec` is given.
     pub sensor: SensorType,
+    /// A sensor described by a spec file (`cyolo synth --sensor-spec`), in place of
+    /// `sensor`, `azimuth_step_deg`, `max_range`, `range_noise` and `dropout`.
+    pub sensor_spec: Option<SensorSpec>,
     /// Horizontal angle between firings of one laser, degrees (`None`: the sensor's at
     /// 10 Hz, see [`SensorType::azimuth_step_deg`]).
     pub azimuth_step_deg: Option<f32>,
@@ -167,10 +176,8 @@ pub struct SynthConfig {
     pub min_points: usize,
     /// Which way parked cars and cyclists face ([`Traffic`]); written to `synth.json`
     /// only when it is not [`Traffic::STREET`], so older data sets' files are unchanged.
-    #[serde(skip_serializing_if = "Traffic::is_street")]
     pub traffic: Traffic,
     /// Where the sensor is mounted ([`Mount`]); written to `synth.json` only for a pole.
-    #[serde(skip_serializing_if = "Mount::is_roof")]
     pub mount: Mount,
 }
 
@@ -183,6 +190,7 @@ impl Default for SynthConfig {
             threads: 0,
             val_fraction: 0.2,
             sensor: SensorType::Hdl64e,
+            sensor_spec: None,
             azimuth_step_deg: None,
             max_range: None,
             sensor_height: crate::model::SENSOR_HEIGHT,
@@ -200,15 +208,39 @@ impl Default for SynthConfig {
 pub const DEFAULT_AZIMUTH_STEP_DEG: f32 = SensorType::Hdl64e.azimuth_step_deg();
 
 impl SynthConfig {
-    /// The azimuth step in use, degrees (the setting or the sensor's).
+    /// The azimuth step in use, degrees (the spec's, else the setting or the sensor's).
     pub fn azimuth_step(&self) -> f32 {
-        self.azimuth_step_deg
-            .unwrap_or_else(|| self.sensor.azimuth_step_deg())
+        match &self.sensor_spec {
+            Some(spec) => spec.azimuth_step(),
+            None => self
+                .azimuth_step_deg
+                .unwrap_or_else(|| self.sensor.azimuth_step_deg()),
+        }
     }
 
-    /// The maximum range in use, metres (the setting or the sensor's).
+    /// The maximum range in use, metres (the spec's, else the setting or the sensor's).
     pub fn range(&self) -> f32 {
-        self.max_range.unwrap_or_else(|| self.sensor.max_range())
+        match &self.sensor_spec {
+            Some(spec) => spec.max_range_m,
+            None => self.max_range.unwrap_or_else(|| self.sensor.max_range()),
+        }
+    }
+
+    /// The sensor's short name: the spec's, or the built-in model's (`hdl-64e`, ...).
+    pub fn sensor_name(&self) -> &str {
+        match &self.sensor_spec {
+            Some(spec) => &spec.name,
+            None => self.sensor.name(),
+        }
+    }
+
+    /// What `synth.json` calls the sensor (`simulated Velodyne HDL-64E`, `simulated
+    /// sensor spec NAME`).
+    pub fn sensor_model(&self) -> String {
+        match &self.sensor_spec {
+            Some(spec) => format!("simulated sensor spec {}", spec.name),
+            None => format!("simulated {}", self.sensor.model()),
+        }
     }
 
     /// The sensor's height above the road: the pole's, or the sensor height setting.
@@ -218,6 +250,9 @@ impl SynthConfig {
 
     /// The simulated sensor.
     pub fn lidar(&self) -> LidarSpec {
+        if let Some(spec) = &self.sensor_spec {
+            return spec.lidar();
+        }
         LidarSpec::new(
             self.sensor,
             self.azimuth_step(),
@@ -234,6 +269,10 @@ impl SynthConfig {
     /// [`SynthError::Config`] naming the first bad setting.
     pub fn validate(&self) -> Result<(), SynthError> {
         let bad = |what: &str| Err(SynthError::Config(what.to_string()));
+        if let Some(spec) = &self.sensor_spec {
+            spec.validate()
+                .map_err(|e| SynthError::Config(e.to_string()))?;
+        }
         if self.frames == 0 {
             return bad("frames must be at least 1");
         }

@@ -16,12 +16,13 @@
 //! On top, every echo is weakened by range (`1 / (1 + (r / 40 m)²)`) and lost when it
 //! falls below a random detection threshold, and a fixed fraction of returns is lost at
 //! random (the sensor's dropouts). On KITTI's HDL-64E the reported value also fades
-//! with range (`− 0.2·(r / 40 m)³`, [`Fade`]), and a value below 0.04 reads 0, so that
+//! with range (`− 0.2·(r / 40 m)³`, [`Intensity`]), and a value below 0.04 reads 0, so that
 //! beyond about 30 m most matte and painted surfaces read 0 while retro-reflectors stay
 //! bright, as on a real HDL-64E: on the 12 real KITTI training frames, half the ground
 //! returns beyond 30 m, 15 % of the returns above the ground within 10 m and 39 % of the
 //! car returns read 0, and only 2.6 % of the car returns read above 0.6. The HDL-32E and
-//! VLPs report calibrated reflectivity, which does not fade ([`Fade::of`]).
+//! VLPs report calibrated reflectivity, which does not fade ([`Intensity::of`]). A sensor spec sets
+//! every one of these numbers ([`Intensity`]).
 
 use super::world::{Footprint, Material, Prim};
 use crate::velodyne::SensorType;
@@ -52,30 +53,50 @@ const GRAZING: f32 = 0.4;
 const HEAD_ON: f32 = 0.9995;
 /// Fraction of the non-transmitted pulses on glass that still give a (weak) echo.
 const GLASS_ECHO: f32 = 0.2;
-/// Range at which the echo strength has halved, metres.
+/// The range the fade is measured at, metres (and the default `echo_half_range_m`).
 const HALF_RANGE: f32 = 40.0;
-/// Largest random detection threshold on the range-weakened echo.
-const THRESHOLD: f32 = 0.012;
-/// How a sensor's reported reflectance fades with range: it loses
-/// `at_half_range·(r / HALF_RANGE)³` and reads 0 below `floor`.
+
+/// How a sensor turns a surface's reflectance into the value it reports and which weak
+/// echoes it loses (a sensor spec's `intensity`, see `docs/sensor-spec.md`):
+///
+/// - the echo strength is `reflectance / (1 + (r / echo_half_range_m)²)`; it is lost
+///   when below a random threshold drawn uniformly in `[0, detection_threshold)`;
+/// - the reported value is `gain · reflectance^gamma − fade_at_40m · (r / 40 m)³ +
+///   noise · N(0, 1)`, capped at 1, and values below `zero_below` read 0.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Fade {
-    /// Reflectance lost at `HALF_RANGE` (it grows with the cube of the range).
-    pub at_half_range: f32,
+pub struct Intensity {
+    /// Scale from reflectance to the reported value.
+    pub gain: f32,
+    /// Exponent of the reflectance in the reported value (1: linear).
+    pub gamma: f32,
+    /// Standard deviation of the reported value's noise.
+    pub noise: f32,
+    /// Reported value lost at 40 m (it grows with the cube of the range).
+    pub fade_at_40m: f32,
     /// Reported values below this read 0 (the sensor rounds weak echoes down).
-    pub floor: f32,
+    pub zero_below: f32,
+    /// Range at which the echo strength has halved, metres.
+    pub echo_half_range_m: f32,
+    /// Largest random detection threshold on the range-weakened echo.
+    pub detection_threshold: f32,
 }
 
-impl Fade {
-    /// Calibrated reflectivity: no fade, no floor.
-    pub const NONE: Fade = Fade {
-        at_half_range: 0.0,
-        floor: 0.0,
+impl Intensity {
+    /// Calibrated reflectivity (the HDL-32E's and VLPs'): no fade, no floor.
+    pub const CALIBRATED: Intensity = Intensity {
+        gain: 1.0,
+        gamma: 1.0,
+        noise: 0.025,
+        fade_at_40m: 0.0,
+        zero_below: 0.0,
+        echo_half_range_m: HALF_RANGE,
+        detection_threshold: 0.012,
     };
     /// KITTI's HDL-64E, fitted to the 12 real training frames.
-    pub const KITTI_HDL64E: Fade = Fade {
-        at_half_range: 0.2,
-        floor: 0.04,
+    pub const KITTI_HDL64E: Intensity = Intensity {
+        fade_at_40m: 0.2,
+        zero_below: 0.04,
+        ..Intensity::CALIBRATED
     };
 
     /// How `sensor`'s reported reflectance fades with range. KITTI's HDL-64E reports raw
@@ -83,11 +104,17 @@ impl Fade {
     /// 30-40 m on the real training frames). The HDL-32E and VLP sensors report
     /// calibrated reflectivity, which does not fade: on the shared HDL-32E and VLP-16
     /// captures no range band reads 0 more than 2 % of the time.
-    pub fn of(sensor: SensorType) -> Fade {
+    pub fn of(sensor: SensorType) -> Intensity {
         match sensor {
-            SensorType::Hdl64e => Fade::KITTI_HDL64E,
-            SensorType::Hdl32e | SensorType::Vlp32c | SensorType::Vlp16 => Fade::NONE,
+            SensorType::Hdl64e => Intensity::KITTI_HDL64E,
+            SensorType::Hdl32e | SensorType::Vlp32c | SensorType::Vlp16 => Intensity::CALIBRATED,
         }
+    }
+}
+
+impl Default for Intensity {
+    fn default() -> Self {
+        Intensity::CALIBRATED
     }
 }
 
@@ -166,24 +193,31 @@ pub fn reflect(surface: Surface, cos_inc: f32, rng: &mut ChaCha8Rng) -> Option<f
 }
 
 /// The echo of a hit: the reflectance written to the frame, or `None` when it is lost
-/// (random dropout, or too weak at this range), faded as the sensor's `fade` says.
+/// (random dropout, or too weak at this range), as the sensor's `intensity` says.
 /// Draws from `rng`.
 pub fn echo(
     reflectance: f32,
     range: f32,
-    fade: Fade,
+    intensity: &Intensity,
     dropout: f32,
     rng: &mut ChaCha8Rng,
 ) -> Option<f32> {
-    let signal = reflectance / (1.0 + (range / HALF_RANGE).powi(2));
+    let i = intensity;
+    let signal = reflectance / (1.0 + (range / i.echo_half_range_m).powi(2));
     let u: f32 = rng.random();
-    let threshold = rng.random::<f32>() * THRESHOLD;
+    let threshold = rng.random::<f32>() * i.detection_threshold;
     if u < dropout || signal < threshold {
         return None;
     }
     let rn: f32 = StandardNormal.sample(rng);
-    let reported = reflectance - fade.at_half_range * (range / HALF_RANGE).powi(3) + 0.025 * rn;
-    Some(if reported < fade.floor {
+    // gamma 1 leaves the reflectance as it is, bit for bit.
+    let curved = if i.gamma == 1.0 {
+        reflectance
+    } else {
+        reflectance.max(0.0).powf(i.gamma)
+    };
+    let reported = i.gain * curved - i.fade_at_40m * (range / HALF_RANGE).powi(3) + i.noise * rn;
+    Some(if reported < i.zero_below {
         0.0
     } else {
         reported.min(1.0)
@@ -237,7 +271,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let mut median = |refl: f32, range: f32| {
             let mut v: Vec<f32> = (0..2001)
-                .filter_map(|_| echo(refl, range, Fade::KITTI_HDL64E, 0.0, &mut rng))
+                .filter_map(|_| echo(refl, range, &Intensity::KITTI_HDL64E, 0.0, &mut rng))
                 .collect();
             v.sort_by(f32::total_cmp);
             v[v.len() / 2]
@@ -248,7 +282,7 @@ mod tests {
         assert_eq!(far, 0.0);
         assert!(median(0.95, 50.0) > 0.5);
         let kept = (0..1000)
-            .filter_map(|_| echo(0.3, 50.0, Fade::NONE, 0.0, &mut rng))
+            .filter_map(|_| echo(0.3, 50.0, &Intensity::CALIBRATED, 0.0, &mut rng))
             .filter(|&r| r > 0.2)
             .count();
         assert!(kept > 990, "{kept} of 1000 without a fade");

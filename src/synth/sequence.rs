@@ -638,8 +638,8 @@ fn write_manifest(
         frames_per_sequence: cfg.synth.frames,
         config: cfg,
         lidar: LidarManifest {
-            model: format!("simulated {}", cfg.synth.sensor.model()),
-            sensor: cfg.synth.sensor.name(),
+            model: cfg.synth.sensor_model(),
+            sensor: cfg.synth.sensor_name(),
             beams: lidar.elevations_deg.len(),
             azimuth_step_deg: lidar.azimuth_step_deg,
             max_range: lidar.max_range,

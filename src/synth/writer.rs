@@ -264,8 +264,8 @@ pub fn write_manifest(
         version: env!("CARGO_PKG_VERSION"),
         config: cfg,
         lidar: LidarManifest {
-            model: &format!("simulated {}", cfg.sensor.model()),
-            sensor: cfg.sensor.name(),
+            model: &cfg.sensor_model(),
+            sensor: cfg.sensor_name(),
             beams: lidar.elevations_deg.len(),
             elevations_deg: &lidar.elevations_deg,
             azimuth_step_deg: lidar.azimuth_step_deg,

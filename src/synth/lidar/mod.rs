@@ -27,13 +27,15 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-/// The beam layout and noise model of the simulated sensor.
+/// The beam layout and noise model of the simulated sensor: a built-in Velodyne's
+/// ([`LidarSpec::new`]) or a sensor spec's (`SensorSpec::lidar`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct LidarSpec {
-    /// The sensor whose beam layout this is.
-    pub sensor: SensorType,
-    /// Beam elevations in degrees (positive up), one per laser.
+    /// Beam elevations in degrees (positive up), one per laser, top to bottom.
     pub elevations_deg: Vec<f32>,
+    /// Per laser (as `elevations_deg`), the azimuth offset in degrees added to the
+    /// column's azimuth; empty: every laser of a column fires at its azimuth.
+    pub azimuth_offsets_deg: Vec<f32>,
     /// Horizontal angle between two firings of one laser, degrees.
     pub azimuth_step_deg: f32,
     /// Farthest range that returns a point, metres.
@@ -42,8 +44,12 @@ pub struct LidarSpec {
     pub min_range: f32,
     /// Standard deviation of the range noise along the ray, metres.
     pub range_noise: f32,
+    /// Growth of that standard deviation with range, metres per metre.
+    pub range_noise_per_m: f32,
     /// Probability that a return is lost regardless of the target.
     pub dropout: f32,
+    /// How reflectance becomes the reported value, and which weak echoes are lost.
+    pub intensity: optics::Intensity,
 }
 
 impl LidarSpec {
@@ -58,13 +64,15 @@ impl LidarSpec {
         dropout: f32,
     ) -> Self {
         LidarSpec {
-            sensor,
             elevations_deg: sensor.beam_elevations_deg(),
+            azimuth_offsets_deg: Vec::new(),
             azimuth_step_deg,
             max_range,
             min_range: 1.0,
             range_noise,
+            range_noise_per_m: 0.0,
             dropout,
+            intensity: optics::Intensity::of(sensor),
         }
     }
 
@@ -77,6 +85,31 @@ impl LidarSpec {
             range_noise,
             dropout,
         )
+    }
+
+    /// The lasers grouped by azimuth offset (ascending), each group's beams in the order of
+    /// `elevations_deg`: one group at offset 0 when there are no offsets.
+    fn beam_groups(&self) -> Vec<(f32, Vec<Beam>)> {
+        let offsets = &self.azimuth_offsets_deg;
+        if offsets.iter().all(|o| *o == 0.0) {
+            return vec![(0.0, self.elevations_deg.iter().map(|e| beam(*e)).collect())];
+        }
+        let mut distinct = offsets.clone();
+        distinct.sort_by(f32::total_cmp);
+        distinct.dedup();
+        distinct
+            .into_iter()
+            .map(|o| {
+                let beams = self
+                    .elevations_deg
+                    .iter()
+                    .zip(offsets)
+                    .filter(|(_, off)| **off == o)
+                    .map(|(e, _)| beam(*e))
+                    .collect();
+                (o, beams)
+            })
+            .collect()
     }
 
     /// Number of firings per laser in one revolution.
@@ -344,15 +377,10 @@ impl<'a> Caster<'a> {
             (optics::surface(p, axis0, local), cos_inc, Some(p.owner))
         };
         let bright = optics::reflect(surface, cos_inc, rng)?;
-        let refl = optics::echo(
-            bright,
-            range,
-            optics::Fade::of(spec.sensor),
-            spec.dropout,
-            rng,
-        )?;
+        let refl = optics::echo(bright, range, &spec.intensity, spec.dropout, rng)?;
         let noise: f32 = StandardNormal.sample(rng);
-        let scale = (range + noise * spec.range_noise) / range;
+        let sigma = spec.range_noise + spec.range_noise_per_m * range;
+        let scale = (range + noise * sigma) / range;
         x *= scale;
         y *= scale;
         z *= scale;
@@ -372,16 +400,21 @@ impl<'a> Caster<'a> {
 /// a beam stops looking once the nearest solid hit so far (or the road) is closer than
 /// the next prism; labelled objects are always tested, for their occlusion statistics.
 pub fn scan(spec: &LidarSpec, world: &World, rng: &mut ChaCha8Rng) -> Scan {
-    let beams: Vec<Beam> = spec.elevations_deg.iter().map(|e| beam(*e)).collect();
+    let groups = spec.beam_groups();
     let cols = spec.columns();
     let step = 360.0 / cols as f32;
     let mut caster = Caster::new(spec, world);
-    let mut points = Vec::with_capacity(cols * beams.len() * 3 / 4);
+    let mut points = Vec::with_capacity(cols * spec.elevations_deg.len() * 3 / 4);
     for j in 0..cols {
         // Azimuth 0 points backwards, as the real sensor's scans start.
-        caster.column(-180.0 + (j as f32 + 0.5) * step);
-        for &b in &beams {
-            points.extend(caster.ray(b, rng).map(|h| h.point));
+        let az = -180.0 + (j as f32 + 0.5) * step;
+        for (offset, beams) in &groups {
+            // A laser's azimuth offset shifts its column (module docs: a column's
+            // geometry is shared by the beams that fire along it).
+            caster.column(if *offset == 0.0 { az } else { az + offset });
+            for &b in beams {
+                points.extend(caster.ray(b, rng).map(|h| h.point));
+            }
         }
     }
     Scan {
