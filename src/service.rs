@@ -12,6 +12,7 @@ use crate::metrics::{Metrics, MetricsError};
 use crate::pipeline::{Pipeline, PipelineConfig};
 use crate::publish::{MqttConfig, PublishError, PublishMetrics, Publisher, PublisherHealth};
 use crate::reload::{ReloadError, ReloadReport, Reloader};
+use crate::sensor::shard::{Shard, ShardConfig, instance_epoch};
 use crate::sensor::{IngestError, RunningSensors, SensorCollector, SensorHub, SensorSpec};
 use crate::track::TrackerConfig;
 use crate::zone::{ContextFn, SensorCoverage, ZoneConfig, ZoneContext, ZoneError};
@@ -49,6 +50,9 @@ pub struct ServiceConfig {
     pub auth: Option<Arc<KeySet>>,
     /// Publish every sensor's answers to this MQTT broker (`cyolo serve --mqtt-url`).
     pub mqtt: Option<MqttConfig>,
+    /// This instance's shard of the site's sensors (`cyolo serve --shard`): `sensors` are
+    /// those it serves; the others are listed by `/v1/sensors` and their zones checked.
+    pub shard: Option<ShardConfig>,
 }
 
 /// Why the service could not start or stopped with an error.
@@ -100,6 +104,29 @@ fn zone_context(pipeline: &Arc<Pipeline>, sensors: &[SensorSpec]) -> ContextFn {
                 .collect(),
         }
     })
+}
+
+/// `cyolo_instance_start_time_seconds` (the instance epoch: a change is a restart, and
+/// with it every tracker's state lost; `changes()` over it counts them) and
+/// `cyolo_instance_shard{index,count}` 1.
+fn register_instance(registry: &prometheus::Registry, shard: Shard) -> prometheus::Result<()> {
+    let start = prometheus::Gauge::new(
+        "cyolo_instance_start_time_seconds",
+        "Unix time this instance started (its epoch, the prefix of track_uid); each \
+         restart starts every tracker afresh.",
+    )?;
+    start.set(instance_epoch() as f64 / 1000.0);
+    let info = prometheus::IntGaugeVec::new(
+        prometheus::Opts::new(
+            "cyolo_instance_shard",
+            "This instance's shard of the site's sensors (value is always 1).",
+        ),
+        &["index", "count"],
+    )?;
+    info.with_label_values(&[&shard.index.to_string(), &shard.count.to_string()])
+        .set(1);
+    registry.register(Box::new(start))?;
+    registry.register(Box::new(info))
 }
 
 /// The running stack (engine started, servers not yet listening).
@@ -188,8 +215,16 @@ impl Service {
             model.map(|path| (path, config.engine.clone())),
             Some(observer),
         ));
+        // Zones are checked against the whole site's sensors: a zone of a sensor served
+        // elsewhere is no error here (it is counted where its sensor is served).
+        let site: Vec<SensorSpec> = config
+            .sensors
+            .iter()
+            .chain(config.shard.iter().flat_map(|s| s.elsewhere.iter()))
+            .cloned()
+            .collect();
         let zones = Arc::new(match &config.zones {
-            Some(path) => ZoneConfig::load(path, zone_context(&pipeline, &config.sensors))?,
+            Some(path) => ZoneConfig::load(path, zone_context(&pipeline, &site))?,
             None => ZoneConfig::default(),
         });
         let sensors = SensorHub::new(config.sensors, &config.tracker, zones.clone())
@@ -214,7 +249,12 @@ impl Service {
         let state = AppState::new(pipeline.clone(), metrics.clone(), config.http)
             .with_sensors(sensors.clone())
             .with_auth(config.auth.clone())
-            .with_reloader(reloader.clone());
+            .with_reloader(reloader.clone())
+            .with_shard(config.shard.map(Arc::new));
+        register_instance(
+            metrics.registry(),
+            state.shard.as_ref().map(|s| s.shard).unwrap_or_default(),
+        )?;
         Ok(Service {
             pipeline,
             metrics,

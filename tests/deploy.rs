@@ -288,3 +288,212 @@ fn the_kubernetes_files_keep_the_admin_routes_on_loopback() {
         );
     }
 }
+
+fn read_yaml(p: &str) -> serde_norway::Value {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(p);
+    let mut v: serde_norway::Value =
+        serde_norway::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    v.apply_merge().unwrap();
+    v
+}
+
+/// The `value` of env var `name` of a container, if set.
+fn env_of<'a>(container: &'a serde_norway::Value, name: &str) -> Option<&'a str> {
+    let env = container["env"].as_sequence()?;
+    env.iter()
+        .find(|e| e["name"].as_str() == Some(name))
+        .and_then(|e| e["value"].as_str())
+}
+
+/// Runs an offline validator (`tool ARGS`) and asserts it passed; `false` when it is not
+/// installed (which fails under CI, see [`input::missing`]).
+fn validator(tool: &str, args: &[&str]) -> bool {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let Ok(out) = std::process::Command::new(tool)
+        .args(args)
+        .current_dir(dir)
+        .output()
+    else {
+        input::missing(
+            tool,
+            "pip install kubernetes-validate check-jsonschema (offline schemas), as .ci/run does",
+        );
+        return false;
+    };
+    assert!(
+        out.status.success(),
+        "{tool} {args:?}:\n{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    true
+}
+
+/// Every built-in Kubernetes manifest of the kustomization passes `kubernetes-validate
+/// --strict` (the API's own schemas, no unknown field); the Prometheus operator's custom
+/// resources are not in its schemas and are left out.
+#[test]
+fn kubernetes_validate_strict_accepts_the_manifests_when_installed() {
+    let kustomization = read_yaml("deploy/k8s/kustomization.yaml");
+    let files: Vec<String> = kustomization["resources"]
+        .as_sequence()
+        .unwrap()
+        .iter()
+        .map(|r| r.as_str().unwrap().to_string())
+        .filter(|f| !matches!(f.as_str(), "servicemonitor.yaml" | "prometheusrule.yaml"))
+        .map(|f| format!("deploy/k8s/{f}"))
+        .collect();
+    assert!(
+        files.iter().any(|f| f.ends_with("statefulset.yaml")),
+        "{files:?}"
+    );
+    let mut args = vec!["--strict"];
+    args.extend(files.iter().map(String::as_str));
+    validator("kubernetes-validate", &args);
+}
+
+/// The compose file is valid against the Compose Specification's schema.
+#[test]
+fn the_compose_file_passes_the_compose_spec_when_installed() {
+    validator(
+        "check-jsonschema",
+        &[
+            "--builtin-schema",
+            "vendor.compose-spec",
+            "deploy/docker-compose.yml",
+        ],
+    );
+}
+
+/// Sensor traffic scales by sensor: a StatefulSet whose pods take their shard from their
+/// ordinal (count = replicas) over one sensors file, a headless Service with the UDP
+/// ports the pods open, a PodDisruptionBudget over the same pods, and no autoscaler on it
+/// (the HPA scales the stateless Deployment only).
+#[test]
+fn the_sensor_statefulset_shards_by_ordinal_behind_a_headless_service() {
+    let set = read_yaml("deploy/k8s/statefulset.yaml");
+    assert_eq!(set["kind"].as_str(), Some("StatefulSet"));
+    let labels = &set["spec"]["template"]["metadata"]["labels"];
+    assert_eq!(&set["spec"]["selector"]["matchLabels"], labels);
+    let container = &set["spec"]["template"]["spec"]["containers"][0];
+    assert_eq!(env_of(container, "CYOLO_SHARD"), Some("auto"));
+    let replicas = set["spec"]["replicas"].as_u64().unwrap();
+    let count: u64 = env_of(container, "CYOLO_SHARD_COUNT")
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(count, replicas, "CYOLO_SHARD_COUNT must equal replicas");
+    let peer = env_of(container, "CYOLO_SHARD_PEER_URL").unwrap();
+    let headless = read_yaml("deploy/k8s/service-sensors.yaml");
+    let service = headless["metadata"]["name"].as_str().unwrap();
+    assert_eq!(set["spec"]["serviceName"].as_str(), Some(service));
+    assert_eq!(headless["spec"]["clusterIP"].as_str(), Some("None"));
+    assert_eq!(&headless["spec"]["selector"], labels);
+    let pod = format!(
+        "{}-{{index}}.{service}",
+        set["metadata"]["name"].as_str().unwrap()
+    );
+    assert!(
+        peer.contains(&pod),
+        "{peer} names the pods' stable DNS names ({pod})"
+    );
+    // `--shard auto` reads the ordinal of every pod name the StatefulSet gives.
+    for i in 0..replicas as u32 {
+        let host = format!("{}-{i}", set["metadata"]["name"].as_str().unwrap());
+        let shard = complex_yolo::sensor::shard::Shard::from_hostname(&host, Some(count as u32));
+        assert_eq!(shard.unwrap().index, i);
+    }
+    let udp = |ports: &serde_norway::Value, key: &str| -> BTreeSet<u64> {
+        let ports = ports.as_sequence().unwrap();
+        let udp = ports
+            .iter()
+            .filter(|p| p["protocol"].as_str() == Some("UDP"));
+        udp.map(|p| p[key].as_u64().unwrap()).collect()
+    };
+    let opened = udp(&container["ports"], "containerPort");
+    assert_eq!(udp(&headless["spec"]["ports"], "port"), opened);
+    // The site's sensors file (the ConfigMap the pods mount) is one `serve` reads, and
+    // every sensor's UDP port is one the pods open.
+    let config = read_yaml("deploy/k8s/sensors-configmap.yaml");
+    let text = config["data"]["sensors.yaml"].as_str().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("sensors.yaml");
+    std::fs::write(&file, text).unwrap();
+    let sensors = complex_yolo::sensor::spec::read_config(&file).unwrap();
+    assert!(sensors.len() >= 2);
+    for s in &sensors {
+        assert!(opened.contains(&u64::from(s.url.port())), "{}", s.name);
+    }
+    let pdb = read_yaml("deploy/k8s/pdb.yaml");
+    assert_eq!(pdb["kind"].as_str(), Some("PodDisruptionBudget"));
+    assert_eq!(&pdb["spec"]["selector"]["matchLabels"], labels);
+    let hpa = read_yaml("deploy/k8s/hpa.yaml");
+    assert_eq!(
+        hpa["spec"]["scaleTargetRef"]["kind"].as_str(),
+        Some("Deployment")
+    );
+    let kustomization = read_yaml("deploy/k8s/kustomization.yaml");
+    let resources = kustomization["resources"].as_sequence().unwrap();
+    for f in [
+        "statefulset.yaml",
+        "service-sensors.yaml",
+        "pdb.yaml",
+        "sensors-configmap.yaml",
+    ] {
+        assert!(resources.contains(&serde_norway::Value::from(f)), "{f}");
+    }
+}
+
+/// Compose runs two instances sharded 0/2 and 1/2 over one sensors file, which between
+/// them serve every sensor once, with Mosquitto, Prometheus scraping both and Grafana.
+#[test]
+fn compose_runs_two_shards_over_one_sensors_file() {
+    use complex_yolo::sensor::shard::{ShardArg, ShardConfig};
+    let compose = read_yaml("deploy/docker-compose.yml");
+    let services = &compose["services"];
+    for s in ["mosquitto", "prometheus", "grafana"] {
+        assert!(services[s].is_mapping(), "{s}");
+    }
+    let sensors = complex_yolo::sensor::spec::read_config(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/site-sensors.yaml"),
+    )
+    .unwrap();
+    let prom = std::fs::read_to_string(Path::new(RULES).with_file_name("prometheus.yml")).unwrap();
+    let mut served = Vec::new();
+    for name in ["cyolo-0", "cyolo-1"] {
+        let s = &services[name];
+        let env = &s["environment"];
+        assert_eq!(
+            env["CYOLO_SENSOR_CONFIG"].as_str(),
+            Some("/etc/cyolo/sensors.yaml")
+        );
+        let mount = s["volumes"][0].as_str().unwrap();
+        assert!(mount.starts_with("./site-sensors.yaml:"), "{name}: {mount}");
+        assert!(
+            env["CYOLO_MQTT_URL"]
+                .as_str()
+                .unwrap()
+                .contains("mosquitto")
+        );
+        let ShardArg::Fixed(shard) = env["CYOLO_SHARD"].as_str().unwrap().parse().unwrap() else {
+            panic!("{name}: a fixed shard");
+        };
+        assert_eq!(shard.count, 2);
+        let (here, _) = ShardConfig::split(sensors.clone(), shard, None).unwrap();
+        served.extend(here.into_iter().map(|s| s.name));
+        assert!(
+            prom.contains(&format!("{name}:8080")),
+            "Prometheus scrapes {name}"
+        );
+    }
+    served.sort();
+    let mut all: Vec<String> = sensors.iter().map(|s| s.name.clone()).collect();
+    all.sort();
+    assert_eq!(served, all, "each sensor served by exactly one instance");
+    let grafana = services["grafana"]["volumes"].as_sequence().unwrap();
+    assert!(
+        grafana
+            .iter()
+            .any(|v| v.as_str().unwrap().contains("grafana/provisioning"))
+    );
+}

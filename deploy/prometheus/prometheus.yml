@@ -5,4 +5,4 @@ rule_files:
 scrape_configs:
   - job_name: cyolo
     static_configs:
-      - targets: ["cyolo:8080"]
+      - targets: ["cyolo-0:8080", "cyolo-1:8080"]

@@ -7,6 +7,7 @@ use complex_yolo::grpc::{self, GrpcConfig};
 use complex_yolo::http::{self, HttpConfig};
 use complex_yolo::kitti::Calib;
 use complex_yolo::pipeline::PipelineConfig;
+use complex_yolo::sensor::shard::{Shard, ShardArg, ShardConfig};
 use complex_yolo::sensor::{self, SensorSpec};
 use complex_yolo::service::{Service, ServiceConfig};
 use complex_yolo::tls::{TlsFiles, TlsIdentity};
@@ -92,6 +93,21 @@ pub struct Args {
     /// `static_fraction`, `cluster_min_points` keys), added to those of `--sensor`.
     #[arg(long, env = "CYOLO_SENSOR_CONFIG")]
     pub sensor_config: Option<PathBuf>,
+    /// Serve only this instance's share of the sensors (of --sensor and --sensor-config,
+    /// the whole site's): `INDEX/COUNT` (e.g. `1/3`) takes the sensors that rendezvous
+    /// hashing of their names assigns to instance INDEX of COUNT; `auto` takes INDEX from
+    /// the host name's trailing `-N` (a Kubernetes StatefulSet pod, `cyolo-2`) and COUNT
+    /// from --shard-count. The others are not bound; /v1/sensors lists where they are
+    /// served, and their zones are checked but not counted here. Default: every sensor.
+    #[arg(long, env = "CYOLO_SHARD")]
+    pub shard: Option<ShardArg>,
+    /// With `--shard auto`: the number of instances (the StatefulSet's replicas).
+    #[arg(long, env = "CYOLO_SHARD_COUNT")]
+    pub shard_count: Option<u32>,
+    /// With --shard: the base URL of instance `{index}`, listed by /v1/sensors beside
+    /// each sensor served elsewhere (e.g. `http://cyolo-{index}.cyolo:8080`).
+    #[arg(long, env = "CYOLO_SHARD_PEER_URL", requires = "shard")]
+    pub shard_peer_url: Option<String>,
     /// YAML file of counting zones (polygons and lines per sensor, see the README), checked
     /// every 2 s and reloaded when it changes; a broken new version is refused and the
     /// zones in force stay.
@@ -134,6 +150,11 @@ pub struct Args {
     pub protect_metrics: bool,
     #[command(flatten)]
     pub mqtt: super::mqtt::MqttArgs,
+    /// Serve the deterministic fake backend instead of --model: no ONNX Runtime and no
+    /// model file; it "sees" one car at the centroid of each frame's points on a 64 × 128
+    /// BEV grid. For measuring transport and publishing (scripts/scale.py), never a site.
+    #[arg(long, env = "CYOLO_FAKE_BACKEND")]
+    pub fake_backend: bool,
 }
 
 impl Args {
@@ -157,6 +178,18 @@ impl Args {
             ..TrackerConfig::default()
         })
     }
+}
+
+/// This host's name (`HOSTNAME`, else the kernel's), for `--shard auto`.
+fn hostname() -> anyhow::Result<String> {
+    if let Ok(h) = std::env::var("HOSTNAME")
+        && !h.trim().is_empty()
+    {
+        return Ok(h);
+    }
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .context("--shard auto: cannot read the host name (set HOSTNAME)")
 }
 
 /// Installs the SIGINT / SIGTERM handlers at once (so a signal during model loading is
@@ -273,6 +306,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         sensors.extend(sensor::spec::read_config(path)?);
     }
     sensor::spec::check_unique(&sensors)?;
+    let (sensors, shard) = match args.shard {
+        None => (sensors, None),
+        Some(arg) => {
+            let shard = match arg {
+                ShardArg::Fixed(s) => s,
+                ShardArg::Auto => Shard::from_hostname(&hostname()?, args.shard_count)?,
+            };
+            let (here, config) = ShardConfig::split(sensors, shard, args.shard_peer_url.clone())?;
+            tracing::info!(
+                %shard,
+                served = here.len(),
+                elsewhere = config.elsewhere.len(),
+                "shard of the site's sensors"
+            );
+            (here, Some(config))
+        }
+    };
     if args.protect_metrics && args.api_key_file.is_none() {
         anyhow::bail!("--protect-metrics needs --api-key-file");
     }
@@ -292,6 +342,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         auth,
         mqtt,
         sensors,
+        shard,
         tracker: args.tracker()?,
         zones: args.zones.clone(),
         background_state: match &args.background_state_dir {
@@ -330,12 +381,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         ..ServiceConfig::default()
     };
-    let service = build_service(
-        &args.model,
-        &args.engine,
-        config,
-        Duration::from_secs(args.warmup_wait_s),
-    )?;
+    let service = if args.fake_backend {
+        use complex_yolo::engine::fake::{self, FakeBackend};
+        tracing::warn!("--fake-backend: serving the fake detector, not a model");
+        let backend = FakeBackend::new(fake::meta(64, 128, &[8, 16]));
+        let config = ServiceConfig {
+            engine: args.engine.config(),
+            ..config
+        };
+        Service::from_backends(vec![Box::new(backend)], config)?
+    } else {
+        build_service(
+            &args.model,
+            &args.engine,
+            config,
+            Duration::from_secs(args.warmup_wait_s),
+        )?
+    };
     rt.block_on(async {
         reload_on_sighup(&service, tls)?;
         let http = tokio::net::TcpListener::bind(args.http_addr)
@@ -386,6 +448,21 @@ mod tests {
             .serve;
         assert_eq!(a.tls_cert.as_deref(), Some(Path::new("c.pem")));
         assert_eq!(a.tls_key.as_deref(), Some(Path::new("k.pem")));
+    }
+
+    #[test]
+    fn shard_flags() {
+        let a = Cli::try_parse_from(["serve", "--shard", "1/3"])
+            .unwrap()
+            .serve;
+        assert_eq!(a.shard, Some(ShardArg::Fixed(Shard::new(1, 3).unwrap())));
+        let a = Cli::try_parse_from(["serve", "--shard", "auto", "--shard-count", "4"])
+            .unwrap()
+            .serve;
+        assert_eq!((a.shard, a.shard_count), (Some(ShardArg::Auto), Some(4)));
+        assert!(Cli::try_parse_from(["serve", "--shard", "3/3"]).is_err());
+        // A peer URL means nothing without a shard.
+        assert!(Cli::try_parse_from(["serve", "--shard-peer-url", "http://c-{index}"]).is_err());
     }
 
     #[test]

@@ -31,6 +31,7 @@ mod auth;
 mod error;
 mod frames;
 pub mod openapi;
+mod openapi_mqtt;
 mod probes;
 mod sensors;
 mod server;
@@ -48,6 +49,7 @@ use crate::metrics::Metrics;
 use crate::pipeline::Pipeline;
 use crate::reload::Reloader;
 use crate::sensor::SensorHub;
+use crate::sensor::shard::ShardConfig;
 use crate::tls::TlsIdentity;
 use axum::Router;
 use axum::body::Body;
@@ -126,6 +128,8 @@ pub struct AppState {
     pub reloader: Option<Arc<Reloader>>,
     /// The MQTT publisher's state in `/readyz` (`None`: no `--mqtt-url`).
     pub mqtt: Option<MqttProbe>,
+    /// This instance's shard of the site's sensors (`None`: it serves them all).
+    pub shard: Option<Arc<ShardConfig>>,
     calib: Arc<Calib>,
 }
 
@@ -143,6 +147,7 @@ impl AppState {
             auth: None,
             reloader: None,
             mqtt: None,
+            shard: None,
             calib,
         }
     }
@@ -168,6 +173,12 @@ impl AppState {
     /// The same state with the MQTT publisher's state in `/readyz`.
     pub fn with_mqtt(mut self, probe: MqttProbe) -> Self {
         self.mqtt = Some(probe);
+        self
+    }
+
+    /// The same state with `shard` in `/v1/sensors` (the sensors served elsewhere).
+    pub fn with_shard(mut self, shard: Option<Arc<ShardConfig>>) -> Self {
+        self.shard = shard;
         self
     }
 

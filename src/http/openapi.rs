@@ -206,7 +206,11 @@ fn build() -> utoipa::openapi::OpenApi {
 /// The OpenAPI 3.1 document of the REST API.
 pub fn document() -> Value {
     static DOCUMENT: OnceLock<Value> = OnceLock::new();
-    let doc = DOCUMENT.get_or_init(|| serde_json::to_value(build()).unwrap_or_default());
+    let doc = DOCUMENT.get_or_init(|| {
+        let mut doc = serde_json::to_value(build()).unwrap_or_default();
+        super::openapi_mqtt::add(&mut doc);
+        doc
+    });
     doc.clone()
 }
 

@@ -4,6 +4,7 @@
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use crate::pipeline::PipelineError;
+use crate::sensor::shard::{ServedElsewhere, Shard, instance_epoch};
 use crate::sensor::{CoveredRegion, SensorFrame, SensorStatus};
 use axum::Json;
 use axum::extract::{Path, State};
@@ -11,10 +12,28 @@ use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 use utoipa::ToSchema;
 
-/// Every configured sensor.
+/// Every sensor of the site: those served here, and (with `--shard`) where the others are.
 #[derive(Serialize, ToSchema)]
 pub(super) struct SensorList {
+    /// The sensors this instance serves (binds, tracks, counts, publishes).
     sensors: Vec<SensorEntry>,
+    /// This instance: its shard and its epoch.
+    instance: InstanceInfo,
+    /// The site's sensors that other instances serve (`--shard`; empty without it): not
+    /// bound here (no UDP socket), their zones not counted here. By name.
+    served_elsewhere: Vec<ServedElsewhere>,
+}
+
+/// This instance within the site.
+#[derive(Serialize, ToSchema)]
+pub(super) struct InstanceInfo {
+    /// Its shard (`--shard INDEX/COUNT`; `0/1` without it): it serves the sensors whose
+    /// names rendezvous hashing assigns to `index` of `count`.
+    shard: Shard,
+    /// When it started, ms since the Unix epoch: the prefix of every `track_uid` in its
+    /// MQTT messages (`EPOCH-TRACK_ID`). A restart changes it and starts every tracker
+    /// afresh (track IDs from 1 again).
+    epoch_unix_ms: u64,
 }
 
 /// One sensor: its configuration and counters, and what its detector covers.
@@ -29,9 +48,13 @@ pub(super) struct SensorEntry {
 
 /// Live sensors (`cyolo serve --sensor`): configuration (with the cover and the region
 /// each of its views covers), reception (`silent` after a few seconds without a packet),
-/// packet and frame counters, FPS
+/// packet and frame counters, FPS; with `--shard`, the site's other sensors and the shard
+/// (and, with `--shard-peer-url`, the URL) of the instance that serves each
 #[utoipa::path(get, path = "/v1/sensors", operation_id = "sensors",
-    responses((status = 200, description = "Every configured sensor.", body = SensorList)),
+    responses((status = 200, description = "The sensors served here (`sensors`), this \
+        instance's shard and epoch (`instance`), and the site's sensors other instances \
+        serve (`served_elsewhere`: name, shard, and the instance URL when \
+        `--shard-peer-url` is set).", body = SensorList)),
     security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"]), ("apiKeyQuery" = ["detect"])),
 )]
 pub(super) async fn list(State(state): State<AppState>) -> Response {
@@ -45,7 +68,19 @@ pub(super) async fn list(State(state): State<AppState>) -> Response {
             views: s.covered(&region),
         })
         .collect();
-    Json(SensorList { sensors }).into_response()
+    let (shard, served_elsewhere) = match &state.shard {
+        Some(s) => (s.shard, s.served_elsewhere()),
+        None => (Shard::default(), Vec::new()),
+    };
+    Json(SensorList {
+        sensors,
+        instance: InstanceInfo {
+            shard,
+            epoch_unix_ms: instance_epoch(),
+        },
+        served_elsewhere,
+    })
+    .into_response()
 }
 
 /// The latest answered rotation of one sensor (an empty `waiting` frame before the first)

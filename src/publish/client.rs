@@ -144,6 +144,7 @@ pub fn spawn(
         site: config.site.clone(),
         sensor: name.clone(),
         pose: (&sensor.spec().pose).into(),
+        epoch: crate::sensor::shard::instance_epoch(),
     };
     let client_id = format!("cyolo-{}-{}-{}", config.site, name, client_suffix());
     let health = Arc::new(LinkHealth::default());

@@ -7,6 +7,7 @@
 
 use crate::mount::Pose;
 use crate::sensor::SensorFrame;
+use crate::sensor::shard::track_uid;
 use crate::track::TrackedObject;
 use crate::zone::{ZoneEvent, ZoneStatus};
 use serde::Serialize;
@@ -94,8 +95,12 @@ impl From<&Pose> for SensorPose {
 /// One tracked object.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Object {
-    /// Track ID, stable while the track lives, never reused by this sensor's tracker.
+    /// Track ID, stable while the track lives, never reused by this sensor's tracker
+    /// while its instance runs (from 1 again after a restart).
     pub track_id: u64,
+    /// The track unique across restarts: `EPOCH-TRACK_ID`, EPOCH the instance's start in
+    /// ms since the Unix epoch (a restarted instance's trackers start afresh).
+    pub track_uid: String,
     /// Class name (the model's: e.g. `Car`, `Pedestrian`, `Cyclist`).
     pub class: String,
     /// Score of the last matched detection, `[0, 1]`.
@@ -121,11 +126,13 @@ pub struct Object {
     pub is_static: bool,
 }
 
-impl From<&TrackedObject> for Object {
-    fn from(t: &TrackedObject) -> Self {
+impl Object {
+    /// The object of track `t` of an instance started at `epoch` (ms since the Unix epoch).
+    pub fn of(t: &TrackedObject, epoch: u64) -> Self {
         let b = &t.object.box3d;
         Object {
             track_id: t.track_id,
+            track_uid: track_uid(epoch, t.track_id),
             class: t.object.class.clone(),
             score: t.object.score,
             center: Xyz {
@@ -191,6 +198,8 @@ pub struct Event {
     pub direction: &'static str,
     /// The track.
     pub track_id: u64,
+    /// The track unique across restarts, as the `objects` message's `track_uid`.
+    pub track_uid: String,
     /// Its class.
     pub class: String,
     /// Its speed in this rotation, m/s (`null`: the track ended with it).
@@ -323,6 +332,9 @@ pub struct StatusMessage {
     pub model: Option<ModelInfo>,
     /// The MQTT client ID of this connection.
     pub client_id: String,
+    /// The instance's epoch, ms since the Unix epoch (the prefix of `track_uid`): a new
+    /// value is a restart, after which the sensor's tracks start afresh.
+    pub instance_epoch_unix_ms: u64,
     /// When the connection was made (`online`) or it was given (last will), RFC 3339 UTC.
     pub time: String,
 }
@@ -336,6 +348,9 @@ pub struct Source {
     pub sensor: String,
     /// Its pose.
     pub pose: SensorPose,
+    /// The instance's epoch ([`crate::sensor::shard::instance_epoch`]), the prefix of
+    /// every `track_uid`.
+    pub epoch: u64,
 }
 
 impl Source {
@@ -350,7 +365,11 @@ impl Source {
             capture_unix_ms: frame.received_unix_ms,
             sent_time: now_rfc3339(),
             sensor_pose: self.pose,
-            objects: frame.tracks.iter().map(Object::from).collect(),
+            objects: frame
+                .tracks
+                .iter()
+                .map(|t| Object::of(t, self.epoch))
+                .collect(),
         }
     }
 
@@ -364,6 +383,7 @@ impl Source {
             kind: e.kind,
             direction: e.direction,
             track_id: e.track_id,
+            track_uid: track_uid(self.epoch, e.track_id),
             class: e.class.clone(),
             speed: frame
                 .tracks
@@ -411,6 +431,7 @@ impl Source {
             service_version: env!("CARGO_PKG_VERSION"),
             model,
             client_id: client_id.to_string(),
+            instance_epoch_unix_ms: self.epoch,
             time: now_rfc3339(),
         }
     }
@@ -451,8 +472,9 @@ mod tests {
             source: None,
             is_static: None,
         };
-        let v = serde_json::to_value(Object::from(&t)).unwrap();
+        let v = serde_json::to_value(Object::of(&t, 1_766_570_000_123)).unwrap();
         assert_eq!(v["track_id"], 7);
+        assert_eq!(v["track_uid"], "1766570000123-7");
         assert_eq!(v["speed"], 5.0);
         assert_eq!(v["size"]["length"].as_f64().unwrap() as f32, 4.2);
         assert_eq!(v["center"]["y"], -2.0);
@@ -465,7 +487,7 @@ mod tests {
             is_static: Some(true),
             ..t
         };
-        let v = serde_json::to_value(Object::from(&parked)).unwrap();
+        let v = serde_json::to_value(Object::of(&parked, 1)).unwrap();
         assert_eq!(v["static"], true);
         assert_eq!(v["source"], "cluster");
     }

@@ -15,6 +15,9 @@
 //!   its state file across restarts;
 //! * [`roadside`]: what the learned background adds to one rotation's detections: static
 //!   marks and clusters of foreground points no network box explains;
+//! * [`shard`]: which instance serves which sensor of the site (rendezvous hashing of the
+//!   names, `--shard INDEX/COUNT`), and the instance epoch that keeps track IDs unique
+//!   across restarts;
 //! * [`silence`]: whether a sensor went silent (no packet for a few seconds);
 //! * [`metrics`]: the sensors' Prometheus series;
 //! * [`replay`]: a pcap capture's packets sent over UDP at their recorded pace.
@@ -26,6 +29,7 @@ pub mod learn;
 pub mod metrics;
 pub mod replay;
 pub mod roadside;
+pub mod shard;
 pub mod silence;
 pub mod spec;
 pub mod status;

@@ -1,0 +1,262 @@
+#!/usr/bin/env python3
+"""The scale figure (issue 24 item 5): N instances of `cyolo serve` sharded 0/N..N-1/N over
+one site-wide sensors file, S replayed sensors at R Hz (`cyolo replay --loop`, one process a
+sensor), every answered rotation published to a real Mosquitto and counted by one
+subscriber (`mosquitto_sub`). Reports published / answered / offered, the end-to-end
+latency from a rotation's last packet (`capture_unix_ms`, stamped by the server on the
+same clock) to the subscriber's receipt (p50 / p99), message sizes, and what happens when
+one instance is killed (SIGKILL) and restarted: the broker's last will, the gap, the new
+epoch in `track_uid`.
+
+Everything runs on loopback as real processes. `--fake-backend` (the default here) serves
+the deterministic fake detector, so the figure is about transport, tracking, sharding and
+publishing, not the network; `--model FILE` serves a real model instead.
+
+    cargo build --bin cyolo
+    scripts/scale.py --cyolo target/debug/cyolo --duration-s 60 --json scale.json
+"""
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import urllib.request
+
+DEFAULT_PCAP = "../shared/data/velodyne/hdl32_example.pcap"
+
+
+def free_port(kind=socket.SOCK_STREAM):
+    s = socket.socket(socket.AF_INET, kind)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def pct(values, p):
+    if not values:
+        return None
+    v = sorted(values)
+    k = min(len(v) - 1, max(0, int(round(p / 100.0 * (len(v) - 1)))))
+    return v[k]
+
+
+def get_json(url):
+    with urllib.request.urlopen(url, timeout=5) as r:
+        return json.loads(r.read())
+
+
+class Subscriber:
+    """One mosquitto_sub on every topic of the site; records each message's receipt."""
+
+    def __init__(self, port, site):
+        self.proc = subprocess.Popen(
+            ["mosquitto_sub", "-h", "127.0.0.1", "-p", str(port), "-q", "1",
+             "-t", f"cyolo/{site}/#", "-F", "%U %t %p"],
+            stdout=subprocess.PIPE, text=True, bufsize=1)
+        self.objects = []  # (recv_s, sensor, seq, capture_ms, bytes, uids, phase)
+        self.status = []  # (recv_s, sensor, payload)
+        self.phase = "run"
+        self.lock = threading.Lock()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            try:
+                stamp, topic, payload = line.rstrip("\n").split(" ", 2)
+            except ValueError:
+                continue
+            recv = float(stamp)
+            kind = topic.rsplit("/", 1)[-1]
+            try:
+                msg = json.loads(payload)
+            except json.JSONDecodeError:
+                continue
+            with self.lock:
+                if kind == "objects":
+                    uids = [o.get("track_uid") for o in msg.get("objects", [])]
+                    self.objects.append((recv, msg["sensor"], msg["sequence"],
+                                         msg["capture_unix_ms"], len(payload.encode()),
+                                         uids, self.phase))
+                elif kind == "status":
+                    self.status.append((recv, msg["sensor"], msg))
+
+    def stop(self):
+        self.proc.terminate()
+        self.proc.wait(5)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cyolo", default="target/debug/cyolo", help="the cyolo binary")
+    ap.add_argument("--instances", type=int, default=3)
+    ap.add_argument("--sensors", type=int, default=12)
+    ap.add_argument("--rate", type=float, default=10.0, help="rotations per second a sensor")
+    ap.add_argument("--duration-s", type=float, default=60.0, help="recorded seconds")
+    ap.add_argument("--warmup-s", type=float, default=5.0)
+    ap.add_argument("--kill-at-s", type=float, default=30.0,
+                    help="SIGKILL instance --kill-index this far into the recorded window (<0: never)")
+    ap.add_argument("--kill-index", type=int, default=1)
+    ap.add_argument("--down-s", type=float, default=5.0, help="seconds before the restart")
+    ap.add_argument("--pcap", default=DEFAULT_PCAP, help="HDL-32E capture, replayed looped")
+    ap.add_argument("--capture-rate", type=float, default=10.0,
+                    help="the capture's recorded rotations per second")
+    ap.add_argument("--model", help="serve this model instead of the fake backend")
+    ap.add_argument("--json", help="also write the figures here")
+    a = ap.parse_args()
+
+    work = tempfile.mkdtemp(prefix="cyolo-scale-")
+    site = "scale"
+    mqtt_port = free_port()
+    broker = subprocess.Popen(["mosquitto", "-p", str(mqtt_port)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(0.5)
+    names = [f"sensor-{i:02d}" for i in range(1, a.sensors + 1)]
+    udp = {n: free_port(socket.SOCK_DGRAM) for n in names}
+    with open(os.path.join(work, "site.yaml"), "w") as f:
+        f.write("sensors:\n")
+        for n in names:
+            f.write(f"  - {{name: {n}, url: \"udp://127.0.0.1:{udp[n]}\", type: hdl-32e}}\n")
+    http = [free_port() for _ in range(a.instances)]
+
+    def start(i):
+        cmd = [a.cyolo, "serve", "--sensor-config", os.path.join(work, "site.yaml"),
+               "--shard", f"{i}/{a.instances}",
+               "--shard-peer-url", "http://127.0.0.1:{index}",  # documents the template only
+               "--http-addr", f"127.0.0.1:{http[i]}", "--site", site,
+               "--mqtt-url", f"mqtt://127.0.0.1:{mqtt_port}", "--workers", "1"]
+        cmd += ["--model", a.model] if a.model else ["--fake-backend"]
+        log = open(os.path.join(work, f"serve-{i}.log"), "a")
+        return subprocess.Popen(cmd, stdout=log, stderr=log)
+
+    servers = [start(i) for i in range(a.instances)]
+    sub = Subscriber(mqtt_port, site)
+    deadline = time.time() + 120
+    for i in range(a.instances):
+        while True:
+            try:
+                urllib.request.urlopen(f"http://127.0.0.1:{http[i]}/readyz", timeout=2)
+                break
+            except Exception:
+                if time.time() > deadline or servers[i].poll() is not None:
+                    sys.exit(f"instance {i} did not become ready; see {work}/serve-{i}.log")
+                time.sleep(0.3)
+    placement = {}
+    for i in range(a.instances):
+        for s in get_json(f"http://127.0.0.1:{http[i]}/v1/sensors")["sensors"]:
+            placement[s["name"]] = i
+    speed = a.rate / a.capture_rate
+    replays = [subprocess.Popen([a.cyolo, "replay", a.pcap, "--to", f"127.0.0.1:{udp[n]}",
+                                 "--loop", "--speed", str(speed)],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+               for n in names]
+    time.sleep(a.warmup_s)
+
+    def counters():
+        out = {}
+        for i in range(a.instances):
+            try:
+                for s in get_json(f"http://127.0.0.1:{http[i]}/v1/sensors")["sensors"]:
+                    out[s["name"]] = (s["frames"], s["detected"])
+            except Exception:
+                pass
+        return out
+
+    before = counters()
+    t0 = time.time()
+    sub.phase = "run"
+    killed = restarted = None
+    answered_lost = {}
+    while time.time() - t0 < a.duration_s:
+        now = time.time() - t0
+        if a.kill_at_s >= 0 and killed is None and now >= a.kill_at_s:
+            # What the instance answered before it died, read just before the kill.
+            last = counters()
+            answered_lost = {n: last.get(n, (0, 0)) for n in names if placement[n] == a.kill_index}
+            servers[a.kill_index].send_signal(signal.SIGKILL)
+            servers[a.kill_index].wait()
+            killed = time.time()
+        if killed and restarted is None and time.time() - killed >= a.down_s:
+            servers[a.kill_index] = start(a.kill_index)
+            restarted = time.time()
+        time.sleep(0.05)
+    t1 = time.time()
+    after = counters()
+    time.sleep(1.0)  # messages in flight
+    for r in replays:
+        r.terminate()
+    sub.stop()
+    for s in servers:
+        s.send_signal(signal.SIGTERM)
+    for s in servers:
+        try:
+            s.wait(20)
+        except subprocess.TimeoutExpired:
+            s.kill()
+    broker.terminate()
+
+    # Rotations answered in the window: the servers' own counters (an instance that was
+    # killed restarts from 0: its answers before the kill are added).
+    answered = 0
+    assembled = 0
+    for n in names:
+        f0, d0 = before.get(n, (0, 0))
+        f1, d1 = after.get(n, (0, 0))
+        if n in answered_lost:
+            fl, dl = answered_lost[n]
+            answered += (dl - d0) + d1
+            assembled += (fl - f0) + f1
+        else:
+            answered += d1 - d0
+            assembled += f1 - f0
+    window = [m for m in sub.objects if t0 * 1000 <= m[3] <= t1 * 1000]
+    lat = [m[0] * 1000 - m[3] for m in window]
+    sizes = [m[4] for m in window]
+    offered = a.sensors * a.rate * (t1 - t0)
+    per_instance = {i: sorted(n for n in names if placement[n] == i) for i in range(a.instances)}
+    report = {
+        "instances": a.instances, "sensors": a.sensors, "rate_hz": a.rate,
+        "window_s": round(t1 - t0, 1), "backend": a.model or "fake",
+        "sensors_per_instance": {i: len(v) for i, v in per_instance.items()},
+        "offered_rotations": round(offered),
+        "assembled_rotations": assembled,
+        "answered_rotations": answered,
+        "published_received": len(window),
+        "latency_ms_p50": pct(lat, 50), "latency_ms_p99": pct(lat, 99),
+        "latency_ms_max": max(lat) if lat else None,
+        "objects_message_bytes_mean": sum(sizes) / len(sizes) if sizes else None,
+    }
+    if killed:
+        victims = per_instance[a.kill_index]
+        wills = [(t, s, m) for t, s, m in sub.status
+                 if s in victims and m.get("state") == "offline" and t >= killed]
+        back = [m for m in sub.objects if m[1] in victims and m[0] >= restarted]
+        before_kill = [m for m in sub.objects if m[1] in victims and m[0] < killed]
+        epochs_before = {u.split("-")[0] for m in before_kill for u in m[5] if u}
+        epochs_after = {u.split("-")[0] for m in back for u in m[5] if u}
+        others = [m for m in window if m[1] not in victims and killed <= m[0] <= restarted]
+        report["kill"] = {
+            "instance": a.kill_index, "its_sensors": victims,
+            "last_will_offline_after_s": round(min(t for t, _, _ in wills) - killed, 2) if wills else None,
+            "last_will_reason": wills[0][2].get("reason") if wills else None,
+            "first_objects_after_restart_s": round(min(m[0] for m in back) - restarted, 2) if back else None,
+            "down_s": round(restarted - killed, 2),
+            "sequence_after_restart_starts_at": min((m[2] for m in back), default=None),
+            "epoch_changed": bool(epochs_before and epochs_after and not (epochs_before & epochs_after)),
+            "other_instances_messages_while_down": len(others),
+        }
+    print(json.dumps(report, indent=2))
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(report, f, indent=2)
+    print(f"logs: {work}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

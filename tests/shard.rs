@@ -1,0 +1,174 @@
+//! Scale-out by sensor (issue 24, item 4): `cyolo serve` processes over one site-wide
+//! sensors file, each with its `--shard` (the flag and `CYOLO_SHARD`), on the fake backend.
+//! Between them they serve every sensor exactly once; each binds only its own sensors'
+//! UDP ports, lists the others with their shard and peer URL, takes a zones file that
+//! names sensors it does not serve, and a restart changes the instance epoch.
+
+mod common;
+
+use common::process::ServeProcess;
+use common::{MODEL, client, json};
+use std::collections::BTreeSet;
+use std::path::Path;
+
+fn free_udp_port() -> u16 {
+    let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    s.local_addr().unwrap().port()
+}
+
+/// Whether a UDP socket can bind `port` on loopback now (false: a server holds it).
+fn udp_port_free(port: u16) -> bool {
+    std::net::UdpSocket::bind(("127.0.0.1", port)).is_ok()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_shards_serve_every_sensor_once_and_point_at_each_other() {
+    let dir = tempfile::tempdir().unwrap();
+    let names: Vec<String> = (1..=6).map(|i| format!("pole-{i}")).collect();
+    let ports: Vec<u16> = names.iter().map(|_| free_udp_port()).collect();
+    let mut site = String::from("sensors:\n");
+    for (n, p) in names.iter().zip(&ports) {
+        site.push_str(&format!(
+            "  - {{name: {n}, url: \"udp://127.0.0.1:{p}\", type: hdl-32e}}\n"
+        ));
+    }
+    let site_file = dir.path().join("site.yaml");
+    std::fs::write(&site_file, site).unwrap();
+    // A zone on every sensor of the site: each instance serves only some of them.
+    let mut zones = String::from("zones:\n");
+    for n in &names {
+        zones.push_str(&format!(
+            "  - {{name: gate-{n}, sensor: {n}, line: [[10, -5], [10, 5]]}}\n"
+        ));
+    }
+    let zones_file = dir.path().join("zones.yaml");
+    std::fs::write(&zones_file, zones).unwrap();
+    let common_flags = |peer: bool| {
+        let mut f = vec![
+            "--fake-backend".to_string(),
+            "--sensor-config".into(),
+            site_file.display().to_string(),
+            "--zones".into(),
+            zones_file.display().to_string(),
+        ];
+        if peer {
+            f.extend([
+                "--shard-peer-url".into(),
+                "http://cyolo-{index}.cyolo:8080".into(),
+            ]);
+        }
+        f
+    };
+    let flags0 = common_flags(true);
+    let mut flags0: Vec<&str> = flags0.iter().map(String::as_str).collect();
+    flags0.extend(["--shard", "0/2"]);
+    let zero = ServeProcess::start(Path::new(MODEL), &flags0);
+    let flags1 = common_flags(false);
+    let flags1: Vec<&str> = flags1.iter().map(String::as_str).collect();
+    let one = ServeProcess::start_with_env(Path::new(MODEL), &flags1, &[("CYOLO_SHARD", "1/2")]);
+    let http = client();
+    assert!(
+        zero.wait_ready(&http).await,
+        "shard 0 came up:\n{}",
+        zero.log()
+    );
+    assert!(
+        one.wait_ready(&http).await,
+        "shard 1 came up:\n{}",
+        one.log()
+    );
+
+    let mut served = Vec::new();
+    let mut epochs = Vec::new();
+    for (index, server) in [(0u64, &zero), (1, &one)] {
+        let list = json(http.get(server.url("/v1/sensors")).send().await.unwrap()).await;
+        assert_eq!(list["instance"]["shard"]["index"], index, "{list}");
+        assert_eq!(list["instance"]["shard"]["count"], 2, "{list}");
+        epochs.push(list["instance"]["epoch_unix_ms"].as_u64().unwrap());
+        let here: BTreeSet<String> = list["sensors"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["name"].as_str().unwrap().to_string())
+            .collect();
+        let elsewhere = list["served_elsewhere"].as_array().unwrap();
+        assert_eq!(here.len() + elsewhere.len(), names.len(), "{list}");
+        for e in elsewhere {
+            let name = e["name"].as_str().unwrap();
+            assert!(!here.contains(name));
+            assert_eq!(e["shard"], 1 - index, "{e}");
+            let i = names.iter().position(|n| n == name).unwrap();
+            // Not bound here, and not by the other instance either (no packet sent yet
+            // would tell): the port this one would have bound is taken by the other.
+            assert!(!udp_port_free(ports[i]), "{name} is bound by its instance");
+            if index == 0 {
+                assert_eq!(e["url"], "http://cyolo-1.cyolo:8080", "{e}");
+            } else {
+                assert!(e.get("url").is_none(), "no template, no URL: {e}");
+            }
+        }
+        // Its own sensors count their zones; the others' zones were no error at start.
+        for name in &here {
+            let frame = json(
+                http.get(server.url(&format!("/v1/sensors/{name}/detections")))
+                    .send()
+                    .await
+                    .unwrap(),
+            )
+            .await;
+            let zones: Vec<&str> = frame["zones"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|z| z["name"].as_str().unwrap())
+                .collect();
+            assert_eq!(zones, [format!("gate-{name}")], "{frame}");
+        }
+        let metrics = http
+            .get(server.url("/metrics"))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        assert!(
+            metrics.contains(&format!(
+                "cyolo_instance_shard{{count=\"2\",index=\"{index}\"}} 1"
+            )),
+            "{metrics}"
+        );
+        assert!(metrics.contains("cyolo_instance_start_time_seconds "));
+        served.extend(here);
+    }
+    served.sort();
+    assert_eq!(served, names, "every sensor served exactly once");
+
+    // Shard 0 gone: its ports are free, no other instance took them.
+    let list = json(http.get(zero.url("/v1/sensors")).send().await.unwrap()).await;
+    let zero_ports: Vec<u16> = list["sensors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            let i = names.iter().position(|n| n == s["name"].as_str().unwrap());
+            ports[i.unwrap()]
+        })
+        .collect();
+    drop(zero);
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    for p in &zero_ports {
+        assert!(udp_port_free(*p), "port {p} free once its instance stopped");
+    }
+    // A restarted instance has a new epoch (track_uid prefix): its tracks start afresh.
+    let again = ServeProcess::start(Path::new(MODEL), &flags0);
+    assert!(again.wait_ready(&http).await, "{}", again.log());
+    let list = json(http.get(again.url("/v1/sensors")).send().await.unwrap()).await;
+    let epoch = list["instance"]["epoch_unix_ms"].as_u64().unwrap();
+    assert!(epoch > epochs[0], "{epoch} after {}", epochs[0]);
+    // A bad shard stops the server at start with a clear message.
+    let mut bad = ServeProcess::start(Path::new(MODEL), &["--fake-backend", "--shard", "2/2"]);
+    let status = bad.wait_exit().await.expect("exits");
+    assert!(!status.success());
+    assert!(bad.log().contains("INDEX/COUNT"), "{}", bad.log());
+}
