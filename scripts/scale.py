@@ -28,7 +28,6 @@ import threading
 import time
 import urllib.request
 
-DEFAULT_PCAP = "../shared/data/velodyne/hdl32_example.pcap"
 
 
 def free_port(kind=socket.SOCK_STREAM):
@@ -104,7 +103,9 @@ def main():
                     help="SIGKILL instance --kill-index this far into the recorded window (<0: never)")
     ap.add_argument("--kill-index", type=int, default=1)
     ap.add_argument("--down-s", type=float, default=5.0, help="seconds before the restart")
-    ap.add_argument("--pcap", default=DEFAULT_PCAP, help="HDL-32E capture, replayed looped")
+    ap.add_argument("--pcap", help="HDL-32E capture, replayed looped (default: `cyolo synth "
+                    "--sequence --sequences 1 --frames 100 --seed 7 --sensor hdl-32e`, 10 s of a "
+                    "street at 10 Hz)")
     ap.add_argument("--capture-rate", type=float, default=10.0,
                     help="the capture's recorded rotations per second")
     ap.add_argument("--model", help="serve this model instead of the fake backend")
@@ -112,6 +113,11 @@ def main():
     a = ap.parse_args()
 
     work = tempfile.mkdtemp(prefix="cyolo-scale-")
+    if not a.pcap:
+        a.pcap = os.path.join(work, "street.pcap")
+        subprocess.run([a.cyolo, "synth", "--sequence", "--sequences", "1", "--frames", "100",
+                        "--seed", "7", "--sensor", "hdl-32e", "--pcap", a.pcap],
+                       check=True, stdout=subprocess.DEVNULL)
     site = "scale"
     mqtt_port = free_port()
     broker = subprocess.Popen(["mosquitto", "-p", str(mqtt_port)],
@@ -179,9 +185,9 @@ def main():
             # What the instance answered before it died, read just before the kill.
             last = counters()
             answered_lost = {n: last.get(n, (0, 0)) for n in names if placement[n] == a.kill_index}
+            killed = time.time()
             servers[a.kill_index].send_signal(signal.SIGKILL)
             servers[a.kill_index].wait()
-            killed = time.time()
         if killed and restarted is None and time.time() - killed >= a.down_s:
             servers[a.kill_index] = start(a.kill_index)
             restarted = time.time()
@@ -219,6 +225,9 @@ def main():
     lat = [m[0] * 1000 - m[3] for m in window]
     sizes = [m[4] for m in window]
     offered = a.sensors * a.rate * (t1 - t0)
+    healthy = [n for n in names if n not in answered_lost]
+    rate = (sum(after.get(n, (0, 0))[0] - before.get(n, (0, 0))[0] for n in healthy)
+            / max(1, len(healthy)) / (t1 - t0))
     per_instance = {i: sorted(n for n in names if placement[n] == i) for i in range(a.instances)}
     report = {
         "instances": a.instances, "sensors": a.sensors, "rate_hz": a.rate,
@@ -226,6 +235,7 @@ def main():
         "sensors_per_instance": {i: len(v) for i, v in per_instance.items()},
         "offered_rotations": round(offered),
         "assembled_rotations": assembled,
+        "measured_rotations_per_s_per_healthy_sensor": round(rate, 2),
         "answered_rotations": answered,
         "published_received": len(window),
         "latency_ms_p50": pct(lat, 50), "latency_ms_p99": pct(lat, 99),
@@ -241,6 +251,11 @@ def main():
         epochs_before = {u.split("-")[0] for m in before_kill for u in m[5] if u}
         epochs_after = {u.split("-")[0] for m in back for u in m[5] if u}
         others = [m for m in window if m[1] not in victims and killed <= m[0] <= restarted]
+        victim_answered = sum(answered_lost[n][1] - before.get(n, (0, 0))[1]
+                              + after.get(n, (0, 0))[1] for n in victims)
+        status = [(round(t - killed, 3), s, m.get("state"), m.get("reason"))
+                   for t, s, m in sub.status if s in victims]
+        report["kill_status_messages"] = status
         report["kill"] = {
             "instance": a.kill_index, "its_sensors": victims,
             "last_will_offline_after_s": round(min(t for t, _, _ in wills) - killed, 2) if wills else None,
@@ -250,6 +265,8 @@ def main():
             "sequence_after_restart_starts_at": min((m[2] for m in back), default=None),
             "epoch_changed": bool(epochs_before and epochs_after and not (epochs_before & epochs_after)),
             "other_instances_messages_while_down": len(others),
+            "its_sensors_offered": round(len(victims) * a.rate * (t1 - t0)),
+            "its_sensors_answered": victim_answered,
         }
     print(json.dumps(report, indent=2))
     if a.json:

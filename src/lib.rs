@@ -30,7 +30,7 @@
 //! | 5 | [`track`] | multi-object tracking: constant-velocity Kalman filter, optimal assignment, track life cycle, MOT metrics |
 //! | 5 | [`zone`] | counting zones over tracks: polygons and lines, events, counts, hot-reloaded file checked against the model's classes, the sensors and their coverage |
 //! | 6 | [`metrics`] | Prometheus registry |
-//! | 6 | [`sensor`] | live sensors: UDP packets → rotations → pose ([`mount`]) → the pipeline, newest first; silence; the regions their detectors cover; a fixed sensor's learned background ([`background`]) and cluster objects ([`cluster`]) beside the network's (`background=learn`); pcap replay |
+//! | 6 | [`sensor`] | live sensors: UDP packets → rotations → pose ([`mount`]) → the pipeline, newest first; silence; the regions their detectors cover; a fixed sensor's learned background ([`background`]) and cluster objects ([`cluster`]) beside the network's (`background=learn`); pcap replay; which instance of a site serves which sensor (`--shard`, rendezvous hashing) |
 //! | 6 | [`reload`] | hot model reload: load, check, warm up, swap with no frame failing |
 //! | 6 | [`eval`] | KITTI AP (BEV/3D/2D, R11/R40), the operating point at the serving scores (by range and heading) and the rule that chooses them, the thesis's tables, PR curves |
 //! | 7 | [`http`] | axum REST API: wire types, frame routes, probes and admin, the OpenAPI document and route list |
