@@ -134,7 +134,6 @@ def main():
     def start(i):
         cmd = [a.cyolo, "serve", "--sensor-config", os.path.join(work, "site.yaml"),
                "--shard", f"{i}/{a.instances}",
-               "--shard-peer-url", "http://127.0.0.1:{index}",  # documents the template only
                "--http-addr", f"127.0.0.1:{http[i]}", "--site", site,
                "--mqtt-url", f"mqtt://127.0.0.1:{mqtt_port}", "--workers", "1"]
         cmd += ["--model", a.model] if a.model else ["--fake-backend"]

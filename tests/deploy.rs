@@ -340,7 +340,7 @@ fn kubernetes_validate_strict_accepts_the_manifests_when_installed() {
         .unwrap()
         .iter()
         .map(|r| r.as_str().unwrap().to_string())
-        .filter(|f| !matches!(f.as_str(), "servicemonitor.yaml" | "prometheusrule.yaml"))
+        .filter(|f| !f.starts_with("servicemonitor") && f != "prometheusrule.yaml")
         .map(|f| format!("deploy/k8s/{f}"))
         .collect();
     assert!(
