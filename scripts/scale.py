@@ -46,6 +46,16 @@ def pct(values, p):
     return v[k]
 
 
+def cpu_s(pid):
+    """User + system CPU seconds of process `pid` so far (0 when it is gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
 def get_json(url):
     with urllib.request.urlopen(url, timeout=5) as r:
         return json.loads(r.read())
@@ -174,6 +184,9 @@ def main():
         return out
 
     before = counters()
+    cpu0 = {"servers": sum(cpu_s(p.pid) for p in servers),
+            "replays": sum(cpu_s(p.pid) for p in replays),
+            "broker": cpu_s(broker.pid), "subscriber": cpu_s(sub.proc.pid)}
     t0 = time.time()
     sub.phase = "run"
     killed = restarted = None
@@ -185,6 +198,7 @@ def main():
             last = counters()
             answered_lost = {n: last.get(n, (0, 0)) for n in names if placement[n] == a.kill_index}
             killed = time.time()
+            cpu_killed = cpu_s(servers[a.kill_index].pid)
             servers[a.kill_index].send_signal(signal.SIGKILL)
             servers[a.kill_index].wait()
         if killed and restarted is None and time.time() - killed >= a.down_s:
@@ -193,6 +207,10 @@ def main():
         time.sleep(0.05)
     t1 = time.time()
     after = counters()
+    # A killed instance's CPU before the kill counts; its restart started from 0.
+    cpu1 = {"servers": sum(cpu_s(p.pid) for p in servers) + (cpu_killed if killed else 0.0),
+            "replays": sum(cpu_s(p.pid) for p in replays),
+            "broker": cpu_s(broker.pid), "subscriber": cpu_s(sub.proc.pid)}
     time.sleep(1.0)  # messages in flight
     for r in replays:
         r.terminate()
@@ -240,6 +258,8 @@ def main():
         "latency_ms_p50": pct(lat, 50), "latency_ms_p99": pct(lat, 99),
         "latency_ms_max": max(lat) if lat else None,
         "objects_message_bytes_mean": sum(sizes) / len(sizes) if sizes else None,
+        "cores_used": {k: round((cpu1[k] - cpu0[k]) / (t1 - t0), 2) for k in cpu0},
+        "load_average_1m_at_end": os.getloadavg()[0],
     }
     if killed:
         victims = per_instance[a.kill_index]
