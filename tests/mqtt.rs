@@ -247,6 +247,18 @@ async fn every_answered_rotation_arrives_in_order_with_tracks_events_zones_and_s
         objects[0]["sensor_pose"]["position"],
         serde_json::json!([0.0, 0.0, 0.0])
     );
+    // Every track's `track_uid` is the instance epoch (the `status` message's) and its ID.
+    let epoch = of_kind(&msgs, "status")
+        .first()
+        .and_then(|m| m["instance_epoch_unix_ms"].as_u64())
+        .expect("status with the instance epoch");
+    for o in objects
+        .iter()
+        .flat_map(|m| m["objects"].as_array().unwrap())
+    {
+        let want = format!("{epoch}-{}", o["track_id"].as_u64().unwrap());
+        assert_eq!(o["track_uid"].as_str(), Some(want.as_str()), "{o}");
+    }
 
     // Zone events, each of a published rotation and of a track it shows (or that ended).
     let events = of_kind(&msgs, "events");
