@@ -452,9 +452,12 @@ async fn a_stream_tracks_its_objects_with_stable_ids() {
     }
     let (points, n) = best;
     assert!(n >= 1, "no real frame has a detection");
+    // No sensor id: the stream's own tracker, on the stream's clock (with a sensor id,
+    // `time_s` would make it a live sensor's frame; tests/pushed.rs).
     let requests: Vec<pb::DetectRequest> = (0..10)
         .map(|k| pb::DetectRequest {
             time_s: Some(100.0 + 0.1 * k as f64),
+            sensor_id: String::new(),
             ..request(points.clone(), &format!("f{k}"))
         })
         .collect();

@@ -20,8 +20,9 @@ use tonic::service::interceptor::InterceptedService;
 type Server = InterceptedService<DetectorServer<DetectorService>, AuthInterceptor>;
 
 /// The status codes that say the client asked for something wrong.
-const CLIENT_ERRORS: [Code; 6] = [
+const CLIENT_ERRORS: [Code; 7] = [
     Code::InvalidArgument,
+    Code::NotFound,
     Code::OutOfRange,
     Code::ResourceExhausted,
     Code::FailedPrecondition,
@@ -122,6 +123,9 @@ fn expected_code(req: &pb::DetectRequest) -> Code {
     let len = req.points.len();
     if req.encoded_len() > MAX_MESSAGE_BYTES {
         Code::OutOfRange
+    } else if !req.sensor_id.is_empty() && req.time_s.is_some() {
+        // A live sensor's frame; the served stack has no sensors.
+        Code::NotFound
     } else if cover.is_err()
         || opts.validate().is_err()
         || len == 0

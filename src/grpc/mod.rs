@@ -1,6 +1,7 @@
 //! The gRPC API (tonic): the `complex_yolo.v1.Detector` service of
 //! `proto/complex_yolo/v1/detector.proto` — unary `Detect`, the bidirectional
-//! `DetectStream` for a sensor's continuous stream (with a tracker per stream),
+//! `DetectStream` for a sensor's continuous stream (with a tracker per stream, or a live
+//! sensor's one track state for frames with `sensor_id` and `time_s`),
 //! `Subscribe` to a live sensor's answers, `GetModel` — beside `grpc.health.v1.Health`
 //! and gRPC server reflection.
 //!

@@ -1,6 +1,7 @@
 //! The `Detector` service: requests → [`Pipeline::detect`] → responses, errors → status
-//! (the messages built in [`super::convert`]); a tracker per `DetectStream`; `Subscribe`
-//! relays a live sensor's answers.
+//! (the messages built in [`super::convert`]); a tracker per `DetectStream`, or a live
+//! sensor's own for a frame that names it with its capture time ([`crate::sensor::push`]);
+//! `Subscribe` relays a live sensor's answers.
 
 use super::GrpcConfig;
 use super::pb;
@@ -8,7 +9,7 @@ use super::{convert, subscribe};
 use crate::erpn::Detection3d;
 use crate::metrics::Metrics;
 use crate::pipeline::{DetectOptions, FrameOutput, Pipeline, PipelineError, Transport};
-use crate::sensor::SensorHub;
+use crate::sensor::{Answered, Pushed, SensorHub};
 use crate::track::{TrackFrame, Tracker, TrackerConfig};
 use futures_util::{Stream, StreamExt};
 use std::pin::Pin;
@@ -48,8 +49,8 @@ impl DetectorService {
         }
     }
 
-    /// The same service with `sensors` behind `Subscribe` and `tracker` the settings of
-    /// every stream's tracker.
+    /// The same service with `sensors` behind `Subscribe` and the frames that name one
+    /// (`sensor_id` with `time_s`), and `tracker` the settings of every stream's tracker.
     pub fn with_tracking(mut self, sensors: SensorHub, tracker: TrackerConfig) -> Self {
         self.sensors = sensors;
         self.tracker = Arc::new(tracker);
@@ -97,14 +98,72 @@ impl DetectorService {
         }
     }
 
+    /// Runs a frame of live sensor `sensor` captured at `time_s` (Unix seconds) through
+    /// the sensor's track state.
+    async fn push(
+        &self,
+        req: pb::DetectRequest,
+        sensor: &str,
+        time_s: f64,
+    ) -> Result<Answered, PipelineError> {
+        let start = Instant::now();
+        let cover =
+            convert::cover(&req.cover).map_err(|e| self.pipeline.refuse(TRANSPORT, start, e))?;
+        let pushed = Pushed {
+            sensor: sensor.to_string(),
+            captured_unix_s: time_s,
+            body: req.points,
+            arrived: start,
+            opts: DetectOptions {
+                score: req.score,
+                nms_iou: req.nms,
+                cover,
+            },
+            cover_asked: !req.cover.is_empty(),
+        };
+        crate::sensor::push(&self.sensors, &self.pipeline, pushed, TRANSPORT).await
+    }
+
+    /// The response to `ident`'s frame of a live sensor: the detections at the request's
+    /// score (or each class's default), the sensor's tracks, ended tracks and zones.
+    fn sensor_response(
+        &self,
+        ident: Identity,
+        sequence: u64,
+        asked: Option<f32>,
+        a: Answered,
+    ) -> pb::DetectResponse {
+        let Answered { mut output, frame } = a;
+        let meta = self.pipeline.meta();
+        output
+            .detections
+            .retain(|d| d.score >= asked.unwrap_or_else(|| meta.default_score(&d.class)));
+        pb::DetectResponse {
+            tracks: frame.tracks.iter().map(convert::tracked).collect(),
+            ended: frame.ended.iter().map(convert::track_end).collect(),
+            zones: frame.zones.iter().map(convert::zone).collect(),
+            zone_events: frame.zone_events.iter().map(convert::zone_event).collect(),
+            sensor_sequence: Some(frame.sequence),
+            ..self.response(ident, sequence, output)
+        }
+    }
+
     /// A stream frame's answer (detections, or the error in-band) and, when it was
-    /// answered, the detections its tracker takes: down to the tracker's low score.
+    /// answered, the detections its tracker takes: down to the tracker's low score. A
+    /// live sensor's frame is tracked by the sensor and gives the stream's tracker none.
     async fn answer(
         &self,
         mut req: pb::DetectRequest,
         sequence: u64,
     ) -> (pb::DetectResponse, Option<Vec<Detection3d>>) {
         let ident = Identity::take(&mut req);
+        if let Some(time_s) = sensor_time(&ident, &req) {
+            let (asked, sensor) = (req.score, ident.sensor_id.clone());
+            return match self.push(req, &sensor, time_s).await {
+                Ok(a) => (self.sensor_response(ident, sequence, asked, a), None),
+                Err(e) => (self.refused(ident, sequence, &e), None),
+            };
+        }
         let meta = self.pipeline.meta();
         // The answer holds what the request's score (or each class's default) lets through.
         let asked = req.score;
@@ -137,6 +196,11 @@ struct Identity {
     frame_id: String,
     sensor_id: String,
     timestamp: String,
+}
+
+/// The capture time of a live sensor's frame: a request with a sensor id and `time_s`.
+fn sensor_time(ident: &Identity, req: &pb::DetectRequest) -> Option<f64> {
+    req.time_s.filter(|_| !ident.sensor_id.is_empty())
 }
 
 impl Identity {
@@ -207,6 +271,13 @@ impl pb::detector_server::Detector for DetectorService {
     ) -> Result<Response<pb::DetectResponse>, Status> {
         let mut req = request.into_inner();
         let ident = Identity::take(&mut req);
+        if let Some(time_s) = sensor_time(&ident, &req) {
+            let (asked, sensor) = (req.score, ident.sensor_id.clone());
+            return match self.push(req, &sensor, time_s).await {
+                Ok(a) => Ok(Response::new(self.sensor_response(ident, 0, asked, a))),
+                Err(e) => Err(convert::status(&e)),
+            };
+        }
         match self.run(req).await {
             Ok(out) => Ok(Response::new(self.response(ident, 0, out))),
             Err(e) => Err(convert::status(&e)),

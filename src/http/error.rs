@@ -87,6 +87,24 @@ impl IntoResponses for FrameRefusals {
     }
 }
 
+/// What `POST /v1/detect` adds for a live sensor's frame (`x-sensor-id` with
+/// `x-capture-time`): 404 (`unknown_sensor`) and 409 (`stale_frame`) as [`ErrorResponse`].
+pub(super) struct SensorRefusals;
+
+impl IntoResponses for SensorRefusals {
+    fn responses() -> BTreeMap<String, RefOr<utoipa::openapi::Response>> {
+        ["404", "409"]
+            .into_iter()
+            .map(|status| {
+                (
+                    status.to_string(),
+                    RefOr::Ref(Ref::from_response_name("Error")),
+                )
+            })
+            .collect()
+    }
+}
+
 /// The `Busy` response of the OpenAPI document: `queue_full` or `unavailable`, with
 /// `Retry-After`.
 pub(super) struct BusyResponse;

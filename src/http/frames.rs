@@ -1,18 +1,23 @@
 //! The frame routes, `POST /v1/detect` (and its alias `/detect`) and `POST /v1/render`:
 //! the request's checks (media type, query, body), the frame through the pipeline, and
-//! the answer in the asked format with the echoed identity and timing headers.
+//! the answer in the asked format with the echoed identity and timing headers. A
+//! `/v1/detect` frame with `x-sensor-id` and `x-capture-time` is a frame of that live
+//! sensor: it goes through the sensor's track state ([`crate::sensor::push`]) and its
+//! answer carries the sensor's tracks and zones.
 
 use super::AppState;
+use super::error::SensorRefusals;
 use super::error::{ApiError, FrameRefusals};
 use super::wire::{
-    DecodeParams, DetectResponse, FRAME_MEDIA_TYPE, Format, IDENTITY_HEADERS, IdentityHeaders,
-    PNG_MEDIA_TYPE,
+    CAPTURE_TIME_HEADER, CaptureHeader, DecodeParams, DetectResponse, FRAME_MEDIA_TYPE, Format,
+    IDENTITY_HEADERS, IdentityHeaders, PNG_MEDIA_TYPE,
 };
 use crate::erpn;
 use crate::mount::Cover;
 use crate::pipeline::{DetectOptions, FrameOutput, PipelineError, Transport};
 use crate::pointcloud::Point;
 use crate::render;
+use crate::sensor::{Answered, Pushed, SensorFrame};
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
@@ -102,6 +107,73 @@ enum Answer {
     Detect,
     /// `/v1/render`: PNG of the BEV map with the detections.
     Render,
+}
+
+/// A capture time, RFC 3339 with an offset (`2026-01-01T00:00:00.100Z`) or seconds since
+/// the Unix epoch (`1767225600.1`), as seconds since the Unix epoch.
+pub(super) fn parse_capture_time(text: &str) -> Result<f64, PipelineError> {
+    let text = text.trim();
+    let bad = || {
+        PipelineError::BadRequest(format!(
+            "header `{CAPTURE_TIME_HEADER}` must be RFC 3339 (2026-01-01T00:00:00.100Z) or \
+             seconds since the Unix epoch, got {text:?}"
+        ))
+    };
+    if let Ok(s) = text.parse::<f64>() {
+        return if s.is_finite() && s >= 0.0 {
+            Ok(s)
+        } else {
+            Err(bad())
+        };
+    }
+    let ts: jiff::Timestamp = text.parse().map_err(|_| bad())?;
+    Ok(ts.as_microsecond() as f64 / 1e6)
+}
+
+/// The live sensor and capture time a `/v1/detect` frame names (`x-sensor-id` with
+/// `x-capture-time`), if it names both.
+fn sensor_capture(headers: &HeaderMap) -> Result<Option<(String, f64)>, PipelineError> {
+    let (Some(sensor), Some(time)) = (
+        headers.get(IDENTITY_HEADERS[1]),
+        headers.get(CAPTURE_TIME_HEADER),
+    ) else {
+        return Ok(None);
+    };
+    let text = |v: &HeaderValue, name: &str| {
+        v.to_str()
+            .map(str::to_string)
+            .map_err(|_| PipelineError::BadRequest(format!("header `{name}` is not visible ASCII")))
+    };
+    let sensor = text(sensor, IDENTITY_HEADERS[1])?;
+    let t = parse_capture_time(&text(time, CAPTURE_TIME_HEADER)?)?;
+    Ok(Some((sensor, t)))
+}
+
+/// Checks a live sensor's frame and runs it through the sensor's track state.
+async fn run_sensor_frame(
+    state: &AppState,
+    headers: &HeaderMap,
+    query: Result<Query<Vec<(String, String)>>, QueryRejection>,
+    body: Result<Bytes, BytesRejection>,
+    (sensor, captured_unix_s): (String, f64),
+    start: Instant,
+) -> Result<(Answered, Format, Option<f32>), PipelineError> {
+    let cover_asked = query
+        .as_ref()
+        .is_ok_and(|Query(pairs)| pairs.iter().any(|(k, _)| k == "cover"));
+    let checked = check_request(state, headers, query, body, Answer::Detect);
+    let (opts, format, body) = checked.map_err(|e| state.pipeline.refuse(TRANSPORT, start, e))?;
+    let asked = opts.score;
+    let pushed = Pushed {
+        sensor,
+        captured_unix_s,
+        body,
+        arrived: start,
+        opts,
+        cover_asked,
+    };
+    let answered = crate::sensor::push(&state.sensors, &state.pipeline, pushed, TRANSPORT).await?;
+    Ok((answered, format, asked))
 }
 
 /// The echoed identity headers of a request.
@@ -200,6 +272,7 @@ fn finish(mut resp: Response, echo: HeaderMap, out: &FrameOutput) -> Response {
         DecodeParams,
         ("format" = inline(Option<Format>), Query, description = "`json` (default) or `kitti`."),
         IdentityHeaders,
+        CaptureHeader,
     ),
     request_body(
         description = "Little-endian float32 records x, y, z, reflectance (16 bytes a point). \
@@ -223,6 +296,7 @@ fn finish(mut resp: Response, echo: HeaderMap, out: &FrameOutput) -> Response {
                 (String = "text/plain"),
             )),
         FrameRefusals,
+        SensorRefusals,
     ),
     security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"])),
 )]
@@ -234,9 +308,25 @@ pub(super) async fn detect(
 ) -> Response {
     let start = Instant::now();
     let echo = identity(&headers);
-    let (out, format) = match run_frame(&state, &headers, query, body, Answer::Detect, start).await
+    let ran = match sensor_capture(&headers) {
+        Err(e) => Err(state.pipeline.refuse(TRANSPORT, start, e)),
+        Ok(None) => run_frame(&state, &headers, query, body, Answer::Detect, start)
+            .await
+            .map(|(out, format, _)| (out, format, None)),
+        Ok(Some(named)) => run_sensor_frame(&state, &headers, query, body, named, start)
+            .await
+            .map(|(a, format, asked)| {
+                let Answered { mut output, frame } = a;
+                let meta = state.pipeline.meta();
+                output
+                    .detections
+                    .retain(|d| d.score >= asked.unwrap_or_else(|| meta.default_score(&d.class)));
+                (output, format, Some(frame))
+            }),
+    };
+    let (out, format, frame): (FrameOutput, Format, Option<std::sync::Arc<SensorFrame>>) = match ran
     {
-        Ok((out, format, _)) => (out, format),
+        Ok(v) => v,
         Err(error) => return refuse(error, echo),
     };
     let ident = |name: &str| {
@@ -246,12 +336,13 @@ pub(super) async fn detect(
     };
     let meta = state.pipeline.meta();
     let resp = match format {
-        Format::Json => Json(DetectResponse::new(
-            IDENTITY_HEADERS.map(ident),
-            &meta,
-            &out,
-        ))
-        .into_response(),
+        Format::Json => {
+            let answer = DetectResponse::new(IDENTITY_HEADERS.map(ident), &meta, &out);
+            match &frame {
+                Some(f) => Json(answer.with_sensor_frame(f)).into_response(),
+                None => Json(answer).into_response(),
+            }
+        }
         Format::Kitti => (
             [(header::CONTENT_TYPE, "text/plain; charset=utf-8")],
             erpn::kitti_lines(&out.detections, &state.calib, state.config.image_size),
@@ -377,6 +468,32 @@ mod tests {
         let e = parse_query(&q(&[("format", "json")]), false).unwrap_err();
         assert_eq!(e.kind(), ErrorKind::BadRequest);
         assert!(e.to_string().contains("`format`"), "{e}");
+    }
+
+    #[test]
+    fn capture_times_read_as_rfc_3339_or_unix_seconds() {
+        let t = parse_capture_time("2026-01-01T00:00:00.100Z").unwrap();
+        assert!((t - 1_767_225_600.1).abs() < 1e-6, "{t}");
+        let t = parse_capture_time("2026-01-01T01:00:00.100+01:00").unwrap();
+        assert!((t - 1_767_225_600.1).abs() < 1e-6, "{t}");
+        assert_eq!(
+            parse_capture_time(" 1767225600.25 ").unwrap(),
+            1_767_225_600.25
+        );
+        for bad in ["", "yesterday", "NaN", "inf", "-5", "2026-01-01T00:00:00"] {
+            let e = parse_capture_time(bad).unwrap_err();
+            assert_eq!(e.kind(), ErrorKind::BadRequest, "{bad:?}");
+            assert!(e.to_string().contains("x-capture-time"), "{e}");
+        }
+        // Both headers or neither: x-sensor-id alone is only echoed.
+        let mut h = HeaderMap::new();
+        h.insert("x-sensor-id", HeaderValue::from_static("north"));
+        assert_eq!(sensor_capture(&h).unwrap(), None);
+        h.insert("x-capture-time", HeaderValue::from_static("1767225600.5"));
+        assert_eq!(
+            sensor_capture(&h).unwrap(),
+            Some(("north".to_string(), 1_767_225_600.5))
+        );
     }
 
     #[test]

@@ -7,11 +7,19 @@ use crate::erpn::Detection3d;
 use crate::model::ModelMeta;
 use crate::onnx::TensorInfo;
 use crate::pipeline::{Counts, FrameOutput, TimingsMs};
+use crate::sensor::SensorFrame;
+use crate::track::{TrackEvent, TrackedObject};
+use crate::zone::{ZoneEvent, ZoneStatus};
 use serde::Serialize;
 use utoipa::ToSchema;
 
 /// Identity headers echoed from request to response.
 pub const IDENTITY_HEADERS: [&str; 3] = ["x-frame-id", "x-sensor-id", "x-timestamp"];
+
+/// The header that makes a `/v1/detect` frame with `x-sensor-id` a frame of that live
+/// sensor: its capture time, RFC 3339 (`2026-01-01T00:00:00.100Z`) or seconds since the
+/// Unix epoch (`1767225600.1`).
+pub const CAPTURE_TIME_HEADER: &str = "x-capture-time";
 
 /// The decode parameters of both frame routes' query, for the OpenAPI document
 /// ([`super::frames`] parses them; a test keeps the two equal).
@@ -48,6 +56,23 @@ pub(super) struct IdentityHeaders {
     timestamp: Option<String>,
 }
 
+/// The [`CAPTURE_TIME_HEADER`] of `/v1/detect`, for the OpenAPI document.
+#[derive(utoipa::IntoParams)]
+#[into_params(parameter_in = Header)]
+#[allow(dead_code)]
+pub(super) struct CaptureHeader {
+    /// With `x-sensor-id`: the frame's capture time, RFC 3339 (`2026-01-01T00:00:00.100Z`)
+    /// or seconds since the Unix epoch (`1767225600.1`), at most 10 s ahead of the server's
+    /// clock. The frame is then a frame of that live sensor (`GET /v1/sensors`): run with
+    /// the sensor's pose and cover, tracked by the sensor's one tracker and zones (those its
+    /// UDP rotations and gRPC frames feed) at this time, and sent to its subscribers; the
+    /// answer adds `sensor_sequence`, `tracks`, `ended`, `zones` and `zone_events`. A sensor
+    /// this instance does not serve answers 404 `unknown_sensor`; a frame captured no later
+    /// than the sensor's last tracked frame 409 `stale_frame`. Ignored without `x-sensor-id`.
+    #[param(rename = "x-capture-time", nullable = false)]
+    capture_time: Option<String>,
+}
+
 /// The only accepted request media type.
 pub const FRAME_MEDIA_TYPE: &str = "application/octet-stream";
 /// The media type of `/v1/render` answers.
@@ -82,6 +107,27 @@ pub struct DetectResponse<'a> {
     pub batch_size: usize,
     /// The detections, best first per class.
     pub detections: &'a [Detection3d],
+    /// A live sensor's frame (`x-sensor-id` with `x-capture-time`) only: its number in the
+    /// sensor's frames (the `sequence` of its `SensorFrame`, shared with UDP rotations).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(nullable = false)]
+    pub sensor_sequence: Option<u64>,
+    /// A live sensor's frame only: the sensor's confirmed tracks after it, by ID.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(nullable = false)]
+    pub tracks: Option<&'a [TrackedObject]>,
+    /// A live sensor's frame only: the tracks that ended with it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(nullable = false)]
+    pub ended: Option<&'a [TrackEvent]>,
+    /// A live sensor's frame only: the sensor's zones after it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(nullable = false)]
+    pub zones: Option<&'a [ZoneStatus]>,
+    /// A live sensor's frame only: its zone events.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(nullable = false)]
+    pub zone_events: Option<&'a [ZoneEvent]>,
 }
 
 impl<'a> DetectResponse<'a> {
@@ -100,6 +146,23 @@ impl<'a> DetectResponse<'a> {
             timings_ms: out.timings.ms(),
             batch_size: out.batch_size,
             detections: &out.detections,
+            sensor_sequence: None,
+            tracks: None,
+            ended: None,
+            zones: None,
+            zone_events: None,
+        }
+    }
+
+    /// The same answer with live sensor frame `frame`'s tracks and zones.
+    pub fn with_sensor_frame(self, frame: &'a SensorFrame) -> Self {
+        DetectResponse {
+            sensor_sequence: Some(frame.sequence),
+            tracks: Some(&frame.tracks),
+            ended: Some(&frame.ended),
+            zones: Some(&frame.zones),
+            zone_events: Some(&frame.zone_events),
+            ..self
         }
     }
 }

@@ -36,8 +36,14 @@ pub enum ErrorKind {
     Forbidden,
     /// No such route.
     NotFound,
+    /// A frame names a sensor (`x-sensor-id` with `x-capture-time`, or a gRPC `sensor_id`
+    /// with `time_s`) that this instance does not serve.
+    UnknownSensor,
     /// The route exists, the method does not.
     MethodNotAllowed,
+    /// A sensor's frame captured no later than the last frame its tracker took: a sensor's
+    /// frames are tracked in capture order.
+    StaleFrame,
     /// More points, or more bytes, than allowed.
     TooLarge,
     /// A body media type other than `application/octet-stream`.
@@ -67,8 +73,9 @@ impl ErrorKind {
             ErrorKind::BadFrame | ErrorKind::BadRequest => StatusCode::BAD_REQUEST,
             ErrorKind::Unauthorized => StatusCode::UNAUTHORIZED,
             ErrorKind::Forbidden => StatusCode::FORBIDDEN,
-            ErrorKind::NotFound => StatusCode::NOT_FOUND,
+            ErrorKind::NotFound | ErrorKind::UnknownSensor => StatusCode::NOT_FOUND,
             ErrorKind::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
+            ErrorKind::StaleFrame => StatusCode::CONFLICT,
             ErrorKind::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
             ErrorKind::NotAFrame | ErrorKind::UnsupportedMediaType => {
                 StatusCode::UNSUPPORTED_MEDIA_TYPE
@@ -89,8 +96,9 @@ impl ErrorKind {
             | ErrorKind::UnsupportedMediaType => tonic::Code::InvalidArgument,
             ErrorKind::Unauthorized => tonic::Code::Unauthenticated,
             ErrorKind::Forbidden => tonic::Code::PermissionDenied,
-            ErrorKind::NotFound => tonic::Code::NotFound,
+            ErrorKind::NotFound | ErrorKind::UnknownSensor => tonic::Code::NotFound,
             ErrorKind::MethodNotAllowed => tonic::Code::Unimplemented,
+            ErrorKind::StaleFrame => tonic::Code::Aborted,
             ErrorKind::ModelRejected => tonic::Code::FailedPrecondition,
             ErrorKind::TooLarge | ErrorKind::QueueFull => tonic::Code::ResourceExhausted,
             ErrorKind::Timeout => tonic::Code::DeadlineExceeded,
@@ -136,9 +144,15 @@ pub enum PipelineError {
     /// No such route (HTTP routing).
     #[error("{0}")]
     NotFound(String),
+    /// The frame names a sensor this instance does not serve.
+    #[error("{0}")]
+    UnknownSensor(String),
     /// The route does not take this method (HTTP routing).
     #[error("{0}")]
     MethodNotAllowed(String),
+    /// A sensor's frame older than (or as old as) the last one its tracker took.
+    #[error("{0}")]
+    StaleFrame(String),
     /// The frame has more points, or the body more bytes, than allowed.
     #[error("{0}")]
     TooLarge(String),
@@ -176,7 +190,9 @@ impl PipelineError {
             PipelineError::Unauthorized(_) => ErrorKind::Unauthorized,
             PipelineError::Forbidden(_) => ErrorKind::Forbidden,
             PipelineError::NotFound(_) => ErrorKind::NotFound,
+            PipelineError::UnknownSensor(_) => ErrorKind::UnknownSensor,
             PipelineError::MethodNotAllowed(_) => ErrorKind::MethodNotAllowed,
+            PipelineError::StaleFrame(_) => ErrorKind::StaleFrame,
             PipelineError::TooLarge(_) => ErrorKind::TooLarge,
             PipelineError::UnsupportedMediaType(_) => ErrorKind::UnsupportedMediaType,
             PipelineError::ModelRejected(_) => ErrorKind::ModelRejected,

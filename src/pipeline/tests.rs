@@ -176,7 +176,9 @@ fn error_table_covers_every_kind() {
         PipelineError::Unauthorized(String::new()),
         PipelineError::Forbidden(String::new()),
         PipelineError::NotFound(String::new()),
+        PipelineError::UnknownSensor(String::new()),
         PipelineError::MethodNotAllowed(String::new()),
+        PipelineError::StaleFrame(String::new()),
         PipelineError::TooLarge(String::new()),
         PipelineError::UnsupportedMediaType(String::new()),
         PipelineError::ModelRejected(String::new()),
@@ -192,7 +194,7 @@ fn error_table_covers_every_kind() {
     assert_eq!(
         statuses,
         [
-            400, 415, 400, 401, 403, 404, 405, 413, 415, 422, 503, 504, 503, 500
+            400, 415, 400, 401, 403, 404, 404, 405, 409, 413, 415, 422, 503, 504, 503, 500
         ]
     );
     let mut names = std::collections::HashSet::new();

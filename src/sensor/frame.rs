@@ -62,7 +62,8 @@ pub struct SensorFrame {
     pub sensor: String,
     /// Sequence number of the rotation (from 0; a skipped number was dropped).
     pub sequence: u64,
-    /// When the rotation's last packet arrived, ms since the Unix epoch.
+    /// The frame's capture time, ms since the Unix epoch: when a rotation's last packet
+    /// arrived, the time a pushed frame (HTTP, gRPC) carried.
     pub received_unix_ms: u64,
     /// Points in the rotation.
     pub points: usize,

@@ -25,7 +25,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 use tokio::sync::{Notify, broadcast, watch};
 
 /// Counters of one sensor (also exported as Prometheus series).
@@ -37,13 +37,14 @@ pub struct SensorCounters {
     pub bad_packets: AtomicU64,
     /// Packets missing in azimuth gaps (estimated).
     pub lost_packets: AtomicU64,
-    /// Rotations assembled.
+    /// Rotations assembled, and frames pushed for it over HTTP and gRPC.
     pub frames: AtomicU64,
-    /// Rotations answered by the detector.
+    /// Rotations (and pushed frames) answered by the detector and tracked.
     pub detected: AtomicU64,
     /// Rotations replaced in the slot by a newer one before the detector took them.
     pub superseded: AtomicU64,
-    /// Rotations the pipeline refused (queue full, too many points, ...).
+    /// Frames the pipeline refused (queue full, too many points, ...) or the tracker (not
+    /// captured after its last frame, [`super::answer`]).
     pub refused: AtomicU64,
     /// Answers subscribers skipped because they read too slowly (summed over them).
     pub subscriber_skips: AtomicU64,
@@ -65,6 +66,13 @@ pub struct SensorState {
     zones: Mutex<ZoneCounter>,
     zone_config: Arc<ZoneConfig>,
     epoch: Instant,
+    /// [`Self::epoch`] on the Unix clock, seconds: the tracker's time base.
+    epoch_unix_s: f64,
+    /// The next frame's sequence number, whatever carried it.
+    sequence: AtomicU64,
+    /// Held by the one frame going through the pipeline to the tracker
+    /// ([`super::answer`]): a sensor's frames are detected and tracked one at a time.
+    turn: tokio::sync::Mutex<()>,
     fps: Mutex<FpsWindow>,
     bound: OnceLock<SocketAddr>,
     silence: Silence,
@@ -144,6 +152,11 @@ impl SensorState {
             finished: watch::channel(false).0,
             tracker: Mutex::new(Tracker::new(tracker)),
             epoch,
+            epoch_unix_s: SystemTime::now()
+                .duration_since(SystemTime::UNIX_EPOCH)
+                .map_or(0.0, |d| d.as_secs_f64()),
+            sequence: AtomicU64::new(0),
+            turn: tokio::sync::Mutex::new(()),
             fps: Mutex::new(FpsWindow::default()),
             bound: OnceLock::new(),
             silence: Silence::new(epoch),
@@ -306,6 +319,35 @@ impl SensorState {
         lock(&self.pending).take()
     }
 
+    /// A sequence number for the next frame (from 0; UDP rotations and pushed frames
+    /// share the count).
+    pub fn next_sequence(&self) -> u64 {
+        self.sequence.fetch_add(1, Ordering::Relaxed)
+    }
+
+    /// Counts a pushed frame (HTTP, gRPC) in `frames` and the frame rate.
+    pub fn count_pushed(&self, arrived: Instant) {
+        self.counters.frames.fetch_add(1, Ordering::Relaxed);
+        lock(&self.fps).push(arrived);
+    }
+
+    /// `at` on the Unix clock, seconds, as the tracker counts a UDP rotation's capture
+    /// time: the wall clock when the sensor was set up plus the monotonic time since, so
+    /// that a wall-clock step never moves the tracker back.
+    pub fn unix_s(&self, at: Instant) -> f64 {
+        self.epoch_unix_s + at.saturating_duration_since(self.epoch).as_secs_f64()
+    }
+
+    /// The capture time (Unix seconds) of the last frame the tracker took, if any.
+    pub fn last_tracked_s(&self) -> Option<f64> {
+        lock(&self.tracker).last_timestamp_s()
+    }
+
+    /// The lock a frame holds from the pipeline to the tracker ([`super::answer`]).
+    pub(super) fn turn(&self) -> &tokio::sync::Mutex<()> {
+        &self.turn
+    }
+
     /// Runs the sensor's tracker on a rotation's detections, then its zones on the
     /// tracks; `arrived` (when its last packet came) is the frame's time.
     pub fn track(&self, detections: &[Detection3d], arrived: Instant) -> Tracked {
@@ -322,7 +364,12 @@ impl SensorState {
         flags: Option<&[Flags]>,
         arrived: Instant,
     ) -> Tracked {
-        let t = arrived.saturating_duration_since(self.epoch).as_secs_f64();
+        self.track_at(detections, flags, self.unix_s(arrived))
+    }
+
+    /// [`SensorState::track_flagged`] at capture time `t` (Unix seconds; a frame that is
+    /// not later than the last keeps the tracks where they are, `dt = 0`).
+    pub fn track_at(&self, detections: &[Detection3d], flags: Option<&[Flags]>, t: f64) -> Tracked {
         let (tracks, ended, turned_static) = {
             let mut tracker = lock(&self.tracker);
             let TrackFrame {
@@ -408,8 +455,12 @@ impl SensorState {
 
     /// Stores a frame's answer as the latest and sends it to subscribers.
     pub fn publish(&self, frame: SensorFrame) {
+        self.publish_shared(Arc::new(frame));
+    }
+
+    /// [`SensorState::publish`] of a frame already shared.
+    pub fn publish_shared(&self, frame: Arc<SensorFrame>) {
         self.counters.detected.fetch_add(1, Ordering::Relaxed);
-        let frame = Arc::new(frame);
         *lock(&self.latest) = Some(frame.clone());
         // No subscriber is not an error.
         let _ = self.updates.send(frame);

@@ -1,6 +1,7 @@
 //! A sensor's two halves: a receive thread (UDP datagrams → packets → rotations → the
 //! detector's frame → the sensor's one-frame slot) and a detect task (the newest rotation
-//! → the pipeline, `transport="udp"` → latest detections and subscribers).
+//! → [`super::answer`]: the pipeline, `transport="udp"`, the sensor's tracker → latest
+//! detections and subscribers).
 //!
 //! The receive side never waits for the detector: a rotation that arrives while the
 //! previous one still waits is put in its place (a stale LiDAR frame is worthless) and
@@ -10,15 +11,12 @@
 //! rotation and labels its points ([`super::learn`]), and the detect task adds what the
 //! labels show to the network's detections ([`super::roadside`]) before tracking.
 
-use super::hub::{
-    CLOUD_MAX_POINTS, FrameDetection, FrameStatus, PendingFrame, SENSOR_FRAME_VERSION, SensorFrame,
-    SensorState, cloud_subset,
-};
+use super::answer::{self, SensorInput};
+use super::hub::{PendingFrame, SensorState};
 use super::learn::Learner;
-use super::roadside::{self, LabelledPoints};
 use super::silence::Silence;
 use super::spec::SensorSpec;
-use crate::pipeline::{DetectOptions, Pipeline, Transport};
+use crate::pipeline::{Pipeline, Transport};
 use crate::pointcloud::Point;
 use crate::velodyne::{
     CalibError, Calibration, DecodeError, Decoder, DecoderConfig, PACKET_SIZE, Packet,
@@ -241,7 +239,6 @@ fn receive(
     let spec = state.spec();
     let mut assembler = RotationAssembler::new(spec.rotation());
     let mut buf = vec![0u8; 2048];
-    let mut sequence = 0u64;
     let mut told_mismatch = false;
     let mut lost_seen = 0u64;
     let c = &state.counters;
@@ -312,7 +309,7 @@ fn receive(
         let mut points: Vec<Point> = rotation.points.iter().map(to_point).collect();
         spec.pose.transform_points(&mut points);
         state.offer(PendingFrame {
-            sequence,
+            sequence: state.next_sequence(),
             arrived,
             arrived_wall: SystemTime::now(),
             points,
@@ -320,101 +317,35 @@ fn receive(
             gaps: rotation.gaps,
             labels,
         });
-        sequence += 1;
     }
     // The detect task answers what is pending, then ends.
     state.close();
 }
 
 /// The detect task: the newest rotation, one at a time, through the pipeline and the
-/// sensor's tracker; subscribers are told when it ends.
+/// sensor's tracker ([`super::answer`]); subscribers are told when it ends.
 async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
     while let Some(frame) = state.next_frame().await {
         let PendingFrame {
             sequence,
             arrived,
-            arrived_wall,
+            arrived_wall: _,
             points,
             packets,
             gaps,
             labels,
         } = frame;
-        let n = points.len();
-        // With `background=learn`: the points in the detector frame and their labels.
-        let labelled = state.roadside().zip(labels).map(|(cfg, labels)| {
-            let xyz = points.iter().map(|p| [p.x, p.y, p.z]).collect();
-            (cfg, LabelledPoints { xyz, labels })
-        });
-        let cloud = cloud_subset(&points, CLOUD_MAX_POINTS);
-        // Down to the tracker's low score: those may extend a track; the answer's
-        // detections are the ones at the model's default score.
-        let meta = pipeline.meta();
-        let opts = DetectOptions {
-            score: Some(state.track_low_score().min(meta.min_default_score())),
-            nms_iou: None,
-            cover: state.spec().cover,
+        let input = SensorInput {
+            sequence,
+            arrived,
+            captured_unix_s: state.unix_s(arrived),
+            points: points.into(),
+            packets,
+            gaps,
+            labels,
         };
-        match pipeline.detect(points, opts, Transport::Udp, arrived).await {
-            Ok(mut out) => {
-                let shown = |d: &crate::erpn::Detection3d| d.score >= meta.default_score(&d.class);
-                let (tracked, detections) = match &labelled {
-                    None => {
-                        let tracked = state.track(&out.detections, arrived);
-                        out.detections.retain(shown);
-                        let d = out.detections.into_iter().map(FrameDetection::plain);
-                        (tracked, d.collect())
-                    }
-                    Some((cfg, points)) => {
-                        let all = std::mem::take(&mut out.detections);
-                        let c = roadside::combine(points, all, shown, cfg);
-                        let tracked = state.track_flagged(&c.detections, Some(&c.flags), arrived);
-                        let first_cluster = c.detections.len() - c.clusters;
-                        let answer: Vec<FrameDetection> = c
-                            .detections
-                            .into_iter()
-                            .zip(c.flags)
-                            .enumerate()
-                            .filter(|(i, (d, _))| *i >= first_cluster || shown(d))
-                            .map(|(_, (detection, f))| FrameDetection {
-                                detection,
-                                source: Some(f.source),
-                                is_static: Some(f.is_static),
-                            })
-                            .collect();
-                        let classes = answer[answer.len() - c.clusters..]
-                            .iter()
-                            .map(|d| d.detection.class.as_str());
-                        state.record_objects(n, c.foreground_points, classes);
-                        (tracked, answer)
-                    }
-                };
-                state.publish(SensorFrame {
-                    version: SENSOR_FRAME_VERSION,
-                    status: FrameStatus::Answered,
-                    sensor: state.name().to_string(),
-                    sequence,
-                    received_unix_ms: arrived_wall
-                        .duration_since(SystemTime::UNIX_EPOCH)
-                        .map(|d| d.as_millis() as u64)
-                        .unwrap_or(0),
-                    points: n,
-                    points_in_region: out.counts.points_in_region,
-                    packets,
-                    gaps,
-                    detections,
-                    tracks: tracked.tracks,
-                    ended: tracked.ended,
-                    zones: tracked.zones,
-                    zone_events: tracked.zone_events,
-                    timings_ms: out.timings.ms(),
-                    cloud,
-                })
-            }
-            Err(_) => {
-                // The pipeline logged and counted it under transport="udp".
-                state.counters.refused.fetch_add(1, Ordering::Relaxed);
-            }
-        }
+        // A refusal was logged and counted (pipeline, sensor) under transport="udp".
+        let _ = answer::answer(&state, &pipeline, input, None, Transport::Udp).await;
     }
     state.finish();
 }

@@ -7,6 +7,9 @@
 //! * the pose and the ground plane are pure geometry, in [`crate::mount`];
 //! * [`hub`]: every sensor's live state: counters, its one-rotation slot (newest wins),
 //!   its tracker, latest detections and a broadcast to subscribers;
+//! * [`answer`]: one frame of a sensor, whatever carried it (a UDP rotation, a frame
+//!   pushed over HTTP or gRPC with the sensor's name and capture time), through the
+//!   pipeline to the sensor's one tracker, zones and subscribers, in capture order;
 //! * [`frame`]: a rotation waiting for the detector and its answer ([`SensorFrame`]);
 //! * [`subscription`]: one subscriber's stream of a sensor's answers;
 //! * [`status`]: what `GET /v1/sensors` says of a sensor;
@@ -19,6 +22,7 @@
 //! * [`metrics`]: the sensors' Prometheus series;
 //! * [`replay`]: a pcap capture's packets sent over UDP at their recorded pace.
 
+pub mod answer;
 pub mod frame;
 pub mod hub;
 pub mod ingest;
@@ -31,6 +35,7 @@ pub mod spec;
 pub mod status;
 pub mod subscription;
 
+pub use answer::{Answered, MAX_AHEAD_S, Pushed, push};
 pub use hub::{
     BackgroundState, BackgroundStatus, CoveredRegion, FrameDetection, FrameStatus, SensorFrame,
     SensorHub, SensorState, SensorStatus,

@@ -111,6 +111,11 @@ impl Tracker {
             .and_then(|t| t.matched)
     }
 
+    /// The latest (finite) timestamp an update advanced to, if any.
+    pub fn last_timestamp_s(&self) -> Option<f64> {
+        self.last_timestamp_s
+    }
+
     /// Live tracks, tentative and confirmed.
     pub fn num_tracks(&self) -> usize {
         self.tracks.len()
