@@ -5,7 +5,8 @@
 //! says `offline` when the server is killed (and a SIGTERM says `shutdown`); a broker restart loses only what the queue
 //! bound lets go (and every loss is counted); a wrong password is refused with a clear
 //! log line and metric; TLS with a generated CA works and a foreign CA is refused. Every
-//! message is checked against `docs/schema/mqtt-*.v1.json`.
+//! message is checked against `docs/schema/mqtt-*.v1.json`. Frames pushed over HTTP for
+//! the sensor are published like its rotations, with their capture time.
 //!
 //! Without `mosquitto` installed these tests fail under CI and are skipped, saying so,
 //! otherwise.
@@ -307,6 +308,55 @@ async fn every_answered_rotation_arrives_in_order_with_tracks_events_zones_and_s
     check_schema(&validators, "x/status", &offline);
     assert_eq!(offline["state"], "offline", "{offline}");
     assert_eq!(offline["reason"], "connection_lost");
+}
+
+/// Frames pushed over HTTP for a sensor (`x-sensor-id`, `x-capture-time`) join its track
+/// state, so the publisher sends them like its rotations: one `objects` message each, in
+/// order, with the capture time the frame carried.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn frames_pushed_over_http_are_published_with_their_capture_time() {
+    if !mosquitto::installed() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let broker = Broker::start(dir.path(), &BrokerConfig::default());
+    let sub = Subscriber::start(&broker, &format!("{PREFIX}/pole/objects"), "test-push", &[]);
+    let server = serve(&broker.url(), &[]).await;
+    wait_connected(&server, true).await;
+    let validators = validators();
+    let c = client();
+    let first_ms = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_millis() as u64
+        - 60_000;
+    let frame = std::fs::read(format!("{}/velodyne/000003.bin", common::KITTI)).unwrap();
+    for k in 0..5u64 {
+        let t = format!("{:.3}", (first_ms + 100 * k) as f64 / 1000.0);
+        let r = c
+            .post(server.url("/v1/detect"))
+            .header("content-type", "application/octet-stream")
+            .header("x-sensor-id", "pole")
+            .header("x-capture-time", t)
+            .body(frame.clone())
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200, "{}", server.log());
+        let v: Value = r.json().await.unwrap();
+        assert_eq!(v["sensor_sequence"], k, "{v}");
+    }
+    assert!(
+        eventually(async || sub.messages().len() == 5).await,
+        "{}",
+        server.log()
+    );
+    let msgs = sub.messages();
+    for (k, (topic, m)) in msgs.iter().enumerate() {
+        check_schema(&validators, topic, m);
+        assert_eq!(m["sequence"], k as u64, "{m}");
+        assert_eq!(m["capture_unix_ms"], first_ms + 100 * k as u64, "{m}");
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
