@@ -519,6 +519,32 @@ mod tests {
                 assert!(headers[name].is_object(), "{path} answers {name}");
             }
         }
+        // A live sensor's frame: `x-capture-time` on `/v1/detect`, its refusals 404 and 409.
+        for path in ["/v1/detect", "/detect"] {
+            let op = &d["paths"][path]["post"];
+            let params = op["parameters"].as_array().unwrap();
+            let capture = params
+                .iter()
+                .find(|p| p["name"] == wire::CAPTURE_TIME_HEADER);
+            assert_eq!(
+                capture.map(|p| &p["in"]),
+                Some(&Value::from("header")),
+                "{path}"
+            );
+            let says = capture.unwrap()["description"].as_str().unwrap();
+            assert!(
+                says.contains("unknown_sensor") && says.contains("stale_frame"),
+                "{says}"
+            );
+            for status in ["404", "409"] {
+                assert!(op["responses"][status].is_object(), "{path} {status}");
+            }
+        }
+        let render = &d["paths"]["/v1/render"]["post"];
+        assert!(
+            render["responses"]["409"].is_null(),
+            "/v1/render tracks nothing"
+        );
         let png = &d["paths"]["/v1/render"]["post"]["responses"]["200"]["content"];
         assert!(png[wire::PNG_MEDIA_TYPE].is_object(), "{png}");
         let stream = &d["paths"]["/v1/sensors/{name}/stream"]["get"]["parameters"];

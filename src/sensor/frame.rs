@@ -12,7 +12,7 @@ use crate::track::{TrackEvent, TrackedObject};
 use crate::zone::{ZoneEvent, ZoneStatus};
 use serde::Serialize;
 use std::sync::Arc;
-use std::time::{Instant, SystemTime};
+use std::time::Instant;
 
 /// One rotation waiting for the detector.
 #[derive(Debug)]
@@ -21,8 +21,6 @@ pub struct PendingFrame {
     pub sequence: u64,
     /// When its last packet arrived.
     pub arrived: Instant,
-    /// Wall-clock time of the same moment.
-    pub arrived_wall: SystemTime,
     /// Its points in the detector's frame (the sensor's pose applied).
     pub points: Vec<Point>,
     /// Packets in the rotation.

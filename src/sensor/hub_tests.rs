@@ -2,7 +2,6 @@
 
 use super::*;
 use crate::sensor::frame::answer;
-use std::time::SystemTime;
 
 fn spec() -> SensorSpec {
     "s=udp://127.0.0.1:1,type=vlp-16".parse().unwrap()
@@ -12,7 +11,6 @@ fn frame(sequence: u64) -> PendingFrame {
     PendingFrame {
         sequence,
         arrived: Instant::now(),
-        arrived_wall: SystemTime::now(),
         points: Vec::new(),
         packets: 1,
         gaps: 0,

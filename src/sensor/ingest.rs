@@ -25,7 +25,7 @@ use crate::velodyne::{
 use std::net::UdpSocket;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Duration, Instant};
 
 /// Why a sensor could not start.
 #[derive(Debug, thiserror::Error)]
@@ -311,7 +311,6 @@ fn receive(
         state.offer(PendingFrame {
             sequence: state.next_sequence(),
             arrived,
-            arrived_wall: SystemTime::now(),
             points,
             packets: rotation.packets,
             gaps: rotation.gaps,
@@ -329,7 +328,6 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
         let PendingFrame {
             sequence,
             arrived,
-            arrived_wall: _,
             points,
             packets,
             gaps,
