@@ -9,7 +9,8 @@
 //! LiDAR frame, or KITTI label lines with `?format=kitti` (camera frame of the
 //! configured calibration, [`crate::kitti::Calib::typical`] when none is configured).
 //! Frame identity headers (`x-frame-id`, `x-sensor-id`, `x-timestamp`) come back in the
-//! JSON and as response headers. `POST /v1/render` takes the same body, headers and
+//! JSON and as response headers; with `x-capture-time` too, `x-sensor-id` names the live
+//! sensor whose frame it is, tracked by that sensor ([`crate::sensor::push`]). `POST /v1/render` takes the same body, headers and
 //! `score` / `nms` query and answers `image/png`: the BEV map the network saw with the
 //! detections drawn ([`crate::render::render_detections_png`]). Errors are JSON `{"error": "...", "kind": "..."}` with
 //! the status of [`crate::pipeline::ErrorKind::http_status`]; `queue_full` carries `Retry-After`.

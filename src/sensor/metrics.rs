@@ -63,13 +63,15 @@ impl SensorCollector {
             )?,
             frames: counter(
                 "frames_total",
-                "Rotations assembled from the packets.",
+                "Rotations assembled from the packets, and frames pushed for the sensor over \
+                 HTTP and gRPC.",
                 &["sensor"],
             )?,
             dropped: counter(
                 "frames_dropped_total",
-                "Rotations not answered: superseded by a newer one before the detector \
-                 took them, or refused by the pipeline.",
+                "Rotations (and pushed frames) not answered: superseded by a newer one \
+                 before the detector took them, or refused by the pipeline or as stale (not \
+                 captured after the sensor's last tracked frame).",
                 &["sensor", "reason"],
             )?,
             skipped: counter(
