@@ -8,7 +8,8 @@
 //! the same; within a few centimetres for UDP, whose capture time is the arrival of each
 //! rotation's last packet) and the same zone events. A gRPC `Subscribe` client of `h`
 //! sees every frame pushed over HTTP. A stale frame, an unknown sensor and a capture time
-//! far ahead are refused and change nothing.
+//! far ahead are refused and change nothing. One sensor fed over HTTP and gRPC in turn
+//! tracks as one fed over HTTP alone.
 
 mod common;
 
@@ -379,4 +380,82 @@ async fn the_same_frames_over_udp_grpc_and_http_give_the_same_tracks_and_zone_ev
         assert_eq!(ids, f.tracks.iter().map(|t| t.track_id).collect::<Vec<_>>());
         assert_eq!(s.zone_events.len(), f.zone_events.len());
     }
+}
+
+/// One sensor fed by two transports at once, frame by frame (HTTP, then gRPC `Detect`,
+/// then HTTP, …), has one tracker: the same tracks and zone events as a sensor fed the
+/// same frames over HTTP alone, IDs continuing across the transports.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_sensor_fed_over_http_and_grpc_in_turn_has_one_track_state() {
+    let dir = tempfile::tempdir().unwrap();
+    let zones = dir.path().join("zones.yaml");
+    std::fs::write(
+        &zones,
+        "zones:\n  - name: middle\n    line: [[10, 0], [20, 0]]\n",
+    )
+    .unwrap();
+    let now_s = SystemTime::now()
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .unwrap()
+        .as_secs();
+    let pcap = dir.path().join("car.pcap");
+    write_capture(&pcap, (now_s / 3600 - 1) * 3600 * 1_000_000_000);
+    let specs: Vec<SensorSpec> = ["m", "h"]
+        .iter()
+        .map(|n| {
+            format!("{n}=udp://127.0.0.1:0,type=hdl-32e")
+                .parse()
+                .unwrap()
+        })
+        .collect();
+    let frames = rotations(&pcap, &specs[0]);
+    let n = frames.len();
+    let server = Server::start(Setup {
+        sensors: specs,
+        zones: Some(zones),
+        ..Setup::fake()
+    })
+    .await;
+    let [m, h] = ["m", "h"].map(|s| server.sensors.get(s).unwrap().clone());
+    let (from_m, from_h) = (collect(&m, n), collect(&h, n));
+    let http = client();
+    let mut grpc =
+        pb::detector_client::DetectorClient::connect(format!("http://{}", server.grpc_addr))
+            .await
+            .unwrap();
+    let post = |sensor: &'static str, body: Vec<u8>, t: f64| {
+        http.post(server.url("/v1/detect"))
+            .header("content-type", "application/octet-stream")
+            .header("x-sensor-id", sensor)
+            .header("x-capture-time", format!("{t:.6}"))
+            .body(body)
+            .send()
+    };
+    for (k, (t, body)) in frames.iter().enumerate() {
+        let t: f64 = format!("{t:.6}").parse().unwrap();
+        assert_eq!(post("h", body.clone(), t).await.unwrap().status(), 200);
+        if k % 2 == 0 {
+            assert_eq!(post("m", body.clone(), t).await.unwrap().status(), 200);
+        } else {
+            let r = grpc
+                .detect(pb::DetectRequest {
+                    points: body.clone().into(),
+                    sensor_id: "m".into(),
+                    time_s: Some(t),
+                    ..Default::default()
+                })
+                .await
+                .unwrap()
+                .into_inner();
+            assert_eq!(r.sensor_sequence, Some(k as u64));
+        }
+    }
+    let (from_m, from_h) = (from_m.await.unwrap(), from_h.await.unwrap());
+    let [sm, sh] = [&from_m, &from_h].map(|f| f.iter().map(|f| seen(f)).collect::<Vec<_>>());
+    assert_eq!(sm, sh);
+    assert!(sm.iter().any(|(_, e)| !e.is_empty()), "no zone event");
+    let ids: std::collections::BTreeSet<u64> =
+        sm.iter().flat_map(|(t, _)| t.iter().map(|t| t.0)).collect();
+    assert_eq!(ids.len(), 1, "one car, one track: {ids:?}");
+    server.stop().await;
 }
