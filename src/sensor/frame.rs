@@ -12,7 +12,7 @@ use crate::track::{TrackEvent, TrackedObject};
 use crate::zone::{ZoneEvent, ZoneStatus};
 use serde::Serialize;
 use std::sync::Arc;
-use std::time::{Instant, SystemTime};
+use std::time::Instant;
 
 /// One rotation waiting for the detector.
 #[derive(Debug)]
@@ -21,8 +21,6 @@ pub struct PendingFrame {
     pub sequence: u64,
     /// When its last packet arrived.
     pub arrived: Instant,
-    /// Wall-clock time of the same moment.
-    pub arrived_wall: SystemTime,
     /// Its points in the detector's frame (the sensor's pose applied).
     pub points: Vec<Point>,
     /// Packets in the rotation.
@@ -62,7 +60,8 @@ pub struct SensorFrame {
     pub sensor: String,
     /// Sequence number of the rotation (from 0; a skipped number was dropped).
     pub sequence: u64,
-    /// When the rotation's last packet arrived, ms since the Unix epoch.
+    /// The frame's capture time, ms since the Unix epoch: when a rotation's last packet
+    /// arrived, the time a pushed frame (HTTP, gRPC) carried.
     pub received_unix_ms: u64,
     /// Points in the rotation.
     pub points: usize,
