@@ -6,8 +6,8 @@
 //! network does not explain (everything behind the sensor, at least) becomes cluster
 //! objects that the tracker follows with `source: "cluster"`, and the learned state is
 //! saved at shutdown and loaded by the next start (`--background-state-dir`). The live
-//! viewer, in a real headless Chromium, draws those cluster objects (dashed) and shows the
-//! background's state (skipped with `CYOLO_SKIP_BROWSER=1`). A real gRPC subscriber
+//! viewer, in a real headless Chromium, draws those cluster objects (dashed), colours the
+//! foreground points apart from the background ones and shows the background's state (skipped with `CYOLO_SKIP_BROWSER=1`). A real gRPC subscriber
 //! (`Subscribe`) sees the same `source` and `static` flags as the library's frames.
 
 mod common;
@@ -343,8 +343,12 @@ async fn the_viewer_draws_cluster_objects_and_the_background_state() {
     // Until the capture ends: the most cluster boxes one draw had, and the panel's text.
     let expr = "(() => { const b = document.body; if (!b) return null; \
                 return JSON.stringify({ clusters: b.dataset.clusters || '0', \
+                foreground: b.dataset.foreground || null, points: b.dataset.points || '0', \
                 panel: (document.getElementById('status') || b).textContent }); })()";
     let (mut clusters, mut panel) = (0u64, String::new());
+    // The most foreground points one draw coloured, and that draw's points.
+    let (mut foreground, mut points) = (0u64, 0u64);
+    let num = |v: &Value| v.as_str().and_then(|n| n.parse::<u64>().ok());
     while !sending.is_finished() {
         if let Ok(Value::String(text)) = page.evaluate(&mut cdp, expr).await {
             let v: Value = serde_json::from_str(&text).unwrap();
@@ -353,6 +357,12 @@ async fn the_viewer_draws_cluster_objects_and_the_background_state() {
                 .and_then(|n| n.parse().ok())
                 .unwrap_or(0);
             clusters = clusters.max(n);
+            if let Some(fg) = num(&v["foreground"])
+                && fg > foreground
+            {
+                foreground = fg;
+                points = num(&v["points"]).unwrap_or(0);
+            }
             panel = v["panel"].as_str().unwrap_or_default().to_string();
         }
         tokio::time::sleep(Duration::from_millis(200)).await;
@@ -370,6 +380,12 @@ async fn the_viewer_draws_cluster_objects_and_the_background_state() {
     );
     assert!(exceptions.is_empty(), "JavaScript exceptions: {context}");
     assert!(clusters > 0, "no cluster box drawn: {context}");
+    // Background and foreground points coloured apart (`cloud_foreground`): some points
+    // of a draw foreground, most of them background.
+    assert!(
+        foreground > 0 && foreground * 2 < points,
+        "foreground {foreground} of {points} points drawn: {context}"
+    );
     assert!(panel.contains("ready"), "the background's state: {context}");
     assert!(panel.contains("clusters"), "{context}");
     drop(browser);

@@ -3,7 +3,10 @@
 // bird's-eye view: points coloured by height, detections (thin boxes), tracks (thick boxes
 // with id, speed, heading arrow and trail) and zones with their counts. With a sensor's
 // `background=learn`, objects whose `source` is `cluster` (foreground points no network box
-// explains) are drawn dashed, and tracks say `cluster` and `static` in their label. Plain
+// explains) are drawn dashed, tracks say `cluster` and `static` in their label, and the
+// points are coloured by the learned background instead of by height: the first
+// `cloud_foreground` points of `cloud` (foreground) bright, the rest (background, or not
+// learned yet) dim grey. Plain
 // JS and a 2D canvas; nothing is fetched from anywhere but this server.
 //
 // LiDAR frame: x forward (up on screen), y left (left on screen), z up, metres; yaw counter-
@@ -13,7 +16,8 @@
 // What was drawn is exposed on <body> for tests: data-frames (messages drawn),
 // data-boxes (detections + tracks of the last draw), data-clusters (those of them whose
 // source is `cluster`, drawn dashed), data-points (points of the last draw
-// inside the canvas), data-regions (view regions drawn dashed: one a view of the sensor's
+// inside the canvas), data-foreground (foreground points of the last draw inside the
+// canvas; absent without `cloud_foreground`), data-regions (view regions drawn dashed: one a view of the sensor's
 // cover), data-errors (uncaught errors so far; data-last-error the newest).
 "use strict";
 
@@ -30,6 +34,8 @@
   const CLASS_COLOURS = { Car: "#4fc3f7", Van: "#4dd0e1", Truck: "#81c784", Pedestrian: "#ffb74d", Cyclist: "#f06292" };
   const OTHER_COLOURS = ["#ba68c8", "#e57373", "#aed581", "#fff176", "#90a4ae"];
   const BUCKETS = 16; // height colours: blue (low) to red (high)
+  const FOREGROUND_COLOUR = "#ffee58"; // points closer than the learned background
+  const BACKGROUND_POINT_COLOUR = "#56606b"; // learned background (and not learned yet)
   const BUCKET_COLOURS = Array.from({ length: BUCKETS }, (_, i) => `hsl(${Math.round(240 - (240 * i) / (BUCKETS - 1))}, 85%, 55%)`);
 
   const body = document.body;
@@ -236,26 +242,39 @@
     document.body.dataset.regions = String(regions.length);
   }
 
-  function drawCloud(cloud) {
+  // Draws the cloud: by height, or with `foreground` (a count) background grey and the
+  // first `foreground` points bright. Returns [points drawn, foreground points drawn].
+  function drawCloud(cloud, foreground) {
     const n = Math.floor(cloud.length / 3);
     const [z0, z1] = state.zRange;
     const size = view.scale > 25 ? 2.5 : 1.5;
-    const paths = BUCKET_COLOURS.map(() => new Path2D());
+    const labelled = Number.isInteger(foreground) && foreground >= 0;
+    const paths = labelled ? [new Path2D(), new Path2D()] : BUCKET_COLOURS.map(() => new Path2D());
     let drawn = 0;
+    let fg = 0;
     for (let i = 0; i < n; i++) {
       const [x, y, z] = [cloud[3 * i], cloud[3 * i + 1], cloud[3 * i + 2]];
       if (!finite(x) || !finite(y) || !finite(z)) continue;
       const [px, py] = [sx(y), sy(x)];
       if (px < 0 || py < 0 || px >= view.width || py >= view.height) continue;
-      const b = Math.min(BUCKETS - 1, Math.max(0, Math.floor(((z - z0) / (z1 - z0)) * BUCKETS)));
-      paths[b].rect(px - size / 2, py - size / 2, size, size);
+      let b;
+      if (labelled) {
+        b = i < foreground ? 1 : 0;
+        fg += b;
+      } else {
+        b = Math.min(BUCKETS - 1, Math.max(0, Math.floor(((z - z0) / (z1 - z0)) * BUCKETS)));
+      }
+      // Foreground points a little larger, so they stand out of the background.
+      const s = labelled && b === 1 ? size + 1 : size;
+      paths[b].rect(px - s / 2, py - s / 2, s, s);
       drawn += 1;
     }
+    const colours = labelled ? [BACKGROUND_POINT_COLOUR, FOREGROUND_COLOUR] : BUCKET_COLOURS;
     paths.forEach((p, b) => {
-      ctx.fillStyle = BUCKET_COLOURS[b];
+      ctx.fillStyle = colours[b];
       ctx.fill(p);
     });
-    return drawn;
+    return [drawn, labelled ? fg : null];
   }
 
   function zoneSummary(zone) {
@@ -396,8 +415,9 @@
     let points = 0;
     let boxes = 0;
     let clusters = 0;
+    let foreground = null;
     if (f) {
-      points = drawCloud(list(f.cloud));
+      [points, foreground] = drawCloud(list(f.cloud), f.cloud_foreground);
       drawZones(list(f.zones));
       drawTrails();
       for (const d of list(f.detections)) {
@@ -416,6 +436,8 @@
     body.dataset.boxes = String(boxes);
     body.dataset.clusters = String(clusters);
     body.dataset.points = String(points);
+    if (foreground === null) delete body.dataset.foreground;
+    else body.dataset.foreground = String(foreground);
   }
 
   // --- the status panel ------------------------------------------------------------------------

@@ -7,6 +7,10 @@
 //! rotation in order, at the capture's own pace (packet timestamps). The clusters
 //! ([`complex_yolo::cluster`]) are found above the ground plane fitted to that rotation
 //! ([`complex_yolo::mount::ground`]) or above `--ground-z`.
+//!
+//! The last line says what fraction of the points is background after the cells were
+//! learned; `--json FILE` writes the same figures (every rotation's fractions, the
+//! objects of the last rotation) for scripts and tests.
 
 use anyhow::{Context, bail};
 use complex_yolo::background::{BackgroundConfig, BackgroundModel, Label};
@@ -89,6 +93,23 @@ pub struct Args {
     /// Fewest points of a cluster.
     #[arg(long, env = "CYOLO_CLUSTER_MIN_POINTS", default_value_t = ClusterConfig::default().min_points)]
     pub min_points: usize,
+    /// Also write the figures as JSON here: per rotation the learned fraction of the
+    /// cells and the background / foreground / unknown fractions of the points, the
+    /// mean background fraction once learned, and the last rotation's objects.
+    #[arg(long, env = "CYOLO_BACKGROUND_JSON")]
+    pub json: Option<PathBuf>,
+}
+
+/// One rotation's figures (`--json`).
+#[derive(serde::Serialize)]
+struct RotationFigures {
+    rotation: usize,
+    time_s: f64,
+    points: usize,
+    learned_fraction: f64,
+    background_fraction: f64,
+    foreground_fraction: f64,
+    unknown_fraction: f64,
 }
 
 /// Runs `cyolo background`.
@@ -133,6 +154,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     println!("rotation  time_s  points  learned  background  foreground  unknown");
+    let mut figures = Vec::with_capacity(rotations.len());
     // Model time: continues from a loaded state's last rotation.
     let mut t = model.last_time_s().map_or(0.0, |t| t + 0.1);
     let mut prev: Option<u32> = None;
@@ -148,18 +170,76 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             write_foreground(&dir.join(format!("{k:06}.bin")), &rotation.points, &labels)?;
         }
         let n = labels.len().max(1) as f64;
-        let count = |l: Label| labels.iter().filter(|&&x| x == l).count() as f64 / n * 100.0;
+        let count = |l: Label| labels.iter().filter(|&&x| x == l).count() as f64 / n;
+        let f = RotationFigures {
+            rotation: k,
+            time_s: t,
+            points: rotation.points.len(),
+            learned_fraction: model.learned_fraction(),
+            background_fraction: count(Label::Background),
+            foreground_fraction: count(Label::Foreground),
+            unknown_fraction: count(Label::Unknown),
+        };
         println!(
             "{k:>8}  {t:>6.2}  {:>6}  {:>6.1} %  {:>8.1} %  {:>8.1} %  {:>5.1} %",
-            rotation.points.len(),
-            100.0 * model.learned_fraction(),
-            count(Label::Background),
-            count(Label::Foreground),
-            count(Label::Unknown)
+            f.points,
+            100.0 * f.learned_fraction,
+            100.0 * f.background_fraction,
+            100.0 * f.foreground_fraction,
+            100.0 * f.unknown_fraction
         );
+        figures.push(f);
     }
     let last = rotations.last().expect("not empty");
-    report_clusters(&args, &model, last, rotations.len() - 1)?;
+    let objects = report_clusters(&args, &model, last, rotations.len() - 1)?;
+    // Once learned: the rotations from the first with no unknown cell left to learn
+    // (learned fraction at its end value within a point), the mean background fraction.
+    let learned: Vec<&RotationFigures> = figures
+        .iter()
+        .filter(|f| f.unknown_fraction < 0.05)
+        .collect();
+    let mean_background = (!learned.is_empty())
+        .then(|| learned.iter().map(|f| f.background_fraction).sum::<f64>() / learned.len() as f64);
+    match (learned.first(), mean_background) {
+        (Some(first), Some(mean)) => println!(
+            "learned after {} rotations ({:.1} s): {:.1} % of the cells; then {:.1} % of the \
+             points background on average over {} rotations, {:.1} % in the last",
+            first.rotation + 1,
+            first.time_s,
+            100.0 * first.learned_fraction,
+            100.0 * mean,
+            learned.len(),
+            100.0 * figures.last().map_or(0.0, |f| f.background_fraction)
+        ),
+        _ => println!(
+            "not learned: the capture ends before the cells are ({} rotations needed)",
+            config.learn_rotations
+        ),
+    }
+    if let Some(path) = &args.json {
+        let json = serde_json::json!({
+            "pcap": args.pcap.display().to_string(),
+            "sensor": args.sensor.name(),
+            "bins": config.bins,
+            "learn_rotations": config.learn_rotations,
+            "rotations": figures,
+            "learned_after_rotations": learned.first().map(|f| f.rotation + 1),
+            "mean_background_fraction_learned": mean_background,
+            "objects": objects
+                .iter()
+                .map(|o| {
+                    let b = o.detection.box3d;
+                    serde_json::json!({
+                        "class": o.detection.class,
+                        "points": o.points,
+                        "x": b.x, "y": b.y, "z": b.z, "l": b.l, "w": b.w, "h": b.h, "yaw": b.yaw,
+                    })
+                })
+                .collect::<Vec<_>>(),
+        });
+        std::fs::write(path, serde_json::to_string_pretty(&json)? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
     if let Some(path) = &args.state_out {
         model.save(path)?;
         println!(
@@ -172,13 +252,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Clusters the foreground of `rotation` and prints the objects.
+/// Clusters the foreground of `rotation`, prints the objects and returns them.
 fn report_clusters(
     args: &Args,
     model: &BackgroundModel,
     rotation: &Rotation,
     index: usize,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<Vec<cluster::ClusterObject>> {
     let xyz = |p: &SensorPoint| [p.x, p.y, p.z];
     let ground = match args.ground_z {
         Some(z_m) => Ground::Level { z_m },
@@ -236,7 +316,7 @@ fn report_clusters(
             b.yaw.to_degrees()
         );
     }
-    Ok(())
+    Ok(objects)
 }
 
 /// Writes the foreground points as a KITTI `.bin`.

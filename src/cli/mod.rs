@@ -26,6 +26,7 @@ mod serve;
 mod synth;
 mod threshold;
 mod track_eval;
+mod track_eval_roadside;
 mod train;
 
 use anyhow::Context;

@@ -14,19 +14,37 @@
 //! evaluated are places where an unmatched track is not a false positive. `Van` counts
 //! as `Car`, `Person_sitting` (and KITTI tracking's `Person`) as `Pedestrian` (the
 //! usual 3-class mapping, [`complex_yolo::kitti::class_map`]).
+//!
+//! Roadside sequences (`cyolo synth --sequence --mount pole:H`): `--level synth` levels
+//! every frame by its sequence's synth.json pose and raises it to the model's road, as a
+//! served pole sensor's `pose=` does; `--cover surround` runs the network on the views
+//! ahead and behind, and ground truth then counts in the whole circle of `--range-m`
+//! (40 m) around the sensor with no camera-view filter (`--region circle --fov false`,
+//! the defaults with surround); `--background learn` runs what a live sensor with
+//! `background=learn` runs ([`super::track_eval_roadside`]: the learned background,
+//! static marks, clusters no detection explains, classed by size and speed, one sensor's
+//! tracker). Besides the MOT table it reports recall per class and the persistent false
+//! tracks on static structure ([`FalseTracks`]) after the first
+//! [`FALSE_TRACK_WARMUP`] frames of each sequence; `track_eval.json` says which cover,
+//! background, region and levelling were used.
 
+use super::eval::LevelChoice;
+use super::track_eval_roadside::{FalseTracks, SensorPath};
 use super::{DEFAULT_MODEL, RuntimeArgs};
 use anyhow::Context;
 use complex_yolo::engine::EngineConfig;
 use complex_yolo::kitti::{Calib, CameraFov, TrackingDataset, TrackingLabel};
 use complex_yolo::model::Region;
+use complex_yolo::mount::Cover;
 use complex_yolo::pipeline::Detector;
 use complex_yolo::pointcloud;
-use complex_yolo::synth::IMAGE_SIZE;
+use complex_yolo::sensor::BackgroundMode;
+use complex_yolo::synth::{IMAGE_SIZE, Levelling};
+use complex_yolo::track::TrackerConfig;
 use complex_yolo::track::mot::{
     MotConfig, MotCounts, MotEvaluator, MotFrame, MotObject, markdown_table,
 };
-use complex_yolo::track::{Tracker, TrackerConfig};
+use complex_yolo::velodyne::SensorType;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -65,13 +83,36 @@ pub struct Args {
     /// Largest BEV centre distance of a match for Pedestrian and Cyclist, metres.
     #[arg(long, env = "CYOLO_TRACK_EVAL_VRU_M", default_value_t = 1.0)]
     pub vru_m: f32,
-    /// Where ground truth counts: `model` (inside the model's BEV region) or `all`.
-    #[arg(long, env = "CYOLO_TRACK_EVAL_REGION", value_enum, default_value_t = Area::Model)]
-    pub region: Area,
+    /// Where ground truth counts: `model` (inside the regions of the cover's views of the
+    /// model's BEV region), `circle` (within --range-m of the sensor, every direction) or
+    /// `all`. Default: `circle` with --cover surround, else `model`.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_REGION", value_enum)]
+    pub region: Option<Area>,
+    /// Radius of `--region circle`, metres (BEV distance from the sensor).
+    #[arg(long, env = "CYOLO_TRACK_EVAL_RANGE_M", default_value_t = 40.0)]
+    pub range_m: f32,
     /// Also limit ground truth to the camera's field of view (labels exist only there):
-    /// `true` (default) or `false`.
-    #[arg(long, env = "CYOLO_TRACK_EVAL_FOV", default_value_t = true, action = clap::ArgAction::Set)]
-    pub fov: bool,
+    /// `true` or `false`. Default: `false` with --cover surround, else `true`.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_FOV", action = clap::ArgAction::Set)]
+    pub fov: Option<bool>,
+    /// The views the network runs on: `front` (the model's region ahead) or `surround`
+    /// (ahead and turned by 180°, one batch), as a sensor's `cover=`.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_COVER", default_value_t = Cover::Front)]
+    pub cover: Cover,
+    /// `learn`: the path of a live sensor with `background=learn` (the learned
+    /// background, static marks, clusters of the foreground no detection explains,
+    /// classed by size and speed); `off`: the network and the tracker alone.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_BACKGROUND", default_value_t = BackgroundMode::Off)]
+    pub background: BackgroundMode,
+    /// `synth`: level each sequence's frames by its synth.json pose and raise them to the
+    /// model's 1.73 m road before the network (a pole-mounted `cyolo synth --sequence`
+    /// folder, as a served pole sensor's pose= does); `off`: frames as read.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_LEVEL", value_enum, default_value_t = LevelChoice::Off)]
+    pub level: LevelChoice,
+    /// The sensor's model for --background learn (its lasers' elevations give each
+    /// point its laser); default: synth.json's `lidar.sensor`, else hdl-64e.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_SENSOR_TYPE")]
+    pub sensor_type: Option<SensorType>,
     /// Detector score threshold: lower-scoring detections never reach the tracker
     /// (default: the tracker's --low-score).
     #[arg(long, env = "CYOLO_TRACK_EVAL_SCORE")]
@@ -99,10 +140,42 @@ pub struct Args {
 /// Where `cyolo track-eval` counts ground truth.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Area {
-    /// Inside the model's BEV region.
+    /// Inside the model's BEV region (each view's, with --cover surround).
     Model,
+    /// Within --range-m of the sensor, in every direction.
+    Circle,
     /// Everywhere.
     All,
+}
+
+impl Area {
+    fn as_str(self) -> &'static str {
+        match self {
+            Area::Model => "model",
+            Area::Circle => "circle",
+            Area::All => "all",
+        }
+    }
+}
+
+/// Frames at the start of each sequence (the background's learning, 2 s at 10 Hz) before
+/// [`FalseTracks`] counts.
+pub const FALSE_TRACK_WARMUP: usize = 20;
+
+/// `lidar.sensor` from a synth.json in `data` or its parent.
+fn manifest_sensor(data: &Path, root: &Path) -> Option<SensorType> {
+    [data, root, root.parent().unwrap_or(root)]
+        .iter()
+        .map(|d| d.join("synth.json"))
+        .find(|p| p.is_file())
+        .and_then(|p| std::fs::read(p).ok())
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .and_then(|v| v["lidar"]["sensor"].as_str().and_then(|s| s.parse().ok()))
+}
+
+/// Matched ground truth over ground truth.
+fn recall(c: &MotCounts) -> Option<f64> {
+    (c.gt > 0).then(|| c.matches as f64 / c.gt as f64)
 }
 
 /// `dt_s` from a synth.json in `data` or its parent.
@@ -154,11 +227,38 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ..args.engine.config()
     };
     let score = args.score.unwrap_or(args.low_score);
-    let mut det = Detector::load(&args.model, &engine)
+    let det = Detector::load(&args.model, &engine)
         .with_context(|| format!("loading model {}", args.model.display()))?
         .with_min_score(Some(score));
-    let region: Option<Region> = (args.region == Area::Model).then(|| det.meta().bev.region);
+    let det = det.with_cover(args.cover);
+    let surround = args.cover == Cover::Surround;
+    let area_kind = args
+        .region
+        .unwrap_or(if surround { Area::Circle } else { Area::Model });
+    let use_fov = args.fov.unwrap_or(!surround);
+    anyhow::ensure!(
+        args.range_m.is_finite() && args.range_m > 0.0,
+        "--range-m must be positive"
+    );
+    let region: Option<Region> = (area_kind == Area::Model).then(|| det.meta().bev.region);
     let model_name = det.meta().name.clone();
+    let meta = det.meta().clone();
+    let mut det = det;
+    let levelling = match args.level {
+        LevelChoice::Off => None,
+        LevelChoice::Synth => Some(Levelling::load(&root)?.with_context(|| {
+            format!(
+                "--level synth: {} has no level_poses in synth.json",
+                root.display()
+            )
+        })?),
+    };
+    let dz = levelling.as_ref().map_or(0.0, |l| l.dz());
+    let sensor_type = args
+        .sensor_type
+        .or_else(|| manifest_sensor(&args.data, &root))
+        .unwrap_or(SensorType::Hdl64e);
+    let mut false_tracks = FalseTracks::default();
     eprintln!(
         "tracking {} sequences of {} with {} ({}), dt {dt} s",
         seqs.len(),
@@ -196,17 +296,43 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for l in &labels {
             by_frame.entry(l.frame).or_default().push(l);
         }
-        let mut tracker = Tracker::new(tracker_cfg.clone());
+        let pose = match &levelling {
+            Some(l) => Some(
+                l.pose(seq)
+                    .with_context(|| format!("levelling sequence {seq}"))?,
+            ),
+            None => None,
+        };
+        let mut sensor = SensorPath::new(
+            sensor_type,
+            args.cover,
+            args.background,
+            tracker_cfg.clone(),
+            dt,
+        )?;
+        let area = |x: f32, y: f32| {
+            let inside = match area_kind {
+                Area::Model => region.is_none_or(|r| args.cover.covers(&r, x, y)),
+                Area::Circle => x.hypot(y) <= args.range_m,
+                Area::All => true,
+            };
+            inside && (!use_fov || fov.contains_bev(x, y))
+        };
         let mut frames = Vec::with_capacity(files.len());
         for (n, path) in &files {
-            let points = pointcloud::read_bin(path)
+            let mut points = pointcloud::read_bin(path)
                 .with_context(|| format!("reading {}", path.display()))?;
+            if let Some(p) = &pose {
+                p.transform_points(&mut points);
+            }
             let start = Instant::now();
             let detections = det
                 .detect(&points)
                 .with_context(|| format!("detecting in {}", path.display()))?
                 .detections;
-            let out = tracker.update(&detections, *n as f64 * dt);
+            let shown =
+                |d: &complex_yolo::erpn::Detection3d| d.score >= meta.default_score(&d.class);
+            let tracks = sensor.step(*n, &points, dz, detections, shown);
             seconds += start.elapsed().as_secs_f64();
             frames_run += 1;
             let mut frame = MotFrame::from_tracking_labels(
@@ -214,8 +340,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 &calib,
                 &args.classes,
             );
-            frame.hyp = out
-                .tracks
+            if *n >= FALSE_TRACK_WARMUP {
+                let labelled: Vec<[f32; 2]> = frame
+                    .gt
+                    .iter()
+                    .map(|o| [o.x, o.y])
+                    .chain(frame.ignore.iter().copied())
+                    .collect();
+                false_tracks.observe(&tracks, &labelled, |t| {
+                    args.classes.contains(&t.object.class)
+                        && area(t.object.box3d.x, t.object.box3d.y)
+                });
+            }
+            frame.hyp = tracks
                 .iter()
                 .filter(|t| args.classes.contains(&t.object.class))
                 .map(|t| MotObject {
@@ -227,9 +364,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .collect();
             frames.push(frame);
         }
-        let area = |x: f32, y: f32| {
-            region.is_none_or(|r| r.contains_xy(x, y)) && (!args.fov || fov.contains_bev(x, y))
-        };
+        false_tracks.end_sequence();
+        if let Some(f) = sensor.learned_fraction() {
+            eprintln!("sequence {seq}: background {:.1} % learned", 100.0 * f);
+        }
         let counts = evaluator.add_sequence(&frames, &area)?;
         per_sequence.push((seq.clone(), files.len(), counts));
     }
@@ -243,24 +381,34 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         })
         .collect();
     rows.push(("overall".to_string(), evaluator.overall()));
+    let region_text = match area_kind {
+        Area::Model if surround => "inside the model's BEV region ahead and behind".to_string(),
+        Area::Model => "inside the model's BEV region".to_string(),
+        Area::Circle => format!("within {} m of the sensor in every direction", args.range_m),
+        Area::All => "everywhere".to_string(),
+    };
     let header = format!(
-        "Tracking {} frames in {} sequences of `{}` with `{}` and the tracker (min hits {}, \
-         max misses {}, scores {} / {}, detector threshold {score}), dt {dt} s. Ground truth \
-         counts {}{}; a match is a BEV centre within {} m (Car) / {} m (Pedestrian, Cyclist).\n\n",
+        "Tracking {} frames in {} sequences of `{}` with `{}`, cover {}, background {}{}, \
+         and the tracker (min hits {}, max misses {}, scores {} / {}, detector threshold \
+         {score}), dt {dt} s. Ground truth counts {}{}; a match is a BEV centre within {} m \
+         (Car) / {} m (Pedestrian, Cyclist).\n\n",
         frames_run,
         seqs.len(),
         root.display(),
         model_name,
+        args.cover.as_str(),
+        args.background,
+        if levelling.is_some() {
+            ", frames levelled by synth.json"
+        } else {
+            ""
+        },
         tracker_cfg.min_hits,
         tracker_cfg.max_misses,
         tracker_cfg.high_score,
         tracker_cfg.low_score,
-        if region.is_some() {
-            "inside the model's BEV region"
-        } else {
-            "everywhere"
-        },
-        if args.fov {
+        region_text,
+        if use_fov {
             " and the camera's view"
         } else {
             ""
@@ -268,7 +416,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         mot.vehicle_m,
         mot.vru_m,
     );
-    let markdown = format!("{header}{}", markdown_table(&rows));
+    let recalls = rows
+        .iter()
+        .map(|(c, n)| {
+            let r = recall(n).map_or("—".to_string(), |r| format!("{r:.3}"));
+            format!("{c} {r}")
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    let markdown = format!(
+        "{header}{}\nRecall: {recalls}.\n\nPersistent false tracks (reported in at least {} \
+         frames after frame {FALSE_TRACK_WARMUP}, never within {} m of a labelled object): {}; \
+         of them on static structure (centre within {} m of where it was first seen): {} \
+         counted as traffic, {} marked static.\n",
+        markdown_table(&rows),
+        FalseTracks::MIN_FRAMES,
+        FalseTracks::NEAR_M,
+        false_tracks.any,
+        FalseTracks::STILL_M,
+        false_tracks.moving,
+        false_tracks.flagged,
+    );
     print!("{markdown}");
     let fps = (seconds > 0.0).then(|| frames_run as f64 / seconds);
     if let Some(fps) = fps {
@@ -276,7 +444,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let summary = |c: &MotCounts| serde_json::to_value(c.summary()).unwrap_or_default();
+        let summary = |c: &MotCounts| {
+            let mut v = serde_json::to_value(c.summary()).unwrap_or_default();
+            if let Some(m) = v.as_object_mut() {
+                m.insert("recall".into(), serde_json::json!(recall(c)));
+            }
+            v
+        };
         let json = serde_json::json!({
             "data": root.display().to_string(),
             "model": model_name,
@@ -284,8 +458,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "dt_s": dt,
             "frames": frames_run,
             "frames_per_second": fps,
-            "region": if region.is_some() { "model" } else { "all" },
-            "camera_fov": args.fov,
+            "region": area_kind.as_str(),
+            "range_m": (area_kind == Area::Circle).then_some(args.range_m),
+            "camera_fov": use_fov,
+            "cover": args.cover.as_str(),
+            "background": args.background.as_str(),
+            "levelled": levelling.is_some(),
+            "sensor_type": (args.background == BackgroundMode::Learn).then(|| sensor_type.name()),
+            "false_tracks": {
+                "persistent": false_tracks.any,
+                "static_structure_counted": false_tracks.moving,
+                "static_structure_marked_static": false_tracks.flagged,
+                "min_frames": FalseTracks::MIN_FRAMES,
+                "after_frame": FALSE_TRACK_WARMUP,
+                "near_m": FalseTracks::NEAR_M,
+                "still_m": FalseTracks::STILL_M,
+            },
             "match_m": { "Car": mot.vehicle_m, "Pedestrian": mot.vru_m, "Cyclist": mot.vru_m },
             "tracker": {
                 "min_hits": tracker_cfg.min_hits,

@@ -12,14 +12,20 @@
 //!    oriented rectangle ([`fit::fit_rect`], an L-shape fit), a height from the ground
 //!    under its centre to its highest point, and a class by size ([`SizeRules`]).
 //!
+//! Once a cluster is tracked, its speed refines that class ([`speed`], [`SpeedRules`]):
+//! a pedestrian-sized object at cycling speed is a cyclist, a small one at car speed a car.
+//!
 //! The result is a [`ClusterObject`]: the same [`Detection3d`] the network gives (class
 //! name `Car`, `Pedestrian`, `Cyclist` as the model's, or `Unknown`) with
 //! [`Source::Cluster`] beside it. [`drop_explained`] removes the clusters that a network
 //! detection already covers.
 
 pub mod fit;
+pub mod speed;
 #[cfg(test)]
 mod tests;
+
+pub use speed::SpeedRules;
 
 use crate::erpn::Detection3d;
 use crate::geometry::{Box3d, RotRect, intersection_area};
@@ -151,6 +157,8 @@ pub struct ClusterConfig {
     pub score: f32,
     /// Class by size.
     pub sizes: SizeRules,
+    /// The class of a tracked cluster refined by its speed.
+    pub speeds: SpeedRules,
 }
 
 impl Default for ClusterConfig {
@@ -165,6 +173,7 @@ impl Default for ClusterConfig {
             min_points: 5,
             score: 0.5,
             sizes: SizeRules::default(),
+            speeds: SpeedRules::default(),
         }
     }
 }
@@ -188,6 +197,8 @@ impl ClusterConfig {
             Err(ClusterError("min_points must be at least 1"))
         } else if !(0.0..=1.0).contains(&self.score) {
             Err(ClusterError("score must be in [0, 1]"))
+        } else if let Err(e) = self.speeds.validate() {
+            Err(ClusterError(e.0))
         } else {
             Ok(())
         }

@@ -3,7 +3,9 @@
 //! `version`, detections, tracks, ended tracks), the latest one first.
 //!
 //! `?points=N` adds `cloud`, a flat `[x, y, z, ...]` array of at most `N` of the
-//! rotation's points (evenly strided, centimetres), for viewers. Each subscriber reads the
+//! rotation's points (evenly strided, centimetres), for viewers; on a sensor with
+//! `background=learn` the foreground points come first and `cloud_foreground` counts them.
+//! Each subscriber reads the
 //! sensor's broadcast on its own: one that reads too slowly skips the oldest answers
 //! (`skipped` in the next message says how many) and never slows the sensor; one whose
 //! socket stays blocked for [`SEND_TIMEOUT`] is closed. The stream ends with a close frame
@@ -107,11 +109,17 @@ pub(super) struct Push<'a> {
     #[serde(skip_serializing_if = "Option::is_none")]
     #[schema(nullable = false)]
     cloud: Option<Vec<f32>>,
+    /// With `?points=N` on a sensor with `background=learn` only: the first this many
+    /// points of `cloud` are foreground (closer than the learned background), the rest
+    /// background or not learned yet.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(nullable = false)]
+    cloud_foreground: Option<usize>,
 }
 
 fn encode(frame: &SensorFrame, skipped: u64, points: usize) -> Utf8Bytes {
+    let stride = frame.cloud.len().div_ceil(points.max(1)).max(1);
     let cloud = (points > 0).then(|| {
-        let stride = frame.cloud.len().div_ceil(points).max(1);
         frame
             .cloud
             .iter()
@@ -119,10 +127,17 @@ fn encode(frame: &SensorFrame, skipped: u64, points: usize) -> Utf8Bytes {
             .flat_map(|p| p.map(|v| (v * 100.0).round() / 100.0))
             .collect()
     });
+    // Every `stride`-th point of a cloud whose first `n` are foreground keeps
+    // `n.div_ceil(stride)` of them first (`cloud_split`).
+    let cloud_foreground = frame
+        .cloud_foreground
+        .filter(|_| points > 0)
+        .map(|n| n.div_ceil(stride));
     let push = Push {
         frame,
         skipped,
         cloud,
+        cloud_foreground,
     };
     // A frame of plain numbers and strings always serialises.
     serde_json::to_string(&push).unwrap_or_default().into()

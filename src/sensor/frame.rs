@@ -91,6 +91,11 @@ pub struct SensorFrame {
     /// `[x, y, z]` after the pose, for viewers; sent only to subscribers that ask.
     #[serde(skip)]
     pub cloud: Arc<[[f32; 3]]>,
+    /// With `background=learn`: the first this many points of [`SensorFrame::cloud`] are
+    /// foreground, the rest background or not learned yet ([`cloud_split`]); sent with
+    /// the cloud.
+    #[serde(skip)]
+    pub cloud_foreground: Option<usize>,
 }
 
 /// One detection of a [`SensorFrame`]: the network's box, and with `background=learn`
@@ -154,6 +159,32 @@ pub fn cloud_subset(points: &[Point], max: usize) -> Arc<[[f32; 3]]> {
         .collect()
 }
 
+/// [`cloud_subset`] of a labelled rotation, its foreground points first: every `stride`-th
+/// foreground point, then every `stride`-th of the others, so that at most `max` remain
+/// (one stride for both, so both keep their share). Returns the cloud and how many of
+/// its first points are foreground. Taking every `s`-th point of the result again keeps
+/// `count.div_ceil(s)` foreground points first.
+pub fn cloud_split(points: &[Point], labels: &[Label], max: usize) -> (Arc<[[f32; 3]]>, usize) {
+    if max == 0 {
+        return (Arc::from(Vec::new()), 0);
+    }
+    let stride = points.len().div_ceil(max).max(1);
+    let is_fg = |i: usize| labels.get(i) == Some(&Label::Foreground);
+    let pick = |fg: bool| {
+        points
+            .iter()
+            .enumerate()
+            .filter(move |(i, _)| is_fg(*i) == fg)
+            .step_by(stride)
+            .map(|(_, p)| [p.x, p.y, p.z])
+    };
+    let mut cloud: Vec<[f32; 3]> = pick(true).collect();
+    let n = cloud.len();
+    cloud.extend(pick(false));
+    cloud.truncate(max);
+    (Arc::from(cloud), n.min(max))
+}
+
 /// An answered frame with nothing in it, number `sequence` (tests of this module and the hub).
 #[cfg(test)]
 pub(crate) fn answer(sequence: u64) -> SensorFrame {
@@ -174,12 +205,45 @@ pub(crate) fn answer(sequence: u64) -> SensorFrame {
         zone_events: Vec::new(),
         timings_ms: crate::pipeline::Timings::default().ms(),
         cloud: cloud_subset(&[], 0),
+        cloud_foreground: None,
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_labelled_cloud_puts_its_foreground_first() {
+        // 1000 points, every 10th foreground (x marks which), a few unknown.
+        let points: Vec<Point> = (0..1000)
+            .map(|i| Point::new(i as f32, 0.0, 0.0, 0.0))
+            .collect();
+        let labels: Vec<Label> = (0..1000)
+            .map(|i| match i % 10 {
+                0 => Label::Foreground,
+                1 => Label::Unknown,
+                _ => Label::Background,
+            })
+            .collect();
+        let fg = |p: &[f32; 3]| (p[0] as usize).is_multiple_of(10);
+        let (c, n) = cloud_split(&points, &labels, 5000);
+        assert_eq!((c.len(), n), (1000, 100));
+        assert!(c[..n].iter().all(fg));
+        assert!(c[n..].iter().all(|p| !fg(p)));
+        // Strided to 300: one stride (4) for both parts.
+        let (c, n) = cloud_split(&points, &labels, 300);
+        assert_eq!(n, 25);
+        assert!(c.len() <= 300 && c.len() >= 240, "{}", c.len());
+        assert!(c[..n].iter().all(fg));
+        assert!(c[n..].iter().all(|p| !fg(p)));
+        // The stream's second striding keeps n.div_ceil(s) foreground points first.
+        let s = 3;
+        let kept: Vec<_> = c.iter().step_by(s).collect();
+        let first = kept.iter().take_while(|p| fg(p)).count();
+        assert_eq!(first, n.div_ceil(s));
+        assert_eq!(cloud_split(&points, &labels, 0).1, 0);
+    }
 
     #[test]
     fn the_cloud_keeps_at_most_its_limit_evenly() {

@@ -245,6 +245,7 @@ impl SensorState {
             zone_events: Vec::new(),
             timings_ms: crate::pipeline::Timings::default().ms(),
             cloud: cloud_subset(&[], 0),
+            cloud_foreground: None,
         }
     }
 
@@ -315,7 +316,9 @@ impl SensorState {
     /// [`SensorState::track`] with one [`Flags`] a detection (`background=learn`): each
     /// track takes its latest matched detection's source and static flag (a coasting one
     /// keeps its own), and the zones see only the tracks that are not static (one that
-    /// turns static leaves its zones as if it had ended).
+    /// turns static leaves its zones as if it had ended). A track whose latest detection is
+    /// a cluster is reported with its class refined by its speed
+    /// ([`crate::cluster::SpeedRules::refine`]).
     pub fn track_flagged(
         &self,
         detections: &[Detection3d],
@@ -350,6 +353,16 @@ impl SensorState {
                         });
                     }
                     known.insert(tr.track_id, f);
+                    if f.source == crate::cluster::Source::Cluster
+                        && let Some(r) = &self.roadside
+                    {
+                        let speeds = &r.clusters.speeds;
+                        let o = &tr.object;
+                        let class = speeds.refine(&o.class, o.box3d.l, tr.speed(), tr.age);
+                        if class != o.class {
+                            tr.object.class = class.to_string();
+                        }
+                    }
                     tr.source = Some(f.source);
                     tr.is_static = Some(f.is_static);
                 }

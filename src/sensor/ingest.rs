@@ -10,6 +10,7 @@
 //! rotation and labels its points ([`super::learn`]), and the detect task adds what the
 //! labels show to the network's detections ([`super::roadside`]) before tracking.
 
+use super::frame::{Tracked, cloud_split};
 use super::hub::{
     CLOUD_MAX_POINTS, FrameDetection, FrameStatus, PendingFrame, SENSOR_FRAME_VERSION, SensorFrame,
     SensorState, cloud_subset,
@@ -18,6 +19,7 @@ use super::learn::Learner;
 use super::roadside::{self, LabelledPoints};
 use super::silence::Silence;
 use super::spec::SensorSpec;
+use crate::erpn::Detection3d;
 use crate::pipeline::{DetectOptions, Pipeline, Transport};
 use crate::pointcloud::Point;
 use crate::velodyne::{
@@ -341,11 +343,18 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
         } = frame;
         let n = points.len();
         // With `background=learn`: the points in the detector frame and their labels.
-        let labelled = state.roadside().zip(labels).map(|(cfg, labels)| {
+        let labelled = state.roadside().and(labels).map(|labels| {
             let xyz = points.iter().map(|p| [p.x, p.y, p.z]).collect();
-            (cfg, LabelledPoints { xyz, labels })
+            LabelledPoints { xyz, labels }
         });
-        let cloud = cloud_subset(&points, CLOUD_MAX_POINTS);
+        // Foreground points first when they are known, so viewers can colour them.
+        let (cloud, cloud_foreground) = match &labelled {
+            Some(l) => {
+                let (c, n) = cloud_split(&points, &l.labels, CLOUD_MAX_POINTS);
+                (c, Some(n))
+            }
+            None => (cloud_subset(&points, CLOUD_MAX_POINTS), None),
+        };
         // Down to the tracker's low score: those may extend a track; the answer's
         // detections are the ones at the model's default score.
         let meta = pipeline.meta();
@@ -356,38 +365,10 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
         };
         match pipeline.detect(points, opts, Transport::Udp, arrived).await {
             Ok(mut out) => {
-                let shown = |d: &crate::erpn::Detection3d| d.score >= meta.default_score(&d.class);
-                let (tracked, detections) = match &labelled {
-                    None => {
-                        let tracked = state.track(&out.detections, arrived);
-                        out.detections.retain(shown);
-                        let d = out.detections.into_iter().map(FrameDetection::plain);
-                        (tracked, d.collect())
-                    }
-                    Some((cfg, points)) => {
-                        let all = std::mem::take(&mut out.detections);
-                        let c = roadside::combine(points, all, shown, cfg);
-                        let tracked = state.track_flagged(&c.detections, Some(&c.flags), arrived);
-                        let first_cluster = c.detections.len() - c.clusters;
-                        let answer: Vec<FrameDetection> = c
-                            .detections
-                            .into_iter()
-                            .zip(c.flags)
-                            .enumerate()
-                            .filter(|(i, (d, _))| *i >= first_cluster || shown(d))
-                            .map(|(_, (detection, f))| FrameDetection {
-                                detection,
-                                source: Some(f.source),
-                                is_static: Some(f.is_static),
-                            })
-                            .collect();
-                        let classes = answer[answer.len() - c.clusters..]
-                            .iter()
-                            .map(|d| d.detection.class.as_str());
-                        state.record_objects(n, c.foreground_points, classes);
-                        (tracked, answer)
-                    }
-                };
+                let shown = |d: &Detection3d| d.score >= meta.default_score(&d.class);
+                let all = std::mem::take(&mut out.detections);
+                let (tracked, detections) =
+                    answer_rotation(&state, all, labelled.as_ref(), shown, arrived);
                 state.publish(SensorFrame {
                     version: SENSOR_FRAME_VERSION,
                     status: FrameStatus::Answered,
@@ -408,6 +389,7 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
                     zone_events: tracked.zone_events,
                     timings_ms: out.timings.ms(),
                     cloud,
+                    cloud_foreground,
                 })
             }
             Err(_) => {
@@ -417,4 +399,50 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
         }
     }
     state.finish();
+}
+
+/// What a live sensor makes of one rotation's network detections (every one down to the
+/// tracker's low score): with `background=learn` (`labelled`: the rotation's points in the
+/// detector frame and their background labels) the static marks and the clusters no
+/// detection of the answer explains ([`roadside::combine`]) join them, the tracker runs on
+/// them all ([`SensorState::track_flagged`]) and the objects are recorded; without, the
+/// tracker runs on the detections ([`SensorState::track`]). Returns the tracks and the
+/// answer's detections: those `shown` (at the model's default score) and every cluster.
+/// The detect task answers every rotation through it, and `cyolo track-eval` evaluates
+/// the same path on recorded sequences.
+pub fn answer_rotation(
+    state: &SensorState,
+    mut network: Vec<Detection3d>,
+    labelled: Option<&LabelledPoints>,
+    shown: impl Fn(&Detection3d) -> bool,
+    arrived: Instant,
+) -> (Tracked, Vec<FrameDetection>) {
+    let Some((cfg, points)) = state.roadside().zip(labelled) else {
+        let tracked = state.track(&network, arrived);
+        network.retain(&shown);
+        return (
+            tracked,
+            network.into_iter().map(FrameDetection::plain).collect(),
+        );
+    };
+    let c = roadside::combine(points, network, &shown, cfg);
+    let tracked = state.track_flagged(&c.detections, Some(&c.flags), arrived);
+    let first_cluster = c.detections.len() - c.clusters;
+    let answer: Vec<FrameDetection> = c
+        .detections
+        .into_iter()
+        .zip(c.flags)
+        .enumerate()
+        .filter(|(i, (d, _))| *i >= first_cluster || shown(d))
+        .map(|(_, (detection, f))| FrameDetection {
+            detection,
+            source: Some(f.source),
+            is_static: Some(f.is_static),
+        })
+        .collect();
+    let classes = answer[answer.len() - c.clusters..]
+        .iter()
+        .map(|d| d.detection.class.as_str());
+    state.record_objects(points.xyz.len(), c.foreground_points, classes);
+    (tracked, answer)
 }

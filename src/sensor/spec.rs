@@ -108,6 +108,13 @@ pub struct SensorSpec {
     /// Fewest foreground points of a cluster object (default 5).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_min_points: Option<usize>,
+    /// A tracked cluster faster than this (m/s) is no pedestrian (default 3;
+    /// [`crate::cluster::speed`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cluster_walk_max_mps: Option<f32>,
+    /// A tracked cluster faster than this (m/s) is a car (default 12).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cluster_cycle_max_mps: Option<f32>,
 }
 
 fn default_cut() -> f32 {
@@ -195,6 +202,11 @@ impl SensorSpec {
             ("bg_margin_m", self.bg_margin_m.is_some()),
             ("static_fraction", self.static_fraction.is_some()),
             ("cluster_min_points", self.cluster_min_points.is_some()),
+            ("cluster_walk_max_mps", self.cluster_walk_max_mps.is_some()),
+            (
+                "cluster_cycle_max_mps",
+                self.cluster_cycle_max_mps.is_some(),
+            ),
         ];
         if self.background == BackgroundMode::Off {
             return match given.iter().find(|(_, set)| *set) {
@@ -211,6 +223,9 @@ impl SensorSpec {
         b.margin_m = self.bg_margin_m.unwrap_or(b.margin_m);
         c.static_fraction = self.static_fraction.unwrap_or(c.static_fraction);
         c.clusters.min_points = self.cluster_min_points.unwrap_or(c.clusters.min_points);
+        let v = &mut c.clusters.speeds;
+        v.walk_max_mps = self.cluster_walk_max_mps.unwrap_or(v.walk_max_mps);
+        v.cycle_max_mps = self.cluster_cycle_max_mps.unwrap_or(v.cycle_max_mps);
         c.validate()?;
         Ok(Some(c))
     }
@@ -222,7 +237,7 @@ impl FromStr for SensorSpec {
     /// `NAME=udp://HOST:PORT,type=T[,pose=x,y,z,roll,pitch,yaw][,cut=DEG][,calibration=PATH]`
     /// `[,cover=front|surround][,background=learn|off][,bg_bins=N][,bg_learn_rotations=N]`
     /// `[,bg_absorb_s=S][,bg_release_s=S][,bg_margin_m=M][,static_fraction=F]`
-    /// `[,cluster_min_points=N]`.
+    /// `[,cluster_min_points=N][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`.
     /// A pose's own commas are allowed: a piece without `=` continues the previous value.
     fn from_str(text: &str) -> Result<Self, Self::Err> {
         let bad = |reason: String| SpecError::Syntax {
@@ -254,6 +269,7 @@ impl FromStr for SensorSpec {
         let (mut bg_bins, mut bg_learn_rotations, mut cluster_min_points) = (None, None, None);
         let (mut bg_absorb_s, mut bg_release_s) = (None, None);
         let (mut bg_margin_m, mut static_fraction) = (None, None);
+        let (mut cluster_walk_max_mps, mut cluster_cycle_max_mps) = (None, None);
         fn num<T: FromStr>(key: &str, v: &str, what: &str) -> Result<Option<T>, String> {
             v.parse::<T>()
                 .map(Some)
@@ -290,11 +306,18 @@ impl FromStr for SensorSpec {
                 "cluster_min_points" => {
                     cluster_min_points = num(&k, &v, "a whole number of points").map_err(bad)?
                 }
+                "cluster_walk_max_mps" => {
+                    cluster_walk_max_mps = num(&k, &v, "a speed in m/s").map_err(bad)?
+                }
+                "cluster_cycle_max_mps" => {
+                    cluster_cycle_max_mps = num(&k, &v, "a speed in m/s").map_err(bad)?
+                }
                 other => {
                     return Err(bad(format!(
                         "unknown key {other:?} (expected type, pose, cut, calibration, cover, \
                          background, bg_bins, bg_learn_rotations, bg_absorb_s, bg_release_s, \
-                         bg_margin_m, static_fraction, cluster_min_points)"
+                         bg_margin_m, static_fraction, cluster_min_points, \
+                         cluster_walk_max_mps, cluster_cycle_max_mps)"
                     )));
                 }
             }
@@ -317,6 +340,8 @@ impl FromStr for SensorSpec {
             bg_margin_m,
             static_fraction,
             cluster_min_points,
+            cluster_walk_max_mps,
+            cluster_cycle_max_mps,
         }
         .check(text)
     }
@@ -530,6 +555,13 @@ mod tests {
         assert_eq!(r.background.learn_rotations, 10, "the rest at defaults");
         assert_eq!(r.static_fraction, 0.8);
         assert_eq!(r.clusters.min_points, 8);
+        assert_eq!(r.clusters.speeds.walk_max_mps, 3.0, "default");
+        let s: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16,background=learn,\
+                             cluster_walk_max_mps=2.5,cluster_cycle_max_mps=9"
+            .parse()
+            .unwrap();
+        let v = s.roadside().unwrap().expect("learn").clusters.speeds;
+        assert_eq!((v.walk_max_mps, v.cycle_max_mps), (2.5, 9.0));
 
         let err = |t: &str| t.parse::<SensorSpec>().unwrap_err().to_string();
         let e = err("a=udp://0.0.0.0:1,type=vlp-16,bg_bins=720");
@@ -544,6 +576,13 @@ mod tests {
         assert!(e.contains("bg_learn_rotations"), "{e}");
         let e = err("a=udp://0.0.0.0:1,type=vlp-16,background=learn,cluster_min_points=0");
         assert!(e.contains("cluster_min_points"), "{e}");
+        let e = err("a=udp://0.0.0.0:1,type=vlp-16,background=learn,cluster_cycle_max_mps=2");
+        assert!(e.contains("cluster_cycle_max_mps"), "{e}");
+        let e = err("a=udp://0.0.0.0:1,type=vlp-16,cluster_walk_max_mps=2");
+        assert!(
+            e.contains("cluster_walk_max_mps needs background=learn"),
+            "{e}"
+        );
 
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("sensors.yaml");

@@ -2,8 +2,9 @@
 //! bytes, rotations, lost packets ([`captures`]), point by point against the
 //! `velodyne-decoder` reference ([`oracle`]), captures replayed over loopback UDP
 //! ([`replay`]), and simulated captures of our packet writer read by the reference
-//! ([`writer`]).
+//! ([`writer`]); `cyolo background` learning the static capture ([`background`]).
 
+mod background;
 mod captures;
 mod common;
 #[path = "../common/input.rs"]
