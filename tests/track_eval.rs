@@ -5,7 +5,9 @@
 //! speeds and keep their identities in the written labels. The tracker, fed the
 //! ground-truth boxes with a little noise, scores MOTA above 0.9 with hardly any ID
 //! switches, estimates a 50 km/h car's speed within 0.5 m/s, and keeps the identity of a
-//! car that a van hides for a few frames.
+//! car that a van hides for a few frames. `cyolo track-eval` runs a pole-mounted
+//! sequence through the live sensor's roadside path (`--cover surround --background
+//! learn`) and finds more cars in the 40 m circle than the front view alone.
 
 use complex_yolo::erpn::Detection3d;
 use complex_yolo::geometry::{Box3d, RotRect, intersection_area};
@@ -522,4 +524,73 @@ fn writes_the_kitti_tracking_layout() {
         generate_sequences(&bad),
         Err(SynthError::Config(_))
     ));
+}
+
+/// `cyolo track-eval` on a pole-mounted sequence through the live sensor's path (issue 25):
+/// front-only and the network alone against surround with the learned background and
+/// clusters, ground truth in the 40 m circle; `track_eval.json` says which was used.
+#[test]
+fn track_eval_runs_the_roadside_path_on_a_pole_sequence() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("pole");
+    let mut cfg = config(40, 1, 43);
+    cfg.synth.out = data.clone();
+    cfg.synth.sensor = SensorType::Hdl32e;
+    cfg.synth.mount = complex_yolo::synth::Mount::Pole { height: 5.0 };
+    generate_sequences(&cfg).unwrap();
+    let run = |cover: &str, background: &str| -> serde_json::Value {
+        let out = dir.path().join(format!("{cover}-{background}"));
+        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_cyolo"));
+        cmd.arg("track-eval")
+            .arg("--data")
+            .arg(&data)
+            .args([
+                "--level",
+                "synth",
+                "--cover",
+                cover,
+                "--background",
+                background,
+            ])
+            .args(["--region", "circle", "--fov", "false", "--out"])
+            .arg(&out)
+            .current_dir(env!("CARGO_MANIFEST_DIR"));
+        let o = cmd.output().expect("cyolo track-eval runs");
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            o.status.success(),
+            "{stdout}\n{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(stdout.contains(&format!("cover {cover}, background {background}")));
+        assert!(stdout.contains("within 40 m of the sensor in every direction"));
+        assert!(stdout.contains("Persistent false tracks"), "{stdout}");
+        let text = std::fs::read_to_string(out.join("track_eval.json")).unwrap();
+        serde_json::from_str(&text).unwrap()
+    };
+    let plain = run("front", "off");
+    let roadside = run("surround", "learn");
+    for (j, cover, background) in [(&plain, "front", "off"), (&roadside, "surround", "learn")] {
+        assert_eq!(j["cover"], cover);
+        assert_eq!(j["background"], background);
+        assert_eq!(j["region"], "circle");
+        assert_eq!(j["range_m"], 40.0);
+        assert_eq!(j["camera_fov"], false);
+        assert_eq!(j["levelled"], true);
+        assert!(j["false_tracks"]["persistent"].is_u64(), "{j}");
+        assert!(j["classes"]["Car"]["recall"].is_f64(), "{j}");
+    }
+    assert_eq!(roadside["sensor_type"], "hdl-32e", "from synth.json");
+    // The same ground truth for both; the front view sees at most half the circle, so the
+    // roadside path finds clearly more of the cars.
+    let gt = |j: &serde_json::Value| j["classes"]["Car"]["gt"].as_u64().unwrap();
+    assert_eq!(gt(&plain), gt(&roadside));
+    assert!(gt(&plain) > 100, "{}", gt(&plain));
+    let recall = |j: &serde_json::Value| j["classes"]["Car"]["recall"].as_f64().unwrap();
+    assert!(
+        recall(&roadside) > recall(&plain) + 0.1,
+        "Car recall: surround + learn {} against front {}",
+        recall(&roadside),
+        recall(&plain)
+    );
 }

@@ -109,6 +109,11 @@ pub struct Args {
     /// folder, as a served pole sensor's pose= does); `off`: frames as read.
     #[arg(long, env = "CYOLO_TRACK_EVAL_LEVEL", value_enum, default_value_t = LevelChoice::Off)]
     pub level: LevelChoice,
+    /// More sensor spec keys for the roadside path, comma separated, as in `cyolo serve
+    /// --sensor` (e.g. `bg_margin_m=0.3,cluster_cycle_max_mps=10`; the `bg_*`,
+    /// `static_fraction` and `cluster_*` keys need --background learn).
+    #[arg(long, env = "CYOLO_TRACK_EVAL_SENSOR_KEYS", default_value = "")]
+    pub sensor_keys: String,
     /// The sensor's model for --background learn (its lasers' elevations give each
     /// point its laser); default: synth.json's `lidar.sensor`, else hdl-64e.
     #[arg(long, env = "CYOLO_TRACK_EVAL_SENSOR_TYPE")]
@@ -307,6 +312,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             sensor_type,
             args.cover,
             args.background,
+            &args.sensor_keys,
             tracker_cfg.clone(),
             dt,
         )?;
@@ -465,6 +471,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "background": args.background.as_str(),
             "levelled": levelling.is_some(),
             "sensor_type": (args.background == BackgroundMode::Learn).then(|| sensor_type.name()),
+            "sensor_keys": args.sensor_keys,
             "false_tracks": {
                 "persistent": false_tracks.any,
                 "static_structure_counted": false_tracks.moving,

@@ -64,18 +64,22 @@ pub struct SensorPath {
 }
 
 impl SensorPath {
-    /// A fresh sensor of type `sensor` with `cover` and `background`, tracking with
-    /// `tracker`, frames `dt` seconds apart.
+    /// A fresh sensor of type `sensor` with `cover`, `background` and the spec keys
+    /// `keys` (`k=v,…`, as `--sensor`'s), tracking with `tracker`, frames `dt` seconds
+    /// apart.
     pub fn new(
         sensor: SensorType,
         cover: Cover,
         background: BackgroundMode,
+        keys: &str,
         tracker: TrackerConfig,
         dt: f64,
     ) -> anyhow::Result<Self> {
+        let keys = keys.trim();
         let spec: SensorSpec = format!(
-            "eval=udp://127.0.0.1:0,type={sensor},cover={},background={background}",
-            cover.as_str()
+            "eval=udp://127.0.0.1:0,type={sensor},cover={},background={background}{}{keys}",
+            cover.as_str(),
+            if keys.is_empty() { "" } else { "," }
         )
         .parse()?;
         let state = SensorState::with_tracking(spec, tracker, Arc::default());

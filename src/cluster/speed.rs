@@ -8,7 +8,7 @@
 //! | class by size | speed | class |
 //! |---|---|---|
 //! | `Pedestrian` | above `walk_max_mps` (3 m/s, a run) | `Cyclist` |
-//! | `Pedestrian`, `Cyclist` | above `cycle_max_mps` (12 m/s, 43 km/h) | `Car` |
+//! | `Pedestrian`, `Cyclist` | above `cycle_max_mps` (8 m/s, 29 km/h) | `Car` |
 //! | `Unknown` | above `walk_max_mps` | `Car` when longer than `car_min_length_m` (2.3 m), else `Cyclist` |
 //! | `Unknown` | above `cycle_max_mps` | `Car` |
 //! | anything else | | unchanged |
@@ -37,7 +37,7 @@ impl Default for SpeedRules {
     fn default() -> Self {
         SpeedRules {
             walk_max_mps: 3.0,
-            cycle_max_mps: 12.0,
+            cycle_max_mps: 8.0,
             car_min_length_m: 2.3,
             min_age: 5,
         }
@@ -97,6 +97,7 @@ mod tests {
         assert_eq!(r.refine("Pedestrian", 0.6, 5.0, 10), "Cyclist");
         assert_eq!(r.refine("Pedestrian", 0.6, 14.0, 10), "Car");
         assert_eq!(r.refine("Cyclist", 1.8, 6.0, 10), "Cyclist");
+        assert_eq!(r.refine("Pedestrian", 0.6, 9.0, 10), "Car");
         assert_eq!(r.refine("Cyclist", 1.8, 14.0, 10), "Car");
         // Unknown by size: by length and speed.
         assert_eq!(r.refine("Unknown", 0.3, 1.0, 10), "Unknown");

@@ -403,8 +403,8 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
 
 /// What a live sensor makes of one rotation's network detections (every one down to the
 /// tracker's low score): with `background=learn` (`labelled`: the rotation's points in the
-/// detector frame and their background labels) the static marks and the clusters no
-/// detection of the answer explains ([`roadside::combine`]) join them, the tracker runs on
+/// detector frame and their background labels) the static marks and the clusters none of
+/// those detections explains ([`roadside::combine`]) join them, the tracker runs on
 /// them all ([`SensorState::track_flagged`]) and the objects are recorded; without, the
 /// tracker runs on the detections ([`SensorState::track`]). Returns the tracks and the
 /// answer's detections: those `shown` (at the model's default score) and every cluster.
@@ -425,7 +425,9 @@ pub fn answer_rotation(
             network.into_iter().map(FrameDetection::plain).collect(),
         );
     };
-    let c = roadside::combine(points, network, &shown, cfg);
+    // Every detection the tracker gets explains a cluster: one under a low-scoring box is
+    // the object the tracker follows through that box.
+    let c = roadside::combine(points, network, |_| true, cfg);
     let tracked = state.track_flagged(&c.detections, Some(&c.flags), arrived);
     let first_cluster = c.detections.len() - c.clusters;
     let answer: Vec<FrameDetection> = c

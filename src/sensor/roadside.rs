@@ -13,8 +13,9 @@
 //!    longer than `absorb_s`);
 //! 2. clusters the foreground points ([`crate::cluster::extract`], the ground at the
 //!    detector frame's level, [`crate::model::SENSOR_HEIGHT`] below the origin) and keeps
-//!    the clusters that no network detection of the answer explains
-//!    ([`crate::cluster::drop_explained`], [`RoadsideConfig::explain_overlap`]);
+//!    the clusters that no network detection the tracker is given explains
+//!    ([`crate::cluster::drop_explained`] on the boxes grown by
+//!    [`RoadsideConfig::explain_margin_m`], [`RoadsideConfig::explain_overlap`]);
 //! 3. gives the tracker every network detection (down to its low score) and those
 //!    clusters, each with its [`Source`] and static flag.
 //!
@@ -86,6 +87,9 @@ pub struct RoadsideConfig {
     pub static_fraction: f32,
     /// Fewest known points a detection needs to be judged static (5).
     pub static_min_points: usize,
+    /// Explaining boxes are grown by this much on every side (m, 0.5): the part of a car
+    /// the network's box misses (an occluded end, a mirror) is not an object of its own.
+    pub explain_margin_m: f32,
     /// A cluster is explained by a detection of the answer whose box holds its centre or
     /// this fraction of its BEV area (0.3).
     pub explain_overlap: f32,
@@ -99,6 +103,7 @@ impl Default for RoadsideConfig {
             static_fraction: 0.9,
             static_min_points: 5,
             explain_overlap: 0.3,
+            explain_margin_m: 0.5,
         }
     }
 }
@@ -166,7 +171,7 @@ pub struct Flags {
 #[derive(Debug, Clone, Default)]
 pub struct Combined {
     /// The tracker's input: every network detection given, in order, then the clusters no
-    /// detection of the answer explains.
+    /// explaining detection explains.
     pub detections: Vec<Detection3d>,
     /// One a detection of [`Combined::detections`].
     pub flags: Vec<Flags>,
@@ -202,8 +207,8 @@ pub fn is_static(d: &Detection3d, points: &LabelledPoints, cfg: &RoadsideConfig)
 }
 
 /// The network's detections and the unexplained clusters of one rotation, flagged (see
-/// the module docs). `explains` tells the detections of the answer (at the model's
-/// default score) from those kept only for the tracker.
+/// the module docs). `explains` tells the detections that may explain a cluster (the
+/// live path: every one the tracker gets) from the others.
 pub fn combine(
     points: &LabelledPoints,
     network: Vec<Detection3d>,
@@ -218,7 +223,16 @@ pub fn combine(
         })
         .collect();
     let foreground = points.foreground();
-    let answer: Vec<Detection3d> = network.iter().filter(|d| explains(d)).cloned().collect();
+    let m = cfg.explain_margin_m;
+    let answer: Vec<Detection3d> = network
+        .iter()
+        .filter(|d| explains(d))
+        .map(|d| {
+            let mut b = d.box3d;
+            (b.l, b.w) = (b.l + 2.0 * m, b.w + 2.0 * m);
+            Detection3d::from_box3d(d.class.clone(), d.score, &b)
+        })
+        .collect();
     // The settings were checked with the spec; a failure finds no cluster.
     let clusters = cluster::extract(&foreground, &cfg.clusters).unwrap_or_default();
     let clusters = cluster::drop_explained(clusters, &answer, cfg.explain_overlap);

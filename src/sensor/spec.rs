@@ -112,7 +112,7 @@ pub struct SensorSpec {
     /// [`crate::cluster::speed`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_walk_max_mps: Option<f32>,
-    /// A tracked cluster faster than this (m/s) is a car (default 12).
+    /// A tracked cluster faster than this (m/s) is a car (default 8).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_cycle_max_mps: Option<f32>,
 }
