@@ -22,7 +22,7 @@
 //! | 2 | [`bev`] | points → `[3, rows, cols]` tensor (scalar and SIMD) |
 //! | 2 | [`erpn`] | head tensors → boxes → NMS → 3D |
 //! | 2 | [`background`] | a fixed sensor's learned static scene: per laser × azimuth bin, foreground / background points, state file |
-//! | 3 | [`cluster`] | objects from foreground points: ground removed, BEV connected components, L-shape boxes, class by size, those no detection explains |
+//! | 3 | [`cluster`] | objects from foreground points: ground removed, BEV connected components, L-shape boxes, class by size (refined by a track's speed), those no detection explains |
 //! | 3 | [`engine`] | the inference seam ([`engine::Backend`], errors, settings), the ONNX Runtime backend (`engine/ort.rs`), a deterministic fake, inference workers |
 //! | 4 | [`render`] | BEV and camera pictures with boxes |
 //! | 4 | [`synth`] | simulated LiDAR street scenes (HDL-64E, HDL-32E, VLP-32C, VLP-16) in KITTI format, from a car's roof or a roadside pole (all-round labels); sequences as a live sensor's capture |
