@@ -15,12 +15,14 @@
 //! it carries, seconds since the Unix epoch (UTC), at most [`MAX_AHEAD_S`] ahead of the
 //! server's clock.
 
+use super::frame::{Tracked, cloud_split};
 use super::hub::{
     CLOUD_MAX_POINTS, FrameDetection, FrameStatus, SENSOR_FRAME_VERSION, SensorFrame, SensorHub,
     SensorState, cloud_subset,
 };
 use super::roadside::{self, LabelledPoints};
 use crate::background::Label;
+use crate::erpn::Detection3d;
 use crate::pipeline::{DetectOptions, FrameInput, FrameOutput, Pipeline, PipelineError, Transport};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -211,15 +213,23 @@ pub async fn answer(
         cover: state.spec().cover,
     };
     // The points kept for viewers and, with `background=learn`, the points in the
-    // detector frame with their labels: taken before a rotation's points go to the
-    // pipeline, after a pushed frame's bytes were parsed there.
-    let (result, n, cloud, labelled) = match points {
+    // detector frame with their labels (foreground first in the kept points, so viewers
+    // can colour them): taken before a rotation's points go to the pipeline, after a
+    // pushed frame's bytes were parsed there.
+    let (result, n, (cloud, cloud_foreground), labelled) = match points {
         FrameInput::Points(p) => {
-            let labelled = state.roadside().zip(labels).map(|(cfg, labels)| {
+            let labelled = state.roadside().and(labels).map(|labels| {
                 let xyz = p.iter().map(|q| [q.x, q.y, q.z]).collect();
-                (cfg, LabelledPoints { xyz, labels })
+                LabelledPoints { xyz, labels }
             });
-            let (n, cloud) = (p.len(), cloud_subset(&p, CLOUD_MAX_POINTS));
+            let cloud = match &labelled {
+                Some(l) => {
+                    let (c, k) = cloud_split(&p, &l.labels, CLOUD_MAX_POINTS);
+                    (c, Some(k))
+                }
+                None => (cloud_subset(&p, CLOUD_MAX_POINTS), None),
+            };
+            let n = p.len();
             let out = pipeline.detect(p, opts, transport, arrived).await;
             (out, n, cloud, labelled)
         }
@@ -228,8 +238,11 @@ pub async fn answer(
                 .detect_keeping_points(bytes, opts, transport, arrived)
                 .await;
             match r {
-                Ok((out, p)) => (Ok(out), p.len(), cloud_subset(&p, CLOUD_MAX_POINTS), None),
-                Err(e) => (Err(e), 0, cloud_subset(&[], 0), None),
+                Ok((out, p)) => {
+                    let cloud = cloud_subset(&p, CLOUD_MAX_POINTS);
+                    (Ok(out), p.len(), (cloud, None), None)
+                }
+                Err(e) => (Err(e), 0, (cloud_subset(&[], 0), None), None),
             }
         }
     };
@@ -241,37 +254,10 @@ pub async fn answer(
             return Err(e);
         }
     };
-    let all = output.detections.clone();
-    let shown = |d: &crate::erpn::Detection3d| d.score >= meta.default_score(&d.class);
-    let (tracked, detections) = match &labelled {
-        None => {
-            let tracked = state.track_at(&all, None, captured_unix_s);
-            let d = all.iter().filter(|d| shown(d)).cloned();
-            (tracked, d.map(FrameDetection::plain).collect())
-        }
-        Some((cfg, points)) => {
-            let c = roadside::combine(points, all.clone(), shown, cfg);
-            let tracked = state.track_at(&c.detections, Some(&c.flags), captured_unix_s);
-            let first_cluster = c.detections.len() - c.clusters;
-            let answer: Vec<FrameDetection> = c
-                .detections
-                .into_iter()
-                .zip(c.flags)
-                .enumerate()
-                .filter(|(i, (d, _))| *i >= first_cluster || shown(d))
-                .map(|(_, (detection, f))| FrameDetection {
-                    detection,
-                    source: Some(f.source),
-                    is_static: Some(f.is_static),
-                })
-                .collect();
-            let classes = answer[answer.len() - c.clusters..]
-                .iter()
-                .map(|d| d.detection.class.as_str());
-            state.record_objects(n, c.foreground_points, classes);
-            (tracked, answer)
-        }
-    };
+    let shown = |d: &Detection3d| d.score >= meta.default_score(&d.class);
+    let network = output.detections.clone();
+    let (tracked, detections) =
+        answer_rotation(state, network, labelled.as_ref(), shown, captured_unix_s);
     let frame = Arc::new(SensorFrame {
         version: SENSOR_FRAME_VERSION,
         status: FrameStatus::Answered,
@@ -289,7 +275,56 @@ pub async fn answer(
         zone_events: tracked.zone_events,
         timings_ms: output.timings.ms(),
         cloud,
+        cloud_foreground,
     });
     state.publish_shared(frame.clone());
     Ok(Answered { output, frame })
+}
+
+/// What a live sensor makes of one rotation's network detections (every one down to the
+/// tracker's low score), at capture time `t` (Unix seconds): with `background=learn` (`labelled`: the rotation's points in the
+/// detector frame and their background labels) the static marks and the clusters none of
+/// those detections explains ([`roadside::combine`]) join them, the tracker runs on
+/// them all ([`SensorState::track_at`]) and the objects are recorded; without, the
+/// tracker runs on the detections ([`SensorState::track_at`]). Returns the tracks and the
+/// answer's detections: those `shown` (at the model's default score) and every cluster.
+/// Every sensor frame is answered through it ([`answer`]), and `cyolo track-eval` evaluates
+/// the same path on recorded sequences.
+pub fn answer_rotation(
+    state: &SensorState,
+    mut network: Vec<Detection3d>,
+    labelled: Option<&LabelledPoints>,
+    shown: impl Fn(&Detection3d) -> bool,
+    t: f64,
+) -> (Tracked, Vec<FrameDetection>) {
+    let Some((cfg, points)) = state.roadside().zip(labelled) else {
+        let tracked = state.track_at(&network, None, t);
+        network.retain(&shown);
+        return (
+            tracked,
+            network.into_iter().map(FrameDetection::plain).collect(),
+        );
+    };
+    // Every detection the tracker gets explains a cluster: one under a low-scoring box is
+    // the object the tracker follows through that box.
+    let c = roadside::combine(points, network, |_| true, cfg);
+    let tracked = state.track_at(&c.detections, Some(&c.flags), t);
+    let first_cluster = c.detections.len() - c.clusters;
+    let answer: Vec<FrameDetection> = c
+        .detections
+        .into_iter()
+        .zip(c.flags)
+        .enumerate()
+        .filter(|(i, (d, _))| *i >= first_cluster || shown(d))
+        .map(|(_, (detection, f))| FrameDetection {
+            detection,
+            source: Some(f.source),
+            is_static: Some(f.is_static),
+        })
+        .collect();
+    let classes = answer[answer.len() - c.clusters..]
+        .iter()
+        .map(|d| d.detection.class.as_str());
+    state.record_objects(points.xyz.len(), c.foreground_points, classes);
+    (tracked, answer)
 }
