@@ -288,6 +288,11 @@ async fn the_same_frames_over_udp_grpc_and_http_give_the_same_tracks_and_zone_ev
     let first_ms = (frames[0].0 * 1000.0) as u64;
     assert_eq!(from_http[0].received_unix_ms, first_ms);
     assert!(from_udp[0].received_unix_ms >= now_s * 1000);
+    // Every frame names the instance epoch that makes its track IDs unique across restarts.
+    let epoch = complex_yolo::sensor::shard::instance_epoch();
+    for f in from_udp.iter().chain(&from_grpc).chain(&from_http) {
+        assert_eq!(f.instance_epoch_unix_ms, epoch);
+    }
 
     // The answers carry the sensor's tracks and zones.
     for (k, (r, f)) in grpc_answers.iter().zip(&from_grpc).enumerate() {
@@ -379,6 +384,7 @@ async fn the_same_frames_over_udp_grpc_and_http_give_the_same_tracks_and_zone_ev
         let ids: Vec<u64> = s.tracks.iter().map(|t| t.track_id).collect();
         assert_eq!(ids, f.tracks.iter().map(|t| t.track_id).collect::<Vec<_>>());
         assert_eq!(s.zone_events.len(), f.zone_events.len());
+        assert_eq!(s.instance_epoch_unix_ms, Some(f.instance_epoch_unix_ms));
     }
 }
 

@@ -136,6 +136,7 @@ pub fn sensor_frame(f: &SensorFrame, skipped: u64) -> pb::SensorFrame {
         sensor: f.sensor.clone(),
         sequence: f.sequence,
         received_unix_ms: f.received_unix_ms,
+        instance_epoch_unix_ms: Some(f.instance_epoch_unix_ms),
         points: f.points as u64,
         points_in_region: f.points_in_region as u64,
         packets: f.packets as u64,

@@ -264,6 +264,7 @@ pub async fn answer(
         sensor: state.name().to_string(),
         sequence,
         received_unix_ms: (captured_unix_s * 1000.0) as u64,
+        instance_epoch_unix_ms: super::shard::instance_epoch(),
         points: n,
         points_in_region: output.counts.points_in_region,
         packets,

@@ -63,6 +63,11 @@ pub struct SensorFrame {
     /// The frame's capture time, ms since the Unix epoch: when a rotation's last packet
     /// arrived, the time a pushed frame (HTTP, gRPC) carried.
     pub received_unix_ms: u64,
+    /// When the instance that tracked it started, ms since the Unix epoch
+    /// ([`super::shard::instance_epoch`]): with `track_id`, a track's ID unique across
+    /// restarts (`EPOCH-TRACK_ID`, the MQTT messages' `track_uid`); a restarted instance's
+    /// tracks start from 1 again under a new epoch.
+    pub instance_epoch_unix_ms: u64,
     /// Points in the rotation.
     pub points: usize,
     /// Points inside the model's BEV region, summed over the views of the sensor's cover
@@ -193,6 +198,7 @@ pub(crate) fn answer(sequence: u64) -> SensorFrame {
         sensor: "s".into(),
         sequence,
         received_unix_ms: 0,
+        instance_epoch_unix_ms: 1,
         points: 0,
         points_in_region: 0,
         packets: 1,

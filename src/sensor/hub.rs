@@ -247,6 +247,7 @@ impl SensorState {
             sensor: self.name().to_string(),
             sequence: 0,
             received_unix_ms: 0,
+            instance_epoch_unix_ms: super::shard::instance_epoch(),
             points: 0,
             points_in_region: 0,
             packets: 0,
