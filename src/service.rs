@@ -109,7 +109,7 @@ fn zone_context(pipeline: &Arc<Pipeline>, sensors: &[SensorSpec]) -> ContextFn {
 /// `cyolo_instance_start_time_seconds` (the instance epoch: a change is a restart, and
 /// with it every tracker's state lost; `changes()` over it counts them) and
 /// `cyolo_instance_shard{index,count}` 1.
-fn register_instance(registry: &prometheus::Registry, shard: Shard) -> prometheus::Result<()> {
+pub fn register_instance(registry: &prometheus::Registry, shard: Shard) -> prometheus::Result<()> {
     let start = prometheus::Gauge::new(
         "cyolo_instance_start_time_seconds",
         "Unix time this instance started (its epoch, the prefix of track_uid); each \

@@ -65,6 +65,7 @@ fn exported() -> BTreeSet<String> {
     m.registry()
         .register(Box::new(SensorCollector::new(hub).unwrap()))
         .unwrap();
+    complex_yolo::service::register_instance(m.registry(), Default::default()).unwrap();
     m.set_model_info("m", "1", "cpu", true);
     m.declare_classes(["Car", "Pedestrian", "Cyclist"]);
     m.render()

@@ -94,3 +94,12 @@ spec:
           labels: { severity: warning }
           annotations:
             summary: "subscribers of sensor {{ $labels.sensor }} skip answers (too slow readers)"
+        - alert: CyoloInstanceRestarted
+          # The instance started in the last 10 minutes (a restart, a reschedule or a rollout):
+          # its sensors' tracks, zone occupancy and dwell times started afresh, track IDs under a
+          # new epoch (README, "Many sensors across instances").
+          expr: time() - cyolo_instance_start_time_seconds < 600
+          for: 0m
+          labels: { severity: warning }
+          annotations:
+            summary: "cyolo {{ $labels.instance }} started less than 10 minutes ago: its sensors' tracks and zone occupancy started afresh"

@@ -45,3 +45,21 @@ tests:
       - eval_time: 3m
         alertname: CyoloSensorSilent
         exp_alerts: []
+  - interval: 1m
+    input_series:
+      # An instance that started at time 0 (promtool's clock starts there).
+      - series: 'cyolo_instance_start_time_seconds{job="cyolo",instance="a:8080"}'
+        values: '0x20'
+    alert_rule_test:
+      - eval_time: 5m
+        alertname: CyoloInstanceRestarted
+        exp_alerts:
+          - exp_labels:
+              severity: warning
+              job: cyolo
+              instance: "a:8080"
+            exp_annotations:
+              summary: "cyolo a:8080 started less than 10 minutes ago: its sensors' tracks and zone occupancy started afresh"
+      - eval_time: 15m
+        alertname: CyoloInstanceRestarted
+        exp_alerts: []
