@@ -327,10 +327,15 @@ impl SensorState {
         self.sequence.fetch_add(1, Ordering::Relaxed)
     }
 
-    /// Counts a pushed frame (HTTP, gRPC) in `frames` and the frame rate.
+    /// Counts a pushed frame (HTTP, gRPC) in `frames` and the frame rate; like a packet,
+    /// it shows the sensor is not silent (a sensor fed only by pushed frames reads
+    /// `receiving` while they come).
     pub fn count_pushed(&self, arrived: Instant) {
         self.counters.frames.fetch_add(1, Ordering::Relaxed);
         lock(&self.fps).push(arrived);
+        if let Some(change) = self.silence.packet(arrived) {
+            Silence::log(self.name(), change);
+        }
     }
 
     /// `at` on the Unix clock, seconds, as the tracker counts a UDP rotation's capture

@@ -44,6 +44,20 @@ async fn the_newest_rotation_wins_and_the_drop_is_counted() {
     assert!(s.next_frame().await.is_none());
 }
 
+/// A sensor fed only by pushed frames is not silent while they come, and is once they stop.
+#[test]
+fn pushed_frames_keep_a_sensor_from_reading_silent() {
+    use crate::sensor::Reception;
+    use std::time::Duration;
+    let s = SensorState::new(spec());
+    let at = |secs: u64| Instant::now() + Duration::from_secs(secs);
+    // Silent after 3 s (the default) with nothing received.
+    assert_eq!(s.silence().reception(at(5)), Reception::Silent);
+    s.count_pushed(at(5));
+    assert_eq!(s.silence().reception(at(6)), Reception::Receiving);
+    assert_eq!(s.silence().reception(at(10)), Reception::Silent);
+}
+
 /// With flags (`background=learn`) every track takes its matched detection's source
 /// and static mark, and the zones stop counting a track once it is static.
 #[test]
