@@ -94,7 +94,7 @@ pub use sequence::{
     POLE_FROM_KERB, SCRIPTED_ROAD, SeqFrame, SeqObject, SequenceConfig, SequenceReport,
     SequenceSummary, SimSequence, all_round_tracking_labels, generate_sequences, tracking_labels,
 };
-pub use spec::{IntensitySpec, MAX_LASERS, SensorSpec, SpecError};
+pub use spec::{MAX_LASERS, SensorSpec, SpecError};
 pub use users::{Spread, Traffic};
 pub use writer::{frame_id, split};
 

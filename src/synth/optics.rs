@@ -63,7 +63,11 @@ const HALF_RANGE: f32 = 40.0;
 ///   when below a random threshold drawn uniformly in `[0, detection_threshold)`;
 /// - the reported value is `gain · reflectance^gamma − fade_at_40m · (r / 40 m)³ +
 ///   noise · N(0, 1)`, capped at 1, and values below `zero_below` read 0.
-#[derive(Debug, Clone, Copy, PartialEq)]
+///
+/// It is also a sensor spec's `intensity` block as written: every field optional, the
+/// default calibrated reflectivity ([`Intensity::CALIBRATED`]).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct Intensity {
     /// Scale from reflectance to the reported value.
     pub gain: f32,

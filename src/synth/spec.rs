@@ -62,7 +62,7 @@ pub struct SensorSpec {
     pub dropout: f32,
     /// The reported value and the detection of weak echoes.
     #[serde(default)]
-    pub intensity: IntensitySpec,
+    pub intensity: Intensity,
 }
 
 fn default_range_noise() -> f32 {
@@ -71,61 +71,6 @@ fn default_range_noise() -> f32 {
 
 fn default_dropout() -> f32 {
     SynthConfig::default().dropout
-}
-
-/// The `intensity` block of a spec: the fields of [`Intensity`], each optional
-/// (default: calibrated reflectivity, [`Intensity::CALIBRATED`]).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct IntensitySpec {
-    /// Scale from reflectance to the reported value.
-    pub gain: f32,
-    /// Exponent of the reflectance (1: linear).
-    pub gamma: f32,
-    /// Standard deviation of the reported value's noise.
-    pub noise: f32,
-    /// Reported value lost at 40 m, growing with the cube of the range.
-    pub fade_at_40m: f32,
-    /// Reported values below this read 0.
-    pub zero_below: f32,
-    /// Range at which the echo strength has halved, metres.
-    pub echo_half_range_m: f32,
-    /// Largest random detection threshold on the range-weakened echo.
-    pub detection_threshold: f32,
-}
-
-impl From<Intensity> for IntensitySpec {
-    fn from(i: Intensity) -> Self {
-        IntensitySpec {
-            gain: i.gain,
-            gamma: i.gamma,
-            noise: i.noise,
-            fade_at_40m: i.fade_at_40m,
-            zero_below: i.zero_below,
-            echo_half_range_m: i.echo_half_range_m,
-            detection_threshold: i.detection_threshold,
-        }
-    }
-}
-
-impl From<IntensitySpec> for Intensity {
-    fn from(i: IntensitySpec) -> Self {
-        Intensity {
-            gain: i.gain,
-            gamma: i.gamma,
-            noise: i.noise,
-            fade_at_40m: i.fade_at_40m,
-            zero_below: i.zero_below,
-            echo_half_range_m: i.echo_half_range_m,
-            detection_threshold: i.detection_threshold,
-        }
-    }
-}
-
-impl Default for IntensitySpec {
-    fn default() -> Self {
-        Intensity::CALIBRATED.into()
-    }
 }
 
 /// Why a sensor spec was refused.
@@ -230,7 +175,7 @@ impl SensorSpec {
             range_noise_m: l.range_noise,
             range_noise_per_m: l.range_noise_per_m,
             dropout: l.dropout,
-            intensity: l.intensity.into(),
+            intensity: l.intensity,
         }
     }
 
@@ -360,7 +305,7 @@ impl SensorSpec {
             range_noise: self.range_noise_m,
             range_noise_per_m: self.range_noise_per_m,
             dropout: self.dropout,
-            intensity: self.intensity.into(),
+            intensity: self.intensity,
         }
     }
 }
