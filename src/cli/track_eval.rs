@@ -167,15 +167,19 @@ impl Area {
 /// [`FalseTracks`] counts.
 pub const FALSE_TRACK_WARMUP: usize = 20;
 
-/// `lidar.sensor` from a synth.json in `data` or its parent.
-fn manifest_sensor(data: &Path, root: &Path) -> Option<SensorType> {
+/// The synth.json in `data` or its parent, if any (read once: `dt_s` and `lidar.sensor`).
+fn manifest(data: &Path, root: &Path) -> Option<serde_json::Value> {
     [data, root, root.parent().unwrap_or(root)]
         .iter()
         .map(|d| d.join("synth.json"))
         .find(|p| p.is_file())
         .and_then(|p| std::fs::read(p).ok())
-        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-        .and_then(|v| v["lidar"]["sensor"].as_str().and_then(|s| s.parse().ok()))
+        .and_then(|b| serde_json::from_slice(&b).ok())
+}
+
+/// `lidar.sensor` of a synth.json.
+fn manifest_sensor(m: Option<&serde_json::Value>) -> Option<SensorType> {
+    m.and_then(|v| v["lidar"]["sensor"].as_str().and_then(|s| s.parse().ok()))
 }
 
 /// Matched ground truth over ground truth.
@@ -183,15 +187,9 @@ fn recall(c: &MotCounts) -> Option<f64> {
     (c.gt > 0).then(|| c.matches as f64 / c.gt as f64)
 }
 
-/// `dt_s` from a synth.json in `data` or its parent.
-fn manifest_dt(data: &Path, root: &Path) -> Option<f64> {
-    [data, root, root.parent().unwrap_or(root)]
-        .iter()
-        .map(|d| d.join("synth.json"))
-        .find(|p| p.is_file())
-        .and_then(|p| std::fs::read(p).ok())
-        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-        .and_then(|v| v.get("dt_s").and_then(|d| d.as_f64()))
+/// `dt_s` of a synth.json, when positive.
+fn manifest_dt(m: Option<&serde_json::Value>) -> Option<f64> {
+    m.and_then(|v| v.get("dt_s").and_then(|d| d.as_f64()))
         .filter(|d| d.is_finite() && *d > 0.0)
 }
 
@@ -199,9 +197,10 @@ fn manifest_dt(data: &Path, root: &Path) -> Option<f64> {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let data = TrackingDataset::open(&args.data)?;
     let root = data.root().to_path_buf();
+    let manifest = manifest(&args.data, &root);
     let dt = args
         .dt
-        .or_else(|| manifest_dt(&args.data, &root))
+        .or_else(|| manifest_dt(manifest.as_ref()))
         .unwrap_or(0.1);
     anyhow::ensure!(dt.is_finite() && dt > 0.0, "--dt must be positive");
     let mut seqs = data.sequences()?;
@@ -261,7 +260,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let dz = levelling.as_ref().map_or(0.0, |l| l.dz());
     let sensor_type = args
         .sensor_type
-        .or_else(|| manifest_sensor(&args.data, &root))
+        .or_else(|| manifest_sensor(manifest.as_ref()))
         .unwrap_or(SensorType::Hdl64e);
     let mut false_tracks = FalseTracks::default();
     eprintln!(
@@ -528,8 +527,8 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let t = dir.path().join("training");
         std::fs::create_dir_all(&t).unwrap();
-        assert_eq!(manifest_dt(dir.path(), &t), None);
+        assert_eq!(manifest_dt(manifest(dir.path(), &t).as_ref()), None);
         std::fs::write(dir.path().join("synth.json"), r#"{"dt_s": 0.05}"#).unwrap();
-        assert_eq!(manifest_dt(&t, &t), Some(0.05));
+        assert_eq!(manifest_dt(manifest(&t, &t).as_ref()), Some(0.05));
     }
 }
