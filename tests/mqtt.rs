@@ -2,8 +2,10 @@
 //! the real `cyolo serve` binary (real engine, shipped model) fed a simulated capture over
 //! UDP, and `mosquitto_sub` reading back. Every answered rotation arrives in order with
 //! its tracks, zone events arrive, the retained zones and status exist, the last will
-//! says `offline` when the server is killed (and a SIGTERM says `shutdown`); a broker restart loses only what the queue
-//! bound lets go (and every loss is counted); a wrong password is refused with a clear
+//! says `offline` when the server is killed (and a SIGTERM says `shutdown`); a broker
+//! restart loses only what the queue bound lets go (and every loss is counted); a broker
+//! frozen mid-stream (SIGSTOP) never slows the detector, its drops count as `queue_full`,
+//! and messages flow again when it goes on; a wrong password is refused with a clear
 //! log line and metric; TLS with a generated CA works and a foreign CA is refused. Every
 //! message is checked against `docs/schema/mqtt-*.v1.json`. Frames pushed over HTTP for
 //! the sensor are published like its rotations, with their capture time.
@@ -13,7 +15,7 @@
 
 mod common;
 
-use common::mosquitto::{self, Broker, BrokerConfig, Subscriber, retained};
+use common::mosquitto::{self, Broker, BrokerConfig, Subscriber, ca_and_server_cert, retained};
 use common::process::{ServeProcess, eventually};
 use common::{MODEL, client};
 use complex_yolo::sensor::Replay;
@@ -470,6 +472,104 @@ async fn a_broker_restart_loses_at_most_what_the_queue_bound_lets_go() {
     );
 }
 
+/// A broker that stops reading (SIGSTOP: its TCP connections stay open, nothing is read
+/// or acknowledged) never slows the detector: every rotation is answered and an HTTP frame
+/// too while the window of unacknowledged QoS 1 messages (the `zones` every 50 ms here)
+/// and then the bounded queue fill, the queue's drops count as `queue_full` (none
+/// `lagged`: the publisher kept up with the sensor), `/readyz` stays 200, and once the
+/// broker goes on (SIGCONT) the newest rotation, which the queue kept, arrives.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stopped_broker_never_slows_the_detector_and_its_drops_count_as_queue_full() {
+    if !mosquitto::installed() {
+        return;
+    }
+    const QUEUE: f64 = 5.0;
+    let dir = tempfile::tempdir().unwrap();
+    let capture = capture(dir.path());
+    let broker = Broker::start(dir.path(), &BrokerConfig::default());
+    let sub = Subscriber::start(
+        &broker,
+        &format!("{PREFIX}/pole/objects"),
+        "test-stall",
+        &[],
+    );
+    let queue = QUEUE.to_string();
+    let zones = demo_zones();
+    let flags = ["--mqtt-queue", &queue, "--mqtt-zones-interval-s", "0.05"];
+    let server = serve(
+        &broker.url(),
+        &[&["--zones", zones.to_str().unwrap()], &flags[..]].concat(),
+    )
+    .await;
+    wait_connected(&server, true).await;
+    let (addr, _) = pole(&server).await;
+    let sending = {
+        let capture = capture.clone();
+        tokio::spawn(async move { replay(&capture, addr).await })
+    };
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(broker.pause(), "SIGSTOP the broker");
+    let dropped = async |reason: &str| {
+        let r = format!("reason=\"{reason}\"");
+        metric(
+            &server,
+            "cyolo_mqtt_dropped_total",
+            &["sensor=\"pole\"", &r],
+        )
+        .await
+    };
+    let full = eventually(async || dropped("queue_full").await >= 1.0).await;
+    assert!(full, "the queue never overflowed: {}", server.log());
+    // Still frozen: the detector answers a pushed frame and every rotation of the capture.
+    let frame = std::fs::read(format!("{}/velodyne/000003.bin", common::KITTI)).unwrap();
+    let r = client()
+        .post(server.url("/v1/detect"))
+        .header("content-type", "application/octet-stream")
+        .body(frame)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    sending.await.unwrap();
+    let status = settled(&server).await;
+    let n = |k: &str| status[k].as_u64().unwrap();
+    assert!(n("detected") >= 20, "{status}");
+    assert_eq!(n("refused"), 0, "{status}");
+    assert_eq!(n("frames"), n("detected") + n("superseded"), "{status}");
+    let ready = mqtt_ready(&server).await;
+    assert!(ready["sensors"]["pole"].is_object(), "{ready}");
+    let depth = async || metric(&server, "cyolo_mqtt_queue_depth", &["sensor=\"pole\""]).await;
+    assert!(
+        eventually(async || depth().await == QUEUE).await,
+        "queue depth {}",
+        depth().await
+    );
+    assert_eq!(
+        dropped("lagged").await,
+        0.0,
+        "the publisher fell behind the sensor"
+    );
+    assert_eq!(dropped("shutdown").await, 0.0);
+    let before = of_kind(&sub.messages(), "objects").len();
+
+    // Going on, the broker reads what waited; the newest rotation was kept and arrives.
+    assert!(broker.resume(), "SIGCONT the broker");
+    let last = status["last_sequence"].as_u64().unwrap();
+    let arrived = async || {
+        of_kind(&sub.messages(), "objects")
+            .iter()
+            .any(|m| m["sequence"].as_u64() == Some(last))
+    };
+    assert!(
+        eventually(arrived).await,
+        "rotation {last} never arrived: {}",
+        server.log()
+    );
+    assert!(of_kind(&sub.messages(), "objects").len() > before);
+    assert!(eventually(async || depth().await == 0.0).await);
+    wait_connected(&server, true).await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_wrong_password_is_refused_with_a_clear_log_and_metric() {
     if !mosquitto::installed() {
@@ -571,31 +671,6 @@ async fn a_wrong_password_is_refused_with_a_clear_log_and_metric() {
     }
     assert_eq!(offline["state"], "offline", "{offline}\n{}", server.log());
     assert_eq!(offline["reason"], "shutdown", "{offline}\n{}", server.log());
-}
-
-/// A CA and a certificate it signed for `localhost` and 127.0.0.1, as PEM files in `dir`:
-/// (ca, cert, key).
-fn ca_and_server_cert(dir: &Path, name: &str) -> (PathBuf, PathBuf, PathBuf) {
-    use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, IsCa, KeyPair};
-    let mut ca = CertificateParams::new(Vec::<String>::new()).unwrap();
-    ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
-    ca.distinguished_name
-        .push(rcgen::DnType::CommonName, format!("{name} test CA"));
-    let ca = CertifiedIssuer::self_signed(ca, KeyPair::generate().unwrap()).unwrap();
-    let key = KeyPair::generate().unwrap();
-    let leaf = CertificateParams::new(vec!["localhost".to_string(), "127.0.0.1".to_string()])
-        .unwrap()
-        .signed_by(&key, &ca)
-        .unwrap();
-    let files = (
-        dir.join(format!("{name}-ca.pem")),
-        dir.join(format!("{name}-cert.pem")),
-        dir.join(format!("{name}-key.pem")),
-    );
-    std::fs::write(&files.0, ca.pem()).unwrap();
-    std::fs::write(&files.1, leaf.pem()).unwrap();
-    std::fs::write(&files.2, key.serialize_pem()).unwrap();
-    files
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -175,6 +175,28 @@ impl Broker {
         }
     }
 
+    /// Sends `sig` (`STOP`, `CONT`) to the running broker; whether it was delivered.
+    fn signal(&self, sig: &str) -> bool {
+        self.child.as_ref().is_some_and(|c| {
+            Command::new("kill")
+                .args([format!("-{sig}"), c.id().to_string()])
+                .status()
+                .is_ok_and(|s| s.success())
+        })
+    }
+
+    /// Freezes the broker (SIGSTOP): its connections stay open and the kernel still
+    /// accepts bytes into their buffers, but nothing is read, acknowledged or delivered,
+    /// as a broker stuck on a full disk or a hung host looks from the network.
+    pub fn pause(&self) -> bool {
+        self.signal("STOP")
+    }
+
+    /// Lets a paused broker go on (SIGCONT).
+    pub fn resume(&self) -> bool {
+        self.signal("CONT")
+    }
+
     /// What the broker logged.
     pub fn log(&self) -> String {
         std::fs::read_to_string(&self.log).unwrap_or_default()
@@ -252,4 +274,29 @@ pub fn retained(broker: &Broker, topic: &str, extra: &[&str]) -> Option<serde_js
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     serde_json::from_str(text.trim()).ok()
+}
+
+/// A CA and a certificate it signed for `localhost` and 127.0.0.1, as PEM files in `dir`:
+/// (ca, cert, key).
+pub fn ca_and_server_cert(dir: &Path, name: &str) -> (PathBuf, PathBuf, PathBuf) {
+    use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, IsCa, KeyPair};
+    let mut ca = CertificateParams::new(Vec::<String>::new()).unwrap();
+    ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    ca.distinguished_name
+        .push(rcgen::DnType::CommonName, format!("{name} test CA"));
+    let ca = CertifiedIssuer::self_signed(ca, KeyPair::generate().unwrap()).unwrap();
+    let key = KeyPair::generate().unwrap();
+    let leaf = CertificateParams::new(vec!["localhost".to_string(), "127.0.0.1".to_string()])
+        .unwrap()
+        .signed_by(&key, &ca)
+        .unwrap();
+    let files = (
+        dir.join(format!("{name}-ca.pem")),
+        dir.join(format!("{name}-cert.pem")),
+        dir.join(format!("{name}-key.pem")),
+    );
+    std::fs::write(&files.0, ca.pem()).unwrap();
+    std::fs::write(&files.1, leaf.pem()).unwrap();
+    std::fs::write(&files.2, key.serialize_pem()).unwrap();
+    files
 }
