@@ -233,7 +233,14 @@ impl Service {
                     .sensor_silent_after
                     .unwrap_or(crate::sensor::DEFAULT_SILENT_AFTER),
             )
-            .with_state_file(config.background_state.clone());
+            .with_state_file(config.background_state.clone())
+            .with_served_elsewhere(
+                config
+                    .shard
+                    .as_ref()
+                    .map(ShardConfig::served_elsewhere)
+                    .unwrap_or_default(),
+            );
         if !sensors.is_empty() {
             metrics
                 .registry()

@@ -2,12 +2,15 @@
 //! sensors file, each with its `--shard` (the flag and `CYOLO_SHARD`), on the fake backend.
 //! Between them they serve every sensor exactly once; each binds only its own sensors'
 //! UDP ports, lists the others with their shard and peer URL, takes a zones file that
-//! names sensors it does not serve, and a restart changes the instance epoch.
+//! names sensors it does not serve, refuses a frame pushed for a sensor the other serves
+//! (HTTP 421 / gRPC FAILED_PRECONDITION `served_elsewhere`) naming where it is served, and
+//! a restart changes the instance epoch.
 
 mod common;
 
 use common::process::ServeProcess;
 use common::{MODEL, client, json};
+use complex_yolo::grpc::pb;
 use std::collections::BTreeSet;
 use std::path::Path;
 
@@ -61,7 +64,8 @@ async fn two_shards_serve_every_sensor_once_and_point_at_each_other() {
     };
     let flags0 = common_flags(true);
     let mut flags0: Vec<&str> = flags0.iter().map(String::as_str).collect();
-    flags0.extend(["--shard", "0/2"]);
+    let grpc_addr = format!("127.0.0.1:{}", common::mosquitto::free_port());
+    flags0.extend(["--shard", "0/2", "--grpc-addr", &grpc_addr]);
     let zero = ServeProcess::start(Path::new(MODEL), &flags0);
     let flags1 = common_flags(false);
     let flags1: Vec<&str> = flags1.iter().map(String::as_str).collect();
@@ -143,6 +147,84 @@ async fn two_shards_serve_every_sensor_once_and_point_at_each_other() {
     }
     served.sort();
     assert_eq!(served, names, "every sensor served exactly once");
+
+    // A frame pushed for a sensor the other instance serves is refused, naming where it
+    // is served: its peer URL where a template is configured, else its shard.
+    let elsewhere_of = async |server: &ServeProcess| {
+        let list = json(http.get(server.url("/v1/sensors")).send().await.unwrap()).await;
+        list["served_elsewhere"][0]["name"]
+            .as_str()
+            .unwrap()
+            .to_string()
+    };
+    let push = async |server: &ServeProcess, sensor: &str| {
+        let r = http
+            .post(server.url("/v1/detect"))
+            .header("content-type", "application/octet-stream")
+            .header("x-sensor-id", sensor)
+            .header("x-capture-time", "1767225600.1")
+            .body(common::frame(0))
+            .send()
+            .await
+            .unwrap();
+        (r.status().as_u16(), json(r).await)
+    };
+    let (of_one, of_zero) = (elsewhere_of(&zero).await, elsewhere_of(&one).await);
+    let (status, v) = push(&zero, &of_one).await;
+    assert_eq!(
+        (status, &v["kind"]),
+        (421, &"served_elsewhere".into()),
+        "{v}"
+    );
+    let says = v["error"].as_str().unwrap();
+    assert!(
+        says.contains(&format!("{of_one:?}")) && says.contains("http://cyolo-1.cyolo:8080"),
+        "{says}"
+    );
+    let (status, v) = push(&one, &of_zero).await;
+    assert_eq!(
+        (status, &v["kind"]),
+        (421, &"served_elsewhere".into()),
+        "{v}"
+    );
+    assert!(v["error"].as_str().unwrap().contains("shard 0"), "{v}");
+    let (status, v) = push(&zero, "no-such-pole").await;
+    assert_eq!((status, &v["kind"]), (404, &"unknown_sensor".into()), "{v}");
+    let mut grpc = pb::detector_client::DetectorClient::connect(format!("http://{grpc_addr}"))
+        .await
+        .unwrap();
+    let refused = grpc
+        .detect(pb::DetectRequest {
+            points: common::frame(0).into(),
+            sensor_id: of_one.clone(),
+            time_s: Some(1_767_225_600.1),
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(
+        refused.code(),
+        tonic::Code::FailedPrecondition,
+        "{refused:?}"
+    );
+    assert!(
+        refused.message().contains("http://cyolo-1.cyolo:8080"),
+        "{refused:?}"
+    );
+    let stream = grpc
+        .detect_stream(futures_util::stream::iter([pb::DetectRequest {
+            points: common::frame(0).into(),
+            sensor_id: of_one.clone(),
+            time_s: Some(1_767_225_600.1),
+            ..Default::default()
+        }]))
+        .await
+        .unwrap();
+    let first = stream.into_inner().message().await.unwrap().unwrap();
+    let e = first.error.expect("refused in-band");
+    assert_eq!(e.kind, "served_elsewhere", "{e:?}");
+    assert_eq!(e.code, tonic::Code::FailedPrecondition as i32);
+    drop(grpc);
 
     // Shard 0 gone: its ports are free, no other instance took them.
     let list = json(http.get(zero.url("/v1/sensors")).send().await.unwrap()).await;

@@ -88,12 +88,13 @@ impl IntoResponses for FrameRefusals {
 }
 
 /// What `POST /v1/detect` adds for a live sensor's frame (`x-sensor-id` with
-/// `x-capture-time`): 404 (`unknown_sensor`) and 409 (`stale_frame`) as [`ErrorResponse`].
+/// `x-capture-time`): 404 (`unknown_sensor`), 421 (`served_elsewhere`) and 409
+/// (`stale_frame`) as [`ErrorResponse`].
 pub(super) struct SensorRefusals;
 
 impl IntoResponses for SensorRefusals {
     fn responses() -> BTreeMap<String, RefOr<utoipa::openapi::Response>> {
-        ["404", "409"]
+        ["404", "409", "421"]
             .into_iter()
             .map(|status| {
                 (

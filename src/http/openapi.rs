@@ -523,7 +523,7 @@ mod tests {
                 assert!(headers[name].is_object(), "{path} answers {name}");
             }
         }
-        // A live sensor's frame: `x-capture-time` on `/v1/detect`, its refusals 404 and 409.
+        // A live sensor's frame: `x-capture-time` on `/v1/detect`, its refusals 404, 409, 421.
         for path in ["/v1/detect", "/detect"] {
             let op = &d["paths"][path]["post"];
             let params = op["parameters"].as_array().unwrap();
@@ -537,10 +537,12 @@ mod tests {
             );
             let says = capture.unwrap()["description"].as_str().unwrap();
             assert!(
-                says.contains("unknown_sensor") && says.contains("stale_frame"),
+                says.contains("unknown_sensor")
+                    && says.contains("served_elsewhere")
+                    && says.contains("stale_frame"),
                 "{says}"
             );
-            for status in ["404", "409"] {
+            for status in ["404", "409", "421"] {
                 assert!(op["responses"][status].is_object(), "{path} {status}");
             }
         }

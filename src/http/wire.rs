@@ -67,8 +67,10 @@ pub(super) struct CaptureHeader {
     /// the sensor's pose and cover, tracked by the sensor's one tracker and zones (those its
     /// UDP rotations and gRPC frames feed) at this time, and sent to its subscribers; the
     /// answer adds `sensor_sequence`, `tracks`, `ended`, `zones` and `zone_events`. A sensor
-    /// this instance does not serve answers 404 `unknown_sensor`; a frame captured no later
-    /// than the sensor's last tracked frame 409 `stale_frame`. Ignored without `x-sensor-id`.
+    /// of the site that another instance serves (`--shard`) answers 421 `served_elsewhere`,
+    /// naming that instance; a sensor the site does not have 404 `unknown_sensor`; a frame
+    /// captured no later than the sensor's last tracked frame 409 `stale_frame`. Ignored
+    /// without `x-sensor-id`.
     #[param(rename = "x-capture-time", nullable = false)]
     capture_time: Option<String>,
 }

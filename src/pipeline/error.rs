@@ -39,6 +39,9 @@ pub enum ErrorKind {
     /// A frame names a sensor (`x-sensor-id` with `x-capture-time`, or a gRPC `sensor_id`
     /// with `time_s`) that this instance does not serve.
     UnknownSensor,
+    /// A frame names a sensor of the site that another instance serves (`--shard`): the
+    /// message says which (its `--shard-peer-url`, else its shard index).
+    ServedElsewhere,
     /// The route exists, the method does not.
     MethodNotAllowed,
     /// A sensor's frame captured no later than the last frame its tracker took: a sensor's
@@ -74,6 +77,9 @@ impl ErrorKind {
             ErrorKind::Unauthorized => StatusCode::UNAUTHORIZED,
             ErrorKind::Forbidden => StatusCode::FORBIDDEN,
             ErrorKind::NotFound | ErrorKind::UnknownSensor => StatusCode::NOT_FOUND,
+            // RFC 9110 §15.5.20: this server is not the one to answer for the sensor; the
+            // client may send the request to the instance the message names.
+            ErrorKind::ServedElsewhere => StatusCode::MISDIRECTED_REQUEST,
             ErrorKind::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             ErrorKind::StaleFrame => StatusCode::CONFLICT,
             ErrorKind::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
@@ -99,7 +105,11 @@ impl ErrorKind {
             ErrorKind::NotFound | ErrorKind::UnknownSensor => tonic::Code::NotFound,
             ErrorKind::MethodNotAllowed => tonic::Code::Unimplemented,
             ErrorKind::StaleFrame => tonic::Code::Aborted,
-            ErrorKind::ModelRejected => tonic::Code::FailedPrecondition,
+            // Not NOT_FOUND (the sensor exists) nor UNAVAILABLE (retrying here never
+            // helps): this instance is not in the state the frame needs, another one is.
+            ErrorKind::ModelRejected | ErrorKind::ServedElsewhere => {
+                tonic::Code::FailedPrecondition
+            }
             ErrorKind::TooLarge | ErrorKind::QueueFull => tonic::Code::ResourceExhausted,
             ErrorKind::Timeout => tonic::Code::DeadlineExceeded,
             ErrorKind::Unavailable => tonic::Code::Unavailable,
@@ -147,6 +157,9 @@ pub enum PipelineError {
     /// The frame names a sensor this instance does not serve.
     #[error("{0}")]
     UnknownSensor(String),
+    /// The frame names a sensor of the site that another instance serves.
+    #[error("{0}")]
+    ServedElsewhere(String),
     /// The route does not take this method (HTTP routing).
     #[error("{0}")]
     MethodNotAllowed(String),
@@ -191,6 +204,7 @@ impl PipelineError {
             PipelineError::Forbidden(_) => ErrorKind::Forbidden,
             PipelineError::NotFound(_) => ErrorKind::NotFound,
             PipelineError::UnknownSensor(_) => ErrorKind::UnknownSensor,
+            PipelineError::ServedElsewhere(_) => ErrorKind::ServedElsewhere,
             PipelineError::MethodNotAllowed(_) => ErrorKind::MethodNotAllowed,
             PipelineError::StaleFrame(_) => ErrorKind::StaleFrame,
             PipelineError::TooLarge(_) => ErrorKind::TooLarge,

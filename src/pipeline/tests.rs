@@ -167,6 +167,18 @@ fn bad_input_is_an_error_with_a_kind_never_a_panic() {
     );
 }
 
+/// A gRPC code as the spec writes it: `NotFound` → `NOT_FOUND`.
+fn grpc_name(code: tonic::Code) -> String {
+    let mut out = String::new();
+    for (i, c) in format!("{code:?}").chars().enumerate() {
+        if c.is_ascii_uppercase() && i > 0 {
+            out.push('_');
+        }
+        out.push(c.to_ascii_uppercase());
+    }
+    out
+}
+
 #[test]
 fn error_table_covers_every_kind() {
     let all = [
@@ -177,6 +189,7 @@ fn error_table_covers_every_kind() {
         PipelineError::Forbidden(String::new()),
         PipelineError::NotFound(String::new()),
         PipelineError::UnknownSensor(String::new()),
+        PipelineError::ServedElsewhere(String::new()),
         PipelineError::MethodNotAllowed(String::new()),
         PipelineError::StaleFrame(String::new()),
         PipelineError::TooLarge(String::new()),
@@ -194,7 +207,7 @@ fn error_table_covers_every_kind() {
     assert_eq!(
         statuses,
         [
-            400, 415, 400, 401, 403, 404, 404, 405, 409, 413, 415, 422, 503, 504, 503, 500
+            400, 415, 400, 401, 403, 404, 404, 421, 405, 409, 413, 415, 422, 503, 504, 503, 500
         ]
     );
     let mut names = std::collections::HashSet::new();
@@ -202,12 +215,17 @@ fn error_table_covers_every_kind() {
         assert!(names.insert(k.as_str()), "{k} named twice");
         assert_ne!(k.grpc_code(), tonic::Code::Ok, "{k}");
         assert!(k.http_status().is_client_error() || k.http_status().is_server_error());
-        // The README's error table has a row for every kind.
+        // The README's error table has a row for every kind, with this table's HTTP
+        // status and gRPC code.
         let readme = include_str!("../../README.md");
-        assert!(
-            readme.contains(&format!("| `{k}` |")),
-            "README misses `{k}`"
-        );
+        let row = readme
+            .lines()
+            .find(|l| l.starts_with(&format!("| `{k}` |")))
+            .unwrap_or_else(|| panic!("README misses `{k}`"));
+        let cols: Vec<&str> = row.split('|').map(str::trim).collect();
+        let http = k.http_status().as_u16().to_string();
+        assert!(cols[2].starts_with(&http), "README's {k}: {row}");
+        assert_eq!(cols[3], grpc_name(k.grpc_code()), "README's {k}: {row}");
     }
     assert_eq!(
         PipelineError::QueueFull.kind().grpc_code(),

@@ -83,7 +83,8 @@ pub struct Answered {
 
 /// Runs `pushed` as a frame of its sensor in `hub` over `transport`: refused (recorded by
 /// `pipeline` under `transport`, nothing tracked) when the hub has no such sensor
-/// ([`PipelineError::UnknownSensor`]), the sensor learns its background
+/// ([`PipelineError::UnknownSensor`], or [`PipelineError::ServedElsewhere`] for a sensor
+/// of the site another instance serves), the sensor learns its background
 /// (`background=learn` takes UDP rotations only), the request names another cover than
 /// the sensor's, the thresholds are out of range, the capture time is not finite or too
 /// far ahead, or the frame is stale.
@@ -160,8 +161,22 @@ fn check(state: &SensorState, pushed: &Pushed) -> Result<(), PipelineError> {
     Ok(())
 }
 
-/// The refusal of a frame for sensor `name`, which `hub` does not serve.
+/// The refusal of a frame for sensor `name`, which `hub` does not serve: where it is
+/// served, when it is a sensor of the site another instance serves.
 fn unknown(hub: &SensorHub, name: &str) -> PipelineError {
+    if let Some(e) = hub.served_elsewhere(name) {
+        let shard = e.shard;
+        return PipelineError::ServedElsewhere(match &e.url {
+            Some(url) => format!(
+                "sensor {name:?} is served by shard {shard} at {url}, not by this instance: \
+                 send its frames there"
+            ),
+            None => format!(
+                "sensor {name:?} is served by shard {shard}, not by this instance: send its \
+                 frames there (with --shard-peer-url this would name its URL)"
+            ),
+        });
+    }
     let served: Vec<&str> = hub.sensors().iter().map(|s| s.name()).collect();
     PipelineError::UnknownSensor(if served.is_empty() {
         format!("no sensor named {name:?}: this instance serves none (`--sensor`)")

@@ -15,6 +15,7 @@ pub use super::status::{BackgroundState, BackgroundStatus, CoveredRegion, Sensor
 
 use super::learn::{ModelFigures, StateFile};
 use super::roadside::{BackgroundMode, Flags, RoadsideConfig};
+use super::shard::ServedElsewhere;
 use super::silence::Silence;
 use super::spec::SensorSpec;
 use crate::erpn::Detection3d;
@@ -552,10 +553,11 @@ impl SensorState {
     }
 }
 
-/// Every configured sensor, by name.
+/// Every configured sensor, by name, and the site's sensors other instances serve.
 #[derive(Debug, Default, Clone)]
 pub struct SensorHub {
     sensors: Vec<Arc<SensorState>>,
+    elsewhere: Arc<[ServedElsewhere]>,
 }
 
 impl SensorHub {
@@ -573,7 +575,20 @@ impl SensorHub {
                     ))
                 })
                 .collect(),
+            elsewhere: Arc::new([]),
         }
+    }
+
+    /// The site's sensors that other instances serve (`--shard`), so that a frame for one
+    /// of them is refused saying where it is served.
+    pub fn with_served_elsewhere(mut self, elsewhere: Vec<ServedElsewhere>) -> Self {
+        self.elsewhere = elsewhere.into();
+        self
+    }
+
+    /// Where the sensor called `name` is served, if another instance serves it.
+    pub fn served_elsewhere(&self, name: &str) -> Option<&ServedElsewhere> {
+        self.elsewhere.iter().find(|s| s.name == name)
     }
 
     /// Every sensor with `background=learn` keeps its background state in `file`'s
