@@ -29,10 +29,17 @@ async fn two_shards_serve_every_sensor_once_and_point_at_each_other() {
     let dir = tempfile::tempdir().unwrap();
     let names: Vec<String> = (1..=6).map(|i| format!("pole-{i}")).collect();
     let ports: Vec<u16> = names.iter().map(|_| free_udp_port()).collect();
+    // pole-1 pinned (`shard: N`) to the instance hashing would not give it.
+    let pinned_to = 1 - complex_yolo::sensor::shard::owner("pole-1", 2);
     let mut site = String::from("sensors:\n");
     for (n, p) in names.iter().zip(&ports) {
+        let pin = if n == "pole-1" {
+            format!(", shard: {pinned_to}")
+        } else {
+            String::new()
+        };
         site.push_str(&format!(
-            "  - {{name: {n}, url: \"udp://127.0.0.1:{p}\", type: hdl-32e}}\n"
+            "  - {{name: {n}, url: \"udp://127.0.0.1:{p}\", type: hdl-32e{pin}}}\n"
         ));
     }
     let site_file = dir.path().join("site.yaml");
@@ -97,8 +104,23 @@ async fn two_shards_serve_every_sensor_once_and_point_at_each_other() {
             .collect();
         let elsewhere = list["served_elsewhere"].as_array().unwrap();
         assert_eq!(here.len() + elsewhere.len(), names.len(), "{list}");
+        // The pinned sensor is where its pin says, and each entry says how it was placed.
+        let placement = |n: &str| if n == "pole-1" { "pinned" } else { "hashed" };
+        assert_eq!(
+            here.contains("pole-1"),
+            u64::from(pinned_to) == index,
+            "{list}"
+        );
+        for s in list["sensors"].as_array().unwrap() {
+            assert_eq!(
+                s["placement"],
+                placement(s["name"].as_str().unwrap()),
+                "{s}"
+            );
+        }
         for e in elsewhere {
             let name = e["name"].as_str().unwrap();
+            assert_eq!(e["placement"], placement(name), "{e}");
             assert!(!here.contains(name));
             assert_eq!(e["shard"], 1 - index, "{e}");
             let i = names.iter().position(|n| n == name).unwrap();
@@ -253,4 +275,17 @@ async fn two_shards_serve_every_sensor_once_and_point_at_each_other() {
     let status = bad.wait_exit().await.expect("exits");
     assert!(!status.success());
     assert!(bad.log().contains("INDEX/COUNT"), "{}", bad.log());
+    // So does a sensor pinned to an instance the site does not have.
+    let pinned = "far=udp://127.0.0.1:0,type=hdl-32e,shard=2";
+    let mut bad = ServeProcess::start(
+        Path::new(MODEL),
+        &["--fake-backend", "--sensor", pinned, "--shard", "0/2"],
+    );
+    let status = bad.wait_exit().await.expect("exits");
+    assert!(!status.success());
+    let log = bad.log();
+    assert!(
+        log.contains("far") && log.contains("shard=2") && log.contains("0..2"),
+        "{log}"
+    );
 }

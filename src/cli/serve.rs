@@ -81,21 +81,24 @@ pub struct Args {
     /// `NAME=udp://HOST:PORT,type=hdl-32e|vlp-16|vlp-32c|hdl-64e[,pose=x,y,z,roll,pitch,yaw]`
     /// `[,cut=DEG][,calibration=YAML][,cover=front|surround][,background=learn|off]`
     /// `[,bg_bins=N][,bg_learn_rotations=N][,bg_absorb_s=S][,bg_release_s=S][,bg_margin_m=M]`
-    /// `[,static_fraction=F][,cluster_min_points=N][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]` (pose in metres and degrees, sensor →
+    /// `[,static_fraction=F][,cluster_min_points=N][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`
+    /// `[,shard=INDEX]` (pose in metres and degrees, sensor →
     /// detector frame; `cyolo ground` proposes one; `cover=surround` also runs the points
     /// turned by 180° in the same batch, for a sensor that sees all around;
     /// `background=learn` learns a fixed sensor's static scene and adds clusters of what
-    /// is not background, see docs/roadside.md). In the env var, separate sensors with `;`.
+    /// is not background, see docs/roadside.md; `shard=INDEX` pins the sensor to that
+    /// instance of `--shard`, overriding the hash). In the env var, separate sensors with `;`.
     #[arg(long = "sensor", env = "CYOLO_SENSORS", value_delimiter = ';')]
     pub sensors: Vec<SensorSpec>,
     /// YAML file of sensors (`sensors:` then a list of `name`, `url`, `type`, `pose`,
     /// `cut_azimuth`, `calibration`, `cover`, `background` and its `bg_*`,
-    /// `static_fraction`, `cluster_*` keys), added to those of `--sensor`.
+    /// `static_fraction`, `cluster_*` keys, `shard`), added to those of `--sensor`.
     #[arg(long, env = "CYOLO_SENSOR_CONFIG")]
     pub sensor_config: Option<PathBuf>,
     /// Serve only this instance's share of the sensors (of --sensor and --sensor-config,
     /// the whole site's): `INDEX/COUNT` (e.g. `1/3`) takes the sensors that rendezvous
-    /// hashing of their names assigns to instance INDEX of COUNT; `auto` takes INDEX from
+    /// hashing of their names assigns to instance INDEX of COUNT (a sensor's `shard=N`
+    /// key pins it to instance N instead, N < COUNT); `auto` takes INDEX from
     /// the host name's trailing `-N` (a Kubernetes StatefulSet pod, `cyolo-2`) and COUNT
     /// from --shard-count. The others are not bound; /v1/sensors lists where they are
     /// served, and their zones are checked but not counted here. Default: every sensor.

@@ -4,7 +4,7 @@
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use crate::pipeline::PipelineError;
-use crate::sensor::shard::{ServedElsewhere, Shard, instance_epoch};
+use crate::sensor::shard::{Placement, ServedElsewhere, Shard, instance_epoch};
 use crate::sensor::{CoveredRegion, SensorFrame, SensorStatus};
 use axum::Json;
 use axum::extract::{Path, State};
@@ -41,6 +41,9 @@ pub(super) struct InstanceInfo {
 pub(super) struct SensorEntry {
     #[serde(flatten)]
     status: SensorStatus,
+    /// How its instance was chosen: `pinned` (its spec's `shard=INDEX`) or `hashed`
+    /// (rendezvous hashing of its name; every sensor without `--shard` is served here).
+    placement: Placement,
     /// The region each view of its cover shows the network, in the detector frame (after
     /// the pose), in batch order: one for `front`, `ahead` and `behind` for `surround`.
     views: Vec<CoveredRegion>,
@@ -65,6 +68,7 @@ pub(super) async fn list(State(state): State<AppState>) -> Response {
         .iter()
         .map(|s| SensorEntry {
             status: s.status(),
+            placement: Placement::of(s.spec()),
             views: s.covered(&region),
         })
         .collect();

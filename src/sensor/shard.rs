@@ -3,7 +3,10 @@
 //! (highest-random-weight) hashing of the sensor names. Every instance computes the same
 //! assignment from the names alone (a fixed hash, not std's randomly seeded one), and
 //! going from `COUNT` to `COUNT + 1` instances moves only the sensors the new instance
-//! wins, about `1 / (COUNT + 1)` of them; none moves between the old instances.
+//! wins, about `1 / (COUNT + 1)` of them; none moves between the old instances. With few
+//! sensors hashing is uneven (12 names over 3 gave 3 / 5 / 4), so a sensor's spec may pin
+//! it to an instance (`shard=INDEX`, [`Placement::Pinned`]); the others are hashed as
+//! before (a pin moves no other sensor).
 //!
 //! Also the instance's epoch ([`instance_epoch`]): when this process started, in ms since
 //! the Unix epoch, which makes a track ID unique across restarts (`EPOCH-ID`, the
@@ -33,6 +36,21 @@ pub enum ShardError {
     /// `auto`: no instance count.
     #[error("--shard auto needs the instance count (--shard-count, CYOLO_SHARD_COUNT)")]
     NoCount,
+    /// A sensor pinned (`shard=INDEX`) to an instance the site does not have.
+    #[error(
+        "sensor {sensor:?}: shard={index}, but --shard {shard} makes {count} instances \
+         (a pinned sensor's shard must be 0..{count})"
+    )]
+    Pinned {
+        /// The sensor.
+        sensor: String,
+        /// Its pin.
+        index: u32,
+        /// The instances.
+        count: u32,
+        /// This instance's shard.
+        shard: Shard,
+    },
     /// A peer URL template without `{index}`.
     #[error(
         "--shard-peer-url {0:?} must contain {{index}} (e.g. http://cyolo-{{index}}.cyolo:8080)"
@@ -84,9 +102,45 @@ impl Shard {
         owner(name, self.count)
     }
 
-    /// Whether this shard serves the sensor called `name`.
+    /// Whether this shard serves the sensor called `name` (unpinned).
     pub fn serves(self, name: &str) -> bool {
         self.owner_of(name) == self.index
+    }
+
+    /// The shard that serves `spec`'s sensor and how it was chosen: its pin
+    /// (`shard=INDEX`, which must be below the count), else rendezvous hashing of its name.
+    pub fn place(self, spec: &SensorSpec) -> Result<(u32, Placement), ShardError> {
+        match spec.shard {
+            Some(index) if index < self.count => Ok((index, Placement::Pinned)),
+            Some(index) => Err(ShardError::Pinned {
+                sensor: spec.name.clone(),
+                index,
+                count: self.count,
+                shard: self,
+            }),
+            None => Ok((self.owner_of(&spec.name), Placement::Hashed)),
+        }
+    }
+}
+
+/// How a sensor's instance was chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Placement {
+    /// By its spec's `shard=INDEX`.
+    Pinned,
+    /// By rendezvous hashing of its name.
+    Hashed,
+}
+
+impl Placement {
+    /// A spec's placement: pinned when it names its shard.
+    pub fn of(spec: &SensorSpec) -> Self {
+        if spec.shard.is_some() {
+            Placement::Pinned
+        } else {
+            Placement::Hashed
+        }
     }
 }
 
@@ -158,6 +212,8 @@ pub struct ServedElsewhere {
     pub name: String,
     /// The shard (instance index) that serves it.
     pub shard: u32,
+    /// `pinned` (its spec's `shard=INDEX`) or `hashed` (rendezvous hashing of its name).
+    pub placement: Placement,
     /// Its instance's base URL (`--shard-peer-url` with `{index}` replaced); absent when no
     /// template is configured.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -178,7 +234,8 @@ pub struct ShardConfig {
 
 impl ShardConfig {
     /// Splits the site's `sensors` for `shard`: those served here, and the config that
-    /// remembers the others. A `peer_url` must contain `{index}`.
+    /// remembers the others. A `peer_url` must contain `{index}`, and every pinned
+    /// sensor's shard must be below the count.
     pub fn split(
         sensors: Vec<SensorSpec>,
         shard: Shard,
@@ -189,7 +246,15 @@ impl ShardConfig {
         {
             return Err(ShardError::PeerUrl(u.clone()));
         }
-        let (here, elsewhere) = sensors.into_iter().partition(|s| shard.serves(&s.name));
+        let mut here = Vec::new();
+        let mut elsewhere = Vec::new();
+        for s in sensors {
+            if shard.place(&s)?.0 == shard.index {
+                here.push(s);
+            } else {
+                elsewhere.push(s);
+            }
+        }
         Ok((
             here,
             ShardConfig {
@@ -206,10 +271,15 @@ impl ShardConfig {
             .elsewhere
             .iter()
             .map(|s| {
-                let shard = self.shard.owner_of(&s.name);
+                // Checked by `split`: a pin here is below the count.
+                let (shard, placement) = self
+                    .shard
+                    .place(s)
+                    .unwrap_or((self.shard.owner_of(&s.name), Placement::Hashed));
                 ServedElsewhere {
                     name: s.name.clone(),
                     shard,
+                    placement,
                     url: self
                         .peer_url
                         .as_ref()
@@ -359,6 +429,63 @@ mod tests {
         assert_eq!(seen, all);
         let err = ShardConfig::split(specs, Shard::default(), Some("http://x:8080".into()));
         assert!(matches!(err, Err(ShardError::PeerUrl(_))));
+    }
+
+    #[test]
+    fn a_pin_overrides_the_hash_for_its_sensor_only_and_is_checked_against_the_count() {
+        let spec = |t: &str| -> SensorSpec { t.parse().unwrap() };
+        let mut specs: Vec<SensorSpec> = (0..12)
+            .map(|i| spec(&format!("s{i}=udp://127.0.0.1:{},type=hdl-32e", 3000 + i)))
+            .collect();
+        let three = |i| Shard::new(i, 3).unwrap();
+        let hashed: Vec<u32> = specs.iter().map(|s| three(0).owner_of(&s.name)).collect();
+        // Pin the first sensor away from where hashing put it.
+        let pin = (hashed[0] + 1) % 3;
+        specs[0].shard = Some(pin);
+        assert_eq!(three(0).place(&specs[0]), Ok((pin, Placement::Pinned)));
+        assert_eq!(
+            three(0).place(&specs[1]),
+            Ok((hashed[1], Placement::Hashed))
+        );
+        for index in 0..3 {
+            let (here, cfg) = ShardConfig::split(specs.clone(), three(index), None).unwrap();
+            let here: Vec<&str> = here.iter().map(|s| s.name.as_str()).collect();
+            assert_eq!(
+                here.contains(&"s0"),
+                index == pin,
+                "shard {index}: {here:?}"
+            );
+            // Every other sensor stays where hashing put it.
+            for (i, s) in specs.iter().enumerate().skip(1) {
+                assert_eq!(here.contains(&s.name.as_str()), hashed[i] == index);
+            }
+            for e in cfg.served_elsewhere() {
+                let want = if e.name == "s0" {
+                    (pin, Placement::Pinned)
+                } else {
+                    (e.shard, Placement::Hashed)
+                };
+                assert_eq!((e.shard, e.placement), want, "{e:?}");
+            }
+        }
+        // A pin beyond the count stops the start with a clear error, whatever the shard.
+        specs[5].shard = Some(3);
+        let err = ShardConfig::split(specs.clone(), three(1), None).unwrap_err();
+        assert!(matches!(
+            err,
+            ShardError::Pinned {
+                index: 3,
+                count: 3,
+                ..
+            }
+        ));
+        let text = err.to_string();
+        assert!(
+            text.contains("\"s5\"") && text.contains("shard=3") && text.contains("0..3"),
+            "{text}"
+        );
+        assert_eq!(Placement::of(&specs[5]), Placement::Pinned);
+        assert_eq!(Placement::of(&specs[6]), Placement::Hashed);
     }
 
     #[test]

@@ -115,6 +115,11 @@ pub struct SensorSpec {
     /// A tracked cluster faster than this (m/s) is a car (default 8).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_cycle_max_mps: Option<f32>,
+    /// The instance (`--shard INDEX/COUNT`'s INDEX) that serves this sensor, overriding
+    /// rendezvous hashing of its name (checked against COUNT at start; no effect without
+    /// `--shard`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<u32>,
 }
 
 fn default_cut() -> f32 {
@@ -237,7 +242,8 @@ impl FromStr for SensorSpec {
     /// `NAME=udp://HOST:PORT,type=T[,pose=x,y,z,roll,pitch,yaw][,cut=DEG][,calibration=PATH]`
     /// `[,cover=front|surround][,background=learn|off][,bg_bins=N][,bg_learn_rotations=N]`
     /// `[,bg_absorb_s=S][,bg_release_s=S][,bg_margin_m=M][,static_fraction=F]`
-    /// `[,cluster_min_points=N][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`.
+    /// `[,cluster_min_points=N][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`
+    /// `[,shard=INDEX]`.
     /// A pose's own commas are allowed: a piece without `=` continues the previous value.
     fn from_str(text: &str) -> Result<Self, Self::Err> {
         let bad = |reason: String| SpecError::Syntax {
@@ -270,6 +276,7 @@ impl FromStr for SensorSpec {
         let (mut bg_absorb_s, mut bg_release_s) = (None, None);
         let (mut bg_margin_m, mut static_fraction) = (None, None);
         let (mut cluster_walk_max_mps, mut cluster_cycle_max_mps) = (None, None);
+        let mut shard = None;
         fn num<T: FromStr>(key: &str, v: &str, what: &str) -> Result<Option<T>, String> {
             v.parse::<T>()
                 .map(Some)
@@ -312,12 +319,13 @@ impl FromStr for SensorSpec {
                 "cluster_cycle_max_mps" => {
                     cluster_cycle_max_mps = num(&k, &v, "a speed in m/s").map_err(bad)?
                 }
+                "shard" => shard = num(&k, &v, "an instance index (0, 1, ...)").map_err(bad)?,
                 other => {
                     return Err(bad(format!(
                         "unknown key {other:?} (expected type, pose, cut, calibration, cover, \
                          background, bg_bins, bg_learn_rotations, bg_absorb_s, bg_release_s, \
                          bg_margin_m, static_fraction, cluster_min_points, \
-                         cluster_walk_max_mps, cluster_cycle_max_mps)"
+                         cluster_walk_max_mps, cluster_cycle_max_mps, shard)"
                     )));
                 }
             }
@@ -342,6 +350,7 @@ impl FromStr for SensorSpec {
             cluster_min_points,
             cluster_walk_max_mps,
             cluster_cycle_max_mps,
+            shard,
         }
         .check(text)
     }
@@ -349,7 +358,7 @@ impl FromStr for SensorSpec {
 
 /// The YAML file of `--sensor-config`: `sensors:` followed by a list of sensors with the
 /// fields of [`SensorSpec`] (`name`, `url`, `type`, `pose`, `cut_azimuth`, `calibration`,
-/// `cover`, `background` and its keys).
+/// `cover`, `background` and its keys, `shard`).
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SensorFile {
@@ -439,6 +448,9 @@ mod tests {
         assert!(plain.pose.is_identity());
         assert_eq!(plain.cut_azimuth, 180.0);
         assert_eq!(plain.cover, Cover::Front);
+        assert_eq!(plain.shard, None);
+        let pinned: SensorSpec = "p=127.0.0.1:2368,type=vlp-16,shard=2".parse().unwrap();
+        assert_eq!(pinned.shard, Some(2));
         let pole: SensorSpec = "p=127.0.0.1:2368,type=vlp-16,pose=0,0,5,0,0,0,cover=surround"
             .parse()
             .unwrap();
@@ -482,6 +494,8 @@ mod tests {
         assert!(err("a b=udp://0.0.0.0:1,type=vlp-16").contains("letters, digits"));
         assert!(err("a=udp://0.0.0.0:1,type=hdl-64e").contains("calibration"));
         assert!(err("a=udp://0.0.0.0:1,type=vlp-16,pose=1,2").contains("pose"));
+        let e = err("a=udp://0.0.0.0:1,type=vlp-16,shard=-1");
+        assert!(e.contains("shard \"-1\" is not an instance index"), "{e}");
         let e = err("a=udp://0.0.0.0:1,type=vlp-16,cover=back");
         assert!(
             e.contains("\"back\"") && e.contains("front or surround"),
