@@ -12,8 +12,11 @@ Everything runs on loopback as real processes. `--fake-backend` (the default her
 the deterministic fake detector, so the figure is about transport, tracking, sharding and
 publishing, not the network; `--model FILE` serves a real model instead.
 
-    cargo build --bin cyolo
-    scripts/scale.py --cyolo target/debug/cyolo --duration-s 60 --json scale.json
+    cargo build --release --bin cyolo
+    scripts/scale.py --cyolo target/release/cyolo --duration-s 60 --json scale.json
+    ORT_DYLIB_PATH=$PWD/third_party/onnxruntime/libonnxruntime.so \
+      scripts/scale.py --cyolo target/release/cyolo --model models/complex-yolo-v1.onnx \
+      --rate 1 --warmup-s 10 --json scale-model.json
 """
 
 import argparse
