@@ -210,6 +210,17 @@ async fn two_shards_serve_every_sensor_once_and_point_at_each_other() {
         "{v}"
     );
     assert!(v["error"].as_str().unwrap().contains("shard 0"), "{v}");
+    // Its latest answer and its stream are refused the same way.
+    for path in ["detections", "stream"] {
+        let r = http
+            .get(zero.url(&format!("/v1/sensors/{of_one}/{path}")))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 421, "{path}");
+        let v = json(r).await;
+        assert_eq!(v["kind"], "served_elsewhere", "{v}");
+    }
     let (status, v) = push(&zero, "no-such-pole").await;
     assert_eq!((status, &v["kind"]), (404, &"unknown_sensor".into()), "{v}");
     let mut grpc = pb::detector_client::DetectorClient::connect(format!("http://{grpc_addr}"))
@@ -246,6 +257,17 @@ async fn two_shards_serve_every_sensor_once_and_point_at_each_other() {
     let e = first.error.expect("refused in-band");
     assert_eq!(e.kind, "served_elsewhere", "{e:?}");
     assert_eq!(e.code, tonic::Code::FailedPrecondition as i32);
+    let sub = grpc
+        .subscribe(pb::SubscribeRequest {
+            sensor: of_one.clone(),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(sub.code(), tonic::Code::FailedPrecondition, "{sub:?}");
+    assert!(
+        sub.message().contains("http://cyolo-1.cyolo:8080"),
+        "{sub:?}"
+    );
     drop(grpc);
 
     // Shard 0 gone: its ports are free, no other instance took them.

@@ -339,7 +339,7 @@ impl pb::detector_server::Detector for DetectorService {
         let sensor = self
             .sensors
             .get(&name)
-            .ok_or_else(|| Status::not_found(format!("no sensor named {name:?}")))?
+            .ok_or_else(|| convert::status(&crate::sensor::answer::not_here(&self.sensors, &name)))?
             .clone();
         Ok(Response::new(subscribe::frames(sensor, self.stop.clone())))
     }

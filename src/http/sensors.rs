@@ -3,7 +3,6 @@
 
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
-use crate::pipeline::PipelineError;
 use crate::sensor::shard::{Placement, ServedElsewhere, Shard, instance_epoch};
 use crate::sensor::{CoveredRegion, SensorFrame, SensorStatus};
 use axum::Json;
@@ -97,6 +96,8 @@ pub(super) async fn list(State(state): State<AppState>) -> Response {
             `waiting` (sequence, time and counts 0, no detections or tracks, its zones at 0).",
             body = SensorFrame),
         (status = 404, description = "No such sensor.", body = ErrorBody),
+        (status = 421, description = "A sensor of the site that another instance serves \
+            (`served_elsewhere`, naming it).", body = ErrorBody),
     ),
     security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"]), ("apiKeyQuery" = ["detect"])),
 )]
@@ -104,9 +105,10 @@ pub(super) async fn latest(
     State(state): State<AppState>,
     Path(name): Path<String>,
 ) -> Result<Response, ApiError> {
-    let sensor = state.sensors.get(&name).ok_or_else(|| {
-        ApiError::from(PipelineError::NotFound(format!("no sensor named {name:?}")))
-    })?;
+    let sensor = state
+        .sensors
+        .get(&name)
+        .ok_or_else(|| ApiError::from(crate::sensor::answer::not_here(&state.sensors, &name)))?;
     Ok(match sensor.latest() {
         Some(frame) => Json(frame.as_ref()).into_response(),
         None => Json(sensor.waiting_frame()).into_response(),

@@ -59,6 +59,8 @@ pub(super) struct StreamQuery {
         (status = 400, description = "Not a WebSocket upgrade, or `points` too large.",
             body = ErrorBody),
         (status = 404, description = "No such sensor.", body = ErrorBody),
+        (status = 421, description = "A sensor of the site that another instance serves \
+            (`served_elsewhere`, naming it).", body = ErrorBody),
     ),
     security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"]), ("apiKeyQuery" = ["detect"])),
 )]
@@ -70,9 +72,10 @@ pub(super) async fn subscribe(
 ) -> Result<Response, ApiError> {
     // Checked in the documented order, each refusal the JSON error of its kind (axum's
     // own rejections are plain text).
-    let sensor = state.sensors.get(&name).cloned().ok_or_else(|| {
-        ApiError::from(PipelineError::NotFound(format!("no sensor named {name:?}")))
-    })?;
+    let sensor =
+        state.sensors.get(&name).cloned().ok_or_else(|| {
+            ApiError::from(crate::sensor::answer::not_here(&state.sensors, &name))
+        })?;
     let Query(query) = query.map_err(|e| {
         PipelineError::BadRequest(format!(
             "bad query (expected points=N, N ≤ {MAX_CLOUD_POINTS}): {}",

@@ -161,21 +161,19 @@ fn check(state: &SensorState, pushed: &Pushed) -> Result<(), PipelineError> {
     Ok(())
 }
 
+/// The refusal of a request for sensor `name` (its latest answer, its stream, a
+/// subscription), which `hub` does not serve: [`PipelineError::ServedElsewhere`] naming
+/// where, when another instance of the site serves it, else [`PipelineError::NotFound`].
+pub fn not_here(hub: &SensorHub, name: &str) -> PipelineError {
+    elsewhere(hub, name)
+        .unwrap_or_else(|| PipelineError::NotFound(format!("no sensor named {name:?}")))
+}
+
 /// The refusal of a frame for sensor `name`, which `hub` does not serve: where it is
 /// served, when it is a sensor of the site another instance serves.
 fn unknown(hub: &SensorHub, name: &str) -> PipelineError {
-    if let Some(e) = hub.served_elsewhere(name) {
-        let shard = e.shard;
-        return PipelineError::ServedElsewhere(match &e.url {
-            Some(url) => format!(
-                "sensor {name:?} is served by shard {shard} at {url}, not by this instance: \
-                 send its frames there"
-            ),
-            None => format!(
-                "sensor {name:?} is served by shard {shard}, not by this instance: send its \
-                 frames there (with --shard-peer-url this would name its URL)"
-            ),
-        });
+    if let Some(e) = elsewhere(hub, name) {
+        return e;
     }
     let served: Vec<&str> = hub.sensors().iter().map(|s| s.name()).collect();
     PipelineError::UnknownSensor(if served.is_empty() {
@@ -185,6 +183,23 @@ fn unknown(hub: &SensorHub, name: &str) -> PipelineError {
             "no sensor named {name:?} here (served: {})",
             served.join(", ")
         )
+    })
+}
+
+/// Where the site's sensor `name` is served, if another instance serves it.
+fn elsewhere(hub: &SensorHub, name: &str) -> Option<PipelineError> {
+    hub.served_elsewhere(name).map(|e| {
+        let shard = e.shard;
+        PipelineError::ServedElsewhere(match &e.url {
+            Some(url) => format!(
+                "sensor {name:?} is served by shard {shard} at {url}, not by this instance: \
+                 send its frames there"
+            ),
+            None => format!(
+                "sensor {name:?} is served by shard {shard}, not by this instance: send its \
+                 frames there (with --shard-peer-url this would name its URL)"
+            ),
+        })
     })
 }
 
