@@ -3,8 +3,7 @@
 
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
-use crate::pipeline::PipelineError;
-use crate::sensor::shard::{ServedElsewhere, Shard, instance_epoch};
+use crate::sensor::shard::{Placement, ServedElsewhere, Shard, instance_epoch};
 use crate::sensor::{CoveredRegion, SensorFrame, SensorStatus};
 use axum::Json;
 use axum::extract::{Path, State};
@@ -41,6 +40,9 @@ pub(super) struct InstanceInfo {
 pub(super) struct SensorEntry {
     #[serde(flatten)]
     status: SensorStatus,
+    /// How its instance was chosen: `pinned` (its spec's `shard=INDEX`) or `hashed`
+    /// (rendezvous hashing of its name; every sensor without `--shard` is served here).
+    placement: Placement,
     /// The region each view of its cover shows the network, in the detector frame (after
     /// the pose), in batch order: one for `front`, `ahead` and `behind` for `surround`.
     views: Vec<CoveredRegion>,
@@ -65,6 +67,7 @@ pub(super) async fn list(State(state): State<AppState>) -> Response {
         .iter()
         .map(|s| SensorEntry {
             status: s.status(),
+            placement: Placement::of(s.spec()),
             views: s.covered(&region),
         })
         .collect();
@@ -93,6 +96,8 @@ pub(super) async fn list(State(state): State<AppState>) -> Response {
             `waiting` (sequence, time and counts 0, no detections or tracks, its zones at 0).",
             body = SensorFrame),
         (status = 404, description = "No such sensor.", body = ErrorBody),
+        (status = 421, description = "A sensor of the site that another instance serves \
+            (`served_elsewhere`, naming it).", body = ErrorBody),
     ),
     security((), ("bearer" = ["detect"]), ("apiKeyHeader" = ["detect"]), ("apiKeyQuery" = ["detect"])),
 )]
@@ -100,9 +105,10 @@ pub(super) async fn latest(
     State(state): State<AppState>,
     Path(name): Path<String>,
 ) -> Result<Response, ApiError> {
-    let sensor = state.sensors.get(&name).ok_or_else(|| {
-        ApiError::from(PipelineError::NotFound(format!("no sensor named {name:?}")))
-    })?;
+    let sensor = state
+        .sensors
+        .get(&name)
+        .ok_or_else(|| ApiError::from(crate::sensor::answer::not_here(&state.sensors, &name)))?;
     Ok(match sensor.latest() {
         Some(frame) => Json(frame.as_ref()).into_response(),
         None => Json(sensor.waiting_frame()).into_response(),
