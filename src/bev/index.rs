@@ -9,7 +9,7 @@
 //! [`Grid::locate`] itself. Both give identical results because IEEE division and
 //! floor are exact in every lane.
 
-use super::{BAND_SHIFT, Grid};
+use super::{BAND_SHIFT, Grid, LANES};
 use crate::pointcloud::Point;
 
 /// Proof that this CPU runs AVX2: [`Avx2::detect`] is the only way to make one, so the
@@ -29,7 +29,8 @@ impl Avx2 {
 }
 
 /// Compacts the in-region points of `points` into `cells`, `zs`, `rs` (each at least
-/// `points.len()` long), adds one to `hist[cell >> BAND_SHIFT]` for each, and
+/// `points.len()` long), adds one to `hist[(cell >> BAND_SHIFT) * LANES + i % LANES]`
+/// for the `i`-th of them, and
 /// returns their count: with the SIMD kernel when given the [`Avx2`] proof, else with
 /// the portable loop.
 pub(super) fn compact(
@@ -64,7 +65,7 @@ fn compact_portable(
     let mut m = 0;
     for p in points {
         if let Some(c) = grid.locate(p) {
-            hist[(c >> BAND_SHIFT) as usize] += 1;
+            hist[(c >> BAND_SHIFT) as usize * LANES + m % LANES] += 1;
             cells[m] = c;
             zs[m] = p.z;
             rs[m] = p.r;
@@ -195,12 +196,10 @@ unsafe fn compact_avx2(
     }
     // The histogram in its own pass: reading lanes back right after the vector
     // stores (store-forwarding stalls) costs more than a second sweep through L1/L2.
-    for &c in &cells[..m] {
-        hist[(c >> BAND_SHIFT) as usize] += 1;
-    }
+    histogram(&cells[..m], hist);
     for p in &points[chunks * 8..] {
         if let Some(c) = grid.locate(p) {
-            hist[(c >> BAND_SHIFT) as usize] += 1;
+            hist[(c >> BAND_SHIFT) as usize * LANES + m % LANES] += 1;
             cells[m] = c;
             zs[m] = p.z;
             rs[m] = p.r;
@@ -208,4 +207,21 @@ unsafe fn compact_avx2(
         }
     }
     m
+}
+
+/// Adds entry `i` of `cells` to `hist[band * LANES + i % LANES]`: one histogram per
+/// lane, so that consecutive points of one band (the common case: a ring's neighbours)
+/// increment different counters instead of waiting on each other's stores.
+#[inline(always)]
+fn histogram(cells: &[u32], hist: &mut [usize]) {
+    let mut quads = cells.chunks_exact(LANES);
+    for q in &mut quads {
+        for (k, &c) in q.iter().enumerate() {
+            hist[(c >> BAND_SHIFT) as usize * LANES + k] += 1;
+        }
+    }
+    let done = cells.len() - quads.remainder().len();
+    for (k, &c) in quads.remainder().iter().enumerate() {
+        hist[(c >> BAND_SHIFT) as usize * LANES + (done + k) % LANES] += 1;
+    }
 }

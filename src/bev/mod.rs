@@ -36,16 +36,25 @@
 //!
 //! 1. index: each in-region point's cell and its `z`, `r`, compacted in input order
 //!    (AVX2 when the CPU has it, detected at run time, else a portable loop);
-//! 2. a stable counting sort of those triples by band of 2048 consecutive cells;
+//! 2. a counting sort of those triples by band of 2048 consecutive cells, in four
+//!    interleaved lanes (the `i`-th triple to lane `i % 4` of its band, each lane with
+//!    its own counter), because a ring's neighbouring points mostly fall in one band and
+//!    one counter would make each store wait for the last;
 //! 3. per band, a branch-free reduction into band-local state that stays in L1 and
 //!    an occupancy bitmap; then the band's cells occupied now or by the previous
 //!    frame (whose bitmap the [`BevTensor`] keeps per frame) are written in
 //!    address order: new values, or the zeros that clear a cell the previous frame
 //!    used. Nothing else in the output is touched.
 //!
-//! The sort is stable and both paths use the same f32 expressions (the density comes
-//! from a table built with [`density`] itself), so the tensors are bit-identical; the
-//! tests check this on every real KITTI frame at both grids.
+//! A cell's values do not depend on the order of its points: the maxima start from
+//! the empty values and take only strictly greater ones, so among equal values the
+//! first one stays, and the only equal f32s with different bits, ±0, give the same
+//! height and intensity (a ±0 z can replace the start only when `z_min < 0`, and then
+//! `z − z_min` is the same for both; a ±0 reflectance never replaces the start 0). So
+//! the lanes may reorder a band's points, and as both paths use the same f32
+//! expressions (the density comes from a table built with [`density`] itself), the
+//! tensors are bit-identical; the tests check this on every real KITTI frame at both
+//! grids, and on shuffled frames.
 
 mod index;
 mod tensor;
@@ -63,6 +72,10 @@ const BAND_SHIFT: u32 = 11;
 const BAND: usize = 1 << BAND_SHIFT;
 /// Mask of a cell's index within its band.
 const BAND_MASK: u32 = (BAND - 1) as u32;
+/// Interleaved lanes of the counting sort: entry `i` goes to lane `i % LANES` of its
+/// band, each lane with its own counter, so neighbouring entries of one band do not
+/// serialise on one counter's store-to-load latency.
+const LANES: usize = 4;
 /// Largest value of the intensity channel: reflectance above it reads as it.
 pub const MAX_INTENSITY: f32 = 1.0;
 /// Point counts below this have a density below 1 (`ln 64 / ln 64 = 1` at N = 63).
@@ -205,7 +218,8 @@ pub struct BevEncoder {
     zs: Vec<f32>,
     rs: Vec<f32>,
     sorted: Vec<Entry>,
-    /// Per band: its start, then (after the scatter) its end in `sorted`.
+    /// Per band and lane (`band * LANES + lane`): its start, then (after the scatter)
+    /// its end in `sorted`.
     offsets: Vec<usize>,
     acc: Box<[Acc; BAND]>,
     // Reference-path state, grown on first use.
@@ -259,7 +273,7 @@ impl BevEncoder {
             zs: Vec::new(),
             rs: Vec::new(),
             sorted: Vec::new(),
-            offsets: vec![0; bands],
+            offsets: vec![0; bands * LANES],
             acc: Box::new([Acc::empty(grid.z_min); BAND]),
             reference: Vec::new(),
         }
@@ -365,23 +379,35 @@ impl BevEncoder {
             self.avx2,
         );
 
-        // 2. Stable counting sort by band. After the scatter, `offsets[b]` is the end
-        //    of band b (and the start of band b + 1).
+        // 2. Counting sort by band, each band's entries in LANES runs (lane k: the
+        //    band's entries i with i % LANES == k, in input order; the reduction below
+        //    does not depend on the order). After the scatter, `offsets[b * LANES + k]`
+        //    is the end of band b's lane k, so `offsets[b * LANES + LANES - 1]` ends
+        //    band b.
         let mut start = 0;
         for o in offsets.iter_mut() {
             let count = *o;
             *o = start;
             start += count;
         }
-        // scatter
         let sorted = &mut self.sorted[..m];
-        for ((&c, &z), &r) in self.cells[..m].iter().zip(&self.zs[..m]).zip(&self.rs[..m]) {
-            let o = &mut offsets[(c >> BAND_SHIFT) as usize];
-            sorted[*o] = Entry {
-                local: c & BAND_MASK,
-                z,
-                r,
-            };
+        let entry = |i: usize| Entry {
+            local: self.cells[i] & BAND_MASK,
+            z: self.zs[i],
+            r: self.rs[i],
+        };
+        let quads = m / LANES;
+        for q in 0..quads {
+            for k in 0..LANES {
+                let i = q * LANES + k;
+                let o = &mut offsets[(self.cells[i] >> BAND_SHIFT) as usize * LANES + k];
+                sorted[*o] = entry(i);
+                *o += 1;
+            }
+        }
+        for i in quads * LANES..m {
+            let o = &mut offsets[(self.cells[i] >> BAND_SHIFT) as usize * LANES + i % LANES];
+            sorted[*o] = entry(i);
             *o += 1;
         }
 
@@ -391,14 +417,15 @@ impl BevEncoder {
         let (out, state) = out.frame_mut(frame);
         let bits = state.get_or_insert_with(|| {
             out.fill(0.0);
-            vec![0; offsets.len() * WORDS]
+            vec![0; offsets.len() / LANES * WORDS]
         });
         let (height, rest) = out.split_at_mut(g.cells);
         let (intensity, dens) = rest.split_at_mut(g.cells);
         let acc = &mut *self.acc;
         let empty = Acc::empty(g.z_min);
         let mut begin = 0usize;
-        for ((b, &end), prev) in offsets.iter().enumerate().zip(bits.chunks_exact_mut(WORDS)) {
+        let ends = offsets.iter().skip(LANES - 1).step_by(LANES);
+        for ((b, &end), prev) in ends.enumerate().zip(bits.chunks_exact_mut(WORDS)) {
             let entries = &sorted[begin..end];
             begin = end;
             if entries.is_empty() && prev.iter().all(|&w| w == 0) {

@@ -396,3 +396,64 @@ fn another_grids_tensor_is_a_caller_bug() {
     let mut enc = BevEncoder::new(&v4_spec());
     enc.encode(&[], &mut BevTensor::new(&thesis_spec(), 1));
 }
+
+/// The fast path's lanes reorder a band's points; the result must not depend on the
+/// order of a cell's points. A real frame shuffled (a fixed permutation) and reversed
+/// encodes exactly as the reference does the frame in its own order.
+#[test]
+fn point_order_does_not_change_the_tensor() {
+    let frames = real_frames();
+    for spec in [thesis_spec(), v4_spec()] {
+        let mut enc = BevEncoder::new(&spec);
+        let mut out = enc.tensor(1);
+        for (i, f) in frames.iter().enumerate().take(3) {
+            let want = reference(&spec, f);
+            let reversed: Vec<Point> = f.iter().rev().copied().collect();
+            // k ↦ 7919 k mod n is a permutation (7919 is prime and does not divide n)
+            // that moves neighbours far apart.
+            let n = f.len();
+            assert_ne!(n % 7919, 0);
+            let shuffled: Vec<Point> = (0..n).map(|k| f[(k * 7919) % n]).collect();
+            for (what, pts) in [("reversed", &reversed), ("shuffled", &shuffled)] {
+                let stats = enc.encode(pts, &mut out);
+                assert_eq!(stats, want.1);
+                assert_same(out.as_slice(), &want.0, &format!("frame {i} {what}"));
+            }
+        }
+    }
+}
+
+/// ±0 compare equal but differ in bits: in one cell, in either order, with z_min below
+/// zero and at zero, both paths give the same bits.
+#[test]
+fn signed_zeros_in_one_cell_in_either_order() {
+    for z_min in [-2.0f32, 0.0, -0.0] {
+        let region = Region {
+            z_min,
+            ..Region::THESIS
+        };
+        let spec = BevSpec::new(region, 64, 128);
+        for pts in [
+            [
+                Point::new(10.0, 1.0, -0.0, -0.0),
+                Point::new(10.0, 1.0, 0.0, 0.0),
+            ],
+            [
+                Point::new(10.0, 1.0, 0.0, 0.0),
+                Point::new(10.0, 1.0, -0.0, -0.0),
+            ],
+        ] {
+            // Many copies so that the lanes split the cell's points.
+            let cloud: Vec<Point> = pts.iter().cycle().take(41).copied().collect();
+            let (want, stats) = reference(&spec, &cloud);
+            assert_eq!(stats.in_region, 41, "z_min {z_min}");
+            let mut enc = BevEncoder::new(&spec);
+            let mut out = enc.tensor(1);
+            for avx2 in [true, false] {
+                enc.set_avx2(avx2);
+                enc.encode(&cloud, &mut out);
+                assert_same(out.as_slice(), &want, &format!("z_min {z_min} avx2 {avx2}"));
+            }
+        }
+    }
+}

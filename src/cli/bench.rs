@@ -2,9 +2,11 @@
 //! figure next to the bare ONNX Runtime inference time measured in the same run.
 //!
 //! 1. BEV encoding at the model's grid and at the thesis grid (512 × 1024): the scalar
-//!    reference, the fast encoder, and a plain `fill(0.0)` of the output tensor (the
-//!    memset floor); p50 over `--repeat` rounds of every frame. This is the one place
-//!    BEV encoding is timed.
+//!    reference, the fast encoder, a plain `fill(0.0)` of the output tensor (the memset
+//!    floor), the fast encoder's own floor (reading the frame, writing the cells it must
+//!    write), and the numpy lexsort encoder (`--numpy`, in a Python child process on the
+//!    same frames); p50 over `--repeat` rounds of every frame. This is the one place BEV
+//!    encoding is timed.
 //! 2. Bare inference: [`OnnxModel::run`] of one session at batch 1 (p50 and p99 over
 //!    `--iterations`) and at batch 4 (p50 run, per frame).
 //! 3. Decode + NMS ([`erpn::postprocess`]) on the real outputs of step 2.
@@ -17,10 +19,12 @@
 //! as a Markdown table, and with `--json` to a file.
 
 mod cover;
+mod numpy;
 mod report;
 mod stages;
 
 use cover::{CoverFigures, bench_cover};
+use numpy::bench_numpy;
 
 use stages::{
     BevFigures, DecodeFigures, InferenceFigures, bench_bev, bench_decode, bench_inference,
@@ -56,6 +60,10 @@ pub struct Args {
     /// rotations timed per cover (front and surround).
     #[arg(long, env = "CYOLO_BENCH_ITERATIONS", default_value_t = 50)]
     pub iterations: usize,
+    /// Python interpreter with numpy for the BEV baseline, the numpy lexsort encoder
+    /// (`scripts/bev_numpy.py`, built in), timed in the same run; `none` skips it.
+    #[arg(long, env = "CYOLO_BENCH_NUMPY", default_value = "python3")]
+    pub numpy: String,
     /// Also write the figures here as JSON.
     #[arg(long, env = "CYOLO_BENCH_JSON")]
     pub json: Option<PathBuf>,
@@ -65,6 +73,7 @@ pub struct Args {
 
 /// One benchmark frame.
 struct BenchFrame {
+    path: PathBuf,
     points: Vec<Point>,
 }
 
@@ -121,7 +130,10 @@ fn load_frames(dir: &Path) -> anyhow::Result<Vec<BenchFrame>> {
                 .with_context(|| format!("frame {}", p.display()))?
                 .points
                 .into_owned();
-            Ok(BenchFrame { points })
+            Ok(BenchFrame {
+                path: p.clone(),
+                points,
+            })
         })
         .collect()
 }
@@ -145,10 +157,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let meta = model.meta().clone();
 
     eprintln!("BEV: {} frames x {} rounds ...", frames.len(), args.repeat);
-    let bev = vec![
+    let mut bev = vec![
         bench_bev("model", &meta.bev, &frames, args.repeat),
         bench_bev("thesis", &bev::thesis_spec(), &frames, args.repeat),
     ];
+    if args.numpy != "none" {
+        let paths: Vec<&Path> = frames.iter().map(|f| f.path.as_path()).collect();
+        for b in &mut bev {
+            eprintln!("BEV numpy baseline, {} grid ...", b.grid);
+            match bench_numpy(&args.numpy, &b.spec, &paths, &frames, args.repeat) {
+                Ok(n) => b.numpy = Some(n),
+                Err(e) => {
+                    eprintln!("numpy baseline not measured: {e}");
+                    b.numpy_error = Some(e);
+                }
+            }
+        }
+    }
     eprintln!("bare inference: {} runs ...", args.iterations);
     let (inference, heads) = bench_inference(&model, &frames, args.iterations)?;
     let device = model.device().to_string();

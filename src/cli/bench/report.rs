@@ -45,10 +45,31 @@ pub(super) fn table(f: &Figures) -> String {
                 b.scalar_ms / b.fast_ms
             ),
         );
+        if let Some(n) = &b.numpy {
+            row(
+                format!("BEV numpy lexsort encoder, {grid}"),
+                n.p50_ms,
+                format!(
+                    "p50; the fast encoder is {:.1}× faster; {} of {} frames' tensors identical",
+                    n.p50_ms / b.fast_ms.max(1e-9),
+                    n.frames_identical,
+                    n.frames
+                ),
+            );
+        }
         row(
             format!("BEV memset floor (`fill(0.0)`), {grid}"),
             b.memset_ms,
             format!("{:.1} MB tensor", (b.rows * b.cols * 3 * 4) as f64 / 1e6),
+        );
+        row(
+            format!("BEV fast encoder's floor, {grid}"),
+            b.read_floor_ms + b.touched_floor_ms,
+            format!(
+                "p50 of reading the frame {:.3} + p50 of writing the cells occupied now or \
+                 by the frame before {:.3}",
+                b.read_floor_ms, b.touched_floor_ms
+            ),
         );
     }
     let i = &f.inference;
@@ -109,6 +130,14 @@ pub(super) fn table(f: &Figures) -> String {
                 c.rotations, run.bev_ms, run.inference_ms, run.decode_ms, run.mean_detections
             ),
         );
+    }
+    for b in &f.bev {
+        if let Some(e) = &b.numpy_error {
+            line(format!(
+                "\nthe numpy baseline at the {} grid was not measured: {e}",
+                b.grid
+            ));
+        }
     }
     line(format!(
         "\ncover=surround costs {:.2}× cover=front per rotation (inference alone {:.2}×; \

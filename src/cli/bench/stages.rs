@@ -1,6 +1,8 @@
-//! Steps 1–3 of `cyolo bench`: BEV encoding (scalar reference, fast encoder, memset floor),
+//! Steps 1–3 of `cyolo bench`: BEV encoding (scalar reference, fast encoder, memset floor;
+//! the numpy baseline is [`super::numpy`]),
 //! bare ONNX Runtime inference at batch 1 and 4, and decode + NMS on its real outputs.
 
+use super::numpy::NumpyFigures;
 use super::{BATCH, BenchFrame, Recorder, mean, p50};
 use complex_yolo::bev::{BevEncoder, BevTensor};
 use complex_yolo::engine::{self, HeadOutput, OnnxModel};
@@ -20,9 +22,21 @@ pub(super) struct BevFigures {
     pub(super) scalar_ms: f64,
     pub(super) fast_ms: f64,
     pub(super) memset_ms: f64,
+    /// The floor of the fast encoder, in two parts: reading every point of the frame
+    /// once (an XOR of their bits)...
+    pub(super) read_floor_ms: f64,
+    /// ... and writing the three channels of the cells occupied by the frame or the
+    /// frame before (what the sparse write must touch), in address order.
+    pub(super) touched_floor_ms: f64,
     /// The fast encoder's tensors equal the scalar reference's, bit for bit.
     pub(super) identical: bool,
     pub(super) avx2: bool,
+    /// The numpy lexsort encoder in the same run (`--numpy`).
+    pub(super) numpy: Option<NumpyFigures>,
+    /// Why the numpy baseline was not measured, when it was asked for and failed.
+    pub(super) numpy_error: Option<String>,
+    #[serde(skip)]
+    pub(super) spec: BevSpec,
 }
 
 /// Bare ONNX Runtime figures, ms.
@@ -36,7 +50,8 @@ pub(super) struct InferenceFigures {
     pub(super) batch4_runs: usize,
 }
 
-/// Times the scalar reference, the fast encoder and the memset floor at `spec`.
+/// Times the scalar reference, the fast encoder, the memset of the whole tensor and the
+/// fast encoder's floor (reading the frame, writing the cells it must write) at `spec`.
 pub(super) fn bench_bev(
     grid: &'static str,
     spec: &BevSpec,
@@ -49,6 +64,9 @@ pub(super) fn bench_bev(
     let mut buf = fast.tensor(1);
     let mut floor = vec![0f32; spec.frame_len()];
     let mut identical = true;
+    let cells = spec.rows * spec.cols;
+    // Per frame: its occupied cells (a positive density).
+    let mut occupied = Vec::with_capacity(frames.len());
     for f in frames {
         scalar.encode_scalar(&f.points, &mut reference);
         fast.encode(&f.points, &mut buf);
@@ -57,11 +75,24 @@ pub(super) fn bench_bev(
             .iter()
             .zip(buf.as_slice())
             .all(|(a, b)| a.to_bits() == b.to_bits());
+        let density = &reference.as_slice()[2 * cells..];
+        occupied.push((0..cells).filter(|&c| density[c] > 0.0).collect::<Vec<_>>());
     }
+    // The cells the fast encoder writes for frame i after frame i - 1.
+    let touched: Vec<Vec<usize>> = (0..frames.len())
+        .map(|i| {
+            let prev = &occupied[(i + frames.len() - 1) % frames.len()];
+            let mut both: Vec<usize> = occupied[i].iter().chain(prev).copied().collect();
+            both.sort_unstable();
+            both.dedup();
+            both
+        })
+        .collect();
     let (mut t_scalar, mut t_fast, mut t_memset) =
         (Recorder::new(), Recorder::new(), Recorder::new());
+    let (mut t_read, mut t_touched) = (Recorder::new(), Recorder::new());
     for _ in 0..repeat {
-        for f in frames {
+        for (f, touched) in frames.iter().zip(&touched) {
             let t = Instant::now();
             black_box(scalar.encode_scalar(black_box(&f.points), &mut reference));
             t_scalar.timed(t.elapsed());
@@ -72,6 +103,20 @@ pub(super) fn bench_bev(
             floor.fill(0.0);
             black_box(&mut floor);
             t_memset.timed(t.elapsed());
+            let t = Instant::now();
+            let bits = black_box(&f.points).iter().fold(0u32, |a, p| {
+                a ^ p.x.to_bits() ^ p.y.to_bits() ^ p.z.to_bits() ^ p.r.to_bits()
+            });
+            black_box(bits);
+            t_read.timed(t.elapsed());
+            let t = Instant::now();
+            for &c in touched {
+                floor[c] = 0.0;
+                floor[cells + c] = 0.0;
+                floor[2 * cells + c] = 0.0;
+            }
+            black_box(&mut floor);
+            t_touched.timed(t.elapsed());
         }
     }
     BevFigures {
@@ -81,8 +126,13 @@ pub(super) fn bench_bev(
         scalar_ms: p50(&t_scalar),
         fast_ms: p50(&t_fast),
         memset_ms: p50(&t_memset),
+        read_floor_ms: p50(&t_read),
+        touched_floor_ms: p50(&t_touched),
         identical,
         avx2: fast.uses_avx2(),
+        numpy: None,
+        numpy_error: None,
+        spec: spec.clone(),
     }
 }
 
