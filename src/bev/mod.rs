@@ -39,7 +39,8 @@
 //! 2. a counting sort of those triples by band of 2048 consecutive cells, in four
 //!    interleaved lanes (the `i`-th triple to lane `i % 4` of its band, each lane with
 //!    its own counter), because a ring's neighbouring points mostly fall in one band and
-//!    one counter would make each store wait for the last;
+//!    one counter would make each store wait for the last (each store also prefetches
+//!    its lane's line ahead);
 //! 3. per band, a branch-free reduction into band-local state that stays in L1 and
 //!    an occupancy bitmap; then the band's cells occupied now or by the previous
 //!    frame (whose bitmap the [`BevTensor`] keeps per frame) are written in
@@ -76,6 +77,11 @@ const BAND_MASK: u32 = (BAND - 1) as u32;
 /// band, each lane with its own counter, so neighbouring entries of one band do not
 /// serialise on one counter's store-to-load latency.
 const LANES: usize = 4;
+/// How far ahead of a lane's next slot (in entries, ~1.5 cache lines) the scatter
+/// prefetches: the 1,024 lanes of the thesis grid write more lines at once than L1
+/// holds, and a frame's `sorted` starts out of cache, so each lane's next line is
+/// fetched before its store needs it (~10 % a frame when the caches are cold).
+const PREFETCH_AHEAD: usize = 8;
 /// Largest value of the intensity channel: reflectance above it reads as it.
 pub const MAX_INTENSITY: f32 = 1.0;
 /// Point counts below this have a density below 1 (`ln 64 / ln 64 = 1` at N = 63).
@@ -201,6 +207,22 @@ struct Entry {
 
 /// 64-bit words of a band's occupancy bitmap.
 const WORDS: usize = BAND / 64;
+
+/// Asks the CPU to fetch the cache line of `slice[i]` (a hint: no effect on results,
+/// never a fault, even past the end).
+#[inline(always)]
+fn prefetch<T>(slice: &[T], i: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        let p = slice.as_ptr().wrapping_add(i) as *const i8;
+        // SAFETY: a prefetch reads nothing into the program and never faults, whatever
+        // the address.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(p) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (slice, i);
+}
 
 /// A BEV encoder for one grid, owning the scratch state of the fast path.
 ///
@@ -401,6 +423,7 @@ impl BevEncoder {
             for k in 0..LANES {
                 let i = q * LANES + k;
                 let o = &mut offsets[(self.cells[i] >> BAND_SHIFT) as usize * LANES + k];
+                prefetch(sorted, *o + PREFETCH_AHEAD);
                 sorted[*o] = entry(i);
                 *o += 1;
             }
