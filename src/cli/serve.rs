@@ -81,7 +81,8 @@ pub struct Args {
     /// `NAME=udp://HOST:PORT,type=hdl-32e|vlp-16|vlp-32c|hdl-64e[,pose=x,y,z,roll,pitch,yaw]`
     /// `[,cut=DEG][,calibration=YAML][,cover=front|surround][,background=learn|off]`
     /// `[,bg_bins=N][,bg_learn_rotations=N][,bg_absorb_s=S][,bg_release_s=S][,bg_margin_m=M]`
-    /// `[,static_fraction=F][,cluster_min_points=N][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]` (pose in metres and degrees, sensor →
+    /// `[,static_fraction=F][,static_still_s=S][,static_still_m=M][,cluster_min_points=N]`
+    /// `[,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]` (pose in metres and degrees, sensor →
     /// detector frame; `cyolo ground` proposes one; `cover=surround` also runs the points
     /// turned by 180° in the same batch, for a sensor that sees all around;
     /// `background=learn` learns a fixed sensor's static scene and adds clusters of what
@@ -90,7 +91,7 @@ pub struct Args {
     pub sensors: Vec<SensorSpec>,
     /// YAML file of sensors (`sensors:` then a list of `name`, `url`, `type`, `pose`,
     /// `cut_azimuth`, `calibration`, `cover`, `background` and its `bg_*`,
-    /// `static_fraction`, `cluster_*` keys), added to those of `--sensor`.
+    /// `static_*`, `cluster_*` keys), added to those of `--sensor`.
     #[arg(long, env = "CYOLO_SENSOR_CONFIG")]
     pub sensor_config: Option<PathBuf>,
     /// Serve only this instance's share of the sensors (of --sensor and --sensor-config,

@@ -138,6 +138,11 @@ pub struct Args {
     /// absent).
     #[arg(long, env = "CYOLO_TRACK_EVAL_OUT")]
     pub out: Option<PathBuf>,
+    /// Also write every frame's ground truth, ignored places and reported tracks (with
+    /// their source, static flag and velocity) to this file, one JSON object a line, for
+    /// an analysis of where the misses and false tracks come from.
+    #[arg(long, env = "CYOLO_TRACK_EVAL_DUMP")]
+    pub dump: Option<PathBuf>,
     #[command(flatten)]
     pub engine: RuntimeArgs,
 }
@@ -271,6 +276,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         det.backend().device()
     );
 
+    let mut dump = match &args.dump {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        )),
+        None => None,
+    };
     let mut per_sequence = Vec::new();
     let (mut frames_run, mut seconds) = (0usize, 0.0f64);
     for seq in &seqs {
@@ -367,6 +378,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     y: t.object.box3d.y,
                 })
                 .collect();
+            if let Some(w) = dump.as_mut() {
+                use std::io::Write;
+                let line = super::track_eval_roadside::dump_line(seq, *n, &frame, &tracks);
+                writeln!(w, "{line}").context("writing the --dump file")?;
+            }
             frames.push(frame);
         }
         false_tracks.end_sequence();
@@ -377,6 +393,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         per_sequence.push((seq.clone(), files.len(), counts));
     }
 
+    if let Some(mut w) = dump.take() {
+        use std::io::Write;
+        w.flush().context("writing the --dump file")?;
+    }
     let mut rows: Vec<(String, MotCounts)> = args
         .classes
         .iter()

@@ -17,6 +17,7 @@ use complex_yolo::sensor::answer::answer_rotation;
 use complex_yolo::sensor::learn::Learner;
 use complex_yolo::sensor::roadside::LabelledPoints;
 use complex_yolo::sensor::{BackgroundMode, SensorSpec, SensorState};
+use complex_yolo::track::mot::MotFrame;
 use complex_yolo::track::{TrackedObject, TrackerConfig};
 use complex_yolo::velodyne::{ReturnKind, SensorPoint, SensorType};
 use std::collections::BTreeMap;
@@ -124,6 +125,27 @@ impl SensorPath {
     pub fn learned_fraction(&self) -> Option<f64> {
         self.learner.as_ref().map(|l| l.figures().learned_fraction)
     }
+}
+
+/// One line of `cyolo track-eval --dump`: frame `n` of sequence `seq`, its ground truth
+/// and ignored places (BEV, the sensor's frame) and the reported tracks.
+pub fn dump_line(seq: &str, n: usize, frame: &MotFrame, tracks: &[TrackedObject]) -> String {
+    let tracks: Vec<_> = tracks
+        .iter()
+        .map(|t| {
+            let b = &t.object.box3d;
+            serde_json::json!({
+                "id": t.track_id, "class": t.object.class, "score": t.object.score,
+                "x": b.x, "y": b.y, "l": b.l, "w": b.w, "h": b.h,
+                "v": t.velocity, "age": t.age, "hits": t.hits,
+                "source": t.source, "static": t.is_static,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "seq": seq, "frame": n, "gt": frame.gt, "ignore": frame.ignore, "tracks": tracks,
+    })
+    .to_string()
 }
 
 /// A track's record for [`FalseTracks`].

@@ -81,7 +81,8 @@ pub struct Limits {
 }
 
 impl Limits {
-    fn contains(&self, l: f32, w: f32, h: f32) -> bool {
+    /// True when a box of length `l`, width `w` and height `h` is within the limits.
+    pub fn contains(&self, l: f32, w: f32, h: f32) -> bool {
         let within = |v: f32, r: [f32; 2]| v >= r[0] && v <= r[1];
         within(l, self.l) && within(w, self.w) && within(h, self.h)
     }

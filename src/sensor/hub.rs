@@ -80,7 +80,9 @@ pub struct SensorState {
     state_file: OnceLock<StateFile>,
     background: Mutex<BackgroundFigures>,
     /// Per live track (`background=learn`): its latest detection's flags.
-    track_flags: Mutex<HashMap<u64, Flags>>,
+    /// Per live track (`background=learn`): its flags as last reported, and whether its
+    /// latest matched detection was static by its points.
+    track_flags: Mutex<HashMap<u64, (Flags, bool)>>,
     /// Cluster objects answered, by class.
     cluster_counts: Mutex<BTreeMap<String, u64>>,
 }
@@ -393,11 +395,42 @@ impl SensorState {
                 for tr in &mut tracks {
                     let now = tracker.matched(tr.track_id).and_then(|i| flags.get(i));
                     let before = known.get(&tr.track_id).copied();
-                    let f = now.or(before.as_ref()).copied().unwrap_or(Flags {
+                    // The latest matched detection's flags (a coasting track keeps its own).
+                    let raw = now.copied().or(before.map(|b| Flags {
+                        is_static: b.1,
+                        ..b.0
+                    }));
+                    let raw = raw.unwrap_or(Flags {
                         source: crate::cluster::Source::Network,
                         is_static: false,
                     });
-                    if f.is_static && !before.is_some_and(|b| b.is_static) {
+                    let mut f = raw;
+                    let mut hidden = false;
+                    let still = tracker.stillness(tr.track_id);
+                    if let (Some(r), Some(s)) = (&self.roadside, still) {
+                        // A track that has not moved since its birth is static too.
+                        f.is_static |= s.is_still(r.still_radius_m, r.still_s);
+                        // A foreground cluster that has not moved yet is no track yet.
+                        hidden = raw.source == crate::cluster::Source::Cluster
+                            && !raw.is_static
+                            && s.spread_m < r.cluster_move_m;
+                    }
+                    if hidden {
+                        // Reported (and counted in zones) from the frame it has moved.
+                        known.insert(
+                            tr.track_id,
+                            (
+                                Flags {
+                                    is_static: false,
+                                    ..f
+                                },
+                                false,
+                            ),
+                        );
+                        tr.track_id = 0;
+                        continue;
+                    }
+                    if f.is_static && !before.is_some_and(|b| b.0.is_static) {
                         turned_static.push(TrackEvent {
                             track_id: tr.track_id,
                             class: tr.object.class.clone(),
@@ -405,7 +438,7 @@ impl SensorState {
                             reason: TrackEndReason::Missed,
                         });
                     }
-                    known.insert(tr.track_id, f);
+                    known.insert(tr.track_id, (f, raw.is_static));
                     if f.source == crate::cluster::Source::Cluster
                         && let Some(r) = &self.roadside
                     {
@@ -419,6 +452,8 @@ impl SensorState {
                     tr.source = Some(f.source);
                     tr.is_static = Some(f.is_static);
                 }
+                // Clusters that have not moved yet are not reported.
+                tracks.retain(|t| t.track_id != 0);
             }
             (tracks, ended, turned_static)
         };

@@ -174,3 +174,68 @@ async fn a_subscriber_that_does_not_read_skips_and_never_blocks_publishing() {
     finished.changed().await.unwrap();
     assert!(*finished.borrow());
 }
+
+/// With `background=learn` a track that has not moved since its birth for
+/// `static_still_s` turns static, one that moves does not, and one that stood still from
+/// its birth and then drives away is traffic again.
+#[test]
+fn tracks_that_never_move_turn_static_and_back_once_they_move() {
+    use crate::cluster::Source;
+    let spec: SensorSpec =
+        "s=udp://127.0.0.1:1,type=vlp-16,background=learn,static_still_s=1,static_still_m=0.5"
+            .parse()
+            .unwrap();
+    let s = SensorState::with_tracking(spec, TrackerConfig::default(), Arc::default());
+    let car = |x: f32, y: f32| {
+        let b = crate::geometry::Box3d {
+            x,
+            y,
+            z: -1.0,
+            l: 4.0,
+            w: 1.8,
+            h: 1.5,
+            yaw: 0.0,
+        };
+        Detection3d::from_box3d("Car".into(), 0.9, &b)
+    };
+    let flags = [Flags {
+        source: Source::Network,
+        is_static: false,
+    }; 2];
+    let statics = |t: &Tracked| {
+        let mut v: Vec<(bool, Option<bool>)> = t
+            .tracks
+            .iter()
+            .map(|o| (o.object.box3d.x > 0.0, o.is_static))
+            .collect();
+        v.sort_by_key(|p| p.0);
+        v
+    };
+    // 0.1 s apart: a sign post read as a car at x = 10, a car passing at 10 m/s at x < 0.
+    for k in 0..30u32 {
+        let t = f64::from(k) * 0.1;
+        let jitter = if k % 2 == 0 { 0.05 } else { -0.05 };
+        let dets = [car(10.0 + jitter, 3.0), car(-30.0 + k as f32, 0.0)];
+        let out = s.track_at(&dets, Some(&flags), t);
+        if k < 2 {
+            continue;
+        }
+        let want_still = t >= 1.0 - 1e-9;
+        assert_eq!(
+            statics(&out),
+            vec![(false, Some(false)), (true, Some(want_still))],
+            "frame {k}"
+        );
+    }
+    // The one that stood still drives away at 5 m/s: traffic again within 0.2 s.
+    let mut back = None;
+    for k in 30..40u32 {
+        let t = f64::from(k) * 0.1;
+        let x = 10.0 + 0.5 * (k - 29) as f32;
+        let out = s.track_at(&[car(x, 3.0)], Some(&flags[..1]), t);
+        if back.is_none() && out.tracks.iter().all(|o| o.is_static == Some(false)) {
+            back = Some(k);
+        }
+    }
+    assert!(matches!(back, Some(30..=32)), "{back:?}");
+}

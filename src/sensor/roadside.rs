@@ -17,10 +17,15 @@
 //!    ([`crate::cluster::drop_explained`] on the boxes grown by
 //!    [`RoadsideConfig::explain_margin_m`], [`RoadsideConfig::explain_overlap`]);
 //! 3. gives the tracker every network detection (down to its low score) and those
-//!    clusters, each with its [`Source`] and static flag.
+//!    clusters, each with its [`Source`] and static flag; a static `Pedestrian` or
+//!    `Cyclist` box is dropped ([`RoadsideConfig::drop_static_vru`]), and with
+//!    [`RoadsideConfig::parked_cars`] the car-sized clusters of background points no
+//!    detection explains join as static cars.
 //!
 //! Everything here is per rotation and pure; the sensor's state (the model, the tracks'
-//! flags, the counters) lives in [`super::hub`].
+//! flags, the counters) lives in [`super::hub`], which also marks static the tracks that
+//! have never moved ([`RoadsideConfig::still_s`]) and holds back a foreground cluster's
+//! track until it has moved ([`RoadsideConfig::cluster_move_m`]).
 
 use crate::background::{BackgroundConfig, Label};
 use crate::cluster::{self, ClusterConfig, Source};
@@ -93,6 +98,39 @@ pub struct RoadsideConfig {
     /// A cluster is explained by a detection of the answer whose box holds its centre or
     /// this fraction of its BEV area (0.3).
     pub explain_overlap: f32,
+    /// A track (network or cluster) whose filtered centre has stayed within
+    /// [`RoadsideConfig::still_radius_m`] of where it was born for this long is static
+    /// (`static_still_s`, seconds, default 2): it has never moved, a sign post or a
+    /// flickering façade edge, or a car parked since it was first seen. A car that drove
+    /// up and waits at a red light has moved and stays traffic.
+    pub still_s: f64,
+    /// The radius of [`RoadsideConfig::still_s`] (`static_still_m`, metres, default 1:
+    /// a few times the noise of a box's centre, less than a walker's 2 s).
+    pub still_radius_m: f32,
+    /// Drop the network's `Pedestrian` and `Cyclist` boxes that are static by their
+    /// points (`static_vru=drop`, the default; `keep`): a walker or a rider is part of
+    /// the learned background only after standing still for `bg_absorb_s` or since
+    /// before the learning; a pedestrian-sized box on background is furniture (a
+    /// bollard, a sign post, a bin) nearly always. A static `Car` is a parked car and
+    /// stays.
+    pub drop_static_vru: bool,
+    /// A foreground cluster's track is reported once its filtered centre has been this
+    /// far from where it was born (`cluster_move_m`, metres, default 0.5; 0 reports it at
+    /// once): a cluster is foreground because something moved into view or because a
+    /// cell flickers between a thin structure and what lies behind it, and only the
+    /// first moves.
+    pub cluster_move_m: f32,
+    /// Also find parked cars in the background (`parked_cars=on`; default `off`): the
+    /// background points are clustered too, and a cluster of [`RoadsideConfig::parked_size`]
+    /// that no network box explains joins as a static `Car` ([`Source::Cluster`]). A car
+    /// parked since the learning began is background, and the network alone finds it or
+    /// not.
+    pub parked_cars: bool,
+    /// The size of a parked car's background cluster: l 3.2–5.5 m, w 1.4–2.4 m, h
+    /// 1.2–2.2 m. Seen from a pole a parked car shows its roof, so its cluster has the
+    /// car's full width; a wall, a fence or a hedge seen along its length is thin (on the
+    /// dev sequences the clusters on cars were 1.6–2.1 m wide, those on structure 0.3–1.2 m).
+    pub parked_size: cluster::Limits,
 }
 
 impl Default for RoadsideConfig {
@@ -104,6 +142,16 @@ impl Default for RoadsideConfig {
             static_min_points: 5,
             explain_overlap: 0.3,
             explain_margin_m: 0.5,
+            still_s: 2.0,
+            still_radius_m: 1.0,
+            drop_static_vru: true,
+            cluster_move_m: 0.5,
+            parked_cars: false,
+            parked_size: cluster::Limits {
+                l: [3.2, 5.5],
+                w: [1.4, 2.4],
+                h: [1.2, 2.2],
+            },
         }
     }
 }
@@ -130,6 +178,15 @@ impl RoadsideConfig {
         if !(self.static_fraction > 0.0 && self.static_fraction <= 1.0) {
             return Err("static_fraction must be in (0, 1]".into());
         }
+        if !(self.still_s.is_finite() && self.still_s > 0.0) {
+            return Err("static_still_s must be a positive number of seconds".into());
+        }
+        if !(self.still_radius_m.is_finite() && self.still_radius_m >= 0.0) {
+            return Err("static_still_m must be a distance of at least 0 m".into());
+        }
+        if !(self.cluster_move_m.is_finite() && self.cluster_move_m >= 0.0) {
+            return Err("cluster_move_m must be a distance of at least 0 m".into());
+        }
         if self.clusters.min_points == 0 {
             return Err("cluster_min_points must be at least 1".into());
         }
@@ -149,10 +206,15 @@ pub struct LabelledPoints {
 impl LabelledPoints {
     /// The foreground points.
     pub fn foreground(&self) -> Vec<[f32; 3]> {
+        self.labelled(Label::Foreground)
+    }
+
+    /// The points labelled `label`.
+    pub fn labelled(&self, label: Label) -> Vec<[f32; 3]> {
         self.xyz
             .iter()
             .zip(&self.labels)
-            .filter(|(_, l)| **l == Label::Foreground)
+            .filter(|(_, l)| **l == label)
             .map(|(p, _)| *p)
             .collect()
     }
@@ -215,13 +277,20 @@ pub fn combine(
     explains: impl Fn(&Detection3d) -> bool,
     cfg: &RoadsideConfig,
 ) -> Combined {
-    let mut flags: Vec<Flags> = network
-        .iter()
-        .map(|d| Flags {
+    let mut network = network;
+    let mut flags: Vec<Flags> = Vec::with_capacity(network.len());
+    network.retain(|d| {
+        let still = is_static(d, points, cfg);
+        let vru = matches!(d.class.as_str(), "Pedestrian" | "Cyclist");
+        if still && vru && cfg.drop_static_vru {
+            return false;
+        }
+        flags.push(Flags {
             source: Source::Network,
-            is_static: is_static(d, points, cfg),
-        })
-        .collect();
+            is_static: still,
+        });
+        true
+    });
     let foreground = points.foreground();
     let m = cfg.explain_margin_m;
     let answer: Vec<Detection3d> = network
@@ -236,13 +305,33 @@ pub fn combine(
     // The settings were checked with the spec; a failure finds no cluster.
     let clusters = cluster::extract(&foreground, &cfg.clusters).unwrap_or_default();
     let clusters = cluster::drop_explained(clusters, &answer, cfg.explain_overlap);
-    let n = clusters.len();
+    let parked = if cfg.parked_cars {
+        let background = points.labelled(Label::Background);
+        let found = cluster::extract(&background, &cfg.clusters).unwrap_or_default();
+        let size = &cfg.parked_size;
+        let cars = found
+            .into_iter()
+            .filter(|c| {
+                // Its class by size is the size rules'; a parked car's size is stricter.
+                let b = &c.detection.box3d;
+                c.detection.class == "Car" && size.contains(b.l.max(b.w), b.l.min(b.w), b.h)
+            })
+            .collect();
+        cluster::drop_explained(cars, &answer, cfg.explain_overlap)
+    } else {
+        Vec::new()
+    };
+    let n = clusters.len() + parked.len();
     let mut detections = network;
-    for c in clusters {
+    for (c, is_static) in clusters
+        .into_iter()
+        .map(|c| (c, false))
+        .chain(parked.into_iter().map(|c| (c, true)))
+    {
         detections.push(c.detection);
         flags.push(Flags {
             source: Source::Cluster,
-            is_static: false,
+            is_static,
         });
     }
     Combined {
@@ -326,6 +415,78 @@ mod tests {
         );
         assert!((3.5..4.5).contains(&c.box3d.l), "{c:?}");
         assert!(out.flags.iter().all(|f| !f.is_static));
+    }
+
+    #[test]
+    fn static_pedestrian_boxes_are_dropped_and_static_cars_kept() {
+        let mut pts = LabelledPoints::default();
+        // A bollard-sized block of background read as a pedestrian, and a parked car.
+        for k in 0..40 {
+            pts.xyz
+                .push([5.0 + 0.02 * (k % 5) as f32, -3.0, -1.2 + 0.03 * k as f32]);
+            pts.labels.push(Label::Background);
+        }
+        car(10.0, 0.0, Label::Background, &mut pts);
+        let mut ped = det(5.0, -3.0, 0.7);
+        ped.class = "Pedestrian".into();
+        (ped.box3d.l, ped.box3d.w) = (0.8, 0.6);
+        let network = vec![ped.clone(), det(10.0, 0.0, 0.8)];
+        let cfg = RoadsideConfig::default();
+        assert!(is_static(&ped, &pts, &cfg));
+        let out = combine(&pts, network.clone(), |_| true, &cfg);
+        assert_eq!(out.detections.len(), 1, "{:?}", out.detections);
+        assert_eq!(out.detections[0].class, "Car");
+        assert!(out.flags[0].is_static);
+        // `static_vru=keep` keeps it, marked static.
+        let keep = RoadsideConfig {
+            drop_static_vru: false,
+            ..cfg
+        };
+        let out = combine(&pts, network, |_| true, &keep);
+        assert_eq!(out.detections.len(), 2);
+        assert!(out.flags.iter().all(|f| f.is_static));
+    }
+
+    #[test]
+    fn parked_cars_are_found_in_the_background_when_asked() {
+        let mut pts = LabelledPoints::default();
+        car(10.0, 0.0, Label::Background, &mut pts);
+        car(-8.0, 6.0, Label::Background, &mut pts);
+        // A garden wall 4 m long, 0.3 m thick, 1.4 m high: car-sized to the size rules,
+        // too thin for a parked car seen from above.
+        for i in 0..20 {
+            for k in 0..7 {
+                for j in 0..2 {
+                    let ground = -crate::model::SENSOR_HEIGHT;
+                    pts.xyz.push([
+                        -2.0 + 0.2 * i as f32,
+                        -12.0 + 0.2 * j as f32,
+                        ground + 0.3 + 0.2 * k as f32,
+                    ]);
+                    pts.labels.push(Label::Background);
+                }
+            }
+        }
+        // The network saw the first.
+        let network = vec![det(10.0, 0.0, 0.8)];
+        let off = combine(&pts, network.clone(), |_| true, &RoadsideConfig::default());
+        assert_eq!(off.clusters, 0);
+        let cfg = RoadsideConfig {
+            parked_cars: true,
+            ..RoadsideConfig::default()
+        };
+        let on = combine(&pts, network, |_| true, &cfg);
+        assert_eq!(on.clusters, 1, "{:?}", on.detections);
+        let c = &on.detections[1];
+        assert_eq!(c.class, "Car");
+        assert!((c.box3d.x + 8.0).abs() < 0.3 && (c.box3d.y - 6.0).abs() < 0.3);
+        assert_eq!(
+            on.flags[1],
+            Flags {
+                source: Source::Cluster,
+                is_static: true
+            }
+        );
     }
 
     #[test]

@@ -115,6 +115,24 @@ pub struct SensorSpec {
     /// A tracked cluster faster than this (m/s) is a car (default 8).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_cycle_max_mps: Option<f32>,
+    /// A track that has stayed within `static_still_m` of where it was born for this
+    /// long (s) is static (default 2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub static_still_s: Option<f64>,
+    /// The radius (m) of `static_still_s` (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub static_still_m: Option<f32>,
+    /// `drop` (default) or `keep` the network's pedestrian and cyclist boxes that sit on
+    /// background.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub static_vru: Option<String>,
+    /// A foreground cluster's track is reported once it has moved this far (m, default
+    /// 0.5; 0: at once).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cluster_move_m: Option<f32>,
+    /// `on` to find parked cars as car-sized clusters of background points (default `off`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parked_cars: Option<String>,
 }
 
 fn default_cut() -> f32 {
@@ -207,6 +225,11 @@ impl SensorSpec {
                 "cluster_cycle_max_mps",
                 self.cluster_cycle_max_mps.is_some(),
             ),
+            ("static_still_s", self.static_still_s.is_some()),
+            ("static_still_m", self.static_still_m.is_some()),
+            ("static_vru", self.static_vru.is_some()),
+            ("cluster_move_m", self.cluster_move_m.is_some()),
+            ("parked_cars", self.parked_cars.is_some()),
         ];
         if self.background == BackgroundMode::Off {
             return match given.iter().find(|(_, set)| *set) {
@@ -226,6 +249,23 @@ impl SensorSpec {
         let v = &mut c.clusters.speeds;
         v.walk_max_mps = self.cluster_walk_max_mps.unwrap_or(v.walk_max_mps);
         v.cycle_max_mps = self.cluster_cycle_max_mps.unwrap_or(v.cycle_max_mps);
+        c.still_s = self.static_still_s.unwrap_or(c.still_s);
+        c.still_radius_m = self.static_still_m.unwrap_or(c.still_radius_m);
+        c.cluster_move_m = self.cluster_move_m.unwrap_or(c.cluster_move_m);
+        if let Some(v) = &self.static_vru {
+            c.drop_static_vru = match v.trim().to_ascii_lowercase().as_str() {
+                "drop" => true,
+                "keep" => false,
+                _ => return Err(format!("static_vru {v:?}: expected drop or keep")),
+            };
+        }
+        if let Some(v) = &self.parked_cars {
+            c.parked_cars = match v.trim().to_ascii_lowercase().as_str() {
+                "on" => true,
+                "off" => false,
+                _ => return Err(format!("parked_cars {v:?}: expected on or off")),
+            };
+        }
         c.validate()?;
         Ok(Some(c))
     }
@@ -237,7 +277,9 @@ impl FromStr for SensorSpec {
     /// `NAME=udp://HOST:PORT,type=T[,pose=x,y,z,roll,pitch,yaw][,cut=DEG][,calibration=PATH]`
     /// `[,cover=front|surround][,background=learn|off][,bg_bins=N][,bg_learn_rotations=N]`
     /// `[,bg_absorb_s=S][,bg_release_s=S][,bg_margin_m=M][,static_fraction=F]`
-    /// `[,cluster_min_points=N][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`.
+    /// `[,cluster_min_points=N][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`
+    /// `[,static_still_s=S][,static_still_m=M][,static_vru=drop|keep][,cluster_move_m=M]`
+    /// `[,parked_cars=on|off]`.
     /// A pose's own commas are allowed: a piece without `=` continues the previous value.
     fn from_str(text: &str) -> Result<Self, Self::Err> {
         let bad = |reason: String| SpecError::Syntax {
@@ -270,6 +312,8 @@ impl FromStr for SensorSpec {
         let (mut bg_absorb_s, mut bg_release_s) = (None, None);
         let (mut bg_margin_m, mut static_fraction) = (None, None);
         let (mut cluster_walk_max_mps, mut cluster_cycle_max_mps) = (None, None);
+        let (mut static_still_s, mut static_still_m) = (None, None);
+        let (mut static_vru, mut cluster_move_m, mut parked_cars) = (None, None, None);
         fn num<T: FromStr>(key: &str, v: &str, what: &str) -> Result<Option<T>, String> {
             v.parse::<T>()
                 .map(Some)
@@ -312,12 +356,24 @@ impl FromStr for SensorSpec {
                 "cluster_cycle_max_mps" => {
                     cluster_cycle_max_mps = num(&k, &v, "a speed in m/s").map_err(bad)?
                 }
+                "static_still_s" => {
+                    static_still_s = num(&k, &v, "a number of seconds").map_err(bad)?
+                }
+                "static_still_m" => {
+                    static_still_m = num(&k, &v, "a number of metres").map_err(bad)?
+                }
+                "static_vru" => static_vru = Some(v),
+                "cluster_move_m" => {
+                    cluster_move_m = num(&k, &v, "a number of metres").map_err(bad)?
+                }
+                "parked_cars" => parked_cars = Some(v),
                 other => {
                     return Err(bad(format!(
                         "unknown key {other:?} (expected type, pose, cut, calibration, cover, \
                          background, bg_bins, bg_learn_rotations, bg_absorb_s, bg_release_s, \
                          bg_margin_m, static_fraction, cluster_min_points, \
-                         cluster_walk_max_mps, cluster_cycle_max_mps)"
+                         cluster_walk_max_mps, cluster_cycle_max_mps, static_still_s, \
+                         static_still_m, static_vru, cluster_move_m, parked_cars)"
                     )));
                 }
             }
@@ -342,6 +398,11 @@ impl FromStr for SensorSpec {
             cluster_min_points,
             cluster_walk_max_mps,
             cluster_cycle_max_mps,
+            static_still_s,
+            static_still_m,
+            static_vru,
+            cluster_move_m,
+            parked_cars,
         }
         .check(text)
     }
@@ -562,6 +623,22 @@ mod tests {
             .unwrap();
         let v = s.roadside().unwrap().expect("learn").clusters.speeds;
         assert_eq!((v.walk_max_mps, v.cycle_max_mps), (2.5, 9.0));
+        let s: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16,background=learn,static_still_s=4,\
+                             static_still_m=0.5,static_vru=keep,cluster_move_m=0,parked_cars=on"
+            .parse()
+            .unwrap();
+        let r = s.roadside().unwrap().expect("learn");
+        assert_eq!(
+            (r.still_s, r.still_radius_m, r.cluster_move_m),
+            (4.0, 0.5, 0.0)
+        );
+        assert!(!r.drop_static_vru && r.parked_cars);
+        let d = RoadsideConfig::default();
+        assert_eq!(
+            (d.still_s, d.still_radius_m, d.cluster_move_m),
+            (2.0, 1.0, 0.5)
+        );
+        assert!(d.drop_static_vru && !d.parked_cars);
 
         let err = |t: &str| t.parse::<SensorSpec>().unwrap_err().to_string();
         let e = err("a=udp://0.0.0.0:1,type=vlp-16,bg_bins=720");
@@ -578,6 +655,18 @@ mod tests {
         assert!(e.contains("cluster_min_points"), "{e}");
         let e = err("a=udp://0.0.0.0:1,type=vlp-16,background=learn,cluster_cycle_max_mps=2");
         assert!(e.contains("cluster_cycle_max_mps"), "{e}");
+        for (bad, key) in [
+            ("static_still_s=0", "static_still_s"),
+            ("static_still_m=-1", "static_still_m"),
+            ("static_vru=maybe", "static_vru"),
+            ("cluster_move_m=x", "cluster_move_m"),
+            ("parked_cars=yes", "parked_cars"),
+        ] {
+            let e = err(&format!(
+                "a=udp://0.0.0.0:1,type=vlp-16,background=learn,{bad}"
+            ));
+            assert!(e.contains(key), "{e}");
+        }
         let e = err("a=udp://0.0.0.0:1,type=vlp-16,cluster_walk_max_mps=2");
         assert!(
             e.contains("cluster_walk_max_mps needs background=learn"),

@@ -19,7 +19,7 @@ use serde::Serialize;
 
 pub use assign::assign;
 pub use kalman::{CvKalman, CvParams, smooth, smooth_yaw, wrap_angle};
-pub use tracker::Tracker;
+pub use tracker::{Stillness, Tracker};
 
 /// Settings of a [`Tracker`].
 #[derive(Debug, Clone, PartialEq)]

@@ -22,11 +22,42 @@ struct Track {
     confirmed: bool,
     /// The detection (index into the latest update's) it was matched to or born of.
     matched: Option<usize>,
+    /// Where it was born (its first detection's BEV centre).
+    origin: [f64; 2],
+    /// The timestamp of its birth (the tracker's latest at the time).
+    born_s: f64,
+    /// The farthest its filtered centre has been from `origin` after a match, metres.
+    spread_m: f64,
+}
+
+/// How far a track has moved since its birth ([`Tracker::stillness`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stillness {
+    /// Seconds from its birth to the latest update.
+    pub age_s: f64,
+    /// The farthest its filtered BEV centre has been from its first detection's after a
+    /// match (metres): coasting on a prediction moves nothing.
+    pub spread_m: f32,
+}
+
+impl Stillness {
+    /// True when the track has stood within `radius_m` of where it was born for at least
+    /// `min_s` seconds: it has never moved (a parked car seen since it was first seen, a
+    /// sign post, a flickering façade edge). A car that drove up and waits at a red light
+    /// has moved and is never still.
+    pub fn is_still(&self, radius_m: f32, min_s: f64) -> bool {
+        self.spread_m <= radius_m && self.age_s >= min_s
+    }
 }
 
 impl Track {
     fn absorb(&mut self, d: &Detection3d, cfg: &TrackerConfig) {
         self.kf.update(d.box3d.x as f64, d.box3d.y as f64);
+        let [x, y] = self.kf.position();
+        let moved = (x - self.origin[0]).hypot(y - self.origin[1]);
+        if moved.is_finite() {
+            self.spread_m = self.spread_m.max(moved);
+        }
         let a = cfg.size_alpha;
         self.z = smooth(self.z, d.box3d.z as f64, a);
         self.l = smooth(self.l, d.box3d.l as f64, a);
@@ -109,6 +140,19 @@ impl Tracker {
             .iter()
             .find(|t| t.id == track_id)
             .and_then(|t| t.matched)
+    }
+
+    /// How far live track `track_id` has moved since its birth, and how long ago that
+    /// was (`None` for no live track).
+    pub fn stillness(&self, track_id: u64) -> Option<Stillness> {
+        let now = self.last_timestamp_s.unwrap_or(0.0);
+        self.tracks
+            .iter()
+            .find(|t| t.id == track_id)
+            .map(|t| Stillness {
+                age_s: (now - t.born_s).max(0.0),
+                spread_m: t.spread_m as f32,
+            })
     }
 
     /// The latest (finite) timestamp an update advanced to, if any.
@@ -251,6 +295,9 @@ impl Tracker {
                 misses: 0,
                 confirmed: cfg.min_hits <= 1,
                 matched: Some(i),
+                origin: [d.box3d.x as f64, d.box3d.y as f64],
+                born_s: self.last_timestamp_s.unwrap_or(0.0),
+                spread_m: 0.0,
             });
         }
 
@@ -527,6 +574,58 @@ mod tests {
         assert_eq!(ended.len(), 1);
         assert_eq!((ended[0].track_id, ended[0].class.as_str()), (car, "Car"));
         assert_eq!(ended[0].reason, TrackEndReason::Missed);
+    }
+
+    #[test]
+    fn a_track_that_never_moves_is_still_after_the_time_and_not_once_it_moves() {
+        let (radius, min_s) = (1.0, 3.0);
+        let mut rng = Lcg(11);
+        let mut tr = Tracker::default();
+        let mut still_at = None;
+        // Parked (seen since its first frame) for 5 s, with 0.2 m of measurement noise.
+        for k in 0..50 {
+            let (x, y) = (12.0 + rng.noise(0.2), -4.0 + rng.noise(0.2));
+            tr.update(&[det("Car", 0.9, x, y, 0.0)], k as f64 * DT);
+            let s = tr.stillness(1).unwrap();
+            assert!(s.spread_m < 0.4, "{s:?} at {k}");
+            if still_at.is_none() && s.is_still(radius, min_s) {
+                still_at = Some(k);
+            }
+        }
+        // Still from 3 s on (frame 30), not before.
+        assert_eq!(still_at, Some(30));
+        // It pulls out at 3 m/s: no longer still once it is 1 m from where it stood.
+        let mut moved_at = None;
+        for k in 50..70 {
+            let x = 12.0 + 3.0 * (k - 49) as f32 * 0.1;
+            tr.update(&[det("Car", 0.9, x, -4.0, 0.0)], k as f64 * DT);
+            let s = tr.stillness(1).unwrap();
+            if moved_at.is_none() && !s.is_still(radius, min_s) {
+                moved_at = Some(k);
+            }
+        }
+        let k = moved_at.expect("a car that drives away is not still");
+        assert!((52..60).contains(&k), "{k}");
+        assert!(!tr.stillness(1).unwrap().is_still(radius, min_s));
+        assert_eq!(tr.stillness(99), None);
+    }
+
+    #[test]
+    fn a_car_that_drove_up_and_waits_is_never_still() {
+        let mut tr = Tracker::default();
+        // 2 s at 10 m/s, then 10 s waiting at a red light.
+        for k in 0..120 {
+            let x = 10.0 * (k.min(20) as f32) * 0.1;
+            let f = tr.update(&[det("Car", 0.9, x, 2.0, 0.0)], k as f64 * DT);
+            let s = tr.stillness(1).unwrap();
+            assert!(!s.is_still(1.0, 3.0), "{s:?} at {k}");
+            if k >= 2 {
+                assert_eq!(f.tracks.len(), 1);
+            }
+        }
+        let s = tr.stillness(1).unwrap();
+        assert!((s.age_s - 11.9).abs() < 1e-6, "{s:?}");
+        assert!(s.spread_m > 19.0, "{s:?}");
     }
 
     fn by_class(f: &TrackFrame, class: &str) -> u64 {
