@@ -239,3 +239,50 @@ fn tracks_that_never_move_turn_static_and_back_once_they_move() {
     }
     assert!(matches!(back, Some(30..=32)), "{back:?}");
 }
+
+/// A foreground cluster's track is reported only once it has moved `cluster_move_m`:
+/// one on a flickering lamp post never is, a walker's is from its first steps on.
+#[test]
+fn cluster_tracks_are_reported_once_they_move() {
+    use crate::cluster::Source;
+    let spec: SensorSpec = "s=udp://127.0.0.1:1,type=vlp-16,background=learn,cluster_move_m=0.5"
+        .parse()
+        .unwrap();
+    let s = SensorState::with_tracking(spec, TrackerConfig::default(), Arc::default());
+    let ped = |x: f32, y: f32| {
+        let b = crate::geometry::Box3d {
+            x,
+            y,
+            z: -1.0,
+            l: 0.6,
+            w: 0.5,
+            h: 1.7,
+            yaw: 0.0,
+        };
+        Detection3d::from_box3d("Pedestrian".into(), 0.5, &b)
+    };
+    let flags = [Flags {
+        source: Source::Cluster,
+        is_static: false,
+    }; 2];
+    let mut first_walker = None;
+    for k in 0..40u32 {
+        let t = f64::from(k) * 0.1;
+        let jitter = if k % 2 == 0 { 0.1 } else { -0.1 };
+        // A lamp post's flicker at (8, 4); a walker at 1.5 m/s from (-5, -3).
+        let dets = [ped(8.0 + jitter, 4.0), ped(-5.0 + 0.15 * k as f32, -3.0)];
+        let out = s.track_at(&dets, Some(&flags), t);
+        assert!(
+            out.tracks.iter().all(|o| o.object.box3d.x < 4.0),
+            "the lamp post is reported at frame {k}: {:?}",
+            out.tracks
+        );
+        if first_walker.is_none() && !out.tracks.is_empty() {
+            first_walker = Some(k);
+            assert_eq!(out.tracks[0].source, Some(Source::Cluster));
+        }
+    }
+    // Confirmed at frame 2; 0.5 m from its birth (filtered) a few frames later.
+    let k = first_walker.expect("the walker is reported");
+    assert!((3..=12).contains(&k), "{k}");
+}

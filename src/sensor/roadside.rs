@@ -120,7 +120,7 @@ pub struct RoadsideConfig {
     /// cell flickers between a thin structure and what lies behind it, and only the
     /// first moves.
     pub cluster_move_m: f32,
-    /// Also find parked cars in the background (`parked_cars=on`; default `off`): the
+    /// Also find parked cars in the background (`parked_cars=on`, the default; `off`): the
     /// background points are clustered too, and a cluster of [`RoadsideConfig::parked_size`]
     /// that no network box explains joins as a static `Car` ([`Source::Cluster`]). A car
     /// parked since the learning began is background, and the network alone finds it or
@@ -146,7 +146,7 @@ impl Default for RoadsideConfig {
             still_radius_m: 1.0,
             drop_static_vru: true,
             cluster_move_m: 0.5,
-            parked_cars: false,
+            parked_cars: true,
             parked_size: cluster::Limits {
                 l: [3.2, 5.5],
                 w: [1.4, 2.4],
@@ -393,7 +393,10 @@ mod tests {
 
     #[test]
     fn clusters_no_detection_explains_join_with_their_source() {
-        let cfg = RoadsideConfig::default();
+        let cfg = RoadsideConfig {
+            parked_cars: false,
+            ..RoadsideConfig::default()
+        };
         let mut pts = LabelledPoints::default();
         car(10.0, 0.0, Label::Foreground, &mut pts);
         car(-12.0, 4.0, Label::Foreground, &mut pts);
@@ -469,13 +472,13 @@ mod tests {
         }
         // The network saw the first.
         let network = vec![det(10.0, 0.0, 0.8)];
-        let off = combine(&pts, network.clone(), |_| true, &RoadsideConfig::default());
-        assert_eq!(off.clusters, 0);
         let cfg = RoadsideConfig {
-            parked_cars: true,
+            parked_cars: false,
             ..RoadsideConfig::default()
         };
-        let on = combine(&pts, network, |_| true, &cfg);
+        let off = combine(&pts, network.clone(), |_| true, &cfg);
+        assert_eq!(off.clusters, 0);
+        let on = combine(&pts, network, |_| true, &RoadsideConfig::default());
         assert_eq!(on.clusters, 1, "{:?}", on.detections);
         let c = &on.detections[1];
         assert_eq!(c.class, "Car");

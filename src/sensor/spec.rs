@@ -130,7 +130,7 @@ pub struct SensorSpec {
     /// 0.5; 0: at once).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_move_m: Option<f32>,
-    /// `on` to find parked cars as car-sized clusters of background points (default `off`).
+    /// `on` (default) or `off`: find parked cars as car-sized clusters of background points.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub parked_cars: Option<String>,
 }
@@ -624,7 +624,7 @@ mod tests {
         let v = s.roadside().unwrap().expect("learn").clusters.speeds;
         assert_eq!((v.walk_max_mps, v.cycle_max_mps), (2.5, 9.0));
         let s: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16,background=learn,static_still_s=4,\
-                             static_still_m=0.5,static_vru=keep,cluster_move_m=0,parked_cars=on"
+                             static_still_m=0.5,static_vru=keep,cluster_move_m=0,parked_cars=off"
             .parse()
             .unwrap();
         let r = s.roadside().unwrap().expect("learn");
@@ -632,13 +632,13 @@ mod tests {
             (r.still_s, r.still_radius_m, r.cluster_move_m),
             (4.0, 0.5, 0.0)
         );
-        assert!(!r.drop_static_vru && r.parked_cars);
+        assert!(!r.drop_static_vru && !r.parked_cars);
         let d = RoadsideConfig::default();
         assert_eq!(
             (d.still_s, d.still_radius_m, d.cluster_move_m),
             (2.0, 1.0, 0.5)
         );
-        assert!(d.drop_static_vru && !d.parked_cars);
+        assert!(d.drop_static_vru && d.parked_cars);
 
         let err = |t: &str| t.parse::<SensorSpec>().unwrap_err().to_string();
         let e = err("a=udp://0.0.0.0:1,type=vlp-16,bg_bins=720");
