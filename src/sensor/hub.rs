@@ -365,9 +365,12 @@ impl SensorState {
 
     /// [`SensorState::track`] with one [`Flags`] a detection (`background=learn`): each
     /// track takes its latest matched detection's source and static flag (a coasting one
-    /// keeps its own), and the zones see only the tracks that are not static (one that
-    /// turns static leaves its zones as if it had ended). A track whose latest detection is
-    /// a cluster is reported with its class refined by its speed
+    /// keeps its own); a track that has not moved since its birth for
+    /// [`RoadsideConfig::still_s`] is static too ([`crate::track::Stillness`]), and a
+    /// foreground cluster's track is reported only once it has moved
+    /// [`RoadsideConfig::cluster_move_m`]. The zones see only the tracks that are not
+    /// static (one that turns static leaves its zones as if it had ended). A track whose
+    /// latest detection is a cluster is reported with its class refined by its speed
     /// ([`crate::cluster::SpeedRules::refine`]).
     pub fn track_flagged(
         &self,
