@@ -12,6 +12,9 @@
 #   LR               peak learning rate (default 3e-4)
 #   REAL_WEIGHT      sampling weight of the real frames against the simulator's 1 (default 1)
 #   SEED             seed of the run's sampling, pasting and augmentation (default 7)
+#   ACTIVATION       leaky or relu: fine-tune the (Mish) checkpoint with that activation,
+#                    for INT8 (default: the flag is not passed, i.e. mish or
+#                    CYOLO_TRAIN_ACTIVATION); same as EXTRA="--activation leaky"
 #   EXTRA            more `cyolo train` flags for a new run (e.g. "--epoch-frames 400")
 set -euo pipefail
 run="${1:-runs/real-mix}"
@@ -22,6 +25,8 @@ real="${REAL_DIR:-../shared/data/kitti/training}"
 init="${INIT_FROM:-models/complex-yolo-v1.ckpt}"
 paste=()
 [ "${PASTE:-1}" = 1 ] && paste=(--paste)
+act=()
+[ -n "${ACTIVATION:-}" ] && act=(--activation "$ACTIVATION")
 
 if [ ! -f "$synth/synth.json" ]; then
   "$bin" synth --out "$synth" --frames 2000 --seed 7
@@ -36,4 +41,4 @@ exec "$bin" train --run-dir "$run" --epochs "$epochs" \
   --init-from "$init" "${paste[@]}" \
   --epoch-frames 400 --batch-size 4 --lr "${LR:-3e-4}" --warmup-epochs 0.5 \
   --rows 256 --cols 512 --width 1.0 --seed "${SEED:-7}" --workers 2 --val-max-frames 100 \
-  ${EXTRA:-}
+  "${act[@]}" ${EXTRA:-}

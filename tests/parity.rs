@@ -1,7 +1,8 @@
 //! Parity of the exported ONNX graph with the Burn network: ONNX Runtime (through
 //! `complex_yolo::engine::OnnxModel`) and `ComplexYolo::forward` agree within 1e-4 max
 //! absolute error on the same random BEV tensor, at batch 1 and 2, for
-//! - a random network with non-trivial batch-norm statistics, exported here, and
+//! - a random network with non-trivial batch-norm statistics, exported here, with each
+//!   activation (Mish, LeakyReLU, ReLU), and
 //! - the shipped `models/complex-yolo-v1.onnx` against its checkpoint
 //!   `models/complex-yolo-v1.ckpt/` loaded in Burn.
 #![cfg(feature = "train")]
@@ -10,8 +11,9 @@ use burn::tensor::{Device, Distribution, Tensor, TensorData};
 use complex_yolo::engine::{EngineConfig, OnnxModel};
 use complex_yolo::model::{METADATA_KEY, ModelMeta, Provenance};
 use complex_yolo::onnx::ModelInfo;
-use complex_yolo::train::export::{export_onnx, load_checkpoint};
-use complex_yolo::train::net::{ComplexYolo, NetConfig};
+use complex_yolo::onnx::read_model;
+use complex_yolo::train::export::{export_onnx, load_checkpoint, to_onnx};
+use complex_yolo::train::net::{Activation, ComplexYolo, NetConfig};
 use std::path::{Path, PathBuf};
 
 const TOLERANCE: f32 = 1e-4;
@@ -59,9 +61,20 @@ fn max_error(model: &ComplexYolo, cfg: &NetConfig, onnx: &Path, batch: usize, se
 
 #[test]
 fn random_network_with_batch_norm_stats_matches() {
+    random_network_matches(Activation::Mish);
+}
+
+#[test]
+fn leaky_and_relu_networks_match() {
+    for act in [Activation::Leaky, Activation::Relu] {
+        random_network_matches(act);
+    }
+}
+
+fn random_network_matches(act: Activation) {
     let device = Device::flex();
     device.seed(11);
-    let cfg = NetConfig::new(64, 128).with_width(0.5);
+    let cfg = NetConfig::new(64, 128).with_width(0.5).with_activation(act);
     let calib = Tensor::<4>::random([2, 3, cfg.rows, cfg.cols], Distribution::Default, &device);
     let model = cfg.init(&device).randomize_batch_norms(calib, 12);
     // Batch norms really are non-trivial.
@@ -76,9 +89,11 @@ fn random_network_with_batch_norm_stats_matches() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("random.onnx");
     export_onnx(&model, &cfg, Provenance::default(), &path).unwrap();
+    let ops = ModelInfo::read(&path).unwrap().ops;
+    assert_eq!(ops.get(act.onnx_op()), Some(&17), "{act}: {ops:?}");
     for batch in [1, 2] {
         let err = max_error(&model, &cfg, &path, batch, 100 + batch as u64);
-        assert!(err < TOLERANCE, "batch {batch}: max abs error {err}");
+        assert!(err < TOLERANCE, "{act}: batch {batch}: max abs error {err}");
     }
 }
 
@@ -102,4 +117,24 @@ fn shipped_model_matches_its_checkpoint() {
         let err = max_error(&model, &cfg, &onnx, batch, 200 + batch as u64);
         assert!(err < TOLERANCE, "batch {batch}: max abs error {err}");
     }
+}
+
+/// The Mish export is unchanged by the activation setting: the shipped checkpoint, exported
+/// again with the shipped file's metadata, gives the shipped file's graph byte for byte.
+#[test]
+fn mish_export_reproduces_the_shipped_graph() {
+    use prost::Message;
+    let onnx = models_dir().join("complex-yolo-v1.onnx");
+    let (model, cfg, _) =
+        load_checkpoint(models_dir().join("complex-yolo-v1.ckpt"), &Device::flex()).unwrap();
+    assert_eq!(cfg.activation, Activation::Mish);
+    let info = ModelInfo::read(&onnx).unwrap();
+    let meta = ModelMeta::from_json(&info.metadata[METADATA_KEY]).unwrap();
+    let (proto, again) = to_onnx(&model, &cfg, meta.provenance.clone()).unwrap();
+    assert_eq!(again.provenance.architecture, meta.provenance.architecture);
+    let shipped = read_model(&onnx).unwrap();
+    assert_eq!(
+        proto.graph.unwrap().encode_to_vec(),
+        shipped.graph.unwrap().encode_to_vec()
+    );
 }

@@ -1,7 +1,8 @@
 //! The trainer end to end on a tiny synthetic KITTI-format dataset and a tiny network:
 //! loss falls on a fixed batch, a run writes checkpoints, logs and an ONNX model the
-//! server's reader accepts, a run resumes from its last checkpoint, and its epochs
-//! average into a checkpoint that exports.
+//! server's reader accepts, a run resumes from its last checkpoint, its epochs
+//! average into a checkpoint that exports, and a Mish checkpoint fine-tunes as a
+//! LeakyReLU network.
 #![cfg(feature = "train")]
 
 use std::path::Path;
@@ -14,7 +15,7 @@ use complex_yolo::train::average::average_checkpoints;
 use complex_yolo::train::data::{BatchBuilder, FrameSource, Sample};
 use complex_yolo::train::export::{ProvenanceOverrides, export_checkpoint, save_checkpoint};
 use complex_yolo::train::loss::LossConfig;
-use complex_yolo::train::net::NetConfig;
+use complex_yolo::train::net::{Activation, NetConfig};
 use complex_yolo::train::trainer::{
     self, RunOptions, TrainConfig, adam_default, batch_tensors, train_step,
 };
@@ -187,6 +188,55 @@ fn trains_checkpoints_exports_and_resumes() {
         .check_io(&soup_info.input_shapes(), &soup_info.output_shapes())
         .unwrap();
     assert_eq!(soup_info.parameters, info.parameters);
+}
+
+#[test]
+fn mish_checkpoint_fine_tunes_with_leaky_relu() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("synth");
+    dataset(&data);
+    // A Mish checkpoint whose config.json predates the activation setting.
+    let ckpt = tmp.path().join("mish.ckpt");
+    let mish = tiny_net().init(&Device::flex());
+    save_checkpoint(&mish, &tiny_net(), None, &ckpt).unwrap();
+    let config = ckpt.join("config.json");
+    let text = std::fs::read_to_string(&config).unwrap();
+    let mut json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    json.as_object_mut().unwrap().remove("activation");
+    std::fs::write(&config, json.to_string()).unwrap();
+
+    let run = |net: NetConfig, dir: &str| {
+        let cfg = TrainConfig::new(net, data.to_string_lossy().into_owned())
+            .with_epochs(1)
+            .with_batch_size(2)
+            .with_max_steps_per_epoch(1)
+            .with_val_max_frames(1)
+            .with_workers(1)
+            .with_init_from(ckpt.to_string_lossy().into_owned());
+        trainer::train(cfg, &tmp.path().join(dir), &RunOptions::default())
+    };
+    let leaky = tiny_net().with_activation(Activation::Leaky);
+    let report = run(leaky, "leaky").unwrap();
+    let info = ModelInfo::read(&report.onnx).unwrap();
+    assert_eq!(info.ops.get("LeakyRelu"), Some(&17), "{:?}", info.ops);
+    assert!(!info.ops.contains_key("Mish"), "{:?}", info.ops);
+    assert!(
+        report
+            .meta
+            .provenance
+            .architecture
+            .contains("LeakyReLU 0.1"),
+        "{}",
+        report.meta.provenance.architecture
+    );
+    let saved = trainer::checkpoint_dir(&tmp.path().join("leaky"), 1).join("config.json");
+    let saved = std::fs::read_to_string(saved).unwrap();
+    assert!(saved.contains("\"activation\": \"leaky\""), "{saved}");
+    // Another grid is still refused, with the reason.
+    let err = run(NetConfig::new(64, 64).with_width(0.25), "grid")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("is not this run's"), "{err}");
 }
 
 /// Training throughput at the shipped grid (run with `--ignored --nocapture`; set

@@ -87,6 +87,18 @@ pub struct Args {
     /// Channel width multiplier of the network.
     #[arg(long, env = "CYOLO_TRAIN_WIDTH", default_value_t = 1.0)]
     pub width: f32,
+    /// Activation after every Conv → BatchNorm: `mish` (the thesis's), `leaky` (LeakyReLU,
+    /// slope 0.1, as YOLOv4-tiny) or `relu`. ONNX Runtime has integer kernels for the last
+    /// two, not for Mish, so an INT8 model wants one of them. With `--init-from`, the
+    /// checkpoint's weights are fine-tuned with this activation whatever it was trained
+    /// with; with `--resume` the run's saved config decides and this is ignored.
+    #[arg(
+        long,
+        env = "CYOLO_TRAIN_ACTIVATION",
+        default_value = "mish",
+        value_parser = ["mish", "leaky", "relu"]
+    )]
+    pub activation: String,
     /// Training split name (`ImageSets/<name>.txt`); empty for every velodyne frame.
     #[arg(long, env = "CYOLO_TRAIN_TRAIN_SPLIT", default_value = "train")]
     pub train_split: String,
@@ -156,15 +168,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     use complex_yolo::train::net::NetConfig;
     use complex_yolo::train::trainer::{self, RunOptions, TrainConfig, bench};
 
-    let net = NetConfig::new(args.rows, args.cols).with_width(args.width);
+    let activation = args.activation.parse().map_err(anyhow::Error::msg)?;
+    let net = NetConfig::new(args.rows, args.cols)
+        .with_width(args.width)
+        .with_activation(activation);
     if args.bench {
         net.validate()?;
         let r = bench::bench(&net, args.batch_size, args.bench_steps.max(1), 1)?;
         println!(
-            "train bench {}x{} width {} batch {} ({} params): {}: {:.3} s/step, {:.2} frames/s",
+            "train bench {}x{} width {} {} batch {} ({} params): {}: {:.3} s/step, {:.2} frames/s",
             args.rows,
             args.cols,
             args.width,
+            args.activation,
             r.batch,
             r.params,
             r.backend,

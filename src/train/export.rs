@@ -3,16 +3,20 @@
 //! directory).
 //!
 //! The graph: every Conv → BatchNorm is one `Conv` with the batch norm folded in
-//! (`W' = W·γ/√(var+ε)`, `b' = (b − mean)·γ/√(var+ε) + β`), then a native `Mish`;
+//! (`W' = W·γ/√(var+ε)`, `b' = (b − mean)·γ/√(var+ε) + β`), then the network's
+//! activation: a native `Mish`, or `LeakyRelu` (alpha 0.1) or `Relu`;
 //! `MaxPool`, `Split` (sizes as the second input), `Concat`, `GlobalAveragePool`,
 //! `Sigmoid`, `Mul`, `Add`; the BNCA batch norm as `Mul`/`Add` with per-channel constants;
 //! the ×2 upsample as `Resize` (nearest, asymmetric, floor). Input `bev`
 //! `[batch, 3, rows, cols]`, outputs `out_s8`, `out_s16` `[batch, A·(7+C), h, w]`.
 
-use super::net::{Bnca, ComplexYolo, ConvBnMish, Csp, Dca, HEAD_OUTPUTS, NetConfig, NetError};
+use super::net::{
+    Activation, Bnca, ComplexYolo, ConvBnAct, Csp, Dca, HEAD_OUTPUTS, LEAKY_SLOPE, NetConfig,
+    NetError,
+};
 use crate::model::{INPUT_NAME, METADATA_KEY, MetaError, ModelMeta, Provenance};
 use crate::onnx::{
-    self, Dim, GraphBuilder, ModelInfo, OnnxError, attr_int, attr_ints, attr_string,
+    self, Dim, GraphBuilder, ModelInfo, OnnxError, attr_float, attr_int, attr_ints, attr_string,
     proto::ModelProto,
 };
 use burn::config::Config;
@@ -197,9 +201,13 @@ impl Emitter {
         })
     }
 
-    fn cbm(&mut self, m: &ConvBnMish, x: &str, name: &str) -> Result<String, ExportError> {
+    fn cba(&mut self, m: &ConvBnAct, x: &str, name: &str) -> Result<String, ExportError> {
         let y = self.conv(&m.conv, Some(&m.bn), x, name, None)?;
-        Ok(self.g.op("Mish", &[&y], vec![]))
+        let attrs = match m.act {
+            Activation::Leaky => vec![attr_float("alpha", LEAKY_SLOPE)],
+            Activation::Mish | Activation::Relu => vec![],
+        };
+        Ok(self.g.op(m.act.onnx_op(), &[&y], attrs))
     }
 
     fn csp(&mut self, m: &Csp, x: &str, name: &str) -> Result<String, ExportError> {
@@ -210,16 +218,16 @@ impl Emitter {
         let (a, b) = (self.g.fresh("split"), self.g.fresh("split"));
         self.g
             .node("Split", &[x, &split], &[&a, &b], vec![attr_int("axis", 1)]);
-        let b1 = self.cbm(&m.conv1, &b, &format!("{name}.conv1"))?;
-        let b2 = self.cbm(&m.conv2, &b1, &format!("{name}.conv2"))?;
+        let b1 = self.cba(&m.conv1, &b, &format!("{name}.conv1"))?;
+        let b2 = self.cba(&m.conv2, &b1, &format!("{name}.conv2"))?;
         let cat = self.g.op("Concat", &[&b2, &b1], vec![attr_int("axis", 1)]);
-        let t = self.cbm(&m.fuse, &cat, &format!("{name}.fuse"))?;
+        let t = self.cba(&m.fuse, &cat, &format!("{name}.fuse"))?;
         Ok(self.g.op("Concat", &[&a, &t], vec![attr_int("axis", 1)]))
     }
 
     fn dca(&mut self, m: &Dca, x: &str, name: &str) -> Result<String, ExportError> {
         let g = self.g.op("GlobalAveragePool", &[x], vec![]);
-        let s = self.cbm(&m.spatial, x, &format!("{name}.spatial"))?;
+        let s = self.cba(&m.spatial, x, &format!("{name}.spatial"))?;
         let s = self.conv(&m.point, None, &s, &format!("{name}.point"), None)?;
         let sum = self.g.op("Add", &[&g, &s], vec![]);
         let att = self.g.op("Sigmoid", &[&sum], vec![]);
@@ -264,12 +272,20 @@ pub fn to_onnx(
     provenance: Provenance,
 ) -> Result<(ModelProto, ModelMeta), ExportError> {
     cfg.validate()?;
+    if model.stem.act != cfg.activation {
+        return Err(NetError::Invalid(format!(
+            "the network's activation is {} but its config says {}",
+            model.stem.act, cfg.activation
+        ))
+        .into());
+    }
     let mut provenance = provenance;
     if provenance.architecture.is_empty() {
         let [c1, c2, c3, c4] = cfg.channels();
         provenance.architecture = format!(
-            "Complex-YOLOv1 CSP/DCA/BNCA, width {}, channels {c1}/{c2}/{c3}/{c4}, {} trainable parameters",
+            "Complex-YOLOv1 CSP/DCA/BNCA, width {}, channels {c1}/{c2}/{c3}/{c4}{}, {} trainable parameters",
             cfg.width,
+            cfg.activation_note(),
             model.num_trainable_params()
         );
     }
@@ -289,19 +305,19 @@ pub fn to_onnx(
             Dim::Fixed(cfg.cols as i64),
         ],
     );
-    let x = e.cbm(&model.stem, INPUT_NAME, "stem")?;
-    let x = e.cbm(&model.down, &x, "down")?;
+    let x = e.cba(&model.stem, INPUT_NAME, "stem")?;
+    let x = e.cba(&model.down, &x, "down")?;
     let x = e.csp(&model.csp1, &x, "csp1")?;
     let x = e.maxpool(&x);
-    let x = e.cbm(&model.conv8, &x, "conv8")?;
+    let x = e.cba(&model.conv8, &x, "conv8")?;
     let x = e.csp(&model.csp8, &x, "csp8")?;
     let p8 = e.dca(&model.dca, &x, "dca")?;
     let x = e.maxpool(&p8);
-    let x = e.cbm(&model.conv16, &x, "conv16")?;
+    let x = e.cba(&model.conv16, &x, "conv16")?;
     let x = e.csp(&model.csp16, &x, "csp16")?;
     let p16 = e.bnca(&model.bnca, &x, "bnca")?;
 
-    let h = e.cbm(&model.head16.conv, &p16, "head16.conv")?;
+    let h = e.cba(&model.head16.conv, &p16, "head16.conv")?;
     e.conv(
         &model.head16.out,
         None,
@@ -310,7 +326,7 @@ pub fn to_onnx(
         Some(HEAD_OUTPUTS[1]),
     )?;
 
-    let r = e.cbm(&model.head8.reduce, &p16, "head8.reduce")?;
+    let r = e.cba(&model.head8.reduce, &p16, "head8.reduce")?;
     let scales =
         e.g.initializer_f32("head8.upsample.scales", &[4], &[1.0, 1.0, 2.0, 2.0]);
     let up = e.g.op(
@@ -323,7 +339,7 @@ pub fn to_onnx(
         ],
     );
     let cat = e.g.op("Concat", &[&up, &p8], vec![attr_int("axis", 1)]);
-    let h = e.cbm(&model.head8.conv, &cat, "head8.conv")?;
+    let h = e.cba(&model.head8.conv, &cat, "head8.conv")?;
     e.conv(
         &model.head8.out,
         None,
@@ -408,14 +424,22 @@ pub fn load_checkpoint(
     dir: impl AsRef<Path>,
     device: &Device,
 ) -> Result<(ComplexYolo, NetConfig, Option<Provenance>), ExportError> {
+    load_checkpoint_as(dir, device, None)
+}
+
+/// [`load_checkpoint`], with the network built with `activation` instead of the stored
+/// one when given (the weights are the same; the returned config says `activation`): to
+/// fine-tune a Mish checkpoint as a LeakyReLU network.
+pub fn load_checkpoint_as(
+    dir: impl AsRef<Path>,
+    device: &Device,
+    activation: Option<Activation>,
+) -> Result<(ComplexYolo, NetConfig, Option<Provenance>), ExportError> {
     let dir = dir.as_ref();
-    let config = dir.join(CHECKPOINT_CONFIG);
-    let text = std::fs::read_to_string(&config).map_err(io_err(&config))?;
-    let cfg: NetConfig = serde_json::from_str(&text).map_err(|e| ExportError::Json {
-        path: config.clone(),
-        message: e.to_string(),
-    })?;
-    cfg.validate()?;
+    let mut cfg = read_checkpoint_config(dir)?;
+    if let Some(a) = activation {
+        cfg.activation = a;
+    }
     let weights = dir.join(CHECKPOINT_WEIGHTS);
     if !weights.is_file() {
         return Err(ExportError::Io {
@@ -441,6 +465,18 @@ pub fn load_checkpoint(
         None
     };
     Ok((model.valid(), cfg, provenance))
+}
+
+/// The network config of the checkpoint directory `dir` (its `config.json`), validated.
+pub fn read_checkpoint_config(dir: impl AsRef<Path>) -> Result<NetConfig, ExportError> {
+    let config = dir.as_ref().join(CHECKPOINT_CONFIG);
+    let text = std::fs::read_to_string(&config).map_err(io_err(&config))?;
+    let cfg: NetConfig = serde_json::from_str(&text).map_err(|e| ExportError::Json {
+        path: config.clone(),
+        message: e.to_string(),
+    })?;
+    cfg.validate()?;
+    Ok(cfg)
 }
 
 /// Fields that replace the checkpoint's stored provenance on export (`None` keeps it).
@@ -583,12 +619,89 @@ mod tests {
         // 20 conv layers, 17 with a folded batch norm and Mish.
         assert_eq!(info.ops["Conv"], 20);
         assert_eq!(info.ops["Mish"], 17);
+        assert!(!info.ops.contains_key("LeakyRelu") && !info.ops.contains_key("Relu"));
         assert_eq!(info.ops["Split"], 3);
         assert_eq!(info.ops["Resize"], 1);
         assert_eq!(info.ops["MaxPool"], 2);
         assert_eq!(info.ops["GlobalAveragePool"], 2);
         assert!(!info.ops.contains_key("BatchNormalization"));
         assert!(meta.provenance.architecture.contains("parameters"));
+    }
+
+    #[test]
+    fn each_activation_exports_as_its_operator() {
+        let d = Device::flex();
+        for act in Activation::ALL {
+            let cfg = NetConfig::new(32, 64).with_width(0.5).with_activation(act);
+            let m = cfg.init(&d);
+            let (proto, meta) = to_onnx(&m, &cfg, Provenance::default()).unwrap();
+            let info = ModelInfo::from_proto(&proto).unwrap();
+            assert_eq!(info.ops["Conv"], 20, "{act}");
+            assert_eq!(info.ops[act.onnx_op()], 17, "{act}");
+            // No other activation; no Softplus / Tanh either.
+            for other in ["Mish", "LeakyRelu", "Relu", "Softplus", "Tanh"] {
+                if other != act.onnx_op() {
+                    assert!(!info.ops.contains_key(other), "{act}: {other}");
+                }
+            }
+            let leaky: Vec<_> = proto
+                .graph
+                .as_ref()
+                .unwrap()
+                .node
+                .iter()
+                .filter(|n| n.op_type == "LeakyRelu")
+                .collect();
+            for n in &leaky {
+                assert_eq!(n.attribute.len(), 1);
+                assert_eq!(n.attribute[0].name, "alpha");
+                assert_eq!(n.attribute[0].f, Some(0.1));
+            }
+            assert_eq!(leaky.len(), if act == Activation::Leaky { 17 } else { 0 });
+            let arch = &meta.provenance.architecture;
+            assert_eq!(
+                arch.contains("LeakyReLU 0.1"),
+                act == Activation::Leaky,
+                "{arch}"
+            );
+            assert_eq!(arch.contains("ReLU"), act != Activation::Mish, "{arch}");
+        }
+        // A network whose blocks disagree with its config is refused.
+        let cfg = NetConfig::new(32, 64).with_width(0.5);
+        let m = cfg.clone().with_activation(Activation::Relu).init(&d);
+        let err = to_onnx(&m, &cfg, Provenance::default()).unwrap_err();
+        assert!(err.to_string().contains("activation"), "{err}");
+    }
+
+    #[test]
+    fn mish_checkpoint_loads_as_another_activation() {
+        let d = Device::flex();
+        let cfg = NetConfig::new(32, 64).with_width(0.5);
+        let x = Tensor::<4>::random([1, 3, 32, 64], Distribution::Default, &d);
+        let m = cfg.init(&d).randomize_batch_norms(x.clone(), 5);
+        let dir = tempfile::tempdir().unwrap();
+        save_checkpoint(&m, &cfg, None, dir.path()).unwrap();
+        // A config.json written before the setting existed.
+        let path = dir.path().join(CHECKPOINT_CONFIG);
+        let mut json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        assert_eq!(json["activation"], "mish");
+        json.as_object_mut().unwrap().remove("activation");
+        std::fs::write(&path, json.to_string()).unwrap();
+        assert_eq!(
+            read_checkpoint_config(dir.path()).unwrap().activation,
+            Activation::Mish
+        );
+        let (leaky, lcfg, _) = load_checkpoint_as(dir.path(), &d, Some(Activation::Leaky)).unwrap();
+        assert_eq!(lcfg.activation, Activation::Leaky);
+        assert_eq!(leaky.csp8.fuse.act, Activation::Leaky);
+        // Same weights, other activation: the stem's pre-activation output is the same,
+        // the activated one is not.
+        let (a, b) = (&m.stem, &leaky.stem);
+        let pre = |s: &ConvBnAct| s.bn.forward(s.conv.forward(x.clone()));
+        assert_eq!((pre(a) - pre(b)).abs().max().into_scalar::<f32>(), 0.0);
+        let diff = (a.forward(x.clone()) - b.forward(x)).abs().max();
+        assert!(diff.into_scalar::<f32>() > 1e-3);
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! Attention modules: [`Dca`] (dual channel attention, middle-level features) and
 //! [`Bnca`] (batch-normalisation channel attention, high-level features).
 
-use super::blocks::{ConvBnMish, conv, conv_macs};
+use super::blocks::{Activation, ConvBnAct, conv, conv_macs};
 use burn::module::Module;
 use burn::nn::conv::Conv2d;
 use burn::nn::{BatchNorm, BatchNormConfig};
@@ -15,20 +15,20 @@ pub fn global_avg_pool(x: Tensor<4>) -> Tensor<4> {
 }
 
 /// Dual channel attention: channel branch `g = GAP(x)` (no FC layers), spatial branch
-/// `s = Conv1×1(CBM3×3(x))` with one output channel; `out = x · σ(g + s) + x`.
+/// `s = Conv1×1(CBA3×3(x))` with one output channel; `out = x · σ(g + s) + x`.
 #[derive(Module, Debug)]
 pub struct Dca {
     /// `C → C/4`, 3×3.
-    pub spatial: ConvBnMish,
+    pub spatial: ConvBnAct,
     /// `C/4 → 1`, 1×1 with bias.
     pub point: Conv2d,
 }
 
 impl Dca {
     /// A module for `c` channels (a multiple of 4).
-    pub fn new(c: usize, device: &Device) -> Self {
+    pub fn new(c: usize, act: Activation, device: &Device) -> Self {
         Dca {
-            spatial: ConvBnMish::new(c, c / 4, 3, 1, device),
+            spatial: ConvBnAct::new(c, c / 4, 3, 1, act, device),
             point: conv(c / 4, 1, 1, 1, true, device),
         }
     }
@@ -91,7 +91,7 @@ mod tests {
     #[test]
     fn dca_shape() {
         let d = Device::flex();
-        let m = Dca::new(96, &d);
+        let m = Dca::new(96, Activation::Leaky, &d);
         let x = Tensor::<4>::random([2, 96, 4, 8], Distribution::Default, &d);
         assert_eq!(m.forward(x).dims(), [2, 96, 4, 8]);
     }

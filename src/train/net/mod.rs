@@ -1,15 +1,16 @@
 //! The Complex-YOLOv1 network (thesis ch. 3) in Burn: CSP backbone with max-pooling
 //! between stages, DCA on the stride-8 features, BNCA on the stride-16 features, and two
-//! YOLO heads (`out_s8`, `out_s16`), all with Conv → BatchNorm → Mish.
+//! YOLO heads (`out_s8`, `out_s16`), all with Conv → BatchNorm → activation (CBA: Mish as in
+//! the thesis, or LeakyReLU / ReLU for integer kernels; [`NetConfig::activation`]).
 //!
 //! | stage | block | output |
 //! |-------|-------|--------|
-//! | stem | CBM3×3 s2 `3 → c1` | `[B, c1, R/2, C/2]` |
-//! | down | CBM3×3 s2 `c1 → c2`, Csp | `[B, 3c2/2, R/4, C/4]` |
-//! | P8 | maxpool2, CBM3×3 `→ c3`, Csp, Dca | `[B, 3c3/2, R/8, C/8]` |
-//! | P16 | maxpool2, CBM3×3 `→ c4`, Csp, Bnca | `[B, 3c4/2, R/16, C/16]` |
-//! | head16 | CBM3×3 `→ c4`, Conv1×1 | `[B, A·(7+K), R/16, C/16]` |
-//! | head8 | CBM1×1 P16 `→ c3/2`, nearest ×2, concat P8, CBM3×3 `→ c3`, Conv1×1 | `[B, A·(7+K), R/8, C/8]` |
+//! | stem | CBA3×3 s2 `3 → c1` | `[B, c1, R/2, C/2]` |
+//! | down | CBA3×3 s2 `c1 → c2`, Csp | `[B, 3c2/2, R/4, C/4]` |
+//! | P8 | maxpool2, CBA3×3 `→ c3`, Csp, Dca | `[B, 3c3/2, R/8, C/8]` |
+//! | P16 | maxpool2, CBA3×3 `→ c4`, Csp, Bnca | `[B, 3c4/2, R/16, C/16]` |
+//! | head16 | CBA3×3 `→ c4`, Conv1×1 | `[B, A·(7+K), R/16, C/16]` |
+//! | head8 | CBA1×1 P16 `→ c3/2`, nearest ×2, concat P8, CBA3×3 `→ c3`, Conv1×1 | `[B, A·(7+K), R/8, C/8]` |
 //!
 //! `(c1, c2, c3, c4) = (16, 32, 64, 128) · width`, rounded to multiples of 8.
 
@@ -17,7 +18,7 @@ pub mod attention;
 pub mod blocks;
 
 pub use attention::{Bnca, Dca, global_avg_pool};
-pub use blocks::{ConvBnMish, Csp, conv, mish};
+pub use blocks::{Activation, ConvBnAct, Csp, LEAKY_SLOPE, conv, mish};
 
 use crate::model::{
     Anchor, BOX_FIELDS, BevSpec, ClassSpec, HeadSpec, ModelMeta, Provenance, Region,
@@ -79,6 +80,10 @@ pub struct NetConfig {
     /// Model name written to the metadata.
     #[config(default = "String::from(\"complex-yolo-v1\")")]
     pub name: String,
+    /// The activation of every Conv → BatchNorm block (not a weight: a checkpoint's
+    /// weights load into a network of any activation). Missing in older configs: Mish.
+    #[config(default = "Activation::Mish")]
+    pub activation: Activation,
 }
 
 impl NetConfig {
@@ -90,6 +95,16 @@ impl NetConfig {
     /// `(c1, c2, c3, c4)`: `(16, 32, 64, 128) · width` rounded to multiples of 8 (≥ 8).
     pub fn channels(&self) -> [usize; 4] {
         [16.0f32, 32.0, 64.0, 128.0].map(|c| (((c * self.width) / 8.0).round() as usize).max(1) * 8)
+    }
+
+    /// `""` for Mish (the thesis's, so the shipped model's description is unchanged),
+    /// else `", LeakyReLU 0.1"` / `", ReLU"` for the model's architecture line.
+    pub fn activation_note(&self) -> String {
+        match self.activation {
+            Activation::Mish => String::new(),
+            Activation::Leaky => format!(", LeakyReLU {LEAKY_SLOPE}"),
+            Activation::Relu => ", ReLU".into(),
+        }
     }
 
     /// Output channels of head `i` (`A · (7 + K)`).
@@ -132,24 +147,25 @@ impl NetConfig {
         }
         let [c1, c2, c3, c4] = self.channels();
         let (p8, p16) = (3 * c3 / 2, 3 * c4 / 2);
+        let a = self.activation;
         ComplexYolo {
-            stem: ConvBnMish::new(3, c1, 3, 2, device),
-            down: ConvBnMish::new(c1, c2, 3, 2, device),
-            csp1: Csp::new(c2, device),
+            stem: ConvBnAct::new(3, c1, 3, 2, a, device),
+            down: ConvBnAct::new(c1, c2, 3, 2, a, device),
+            csp1: Csp::new(c2, a, device),
             pool: MaxPool2dConfig::new([2, 2]).init(),
-            conv8: ConvBnMish::new(3 * c2 / 2, c3, 3, 1, device),
-            csp8: Csp::new(c3, device),
-            dca: Dca::new(p8, device),
-            conv16: ConvBnMish::new(p8, c4, 3, 1, device),
-            csp16: Csp::new(c4, device),
+            conv8: ConvBnAct::new(3 * c2 / 2, c3, 3, 1, a, device),
+            csp8: Csp::new(c3, a, device),
+            dca: Dca::new(p8, a, device),
+            conv16: ConvBnAct::new(p8, c4, 3, 1, a, device),
+            csp16: Csp::new(c4, a, device),
             bnca: Bnca::new(p16, device),
             head16: Head16 {
-                conv: ConvBnMish::new(p16, c4, 3, 1, device),
+                conv: ConvBnAct::new(p16, c4, 3, 1, a, device),
                 out: conv(c4, self.head_channels(1), 1, 1, true, device),
             },
             head8: Head8 {
-                reduce: ConvBnMish::new(p16, c3 / 2, 1, 1, device),
-                conv: ConvBnMish::new(c3 / 2 + p8, c3, 3, 1, device),
+                reduce: ConvBnAct::new(p16, c3 / 2, 1, 1, a, device),
+                conv: ConvBnAct::new(c3 / 2 + p8, c3, 3, 1, a, device),
                 out: conv(c3, self.head_channels(0), 1, 1, true, device),
             },
         }
@@ -178,8 +194,9 @@ impl NetConfig {
         if provenance.architecture.is_empty() {
             let [c1, c2, c3, c4] = self.channels();
             provenance.architecture = format!(
-                "Complex-YOLOv1 CSP/DCA/BNCA, width {}, channels {c1}/{c2}/{c3}/{c4}",
-                self.width
+                "Complex-YOLOv1 CSP/DCA/BNCA, width {}, channels {c1}/{c2}/{c3}/{c4}{}",
+                self.width,
+                self.activation_note()
             );
         }
         ModelMeta {
@@ -219,11 +236,11 @@ pub fn upsample2(x: Tensor<4>) -> Tensor<4> {
         .reshape([b, c, 2 * h, 2 * w])
 }
 
-/// The stride-16 head: CBM3×3 then Conv1×1 (bias).
+/// The stride-16 head: CBA3×3 then Conv1×1 (bias).
 #[derive(Module, Debug)]
 pub struct Head16 {
     /// `3c4/2 → c4`, 3×3.
-    pub conv: ConvBnMish,
+    pub conv: ConvBnAct,
     /// `c4 → A·(7+K)`, 1×1 with bias.
     pub out: Conv2d,
 }
@@ -235,13 +252,13 @@ impl Head16 {
     }
 }
 
-/// The stride-8 head: CBM1×1 on P16, ×2 upsample, concat with P8, CBM3×3, Conv1×1 (bias).
+/// The stride-8 head: CBA1×1 on P16, ×2 upsample, concat with P8, CBA3×3, Conv1×1 (bias).
 #[derive(Module, Debug)]
 pub struct Head8 {
     /// `3c4/2 → c3/2`, 1×1.
-    pub reduce: ConvBnMish,
+    pub reduce: ConvBnAct,
     /// `c3/2 + 3c3/2 → c3`, 3×3.
-    pub conv: ConvBnMish,
+    pub conv: ConvBnAct,
     /// `c3 → A·(7+K)`, 1×1 with bias.
     pub out: Conv2d,
 }
@@ -258,22 +275,22 @@ impl Head8 {
 /// The whole network.
 #[derive(Module, Debug)]
 pub struct ComplexYolo {
-    /// CBM3×3 s2, `3 → c1`.
-    pub stem: ConvBnMish,
-    /// CBM3×3 s2, `c1 → c2`.
-    pub down: ConvBnMish,
+    /// CBA3×3 s2, `3 → c1`.
+    pub stem: ConvBnAct,
+    /// CBA3×3 s2, `c1 → c2`.
+    pub down: ConvBnAct,
     /// Csp(c2), `c2 → 3c2/2`.
     pub csp1: Csp,
     /// 2×2 max-pool, stride 2 (used twice).
     pub pool: MaxPool2d,
-    /// CBM3×3, `3c2/2 → c3`.
-    pub conv8: ConvBnMish,
+    /// CBA3×3, `3c2/2 → c3`.
+    pub conv8: ConvBnAct,
     /// Csp(c3), `c3 → 3c3/2`.
     pub csp8: Csp,
     /// DCA on P8.
     pub dca: Dca,
-    /// CBM3×3, `3c3/2 → c4`.
-    pub conv16: ConvBnMish,
+    /// CBA3×3, `3c3/2 → c4`.
+    pub conv16: ConvBnAct,
     /// Csp(c4), `c4 → 3c4/2`.
     pub csp16: Csp,
     /// BNCA on P16.
@@ -506,5 +523,37 @@ mod tests {
         assert_eq!(back.channels(), cfg.channels());
         assert_eq!(back.anchors, cfg.anchors);
         assert_eq!(back.region, cfg.region);
+        assert_eq!(back.activation, Activation::Mish);
+        let cfg = cfg.with_activation(Activation::Leaky);
+        let json = burn::config::config_to_json(&cfg);
+        assert!(json.contains("\"activation\": \"leaky\""), "{json}");
+        let back: NetConfig = burn::config::Config::load_binary(json.as_bytes()).unwrap();
+        assert_eq!(back.activation, Activation::Leaky);
+    }
+
+    #[test]
+    fn config_without_activation_is_mish() {
+        // The shipped checkpoint's config.json predates the setting.
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/models/complex-yolo-v1.ckpt/config.json"
+        );
+        let text = std::fs::read_to_string(path).unwrap();
+        assert!(!text.contains("activation"));
+        let cfg: NetConfig = serde_json::from_str(&text).unwrap();
+        assert_eq!(cfg.activation, Activation::Mish);
+        assert_eq!((cfg.rows, cfg.cols), (256, 512));
+        let m = cfg
+            .clone()
+            .with_activation(Activation::Relu)
+            .init(&Device::flex());
+        assert_eq!(m.stem.act, Activation::Relu);
+        assert_eq!(m.head8.conv.act, Activation::Relu);
+        assert!(
+            cfg.meta(Provenance::default())
+                .provenance
+                .architecture
+                .ends_with("128")
+        );
     }
 }

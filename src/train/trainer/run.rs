@@ -190,7 +190,10 @@ pub(super) fn run_epochs(
         })?;
         (model.train(), optim)
     } else if !cfg.init_from.is_empty() {
-        let (model, net, _) = export::load_checkpoint(&cfg.init_from, &device)?;
+        // The activation is not a weight: a Mish checkpoint fine-tunes as a LeakyReLU
+        // network, so it comes from this run's config, not the checkpoint's.
+        let (model, net, _) =
+            export::load_checkpoint_as(&cfg.init_from, &device, Some(cfg.net.activation))?;
         let same = serde_json::to_value(&net).ok() == serde_json::to_value(&cfg.net).ok();
         if !same {
             return Err(TrainError::Config(format!(
