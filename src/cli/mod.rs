@@ -31,7 +31,7 @@ mod train;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand, ValueEnum};
-use complex_yolo::engine::{Device, EngineConfig};
+use complex_yolo::engine::{Device, EngineConfig, GpuConfig, TrtPrecision};
 use complex_yolo::model::ModelMeta;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -187,6 +187,26 @@ pub struct RuntimeArgs {
     /// third_party/onnxruntime/libonnxruntime.so here or next to the executable).
     #[arg(long, env = "CYOLO_ORT_LIB")]
     pub ort_lib: Option<PathBuf>,
+    /// Run through ONNX Runtime's TensorRT provider in front of CUDA (`cuda` build and
+    /// device cuda or auto); when it cannot be registered, the CPU, with one log line.
+    #[arg(long, env = "CYOLO_TENSORRT")]
+    pub tensorrt: bool,
+    /// TensorRT engine precision: fp32, fp16 or int8 (int8 for a QDQ model).
+    #[arg(long, env = "CYOLO_TRT_PRECISION", default_value = "fp16")]
+    pub trt_precision: TrtPrecision,
+    /// Directory of TensorRT's engine and timing caches (one subdirectory per precision);
+    /// empty: no cache, every session builds its engines.
+    #[arg(
+        long,
+        env = "CYOLO_TRT_CACHE",
+        default_value = "trt-cache",
+        value_name = "DIR"
+    )]
+    pub trt_cache: String,
+    /// On CUDA, bind the BEV input and the heads to pinned host buffers (one upload and one
+    /// read-back a frame); `false`: plain `Session::run`.
+    #[arg(long, env = "CYOLO_IO_BINDING", default_value_t = true, action = clap::ArgAction::Set)]
+    pub io_binding: bool,
 }
 
 impl RuntimeArgs {
@@ -196,6 +216,12 @@ impl RuntimeArgs {
             device: self.device,
             intra_threads: self.intra_threads,
             intra_spinning: self.intra_spinning,
+            gpu: GpuConfig {
+                tensorrt: self.tensorrt,
+                trt_precision: self.trt_precision,
+                trt_cache: (!self.trt_cache.is_empty()).then(|| PathBuf::from(&self.trt_cache)),
+                io_binding: self.io_binding,
+            },
             ..EngineConfig::default()
         }
     }
@@ -388,6 +414,27 @@ mod tests {
         assert_eq!(a.http_addr.to_string(), "0.0.0.0:8080");
         assert_eq!(a.model, PathBuf::from(DEFAULT_MODEL));
         assert_eq!(a.engine.runtime.device, Device::Auto);
+        assert_eq!(a.engine.runtime.config().gpu, GpuConfig::default());
+        let cli = Cli::try_parse_from([
+            "cyolo",
+            "serve",
+            "--tensorrt",
+            "--trt-precision",
+            "int8",
+            "--trt-cache",
+            "",
+            "--io-binding",
+            "false",
+        ])
+        .unwrap();
+        let Command::Serve(a) = cli.command else {
+            panic!()
+        };
+        let gpu = a.engine.runtime.config().gpu;
+        assert!(gpu.tensorrt && !gpu.io_binding);
+        assert_eq!(gpu.trt_precision, TrtPrecision::Int8);
+        assert_eq!(gpu.trt_cache, None);
+        assert!(Cli::try_parse_from(["cyolo", "serve", "--trt-precision", "int4"]).is_err());
     }
 
     #[test]

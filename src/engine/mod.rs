@@ -13,6 +13,8 @@
 //! in one batch, and count towards `max_batch`.
 
 pub mod backend;
+#[cfg(feature = "cuda")]
+mod binding;
 pub mod fake;
 mod ort;
 mod pool;
@@ -123,6 +125,71 @@ impl std::str::FromStr for Device {
     }
 }
 
+/// TensorRT's precision for the engines it builds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TrtPrecision {
+    /// FP32 kernels only.
+    Fp32,
+    /// FP16 kernels where TensorRT finds them faster (the default).
+    #[default]
+    Fp16,
+    /// INT8 (and FP16) kernels: for a QDQ model (explicit quantization, e.g. from
+    /// `cyolo quantize`); a plain FP32 model would need a calibration table.
+    Int8,
+}
+
+impl std::fmt::Display for TrtPrecision {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            TrtPrecision::Fp32 => "fp32",
+            TrtPrecision::Fp16 => "fp16",
+            TrtPrecision::Int8 => "int8",
+        })
+    }
+}
+
+impl std::str::FromStr for TrtPrecision {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.to_ascii_lowercase().as_str() {
+            "fp32" => Ok(TrtPrecision::Fp32),
+            "fp16" => Ok(TrtPrecision::Fp16),
+            "int8" => Ok(TrtPrecision::Int8),
+            other => Err(format!(
+                "unknown TensorRT precision `{other}` (expected fp32, fp16 or int8)"
+            )),
+        }
+    }
+}
+
+/// GPU settings (they apply when the device is `cuda` or `auto`, in a `cuda` build).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GpuConfig {
+    /// Put ONNX Runtime's TensorRT provider in front of CUDA (nodes TensorRT does not take
+    /// run on CUDA); when it cannot be registered, the session runs on the CPU.
+    pub tensorrt: bool,
+    /// The precision of TensorRT's engines.
+    pub trt_precision: TrtPrecision,
+    /// Where TensorRT caches its built engines and timing data (`trt_engine_cache_enable`),
+    /// so only the first session of a model and batch size pays for the build; `None`: no
+    /// cache.
+    pub trt_cache: Option<PathBuf>,
+    /// Bind a CUDA session's BEV input and head outputs to pinned host buffers
+    /// ([`OnnxModel::run`]): one upload and one read-back a frame.
+    pub io_binding: bool,
+}
+
+impl Default for GpuConfig {
+    fn default() -> Self {
+        GpuConfig {
+            tensorrt: false,
+            trt_precision: TrtPrecision::Fp16,
+            trt_cache: Some(PathBuf::from("trt-cache")),
+            io_binding: true,
+        }
+    }
+}
+
 /// Inference settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EngineConfig {
@@ -143,6 +210,8 @@ pub struct EngineConfig {
     /// Whether ONNX Runtime's intra-op threads spin between operators and runs (its
     /// default) instead of sleeping: faster back to back, CPU burnt between paced frames.
     pub intra_spinning: bool,
+    /// TensorRT and CUDA I/O binding.
+    pub gpu: GpuConfig,
 }
 
 impl Default for EngineConfig {
@@ -155,6 +224,7 @@ impl Default for EngineConfig {
             max_batch: 1,
             batch_wait: Duration::from_millis(2),
             intra_spinning: true,
+            gpu: GpuConfig::default(),
         }
     }
 }

@@ -6,9 +6,17 @@
 //! entry of its `metadata_props` ([`crate::model::ModelMeta`]) and checks it against
 //! the session's real inputs and outputs, so a model whose metadata is missing or
 //! inconsistent is refused with an error naming what is wrong.
+//!
+//! GPU (cuda builds): the CUDA provider, optionally behind TensorRT (FP32 / FP16 / INT8
+//! engines cached on disk, [`GpuConfig`]), and CUDA I/O binding (`binding.rs`: the BEV
+//! uploaded once and the heads read back once a frame, from pinned host buffers). A
+//! provider that cannot be registered falls back to the CPU with one log line (`auto`,
+//! and TensorRT whatever the device). Built and linted in CI; not yet measured on a GPU.
 
+#[cfg(feature = "cuda")]
+use super::TrtPrecision;
 use super::backend::{self, Backend, BackendInfo};
-use super::{Device, EngineConfig, EngineError, HeadOutput};
+use super::{Device, EngineConfig, EngineError, GpuConfig, HeadOutput};
 use crate::model::{INPUT_NAME, METADATA_KEY, MetaError, ModelMeta};
 use crate::onnx::{self, Dim, TensorInfo};
 use ndarray::{ArrayView4, Axis, Ix4};
@@ -120,8 +128,15 @@ fn environment() -> Result<&'static ort::environment::Environment, EngineError> 
 
 /// One ONNX Runtime session of a Complex-YOLO model, with its validated metadata.
 pub struct OnnxModel {
-    session: Mutex<Session>,
+    session: Mutex<Slot>,
     info: BackendInfo,
+}
+
+/// A session and, on CUDA with I/O binding, its bound buffers.
+struct Slot {
+    session: Session,
+    #[cfg(feature = "cuda")]
+    io: Option<super::binding::CudaIo>,
 }
 
 impl std::fmt::Debug for OnnxModel {
@@ -261,7 +276,7 @@ impl OnnxModel {
         let path = file.path.as_path();
         let model_err = model_error(path);
         let fast_mish = file.fast_mish();
-        let session_on = |device: Device| -> Result<(Session, Device), EngineError> {
+        let session_on = |device: Device| -> Result<(Session, Device, &'static str), EngineError> {
             let mut builder = Session::builder(env).map_err(|e| model_err(e.to_string()))?;
             if config.intra_threads > 0 {
                 builder = builder
@@ -273,21 +288,27 @@ impl OnnxModel {
                     .with_intra_op_spinning(false)
                     .map_err(|e| model_err(e.to_string()))?;
             }
-            let (mut builder, used) = register_device(builder, device)?;
+            let (mut builder, used, provider) = register_device(builder, device, &config.gpu)?;
             let session = match &file.prepared {
                 Prepared::FastMish(bytes, _) => builder.commit_from_memory(bytes),
                 Prepared::AsIs => builder.commit_from_memory(&file.bytes),
                 Prepared::External => builder.commit_from_file(path),
             }
             .map_err(|e| model_err(e.to_string()))?;
-            Ok((session, used))
+            Ok((session, used, provider))
         };
-        let (session, device) = match session_on(config.device) {
+        if config.gpu.tensorrt && config.device == Device::Cpu {
+            tracing::warn!("TensorRT asked for with device cpu: using the CPU provider");
+        }
+        let gpu_fallback =
+            config.device == Device::Auto || (config.gpu.tensorrt && config.device == Device::Cuda);
+        let (session, device, provider) = match session_on(config.device) {
             Ok(s) => s,
-            // Auto tried CUDA first (cuda builds): whatever failed there is retried on the CPU.
-            Err(cuda_err) if config.device == Device::Auto && cfg!(feature = "cuda") => {
+            // Auto tried CUDA first, and TensorRT falls back whatever the device (cuda
+            // builds): whatever failed there is retried on the CPU.
+            Err(gpu_err) if gpu_fallback && cfg!(feature = "cuda") => {
                 let s = session_on(Device::Cpu)?;
-                tracing::warn!(error = %cuda_err, "CUDA session failed, using the CPU");
+                tracing::warn!(error = %gpu_err, "GPU session failed, using the CPU");
                 s
             }
             Err(e) => return Err(e),
@@ -313,10 +334,24 @@ impl OnnxModel {
             .map_err(meta_err)?;
         tracing::info!(
             model = %path.display(), name = %meta.name, version = %meta.version,
-            device = %device, requested = %config.device, fast_mish, "model loaded"
+            device = %device, requested = %config.device, provider, fast_mish, "model loaded"
         );
+        #[cfg(feature = "cuda")]
+        let io = (device == Device::Cuda && config.gpu.io_binding)
+            .then(|| match super::binding::CudaIo::new(&session) {
+                Ok(io) => Some(io),
+                Err(e) => {
+                    tracing::warn!(error = %e, "CUDA I/O binding unavailable, copying through Session::run");
+                    None
+                }
+            })
+            .flatten();
         Ok(OnnxModel {
-            session: Mutex::new(session),
+            session: Mutex::new(Slot {
+                session,
+                #[cfg(feature = "cuda")]
+                io,
+            }),
             info: BackendInfo {
                 meta,
                 device,
@@ -353,13 +388,29 @@ impl OnnxModel {
     }
 
     /// Runs a float32 NCHW `[batch, 3, rows, cols]` batch (handed to ONNX Runtime without
-    /// a copy). Returns one [`HeadOutput`] per head, in `meta().heads` order.
+    /// a copy; on CUDA with I/O binding, copied once into the bound pinned buffer). Returns
+    /// one [`HeadOutput`] per head, in `meta().heads` order.
     pub fn run(&self, input: ArrayView4<'_, f32>) -> Result<Vec<HeadOutput>, EngineError> {
         let batch = backend::check_input(&self.info.meta, &input)?;
+        let mut slot = self.session.lock().unwrap_or_else(|e| e.into_inner());
+        #[cfg(feature = "cuda")]
+        if let Some(mut io) = slot.io.take() {
+            match io.run(&mut slot.session, &self.info.meta, input) {
+                Ok(heads) => {
+                    slot.io = Some(io);
+                    return Ok(heads);
+                }
+                // The binding is dropped: this session copies through `Session::run` now.
+                Err(e) => tracing::warn!(
+                    error = %e,
+                    "CUDA I/O binding failed, copying through Session::run from now on"
+                ),
+            }
+        }
         let tensor =
             TensorRef::from_array_view(input).map_err(|e| EngineError::Input(e.to_string()))?;
-        let mut session = self.session.lock().unwrap_or_else(|e| e.into_inner());
-        let outputs = session
+        let outputs = slot
+            .session
             .run(ort::inputs![INPUT_NAME => tensor])
             .map_err(|e| EngineError::Inference(e.to_string()))?;
         let mut heads = Vec::with_capacity(self.info.meta.heads.len());
@@ -399,21 +450,36 @@ impl Backend for OnnxModel {
     }
 }
 
-/// Registers the execution provider for `device`; returns the builder and the device used.
+/// Registers the execution provider(s) for `device`; returns the builder, the device used
+/// and the provider's name (`CPU`, `CUDA`, `TensorRT`). TensorRT (`gpu.tensorrt`, cuda
+/// builds) goes in front of CUDA, which runs the nodes TensorRT does not take; when it
+/// cannot be registered the error is returned, for [`OnnxModel::from_file`] to retry on
+/// the CPU.
 fn register_device(
     builder: ort::session::builder::SessionBuilder,
     device: Device,
-) -> Result<(ort::session::builder::SessionBuilder, Device), EngineError> {
+    gpu: &GpuConfig,
+) -> Result<(ort::session::builder::SessionBuilder, Device, &'static str), EngineError> {
     match device {
-        Device::Cpu => Ok((builder, Device::Cpu)),
+        Device::Cpu => Ok((builder, Device::Cpu, "CPU")),
+        #[cfg(feature = "cuda")]
+        Device::Cuda | Device::Auto if gpu.tensorrt => {
+            let cuda = ort::ep::CUDA::default().build().error_on_failure();
+            match builder.with_execution_providers([tensorrt(gpu), cuda]) {
+                Ok(b) => Ok((b, Device::Cuda, "TensorRT")),
+                Err(e) => Err(EngineError::Device(format!(
+                    "TensorRT provider could not be registered: {e}"
+                ))),
+            }
+        }
         #[cfg(feature = "cuda")]
         Device::Cuda | Device::Auto => {
             let cuda = ort::ep::CUDA::default().build().error_on_failure();
             match builder.with_execution_providers([cuda]) {
-                Ok(b) => Ok((b, Device::Cuda)),
+                Ok(b) => Ok((b, Device::Cuda, "CUDA")),
                 Err(e) if device == Device::Auto => {
                     tracing::warn!(error = %e, "CUDA provider unavailable, falling back to CPU");
-                    Ok((e.recover(), Device::Cpu))
+                    Ok((e.recover(), Device::Cpu, "CPU"))
                 }
                 Err(e) => Err(EngineError::Device(format!(
                     "CUDA provider could not be registered: {e}"
@@ -426,8 +492,44 @@ fn register_device(
         )),
         #[cfg(not(feature = "cuda"))]
         Device::Auto => {
-            tracing::info!("built without the `cuda` feature: using the CPU provider");
-            Ok((builder, Device::Cpu))
+            if gpu.tensorrt {
+                tracing::warn!(
+                    "built without the `cuda` feature: no TensorRT, using the CPU provider"
+                );
+            } else {
+                tracing::info!("built without the `cuda` feature: using the CPU provider");
+            }
+            Ok((builder, Device::Cpu, "CPU"))
         }
     }
+}
+
+/// The TensorRT provider for `gpu`: FP16 kernels unless `fp32`, INT8 too for `int8`, and
+/// its engines and timing data cached under `trt_cache/<precision>` (created if missing;
+/// if it cannot be, engines are built afresh by every session, which is logged).
+#[cfg(feature = "cuda")]
+fn tensorrt(gpu: &GpuConfig) -> ort::ep::ExecutionProviderDispatch {
+    let p = gpu.trt_precision;
+    let mut trt = ort::ep::TensorRT::default()
+        .with_fp16(p != TrtPrecision::Fp32)
+        .with_int8(p == TrtPrecision::Int8);
+    if let Some(root) = &gpu.trt_cache {
+        // One directory per precision: an engine built for one is never loaded for another.
+        let dir = root.join(p.to_string());
+        match std::fs::create_dir_all(&dir) {
+            Ok(()) => {
+                let d = dir.display().to_string();
+                trt = trt
+                    .with_engine_cache(true)
+                    .with_engine_cache_path(&d)
+                    .with_timing_cache(true)
+                    .with_timing_cache_path(&d);
+            }
+            Err(e) => tracing::warn!(
+                dir = %dir.display(), error = %e,
+                "TensorRT engine cache unusable: every session builds its engines"
+            ),
+        }
+    }
+    trt.build().error_on_failure()
 }

@@ -226,7 +226,50 @@ fn auto_falls_back_to_cpu_when_cuda_cannot_register() {
         assert!(err.to_string().contains("CUDA"), "{err}");
     }
     // Whatever the device, the model runs.
-    model.run(&vec![0.0; m.bev.frame_len()], 1).unwrap();
+    assert_eq!(model.run(frame(&m, 2).view()).unwrap().len(), 1);
+}
+
+#[test]
+fn tensorrt_without_a_gpu_falls_back_to_the_cpu() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = meta(16, 32, &[8]);
+    let path = write_model(&dir, "m.onnx", &model_bytes(&m, Some(&m.to_json())));
+    init_runtime(None).unwrap();
+    let gpu = GpuConfig {
+        tensorrt: true,
+        trt_precision: TrtPrecision::Int8,
+        trt_cache: Some(dir.path().join("trt")),
+        io_binding: true,
+    };
+    // This machine has no GPU (a GPU machine checks the TensorRT path with `cyolo bench`).
+    for device in [Device::Auto, Device::Cpu] {
+        let cfg = EngineConfig {
+            device,
+            gpu: gpu.clone(),
+            ..cpu()
+        };
+        let model = OnnxModel::load(&path, &cfg).unwrap();
+        assert_eq!(model.device(), Device::Cpu, "{device}");
+        let heads = model.run(frame(&m, 3).view()).unwrap();
+        assert_eq!(heads[0].shape(), [1, 20, 2, 4]);
+        // The CPU result is the plain session's.
+        let plain = OnnxModel::load(&path, &cpu()).unwrap();
+        assert_eq!(plain.run(frame(&m, 3).view()).unwrap(), heads);
+    }
+    for (s, p) in [
+        ("fp32", TrtPrecision::Fp32),
+        ("FP16", TrtPrecision::Fp16),
+        ("int8", TrtPrecision::Int8),
+    ] {
+        assert_eq!(s.parse::<TrtPrecision>(), Ok(p));
+        assert_eq!(p.to_string(), s.to_ascii_lowercase());
+    }
+    let err = "int4".parse::<TrtPrecision>().unwrap_err();
+    assert!(err.contains("fp16"), "{err}");
+    assert_eq!(
+        EngineConfig::default().gpu.trt_precision,
+        TrtPrecision::Fp16
+    );
 }
 
 fn engine(rows: usize, cols: usize, cfg: EngineConfig) -> (tempfile::TempDir, Engine) {

@@ -95,6 +95,7 @@ impl Default for Setup {
                 max_batch: 1,
                 batch_wait: Duration::from_millis(1),
                 intra_spinning: true,
+                ..EngineConfig::default()
             },
             pipeline: PipelineConfig::default(),
             http: HttpConfig::default(),
