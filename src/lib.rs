@@ -13,7 +13,7 @@
 //! | 1 | [`geometry`] | rotated BEV boxes, polygon IoU, 3D IoU |
 //! | 1 | [`pointcloud`] | raw frame bytes → validated points; files of other formats known by their magic and refused |
 //! | 1 | [`model`] | the model-file metadata contract |
-//! | 1 | [`onnx`] | ONNX protobuf messages: read any model file, write ours; fast forms of slow operators ([`onnx::functions`]) |
+//! | 1 | [`onnx`] | ONNX protobuf messages: read any model file, write ours; fast forms of slow operators ([`onnx::functions`]); INT8 QDQ rewriting ([`onnx::quantize`]) from calibrated activation ranges ([`onnx::calibrate`]) |
 //! | 1 | [`auth`] | optional API keys: the hashed key file, constant-time check, roles |
 //! | 1 | [`tls`] | TLS for HTTP and gRPC: PEM certificate and key, checked at start (rustls) |
 //! | 1 | [`velodyne`] | Velodyne UDP packets, pcap captures, rotations (HDL-32E, VLP-16, VLP-32C, HDL-64E); writing packets and captures |

@@ -65,6 +65,60 @@ pub struct ModelMeta {
     pub defaults: Thresholds,
     /// Where the weights came from.
     pub provenance: Provenance,
+    /// How the network was quantized; absent for a float32 network (and in every file
+    /// written before INT8 models existed). See [`ModelMeta::precision`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quantization: Option<Quantization>,
+}
+
+/// The numeric precision of a model's network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// Float32 weights and activations.
+    #[default]
+    Fp32,
+    /// INT8 weights and activations (QDQ), some operators possibly left in float32.
+    Int8,
+}
+
+impl std::fmt::Display for Precision {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Precision::Fp32 => "fp32",
+            Precision::Int8 => "int8",
+        })
+    }
+}
+
+/// How a network was quantized (`cyolo quantize`): written into the quantized file's
+/// metadata, the float model's other entries kept as they were.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Quantization {
+    /// `int8`.
+    pub precision: Precision,
+    /// `qdq`: QuantizeLinear / DequantizeLinear pairs around the operators.
+    pub format: String,
+    /// Activation range rule: `minmax`, `percentile 99.99` or `entropy`.
+    pub calibration: String,
+    /// The calibration frames, e.g. `kitti 12 (kitti-real-train.txt) + synth 32 (train)`.
+    pub calibration_data: String,
+    /// Activation type: `int8` or `uint8`.
+    pub activations: String,
+    /// Weight quantization, e.g. `int8 symmetric per output channel`.
+    pub weights: String,
+    /// Weights in 7 bits (for integer kernels without VNNI).
+    #[serde(default)]
+    pub reduce_range: bool,
+    /// Layers kept in float32 by choice (`first`, `heads`).
+    #[serde(default)]
+    pub fp32_layers: Vec<String>,
+    /// Nodes left in float32 by operator (no integer kernel, or kept).
+    #[serde(default)]
+    pub float_nodes: BTreeMap<String, usize>,
+    /// The float model it was made from (its name and version, or its file).
+    #[serde(default)]
+    pub source: String,
 }
 
 /// The BEV region Ω (LiDAR frame, metres) and grid.
@@ -410,6 +464,13 @@ impl ModelMeta {
         if t.max_detections == 0 {
             return bad("defaults.max_detections must be positive".into());
         }
+        if self
+            .quantization
+            .as_ref()
+            .is_some_and(|q| q.precision == Precision::Fp32)
+        {
+            return bad("quantization.precision is fp32: a float model has no quantization".into());
+        }
         Ok(())
     }
 
@@ -450,6 +511,13 @@ impl ModelMeta {
             check_shape(&format!("output `{}`", head.output), shape, &want)?;
         }
         Ok(())
+    }
+
+    /// The network's precision: `int8` when quantized, else `fp32`.
+    pub fn precision(&self) -> Precision {
+        self.quantization
+            .as_ref()
+            .map_or(Precision::Fp32, |q| q.precision)
     }
 
     /// Class names in logit order.
@@ -529,7 +597,38 @@ mod tests {
                 per_class: true,
             },
             provenance: Provenance::default(),
+            quantization: None,
         }
+    }
+
+    #[test]
+    fn precision_is_optional_and_round_trips() {
+        let m = sample();
+        assert_eq!(m.precision(), Precision::Fp32);
+        let json = m.to_json();
+        assert!(
+            !json.contains("quantization"),
+            "a float model writes none: {json}"
+        );
+        let mut q = m.clone();
+        q.quantization = Some(Quantization {
+            precision: Precision::Int8,
+            format: "qdq".into(),
+            calibration: "entropy".into(),
+            calibration_data: "kitti 12".into(),
+            activations: "int8".into(),
+            weights: "int8 symmetric per output channel".into(),
+            reduce_range: false,
+            fp32_layers: vec!["heads".into()],
+            float_nodes: [("Mish".to_string(), 17)].into(),
+            source: "complex-yolo-v1 0.1.0".into(),
+        });
+        let back = ModelMeta::from_json(&q.to_json()).unwrap();
+        assert_eq!(back, q);
+        assert_eq!(back.precision(), Precision::Int8);
+        assert!(q.to_json().contains(r#""precision":"int8""#));
+        q.quantization.as_mut().unwrap().precision = Precision::Fp32;
+        assert!(matches!(q.validate(), Err(MetaError::Invalid(s)) if s.contains("fp32")));
     }
 
     #[test]

@@ -2,9 +2,13 @@
 //! ONNX's format we need ([`proto`], generated from `proto/onnx/onnx_subset.proto`), a
 //! small [`GraphBuilder`] to write our own graphs, and [`ModelInfo`] to summarise any `.onnx` file (IR version, opsets, producer,
 //! inputs and outputs with shapes, `metadata_props`, parameter and node counts).
+//! [`quantize`] rewrites a float graph into INT8 QDQ form from activation ranges that
+//! [`calibrate`] picks.
 
+pub mod calibrate;
 pub mod functions;
 pub mod proto;
+pub mod quantize;
 
 use prost::Message;
 use proto::tensor_shape_proto::{Dimension, dimension};

@@ -8,6 +8,8 @@
 //! 2. Bare inference: [`OnnxModel::run`] of one session at batch 1 (p50 and p99 over
 //!    `--iterations`) and at batch 4 (p50 run, per frame).
 //! 3. Decode + NMS ([`erpn::postprocess`]) on the real outputs of step 2.
+//!    With `--int8 MODEL` (a `cyolo quantize` output), FP32 against INT8 before it: the
+//!    two models' runs interleaved, p50 each at batch 1 and 4.
 //! 4. Cover: one rotation end to end through the [`Detector`](complex_yolo::pipeline::Detector)
 //!    with `cover=front` and with `cover=surround` (two views in one batch), alternating,
 //!    p50 each over `--iterations` rotations, and their ratio (the target is ≤ 2.2×).
@@ -17,6 +19,7 @@
 //! as a Markdown table, and with `--json` to a file.
 
 mod cover;
+mod int8;
 mod report;
 mod stages;
 
@@ -56,6 +59,9 @@ pub struct Args {
     /// rotations timed per cover (front and surround).
     #[arg(long, env = "CYOLO_BENCH_ITERATIONS", default_value_t = 50)]
     pub iterations: usize,
+    /// An INT8 form of --model (`cyolo quantize`): timed against it, runs interleaved.
+    #[arg(long, env = "CYOLO_BENCH_INT8")]
+    pub int8: Option<PathBuf>,
     /// Also write the figures here as JSON.
     #[arg(long, env = "CYOLO_BENCH_JSON")]
     pub json: Option<PathBuf>,
@@ -82,6 +88,7 @@ struct Figures {
     inference: InferenceFigures,
     decode: DecodeFigures,
     cover: CoverFigures,
+    int8: Option<int8::Int8Figures>,
 }
 
 /// The p50 of `timings`, ms.
@@ -152,6 +159,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     eprintln!("bare inference: {} runs ...", args.iterations);
     let (inference, heads) = bench_inference(&model, &frames, args.iterations)?;
     let device = model.device().to_string();
+    let int8 = match &args.int8 {
+        Some(path) => {
+            eprintln!("FP32 against INT8: {} runs each ...", args.iterations);
+            let q = OnnxModel::load(path, &config)?;
+            Some(int8::bench_int8(&model, &q, &frames, args.iterations)?)
+        }
+        None => None,
+    };
     drop(model);
     eprintln!("decode + NMS ...");
     let decode = bench_decode(&meta, &heads, args.repeat);
@@ -173,6 +188,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         inference,
         decode,
         cover,
+        int8,
     };
     print!("{}", report::table(&figures));
     if let Some(p) = &args.json {

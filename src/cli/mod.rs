@@ -1,6 +1,6 @@
 //! The `cyolo` command line: `serve`, `detect`, `bev`, `bench`, `loadtest`, `info`, `synth`,
 //! `decode`, `replay`, `demo`, `ground`, `background`, `eval`, `track-eval`, `render`,
-//! `hash-key`, and with the `train` feature `export`, `average` and `train`.
+//! `hash-key`, `quantize`, and with the `train` feature `export`, `average` and `train`.
 //!
 //! Every flag has an environment variable (`CYOLO_...`), shown in `--help`.
 
@@ -20,6 +20,7 @@ mod hash_key;
 mod info;
 mod loadtest;
 mod mqtt;
+mod quantize;
 mod render;
 mod replay;
 mod serve;
@@ -154,6 +155,9 @@ enum Command {
     Threshold(threshold::Args),
     /// Render frames and boxes to PNG.
     Render(render::Args),
+    /// Quantize a float model to INT8 (QDQ: per-channel int8 weights, activation ranges
+    /// calibrated on BEV frames of KITTI-format folders), keeping its metadata.
+    Quantize(quantize::Args),
     /// Read an API key from stdin and print its SHA-256 hex digest, the `sha256` of
     /// `cyolo serve --api-key-file` (keys are never stored in clear).
     HashKey(hash_key::Args),
@@ -341,6 +345,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::TrackEval(a) => track_eval::run(a),
         Command::Threshold(a) => threshold::run(a),
         Command::Render(a) => render::run(a),
+        Command::Quantize(a) => quantize::run(a),
         Command::HashKey(a) => hash_key::run(a),
         #[cfg(feature = "train")]
         Command::Export(a) => export::run(a),

@@ -74,6 +74,7 @@ pub fn meta(rows: usize, cols: usize, strides: &[usize]) -> ModelMeta {
             per_class: true,
         },
         provenance: Provenance::default(),
+        quantization: None,
     }
 }
 

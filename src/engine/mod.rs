@@ -20,8 +20,8 @@ mod pool;
 pub(crate) mod testmodel;
 
 pub use self::ort::{
-    ModelFile, ORT_LIB_ENV, ORT_VERSION, OnnxModel, Prepared, init_runtime, load_sessions,
-    locate_runtime, prepare_model, runtime_candidates,
+    ModelFile, ORT_LIB_ENV, ORT_VERSION, OnnxModel, Prepared, environment, init_runtime,
+    load_sessions, locate_runtime, prepare_model, runtime_candidates,
 };
 pub use backend::{Backend, BackendInfo};
 pub use pool::{BatchObserver, BatchStats, Engine, JobOutput, Refused, WorkerBackend};

@@ -108,7 +108,10 @@ pub fn init_runtime(explicit: Option<&Path>) -> Result<PathBuf, EngineError> {
     Ok(path)
 }
 
-fn environment() -> Result<&'static ort::environment::Environment, EngineError> {
+/// The process's ONNX Runtime environment, loading the runtime first (as
+/// [`init_runtime`] with no explicit path) if nothing has yet: for tools that build
+/// sessions of their own (`cyolo quantize`'s calibration and profiling).
+pub fn environment() -> Result<&'static ort::environment::Environment, EngineError> {
     if RUNTIME.get().is_none() {
         init_runtime(None)?;
     }

@@ -36,6 +36,7 @@ fn meta() -> ModelMeta {
             per_class: true,
         },
         provenance: Provenance::default(),
+        quantization: None,
     }
 }
 

@@ -70,6 +70,9 @@ pub(super) fn table(f: &Figures) -> String {
             i.batch4_median_ms, i.batch4_runs
         ),
     );
+    for (name, v, note) in f.int8.iter().flat_map(super::int8::rows) {
+        row(name, v, note);
+    }
     let d = &f.decode;
     row(
         "decode + NMS + 3D lift".into(),

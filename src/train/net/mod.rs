@@ -206,6 +206,7 @@ impl NetConfig {
                 per_class: true,
             },
             provenance,
+            quantization: None,
         }
     }
 }
