@@ -43,7 +43,8 @@ pub struct Args {
     pub frames: usize,
     /// Activation range rule: `minmax` (the extremes seen), `percentile` (each tail
     /// clipped at --percentile) or `entropy` (each side clipped at the least
-    /// Kullback–Leibler divergence, TensorRT's rule).
+    /// Kullback–Leibler divergence, TensorRT's rule; measured broken on the shipped model,
+    /// AP 0: see docs/figures.md, INT8).
     #[arg(long, env = "CYOLO_QUANTIZE_CALIBRATION", value_enum, default_value_t = Calibration::Percentile)]
     pub calibration: Calibration,
     /// The percentile of `--calibration percentile`, in (50, 100].
