@@ -223,6 +223,7 @@ impl NetConfig {
                 per_class: true,
             },
             provenance,
+            quantization: None,
         }
     }
 }
