@@ -21,8 +21,8 @@
 //! as a Markdown table, and with `--json` to a file.
 
 mod cover;
-mod numpy;
 mod int8;
+mod numpy;
 mod report;
 mod stages;
 
