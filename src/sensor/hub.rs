@@ -396,7 +396,8 @@ impl SensorState {
                 for e in &ended {
                     known.remove(&e.track_id);
                 }
-                for tr in &mut tracks {
+                // Clusters that have not moved yet are not reported.
+                tracks.retain_mut(|tr| {
                     let now = tracker.matched(tr.track_id).and_then(|i| flags.get(i));
                     let before = known.get(&tr.track_id).copied();
                     // The latest matched detection's flags (a coasting track keeps its own).
@@ -431,8 +432,7 @@ impl SensorState {
                                 false,
                             ),
                         );
-                        tr.track_id = 0;
-                        continue;
+                        return false;
                     }
                     if f.is_static && !before.is_some_and(|b| b.0.is_static) {
                         turned_static.push(TrackEvent {
@@ -455,9 +455,8 @@ impl SensorState {
                     }
                     tr.source = Some(f.source);
                     tr.is_static = Some(f.is_static);
-                }
-                // Clusters that have not moved yet are not reported.
-                tracks.retain(|t| t.track_id != 0);
+                    true
+                });
             }
             (tracks, ended, turned_static)
         };
