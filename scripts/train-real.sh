@@ -15,6 +15,7 @@
 #   ACTIVATION       leaky or relu: fine-tune the (Mish) checkpoint with that activation,
 #                    for INT8 (default: the flag is not passed, i.e. mish or
 #                    CYOLO_TRAIN_ACTIVATION); same as EXTRA="--activation leaky"
+#   ROWS, COLS       BEV grid (default 256 x 512; 512 x 1024 is the thesis's 0.078 m grid)
 #   EXTRA            more `cyolo train` flags for a new run (e.g. "--epoch-frames 400")
 set -euo pipefail
 run="${1:-runs/real-mix}"
@@ -40,5 +41,5 @@ exec "$bin" train --run-dir "$run" --epochs "$epochs" \
   --source "$real,split=configs/splits/kitti-real-train.txt,val=configs/splits/kitti-real-val.txt,weight=${REAL_WEIGHT:-1},fov=camera" \
   --init-from "$init" "${paste[@]}" \
   --epoch-frames 400 --batch-size 4 --lr "${LR:-3e-4}" --warmup-epochs 0.5 \
-  --rows 256 --cols 512 --width 1.0 --seed "${SEED:-7}" --workers 2 --val-max-frames 100 \
+  --rows "${ROWS:-256}" --cols "${COLS:-512}" --width 1.0 --seed "${SEED:-7}" --workers 2 --val-max-frames 100 \
   "${act[@]}" ${EXTRA:-}
