@@ -59,6 +59,31 @@ def cpu_s(pid):
         return 0.0
 
 
+def stage_means(text):
+    """Mean seconds and count of each `stage` of every `*_stage_duration_seconds` histogram
+    in a Prometheus text page: {metric: {stage: (count, mean_ms)}}."""
+    sums, counts = {}, {}
+    for line in text.splitlines():
+        if line.startswith("#") or not ("stage_duration_seconds_" in line
+                                        or line.startswith("cyolo_mqtt_objects_delay_seconds_")):
+            continue
+        if "{" not in line:  # an unlabelled histogram's _sum / _count
+            line = line.replace(" ", "{stage=\"-\"} ", 1)
+        name, rest = line.split("{", 1)
+        labels, value = rest.rsplit("}", 1)
+        stage = dict(kv.split("=", 1) for kv in labels.split(",")).get("stage", "").strip('"')
+        base = name.rsplit("_", 1)[0]
+        if name.endswith("_sum"):
+            sums[(base, stage)] = float(value)
+        elif name.endswith("_count"):
+            counts[(base, stage)] = float(value)
+    out = {}
+    for (base, stage), n in counts.items():
+        if n > 0:
+            out.setdefault(base, {})[stage] = (n, sums.get((base, stage), 0.0) / n * 1000)
+    return out
+
+
 def get_json(url):
     with urllib.request.urlopen(url, timeout=5) as r:
         return json.loads(r.read())
@@ -122,6 +147,18 @@ def main():
     ap.add_argument("--capture-rate", type=float, default=10.0,
                     help="the capture's recorded rotations per second")
     ap.add_argument("--model", help="serve this model instead of the fake backend")
+    ap.add_argument("--phase", choices=["spread", "together"], default="spread",
+                    help="spread: the replays start 1 / (rate x sensors) s apart, so the sensors' "
+                    "rotations end at evenly spread times, as free-running sensors' do; together: "
+                    "all at once, so every sensor's rotation ends at the same moment, as "
+                    "phase-locked (PPS-synchronised) sensors' do")
+    ap.add_argument("--workers", type=int, default=1, help="--workers of each instance")
+    ap.add_argument("--serve-arg", action="append", default=[],
+                    help="one more flag for every `cyolo serve` (repeat), e.g. "
+                    "--serve-arg=--mqtt-tcp-nodelay=false")
+    ap.add_argument("--broker-nodelay", action="store_true",
+                    help="run Mosquitto with set_tcp_nodelay true (its default is false: "
+                    "Nagle's algorithm on its connections to the subscriber)")
     ap.add_argument("--json", help="also write the figures here")
     a = ap.parse_args()
 
@@ -133,8 +170,14 @@ def main():
                        check=True, stdout=subprocess.DEVNULL)
     site = "scale"
     mqtt_port = free_port()
-    broker = subprocess.Popen(["mosquitto", "-p", str(mqtt_port)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    broker_cmd = ["mosquitto", "-p", str(mqtt_port)]
+    if a.broker_nodelay:
+        conf = os.path.join(work, "mosquitto.conf")
+        with open(conf, "w") as f:
+            f.write(f"listener {mqtt_port} 127.0.0.1\nallow_anonymous true\n"
+                    "set_tcp_nodelay true\n")
+        broker_cmd = ["mosquitto", "-c", conf]
+    broker = subprocess.Popen(broker_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     time.sleep(0.5)
     names = [f"sensor-{i:02d}" for i in range(1, a.sensors + 1)]
     udp = {n: free_port(socket.SOCK_DGRAM) for n in names}
@@ -148,8 +191,9 @@ def main():
         cmd = [a.cyolo, "serve", "--sensor-config", os.path.join(work, "site.yaml"),
                "--shard", f"{i}/{a.instances}",
                "--http-addr", f"127.0.0.1:{http[i]}", "--site", site,
-               "--mqtt-url", f"mqtt://127.0.0.1:{mqtt_port}", "--workers", "1"]
+               "--mqtt-url", f"mqtt://127.0.0.1:{mqtt_port}", "--workers", str(a.workers)]
         cmd += ["--model", a.model] if a.model else ["--fake-backend"]
+        cmd += a.serve_arg
         log = open(os.path.join(work, f"serve-{i}.log"), "a")
         return subprocess.Popen(cmd, stdout=log, stderr=log)
 
@@ -170,10 +214,13 @@ def main():
         for s in get_json(f"http://127.0.0.1:{http[i]}/v1/sensors")["sensors"]:
             placement[s["name"]] = i
     speed = a.rate / a.capture_rate
-    replays = [subprocess.Popen([a.cyolo, "replay", a.pcap, "--to", f"127.0.0.1:{udp[n]}",
-                                 "--loop", "--speed", str(speed)],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-               for n in names]
+    replays = []
+    for n in names:
+        replays.append(subprocess.Popen([a.cyolo, "replay", a.pcap, "--to", f"127.0.0.1:{udp[n]}",
+                                         "--loop", "--speed", str(speed)],
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        if a.phase == "spread":
+            time.sleep(1.0 / (a.rate * a.sensors))
     time.sleep(a.warmup_s)
 
     def counters():
@@ -215,6 +262,18 @@ def main():
             "replays": sum(cpu_s(p.pid) for p in replays),
             "broker": cpu_s(broker.pid), "subscriber": cpu_s(sub.proc.pid)}
     time.sleep(1.0)  # messages in flight
+    stages = {}
+    for i in range(a.instances):
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{http[i]}/metrics", timeout=5) as r:
+                text = r.read().decode()
+        except Exception:
+            continue
+        for base, by_stage in stage_means(text).items():
+            for stage, (n, mean) in by_stage.items():
+                tot = stages.setdefault(base, {}).setdefault(stage, [0.0, 0.0])
+                tot[0] += n
+                tot[1] += n * mean
     for r in replays:
         r.terminate()
     sub.stop()
@@ -243,6 +302,15 @@ def main():
             assembled += f1 - f0
     window = [m for m in sub.objects if t0 * 1000 <= m[3] <= t1 * 1000]
     lat = [m[0] * 1000 - m[3] for m in window]
+    # How close together the sensors' rotations end: for each rotation, the nearest end of
+    # another sensor's rotation (capture times; ~1000 / (rate x sensors) ms when spread).
+    ends = sorted((m[3], m[1]) for m in window)
+    nearest = []
+    for k, (t, sensor) in enumerate(ends):
+        gaps = [abs(ends[j][0] - t) for j in (k - 1, k + 1)
+                if 0 <= j < len(ends) and ends[j][1] != sensor]
+        if gaps:
+            nearest.append(min(gaps))
     sizes = [m[4] for m in window]
     offered = a.sensors * a.rate * (t1 - t0)
     healthy = [n for n in names if n not in answered_lost]
@@ -260,9 +328,15 @@ def main():
         "published_received": len(window),
         "latency_ms_p50": pct(lat, 50), "latency_ms_p99": pct(lat, 99),
         "latency_ms_max": max(lat) if lat else None,
+        "nearest_other_rotation_end_ms_p50": pct(nearest, 50),
         "objects_message_bytes_mean": sum(sizes) / len(sizes) if sizes else None,
         "cores_used": {k: round((cpu1[k] - cpu0[k]) / (t1 - t0), 2) for k in cpu0},
         "load_average_1m_at_end": os.getloadavg()[0],
+        "phase": a.phase, "workers": a.workers, "serve_args": a.serve_arg,
+        "broker_nodelay": a.broker_nodelay,
+        # Since each instance's start (a restarted one's since its restart), warm-up included.
+        "stage_mean_ms": {base: {st: round(t / n, 2) for st, (n, t) in by.items() if n}
+                          for base, by in stages.items()},
     }
     if killed:
         victims = per_instance[a.kill_index]

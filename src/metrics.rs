@@ -6,6 +6,7 @@
 //! | metric | type | labels |
 //! |---|---|---|
 //! | `cyolo_stage_duration_seconds` | histogram | `stage` (parse, bev, queue, inference, decode, total) |
+//! | `cyolo_sensor_stage_duration_seconds` | histogram | `stage` (slot, track, answered): a sensor's frames around the pipeline |
 //! | `cyolo_request_duration_seconds` | histogram | `transport` |
 //! | `cyolo_frames_total` | counter | `transport`, `outcome` (`ok` or an error kind) |
 //! | `cyolo_points_total` | counter | |
@@ -23,7 +24,8 @@
 
 use crate::auth::{Client, Denial, KeySet, UNKNOWN_CLIENT};
 use crate::pipeline::{
-    ErrorKind, FrameOutput, IntoEnumIterator, OutcomeSink, PipelineError, STAGES, Transport,
+    ErrorKind, FrameOutput, IntoEnumIterator, OutcomeSink, PipelineError, STAGES, SensorStage,
+    Transport,
 };
 use prometheus::{
     Encoder, Gauge, Histogram, HistogramOpts, HistogramVec, IntCounter, IntCounterVec, IntGauge,
@@ -57,6 +59,7 @@ pub struct MetricsError(#[from] prometheus::Error);
 pub struct Metrics {
     registry: Registry,
     stage: HistogramVec,
+    sensor_stage: HistogramVec,
     request: HistogramVec,
     frames: IntCounterVec,
     points: IntCounter,
@@ -100,6 +103,15 @@ impl Metrics {
         let stage = hist(
             "stage_duration_seconds",
             "Time spent in each pipeline stage per frame.",
+            &DURATION_BUCKETS,
+            &["stage"],
+        )?;
+        let sensor_stage = hist(
+            "sensor_stage_duration_seconds",
+            "A sensor's frames (UDP rotations, frames pushed with a sensor's name) around the \
+             pipeline, from arrival (a rotation's last packet): slot, until its turn at the \
+             sensor's tracker; track, the tracker and zones; answered, until the answer went \
+             to the sensor's subscribers.",
             &DURATION_BUCKETS,
             &["stage"],
         )?;
@@ -168,6 +180,7 @@ impl Metrics {
         )?;
         registry.register(Box::new(auth.clone()))?;
         registry.register(Box::new(stage.clone()))?;
+        registry.register(Box::new(sensor_stage.clone()))?;
         registry.register(Box::new(request.clone()))?;
         registry.register(Box::new(frames.clone()))?;
         registry.register(Box::new(points.clone()))?;
@@ -184,6 +197,9 @@ impl Metrics {
         for s in STAGES {
             stage.with_label_values(&[s]);
         }
+        for s in SensorStage::iter() {
+            sensor_stage.with_label_values(&[s.as_str()]);
+        }
         for t in Transport::ALL {
             request.with_label_values(&[t.as_str()]);
             frames.with_label_values(&[t.as_str(), "ok"]);
@@ -197,6 +213,7 @@ impl Metrics {
         Ok(Metrics {
             registry,
             stage,
+            sensor_stage,
             request,
             frames,
             points,
@@ -405,6 +422,12 @@ impl OutcomeSink for Metrics {
             Err(e) => self.record_error(transport, e.kind(), elapsed),
         }
     }
+
+    fn record_sensor_stage(&self, stage: SensorStage, elapsed: Duration) {
+        self.sensor_stage
+            .with_label_values(&[stage.as_str()])
+            .observe(elapsed.as_secs_f64());
+    }
 }
 
 #[cfg(test)]
@@ -501,6 +524,33 @@ mod tests {
             assert!(text.contains(&want), "missing {want}");
         }
         assert!(text.contains("cyolo_detections_total{class=\"Pedestrian\"} 0"));
+        for stage in ["slot", "track", "answered"] {
+            let want = format!("cyolo_sensor_stage_duration_seconds_count{{stage=\"{stage}\"}} 0");
+            assert!(text.contains(&want), "missing {want}");
+        }
+    }
+
+    #[test]
+    fn a_sensor_frame_s_stages_land_in_their_own_buckets() {
+        let m = Metrics::new().unwrap();
+        m.record_sensor_stage(SensorStage::Slot, Duration::from_micros(200));
+        m.record_sensor_stage(SensorStage::Track, Duration::from_millis(3));
+        m.record_sensor_stage(SensorStage::Answered, Duration::from_millis(60));
+        m.record_sensor_stage(SensorStage::Answered, Duration::from_millis(120));
+        let text = m.render().unwrap();
+        for want in [
+            "cyolo_sensor_stage_duration_seconds_bucket{stage=\"slot\",le=\"0.00025\"} 1",
+            "cyolo_sensor_stage_duration_seconds_bucket{stage=\"track\",le=\"0.0025\"} 0",
+            "cyolo_sensor_stage_duration_seconds_bucket{stage=\"track\",le=\"0.005\"} 1",
+            "cyolo_sensor_stage_duration_seconds_bucket{stage=\"answered\",le=\"0.1\"} 1",
+            "cyolo_sensor_stage_duration_seconds_bucket{stage=\"answered\",le=\"0.25\"} 2",
+            "cyolo_sensor_stage_duration_seconds_count{stage=\"answered\"} 2",
+            "cyolo_sensor_stage_duration_seconds_sum{stage=\"answered\"} 0.18",
+        ] {
+            assert!(text.contains(want), "missing {want:?} in\n{text}");
+        }
+        // The pipeline's own stages are not touched by a sensor's.
+        assert!(text.contains("cyolo_stage_duration_seconds_count{stage=\"total\"} 0"));
     }
 
     #[test]

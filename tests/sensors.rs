@@ -146,6 +146,36 @@ async fn a_replayed_capture_is_detected_rotation_by_rotation() {
     );
     assert!(metrics.contains(&line), "{line} not in\n{metrics}");
     assert!(metrics.contains("cyolo_sensor_bad_packets_total{sensor=\"pole\"} 1"));
+    // Every answered rotation is timed around the pipeline too, and its whole path in the
+    // server (last packet to subscribers) holds its turn, the pipeline and the tracker.
+    let sum = |series: &str| -> f64 {
+        let prefix = format!("{series} ");
+        metrics
+            .lines()
+            .find_map(|l| l.strip_prefix(&prefix))
+            .unwrap_or_else(|| panic!("{series} not in\n{metrics}"))
+            .parse()
+            .unwrap()
+    };
+    let sensor_stage = |what: &str, stage: &str| {
+        sum(&format!(
+            "cyolo_sensor_stage_duration_seconds_{what}{{stage=\"{stage}\"}}"
+        ))
+    };
+    for stage in ["slot", "track", "answered"] {
+        assert_eq!(
+            sensor_stage("count", stage),
+            status.detected as f64,
+            "{stage}"
+        );
+    }
+    let answered = sensor_stage("sum", "answered");
+    let pipeline = sum("cyolo_stage_duration_seconds_sum{stage=\"total\"}");
+    assert!(
+        pipeline > 0.0 && answered >= pipeline,
+        "{answered} < {pipeline}"
+    );
+    assert!(answered >= sensor_stage("sum", "slot") + sensor_stage("sum", "track"));
     server.stop().await;
 }
 

@@ -40,6 +40,12 @@ pub struct MqttArgs {
     /// Seconds between two retained `zones` messages of a sensor (counts and occupancy).
     #[arg(long, env = "CYOLO_MQTT_ZONES_INTERVAL_S", default_value_t = DEFAULT_ZONES_INTERVAL.as_secs_f64())]
     pub mqtt_zones_interval_s: f64,
+    /// Set TCP_NODELAY on the broker connections (`true`, the default): a message goes out
+    /// at once. `false` lets Nagle's algorithm hold a message written while the previous
+    /// one is unacknowledged (a rotation's `events` after its `objects`) until the
+    /// broker's delayed ACK, up to ~40 ms on Linux.
+    #[arg(long, env = "CYOLO_MQTT_TCP_NODELAY", default_value_t = true, action = clap::ArgAction::Set)]
+    pub mqtt_tcp_nodelay: bool,
 }
 
 impl MqttArgs {
@@ -57,6 +63,7 @@ impl MqttArgs {
             ca_file: self.mqtt_ca_file.clone(),
             queue: self.mqtt_queue,
             zones_interval_s: self.mqtt_zones_interval_s,
+            nagle: !self.mqtt_tcp_nodelay,
         };
         Ok(Some(settings.check()?))
     }
@@ -79,6 +86,7 @@ mod tests {
         assert!(a.config().unwrap().is_none());
         assert_eq!(a.mqtt_queue, 1000);
         assert_eq!(a.mqtt_zones_interval_s, 5.0);
+        assert!(a.mqtt_tcp_nodelay);
         let a = Cli::try_parse_from([
             "serve",
             "--mqtt-url",
@@ -91,6 +99,11 @@ mod tests {
         let c = a.config().unwrap().unwrap();
         assert_eq!(c.prefix, "cyolo/gate");
         assert_eq!(c.url.port, 1884);
+        assert!(!c.nagle, "TCP_NODELAY is the default");
+        let url = ["serve", "--mqtt-url", "mqtt://h"];
+        let off = [&url[..], &["--mqtt-tcp-nodelay", "false"]].concat();
+        let a = Cli::try_parse_from(off).unwrap().mqtt;
+        assert!(a.config().unwrap().unwrap().nagle);
     }
 
     #[test]

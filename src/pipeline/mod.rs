@@ -100,6 +100,32 @@ pub trait OutcomeSink: Send + Sync {
         outcome: Result<&FrameOutput, &PipelineError>,
         elapsed: Duration,
     );
+
+    /// One sensor frame's time in a stage around the pipeline ([`SensorStage`]).
+    fn record_sensor_stage(&self, _stage: SensorStage, _elapsed: Duration) {}
+}
+
+/// The stages of a sensor's frame around the pipeline (a UDP rotation, or a frame pushed
+/// with a sensor's name), timed from the frame's arrival: a rotation's last packet, a
+/// pushed frame's request.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, strum::EnumIter, strum::IntoStaticStr)]
+#[strum(serialize_all = "snake_case")]
+pub enum SensorStage {
+    /// Arrival until the frame's turn at its sensor's tracker began (the sensor's frame
+    /// before it still running): the start of its parse and BEV.
+    Slot,
+    /// The tracker, zones and (`background=learn`) cluster objects of one answered frame.
+    Track,
+    /// Arrival until the answer went to the sensor's subscribers (the MQTT publisher
+    /// among them): the server's whole path.
+    Answered,
+}
+
+impl SensorStage {
+    /// The `stage` label.
+    pub fn as_str(self) -> &'static str {
+        self.into()
+    }
 }
 
 /// The pipeline stages, in order, as they appear in timings and metric labels.
@@ -369,6 +395,13 @@ impl Pipeline {
         }
         if let Some(sink) = &self.outcomes {
             sink.record(transport, outcome, start.elapsed());
+        }
+    }
+
+    /// Records one sensor frame's time in `stage` (answered frames only).
+    pub fn record_sensor_stage(&self, stage: SensorStage, elapsed: Duration) {
+        if let Some(sink) = &self.outcomes {
+            sink.record_sensor_stage(stage, elapsed);
         }
     }
 

@@ -93,7 +93,7 @@ struct Shared {
 }
 
 impl Shared {
-    fn push(&self, kind: TopicKind, payload: Vec<u8>) {
+    fn push(&self, kind: TopicKind, payload: Vec<u8>, captured_unix_ms: Option<u64>) {
         let (qos, retain) = match kind {
             TopicKind::Objects => (QoS::AtMostOnce, false),
             TopicKind::Events => (QoS::AtLeastOnce, false),
@@ -111,6 +111,7 @@ impl Shared {
             payload,
             qos,
             retain,
+            captured_unix_ms,
         };
         if self.outbox.push(m).is_some() {
             self.metrics.dropped(&self.sensor, DropReason::QueueFull, 1);
@@ -185,6 +186,11 @@ pub fn spawn(
     let (client, mut eventloop) = AsyncClient::new(options, CLIENT_CHANNEL);
     let mut net = eventloop.network_options();
     net.set_connection_timeout(5);
+    // Nagle's algorithm would hold a message written while the previous one is not yet
+    // acknowledged (an `events` message right after its `objects`) until the broker's
+    // delayed ACK, up to ~40 ms; the event loop writes what is queued in one go, so no
+    // flood of small segments comes of setting TCP_NODELAY.
+    net.set_tcp_nodelay(!config.nagle);
     eventloop.set_network_options(net);
     let (up_tx, up_rx) = watch::channel(false);
     let (done_tx, done_rx) = watch::channel(false);
@@ -240,22 +246,23 @@ async fn feed(
                 Next::Frame(frame, skipped) => {
                     shared.metrics.dropped(&shared.sensor, DropReason::Lagged, skipped);
                     last_sequence = Some(frame.sequence);
-                    shared.push(TopicKind::Objects, json(&shared.source.objects(&frame)));
+                    let objects = json(&shared.source.objects(&frame));
+                    shared.push(TopicKind::Objects, objects, Some(frame.received_unix_ms));
                     if let Some(events) = shared.source.events(&frame) {
-                        shared.push(TopicKind::Events, json(&events));
+                        shared.push(TopicKind::Events, json(&events), None);
                     }
                 }
                 Next::SensorStopped | Next::Stopped => break,
             },
             _ = zones.tick() => {
                 let msg = shared.source.zones(last_sequence, &sensor.zone_statuses());
-                shared.push(TopicKind::Zones, json(&msg));
+                shared.push(TopicKind::Zones, json(&msg), None);
             }
         }
     }
     // The final counts, so that the retained message is the last word.
     let msg = shared.source.zones(last_sequence, &sensor.zone_statuses());
-    shared.push(TopicKind::Zones, json(&msg));
+    shared.push(TopicKind::Zones, json(&msg), None);
     shared.outbox.close();
 }
 
@@ -310,6 +317,9 @@ async fn drain(
             break;
         }
         shared.metrics.published(&shared.sensor, kind);
+        if let Some(t) = m.captured_unix_ms {
+            shared.metrics.objects_delay(t);
+        }
     }
     let left = shared.outbox.clear() + usize::from(held.is_some());
     shared

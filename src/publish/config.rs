@@ -232,6 +232,9 @@ pub struct MqttConfig {
     pub queue: usize,
     /// How often each sensor's retained `zones` message is sent.
     pub zones_interval: Duration,
+    /// Leave Nagle's algorithm on for the broker connections (`--mqtt-tcp-nodelay false`);
+    /// by default TCP_NODELAY is set and a message goes out at once.
+    pub nagle: bool,
 }
 
 /// The settings as the flags give them, before they are checked ([`MqttSettings::check`]).
@@ -253,6 +256,8 @@ pub struct MqttSettings {
     pub queue: usize,
     /// `--mqtt-zones-interval-s`.
     pub zones_interval_s: f64,
+    /// `--mqtt-tcp-nodelay false`.
+    pub nagle: bool,
 }
 
 /// Whether `s` may be a topic level of ours (site, sensor): 1-64 of `[A-Za-z0-9._-]`.
@@ -396,6 +401,7 @@ impl MqttSettings {
             tls,
             queue: self.queue,
             zones_interval,
+            nagle: self.nagle,
         })
     }
 }

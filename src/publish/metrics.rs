@@ -7,9 +7,10 @@
 //! | `cyolo_mqtt_connected` | gauge | `sensor`: 1 while connected to the broker |
 //! | `cyolo_mqtt_connection_errors_total` | counter | `sensor`, `reason` (`bad_credentials`, `not_authorized`, `refused`, `tls`, `timeout`, `network`, `protocol`) |
 //! | `cyolo_mqtt_queue_depth` | gauge | `sensor`: messages waiting in its queue |
+//! | `cyolo_mqtt_objects_delay_seconds` | histogram | from a rotation's capture time (its last packet) to its `objects` message handed to the broker connection |
 
 use super::config::TopicKind;
-use prometheus::{IntCounterVec, IntGaugeVec, Opts, Registry};
+use prometheus::{Histogram, HistogramOpts, IntCounterVec, IntGaugeVec, Opts, Registry};
 use strum::IntoEnumIterator;
 
 /// Why a message was not published.
@@ -52,6 +53,7 @@ pub struct PublishMetrics {
     connected: IntGaugeVec,
     errors: IntCounterVec,
     depth: IntGaugeVec,
+    delay: Histogram,
 }
 
 impl PublishMetrics {
@@ -90,12 +92,22 @@ impl PublishMetrics {
                 "queue_depth",
                 "MQTT messages waiting in the sensor's queue.",
             )?,
+            delay: Histogram::with_opts(
+                HistogramOpts::new(
+                    "cyolo_mqtt_objects_delay_seconds",
+                    "From a rotation's capture time (its last packet; a pushed frame's own \
+                     capture time) to its objects message handed to the broker connection \
+                     (wall clock, ms resolution).",
+                )
+                .buckets(crate::metrics::DURATION_BUCKETS.to_vec()),
+            )?,
         };
         registry.register(Box::new(m.published.clone()))?;
         registry.register(Box::new(m.dropped.clone()))?;
         registry.register(Box::new(m.connected.clone()))?;
         registry.register(Box::new(m.errors.clone()))?;
         registry.register(Box::new(m.depth.clone()))?;
+        registry.register(Box::new(m.delay.clone()))?;
         for s in sensors {
             for k in TopicKind::iter() {
                 m.published.with_label_values(&[s, k.into()]);
@@ -140,8 +152,65 @@ impl PublishMetrics {
         self.errors.with_label_values(&[sensor, kind.into()]).inc();
     }
 
+    /// An `objects` message captured at `captured_unix_ms` was handed to the connection now.
+    pub fn objects_delay(&self, captured_unix_ms: u64) {
+        let now_ms = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64() * 1000.0);
+        // A pushed frame's capture time may lie ahead of this clock: no negative delay.
+        self.delay
+            .observe((now_ms - captured_unix_ms as f64).max(0.0) / 1000.0);
+    }
+
     /// The queue holds `n` messages.
     pub fn set_depth(&self, sensor: &str, n: usize) {
         self.depth.with_label_values(&[sensor]).set(n as i64);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use prometheus::Encoder;
+
+    fn now_ms() -> u64 {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_millis() as u64
+    }
+
+    #[test]
+    fn the_objects_delay_runs_from_the_capture_time_and_is_never_negative() {
+        let registry = Registry::new();
+        let m = PublishMetrics::register(&registry, ["a"]).unwrap();
+        m.objects_delay(now_ms() - 5_000);
+        // A pushed frame captured ahead of this clock counts as no delay.
+        m.objects_delay(now_ms() + 10_000);
+        let mut buf = Vec::new();
+        let families = registry.gather();
+        prometheus::TextEncoder::new()
+            .encode(&families, &mut buf)
+            .unwrap();
+        let text = String::from_utf8(buf).unwrap();
+        assert!(
+            text.contains("cyolo_mqtt_objects_delay_seconds_count 2"),
+            "{text}"
+        );
+        assert!(
+            text.contains("cyolo_mqtt_objects_delay_seconds_bucket{le=\"0.0001\"} 1"),
+            "{text}"
+        );
+        assert!(
+            text.contains("cyolo_mqtt_objects_delay_seconds_bucket{le=\"2\"} 1"),
+            "{text}"
+        );
+        let sum: f64 = text
+            .lines()
+            .find_map(|l| l.strip_prefix("cyolo_mqtt_objects_delay_seconds_sum "))
+            .unwrap()
+            .parse()
+            .unwrap();
+        assert!((5.0..6.0).contains(&sum), "{sum}");
     }
 }

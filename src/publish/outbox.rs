@@ -21,6 +21,9 @@ pub struct Message {
     pub qos: QoS,
     /// Retained (zones, status).
     pub retain: bool,
+    /// An `objects` message's capture time, ms since the Unix epoch (its rotation's last
+    /// packet): `cyolo_mqtt_objects_delay_seconds` is timed from it.
+    pub captured_unix_ms: Option<u64>,
 }
 
 #[derive(Debug, Default)]
@@ -143,6 +146,7 @@ mod tests {
             payload: vec![i],
             qos: QoS::AtMostOnce,
             retain: false,
+            captured_unix_ms: None,
         }
     }
 

@@ -23,7 +23,9 @@ use super::hub::{
 use super::roadside::{self, LabelledPoints};
 use crate::background::Label;
 use crate::erpn::Detection3d;
-use crate::pipeline::{DetectOptions, FrameInput, FrameOutput, Pipeline, PipelineError, Transport};
+use crate::pipeline::{
+    DetectOptions, FrameInput, FrameOutput, Pipeline, PipelineError, SensorStage, Transport,
+};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Instant, SystemTime};
@@ -222,6 +224,7 @@ pub async fn answer(
         gaps,
         labels,
     } = input;
+    let slot = arrived.elapsed();
     if let Some(last) = state.last_tracked_s()
         && captured_unix_s <= last
     {
@@ -286,8 +289,10 @@ pub async fn answer(
     };
     let shown = |d: &Detection3d| d.score >= meta.default_score(&d.class);
     let network = output.detections.clone();
+    let t = Instant::now();
     let (tracked, detections) =
         answer_rotation(state, network, labelled.as_ref(), shown, captured_unix_s);
+    let track = t.elapsed();
     let frame = Arc::new(SensorFrame {
         version: SENSOR_FRAME_VERSION,
         status: FrameStatus::Answered,
@@ -308,6 +313,10 @@ pub async fn answer(
         cloud,
         cloud_foreground,
     });
+    // Recorded before the answer is out: whoever sees the answer sees its stages counted.
+    pipeline.record_sensor_stage(SensorStage::Slot, slot);
+    pipeline.record_sensor_stage(SensorStage::Track, track);
+    pipeline.record_sensor_stage(SensorStage::Answered, arrived.elapsed());
     state.publish_shared(frame.clone());
     Ok(Answered { output, frame })
 }
