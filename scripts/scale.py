@@ -8,6 +8,12 @@ same clock) to the subscriber's receipt (p50 / p99), message sizes, and what hap
 one instance is killed (SIGKILL) and restarted: the broker's last will, the gap, the new
 epoch in `track_uid`.
 
+The replays start 1 / (rate x sensors) s apart (`--phase spread`), so the sensors' rotations
+end at spread times as free-running sensors' do; `--phase together` starts them at once, as
+phase-locked sensors run, and each instance then gets its sensors' rotations as one burst.
+The report adds the means of every instance's stage histograms (`cyolo_stage_duration_seconds`,
+`cyolo_sensor_stage_duration_seconds`, `cyolo_mqtt_objects_delay_seconds`) from `/metrics`.
+
 Everything runs on loopback as real processes. `--fake-backend` (the default here) serves
 the deterministic fake detector, so the figure is about transport, tracking, sharding and
 publishing, not the network; `--model FILE` serves a real model instead.
@@ -152,6 +158,9 @@ def main():
                     "rotations end at evenly spread times, as free-running sensors' do; together: "
                     "all at once, so every sensor's rotation ends at the same moment, as "
                     "phase-locked (PPS-synchronised) sensors' do")
+    ap.add_argument("--stagger-cut", action="store_true",
+                    help="give sensor k of S the cut azimuth 180 + 360 k / S degrees (mod 360), so "
+                    "phase-locked sensors' rotations end at different times")
     ap.add_argument("--workers", type=int, default=1, help="--workers of each instance")
     ap.add_argument("--serve-arg", action="append", default=[],
                     help="one more flag for every `cyolo serve` (repeat), e.g. "
@@ -183,8 +192,9 @@ def main():
     udp = {n: free_port(socket.SOCK_DGRAM) for n in names}
     with open(os.path.join(work, "site.yaml"), "w") as f:
         f.write("sensors:\n")
-        for n in names:
-            f.write(f"  - {{name: {n}, url: \"udp://127.0.0.1:{udp[n]}\", type: hdl-32e}}\n")
+        for k, n in enumerate(names):
+            cut = f", cut_azimuth: {(180 + 360 * k / a.sensors) % 360:.1f}" if a.stagger_cut else ""
+            f.write(f"  - {{name: {n}, url: \"udp://127.0.0.1:{udp[n]}\", type: hdl-32e{cut}}}\n")
     http = [free_port() for _ in range(a.instances)]
 
     def start(i):
@@ -333,7 +343,7 @@ def main():
         "cores_used": {k: round((cpu1[k] - cpu0[k]) / (t1 - t0), 2) for k in cpu0},
         "load_average_1m_at_end": os.getloadavg()[0],
         "phase": a.phase, "workers": a.workers, "serve_args": a.serve_arg,
-        "broker_nodelay": a.broker_nodelay,
+        "broker_nodelay": a.broker_nodelay, "stagger_cut": a.stagger_cut,
         # Since each instance's start (a restarted one's since its restart), warm-up included.
         "stage_mean_ms": {base: {st: round(t / n, 2) for st, (n, t) in by.items() if n}
                           for base, by in stages.items()},
