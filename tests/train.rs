@@ -232,8 +232,16 @@ fn mish_checkpoint_fine_tunes_with_leaky_relu() {
     let saved = trainer::checkpoint_dir(&tmp.path().join("leaky"), 1).join("config.json");
     let saved = std::fs::read_to_string(saved).unwrap();
     assert!(saved.contains("\"activation\": \"leaky\""), "{saved}");
-    // Another grid is still refused, with the reason.
-    let err = run(NetConfig::new(64, 64).with_width(0.25), "grid")
+    // Nor is the grid: the same weights fine-tune on twice as many cells, and the run's
+    // checkpoint and model say the new grid.
+    let report = run(NetConfig::new(128, 256).with_width(0.25), "grid").unwrap();
+    let saved = trainer::checkpoint_dir(&tmp.path().join("grid"), 1).join("config.json");
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(saved).unwrap()).unwrap();
+    assert_eq!((saved["rows"].as_u64(), saved["cols"].as_u64()), (Some(128), Some(256)));
+    assert_eq!((report.meta.bev.rows, report.meta.bev.cols), (128, 256));
+    // Another width is refused, with the reason.
+    let err = run(NetConfig::new(64, 128).with_width(0.5), "width")
         .unwrap_err()
         .to_string();
     assert!(err.contains("is not this run's"), "{err}");

@@ -29,7 +29,8 @@ pub struct Args {
     #[arg(long, env = "CYOLO_TRAIN_EPOCH_FRAMES", default_value_t = 0)]
     pub epoch_frames: usize,
     /// Start from this checkpoint directory's weights (e.g. `models/complex-yolo-v1.ckpt`)
-    /// with a fresh optimiser and schedule.
+    /// with a fresh optimiser and schedule. Its width must be this run's; its grid may
+    /// differ (`--rows 512 --cols 1024` fine-tunes the 256 × 512 model at the thesis's grid).
     #[arg(long, env = "CYOLO_TRAIN_INIT_FROM", value_name = "CKPT_DIR")]
     pub init_from: Option<PathBuf>,
     /// Paste database objects (ground-truth sampling) into training frames.

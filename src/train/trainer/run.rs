@@ -192,9 +192,14 @@ pub(super) fn run_epochs(
     } else if !cfg.init_from.is_empty() {
         // The activation is not a weight: a Mish checkpoint fine-tunes as a LeakyReLU
         // network, so it comes from this run's config, not the checkpoint's.
-        let (model, net, _) =
+        let (model, mut net, _) =
             export::load_checkpoint_as(&cfg.init_from, &device, Some(cfg.net.activation))?;
+        // Nor is the grid: the network is fully convolutional, so a 256 x 512 checkpoint
+        // fine-tunes at 512 x 1024 (the same region in finer cells).
+        let (rows, cols) = (net.rows, net.cols);
+        (net.rows, net.cols) = (cfg.net.rows, cfg.net.cols);
         let same = serde_json::to_value(&net).ok() == serde_json::to_value(&cfg.net).ok();
+        (net.rows, net.cols) = (rows, cols);
         if !same {
             return Err(TrainError::Config(format!(
                 "--init-from {}: its network ({}x{}, width {}) is not this run's ({}x{}, width {})",
