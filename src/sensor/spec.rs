@@ -5,8 +5,15 @@
 //! on the command line
 //! (`NAME=udp://HOST:PORT,type=hdl-32e,pose=x,y,z,roll,pitch,yaw,cover=surround`) or in a
 //! YAML file.
+//!
+//! * `line`: the command-line form, its keys parsed into a [`SensorSpec`];
+//! * `roadside_keys`: the roadside keys of a spec as the [`super::roadside::RoadsideConfig`]
+//!   its live path runs with ([`SensorSpec::roadside`]).
 
-use super::roadside::{BackgroundMode, RoadsideConfig};
+mod line;
+mod roadside_keys;
+
+use super::roadside::BackgroundMode;
 use crate::model::Region;
 use crate::mount::{Cover, Pose};
 use crate::velodyne::{RotationConfig, SensorType};
@@ -14,7 +21,6 @@ use crate::zone::Coverage;
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 
 /// Why a sensor's configuration was refused.
 #[derive(Debug, thiserror::Error)]
@@ -213,207 +219,6 @@ impl SensorSpec {
         self.roadside().map_err(bad)?;
         Ok(self)
     }
-
-    /// The background learning and cluster settings of a sensor with `background=learn`
-    /// (`None` with `off`); an error that says which key is wrong.
-    pub fn roadside(&self) -> Result<Option<RoadsideConfig>, String> {
-        let given = [
-            ("bg_bins", self.bg_bins.is_some()),
-            ("bg_learn_rotations", self.bg_learn_rotations.is_some()),
-            ("bg_absorb_s", self.bg_absorb_s.is_some()),
-            ("bg_release_s", self.bg_release_s.is_some()),
-            ("bg_margin_m", self.bg_margin_m.is_some()),
-            ("static_fraction", self.static_fraction.is_some()),
-            ("cluster_min_points", self.cluster_min_points.is_some()),
-            ("cluster_walk_max_mps", self.cluster_walk_max_mps.is_some()),
-            (
-                "cluster_cycle_max_mps",
-                self.cluster_cycle_max_mps.is_some(),
-            ),
-            ("static_still_s", self.static_still_s.is_some()),
-            ("static_still_m", self.static_still_m.is_some()),
-            ("static_vru", self.static_vru.is_some()),
-            ("cluster_move_m", self.cluster_move_m.is_some()),
-            ("parked_cars", self.parked_cars.is_some()),
-        ];
-        if self.background == BackgroundMode::Off {
-            return match given.iter().find(|(_, set)| *set) {
-                Some((key, _)) => Err(format!("{key} needs background=learn")),
-                None => Ok(None),
-            };
-        }
-        let mut c = RoadsideConfig::default();
-        let b = &mut c.background;
-        b.bins = self.bg_bins.unwrap_or(b.bins);
-        b.learn_rotations = self.bg_learn_rotations.unwrap_or(b.learn_rotations);
-        b.absorb_s = self.bg_absorb_s.unwrap_or(b.absorb_s);
-        b.release_s = self.bg_release_s.unwrap_or(b.release_s);
-        b.margin_m = self.bg_margin_m.unwrap_or(b.margin_m);
-        c.static_fraction = self.static_fraction.unwrap_or(c.static_fraction);
-        c.clusters.min_points = self.cluster_min_points.unwrap_or(c.clusters.min_points);
-        let v = &mut c.clusters.speeds;
-        v.walk_max_mps = self.cluster_walk_max_mps.unwrap_or(v.walk_max_mps);
-        v.cycle_max_mps = self.cluster_cycle_max_mps.unwrap_or(v.cycle_max_mps);
-        c.still_s = self.static_still_s.unwrap_or(c.still_s);
-        c.still_radius_m = self.static_still_m.unwrap_or(c.still_radius_m);
-        c.cluster_move_m = self.cluster_move_m.unwrap_or(c.cluster_move_m);
-        if let Some(v) = &self.static_vru {
-            c.drop_static_vru = match v.trim().to_ascii_lowercase().as_str() {
-                "drop" => true,
-                "keep" => false,
-                _ => return Err(format!("static_vru {v:?}: expected drop or keep")),
-            };
-        }
-        if let Some(v) = &self.parked_cars {
-            c.parked_cars = match v.trim().to_ascii_lowercase().as_str() {
-                "on" => true,
-                "off" => false,
-                _ => return Err(format!("parked_cars {v:?}: expected on or off")),
-            };
-        }
-        c.validate()?;
-        Ok(Some(c))
-    }
-}
-
-impl FromStr for SensorSpec {
-    type Err = SpecError;
-
-    /// `NAME=udp://HOST:PORT,type=T[,pose=x,y,z,roll,pitch,yaw][,cut=DEG][,calibration=PATH]`
-    /// `[,cover=front|surround][,background=learn|off][,bg_bins=N][,bg_learn_rotations=N]`
-    /// `[,bg_absorb_s=S][,bg_release_s=S][,bg_margin_m=M][,static_fraction=F]`
-    /// `[,cluster_min_points=N][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`
-    /// `[,static_still_s=S][,static_still_m=M][,static_vru=drop|keep][,cluster_move_m=M]`
-    /// `[,parked_cars=on|off][,shard=INDEX]`.
-    /// A pose's own commas are allowed: a piece without `=` continues the previous value.
-    fn from_str(text: &str) -> Result<Self, Self::Err> {
-        let bad = |reason: String| SpecError::Syntax {
-            spec: text.to_string(),
-            reason,
-        };
-        let (name, rest) = text
-            .split_once('=')
-            .ok_or_else(|| bad("expected NAME=udp://HOST:PORT,type=...".into()))?;
-        let mut pieces = rest.split(',');
-        let url = pieces.next().unwrap_or_default();
-        let url = udp_url::parse(url).map_err(bad)?;
-        let mut keys: Vec<(String, String)> = Vec::new();
-        for piece in pieces {
-            match piece.split_once('=') {
-                Some((k, v)) => keys.push((k.trim().to_ascii_lowercase(), v.trim().to_string())),
-                None => match keys.last_mut() {
-                    Some((_, v)) => {
-                        v.push(',');
-                        v.push_str(piece.trim());
-                    }
-                    None => return Err(bad(format!("{piece:?} is not key=value"))),
-                },
-            }
-        }
-        let (mut sensor_type, mut pose, mut cut, mut calibration, mut cover) =
-            (None, Pose::identity(), default_cut(), None, Cover::Front);
-        let mut background = BackgroundMode::Off;
-        let (mut bg_bins, mut bg_learn_rotations, mut cluster_min_points) = (None, None, None);
-        let (mut bg_absorb_s, mut bg_release_s) = (None, None);
-        let (mut bg_margin_m, mut static_fraction) = (None, None);
-        let (mut cluster_walk_max_mps, mut cluster_cycle_max_mps) = (None, None);
-        let mut shard = None;
-        let (mut static_still_s, mut static_still_m) = (None, None);
-        let (mut static_vru, mut cluster_move_m, mut parked_cars) = (None, None, None);
-        fn num<T: FromStr>(key: &str, v: &str, what: &str) -> Result<Option<T>, String> {
-            v.parse::<T>()
-                .map(Some)
-                .map_err(|_| format!("{key} {v:?} is not {what}"))
-        }
-        for (k, v) in keys {
-            match k.as_str() {
-                "type" => {
-                    sensor_type = Some(v.parse::<SensorType>().map_err(|e| bad(e.to_string()))?)
-                }
-                "pose" => pose = v.parse::<Pose>().map_err(|e| bad(format!("pose: {e}")))?,
-                "cut" | "cut_azimuth" => {
-                    cut = v
-                        .parse::<f32>()
-                        .map_err(|_| bad(format!("cut {v:?} is not a number of degrees")))?
-                }
-                "calibration" => calibration = Some(PathBuf::from(v)),
-                "cover" => cover = v.parse::<Cover>().map_err(|e| bad(e.to_string()))?,
-                "background" => {
-                    background = v
-                        .parse::<BackgroundMode>()
-                        .map_err(|e| bad(e.to_string()))?
-                }
-                "bg_bins" => bg_bins = num(&k, &v, "a whole number of bins").map_err(bad)?,
-                "bg_learn_rotations" => {
-                    bg_learn_rotations = num(&k, &v, "a whole number of rotations").map_err(bad)?
-                }
-                "bg_absorb_s" => bg_absorb_s = num(&k, &v, "a number of seconds").map_err(bad)?,
-                "bg_release_s" => bg_release_s = num(&k, &v, "a number of seconds").map_err(bad)?,
-                "bg_margin_m" => bg_margin_m = num(&k, &v, "a number of metres").map_err(bad)?,
-                "static_fraction" => {
-                    static_fraction = num(&k, &v, "a fraction in (0, 1]").map_err(bad)?
-                }
-                "cluster_min_points" => {
-                    cluster_min_points = num(&k, &v, "a whole number of points").map_err(bad)?
-                }
-                "cluster_walk_max_mps" => {
-                    cluster_walk_max_mps = num(&k, &v, "a speed in m/s").map_err(bad)?
-                }
-                "cluster_cycle_max_mps" => {
-                    cluster_cycle_max_mps = num(&k, &v, "a speed in m/s").map_err(bad)?
-                }
-                "shard" => shard = num(&k, &v, "an instance index (0, 1, ...)").map_err(bad)?,
-                "static_still_s" => {
-                    static_still_s = num(&k, &v, "a number of seconds").map_err(bad)?
-                }
-                "static_still_m" => {
-                    static_still_m = num(&k, &v, "a number of metres").map_err(bad)?
-                }
-                "static_vru" => static_vru = Some(v),
-                "cluster_move_m" => {
-                    cluster_move_m = num(&k, &v, "a number of metres").map_err(bad)?
-                }
-                "parked_cars" => parked_cars = Some(v),
-                other => {
-                    return Err(bad(format!(
-                        "unknown key {other:?} (expected type, pose, cut, calibration, cover, \
-                         background, bg_bins, bg_learn_rotations, bg_absorb_s, bg_release_s, \
-                         bg_margin_m, static_fraction, cluster_min_points, \
-                         cluster_walk_max_mps, cluster_cycle_max_mps, static_still_s, \
-                         static_still_m, static_vru, cluster_move_m, parked_cars, shard)"
-                    )));
-                }
-            }
-        }
-        let sensor_type = sensor_type
-            .ok_or_else(|| bad("type=hdl-32e|vlp-16|vlp-32c|hdl-64e is required".into()))?;
-        SensorSpec {
-            name: name.trim().to_string(),
-            url,
-            sensor_type,
-            pose,
-            cut_azimuth: cut,
-            calibration,
-            cover,
-            background,
-            bg_bins,
-            bg_learn_rotations,
-            bg_absorb_s,
-            bg_release_s,
-            bg_margin_m,
-            static_fraction,
-            cluster_min_points,
-            cluster_walk_max_mps,
-            cluster_cycle_max_mps,
-            shard,
-            static_still_s,
-            static_still_m,
-            static_vru,
-            cluster_move_m,
-            parked_cars,
-        }
-        .check(text)
-    }
 }
 
 /// The YAML file of `--sensor-config`: `sensors:` followed by a list of sensors with the
@@ -495,30 +300,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn command_line_form_with_a_pose() {
-        let s: SensorSpec = "pole-1=udp://0.0.0.0:2368,type=hdl-32e,pose=0,0,5,0,10,0,cut=90"
-            .parse()
-            .unwrap();
-        assert_eq!(s.name, "pole-1");
-        assert_eq!(s.url, "0.0.0.0:2368".parse().unwrap());
-        assert_eq!(s.sensor_type, SensorType::Hdl32e);
-        assert_eq!(s.cut_azimuth, 90.0);
-        assert_eq!(s.pose, "0,0,5,0,10,0".parse::<Pose>().unwrap());
-        let plain: SensorSpec = "a=127.0.0.1:2368,type=vlp-16".parse().unwrap();
-        assert!(plain.pose.is_identity());
-        assert_eq!(plain.cut_azimuth, 180.0);
-        assert_eq!(plain.cover, Cover::Front);
-        assert_eq!(plain.shard, None);
-        let pinned: SensorSpec = "p=127.0.0.1:2368,type=vlp-16,shard=2".parse().unwrap();
-        assert_eq!(pinned.shard, Some(2));
-        let pole: SensorSpec = "p=127.0.0.1:2368,type=vlp-16,pose=0,0,5,0,0,0,cover=surround"
-            .parse()
-            .unwrap();
-        assert_eq!(pole.cover, Cover::Surround);
-        assert_eq!(pole.pose, "0,0,5,0,0,0".parse::<Pose>().unwrap());
-    }
-
-    #[test]
     fn a_sensor_covers_the_models_region() {
         let s: SensorSpec = "a=127.0.0.1:2368,type=vlp-16".parse().unwrap();
         let c = s.coverage(&Region::THESIS);
@@ -540,27 +321,6 @@ mod tests {
         let covered = |q| c.iter().any(|r| crate::zone::contains(&r.polygon, q));
         assert!(covered([-20.0, 10.0]) && covered([20.0, -10.0]));
         assert!(!covered([-41.0, 0.0]));
-    }
-
-    #[test]
-    fn bad_forms_say_what_is_wrong() {
-        let err = |t: &str| t.parse::<SensorSpec>().unwrap_err().to_string();
-        assert!(err("udp://0.0.0.0:2368").contains("NAME=udp"));
-        assert!(err("a=udp://0.0.0.0:2368").contains("type="));
-        assert!(err("a=tcp://0.0.0.0:2368,type=vlp-16").contains("only udp"));
-        assert!(err("a=udp://nowhere,type=vlp-16").contains("udp://IP:PORT"));
-        assert!(err("a=udp://0.0.0.0:1,type=vlp-99").contains("unknown Velodyne"));
-        assert!(err("a=udp://0.0.0.0:1,type=vlp-16,speed=3").contains("unknown key"));
-        assert!(err("a b=udp://0.0.0.0:1,type=vlp-16").contains("letters, digits"));
-        assert!(err("a=udp://0.0.0.0:1,type=hdl-64e").contains("calibration"));
-        assert!(err("a=udp://0.0.0.0:1,type=vlp-16,pose=1,2").contains("pose"));
-        let e = err("a=udp://0.0.0.0:1,type=vlp-16,shard=-1");
-        assert!(e.contains("shard \"-1\" is not an instance index"), "{e}");
-        let e = err("a=udp://0.0.0.0:1,type=vlp-16,cover=back");
-        assert!(
-            e.contains("\"back\"") && e.contains("front or surround"),
-            "{e}"
-        );
     }
 
     #[test]
@@ -612,96 +372,5 @@ mod tests {
             "{e}"
         );
         std::fs::remove_dir_all(&dir).ok();
-    }
-
-    #[test]
-    fn background_keys_on_the_command_line_and_in_yaml() {
-        let off: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16".parse().unwrap();
-        assert_eq!(off.background, BackgroundMode::Off);
-        assert_eq!(off.roadside(), Ok(None));
-        let s: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16,background=learn,bg_bins=720,\
-                             bg_absorb_s=30,static_fraction=0.8,cluster_min_points=8"
-            .parse()
-            .unwrap();
-        let r = s.roadside().unwrap().expect("learn");
-        assert_eq!(r.background.bins, 720);
-        assert_eq!(r.background.absorb_s, 30.0);
-        assert_eq!(r.background.learn_rotations, 10, "the rest at defaults");
-        assert_eq!(r.static_fraction, 0.8);
-        assert_eq!(r.clusters.min_points, 8);
-        assert_eq!(r.clusters.speeds.walk_max_mps, 3.0, "default");
-        let s: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16,background=learn,\
-                             cluster_walk_max_mps=2.5,cluster_cycle_max_mps=9"
-            .parse()
-            .unwrap();
-        let v = s.roadside().unwrap().expect("learn").clusters.speeds;
-        assert_eq!((v.walk_max_mps, v.cycle_max_mps), (2.5, 9.0));
-        let s: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16,background=learn,static_still_s=4,\
-                             static_still_m=0.5,static_vru=keep,cluster_move_m=0,parked_cars=off"
-            .parse()
-            .unwrap();
-        let r = s.roadside().unwrap().expect("learn");
-        assert_eq!(
-            (r.still_s, r.still_radius_m, r.cluster_move_m),
-            (4.0, 0.5, 0.0)
-        );
-        assert!(!r.drop_static_vru && !r.parked_cars);
-        let d = RoadsideConfig::default();
-        assert_eq!(
-            (d.still_s, d.still_radius_m, d.cluster_move_m),
-            (2.0, 1.0, 0.5)
-        );
-        assert!(d.drop_static_vru && d.parked_cars);
-
-        let err = |t: &str| t.parse::<SensorSpec>().unwrap_err().to_string();
-        let e = err("a=udp://0.0.0.0:1,type=vlp-16,bg_bins=720");
-        assert!(e.contains("bg_bins needs background=learn"), "{e}");
-        let e = err("a=udp://0.0.0.0:1,type=vlp-16,background=on");
-        assert!(e.contains("\"on\"") && e.contains("learn or off"), "{e}");
-        let e = err("a=udp://0.0.0.0:1,type=vlp-16,background=learn,bg_bins=many");
-        assert!(e.contains("bg_bins \"many\""), "{e}");
-        let e = err("a=udp://0.0.0.0:1,type=vlp-16,background=learn,static_fraction=1.5");
-        assert!(e.contains("static_fraction"), "{e}");
-        let e = err("a=udp://0.0.0.0:1,type=vlp-16,background=learn,bg_learn_rotations=99");
-        assert!(e.contains("bg_learn_rotations"), "{e}");
-        let e = err("a=udp://0.0.0.0:1,type=vlp-16,background=learn,cluster_min_points=0");
-        assert!(e.contains("cluster_min_points"), "{e}");
-        let e = err("a=udp://0.0.0.0:1,type=vlp-16,background=learn,cluster_cycle_max_mps=2");
-        assert!(e.contains("cluster_cycle_max_mps"), "{e}");
-        for (bad, key) in [
-            ("static_still_s=0", "static_still_s"),
-            ("static_still_m=-1", "static_still_m"),
-            ("static_vru=maybe", "static_vru"),
-            ("cluster_move_m=x", "cluster_move_m"),
-            ("parked_cars=yes", "parked_cars"),
-        ] {
-            let e = err(&format!(
-                "a=udp://0.0.0.0:1,type=vlp-16,background=learn,{bad}"
-            ));
-            assert!(e.contains(key), "{e}");
-        }
-        let e = err("a=udp://0.0.0.0:1,type=vlp-16,cluster_walk_max_mps=2");
-        assert!(
-            e.contains("cluster_walk_max_mps needs background=learn"),
-            "{e}"
-        );
-
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("sensors.yaml");
-        std::fs::write(
-            &path,
-            "sensors:\n  - name: pole\n    url: udp://0.0.0.0:2368\n    type: hdl-32e\n    background: learn\n    bg_release_s: 2.5\n",
-        )
-        .unwrap();
-        let specs = read_config(&path).unwrap();
-        let r = specs[0].roadside().unwrap().expect("learn");
-        assert_eq!(r.background.release_s, 2.5);
-        std::fs::write(
-            &path,
-            "sensors:\n  - name: pole\n    url: udp://0.0.0.0:2368\n    type: hdl-32e\n    bg_margin_m: 0.3\n",
-        )
-        .unwrap();
-        let e = read_config(&path).unwrap_err().to_string();
-        assert!(e.contains("bg_margin_m needs background=learn"), "{e}");
     }
 }
