@@ -6,6 +6,8 @@ use std::process::ExitCode;
 fn main() -> ExitCode {
     match cli::main() {
         Ok(()) => ExitCode::SUCCESS,
+        // `cyolo info MODEL | head -1`: the reader has what it wanted.
+        Err(e) if cli::closed_stdout(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("{}", cli::report(&e));
             let trace = e.backtrace();

@@ -1,7 +1,8 @@
 //! One shape everywhere (issue 26, item 4): `cyolo detect FRAME.bin` prints what
 //! `POST /v1/detect` answers for the same frame (the file's stem as its frame id): the same
 //! keys in the same order, the same counts and detections written the same way; only the
-//! timings' values differ.
+//! timings' values differ. Also the command line's own conduct: where it finds the
+//! default model, and that a reader closing stdout early ends a command quietly.
 
 mod common;
 
@@ -195,4 +196,45 @@ fn eval_reads_cyolo_model() {
     // Neither: clap says what is missing.
     let out = run(&args("n", &[]), &[]);
     assert!(!out.status.success());
+}
+
+/// A reader that closes stdout before reading it all (`cyolo info MODEL | head -1`) ends
+/// the command quietly: exit 0, no panic and no error on stderr. The pipe's read end is
+/// closed before the command starts, so its first write already fails (the pipe's buffer
+/// can not hide the closing, however little the command prints).
+#[test]
+fn a_closed_stdout_ends_a_command_quietly() {
+    let frame = format!("{KITTI}/velodyne/000003.bin");
+    let commands: [&[&str]; 3] = [
+        &["info", MODEL],
+        &["info", "--json", MODEL],
+        &["detect", &frame, "--model", MODEL],
+    ];
+    for args in commands {
+        let (reader, writer) = std::io::pipe().unwrap();
+        drop(reader);
+        let out = Command::new(env!("CARGO_BIN_EXE_cyolo"))
+            .args(args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .stdout(writer)
+            .output()
+            .expect("cyolo runs");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !stderr.contains("panicked") && !stderr.contains("Broken pipe"),
+            "{args:?}: {stderr}"
+        );
+        assert!(!stderr.contains("Error:"), "{args:?}: {stderr}");
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {stderr}");
+    }
+    // Only stdout's closing is quiet: a command that fails still says so and exits 1.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_cyolo"))
+        .args(["info", "/nonexistent/model.onnx"])
+        .stdout(writer)
+        .output()
+        .expect("cyolo runs");
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nonexistent"));
 }

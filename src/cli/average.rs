@@ -51,10 +51,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     provenance.created = now_iso8601();
     save_checkpoint(&avg.model, &avg.config, Some(&provenance), &args.out)
         .with_context(|| format!("saving checkpoint {}", args.out.display()))?;
-    println!(
+    outln!(
         "wrote {}: mean of {} checkpoints",
         args.out.display(),
         names.len()
-    );
+    )?;
     Ok(())
 }

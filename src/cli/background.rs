@@ -127,13 +127,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut model = match &args.state_in {
         Some(path) => {
             let m = BackgroundModel::load(path, args.sensor, config)?;
-            println!(
+            outln!(
                 "loaded {}: {} rotations, {:.1} % learned, age {:.1} s",
                 path.display(),
                 m.rotations(),
                 100.0 * m.learned_fraction(),
                 m.age_s()
-            );
+            )?;
             m
         }
         None => BackgroundModel::new(args.sensor, config)?,
@@ -142,18 +142,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if rotations.is_empty() {
         bail!("{} holds no complete rotation", args.pcap.display());
     }
-    println!(
+    outln!(
         "{}: {} complete rotations of a {} ({} lasers × {} bins)",
         args.pcap.display(),
         rotations.len(),
         args.sensor,
         args.sensor.num_lasers(),
         config.bins
-    );
+    )?;
     if let Some(dir) = &args.foreground_out {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    println!("rotation  time_s  points  learned  background  foreground  unknown");
+    outln!("rotation  time_s  points  learned  background  foreground  unknown")?;
     let mut figures = Vec::with_capacity(rotations.len());
     // Model time: continues from a loaded state's last rotation.
     let mut t = model.last_time_s().map_or(0.0, |t| t + 0.1);
@@ -180,14 +180,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             foreground_fraction: count(Label::Foreground),
             unknown_fraction: count(Label::Unknown),
         };
-        println!(
+        outln!(
             "{k:>8}  {t:>6.2}  {:>6}  {:>6.1} %  {:>8.1} %  {:>8.1} %  {:>5.1} %",
             f.points,
             100.0 * f.learned_fraction,
             100.0 * f.background_fraction,
             100.0 * f.foreground_fraction,
             100.0 * f.unknown_fraction
-        );
+        )?;
         figures.push(f);
     }
     let last = rotations.last().expect("not empty");
@@ -201,7 +201,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mean_background = (!learned.is_empty())
         .then(|| learned.iter().map(|f| f.background_fraction).sum::<f64>() / learned.len() as f64);
     match (learned.first(), mean_background) {
-        (Some(first), Some(mean)) => println!(
+        (Some(first), Some(mean)) => outln!(
             "learned after {} rotations ({:.1} s): {:.1} % of the cells; then {:.1} % of the \
              points background on average over {} rotations, {:.1} % in the last",
             first.rotation + 1,
@@ -211,11 +211,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             learned.len(),
             100.0 * figures.last().map_or(0.0, |f| f.background_fraction)
         ),
-        _ => println!(
+        _ => outln!(
             "not learned: the capture ends before the cells are ({} rotations needed)",
             config.learn_rotations
         ),
-    }
+    }?;
     if let Some(path) = &args.json {
         let json = serde_json::json!({
             "pcap": args.pcap.display().to_string(),
@@ -242,12 +242,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(path) = &args.state_out {
         model.save(path)?;
-        println!(
+        outln!(
             "background state saved to {} ({} rotations, age {:.1} s)",
             path.display(),
             model.rotations(),
             model.age_s()
-        );
+        )?;
     }
     Ok(())
 }
@@ -271,12 +271,12 @@ fn report_clusters(
             let plane = ground::estimate(&all, &cfg).with_context(|| {
                 format!("fitting the ground of rotation {index} (give --ground-z instead)")
             })?;
-            println!(
+            outln!(
                 "ground plane of rotation {index}: sensor {:.2} m above it, tilt {:.1}°, {:.0} % of the points on it",
                 plane.height_m(),
                 plane.tilt_deg(),
                 100.0 * plane.inlier_fraction()
-            );
+            )?;
             Ground::Plane(plane)
         }
     };
@@ -296,14 +296,14 @@ fn report_clusters(
         .map(|(p, _)| xyz(p))
         .collect();
     let objects = cluster::extract(&fg, &cfg)?;
-    println!(
+    outln!(
         "rotation {index}: {} foreground points, {} clusters",
         fg.len(),
         objects.len()
-    );
+    )?;
     for o in &objects {
         let b = o.detection.box3d;
-        println!(
+        outln!(
             "  {:<10} {:>5} points  x {:>6.2} y {:>6.2} z {:>5.2}  l {:.2} w {:.2} h {:.2}  yaw {:>6.1}°",
             o.detection.class,
             o.points,
@@ -314,7 +314,7 @@ fn report_clusters(
             b.w,
             b.h,
             b.yaw.to_degrees()
-        );
+        )?;
     }
     Ok(objects)
 }

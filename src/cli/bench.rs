@@ -215,11 +215,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         cover,
         int8,
     };
-    print!("{}", report::table(&figures));
+    out!("{}", report::table(&figures))?;
     if let Some(p) = &args.json {
         let text = serde_json::to_string_pretty(&figures)?;
         std::fs::write(p, text + "\n").with_context(|| format!("cannot write {}", p.display()))?;
-        println!("\nwrote {}", p.display());
+        outln!("\nwrote {}", p.display())?;
     }
     Ok(())
 }

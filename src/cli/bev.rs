@@ -41,7 +41,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let mut fast = BevEncoder::new(&spec);
     let mut buf = fast.tensor(1);
-    println!(
+    outln!(
         "grid {}x{} (x {}..{} m, y {}..{} m, z {}..{} m), avx2 {}",
         spec.rows,
         spec.cols,
@@ -52,16 +52,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         spec.region.z_min,
         spec.region.z_max,
         fast.uses_avx2()
-    );
+    )?;
     for path in &args.frames {
         let points = pointcloud::read_bin(path)?;
         let stats = fast.encode(&points, &mut buf);
-        println!(
+        outln!(
             "{}: {} points, {} in region",
             path.display(),
             points.len(),
             stats.in_region
-        );
+        )?;
         if let Some(w) = out.as_mut() {
             let bytes: Vec<u8> = buf
                 .as_slice()
@@ -73,13 +73,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if let (Some(mut w), Some(p)) = (out, &args.out) {
         w.flush()?;
-        println!(
+        outln!(
             "wrote {} ([{}, 3, {}, {}] f32 LE)",
             p.display(),
             args.frames.len(),
             spec.rows,
             spec.cols
-        );
+        )?;
     }
     Ok(())
 }

@@ -87,14 +87,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         out.write_all(&pointcloud::to_bytes(&points))?;
         out.flush()?;
-        println!(
+        outln!(
             "{} {} points, {} packets, {} gaps{}",
             path.display(),
             rotation.points.len(),
             rotation.packets,
             rotation.gaps,
             if rotation.complete { "" } else { " (partial)" }
-        );
+        )?;
         written += 1;
         Ok(())
     };
@@ -131,13 +131,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         write(rotation)?;
     }
     let stats = assembler.stats();
-    println!(
+    outln!(
         "{written} rotations written to {} ({skipped} partial skipped); {} packets, {} points, {} gaps, {bad} unreadable packets",
         args.out.display(),
         stats.packets,
         stats.points,
         stats.gaps
-    );
+    )?;
     if written == 0 {
         eprintln!(
             "{}",

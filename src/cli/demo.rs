@@ -53,7 +53,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let r = synth::write_capture(&cfg, 0, &pcap)
         .with_context(|| format!("writing the demo capture {}", pcap.display()))?;
     let seen: Vec<String> = r.seen.iter().map(|(c, n)| format!("{c} {n}")).collect();
-    println!(
+    outln!(
         "wrote {} ({} {} packets, {:.1} s of traffic; road users seen: {}) and {}",
         pcap.display(),
         r.packets,
@@ -61,8 +61,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         r.span_s,
         seen.join(", "),
         zones.display()
-    );
-    println!(
+    )?;
+    outln!(
         "\nserve it (one shell):\n  cyolo serve --sensor demo=udp://127.0.0.1:2368,type={} --zones {}\n\
          replay it (another):\n  cyolo replay {} --to 127.0.0.1:2368 --loop\n\
          watch it:\n  http://localhost:8080/?sensor=demo (the viewer)\n  \
@@ -71,6 +71,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.sensor,
         zones.display(),
         pcap.display()
-    );
+    )?;
     Ok(())
 }

@@ -126,14 +126,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned());
             let doc = DetectResponse::new([frame_id, None, None], meta, &out);
-            println!("{}", serde_json::to_string_pretty(&doc)?);
+            outln!("{}", serde_json::to_string_pretty(&doc)?)?;
             eprintln!("device {device}");
         }
         Format::Kitti => {
-            print!(
+            out!(
                 "{}",
                 erpn::kitti_lines(&out.detections, &calib, KITTI_IMAGE_SIZE)
-            );
+            )?;
             eprintln!(
                 "{} detections; ms: parse {:.3} bev {:.3} queue {:.3} inference {:.3} decode {:.3} total {:.3}",
                 out.detections.len(),

@@ -288,8 +288,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
     let written = eval::write_outputs(&report, &compare, &args.out)?;
-    print!("{}", eval::tables::markdown(&report, &compare));
-    println!("\n{}", eval::tables::summary(&report));
+    out!("{}", eval::tables::markdown(&report, &compare))?;
+    outln!("\n{}", eval::tables::summary(&report))?;
     eprintln!("wrote {} files to {}", written.len(), args.out.display());
     Ok(())
 }

@@ -136,7 +136,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let info = ModelInfo::read(&args.out)?;
     let size = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);
-    println!(
+    outln!(
         "wrote {} ({} bytes): {} nodes, {} parameters, heads {:?}, trained={}",
         args.out.display(),
         size,
@@ -147,6 +147,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|h| h.output.as_str())
             .collect::<Vec<_>>(),
         meta.provenance.trained
-    );
+    )?;
     Ok(())
 }

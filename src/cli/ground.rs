@@ -130,31 +130,32 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "sensor_height_m": cfg.sensor_height_m,
             "pose": pose.to_string(),
         });
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        outln!("{}", serde_json::to_string_pretty(&out)?)?;
         return Ok(());
     }
     let [nx, ny, nz] = plane.normal;
     let [roll, pitch, _] = plane.pose(cfg.sensor_height_m).rpy_deg();
-    println!(
+    outln!(
         "ground plane from {source} ({} points within {} m):",
-        plane.points, args.max_range
-    );
-    println!(
+        plane.points,
+        args.max_range
+    )?;
+    outln!(
         "  inliers  {} ({:.1} %, within {} m)",
         plane.inliers,
         100.0 * plane.inlier_fraction(),
         cfg.inlier_distance_m
-    );
-    println!("  normal   ({nx:.5}, {ny:.5}, {nz:.5})");
-    println!(
+    )?;
+    outln!("  normal   ({nx:.5}, {ny:.5}, {nz:.5})")?;
+    outln!(
         "  height   {:.3} m (sensor above the plane)",
         plane.height_m()
-    );
-    println!(
+    )?;
+    outln!(
         "  tilt     {:.2}° (leveled by roll {roll:.2}°, pitch {pitch:.2}°)",
         plane.tilt_deg()
-    );
-    println!(
+    )?;
+    outln!(
         "pose (ground level at z = -{} m{}):",
         cfg.sensor_height_m,
         if args.yaw == 0.0 {
@@ -162,12 +163,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         } else {
             format!(", yaw {}°", args.yaw)
         }
-    );
-    println!("  {pose}");
+    )?;
+    outln!("  {pose}")?;
     let sensor_type = args
         .sensor_type
         .map_or_else(|| "...".to_string(), |t| t.to_string());
-    println!("use: --sensor NAME=udp://HOST:PORT,type={sensor_type},pose={pose}");
+    outln!("use: --sensor NAME=udp://HOST:PORT,type={sensor_type},pose={pose}")?;
     Ok(())
 }
 

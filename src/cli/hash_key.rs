@@ -32,7 +32,7 @@ pub fn run(_args: Args) -> anyhow::Result<()> {
             auth::MIN_RECOMMENDED_KEY_LEN
         );
     }
-    println!("{}", auth::hash_key(key));
+    outln!("{}", auth::hash_key(key))?;
     Ok(())
 }
 

@@ -55,11 +55,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "valid": check.is_ok(),
             "problem": check.as_ref().err(),
         });
-        println!("{}", serde_json::to_string_pretty(&doc)?);
+        outln!("{}", serde_json::to_string_pretty(&doc)?)?;
         return Ok(());
     }
-    println!("model      {}", args.model.display());
-    println!(
+    outln!("model      {}", args.model.display())?;
+    outln!(
         "producer   {} {} (IR {}, opsets {})",
         info.producer_name,
         info.producer_version,
@@ -69,12 +69,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|(d, v)| format!("{d} {v}"))
             .collect::<Vec<_>>()
             .join(", ")
-    );
-    println!(
+    )?;
+    outln!(
         "parameters {} in {} initializers",
-        info.parameters, info.initializers
-    );
-    println!(
+        info.parameters,
+        info.initializers
+    )?;
+    outln!(
         "nodes      {} ({})",
         info.node_count(),
         info.ops
@@ -82,26 +83,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|(op, n)| format!("{op} {n}"))
             .collect::<Vec<_>>()
             .join(", ")
-    );
+    )?;
     for t in &info.inputs {
-        println!("input      {} {} {}", t.name, t.elem_type, shape(t));
+        outln!("input      {} {} {}", t.name, t.elem_type, shape(t))?;
     }
     for t in &info.outputs {
-        println!("output     {} {} {}", t.name, t.elem_type, shape(t));
+        outln!("output     {} {} {}", t.name, t.elem_type, shape(t))?;
     }
     if let Some(Ok(m)) = &meta {
-        println!("metadata\n{}", serde_json::to_string_pretty(m)?);
+        outln!("metadata\n{}", serde_json::to_string_pretty(m)?)?;
     }
     for (k, v) in info
         .metadata
         .iter()
         .filter(|(k, _)| k.as_str() != METADATA_KEY)
     {
-        println!("meta {k} = {v}");
+        outln!("meta {k} = {v}")?;
     }
     match check {
-        Ok(()) => println!("valid      yes: metadata matches the tensors"),
-        Err(e) => println!("valid      NO: {e}"),
+        Ok(()) => outln!("valid      yes: metadata matches the tensors"),
+        Err(e) => outln!("valid      NO: {e}"),
     }
-    Ok(())
 }

@@ -133,11 +133,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let report = loadtest::run(&settings, frames, &mut build, &mut |line| {
         eprintln!("{line}")
     })?;
-    print!("{}", loadtest::table(&report));
+    out!("{}", loadtest::table(&report))?;
     if let Some(p) = &args.json {
         let text = serde_json::to_string_pretty(&report)?;
         std::fs::write(p, text + "\n").with_context(|| format!("cannot write {}", p.display()))?;
-        println!("\nwrote {}", p.display());
+        outln!("\nwrote {}", p.display())?;
     }
     Ok(())
 }

@@ -2,8 +2,12 @@
 //! `decode`, `replay`, `demo`, `ground`, `background`, `eval`, `track-eval`, `render`,
 //! `hash-key`, `quantize`, and with the `train` feature `export`, `average` and `train`.
 //!
-//! Every flag has an environment variable (`CYOLO_...`), shown in `--help`.
+//! Every flag has an environment variable (`CYOLO_...`), shown in `--help`. What a command
+//! prints goes through [`out`]'s `outln!`: a reader that closes stdout early ends the
+//! command quietly, exit 0.
 
+#[macro_use]
+mod out;
 #[cfg(feature = "train")]
 mod average;
 mod background;
@@ -34,6 +38,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand, ValueEnum};
 use complex_yolo::engine::{Device, EngineConfig, GpuConfig, TrtPrecision};
 use complex_yolo::model::ModelMeta;
+pub use out::closed_stdout;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -90,7 +95,14 @@ pub fn default_model() -> PathBuf {
 
 /// Real-time 3D object detection on LiDAR point clouds (Complex YOLOv1).
 #[derive(Parser, Debug)]
-#[command(name = "cyolo", version, about, propagate_version = true)]
+#[command(
+    name = "cyolo",
+    version,
+    about,
+    propagate_version = true,
+    after_help = "A reader that closes stdout early (`cyolo info MODEL | head -1`) ends a \
+                  command quietly, exit status 0."
+)]
 struct Cli {
     /// Log output: `pretty` for people, `json` for log collectors (filter with RUST_LOG).
     #[arg(long, env = "CYOLO_LOG_FORMAT", value_enum, default_value_t = LogFormat::Pretty, global = true)]

@@ -202,7 +202,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .collect::<Vec<_>>()
             .join(", ")
     };
-    println!(
+    outln!(
         "wrote {} ({method}, {} activations{})",
         args.out.display(),
         settings.activations.name(),
@@ -211,10 +211,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         } else {
             ""
         }
-    );
-    println!("quantized  {}", ops(&summary.quantized));
-    println!("float32    {}", ops(&summary.float));
-    println!(
+    )?;
+    outln!("quantized  {}", ops(&summary.quantized))?;
+    outln!("float32    {}", ops(&summary.float))?;
+    outln!(
         "Q/DQ pairs {}, Relu folded {}, kept in FP32 by choice: {}",
         summary.qdq_pairs,
         summary.folded_relus,
@@ -223,13 +223,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         } else {
             summary.kept.join(", ")
         }
-    );
+    )?;
     let diffs = calib::compare(&args.model, &args.out, &frames.frames[0], &args.engine)
         .with_context(|| format!("loading the written model {}", args.out.display()))?;
     for (head, max, mean, range) in diffs {
-        println!(
+        outln!(
             "head {head}: |int8 - fp32| max {max:.4}, mean {mean:.4} (fp32 values span {range:.2}) on the first frame"
-        );
+        )?;
     }
     if let Some(dir) = &args.profile {
         profile::run(&args.model, &args.out, dir, &frames.frames, &args.engine)?;

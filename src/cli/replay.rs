@@ -42,12 +42,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let mut replay = Replay::from_pcap(&args.capture, args.port)
         .with_context(|| format!("loading {}", args.capture.display()))?;
-    println!(
+    outln!(
         "{}: {} datagrams over {:.3} s",
         args.capture.display(),
         replay.len(),
         replay.span().as_secs_f64()
-    );
+    )?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
@@ -77,7 +77,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             };
             passes += 1;
             if args.repeat {
-                println!("pass {passes}: {}", summary(&pass));
+                outln!("pass {passes}: {}", summary(&pass))?;
             }
             total.add(&pass);
             left = left.map(|n| n.saturating_sub(pass.sent));
@@ -85,7 +85,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 break;
             }
         }
-        println!(
+        outln!(
             "sent to {}{}: {}{}",
             args.to,
             if passes == 1 {
@@ -99,7 +99,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             } else {
                 ""
             }
-        );
+        )?;
         Ok(())
     })
 }

@@ -184,7 +184,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .iter()
         .map(|(c, n)| format!("{c} {n}"))
         .collect();
-    println!(
+    outln!(
         "wrote {} {} frames to {} (train {}, val {}) in {:.2} s: {:.1} frames/s, {:.0} points/frame; labels: {}, DontCare {}",
         report.frames,
         cfg.sensor_name(),
@@ -196,7 +196,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         report.mean_points(),
         labels.join(", "),
         report.dont_care
-    );
+    )?;
     Ok(())
 }
 
@@ -236,7 +236,7 @@ fn run_sequences(args: &Args) -> anyhow::Result<()> {
             .join(", ")
     };
     let dont_care: usize = report.sequences.iter().map(|s| s.dont_care).sum();
-    println!(
+    outln!(
         "wrote {} {} sequences of {} frames ({} s apart) to {} in {:.2} s: {:.1} frames/s, {:.0} points/frame; tracks: {}; labels: {}, DontCare {}",
         cfg.sequences,
         cfg.synth.sensor_name(),
@@ -249,7 +249,7 @@ fn run_sequences(args: &Args) -> anyhow::Result<()> {
         column(|s| &s.tracks),
         column(|s| &s.labels),
         dont_care
-    );
+    )?;
     Ok(())
 }
 
@@ -259,7 +259,7 @@ fn write_capture(cfg: &SequenceConfig, pcap: &std::path::Path) -> anyhow::Result
     let r = synth::write_capture(cfg, 0, pcap)
         .with_context(|| format!("writing the simulated capture {}", pcap.display()))?;
     let seen: Vec<String> = r.seen.iter().map(|(c, n)| format!("{c} {n}")).collect();
-    println!(
+    outln!(
         "wrote {}: {} {} data packets, {} rotations ({:.1} s at {:.0} Hz), {:.0} returns/rotation, in {:.2} s; road users seen: {}",
         pcap.display(),
         r.packets,
@@ -270,17 +270,17 @@ fn write_capture(cfg: &SequenceConfig, pcap: &std::path::Path) -> anyhow::Result
         r.returns as f64 / r.frames.max(1) as f64,
         r.seconds,
         seen.join(", ")
-    );
+    )?;
     let pose = if r.pose.iter().all(|v| *v == 0.0) {
         String::new()
     } else {
         let p: Vec<String> = r.pose.iter().map(|v| format!("{v}")).collect();
         format!(",pose={}", p.join(","))
     };
-    println!(
+    outln!(
         "replay it into a sensor: cyolo serve --sensor demo=udp://0.0.0.0:2368,type={}{pose}, then cyolo replay {} --to 127.0.0.1:2368 --loop",
         cfg.synth.sensor,
         pcap.display()
-    );
+    )?;
     Ok(())
 }

@@ -115,26 +115,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .into_iter()
         .map(|f| PreparedFrame::with_filters(f, Some(&meta.bev.region), fov))
         .collect();
-    println!(
+    outln!(
         "{} frames; rule: per class, the lowest threshold of {:?}..{:?} (step {}) whose false \
          positives a frame stay within the budget\n",
         frames.len(),
         grid.first().unwrap_or(&0.0),
         grid.last().unwrap_or(&0.0),
         args.step
-    );
-    println!(
+    )?;
+    outln!(
         "| Class | Budget FP/frame | Threshold | TP | FP | FN | FP/frame | Recall | \
          leave-one-out TP / FP / FN | leave-one-out recall, FP/frame |"
-    );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    )?;
+    outln!("|---|---|---|---|---|---|---|---|---|---|")?;
     let n = frames.len().max(1) as f64;
     for class in meta.classes.iter_mut() {
         let b = budget.get(&class.name).copied().unwrap_or(0.1);
         let c = operating::choose(&frames, &class.name, b, &grid);
         let loo = operating::leave_one_out(&frames, &class.name, b, &grid);
         let r = |v: Option<f64>| v.map_or_else(|| "—".to_string(), |v| format!("{v:.2}"));
-        println!(
+        outln!(
             "| {} | {b} | {}{} | {} | {} | {} | {:.2} | {} | {} / {} / {} | {}, {:.2} |",
             class.name,
             c.threshold,
@@ -149,7 +149,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             loo[2],
             r(operating::figures(loo).1),
             loo[1] as f64 / n
-        );
+        )?;
         class.score = Some(c.threshold);
     }
     if let Some(out) = &args.write {

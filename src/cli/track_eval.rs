@@ -462,10 +462,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         false_tracks.moving,
         false_tracks.flagged,
     );
-    print!("{markdown}");
+    out!("{markdown}")?;
     let fps = (seconds > 0.0).then(|| frames_run as f64 / seconds);
     if let Some(fps) = fps {
-        println!("\n{fps:.1} frames/s (detector and tracker)");
+        outln!("\n{fps:.1} frames/s (detector and tracker)")?;
     }
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

@@ -175,7 +175,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.bench {
         net.validate()?;
         let r = bench::bench(&net, args.batch_size, args.bench_steps.max(1), 1)?;
-        println!(
+        outln!(
             "train bench {}x{} width {} {} batch {} ({} params): {}: {:.3} s/step, {:.2} frames/s",
             args.rows,
             args.cols,
@@ -186,8 +186,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             r.backend,
             r.step_s,
             r.frames_per_s
-        );
-        println!("ndarray: not compiled in (the burn `ndarray` feature is off)");
+        )?;
+        outln!("ndarray: not compiled in (the burn `ndarray` feature is off)")?;
         return Ok(());
     }
     let opts = RunOptions {
@@ -266,14 +266,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .with_context(|| format!("training into {}", args.run_dir.display()))?
     };
     let best = report.state.best_epoch.unwrap_or(report.state.epochs_done);
-    println!(
+    outln!(
         "trained {} epochs ({} steps); best epoch {best}; wrote {}",
         report.state.epochs_done,
         report.state.step,
         report.onnx.display()
-    );
+    )?;
     for (k, v) in &report.meta.provenance.ap {
-        println!("  {k}: {v:.4}");
+        outln!("  {k}: {v:.4}")?;
     }
     Ok(())
 }

@@ -96,20 +96,20 @@ pub fn run(
         let file = s.end_profiling().map_err(|e| anyhow::anyhow!("{e}"))?;
         let table = read_profile(Path::new(&file))?;
         let total: f64 = table.values().map(|(_, us)| us).sum::<f64>() / frames.len() as f64 / 1e3;
-        println!(
+        outln!(
             "\n{label}: {} (profile {file}), kernels {total:.2} ms a frame",
             path.display()
-        );
-        println!("| kernel | operator | nodes | ms a frame | share |");
-        println!("|---|---|---:|---:|---:|");
+        )?;
+        outln!("| kernel | operator | nodes | ms a frame | share |")?;
+        outln!("|---|---|---:|---:|---:|")?;
         for ((kind, op), (nodes, us)) in &table {
             let ms = us / frames.len() as f64 / 1e3;
-            println!(
+            outln!(
                 "| {} | {op} | {} | {ms:.3} | {:.0} % |",
                 kind.name(),
                 nodes.len(),
                 100.0 * ms / total.max(1e-9)
-            );
+            )?;
         }
     }
     Ok(())
