@@ -12,6 +12,7 @@ pub mod input;
 pub mod live;
 pub mod mosquitto;
 pub mod process;
+pub mod published;
 pub mod senders;
 
 use complex_yolo::auth::KeySet;
