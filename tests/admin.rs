@@ -166,9 +166,10 @@ async fn serve_takes_an_admin_address() {
     };
     let admin = format!("127.0.0.1:{}", free_port());
     let model = std::path::Path::new(common::MODEL);
-    let mut server = ServeProcess::start(model, &["--workers", "1", "--admin-addr", &admin]);
+    let mut server = ServeProcess::start(model, &["--workers", "1", "--admin-addr", &admin])
+        .ready()
+        .await;
     let c = client();
-    assert!(server.wait_ready(&c).await, "{}", server.log());
     let r = c.post(server.url("/v1/admin/reload")).send().await.unwrap();
     expect_error(r, 403, "forbidden").await;
     let r = c
@@ -190,8 +191,9 @@ async fn serve_takes_an_admin_address() {
         model,
         &["--workers", "1"],
         &[("CYOLO_ADMIN_ADDR", admin.as_str())],
-    );
-    assert!(server.wait_ready(&c).await, "{}", server.log());
+    )
+    .ready()
+    .await;
     let r = c
         .post(format!("http://{admin}/v1/admin/reload"))
         .send()

@@ -35,17 +35,12 @@ async fn cyolo_detect_prints_what_v1_detect_answers() {
     let printed = String::from_utf8(out.stdout).unwrap();
 
     let s = Server::start(Setup::default()).await;
-    let answered = client()
+    let request = client()
         .post(s.url("/v1/detect"))
         .header("content-type", "application/octet-stream")
         .header("x-frame-id", "000003")
-        .body(std::fs::read(&path).unwrap())
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+        .body(std::fs::read(&path).unwrap());
+    let answered = common::text(request).await;
     s.stop().await;
 
     let a: serde_json::Value = serde_json::from_str(&printed).expect("cyolo detect prints JSON");

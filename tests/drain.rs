@@ -5,9 +5,9 @@
 
 mod common;
 
+use common::MODEL;
 use common::process::{ServeProcess, eventually};
 use common::senders::Senders;
-use common::{MODEL, client};
 use std::ops::ControlFlow;
 use std::path::Path;
 use std::sync::Arc;
@@ -26,8 +26,7 @@ struct Seen {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn sigterm_under_load_answers_every_accepted_frame_and_exits_0() {
-    let mut server = ServeProcess::start(Path::new(MODEL), &[]);
-    assert!(server.wait_ready(&client()).await, "cyolo serve came up");
+    let mut server = ServeProcess::start(Path::new(MODEL), &[]).ready().await;
 
     let seen = Arc::new(Seen::default());
     let judge = {

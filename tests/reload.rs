@@ -167,9 +167,10 @@ async fn a_service_without_a_model_file_refuses_reloads() {
 async fn serve_reloads_on_sighup() {
     let dir = tempfile::tempdir().unwrap();
     let path = served_copy(dir.path());
-    let mut server = ServeProcess::start(&path, &["--workers", "1"]);
+    let mut server = ServeProcess::start(&path, &["--workers", "1"])
+        .ready()
+        .await;
     let c = client();
-    assert!(server.wait_ready(&c).await, "cyolo serve came up");
     write_variant(&path, |m| m["version"] = "sighup-test".into());
     assert!(server.signal("HUP"), "SIGHUP sent");
     let reloaded = eventually(async || match c.get(server.url("/v1/model")).send().await {

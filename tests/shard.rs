@@ -77,17 +77,9 @@ async fn two_shards_serve_every_sensor_once_and_point_at_each_other() {
     let flags1 = common_flags(false);
     let flags1: Vec<&str> = flags1.iter().map(String::as_str).collect();
     let one = ServeProcess::start_with_env(Path::new(MODEL), &flags1, &[("CYOLO_SHARD", "1/2")]);
+    // Both start at once, then each is waited for.
+    let (zero, one) = (zero.ready().await, one.ready().await);
     let http = client();
-    assert!(
-        zero.wait_ready(&http).await,
-        "shard 0 came up:\n{}",
-        zero.log()
-    );
-    assert!(
-        one.wait_ready(&http).await,
-        "shard 1 came up:\n{}",
-        one.log()
-    );
 
     let mut served = Vec::new();
     let mut epochs = Vec::new();
@@ -150,14 +142,7 @@ async fn two_shards_serve_every_sensor_once_and_point_at_each_other() {
                 .collect();
             assert_eq!(zones, [format!("gate-{name}")], "{frame}");
         }
-        let metrics = http
-            .get(server.url("/metrics"))
-            .send()
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
+        let metrics = common::text(http.get(server.url("/metrics"))).await;
         assert!(
             metrics.contains(&format!(
                 "cyolo_instance_shard{{count=\"2\",index=\"{index}\"}} 1"
@@ -287,8 +272,7 @@ async fn two_shards_serve_every_sensor_once_and_point_at_each_other() {
         assert!(udp_port_free(*p), "port {p} free once its instance stopped");
     }
     // A restarted instance has a new epoch (track_uid prefix): its tracks start afresh.
-    let again = ServeProcess::start(Path::new(MODEL), &flags0);
-    assert!(again.wait_ready(&http).await, "{}", again.log());
+    let again = ServeProcess::start(Path::new(MODEL), &flags0).ready().await;
     let list = json(http.get(again.url("/v1/sensors")).send().await.unwrap()).await;
     let epoch = list["instance"]["epoch_unix_ms"].as_u64().unwrap();
     assert!(epoch > epochs[0], "{epoch} after {}", epochs[0]);

@@ -23,7 +23,7 @@ pub(crate) mod testmodel;
 
 pub use self::ort::{
     ModelFile, ORT_LIB_ENV, ORT_VERSION, OnnxModel, Prepared, environment, init_runtime,
-    load_sessions, locate_runtime, prepare_model, runtime_candidates,
+    load_sessions, locate_runtime, prepare_model, runtime_candidates, session_builder,
 };
 pub use backend::{Backend, BackendInfo};
 pub use pool::{BatchObserver, BatchStats, Engine, JobOutput, Refused, WorkerBackend};

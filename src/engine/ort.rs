@@ -129,6 +129,24 @@ pub fn environment() -> Result<&'static ort::environment::Environment, EngineErr
         .ok_or(EngineError::Stopped)
 }
 
+/// A session builder in `env` with the engine's CPU settings of `config` (its
+/// `intra_threads` and `intra_spinning`), before any execution provider: what each of the
+/// engine's sessions starts from, and the sessions tools build of their own
+/// (`cyolo quantize`'s calibration and profiling).
+pub fn session_builder(
+    env: &ort::environment::Environment,
+    config: &EngineConfig,
+) -> ort::Result<ort::session::builder::SessionBuilder> {
+    let mut builder = Session::builder(env)?;
+    if config.intra_threads > 0 {
+        builder = builder.with_intra_threads(config.intra_threads)?;
+    }
+    if !config.intra_spinning {
+        builder = builder.with_intra_op_spinning(false)?;
+    }
+    Ok(builder)
+}
+
 /// One ONNX Runtime session of a Complex-YOLO model, with its validated metadata.
 pub struct OnnxModel {
     session: Mutex<Slot>,
@@ -280,17 +298,7 @@ impl OnnxModel {
         let model_err = model_error(path);
         let fast_mish = file.fast_mish();
         let session_on = |device: Device| -> Result<(Session, Device, &'static str), EngineError> {
-            let mut builder = Session::builder(env).map_err(|e| model_err(e.to_string()))?;
-            if config.intra_threads > 0 {
-                builder = builder
-                    .with_intra_threads(config.intra_threads)
-                    .map_err(|e| model_err(e.to_string()))?;
-            }
-            if !config.intra_spinning {
-                builder = builder
-                    .with_intra_op_spinning(false)
-                    .map_err(|e| model_err(e.to_string()))?;
-            }
+            let builder = session_builder(env, config).map_err(|e| model_err(e.to_string()))?;
             let (mut builder, used, provider) = register_device(builder, device, &config.gpu)?;
             let session = match &file.prepared {
                 Prepared::FastMish(bytes, _) => builder.commit_from_memory(bytes),

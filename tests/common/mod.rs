@@ -289,15 +289,14 @@ pub async fn expect_error(r: reqwest::Response, status: u16, kind: &str) -> serd
     v
 }
 
+/// Sends `request` and reads its answer's body as text (panics if either fails).
+pub async fn text(request: reqwest::RequestBuilder) -> String {
+    request.send().await.unwrap().text().await.unwrap()
+}
+
 /// The server's `/metrics` text.
 pub async fn metrics_text(c: &reqwest::Client, s: &Server) -> String {
-    c.get(s.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap()
+    text(c.get(s.url("/metrics"))).await
 }
 
 /// A gRPC `DetectRequest` of `points` (raw frame bytes) with frame id `id`, and a sensor id

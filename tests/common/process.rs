@@ -71,6 +71,14 @@ impl ServeProcess {
         .await
     }
 
+    /// Waits until the server is ready ([`ServeProcess::wait_ready`]), failing the test
+    /// with its log if it never is: `ServeProcess::start(..).ready().await`.
+    pub async fn ready(self) -> ServeProcess {
+        let up = self.wait_ready(&super::client()).await;
+        assert!(up, "cyolo serve never became ready:\n{}", self.log());
+        self
+    }
+
     /// Waits up to a minute for the process to exit; its status, `None` if it did not.
     pub async fn wait_exit(&mut self) -> Option<std::process::ExitStatus> {
         let child = &mut self.child;

@@ -77,9 +77,7 @@ pub async fn serve(url: &str, extra: &[&str]) -> ServeProcess {
         url,
     ];
     args.extend_from_slice(extra);
-    let server = ServeProcess::start(Path::new(MODEL), &args);
-    assert!(server.wait_ready(&client()).await, "{}", server.log());
-    server
+    ServeProcess::start(Path::new(MODEL), &args).ready().await
 }
 
 /// `GET path` of `server`, as JSON.
@@ -120,14 +118,7 @@ pub async fn settled(server: &ServeProcess) -> Value {
 
 /// The sum of the samples of `name` whose labels contain every one of `labels`.
 pub async fn metric(server: &ServeProcess, name: &str, labels: &[&str]) -> f64 {
-    let text = client()
-        .get(server.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text = super::text(client().get(server.url("/metrics"))).await;
     text.lines()
         .filter(|l| l.starts_with(&format!("{name}{{")))
         .filter(|l| labels.iter().all(|want| l.contains(want)))

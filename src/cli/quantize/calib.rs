@@ -130,7 +130,9 @@ pub fn load_frames(
     })
 }
 
-/// A plain ONNX Runtime session of `model`'s bytes, `Mish` retargeted at the fast form.
+/// A CPU session of `model`'s bytes with the engine's settings of `runtime`
+/// ([`complex_yolo::engine::session_builder`]: intra-op threads, spinning), `Mish`
+/// retargeted at the fast form as the engine runs it; profiled into `profile` if given.
 pub fn session(
     model: &ModelProto,
     runtime: &RuntimeArgs,
@@ -140,12 +142,7 @@ pub fn session(
     complex_yolo::onnx::functions::retarget_mish(&mut model);
     let env = complex_yolo::engine::environment()?;
     let err = |e: ort::Error| anyhow::anyhow!("ONNX Runtime: {e}");
-    let mut builder = Session::builder(env).map_err(err)?;
-    if runtime.intra_threads > 0 {
-        builder = builder
-            .with_intra_threads(runtime.intra_threads)
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-    }
+    let mut builder = complex_yolo::engine::session_builder(env, &runtime.config()).map_err(err)?;
     if let Some(p) = profile {
         builder = builder
             .with_profiling(p)
