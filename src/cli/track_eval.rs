@@ -325,6 +325,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             &args.sensor_keys,
             tracker_cfg.clone(),
             dt,
+            dz,
         )?;
         let area = |x: f32, y: f32| {
             let inside = match area_kind {
@@ -380,7 +381,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .collect();
             if let Some(w) = dump.as_mut() {
                 use std::io::Write;
-                let line = super::track_eval_roadside::dump_line(seq, *n, &frame, &tracks);
+                let truth = super::track_eval_roadside::truth_boxes(
+                    by_frame.get(n).into_iter().flatten().copied(),
+                    &calib,
+                    &args.classes,
+                    dz,
+                );
+                let stages = sensor.stages(&truth);
+                let line = super::track_eval_roadside::dump_line(seq, *n, &frame, &tracks, &stages);
                 writeln!(w, "{line}").context("writing the --dump file")?;
             }
             frames.push(frame);

@@ -10,12 +10,16 @@
 //! the laser whose elevation is nearest its own (in the levelled frame, where the
 //! simulator's beams are level) and its azimuth, as the decoder would.
 
+use complex_yolo::background::Label;
+use complex_yolo::cluster::{self, ClusterConfig};
 use complex_yolo::erpn::Detection3d;
+use complex_yolo::geometry::Box3d;
+use complex_yolo::kitti::{self, Calib, TrackingLabel};
 use complex_yolo::mount::Cover;
 use complex_yolo::pointcloud::Point;
 use complex_yolo::sensor::answer::answer_rotation;
 use complex_yolo::sensor::learn::Learner;
-use complex_yolo::sensor::roadside::LabelledPoints;
+use complex_yolo::sensor::roadside::{LabelledPoints, is_static};
 use complex_yolo::sensor::{BackgroundMode, SensorSpec, SensorState};
 use complex_yolo::track::mot::MotFrame;
 use complex_yolo::track::{TrackedObject, TrackerConfig};
@@ -62,12 +66,16 @@ pub struct SensorPath {
     sensor: SensorType,
     zero: Instant,
     dt: f64,
+    /// The last frame's labelled points, their lasers and the network's detections
+    /// (`learn` only), for [`SensorPath::stages`].
+    last: Option<(LabelledPoints, Vec<u8>, Vec<Detection3d>)>,
 }
 
 impl SensorPath {
     /// A fresh sensor of type `sensor` with `cover`, `background` and the spec keys
     /// `keys` (`k=v,…`, as `--sensor`'s), tracking with `tracker`, frames `dt` seconds
-    /// apart.
+    /// apart. Its pose raises it `dz` (the levelled frames' rise to the model's road): the
+    /// frames come posed, and the pose tells the sensor's height (its blind disc).
     pub fn new(
         sensor: SensorType,
         cover: Cover,
@@ -75,10 +83,12 @@ impl SensorPath {
         keys: &str,
         tracker: TrackerConfig,
         dt: f64,
+        dz: f32,
     ) -> anyhow::Result<Self> {
         let keys = keys.trim();
         let spec: SensorSpec = format!(
-            "eval=udp://127.0.0.1:0,type={sensor},cover={},background={background}{}{keys}",
+            "eval=udp://127.0.0.1:0,type={sensor},pose=0,0,{dz},0,0,0,cover={},\
+             background={background}{}{keys}",
             cover.as_str(),
             if keys.is_empty() { "" } else { "," }
         )
@@ -94,6 +104,7 @@ impl SensorPath {
             sensor,
             zero: Instant::now(),
             dt,
+            last: None,
         })
     }
 
@@ -109,16 +120,110 @@ impl SensorPath {
         shown: impl Fn(&Detection3d) -> bool,
     ) -> Vec<TrackedObject> {
         let arrived = self.zero + Duration::from_secs_f64(n as f64 * self.dt);
+        let mut lasers = Vec::new();
         let labelled = self.learner.as_mut().map(|l| {
-            let labels = l.observe(&as_decoded(self.sensor, points, dz), arrived);
+            let decoded = as_decoded(self.sensor, points, dz);
+            let labels = l.observe(&decoded, arrived);
+            lasers = decoded.iter().map(|p| p.laser).collect();
             LabelledPoints {
                 xyz: points.iter().map(|p| [p.x, p.y, p.z]).collect(),
                 labels,
             }
         });
         let t = self.state.unix_s(arrived);
+        let given = labelled.is_some().then(|| network.clone());
         let (tracked, _) = answer_rotation(&self.state, network, labelled.as_ref(), shown, t);
+        self.last = labelled.zip(given).map(|(l, g)| (l, lasers, g));
         tracked.tracks
+    }
+
+    /// How each object of `truth` (an id and its box in the detector frame) went through
+    /// the last frame's roadside stages (`learn` only; `--dump`'s `stages`): the points in
+    /// its footprint grown by [`STAGE_MARGIN_M`] (`in_box`), the lasers they came from,
+    /// their heights above the ground, how many were background, foreground and unknown,
+    /// the foreground ones the clustering keeps (`fg_kept`, within its height band), and
+    /// the nearest cluster of the foreground (any number of points) within
+    /// [`FalseTracks::NEAR_M`]: its class by size, points, size, and whether a network
+    /// detection explains it. Empty without `learn`.
+    pub fn stages(&self, truth: &[(u64, Box3d)]) -> Vec<serde_json::Value> {
+        let (Some((points, lasers, network)), Some(cfg)) = (&self.last, self.state.roadside())
+        else {
+            return Vec::new();
+        };
+        let c = &cfg.clusters;
+        let foreground = points.foreground();
+        let any = ClusterConfig {
+            min_points: 1,
+            ..*c
+        };
+        let clusters = cluster::extract(&foreground, &any).unwrap_or_default();
+        let m = cfg.explain_margin_m;
+        let explaining: Vec<Detection3d> = network
+            .iter()
+            .filter(|d| {
+                let vru = matches!(d.class.as_str(), "Pedestrian" | "Cyclist");
+                !(vru && cfg.drop_static_vru && is_static(d, points, cfg))
+            })
+            .map(|d| {
+                let mut b = d.box3d;
+                (b.l, b.w) = (b.l + 2.0 * m, b.w + 2.0 * m);
+                Detection3d::from_box3d(d.class.clone(), d.score, &b)
+            })
+            .collect();
+        truth
+            .iter()
+            .map(|(id, b)| {
+                let mut grown = *b;
+                (grown.l, grown.w) = (b.l + 2.0 * STAGE_MARGIN_M, b.w + 2.0 * STAGE_MARGIN_M);
+                let (mut n, mut fg, mut bg, mut unknown, mut kept) = (0, 0, 0, 0, 0);
+                let mut used = [false; 256];
+                let (mut low, mut high) = (f32::INFINITY, f32::NEG_INFINITY);
+                for ((p, l), laser) in points.xyz.iter().zip(&points.labels).zip(lasers) {
+                    if !in_footprint(&grown, *p) {
+                        continue;
+                    }
+                    n += 1;
+                    used[*laser as usize] = true;
+                    let h = c.ground.height_of(*p);
+                    (low, high) = (low.min(h), high.max(h));
+                    match l {
+                        Label::Background => bg += 1,
+                        Label::Unknown => unknown += 1,
+                        Label::Foreground => {
+                            fg += 1;
+                            kept += usize::from(h >= c.min_height_m && h <= c.max_height_m);
+                        }
+                    }
+                }
+                let near = clusters
+                    .iter()
+                    .map(|o| {
+                        let d = (o.detection.box3d.x - b.x).hypot(o.detection.box3d.y - b.y);
+                        (d, o)
+                    })
+                    .filter(|(d, _)| *d <= FalseTracks::NEAR_M)
+                    .min_by(|a, b| a.0.total_cmp(&b.0))
+                    .map(|(d, o)| {
+                        let ob = &o.detection.box3d;
+                        let explained = cluster::drop_explained(
+                            vec![o.clone()],
+                            &explaining,
+                            cfg.explain_overlap,
+                        )
+                        .is_empty();
+                        serde_json::json!({
+                            "class": o.detection.class, "points": o.points, "dist": d,
+                            "l": ob.l, "w": ob.w, "h": ob.h, "explained": explained,
+                        })
+                    });
+                serde_json::json!({
+                    "id": id, "range": b.x.hypot(b.y), "in_box": n,
+                    "lasers": used.iter().filter(|u| **u).count(),
+                    "h_min": if n > 0 { low } else { 0.0 }, "h_max": if n > 0 { high } else { 0.0 },
+                    "bg": bg, "fg": fg, "unknown": unknown, "fg_kept": kept, "cluster": near,
+                })
+            })
+            .collect()
     }
 
     /// Fraction of the last frame's points that were background (`learn` only).
@@ -127,9 +232,51 @@ impl SensorPath {
     }
 }
 
+/// A ground-truth box's footprint is grown by this much on every side when
+/// [`SensorPath::stages`] counts its points (m): the simulator's range noise.
+pub const STAGE_MARGIN_M: f32 = 0.1;
+
+/// True when `p`'s BEV position lies inside `b`'s footprint.
+fn in_footprint(b: &Box3d, p: [f32; 3]) -> bool {
+    let (s, c) = b.yaw.sin_cos();
+    let (dx, dy) = (p[0] - b.x, p[1] - b.y);
+    let (u, v) = (dx * c + dy * s, -dx * s + dy * c);
+    u.abs() <= b.l / 2.0 && v.abs() <= b.w / 2.0
+}
+
+/// The boxes of a frame's ground truth (the labels with a track id of an evaluated class,
+/// as [`MotFrame::from_tracking_labels`] takes them) in the detector frame: the labels'
+/// boxes raised `dz`, with their track ids.
+pub fn truth_boxes<'a>(
+    labels: impl IntoIterator<Item = &'a TrackingLabel>,
+    calib: &Calib,
+    classes: &[String],
+    dz: f32,
+) -> Vec<(u64, Box3d)> {
+    labels
+        .into_iter()
+        .filter(|l| l.track_id >= 0 && l.label.has_box())
+        .filter(|l| kitti::class_map(&l.label.kind).is_some_and(|c| classes.iter().any(|k| k == c)))
+        .map(|l| {
+            let mut b = kitti::label_to_box(&l.label, calib);
+            b.z += dz;
+            (l.track_id as u64, b)
+        })
+        .filter(|(_, b)| b.x.is_finite() && b.y.is_finite())
+        .collect()
+}
+
 /// One line of `cyolo track-eval --dump`: frame `n` of sequence `seq`, its ground truth
-/// and ignored places (BEV, the sensor's frame) and the reported tracks.
-pub fn dump_line(seq: &str, n: usize, frame: &MotFrame, tracks: &[TrackedObject]) -> String {
+/// and ignored places (BEV, the sensor's frame), the reported tracks, and with
+/// `--background learn` how the ground truth went through the roadside stages
+/// ([`SensorPath::stages`]).
+pub fn dump_line(
+    seq: &str,
+    n: usize,
+    frame: &MotFrame,
+    tracks: &[TrackedObject],
+    stages: &[serde_json::Value],
+) -> String {
     let tracks: Vec<_> = tracks
         .iter()
         .map(|t| {
@@ -144,6 +291,7 @@ pub fn dump_line(seq: &str, n: usize, frame: &MotFrame, tracks: &[TrackedObject]
         .collect();
     serde_json::json!({
         "seq": seq, "frame": n, "gt": frame.gt, "ignore": frame.ignore, "tracks": tracks,
+        "stages": stages,
     })
     .to_string()
 }
@@ -233,7 +381,6 @@ impl FalseTracks {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use complex_yolo::geometry::Box3d;
 
     fn track(id: u64, x: f32, y: f32, is_static: Option<bool>) -> TrackedObject {
         let b = Box3d {

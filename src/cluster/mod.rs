@@ -331,8 +331,16 @@ fn contains(r: &RotRect, x: f32, y: f32) -> bool {
     u.abs() <= r.l / 2.0 && v.abs() <= r.w / 2.0
 }
 
-/// The clusters that no detection explains: a cluster is dropped when its BEV centre lies
-/// inside a detection's box, or at least `min_overlap` of its BEV area does.
+/// True when detection `d` explains cluster `c`: `c`'s BEV centre lies inside `d`'s box,
+/// or at least `min_overlap` of its BEV area does.
+pub fn explains(d: &Detection3d, c: &ClusterObject, min_overlap: f32) -> bool {
+    let cb = c.detection.box3d.bev();
+    let area = cb.area();
+    let db = d.box3d.bev();
+    contains(&db, cb.x, cb.y) || (area > 0.0 && intersection_area(&cb, &db) / area >= min_overlap)
+}
+
+/// The clusters that no detection explains ([`explains`]).
 pub fn drop_explained(
     clusters: Vec<ClusterObject>,
     detections: &[Detection3d],
@@ -340,14 +348,6 @@ pub fn drop_explained(
 ) -> Vec<ClusterObject> {
     clusters
         .into_iter()
-        .filter(|c| {
-            let cb = c.detection.box3d.bev();
-            let area = cb.area();
-            !detections.iter().any(|d| {
-                let db = d.box3d.bev();
-                contains(&db, cb.x, cb.y)
-                    || (area > 0.0 && intersection_area(&cb, &db) / area >= min_overlap)
-            })
-        })
+        .filter(|c| !detections.iter().any(|d| explains(d, c, min_overlap)))
         .collect()
 }

@@ -137,11 +137,17 @@ impl SensorState {
         Self::with_tracking(spec, TrackerConfig::default(), Arc::default())
     }
 
-    /// Fresh state for `spec`, tracking with `tracker`, counting the zones of `zones`.
+    /// Fresh state for `spec`, tracking with `tracker`, counting the zones of `zones`;
+    /// with `background=learn` the tracker also keeps tracks through the sensor's blind
+    /// disc ([`RoadsideConfig::blind_coast_s`]).
     pub fn with_tracking(spec: SensorSpec, tracker: TrackerConfig, zones: Arc<ZoneConfig>) -> Self {
         let epoch = Instant::now();
         // The spec was checked when it was parsed.
         let roadside = spec_roadside(&spec);
+        let mut tracker = tracker;
+        if let Some(r) = &roadside {
+            tracker.blind = super::roadside::blind_zone(spec.sensor_type, &spec.pose, r);
+        }
         SensorState {
             zones: Mutex::new(ZoneCounter::new(&spec.name)),
             zone_config: zones,
@@ -371,7 +377,8 @@ impl SensorState {
     /// foreground cluster's track is reported only once it has moved
     /// [`RoadsideConfig::cluster_move_m`]. The zones see only the tracks that are not
     /// static (one that turns static leaves its zones as if it had ended). A track whose
-    /// latest detection is a cluster is reported with its class refined by its speed
+    /// latest detection is a cluster (with [`RoadsideConfig::speed_network`], any track)
+    /// is reported with its class refined by its speed
     /// ([`crate::cluster::SpeedRules::refine`]).
     pub fn track_flagged(
         &self,
@@ -443,8 +450,8 @@ impl SensorState {
                         });
                     }
                     known.insert(tr.track_id, (f, raw.is_static));
-                    if f.source == crate::cluster::Source::Cluster
-                        && let Some(r) = &self.roadside
+                    if let Some(r) = &self.roadside
+                        && (f.source == crate::cluster::Source::Cluster || r.speed_network)
                     {
                         let speeds = &r.clusters.speeds;
                         let o = &tr.object;

@@ -286,3 +286,53 @@ fn cluster_tracks_are_reported_once_they_move() {
     let k = first_walker.expect("the walker is reported");
     assert!((3..=12).contains(&k), "{k}");
 }
+
+/// The network's pedestrian track that moves at 5 m/s is reported as a cyclist
+/// (`speed_classes=all`, the default); with `speed_classes=cluster` only clusters' are.
+/// A walker's stays a pedestrian either way.
+#[test]
+fn a_network_pedestrian_at_cycling_speed_is_reported_as_a_cyclist() {
+    use crate::cluster::Source;
+    let ped = |x: f32, y: f32| {
+        let b = crate::geometry::Box3d {
+            x,
+            y,
+            z: -1.0,
+            l: 0.7,
+            w: 0.6,
+            h: 1.7,
+            yaw: 0.0,
+        };
+        Detection3d::from_box3d("Pedestrian".into(), 0.8, &b)
+    };
+    let flags = [Flags {
+        source: Source::Network,
+        is_static: false,
+    }; 2];
+    let classes = |keys: &str| {
+        let spec: SensorSpec = format!("s=udp://127.0.0.1:1,type=vlp-16,background=learn{keys}")
+            .parse()
+            .unwrap();
+        let s = SensorState::with_tracking(spec, TrackerConfig::default(), Arc::default());
+        let mut last = Vec::new();
+        for k in 0..20u32 {
+            let t = f64::from(k) * 0.1;
+            // A rider at 5 m/s along y = 6; a walker at 1.4 m/s along y = -6.
+            let dets = [
+                ped(-20.0 + 0.5 * k as f32, 6.0),
+                ped(3.0 + 0.14 * k as f32, -6.0),
+            ];
+            let out = s.track_at(&dets, Some(&flags), t);
+            last = out
+                .tracks
+                .iter()
+                .map(|o| (o.object.box3d.y > 0.0, o.object.class.clone()))
+                .collect();
+            last.sort();
+        }
+        last
+    };
+    let want = |rider: &str| vec![(false, "Pedestrian".to_string()), (true, rider.to_string())];
+    assert_eq!(classes(""), want("Cyclist"));
+    assert_eq!(classes(",speed_classes=cluster"), want("Pedestrian"));
+}

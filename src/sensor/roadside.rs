@@ -17,20 +17,26 @@
 //!    ([`crate::cluster::drop_explained`] on the boxes grown by
 //!    [`RoadsideConfig::explain_margin_m`], [`RoadsideConfig::explain_overlap`]);
 //! 3. gives the tracker every network detection (down to its low score) and those
-//!    clusters, each with its [`Source`] and static flag; a static `Pedestrian` or
+//!    clusters, each with its [`Source`] and static flag (a weak box over a cluster it
+//!    explains with the cluster's score and source, [`RoadsideConfig::cluster_confirms`]);
+//!    a static `Pedestrian` or
 //!    `Cyclist` box is dropped ([`RoadsideConfig::drop_static_vru`]), and with
 //!    [`RoadsideConfig::parked_cars`] the car-sized clusters of background points no
 //!    detection explains join as static cars.
 //!
 //! Everything here is per rotation and pure; the sensor's state (the model, the tracks'
 //! flags, the counters) lives in [`super::hub`], which also marks static the tracks that
-//! have never moved ([`RoadsideConfig::still_s`]) and holds back a foreground cluster's
-//! track until it has moved ([`RoadsideConfig::cluster_move_m`]).
+//! have never moved ([`RoadsideConfig::still_s`]), holds back a foreground cluster's
+//! track until it has moved ([`RoadsideConfig::cluster_move_m`]) and keeps a track through
+//! the sensor's blind disc ([`RoadsideConfig::blind_coast_s`], [`blind_zone`]).
 
 use crate::background::{BackgroundConfig, Label};
 use crate::cluster::{self, ClusterConfig, Source};
 use crate::erpn::Detection3d;
 use crate::geometry::Box3d;
+use crate::mount::Pose;
+use crate::track::BlindZone;
+use crate::velodyne::SensorType;
 use serde::{Deserialize, Serialize};
 use std::str::FromStr;
 
@@ -131,6 +137,25 @@ pub struct RoadsideConfig {
     /// car's full width; a wall, a fence or a hedge seen along its length is thin (on the
     /// dev sequences the clusters on cars were 1.6–2.1 m wide, those on structure 0.3–1.2 m).
     pub parked_size: cluster::Limits,
+    /// A confirmed track is kept for up to this long (s) unseen in the sensor's blind disc
+    /// (`blind_coast_s`, default 5; 0: not at all): the disc around its foot that its
+    /// lowest laser passes over ([`crate::track::BlindZone`], from the sensor type's
+    /// lowest laser and the pose's height above the detector frame's road). A car that
+    /// drives past a VLP-16 on a 6 m pole is out of sight for 34 m; 5 s is that at
+    /// 25 km/h.
+    pub blind_coast_s: f64,
+    /// The speed rules ([`crate::cluster::SpeedRules`]) refine the reported class of the
+    /// network's tracks too, not only the clusters' (`speed_classes=all`, the default;
+    /// `cluster`): the network reads a cyclist as a pedestrian often, and a pedestrian
+    /// does not move at 5 m/s.
+    pub speed_network: bool,
+    /// A weak network box (scored below the clusters' [`ClusterConfig::score`], too low
+    /// to start a track) over a foreground cluster of at least `cluster_min_points` that it
+    /// explains joins with the cluster's score and [`Source::Cluster`]
+    /// (`cluster_confirms=on`, the default; `off`): the cluster alone would have started a
+    /// track, and the box it is dropped for has the network's class and size. Before, such
+    /// a car was a weak box that no track followed, over a cluster dropped as explained.
+    pub cluster_confirms: bool,
 }
 
 impl Default for RoadsideConfig {
@@ -152,6 +177,9 @@ impl Default for RoadsideConfig {
                 w: [1.4, 2.4],
                 h: [1.2, 2.2],
             },
+            blind_coast_s: 5.0,
+            speed_network: true,
+            cluster_confirms: true,
         }
     }
 }
@@ -187,11 +215,34 @@ impl RoadsideConfig {
         if !(self.cluster_move_m.is_finite() && self.cluster_move_m >= 0.0) {
             return Err("cluster_move_m must be a distance of at least 0 m".into());
         }
+        if !(self.blind_coast_s.is_finite() && self.blind_coast_s >= 0.0) {
+            return Err("blind_coast_s must be a number of seconds of at least 0".into());
+        }
         if self.clusters.min_points == 0 {
             return Err("cluster_min_points must be at least 1".into());
         }
         self.clusters.validate().map_err(|e| e.to_string())
     }
+}
+
+/// The blind disc ([`BlindZone`]) of a sensor of type `sensor` at `pose` (sensor →
+/// detector frame; the road at the detector frame's `-SENSOR_HEIGHT`) with `cfg`: `None`
+/// when `cfg.blind_coast_s` is 0 or the sensor is not above the road.
+pub fn blind_zone(sensor: SensorType, pose: &Pose, cfg: &RoadsideConfig) -> Option<BlindZone> {
+    let [x, y, z] = pose.translation();
+    let road_z = -crate::model::SENSOR_HEIGHT;
+    let height_m = z as f32 - road_z;
+    let lowest = sensor
+        .beam_elevations_deg()
+        .into_iter()
+        .fold(f32::INFINITY, f32::min);
+    (cfg.blind_coast_s > 0.0 && height_m > 0.0 && lowest < 0.0).then_some(BlindZone {
+        centre: [x as f32, y as f32],
+        height_m,
+        road_z,
+        lowest_elevation_deg: lowest,
+        max_s: cfg.blind_coast_s,
+    })
 }
 
 /// One rotation's points in the detector frame and their background labels, in order.
@@ -293,17 +344,30 @@ pub fn combine(
     });
     let foreground = points.foreground();
     let m = cfg.explain_margin_m;
-    let answer: Vec<Detection3d> = network
-        .iter()
-        .filter(|d| explains(d))
-        .map(|d| {
-            let mut b = d.box3d;
-            (b.l, b.w) = (b.l + 2.0 * m, b.w + 2.0 * m);
-            Detection3d::from_box3d(d.class.clone(), d.score, &b)
-        })
-        .collect();
+    let grow = |d: &Detection3d| {
+        let mut b = d.box3d;
+        (b.l, b.w) = (b.l + 2.0 * m, b.w + 2.0 * m);
+        Detection3d::from_box3d(d.class.clone(), d.score, &b)
+    };
     // The settings were checked with the spec; a failure finds no cluster.
     let clusters = cluster::extract(&foreground, &cfg.clusters).unwrap_or_default();
+    if cfg.cluster_confirms {
+        let score = cfg.clusters.score;
+        for (d, f) in network.iter_mut().zip(flags.iter_mut()) {
+            if d.score >= score || f.is_static || !explains(d) {
+                continue;
+            }
+            let g = grow(d);
+            if clusters
+                .iter()
+                .any(|c| cluster::explains(&g, c, cfg.explain_overlap))
+            {
+                d.score = score;
+                f.source = Source::Cluster;
+            }
+        }
+    }
+    let answer: Vec<Detection3d> = network.iter().filter(|d| explains(d)).map(grow).collect();
     let clusters = cluster::drop_explained(clusters, &answer, cfg.explain_overlap);
     let parked = if cfg.parked_cars {
         let background = points.labelled(Label::Background);
@@ -490,6 +554,76 @@ mod tests {
                 is_static: true
             }
         );
+    }
+
+    #[test]
+    fn a_weak_box_over_a_cluster_joins_with_the_clusters_score() {
+        let mut pts = LabelledPoints::default();
+        car(10.0, 0.0, Label::Foreground, &mut pts);
+        car(-12.0, 4.0, Label::Foreground, &mut pts);
+        // Weak boxes: one over the first car, one over nothing but background.
+        let mut none = LabelledPoints::default();
+        car(20.0, 20.0, Label::Background, &mut none);
+        pts.xyz.extend(none.xyz);
+        pts.labels.extend(none.labels);
+        let network = vec![
+            det(10.0, 0.0, 0.3),
+            det(20.0, 20.0, 0.3),
+            det(-12.0, 4.0, 0.9),
+        ];
+        let cfg = RoadsideConfig {
+            parked_cars: false,
+            ..RoadsideConfig::default()
+        };
+        let out = combine(&pts, network.clone(), |_| true, &cfg);
+        // Both cars' clusters are explained; the weak box over the first now starts a
+        // track (score 0.5) and holds like a cluster until it moves.
+        assert_eq!(out.clusters, 0, "{:?}", out.detections);
+        assert_eq!(out.detections.len(), 3);
+        assert_eq!(out.detections[0].score, 0.5);
+        assert_eq!(out.detections[0].class, "Car");
+        assert_eq!(out.flags[0].source, Source::Cluster);
+        // The one on background stays weak; the strong one as it was.
+        assert_eq!(out.detections[1].score, 0.3);
+        assert!(out.flags[1].is_static && out.flags[1].source == Source::Network);
+        assert_eq!(out.detections[2].score, 0.9);
+        assert_eq!(out.flags[2].source, Source::Network);
+        // `cluster_confirms=off`: as before, the weak box stays weak.
+        let off = RoadsideConfig {
+            cluster_confirms: false,
+            ..cfg
+        };
+        let out = combine(&pts, network, |_| true, &off);
+        assert_eq!(out.detections[0].score, 0.3);
+        assert_eq!(out.flags[0].source, Source::Network);
+        assert_eq!(out.clusters, 0);
+    }
+
+    #[test]
+    fn the_blind_disc_follows_the_sensor_and_its_pose() {
+        let cfg = RoadsideConfig::default();
+        // A VLP-16 6 m above the road: the pose raises it 6 − 1.73 m in the detector frame.
+        let pose = Pose::from_xyz_rpy([1.0, -2.0, 6.0 - 1.73], [0.0, 0.0, 0.0]);
+        let b = blind_zone(SensorType::Vlp16, &pose, &cfg).unwrap();
+        assert_eq!(b.centre, [1.0, -2.0]);
+        assert!((b.height_m - 6.0).abs() < 1e-4 && b.lowest_elevation_deg == -15.0);
+        assert!((b.radius_m(1.5) - 16.79).abs() < 0.01);
+        assert_eq!(b.max_s, 5.0);
+        let h32 = blind_zone(SensorType::Hdl32e, &pose, &cfg).unwrap();
+        assert!(h32.radius_m(1.5) < 8.0, "{h32:?}");
+        // Off with blind_coast_s=0, and for a sensor below the road.
+        let off = RoadsideConfig {
+            blind_coast_s: 0.0,
+            ..cfg
+        };
+        assert_eq!(blind_zone(SensorType::Vlp16, &pose, &off), None);
+        let low = Pose::from_xyz_rpy([0.0, 0.0, -2.0], [0.0, 0.0, 0.0]);
+        assert_eq!(blind_zone(SensorType::Vlp16, &low, &cfg), None);
+        let bad = RoadsideConfig {
+            blind_coast_s: -1.0,
+            ..cfg
+        };
+        assert!(bad.validate().unwrap_err().contains("blind_coast_s"));
     }
 
     #[test]

@@ -138,6 +138,16 @@ pub struct SensorSpec {
     /// `on` (default) or `off`: find parked cars as car-sized clusters of background points.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub parked_cars: Option<String>,
+    /// Seconds a track is kept unseen in the sensor's blind disc (default 5; 0: off).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub blind_coast_s: Option<f64>,
+    /// `all` (default) or `cluster`: which tracks' classes their speed refines.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed_classes: Option<String>,
+    /// `on` (default) or `off`: a weak network box over a foreground cluster it explains
+    /// joins with the cluster's score.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cluster_confirms: Option<String>,
 }
 
 fn default_cut() -> f32 {
@@ -235,6 +245,9 @@ impl SensorSpec {
             ("static_vru", self.static_vru.is_some()),
             ("cluster_move_m", self.cluster_move_m.is_some()),
             ("parked_cars", self.parked_cars.is_some()),
+            ("blind_coast_s", self.blind_coast_s.is_some()),
+            ("speed_classes", self.speed_classes.is_some()),
+            ("cluster_confirms", self.cluster_confirms.is_some()),
         ];
         if self.background == BackgroundMode::Off {
             return match given.iter().find(|(_, set)| *set) {
@@ -257,6 +270,21 @@ impl SensorSpec {
         c.still_s = self.static_still_s.unwrap_or(c.still_s);
         c.still_radius_m = self.static_still_m.unwrap_or(c.still_radius_m);
         c.cluster_move_m = self.cluster_move_m.unwrap_or(c.cluster_move_m);
+        c.blind_coast_s = self.blind_coast_s.unwrap_or(c.blind_coast_s);
+        if let Some(v) = &self.speed_classes {
+            c.speed_network = match v.trim().to_ascii_lowercase().as_str() {
+                "all" => true,
+                "cluster" => false,
+                _ => return Err(format!("speed_classes {v:?}: expected all or cluster")),
+            };
+        }
+        if let Some(v) = &self.cluster_confirms {
+            c.cluster_confirms = match v.trim().to_ascii_lowercase().as_str() {
+                "on" => true,
+                "off" => false,
+                _ => return Err(format!("cluster_confirms {v:?}: expected on or off")),
+            };
+        }
         if let Some(v) = &self.static_vru {
             c.drop_static_vru = match v.trim().to_ascii_lowercase().as_str() {
                 "drop" => true,
@@ -284,7 +312,8 @@ impl FromStr for SensorSpec {
     /// `[,bg_absorb_s=S][,bg_release_s=S][,bg_margin_m=M][,static_fraction=F]`
     /// `[,cluster_min_points=N][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`
     /// `[,static_still_s=S][,static_still_m=M][,static_vru=drop|keep][,cluster_move_m=M]`
-    /// `[,parked_cars=on|off][,shard=INDEX]`.
+    /// `[,parked_cars=on|off][,blind_coast_s=S][,speed_classes=all|cluster]`
+    /// `[,cluster_confirms=on|off][,shard=INDEX]`.
     /// A pose's own commas are allowed: a piece without `=` continues the previous value.
     fn from_str(text: &str) -> Result<Self, Self::Err> {
         let bad = |reason: String| SpecError::Syntax {
@@ -320,6 +349,7 @@ impl FromStr for SensorSpec {
         let mut shard = None;
         let (mut static_still_s, mut static_still_m) = (None, None);
         let (mut static_vru, mut cluster_move_m, mut parked_cars) = (None, None, None);
+        let (mut blind_coast_s, mut speed_classes, mut cluster_confirms) = (None, None, None);
         fn num<T: FromStr>(key: &str, v: &str, what: &str) -> Result<Option<T>, String> {
             v.parse::<T>()
                 .map(Some)
@@ -374,13 +404,18 @@ impl FromStr for SensorSpec {
                     cluster_move_m = num(&k, &v, "a number of metres").map_err(bad)?
                 }
                 "parked_cars" => parked_cars = Some(v),
+                "speed_classes" => speed_classes = Some(v),
+                "cluster_confirms" => cluster_confirms = Some(v),
+                "blind_coast_s" => {
+                    blind_coast_s = num(&k, &v, "a number of seconds").map_err(bad)?
+                }
                 other => {
                     return Err(bad(format!(
                         "unknown key {other:?} (expected type, pose, cut, calibration, cover, \
                          background, bg_bins, bg_learn_rotations, bg_absorb_s, bg_release_s, \
                          bg_margin_m, static_fraction, cluster_min_points, \
                          cluster_walk_max_mps, cluster_cycle_max_mps, static_still_s, \
-                         static_still_m, static_vru, cluster_move_m, parked_cars, shard)"
+                         static_still_m, static_vru, cluster_move_m, parked_cars, blind_coast_s, speed_classes, cluster_confirms, shard)"
                     )));
                 }
             }
@@ -411,6 +446,9 @@ impl FromStr for SensorSpec {
             static_vru,
             cluster_move_m,
             parked_cars,
+            blind_coast_s,
+            speed_classes,
+            cluster_confirms,
         }
         .check(text)
     }
@@ -637,10 +675,13 @@ mod tests {
         let v = s.roadside().unwrap().expect("learn").clusters.speeds;
         assert_eq!((v.walk_max_mps, v.cycle_max_mps), (2.5, 9.0));
         let s: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16,background=learn,static_still_s=4,\
-                             static_still_m=0.5,static_vru=keep,cluster_move_m=0,parked_cars=off"
+                             static_still_m=0.5,static_vru=keep,cluster_move_m=0,parked_cars=off,\
+                             blind_coast_s=0,speed_classes=cluster,cluster_confirms=off"
             .parse()
             .unwrap();
         let r = s.roadside().unwrap().expect("learn");
+        assert_eq!(r.blind_coast_s, 0.0);
+        assert!(!r.speed_network && !r.cluster_confirms);
         assert_eq!(
             (r.still_s, r.still_radius_m, r.cluster_move_m),
             (4.0, 0.5, 0.0)
@@ -651,7 +692,8 @@ mod tests {
             (d.still_s, d.still_radius_m, d.cluster_move_m),
             (2.0, 1.0, 0.5)
         );
-        assert!(d.drop_static_vru && d.parked_cars);
+        assert!(d.drop_static_vru && d.parked_cars && d.blind_coast_s == 5.0 && d.speed_network);
+        assert!(d.cluster_confirms);
 
         let err = |t: &str| t.parse::<SensorSpec>().unwrap_err().to_string();
         let e = err("a=udp://0.0.0.0:1,type=vlp-16,bg_bins=720");
@@ -674,6 +716,9 @@ mod tests {
             ("static_vru=maybe", "static_vru"),
             ("cluster_move_m=x", "cluster_move_m"),
             ("parked_cars=yes", "parked_cars"),
+            ("blind_coast_s=-1", "blind_coast_s"),
+            ("speed_classes=some", "speed_classes"),
+            ("cluster_confirms=1", "cluster_confirms"),
         ] {
             let e = err(&format!(
                 "a=udp://0.0.0.0:1,type=vlp-16,background=learn,{bad}"

@@ -5,11 +5,15 @@
 //! - [`assign`](mod@assign): optimal assignment on a rectangular, gated cost matrix (O(n³)).
 //! - [`tracker`]: the track life cycle: two-stage per-class association (high-score
 //!   detections first, then low-score ones to extend remaining tracks), confirmation after
-//!   `min_hits`, ending after `max_misses`, IDs from 1 never reused.
+//!   `min_hits`, ending after `max_misses` (later in a fixed sensor's blind disc,
+//!   [`blind`]), IDs from 1 never reused.
+//! - [`blind`]: the disc around a pole-mounted sensor's foot that its lowest laser passes
+//!   over, where a car is not seen.
 //! - [`mot`]: tracking metrics against ground truth in the bird's-eye view: CLEAR MOT
 //!   (MOTA, MOTP, ID switches, fragmentations), IDF1, mostly tracked / lost.
 
 pub mod assign;
+pub mod blind;
 pub mod kalman;
 pub mod mot;
 pub mod tracker;
@@ -18,6 +22,7 @@ use crate::erpn::Detection3d;
 use serde::Serialize;
 
 pub use assign::assign;
+pub use blind::BlindZone;
 pub use kalman::{CvKalman, CvParams, smooth, smooth_yaw, wrap_angle};
 pub use tracker::{Stillness, Tracker};
 
@@ -47,6 +52,11 @@ pub struct TrackerConfig {
     /// Also report confirmed tracks that were not matched in this frame (coasting on
     /// their prediction).
     pub report_coasting: bool,
+    /// A fixed sensor's blind disc ([`BlindZone`]): a confirmed track that goes unmatched
+    /// there is kept, its misses not counted, for up to [`BlindZone::max_s`] since its
+    /// last match (unreported until it is matched again; once out of the disc unmatched,
+    /// it ends after its remaining misses). `None`: no such disc.
+    pub blind: Option<BlindZone>,
 }
 
 impl Default for TrackerConfig {
@@ -62,6 +72,7 @@ impl Default for TrackerConfig {
             yaw_alpha: 0.5,
             size_alpha: 0.3,
             report_coasting: false,
+            blind: None,
         }
     }
 }

@@ -2,7 +2,7 @@
 
 use super::assign::assign;
 use super::kalman::{CvKalman, smooth, smooth_yaw, wrap_angle};
-use super::{TrackEndReason, TrackEvent, TrackFrame, TrackedObject, TrackerConfig};
+use super::{BlindZone, TrackEndReason, TrackEvent, TrackFrame, TrackedObject, TrackerConfig};
 use crate::erpn::Detection3d;
 
 #[derive(Debug, Clone)]
@@ -28,6 +28,14 @@ struct Track {
     born_s: f64,
     /// The farthest its filtered centre has been from `origin` after a match, metres.
     spread_m: f64,
+    /// The timestamp of its latest match (or birth).
+    seen_s: f64,
+    /// Unmatched in the latest update inside the blind disc ([`Track::unseen_in`]):
+    /// kept, its misses not counted, not reported.
+    hidden: bool,
+    /// Unmatched since it was last hidden: its gate grows with its prediction's
+    /// uncertainty ([`Track::gate_m`]).
+    blind_coasted: bool,
 }
 
 /// How far a track has moved since its birth ([`Tracker::stillness`]).
@@ -69,6 +77,37 @@ impl Track {
         self.misses = 0;
         if self.hits >= cfg.min_hits {
             self.confirmed = true;
+        }
+    }
+
+    /// True when this track is confirmed, its predicted box lies in `blind`'s disc
+    /// ([`BlindZone::hides`]) and its latest match is at most [`BlindZone::max_s`] before
+    /// `now`: it is out of the sensor's sight, not gone.
+    fn unseen_in(&self, blind: Option<&BlindZone>, now: f64) -> bool {
+        let Some(b) = blind else {
+            return false;
+        };
+        let [x, y] = self.kf.position();
+        let top = self.z + self.h / 2.0;
+        self.confirmed
+            && now - self.seen_s <= b.max_s
+            && b.hides(x as f32, y as f32, top as f32, self.l as f32)
+    }
+
+    /// The association gate of this track (m): `gate`, or for a track coasting out of
+    /// the blind disc three standard deviations of its predicted position if that is
+    /// more (after 1.7 s unseen, about 5 m): its speed was measured on the part of it
+    /// that was still in view.
+    fn gate_m(&self, gate: f64) -> f64 {
+        if !self.blind_coasted {
+            return gate;
+        }
+        let p = self.kf.covariance();
+        let sd = p[(0, 0)].max(p[(1, 1)]).max(0.0).sqrt();
+        if sd.is_finite() {
+            gate.max(3.0 * sd)
+        } else {
+            gate
         }
     }
 
@@ -246,19 +285,24 @@ impl Tracker {
         }
 
         let cfg = self.config.clone();
+        let now = self.last_timestamp_s.unwrap_or(0.0);
         for (t, d) in matches {
             self.tracks[t].absorb(&detections[d], &cfg);
             self.tracks[t].matched = Some(d);
+            self.tracks[t].seen_s = now;
+            self.tracks[t].blind_coasted = false;
         }
         let mut ended = Vec::new();
         for (mut t, matched) in std::mem::take(&mut self.tracks)
             .into_iter()
             .zip(track_matched)
         {
-            if !matched {
+            t.hidden = !matched && t.unseen_in(cfg.blind.as_ref(), now);
+            t.blind_coasted |= t.hidden;
+            if !matched && !t.hidden {
                 t.misses = t.misses.saturating_add(1);
             }
-            if matched || t.misses < cfg.max_misses {
+            if matched || t.hidden || t.misses < cfg.max_misses {
                 self.tracks.push(t);
                 continue;
             }
@@ -296,15 +340,18 @@ impl Tracker {
                 confirmed: cfg.min_hits <= 1,
                 matched: Some(i),
                 origin: [d.box3d.x as f64, d.box3d.y as f64],
-                born_s: self.last_timestamp_s.unwrap_or(0.0),
+                born_s: now,
                 spread_m: 0.0,
+                seen_s: now,
+                hidden: false,
+                blind_coasted: false,
             });
         }
 
         let tracks = self
             .tracks
             .iter()
-            .filter(|t| t.confirmed && (t.misses == 0 || cfg.report_coasting))
+            .filter(|t| t.confirmed && ((t.misses == 0 && !t.hidden) || cfg.report_coasting))
             .map(Track::report)
             .collect();
         TrackFrame {
@@ -327,14 +374,18 @@ impl Tracker {
             return Vec::new();
         }
         let mut costs = Vec::with_capacity(tracks.len() * dets.len());
+        let mut widest = gate;
         for &t in tracks {
             let [px, py] = self.tracks[t].kf.position();
+            let own = self.tracks[t].gate_m(gate);
+            widest = widest.max(own);
             for &d in dets {
                 let d = &detections[d];
-                costs.push((d.box3d.x as f64 - px).hypot(d.box3d.y as f64 - py));
+                let cost = (d.box3d.x as f64 - px).hypot(d.box3d.y as f64 - py);
+                costs.push(if cost <= own { cost } else { f64::INFINITY });
             }
         }
-        assign(&costs, tracks.len(), dets.len(), gate)
+        assign(&costs, tracks.len(), dets.len(), widest)
     }
 }
 
