@@ -137,8 +137,9 @@ pub struct RoadsideConfig {
     /// car's full width; a wall, a fence or a hedge seen along its length is thin (on the
     /// dev sequences the clusters on cars were 1.6–2.1 m wide, those on structure 0.3–1.2 m).
     pub parked_size: cluster::Limits,
-    /// A confirmed track is kept for up to this long (s) unseen in the sensor's blind disc
-    /// (`blind_coast_s`, default 5; 0: not at all): the disc around its foot that its
+    /// A confirmed track unseen in the sensor's blind disc is kept while its velocity
+    /// takes it out of the disc within this long (s) of its last match (`blind_coast_s`,
+    /// default 5; 0: not at all): the disc around its foot that its
     /// lowest laser passes over ([`crate::track::BlindZone`], from the sensor type's
     /// lowest laser and the pose's height above the detector frame's road). A car that
     /// drives past a VLP-16 on a 6 m pole is out of sight for 34 m; 5 s is that at

@@ -9,10 +9,12 @@
 //!
 //! A confirmed track that nothing matches while its predicted centre lies in its class's
 //! blind disc has left the sensor's view, not the road: the tracker keeps it
-//! ([`crate::track::Tracker`], [`crate::track::TrackerConfig::blind`]) on its prediction for
-//! up to [`BlindZone::max_s`] since its last match, unreported, so that the car that
-//! comes out on the other side continues its track (and is reported from its first
-//! detection there, not after `min_hits` new ones).
+//! ([`crate::track::Tracker`], [`crate::track::TrackerConfig::blind`]) on its prediction,
+//! unreported, while its velocity takes it out of the disc within [`BlindZone::max_s`]
+//! of its last match ([`BlindZone::exit_s`]), so that the car that comes out on the
+//! other side continues its track (and is reported from its first detection there, not
+//! after `min_hits` new ones). A track that does not move through the disc (a flicker on
+//! a lamp post near the pole, a parked car) is not kept.
 
 /// Where a fixed sensor cannot see (see the [module docs](self)), in the tracker's frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -48,6 +50,25 @@ impl BlindZone {
         let r = self.radius_m(top_z - self.road_z);
         let d = (x - self.centre[0]).hypot(y - self.centre[1]);
         r > 0.0 && d <= r + 0.5 * length_m.max(0.0)
+    }
+
+    /// Seconds until a box [`BlindZone::hides`] hides at `(x, y)` moving at `v` (m/s) is
+    /// out of the disc again; `None` when it is not hidden or does not move.
+    pub fn exit_s(&self, x: f32, y: f32, v: [f32; 2], top_z: f32, length_m: f32) -> Option<f64> {
+        if !self.hides(x, y, top_z, length_m) {
+            return None;
+        }
+        let r = (self.radius_m(top_z - self.road_z) + 0.5 * length_m.max(0.0)) as f64;
+        let (px, py) = ((x - self.centre[0]) as f64, (y - self.centre[1]) as f64);
+        let (vx, vy) = (v[0] as f64, v[1] as f64);
+        let a = vx * vx + vy * vy;
+        if a.is_nan() || a <= 1e-6 {
+            return None;
+        }
+        let b = 2.0 * (px * vx + py * vy);
+        let c = px * px + py * py - r * r;
+        let t = (-b + (b * b - 4.0 * a * c).max(0.0).sqrt()) / (2.0 * a);
+        t.is_finite().then_some(t.max(0.0))
     }
 }
 
@@ -110,6 +131,11 @@ mod tests {
         let h32 = pole(5.0, -30.67);
         assert!(h32.hides(5.0, 0.0, top, 4.0));
         assert!(!h32.hides(10.0, 0.0, top, 4.0));
+        // Out again: at 10 m/s from x = 10 (y = 3) to x = −18.55 (the radius plus 2 m).
+        let t = v16.exit_s(10.0, 3.0, [-10.0, 0.0], top, 4.0).unwrap();
+        assert!((t - 2.855).abs() < 0.01, "{t}");
+        assert_eq!(v16.exit_s(10.0, 3.0, [0.0, 0.0], top, 4.0), None);
+        assert_eq!(v16.exit_s(25.0, 3.0, [-10.0, 0.0], top, 4.0), None);
     }
 
     /// A car 4 m long, 1.5 m high on the detector frame's road at `(x, y)`.

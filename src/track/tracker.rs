@@ -80,18 +80,24 @@ impl Track {
         }
     }
 
-    /// True when this track is confirmed, its predicted box lies in `blind`'s disc
-    /// ([`BlindZone::hides`]) and its latest match is at most [`BlindZone::max_s`] before
-    /// `now`: it is out of the sensor's sight, not gone.
+    /// True when this track is confirmed, its predicted box lies in `blind`'s disc and
+    /// its velocity takes it out within [`BlindZone::max_s`] of its latest match
+    /// ([`BlindZone::exit_s`]): it is out of the sensor's sight, not gone.
     fn unseen_in(&self, blind: Option<&BlindZone>, now: f64) -> bool {
         let Some(b) = blind else {
             return false;
         };
         let [x, y] = self.kf.position();
+        let [vx, vy] = self.kf.velocity();
         let top = self.z + self.h / 2.0;
-        self.confirmed
-            && now - self.seen_s <= b.max_s
-            && b.hides(x as f32, y as f32, top as f32, self.l as f32)
+        let exit = b.exit_s(
+            x as f32,
+            y as f32,
+            [vx as f32, vy as f32],
+            top as f32,
+            self.l as f32,
+        );
+        self.confirmed && exit.is_some_and(|t| now - self.seen_s + t <= b.max_s)
     }
 
     /// The association gate of this track (m): `gate`, or for a track coasting out of
