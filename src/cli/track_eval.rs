@@ -140,7 +140,9 @@ pub struct Args {
     pub out: Option<PathBuf>,
     /// Also write every frame's ground truth, ignored places and reported tracks (with
     /// their source, static flag and velocity) to this file, one JSON object a line, for
-    /// an analysis of where the misses and false tracks come from.
+    /// an analysis of where the misses and false tracks come from; with `--background
+    /// learn` also each ground-truth object's `stages` (its points, their background
+    /// labels and heights, the nearest foreground cluster and whether a box explains it).
     #[arg(long, env = "CYOLO_TRACK_EVAL_DUMP")]
     pub dump: Option<PathBuf>,
     #[command(flatten)]
