@@ -140,7 +140,9 @@ pub struct Args {
     pub out: Option<PathBuf>,
     /// Also write every frame's ground truth, ignored places and reported tracks (with
     /// their source, static flag and velocity) to this file, one JSON object a line, for
-    /// an analysis of where the misses and false tracks come from.
+    /// an analysis of where the misses and false tracks come from; with `--background
+    /// learn` also each ground-truth object's `stages` (its points, their background
+    /// labels and heights, the nearest foreground cluster and whether a box explains it).
     #[arg(long, env = "CYOLO_TRACK_EVAL_DUMP")]
     pub dump: Option<PathBuf>,
     #[command(flatten)]
@@ -325,6 +327,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             &args.sensor_keys,
             tracker_cfg.clone(),
             dt,
+            dz,
         )?;
         let area = |x: f32, y: f32| {
             let inside = match area_kind {
@@ -380,7 +383,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .collect();
             if let Some(w) = dump.as_mut() {
                 use std::io::Write;
-                let line = super::track_eval_roadside::dump_line(seq, *n, &frame, &tracks);
+                let truth = super::track_eval_roadside::truth_boxes(
+                    by_frame.get(n).into_iter().flatten().copied(),
+                    &calib,
+                    &args.classes,
+                    dz,
+                );
+                let stages = sensor.stages(&truth);
+                let line = super::track_eval_roadside::dump_line(seq, *n, &frame, &tracks, &stages);
                 writeln!(w, "{line}").context("writing the --dump file")?;
             }
             frames.push(frame);

@@ -144,6 +144,16 @@ pub struct SensorSpec {
     /// `on` (default) or `off`: find parked cars as car-sized clusters of background points.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub parked_cars: Option<String>,
+    /// Seconds a track is kept unseen in the sensor's blind disc (default 5; 0: off).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub blind_coast_s: Option<f64>,
+    /// `all` (default) or `cluster`: which tracks' classes their speed refines.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed_classes: Option<String>,
+    /// `on` (default) or `off`: a weak network box over a foreground cluster it explains
+    /// joins with the cluster's score.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cluster_confirms: Option<String>,
 }
 
 fn default_cut() -> f32 {

@@ -16,7 +16,8 @@ impl FromStr for SensorSpec {
     /// `[,bg_absorb_s=S][,bg_release_s=S][,bg_margin_m=M][,static_fraction=F]`
     /// `[,cluster_min_points=N][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`
     /// `[,static_still_s=S][,static_still_m=M][,static_vru=drop|keep][,cluster_move_m=M]`
-    /// `[,parked_cars=on|off][,shard=INDEX]`.
+    /// `[,parked_cars=on|off][,blind_coast_s=S][,speed_classes=all|cluster]`
+    /// `[,cluster_confirms=on|off][,shard=INDEX]`.
     /// A pose's own commas are allowed: a piece without `=` continues the previous value.
     fn from_str(text: &str) -> Result<Self, Self::Err> {
         let bad = |reason: String| SpecError::Syntax {
@@ -52,6 +53,7 @@ impl FromStr for SensorSpec {
         let mut shard = None;
         let (mut static_still_s, mut static_still_m) = (None, None);
         let (mut static_vru, mut cluster_move_m, mut parked_cars) = (None, None, None);
+        let (mut blind_coast_s, mut speed_classes, mut cluster_confirms) = (None, None, None);
         fn num<T: FromStr>(key: &str, v: &str, what: &str) -> Result<Option<T>, String> {
             v.parse::<T>()
                 .map(Some)
@@ -106,13 +108,19 @@ impl FromStr for SensorSpec {
                     cluster_move_m = num(&k, &v, "a number of metres").map_err(bad)?
                 }
                 "parked_cars" => parked_cars = Some(v),
+                "speed_classes" => speed_classes = Some(v),
+                "cluster_confirms" => cluster_confirms = Some(v),
+                "blind_coast_s" => {
+                    blind_coast_s = num(&k, &v, "a number of seconds").map_err(bad)?
+                }
                 other => {
                     return Err(bad(format!(
                         "unknown key {other:?} (expected type, pose, cut, calibration, cover, \
                          background, bg_bins, bg_learn_rotations, bg_absorb_s, bg_release_s, \
                          bg_margin_m, static_fraction, cluster_min_points, \
                          cluster_walk_max_mps, cluster_cycle_max_mps, static_still_s, \
-                         static_still_m, static_vru, cluster_move_m, parked_cars, shard)"
+                         static_still_m, static_vru, cluster_move_m, parked_cars, \
+                         blind_coast_s, speed_classes, cluster_confirms, shard)"
                     )));
                 }
             }
@@ -143,6 +151,9 @@ impl FromStr for SensorSpec {
             static_vru,
             cluster_move_m,
             parked_cars,
+            blind_coast_s,
+            speed_classes,
+            cluster_confirms,
         }
         .check(text)
     }

@@ -26,6 +26,9 @@ impl SensorSpec {
             ("static_vru", self.static_vru.is_some()),
             ("cluster_move_m", self.cluster_move_m.is_some()),
             ("parked_cars", self.parked_cars.is_some()),
+            ("blind_coast_s", self.blind_coast_s.is_some()),
+            ("speed_classes", self.speed_classes.is_some()),
+            ("cluster_confirms", self.cluster_confirms.is_some()),
         ];
         if self.background == BackgroundMode::Off {
             return match given.iter().find(|(_, set)| *set) {
@@ -53,6 +56,21 @@ impl SensorSpec {
                 "drop" => true,
                 "keep" => false,
                 _ => return Err(format!("static_vru {v:?}: expected drop or keep")),
+            };
+        }
+        c.blind_coast_s = self.blind_coast_s.unwrap_or(c.blind_coast_s);
+        if let Some(v) = &self.speed_classes {
+            c.speed_network = match v.trim().to_ascii_lowercase().as_str() {
+                "all" => true,
+                "cluster" => false,
+                _ => return Err(format!("speed_classes {v:?}: expected all or cluster")),
+            };
+        }
+        if let Some(v) = &self.cluster_confirms {
+            c.cluster_confirms = match v.trim().to_ascii_lowercase().as_str() {
+                "on" => true,
+                "off" => false,
+                _ => return Err(format!("cluster_confirms {v:?}: expected on or off")),
             };
         }
         if let Some(v) = &self.parked_cars {
@@ -95,7 +113,8 @@ mod tests {
         let v = s.roadside().unwrap().expect("learn").clusters.speeds;
         assert_eq!((v.walk_max_mps, v.cycle_max_mps), (2.5, 9.0));
         let s: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16,background=learn,static_still_s=4,\
-                             static_still_m=0.5,static_vru=keep,cluster_move_m=0,parked_cars=off"
+                             static_still_m=0.5,static_vru=keep,cluster_move_m=0,parked_cars=off,\
+                             blind_coast_s=0,speed_classes=cluster,cluster_confirms=off"
             .parse()
             .unwrap();
         let r = s.roadside().unwrap().expect("learn");
@@ -104,12 +123,15 @@ mod tests {
             (4.0, 0.5, 0.0)
         );
         assert!(!r.drop_static_vru && !r.parked_cars);
+        assert_eq!(r.blind_coast_s, 0.0);
+        assert!(!r.speed_network && !r.cluster_confirms);
         let d = RoadsideConfig::default();
         assert_eq!(
             (d.still_s, d.still_radius_m, d.cluster_move_m),
             (2.0, 1.0, 0.5)
         );
-        assert!(d.drop_static_vru && d.parked_cars);
+        assert!(d.drop_static_vru && d.parked_cars && d.blind_coast_s == 5.0 && d.speed_network);
+        assert!(d.cluster_confirms);
 
         let err = |t: &str| t.parse::<SensorSpec>().unwrap_err().to_string();
         let e = err("a=udp://0.0.0.0:1,type=vlp-16,bg_bins=720");
@@ -132,6 +154,9 @@ mod tests {
             ("static_vru=maybe", "static_vru"),
             ("cluster_move_m=x", "cluster_move_m"),
             ("parked_cars=yes", "parked_cars"),
+            ("blind_coast_s=-1", "blind_coast_s"),
+            ("speed_classes=some", "speed_classes"),
+            ("cluster_confirms=1", "cluster_confirms"),
         ] {
             let e = err(&format!(
                 "a=udp://0.0.0.0:1,type=vlp-16,background=learn,{bad}"
