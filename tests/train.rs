@@ -238,7 +238,10 @@ fn mish_checkpoint_fine_tunes_with_leaky_relu() {
     let saved = trainer::checkpoint_dir(&tmp.path().join("grid"), 1).join("config.json");
     let saved: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(saved).unwrap()).unwrap();
-    assert_eq!((saved["rows"].as_u64(), saved["cols"].as_u64()), (Some(128), Some(256)));
+    assert_eq!(
+        (saved["rows"].as_u64(), saved["cols"].as_u64()),
+        (Some(128), Some(256))
+    );
     assert_eq!((report.meta.bev.rows, report.meta.bev.cols), (128, 256));
     // Another width is refused, with the reason.
     let err = run(NetConfig::new(64, 128).with_width(0.5), "width")
