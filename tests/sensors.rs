@@ -469,21 +469,10 @@ async fn a_zone_file_that_would_count_nothing_is_refused_at_start() {
 /// capture is replayed again from its start (`cyolo replay --loop`).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_simulated_demo_capture_gives_tracks_speeds_and_zone_counts() {
-    use complex_yolo::synth::{SequenceConfig, SynthConfig, write_capture};
     let dir = tempfile::tempdir().unwrap();
     let pcap = dir.path().join("demo.pcap");
-    let d = SequenceConfig::default();
-    let cfg = SequenceConfig {
-        sequences: 1,
-        synth: SynthConfig {
-            sensor: SensorType::Hdl32e,
-            seed: 7,
-            frames: 40,
-            ..d.synth
-        },
-        ..d
-    };
-    let report = write_capture(&cfg, 0, &pcap).unwrap();
+    let cfg = common::published::demo_sequence();
+    let report = complex_yolo::synth::write_capture(&cfg, 0, &pcap).unwrap();
     assert_eq!(report.frames, 40);
     let mut replay = Replay::from_pcap(&pcap, 2368).unwrap();
     assert_eq!(replay.len() as u64, report.packets);

@@ -40,13 +40,12 @@ pub fn check_schema(validators: &[(&str, jsonschema::Validator)], topic: &str, m
     assert!(errors.is_empty(), "{topic}: {errors:?}\n{msg}");
 }
 
-/// The demo's simulated HDL-32E capture (seed 7, 40 rotations, 4 s): cars crossing the
+/// The demo's simulated HDL-32E sequence (seed 7, 40 rotations, 4 s): cars crossing the
 /// demo zones.
-pub fn capture(dir: &Path) -> Replay {
-    use complex_yolo::synth::{SequenceConfig, SynthConfig, write_capture};
-    let pcap = dir.join("demo.pcap");
+pub fn demo_sequence() -> complex_yolo::synth::SequenceConfig {
+    use complex_yolo::synth::{SequenceConfig, SynthConfig};
     let d = SequenceConfig::default();
-    let cfg = SequenceConfig {
+    SequenceConfig {
         sequences: 1,
         synth: SynthConfig {
             sensor: SensorType::Hdl32e,
@@ -55,8 +54,13 @@ pub fn capture(dir: &Path) -> Replay {
             ..d.synth
         },
         ..d
-    };
-    write_capture(&cfg, 0, &pcap).unwrap();
+    }
+}
+
+/// The demo capture ([`demo_sequence`]) written to `dir` and read back for replay.
+pub fn capture(dir: &Path) -> Replay {
+    let pcap = dir.join("demo.pcap");
+    complex_yolo::synth::write_capture(&demo_sequence(), 0, &pcap).unwrap();
     Replay::from_pcap(&pcap, 2368).unwrap()
 }
 
