@@ -22,12 +22,12 @@
 //! | 2 | [`bev`] | points → `[3, rows, cols]` tensor (scalar and SIMD) |
 //! | 2 | [`erpn`] | head tensors → boxes → NMS → 3D |
 //! | 2 | [`background`] | a fixed sensor's learned static scene: per laser × azimuth bin, foreground / background points, state file |
-//! | 3 | [`cluster`] | objects from foreground points: ground removed, BEV connected components, L-shape boxes, class by size (refined by a track's speed), those no detection explains |
+//! | 3 | [`cluster`] | objects from foreground points: ground removed, BEV connected components (linked across gaps that grow with range), L-shape boxes, class by size (refined by a track's speed), those no detection explains |
 //! | 3 | [`engine`] | the inference seam ([`engine::Backend`], errors, settings), the ONNX Runtime backend (`engine/ort.rs`), a deterministic fake, inference workers |
 //! | 4 | [`render`] | BEV and camera pictures with boxes |
 //! | 4 | [`synth`] | simulated LiDAR street scenes (HDL-64E, HDL-32E, VLP-32C, VLP-16, or any spinning lidar from a YAML sensor spec) in KITTI format, from a car's roof or a roadside pole (all-round labels); sequences as a live sensor's capture |
 //! | 5 | [`pipeline`] | the one way from points to boxes (BEV → backend → decode): a served frame end to end, with stage timings, recording every outcome; [`pipeline::Detector`] on the calling thread for the offline tools |
-//! | 5 | [`track`] | multi-object tracking: constant-velocity Kalman filter, optimal assignment, track life cycle (kept through a fixed sensor's blind disc), MOT metrics |
+//! | 5 | [`track`] | multi-object tracking: constant-velocity Kalman filter, optimal assignment (per class; a cluster's guessed class may continue a larger class's track), track life cycle (kept through a fixed sensor's blind disc), MOT metrics |
 //! | 5 | [`zone`] | counting zones over tracks: polygons and lines, events, counts, hot-reloaded file checked against the model's classes, the sensors and their coverage |
 //! | 6 | [`metrics`] | Prometheus registry |
 //! | 6 | [`sensor`] | live sensors: UDP packets → rotations → pose ([`mount`]) → the pipeline, newest first; silence; the regions their detectors cover; a fixed sensor's learned background ([`background`]) and cluster objects ([`cluster`]) beside the network's (`background=learn`); pcap replay; which instance of a site serves which sensor (`--shard`, rendezvous hashing) |

@@ -11,7 +11,7 @@
 //! simulator's beams are level) and its azimuth, as the decoder would.
 
 use complex_yolo::background::Label;
-use complex_yolo::cluster::{self, ClusterConfig};
+use complex_yolo::cluster::{self, ClusterConfig, ClusterObject};
 use complex_yolo::erpn::Detection3d;
 use complex_yolo::geometry::Box3d;
 use complex_yolo::kitti::{self, Calib, TrackingLabel};
@@ -157,6 +157,8 @@ impl SensorPath {
             ..*c
         };
         let clusters = cluster::extract(&foreground, &any).unwrap_or_default();
+        let background =
+            cluster::extract(&points.labelled(Label::Background), &any).unwrap_or_default();
         let m = cfg.explain_margin_m;
         let explaining: Vec<Detection3d> = network
             .iter()
@@ -195,29 +197,27 @@ impl SensorPath {
                         }
                     }
                 }
-                let near = clusters
-                    .iter()
-                    .map(|o| {
-                        let d = (o.detection.box3d.x - b.x).hypot(o.detection.box3d.y - b.y);
-                        (d, o)
+                let near = nearest(&clusters, b).map(|(d, o)| {
+                    let ob = &o.detection.box3d;
+                    let explained =
+                        cluster::drop_explained(vec![o.clone()], &explaining, cfg.explain_overlap)
+                            .is_empty();
+                    serde_json::json!({
+                        "class": o.detection.class, "points": o.points, "dist": d,
+                        "l": ob.l, "w": ob.w, "h": ob.h, "explained": explained,
                     })
-                    .filter(|(d, _)| *d <= FalseTracks::NEAR_M)
-                    .min_by(|a, b| a.0.total_cmp(&b.0))
-                    .map(|(d, o)| {
-                        let ob = &o.detection.box3d;
-                        let explained = cluster::drop_explained(
-                            vec![o.clone()],
-                            &explaining,
-                            cfg.explain_overlap,
-                        )
-                        .is_empty();
-                        serde_json::json!({
-                            "class": o.detection.class, "points": o.points, "dist": d,
-                            "l": ob.l, "w": ob.w, "h": ob.h, "explained": explained,
-                        })
-                    });
+                });
+                let parked = &cfg.parked_size;
+                let near_bg = nearest(&background, b).map(|(d, o)| {
+                    let ob = &o.detection.box3d;
+                    serde_json::json!({
+                        "class": o.detection.class, "points": o.points, "dist": d,
+                        "l": ob.l, "w": ob.w, "h": ob.h,
+                        "parked_size": parked.contains(ob.l.max(ob.w), ob.l.min(ob.w), ob.h),
+                    })
+                });
                 serde_json::json!({
-                    "id": id, "range": b.x.hypot(b.y), "in_box": n,
+                    "id": id, "range": b.x.hypot(b.y), "in_box": n, "bg_cluster": near_bg,
                     "lasers": used.iter().filter(|u| **u).count(),
                     "h_min": if n > 0 { low } else { 0.0 }, "h_max": if n > 0 { high } else { 0.0 },
                     "bg": bg, "fg": fg, "unknown": unknown, "fg_kept": kept, "cluster": near,
@@ -230,6 +230,21 @@ impl SensorPath {
     pub fn learned_fraction(&self) -> Option<f64> {
         self.learner.as_ref().map(|l| l.figures().learned_fraction)
     }
+}
+
+/// The cluster of `clusters` whose centre lies nearest `b`'s, within
+/// [`FalseTracks::NEAR_M`], and its distance.
+fn nearest<'c>(clusters: &'c [ClusterObject], b: &Box3d) -> Option<(f32, &'c ClusterObject)> {
+    clusters
+        .iter()
+        .map(|o| {
+            (
+                (o.detection.box3d.x - b.x).hypot(o.detection.box3d.y - b.y),
+                o,
+            )
+        })
+        .filter(|(d, _)| *d <= FalseTracks::NEAR_M)
+        .min_by(|a, b| a.0.total_cmp(&b.0))
 }
 
 /// A ground-truth box's footprint is grown by this much on every side when

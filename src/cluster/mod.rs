@@ -137,6 +137,9 @@ impl SizeRules {
     }
 }
 
+/// The widest gap that range-adaptive linking ([`ClusterConfig::link_per_m`]) bridges (m).
+pub const MAX_LINK_M: f32 = 1.5;
+
 /// The class name of a cluster that fits no size rule.
 pub const UNKNOWN: &str = "Unknown";
 
@@ -152,6 +155,12 @@ pub struct ClusterConfig {
     pub max_height_m: f32,
     /// BEV grid cell (m); cells that touch join a cluster, so gaps up to one cell are bridged.
     pub cell_m: f32,
+    /// Range-adaptive linking (`cluster_link_per_m`): two occupied cells also join when
+    /// the gap between them is at most this many metres per metre of the cell's distance
+    /// from the sensor (the origin), capped at [`MAX_LINK_M`]; 0: touching cells only. A
+    /// sparse lidar's rings cross a far car as separate arcs, further apart the further it
+    /// is; linked, they are one car-sized cluster rather than pedestrian-sized fragments.
+    pub link_per_m: f32,
     /// Fewest points of a cluster.
     pub min_points: usize,
     /// The score given to a cluster object.
@@ -171,6 +180,7 @@ impl Default for ClusterConfig {
             min_height_m: 0.2,
             max_height_m: 4.5,
             cell_m: 0.3,
+            link_per_m: 0.0,
             min_points: 5,
             score: 0.5,
             sizes: SizeRules::default(),
@@ -194,6 +204,8 @@ impl ClusterConfig {
             && self.min_height_m < self.max_height_m)
         {
             Err(ClusterError("min_height_m must be below max_height_m"))
+        } else if !(self.link_per_m.is_finite() && (0.0..=0.2).contains(&self.link_per_m)) {
+            Err(ClusterError("link_per_m must be in [0, 0.2]"))
         } else if self.min_points == 0 {
             Err(ClusterError("min_points must be at least 1"))
         } else if !(0.0..=1.0).contains(&self.score) {
@@ -270,12 +282,32 @@ pub fn extract(
         cell_of.push(id);
     }
     let mut parent: Vec<u32> = (0..cells.len() as u32).collect();
+    let join = |parent: &mut Vec<u32>, id: u32, other: u32| {
+        let (a, b) = (root(parent, id), root(parent, other));
+        if a != b {
+            parent[a.max(b) as usize] = a.min(b);
+        }
+    };
     for (&(cx, cy), &id) in &cells {
-        for (dx, dy) in [(1, -1), (1, 0), (1, 1), (0, 1)] {
-            if let Some(&other) = cells.get(&(cx + dx, cy + dy)) {
-                let (a, b) = (root(&mut parent, id), root(&mut parent, other));
-                if a != b {
-                    parent[a.max(b) as usize] = a.min(b);
+        let centre = [
+            (cx as f32 + 0.5) * cfg.cell_m,
+            (cy as f32 + 0.5) * cfg.cell_m,
+        ];
+        let link = (cfg.link_per_m * centre[0].hypot(centre[1])).min(MAX_LINK_M);
+        // Cells whose edges are at most `link` apart; touching ones (gap 0) always.
+        let reach = (link / cfg.cell_m).floor() as i32 + 1;
+        let gap2 = (link / cfg.cell_m).powi(2);
+        for dx in 0..=reach {
+            for dy in -reach..=reach {
+                if dx == 0 && dy <= 0 {
+                    continue;
+                }
+                let (gx, gy) = ((dx - 1).max(0), (dy.abs() - 1).max(0));
+                if (gx * gx + gy * gy) as f32 > gap2 {
+                    continue;
+                }
+                if let Some(&other) = cells.get(&(cx + dx, cy + dy)) {
+                    join(&mut parent, id, other);
                 }
             }
         }

@@ -254,3 +254,42 @@ fn objects_serialise_with_their_source() {
     assert_eq!(json["class"], "Car");
     assert!(json["yaw"].is_number() && json["points"].as_u64().unwrap() > 100);
 }
+
+/// Two arcs of a far car (two rings across its roof, 1 m apart along the range) are two
+/// fragments with touching cells only, and one car-sized cluster linked by range; near the
+/// sensor the same gap is not bridged.
+#[test]
+fn range_adaptive_linking_joins_a_far_cars_arcs() {
+    let arcs = |x: f32| -> Vec<[f32; 3]> {
+        let mut out = Vec::new();
+        for ring in [0.0f32, 1.0] {
+            for k in 0..=36 {
+                out.push([x + ring, -0.9 + k as f32 * 0.05, GROUND + 1.4]);
+            }
+        }
+        out
+    };
+    let plain = ClusterConfig::default();
+    let linked = ClusterConfig {
+        link_per_m: 0.04,
+        ..ClusterConfig::default()
+    };
+    // At 30 m the link reaches 1.2 m: the 0.7 m between the arcs' cells is bridged.
+    assert_eq!(extract(&arcs(30.0), &plain).unwrap().len(), 2);
+    let one = extract(&arcs(30.0), &linked).unwrap();
+    assert_eq!(one.len(), 1, "{one:?}");
+    assert_eq!(one[0].points, 74);
+    // At 10 m it reaches 0.4 m: still two.
+    assert_eq!(extract(&arcs(10.0), &linked).unwrap().len(), 2);
+    // Never more than MAX_LINK_M, however far.
+    let mut wide = arcs(150.0);
+    for p in wide.iter_mut().skip(37) {
+        p[0] += 2.0;
+    }
+    assert_eq!(extract(&wide, &linked).unwrap().len(), 2);
+    let bad = ClusterConfig {
+        link_per_m: 0.5,
+        ..ClusterConfig::default()
+    };
+    assert!(extract(&arcs(30.0), &bad).is_err());
+}

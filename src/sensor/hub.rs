@@ -396,7 +396,16 @@ impl SensorState {
             let mut tracker = lock(&self.tracker);
             let TrackFrame {
                 mut tracks, ended, ..
-            } = tracker.update(detections, t);
+            } = match (flags, &self.roadside) {
+                (Some(f), Some(r)) if r.cluster_any_class => {
+                    let guessed: Vec<bool> = f
+                        .iter()
+                        .map(|f| f.source == crate::cluster::Source::Cluster)
+                        .collect();
+                    tracker.update_any_class(detections, &guessed, t)
+                }
+                _ => tracker.update(detections, t),
+            };
             let mut turned_static = Vec::new();
             if let Some(flags) = flags {
                 let mut known = lock(&self.track_flags);

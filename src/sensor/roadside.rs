@@ -157,13 +157,22 @@ pub struct RoadsideConfig {
     /// track, and the box it is dropped for has the network's class and size. Before, such
     /// a car was a weak box that no track followed, over a cluster dropped as explained.
     pub cluster_confirms: bool,
+    /// A cluster left over by its class's tracks may continue a track of another class
+    /// (`cluster_association=any`, the default; `class`: its own class's only;
+    /// [`crate::track::Tracker::update_any_class`]):
+    /// a cluster's class is a guess from its size, and a car seen in part is a
+    /// pedestrian-sized cluster in one rotation and a cyclist-sized one in the next.
+    pub cluster_any_class: bool,
 }
 
 impl Default for RoadsideConfig {
     fn default() -> Self {
         RoadsideConfig {
             background: BackgroundConfig::default(),
-            clusters: ClusterConfig::default(),
+            clusters: ClusterConfig {
+                link_per_m: 0.04,
+                ..ClusterConfig::default()
+            },
             static_fraction: 0.9,
             static_min_points: 5,
             explain_overlap: 0.3,
@@ -181,6 +190,7 @@ impl Default for RoadsideConfig {
             blind_coast_s: 5.0,
             speed_network: true,
             cluster_confirms: true,
+            cluster_any_class: true,
         }
     }
 }
@@ -221,6 +231,10 @@ impl RoadsideConfig {
         }
         if self.clusters.min_points == 0 {
             return Err("cluster_min_points must be at least 1".into());
+        }
+        let link = self.clusters.link_per_m;
+        if !(link.is_finite() && (0.0..=0.2).contains(&link)) {
+            return Err("cluster_link_per_m must be in [0, 0.2]".into());
         }
         self.clusters.validate().map_err(|e| e.to_string())
     }

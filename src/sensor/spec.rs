@@ -114,6 +114,11 @@ pub struct SensorSpec {
     /// Fewest foreground points of a cluster object (default 5).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_min_points: Option<usize>,
+    /// Range-adaptive linking of the clusters' cells: a gap of up to this many metres per
+    /// metre of range is bridged, capped at 1.5 m (default 0: touching cells only;
+    /// [`crate::cluster::ClusterConfig::link_per_m`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cluster_link_per_m: Option<f32>,
     /// A tracked cluster faster than this (m/s) is no pedestrian (default 3;
     /// [`crate::cluster::speed`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -154,6 +159,10 @@ pub struct SensorSpec {
     /// joins with the cluster's score.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_confirms: Option<String>,
+    /// `any` or `class`: whether a cluster may continue a track of another class
+    /// ([`crate::sensor::roadside::RoadsideConfig::cluster_any_class`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cluster_association: Option<String>,
 }
 
 fn default_cut() -> f32 {

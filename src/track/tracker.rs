@@ -59,19 +59,23 @@ impl Stillness {
 }
 
 impl Track {
-    fn absorb(&mut self, d: &Detection3d, cfg: &TrackerConfig) {
+    /// Takes detection `d` as this track's: its position always; its box's size and
+    /// yaw only when `its_size` (a detection of another class has another size).
+    fn absorb(&mut self, d: &Detection3d, cfg: &TrackerConfig, its_size: bool) {
         self.kf.update(d.box3d.x as f64, d.box3d.y as f64);
         let [x, y] = self.kf.position();
         let moved = (x - self.origin[0]).hypot(y - self.origin[1]);
         if moved.is_finite() {
             self.spread_m = self.spread_m.max(moved);
         }
-        let a = cfg.size_alpha;
-        self.z = smooth(self.z, d.box3d.z as f64, a);
-        self.l = smooth(self.l, d.box3d.l as f64, a);
-        self.w = smooth(self.w, d.box3d.w as f64, a);
-        self.h = smooth(self.h, d.box3d.h as f64, a);
-        self.yaw = smooth_yaw(self.yaw, d.box3d.yaw as f64, cfg.yaw_alpha);
+        if its_size {
+            let a = cfg.size_alpha;
+            self.z = smooth(self.z, d.box3d.z as f64, a);
+            self.l = smooth(self.l, d.box3d.l as f64, a);
+            self.w = smooth(self.w, d.box3d.w as f64, a);
+            self.h = smooth(self.h, d.box3d.h as f64, a);
+            self.yaw = smooth_yaw(self.yaw, d.box3d.yaw as f64, cfg.yaw_alpha);
+        }
         self.score = d.score;
         self.hits = self.hits.saturating_add(1);
         self.misses = 0;
@@ -215,6 +219,23 @@ impl Tracker {
     /// previous one predicts nothing (`dt = 0`). Detections with a non-finite field or a
     /// score below [`TrackerConfig::low_score`] are ignored.
     pub fn update(&mut self, detections: &[Detection3d], timestamp_s: f64) -> TrackFrame {
+        self.update_any_class(detections, &[], timestamp_s)
+    }
+
+    /// [`Tracker::update`] where `any_class[i]` marks detection `i` as one whose class is
+    /// a guess (a cluster's, by its size): left over by its own class's stages, it may
+    /// continue a track of a larger class ([`size_rank`]: a pedestrian-sized one a cyclist
+    /// or a car, an unknown one any) that is left over too, within [`CROSS_CLASS_GATE`]
+    /// of that track's gate;
+    /// the track keeps its class, size and yaw. A car seen in part is a
+    /// pedestrian-sized cluster in one rotation and a cyclist-sized one in the next.
+    /// Missing entries are `false`.
+    pub fn update_any_class(
+        &mut self,
+        detections: &[Detection3d],
+        any_class: &[bool],
+        timestamp_s: f64,
+    ) -> TrackFrame {
         let dt = match self.last_timestamp_s {
             Some(t) if timestamp_s.is_finite() && timestamp_s > t => timestamp_s - t,
             _ => 0.0,
@@ -270,7 +291,7 @@ impl Tracker {
                 .filter(|&i| detections[i].class == class)
                 .partition(|&i| detections[i].score >= cfg.high_score);
 
-            let first = self.match_stage(&tracks, &high, detections, gate);
+            let first = self.match_stage(&tracks, &high, detections, |t| t.gate_m(gate));
             let mut high_used = vec![false; high.len()];
             for &(ti, di) in &first {
                 track_matched[tracks[ti]] = true;
@@ -284,16 +305,47 @@ impl Tracker {
                 .copied()
                 .filter(|&t| !track_matched[t])
                 .collect();
-            for (ti, di) in self.match_stage(&rest, &low, detections, gate) {
+            for (ti, di) in self.match_stage(&rest, &low, detections, |t| t.gate_m(gate)) {
                 track_matched[rest[ti]] = true;
                 matches.push((rest[ti], low[di]));
             }
         }
 
+        // Guessed classes left over: any class's tracks left over.
+        let (loose, mut births): (Vec<usize>, Vec<usize>) = births
+            .into_iter()
+            .partition(|&i| any_class.get(i).copied().unwrap_or(false));
         let cfg = self.config.clone();
+        let mut loose_classes: Vec<&str> = loose
+            .iter()
+            .map(|&i| detections[i].class.as_str())
+            .collect();
+        loose_classes.sort_unstable_by_key(|c| (size_rank(c), *c));
+        loose_classes.dedup();
+        for class in loose_classes {
+            let rank = size_rank(class);
+            let rest: Vec<usize> = (0..self.tracks.len())
+                .filter(|&t| !track_matched[t] && size_rank(&self.tracks[t].class) > rank)
+                .collect();
+            let dets: Vec<usize> = loose
+                .iter()
+                .copied()
+                .filter(|&i| detections[i].class == class)
+                .collect();
+            let mut used = vec![false; dets.len()];
+            let gate = |t: &Track| CROSS_CLASS_GATE * t.gate_m(cfg.gate_m(&t.class) as f64);
+            for (ti, di) in self.match_stage(&rest, &dets, detections, gate) {
+                track_matched[rest[ti]] = true;
+                used[di] = true;
+                matches.push((rest[ti], dets[di]));
+            }
+            births.extend((0..dets.len()).filter(|&k| !used[k]).map(|k| dets[k]));
+        }
+
         let now = self.last_timestamp_s.unwrap_or(0.0);
         for (t, d) in matches {
-            self.tracks[t].absorb(&detections[d], &cfg);
+            let same = self.tracks[t].class == detections[d].class;
+            self.tracks[t].absorb(&detections[d], &cfg, same);
             self.tracks[t].matched = Some(d);
             self.tracks[t].seen_s = now;
             self.tracks[t].blind_coasted = false;
@@ -374,16 +426,16 @@ impl Tracker {
         tracks: &[usize],
         dets: &[usize],
         detections: &[Detection3d],
-        gate: f64,
+        gate: impl Fn(&Track) -> f64,
     ) -> Vec<(usize, usize)> {
         if tracks.is_empty() || dets.is_empty() {
             return Vec::new();
         }
         let mut costs = Vec::with_capacity(tracks.len() * dets.len());
-        let mut widest = gate;
+        let mut widest = 0.0f64;
         for &t in tracks {
             let [px, py] = self.tracks[t].kf.position();
-            let own = self.tracks[t].gate_m(gate);
+            let own = gate(&self.tracks[t]);
             widest = widest.max(own);
             for &d in dets {
                 let d = &detections[d];
@@ -395,301 +447,23 @@ impl Tracker {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::geometry::normalize_angle as wrap;
-    use crate::track::fixtures::{Lcg, det};
-    use std::f32::consts::PI;
+/// The fraction of a track's gate within which [`Tracker::update_any_class`] lets a
+/// detection of a guessed, smaller class continue it (a car's gate of 3 m: 1.5 m; half
+/// the gate cost fewer false tracks than all of it on the development sequences).
+pub const CROSS_CLASS_GATE: f64 = 0.5;
 
-    const DT: f64 = 0.1;
-
-    fn by_id(frame: &TrackFrame, id: u64) -> Option<&TrackedObject> {
-        frame.tracks.iter().find(|t| t.track_id == id)
-    }
-
-    #[test]
-    fn car_at_50_kmh_keeps_one_id_and_its_velocity() {
-        let v = 13.89f32;
-        let mut rng = Lcg(7);
-        let mut tr = Tracker::default();
-        for k in 0..30 {
-            let (x, y) = (
-                5.0 + v * k as f32 * 0.1 + rng.noise(0.1),
-                2.0 + rng.noise(0.1),
-            );
-            let f = tr.update(&[det("Car", 0.9, x, y, 0.0)], k as f64 * DT);
-            assert!(f.ended.is_empty());
-            if k < 2 {
-                assert!(f.tracks.is_empty(), "confirmed too early at {k}");
-                continue;
-            }
-            assert_eq!(f.tracks.len(), 1, "frame {k}");
-            let o = &f.tracks[0];
-            assert_eq!(
-                (o.track_id, o.object.class.as_str(), o.age, o.hits),
-                (1, "Car", k, k + 1)
-            );
-            if k >= 10 {
-                let [vx, vy] = o.velocity;
-                assert!((vx - v).abs() < 0.5 && vy.abs() < 0.5, "{k}: {vx} {vy}");
-            }
-        }
-        let json = serde_json::to_string(&tr.update(&[], 3.0)).unwrap();
-        assert!(json.contains("\"tracks\":[]"), "{json}");
-    }
-
-    #[test]
-    fn crossing_cars_keep_their_ids() {
-        // A and B cross in an X; at the closest frame their centres are 1 m apart.
-        let a = |t: f32| (10.0 * t, -6.0 + 3.0 * t);
-        let b = |t: f32| (1.0 + 10.0 * t, 6.0 - 3.0 * t);
-        let mut tr = Tracker::default();
-        let mut ids: Option<(u64, u64)> = None;
-        for k in 0..40 {
-            let t = k as f32 * DT as f32;
-            let (ax, ay) = a(t);
-            let (bx, by) = b(t);
-            let yaw_a = 3.0f32.atan2(10.0);
-            let f = tr.update(
-                &[
-                    det("Car", 0.8, bx, by, -yaw_a),
-                    det("Car", 0.8, ax, ay, yaw_a),
-                ],
-                k as f64 * DT,
-            );
-            if k < 2 {
-                continue;
-            }
-            assert_eq!(f.tracks.len(), 2, "frame {k}");
-            let nearest = |x: f32, y: f32| {
-                let d = |o: &TrackedObject| (o.object.box3d.x - x).hypot(o.object.box3d.y - y);
-                let best = f.tracks.iter().min_by(|p, q| d(p).total_cmp(&d(q)));
-                best.unwrap().track_id
-            };
-            let now = (nearest(ax, ay), nearest(bx, by));
-            assert_ne!(now.0, now.1, "frame {k}");
-            match ids {
-                None => ids = Some(now),
-                Some(first) => assert_eq!(first, now, "IDs swapped at frame {k}"),
-            }
-        }
-    }
-
-    #[test]
-    fn survives_two_missed_frames_then_ends_after_max_misses() {
-        let mut tr = Tracker::default();
-        let pos = |k: u32| 10.0 * k as f32 * DT as f32;
-        let mut id = None;
-        for k in 0..25u32 {
-            let seen = !(10..12).contains(&k) && k < 20;
-            let dets: Vec<Detection3d> = if seen {
-                vec![det("Car", 0.9, pos(k), 0.0, 0.0)]
-            } else {
-                Vec::new()
-            };
-            let f = tr.update(&dets, k as f64 * DT);
-            match k {
-                0..=1 => assert!(f.tracks.is_empty()),
-                2..=9 | 12..=19 => {
-                    assert_eq!(f.tracks.len(), 1, "frame {k}");
-                    let got = f.tracks[0].track_id;
-                    assert_eq!(*id.get_or_insert(got), got, "frame {k}");
-                    assert!(f.ended.is_empty());
-                }
-                10 | 11 | 20 | 21 => {
-                    assert!(f.tracks.is_empty() && f.ended.is_empty(), "frame {k}");
-                    assert_eq!(tr.num_tracks(), 1);
-                }
-                22 => {
-                    let e = &f.ended[..];
-                    assert_eq!(e.len(), 1);
-                    assert_eq!((e[0].track_id, e[0].age), (id.unwrap(), 22));
-                    assert_eq!(
-                        (e[0].class.as_str(), e[0].reason),
-                        ("Car", TrackEndReason::Missed)
-                    );
-                    assert_eq!(tr.num_tracks(), 0);
-                }
-                _ => assert!(f.ended.is_empty() && f.tracks.is_empty()),
-            }
-        }
-    }
-
-    #[test]
-    fn low_score_extends_but_never_starts() {
-        let mut tr = Tracker::default();
-        for k in 0..10 {
-            let f = tr.update(&[det("Car", 0.3, 5.0, 5.0, 0.0)], k as f64 * DT);
-            assert!(f.tracks.is_empty() && f.ended.is_empty());
-            assert_eq!(tr.num_tracks(), 0);
-        }
-        let mut frame = 10;
-        for _ in 0..5 {
-            tr.update(&[det("Car", 0.9, 5.0, 5.0, 0.0)], frame as f64 * DT);
-            frame += 1;
-        }
-        for _ in 0..10 {
-            let f = tr.update(&[det("Car", 0.3, 5.0, 5.0, 0.0)], frame as f64 * DT);
-            frame += 1;
-            assert_eq!(f.tracks.len(), 1);
-            assert_eq!(f.tracks[0].track_id, 1);
-            assert_eq!(f.tracks[0].object.score, 0.3);
-        }
-        // Below the low threshold: ignored, so the track runs out of frames.
-        let mut ended = Vec::new();
-        for _ in 0..3 {
-            let f = tr.update(&[det("Car", 0.1, 5.0, 5.0, 0.0)], frame as f64 * DT);
-            frame += 1;
-            assert!(f.tracks.is_empty());
-            ended.extend(f.ended);
-        }
-        assert_eq!(ended.len(), 1);
-        assert_eq!(ended[0].track_id, 1);
-        assert_eq!(tr.num_tracks(), 0);
-    }
-
-    #[test]
-    fn flipped_yaw_does_not_flip_the_track() {
-        for heading in [0.0f32, PI - 0.02, -PI / 2.0] {
-            let mut tr = Tracker::default();
-            let (c, s) = (heading.cos(), heading.sin());
-            for k in 0..30 {
-                let t = k as f32 * DT as f32;
-                let flipped = k % 3 == 1 || (10..14).contains(&k);
-                let yaw = if flipped { wrap(heading + PI) } else { heading };
-                let f = tr.update(
-                    &[det("Car", 0.9, 5.0 * t * c, 5.0 * t * s, yaw)],
-                    k as f64 * DT,
-                );
-                for o in &f.tracks {
-                    let d = wrap(o.object.box3d.yaw - heading).abs();
-                    assert!(
-                        d < 0.01,
-                        "heading {heading}, frame {k}: yaw {}",
-                        o.object.box3d.yaw
-                    );
-                    assert!(o.object.box3d.yaw > -PI && o.object.box3d.yaw <= PI);
-                }
-                if k >= 2 {
-                    assert_eq!(f.tracks.len(), 1);
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn no_association_across_classes() {
-        let mut tr = Tracker::default();
-        let (mut car, mut ped) = (0, 0);
-        for k in 0..8 {
-            let f = tr.update(
-                &[
-                    det("Car", 0.9, 10.0, 0.0, 0.0),
-                    det("Pedestrian", 0.9, 10.0, 1.2, 1.0),
-                ],
-                k as f64 * DT,
-            );
-            if k >= 2 {
-                assert_eq!(f.tracks.len(), 2);
-                for o in &f.tracks {
-                    match o.object.class.as_str() {
-                        "Car" => assert!(o.object.box3d.y.abs() < 0.1),
-                        "Pedestrian" => assert!((o.object.box3d.y - 1.2).abs() < 0.1),
-                        c => panic!("class {c}"),
-                    }
-                }
-                car = by_class(&f, "Car");
-                ped = by_class(&f, "Pedestrian");
-            }
-        }
-        // The car vanishes; a second pedestrian appears exactly where it was.
-        let mut ended = Vec::new();
-        let mut newcomer = 0;
-        for k in 8..12 {
-            let f = tr.update(
-                &[
-                    det("Pedestrian", 0.9, 10.0, 0.0, 0.0),
-                    det("Pedestrian", 0.9, 10.0, 1.2, 1.0),
-                ],
-                k as f64 * DT,
-            );
-            assert!(
-                by_id(&f, car).is_none(),
-                "car extended by a pedestrian at {k}"
-            );
-            assert_eq!(by_id(&f, ped).unwrap().object.class, "Pedestrian");
-            ended.extend(f.ended);
-            if k >= 10 {
-                let o = f.tracks.iter().find(|o| o.track_id != ped).unwrap();
-                assert_eq!(o.object.class, "Pedestrian");
-                assert!(o.track_id > car.max(ped));
-                newcomer = o.track_id;
-            }
-        }
-        assert_ne!(newcomer, 0);
-        assert_eq!(ended.len(), 1);
-        assert_eq!((ended[0].track_id, ended[0].class.as_str()), (car, "Car"));
-        assert_eq!(ended[0].reason, TrackEndReason::Missed);
-    }
-
-    #[test]
-    fn a_track_that_never_moves_is_still_after_the_time_and_not_once_it_moves() {
-        let (radius, min_s) = (1.0, 3.0);
-        let mut rng = Lcg(11);
-        let mut tr = Tracker::default();
-        let mut still_at = None;
-        // Parked (seen since its first frame) for 5 s, with 0.2 m of measurement noise.
-        for k in 0..50 {
-            let (x, y) = (12.0 + rng.noise(0.2), -4.0 + rng.noise(0.2));
-            tr.update(&[det("Car", 0.9, x, y, 0.0)], k as f64 * DT);
-            let s = tr.stillness(1).unwrap();
-            assert!(s.spread_m < 0.4, "{s:?} at {k}");
-            if still_at.is_none() && s.is_still(radius, min_s) {
-                still_at = Some(k);
-            }
-        }
-        // Still from 3 s on (frame 30), not before.
-        assert_eq!(still_at, Some(30));
-        // It pulls out at 3 m/s: no longer still once it is 1 m from where it stood.
-        let mut moved_at = None;
-        for k in 50..70 {
-            let x = 12.0 + 3.0 * (k - 49) as f32 * 0.1;
-            tr.update(&[det("Car", 0.9, x, -4.0, 0.0)], k as f64 * DT);
-            let s = tr.stillness(1).unwrap();
-            if moved_at.is_none() && !s.is_still(radius, min_s) {
-                moved_at = Some(k);
-            }
-        }
-        let k = moved_at.expect("a car that drives away is not still");
-        assert!((52..60).contains(&k), "{k}");
-        assert!(!tr.stillness(1).unwrap().is_still(radius, min_s));
-        assert_eq!(tr.stillness(99), None);
-    }
-
-    #[test]
-    fn a_car_that_drove_up_and_waits_is_never_still() {
-        let mut tr = Tracker::default();
-        // 2 s at 10 m/s, then 10 s waiting at a red light.
-        for k in 0..120 {
-            let x = 10.0 * (k.min(20) as f32) * 0.1;
-            let f = tr.update(&[det("Car", 0.9, x, 2.0, 0.0)], k as f64 * DT);
-            let s = tr.stillness(1).unwrap();
-            assert!(!s.is_still(1.0, 3.0), "{s:?} at {k}");
-            if k >= 2 {
-                assert_eq!(f.tracks.len(), 1);
-            }
-        }
-        let s = tr.stillness(1).unwrap();
-        assert!((s.age_s - 11.9).abs() < 1e-6, "{s:?}");
-        assert!(s.spread_m > 19.0, "{s:?}");
-    }
-
-    fn by_class(f: &TrackFrame, class: &str) -> u64 {
-        f.tracks
-            .iter()
-            .find(|o| o.object.class == class)
-            .unwrap()
-            .track_id
+/// The order of classes by size that [`Tracker::update_any_class`] follows: a class
+/// that is no evaluated one (`Unknown`) 0, `Pedestrian` (`Person_sitting`) 1, `Cyclist`
+/// 2, the rest (`Car`, `Van`, …) 3.
+pub fn size_rank(class: &str) -> u8 {
+    match class {
+        crate::cluster::UNKNOWN => 0,
+        "Pedestrian" | "Person_sitting" => 1,
+        "Cyclist" => 2,
+        _ => 3,
     }
 }
+
+#[cfg(test)]
+#[path = "tracker_tests.rs"]
+mod tests;

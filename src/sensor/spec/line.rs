@@ -14,10 +14,10 @@ impl FromStr for SensorSpec {
     /// `NAME=udp://HOST:PORT,type=T[,pose=x,y,z,roll,pitch,yaw][,cut=DEG][,calibration=PATH]`
     /// `[,cover=front|surround][,background=learn|off][,bg_bins=N][,bg_learn_rotations=N]`
     /// `[,bg_absorb_s=S][,bg_release_s=S][,bg_margin_m=M][,static_fraction=F]`
-    /// `[,cluster_min_points=N][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`
+    /// `[,cluster_min_points=N][,cluster_link_per_m=K][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`
     /// `[,static_still_s=S][,static_still_m=M][,static_vru=drop|keep][,cluster_move_m=M]`
     /// `[,parked_cars=on|off][,blind_coast_s=S][,speed_classes=all|cluster]`
-    /// `[,cluster_confirms=on|off][,shard=INDEX]`.
+    /// `[,cluster_confirms=on|off][,cluster_association=any|class][,shard=INDEX]`.
     /// A pose's own commas are allowed: a piece without `=` continues the previous value.
     fn from_str(text: &str) -> Result<Self, Self::Err> {
         let bad = |reason: String| SpecError::Syntax {
@@ -50,7 +50,7 @@ impl FromStr for SensorSpec {
         let (mut bg_absorb_s, mut bg_release_s) = (None, None);
         let (mut bg_margin_m, mut static_fraction) = (None, None);
         let (mut cluster_walk_max_mps, mut cluster_cycle_max_mps) = (None, None);
-        let mut shard = None;
+        let (mut shard, mut cluster_link_per_m, mut cluster_association) = (None, None, None);
         let (mut static_still_s, mut static_still_m) = (None, None);
         let (mut static_vru, mut cluster_move_m, mut parked_cars) = (None, None, None);
         let (mut blind_coast_s, mut speed_classes, mut cluster_confirms) = (None, None, None);
@@ -90,6 +90,9 @@ impl FromStr for SensorSpec {
                 "cluster_min_points" => {
                     cluster_min_points = num(&k, &v, "a whole number of points").map_err(bad)?
                 }
+                "cluster_link_per_m" => {
+                    cluster_link_per_m = num(&k, &v, "a number of metres per metre").map_err(bad)?
+                }
                 "cluster_walk_max_mps" => {
                     cluster_walk_max_mps = num(&k, &v, "a speed in m/s").map_err(bad)?
                 }
@@ -110,6 +113,7 @@ impl FromStr for SensorSpec {
                 "parked_cars" => parked_cars = Some(v),
                 "speed_classes" => speed_classes = Some(v),
                 "cluster_confirms" => cluster_confirms = Some(v),
+                "cluster_association" => cluster_association = Some(v),
                 "blind_coast_s" => {
                     blind_coast_s = num(&k, &v, "a number of seconds").map_err(bad)?
                 }
@@ -117,10 +121,10 @@ impl FromStr for SensorSpec {
                     return Err(bad(format!(
                         "unknown key {other:?} (expected type, pose, cut, calibration, cover, \
                          background, bg_bins, bg_learn_rotations, bg_absorb_s, bg_release_s, \
-                         bg_margin_m, static_fraction, cluster_min_points, \
+                         bg_margin_m, static_fraction, cluster_min_points, cluster_link_per_m, \
                          cluster_walk_max_mps, cluster_cycle_max_mps, static_still_s, \
                          static_still_m, static_vru, cluster_move_m, parked_cars, \
-                         blind_coast_s, speed_classes, cluster_confirms, shard)"
+                         blind_coast_s, speed_classes, cluster_confirms, cluster_association, shard)"
                     )));
                 }
             }
@@ -143,6 +147,7 @@ impl FromStr for SensorSpec {
             bg_margin_m,
             static_fraction,
             cluster_min_points,
+            cluster_link_per_m,
             cluster_walk_max_mps,
             cluster_cycle_max_mps,
             shard,
@@ -154,6 +159,7 @@ impl FromStr for SensorSpec {
             blind_coast_s,
             speed_classes,
             cluster_confirms,
+            cluster_association,
         }
         .check(text)
     }

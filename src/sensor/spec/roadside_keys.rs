@@ -16,6 +16,7 @@ impl SensorSpec {
             ("bg_margin_m", self.bg_margin_m.is_some()),
             ("static_fraction", self.static_fraction.is_some()),
             ("cluster_min_points", self.cluster_min_points.is_some()),
+            ("cluster_link_per_m", self.cluster_link_per_m.is_some()),
             ("cluster_walk_max_mps", self.cluster_walk_max_mps.is_some()),
             (
                 "cluster_cycle_max_mps",
@@ -29,6 +30,7 @@ impl SensorSpec {
             ("blind_coast_s", self.blind_coast_s.is_some()),
             ("speed_classes", self.speed_classes.is_some()),
             ("cluster_confirms", self.cluster_confirms.is_some()),
+            ("cluster_association", self.cluster_association.is_some()),
         ];
         if self.background == BackgroundMode::Off {
             return match given.iter().find(|(_, set)| *set) {
@@ -45,41 +47,48 @@ impl SensorSpec {
         b.margin_m = self.bg_margin_m.unwrap_or(b.margin_m);
         c.static_fraction = self.static_fraction.unwrap_or(c.static_fraction);
         c.clusters.min_points = self.cluster_min_points.unwrap_or(c.clusters.min_points);
+        c.clusters.link_per_m = self.cluster_link_per_m.unwrap_or(c.clusters.link_per_m);
         let v = &mut c.clusters.speeds;
         v.walk_max_mps = self.cluster_walk_max_mps.unwrap_or(v.walk_max_mps);
         v.cycle_max_mps = self.cluster_cycle_max_mps.unwrap_or(v.cycle_max_mps);
         c.still_s = self.static_still_s.unwrap_or(c.still_s);
         c.still_radius_m = self.static_still_m.unwrap_or(c.still_radius_m);
         c.cluster_move_m = self.cluster_move_m.unwrap_or(c.cluster_move_m);
-        if let Some(v) = &self.static_vru {
-            c.drop_static_vru = match v.trim().to_ascii_lowercase().as_str() {
-                "drop" => true,
-                "keep" => false,
-                _ => return Err(format!("static_vru {v:?}: expected drop or keep")),
-            };
-        }
+        let two = |key: &str, v: &Option<String>, [yes, no]: [&str; 2], now: bool| match v {
+            None => Ok(now),
+            Some(v) => match v.trim().to_ascii_lowercase() {
+                t if t == yes => Ok(true),
+                t if t == no => Ok(false),
+                _ => Err(format!("{key} {v:?}: expected {yes} or {no}")),
+            },
+        };
+        c.drop_static_vru = two(
+            "static_vru",
+            &self.static_vru,
+            ["drop", "keep"],
+            c.drop_static_vru,
+        )?;
         c.blind_coast_s = self.blind_coast_s.unwrap_or(c.blind_coast_s);
-        if let Some(v) = &self.speed_classes {
-            c.speed_network = match v.trim().to_ascii_lowercase().as_str() {
-                "all" => true,
-                "cluster" => false,
-                _ => return Err(format!("speed_classes {v:?}: expected all or cluster")),
-            };
-        }
-        if let Some(v) = &self.cluster_confirms {
-            c.cluster_confirms = match v.trim().to_ascii_lowercase().as_str() {
-                "on" => true,
-                "off" => false,
-                _ => return Err(format!("cluster_confirms {v:?}: expected on or off")),
-            };
-        }
-        if let Some(v) = &self.parked_cars {
-            c.parked_cars = match v.trim().to_ascii_lowercase().as_str() {
-                "on" => true,
-                "off" => false,
-                _ => return Err(format!("parked_cars {v:?}: expected on or off")),
-            };
-        }
+        c.speed_network = two(
+            "speed_classes",
+            &self.speed_classes,
+            ["all", "cluster"],
+            c.speed_network,
+        )?;
+        let on_off = ["on", "off"];
+        c.cluster_confirms = two(
+            "cluster_confirms",
+            &self.cluster_confirms,
+            on_off,
+            c.cluster_confirms,
+        )?;
+        c.cluster_any_class = two(
+            "cluster_association",
+            &self.cluster_association,
+            ["any", "class"],
+            c.cluster_any_class,
+        )?;
+        c.parked_cars = two("parked_cars", &self.parked_cars, on_off, c.parked_cars)?;
         c.validate()?;
         Ok(Some(c))
     }
@@ -114,7 +123,8 @@ mod tests {
         assert_eq!((v.walk_max_mps, v.cycle_max_mps), (2.5, 9.0));
         let s: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16,background=learn,static_still_s=4,\
                              static_still_m=0.5,static_vru=keep,cluster_move_m=0,parked_cars=off,\
-                             blind_coast_s=0,speed_classes=cluster,cluster_confirms=off"
+                             blind_coast_s=0,speed_classes=cluster,cluster_confirms=off,\
+                             cluster_association=class,cluster_link_per_m=0"
             .parse()
             .unwrap();
         let r = s.roadside().unwrap().expect("learn");
@@ -125,13 +135,14 @@ mod tests {
         assert!(!r.drop_static_vru && !r.parked_cars);
         assert_eq!(r.blind_coast_s, 0.0);
         assert!(!r.speed_network && !r.cluster_confirms);
+        assert!(!r.cluster_any_class && r.clusters.link_per_m == 0.0);
         let d = RoadsideConfig::default();
         assert_eq!(
             (d.still_s, d.still_radius_m, d.cluster_move_m),
             (2.0, 1.0, 0.5)
         );
         assert!(d.drop_static_vru && d.parked_cars && d.blind_coast_s == 5.0 && d.speed_network);
-        assert!(d.cluster_confirms);
+        assert!(d.cluster_confirms && d.cluster_any_class && d.clusters.link_per_m == 0.04);
 
         let err = |t: &str| t.parse::<SensorSpec>().unwrap_err().to_string();
         let e = err("a=udp://0.0.0.0:1,type=vlp-16,bg_bins=720");
@@ -157,6 +168,9 @@ mod tests {
             ("blind_coast_s=-1", "blind_coast_s"),
             ("speed_classes=some", "speed_classes"),
             ("cluster_confirms=1", "cluster_confirms"),
+            ("cluster_association=all", "cluster_association"),
+            ("cluster_link_per_m=0.5", "cluster_link_per_m"),
+            ("cluster_link_per_m=far", "cluster_link_per_m"),
         ] {
             let e = err(&format!(
                 "a=udp://0.0.0.0:1,type=vlp-16,background=learn,{bad}"
