@@ -132,10 +132,12 @@ pub struct Args {
     /// Seconds between two saves of the background state (with --background-state-dir).
     #[arg(long, env = "CYOLO_BACKGROUND_SAVE_INTERVAL_S", default_value_t = 60.0)]
     pub background_save_interval_s: f64,
-    /// Tracker (every sensor and gRPC stream): matched frames before a track is reported.
+    /// Tracker (every sensor and gRPC stream): matched frames before a track is reported
+    /// (a sensor's `track_min_hits` key overrides it for that sensor).
     #[arg(long, env = "CYOLO_TRACK_MIN_HITS", default_value_t = TrackerConfig::default().min_hits)]
     pub track_min_hits: u32,
-    /// Tracker: frames without a match that end a track.
+    /// Tracker: frames without a match that end a track (a sensor's `track_max_misses`
+    /// key overrides it for that sensor).
     #[arg(long, env = "CYOLO_TRACK_MAX_MISSES", default_value_t = TrackerConfig::default().max_misses)]
     pub track_max_misses: u32,
     /// Tracker: score from which a detection may start a track.

@@ -122,10 +122,12 @@ pub struct Args {
     /// (default: the tracker's --low-score).
     #[arg(long, env = "CYOLO_TRACK_EVAL_SCORE")]
     pub score: Option<f32>,
-    /// Tracker: matched frames before a track is confirmed and reported.
+    /// Tracker: matched frames before a track is confirmed and reported
+    /// (`--sensor-keys track_min_hits=N` overrides it).
     #[arg(long, env = "CYOLO_TRACK_EVAL_MIN_HITS", default_value_t = TrackerConfig::default().min_hits)]
     pub min_hits: u32,
-    /// Tracker: consecutive frames without a match that end a track.
+    /// Tracker: consecutive frames without a match that end a track (`--sensor-keys
+    /// track_max_misses=N` overrides it).
     #[arg(long, env = "CYOLO_TRACK_EVAL_MAX_MISSES", default_value_t = TrackerConfig::default().max_misses)]
     pub max_misses: u32,
     /// Tracker: score from which a detection may start a track.
@@ -238,6 +240,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ..args.engine.config()
     };
     let score = args.score.unwrap_or(args.low_score);
+    // What the sensors' trackers ran with (the roadside defaults and keys applied).
+    let mut used_cfg = tracker_cfg.clone();
     let det = Detector::load(&args.model, &engine)
         .with_context(|| format!("loading model {}", args.model.display()))?
         .with_min_score(Some(score));
@@ -329,6 +333,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             dt,
             dz,
         )?;
+        used_cfg = sensor.tracker_config();
         let area = |x: f32, y: f32| {
             let inside = match area_kind {
                 Area::Model => region.is_none_or(|r| args.cover.covers(&r, x, y)),
@@ -438,10 +443,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         } else {
             ""
         },
-        tracker_cfg.min_hits,
-        tracker_cfg.max_misses,
-        tracker_cfg.high_score,
-        tracker_cfg.low_score,
+        used_cfg.min_hits,
+        used_cfg.max_misses,
+        used_cfg.high_score,
+        used_cfg.low_score,
         region_text,
         if use_fov {
             " and the camera's view"
@@ -512,10 +517,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             },
             "match_m": { "Car": mot.vehicle_m, "Pedestrian": mot.vru_m, "Cyclist": mot.vru_m },
             "tracker": {
-                "min_hits": tracker_cfg.min_hits,
-                "max_misses": tracker_cfg.max_misses,
-                "high_score": tracker_cfg.high_score,
-                "low_score": tracker_cfg.low_score,
+                "min_hits": used_cfg.min_hits,
+                "max_misses": used_cfg.max_misses,
+                "high_score": used_cfg.high_score,
+                "low_score": used_cfg.low_score,
                 "detector_score": score,
             },
             "classes": rows[..rows.len() - 1]

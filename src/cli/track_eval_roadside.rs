@@ -72,6 +72,11 @@ pub struct SensorPath {
 }
 
 impl SensorPath {
+    /// The settings its tracker runs with (the roadside defaults and keys applied).
+    pub fn tracker_config(&self) -> TrackerConfig {
+        self.state.tracker_config()
+    }
+
     /// A fresh sensor of type `sensor` with `cover`, `background` and the spec keys
     /// `keys` (`k=v,…`, as `--sensor`'s), tracking with `tracker`, frames `dt` seconds
     /// apart. Its pose raises it `dz` (the levelled frames' rise to the model's road): the

@@ -139,7 +139,8 @@ impl SensorState {
 
     /// Fresh state for `spec`, tracking with `tracker`, counting the zones of `zones`;
     /// with `background=learn` the tracker also keeps tracks through the sensor's blind
-    /// disc ([`RoadsideConfig::blind_coast_s`]).
+    /// disc ([`RoadsideConfig::blind_coast_s`]); the spec's `track_min_hits` and
+    /// `track_max_misses` keys replace `tracker`'s.
     pub fn with_tracking(spec: SensorSpec, tracker: TrackerConfig, zones: Arc<ZoneConfig>) -> Self {
         let epoch = Instant::now();
         // The spec was checked when it was parsed.
@@ -148,6 +149,8 @@ impl SensorState {
         if let Some(r) = &roadside {
             tracker.blind = super::roadside::blind_zone(spec.sensor_type, &spec.pose, r);
         }
+        tracker.min_hits = spec.track_min_hits.unwrap_or(tracker.min_hits);
+        tracker.max_misses = spec.track_max_misses.unwrap_or(tracker.max_misses);
         SensorState {
             zones: Mutex::new(ZoneCounter::new(&spec.name)),
             zone_config: zones,
@@ -354,6 +357,11 @@ impl SensorState {
         self.epoch_unix_s + at.saturating_duration_since(self.epoch).as_secs_f64()
     }
 
+    /// The settings this sensor's tracker runs with.
+    pub fn tracker_config(&self) -> TrackerConfig {
+        lock(&self.tracker).config().clone()
+    }
+
     /// The capture time (Unix seconds) of the last frame the tracker took, if any.
     pub fn last_tracked_s(&self) -> Option<f64> {
         lock(&self.tracker).last_timestamp_s()
@@ -394,18 +402,17 @@ impl SensorState {
     pub fn track_at(&self, detections: &[Detection3d], flags: Option<&[Flags]>, t: f64) -> Tracked {
         let (tracks, ended, turned_static) = {
             let mut tracker = lock(&self.tracker);
+            // A cluster's class is a guess (`cluster_association=any`).
+            let guessed: Vec<bool> = match (flags, &self.roadside) {
+                (Some(f), Some(r)) if r.cluster_any_class => f
+                    .iter()
+                    .map(|f| f.source == crate::cluster::Source::Cluster)
+                    .collect(),
+                _ => Vec::new(),
+            };
             let TrackFrame {
                 mut tracks, ended, ..
-            } = match (flags, &self.roadside) {
-                (Some(f), Some(r)) if r.cluster_any_class => {
-                    let guessed: Vec<bool> = f
-                        .iter()
-                        .map(|f| f.source == crate::cluster::Source::Cluster)
-                        .collect();
-                    tracker.update_any_class(detections, &guessed, t)
-                }
-                _ => tracker.update(detections, t),
-            };
+            } = tracker.update_any_class(detections, &guessed, t);
             let mut turned_static = Vec::new();
             if let Some(flags) = flags {
                 let mut known = lock(&self.track_flags);

@@ -336,3 +336,28 @@ fn a_network_pedestrian_at_cycling_speed_is_reported_as_a_cyclist() {
     assert_eq!(classes(""), want("Cyclist"));
     assert_eq!(classes(",speed_classes=cluster"), want("Pedestrian"));
 }
+
+#[test]
+fn a_sensors_tracker_keys_replace_the_servers_settings() {
+    let server = TrackerConfig::default();
+    let plain = SensorState::with_tracking(spec(), server.clone(), Arc::default());
+    assert_eq!(plain.tracker_config().min_hits, server.min_hits);
+    assert_eq!(plain.tracker_config().max_misses, server.max_misses);
+    let s: SensorSpec = "s=udp://127.0.0.1:1,type=vlp-16,track_min_hits=2,track_max_misses=5"
+        .parse()
+        .unwrap();
+    let keyed = SensorState::with_tracking(s, server, Arc::default());
+    assert_eq!(keyed.tracker_config().min_hits, 2);
+    assert_eq!(keyed.tracker_config().max_misses, 5);
+    for (bad, needle) in [
+        ("track_min_hits=0", "track_min_hits must be at least 1"),
+        ("track_max_misses=0", "track_max_misses must be at least 1"),
+        ("track_min_hits=two", "track_min_hits \"two\""),
+    ] {
+        let e = format!("s=udp://127.0.0.1:1,type=vlp-16,{bad}")
+            .parse::<SensorSpec>()
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(needle), "{e}");
+    }
+}

@@ -163,6 +163,14 @@ pub struct SensorSpec {
     /// ([`crate::sensor::roadside::RoadsideConfig::cluster_any_class`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_association: Option<String>,
+    /// Matched frames before this sensor's tracks are reported (default the server's
+    /// `--track-min-hits`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track_min_hits: Option<u32>,
+    /// Frames without a match that end one of this sensor's tracks (default the server's
+    /// `--track-max-misses`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track_max_misses: Option<u32>,
 }
 
 fn default_cut() -> f32 {
@@ -234,6 +242,14 @@ impl SensorSpec {
             return Err(bad(
                 "hdl-64e needs calibration=PATH (the ROS velodyne driver's YAML)".into(),
             ));
+        }
+        for (key, v) in [
+            ("track_min_hits", self.track_min_hits),
+            ("track_max_misses", self.track_max_misses),
+        ] {
+            if v == Some(0) {
+                return Err(bad(format!("{key} must be at least 1")));
+            }
         }
         self.roadside().map_err(bad)?;
         Ok(self)

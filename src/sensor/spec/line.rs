@@ -17,7 +17,8 @@ impl FromStr for SensorSpec {
     /// `[,cluster_min_points=N][,cluster_link_per_m=K][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`
     /// `[,static_still_s=S][,static_still_m=M][,static_vru=drop|keep][,cluster_move_m=M]`
     /// `[,parked_cars=on|off][,blind_coast_s=S][,speed_classes=all|cluster]`
-    /// `[,cluster_confirms=on|off][,cluster_association=any|class][,shard=INDEX]`.
+    /// `[,cluster_confirms=on|off][,cluster_association=any|class][,track_min_hits=N]`
+    /// `[,track_max_misses=N][,shard=INDEX]`.
     /// A pose's own commas are allowed: a piece without `=` continues the previous value.
     fn from_str(text: &str) -> Result<Self, Self::Err> {
         let bad = |reason: String| SpecError::Syntax {
@@ -51,6 +52,7 @@ impl FromStr for SensorSpec {
         let (mut bg_margin_m, mut static_fraction) = (None, None);
         let (mut cluster_walk_max_mps, mut cluster_cycle_max_mps) = (None, None);
         let (mut shard, mut cluster_link_per_m, mut cluster_association) = (None, None, None);
+        let (mut track_min_hits, mut track_max_misses) = (None, None);
         let (mut static_still_s, mut static_still_m) = (None, None);
         let (mut static_vru, mut cluster_move_m, mut parked_cars) = (None, None, None);
         let (mut blind_coast_s, mut speed_classes, mut cluster_confirms) = (None, None, None);
@@ -114,6 +116,12 @@ impl FromStr for SensorSpec {
                 "speed_classes" => speed_classes = Some(v),
                 "cluster_confirms" => cluster_confirms = Some(v),
                 "cluster_association" => cluster_association = Some(v),
+                "track_min_hits" => {
+                    track_min_hits = num(&k, &v, "a whole number of frames").map_err(bad)?
+                }
+                "track_max_misses" => {
+                    track_max_misses = num(&k, &v, "a whole number of frames").map_err(bad)?
+                }
                 "blind_coast_s" => {
                     blind_coast_s = num(&k, &v, "a number of seconds").map_err(bad)?
                 }
@@ -124,7 +132,8 @@ impl FromStr for SensorSpec {
                          bg_margin_m, static_fraction, cluster_min_points, cluster_link_per_m, \
                          cluster_walk_max_mps, cluster_cycle_max_mps, static_still_s, \
                          static_still_m, static_vru, cluster_move_m, parked_cars, \
-                         blind_coast_s, speed_classes, cluster_confirms, cluster_association, shard)"
+                         blind_coast_s, speed_classes, cluster_confirms, cluster_association, \
+                         track_min_hits, track_max_misses, shard)"
                     )));
                 }
             }
@@ -160,6 +169,8 @@ impl FromStr for SensorSpec {
             speed_classes,
             cluster_confirms,
             cluster_association,
+            track_min_hits,
+            track_max_misses,
         }
         .check(text)
     }
