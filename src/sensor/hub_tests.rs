@@ -1,6 +1,7 @@
 //! Tests of [`super`]: the one-rotation slot, subscribers, tracking with roadside flags.
 
 use super::*;
+use crate::erpn::Detection3d;
 use crate::sensor::frame::answer;
 
 fn spec() -> SensorSpec {
