@@ -240,7 +240,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ..args.engine.config()
     };
     let score = args.score.unwrap_or(args.low_score);
-    // What the sensors' trackers ran with (the roadside defaults and keys applied).
+    // What the sensors' trackers ran with (`--sensor-keys` track_* applied).
     let mut used_cfg = tracker_cfg.clone();
     let det = Detector::load(&args.model, &engine)
         .with_context(|| format!("loading model {}", args.model.display()))?

@@ -72,7 +72,7 @@ pub struct SensorPath {
 }
 
 impl SensorPath {
-    /// The settings its tracker runs with (the roadside defaults and keys applied).
+    /// The settings its tracker runs with (its spec's `track_*` keys applied).
     pub fn tracker_config(&self) -> TrackerConfig {
         self.state.tracker_config()
     }

@@ -140,6 +140,9 @@ impl SizeRules {
 /// The widest gap that range-adaptive linking ([`ClusterConfig::link_per_m`]) bridges (m).
 pub const MAX_LINK_M: f32 = 1.5;
 
+/// The largest [`ClusterConfig::link_per_m`] accepted (m of gap per m of range).
+pub const MAX_LINK_PER_M: f32 = 0.2;
+
 /// The class name of a cluster that fits no size rule.
 pub const UNKNOWN: &str = "Unknown";
 
@@ -204,7 +207,9 @@ impl ClusterConfig {
             && self.min_height_m < self.max_height_m)
         {
             Err(ClusterError("min_height_m must be below max_height_m"))
-        } else if !(self.link_per_m.is_finite() && (0.0..=0.2).contains(&self.link_per_m)) {
+        } else if !(self.link_per_m.is_finite()
+            && (0.0..=MAX_LINK_PER_M).contains(&self.link_per_m))
+        {
             Err(ClusterError("link_per_m must be in [0, 0.2]"))
         } else if self.min_points == 0 {
             Err(ClusterError("min_points must be at least 1"))

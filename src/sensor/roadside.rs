@@ -233,7 +233,7 @@ impl RoadsideConfig {
             return Err("cluster_min_points must be at least 1".into());
         }
         let link = self.clusters.link_per_m;
-        if !(link.is_finite() && (0.0..=0.2).contains(&link)) {
+        if !(link.is_finite() && (0.0..=cluster::MAX_LINK_PER_M).contains(&link)) {
             return Err("cluster_link_per_m must be in [0, 0.2]".into());
         }
         self.clusters.validate().map_err(|e| e.to_string())

@@ -115,7 +115,7 @@ pub struct SensorSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_min_points: Option<usize>,
     /// Range-adaptive linking of the clusters' cells: a gap of up to this many metres per
-    /// metre of range is bridged, capped at 1.5 m (default 0: touching cells only;
+    /// metre of range is bridged, capped at 1.5 m (default 0.04; 0: touching cells only;
     /// [`crate::cluster::ClusterConfig::link_per_m`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_link_per_m: Option<f32>,
@@ -159,7 +159,7 @@ pub struct SensorSpec {
     /// joins with the cluster's score.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_confirms: Option<String>,
-    /// `any` or `class`: whether a cluster may continue a track of another class
+    /// `any` (default) or `class`: whether a cluster may continue a track of another class
     /// ([`crate::sensor::roadside::RoadsideConfig::cluster_any_class`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_association: Option<String>,

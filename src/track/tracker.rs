@@ -311,7 +311,7 @@ impl Tracker {
             }
         }
 
-        // Guessed classes left over: any class's tracks left over.
+        // Guessed classes left over: the tracks of larger classes left over.
         let (loose, mut births): (Vec<usize>, Vec<usize>) = births
             .into_iter()
             .partition(|&i| any_class.get(i).copied().unwrap_or(false));

@@ -23,8 +23,9 @@ impl SensorState {
     /// foreground cluster's track is reported only once it has moved
     /// [`crate::sensor::roadside::RoadsideConfig::cluster_move_m`]. The zones see only the tracks that are not
     /// static (one that turns static leaves its zones as if it had ended). A track whose
-    /// latest detection is a cluster (with [`crate::sensor::roadside::RoadsideConfig::speed_network`], any track)
-    /// is reported with its class refined by its speed
+    /// latest detection is a cluster (with
+    /// [`crate::sensor::roadside::RoadsideConfig::speed_network`], any track) is reported
+    /// with its class refined by its speed
     /// ([`crate::cluster::SpeedRules::refine`]).
     pub fn track_flagged(
         &self,
