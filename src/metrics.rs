@@ -6,7 +6,7 @@
 //! | metric | type | labels |
 //! |---|---|---|
 //! | `cyolo_stage_duration_seconds` | histogram | `stage` (parse, bev, queue, inference, decode, total) |
-//! | `cyolo_sensor_stage_duration_seconds` | histogram | `stage` (slot, track, answered): a sensor's frames around the pipeline |
+//! | `cyolo_sensor_stage_duration_seconds` | histogram | `stage` (socket, slot, track, answered): a sensor's frames around the pipeline |
 //! | `cyolo_request_duration_seconds` | histogram | `transport` |
 //! | `cyolo_frames_total` | counter | `transport`, `outcome` (`ok` or an error kind) |
 //! | `cyolo_points_total` | counter | |
@@ -524,7 +524,7 @@ mod tests {
             assert!(text.contains(&want), "missing {want}");
         }
         assert!(text.contains("cyolo_detections_total{class=\"Pedestrian\"} 0"));
-        for stage in ["slot", "track", "answered"] {
+        for stage in ["socket", "slot", "track", "answered"] {
             let want = format!("cyolo_sensor_stage_duration_seconds_count{{stage=\"{stage}\"}} 0");
             assert!(text.contains(&want), "missing {want}");
         }

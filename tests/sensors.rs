@@ -162,7 +162,7 @@ async fn a_replayed_capture_is_detected_rotation_by_rotation() {
             "cyolo_sensor_stage_duration_seconds_{what}{{stage=\"{stage}\"}}"
         ))
     };
-    for stage in ["slot", "track", "answered"] {
+    for stage in ["socket", "slot", "track", "answered"] {
         assert_eq!(
             sensor_stage("count", stage),
             status.detected as f64,
@@ -176,6 +176,8 @@ async fn a_replayed_capture_is_detected_rotation_by_rotation() {
         "{answered} < {pipeline}"
     );
     assert!(answered >= sensor_stage("sum", "slot") + sensor_stage("sum", "track"));
+    // The slot counts from the kernel's receive time, the socket wait within it.
+    assert!(sensor_stage("sum", "slot") >= sensor_stage("sum", "socket"));
     server.stop().await;
 }
 

@@ -111,6 +111,10 @@ pub trait OutcomeSink: Send + Sync {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, strum::EnumIter, strum::IntoStaticStr)]
 #[strum(serialize_all = "snake_case")]
 pub enum SensorStage {
+    /// A UDP rotation's last packet in the socket buffer: from the kernel's receive time
+    /// (`SO_TIMESTAMPNS`) until the sensor's receive thread read it (0 without kernel
+    /// timestamps). Part of `slot` and `answered`, which count from the kernel's time.
+    Socket,
     /// Arrival until the frame's turn at its sensor's tracker began (the sensor's frame
     /// before it still running): the start of its parse and BEV.
     Slot,

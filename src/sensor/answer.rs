@@ -28,7 +28,7 @@ use crate::pipeline::{
 };
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
-use std::time::{Instant, SystemTime};
+use std::time::{Duration, Instant, SystemTime};
 
 /// How far ahead of the server's clock a pushed frame's capture time may be, seconds: a
 /// frame from further ahead would hold the sensor's tracker there and make every later
@@ -42,6 +42,8 @@ pub struct SensorInput {
     pub sequence: u64,
     /// When it arrived (its last packet, or the request): the pipeline's start.
     pub arrived: Instant,
+    /// A UDP rotation's: how long its last packet waited in the socket buffer.
+    pub socket_wait: Option<Duration>,
     /// Its capture time, seconds since the Unix epoch: the tracker's time.
     pub captured_unix_s: f64,
     /// Its points (a rotation's, in the detector's frame) or bytes (already posed, or
@@ -119,6 +121,7 @@ pub async fn push(
     let input = SensorInput {
         sequence: state.next_sequence(),
         arrived,
+        socket_wait: None,
         captured_unix_s: pushed.captured_unix_s,
         points,
         packets: 0,
@@ -218,6 +221,7 @@ pub async fn answer(
     let SensorInput {
         sequence,
         arrived,
+        socket_wait,
         captured_unix_s,
         points,
         packets,
@@ -314,6 +318,9 @@ pub async fn answer(
         cloud_foreground,
     });
     // Recorded before the answer is out: whoever sees the answer sees its stages counted.
+    if let Some(wait) = socket_wait {
+        pipeline.record_sensor_stage(SensorStage::Socket, wait);
+    }
     pipeline.record_sensor_stage(SensorStage::Slot, slot);
     pipeline.record_sensor_stage(SensorStage::Track, track);
     pipeline.record_sensor_stage(SensorStage::Answered, arrived.elapsed());

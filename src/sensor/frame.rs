@@ -12,15 +12,17 @@ use crate::track::{TrackEvent, TrackedObject};
 use crate::zone::{ZoneEvent, ZoneStatus};
 use serde::Serialize;
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// One rotation waiting for the detector.
 #[derive(Debug)]
 pub struct PendingFrame {
     /// Sequence number of the rotation (from 0, per sensor).
     pub sequence: u64,
-    /// When its last packet arrived.
+    /// When its last packet arrived (the kernel's receive time where the socket has it).
     pub arrived: Instant,
+    /// How long that packet waited in the socket buffer before it was read.
+    pub socket_wait: Duration,
     /// Its points in the detector's frame (the sensor's pose applied).
     pub points: Vec<Point>,
     /// Packets in the rotation.

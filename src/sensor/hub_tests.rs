@@ -12,6 +12,7 @@ fn frame(sequence: u64) -> PendingFrame {
     PendingFrame {
         sequence,
         arrived: Instant::now(),
+        socket_wait: Duration::ZERO,
         points: Vec::new(),
         packets: 1,
         gaps: 0,

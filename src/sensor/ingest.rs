@@ -5,7 +5,8 @@
 //!
 //! The receive side never waits for the detector: a rotation that arrives while the
 //! previous one still waits is put in its place (a stale LiDAR frame is worthless) and
-//! the drop is counted. A lost packet gives a rotation with a gap, never a stall.
+//! the drop is counted. A lost packet gives a rotation with a gap, never a stall. A
+//! rotation arrives when the kernel received its last packet ([`super::stamp`]).
 //!
 //! With `background=learn` the receive thread also learns the background from every
 //! rotation and labels its points ([`super::learn`]), and the detect task adds what the
@@ -16,6 +17,7 @@ use super::hub::{PendingFrame, SensorState};
 use super::learn::Learner;
 use super::silence::Silence;
 use super::spec::SensorSpec;
+use super::stamp;
 use crate::pipeline::{Pipeline, Transport};
 use crate::pointcloud::Point;
 use crate::velodyne::{
@@ -25,7 +27,7 @@ use crate::velodyne::{
 use std::net::UdpSocket;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 /// Why a sensor could not start.
 #[derive(Debug, thiserror::Error)]
@@ -214,6 +216,9 @@ fn bind_udp(addr: std::net::SocketAddr) -> std::io::Result<UdpSocket> {
     socket.bind(&addr.into())?;
     let socket: UdpSocket = socket.into();
     socket.set_read_timeout(Some(POLL))?;
+    if !stamp::enable(&socket) {
+        tracing::debug!(%addr, "no kernel receive timestamps: rotations arrive when read");
+    }
     Ok(socket)
 }
 
@@ -244,8 +249,8 @@ fn receive(
     let c = &state.counters;
     let silence = state.silence();
     while !stop.load(Ordering::Relaxed) {
-        let n = match socket.recv_from(&mut buf) {
-            Ok((n, _)) => n,
+        let (n, kernel) = match stamp::recv(socket, &mut buf) {
+            Ok(got) => got,
             Err(e) => {
                 if !matches!(
                     e.kind(),
@@ -299,7 +304,9 @@ fn receive(
             .fetch_add(lost - lost_seen, Ordering::Relaxed);
         lost_seen = lost;
         let Some(rotation) = rotation else { continue };
-        let arrived = Instant::now();
+        // The kernel's time of the rotation's last packet: the time it sat in the socket
+        // buffer (the thread waiting for a core) counts in every latency.
+        let (arrived, socket_wait) = stamp::arrival(kernel, Instant::now(), SystemTime::now());
         let labels = learner.as_mut().map(|l| {
             let labels = l.observe(&rotation.points, arrived);
             state.set_model_figures(l.figures());
@@ -311,6 +318,7 @@ fn receive(
         state.offer(PendingFrame {
             sequence: state.next_sequence(),
             arrived,
+            socket_wait,
             points,
             packets: rotation.packets,
             gaps: rotation.gaps,
@@ -328,6 +336,7 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
         let PendingFrame {
             sequence,
             arrived,
+            socket_wait,
             points,
             packets,
             gaps,
@@ -336,6 +345,7 @@ async fn detect_loop(state: Arc<SensorState>, pipeline: Arc<Pipeline>) {
         let input = SensorInput {
             sequence,
             arrived,
+            socket_wait: Some(socket_wait),
             captured_unix_s: state.unix_s(arrived),
             points: points.into(),
             packets,

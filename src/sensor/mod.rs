@@ -14,6 +14,8 @@
 //! * [`subscription`]: one subscriber's stream of a sensor's answers;
 //! * [`status`]: what `GET /v1/sensors` says of a sensor;
 //! * [`ingest`]: a sensor's receive thread and detect task;
+//! * [`stamp`]: the kernel's receive time of each UDP datagram (`SO_TIMESTAMPNS`): a
+//!   rotation arrives when its last packet reached the machine, not when it was read;
 //! * [`learn`]: a fixed sensor's background model in the live path (`background=learn`),
 //!   its state file across restarts;
 //! * [`roadside`]: what the learned background adds to one rotation's detections: static
@@ -36,6 +38,7 @@ pub mod roadside;
 pub mod shard;
 pub mod silence;
 pub mod spec;
+pub mod stamp;
 pub mod status;
 pub mod subscription;
 
