@@ -79,12 +79,22 @@ pub struct SensorState {
     roadside: Option<RoadsideConfig>,
     state_file: OnceLock<StateFile>,
     background: Mutex<BackgroundFigures>,
-    /// Per live track (`background=learn`): its latest detection's flags.
-    /// Per live track (`background=learn`): its flags as last reported, and whether its
-    /// latest matched detection was static by its points.
-    track_flags: Mutex<HashMap<u64, (Flags, bool)>>,
+    /// Per live track (`background=learn`): what the tracking step knows of it.
+    track_flags: Mutex<HashMap<u64, KnownTrack>>,
     /// Cluster objects answered, by class.
     cluster_counts: Mutex<BTreeMap<String, u64>>,
+}
+
+/// A live track's flags between rotations (`background=learn`).
+#[derive(Debug, Clone, Copy)]
+struct KnownTrack {
+    /// Its flags as last reported (or, while hidden, as they would be).
+    flags: Flags,
+    /// Whether its latest matched detection was static by its points.
+    points_static: bool,
+    /// Whether it has been reported in any rotation (a cluster's track is held until it
+    /// moves): one that never was ends as unconfirmed.
+    reported: bool,
 }
 
 /// The background figures of `/v1/sensors` and the metrics, kept up to date by the

@@ -280,13 +280,29 @@ fn cluster_tracks_are_reported_once_they_move() {
             out.tracks
         );
         if first_walker.is_none() && !out.tracks.is_empty() {
-            first_walker = Some(k);
+            first_walker = Some((k, out.tracks[0].track_id));
             assert_eq!(out.tracks[0].source, Some(Source::Cluster));
         }
     }
     // Confirmed at frame 2; 0.5 m from its birth (filtered) a few frames later.
-    let k = first_walker.expect("the walker is reported");
+    let (k, walker) = first_walker.expect("the walker is reported");
     assert!((3..=12).contains(&k), "{k}");
+    // Both go: the walker's track ends as missed, the lamp post's, never reported, as
+    // unconfirmed (a subscriber can tell it was never a track).
+    use crate::track::TrackEndReason;
+    let mut ended = Vec::new();
+    for k in 40..80u32 {
+        ended.extend(s.track_at(&[], Some(&flags), f64::from(k) * 0.1).ended);
+    }
+    assert_eq!(ended.len(), 2, "{ended:?}");
+    for e in &ended {
+        let want = if e.track_id == walker {
+            TrackEndReason::Missed
+        } else {
+            TrackEndReason::Unconfirmed
+        };
+        assert_eq!(e.reason, want, "{e:?}");
+    }
 }
 
 /// The network's pedestrian track that moves at 5 m/s is reported as a cyclist

@@ -127,7 +127,9 @@ impl TrackedObject {
 pub enum TrackEndReason {
     /// A confirmed track went `max_misses` frames without a match.
     Missed,
-    /// A track went `max_misses` frames without a match before it was ever confirmed.
+    /// A track went `max_misses` frames without a match before it was ever confirmed
+    /// (or, at a sensor with `background=learn`, before it was ever reported: a
+    /// cluster's track held until it moved).
     Unconfirmed,
 }
 

@@ -3,7 +3,7 @@
 //! the hold of a cluster's track until it moves and the classes refined by speed, then
 //! the zones on the tracks that are not static.
 
-use super::{SensorState, Tracked, lock};
+use super::{KnownTrack, SensorState, Tracked, lock};
 use crate::erpn::Detection3d;
 use crate::sensor::roadside::Flags;
 use crate::track::{TrackEndReason, TrackEvent, TrackFrame};
@@ -50,13 +50,18 @@ impl SensorState {
                 _ => Vec::new(),
             };
             let TrackFrame {
-                mut tracks, ended, ..
+                mut tracks,
+                mut ended,
+                ..
             } = tracker.update_any_class(detections, &guessed, t);
             let mut turned_static = Vec::new();
             if let Some(flags) = flags {
                 let mut known = lock(&self.track_flags);
-                for e in &ended {
-                    known.remove(&e.track_id);
+                for e in &mut ended {
+                    // A cluster's track held until it moved was never a track to anyone.
+                    if known.remove(&e.track_id).is_some_and(|k| !k.reported) {
+                        e.reason = TrackEndReason::Unconfirmed;
+                    }
                 }
                 // Clusters that have not moved yet are not reported.
                 tracks.retain_mut(|tr| {
@@ -64,8 +69,8 @@ impl SensorState {
                     let before = known.get(&tr.track_id).copied();
                     // The latest matched detection's flags (a coasting track keeps its own).
                     let raw = now.copied().or(before.map(|b| Flags {
-                        is_static: b.1,
-                        ..b.0
+                        is_static: b.points_static,
+                        ..b.flags
                     }));
                     let raw = raw.unwrap_or(Flags {
                         source: crate::cluster::Source::Network,
@@ -84,19 +89,22 @@ impl SensorState {
                     }
                     if hidden {
                         // Reported (and counted in zones) from the frame it has moved.
+                        let flags = Flags {
+                            is_static: false,
+                            ..f
+                        };
+                        let reported = before.is_some_and(|b| b.reported);
                         known.insert(
                             tr.track_id,
-                            (
-                                Flags {
-                                    is_static: false,
-                                    ..f
-                                },
-                                false,
-                            ),
+                            KnownTrack {
+                                flags,
+                                points_static: false,
+                                reported,
+                            },
                         );
                         return false;
                     }
-                    if f.is_static && !before.is_some_and(|b| b.0.is_static) {
+                    if f.is_static && !before.is_some_and(|b| b.flags.is_static) {
                         turned_static.push(TrackEvent {
                             track_id: tr.track_id,
                             class: tr.object.class.clone(),
@@ -104,7 +112,14 @@ impl SensorState {
                             reason: TrackEndReason::Missed,
                         });
                     }
-                    known.insert(tr.track_id, (f, raw.is_static));
+                    known.insert(
+                        tr.track_id,
+                        KnownTrack {
+                            flags: f,
+                            points_static: raw.is_static,
+                            reported: true,
+                        },
+                    );
                     if let Some(r) = &self.roadside
                         && (f.source == crate::cluster::Source::Cluster || r.speed_network)
                     {
