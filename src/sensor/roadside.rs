@@ -22,7 +22,8 @@
 //!    a static `Pedestrian` or
 //!    `Cyclist` box is dropped ([`RoadsideConfig::drop_static_vru`]), and with
 //!    [`RoadsideConfig::parked_cars`] the car-sized clusters of background points no
-//!    detection explains join as static cars.
+//!    detection explains join as static cars; a static network `Car` on structure
+//!    (taller than a car, or thin) is dropped when its keys are on ([`structure`]).
 //!
 //! Everything here is per rotation and pure; the sensor's state (the model, the tracks'
 //! flags, the counters) lives in [`super::hub`], which also marks static the tracks that
@@ -39,6 +40,8 @@ use crate::track::BlindZone;
 use crate::velodyne::SensorType;
 use serde::{Deserialize, Serialize};
 use std::str::FromStr;
+
+mod structure;
 
 /// Whether a sensor learns its static background (`background=` of its spec).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
@@ -163,6 +166,15 @@ pub struct RoadsideConfig {
     /// a cluster's class is a guess from its size, and a car seen in part is a
     /// pedestrian-sized cluster in one rotation and a cyclist-sized one in the next.
     pub cluster_any_class: bool,
+    /// A static network `Car` box with at least `static_min_points` known points inside
+    /// its footprint higher than this above the ground is structure, not a car, and is
+    /// dropped (`car_structure_top_m`, metres; 0, the default, is off): a façade the
+    /// network reads as a car; a car is at most ~2.2 m tall ([`structure`]).
+    pub car_structure_top_m: f32,
+    /// A static network `Car` box whose background points span less than this across its
+    /// width is structure and is dropped (`car_structure_width_m`, metres; 0, the default,
+    /// is off): a wall, a fence or a hedge seen along its length ([`structure`]).
+    pub car_structure_width_m: f32,
 }
 
 impl Default for RoadsideConfig {
@@ -191,6 +203,8 @@ impl Default for RoadsideConfig {
             speed_network: true,
             cluster_confirms: true,
             cluster_any_class: true,
+            car_structure_top_m: 0.0,
+            car_structure_width_m: 0.0,
         }
     }
 }
@@ -228,6 +242,14 @@ impl RoadsideConfig {
         }
         if !(self.blind_coast_s.is_finite() && self.blind_coast_s >= 0.0) {
             return Err("blind_coast_s must be a number of seconds of at least 0".into());
+        }
+        for (key, v) in [
+            ("car_structure_top_m", self.car_structure_top_m),
+            ("car_structure_width_m", self.car_structure_width_m),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{key} must be a distance of at least 0 m (0: off)"));
+            }
         }
         if self.clusters.min_points == 0 {
             return Err("cluster_min_points must be at least 1".into());
@@ -349,6 +371,9 @@ pub fn combine(
         let still = is_static(d, points, cfg);
         let vru = matches!(d.class.as_str(), "Pedestrian" | "Cyclist");
         if still && vru && cfg.drop_static_vru {
+            return false;
+        }
+        if still && d.class == "Car" && structure::on_structure(d, points, cfg) {
             return false;
         }
         flags.push(Flags {

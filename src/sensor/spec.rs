@@ -149,6 +149,14 @@ pub struct SensorSpec {
     /// `on` (default) or `off`: find parked cars as car-sized clusters of background points.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub parked_cars: Option<String>,
+    /// A static network car box with points this high (m) above the ground inside it is
+    /// structure and dropped (default 0: off).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub car_structure_top_m: Option<f32>,
+    /// A static network car box whose background points span less than this (m) across
+    /// it is structure and dropped (default 0: off).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub car_structure_width_m: Option<f32>,
     /// Seconds a track is kept unseen in the sensor's blind disc (default 5; 0: off).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub blind_coast_s: Option<f64>,

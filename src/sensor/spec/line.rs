@@ -16,7 +16,8 @@ impl FromStr for SensorSpec {
     /// `[,bg_absorb_s=S][,bg_release_s=S][,bg_margin_m=M][,static_fraction=F]`
     /// `[,cluster_min_points=N][,cluster_link_per_m=K][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`
     /// `[,static_still_s=S][,static_still_m=M][,static_vru=drop|keep][,cluster_move_m=M]`
-    /// `[,parked_cars=on|off][,blind_coast_s=S][,speed_classes=all|cluster]`
+    /// `[,parked_cars=on|off][,car_structure_top_m=M][,car_structure_width_m=M]`
+    /// `[,blind_coast_s=S][,speed_classes=all|cluster]`
     /// `[,cluster_confirms=on|off][,cluster_association=any|class][,track_min_hits=N]`
     /// `[,track_max_misses=N][,shard=INDEX]`.
     /// A pose's own commas are allowed: a piece without `=` continues the previous value.
@@ -56,6 +57,7 @@ impl FromStr for SensorSpec {
         let (mut static_still_s, mut static_still_m) = (None, None);
         let (mut static_vru, mut cluster_move_m, mut parked_cars) = (None, None, None);
         let (mut blind_coast_s, mut speed_classes, mut cluster_confirms) = (None, None, None);
+        let (mut car_structure_top_m, mut car_structure_width_m) = (None, None);
         fn num<T: FromStr>(key: &str, v: &str, what: &str) -> Result<Option<T>, String> {
             v.parse::<T>()
                 .map(Some)
@@ -113,6 +115,12 @@ impl FromStr for SensorSpec {
                     cluster_move_m = num(&k, &v, "a number of metres").map_err(bad)?
                 }
                 "parked_cars" => parked_cars = Some(v),
+                "car_structure_top_m" => {
+                    car_structure_top_m = num(&k, &v, "a number of metres").map_err(bad)?
+                }
+                "car_structure_width_m" => {
+                    car_structure_width_m = num(&k, &v, "a number of metres").map_err(bad)?
+                }
                 "speed_classes" => speed_classes = Some(v),
                 "cluster_confirms" => cluster_confirms = Some(v),
                 "cluster_association" => cluster_association = Some(v),
@@ -132,6 +140,7 @@ impl FromStr for SensorSpec {
                          bg_margin_m, static_fraction, cluster_min_points, cluster_link_per_m, \
                          cluster_walk_max_mps, cluster_cycle_max_mps, static_still_s, \
                          static_still_m, static_vru, cluster_move_m, parked_cars, \
+                         car_structure_top_m, car_structure_width_m, \
                          blind_coast_s, speed_classes, cluster_confirms, cluster_association, \
                          track_min_hits, track_max_misses, shard)"
                     )));
@@ -165,6 +174,8 @@ impl FromStr for SensorSpec {
             static_vru,
             cluster_move_m,
             parked_cars,
+            car_structure_top_m,
+            car_structure_width_m,
             blind_coast_s,
             speed_classes,
             cluster_confirms,

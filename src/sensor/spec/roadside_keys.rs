@@ -27,6 +27,11 @@ impl SensorSpec {
             ("static_vru", self.static_vru.is_some()),
             ("cluster_move_m", self.cluster_move_m.is_some()),
             ("parked_cars", self.parked_cars.is_some()),
+            ("car_structure_top_m", self.car_structure_top_m.is_some()),
+            (
+                "car_structure_width_m",
+                self.car_structure_width_m.is_some(),
+            ),
             ("blind_coast_s", self.blind_coast_s.is_some()),
             ("speed_classes", self.speed_classes.is_some()),
             ("cluster_confirms", self.cluster_confirms.is_some()),
@@ -54,6 +59,10 @@ impl SensorSpec {
         c.still_s = self.static_still_s.unwrap_or(c.still_s);
         c.still_radius_m = self.static_still_m.unwrap_or(c.still_radius_m);
         c.cluster_move_m = self.cluster_move_m.unwrap_or(c.cluster_move_m);
+        c.car_structure_top_m = self.car_structure_top_m.unwrap_or(c.car_structure_top_m);
+        c.car_structure_width_m = self
+            .car_structure_width_m
+            .unwrap_or(c.car_structure_width_m);
         let two = |key: &str, v: &Option<String>, [yes, no]: [&str; 2], now: bool| match v {
             None => Ok(now),
             Some(v) => match v.trim().to_ascii_lowercase() {
@@ -124,10 +133,12 @@ mod tests {
         let s: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16,background=learn,static_still_s=4,\
                              static_still_m=0.5,static_vru=keep,cluster_move_m=0,parked_cars=off,\
                              blind_coast_s=0,speed_classes=cluster,cluster_confirms=off,\
-                             cluster_association=class,cluster_link_per_m=0"
+                             cluster_association=class,cluster_link_per_m=0,\
+                             car_structure_top_m=2.6,car_structure_width_m=1.2"
             .parse()
             .unwrap();
         let r = s.roadside().unwrap().expect("learn");
+        assert_eq!((r.car_structure_top_m, r.car_structure_width_m), (2.6, 1.2));
         assert_eq!(
             (r.still_s, r.still_radius_m, r.cluster_move_m),
             (4.0, 0.5, 0.0)
