@@ -52,6 +52,11 @@ pub struct Args {
     /// The HDL-32E capture UDP sensors replay, looped.
     #[arg(long, env = "CYOLO_LOADTEST_PCAP", default_value = DEFAULT_PCAP)]
     pub pcap: PathBuf,
+    /// More sensor spec keys for every UDP sensor, comma separated, as a `--sensor` of
+    /// `cyolo serve` takes them (`cover=surround` runs both views a rotation;
+    /// `background=learn` the roadside path); none by default.
+    #[arg(long, env = "CYOLO_LOADTEST_SENSOR_KEYS", default_value = "")]
+    pub sensor_keys: String,
     /// Open loop: run 1, 2, 3, ... sensors (each for the duration) until p99 exceeds
     /// --p99-budget-ms or drops exceed --max-drop-percent; report the largest that held.
     #[arg(long, env = "CYOLO_LOADTEST_FIND_CAPACITY")]
@@ -99,6 +104,7 @@ impl Args {
             warmup_s: self.warmup_s,
             max_in_flight: self.max_in_flight,
             pcap: self.pcap.clone(),
+            sensor_keys: self.sensor_keys.clone(),
             find_capacity: self.find_capacity,
             p99_budget_ms: self.p99_budget_ms,
             max_drop_percent: self.max_drop_percent,

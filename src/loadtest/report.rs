@@ -8,8 +8,10 @@ use std::fmt::Write;
 /// Bare inference back to back on the served engine, before the run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct Bare {
-    /// Batch-1 runs.
+    /// Runs.
     pub runs: u64,
+    /// Frames a run: 1, or the UDP sensors' views a rotation (`cover=surround`: 2).
+    pub batch: usize,
     /// Runs per second, one after another (hand-over included).
     pub frames_per_s: f64,
     /// Mean time in ONNX Runtime per run, ms (the engine's own `inference` stage).
@@ -156,6 +158,8 @@ pub struct Report {
     pub max_in_flight: usize,
     /// Frames of one gRPC `DetectStream` the server keeps in flight.
     pub stream_window: usize,
+    /// `--sensor-keys` of the UDP sensors (empty: none).
+    pub sensor_keys: String,
     /// Bare inference measured before the first run.
     pub bare: Bare,
     /// Every run, in order.
@@ -185,11 +189,15 @@ pub fn table(r: &Report) -> String {
     let _ = writeln!(
         s,
         "Bare inference back to back, same engine, same process: **{} frames/s** \
-         (mean {} ms in ONNX Runtime, {} runs at batch 1).\n",
+         (mean {} ms in ONNX Runtime, {} runs at batch {}).\n",
         f1(r.bare.frames_per_s),
         f2(r.bare.mean_inference_ms),
-        r.bare.runs
+        r.bare.runs,
+        r.bare.batch
     );
+    if !r.sensor_keys.is_empty() {
+        let _ = writeln!(s, "UDP sensors' extra keys: `{}`.\n", r.sensor_keys);
+    }
     s.push_str(
         "| transport | mode | sensors | rate Hz | offered | answered | frames/s | p50 ms | \
          p90 ms | p99 ms | max ms | queue_full | timeout | errors | client_backlog | \
@@ -260,6 +268,7 @@ mod tests {
     fn report() -> Report {
         let bare = Bare {
             runs: 100,
+            batch: 1,
             frames_per_s: 50.0,
             mean_inference_ms: 18.0,
         };
@@ -288,6 +297,7 @@ mod tests {
             queue_size: 16,
             max_in_flight: 8,
             stream_window: 4,
+            sensor_keys: "cover=surround".into(),
             bare,
             runs: vec![run],
             capacity: Some(Capacity {
@@ -311,6 +321,10 @@ mod tests {
         assert!((f.drop_percent - 100.0 / 51.0).abs() < 1e-9);
         let t = table(&r);
         assert!(t.contains("**50.0 frames/s**"), "{t}");
+        assert!(
+            t.contains("at batch 1") && t.contains("extra keys: `cover=surround`"),
+            "{t}"
+        );
         assert!(
             t.contains("| http | open | 1 ✓ | 10 | 51 | 50 | 10.0 | 25.0 |"),
             "{t}"

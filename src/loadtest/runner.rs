@@ -32,19 +32,22 @@ const LEAD: Duration = Duration::from_millis(100);
 /// (what `cyolo serve` builds), warmed up.
 pub type BuildService<'a> = dyn FnMut(&Path, ServiceConfig) -> Result<Service, BoxError> + 'a;
 
-/// Batch-1 runs of one frame's BEV tensor on the served engine, one after another, for
+/// Runs of one frame's BEV tensor on the served engine at `batch` (the UDP sensors' views
+/// a rotation: 2 with `cover=surround`, the frame in every slot), one after another, for
 /// `span` (at least 3 runs).
 async fn bare_inference(
     engine: &Engine,
     frame: &[u8],
+    batch: usize,
     span: Duration,
 ) -> Result<Bare, LoadtestError> {
     let spec = &engine.meta().bev;
     let points = pointcloud::parse(frame, usize::MAX)
         .map_err(|e| LoadtestError::step("the first frame", e))?;
     let mut encoder = BevEncoder::new(spec);
-    let mut input = encoder.tensor(1);
-    encoder.encode(&points.points, &mut input);
+    let mut input = encoder.tensor(batch);
+    let views: Vec<&[crate::pointcloud::Point]> = vec![&points.points; batch];
+    encoder.encode_batch(&views, &mut input);
     let (mut runs, mut inference) = (0u64, Duration::ZERO);
     let t = Instant::now();
     while t.elapsed() < span || runs < 3 {
@@ -61,6 +64,7 @@ async fn bare_inference(
     }
     Ok(Bare {
         runs,
+        batch,
         frames_per_s: runs as f64 / t.elapsed().as_secs_f64(),
         mean_inference_ms: inference.as_secs_f64() * 1e3 / runs as f64,
     })
@@ -69,6 +73,8 @@ async fn bare_inference(
 /// The frames' share of one run.
 struct Load<'a> {
     settings: &'a Settings,
+    /// Views a rotation of the UDP sensors (1 without them): the bare figure's batch.
+    views: usize,
     frames: Arc<Vec<Bytes>>,
     capture: Option<Arc<udp::Capture>>,
 }
@@ -179,7 +185,7 @@ fn run_once(
     let n = plan.sensors;
     let sensors = match plan.transport {
         Transport::Udp => (0..n)
-            .map(udp::spec)
+            .map(|i| udp::spec(i, &s.sensor_keys))
             .collect::<Result<Vec<_>, LoadtestError>>()?,
         _ => Vec::new(),
     };
@@ -211,7 +217,8 @@ fn run_once(
                 s.bare_s
             ));
             let span = Duration::from_secs_f64(s.bare_s);
-            Some(bare_inference(&engine, &load.frames[0], span).await?)
+            let batch = load.views;
+            Some(bare_inference(&engine, &load.frames[0], batch, span).await?)
         } else {
             None
         };
@@ -266,7 +273,7 @@ pub fn run(
     }
     let plans = settings.plans();
     let capture = if plans.iter().any(|p| p.transport == Transport::Udp) {
-        let c = udp::load_capture(&settings.pcap, &udp::spec(0)?)?;
+        let c = udp::load_capture(&settings.pcap, &udp::spec(0, &settings.sensor_keys)?)?;
         progress(&format!(
             "capture {}: {} whole {} rotations a loop at {:.2} Hz; replayed at {:.3}× for {} Hz",
             settings.pcap.display(),
@@ -280,8 +287,10 @@ pub fn run(
     } else {
         None
     };
+    let udp_views = udp::spec(0, &settings.sensor_keys)?.cover.views().len();
     let load = Load {
         settings,
+        views: if capture.is_some() { udp_views } else { 1 },
         frames: Arc::new(frames),
         capture,
     };
@@ -368,6 +377,7 @@ pub fn run(
         queue_size: c.queue_size,
         max_in_flight: settings.max_in_flight,
         stream_window: settings.grpc_stream_window,
+        sensor_keys: settings.sensor_keys.trim().to_string(),
         bare: bare.unwrap_or_default(),
         runs,
         capacity,

@@ -109,6 +109,8 @@ pub struct Settings {
     pub max_in_flight: usize,
     /// The HDL-32E capture UDP sensors replay, looped.
     pub pcap: PathBuf,
+    /// More sensor spec keys for every UDP sensor (`cover=surround,background=learn`).
+    pub sensor_keys: String,
     /// Step the sensors 1, 2, 3, ... until a run misses the budget below.
     pub find_capacity: bool,
     /// The p99 latency a search's run must stay within, ms.
@@ -130,6 +132,9 @@ impl Settings {
     pub fn check(&self) -> Result<(), LoadtestError> {
         let finite = |v: f64| v.is_finite();
         let refuse = |why: String| Err(LoadtestError::Setting(why));
+        if !self.sensor_keys.trim().is_empty() {
+            super::udp::spec(0, &self.sensor_keys)?;
+        }
         if !(1..=MAX_SENSORS).contains(&self.sensors) {
             return refuse(format!(
                 "--sensors must be 1..={MAX_SENSORS}, got {}",

@@ -39,6 +39,7 @@ fn settings(profile: Profile, sensors: usize) -> Settings {
         warmup_s: 0.0,
         max_in_flight: 8,
         pcap: PathBuf::from(DEFAULT_PCAP),
+        sensor_keys: String::new(),
         find_capacity: false,
         p99_budget_ms: 100.0,
         max_drop_percent: 1.0,

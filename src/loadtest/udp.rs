@@ -34,11 +34,16 @@ pub(super) const SENSOR_TYPE: &str = "hdl-32e";
 /// Longest wait for the service to bind the sensors' ports.
 const BIND_WAIT: Duration = Duration::from_secs(10);
 
-/// The spec of loopback sensor `i`.
-pub(super) fn spec(i: usize) -> Result<SensorSpec, LoadtestError> {
-    format!("s{i}=udp://127.0.0.1:0,type={SENSOR_TYPE}")
-        .parse::<SensorSpec>()
-        .map_err(|e| LoadtestError::step("loopback sensor spec", e))
+/// The spec of loopback sensor `i`, with `keys` (`--sensor-keys`: more spec keys, comma
+/// separated, such as `cover=surround,background=learn`) after its own.
+pub(super) fn spec(i: usize, keys: &str) -> Result<SensorSpec, LoadtestError> {
+    let mut text = format!("s{i}=udp://127.0.0.1:0,type={SENSOR_TYPE}");
+    if !keys.trim().is_empty() {
+        text.push(',');
+        text.push_str(keys.trim());
+    }
+    text.parse::<SensorSpec>()
+        .map_err(|e| LoadtestError::Setting(format!("--sensor-keys: {e}")))
 }
 
 /// A capture ready to loop: whole rotations only.
@@ -343,7 +348,7 @@ mod tests {
             eprintln!("skipped: no {}", path.display());
             return;
         }
-        let c = load_capture(path, &spec(0).unwrap()).unwrap();
+        let c = load_capture(path, &spec(0, "").unwrap()).unwrap();
         assert!(c.rotations >= 2, "{}", c.rotations);
         // The shared HDL-32E capture spins at ~700 rpm: 85 ms a rotation.
         assert!((11.0..12.5).contains(&c.rotation_hz), "{}", c.rotation_hz);
@@ -364,7 +369,12 @@ mod tests {
             [("ok".to_string(), 12), ("queue_full".to_string(), 3)]
         );
         assert!(udp_outcomes("").is_empty());
-        let s = spec(3).unwrap();
+        let s = spec(3, "").unwrap();
         assert_eq!((s.name.as_str(), s.url.port()), ("s3", 0));
+        let s = spec(1, " cover=surround,background=learn ").unwrap();
+        assert_eq!(s.cover, crate::mount::Cover::Surround);
+        assert!(s.roadside().unwrap().is_some());
+        let e = spec(0, "cover=sideways").unwrap_err().to_string();
+        assert!(e.contains("--sensor-keys") && e.contains("cover"), "{e}");
     }
 }
