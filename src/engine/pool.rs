@@ -1,17 +1,22 @@
 //! The inference worker pool: dedicated std threads, each owning one [`Backend`] (an
-//! ONNX Runtime session in the product), fed by one bounded multi-consumer queue, with
-//! micro-batching and a warm-up run. No lock is held while a worker waits for jobs.
+//! ONNX Runtime session in the product), fed by one bounded queue, with micro-batching
+//! and a warm-up run. No lock is held while a worker waits for jobs.
+//!
+//! A job that finds workers idle wakes the one that went idle last: at low load one
+//! session runs every frame with its memory warm, where waking them in turn would find
+//! each one's cold (two workers at one 10 Hz sensor ran each rotation 1.15× slower than
+//! one worker did).
 
 use super::backend::{Backend, BackendInfo};
 use super::{Device, EngineConfig, EngineError, HeadOutput, OnnxModel};
 use crate::bev::BevTensor;
 use crate::model::ModelMeta;
 use crate::onnx::TensorInfo;
-use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
 use ndarray::{ArrayView4, s};
+use std::collections::VecDeque;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use tokio::sync::oneshot;
@@ -69,13 +74,31 @@ struct Shared {
     warmed: AtomicUsize,
     warm_failed: AtomicBool,
     ready: AtomicBool,
+    queue: Mutex<Queue>,
+    /// One a worker: where it waits while idle.
+    wake: Vec<Condvar>,
+}
+
+/// The jobs not yet taken and the workers waiting for one.
+#[derive(Default)]
+struct Queue {
+    jobs: VecDeque<Job>,
+    /// Idle workers, the one that went idle last on top.
+    idle: Vec<usize>,
+    /// No more jobs are accepted; the workers exit once `jobs` is empty.
+    closed: bool,
+}
+
+impl Shared {
+    fn queue(&self) -> MutexGuard<'_, Queue> {
+        self.queue.lock().unwrap_or_else(|e| e.into_inner())
+    }
 }
 
 /// The inference worker pool. Cheap to share behind an `Arc`; dropping it (or
 /// [`Engine::shutdown`]) lets the workers finish the queued jobs and exit.
 pub struct Engine {
     shared: Arc<Shared>,
-    sender: Mutex<Option<Sender<Job>>>,
     workers: Mutex<Vec<JoinHandle<()>>>,
 }
 
@@ -137,20 +160,30 @@ impl Engine {
             warmed: AtomicUsize::new(0),
             warm_failed: AtomicBool::new(false),
             ready: AtomicBool::new(false),
+            queue: Mutex::default(),
+            wake: (0..backends.len()).map(|_| Condvar::new()).collect(),
         });
-        let (tx, rx) = crossbeam_channel::bounded::<Job>(shared.config.queue_size);
         let mut workers = Vec::new();
         for (i, backend) in backends.into_iter().enumerate() {
-            let (shared, rx, observer) = (shared.clone(), rx.clone(), observer.clone());
-            let handle = std::thread::Builder::new()
+            let (own, observer) = (shared.clone(), observer.clone());
+            let spawned = std::thread::Builder::new()
                 .name(format!("cyolo-infer-{i}"))
-                .spawn(move || worker(i, backend, shared, rx, observer))
-                .map_err(|e| EngineError::Device(format!("cannot spawn worker: {e}")))?;
-            workers.push(handle);
+                .spawn(move || worker(i, backend, own, observer));
+            match spawned {
+                Ok(handle) => workers.push(handle),
+                Err(e) => {
+                    // The ones started exit at once: nothing was queued.
+                    let engine = Engine {
+                        shared,
+                        workers: Mutex::new(workers),
+                    };
+                    engine.shutdown();
+                    return Err(EngineError::Device(format!("cannot spawn worker: {e}")));
+                }
+            }
         }
         Ok(Engine {
             shared,
-            sender: Mutex::new(Some(tx)),
             workers: Mutex::new(workers),
         })
     }
@@ -170,34 +203,31 @@ impl Engine {
             ));
             return Err(Refused { error, input });
         }
-        let guard = self.sender.lock().unwrap_or_else(|e| e.into_inner());
-        let Some(tx) = guard.as_ref() else {
+        let mut queue = self.shared.queue();
+        if queue.closed {
             return Err(Refused {
                 error: EngineError::Stopped,
                 input,
             });
-        };
+        }
+        if queue.jobs.len() >= self.shared.config.queue_size {
+            return Err(Refused {
+                error: EngineError::QueueFull,
+                input,
+            });
+        }
         let (reply, rx) = oneshot::channel();
         self.shared.depth.fetch_add(1, Ordering::SeqCst);
-        let job = Job {
+        queue.jobs.push_back(Job {
             input,
             submitted: Instant::now(),
             reply,
-        };
-        match tx.try_send(job) {
-            Ok(()) => Ok(rx),
-            Err(e) => {
-                self.shared.depth.fetch_sub(1, Ordering::SeqCst);
-                let (error, job) = match e {
-                    TrySendError::Full(job) => (EngineError::QueueFull, job),
-                    TrySendError::Disconnected(job) => (EngineError::Stopped, job),
-                };
-                Err(Refused {
-                    error,
-                    input: job.input,
-                })
-            }
+        });
+        // The worker that went idle last: its session is the warm one.
+        if let Some(&w) = queue.idle.last() {
+            self.shared.wake[w].notify_one();
         }
+        Ok(rx)
     }
 
     /// Jobs waiting in the queue (not yet taken by a worker).
@@ -229,10 +259,7 @@ impl Engine {
     }
 
     fn sender_closed(&self) -> bool {
-        self.sender
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .is_none()
+        self.shared.queue().closed
     }
 
     /// The model's metadata.
@@ -267,7 +294,10 @@ impl Engine {
 
     /// Stops accepting jobs, lets the workers answer everything queued, and joins them.
     pub fn shutdown(&self) {
-        self.sender.lock().unwrap_or_else(|e| e.into_inner()).take();
+        self.shared.queue().closed = true;
+        for w in &self.shared.wake {
+            w.notify_all();
+        }
         let workers = std::mem::take(&mut *self.workers.lock().unwrap_or_else(|e| e.into_inner()));
         for w in workers {
             let _ = w.join();
@@ -281,11 +311,45 @@ impl Drop for Engine {
     }
 }
 
+/// Waits, as idle worker `index`, until `queue` holds a job, it is closed, or (with a
+/// deadline) the deadline passes; the worker is off the idle list again on return.
+fn wait_for_job<'a>(
+    shared: &'a Shared,
+    index: usize,
+    mut queue: MutexGuard<'a, Queue>,
+    deadline: Option<Instant>,
+) -> MutexGuard<'a, Queue> {
+    queue.idle.push(index);
+    while queue.jobs.is_empty() && !queue.closed {
+        let cv = &shared.wake[index];
+        match deadline {
+            None => queue = cv.wait(queue).unwrap_or_else(|e| e.into_inner()),
+            Some(d) => {
+                let left = d.saturating_duration_since(Instant::now());
+                if left.is_zero() {
+                    break;
+                }
+                queue = cv
+                    .wait_timeout(queue, left)
+                    .unwrap_or_else(|e| e.into_inner())
+                    .0;
+            }
+        }
+    }
+    queue.idle.retain(|&w| w != index);
+    // More jobs than the one it takes now: the next idle worker takes the next.
+    if queue.jobs.len() > 1
+        && let Some(&w) = queue.idle.last()
+    {
+        shared.wake[w].notify_one();
+    }
+    queue
+}
+
 fn worker(
     index: usize,
     mut backend: WorkerBackend,
     shared: Arc<Shared>,
-    rx: Receiver<Job>,
     observer: Option<BatchObserver>,
 ) {
     let max_batch = shared.config.max_batch;
@@ -317,29 +381,33 @@ fn worker(
         }
     }
     let mut batch_buf: Vec<f32> = Vec::new();
-    // Each worker waits on the shared receiver on its own: no lock while waiting.
-    while let Ok(first) = rx.recv() {
+    loop {
+        let mut queue = shared.queue();
+        if queue.jobs.is_empty() {
+            queue = wait_for_job(&shared, index, queue, None);
+        }
+        // Closed and drained: every accepted job has been answered.
+        let Some(first) = queue.jobs.pop_front() else {
+            break;
+        };
         let mut frames = first.input.frames();
         let mut jobs = vec![first];
         let deadline = Instant::now() + shared.config.batch_wait;
         while frames < max_batch {
             // Take what is already queued, then wait for the rest until the deadline.
-            let next = match rx.try_recv() {
-                Ok(j) => j,
-                Err(_) => {
-                    let left = deadline.saturating_duration_since(Instant::now());
-                    if left.is_zero() {
-                        break;
-                    }
-                    match rx.recv_timeout(left) {
-                        Ok(j) => j,
-                        Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => break,
-                    }
+            if queue.jobs.is_empty() {
+                if queue.closed || Instant::now() >= deadline {
+                    break;
                 }
+                queue = wait_for_job(&shared, index, queue, Some(deadline));
+            }
+            let Some(next) = queue.jobs.pop_front() else {
+                break;
             };
             frames += next.input.frames();
             jobs.push(next);
         }
+        drop(queue);
         shared.depth.fetch_sub(jobs.len(), Ordering::SeqCst);
         run_batch(&mut backend, jobs, &mut batch_buf, observer.as_ref());
     }

@@ -464,3 +464,66 @@ fn engine_start_loads_one_session_per_worker() {
     let engine = Engine::start(&path, config.clone(), None).unwrap();
     assert_eq!(engine.config().workers, config.worker_count(Device::Cpu));
 }
+
+/// A fake that notes which worker ran each batch.
+struct Noting {
+    id: usize,
+    fake: super::fake::FakeBackend,
+    ran: Arc<Mutex<Vec<usize>>>,
+}
+
+impl Backend for Noting {
+    fn info(&self) -> &BackendInfo {
+        self.fake.info()
+    }
+
+    fn run(&mut self, input: ndarray::ArrayView4<'_, f32>) -> Result<Vec<HeadOutput>, EngineError> {
+        self.ran.lock().unwrap().push(self.id);
+        self.fake.run(input)
+    }
+}
+
+/// One job at a time (a paced sensor): the worker that went idle last takes the next, so
+/// one session runs them all with its memory warm; two at once use both workers.
+#[test]
+fn an_idle_pool_hands_each_job_to_the_worker_idle_last() {
+    let m = meta(32, 64, &[8]);
+    let ran = Arc::new(Mutex::new(Vec::new()));
+    let backends: Vec<WorkerBackend> = (0..3)
+        .map(|id| {
+            let fake =
+                super::fake::FakeBackend::new(m.clone()).with_delay(Duration::from_millis(20));
+            Box::new(Noting {
+                id,
+                fake,
+                ran: ran.clone(),
+            }) as WorkerBackend
+        })
+        .collect();
+    let e = Engine::from_backends(backends, cpu(), None).unwrap();
+    assert!(e.wait_ready(Duration::from_secs(10)));
+    // Every worker has waited since its warm-up; forget the warm-up runs.
+    std::thread::sleep(Duration::from_millis(50));
+    ran.lock().unwrap().clear();
+    for i in 0..6 {
+        let out = e.submit(frame(&m, i)).unwrap().blocking_recv().unwrap();
+        assert!(out.result.is_ok());
+        // Idle again before the next job comes.
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let one = ran.lock().unwrap().clone();
+    assert_eq!(one.len(), 6);
+    assert!(one.iter().all(|&w| w == one[0]), "taken in turn: {one:?}");
+    // Two jobs at once: the second does not wait for the first's worker.
+    ran.lock().unwrap().clear();
+    let (a, b) = (
+        e.submit(frame(&m, 7)).unwrap(),
+        e.submit(frame(&m, 8)).unwrap(),
+    );
+    a.blocking_recv().unwrap();
+    b.blocking_recv().unwrap();
+    let two = ran.lock().unwrap().clone();
+    assert_eq!(two.len(), 2);
+    assert_ne!(two[0], two[1], "{two:?}");
+    e.shutdown();
+}
