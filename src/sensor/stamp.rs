@@ -6,7 +6,9 @@
 //! figure (`cyolo_sensor_stage_duration_seconds{stage="socket"}`).
 //!
 //! Where the option is not there (another OS, or the kernel refuses it) datagrams are
-//! read without a stamp and a rotation arrives when it is read, as before.
+//! read without a stamp and a rotation arrives when it is read, as before. Linux turns
+//! stamping on arrival on shortly after the first socket asks for it (a deferred switch);
+//! a datagram that arrived before then is stamped when it is read, which comes to the same.
 
 use std::net::UdpSocket;
 use std::time::{Duration, Instant, SystemTime};
@@ -120,11 +122,21 @@ mod tests {
     fn a_datagram_left_in_the_buffer_keeps_the_time_it_came() {
         let (rx, tx) = pair();
         assert!(enable(&rx), "SO_TIMESTAMPNS refused");
+        // The kernel stamps datagrams on arrival once its deferred switch is on (when no
+        // other socket had it on, a moment after this one asked): probe until it is.
+        let mut buf = [0u8; 64];
+        let on = (0..100).any(|_| {
+            tx.send(b"probe").unwrap();
+            std::thread::sleep(Duration::from_millis(20));
+            let (_, stamp) = recv(&rx, &mut buf).unwrap();
+            let waited = stamp.and_then(|k| SystemTime::now().duration_since(k).ok());
+            waited.is_some_and(|w| w >= Duration::from_millis(15))
+        });
+        assert!(on, "the kernel never stamped a datagram on arrival");
         let before = SystemTime::now();
         tx.send(b"first").unwrap();
         // It sits in the socket buffer while the reader is away.
         std::thread::sleep(Duration::from_millis(120));
-        let mut buf = [0u8; 64];
         let (n, stamp) = recv(&rx, &mut buf).unwrap();
         let (read, read_wall) = (Instant::now(), SystemTime::now());
         assert_eq!(&buf[..n], b"first");
