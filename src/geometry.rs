@@ -69,11 +69,16 @@ impl RotRect {
 
     /// Whether `(x, y)` lies in the rectangle grown by `margin` metres on every side.
     pub fn contains(&self, x: f32, y: f32, margin: f32) -> bool {
+        let (along, across) = self.local(x, y);
+        along.abs() <= self.l / 2.0 + margin && across.abs() <= self.w / 2.0 + margin
+    }
+
+    /// `(x, y)` in the rectangle's own frame: its offsets from the centre along the length
+    /// and across the width, metres.
+    pub fn local(&self, x: f32, y: f32) -> (f32, f32) {
         let (s, c) = self.yaw.sin_cos();
         let (dx, dy) = (x - self.x, y - self.y);
-        let along = c * dx + s * dy;
-        let across = -s * dx + c * dy;
-        along.abs() <= self.l / 2.0 + margin && across.abs() <= self.w / 2.0 + margin
+        (c * dx + s * dy, -s * dx + c * dy)
     }
 
     /// True when every field is finite and both sides are positive.

@@ -185,8 +185,9 @@ impl SensorPath {
                 let (mut n, mut fg, mut bg, mut unknown, mut kept) = (0, 0, 0, 0, 0);
                 let mut used = [false; 256];
                 let (mut low, mut high) = (f32::INFINITY, f32::NEG_INFINITY);
+                let footprint = grown.bev();
                 for ((p, l), laser) in points.xyz.iter().zip(&points.labels).zip(lasers) {
-                    if !in_footprint(&grown, *p) {
+                    if !footprint.contains(p[0], p[1], 0.0) {
                         continue;
                     }
                     n += 1;
@@ -255,14 +256,6 @@ fn nearest<'c>(clusters: &'c [ClusterObject], b: &Box3d) -> Option<(f32, &'c Clu
 /// A ground-truth box's footprint is grown by this much on every side when
 /// [`SensorPath::stages`] counts its points (m): the simulator's range noise.
 pub const STAGE_MARGIN_M: f32 = 0.1;
-
-/// True when `p`'s BEV position lies inside `b`'s footprint.
-fn in_footprint(b: &Box3d, p: [f32; 3]) -> bool {
-    let (s, c) = b.yaw.sin_cos();
-    let (dx, dy) = (p[0] - b.x, p[1] - b.y);
-    let (u, v) = (dx * c + dy * s, -dx * s + dy * c);
-    u.abs() <= b.l / 2.0 && v.abs() <= b.w / 2.0
-}
 
 /// The boxes of a frame's ground truth (the labels with a track id of an evaluated class,
 /// as [`MotFrame::from_tracking_labels`] takes them) in the detector frame: the labels'

@@ -28,7 +28,7 @@ mod tests;
 pub use speed::SpeedRules;
 
 use crate::erpn::Detection3d;
-use crate::geometry::{Box3d, RotRect, intersection_area};
+use crate::geometry::{Box3d, intersection_area};
 use crate::mount::ground::GroundPlane;
 use std::collections::HashMap;
 
@@ -360,21 +360,14 @@ fn object(pts: &[[f32; 3]], cfg: &ClusterConfig) -> Option<ClusterObject> {
     })
 }
 
-/// True when `(x, y)` lies inside `r`.
-fn contains(r: &RotRect, x: f32, y: f32) -> bool {
-    let (s, c) = r.yaw.sin_cos();
-    let (dx, dy) = (x - r.x, y - r.y);
-    let (u, v) = (dx * c + dy * s, -dx * s + dy * c);
-    u.abs() <= r.l / 2.0 && v.abs() <= r.w / 2.0
-}
-
 /// True when detection `d` explains cluster `c`: `c`'s BEV centre lies inside `d`'s box,
 /// or at least `min_overlap` of its BEV area does.
 pub fn explains(d: &Detection3d, c: &ClusterObject, min_overlap: f32) -> bool {
     let cb = c.detection.box3d.bev();
     let area = cb.area();
     let db = d.box3d.bev();
-    contains(&db, cb.x, cb.y) || (area > 0.0 && intersection_area(&cb, &db) / area >= min_overlap)
+    db.contains(cb.x, cb.y, 0.0)
+        || (area > 0.0 && intersection_area(&cb, &db) / area >= min_overlap)
 }
 
 /// The clusters that no detection explains ([`explains`]).

@@ -34,7 +34,6 @@
 use crate::background::{BackgroundConfig, Label};
 use crate::cluster::{self, ClusterConfig, Source};
 use crate::erpn::Detection3d;
-use crate::geometry::Box3d;
 use crate::mount::Pose;
 use crate::track::BlindZone;
 use crate::velodyne::SensorType;
@@ -331,21 +330,16 @@ pub struct Combined {
     pub clusters: usize,
 }
 
-/// True when `p` lies inside `b`'s footprint, between the ground (plus `min_h`) and its top.
-fn inside(b: &Box3d, p: [f32; 3], floor: f32) -> bool {
-    let (s, c) = b.yaw.sin_cos();
-    let (dx, dy) = (p[0] - b.x, p[1] - b.y);
-    let (u, v) = (dx * c + dy * s, -dx * s + dy * c);
-    u.abs() <= b.l / 2.0 && v.abs() <= b.w / 2.0 && p[2] >= floor && p[2] <= b.z + b.h / 2.0
-}
-
 /// Whether `d` sits on background (see the module docs).
 pub fn is_static(d: &Detection3d, points: &LabelledPoints, cfg: &RoadsideConfig) -> bool {
     let b = &d.box3d;
     let floor = cfg.clusters.ground.z_at(b.x, b.y) + cfg.clusters.min_height_m;
+    let (footprint, top) = (b.bev(), b.z + b.h / 2.0);
     let (mut background, mut known) = (0usize, 0usize);
     for (p, l) in points.xyz.iter().zip(&points.labels) {
-        if *l == Label::Unknown || !inside(b, *p, floor) {
+        // Inside the box, between the ground (plus `min_height_m`) and its top.
+        let inside = footprint.contains(p[0], p[1], 0.0) && p[2] >= floor && p[2] <= top;
+        if *l == Label::Unknown || !inside {
             continue;
         }
         known += 1;
@@ -449,6 +443,7 @@ pub fn combine(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::Box3d;
 
     /// A block of points 4 × 1.8 × 1.4 m (a car) centred at `(x, y)` on the detector
     /// frame's road, every point labelled `label`.

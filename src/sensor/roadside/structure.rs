@@ -17,21 +17,17 @@ pub fn on_structure(d: &Detection3d, points: &LabelledPoints, cfg: &RoadsideConf
     let b = &d.box3d;
     let ground = cfg.clusters.ground.z_at(b.x, b.y);
     let floor = ground + cfg.clusters.min_height_m;
-    let (s, c) = b.yaw.sin_cos();
+    let footprint = b.bev();
     let (mut tall, mut lo, mut hi) = (0usize, f32::INFINITY, f32::NEG_INFINITY);
     for (p, l) in points.xyz.iter().zip(&points.labels) {
-        if *l == Label::Unknown {
-            continue;
-        }
-        let (dx, dy) = (p[0] - b.x, p[1] - b.y);
-        let (u, v) = (dx * c + dy * s, -dx * s + dy * c);
-        if u.abs() > b.l / 2.0 || v.abs() > b.w / 2.0 || p[2] < floor {
+        if *l == Label::Unknown || p[2] < floor || !footprint.contains(p[0], p[1], 0.0) {
             continue;
         }
         if top > 0.0 && p[2] > ground + top {
             tall += 1;
         } else if *l == Label::Background && p[2] <= b.z + b.h / 2.0 {
-            (lo, hi) = (lo.min(v), hi.max(v));
+            let across = footprint.local(p[0], p[1]).1;
+            (lo, hi) = (lo.min(across), hi.max(across));
         }
     }
     let is_tall = top > 0.0 && tall >= cfg.static_min_points;
