@@ -211,22 +211,17 @@ impl Default for RoadsideConfig {
 impl RoadsideConfig {
     /// Checks the settings; the message names the spec key.
     pub fn validate(&self) -> Result<(), String> {
-        self.background.validate().map_err(|e| {
-            // The library names its fields; the spec's keys carry a `bg_` prefix.
-            let text = e.to_string();
-            for field in [
-                "bins",
-                "learn_rotations",
-                "absorb_s",
-                "release_s",
-                "margin_m",
-            ] {
-                if text.contains(&format!(": {field} ")) {
-                    return text.replace(&format!(": {field} "), &format!(": bg_{field} "));
-                }
-            }
-            text
-        })?;
+        // The libraries name their fields; the spec's keys carry a prefix.
+        let fields = [
+            "bins",
+            "learn_rotations",
+            "absorb_s",
+            "release_s",
+            "margin_m",
+        ];
+        self.background
+            .validate()
+            .map_err(|e| as_spec_key(e.to_string(), &fields, "bg_"))?;
         if !(self.static_fraction > 0.0 && self.static_fraction <= 1.0) {
             return Err("static_fraction must be in (0, 1]".into());
         }
@@ -250,15 +245,23 @@ impl RoadsideConfig {
                 return Err(format!("{key} must be a distance of at least 0 m (0: off)"));
             }
         }
-        if self.clusters.min_points == 0 {
-            return Err("cluster_min_points must be at least 1".into());
-        }
-        let link = self.clusters.link_per_m;
-        if !(link.is_finite() && (0.0..=cluster::MAX_LINK_PER_M).contains(&link)) {
-            return Err("cluster_link_per_m must be in [0, 0.2]".into());
-        }
-        self.clusters.validate().map_err(|e| e.to_string())
+        let fields = ["min_points", "link_per_m"];
+        self.clusters
+            .validate()
+            .map_err(|e| as_spec_key(e.to_string(), &fields, "cluster_"))
     }
+}
+
+/// A library's error `text` (`…: FIELD …`) with the first of `fields` it names written
+/// as its spec key, `prefix` + field.
+fn as_spec_key(text: String, fields: &[&str], prefix: &str) -> String {
+    for field in fields {
+        let named = format!(": {field} ");
+        if text.contains(&named) {
+            return text.replace(&named, &format!(": {prefix}{field} "));
+        }
+    }
+    text
 }
 
 /// The blind disc ([`BlindZone`]) of a sensor of type `sensor` at `pose` (sensor →
