@@ -70,7 +70,6 @@ pub type WorkerBackend = Box<dyn Backend + Send>;
 struct Shared {
     info: BackendInfo,
     config: EngineConfig,
-    depth: AtomicUsize,
     warmed: AtomicUsize,
     warm_failed: AtomicBool,
     ready: AtomicBool,
@@ -156,7 +155,6 @@ impl Engine {
                 max_batch: config.max_batch.max(1),
                 ..config
             },
-            depth: AtomicUsize::new(0),
             warmed: AtomicUsize::new(0),
             warm_failed: AtomicBool::new(false),
             ready: AtomicBool::new(false),
@@ -217,7 +215,6 @@ impl Engine {
             });
         }
         let (reply, rx) = oneshot::channel();
-        self.shared.depth.fetch_add(1, Ordering::SeqCst);
         queue.jobs.push_back(Job {
             input,
             submitted: Instant::now(),
@@ -232,7 +229,7 @@ impl Engine {
 
     /// Jobs waiting in the queue (not yet taken by a worker).
     pub fn queue_depth(&self) -> usize {
-        self.shared.depth.load(Ordering::SeqCst)
+        self.shared.queue().jobs.len()
     }
 
     /// True once every worker has finished its warm-up run.
@@ -408,7 +405,6 @@ fn worker(
             jobs.push(next);
         }
         drop(queue);
-        shared.depth.fetch_sub(jobs.len(), Ordering::SeqCst);
         run_batch(&mut backend, jobs, &mut batch_buf, observer.as_ref());
     }
     tracing::debug!(worker = index, "worker stopped");
