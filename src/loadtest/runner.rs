@@ -272,8 +272,9 @@ pub fn run(
         return Err(LoadtestError::Input("no frames to send".into()));
     }
     let plans = settings.plans();
+    let first_udp = udp::spec(0, &settings.sensor_keys)?;
     let capture = if plans.iter().any(|p| p.transport == Transport::Udp) {
-        let c = udp::load_capture(&settings.pcap, &udp::spec(0, &settings.sensor_keys)?)?;
+        let c = udp::load_capture(&settings.pcap, &first_udp)?;
         progress(&format!(
             "capture {}: {} whole {} rotations a loop at {:.2} Hz; replayed at {:.3}× for {} Hz",
             settings.pcap.display(),
@@ -287,10 +288,13 @@ pub fn run(
     } else {
         None
     };
-    let udp_views = udp::spec(0, &settings.sensor_keys)?.cover.views().len();
     let load = Load {
         settings,
-        views: if capture.is_some() { udp_views } else { 1 },
+        views: if capture.is_some() {
+            first_udp.cover.views().len()
+        } else {
+            1
+        },
         frames: Arc::new(frames),
         capture,
     };
