@@ -11,8 +11,10 @@ pub struct Args {
     #[arg(long, env = "CYOLO_TRAIN_DATA")]
     pub data: Option<PathBuf>,
     /// A data source, repeatable:
-    /// `PATH[,split=S][,val=S][,weight=W][,fov=camera|all][,level=synth|off]` (splits are
-    /// `ImageSets/<S>.txt` or a path to an ids file; `val=-`: not validated; `fov=camera`,
+    /// `PATH[,split=S][,val=S][,weight=W][,fov=camera|all][,level=synth|off]` (PATH in
+    /// the KITTI object or tracking layout; splits are `ImageSets/<S>.txt` or a path to an
+    /// ids file, for the tracking layout of sequences `SSSS` or frames `SSSS/FFFFFF`;
+    /// `val=-`: not validated; `fov=camera`,
     /// the default: labelled only in the camera's view, as real KITTI frames and `cyolo
     /// synth` output are; `fov=all` for data labelled all round; `level=synth`: level each
     /// frame by its synth.json pose and raise it to the model's 1.73 m, as a served pole

@@ -34,26 +34,7 @@ impl Dataset {
             return Err(KittiError::MissingDir(velodyne));
         }
         let mut ids = match split {
-            Some(split) => {
-                let name = format!("{split}.txt");
-                let candidates = [
-                    PathBuf::from(split),
-                    root.join("ImageSets").join(&name),
-                    root.join("../ImageSets").join(&name),
-                ];
-                let Some(file) = candidates.iter().find(|p| p.is_file()) else {
-                    return Err(KittiError::MissingSplit {
-                        split: split.to_string(),
-                        path: candidates[1].clone(),
-                    });
-                };
-                super::read_text(file)?
-                    .lines()
-                    .map(str::trim)
-                    .filter(|l| !l.is_empty())
-                    .map(String::from)
-                    .collect::<Vec<_>>()
-            }
+            Some(split) => split_lines(&root, split)?,
             None => {
                 let entries = std::fs::read_dir(&velodyne).map_err(|source| KittiError::Io {
                     path: velodyne.clone(),
@@ -119,6 +100,29 @@ impl Dataset {
     pub fn image_size(&self, id: &str) -> Result<(u32, u32), KittiError> {
         super::png_size(&self.image_path(id))
     }
+}
+
+/// The non-empty lines of the split file `split`: the file it names when it is a path to
+/// one, else `ImageSets/<split>.txt` in `root`, then in `root/..` (see [`Dataset::open`]).
+pub fn split_lines(root: &Path, split: &str) -> Result<Vec<String>, KittiError> {
+    let name = format!("{split}.txt");
+    let candidates = [
+        PathBuf::from(split),
+        root.join("ImageSets").join(&name),
+        root.join("../ImageSets").join(&name),
+    ];
+    let Some(file) = candidates.iter().find(|p| p.is_file()) else {
+        return Err(KittiError::MissingSplit {
+            split: split.to_string(),
+            path: candidates[1].clone(),
+        });
+    };
+    Ok(super::read_text(file)?
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .map(String::from)
+        .collect())
 }
 
 #[cfg(test)]

@@ -15,7 +15,7 @@ mod label;
 pub mod tracking;
 
 pub use calib::{Calib, Mat33, Mat34};
-pub use dataset::Dataset;
+pub use dataset::{Dataset, split_lines};
 pub use fov::{BEV_PROBE_Z, CameraFov};
 pub use label::{
     Label, OCCLUSION_UNSET, box_to_label, class_map, label_to_box, load_labels, parse_labels,
@@ -79,6 +79,16 @@ pub enum KittiError {
         split: String,
         /// Where it was looked for.
         path: PathBuf,
+    },
+    /// A split line names no sequence or frame of the data.
+    #[error("split `{split}`: entry {entry:?}: {reason}")]
+    SplitEntry {
+        /// The split name.
+        split: String,
+        /// The line.
+        entry: String,
+        /// What is wrong with it.
+        reason: &'static str,
     },
     /// A folder holds no KITTI tracking layout.
     #[error(

@@ -17,6 +17,7 @@
 //!   boxes: [`targets::mask_unlabelled`] leaves the rest out of the loss.
 
 pub mod augment;
+pub mod frames;
 pub mod loader;
 pub mod mix;
 pub mod paste;
@@ -28,6 +29,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 pub use augment::{AugmentConfig, View};
+pub use frames::Frames;
 pub use loader::{Loader, LoaderConfig};
 pub use mix::Mix;
 pub use paste::{GtDatabase, PasteConfig};
@@ -159,10 +161,11 @@ pub fn class_index(meta: &ModelMeta, kind: &str) -> Option<usize> {
     find(kind).or_else(|| kitti::class_map(kind).and_then(find))
 }
 
-/// A KITTI-format split, read frame by frame for one model's BEV spec and classes.
+/// A KITTI-format split (object or tracking layout, [`Frames`]), read frame by frame for
+/// one model's BEV spec and classes.
 #[derive(Debug)]
 pub struct FrameSource {
-    dataset: kitti::Dataset,
+    frames: Frames,
     meta: ModelMeta,
     split: Option<String>,
     fov: FovMode,
@@ -172,7 +175,8 @@ pub struct FrameSource {
 impl FrameSource {
     /// Opens split `split` (`ImageSets/<split>.txt` or a path to an ids file; `None` =
     /// every velodyne frame) of the KITTI-format directory `root` (the one holding
-    /// `training/`, or `training/` itself), with [`FovMode::Camera`].
+    /// `training/`, or `training/` itself; object or tracking layout, [`Frames`]), with
+    /// [`FovMode::Camera`].
     pub fn open(root: &Path, split: Option<&str>, meta: &ModelMeta) -> Result<Self, DataError> {
         Self::open_with(root, split, meta, FovMode::Camera)
     }
@@ -189,15 +193,15 @@ impl FrameSource {
             split: split.map(str::to_string),
             msg,
         };
-        let dataset = kitti::Dataset::open(root, split).map_err(|e| open_err(e.to_string()))?;
-        if dataset.ids.is_empty() {
+        let frames = Frames::open(root, split).map_err(|e| open_err(e.to_string()))?;
+        if frames.ids().is_empty() {
             return Err(DataError::Empty {
                 root: root.to_path_buf(),
                 split: split.map(str::to_string),
             });
         }
         Ok(Self {
-            dataset,
+            frames,
             meta: meta.clone(),
             split: split.map(str::to_string),
             fov,
@@ -208,7 +212,7 @@ impl FrameSource {
     /// Levels every frame by its `synth.json` pose, as a served pole sensor is (see
     /// [`Levelling`]); refused for a folder that has no levelling poses.
     pub fn levelled(mut self) -> Result<Self, DataError> {
-        let root = self.dataset.root.clone();
+        let root = self.frames.root().to_path_buf();
         let open_err = |msg: String| DataError::Open {
             root: root.clone(),
             split: self.split.clone(),
@@ -233,12 +237,12 @@ impl FrameSource {
 
     /// Frames in the split.
     pub fn len(&self) -> usize {
-        self.dataset.ids.len()
+        self.frames.ids().len()
     }
 
     /// Whether the split is empty (never, once opened).
     pub fn is_empty(&self) -> bool {
-        self.dataset.ids.is_empty()
+        self.frames.ids().is_empty()
     }
 
     /// The model metadata the targets are built for.
@@ -246,9 +250,9 @@ impl FrameSource {
         &self.meta
     }
 
-    /// The dataset root.
+    /// The dataset root (the folder holding `velodyne/`).
     pub fn root(&self) -> &Path {
-        &self.dataset.root
+        self.frames.root()
     }
 
     /// The split name.
@@ -256,35 +260,37 @@ impl FrameSource {
         self.split.as_deref()
     }
 
-    /// The underlying KITTI-format dataset (labels and calibration by frame id).
-    pub fn dataset(&self) -> &kitti::Dataset {
-        &self.dataset
+    /// The frames on disk (labels and calibration by frame index).
+    pub fn frames(&self) -> &Frames {
+        &self.frames
     }
 
-    /// Frame ids in split order.
+    /// Frame ids in split order (`NNNNNN`, or `SSSS/FFFFFF` in the tracking layout).
     pub fn ids(&self) -> &[String] {
-        &self.dataset.ids
+        self.frames.ids()
     }
 
     /// Reads frame `index`: points, labels and calibration → [`Sample`].
     pub fn load(&self, index: usize) -> Result<Sample, DataError> {
-        let id = self.dataset.ids[index % self.len()].clone();
+        let index = index % self.len();
+        let id = self.ids()[index].clone();
         let frame_err = |path: PathBuf, msg: String| DataError::Frame {
             id: id.clone(),
             path,
             msg,
         };
-        let velo = self.dataset.velodyne_path(&id);
+        let velo = self.frames.velodyne_path(index);
         let mut points =
             pointcloud::read_bin(&velo).map_err(|e| frame_err(velo.clone(), e.to_string()))?;
         if let Some(level) = &self.level {
             level
-                .apply(&id, &mut points)
+                .apply(self.frames.level_key(index), &mut points)
                 .map_err(|e| frame_err(velo.clone(), e.to_string()))?;
         }
-        let label_path = self.dataset.label_path(&id);
-        let labels = kitti::load_labels(&label_path)
-            .map_err(|e| frame_err(label_path.clone(), e.to_string()))?;
+        let labels = self
+            .frames
+            .labels(index)
+            .map_err(|e| frame_err(self.frames.label_path(index), e.to_string()))?;
         let mut boxes = Vec::new();
         let mut ignore = Vec::new();
         let mut dontcare_px = Vec::new();
@@ -295,9 +301,10 @@ impl FrameSource {
                 .iter()
                 .any(|l| l.kind == "DontCare" || class_index(&self.meta, &l.kind).is_some())
         {
-            let calib_path = self.dataset.calib_path(&id);
-            let calib = kitti::Calib::load(&calib_path)
-                .map_err(|e| frame_err(calib_path.clone(), e.to_string()))?;
+            let calib = self
+                .frames
+                .calib(index)
+                .map_err(|e| frame_err(self.frames.calib_path(index), e.to_string()))?;
             for label in &labels {
                 let rect = kitti::label_to_box(label, &calib).bev();
                 if !rect.is_valid() {
@@ -316,8 +323,8 @@ impl FrameSource {
             }
             if camera {
                 let size = self
-                    .dataset
-                    .image_size(&id)
+                    .frames
+                    .image_size(index)
                     .unwrap_or(crate::eval::data::DEFAULT_IMAGE_SIZE);
                 fov = Some(kitti::CameraFov::new(&calib, size));
             }

@@ -94,8 +94,7 @@ impl GtDatabase {
             let n = src.len();
             let take = cfg.db_frames_per_source.min(n).max(1);
             for k in 0..take {
-                let id = &src.ids()[k * n / take];
-                db.add_frame(src, id, real, cfg)?;
+                db.add_frame(src, k * n / take, real, cfg)?;
             }
         }
         Ok(db)
@@ -104,19 +103,19 @@ impl GtDatabase {
     fn add_frame(
         &mut self,
         src: &FrameSource,
-        id: &str,
+        index: usize,
         real: bool,
         cfg: &PasteConfig,
     ) -> Result<(), DataError> {
-        let ds = src.dataset();
+        let frames = src.frames();
         let err = |path: std::path::PathBuf, msg: String| DataError::Frame {
-            id: id.to_string(),
+            id: src.ids()[index].clone(),
             path,
             msg,
         };
-        let label_path = ds.label_path(id);
-        let labels =
-            kitti::load_labels(&label_path).map_err(|e| err(label_path.clone(), e.to_string()))?;
+        let labels = frames
+            .labels(index)
+            .map_err(|e| err(frames.label_path(index), e.to_string()))?;
         let wanted: Vec<(usize, &kitti::Label)> = labels
             .iter()
             .filter_map(|l| class_index(src.meta(), &l.kind).map(|c| (c, l)))
@@ -124,10 +123,10 @@ impl GtDatabase {
         if wanted.is_empty() {
             return Ok(());
         }
-        let calib_path = ds.calib_path(id);
-        let calib =
-            kitti::Calib::load(&calib_path).map_err(|e| err(calib_path.clone(), e.to_string()))?;
-        let velo = ds.velodyne_path(id);
+        let calib = frames
+            .calib(index)
+            .map_err(|e| err(frames.calib_path(index), e.to_string()))?;
+        let velo = frames.velodyne_path(index);
         let points = pointcloud::read_bin(&velo).map_err(|e| err(velo.clone(), e.to_string()))?;
         let region = &src.meta().bev.region;
         for (class, label) in wanted {

@@ -367,3 +367,120 @@ fn source_specs_parse_and_refuse_nonsense() {
         assert!(mix::SourceConfig::parse(bad).is_err(), "{bad}");
     }
 }
+
+/// A KITTI tracking-layout folder in `dir`: sequences 0000 (frames 0 and 1, the official
+/// calib and label files of `kitti::tracking`'s tests) and 0001 (frame 0, no labels),
+/// a few points a frame.
+fn tracking_folder(dir: &Path) -> std::path::PathBuf {
+    use crate::kitti::tracking::tests::{CALIB, LABELS};
+    let root = dir.join("training");
+    for (seq, frames, labels) in [("0000", 2, LABELS), ("0001", 1, "")] {
+        let velo = root.join("velodyne").join(seq);
+        std::fs::create_dir_all(&velo).unwrap();
+        for f in 0..frames {
+            let pts: Vec<Point> = (0..10)
+                .map(|k| Point {
+                    x: 10.0 + k as f32,
+                    y: f as f32,
+                    z: -1.0,
+                    r: 0.5,
+                })
+                .collect();
+            std::fs::write(velo.join(format!("{f:06}.bin")), pointcloud::to_bytes(&pts)).unwrap();
+        }
+        for (sub, text) in [("label_02", labels), ("calib", CALIB)] {
+            std::fs::create_dir_all(root.join(sub)).unwrap();
+            std::fs::write(root.join(sub).join(format!("{seq}.txt")), text).unwrap();
+        }
+    }
+    root
+}
+
+#[test]
+fn reads_the_kitti_tracking_layout_as_it_is() {
+    let dir = tempfile::tempdir().unwrap();
+    tracking_folder(dir.path());
+    let m = meta();
+    let src = FrameSource::open_with(dir.path(), None, &m, FovMode::All).unwrap();
+    assert_eq!(src.ids(), ["0000/000000", "0000/000001", "0001/000000"]);
+    let classes = |s: &Sample| {
+        let mut c: Vec<usize> = s.boxes.iter().map(|b| b.class).collect();
+        c.sort();
+        c
+    };
+    // Frame 0: DontCare (no 3D box: an image region), Van → Car, Cyclist, Pedestrian.
+    let f0 = src.load(0).unwrap();
+    assert_eq!(classes(&f0), [0, 1, 2]);
+    assert_eq!(f0.dontcare_px.len(), 1);
+    assert_eq!(f0.points.len(), 10);
+    // Frame 1: Van and Car → Car; Person_sitting and Person → Pedestrian; Truck, Tram and
+    // Misc are no class of the model.
+    let f1 = src.load(1).unwrap();
+    assert_eq!(classes(&f1), [0, 0, 1, 1]);
+    assert!(f1.points.iter().all(|p| p.y == 1.0), "frame 1's own points");
+    // The Van of frame 0 in the LiDAR frame: the label's z (13.41 m ahead) is forward.
+    let van = f0.boxes.iter().find(|b| b.class == 0).unwrap();
+    assert!((van.rect.x - 13.7).abs() < 0.5, "{:?}", van.rect);
+    // A sequence without label lines is a frame with nothing in it.
+    assert!(src.load(2).unwrap().boxes.is_empty());
+}
+
+#[test]
+fn tracking_splits_name_sequences_and_frames_and_refuse_what_is_not_there() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = tracking_folder(dir.path());
+    let m = meta();
+    let split = dir.path().join("split.txt");
+    std::fs::write(&split, "0001\n0000/000001\n").unwrap();
+    let src = FrameSource::open(dir.path(), split.to_str(), &m).unwrap();
+    assert_eq!(src.ids(), ["0001/000000", "0000/000001"], "in split order");
+    // ImageSets/<name>.txt beside training/, as for the object layout.
+    std::fs::create_dir_all(dir.path().join("ImageSets")).unwrap();
+    std::fs::write(dir.path().join("ImageSets/val.txt"), "0000\n").unwrap();
+    assert_eq!(
+        FrameSource::open(dir.path(), Some("val"), &m)
+            .unwrap()
+            .len(),
+        2
+    );
+    for (line, what) in [
+        ("0002", "no such sequence"),
+        ("0000/000007", "no such frame"),
+        ("0000/x", "expected SSSS or SSSS/FFFFFF"),
+    ] {
+        std::fs::write(&split, format!("{line}\n")).unwrap();
+        let e = FrameSource::open(dir.path(), split.to_str(), &m).unwrap_err();
+        assert!(e.to_string().contains(what), "{line}: {e}");
+    }
+    // A sequence without its calibration is refused when the source opens.
+    std::fs::remove_file(root.join("calib/0001.txt")).unwrap();
+    let e = FrameSource::open(dir.path(), None, &m).unwrap_err();
+    assert!(e.to_string().contains("0001.txt"), "{e}");
+}
+
+#[test]
+fn pole_sequences_are_levelled_by_their_sequence_pose() {
+    let dir = tempfile::tempdir().unwrap();
+    tracking_folder(dir.path());
+    // synth.json as `cyolo synth --sequence --mount pole:5` writes it: a pose a sequence.
+    std::fs::write(
+        dir.path().join("synth.json"),
+        r#"{"height_m": 5.0, "level_poses": ["0,0,0,0,0,0", "0,0,0,0,0,90"]}"#,
+    )
+    .unwrap();
+    let m = meta();
+    let src = FrameSource::open_with(dir.path(), None, &m, FovMode::All)
+        .unwrap()
+        .levelled()
+        .unwrap();
+    let dz = src.levelling().unwrap().dz();
+    assert!((dz - (5.0 - 1.73)).abs() < 1e-6);
+    // Sequence 0000: raised only; sequence 0001: also turned by its own pose (90° yaw).
+    let p0 = src.load(1).unwrap().points[0];
+    assert!(
+        (p0.z - (-1.0 + dz)).abs() < 1e-4 && (p0.x - 10.0).abs() < 1e-4,
+        "{p0:?}"
+    );
+    let p2 = src.load(2).unwrap().points[0];
+    assert!((p2.x.abs() < 1e-3) && (p2.y - 10.0).abs() < 1e-3, "{p2:?}");
+}

@@ -128,6 +128,36 @@ impl Backend for NetBackend<'_> {
     }
 }
 
+/// Frame `index` (id `id`) of `source` with detections `dets` (LiDAR frame) for the
+/// metric: the conversion [`eval::data::detector_frame`] makes for `cyolo eval`, read
+/// through the source's layout (object or tracking, [`crate::train::data::Frames`]).
+pub fn labelled_frame(
+    source: &FrameSource,
+    index: usize,
+    id: &str,
+    dets: &[crate::erpn::Detection3d],
+) -> Result<Frame, TrainError> {
+    let frames = source.frames();
+    let frame_err = |path: std::path::PathBuf, e: crate::kitti::KittiError| {
+        TrainError::Data(crate::train::data::DataError::Frame {
+            id: id.to_string(),
+            path,
+            msg: e.to_string(),
+        })
+    };
+    let gt = frames
+        .labels(index)
+        .map_err(|e| frame_err(frames.label_path(index), e))?;
+    let calib = frames
+        .calib(index)
+        .map_err(|e| frame_err(frames.calib_path(index), e))?;
+    let size = frames
+        .image_size(index)
+        .unwrap_or(eval::data::DEFAULT_IMAGE_SIZE);
+    let det = eval::data::detections_to_labels(dets, &calib, size);
+    Ok(eval::data::frame_with_calib(&gt, &det, &calib, size))
+}
+
 /// Runs `model` over `source` (at most `opts.max_frames` frames, unaugmented) through a
 /// [`Detector`] and scores its detections with [`METRIC`] ([`score`]).
 pub fn evaluate(
@@ -153,8 +183,7 @@ pub fn evaluate(
         let dets = detector.detect(&sample.points)?.detections;
         // The frame's objects carry their camera-view flag; whether it filters is
         // the source's view mode (below), as in `cyolo eval`.
-        let (frame, _) = eval::data::detector_frame(source.dataset(), id, &dets)?;
-        frames.push(frame);
+        frames.push(labelled_frame(&source, index, id, &dets)?);
     }
     let fov = match source.fov() {
         FovMode::Camera => Fov::Camera,
@@ -239,14 +268,15 @@ mod tests {
         meta: &ModelMeta,
         keep: impl Fn(usize) -> bool,
     ) -> Vec<Frame> {
-        let ds = src.dataset();
+        let frames = src.frames();
         let mut k = 0;
-        ds.ids
+        src.ids()
             .iter()
-            .map(|id| {
-                let calib = ds.calib(id).unwrap();
-                let dets: Vec<Detection3d> = ds
-                    .labels(id)
+            .enumerate()
+            .map(|(index, id)| {
+                let calib = frames.calib(index).unwrap();
+                let dets: Vec<Detection3d> = frames
+                    .labels(index)
                     .unwrap()
                     .iter()
                     .filter_map(|l| {
@@ -260,7 +290,7 @@ mod tests {
                         ))
                     })
                     .collect();
-                eval::data::detector_frame(ds, id, &dets).unwrap().0
+                labelled_frame(src, index, id, &dets).unwrap()
             })
             .collect()
     }
@@ -316,8 +346,7 @@ mod tests {
     #[test]
     fn detections_outside_the_camera_view_are_neither_right_nor_wrong() {
         let meta = NetConfig::new(256, 512).meta(Default::default());
-        let src = FrameSource::open(Path::new(KITTI), None, &meta).unwrap();
-        let ds = src.dataset();
+        let ds = &kitti::Dataset::open(Path::new(KITTI), None).unwrap();
         let id = "000003";
         let calib = ds.calib(id).unwrap();
         let car = |x: f32, y: f32| {
