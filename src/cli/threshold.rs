@@ -4,6 +4,9 @@
 //! leave-one-frame-out counts, and optionally write the thresholds into a model file's
 //! metadata (`classes[].score`), which the server then uses as its default.
 //!
+//! `--set CLASS=SCORE,…` writes thresholds given by hand instead (no frames needed): an
+//! operator's own choice, or another model's thresholds kept for a comparison.
+//!
 //! The detections come from a `cyolo eval --model … --out DIR` run (`DIR/pred/`, written at
 //! `--min-score`, so every threshold of the grid above it is seen); the objects counted are
 //! those inside the model's BEV region and, by default, the camera's view, as in
@@ -19,16 +22,16 @@ use std::path::PathBuf;
 /// Arguments of `cyolo threshold`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// KITTI-layout directory with the labelled frames.
-    #[arg(long, env = "CYOLO_THRESHOLD_DATA")]
-    pub data: PathBuf,
+    /// KITTI-layout directory with the labelled frames (not with --set).
+    #[arg(long, env = "CYOLO_THRESHOLD_DATA", required_unless_present = "set")]
+    pub data: Option<PathBuf>,
     /// Split: a name under ImageSets/ or a file of frame ids.
     #[arg(long, env = "CYOLO_THRESHOLD_SPLIT")]
     pub split: Option<String>,
     /// Detections as KITTI label files with scores (`cyolo eval --model … --out DIR`
     /// writes them to DIR/pred/ at its --min-score).
-    #[arg(long, env = "CYOLO_THRESHOLD_PRED")]
-    pub pred: PathBuf,
+    #[arg(long, env = "CYOLO_THRESHOLD_PRED", required_unless_present = "set")]
+    pub pred: Option<PathBuf>,
     /// The model the detections came from: its classes and BEV region.
     #[arg(long, env = "CYOLO_MODEL", default_value = super::DEFAULT_MODEL)]
     pub model: PathBuf,
@@ -57,6 +60,16 @@ pub struct Args {
     /// Write the model with the chosen thresholds in its metadata here (may be --model).
     #[arg(long, env = "CYOLO_THRESHOLD_WRITE")]
     pub write: Option<PathBuf>,
+    /// Thresholds given by hand, CLASS=SCORE comma-separated (every class of the model,
+    /// each in [0, 1]), instead of choosing them on frames; needs --write.
+    #[arg(
+        long,
+        env = "CYOLO_THRESHOLD_SET",
+        value_delimiter = ',',
+        requires = "write",
+        conflicts_with_all = ["data", "pred"]
+    )]
+    pub set: Vec<String>,
 }
 
 /// `CLASS=RATE` pairs.
@@ -89,6 +102,34 @@ fn grid(from: f32, to: f32, step: f32) -> anyhow::Result<Vec<f32>> {
         .collect())
 }
 
+/// Sets each class's `score` from `CLASS=SCORE` pairs naming every class of `meta` once.
+fn set_by_hand(meta: &mut ModelMeta, entries: &[String]) -> anyhow::Result<()> {
+    let given = budgets(entries).map_err(|e| anyhow::anyhow!("--set: {e:#}"))?;
+    anyhow::ensure!(
+        given.len() == entries.len(),
+        "--set names a class twice: {entries:?}"
+    );
+    for name in given.keys() {
+        anyhow::ensure!(
+            meta.classes.iter().any(|c| &c.name == name),
+            "--set {name}: the model has no such class (it has {:?})",
+            meta.class_names()
+        );
+    }
+    for class in meta.classes.iter_mut() {
+        let score = *given
+            .get(&class.name)
+            .with_context(|| format!("--set gives no threshold for class {}", class.name))?;
+        anyhow::ensure!(
+            score <= 1.0,
+            "--set {}={score}: a threshold lies in [0, 1]",
+            class.name
+        );
+        class.score = Some(score as f32);
+    }
+    Ok(())
+}
+
 /// Runs `cyolo threshold`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut proto = complex_yolo::onnx::read_model(&args.model)
@@ -99,15 +140,38 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .get(METADATA_KEY)
         .with_context(|| format!("{} has no `{METADATA_KEY}` metadata", args.model.display()))?;
     let mut meta = ModelMeta::from_json(json)?;
+    if !args.set.is_empty() {
+        set_by_hand(&mut meta, &args.set)?;
+        for c in &meta.classes {
+            outln!("{}: {}", c.name, c.score.unwrap_or_default())?;
+        }
+    } else {
+        choose(&args, &mut meta)?;
+    }
+    if let Some(out) = &args.write {
+        meta.validate()?;
+        complex_yolo::onnx::set_metadata(&mut proto, METADATA_KEY, &meta.to_json());
+        complex_yolo::onnx::write_model(&proto, out)
+            .with_context(|| format!("writing {}", out.display()))?;
+        eprintln!("wrote {} with the thresholds above", out.display());
+    }
+    Ok(())
+}
+
+/// Chooses every class's threshold of `meta` on the frames by the declared rule.
+fn choose(args: &Args, meta: &mut ModelMeta) -> anyhow::Result<()> {
+    let (Some(data), Some(pred)) = (&args.data, &args.pred) else {
+        anyhow::bail!("--data and --pred are needed unless --set gives the thresholds");
+    };
     let budget = budgets(&args.budget)?;
     let grid = grid(args.from, args.to, args.step)?;
-    let ds = Dataset::open(&args.data, args.split.as_deref())
-        .with_context(|| format!("opening dataset {}", args.data.display()))?;
-    let p = eval::data::load_prediction_dir(&ds, &args.pred)?;
+    let ds = Dataset::open(data, args.split.as_deref())
+        .with_context(|| format!("opening dataset {}", data.display()))?;
+    let p = eval::data::load_prediction_dir(&ds, pred)?;
     anyhow::ensure!(
         p.missing.len() < ds.ids.len(),
         "{} has no prediction file for any frame of the split",
-        args.pred.display()
+        pred.display()
     );
     let fov: Fov = args.fov.into();
     let frames: Vec<PreparedFrame> = p
@@ -152,13 +216,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )?;
         class.score = Some(c.threshold);
     }
-    if let Some(out) = &args.write {
-        meta.validate()?;
-        complex_yolo::onnx::set_metadata(&mut proto, METADATA_KEY, &meta.to_json());
-        complex_yolo::onnx::write_model(&proto, out)
-            .with_context(|| format!("writing {}", out.display()))?;
-        eprintln!("wrote {} with the thresholds above", out.display());
-    }
     Ok(())
 }
 
@@ -178,5 +235,34 @@ mod tests {
         assert_eq!(b["Cyclist"], 0.0);
         assert!(budgets(&["Car".into()]).is_err());
         assert!(budgets(&["Car=-1".into()]).is_err());
+    }
+
+    #[test]
+    fn thresholds_set_by_hand_name_every_class_once() {
+        let model = concat!(env!("CARGO_MANIFEST_DIR"), "/models/complex-yolo-v1.onnx");
+        let proto = complex_yolo::onnx::read_model(std::path::Path::new(model)).unwrap();
+        let info = complex_yolo::onnx::ModelInfo::from_proto(&proto).unwrap();
+        let mut meta = ModelMeta::from_json(&info.metadata[METADATA_KEY]).unwrap();
+        let set = |m: &mut ModelMeta, s: &str| {
+            set_by_hand(m, &s.split(',').map(String::from).collect::<Vec<_>>())
+        };
+        set(&mut meta, "Car=0.4,Pedestrian=0.8,Cyclist=0.4").unwrap();
+        let scores: Vec<Option<f32>> = meta.classes.iter().map(|c| c.score).collect();
+        assert_eq!(scores, [Some(0.4), Some(0.8), Some(0.4)]);
+        for (bad, why) in [
+            ("Car=0.4,Pedestrian=0.8", "no threshold for class Cyclist"),
+            (
+                "Car=0.4,Pedestrian=0.8,Cyclist=0.4,Truck=0.5",
+                "no such class",
+            ),
+            ("Car=0.4,Car=0.5,Pedestrian=0.8,Cyclist=0.4", "twice"),
+            ("Car=1.5,Pedestrian=0.8,Cyclist=0.4", "[0, 1]"),
+            ("Car=x,Pedestrian=0.8,Cyclist=0.4", "not a number"),
+        ] {
+            let mut m = meta.clone();
+            let e = set(&mut m, bad).unwrap_err().to_string();
+            assert!(e.contains(why), "{bad}: {e}");
+            assert_eq!(m.classes[0].score, Some(0.4), "{bad}: nothing changed");
+        }
     }
 }
