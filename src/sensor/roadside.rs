@@ -228,21 +228,36 @@ impl RoadsideConfig {
         if !(self.still_s.is_finite() && self.still_s > 0.0) {
             return Err("static_still_s must be a positive number of seconds".into());
         }
-        if !(self.still_radius_m.is_finite() && self.still_radius_m >= 0.0) {
-            return Err("static_still_m must be a distance of at least 0 m".into());
-        }
-        if !(self.cluster_move_m.is_finite() && self.cluster_move_m >= 0.0) {
-            return Err("cluster_move_m must be a distance of at least 0 m".into());
-        }
-        if !(self.blind_coast_s.is_finite() && self.blind_coast_s >= 0.0) {
-            return Err("blind_coast_s must be a number of seconds of at least 0".into());
-        }
-        for (key, v) in [
-            ("car_structure_top_m", self.car_structure_top_m),
-            ("car_structure_width_m", self.car_structure_width_m),
+        // Distances and durations that may be 0; the car_structure keys are off at 0.
+        for (key, v, unit) in [
+            (
+                "static_still_m",
+                f64::from(self.still_radius_m),
+                "a distance of at least 0 m",
+            ),
+            (
+                "cluster_move_m",
+                f64::from(self.cluster_move_m),
+                "a distance of at least 0 m",
+            ),
+            (
+                "blind_coast_s",
+                self.blind_coast_s,
+                "a number of seconds of at least 0",
+            ),
+            (
+                "car_structure_top_m",
+                f64::from(self.car_structure_top_m),
+                "a distance of at least 0 m (0: off)",
+            ),
+            (
+                "car_structure_width_m",
+                f64::from(self.car_structure_width_m),
+                "a distance of at least 0 m (0: off)",
+            ),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("{key} must be a distance of at least 0 m (0: off)"));
+                return Err(format!("{key} must be {unit}"));
             }
         }
         let fields = ["min_points", "link_per_m"];
