@@ -3,8 +3,9 @@
 //! absolute error on the same random BEV tensor, at batch 1 and 2, for
 //! - a random network with non-trivial batch-norm statistics, exported here, with each
 //!   activation (Mish, LeakyReLU, ReLU), and
-//! - the shipped `models/complex-yolo-v1.onnx` against its checkpoint
-//!   `models/complex-yolo-v1.ckpt/` loaded in Burn.
+//! - each shipped model against its checkpoint loaded in Burn:
+//!   `models/complex-yolo-v1.onnx` / `complex-yolo-v1.ckpt/` and the pole model
+//!   `models/complex-yolo-v1-pole.onnx` / `complex-yolo-v1-pole.ckpt/`.
 #![cfg(feature = "train")]
 
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
@@ -99,9 +100,19 @@ fn random_network_matches(act: Activation) {
 
 #[test]
 fn shipped_model_matches_its_checkpoint() {
-    let onnx = models_dir().join("complex-yolo-v1.onnx");
+    shipped_pair_matches("complex-yolo-v1", 200);
+}
+
+#[test]
+fn shipped_pole_model_matches_its_checkpoint() {
+    shipped_pair_matches("complex-yolo-v1-pole", 300);
+}
+
+/// `models/NAME.onnx` and `models/NAME.ckpt/` are the same weights.
+fn shipped_pair_matches(name: &str, seed: u64) {
+    let onnx = models_dir().join(format!("{name}.onnx"));
     let (model, cfg, provenance) =
-        load_checkpoint(models_dir().join("complex-yolo-v1.ckpt"), &Device::flex()).unwrap();
+        load_checkpoint(models_dir().join(format!("{name}.ckpt")), &Device::flex()).unwrap();
     let info = ModelInfo::read(&onnx).unwrap();
     let meta = ModelMeta::from_json(&info.metadata[METADATA_KEY]).unwrap();
     // The file and the checkpoint describe the same weights.
@@ -114,8 +125,11 @@ fn shipped_model_matches_its_checkpoint() {
     assert_eq!(info.node_count(), 61);
     assert_eq!((meta.bev.rows, meta.bev.cols), (cfg.rows, cfg.cols));
     for batch in [1, 2] {
-        let err = max_error(&model, &cfg, &onnx, batch, 200 + batch as u64);
-        assert!(err < TOLERANCE, "batch {batch}: max abs error {err}");
+        let err = max_error(&model, &cfg, &onnx, batch, seed + batch as u64);
+        assert!(
+            err < TOLERANCE,
+            "{name}: batch {batch}: max abs error {err}"
+        );
     }
 }
 
