@@ -3,9 +3,10 @@
 //! targets on every head grid, with seeded augmentation and a prefetching multi-threaded
 //! loader.
 //!
-//! - [`FrameSource`] opens a split (`ImageSets/<split>.txt`) with [`kitti::Dataset`], maps
-//!   label kinds to the model's classes ([`kitti::class_map`]; `DontCare` and unknown kinds
-//!   are dropped) and turns labels into LiDAR-frame boxes with the frame's calibration.
+//! - [`FrameSource`] opens a split (`ImageSets/<split>.txt`) of a folder in the KITTI object
+//!   or tracking layout ([`frames`]), maps label kinds to the model's classes
+//!   ([`kitti::class_map`]; `DontCare` and unknown kinds are dropped) and turns labels into
+//!   LiDAR-frame boxes with the frame's calibration.
 //! - [`targets`] assigns each box to its best anchor over both heads and encodes it with
 //!   [`crate::erpn::encode_box`], the decoder's own inverse.
 //! - [`augment`] rotates, scales, mirrors and jitters points and boxes together.
