@@ -15,7 +15,8 @@
 //! by the frame number in the object layout and by the sequence number in the tracking
 //! layout ([`Frames::level_key`]).
 
-use std::collections::HashMap;
+use std::collections::hash_map::Entry;
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use crate::kitti::{self, Calib, KittiError, Label, TrackingDataset};
@@ -158,23 +159,22 @@ impl Sequences {
                 .collect::<Result<_, _>>()?,
         };
         let mut seqs: Vec<Sequence> = Vec::new();
-        let mut index_of: HashMap<String, usize> = HashMap::new();
+        // Per sequence: its index in `seqs` and its frames on disk, listed once.
+        let mut known: HashMap<String, (usize, Vec<(usize, PathBuf)>)> = HashMap::new();
         let mut frames = Vec::new();
         let mut ids = Vec::new();
+        let mut seen = HashSet::new();
         for (name, only) in wanted {
-            let seq = match index_of.get(&name) {
-                Some(&k) => k,
-                None => {
-                    seqs.push(Sequence::open(&data, &name)?);
-                    index_of.insert(name.clone(), seqs.len() - 1);
-                    seqs.len() - 1
-                }
-            };
-            let on_disk = data.frames(&name)?;
+            if let Entry::Vacant(slot) = known.entry(name.clone()) {
+                seqs.push(Sequence::open(&data, &name)?);
+                slot.insert((seqs.len() - 1, data.frames(&name)?));
+            }
+            let (seq, on_disk) = &known[&name];
+            let seq = *seq;
             let picked: Vec<(usize, PathBuf)> = match only {
-                None => on_disk,
-                Some(n) => match on_disk.into_iter().find(|(k, _)| *k == n) {
-                    Some(f) => vec![f],
+                None => on_disk.clone(),
+                Some(n) => match on_disk.iter().find(|(k, _)| *k == n) {
+                    Some(f) => vec![f.clone()],
                     None => {
                         return Err(KittiError::SplitEntry {
                             split: split.unwrap_or_default().to_string(),
@@ -186,7 +186,7 @@ impl Sequences {
             };
             for (number, bin) in picked {
                 let id = format!("{name}/{number:06}");
-                if ids.contains(&id) {
+                if !seen.insert(id.clone()) {
                     continue;
                 }
                 ids.push(id);
