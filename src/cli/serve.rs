@@ -85,7 +85,8 @@ pub struct Args {
     /// `[,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V][,static_vru=drop|keep]`
     /// `[,cluster_move_m=M][,parked_cars=on|off][,car_structure_top_m=M][,car_structure_width_m=M]`
     /// `[,blind_coast_s=S][,speed_classes=all|cluster][,cluster_confirms=on|off]`
-    /// `[,cluster_association=any|class][,track_min_hits=N][,track_max_misses=N][,shard=INDEX]` (pose in metres and degrees, sensor →
+    /// `[,cluster_association=any|class][,track_min_hits=N][,track_max_misses=N]`
+    /// `[,track_high_score_car=S][,track_high_score_pedestrian=S][,track_high_score_cyclist=S][,shard=INDEX]` (pose in metres and degrees, sensor →
     /// detector frame; `cyolo ground` proposes one; `cover=surround` also runs the points
     /// turned by 180° in the same batch, for a sensor that sees all around;
     /// `background=learn` learns a fixed sensor's static scene and adds clusters of what

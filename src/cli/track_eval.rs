@@ -520,6 +520,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "min_hits": used_cfg.min_hits,
                 "max_misses": used_cfg.max_misses,
                 "high_score": used_cfg.high_score,
+                "class_high_score": used_cfg.class_high_score,
                 "low_score": used_cfg.low_score,
                 "detector_score": score,
             },

@@ -149,7 +149,8 @@ impl SensorState {
     /// Fresh state for `spec`, tracking with `tracker`, counting the zones of `zones`;
     /// with `background=learn` the tracker also keeps tracks through the sensor's blind
     /// disc ([`RoadsideConfig::blind_coast_s`]); the spec's `track_min_hits` and
-    /// `track_max_misses` keys replace `tracker`'s.
+    /// `track_max_misses` keys replace `tracker`'s, its `track_high_score_CLASS` keys set
+    /// that class's birth score ([`TrackerConfig::class_high_score`]).
     pub fn with_tracking(spec: SensorSpec, tracker: TrackerConfig, zones: Arc<ZoneConfig>) -> Self {
         let epoch = Instant::now();
         // The spec was checked when it was parsed.
@@ -160,6 +161,9 @@ impl SensorState {
         }
         tracker.min_hits = spec.track_min_hits.unwrap_or(tracker.min_hits);
         tracker.max_misses = spec.track_max_misses.unwrap_or(tracker.max_misses);
+        for (_, class, score) in spec.class_high_scores() {
+            tracker.class_high_score.insert(class.to_string(), score);
+        }
         SensorState {
             zones: Mutex::new(ZoneCounter::new(&spec.name)),
             zone_config: zones,

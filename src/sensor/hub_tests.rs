@@ -364,13 +364,40 @@ fn a_sensors_tracker_keys_replace_the_servers_settings() {
     let s: SensorSpec = "s=udp://127.0.0.1:1,type=vlp-16,track_min_hits=2,track_max_misses=5"
         .parse()
         .unwrap();
-    let keyed = SensorState::with_tracking(s, server, Arc::default());
+    let keyed = SensorState::with_tracking(s, server.clone(), Arc::default());
     assert_eq!(keyed.tracker_config().min_hits, 2);
     assert_eq!(keyed.tracker_config().max_misses, 5);
+    assert!(plain.tracker_config().class_high_score.is_empty());
+    let s: SensorSpec =
+        "s=udp://127.0.0.1:1,type=vlp-16,track_high_score_car=0.4,track_high_score_cyclist=0.7"
+            .parse()
+            .unwrap();
+    let per_class = SensorState::with_tracking(s, server, Arc::default()).tracker_config();
+    let scores: Vec<f32> = ["Car", "Pedestrian", "Cyclist"]
+        .iter()
+        .map(|c| per_class.high_score_for(c))
+        .collect();
+    assert_eq!(scores, [0.4, 0.5, 0.7]);
     for (bad, needle) in [
         ("track_min_hits=0", "track_min_hits must be at least 1"),
         ("track_max_misses=0", "track_max_misses must be at least 1"),
         ("track_min_hits=two", "track_min_hits \"two\""),
+        (
+            "track_high_score_car=0",
+            "track_high_score_car must be a score in (0, 1]",
+        ),
+        (
+            "track_high_score_cyclist=1.5",
+            "track_high_score_cyclist must be a score in (0, 1]",
+        ),
+        (
+            "track_high_score_pedestrian=NaN",
+            "track_high_score_pedestrian must be a score",
+        ),
+        (
+            "track_high_score_car=high",
+            "track_high_score_car \"high\" is not a score",
+        ),
     ] {
         let e = format!("s=udp://127.0.0.1:1,type=vlp-16,{bad}")
             .parse::<SensorSpec>()

@@ -179,6 +179,16 @@ pub struct SensorSpec {
     /// `--track-max-misses`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub track_max_misses: Option<u32>,
+    /// Score from which a `Car` box may start one of this sensor's tracks (default the
+    /// server's `--track-high-score`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track_high_score_car: Option<f32>,
+    /// The same for `Pedestrian` boxes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track_high_score_pedestrian: Option<f32>,
+    /// The same for `Cyclist` boxes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track_high_score_cyclist: Option<f32>,
 }
 
 fn default_cut() -> f32 {
@@ -186,6 +196,25 @@ fn default_cut() -> f32 {
 }
 
 impl SensorSpec {
+    /// `(key, class, score)` of each per-class birth score set (`track_high_score_car`, …).
+    pub fn class_high_scores(&self) -> impl Iterator<Item = (&'static str, &'static str, f32)> {
+        [
+            ("track_high_score_car", "Car", self.track_high_score_car),
+            (
+                "track_high_score_pedestrian",
+                "Pedestrian",
+                self.track_high_score_pedestrian,
+            ),
+            (
+                "track_high_score_cyclist",
+                "Cyclist",
+                self.track_high_score_cyclist,
+            ),
+        ]
+        .into_iter()
+        .filter_map(|(key, class, v)| v.map(|v| (key, class, v)))
+    }
+
     /// The rotation assembler's settings for this sensor.
     pub fn rotation(&self) -> RotationConfig {
         RotationConfig {
@@ -257,6 +286,11 @@ impl SensorSpec {
         ] {
             if v == Some(0) {
                 return Err(bad(format!("{key} must be at least 1")));
+            }
+        }
+        for (key, _, v) in self.class_high_scores() {
+            if !(v > 0.0 && v <= 1.0) {
+                return Err(bad(format!("{key} must be a score in (0, 1]")));
             }
         }
         self.roadside().map_err(bad)?;

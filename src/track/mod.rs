@@ -20,6 +20,7 @@ pub mod tracker;
 
 use crate::erpn::Detection3d;
 use serde::Serialize;
+use std::collections::BTreeMap;
 
 pub use assign::assign;
 pub use blind::BlindZone;
@@ -35,6 +36,9 @@ pub struct TrackerConfig {
     pub max_misses: u32,
     /// Score from which a detection may start a track or extend one (first stage).
     pub high_score: f32,
+    /// Per-class [`high_score`](Self::high_score)s (`Car`, `Pedestrian`, …); a class not
+    /// named takes `high_score` ([`TrackerConfig::high_score_for`]).
+    pub class_high_score: BTreeMap<String, f32>,
     /// Score from which a detection may extend a track left over by the first stage;
     /// detections between this and [`high_score`](Self::high_score) never start one.
     pub low_score: f32,
@@ -65,6 +69,7 @@ impl Default for TrackerConfig {
             min_hits: 3,
             max_misses: 3,
             high_score: 0.5,
+            class_high_score: BTreeMap::new(),
             low_score: 0.2,
             vehicle_gate_m: 3.0,
             vru_gate_m: 1.5,
@@ -78,6 +83,14 @@ impl Default for TrackerConfig {
 }
 
 impl TrackerConfig {
+    /// The score from which a detection of `class` may start a track.
+    pub fn high_score_for(&self, class: &str) -> f32 {
+        self.class_high_score
+            .get(class)
+            .copied()
+            .unwrap_or(self.high_score)
+    }
+
     /// The association gate (largest centre distance, metres) for `class`.
     pub fn gate_m(&self, class: &str) -> f32 {
         match class {

@@ -289,7 +289,7 @@ impl Tracker {
                 .iter()
                 .copied()
                 .filter(|&i| detections[i].class == class)
-                .partition(|&i| detections[i].score >= cfg.high_score);
+                .partition(|&i| detections[i].score >= cfg.high_score_for(class));
 
             let first = self.match_stage(&tracks, &high, detections, |t| t.gate_m(gate));
             let mut high_used = vec![false; high.len()];

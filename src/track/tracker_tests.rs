@@ -348,3 +348,59 @@ fn guessed_smaller_classes_continue_a_larger_track() {
         "the car-sized cluster starts its own track"
     );
 }
+
+#[test]
+fn a_class_high_score_moves_that_class_birth_only() {
+    let mut cfg = TrackerConfig {
+        min_hits: 1,
+        ..TrackerConfig::default()
+    };
+    cfg.class_high_score.insert("Cyclist".into(), 0.7);
+    cfg.class_high_score.insert("Car".into(), 0.4);
+    assert_eq!(cfg.high_score_for("Pedestrian"), 0.5, "a class not named");
+    let mut tr = Tracker::new(cfg);
+    // Scores each just over the global 0.5 but under the cyclists' 0.7; a car at 0.45,
+    // under the global score but over the cars' 0.4.
+    let frame = |tr: &mut Tracker, k: u32| {
+        tr.update(
+            &[
+                det("Cyclist", 0.6, 10.0, 5.0, 0.0),
+                det("Car", 0.45, 20.0, -5.0, 0.0),
+                det("Pedestrian", 0.55, 15.0, 0.0, 0.0),
+            ],
+            f64::from(k) * DT,
+        )
+    };
+    let f = frame(&mut tr, 0);
+    let mut born: Vec<&str> = f.tracks.iter().map(|t| t.object.class.as_str()).collect();
+    born.sort_unstable();
+    assert_eq!(
+        born,
+        ["Car", "Pedestrian"],
+        "no cyclist track is born at 0.6"
+    );
+    let f = frame(&mut tr, 1);
+    assert_eq!(f.tracks.len(), 2, "the same two tracks, still no cyclist");
+    // A cyclist track, once born, is extended by boxes under its birth score.
+    let mut cfg = TrackerConfig {
+        min_hits: 1,
+        ..TrackerConfig::default()
+    };
+    cfg.class_high_score.insert("Cyclist".into(), 0.7);
+    let mut tr = Tracker::new(cfg);
+    let id = tr
+        .update(&[det("Cyclist", 0.9, 10.0, 5.0, 0.0)], 0.0)
+        .tracks[0]
+        .track_id;
+    for k in 1..5 {
+        let f = tr.update(
+            &[det("Cyclist", 0.6, 10.0 + 0.4 * k as f32, 5.0, 0.0)],
+            k as f64 * DT,
+        );
+        assert_eq!(
+            f.tracks.iter().map(|t| t.track_id).collect::<Vec<_>>(),
+            [id],
+            "{k}"
+        );
+    }
+}

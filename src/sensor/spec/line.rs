@@ -19,7 +19,8 @@ impl FromStr for SensorSpec {
     /// `[,parked_cars=on|off][,car_structure_top_m=M][,car_structure_width_m=M]`
     /// `[,blind_coast_s=S][,speed_classes=all|cluster]`
     /// `[,cluster_confirms=on|off][,cluster_association=any|class][,track_min_hits=N]`
-    /// `[,track_max_misses=N][,shard=INDEX]`.
+    /// `[,track_max_misses=N][,track_high_score_car=S][,track_high_score_pedestrian=S]`
+    /// `[,track_high_score_cyclist=S][,shard=INDEX]`.
     /// A pose's own commas are allowed: a piece without `=` continues the previous value.
     fn from_str(text: &str) -> Result<Self, Self::Err> {
         let bad = |reason: String| SpecError::Syntax {
@@ -54,6 +55,8 @@ impl FromStr for SensorSpec {
         let (mut cluster_walk_max_mps, mut cluster_cycle_max_mps) = (None, None);
         let (mut shard, mut cluster_link_per_m, mut cluster_association) = (None, None, None);
         let (mut track_min_hits, mut track_max_misses) = (None, None);
+        let (mut track_high_score_car, mut track_high_score_pedestrian) = (None, None);
+        let mut track_high_score_cyclist = None;
         let (mut static_still_s, mut static_still_m) = (None, None);
         let (mut static_vru, mut cluster_move_m, mut parked_cars) = (None, None, None);
         let (mut blind_coast_s, mut speed_classes, mut cluster_confirms) = (None, None, None);
@@ -130,6 +133,15 @@ impl FromStr for SensorSpec {
                 "track_max_misses" => {
                     track_max_misses = num(&k, &v, "a whole number of frames").map_err(bad)?
                 }
+                "track_high_score_car" => {
+                    track_high_score_car = num(&k, &v, "a score").map_err(bad)?
+                }
+                "track_high_score_pedestrian" => {
+                    track_high_score_pedestrian = num(&k, &v, "a score").map_err(bad)?
+                }
+                "track_high_score_cyclist" => {
+                    track_high_score_cyclist = num(&k, &v, "a score").map_err(bad)?
+                }
                 "blind_coast_s" => {
                     blind_coast_s = num(&k, &v, "a number of seconds").map_err(bad)?
                 }
@@ -142,7 +154,8 @@ impl FromStr for SensorSpec {
                          static_still_m, static_vru, cluster_move_m, parked_cars, \
                          car_structure_top_m, car_structure_width_m, \
                          blind_coast_s, speed_classes, cluster_confirms, cluster_association, \
-                         track_min_hits, track_max_misses, shard)"
+                         track_min_hits, track_max_misses, track_high_score_car, \
+                         track_high_score_pedestrian, track_high_score_cyclist, shard)"
                     )));
                 }
             }
@@ -182,6 +195,9 @@ impl FromStr for SensorSpec {
             cluster_association,
             track_min_hits,
             track_max_misses,
+            track_high_score_car,
+            track_high_score_pedestrian,
+            track_high_score_cyclist,
         }
         .check(text)
     }
