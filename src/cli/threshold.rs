@@ -72,20 +72,31 @@ pub struct Args {
     pub set: Vec<String>,
 }
 
-/// `CLASS=RATE` pairs.
+/// `CLASS=RATE` pairs of `--budget`.
 fn budgets(entries: &[String]) -> anyhow::Result<BTreeMap<String, f64>> {
+    class_values("--budget", "rate", entries)
+}
+
+/// `CLASS=VALUE` pairs of option `flag`, each value a number of at least 0 (`what` names
+/// it in the errors: `rate`, `score`).
+fn class_values(
+    flag: &str,
+    what: &str,
+    entries: &[String],
+) -> anyhow::Result<BTreeMap<String, f64>> {
+    let upper = what.to_uppercase();
     entries
         .iter()
         .map(|e| {
-            let (class, rate) = e
+            let (class, v) = e
                 .split_once('=')
-                .with_context(|| format!("--budget {e:?}: expected CLASS=RATE"))?;
-            let rate: f64 = rate
+                .with_context(|| format!("{flag} {e:?}: expected CLASS={upper}"))?;
+            let v: f64 = v
                 .trim()
                 .parse()
-                .with_context(|| format!("--budget {e:?}: {rate:?} is not a number"))?;
-            anyhow::ensure!(rate >= 0.0, "--budget {e:?}: a rate cannot be negative");
-            Ok((class.trim().to_string(), rate))
+                .with_context(|| format!("{flag} {e:?}: {v:?} is not a number"))?;
+            anyhow::ensure!(v >= 0.0, "{flag} {e:?}: a {what} cannot be negative");
+            Ok((class.trim().to_string(), v))
         })
         .collect()
 }
@@ -104,7 +115,7 @@ fn grid(from: f32, to: f32, step: f32) -> anyhow::Result<Vec<f32>> {
 
 /// Sets each class's `score` from `CLASS=SCORE` pairs naming every class of `meta` once.
 fn set_by_hand(meta: &mut ModelMeta, entries: &[String]) -> anyhow::Result<()> {
-    let given = budgets(entries).map_err(|e| anyhow::anyhow!("--set: {e:#}"))?;
+    let given = class_values("--set", "score", entries)?;
     anyhow::ensure!(
         given.len() == entries.len(),
         "--set names a class twice: {entries:?}"

@@ -54,7 +54,8 @@ pub fn detections_to_labels(
 /// ([`detections_to_labels`]), every object with its LiDAR-frame centre and camera-FOV
 /// flag ([`frame_with_calib`]). Returns the frame for the metric and the detection labels
 /// (to write as a prediction file). [`run_detector`] builds every frame with it; the
-/// trainer's validation does too, so both score the same conversion.
+/// trainer's validation builds its frames with the same [`scored_frame`], so both score
+/// the same conversion.
 pub fn detector_frame(
     ds: &Dataset,
     id: &str,
@@ -62,9 +63,20 @@ pub fn detector_frame(
 ) -> Result<(Frame, Vec<Label>), EvalError> {
     let gt = ground_truth(ds, id)?;
     let calib = ds.calib(id)?;
-    let size = image_size(ds, id);
-    let det = detections_to_labels(dets, &calib, size);
-    Ok((frame_with_calib(&gt, &det, &calib, size), det))
+    Ok(scored_frame(&gt, dets, &calib, image_size(ds, id)))
+}
+
+/// Ground truth `gt` (camera-frame labels) paired with `dets` (LiDAR frame) turned into
+/// label lines with `calib` and `image_size`: the frame for the metric and the detection
+/// labels ([`detector_frame`] for a dataset's frame).
+pub fn scored_frame(
+    gt: &[Label],
+    dets: &[Detection3d],
+    calib: &Calib,
+    image_size: (u32, u32),
+) -> (Frame, Vec<Label>) {
+    let det = detections_to_labels(dets, calib, image_size);
+    (frame_with_calib(gt, &det, calib, image_size), det)
 }
 
 /// Ground truth and detections of one frame with everything the filters test: each

@@ -129,8 +129,8 @@ impl Backend for NetBackend<'_> {
 }
 
 /// Frame `index` (id `id`) of `source` with detections `dets` (LiDAR frame) for the
-/// metric: the conversion [`eval::data::detector_frame`] makes for `cyolo eval`, read
-/// through the source's layout (object or tracking, [`crate::train::data::Frames`]).
+/// metric: `cyolo eval`'s conversion ([`eval::data::scored_frame`]), read through the
+/// source's layout (object or tracking, [`crate::train::data::Frames`]).
 pub fn labelled_frame(
     source: &FrameSource,
     index: usize,
@@ -154,8 +154,7 @@ pub fn labelled_frame(
     let size = frames
         .image_size(index)
         .unwrap_or(eval::data::DEFAULT_IMAGE_SIZE);
-    let det = eval::data::detections_to_labels(dets, &calib, size);
-    Ok(eval::data::frame_with_calib(&gt, &det, &calib, size))
+    Ok(eval::data::scored_frame(&gt, dets, &calib, size).0)
 }
 
 /// Runs `model` over `source` (at most `opts.max_frames` frames, unaugmented) through a
