@@ -565,6 +565,7 @@ fn track_eval_runs_the_roadside_path_on_a_pole_sequence() {
         assert!(stdout.contains(&format!("cover {cover}, background {background}")));
         assert!(stdout.contains("within 40 m of the sensor in every direction"));
         assert!(stdout.contains("Persistent false tracks"), "{stdout}");
+        assert!(stdout.contains("| class | 0–10 m | 10–20 m |"), "{stdout}");
         let text = std::fs::read_to_string(out.join("track_eval.json")).unwrap();
         serde_json::from_str(&text).unwrap()
     };
@@ -579,6 +580,23 @@ fn track_eval_runs_the_roadside_path_on_a_pole_sequence() {
         assert_eq!(j["levelled"], true);
         assert!(j["false_tracks"]["persistent"].is_u64(), "{j}");
         assert!(j["classes"]["Car"]["recall"].is_f64(), "{j}");
+        // The breakdown splits the same boxes and matches by range band and by motion.
+        let car = &j["classes"]["Car"];
+        let b = &car["breakdown"];
+        let sum = |key: &str| -> u64 {
+            b["range"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|t| t[key].as_u64().unwrap())
+                .sum()
+        };
+        let both =
+            |key: &str| b["parked"][key].as_u64().unwrap() + b["moving"][key].as_u64().unwrap();
+        for key in ["gt", "matches"] {
+            assert_eq!(sum(key), car[key].as_u64().unwrap(), "{b}");
+            assert_eq!(both(key), car[key].as_u64().unwrap(), "{b}");
+        }
     }
     assert_eq!(roadside["sensor_type"], "hdl-32e", "from synth.json");
     // The same ground truth for both; the front view sees at most half the circle, so the

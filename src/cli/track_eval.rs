@@ -42,7 +42,8 @@ use complex_yolo::sensor::BackgroundMode;
 use complex_yolo::synth::{IMAGE_SIZE, Levelling};
 use complex_yolo::track::TrackerConfig;
 use complex_yolo::track::mot::{
-    MotConfig, MotCounts, MotEvaluator, MotFrame, MotObject, markdown_table,
+    MotConfig, MotCounts, MotEvaluator, MotFrame, MotObject, PARKED_M, markdown_breakdown,
+    markdown_table,
 };
 use complex_yolo::velodyne::SensorType;
 use std::collections::BTreeMap;
@@ -468,7 +469,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "{header}{}\nRecall: {recalls}.\n\nPersistent false tracks (reported in at least {} \
          frames after frame {FALSE_TRACK_WARMUP}, never within {} m of a labelled object): {}; \
          of them on static structure (centre within {} m of where it was first seen): {} \
-         counted as traffic, {} marked static.\n",
+         counted as traffic, {} marked static.\n\nRecall by the ground truth's distance from \
+         the sensor and by motion (parked: its centre stays within {PARKED_M} m of where it \
+         was first scored), matched / boxes:\n\n{}",
         markdown_table(&rows),
         FalseTracks::MIN_FRAMES,
         FalseTracks::NEAR_M,
@@ -476,6 +479,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         FalseTracks::STILL_M,
         false_tracks.moving,
         false_tracks.flagged,
+        markdown_breakdown(
+            &rows
+                .iter()
+                .map(|(c, n)| (c.clone(), n.breakdown))
+                .collect::<Vec<_>>()
+        ),
     );
     out!("{markdown}")?;
     let fps = (seconds > 0.0).then(|| frames_run as f64 / seconds);

@@ -34,7 +34,14 @@
 //!   IDF1 = 2 IDTP / (2 IDTP + IDFP + IDFN).
 //!
 //! Identities are per sequence: [`MotEvaluator`] evaluates each sequence on its own and
-//! sums the counts.
+//! sums the counts. Each count also splits its recall by range band and by parked or
+//! moving trajectory ([`Breakdown`], `breakdown.rs`).
+
+mod breakdown;
+
+pub use breakdown::{
+    Breakdown, PARKED_M, RANGE_BANDS, RANGE_EDGES_M, Tally, markdown_breakdown, range_band,
+};
 
 use super::assign;
 use crate::kitti::{self, Calib, TrackingLabel};
@@ -218,6 +225,8 @@ pub struct MotCounts {
     pub idfp: u64,
     /// Identity false negatives.
     pub idfn: u64,
+    /// Recall by range band and motion.
+    pub breakdown: Breakdown,
 }
 
 fn ratio(num: u64, den: u64) -> Option<f64> {
@@ -242,6 +251,7 @@ impl MotCounts {
         self.idtp += o.idtp;
         self.idfp += o.idfp;
         self.idfn += o.idfn;
+        self.breakdown.add(&o.breakdown);
     }
 
     /// MOTA = 1 − (FN + FP + IDSW) / GT (`None` without ground truth).
@@ -309,6 +319,7 @@ struct Trajectory {
     tracked_before: bool,
     interrupted: bool,
     fragmentations: u64,
+    spread: breakdown::Spread,
 }
 
 /// The evaluation of one class over one sequence.
@@ -390,6 +401,10 @@ impl ClassRun {
         for (i, g) in gt.iter().enumerate() {
             let traj = self.trajectories.entry(g.id).or_default();
             traj.present += 1;
+            traj.spread.see(g.x, g.y);
+            self.counts
+                .breakdown
+                .count_box(g.x, g.y, gt_to[i].is_some());
             *self.gt_boxes.entry(g.id).or_default() += 1;
             match gt_to[i] {
                 Some(j) => {
@@ -445,6 +460,9 @@ impl ClassRun {
         for t in self.trajectories.values() {
             self.counts.gt_tracks += 1;
             self.counts.fragmentations += t.fragmentations;
+            self.counts
+                .breakdown
+                .count_trajectory(t.present, t.matched, t.spread.parked());
             let r = t.matched as f64 / t.present.max(1) as f64;
             if r >= f64::from(cfg.mostly_tracked) {
                 self.counts.mostly_tracked += 1;

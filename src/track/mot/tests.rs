@@ -250,3 +250,49 @@ fn tracking_labels_become_ground_truth_and_ignored_places() {
     assert!((f.gt[0].x - 20.0).abs() < 1.0, "{:?}", f.gt[0]);
     assert_eq!(f.ignore.len(), 3);
 }
+
+#[test]
+fn recall_splits_by_range_band_and_by_parked_or_moving() {
+    // Car 1 is parked 5 m from the sensor (band 0–10 m) and found in 2 of its 4 frames;
+    // car 2 drives from x = 18 to x = 33 at 5 m a frame (bands 10–20, 20–30, 20–30,
+    // 30 m+) and is found in every frame; a pedestrian at 12 m is never found.
+    let frames: Vec<MotFrame> = (0..4)
+        .map(|k| {
+            let x2 = 18.0 + 5.0 * k as f32;
+            let mut hyp = vec![car(20, x2 + 0.3, 0.0)];
+            if k % 2 == 0 {
+                hyp.push(car(10, 3.0, 4.2));
+            }
+            MotFrame {
+                gt: vec![
+                    car(1, 3.0, 4.0),
+                    car(2, x2, 0.0),
+                    obj(3, "Pedestrian", 0.0, 12.0),
+                ],
+                hyp,
+                ignore: vec![],
+            }
+        })
+        .collect();
+    let c = eval(&frames);
+    let b = c.breakdown;
+    let t = |gt, matches| Tally { gt, matches };
+    assert_eq!(b.range, [t(4, 2), t(5, 1), t(2, 2), t(1, 1)]);
+    // Car 1 and the pedestrian never move: parked.
+    assert_eq!(b.parked, t(8, 2));
+    assert_eq!(b.moving, t(4, 4));
+    assert_eq!(b.parked.gt + b.moving.gt, c.gt);
+    assert_eq!(b.parked.matches + b.moving.matches, c.matches);
+    assert!(close(b.parked.recall(), 0.25));
+    assert_eq!(Tally::default().recall(), None);
+    // Band edges belong to the band above; sums over classes add up.
+    assert_eq!(range_band(9.99), 0);
+    assert_eq!(range_band(10.0), 1);
+    assert_eq!(range_band(30.0), 3);
+    assert_eq!(range_band(400.0), 3);
+    let md = markdown_breakdown(&[("Car".to_string(), b)]);
+    assert!(
+        md.contains("| Car | 0.500 (2 / 4) | 0.200 (1 / 5) |"),
+        "{md}"
+    );
+}
