@@ -1,6 +1,6 @@
 //! The `cyolo` command line: `serve`, `detect`, `bev`, `bench`, `loadtest`, `info`, `synth`,
-//! `decode`, `replay`, `demo`, `ground`, `background`, `eval`, `track-eval`, `render`,
-//! `hash-key`, `quantize`, and with the `train` feature `export`, `average` and `train`.
+//! `decode`, `replay`, `demo`, `ground`, `background`, `eval`, `track-eval`, `track-pool`,
+//! `render`, `hash-key`, `quantize`, and with the `train` feature `export`, `average` and `train`.
 //!
 //! Every flag has an environment variable (`CYOLO_...`), shown in `--help`. What a command
 //! prints goes through [`out`]'s `outln!`: a reader that closes stdout early ends the
@@ -32,6 +32,7 @@ mod synth;
 mod threshold;
 mod track_eval;
 mod track_eval_roadside;
+mod track_pool;
 mod train;
 
 use anyhow::Context;
@@ -161,6 +162,9 @@ enum Command {
     /// Track KITTI tracking-layout sequences with the model and the tracker and score
     /// them (MOTA, MOTP, IDF1, ID switches, FP, FN, mostly tracked / lost).
     TrackEval(track_eval::Args),
+    /// Pool several track-eval runs into one figure (counts summed, ratios of the sums),
+    /// refusing runs scored differently.
+    TrackPool(track_pool::Args),
     /// Choose each class's serving threshold on labelled frames by a declared rule (the
     /// lowest whose false positives a frame stay within a budget) and write it into a
     /// model file's metadata.
@@ -381,6 +385,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::Background(a) => background::run(a),
         Command::Eval(a) => eval::run(a),
         Command::TrackEval(a) => track_eval::run(a),
+        Command::TrackPool(a) => track_pool::run(a),
         Command::Threshold(a) => threshold::run(a),
         Command::Render(a) => render::run(a),
         Command::Quantize(a) => quantize::run(a),

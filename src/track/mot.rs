@@ -45,7 +45,7 @@ pub use breakdown::{
 
 use super::assign;
 use crate::kitti::{self, Calib, TrackingLabel};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 
 /// Settings of the evaluation.
@@ -193,7 +193,7 @@ pub enum MotError {
 }
 
 /// Counts of an evaluation (one class or several summed).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct MotCounts {
     /// Ground-truth boxes.
     pub gt: u64,

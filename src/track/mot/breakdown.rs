@@ -8,7 +8,7 @@
 //! trajectory motion ([`PARKED_M`]), so `cyolo track-eval` says which of them a change
 //! moved.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Upper edges (m) of the range bands but the last: 0–10, 10–20, 20–30 and 30 m on.
 pub const RANGE_EDGES_M: [f32; 3] = [10.0, 20.0, 30.0];
@@ -21,7 +21,7 @@ pub const RANGE_BANDS: [&str; 4] = ["0–10 m", "10–20 m", "20–30 m", "30 m+
 pub const PARKED_M: f32 = 1.0;
 
 /// Scored ground-truth boxes and how many of them were matched.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Tally {
     /// Ground-truth boxes.
     pub gt: u64,
@@ -47,7 +47,7 @@ impl Tally {
 }
 
 /// Recall by range band and by motion (see the module docs).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Breakdown {
     /// Per [`RANGE_BANDS`] band, by the box's BEV distance from the origin.
     pub range: [Tally; 4],
