@@ -167,10 +167,7 @@ impl SensorPath {
         let m = cfg.explain_margin_m;
         let explaining: Vec<Detection3d> = network
             .iter()
-            .filter(|d| {
-                let vru = matches!(d.class.as_str(), "Pedestrian" | "Cyclist");
-                !(vru && cfg.drop_static_vru && is_static(d, points, cfg))
-            })
+            .filter(|d| !(cfg.static_vru.drops(&d.class) && is_static(d, points, cfg)))
             .map(|d| {
                 let mut b = d.box3d;
                 (b.l, b.w) = (b.l + 2.0 * m, b.w + 2.0 * m);

@@ -20,7 +20,7 @@
 //!    clusters, each with its [`Source`] and static flag (a weak box over a cluster it
 //!    explains with the cluster's score and source, [`RoadsideConfig::cluster_confirms`]);
 //!    a static `Pedestrian` or
-//!    `Cyclist` box is dropped ([`RoadsideConfig::drop_static_vru`]), and with
+//!    `Cyclist` box is dropped as [`RoadsideConfig::static_vru`] says, and with
 //!    [`RoadsideConfig::parked_cars`] the car-sized clusters of background points no
 //!    detection explains join as static cars; a static network `Car` on structure
 //!    (taller than a car, or thin) is dropped when its keys are on ([`structure`]).
@@ -37,54 +37,11 @@ use crate::erpn::Detection3d;
 use crate::mount::Pose;
 use crate::track::BlindZone;
 use crate::velodyne::SensorType;
-use serde::{Deserialize, Serialize};
-use std::str::FromStr;
 
+mod modes;
 mod structure;
 
-/// Whether a sensor learns its static background (`background=` of its spec).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum BackgroundMode {
-    /// The network alone (the default).
-    #[default]
-    Off,
-    /// Learn the background; clusters of foreground points join the network's detections.
-    Learn,
-}
-
-impl BackgroundMode {
-    /// `off` or `learn`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            BackgroundMode::Off => "off",
-            BackgroundMode::Learn => "learn",
-        }
-    }
-}
-
-impl std::fmt::Display for BackgroundMode {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-/// A `background=` value that names no mode.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("background {0:?}: expected learn or off")]
-pub struct BadMode(pub String);
-
-impl FromStr for BackgroundMode {
-    type Err = BadMode;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s.trim().to_ascii_lowercase().as_str() {
-            "off" => Ok(BackgroundMode::Off),
-            "learn" => Ok(BackgroundMode::Learn),
-            _ => Err(BadMode(s.to_string())),
-        }
-    }
-}
+pub use modes::{BackgroundMode, BadMode, StaticVru};
 
 /// The settings of a sensor with `background=learn` ([`super::SensorSpec::roadside`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -115,13 +72,10 @@ pub struct RoadsideConfig {
     /// The radius of [`RoadsideConfig::still_s`] (`static_still_m`, metres, default 1:
     /// a few times the noise of a box's centre, less than a walker's 2 s).
     pub still_radius_m: f32,
-    /// Drop the network's `Pedestrian` and `Cyclist` boxes that are static by their
-    /// points (`static_vru=drop`, the default; `keep`): a walker or a rider is part of
-    /// the learned background only after standing still for `bg_absorb_s` or since
-    /// before the learning; a pedestrian-sized box on background is furniture (a
-    /// bollard, a sign post, a bin) nearly always. A static `Car` is a parked car and
-    /// stays.
-    pub drop_static_vru: bool,
+    /// Which of the network's `Pedestrian` and `Cyclist` boxes that are static by their
+    /// points are dropped (`static_vru=drop|keep|pedestrians`, see [`StaticVru`]). A
+    /// static `Car` is a parked car and stays.
+    pub static_vru: StaticVru,
     /// A foreground cluster's track is reported once its filtered centre has been this
     /// far from where it was born (`cluster_move_m`, metres, default 0.5; 0 reports it at
     /// once): a cluster is foreground because something moved into view or because a
@@ -190,7 +144,7 @@ impl Default for RoadsideConfig {
             explain_margin_m: 0.5,
             still_s: 2.0,
             still_radius_m: 1.0,
-            drop_static_vru: true,
+            static_vru: StaticVru::Drop,
             cluster_move_m: 0.5,
             parked_cars: true,
             parked_size: cluster::Limits {
@@ -381,8 +335,7 @@ pub fn combine(
     let mut flags: Vec<Flags> = Vec::with_capacity(network.len());
     network.retain(|d| {
         let still = is_static(d, points, cfg);
-        let vru = matches!(d.class.as_str(), "Pedestrian" | "Cyclist");
-        if still && vru && cfg.drop_static_vru {
+        if still && cfg.static_vru.drops(&d.class) {
             return false;
         }
         if still && d.class == "Car" && structure::on_structure(d, points, cfg) {
@@ -559,12 +512,26 @@ mod tests {
         assert!(out.flags[0].is_static);
         // `static_vru=keep` keeps it, marked static.
         let keep = RoadsideConfig {
-            drop_static_vru: false,
+            static_vru: StaticVru::Keep,
             ..cfg
         };
-        let out = combine(&pts, network, |_| true, &keep);
+        let out = combine(&pts, network.clone(), |_| true, &keep);
         assert_eq!(out.detections.len(), 2);
         assert!(out.flags.iter().all(|f| f.is_static));
+        // `static_vru=pedestrians` keeps the pedestrian and drops the same box as a cyclist.
+        let peds = RoadsideConfig {
+            static_vru: StaticVru::Pedestrians,
+            ..cfg
+        };
+        let out = combine(&pts, network.clone(), |_| true, &peds);
+        assert_eq!(out.detections.len(), 2);
+        assert_eq!(out.detections[0].class, "Pedestrian");
+        assert!(out.flags[0].is_static);
+        let mut cyclist = network;
+        cyclist[0].class = "Cyclist".into();
+        let out = combine(&pts, cyclist, |_| true, &peds);
+        assert_eq!(out.detections.len(), 1, "{:?}", out.detections);
+        assert_eq!(out.detections[0].class, "Car");
     }
 
     #[test]

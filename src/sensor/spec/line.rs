@@ -15,7 +15,7 @@ impl FromStr for SensorSpec {
     /// `[,cover=front|surround][,background=learn|off][,bg_bins=N][,bg_learn_rotations=N]`
     /// `[,bg_absorb_s=S][,bg_release_s=S][,bg_margin_m=M][,static_fraction=F]`
     /// `[,cluster_min_points=N][,cluster_link_per_m=K][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`
-    /// `[,static_still_s=S][,static_still_m=M][,static_vru=drop|keep][,cluster_move_m=M]`
+    /// `[,static_still_s=S][,static_still_m=M][,static_vru=drop|keep|pedestrians][,cluster_move_m=M]`
     /// `[,parked_cars=on|off][,car_structure_top_m=M][,car_structure_width_m=M]`
     /// `[,blind_coast_s=S][,speed_classes=all|cluster]`
     /// `[,cluster_confirms=on|off][,cluster_association=any|class][,track_min_hits=N]`

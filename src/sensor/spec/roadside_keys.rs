@@ -71,12 +71,9 @@ impl SensorSpec {
                 _ => Err(format!("{key} {v:?}: expected {yes} or {no}")),
             },
         };
-        c.drop_static_vru = two(
-            "static_vru",
-            &self.static_vru,
-            ["drop", "keep"],
-            c.drop_static_vru,
-        )?;
+        if let Some(v) = &self.static_vru {
+            c.static_vru = v.parse()?;
+        }
         c.blind_coast_s = self.blind_coast_s.unwrap_or(c.blind_coast_s);
         c.speed_network = two(
             "speed_classes",
@@ -106,6 +103,7 @@ impl SensorSpec {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sensor::roadside::StaticVru;
     use crate::sensor::spec::read_config;
 
     #[test]
@@ -143,7 +141,7 @@ mod tests {
             (r.still_s, r.still_radius_m, r.cluster_move_m),
             (4.0, 0.5, 0.0)
         );
-        assert!(!r.drop_static_vru && !r.parked_cars);
+        assert!(r.static_vru == StaticVru::Keep && !r.parked_cars);
         assert_eq!(r.blind_coast_s, 0.0);
         assert!(!r.speed_network && !r.cluster_confirms);
         assert!(!r.cluster_any_class && r.clusters.link_per_m == 0.0);
@@ -152,7 +150,8 @@ mod tests {
             (d.still_s, d.still_radius_m, d.cluster_move_m),
             (2.0, 1.0, 0.5)
         );
-        assert!(d.drop_static_vru && d.parked_cars && d.blind_coast_s == 5.0 && d.speed_network);
+        assert!(d.static_vru == StaticVru::Drop && d.parked_cars && d.blind_coast_s == 5.0);
+        assert!(d.speed_network);
         assert!(d.cluster_confirms && d.cluster_any_class && d.clusters.link_per_m == 0.04);
 
         let err = |t: &str| t.parse::<SensorSpec>().unwrap_err().to_string();
