@@ -192,11 +192,6 @@ fn manifest_sensor(m: Option<&serde_json::Value>) -> Option<SensorType> {
     m.and_then(|v| v["lidar"]["sensor"].as_str().and_then(|s| s.parse().ok()))
 }
 
-/// Matched ground truth over ground truth.
-fn recall(c: &MotCounts) -> Option<f64> {
-    (c.gt > 0).then(|| c.matches as f64 / c.gt as f64)
-}
-
 /// `dt_s` of a synth.json, when positive.
 fn manifest_dt(m: Option<&serde_json::Value>) -> Option<f64> {
     m.and_then(|v| v.get("dt_s").and_then(|d| d.as_f64()))
@@ -460,7 +455,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let recalls = rows
         .iter()
         .map(|(c, n)| {
-            let r = recall(n).map_or("—".to_string(), |r| format!("{r:.3}"));
+            let r = n.recall().map_or("—".to_string(), |r| format!("{r:.3}"));
             format!("{c} {r}")
         })
         .collect::<Vec<_>>()
@@ -492,14 +487,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         outln!("\n{fps:.1} frames/s (detector and tracker)")?;
     }
     if let Some(dir) = &args.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let summary = |c: &MotCounts| {
-            let mut v = serde_json::to_value(c.summary()).unwrap_or_default();
-            if let Some(m) = v.as_object_mut() {
-                m.insert("recall".into(), serde_json::json!(recall(c)));
-            }
-            v
-        };
+        let summary = |c: &MotCounts| serde_json::to_value(c.summary()).unwrap_or_default();
         let json = serde_json::json!({
             "data": root.display().to_string(),
             "model": model_name,
@@ -550,16 +538,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 }))
                 .collect::<Vec<_>>(),
         });
-        let path = dir.join("track_eval.json");
-        std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
-            .with_context(|| format!("writing {}", path.display()))?;
-        let path = dir.join("track_eval.md");
-        std::fs::write(&path, &markdown).with_context(|| format!("writing {}", path.display()))?;
-        eprintln!(
-            "wrote track_eval.json and track_eval.md to {}",
-            dir.display()
-        );
+        write_report(dir, "track_eval", &json, &markdown)?;
     }
+    Ok(())
+}
+
+/// Writes `STEM.json` (pretty) and `STEM.md` into `dir`, creating it, and says so on
+/// stderr (`track-eval --out`, `track-pool --out`).
+pub(super) fn write_report(
+    dir: &Path,
+    stem: &str,
+    json: &serde_json::Value,
+    markdown: &str,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let path = dir.join(format!("{stem}.json"));
+    std::fs::write(&path, serde_json::to_string_pretty(json)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))?;
+    let path = dir.join(format!("{stem}.md"));
+    std::fs::write(&path, markdown).with_context(|| format!("writing {}", path.display()))?;
+    eprintln!("wrote {stem}.json and {stem}.md to {}", dir.display());
     Ok(())
 }
 

@@ -137,7 +137,6 @@ fn pool(sets: &[Set]) -> (String, serde_json::Value) {
     rows.push(("overall".to_string(), overall));
 
     let pct = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{:.1}", 100.0 * v));
-    let recall = |c: &MotCounts| (c.gt > 0).then(|| c.matches as f64 / c.gt as f64);
     let num = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.3}"));
     let frames = |j: &serde_json::Value| j["frames"].as_u64().unwrap_or(0);
     let keys = [
@@ -151,15 +150,21 @@ fn pool(sets: &[Set]) -> (String, serde_json::Value) {
         .collect();
 
     let first = &sets[0].json;
-    let listed = LISTED
+    let total_frames: u64 = sets.iter().map(|s| frames(&s.json)).sum();
+    // Each listed setting's values over the runs.
+    let seen: Vec<(&str, Vec<String>)> = LISTED
         .iter()
         .map(|k| {
-            let seen: BTreeSet<String> = sets
+            let values: BTreeSet<String> = sets
                 .iter()
                 .map(|s| s.json[*k].as_str().unwrap_or("?").to_string())
                 .collect();
-            format!("{k} {}", seen.into_iter().collect::<Vec<_>>().join(" / "))
+            (*k, values.into_iter().collect())
         })
+        .collect();
+    let listed = seen
+        .iter()
+        .map(|(k, values)| format!("{k} {}", values.join(" / ")))
         .collect::<Vec<_>>()
         .join(", ");
     let mut md = format!(
@@ -167,7 +172,7 @@ fn pool(sets: &[Set]) -> (String, serde_json::Value) {
          counts summed, ratios of the sums.\n\n| data | frames | MOTA % | IDF1 % | recall | \
          FP | FN | IDSW | static false tracks counted |\n|---|---|---|---|---|---|---|---|---|\n",
         sets.len(),
-        sets.iter().map(|s| frames(&s.json)).sum::<u64>(),
+        total_frames,
         first["model"].as_str().unwrap_or("?"),
         first["region"].as_str().unwrap_or("?"),
         first["range_m"]
@@ -179,7 +184,7 @@ fn pool(sets: &[Set]) -> (String, serde_json::Value) {
             "| {name} | {n} | {} | {} | {} | {} | {} | {} | {counted} |\n",
             pct(c.mota()),
             pct(c.idf1()),
-            num(recall(c)),
+            num(c.recall()),
             c.false_positives,
             c.misses,
             c.id_switches,
@@ -194,11 +199,10 @@ fn pool(sets: &[Set]) -> (String, serde_json::Value) {
             false_track(&s.json, keys[1]),
         ));
     }
-    let total_frames = sets.iter().map(|s| frames(&s.json)).sum();
     md.push_str(&set_row("**pooled**", total_frames, &overall, summed[1]));
     let recalls = rows
         .iter()
-        .map(|(c, n)| format!("{c} {}", num(recall(n))))
+        .map(|(c, n)| format!("{c} {}", num(n.recall())))
         .collect::<Vec<_>>()
         .join(", ");
     md.push_str(&format!(
@@ -217,13 +221,7 @@ fn pool(sets: &[Set]) -> (String, serde_json::Value) {
         ),
     ));
 
-    let summary = |c: &MotCounts| {
-        let mut v = serde_json::to_value(c.summary()).unwrap_or_default();
-        if let Some(m) = v.as_object_mut() {
-            m.insert("recall".into(), serde_json::json!(recall(c)));
-        }
-        v
-    };
+    let summary = |c: &MotCounts| serde_json::to_value(c.summary()).unwrap_or_default();
     let mut json = serde_json::json!({
         "inputs": sets.iter().map(|s| s.path.display().to_string()).collect::<Vec<_>>(),
         "frames": total_frames,
@@ -247,14 +245,14 @@ fn pool(sets: &[Set]) -> (String, serde_json::Value) {
             }))
             .collect::<Vec<_>>(),
     });
-    for k in SAME.iter().chain(&LISTED) {
-        json[*k] = first[*k].clone();
+    for k in SAME {
+        json[k] = first[k].clone();
     }
-    for k in LISTED {
-        let seen: BTreeSet<String> = sets.iter().map(|s| s.json[k].to_string()).collect();
-        if seen.len() > 1 {
-            json[k] = serde_json::json!("mixed");
-        }
+    for (k, values) in &seen {
+        json[*k] = match values.len() {
+            1 => first[*k].clone(),
+            _ => serde_json::json!("mixed"),
+        };
     }
     (md, json)
 }
@@ -273,51 +271,39 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         sets.push(set);
     }
-    let first = &sets[0];
-    for s in &sets[1..] {
-        for k in SAME {
-            if s.json[k] != first.json[k] {
-                bail!(
-                    "{} and {} were scored with different {k} ({} against {}): their counts \
-                     do not add up to one figure",
-                    first.path.display(),
-                    s.path.display(),
-                    first.json[k],
-                    s.json[k],
-                );
-            }
-        }
-    }
     // The same model name may be two files (a fine-tune keeps its parent's name).
     let model_file = |s: &Set| {
         let path = PathBuf::from(s.json["model_path"].as_str().unwrap_or_default());
         std::fs::canonicalize(&path).unwrap_or(path)
     };
+    let first = &sets[0];
     for s in &sets[1..] {
-        if model_file(s) != model_file(first) {
+        let differs = SAME
+            .iter()
+            .find(|k| s.json[**k] != first.json[**k])
+            .map(|k| (*k, &s.json[*k], &first.json[*k]))
+            .or_else(|| {
+                (model_file(s) != model_file(first)).then(|| {
+                    (
+                        "model files",
+                        &s.json["model_path"],
+                        &first.json["model_path"],
+                    )
+                })
+            });
+        if let Some((what, theirs, ours)) = differs {
             bail!(
-                "{} and {} were scored with different model files ({} against {}): their \
+                "{} and {} were scored with different {what} ({ours} against {theirs}): their \
                  counts do not add up to one figure",
                 first.path.display(),
                 s.path.display(),
-                first.json["model_path"],
-                s.json["model_path"],
             );
         }
     }
     let (md, json) = pool(&sets);
     out!("{md}")?;
     if let Some(dir) = &args.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let path = dir.join("track_pool.json");
-        std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
-            .with_context(|| format!("writing {}", path.display()))?;
-        let path = dir.join("track_pool.md");
-        std::fs::write(&path, &md).with_context(|| format!("writing {}", path.display()))?;
-        eprintln!(
-            "wrote track_pool.json and track_pool.md to {}",
-            dir.display()
-        );
+        super::track_eval::write_report(dir, "track_pool", &json, &md)?;
     }
     Ok(())
 }

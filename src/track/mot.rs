@@ -280,9 +280,16 @@ impl MotCounts {
         ratio(2 * self.idtp, 2 * self.idtp + self.idfp + self.idfn)
     }
 
+    /// Recall: matched ground-truth boxes over ground-truth boxes (`None` without ground
+    /// truth).
+    pub fn recall(&self) -> Option<f64> {
+        ratio(self.matches, self.gt)
+    }
+
     /// The counts with the derived metrics, for reports.
     pub fn summary(&self) -> MotSummary {
         MotSummary {
+            recall: self.recall(),
             mota: self.mota(),
             motp_m: self.motp_m(),
             idf1: self.idf1(),
@@ -296,6 +303,8 @@ impl MotCounts {
 /// [`MotCounts`] with the metrics derived from them.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct MotSummary {
+    /// [`MotCounts::recall`].
+    pub recall: Option<f64>,
     /// [`MotCounts::mota`].
     pub mota: Option<f64>,
     /// [`MotCounts::motp_m`].

@@ -67,23 +67,12 @@ pub enum StaticVru {
 }
 
 impl StaticVru {
-    /// The spec value: `drop`, `keep` or `pedestrians`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            StaticVru::Drop => "drop",
-            StaticVru::Keep => "keep",
-            StaticVru::Pedestrians => "pedestrians",
-        }
-    }
-
     /// Whether a static network box of `class` is dropped.
     pub fn drops(self, class: &str) -> bool {
-        match (self, class) {
-            (StaticVru::Keep, _) => false,
-            (StaticVru::Drop, "Pedestrian" | "Cyclist") => true,
-            (StaticVru::Pedestrians, "Cyclist") => true,
-            _ => false,
-        }
+        matches!(
+            (self, class),
+            (StaticVru::Drop, "Pedestrian" | "Cyclist") | (StaticVru::Pedestrians, "Cyclist")
+        )
     }
 }
 
