@@ -145,7 +145,8 @@ pub struct Args {
     /// their source, static flag and velocity) to this file, one JSON object a line, for
     /// an analysis of where the misses and false tracks come from; with `--background
     /// learn` also each ground-truth object's `stages` (its points, their background
-    /// labels and heights, the nearest foreground cluster and whether a box explains it).
+    /// labels and heights, the nearest foreground cluster and whether a box explains it)
+    /// and the same figures for each track's box (its `points`).
     #[arg(long, env = "CYOLO_TRACK_EVAL_DUMP")]
     pub dump: Option<PathBuf>,
     #[command(flatten)]
@@ -391,7 +392,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     dz,
                 );
                 let stages = sensor.stages(&truth);
-                let line = super::track_eval_roadside::dump_line(seq, *n, &frame, &tracks, &stages);
+                let boxes: Vec<_> = tracks
+                    .iter()
+                    .map(|t| (t.track_id, t.object.box3d))
+                    .collect();
+                let track_stages = sensor.stages(&boxes);
+                let line = super::track_eval_roadside::dump_line(
+                    seq,
+                    *n,
+                    &frame,
+                    &tracks,
+                    &stages,
+                    &track_stages,
+                );
                 writeln!(w, "{line}").context("writing the --dump file")?;
             }
             frames.push(frame);

@@ -19,7 +19,7 @@ use complex_yolo::mount::Cover;
 use complex_yolo::pointcloud::Point;
 use complex_yolo::sensor::answer::answer_rotation;
 use complex_yolo::sensor::learn::Learner;
-use complex_yolo::sensor::roadside::{LabelledPoints, is_static};
+use complex_yolo::sensor::roadside::{LabelledPoints, is_static, standing};
 use complex_yolo::sensor::{BackgroundMode, SensorSpec, SensorState};
 use complex_yolo::track::mot::MotFrame;
 use complex_yolo::track::{TrackedObject, TrackerConfig};
@@ -167,7 +167,10 @@ impl SensorPath {
         let m = cfg.explain_margin_m;
         let explaining: Vec<Detection3d> = network
             .iter()
-            .filter(|d| !(cfg.static_vru.drops(&d.class) && is_static(d, points, cfg)))
+            .filter(|d| {
+                let standing = || standing::looks_standing(d, points, &c.ground);
+                !(is_static(d, points, cfg) && cfg.static_vru.drops(&d.class, standing))
+            })
             .map(|d| {
                 let mut b = d.box3d;
                 (b.l, b.w) = (b.l + 2.0 * m, b.w + 2.0 * m);
@@ -181,6 +184,7 @@ impl SensorPath {
                 (grown.l, grown.w) = (b.l + 2.0 * STAGE_MARGIN_M, b.w + 2.0 * STAGE_MARGIN_M);
                 let (mut n, mut fg, mut bg, mut unknown, mut kept) = (0, 0, 0, 0, 0);
                 let mut used = [false; 256];
+                let mut bands = [0usize; HEIGHT_BANDS];
                 let (mut low, mut high) = (f32::INFINITY, f32::NEG_INFINITY);
                 let footprint = grown.bev();
                 for ((p, l), laser) in points.xyz.iter().zip(&points.labels).zip(lasers) {
@@ -191,6 +195,7 @@ impl SensorPath {
                     used[*laser as usize] = true;
                     let h = c.ground.height_of(*p);
                     (low, high) = (low.min(h), high.max(h));
+                    bands[((h.max(0.0) / HEIGHT_BAND_M) as usize).min(HEIGHT_BANDS - 1)] += 1;
                     match l {
                         Label::Background => bg += 1,
                         Label::Unknown => unknown += 1,
@@ -224,6 +229,7 @@ impl SensorPath {
                     "lasers": used.iter().filter(|u| **u).count(),
                     "h_min": if n > 0 { low } else { 0.0 }, "h_max": if n > 0 { high } else { 0.0 },
                     "bg": bg, "fg": fg, "unknown": unknown, "fg_kept": kept, "cluster": near,
+                    "h_bands": bands,
                 })
             })
             .collect()
@@ -249,6 +255,13 @@ fn nearest<'c>(clusters: &'c [ClusterObject], b: &Box3d) -> Option<(f32, &'c Clu
         .filter(|(d, _)| *d <= FalseTracks::NEAR_M)
         .min_by(|a, b| a.0.total_cmp(&b.0))
 }
+
+/// [`SensorPath::stages`]' `h_bands` count the points by height above the ground in bands
+/// this tall (m), from the ground up; the last band takes everything above.
+pub const HEIGHT_BAND_M: f32 = 0.5;
+
+/// How many `h_bands` (the last one open above).
+pub const HEIGHT_BANDS: usize = 11;
 
 /// A ground-truth box's footprint is grown by this much on every side when
 /// [`SensorPath::stages`] counts its points (m): the simulator's range noise.
@@ -278,24 +291,26 @@ pub fn truth_boxes<'a>(
 
 /// One line of `cyolo track-eval --dump`: frame `n` of sequence `seq`, its ground truth
 /// and ignored places (BEV, the sensor's frame), the reported tracks, and with
-/// `--background learn` how the ground truth went through the roadside stages
-/// ([`SensorPath::stages`]).
+/// `--background learn` how the ground truth and each track's box went through the
+/// roadside stages ([`SensorPath::stages`]; a track's as its `points`).
 pub fn dump_line(
     seq: &str,
     n: usize,
     frame: &MotFrame,
     tracks: &[TrackedObject],
     stages: &[serde_json::Value],
+    track_stages: &[serde_json::Value],
 ) -> String {
     let tracks: Vec<_> = tracks
         .iter()
-        .map(|t| {
+        .enumerate()
+        .map(|(i, t)| {
             let b = &t.object.box3d;
             serde_json::json!({
                 "id": t.track_id, "class": t.object.class, "score": t.object.score,
                 "x": b.x, "y": b.y, "l": b.l, "w": b.w, "h": b.h,
                 "v": t.velocity, "age": t.age, "hits": t.hits,
-                "source": t.source, "static": t.is_static,
+                "source": t.source, "static": t.is_static, "points": track_stages.get(i),
             })
         })
         .collect();

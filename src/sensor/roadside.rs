@@ -39,6 +39,7 @@ use crate::track::BlindZone;
 use crate::velodyne::SensorType;
 
 mod modes;
+pub mod standing;
 mod structure;
 
 pub use modes::{BackgroundMode, BadMode, StaticVru};
@@ -335,7 +336,8 @@ pub fn combine(
     let mut flags: Vec<Flags> = Vec::with_capacity(network.len());
     network.retain(|d| {
         let still = is_static(d, points, cfg);
-        if still && cfg.static_vru.drops(&d.class) {
+        let standing = || standing::looks_standing(d, points, &cfg.clusters.ground);
+        if still && cfg.static_vru.drops(&d.class, standing) {
             return false;
         }
         if still && d.class == "Car" && structure::on_structure(d, points, cfg) {
@@ -493,7 +495,8 @@ mod tests {
     #[test]
     fn static_pedestrian_boxes_are_dropped_and_static_cars_kept() {
         let mut pts = LabelledPoints::default();
-        // A bollard-sized block of background read as a pedestrian, and a parked car.
+        // A person-sized block of background (0.5–1.7 m above the road) read as a
+        // pedestrian, and a parked car.
         for k in 0..40 {
             pts.xyz
                 .push([5.0 + 0.02 * (k % 5) as f32, -3.0, -1.2 + 0.03 * k as f32]);
@@ -518,7 +521,8 @@ mod tests {
         let out = combine(&pts, network.clone(), |_| true, &keep);
         assert_eq!(out.detections.len(), 2);
         assert!(out.flags.iter().all(|f| f.is_static));
-        // `static_vru=pedestrians` keeps the pedestrian and drops the same box as a cyclist.
+        // `static_vru=pedestrians` keeps the pedestrian (it reaches head height), drops the
+        // same box as a cyclist, and drops it over a bollard 1.1 m tall.
         let peds = RoadsideConfig {
             static_vru: StaticVru::Pedestrians,
             ..cfg
@@ -527,6 +531,10 @@ mod tests {
         assert_eq!(out.detections.len(), 2);
         assert_eq!(out.detections[0].class, "Pedestrian");
         assert!(out.flags[0].is_static);
+        let mut bollard = pts.clone();
+        bollard.xyz.iter_mut().take(40).for_each(|p| p[2] -= 0.6);
+        let out = combine(&bollard, network.clone(), |_| true, &peds);
+        assert_eq!(out.detections.len(), 1, "{:?}", out.detections);
         let mut cyclist = network;
         cyclist[0].class = "Cyclist".into();
         let out = combine(&pts, cyclist, |_| true, &peds);

@@ -61,18 +61,24 @@ pub enum StaticVru {
     Drop,
     /// Keep both, marked static.
     Keep,
-    /// Keep static pedestrians (someone waiting at a crossing since before the
-    /// background was learned), marked static; drop static cyclists.
+    /// Keep a static pedestrian whose points look like a person standing (someone
+    /// waiting at a crossing since before the background was learned; see
+    /// [`super::standing`]), marked static; drop the other static pedestrians and every
+    /// static cyclist.
     Pedestrians,
 }
 
 impl StaticVru {
-    /// Whether a static network box of `class` is dropped.
-    pub fn drops(self, class: &str) -> bool {
-        matches!(
-            (self, class),
-            (StaticVru::Drop, "Pedestrian" | "Cyclist") | (StaticVru::Pedestrians, "Cyclist")
-        )
+    /// Whether a static network box of `class` is dropped; `standing` tells whether its
+    /// points look like a person standing (asked only where it matters).
+    pub fn drops(self, class: &str, standing: impl FnOnce() -> bool) -> bool {
+        match (self, class) {
+            (StaticVru::Drop, "Pedestrian" | "Cyclist") | (StaticVru::Pedestrians, "Cyclist") => {
+                true
+            }
+            (StaticVru::Pedestrians, "Pedestrian") => !standing(),
+            _ => false,
+        }
     }
 }
 
