@@ -126,6 +126,11 @@ pub struct Args {
     /// Global rotation about z, ± radians.
     #[arg(long, env = "CYOLO_TRAIN_ROTATION", default_value_t = std::f32::consts::FRAC_PI_4)]
     pub rotation: f32,
+    /// Global rotation of the frames of `fov=all` sources (labelled all round: a pole's),
+    /// ± radians, in place of `--rotation` (e.g. 3.14159 to turn them every way, so the
+    /// part behind the sensor is seen too); unset: `--rotation`.
+    #[arg(long, env = "CYOLO_TRAIN_ROTATION_ALL_ROUND")]
+    pub rotation_all_round: Option<f32>,
     /// Per-object translation jitter, ± metres (0: off).
     #[arg(long, env = "CYOLO_TRAIN_JITTER", default_value_t = 0.0)]
     pub jitter: f32,
@@ -224,6 +229,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let augment = AugmentConfig::new()
             .with_enabled(!args.no_augment)
             .with_rotation(args.rotation)
+            .with_rotation_all_round(args.rotation_all_round)
             .with_jitter_translation(args.jitter);
         let loss = LossConfig::new()
             .with_lambda_coord(args.lambda_coord)

@@ -20,6 +20,11 @@ pub struct AugmentConfig {
     /// Global rotation about z, uniform in ±this, radians.
     #[config(default = "std::f32::consts::FRAC_PI_4")]
     pub rotation: f32,
+    /// Global rotation of the frames labelled all round (a `fov=all` source: a pole's),
+    /// ± radians, in place of [`AugmentConfig::rotation`] (`None`: the same). Turned by up
+    /// to π, the part of a pole's frame behind the sensor lands in the region the
+    /// network sees; a frame labelled only in the camera's view gains nothing from that.
+    pub rotation_all_round: Option<f32>,
     /// Global scale, lower bound.
     #[config(default = 0.95)]
     pub scale_min: f32,
@@ -100,6 +105,17 @@ pub fn augment(
     cfg: &AugmentConfig,
     rng: &mut impl Rng,
 ) -> View {
+    augment_turning(points, boxes, cfg, cfg.rotation, rng)
+}
+
+/// [`augment`] with the global rotation drawn in ±`rotation`.
+fn augment_turning(
+    points: &mut [Point],
+    boxes: &mut [GtBox],
+    cfg: &AugmentConfig,
+    rotation: f32,
+    rng: &mut impl Rng,
+) -> View {
     let mut view = View::IDENTITY;
     if !cfg.enabled {
         return view;
@@ -107,8 +123,8 @@ pub fn augment(
     if cfg.jitter_translation > 0.0 || cfg.jitter_rotation > 0.0 {
         jitter_objects(points, boxes, cfg, rng);
     }
-    if cfg.rotation > 0.0 {
-        let theta = rng.random_range(-cfg.rotation..=cfg.rotation);
+    if rotation > 0.0 {
+        let theta = rng.random_range(-rotation..=rotation);
         rotate(points, boxes, theta);
         view.theta = theta;
     }
@@ -125,9 +141,14 @@ pub fn augment(
 }
 
 /// [`augment`] on a whole sample: its points and boxes, and its ignore regions and view
-/// moved by the same global transform.
+/// moved by the same global transform; a sample labelled all round (no camera view) is
+/// turned by [`AugmentConfig::rotation_all_round`] where set.
 pub fn augment_sample(s: &mut super::Sample, cfg: &AugmentConfig, rng: &mut impl Rng) {
-    let view = augment(&mut s.points, &mut s.boxes, cfg, rng);
+    let rotation = match (&s.fov, cfg.rotation_all_round) {
+        (None, Some(r)) => r,
+        _ => cfg.rotation,
+    };
+    let view = augment_turning(&mut s.points, &mut s.boxes, cfg, rotation, rng);
     for r in &mut s.ignore {
         *r = view.apply_rect(r);
     }

@@ -308,6 +308,39 @@ fn the_view_mask_turns_with_the_augmentation() {
 }
 
 #[test]
+fn frames_labelled_all_round_turn_by_their_own_rotation() {
+    let m = meta();
+    let src = FrameSource::open(Path::new(KITTI), None, &m).unwrap();
+    let camera = src.load(0).unwrap();
+    let mut all_round = camera.clone();
+    all_round.fov = None;
+    let cfg = AugmentConfig::new()
+        .with_rotation(0.1)
+        .with_rotation_all_round(Some(std::f32::consts::PI));
+    let turns = |s: &Sample| -> Vec<f32> {
+        (0..200u64)
+            .map(|k| {
+                let mut s = s.clone();
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(k);
+                augment::augment_sample(&mut s, &cfg, &mut rng);
+                s.view.theta
+            })
+            .collect()
+    };
+    // The camera-view frame keeps to ±0.1; the all-round one goes every way.
+    assert!(turns(&camera).iter().all(|t| t.abs() <= 0.1));
+    let all = turns(&all_round);
+    assert!(all.iter().all(|t| t.abs() <= std::f32::consts::PI));
+    assert!(all.iter().any(|t| *t > 2.5) && all.iter().any(|t| *t < -2.5));
+    // Unset, both keep to `rotation`.
+    let plain = AugmentConfig::new().with_rotation(0.1);
+    let mut s = all_round.clone();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    augment::augment_sample(&mut s, &plain, &mut rng);
+    assert!(s.view.theta.abs() <= 0.1);
+}
+
+#[test]
 fn a_mix_draws_sources_by_weight_and_covers_small_ones_evenly() {
     let m = meta();
     let a = Arc::new(FrameSource::open(Path::new(KITTI), None, &m).unwrap());
