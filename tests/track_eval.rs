@@ -538,6 +538,8 @@ fn track_eval_runs_the_roadside_path_on_a_pole_sequence() {
     cfg.synth.sensor = SensorType::Hdl32e;
     cfg.synth.mount = complex_yolo::synth::Mount::Pole { height: 5.0 };
     generate_sequences(&cfg).unwrap();
+    let dumps =
+        |cover: &str, background: &str| dir.path().join(format!("{cover}-{background}.jsonl"));
     let run = |cover: &str, background: &str| -> serde_json::Value {
         let out = dir.path().join(format!("{cover}-{background}"));
         let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_cyolo"));
@@ -554,6 +556,8 @@ fn track_eval_runs_the_roadside_path_on_a_pole_sequence() {
             ])
             .args(["--region", "circle", "--fov", "false", "--out"])
             .arg(&out)
+            .arg("--dump")
+            .arg(dumps(cover, background))
             .current_dir(env!("CARGO_MANIFEST_DIR"));
         let o = cmd.output().expect("cyolo track-eval runs");
         let stdout = String::from_utf8_lossy(&o.stdout);
@@ -599,6 +603,48 @@ fn track_eval_runs_the_roadside_path_on_a_pole_sequence() {
         }
     }
     assert_eq!(roadside["sensor_type"], "hdl-32e", "from synth.json");
+    // `--dump`: a line a frame; with the learned background every track's box carries its
+    // point figures (the height bands add up to its points) and the ground truth its
+    // stages; without, neither.
+    let lines = |cover: &str, background: &str| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(dumps(cover, background))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    };
+    let (learn, off) = (lines("surround", "learn"), lines("front", "off"));
+    assert_eq!((learn.len(), off.len()), (40, 40));
+    let tracks: Vec<&serde_json::Value> = learn
+        .iter()
+        .flat_map(|l| l["tracks"].as_array().unwrap())
+        .collect();
+    assert!(tracks.len() > 40, "{}", tracks.len());
+    for t in tracks {
+        let p = &t["points"];
+        let bands: u64 = p["h_bands"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|b| b.as_u64().unwrap())
+            .sum();
+        assert_eq!(bands, p["in_box"].as_u64().unwrap(), "{t}");
+    }
+    assert!(
+        learn
+            .iter()
+            .any(|l| !l["stages"].as_array().unwrap().is_empty())
+    );
+    for l in &off {
+        assert!(l["stages"].as_array().unwrap().is_empty());
+        assert!(
+            l["tracks"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|t| t["points"].is_null())
+        );
+    }
     // The same ground truth for both; the front view sees at most half the circle, so the
     // roadside path finds clearly more of the cars.
     let gt = |j: &serde_json::Value| j["classes"]["Car"]["gt"].as_u64().unwrap();
