@@ -391,12 +391,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     &args.classes,
                     dz,
                 );
-                let stages = sensor.stages(&truth);
-                let boxes: Vec<_> = tracks
+                // One pass for the ground truth and the tracks' boxes: the clustering
+                // behind the stages runs once a frame.
+                let boxes: Vec<_> = truth
                     .iter()
-                    .map(|t| (t.track_id, t.object.box3d))
+                    .copied()
+                    .chain(tracks.iter().map(|t| (t.track_id, t.object.box3d)))
                     .collect();
-                let track_stages = sensor.stages(&boxes);
+                let mut stages = sensor.stages(&boxes);
+                let track_stages = stages.split_off(truth.len().min(stages.len()));
                 let line = super::track_eval_roadside::dump_line(
                     seq,
                     *n,
