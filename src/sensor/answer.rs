@@ -355,7 +355,8 @@ pub fn answer_rotation(
     // Every detection the tracker gets explains a cluster: one under a low-scoring box is
     // the object the tracker follows through that box.
     let c = roadside::combine(points, network, |_| true, cfg);
-    let tracked = state.track_at(&c.detections, Some(&c.flags), t);
+    let holds = |h: &crate::track::HoldCandidate| roadside::hold::holds(h, points, cfg);
+    let tracked = state.track_holding(&c.detections, Some(&c.flags), t, holds);
     let first_cluster = c.detections.len() - c.clusters;
     let answer: Vec<FrameDetection> = c
         .detections

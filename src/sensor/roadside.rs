@@ -38,6 +38,7 @@ use crate::mount::Pose;
 use crate::track::BlindZone;
 use crate::velodyne::SensorType;
 
+pub mod hold;
 mod modes;
 pub mod standing;
 mod structure;
@@ -129,6 +130,11 @@ pub struct RoadsideConfig {
     /// width is structure and is dropped (`car_structure_width_m`, metres; 0, the default,
     /// is off): a wall, a fence or a hedge seen along its length ([`structure`]).
     pub car_structure_width_m: f32,
+    /// A confirmed `Car` track that has never moved ([`RoadsideConfig::still_s`]) and that
+    /// the network misses is held, reported where it stands, while its box holds at least
+    /// `static_min_points` known points above the ground, for up to this long (s) after
+    /// its latest match (`static_hold_s`; 0, the default, is off; [`hold`]).
+    pub static_hold_s: f64,
 }
 
 impl Default for RoadsideConfig {
@@ -159,6 +165,7 @@ impl Default for RoadsideConfig {
             cluster_any_class: true,
             car_structure_top_m: 0.0,
             car_structure_width_m: 0.0,
+            static_hold_s: 0.0,
         }
     }
 }
@@ -209,6 +216,11 @@ impl RoadsideConfig {
                 "car_structure_width_m",
                 f64::from(self.car_structure_width_m),
                 "a distance of at least 0 m (0: off)",
+            ),
+            (
+                "static_hold_s",
+                self.static_hold_s,
+                "a number of seconds of at least 0 (0: off)",
             ),
         ] {
             if !(v.is_finite() && v >= 0.0) {

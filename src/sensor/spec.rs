@@ -157,6 +157,10 @@ pub struct SensorSpec {
     /// it is structure and dropped (default 0: off).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub car_structure_width_m: Option<f32>,
+    /// Seconds after its latest match that a parked car's track (never moved, its box
+    /// still holding points) is held while the network misses it (default 0: off).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub static_hold_s: Option<f64>,
     /// Seconds a track is kept unseen in the sensor's blind disc (default 5; 0: off).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub blind_coast_s: Option<f64>,

@@ -6,7 +6,8 @@
 //! - [`tracker`]: the track life cycle: two-stage per-class association (high-score
 //!   detections first, then low-score ones to extend remaining tracks), confirmation after
 //!   `min_hits`, ending after `max_misses` (later in a fixed sensor's blind disc,
-//!   [`blind`]), IDs from 1 never reused.
+//!   [`blind`], or while the caller holds a track, [`HoldCandidate`]), IDs from 1 never
+//!   reused.
 //! - [`blind`]: the disc around a pole-mounted sensor's foot that its lowest laser passes
 //!   over, where a car is not seen.
 //! - [`mot`]: tracking metrics against ground truth in the bird's-eye view: CLEAR MOT
@@ -25,7 +26,7 @@ use std::collections::BTreeMap;
 pub use assign::assign;
 pub use blind::BlindZone;
 pub use kalman::{CvKalman, CvParams, smooth, smooth_yaw, wrap_angle};
-pub use tracker::{Stillness, Tracker};
+pub use tracker::{HoldCandidate, Stillness, Tracker};
 
 /// Settings of a [`Tracker`].
 #[derive(Debug, Clone, PartialEq)]

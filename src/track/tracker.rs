@@ -30,6 +30,8 @@ struct Track {
     spread_m: f64,
     /// The timestamp of its latest match (or birth).
     seen_s: f64,
+    /// Its filtered BEV centre after its latest match (or birth).
+    seen_xy: [f64; 2],
     /// Unmatched in the latest update inside the blind disc ([`Track::unseen_in`]):
     /// kept, its misses not counted, not reported.
     hidden: bool,
@@ -48,6 +50,20 @@ pub struct Stillness {
     pub spread_m: f32,
 }
 
+/// An unmatched confirmed track that a caller of [`Tracker::update_holding`] may hold:
+/// keep and report where it stands, its misses not counted.
+#[derive(Debug, Clone, Copy)]
+pub struct HoldCandidate<'a> {
+    /// The track's class.
+    pub class: &'a str,
+    /// Its box at its predicted position.
+    pub box3d: crate::geometry::Box3d,
+    /// How far it has moved since its birth.
+    pub stillness: Stillness,
+    /// Seconds since its latest match.
+    pub unseen_s: f64,
+}
+
 impl Stillness {
     /// True when the track has stood within `radius_m` of where it was born for at least
     /// `min_s` seconds: it has never moved (a parked car seen since it was first seen, a
@@ -64,6 +80,7 @@ impl Track {
     fn absorb(&mut self, d: &Detection3d, cfg: &TrackerConfig, its_size: bool) {
         self.kf.update(d.box3d.x as f64, d.box3d.y as f64);
         let [x, y] = self.kf.position();
+        self.seen_xy = [x, y];
         let moved = (x - self.origin[0]).hypot(y - self.origin[1]);
         if moved.is_finite() {
             self.spread_m = self.spread_m.max(moved);
@@ -236,6 +253,23 @@ impl Tracker {
         any_class: &[bool],
         timestamp_s: f64,
     ) -> TrackFrame {
+        self.update_holding(detections, any_class, timestamp_s, |_| false)
+    }
+
+    /// [`Tracker::update_any_class`] where a confirmed track left unmatched (and not
+    /// hidden in the blind disc) for which `holds` says yes is **held**: kept and reported
+    /// where it was last seen (its filter updated with that position), its misses reset,
+    /// its hits not counted (a parked car whose points are still there while the network
+    /// misses it for a few rotations). A track is not offered while a track matched in
+    /// this update stands within half its length of where it was last seen: two tracks on
+    /// one car, the other taking its detections.
+    pub fn update_holding(
+        &mut self,
+        detections: &[Detection3d],
+        any_class: &[bool],
+        timestamp_s: f64,
+        holds: impl Fn(&HoldCandidate) -> bool,
+    ) -> TrackFrame {
         let dt = match self.last_timestamp_s {
             Some(t) if timestamp_s.is_finite() && timestamp_s > t => timestamp_s - t,
             _ => 0.0,
@@ -350,6 +384,15 @@ impl Tracker {
             self.tracks[t].seen_s = now;
             self.tracks[t].blind_coasted = false;
         }
+        // Where the tracks matched in this update stand: a track is never held on top of
+        // one (two tracks on one car, the other taking its detections).
+        let taken: Vec<[f64; 2]> = self
+            .tracks
+            .iter()
+            .zip(&track_matched)
+            .filter(|(_, m)| **m)
+            .map(|(t, _)| t.kf.position())
+            .collect();
         let mut ended = Vec::new();
         for (mut t, matched) in std::mem::take(&mut self.tracks)
             .into_iter()
@@ -358,7 +401,29 @@ impl Tracker {
             t.hidden = !matched && t.unseen_in(cfg.blind.as_ref(), now);
             t.blind_coasted |= t.hidden;
             if !matched && !t.hidden {
-                t.misses = t.misses.saturating_add(1);
+                let [x, y] = t.seen_xy;
+                let free = taken
+                    .iter()
+                    .all(|p| (p[0] - x).hypot(p[1] - y) >= 0.5 * t.l);
+                let held = t.confirmed
+                    && free
+                    && holds(&HoldCandidate {
+                        class: &t.class,
+                        box3d: t.report().object.box3d,
+                        stillness: Stillness {
+                            age_s: (now - t.born_s).max(0.0),
+                            spread_m: t.spread_m as f32,
+                        },
+                        unseen_s: (now - t.seen_s).max(0.0),
+                    });
+                if held {
+                    // It is where it was last seen: the filter is told so, and its
+                    // velocity decays instead of carrying it off.
+                    t.kf.update(t.seen_xy[0], t.seen_xy[1]);
+                    t.misses = 0;
+                } else {
+                    t.misses = t.misses.saturating_add(1);
+                }
             }
             if matched || t.hidden || t.misses < cfg.max_misses {
                 self.tracks.push(t);
@@ -401,6 +466,7 @@ impl Tracker {
                 born_s: now,
                 spread_m: 0.0,
                 seen_s: now,
+                seen_xy: [d.box3d.x as f64, d.box3d.y as f64],
                 hidden: false,
                 blind_coasted: false,
             });

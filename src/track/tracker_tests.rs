@@ -404,3 +404,61 @@ fn a_class_high_score_moves_that_class_birth_only() {
         );
     }
 }
+
+#[test]
+fn a_held_track_is_reported_through_its_misses_and_ends_once_let_go() {
+    let mut tr = Tracker::default();
+    let car = [det("Car", 0.9, 10.0, 2.0, 0.0)];
+    for k in 0..5 {
+        tr.update(&car, k as f64 * DT);
+    }
+    // Unmatched for 10 frames while the caller holds it: reported every frame, where it
+    // stood, and told how long it has been unseen.
+    let unseen = std::cell::RefCell::new(Vec::new());
+    for k in 5..15 {
+        let f = tr.update_holding(&[], &[], k as f64 * DT, |c| {
+            unseen.borrow_mut().push((c.class.to_string(), c.unseen_s));
+            c.stillness.spread_m < 1.0
+        });
+        let o = by_id(&f, 1).unwrap_or_else(|| panic!("frame {k}: not reported"));
+        assert!((o.object.box3d.x - 10.0).abs() < 0.2, "{k}: {:?}", o.object);
+        assert!(f.ended.is_empty());
+    }
+    let unseen = unseen.into_inner();
+    assert_eq!(unseen.len(), 10);
+    assert!(unseen.iter().all(|(c, _)| c == "Car"));
+    assert!((unseen[9].1 - 1.0).abs() < 1e-9, "{unseen:?}");
+    // Let go: unreported at once, ended after max_misses (3).
+    let mut ended = Vec::new();
+    for k in 15..18 {
+        let f = tr.update_holding(&[], &[], k as f64 * DT, |_| false);
+        assert!(f.tracks.is_empty(), "frame {k}");
+        ended.extend(f.ended);
+    }
+    assert_eq!(ended.len(), 1);
+    assert_eq!(ended[0].track_id, 1);
+    // A tentative track is never offered.
+    let mut tr = Tracker::default();
+    tr.update(&car, 0.0);
+    let f = tr.update_holding(&[], &[], DT, |_| panic!("a tentative track was offered"));
+    assert!(f.tracks.is_empty());
+}
+
+#[test]
+fn a_track_is_not_held_on_top_of_a_matched_one() {
+    // Two cars' tracks, 1.5 m apart (two tracks on one car) or 4 m (two cars); then only
+    // the second is seen. The first is held only when the second stands clear of it.
+    for (gap, held) in [(1.5f32, false), (4.0, true)] {
+        let mut tr = Tracker::default();
+        let both = [
+            det("Car", 0.9, 10.0, 2.0, 0.0),
+            det("Car", 0.9, 10.0, 2.0 + gap, 0.0),
+        ];
+        for k in 0..5 {
+            tr.update(&both, k as f64 * DT);
+        }
+        let f = tr.update_holding(&both[1..], &[], 5.0 * DT, |_| true);
+        assert_eq!(by_id(&f, 1).is_some(), held, "gap {gap}");
+        assert!(by_id(&f, 2).is_some(), "gap {gap}");
+    }
+}

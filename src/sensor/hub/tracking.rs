@@ -6,7 +6,7 @@
 use super::{KnownTrack, SensorState, Tracked, lock};
 use crate::erpn::Detection3d;
 use crate::sensor::roadside::Flags;
-use crate::track::{TrackEndReason, TrackEvent, TrackFrame};
+use crate::track::{HoldCandidate, TrackEndReason, TrackEvent, TrackFrame};
 use std::time::Instant;
 
 impl SensorState {
@@ -39,6 +39,19 @@ impl SensorState {
     /// [`SensorState::track_flagged`] at capture time `t` (Unix seconds; a frame that is
     /// not later than the last keeps the tracks where they are, `dt = 0`).
     pub fn track_at(&self, detections: &[Detection3d], flags: Option<&[Flags]>, t: f64) -> Tracked {
+        self.track_holding(detections, flags, t, |_| false)
+    }
+
+    /// [`SensorState::track_at`] where the tracker holds the unmatched tracks that `holds`
+    /// says are still there ([`crate::track::Tracker::update_holding`]; the live path:
+    /// [`crate::sensor::roadside::hold`]).
+    pub fn track_holding(
+        &self,
+        detections: &[Detection3d],
+        flags: Option<&[Flags]>,
+        t: f64,
+        holds: impl Fn(&HoldCandidate) -> bool,
+    ) -> Tracked {
         let (tracks, ended, turned_static) = {
             let mut tracker = lock(&self.tracker);
             // A cluster's class is a guess (`cluster_association=any`).
@@ -53,7 +66,7 @@ impl SensorState {
                 mut tracks,
                 mut ended,
                 ..
-            } = tracker.update_any_class(detections, &guessed, t);
+            } = tracker.update_holding(detections, &guessed, t, holds);
             let mut turned_static = Vec::new();
             if let Some(flags) = flags {
                 let mut known = lock(&self.track_flags);

@@ -17,7 +17,7 @@ impl FromStr for SensorSpec {
     /// `[,cluster_min_points=N][,cluster_link_per_m=K][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`
     /// `[,static_still_s=S][,static_still_m=M][,static_vru=drop|keep|pedestrians][,cluster_move_m=M]`
     /// `[,parked_cars=on|off][,car_structure_top_m=M][,car_structure_width_m=M]`
-    /// `[,blind_coast_s=S][,speed_classes=all|cluster]`
+    /// `[,blind_coast_s=S][,static_hold_s=S][,speed_classes=all|cluster]`
     /// `[,cluster_confirms=on|off][,cluster_association=any|class][,track_min_hits=N]`
     /// `[,track_max_misses=N][,track_high_score_car=S][,track_high_score_pedestrian=S]`
     /// `[,track_high_score_cyclist=S][,shard=INDEX]`.
@@ -60,6 +60,7 @@ impl FromStr for SensorSpec {
         let (mut static_still_s, mut static_still_m) = (None, None);
         let (mut static_vru, mut cluster_move_m, mut parked_cars) = (None, None, None);
         let (mut blind_coast_s, mut speed_classes, mut cluster_confirms) = (None, None, None);
+        let mut static_hold_s = None;
         let (mut car_structure_top_m, mut car_structure_width_m) = (None, None);
         fn num<T: FromStr>(key: &str, v: &str, what: &str) -> Result<Option<T>, String> {
             v.parse::<T>()
@@ -145,6 +146,9 @@ impl FromStr for SensorSpec {
                 "blind_coast_s" => {
                     blind_coast_s = num(&k, &v, "a number of seconds").map_err(bad)?
                 }
+                "static_hold_s" => {
+                    static_hold_s = num(&k, &v, "a number of seconds").map_err(bad)?
+                }
                 other => {
                     return Err(bad(format!(
                         "unknown key {other:?} (expected type, pose, cut, calibration, cover, \
@@ -152,8 +156,8 @@ impl FromStr for SensorSpec {
                          bg_margin_m, static_fraction, cluster_min_points, cluster_link_per_m, \
                          cluster_walk_max_mps, cluster_cycle_max_mps, static_still_s, \
                          static_still_m, static_vru, cluster_move_m, parked_cars, \
-                         car_structure_top_m, car_structure_width_m, \
-                         blind_coast_s, speed_classes, cluster_confirms, cluster_association, \
+                         car_structure_top_m, car_structure_width_m, blind_coast_s, \
+                         static_hold_s, speed_classes, cluster_confirms, cluster_association, \
                          track_min_hits, track_max_misses, track_high_score_car, \
                          track_high_score_pedestrian, track_high_score_cyclist, shard)"
                     )));
@@ -190,6 +194,7 @@ impl FromStr for SensorSpec {
             car_structure_top_m,
             car_structure_width_m,
             blind_coast_s,
+            static_hold_s,
             speed_classes,
             cluster_confirms,
             cluster_association,

@@ -33,6 +33,7 @@ impl SensorSpec {
                 self.car_structure_width_m.is_some(),
             ),
             ("blind_coast_s", self.blind_coast_s.is_some()),
+            ("static_hold_s", self.static_hold_s.is_some()),
             ("speed_classes", self.speed_classes.is_some()),
             ("cluster_confirms", self.cluster_confirms.is_some()),
             ("cluster_association", self.cluster_association.is_some()),
@@ -75,6 +76,7 @@ impl SensorSpec {
             c.static_vru = v.parse()?;
         }
         c.blind_coast_s = self.blind_coast_s.unwrap_or(c.blind_coast_s);
+        c.static_hold_s = self.static_hold_s.unwrap_or(c.static_hold_s);
         c.speed_network = two(
             "speed_classes",
             &self.speed_classes,
@@ -132,7 +134,7 @@ mod tests {
                              static_still_m=0.5,static_vru=keep,cluster_move_m=0,parked_cars=off,\
                              blind_coast_s=0,speed_classes=cluster,cluster_confirms=off,\
                              cluster_association=class,cluster_link_per_m=0,\
-                             car_structure_top_m=2.6,car_structure_width_m=1.2"
+                             car_structure_top_m=2.6,car_structure_width_m=1.2,static_hold_s=5"
             .parse()
             .unwrap();
         let r = s.roadside().unwrap().expect("learn");
@@ -142,7 +144,7 @@ mod tests {
             (4.0, 0.5, 0.0)
         );
         assert!(r.static_vru == StaticVru::Keep && !r.parked_cars);
-        assert_eq!(r.blind_coast_s, 0.0);
+        assert_eq!((r.blind_coast_s, r.static_hold_s), (0.0, 5.0));
         assert!(!r.speed_network && !r.cluster_confirms);
         assert!(!r.cluster_any_class && r.clusters.link_per_m == 0.0);
         let d = RoadsideConfig::default();
@@ -176,6 +178,8 @@ mod tests {
             ("cluster_move_m=x", "cluster_move_m"),
             ("parked_cars=yes", "parked_cars"),
             ("blind_coast_s=-1", "blind_coast_s"),
+            ("static_hold_s=-1", "static_hold_s"),
+            ("static_hold_s=long", "static_hold_s"),
             ("speed_classes=some", "speed_classes"),
             ("cluster_confirms=1", "cluster_confirms"),
             ("cluster_association=all", "cluster_association"),
