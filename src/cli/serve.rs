@@ -82,9 +82,10 @@ pub struct Args {
     /// `[,cut=DEG][,calibration=YAML][,cover=front|surround][,background=learn|off]`
     /// `[,bg_bins=N][,bg_learn_rotations=N][,bg_absorb_s=S][,bg_release_s=S][,bg_margin_m=M]`
     /// `[,static_fraction=F][,static_still_s=S][,static_still_m=M][,cluster_min_points=N]`
-    /// `[,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V][,static_vru=drop|keep|pedestrians]`
+    /// `[,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V][,cluster_cycle_max_h_m=M]`
+    /// `[,static_vru=drop|keep|pedestrians]`
     /// `[,cluster_move_m=M][,parked_cars=on|off][,car_structure_top_m=M][,car_structure_width_m=M]`
-    /// `[,blind_coast_s=S][,speed_classes=all|cluster][,cluster_confirms=on|off]`
+    /// `[,blind_coast_s=S][,static_hold_s=S][,speed_classes=all|cluster][,cluster_confirms=on|off]`
     /// `[,cluster_association=any|class][,track_min_hits=N][,track_max_misses=N]`
     /// `[,track_high_score_car=S][,track_high_score_pedestrian=S][,track_high_score_cyclist=S][,shard=INDEX]` (pose in metres and degrees, sensor →
     /// detector frame; `cyolo ground` proposes one; `cover=surround` also runs the points

@@ -13,6 +13,11 @@
 //! | `Unknown` | above `cycle_max_mps` | `Car` |
 //! | anything else | | unchanged |
 //!
+//! With `cycle_max_height_m` set (the spec key `cluster_cycle_max_h_m`; 0, the default, is
+//! off), an object taller than it is never made a `Cyclist`: it keeps its class by size
+//! (a cyclist is under 2 m tall; a thin, tall cluster that moves is no road user of these
+//! classes).
+//!
 //! A track younger than `min_age` updates keeps its class by size: the Kalman filter's
 //! velocity starts at 0 and needs a few frames to settle. Speeds only ever raise a class
 //! (a slow car is still a car: it may be queueing).
@@ -31,6 +36,8 @@ pub struct SpeedRules {
     pub car_min_length_m: f32,
     /// Updates a track needs before its speed counts.
     pub min_age: u32,
+    /// Tallest object (m, its box's height) that speed may make a `Cyclist`; 0: no limit.
+    pub cycle_max_height_m: f32,
 }
 
 impl Default for SpeedRules {
@@ -40,6 +47,7 @@ impl Default for SpeedRules {
             cycle_max_mps: 8.0,
             car_min_length_m: 2.3,
             min_age: 5,
+            cycle_max_height_m: 0.0,
         }
     }
 }
@@ -60,6 +68,10 @@ impl SpeedRules {
             ))
         } else if !(self.car_min_length_m.is_finite() && self.car_min_length_m > 0.0) {
             Err(SpeedError("car_min_length_m must be positive"))
+        } else if !(self.cycle_max_height_m.is_finite() && self.cycle_max_height_m >= 0.0) {
+            Err(SpeedError(
+                "cluster_cycle_max_h_m must be a height of at least 0 m (0: off)",
+            ))
         } else {
             Ok(())
         }
@@ -68,6 +80,28 @@ impl SpeedRules {
     /// The class of a cluster track classed `class` by size, `length_m` long, moving at
     /// `speed_mps` after `age` updates (see the [module docs](self)).
     pub fn refine<'a>(&self, class: &'a str, length_m: f32, speed_mps: f32, age: u32) -> &'a str {
+        self.refine_sized(class, length_m, 0.0, speed_mps, age)
+    }
+
+    /// [`SpeedRules::refine`] of an object `height_m` tall (its box's height), which
+    /// [`SpeedRules::cycle_max_height_m`] may keep from being made a `Cyclist`.
+    pub fn refine_sized<'a>(
+        &self,
+        class: &'a str,
+        length_m: f32,
+        height_m: f32,
+        speed_mps: f32,
+        age: u32,
+    ) -> &'a str {
+        let refined = self.by_speed(class, length_m, speed_mps, age);
+        let limit = self.cycle_max_height_m;
+        if refined == "Cyclist" && class != "Cyclist" && limit > 0.0 && height_m > limit {
+            return class;
+        }
+        refined
+    }
+
+    fn by_speed<'a>(&self, class: &'a str, length_m: f32, speed_mps: f32, age: u32) -> &'a str {
         if age < self.min_age || !speed_mps.is_finite() || speed_mps <= self.walk_max_mps {
             return class;
         }
@@ -108,6 +142,31 @@ mod tests {
         assert_eq!(r.refine("Car", 4.0, 0.0, 10), "Car");
         assert_eq!(r.refine("Car", 4.0, 30.0, 10), "Car");
         assert_eq!(r.refine("Pedestrian", 0.6, 14.0, 4), "Pedestrian");
+        // With a height limit, a tall object is never made a cyclist; a car still a car.
+        let tall = SpeedRules {
+            cycle_max_height_m: 2.3,
+            ..r
+        };
+        assert_eq!(tall.refine_sized("Unknown", 0.8, 3.0, 5.0, 10), "Unknown");
+        assert_eq!(
+            tall.refine_sized("Pedestrian", 0.6, 2.9, 5.0, 10),
+            "Pedestrian"
+        );
+        assert_eq!(tall.refine_sized("Unknown", 0.8, 1.8, 5.0, 10), "Cyclist");
+        assert_eq!(tall.refine_sized("Unknown", 0.8, 3.0, 20.0, 10), "Car");
+        assert_eq!(
+            r.refine_sized("Unknown", 0.8, 3.0, 5.0, 10),
+            "Cyclist",
+            "off"
+        );
+        assert!(
+            SpeedRules {
+                cycle_max_height_m: -1.0,
+                ..r
+            }
+            .validate()
+            .is_err()
+        );
         assert_eq!(r.refine("Pedestrian", 0.6, f32::NAN, 10), "Pedestrian");
     }
 

@@ -15,6 +15,7 @@ impl FromStr for SensorSpec {
     /// `[,cover=front|surround][,background=learn|off][,bg_bins=N][,bg_learn_rotations=N]`
     /// `[,bg_absorb_s=S][,bg_release_s=S][,bg_margin_m=M][,static_fraction=F]`
     /// `[,cluster_min_points=N][,cluster_link_per_m=K][,cluster_walk_max_mps=V][,cluster_cycle_max_mps=V]`
+    /// `[,cluster_cycle_max_h_m=M]`
     /// `[,static_still_s=S][,static_still_m=M][,static_vru=drop|keep|pedestrians][,cluster_move_m=M]`
     /// `[,parked_cars=on|off][,car_structure_top_m=M][,car_structure_width_m=M]`
     /// `[,blind_coast_s=S][,static_hold_s=S][,speed_classes=all|cluster]`
@@ -60,7 +61,7 @@ impl FromStr for SensorSpec {
         let (mut static_still_s, mut static_still_m) = (None, None);
         let (mut static_vru, mut cluster_move_m, mut parked_cars) = (None, None, None);
         let (mut blind_coast_s, mut speed_classes, mut cluster_confirms) = (None, None, None);
-        let mut static_hold_s = None;
+        let (mut static_hold_s, mut cluster_cycle_max_h_m) = (None, None);
         let (mut car_structure_top_m, mut car_structure_width_m) = (None, None);
         fn num<T: FromStr>(key: &str, v: &str, what: &str) -> Result<Option<T>, String> {
             v.parse::<T>()
@@ -106,6 +107,9 @@ impl FromStr for SensorSpec {
                 }
                 "cluster_cycle_max_mps" => {
                     cluster_cycle_max_mps = num(&k, &v, "a speed in m/s").map_err(bad)?
+                }
+                "cluster_cycle_max_h_m" => {
+                    cluster_cycle_max_h_m = num(&k, &v, "a height in m").map_err(bad)?
                 }
                 "shard" => shard = num(&k, &v, "an instance index (0, 1, ...)").map_err(bad)?,
                 "static_still_s" => {
@@ -154,8 +158,8 @@ impl FromStr for SensorSpec {
                         "unknown key {other:?} (expected type, pose, cut, calibration, cover, \
                          background, bg_bins, bg_learn_rotations, bg_absorb_s, bg_release_s, \
                          bg_margin_m, static_fraction, cluster_min_points, cluster_link_per_m, \
-                         cluster_walk_max_mps, cluster_cycle_max_mps, static_still_s, \
-                         static_still_m, static_vru, cluster_move_m, parked_cars, \
+                         cluster_walk_max_mps, cluster_cycle_max_mps, cluster_cycle_max_h_m, \
+                         static_still_s, static_still_m, static_vru, cluster_move_m, parked_cars, \
                          car_structure_top_m, car_structure_width_m, blind_coast_s, \
                          static_hold_s, speed_classes, cluster_confirms, cluster_association, \
                          track_min_hits, track_max_misses, track_high_score_car, \
@@ -185,6 +189,7 @@ impl FromStr for SensorSpec {
             cluster_link_per_m,
             cluster_walk_max_mps,
             cluster_cycle_max_mps,
+            cluster_cycle_max_h_m,
             shard,
             static_still_s,
             static_still_m,

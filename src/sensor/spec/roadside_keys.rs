@@ -22,6 +22,10 @@ impl SensorSpec {
                 "cluster_cycle_max_mps",
                 self.cluster_cycle_max_mps.is_some(),
             ),
+            (
+                "cluster_cycle_max_h_m",
+                self.cluster_cycle_max_h_m.is_some(),
+            ),
             ("static_still_s", self.static_still_s.is_some()),
             ("static_still_m", self.static_still_m.is_some()),
             ("static_vru", self.static_vru.is_some()),
@@ -57,6 +61,7 @@ impl SensorSpec {
         let v = &mut c.clusters.speeds;
         v.walk_max_mps = self.cluster_walk_max_mps.unwrap_or(v.walk_max_mps);
         v.cycle_max_mps = self.cluster_cycle_max_mps.unwrap_or(v.cycle_max_mps);
+        v.cycle_max_height_m = self.cluster_cycle_max_h_m.unwrap_or(v.cycle_max_height_m);
         c.still_s = self.static_still_s.unwrap_or(c.still_s);
         c.still_radius_m = self.static_still_m.unwrap_or(c.still_radius_m);
         c.cluster_move_m = self.cluster_move_m.unwrap_or(c.cluster_move_m);
@@ -125,11 +130,15 @@ mod tests {
         assert_eq!(r.clusters.min_points, 8);
         assert_eq!(r.clusters.speeds.walk_max_mps, 3.0, "default");
         let s: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16,background=learn,\
-                             cluster_walk_max_mps=2.5,cluster_cycle_max_mps=9"
+                             cluster_walk_max_mps=2.5,cluster_cycle_max_mps=9,\
+                             cluster_cycle_max_h_m=2.3"
             .parse()
             .unwrap();
         let v = s.roadside().unwrap().expect("learn").clusters.speeds;
-        assert_eq!((v.walk_max_mps, v.cycle_max_mps), (2.5, 9.0));
+        assert_eq!(
+            (v.walk_max_mps, v.cycle_max_mps, v.cycle_max_height_m),
+            (2.5, 9.0, 2.3)
+        );
         let s: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16,background=learn,static_still_s=4,\
                              static_still_m=0.5,static_vru=keep,cluster_move_m=0,parked_cars=off,\
                              blind_coast_s=0,speed_classes=cluster,cluster_confirms=off,\
@@ -180,6 +189,7 @@ mod tests {
             ("blind_coast_s=-1", "blind_coast_s"),
             ("static_hold_s=-1", "static_hold_s"),
             ("static_hold_s=long", "static_hold_s"),
+            ("cluster_cycle_max_h_m=-2", "cluster_cycle_max_h_m"),
             ("speed_classes=some", "speed_classes"),
             ("cluster_confirms=1", "cluster_confirms"),
             ("cluster_association=all", "cluster_association"),
