@@ -13,10 +13,11 @@
 //! | `Unknown` | above `cycle_max_mps` | `Car` |
 //! | anything else | | unchanged |
 //!
-//! With `cycle_max_height_m` set (the spec key `cluster_cycle_max_h_m`; 0, the default, is
+//! With `cycle_max_height_m` (the spec key `cluster_cycle_max_h_m`, 2.3 m by default; 0 is
 //! off), an object taller than it is never made a `Cyclist`: it keeps its class by size
 //! (a cyclist is under 2 m tall; a thin, tall cluster that moves is no road user of these
-//! classes).
+//! classes). The default passed a declared test in session 26
+//! (`docs/runs/s26-declared.md`).
 //!
 //! A track younger than `min_age` updates keeps its class by size: the Kalman filter's
 //! velocity starts at 0 and needs a few frames to settle. Speeds only ever raise a class
@@ -36,7 +37,8 @@ pub struct SpeedRules {
     pub car_min_length_m: f32,
     /// Updates a track needs before its speed counts.
     pub min_age: u32,
-    /// Tallest object (m, its box's height) that speed may make a `Cyclist`; 0: no limit.
+    /// Tallest object (m, its box's height) that speed may make a `Cyclist` (2.3); 0: no
+    /// limit.
     pub cycle_max_height_m: f32,
 }
 
@@ -47,7 +49,7 @@ impl Default for SpeedRules {
             cycle_max_mps: 8.0,
             car_min_length_m: 2.3,
             min_age: 5,
-            cycle_max_height_m: 0.0,
+            cycle_max_height_m: 2.3,
         }
     }
 }
@@ -142,9 +144,11 @@ mod tests {
         assert_eq!(r.refine("Car", 4.0, 0.0, 10), "Car");
         assert_eq!(r.refine("Car", 4.0, 30.0, 10), "Car");
         assert_eq!(r.refine("Pedestrian", 0.6, 14.0, 4), "Pedestrian");
-        // With a height limit, a tall object is never made a cyclist; a car still a car.
-        let tall = SpeedRules {
-            cycle_max_height_m: 2.3,
+        // With the height limit (2.3 m), a tall object is never made a cyclist; a car
+        // still a car.
+        let tall = r;
+        let r = SpeedRules {
+            cycle_max_height_m: 0.0,
             ..r
         };
         assert_eq!(tall.refine_sized("Unknown", 0.8, 3.0, 5.0, 10), "Unknown");

@@ -126,8 +126,8 @@ pub struct SensorSpec {
     /// A tracked cluster faster than this (m/s) is a car (default 8).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_cycle_max_mps: Option<f32>,
-    /// An object taller than this (m) is never made a cyclist by its speed (default 0:
-    /// off).
+    /// An object taller than this (m) is never made a cyclist by its speed (default 2.3;
+    /// 0: off).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cluster_cycle_max_h_m: Option<f32>,
     /// The instance (`--shard INDEX/COUNT`'s INDEX) that serves this sensor, overriding

@@ -129,15 +129,16 @@ mod tests {
         assert_eq!(r.static_fraction, 0.8);
         assert_eq!(r.clusters.min_points, 8);
         assert_eq!(r.clusters.speeds.walk_max_mps, 3.0, "default");
+        assert_eq!(r.clusters.speeds.cycle_max_height_m, 2.3, "default");
         let s: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16,background=learn,\
                              cluster_walk_max_mps=2.5,cluster_cycle_max_mps=9,\
-                             cluster_cycle_max_h_m=2.3"
+                             cluster_cycle_max_h_m=0"
             .parse()
             .unwrap();
         let v = s.roadside().unwrap().expect("learn").clusters.speeds;
         assert_eq!(
             (v.walk_max_mps, v.cycle_max_mps, v.cycle_max_height_m),
-            (2.5, 9.0, 2.3)
+            (2.5, 9.0, 0.0)
         );
         let s: SensorSpec = "a=udp://0.0.0.0:1,type=vlp-16,background=learn,static_still_s=4,\
                              static_still_m=0.5,static_vru=keep,cluster_move_m=0,parked_cars=off,\
