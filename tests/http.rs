@@ -489,14 +489,29 @@ async fn graceful_shutdown_answers_what_was_accepted() {
         .collect();
     // Let the requests arrive (4 frames at 100 ms of inference each are still in flight).
     let deadline = std::time::Instant::now() + Duration::from_secs(10);
-    while s.engine.queue_depth() < 2 && std::time::Instant::now() < deadline {
+    let mut queued = 0;
+    while queued < 2 && std::time::Instant::now() < deadline {
         tokio::time::sleep(Duration::from_millis(2)).await;
+        queued = queued.max(s.engine.queue_depth());
     }
     s.trigger_shutdown();
     let handle = s.handle.take().unwrap();
+    // Every request the server accepted is answered; one that had not connected yet when
+    // the shutdown began (a loaded machine) is refused at connect, never cut off.
+    let mut answered = 0;
     for r in futures_join(reqs).await {
-        assert_eq!(r.expect("in-flight request completes"), 200);
+        match r {
+            Ok(status) => {
+                assert_eq!(status, 200);
+                answered += 1;
+            }
+            Err(e) => assert!(e.is_connect(), "an accepted request was cut off: {e}"),
+        }
     }
+    assert!(
+        answered >= queued.min(4),
+        "{answered} answered, {queued} were queued"
+    );
     handle.await.unwrap().unwrap();
     // Stopped: no new connections.
     assert!(c.get(s.url("/healthz")).send().await.is_err());

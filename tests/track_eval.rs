@@ -575,6 +575,15 @@ fn track_eval_runs_the_roadside_path_on_a_pole_sequence() {
     };
     let plain = run("front", "off");
     let roadside = run("surround", "learn");
+    // Two runs on the same frames give the same dump to the byte (the tracker's clock is
+    // the frames' own, not the wall clock).
+    let first = std::fs::read(dumps("surround", "learn")).unwrap();
+    let again = run("surround", "learn");
+    assert!(
+        first == std::fs::read(dumps("surround", "learn")).unwrap(),
+        "two runs gave different dumps"
+    );
+    assert_eq!(again["classes"], roadside["classes"]);
     for (j, cover, background) in [(&plain, "front", "off"), (&roadside, "surround", "learn")] {
         assert_eq!(j["cover"], cover);
         assert_eq!(j["background"], background);

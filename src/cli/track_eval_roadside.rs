@@ -135,7 +135,10 @@ impl SensorPath {
                 labels,
             }
         });
-        let t = self.state.unix_s(arrived);
+        // The tracker's clock: seconds from the sequence's first frame, so that two runs
+        // on the same frames give the same tracks to the last digit (a wall-clock epoch
+        // varied them in their last digits).
+        let t = n as f64 * self.dt;
         let given = labelled.is_some().then(|| network.clone());
         let (tracked, _) = answer_rotation(&self.state, network, labelled.as_ref(), shown, t);
         self.last = labelled.zip(given).map(|(l, g)| (l, lasers, g));
