@@ -584,6 +584,45 @@ fn track_eval_runs_the_roadside_path_on_a_pole_sequence() {
         "two runs gave different dumps"
     );
     assert_eq!(again["classes"], roadside["classes"]);
+    // `--score-from 10`: the same run, its first ten frames not counted.
+    let out = dir.path().join("from-10");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_cyolo"))
+        .arg("track-eval")
+        .arg("--data")
+        .arg(&data)
+        .args([
+            "--level",
+            "synth",
+            "--cover",
+            "surround",
+            "--background",
+            "learn",
+        ])
+        .args([
+            "--region",
+            "circle",
+            "--fov",
+            "false",
+            "--score-from",
+            "10",
+            "--out",
+        ])
+        .arg(&out)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("cyolo track-eval runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("from frame 10 of each sequence on"));
+    let later: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("track_eval.json")).unwrap())
+            .unwrap();
+    assert_eq!(later["score_from_frame"], 10);
+    assert_eq!(
+        later["frames"], roadside["frames"],
+        "every frame still runs"
+    );
+    let car_gt = |j: &serde_json::Value| j["classes"]["Car"]["gt"].as_u64().unwrap();
+    assert!(car_gt(&later) < car_gt(&roadside) && car_gt(&later) > car_gt(&roadside) / 2);
     for (j, cover, background) in [(&plain, "front", "off"), (&roadside, "surround", "learn")] {
         assert_eq!(j["cover"], cover);
         assert_eq!(j["background"], background);

@@ -149,6 +149,12 @@ pub struct Args {
     /// and the same figures for each track's box (its `points`).
     #[arg(long, env = "CYOLO_TRACK_EVAL_DUMP")]
     pub dump: Option<PathBuf>,
+    /// Count ground truth and tracks from the Nth frame of each sequence on (the detector,
+    /// the background and the tracker still run on every frame): a fixed sensor's first
+    /// frames, while every track is being born and the background is still learning, are
+    /// not its steady state. 0 counts every frame (the standard figure).
+    #[arg(long, env = "CYOLO_TRACK_EVAL_SCORE_FROM", default_value_t = 0)]
+    pub score_from: usize,
     #[command(flatten)]
     pub engine: RuntimeArgs,
 }
@@ -340,7 +346,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             inside && (!use_fov || fov.contains_bev(x, y))
         };
         let mut frames = Vec::with_capacity(files.len());
-        for (n, path) in &files {
+        for (k, (n, path)) in files.iter().enumerate() {
             let mut points = pointcloud::read_bin(path)
                 .with_context(|| format!("reading {}", path.display()))?;
             if let Some(p) = &pose {
@@ -410,7 +416,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 );
                 writeln!(w, "{line}").context("writing the --dump file")?;
             }
-            frames.push(frame);
+            if k >= args.score_from {
+                frames.push(frame);
+            }
         }
         false_tracks.end_sequence();
         if let Some(f) = sensor.learned_fraction() {
@@ -442,7 +450,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let header = format!(
         "Tracking {} frames in {} sequences of `{}` with `{}`, cover {}, background {}{}, \
          and the tracker (min hits {}, max misses {}, scores {} / {}, detector threshold \
-         {score}), dt {dt} s. Ground truth counts {}{}; a match is a BEV centre within {} m \
+         {score}), dt {dt} s. Ground truth counts {}{}{}; a match is a BEV centre within {} m \
          (Car) / {} m (Pedestrian, Cyclist).\n\n",
         frames_run,
         seqs.len(),
@@ -464,6 +472,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             " and the camera's view"
         } else {
             ""
+        },
+        if args.score_from > 0 {
+            format!(", from frame {} of each sequence on", args.score_from)
+        } else {
+            String::new()
         },
         mot.vehicle_m,
         mot.vru_m,
@@ -519,6 +532,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "levelled": levelling.is_some(),
             "sensor_type": (args.background == BackgroundMode::Learn).then(|| sensor_type.name()),
             "sensor_keys": args.sensor_keys,
+            "score_from_frame": args.score_from,
             "false_tracks": {
                 "persistent": false_tracks.any,
                 "static_structure_counted": false_tracks.moving,
