@@ -158,6 +158,14 @@ fn track_pool_sums_two_evaluations_and_refuses_mixed_rules() {
     ));
     assert!(err.contains("different region"), "{err}");
     assert!(!refused_out.exists(), "nothing is written when refused");
+    // Nor one counted from another frame (`--score-from`).
+    let mut later = jb.clone();
+    later["score_from_frame"] = 10.into();
+    let later_dir = dir.path().join("later");
+    std::fs::create_dir_all(&later_dir).unwrap();
+    std::fs::write(later_dir.join("track_eval.json"), later.to_string()).unwrap();
+    let err = refused(&cyolo(&["track-pool"], &[&a, &later_dir]));
+    assert!(err.contains("different first counted frames"), "{err}");
     // Nor one of another model file, though its name in the metadata is the same.
     let copy = dir.path().join("copy.onnx");
     std::fs::copy(&shipped, &copy).unwrap();

@@ -4,8 +4,8 @@
 //! (MOTA, IDF1 and recall of the sums, not a mean of per-set ratios: a set with more
 //! ground truth weighs more). Each input is a `track_eval.json` or the `--out` folder
 //! holding one. The runs must have scored the same way (the same model file, region,
-//! range, camera-view filter and match distances), or the sum means nothing and the command
-//! refuses, naming the setting. Cover, background and tracker settings may differ (a site's
+//! range, camera-view filter, match distances and first counted frame, `--score-from`), or
+//! the sum means nothing and the command refuses, naming the setting. Cover, background and tracker settings may differ (a site's
 //! sensors may be set up differently); the header lists the values seen.
 //!
 //! Prints per-set rows, the pooled per-class MOT table, recall by range band and motion,
@@ -168,7 +168,7 @@ fn pool(sets: &[Set]) -> (String, serde_json::Value) {
         .collect::<Vec<_>>()
         .join(", ");
     let mut md = format!(
-        "Pooled over {} track-eval runs ({} frames): model {}, region {}{}, {listed}; \
+        "Pooled over {} track-eval runs ({} frames): model {}, region {}{}{}, {listed}; \
          counts summed, ratios of the sums.\n\n| data | frames | MOTA % | IDF1 % | recall | \
          FP | FN | IDSW | static false tracks counted |\n|---|---|---|---|---|---|---|---|---|\n",
         sets.len(),
@@ -178,6 +178,10 @@ fn pool(sets: &[Set]) -> (String, serde_json::Value) {
         first["range_m"]
             .as_f64()
             .map_or(String::new(), |r| format!(" {r} m")),
+        match first["score_from_frame"].as_u64() {
+            Some(n) if n > 0 => format!(", counted from frame {n} of each sequence"),
+            _ => String::new(),
+        },
     );
     let set_row = |name: &str, n: u64, c: &MotCounts, counted: u64| {
         format!(
@@ -291,6 +295,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     )
                 })
             });
+        // Counted from the same frame of each sequence (a file from before the flag: 0).
+        let from = |s: &Set| s.json["score_from_frame"].as_u64().unwrap_or(0);
+        let differs = differs.or_else(|| {
+            (from(s) != from(first)).then(|| {
+                (
+                    "first counted frames",
+                    &s.json["score_from_frame"],
+                    &first.json["score_from_frame"],
+                )
+            })
+        });
         if let Some((what, theirs, ours)) = differs {
             bail!(
                 "{} and {} were scored with different {what} ({ours} against {theirs}): their \
