@@ -538,10 +538,13 @@ fn track_eval_runs_the_roadside_path_on_a_pole_sequence() {
     cfg.synth.sensor = SensorType::Hdl32e;
     cfg.synth.mount = complex_yolo::synth::Mount::Pole { height: 5.0 };
     generate_sequences(&cfg).unwrap();
-    let dumps =
-        |cover: &str, background: &str| dir.path().join(format!("{cover}-{background}.jsonl"));
-    let run = |cover: &str, background: &str| -> serde_json::Value {
-        let out = dir.path().join(format!("{cover}-{background}"));
+    // Each run counts from frame `from` (`--score-from`) and writes its own dump.
+    let dumps = |cover: &str, background: &str, from: usize| {
+        dir.path()
+            .join(format!("{cover}-{background}-{from}.jsonl"))
+    };
+    let run_from = |cover: &str, background: &str, from: usize| -> (serde_json::Value, String) {
+        let out = dir.path().join(format!("{cover}-{background}-{from}"));
         let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_cyolo"));
         cmd.arg("track-eval")
             .arg("--data")
@@ -554,13 +557,15 @@ fn track_eval_runs_the_roadside_path_on_a_pole_sequence() {
                 "--background",
                 background,
             ])
-            .args(["--region", "circle", "--fov", "false", "--out"])
+            .args(["--region", "circle", "--fov", "false", "--score-from"])
+            .arg(from.to_string())
+            .arg("--out")
             .arg(&out)
             .arg("--dump")
-            .arg(dumps(cover, background))
+            .arg(dumps(cover, background, from))
             .current_dir(env!("CARGO_MANIFEST_DIR"));
         let o = cmd.output().expect("cyolo track-eval runs");
-        let stdout = String::from_utf8_lossy(&o.stdout);
+        let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
         assert!(
             o.status.success(),
             "{stdout}\n{}",
@@ -571,51 +576,23 @@ fn track_eval_runs_the_roadside_path_on_a_pole_sequence() {
         assert!(stdout.contains("Persistent false tracks"), "{stdout}");
         assert!(stdout.contains("| class | 0–10 m | 10–20 m |"), "{stdout}");
         let text = std::fs::read_to_string(out.join("track_eval.json")).unwrap();
-        serde_json::from_str(&text).unwrap()
+        (serde_json::from_str(&text).unwrap(), stdout)
     };
+    let run = |cover: &str, background: &str| run_from(cover, background, 0).0;
     let plain = run("front", "off");
     let roadside = run("surround", "learn");
     // Two runs on the same frames give the same dump to the byte (the tracker's clock is
     // the frames' own, not the wall clock).
-    let first = std::fs::read(dumps("surround", "learn")).unwrap();
+    let first = std::fs::read(dumps("surround", "learn", 0)).unwrap();
     let again = run("surround", "learn");
     assert!(
-        first == std::fs::read(dumps("surround", "learn")).unwrap(),
+        first == std::fs::read(dumps("surround", "learn", 0)).unwrap(),
         "two runs gave different dumps"
     );
     assert_eq!(again["classes"], roadside["classes"]);
     // `--score-from 10`: the same run, its first ten frames not counted.
-    let out = dir.path().join("from-10");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_cyolo"))
-        .arg("track-eval")
-        .arg("--data")
-        .arg(&data)
-        .args([
-            "--level",
-            "synth",
-            "--cover",
-            "surround",
-            "--background",
-            "learn",
-        ])
-        .args([
-            "--region",
-            "circle",
-            "--fov",
-            "false",
-            "--score-from",
-            "10",
-            "--out",
-        ])
-        .arg(&out)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("cyolo track-eval runs");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(String::from_utf8_lossy(&o.stdout).contains("from frame 10 of each sequence on"));
-    let later: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("track_eval.json")).unwrap())
-            .unwrap();
+    let (later, stdout) = run_from("surround", "learn", 10);
+    assert!(stdout.contains("from frame 10 of each sequence on"));
     assert_eq!(later["score_from_frame"], 10);
     assert_eq!(
         later["frames"], roadside["frames"],
@@ -655,7 +632,7 @@ fn track_eval_runs_the_roadside_path_on_a_pole_sequence() {
     // point figures (the height bands add up to its points) and the ground truth its
     // stages; without, neither.
     let lines = |cover: &str, background: &str| -> Vec<serde_json::Value> {
-        std::fs::read_to_string(dumps(cover, background))
+        std::fs::read_to_string(dumps(cover, background, 0))
             .unwrap()
             .lines()
             .map(|l| serde_json::from_str(l).unwrap())

@@ -5,8 +5,9 @@
 //! ground truth weighs more). Each input is a `track_eval.json` or the `--out` folder
 //! holding one. The runs must have scored the same way (the same model file, region,
 //! range, camera-view filter, match distances and first counted frame, `--score-from`), or
-//! the sum means nothing and the command refuses, naming the setting. Cover, background and tracker settings may differ (a site's
-//! sensors may be set up differently); the header lists the values seen.
+//! the sum means nothing and the command refuses, naming the setting. Cover, background
+//! and tracker settings may differ (a site's sensors may be set up differently); the
+//! header lists the values seen.
 //!
 //! Prints per-set rows, the pooled per-class MOT table, recall by range band and motion,
 //! and the persistent false tracks summed; `--out` writes `track_pool.json` and

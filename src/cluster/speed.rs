@@ -79,15 +79,10 @@ impl SpeedRules {
         }
     }
 
-    /// The class of a cluster track classed `class` by size, `length_m` long, moving at
-    /// `speed_mps` after `age` updates (see the [module docs](self)).
-    pub fn refine<'a>(&self, class: &'a str, length_m: f32, speed_mps: f32, age: u32) -> &'a str {
-        self.refine_sized(class, length_m, 0.0, speed_mps, age)
-    }
-
-    /// [`SpeedRules::refine`] of an object `height_m` tall (its box's height), which
-    /// [`SpeedRules::cycle_max_height_m`] may keep from being made a `Cyclist`.
-    pub fn refine_sized<'a>(
+    /// The class of a cluster track classed `class` by size, `length_m` long and
+    /// `height_m` tall (its box's), moving at `speed_mps` after `age` updates (see the
+    /// [module docs](self); the height matters only to [`SpeedRules::cycle_max_height_m`]).
+    pub fn refine<'a>(
         &self,
         class: &'a str,
         length_m: f32,
@@ -127,23 +122,23 @@ mod tests {
     fn speed_raises_a_small_cluster_to_the_class_that_moves_so() {
         let r = SpeedRules::default();
         // Walking and standing: as sized.
-        assert_eq!(r.refine("Pedestrian", 0.6, 1.4, 10), "Pedestrian");
-        assert_eq!(r.refine("Pedestrian", 0.6, 3.0, 10), "Pedestrian");
+        assert_eq!(r.refine("Pedestrian", 0.6, 0.0, 1.4, 10), "Pedestrian");
+        assert_eq!(r.refine("Pedestrian", 0.6, 0.0, 3.0, 10), "Pedestrian");
         // A pedestrian-sized object at 5 m/s is a cyclist; at 14 m/s (50 km/h) a car.
-        assert_eq!(r.refine("Pedestrian", 0.6, 5.0, 10), "Cyclist");
-        assert_eq!(r.refine("Pedestrian", 0.6, 14.0, 10), "Car");
-        assert_eq!(r.refine("Cyclist", 1.8, 6.0, 10), "Cyclist");
-        assert_eq!(r.refine("Pedestrian", 0.6, 9.0, 10), "Car");
-        assert_eq!(r.refine("Cyclist", 1.8, 14.0, 10), "Car");
+        assert_eq!(r.refine("Pedestrian", 0.6, 0.0, 5.0, 10), "Cyclist");
+        assert_eq!(r.refine("Pedestrian", 0.6, 0.0, 14.0, 10), "Car");
+        assert_eq!(r.refine("Cyclist", 1.8, 0.0, 6.0, 10), "Cyclist");
+        assert_eq!(r.refine("Pedestrian", 0.6, 0.0, 9.0, 10), "Car");
+        assert_eq!(r.refine("Cyclist", 1.8, 0.0, 14.0, 10), "Car");
         // Unknown by size: by length and speed.
-        assert_eq!(r.refine("Unknown", 0.3, 1.0, 10), "Unknown");
-        assert_eq!(r.refine("Unknown", 0.8, 5.0, 10), "Cyclist");
-        assert_eq!(r.refine("Unknown", 6.5, 5.0, 10), "Car");
-        assert_eq!(r.refine("Unknown", 0.8, 20.0, 10), "Car");
+        assert_eq!(r.refine("Unknown", 0.3, 0.0, 1.0, 10), "Unknown");
+        assert_eq!(r.refine("Unknown", 0.8, 0.0, 5.0, 10), "Cyclist");
+        assert_eq!(r.refine("Unknown", 6.5, 0.0, 5.0, 10), "Car");
+        assert_eq!(r.refine("Unknown", 0.8, 0.0, 20.0, 10), "Car");
         // A slow car stays a car; a young track keeps its size class.
-        assert_eq!(r.refine("Car", 4.0, 0.0, 10), "Car");
-        assert_eq!(r.refine("Car", 4.0, 30.0, 10), "Car");
-        assert_eq!(r.refine("Pedestrian", 0.6, 14.0, 4), "Pedestrian");
+        assert_eq!(r.refine("Car", 4.0, 0.0, 0.0, 10), "Car");
+        assert_eq!(r.refine("Car", 4.0, 0.0, 30.0, 10), "Car");
+        assert_eq!(r.refine("Pedestrian", 0.6, 0.0, 14.0, 4), "Pedestrian");
         // With the height limit (2.3 m), a tall object is never made a cyclist; a car
         // still a car.
         let tall = r;
@@ -151,18 +146,11 @@ mod tests {
             cycle_max_height_m: 0.0,
             ..r
         };
-        assert_eq!(tall.refine_sized("Unknown", 0.8, 3.0, 5.0, 10), "Unknown");
-        assert_eq!(
-            tall.refine_sized("Pedestrian", 0.6, 2.9, 5.0, 10),
-            "Pedestrian"
-        );
-        assert_eq!(tall.refine_sized("Unknown", 0.8, 1.8, 5.0, 10), "Cyclist");
-        assert_eq!(tall.refine_sized("Unknown", 0.8, 3.0, 20.0, 10), "Car");
-        assert_eq!(
-            r.refine_sized("Unknown", 0.8, 3.0, 5.0, 10),
-            "Cyclist",
-            "off"
-        );
+        assert_eq!(tall.refine("Unknown", 0.8, 3.0, 5.0, 10), "Unknown");
+        assert_eq!(tall.refine("Pedestrian", 0.6, 2.9, 5.0, 10), "Pedestrian");
+        assert_eq!(tall.refine("Unknown", 0.8, 1.8, 5.0, 10), "Cyclist");
+        assert_eq!(tall.refine("Unknown", 0.8, 3.0, 20.0, 10), "Car");
+        assert_eq!(r.refine("Unknown", 0.8, 3.0, 5.0, 10), "Cyclist", "off");
         assert!(
             SpeedRules {
                 cycle_max_height_m: -1.0,
@@ -171,7 +159,7 @@ mod tests {
             .validate()
             .is_err()
         );
-        assert_eq!(r.refine("Pedestrian", 0.6, f32::NAN, 10), "Pedestrian");
+        assert_eq!(r.refine("Pedestrian", 0.6, 0.0, f32::NAN, 10), "Pedestrian");
     }
 
     #[test]
@@ -183,8 +171,8 @@ mod tests {
             ..SpeedRules::default()
         };
         assert!(r.validate().is_ok());
-        assert_eq!(r.refine("Pedestrian", 0.6, 2.0, 0), "Cyclist");
-        assert_eq!(r.refine("Pedestrian", 0.6, 5.0, 0), "Car");
+        assert_eq!(r.refine("Pedestrian", 0.6, 0.0, 2.0, 0), "Cyclist");
+        assert_eq!(r.refine("Pedestrian", 0.6, 0.0, 5.0, 0), "Car");
         let bad = SpeedRules {
             cycle_max_mps: 1.0,
             ..r

@@ -315,14 +315,17 @@ pub struct Combined {
     pub clusters: usize,
 }
 
-/// Whether `d` sits on background (see the module docs).
-pub fn is_static(d: &Detection3d, points: &LabelledPoints, cfg: &RoadsideConfig) -> bool {
-    let b = &d.box3d;
+/// The known (not `unknown`) points inside `b`, between the ground plus
+/// [`ClusterConfig::min_height_m`] and its top, and how many of them are background.
+pub fn known_points_in(
+    b: &crate::geometry::Box3d,
+    points: &LabelledPoints,
+    cfg: &RoadsideConfig,
+) -> (usize, usize) {
     let floor = cfg.clusters.ground.z_at(b.x, b.y) + cfg.clusters.min_height_m;
     let (footprint, top) = (b.bev(), b.z + b.h / 2.0);
     let (mut background, mut known) = (0usize, 0usize);
     for (p, l) in points.xyz.iter().zip(&points.labels) {
-        // Inside the box, between the ground (plus `min_height_m`) and its top.
         let inside = footprint.contains(p[0], p[1], 0.0) && p[2] >= floor && p[2] <= top;
         if *l == Label::Unknown || !inside {
             continue;
@@ -332,6 +335,12 @@ pub fn is_static(d: &Detection3d, points: &LabelledPoints, cfg: &RoadsideConfig)
             background += 1;
         }
     }
+    (known, background)
+}
+
+/// Whether `d` sits on background (see the module docs).
+pub fn is_static(d: &Detection3d, points: &LabelledPoints, cfg: &RoadsideConfig) -> bool {
+    let (known, background) = known_points_in(&d.box3d, points, cfg);
     known >= cfg.static_min_points && background as f32 >= cfg.static_fraction * known as f32
 }
 

@@ -101,6 +101,14 @@ impl Track {
         }
     }
 
+    /// How far it has moved since its birth, and how long before `now` that was.
+    fn stillness(&self, now: f64) -> Stillness {
+        Stillness {
+            age_s: (now - self.born_s).max(0.0),
+            spread_m: self.spread_m as f32,
+        }
+    }
+
     /// True when this track is confirmed, its predicted box lies in `blind`'s disc and
     /// its velocity takes it out within [`BlindZone::max_s`] of its latest match
     /// ([`BlindZone::exit_s`]): it is out of the sensor's sight, not gone.
@@ -215,10 +223,7 @@ impl Tracker {
         self.tracks
             .iter()
             .find(|t| t.id == track_id)
-            .map(|t| Stillness {
-                age_s: (now - t.born_s).max(0.0),
-                spread_m: t.spread_m as f32,
-            })
+            .map(|t| t.stillness(now))
     }
 
     /// The latest (finite) timestamp an update advanced to, if any.
@@ -410,10 +415,7 @@ impl Tracker {
                     && holds(&HoldCandidate {
                         class: &t.class,
                         box3d: t.report().object.box3d,
-                        stillness: Stillness {
-                            age_s: (now - t.born_s).max(0.0),
-                            spread_m: t.spread_m as f32,
-                        },
+                        stillness: t.stillness(now),
                         unseen_s: (now - t.seen_s).max(0.0),
                     });
                 if held {

@@ -139,7 +139,7 @@ impl SensorState {
                         let speeds = &r.clusters.speeds;
                         let o = &tr.object;
                         let (l, h) = (o.box3d.l, o.box3d.h);
-                        let class = speeds.refine_sized(&o.class, l, h, tr.speed(), tr.age);
+                        let class = speeds.refine(&o.class, l, h, tr.speed(), tr.age);
                         if class != o.class {
                             tr.object.class = class.to_string();
                         }

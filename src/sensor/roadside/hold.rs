@@ -7,7 +7,6 @@
 //! box, and its track ends as any other.
 
 use super::{LabelledPoints, RoadsideConfig};
-use crate::background::Label;
 use crate::geometry::Box3d;
 use crate::track::HoldCandidate;
 
@@ -20,29 +19,16 @@ pub fn holds(c: &HoldCandidate, points: &LabelledPoints, cfg: &RoadsideConfig) -
         && holds_points(&c.box3d, points, cfg)
 }
 
-/// True when at least [`RoadsideConfig::static_min_points`] known points lie inside `b`'s
-/// footprint, higher than [`crate::cluster::ClusterConfig::min_height_m`] above the ground
-/// and no higher than its top.
+/// True when at least [`RoadsideConfig::static_min_points`] known points lie inside `b`
+/// above the ground ([`super::known_points_in`]).
 pub fn holds_points(b: &Box3d, points: &LabelledPoints, cfg: &RoadsideConfig) -> bool {
-    let floor = cfg.clusters.ground.z_at(b.x, b.y) + cfg.clusters.min_height_m;
-    let (footprint, top) = (b.bev(), b.z + b.h / 2.0);
-    let inside = points
-        .xyz
-        .iter()
-        .zip(&points.labels)
-        .filter(|(p, l)| {
-            **l != Label::Unknown
-                && p[2] >= floor
-                && p[2] <= top
-                && footprint.contains(p[0], p[1], 0.0)
-        })
-        .count();
-    inside >= cfg.static_min_points
+    super::known_points_in(b, points, cfg).0 >= cfg.static_min_points
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::background::Label;
     use crate::track::Stillness;
 
     fn car() -> Box3d {
